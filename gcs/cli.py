@@ -1,0 +1,117 @@
+"""``gcs``: the command line.  Parses, loads and validates config, then hands over.
+
+A configuration problem is reported as one line per problem on stderr with exit status 2 and no
+traceback, before any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+
+from gcs.config import ConfigError, load_config
+from gcs.model.planners import PLANNERS
+
+EXIT_CONFIG = 2
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run offline missions (no MAVLink) and Monte Carlo batches")
+    p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
+    p.add_argument("--planner", choices=sorted(PLANNERS), help="planner (planner.name)")
+    p.add_argument("--mavs", type=int, help="A, number of MAVs (mission.mavs)")
+    p.add_argument("--targets", type=int, help="B, number of targets (targets.count)")
+    p.add_argument("--alpha", type=float, help="weight of observation vs resolution (planner.alpha)")
+    p.add_argument("--depth", type=int, help="eps, levels of the quad-tree (tree.depth)")
+    p.add_argument("--steps", type=int, help="Gamma, time steps per mission (mission.steps)")
+    p.add_argument("--noise", type=float, help="u of R = u I2 (sensor.noise)")
+    p.add_argument("--start", choices=["root", "leaves"], help="MAV start nodes (mission.start)")
+    p.add_argument("--runs", type=int, help="Monte Carlo runs (simulation.runs)")
+    p.add_argument("--seed", type=int, help="base seed (simulation.seed)")
+    p.add_argument("--workers", type=int, help="worker processes (simulation.workers)")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    p.set_defaults(handler=cmd_simulate)
+
+
+SIMULATE_OVERRIDES = {
+    "planner": "planner.name",
+    "mavs": "mission.mavs",
+    "targets": "targets.count",
+    "alpha": "planner.alpha",
+    "depth": "tree.depth",
+    "steps": "mission.steps",
+    "noise": "sensor.noise",
+    "start": "mission.start",
+    "runs": "simulation.runs",
+    "seed": "simulation.seed",
+    "workers": "simulation.workers",
+}
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from gcs.montecarlo import Summary, run_many
+    from gcs.progress import progress_bar
+    from gcs.simulation import MissionSpec
+
+    cfg = load_config(
+        args.config,
+        {dotted: getattr(args, name) for name, dotted in SIMULATE_OVERRIDES.items()},
+        {dotted: f"--{name}" for name, dotted in SIMULATE_OVERRIDES.items()},
+    )
+    if cfg.planner.name not in PLANNERS:
+        raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
+    spec = MissionSpec.from_config(cfg)
+    runs, workers = cfg.simulation.runs, cfg.simulation.workers
+    started = time.perf_counter()
+    with progress_bar("simulating", total=runs * spec.steps) as advance:
+        result = run_many(spec, runs, workers=workers, progress=advance)
+    elapsed = time.perf_counter() - started
+    summary = Summary(spec, result).as_dict()
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_summary(summary))
+        print(f"{runs} run(s) x {spec.steps} steps in {elapsed:.2f} s with {workers} worker(s)", file=sys.stderr)
+    return 0
+
+
+def format_summary(s: dict) -> str:
+    p = s["parameters"]
+    lines = [
+        f"planner {s['planner']}: A={p['mavs']} MAVs, B={p['targets']} targets, alpha={p['alpha']}, "
+        f"eps={p['depth']}, Gamma={p['steps']}, u={p['noise']}, start={p['start']}, seed={p['seed']}",
+        f"  g        = {s['g']:.4f} +- {s['g_std']:.4f}   (Eq. 11, mean +- std over {s['runs']} run(s))",
+        f"  Upsilon  = {s['upsilon']:.1f} +- {s['upsilon_std']:.1f}   (A-metric {s['a_metric']:.4f})",
+        f"  Psi      = {s['psi']:.1f} +- {s['psi_std']:.1f}",
+        f"  cost e   = {s['cost']:.1f} +- {s['cost_std']:.1f}",
+        "  observed target-steps by depth: "
+        + ", ".join(f"d={d + 1}: {100 * x:.1f}%" for d, x in enumerate(s["depth_share"])),
+    ]
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gcs", description="Multiscale multi-MAV ground control station")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_simulate(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except ConfigError as exc:
+        print(f"gcs: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print("gcs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,193 @@
+"""Configuration: pydantic v2 models loaded from TOML, with command-line overrides.
+
+One file describes a whole mission (region, tree, targets, sensor, tracker, planner, simulation),
+so the offline simulator, the live GCS and the vehicle emulator can all be pointed at the same
+file and agree.  Every model forbids unknown keys and is strict about types, so a typo or a
+string where a number belongs is refused *before* anything runs; :func:`describe_errors` turns
+pydantic's report into one line per problem naming the field, the value and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from gcs.model.quadtree import MAX_DEPTH, QuadTree
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+DEFAULT_CONFIG = CONFIG_DIR / "paper.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration that must be refused; ``str()`` is the one-line message for the user."""
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class RegionConfig(Section):
+    """The rectangular search region Omega, in metres: x runs east over ``length``, y north over ``width``."""
+
+    length: float = Field(4096.0, gt=0)
+    width: float = Field(4096.0, gt=0)
+
+
+class CameraConfig(Section):
+    """The downward camera: its field-of-view angle ties the footprint to the altitude."""
+
+    fov_deg: float = Field(90.0, gt=0, lt=180)
+
+
+class TreeConfig(Section):
+    """The quad-tree: ``depth`` is the paper's eps; ``min_altitude`` is z0 (the leaves' altitude).
+
+    When ``min_altitude`` is omitted it is derived from the camera: the altitude at which the
+    square footprint of side 2 z tan(fov/2) just covers a leaf cell.
+    """
+
+    depth: int = Field(5, ge=1, le=MAX_DEPTH)
+    min_altitude: float | None = Field(None, gt=0)
+
+
+class TargetsConfig(Section):
+    """The B moving targets (Eq. 2): constant velocity plus process noise Q = process_noise * I4."""
+
+    count: int = Field(8, ge=1, le=100_000)
+    speed: float = Field(5.0, ge=0)
+    heading_deg: float | None = Field(None, description="initial heading (deg, anti-clockwise from east); None = random")
+    process_noise: float = Field(0.1, ge=0)
+    border: Literal["reflect"] = "reflect"
+
+
+class SensorConfig(Section):
+    """Detections (Eq. 6): R = noise * I2, plus optional misses and false positives."""
+
+    noise: float = Field(0.0, ge=0, description="u in R = u * I2 (m^2)")
+    miss_probability: float = Field(0.0, ge=0, le=1)
+    false_positive_rate: float = Field(
+        0.0, ge=0, le=1, description="probability per MAV per step of one spurious detection"
+    )
+
+
+class TrackerConfig(Section):
+    """The per-target constant-velocity Kalman filters on the ground station."""
+
+    process_noise: float = Field(1.0, gt=0, description="Q-bar = process_noise * I4, used in every predict")
+    initial_position_var: float = Field(100.0, gt=0)
+    initial_velocity_var: float = Field(25.0, gt=0)
+
+
+class PlannerConfig(Section):
+    name: str = "paper"
+    alpha: float = Field(0.5, ge=0, le=1)
+
+
+class MissionConfig(Section):
+    mavs: int = Field(3, ge=1, le=1000)
+    steps: int = Field(1000, ge=1, le=10_000_000, description="Gamma: the number of time steps")
+    start: Literal["root", "leaves"] = "root"
+    step_seconds: float = Field(1.0, gt=0, description="duration of one time step (target motion uses it)")
+
+
+class SimulationConfig(Section):
+    runs: int = Field(1, ge=1, le=1_000_000)
+    seed: int = Field(0, ge=0)
+    workers: int = Field(1, ge=1, le=256)
+
+
+class Config(Section):
+    """The whole mission; every section has the paper's Section V defaults."""
+
+    region: RegionConfig = RegionConfig()
+    camera: CameraConfig = CameraConfig()
+    tree: TreeConfig = TreeConfig()
+    targets: TargetsConfig = TargetsConfig()
+    sensor: SensorConfig = SensorConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    planner: PlannerConfig = PlannerConfig()
+    mission: MissionConfig = MissionConfig()
+    simulation: SimulationConfig = SimulationConfig()
+
+    @property
+    def z0(self) -> float:
+        """Lowest altitude: explicit, or the one at which the camera footprint covers a leaf cell."""
+        if self.tree.min_altitude is not None:
+            return self.tree.min_altitude
+        leaves = 2 ** (self.tree.depth - 1)
+        side = max(self.region.length, self.region.width) / leaves
+        return side / (2.0 * math.tan(math.radians(self.camera.fov_deg) / 2.0))
+
+    def tree_geometry(self) -> QuadTree:
+        return QuadTree(eps=self.tree.depth, length=self.region.length, width=self.region.width, z0=self.z0)
+
+
+# ---------------------------------------------------------------------------------- loading
+def describe_errors(err: ValidationError, source: str = "", overridden: dict[str, str] | None = None) -> str:
+    """One line per problem: ``<where>: <field> = <value>: <reason>``.
+
+    ``where`` is the config file, or the command-line flag when ``overridden`` maps the field's
+    dotted name to the flag that set it.
+    """
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        origin = (overridden or {}).get(loc) or source
+        prefix = f"{origin}: " if origin else ""
+        reason = e["msg"]
+        if e["type"] == "extra_forbidden":
+            reason = "unknown key"
+        value = e.get("input")
+        shown = "" if isinstance(value, dict) else f" = {value!r}"
+        lines.append(f"{prefix}{loc}{shown}: {reason}")
+    return "\n".join(lines)
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``data['a']['b'] = value`` for ``dotted = 'a.b'``, creating sections as needed."""
+    *sections, key = dotted.split(".")
+    node = data
+    for s in sections:
+        node = node.setdefault(s, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{dotted}: '{s}' is not a section")
+    node[key] = value
+
+
+def load_config(
+    path: Path | str | None = None,
+    overrides: dict[str, Any] | None = None,
+    flags: dict[str, str] | None = None,
+) -> Config:
+    """Load ``path`` (default ``config/paper.toml``), apply dotted ``overrides``, validate.
+
+    ``flags`` names the command-line flag behind each override, for error messages.  Raises
+    :class:`ConfigError` with a readable message for any problem.
+    """
+    source = Path(path) if path is not None else DEFAULT_CONFIG
+    data = load_toml(source)
+    applied = {}
+    for dotted, value in (overrides or {}).items():
+        if value is not None:
+            set_dotted(data, dotted, value)
+            applied[dotted] = (flags or {}).get(dotted, dotted)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(describe_errors(err, str(source), applied)) from None

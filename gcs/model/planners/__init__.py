@@ -1,0 +1,24 @@
+"""Planners by name.  Each is pure (see ``base.Planner``); ``make_planner`` is the only registry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from gcs.model.planners.base import Planner, PlanningState, node_values
+from gcs.model.planners.literal import LiteralPaperPlanner
+from gcs.model.planners.paper import PaperPlanner
+
+PLANNERS: dict[str, Callable[[], Planner]] = {
+    "paper": PaperPlanner,
+    "paper-literal": LiteralPaperPlanner,
+}
+
+
+def make_planner(name: str) -> Planner:
+    try:
+        return PLANNERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}") from None
+
+
+__all__ = ["PLANNERS", "Planner", "PlanningState", "make_planner", "node_values"]

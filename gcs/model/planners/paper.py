@@ -1,0 +1,71 @@
+"""The paper's planner (Algorithm 1, Eq. 14), fast.
+
+For MAV U_i, taken in order U_1..U_A, every option k of its current node is scored with
+v_k = (alpha n_k + (1 - alpha) n_k r_k) / (1 + m_k), where m_k counts the *other* MAVs at k:
+those already assigned this step at their new node, the rest at their current node.  The first
+option with the maximum value in priority order wins (children, current, same-level neighbours
+anti-clockwise from East, parent), which is exactly the paper's tie-breaking: deeper first, then
+anti-clockwise.
+
+Speed: n_k comes from :func:`target_counts` (one histogram for all nodes); the sequential loop over
+MAVs touches only the <= 14 options of each and is compiled with numba, so a step costs O(kappa)
+array work plus O(14 A) compiled work.  ``literal.py`` keeps the slow, line-by-line transcription
+that tests compare this against.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from gcs.model.planners.base import PlanningState
+from gcs.model.planners.counts import target_counts
+
+
+@numba.njit(cache=True)
+def _assign_sequentially(
+    counts: np.ndarray,  # (R, kappa) float64: n_k
+    resolution: np.ndarray,  # (kappa,) r_k
+    options: np.ndarray,  # (kappa, 14) int64, -1 padded, priority order
+    nodes: np.ndarray,  # (R, A) int64 current nodes
+    alpha: float,
+) -> np.ndarray:
+    runs, mavs = nodes.shape
+    out = nodes.copy()
+    occupied = np.zeros(resolution.shape[0], dtype=np.int64)  # m_k scratch, cleaned after each run
+    for run in range(runs):
+        for i in range(mavs):
+            occupied[nodes[run, i]] += 1  # everyone starts at their current node
+        for i in range(mavs):
+            here = nodes[run, i]
+            occupied[here] -= 1  # U_i is not one of "the other MAVs"
+            best_k = -1
+            best_v = -1.0
+            for j in range(options.shape[1]):
+                k = options[here, j]
+                if k < 0:
+                    break
+                n = counts[run, k]
+                # Same expression, same order as base.node_values (ties must agree exactly).
+                v = (alpha * n + (1.0 - alpha) * n * resolution[k]) / (1.0 + occupied[k])
+                if v > best_v:
+                    best_v = v
+                    best_k = k
+            out[run, i] = best_k
+            occupied[best_k] += 1
+        for i in range(mavs):
+            occupied[out[run, i]] -= 1
+    return out
+
+
+class PaperPlanner:
+    """Greedy sequential assignment on v_k (Eq. 14)."""
+
+    name = "paper"
+
+    def plan(self, state: PlanningState) -> np.ndarray:
+        tree = state.tree
+        counts = target_counts(tree, state.beliefs)
+        return _assign_sequentially(
+            counts, tree.resolution, tree.option_table, state.nodes.astype(np.int64), float(state.alpha)
+        )

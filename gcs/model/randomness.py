@@ -1,0 +1,31 @@
+"""Seeded random streams, one family per Monte Carlo run.
+
+Run ``i`` of a batch seeded with ``seed`` always draws from ``SeedSequence(seed, spawn_key=(i,))``,
+whatever the number of runs, workers or lockstep batch it shares; each concern (the world's
+motion, the sensor, the tracker's guesses, randomised planners, the start positions) has its own
+child stream, so changing the planner never changes the targets' tracks or the sensor noise
+(common random numbers for paired comparisons).  No global random state is used anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+STREAMS = ("world", "sensor", "tracker", "planner", "start")
+
+
+@dataclass
+class RunStreams:
+    world: np.random.Generator
+    sensor: np.random.Generator
+    tracker: np.random.Generator
+    planner: np.random.Generator
+    start: np.random.Generator
+
+
+def run_streams(seed: int, run: int) -> RunStreams:
+    root = np.random.SeedSequence(entropy=seed, spawn_key=(run,))
+    children = root.spawn(len(STREAMS))
+    return RunStreams(*(np.random.default_rng(c) for c in children))

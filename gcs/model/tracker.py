@@ -1,0 +1,211 @@
+"""The ground station's belief about every target (paper, Section IV).
+
+Each target has a constant-velocity Kalman filter over (x, xdot, y, ydot).  Every step the
+filters are predicted with the tracker's process noise Q-bar = q I4 (larger than the true Q, as
+the paper asks, because an unobserved target's estimate must grow uncertain), then updated with
+the step's measurements (H picks the position, R = u I2).  A target that has never been detected
+has no filter: it is believed to be at a uniformly random point of the part of the region that no
+MAV currently sees, drawn afresh each step (the paper: "a random location in the unobserved part
+of Omega").  Predicted means are reflected at the border exactly like the true targets, since the
+ground station knows the region is closed.
+
+Two equivalent implementations:
+
+* :class:`FilterpyTracker` keeps one ``filterpy.kalman.KalmanFilter`` per target: the reference.
+* :class:`BatchTracker` exploits the structure of the problem: with F, Q-bar, R block-diagonal and
+  identical for the x and y axes and both axes measured together, each filter's 4x4 covariance
+  stays block-diagonal with two identical 2x2 blocks, so three numbers (Ppp, Ppv, Pvv) per target
+  hold it exactly.  It runs on (R, B) arrays: many runs side by side, no Python loop over targets.
+  Tests prove it equal to the reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from gcs.model.quadtree import QuadTree
+from gcs.model.sensor import Measurements, covered
+from gcs.model.world import reflect, reflect_states
+
+PP, PV, VV = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TrackerModel:
+    process_noise: float = 1.0  # q of Q-bar = q I4
+    measurement_noise: float = 0.0  # u of R = u I2
+    initial_position_var: float = 100.0
+    initial_velocity_var: float = 25.0
+    dt: float = 1.0
+
+
+def cv_transition(dt: float) -> np.ndarray:
+    """Phi for the state (x, xdot, y, ydot)."""
+    f = np.eye(4)
+    f[0, 1] = f[2, 3] = dt
+    return f
+
+
+H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+class BatchTracker:
+    """Kalman filters of B targets in each of R runs, as arrays (see module docstring)."""
+
+    def __init__(self, model: TrackerModel, runs: int, targets: int, length: float, width: float) -> None:
+        self.model = model
+        self.length, self.width = length, width
+        self.mean = np.zeros((runs, targets, 4))
+        self.cov = np.zeros((runs, targets, 3))
+        self.seen = np.zeros((runs, targets), dtype=bool)
+
+    def predict(self) -> None:
+        """Advance every filter one step with Q-bar; reflect means at the border."""
+        dt, q = self.model.dt, self.model.process_noise
+        c = self.cov
+        pp = c[..., PP] + 2.0 * dt * c[..., PV] + dt * dt * c[..., VV] + q
+        pv = c[..., PV] + dt * c[..., VV]
+        vv = c[..., VV] + q
+        c[..., PP], c[..., PV], c[..., VV] = pp, pv, vv
+        m = self.mean
+        m[..., 0] += dt * m[..., 1]
+        m[..., 2] += dt * m[..., 3]
+        self.mean = reflect_states(m, self.length, self.width)
+
+    def update(self, meas: Measurements) -> None:
+        """Fuse measurements; each (run, target) pair may appear at most once per call."""
+        if meas.run.size == 0:
+            return
+        r, t = meas.run, meas.target
+        new = ~self.seen[r, t]
+        if new.any():
+            nr, nt = r[new], t[new]
+            self.mean[nr, nt] = np.stack(
+                [meas.z[new, 0], np.zeros(nr.size), meas.z[new, 1], np.zeros(nr.size)], axis=1
+            )
+            self.cov[nr, nt] = (self.model.initial_position_var, 0.0, self.model.initial_velocity_var)
+            self.seen[nr, nt] = True
+        u = self.model.measurement_noise
+        c = self.cov[r, t]
+        pp, pv, vv = c[:, PP], c[:, PV], c[:, VV]
+        s = pp + u
+        kp, kv = pp / s, pv / s
+        m = self.mean[r, t]
+        for axis, (p_i, v_i) in enumerate(((0, 1), (2, 3))):
+            innovation = meas.z[:, axis] - m[:, p_i]
+            m[:, p_i] += kp * innovation
+            m[:, v_i] += kv * innovation
+        self.mean[r, t] = m
+        self.cov[r, t] = np.stack([pp * u / s, pv * u / s, vv - pv * pv / s], axis=1)
+
+    def update_all(self, *batches: Measurements) -> None:
+        """Fuse several measurement sets in order; repeated targets within one set go in rounds."""
+        for meas in batches:
+            for part in split_unique(meas):
+                self.update(part)
+
+    def positions(self) -> np.ndarray:
+        """Filter means' positions (R, B, 2); meaningless where ``seen`` is False."""
+        return self.mean[..., [0, 2]]
+
+    def beliefs(self, tree: QuadTree, occ: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+        """Believed positions (R, B, 2): filter means, or a guess in the unobserved part of the region.
+
+        ``candidates`` (R, B, K, 2) are uniform draws in [0, 1)^2; an unseen target takes the first
+        one outside every footprint, or the last one if all K fall inside (the region may be fully
+        covered, e.g. by a MAV at the root, in which case no point is unobserved).
+        """
+        return guess_unseen(self.positions(), self.seen, tree, occ, candidates)
+
+    def full_covariance(self, run: int, target: int) -> np.ndarray:
+        """The 4x4 covariance of one filter, rebuilt from its block (for comparisons and logs)."""
+        pp, pv, vv = self.cov[run, target]
+        block = np.array([[pp, pv], [pv, vv]])
+        full = np.zeros((4, 4))
+        full[:2, :2] = full[2:, 2:] = block
+        return full
+
+
+def split_unique(meas: Measurements) -> list[Measurements]:
+    """Split a measurement set into rounds in which each (run, target) appears once, keeping order."""
+    if meas.run.size == 0:
+        return []
+    key = meas.run * (int(meas.target.max()) + 1) + meas.target
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    first = np.r_[True, sorted_key[1:] != sorted_key[:-1]]
+    group_start = np.maximum.accumulate(np.where(first, np.arange(key.size), 0))
+    rank = np.empty(key.size, dtype=np.int64)
+    rank[order] = np.arange(key.size) - group_start
+    return [
+        Measurements(meas.run[rank == k], meas.target[rank == k], meas.z[rank == k])
+        for k in range(int(rank.max()) + 1)
+    ]
+
+
+def guess_unseen(
+    positions: np.ndarray, seen: np.ndarray, tree: QuadTree, occ: np.ndarray, candidates: np.ndarray
+) -> np.ndarray:
+    """Replace never-seen targets' positions with a point of the unobserved region (see beliefs())."""
+    out = positions.copy()
+    if seen.all():
+        return out
+    k = candidates.shape[2]
+    cx = candidates[..., 0] * tree.length
+    cy = candidates[..., 1] * tree.width
+    inside = covered(tree, occ, cx, cy)  # (R, B, K)
+    free = ~inside
+    pick = np.where(free.any(axis=2), np.argmax(free, axis=2), k - 1)
+    gx = np.take_along_axis(cx, pick[..., None], axis=2)[..., 0]
+    gy = np.take_along_axis(cy, pick[..., None], axis=2)[..., 0]
+    out[..., 0] = np.where(seen, out[..., 0], gx)
+    out[..., 1] = np.where(seen, out[..., 1], gy)
+    return out
+
+
+class FilterpyTracker:
+    """Reference implementation: one filterpy KalmanFilter per target of a single run."""
+
+    def __init__(self, model: TrackerModel, targets: int, length: float, width: float) -> None:
+        self.model = model
+        self.length, self.width = length, width
+        self.filters: list[KalmanFilter | None] = [None] * targets
+
+    def _new_filter(self, z: np.ndarray) -> KalmanFilter:
+        m = self.model
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.F = cv_transition(m.dt)
+        kf.H = H.copy()
+        kf.Q = m.process_noise * np.eye(4)
+        kf.R = m.measurement_noise * np.eye(2)
+        kf.x = np.array([z[0], 0.0, z[1], 0.0])
+        kf.P = np.diag([m.initial_position_var, m.initial_velocity_var] * 2)
+        return kf
+
+    def predict(self) -> None:
+        for kf in self.filters:
+            if kf is None:
+                continue
+            kf.predict()
+            x = np.asarray(kf.x).reshape(4)
+            px, vx = reflect(np.array(x[0]), np.array(x[1]), self.length)
+            py, vy = reflect(np.array(x[2]), np.array(x[3]), self.width)
+            kf.x = np.array([float(px), float(vx), float(py), float(vy)])
+
+    def update(self, target: int, z: np.ndarray) -> None:
+        if self.filters[target] is None:
+            self.filters[target] = self._new_filter(z)
+        self.filters[target].update(np.asarray(z, dtype=float))
+
+    @property
+    def seen(self) -> np.ndarray:
+        return np.array([kf is not None for kf in self.filters])
+
+    def mean(self, target: int) -> np.ndarray:
+        return np.asarray(self.filters[target].x, dtype=float).reshape(4)
+
+    def covariance(self, target: int) -> np.ndarray:
+        return np.asarray(self.filters[target].P, dtype=float)

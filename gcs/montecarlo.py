@@ -1,0 +1,100 @@
+"""Monte Carlo batches: split runs into lockstep chunks, optionally over worker processes.
+
+Chunks never change results (see ``simulation``): ``--workers`` only changes the wall time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.simulation import BatchResult, MissionSpec, run_batch
+
+MAX_LOCKSTEP = 32  # runs stepped together in one process
+
+
+def chunk_runs(runs: int, workers: int) -> list[list[int]]:
+    """Contiguous chunks, small enough to keep every worker busy and report progress."""
+    size = max(1, min(MAX_LOCKSTEP, math.ceil(runs / (4 * workers)) if workers > 1 else MAX_LOCKSTEP))
+    return [list(range(i, min(i + size, runs))) for i in range(0, runs, size)]
+
+
+def _run_chunk(spec: MissionSpec, runs: list[int], keep_trace: bool) -> BatchResult:
+    return run_batch(spec, runs, keep_trace=keep_trace)
+
+
+def run_many(
+    spec: MissionSpec,
+    runs: int,
+    workers: int = 1,
+    keep_trace: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> BatchResult:
+    """Runs 0..runs-1 of ``spec``; ``progress`` receives run-steps completed."""
+    chunks = chunk_runs(runs, workers)
+    if workers <= 1 or len(chunks) == 1:
+        parts = [run_batch(spec, c, keep_trace=keep_trace, progress=progress) for c in chunks]
+        return BatchResult.concat(parts)
+    parts: dict[int, BatchResult] = {}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_chunk, spec, c, keep_trace): i for i, c in enumerate(chunks)}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            parts[i] = fut.result()
+            if progress is not None:
+                progress(len(chunks[i]) * spec.steps)
+    return BatchResult.concat([parts[i] for i in range(len(chunks))])
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Means and spreads over runs of one batch, as reported by ``gcs simulate``."""
+
+    spec: MissionSpec
+    result: BatchResult
+
+    def as_dict(self) -> dict:
+        r, s = self.result, self.spec
+        b, steps = s.targets.count, s.steps
+        counts = r.depth_counts.sum(axis=0)
+        share = counts / counts.sum() if counts.sum() else np.zeros_like(counts, dtype=float)
+
+        def std(x: np.ndarray) -> float:
+            return float(np.std(x, ddof=1)) if x.size > 1 else 0.0
+
+        return {
+            "planner": s.planner,
+            "runs": int(r.g.size),
+            "g": float(np.mean(r.g)),
+            "g_std": std(r.g),
+            "upsilon": float(np.mean(r.upsilon)),
+            "upsilon_std": std(r.upsilon),
+            "psi": float(np.mean(r.psi)),
+            "psi_std": std(r.psi),
+            "a_metric": float(np.mean(r.upsilon) / (b * steps)),
+            "cost": float(np.mean(r.cost)),
+            "cost_std": std(r.cost),
+            "depth_share": [float(x) for x in share],
+            "parameters": {
+                "mavs": s.mavs,
+                "targets": b,
+                "alpha": s.alpha,
+                "depth": s.tree.eps,
+                "steps": steps,
+                "noise": s.sensor.noise,
+                "miss_probability": s.sensor.miss_probability,
+                "false_positive_rate": s.sensor.false_positive_rate,
+                "start": s.start,
+                "seed": s.seed,
+                "region": [s.tree.length, s.tree.width],
+                "z0": s.tree.z0,
+                "target_speed": s.targets.speed,
+                "target_process_noise": s.targets.process_noise,
+                "tracker_process_noise": s.tracker.process_noise,
+                "step_seconds": s.dt,
+            },
+        }

@@ -1,0 +1,177 @@
+"""The offline mission: the paper's Fig. 3 loop, for many runs in lockstep.
+
+Per time step t (the paper's order: observe, receive the new location, move):
+
+1. the MAVs at nodes Y^t see the true targets X^t -> coverage, scored by the metrics;
+2. detections (Eq. 6) -> the tracker predicts to t and fuses them -> believed positions;
+3. the planner maps (Y^t, beliefs) to Y^{t+1};
+4. the targets move (Eq. 2).
+
+All R runs of a batch advance together as arrays, but each run draws only from its own seeded
+streams (``randomness.run_streams``), in blocks of :data:`BLOCK` steps of which every draw is made
+whether used or not; so a run's result depends on (seed, run index, parameters) only -- never on
+which runs share its batch, on the number of workers, or (for the tracks and the sensor noise) on
+the planner.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.config import Config
+from gcs.model.metrics import MetricsAccumulator
+from gcs.model.planners import PlanningState, make_planner
+from gcs.model.quadtree import QuadTree
+from gcs.model.randomness import run_streams
+from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
+from gcs.model.tracker import BatchTracker, TrackerModel
+from gcs.model.world import TargetModel, initial_states, step_states
+
+BLOCK = 50  # steps of randomness drawn at once per run
+GUESSES = 4  # candidate points per step for a never-seen target's believed position
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """Everything one offline mission needs, resolved from a :class:`Config`."""
+
+    tree: QuadTree
+    targets: TargetModel
+    sensor: SensorModel
+    tracker: TrackerModel
+    planner: str
+    alpha: float
+    mavs: int
+    steps: int
+    start: str
+    dt: float
+    seed: int
+
+    @staticmethod
+    def from_config(cfg: Config) -> "MissionSpec":
+        return MissionSpec(
+            tree=cfg.tree_geometry(),
+            targets=TargetModel(
+                count=cfg.targets.count,
+                length=cfg.region.length,
+                width=cfg.region.width,
+                speed=cfg.targets.speed,
+                heading_deg=cfg.targets.heading_deg,
+                process_noise=cfg.targets.process_noise,
+            ),
+            sensor=SensorModel(
+                noise=cfg.sensor.noise,
+                miss_probability=cfg.sensor.miss_probability,
+                false_positive_rate=cfg.sensor.false_positive_rate,
+            ),
+            tracker=TrackerModel(
+                process_noise=cfg.tracker.process_noise,
+                measurement_noise=cfg.sensor.noise,
+                initial_position_var=cfg.tracker.initial_position_var,
+                initial_velocity_var=cfg.tracker.initial_velocity_var,
+                dt=cfg.mission.step_seconds,
+            ),
+            planner=cfg.planner.name,
+            alpha=cfg.planner.alpha,
+            mavs=cfg.mission.mavs,
+            steps=cfg.mission.steps,
+            start=cfg.mission.start,
+            dt=cfg.mission.step_seconds,
+            seed=cfg.simulation.seed,
+        )
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Per-run outcomes, in the order of the ``runs`` requested."""
+
+    runs: np.ndarray  # run indices
+    g: np.ndarray
+    upsilon: np.ndarray
+    psi: np.ndarray
+    cost: np.ndarray
+    depth_counts: np.ndarray  # (R, eps)
+    g_trace: np.ndarray  # (R, steps) or (R, 0)
+
+    @staticmethod
+    def concat(parts: Sequence["BatchResult"]) -> "BatchResult":
+        fields = BatchResult.__dataclass_fields__
+        return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+
+
+def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
+    """Y^0: every MAV at the root, or each at a uniformly random leaf."""
+    if spec.start == "root":
+        return np.zeros(spec.mavs, dtype=np.int64)
+    leaves = 4 ** (spec.tree.eps - 1)
+    return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
+
+
+def _draw_block(streams: list, spec: MissionSpec, steps: int) -> dict[str, np.ndarray]:
+    """One block of every random number the batch may need, arrays (T, R, ...)."""
+    b, a = spec.targets.count, spec.mavs
+    per_run = []
+    for s in streams:
+        d = {"world": s.world.standard_normal((steps, b, 4))}
+        d.update(draw_sensor(s.sensor, steps, b, a))
+        d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2))
+        d["planner"] = s.planner.uniform(size=(steps, a))
+        per_run.append(d)
+    return {k: np.stack([d[k] for d in per_run], axis=1) for k in per_run[0]}
+
+
+def run_batch(
+    spec: MissionSpec,
+    runs: Sequence[int],
+    keep_trace: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> BatchResult:
+    """Simulate the missions ``runs`` (indices under ``spec.seed``) side by side."""
+    tree = spec.tree
+    planner = make_planner(spec.planner)
+    streams = [run_streams(spec.seed, int(i)) for i in runs]
+    r = len(streams)
+    targets = np.stack([initial_states(spec.targets, s.world) for s in streams])
+    nodes = np.stack([start_nodes(spec, s.start) for s in streams])
+    tracker = BatchTracker(spec.tracker, r, spec.targets.count, tree.length, tree.width)
+    metrics = MetricsAccumulator(r, tree.eps, spec.alpha, spec.targets.count, keep_trace=keep_trace)
+    for block_start in range(0, spec.steps, BLOCK):
+        t_block = min(BLOCK, spec.steps - block_start)
+        draws = _draw_block(streams, spec, t_block)
+        for t in range(t_block):
+            occ = occupancy(tree, nodes)
+            pos = targets[..., [0, 2]]
+            cov = coverage(tree, occ, pos[..., 0], pos[..., 1])
+            metrics.add(cov.best_depth, tree.node_depth[nodes])
+            sensor_draws = SensorDraws(
+                draws["noise"][t], draws["miss"][t], draws["fp_occurs"][t], draws["fp_target"][t], draws["fp_where"][t]
+            )
+            true, false = detect(tree, spec.sensor, cov, pos, nodes, sensor_draws)
+            if block_start + t > 0:
+                tracker.predict()
+            tracker.update_all(true, false)
+            state = PlanningState(
+                tree=tree,
+                nodes=nodes,
+                beliefs=tracker.beliefs(tree, occ, draws["guesses"][t]),
+                alpha=spec.alpha,
+                velocities=tracker.mean[..., [1, 3]],
+                seen=tracker.seen,
+                random=draws["planner"][t],
+            )
+            nodes = planner.plan(state)
+            targets = step_states(targets, draws["world"][t], spec.targets, spec.dt)
+        if progress is not None:
+            progress(t_block * r)
+    return BatchResult(
+        runs=np.asarray(runs, dtype=np.int64),
+        g=metrics.g,
+        upsilon=metrics.upsilon,
+        psi=metrics.psi,
+        cost=metrics.cost,
+        depth_counts=metrics.depth_counts,
+        g_trace=metrics.g_trace(),
+    )
