@@ -98,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gcs", description="Multiscale multi-MAV ground control station")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
+    from gcs.demo import add_demo
+    from gcs.evaluate import add_evaluate
+    from gcs.serve import add_serve
+
+    add_serve(sub)
+    add_demo(sub)
+    add_evaluate(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""The live mission: orchestration of the shared pure core (planner, tracker, metrics) over MAVLink."""

@@ -1,0 +1,391 @@
+"""The live mission, start to end: wait, check, arm, take off, fly to the start nodes, plan, land.
+
+One coroutine, :meth:`Mission.run`, owns the sequence; the link, the setpoint streams, the
+watchdog and the status view are sibling tasks of the same TaskGroup (see ``gcs.serve``).  The
+mission never blocks the loop: every wait polls with a short period and renews the setpoint
+streams' expiry while it still means them -- if this coroutine stalls, the streams stop.
+
+The end -- steps done, SIGINT/SIGTERM (:meth:`Mission.request_end`) or SIGUSR1 -- lands (or
+returns) every vehicle, and the exit status is 0 only when every vehicle of the mission is on the
+ground and disarmed; otherwise non-zero with the reason (:class:`Outcome`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.config import Config
+from gcs.mission.deconflict import hover_points, min_clearance, slot_offsets, transition
+from gcs.mission.observe import DetectionBuffer
+from gcs.mission.planning import LivePlanner
+from gcs.mission.setpoints import SetpointStreams
+from gcs.model.randomness import run_streams
+from gcs.records import MissionLog
+from gcs.simulation import MissionSpec, start_nodes
+from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.commands import CommandError
+from vehicles.frames import RegionFrame
+from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
+
+log = logging.getLogger("gcs.mission")
+
+EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_ABORTED = 0, 3, 4, 5, 130
+
+
+@dataclass
+class Outcome:
+    code: int
+    reason: str
+    summary: dict = field(default_factory=dict)
+
+
+class MissionAbort(Exception):
+    def __init__(self, code: int, reason: str) -> None:
+        super().__init__(reason)
+        self.code, self.reason = code, reason
+
+
+VehicleFactory = Callable[[VehicleState], Vehicle]
+
+
+class Mission:
+    def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
+                 streams: SetpointStreams, mission_log: MissionLog | None, vclock: VehicleClock,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg, self.g = cfg, cfg.gcs
+        self.fleet, self.frame, self.factory = fleet, frame, factory
+        self.streams, self.log, self.vclock, self.clock = streams, mission_log, vclock, clock
+        self.tree = cfg.tree_geometry()
+        self.planner = LivePlanner(cfg)
+        self.buffer = DetectionBuffer(frame, fleet.vehicles.get)
+        fleet.detection_handlers.append(self.buffer.feed)
+        self.vehicles: list[Vehicle] = []  # in slot order
+        self.slot: dict[int, int] = {}
+        self.nodes: dict[int, int] = {}  # sysid -> current (assigned) node
+        self.points: dict[int, np.ndarray] = {}  # sysid -> current commanded point
+        self.in_plan: set[int] = set()
+        self.phase = "starting"
+        self.step = 0
+        self.end_reason: str | None = None
+        self.aborted = False
+        self._end = asyncio.Event()
+        self.min_clearance_seen = float("inf")
+        self.believed_g = 0.0
+        self.started = clock()
+
+    # -------------------------------------------------------------- control
+    def request_end(self, reason: str) -> None:
+        if self.end_reason is None:
+            log.warning("mission end requested: %s", reason)
+            self.end_reason = reason
+            self._end.set()
+        else:
+            log.error("second end request (%s): stop waiting for the landing", reason)
+            self.aborted = True
+
+    def record(self, kind: str, **fields: object) -> None:
+        if self.log is not None:
+            self.log.record(kind, t=round(self.clock() - self.started, 3), **fields)
+
+    def set_phase(self, phase: str) -> None:
+        self.phase = phase
+        log.info("phase: %s", phase)
+        self.record("phase", phase=phase, step=self.step)
+
+    @property
+    def poll_s(self) -> float:
+        return max(0.005, min(0.05, self.vclock.wall(self.g.setpoint_expiry_s) / 4))
+
+    def alive(self, sysid: int) -> bool:
+        v = self.fleet.vehicles.get(sysid)
+        return v is not None and v.link is LinkState.OK
+
+    def position(self, sysid: int) -> np.ndarray | None:
+        v = self.fleet.vehicles.get(sysid)
+        p = self.frame.position(v) if v is not None else None
+        return None if p is None else np.array(p)
+
+    # ------------------------------------------------------------------ run
+    async def run(self) -> Outcome:
+        try:
+            await self._wait_for_vehicles()
+            await self._preflight()
+            await self._take_off()
+            if not self._end.is_set():
+                await self._fly_plan()
+        except MissionAbort as exc:
+            if exc.code in (EXIT_NO_VEHICLES, EXIT_PREFLIGHT):
+                self.record("end", code=exc.code, reason=exc.reason)
+                return Outcome(exc.code, exc.reason, self.summary())
+            self.end_reason = self.end_reason or exc.reason
+        except (CommandError, AdapterError) as exc:
+            log.error("mission failed: %s", exc)
+            self.end_reason = self.end_reason or f"failed: {exc}"
+        return await self._finish()
+
+    # ----------------------------------------------------------- wait/check
+    async def _wait_for_vehicles(self) -> None:
+        self.set_phase("waiting for vehicles")
+        want = self.cfg.mission.mavs
+        deadline = self.clock() + self.g.wait_timeout_s
+        while True:
+            ready = sorted(v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None)
+            if len(ready) >= want and self.vclock.known:
+                break
+            if self._end.is_set():
+                raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
+            if self.clock() > deadline:
+                raise MissionAbort(EXIT_NO_VEHICLES, f"only {len(ready)} of {want} vehicles ready (heartbeat, "
+                                   f"position and home) after {self.g.wait_timeout_s:.0f} s")
+            await asyncio.sleep(0.05)
+        chosen = ready[:want]
+        log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
+        for i, sysid in enumerate(chosen):
+            v = self.factory(self.fleet.vehicles[sysid])
+            self.vehicles.append(v)
+            self.slot[sysid] = i
+            self.streams.add(v)
+        await asyncio.gather(*(v.prepare(self.g.telemetry_hz) for v in self.vehicles))
+        self.record("vehicles", sysids=chosen, adapters={v.sysid: v.name for v in self.vehicles},
+                    clock_scale=self.vclock.scale)
+
+    async def _preflight(self) -> None:
+        self.set_phase("pre-flight checks")
+        problems = []
+        for veh in self.vehicles:
+            s = veh.state
+            if s.gps_fix < self.g.min_gps_fix:
+                problems.append(f"sysid {s.sysid}: GPS fix {s.gps_fix} < {self.g.min_gps_fix}")
+            if s.battery_remaining is not None and s.battery_remaining < self.g.min_battery:
+                problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.g.min_battery:.0%}")
+            if s.armed or s.in_air:
+                problems.append(f"sysid {s.sysid}: already armed or in the air")
+        if problems:
+            raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
+        self.planner.warm_up()
+
+    async def _take_off(self) -> None:
+        self.set_phase("arming")
+        await asyncio.gather(*(v.arm() for v in self.vehicles))
+        self.set_phase("taking off")
+        spacing = self.g.vertical_spacing_m
+        alts = {v.sysid: self.g.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
+        await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
+
+        def up(sysid: int) -> bool:
+            v = self.fleet.vehicles[sysid]
+            return v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+
+        await self._wait_until(lambda: all(up(v.sysid) for v in self.vehicles if self.alive(v.sysid)),
+                               self.g.step_timeout_s, "take-off")
+        # Hold where they are, start the streams, then switch to offboard (PX4: only with a stream).
+        for veh in self.vehicles:
+            p = self.position(veh.sysid)
+            if p is None:
+                raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
+            self.points[veh.sysid] = p
+            self.streams.set(veh.sysid, tuple(p))
+        await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
+        self.set_phase("entering offboard")
+        await asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles))
+        await self._wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
+                               5.0, "offboard")
+        self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
+
+    # ----------------------------------------------------------------- plan
+    async def _fly_plan(self) -> None:
+        spec = MissionSpec.from_config(self.cfg)
+        start = start_nodes(spec, run_streams(self.cfg.simulation.seed, 0).start)
+        for veh in self.vehicles:
+            self.nodes[veh.sysid] = int(start[self.slot[veh.sysid]])
+        self.set_phase("flying to start nodes")
+        await self._move(self.nodes)
+        last_instant = None
+        for t in range(self.cfg.mission.steps):
+            if self._end.is_set():
+                break
+            self.step = t
+            self._rejoin()
+            step_start = self.clock()
+            if t > 0:
+                self.phase = f"step {t + 1}/{self.cfg.mission.steps}: moving"
+                await self._move(self.nodes)
+            self.phase = f"step {t + 1}/{self.cfg.mission.steps}: observing"
+            plan = sorted(s for s in self.in_plan if self.alive(s))
+            self.buffer.open(set(plan))
+            if self.g.step_policy == "period":
+                remaining = self.g.period_s - (self.clock() - step_start) * self.vclock.scale
+                await self._sleep_vehicle(max(remaining, self.g.settle_s))
+            else:
+                await self._sleep_vehicle(self.g.settle_s)
+            detections = self.buffer.close()
+            vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
+            now = self.clock()
+            dt = 0.0 if last_instant is None else (now - last_instant) * self.vclock.scale
+            last_instant = now
+            plan = sorted(s for s in self.in_plan if self.alive(s))
+            current = np.array([self.nodes[s] for s in plan], dtype=np.int64)
+            out = self.planner.step(current, detections, dt)
+            self.record(
+                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, sysids=plan, nodes=current, next_nodes=out.nodes,
+                points={s: self.points[s] for s in plan}, detections=detections,
+                tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
+                believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
+            )
+            self.believed_g = out.believed_g
+            for s, k in zip(plan, out.nodes):
+                self.nodes[s] = int(k)
+        if self.end_reason is None:
+            self.end_reason = f"{self.cfg.mission.steps} steps done"
+
+    def _rejoin(self) -> None:
+        """Lost vehicles leave the plan; vehicles heard again and still flying offboard rejoin it."""
+        for veh in self.vehicles:
+            s = veh.sysid
+            if s in self.in_plan and not self.alive(s):
+                self.in_plan.discard(s)
+                self.streams.stop(s)
+                log.warning("sysid %d left the plan (link lost); re-planning with %d vehicles", s, len(self.in_plan))
+                self.record("left", sysid=s, remaining=sorted(self.in_plan))
+            elif s not in self.in_plan and self.alive(s) and veh.state.in_air and veh.state.armed:
+                self.in_plan.add(s)
+                p = self.position(s)
+                if p is not None:
+                    self.points[s] = p
+                    self.streams.set(s, tuple(p))
+                log.warning("sysid %d rejoins the plan at node %d", s, self.nodes.get(s, 0))
+                self.record("rejoined", sysid=s)
+                if not veh.in_offboard():
+                    asyncio.ensure_future(self._reenter_offboard(veh))
+
+    async def _reenter_offboard(self, veh: Vehicle) -> None:
+        try:
+            await veh.set_mode("offboard")
+        except (CommandError, AdapterError) as exc:
+            log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
+
+    async def _move(self, nodes: dict[int, int]) -> None:
+        """Fly the vehicles in the plan to their slots at ``nodes`` through the three safe phases."""
+        plan = sorted(s for s in self.in_plan if self.alive(s))
+        if not plan:
+            raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left on the link")
+        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
+        target = hover_points(self.tree, [nodes[s] for s in plan], [self.slot[s] for s in plan], offsets)
+        current = np.array([self.points[s] for s in plan])
+        deadline = self.clock() + self.vclock.wall(self.g.step_timeout_s)
+        for waypoints in transition(current, target):
+            for s, p in zip(plan, waypoints):
+                self.points[s] = p
+                self.streams.set(s, tuple(float(c) for c in p))
+            await self._wait_until(lambda: self._arrived(plan), None, "move", deadline=deadline)
+            if self._end.is_set():
+                return
+
+    def _arrived(self, plan: list[int]) -> bool:
+        tol = self.g.arrive_tolerance_m
+        positions = []
+        ok = True
+        for s in plan:
+            if not self.alive(s):
+                continue
+            p = self.position(s)
+            if p is None:
+                return False
+            positions.append(p)
+            if np.linalg.norm(p - self.points[s]) > tol:
+                ok = False
+        if len(positions) > 1:
+            self.min_clearance_seen = min(self.min_clearance_seen, min_clearance(np.array(positions)))
+        return ok
+
+    # ---------------------------------------------------------------- waits
+    async def _wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
+                          deadline: float | None = None) -> bool:
+        if deadline is None:
+            deadline = self.clock() + self.vclock.wall(timeout_vehicle_s or 0.0)
+        while not cond():
+            self.streams.renew()
+            if self._end.is_set() and what != "landing":
+                return False
+            if self.aborted:
+                return False
+            if self.clock() > deadline:
+                log.warning("%s: timed out", what)
+                self.record("timeout", what=what, step=self.step)
+                return False
+            await asyncio.sleep(self.poll_s)
+        self.streams.renew()
+        return True
+
+    async def _sleep_vehicle(self, seconds: float) -> None:
+        end = self.clock() + self.vclock.wall(seconds)
+        while self.clock() < end and not self._end.is_set():
+            self.streams.renew()
+            await asyncio.sleep(min(self.poll_s, max(0.0, end - self.clock())))
+        self.streams.renew()
+
+    # ------------------------------------------------------------------ end
+    async def _finish(self) -> Outcome:
+        self.set_phase("landing" if self.g.end_action == "land" else "returning")
+        self.streams.stop_all()
+        flying = [v for v in self.vehicles if self.alive(v.sysid) and (v.state.armed or v.state.in_air)]
+
+        async def bring_down(v: Vehicle) -> None:
+            try:
+                await v.setpoints_stopped()
+                if self.g.end_action == "land":
+                    await v.land()
+                else:
+                    await v.return_to_launch()
+            except (CommandError, AdapterError) as exc:
+                log.error("sysid %d: could not command the landing: %s", v.sysid, exc)
+
+        await asyncio.gather(*(bring_down(v) for v in flying))
+
+        def down(v: Vehicle) -> bool:
+            return v.state.on_ground and not v.state.armed
+
+        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)),
+                               self.g.land_timeout_s, "landing")
+        for v in self.vehicles:  # landed but still armed: disarm explicitly
+            if self.alive(v.sysid) and v.state.on_ground and v.state.armed:
+                try:
+                    await v.disarm()
+                except (CommandError, AdapterError) as exc:
+                    log.error("sysid %d: disarm failed: %s", v.sysid, exc)
+        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)), 5.0, "landing")
+        problems = []
+        for v in self.vehicles:
+            if not self.alive(v.sysid):
+                problems.append(f"sysid {v.sysid} lost (state unknown)")
+            elif not down(v):
+                problems.append(f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
+                                f"landed_state {v.state.landed_state})")
+        self.phase = "done"
+        if self.aborted and problems:
+            code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"
+        elif problems:
+            code, reason = EXIT_NOT_DOWN, "; ".join(problems)
+        else:
+            code, reason = EXIT_OK, "all vehicles down and disarmed"
+        summary = self.summary()
+        self.record("end", code=code, reason=reason, end_reason=self.end_reason, summary=summary)
+        return Outcome(code, f"{self.end_reason}: {reason}" if self.end_reason else reason, summary)
+
+    def summary(self) -> dict:
+        return {
+            "steps": self.planner.steps,
+            "believed_g": self.planner.believed_g_mean,
+            "vehicles": [v.sysid for v in self.vehicles],
+            "lost": sorted(v.sysid for v in self.vehicles if not self.alive(v.sysid)),
+            "detections": self.buffer.used,
+            "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
+            "min_clearance_m": None if self.min_clearance_seen == float("inf") else self.min_clearance_seen,
+            "end_reason": self.end_reason,
+        }

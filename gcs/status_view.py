@@ -1,0 +1,56 @@
+"""The operator's live view: one rich table, redrawn a few times a second.
+
+Per vehicle: mode, armed, position (region frame), node, battery, link; above the table the phase,
+the step, the targets tracked and the live *believed* g (the GCS cannot know the true g; ``gcs
+evaluate`` computes that afterwards from the emulator's ground truth).  Shown only on a terminal
+(or when forced); a log file or a pipe gets the log lines instead.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+from rich.text import Text
+
+if TYPE_CHECKING:
+    from gcs.mission.flight import Mission
+    from vehicles.link import MavLink
+
+
+def render(mission: "Mission", link: "MavLink") -> Group:
+    tracked = int(mission.planner.tracker.seen.sum())
+    head = Text(
+        f"{mission.phase}   targets tracked {tracked}/{mission.planner.targets}   "
+        f"believed g {mission.believed_g:.3f} (mean {mission.planner.believed_g_mean:.3f})   "
+        f"clock x{mission.vclock.scale:.1f}   rx {link.stats.rx_messages} tx {link.stats.tx_messages} "
+        f"dropped {link.stats.dropped_bad + link.stats.dropped_hijack}",
+        style="bold",
+    )
+    table = Table(expand=False)
+    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "link", "quality"):
+        table.add_column(col, justify="right")
+    for veh in mission.vehicles:
+        s = veh.state
+        p = mission.position(s.sysid)
+        mode = veh.mode_name() if hasattr(veh, "mode_name") else ("offboard" if veh.in_offboard() else "-")
+        table.add_row(
+            str(s.sysid), veh.name, mode, "yes" if s.armed else "no",
+            *(f"{c:.1f}" for c in (p if p is not None else (float("nan"),) * 3)),
+            str(mission.nodes.get(s.sysid, "-")),
+            "-" if s.battery_remaining is None else f"{s.battery_remaining:.0%}",
+            s.link.value, f"{s.link_quality:.0%}",
+        )
+    return Group(head, table)
+
+
+async def run_status_view(mission: "Mission", link: "MavLink", console: Console | None = None,
+                          hz: float = 4.0) -> None:
+    console = console or Console(stderr=True)
+    with Live(render(mission, link), console=console, refresh_per_second=hz, transient=False) as live:
+        while True:
+            await asyncio.sleep(1.0 / hz)
+            live.update(render(mission, link))

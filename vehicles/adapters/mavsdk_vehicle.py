@@ -1,0 +1,184 @@
+"""The MAVSDK adapter (MAVSDK-Python 4.x native API), for PX4 users who trust MAVSDK's command logic.
+
+MAVSDK opens its own connection (``[gcs] mavsdk_url``, by default ``udpin://127.0.0.1:14551``); the
+vehicles are pointed at it as a second output, as a field setup fans a radio out with
+mavlink-router.  The GCS's own link still hears every vehicle: it keeps the state, the watchdog,
+the records and the detections (MAVSDK knows nothing of the project dialect), while arming,
+take-off, modes, setpoints and landing go through MAVSDK's Action and Offboard plugins.
+
+One :class:`MavsdkHub` (one ``Mavsdk`` instance, one connection) serves every MAVSDK vehicle; each
+adapter picks its ``System`` by sysid.  MAVSDK's Offboard re-sends the last setpoint at 20 Hz from
+its own thread (MAVSDK-Python #374, #741); since our stream must stop when it expires,
+:meth:`MavsdkVehicle.setpoints_stopped` stops Offboard explicitly (the vehicle holds).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from typing import Any
+
+from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.frames import Point, RegionFrame
+from vehicles.state import VehicleState
+
+log = logging.getLogger("gcs.mavsdk")
+
+PX4_OFFBOARD_MAIN = 6
+
+
+class MavsdkHub:
+    """One MAVSDK instance and connection shared by all MAVSDK vehicles."""
+
+    def __init__(self, url: str, sysid: int = 245) -> None:
+        self.url = url
+        self.sysid = sysid
+        self._mavsdk: Any = None
+
+    async def open(self) -> None:
+        from mavsdk.asyncio import Configuration, Mavsdk
+
+        try:
+            config = Configuration.create_manual(self.sysid, 190, True)
+        except Exception:  # older wheels: fall back to the GCS component type
+            from mavsdk.asyncio import ComponentType
+
+            config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._mavsdk = Mavsdk(config)
+        await self._mavsdk.add_any_connection(self.url)
+        log.info("MAVSDK %s listening on %s", await self._mavsdk.version(), self.url)
+
+    async def system(self, sysid: int, timeout: float) -> Any:
+        """The MAVSDK ``System`` with this sysid, waiting up to ``timeout`` wall seconds."""
+        if self._mavsdk is None:
+            await self.open()
+        deadline = time.monotonic() + timeout
+        while True:
+            for s in await self._mavsdk.get_systems():
+                if await s.get_system_id() == sysid and await s.has_autopilot():
+                    return s
+            if time.monotonic() > deadline:
+                raise AdapterError(f"sysid {sysid}: MAVSDK did not discover it on {self.url} within {timeout:.0f} s")
+            await asyncio.sleep(0.1)
+
+    def close(self) -> None:
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+
+class MavsdkVehicle(Vehicle):
+    """A vehicle flown through MAVSDK's Action and Offboard plugins."""
+
+    name = "mavsdk"
+
+    def __init__(self, state: VehicleState, frame: RegionFrame, hub: MavsdkHub, global_frame: bool = False,
+                 discover_timeout: float = 10.0) -> None:
+        super().__init__(state, frame, global_frame)
+        self.hub = hub
+        self.discover_timeout = discover_timeout
+        self._system: Any = None
+        self._action: Any = None
+        self._offboard: Any = None
+        self._offboard_on = False
+        self._pending: asyncio.Future | None = None
+        self.setpoints_sent = 0
+
+    async def prepare(self, telemetry_hz: float) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+
+        self._system = await self.hub.system(self.sysid, self.discover_timeout)
+        self._action = ActionAsync(self._system)
+        self._offboard = OffboardAsync(self._system)
+
+    def _need(self) -> None:
+        if self._action is None:
+            raise AdapterError(f"sysid {self.sysid}: MAVSDK adapter used before prepare()")
+
+    async def _call(self, what: str, coro: Any) -> Any:
+        from mavsdk.asyncio import MavsdkError
+
+        try:
+            return await coro
+        except MavsdkError as exc:
+            raise AdapterError(f"sysid {self.sysid}: MAVSDK {what} failed: {exc}") from None
+
+    async def arm(self) -> None:
+        self._need()
+        await self._call("arm", self._action.arm())
+
+    async def disarm(self) -> None:
+        self._need()
+        await self._call("disarm", self._action.disarm())
+
+    async def takeoff(self, altitude_m: float) -> None:
+        self._need()
+        await self._call("set_takeoff_altitude", self._action.set_takeoff_altitude(float(altitude_m)))
+        await self._call("takeoff", self._action.takeoff())
+
+    async def set_mode(self, mode: str) -> None:
+        self._need()
+        if mode == "offboard":
+            await self._call("offboard.start", self._offboard.start())
+            self._offboard_on = True
+        elif mode == "hold":
+            await self._call("hold", self._action.hold())
+        elif mode == "land":
+            await self.land()
+        elif mode == "rtl":
+            await self.return_to_launch()
+        else:
+            raise AdapterError(f"sysid {self.sysid}: MAVSDK adapter has no mode {mode!r}")
+
+    async def land(self) -> None:
+        self._need()
+        self._offboard_on = False
+        await self._call("land", self._action.land())
+
+    async def return_to_launch(self) -> None:
+        self._need()
+        self._offboard_on = False
+        await self._call("return_to_launch", self._action.return_to_launch())
+
+    def in_offboard(self) -> bool:
+        return ((self.state.custom_mode >> 16) & 0xFF) == PX4_OFFBOARD_MAIN
+
+    def goto(self, p: Point) -> bool:
+        """Hand the setpoint to MAVSDK without blocking the loop; one call in flight at a time."""
+        if self._offboard is None or (self._pending is not None and not self._pending.done()):
+            return False
+        from mavsdk.asyncio.plugins.offboard import PositionGlobalYaw, PositionNedYaw
+
+        if self.global_frame:
+            lat, lon, _ = self.frame.to_geodetic(p)
+            rel = self.frame.relative_altitude(self.state, p)
+            sp = PositionGlobalYaw(lat, lon, rel, 0.0, PositionGlobalYaw.AltitudeType.REL_HOME)
+            coro = self._offboard.set_position_global(sp)
+        else:
+            ned = self.frame.to_local_ned(self.state, p)
+            if ned is None:
+                return False
+            coro = self._offboard.set_position_ned(PositionNedYaw(*ned, 0.0))
+        self._pending = asyncio.ensure_future(coro)
+        self._pending.add_done_callback(_log_failure)
+        self.setpoints_sent += 1
+        return True
+
+    async def setpoints_stopped(self) -> None:
+        if self._offboard is not None and self._offboard_on and self.in_offboard():
+            self._offboard_on = False
+            try:
+                await self._offboard.stop()
+            except Exception as exc:  # noqa: BLE001 - the vehicle may be gone; nothing to stop then
+                log.info("sysid %d: offboard.stop: %s", self.sysid, exc)
+
+    async def close(self) -> None:
+        if self._pending is not None:
+            self._pending.cancel()
+
+
+def _log_failure(fut: asyncio.Future) -> None:
+    if not fut.cancelled() and fut.exception() is not None:
+        log.debug("MAVSDK setpoint failed: %s", fut.exception())

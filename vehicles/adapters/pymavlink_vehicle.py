@@ -1,0 +1,189 @@
+"""The default adapter: raw MAVLink through our own link and pymavlink's codec.
+
+PX4 and ArduPilot agree on the messages but not on the rules, so the differences live in a
+:class:`Flavour`, chosen from HEARTBEAT.autopilot:
+
+* mode numbers: PX4 packs (main, sub) into custom_mode bits 16-31; ArduCopter numbers its modes;
+* following external setpoints: PX4's OFFBOARD can only be entered while a setpoint stream is
+  already arriving; ArduCopter's GUIDED is entered first and then accepts setpoints;
+* take-off: PX4's NAV_TAKEOFF takes an AMSL altitude (param 7) in any mode and climbs in
+  AUTO.TAKEOFF; ArduCopter needs GUIDED and armed and takes the altitude above home;
+* telemetry rates: both take SET_MESSAGE_INTERVAL; older ArduPilot only REQUEST_DATA_STREAM, so
+  that is the fallback when the command is unsupported or unanswered (MAVSDK #2823).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
+from vehicles.frames import Point, RegionFrame
+from vehicles.link import MavLink
+from vehicles.state import VehicleState
+
+log = logging.getLogger("gcs.adapter")
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+POSITION_ONLY = 0b0000_1111_1111_1000  # ignore velocity, acceleration, yaw and yaw rate (type_mask)
+
+# Messages the mission reads, and the rate factor relative to telemetry_hz.
+STREAMS = {
+    33: 1.0,  # GLOBAL_POSITION_INT
+    32: 1.0,  # LOCAL_POSITION_NED
+    245: 0.2,  # EXTENDED_SYS_STATE
+    1: 0.2,  # SYS_STATUS
+    24: 0.2,  # GPS_RAW_INT
+    242: 0.1,  # HOME_POSITION
+}
+MAV_DATA_STREAM_ALL = 0
+AUTOPILOT_VERSION_ID = 148
+
+
+@dataclass(frozen=True)
+class Flavour:
+    name: str
+    modes: dict[str, int]  # mode name -> custom_mode as the HEARTBEAT reports it
+    offboard_needs_stream: bool
+    takeoff_needs_guided: bool
+    takeoff_amsl: bool
+
+    def mode_params(self, mode: str) -> tuple[float, float, float]:
+        """DO_SET_MODE params 1-3 for ``mode``."""
+        custom = self.modes[mode]
+        if self.name == "px4":
+            return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+        return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom, 0
+
+    def mode_of(self, custom_mode: int) -> str | None:
+        if self.name == "px4":
+            main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+            if main == 6:
+                return "offboard"
+            custom_mode = (sub << 24) | (main << 16)
+        for name, value in self.modes.items():
+            if value == custom_mode:
+                return name
+        return None
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (sub << 24) | (main << 16)
+
+
+PX4 = Flavour(
+    "px4",
+    {"offboard": _px4(6), "hold": _px4(4, 3), "land": _px4(4, 6), "rtl": _px4(4, 5), "takeoff": _px4(4, 2)},
+    offboard_needs_stream=True,
+    takeoff_needs_guided=False,
+    takeoff_amsl=True,
+)
+ARDUCOPTER = Flavour(
+    "ardupilot",
+    {"offboard": 4, "hold": 5, "land": 9, "rtl": 6, "brake": 17},  # GUIDED, LOITER, LAND, RTL, BRAKE
+    offboard_needs_stream=False,
+    takeoff_needs_guided=True,
+    takeoff_amsl=False,
+)
+FLAVOURS = {"px4": PX4, "ardupilot": ARDUCOPTER}
+
+
+class PymavlinkVehicle(Vehicle):
+    """A vehicle flown with raw MAVLink commands and setpoints over the shared link."""
+
+    name = "pymavlink"
+
+    def __init__(self, state: VehicleState, frame: RegionFrame, link: MavLink, requester: Requester,
+                 global_frame: bool = False) -> None:
+        super().__init__(state, frame, global_frame)
+        self.link, self.req = link, requester
+        self.flavour = FLAVOURS[state.flavour]
+        self.setpoints_sent = 0
+
+    # ------------------------------------------------------------ telemetry
+    async def prepare(self, telemetry_hz: float) -> None:
+        try:
+            for msg_id, factor in STREAMS.items():
+                interval_us = 1e6 / (telemetry_hz * factor)
+                await self.req.command_long(self.sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us))
+        except (CommandUnsupported, CommandTimeout) as exc:
+            log.info("sysid %d: SET_MESSAGE_INTERVAL failed (%s); falling back to REQUEST_DATA_STREAM",
+                     self.sysid, exc)
+            d = self.link.dialect
+            self.link.send(self.sysid, d.MAVLink_request_data_stream_message(
+                self.sysid, 1, MAV_DATA_STREAM_ALL, int(round(telemetry_hz)), 1))
+        try:
+            await self.req.request_message(self.sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION")
+        except CommandError as exc:
+            log.info("sysid %d: no AUTOPILOT_VERSION (%s)", self.sysid, exc)
+
+    # ------------------------------------------------------------- commands
+    async def arm(self) -> None:
+        await self.req.command_long(self.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+
+    async def disarm(self) -> None:
+        await self.req.command_long(self.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+
+    async def set_mode(self, mode: str) -> None:
+        if mode not in self.flavour.modes:
+            raise AdapterError(f"sysid {self.sysid}: {self.flavour.name} has no mode {mode!r}")
+        await self.req.command_long(self.sysid, MAV_CMD_DO_SET_MODE, self.flavour.mode_params(mode))
+
+    async def takeoff(self, altitude_m: float) -> None:
+        if self.flavour.takeoff_needs_guided:
+            await self.set_mode("offboard")
+        if self.flavour.takeoff_amsl:
+            home_alt = self.state.home[2] if self.state.home else self.frame.origin.alt
+            alt = home_alt + altitude_m
+        else:
+            alt = altitude_m
+        nan = math.nan
+        await self.req.command_long(self.sysid, MAV_CMD_NAV_TAKEOFF, (nan, 0, 0, nan, nan, nan, alt))
+
+    async def land(self) -> None:
+        nan = math.nan
+        await self.req.command_long(self.sysid, MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+
+    async def return_to_launch(self) -> None:
+        await self.req.command_long(self.sysid, MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def in_offboard(self) -> bool:
+        return self.flavour.mode_of(self.state.custom_mode) == "offboard"
+
+    def mode_name(self) -> str:
+        return self.flavour.mode_of(self.state.custom_mode) or f"custom {self.state.custom_mode:#x}"
+
+    # ------------------------------------------------------------- setpoints
+    def setpoint_message(self, p: Point) -> Any | None:
+        d = self.link.dialect
+        boot = self.state.time_boot_ms & 0xFFFFFFFF
+        if self.global_frame:
+            lat, lon, _ = self.frame.to_geodetic(p)
+            rel = self.frame.relative_altitude(self.state, p)
+            return d.MAVLink_set_position_target_global_int_message(
+                boot, self.sysid, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY,
+                int(round(lat * 1e7)), int(round(lon * 1e7)), rel, 0, 0, 0, 0, 0, 0, 0, 0)
+        ned = self.frame.to_local_ned(self.state, p)
+        if ned is None:
+            return None
+        return d.MAVLink_set_position_target_local_ned_message(
+            boot, self.sysid, 1, MAV_FRAME_LOCAL_NED, POSITION_ONLY, *ned, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def goto(self, p: Point) -> bool:
+        msg = self.setpoint_message(p)
+        if msg is None:
+            return False
+        sent = self.link.send(self.sysid, msg)
+        self.setpoints_sent += sent
+        return sent

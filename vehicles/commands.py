@@ -1,0 +1,195 @@
+"""Request/response over MAVLink: every command goes through here.
+
+The rules (skybrush's ``send_command_long``, MAVLink's command protocol):
+
+* the waiter is registered *before* the command is sent, so an answer that comes back faster than
+  the sender's next line is never missed;
+* a command that goes unanswered is re-sent with ``confirmation`` counting up (0, 1, 2, ...), as the
+  protocol asks, so the vehicle can tell a retry from a new command;
+* MAV_RESULT_IN_PROGRESS keeps the waiter alive for the final answer;
+* the outcome is a value or one of a few typed errors -- timeout, denied, unsupported, failed --
+  so a caller can react to each (a denied arm is not a lost link).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from vehicles.link import MavLink
+
+log = logging.getLogger("gcs.commands")
+
+Matcher = Callable[[Any], bool]
+
+# MAV_RESULT values (common.xml); spelt out so this module does not depend on a dialect's names.
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS, CANCELLED = 0, 1, 2, 3, 4, 5, 6
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}
+MAV_CMD_REQUEST_MESSAGE = 512
+
+
+class CommandError(Exception):
+    """A command that did not succeed; ``sysid``, ``command`` and ``result`` say which and why."""
+
+    def __init__(self, sysid: int, command: int, result: int | None, detail: str = "") -> None:
+        self.sysid, self.command, self.result = sysid, command, result
+        what = RESULT_NAMES.get(result, str(result)) if result is not None else "no answer"
+        super().__init__(f"sysid {sysid}: command {command}: {what}{': ' + detail if detail else ''}")
+
+
+class CommandTimeout(CommandError):
+    """No COMMAND_ACK (or expected reply) after every retry."""
+
+
+class CommandDenied(CommandError):
+    """DENIED or TEMPORARILY_REJECTED after every retry: the vehicle understood and refused."""
+
+
+class CommandUnsupported(CommandError):
+    """UNSUPPORTED: the vehicle does not implement the command."""
+
+
+class CommandFailed(CommandError):
+    """FAILED or CANCELLED."""
+
+
+@dataclass
+class _Waiter:
+    sysid: int
+    mtype: str
+    match: Matcher
+    future: asyncio.Future
+
+
+class Requester:
+    """Matches replies to requests; register :meth:`feed` as a link handler."""
+
+    def __init__(self, link: MavLink, timeout_s: float = 1.0, retries: int = 3) -> None:
+        self.link = link
+        self.timeout_s, self.retries = timeout_s, retries
+        self._waiters: list[_Waiter] = []
+        self.sent = 0
+        self.retried = 0
+        link.add_handler(self.feed)
+
+    # --------------------------------------------------------------- waiting
+    def feed(self, msg: Any) -> None:
+        if not self._waiters:
+            return
+        mtype, sysid = msg.get_type(), msg.get_srcSystem()
+        for w in list(self._waiters):
+            if w.sysid == sysid and w.mtype == mtype and not w.future.done() and w.match(msg):
+                w.future.set_result(msg)
+
+    def expect(self, sysid: int, mtype: str, match: Matcher = lambda m: True) -> asyncio.Future:
+        """A future for the next ``mtype`` from ``sysid`` that satisfies ``match``; register first, then send."""
+        fut = asyncio.get_running_loop().create_future()
+        w = _Waiter(sysid, mtype, match, fut)
+        self._waiters.append(w)
+        fut.add_done_callback(lambda _f: self._waiters.remove(w) if w in self._waiters else None)
+        return fut
+
+    async def wait_for(self, sysid: int, mtype: str, match: Matcher = lambda m: True,
+                       timeout: float | None = None) -> Any:
+        fut = self.expect(sysid, mtype, match)
+        try:
+            return await asyncio.wait_for(fut, timeout)
+        finally:
+            fut.cancel()
+
+    # -------------------------------------------------------------- commands
+    async def command_long(
+        self,
+        sysid: int,
+        command: int,
+        params: tuple[float, ...] = (),
+        compid: int = 1,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> Any:
+        """COMMAND_LONG with retries; returns the accepting COMMAND_ACK or raises a :class:`CommandError`."""
+        p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        d = self.link.dialect
+
+        def build(confirmation: int) -> Any:
+            return d.MAVLink_command_long_message(sysid, compid, command, confirmation, *p)
+
+        return await self._command(sysid, command, build, timeout, retries)
+
+    async def command_int(
+        self,
+        sysid: int,
+        command: int,
+        frame: int,
+        params: tuple[float, float, float, float] = (0, 0, 0, 0),
+        x: int = 0,
+        y: int = 0,
+        z: float = 0.0,
+        compid: int = 1,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> Any:
+        """COMMAND_INT (positions as integers, no float precision loss); no confirmation field, so
+        retries are plain re-sends."""
+        d = self.link.dialect
+
+        def build(_confirmation: int) -> Any:
+            return d.MAVLink_command_int_message(sysid, compid, frame, command, 0, 0, *params, x, y, z)
+
+        return await self._command(sysid, command, build, timeout, retries)
+
+    async def _command(self, sysid: int, command: int, build: Callable[[int], Any],
+                       timeout: float | None, retries: int | None) -> Any:
+        timeout = self.timeout_s if timeout is None else timeout
+        retries = self.retries if retries is None else retries
+        last: int | None = None
+        for attempt in range(retries + 1):
+            # Both waiters exist before the send: the first answer, and the final one should the
+            # first be IN_PROGRESS (several ACKs may arrive in one burst).
+            fut = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command)
+            final = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command and m.result != IN_PROGRESS)
+            try:
+                if not self.link.send(sysid, build(attempt)):
+                    raise CommandTimeout(sysid, command, None, "vehicle never heard, no address")
+                self.sent += 1
+                if attempt:
+                    self.retried += 1
+                ack = await asyncio.wait_for(fut, timeout)
+                if ack.result == IN_PROGRESS:
+                    ack = await asyncio.wait_for(final, 10 * timeout)
+            except asyncio.TimeoutError:
+                log.debug("sysid %d: command %d attempt %d timed out", sysid, command, attempt)
+                continue
+            finally:
+                fut.cancel()
+                final.cancel()
+            last = ack.result
+            if ack.result == ACCEPTED:
+                return ack
+            if ack.result == UNSUPPORTED:
+                raise CommandUnsupported(sysid, command, ack.result)
+            if ack.result in (FAILED, CANCELLED):
+                raise CommandFailed(sysid, command, ack.result)
+            if ack.result == DENIED:
+                raise CommandDenied(sysid, command, ack.result)
+            # TEMPORARILY_REJECTED: worth another try after a pause.
+            await asyncio.sleep(timeout / 2)
+        if last == TEMPORARILY_REJECTED:
+            raise CommandDenied(sysid, command, last, f"still rejected after {retries + 1} attempts")
+        raise CommandTimeout(sysid, command, None, f"{retries + 1} attempts of {timeout:.2f} s")
+
+    async def request_message(self, sysid: int, message_id: int, mtype: str, param2: float = 0.0,
+                              timeout: float | None = None) -> Any:
+        """MAV_CMD_REQUEST_MESSAGE and the message itself (waiter registered before the command)."""
+        fut = self.expect(sysid, mtype)
+        try:
+            await self.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, (message_id, param2), timeout=timeout)
+            return await asyncio.wait_for(fut, self.timeout_s if timeout is None else timeout)
+        except asyncio.TimeoutError:
+            raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED, f"{mtype} never came") from None
+        finally:
+            fut.cancel()
