@@ -16,6 +16,7 @@ import logging
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from gcs.config import Config, ConfigError, load_config
@@ -96,7 +97,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise ConfigError(f"--log-dir {log_dir}: cannot create: {exc.strerror}") from None
     setup_logging(log_dir)
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
-    outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status))
+    outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True)))
     print(format_outcome(outcome))
     return outcome.code
 
@@ -144,7 +145,7 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
 
 
 async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool = False,
-                ready: asyncio.Future | None = None) -> Outcome:
+                ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None) -> Outcome:
     """Run one mission on ``host:port``; returns its :class:`Outcome` (never raises on a bad packet)."""
     g = cfg.gcs
     dialect = open_dialect()
@@ -159,6 +160,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         except OSError as exc:
             raise ConfigError(f"--udp {host}:{port}: cannot listen: {exc.strerror}") from None
         log.info("listening on %s:%d", *addr)
+        if announce is not None:
+            announce(f"gcs serve: listening on udp {addr[0]}:{addr[1]}, logs in {log_dir}")
         mlog.record("start", listen=list(addr), config=cfg.model_dump(mode="json"))
         fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock)
         link.add_handler(fleet.feed)

@@ -306,12 +306,12 @@ class Mission:
 
     # ---------------------------------------------------------------- waits
     async def _wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
-                          deadline: float | None = None) -> bool:
+                          deadline: float | None = None, ignore_end: bool = False) -> bool:
         if deadline is None:
             deadline = self.clock() + self.vclock.wall(timeout_vehicle_s or 0.0)
         while not cond():
             self.streams.renew()
-            if self._end.is_set() and what != "landing":
+            if self._end.is_set() and not ignore_end:
                 return False
             if self.aborted:
                 return False
@@ -331,7 +331,27 @@ class Mission:
         self.streams.renew()
 
     # ------------------------------------------------------------------ end
+    async def _descend(self) -> None:
+        """Before LAND: a fast descent in place, in offboard, to the take-off layers.
+
+        LAND sinks at MPC_LAND_SPEED (~0.7 m/s) all the way; from the root's altitude that is minutes.
+        A vertical descent in each vehicle's own column is as safe as the phases of a step.
+        """
+        flying = [v.sysid for v in self.vehicles if v.sysid in self.points and self.alive(v.sysid)
+                  and v.in_offboard()]
+        if not flying or self.aborted:
+            return
+        self.set_phase("descending")
+        for s in flying:
+            p = self.points[s].copy()
+            p[2] = min(p[2], self.g.takeoff_altitude_m + self.slot[s] * self.g.vertical_spacing_m)
+            self.points[s] = p
+            self.streams.set(s, tuple(float(c) for c in p))
+        await self._wait_until(lambda: self._arrived(flying), self.g.land_timeout_s, "descent", ignore_end=True)
+
     async def _finish(self) -> Outcome:
+        if self.g.end_action == "land":
+            await self._descend()
         self.set_phase("landing" if self.g.end_action == "land" else "returning")
         self.streams.stop_all()
         flying = [v for v in self.vehicles if self.alive(v.sysid) and (v.state.armed or v.state.in_air)]
@@ -352,14 +372,15 @@ class Mission:
             return v.state.on_ground and not v.state.armed
 
         await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)),
-                               self.g.land_timeout_s, "landing")
+                               self.g.land_timeout_s, "landing", ignore_end=True)
         for v in self.vehicles:  # landed but still armed: disarm explicitly
             if self.alive(v.sysid) and v.state.on_ground and v.state.armed:
                 try:
                     await v.disarm()
                 except (CommandError, AdapterError) as exc:
                     log.error("sysid %d: disarm failed: %s", v.sysid, exc)
-        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)), 5.0, "landing")
+        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)), 5.0, "disarm",
+                               ignore_end=True)
         problems = []
         for v in self.vehicles:
             if not self.alive(v.sysid):
