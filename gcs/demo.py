@@ -27,13 +27,14 @@ from gcs.records import read_jsonl
 from gcs.serve import add_serve_arguments, format_outcome, load_serve_config, serve, setup_logging
 
 DEMO_CONFIG = CONFIG_DIR / "demo.toml"
+DEMO_SPEEDUP = 5.0  # about a minute on the wall clock for config/demo.toml
 
 
 def add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="fly config/demo.toml with an emulated fleet on loopback and report g")
     add_serve_arguments(p)
     p.set_defaults(config=str(DEMO_CONFIG), udp="127.0.0.1:0")
-    p.add_argument("--speedup", type=float, help="emulator speedup (default: [demo] in the config, else 10)")
+    p.add_argument("--speedup", type=float, help=f"emulator speedup (default {DEMO_SPEEDUP:g})")
     p.add_argument("--no-simulate", action="store_true", help="skip the offline comparison")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.set_defaults(handler=cmd_demo)
@@ -52,7 +53,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
     log_dir.mkdir(parents=True, exist_ok=True)
     setup_logging(log_dir)
-    speedup = args.speedup if args.speedup is not None else 10.0
+    speedup = args.speedup if args.speedup is not None else DEMO_SPEEDUP
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     outcome, emu_rc = asyncio.run(_demo(cfg, args.config, speedup, log_dir, status))
     report: dict = {"code": outcome.code, "reason": outcome.reason, "summary": outcome.summary,

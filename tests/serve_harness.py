@@ -1,0 +1,166 @@
+"""Real processes on loopback for the end-to-end tests: ``gcs serve`` and ``sim_vehicles spawn``.
+
+Both are started as the user would (``python -m gcs.cli serve`` / ``python -m sim_vehicles.cli spawn``),
+the GCS on a port it binds itself (``--udp 127.0.0.1:0``, announced on its stdout), the fleet
+pointed at that port.  Every wait is bounded; every process is stopped by the context managers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gcs.config import CONFIG_DIR
+
+DEMO = CONFIG_DIR / "demo.toml"
+LISTEN = re.compile(r"listening on udp ([\d.]+):(\d+)")
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+@dataclass
+class Gcs:
+    proc: subprocess.Popen
+    port: int
+    log_dir: Path
+    stdout: str = ""
+    stderr: str = ""
+
+    def wait(self, timeout: float) -> int:
+        try:
+            out, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate()
+            raise AssertionError(f"gcs serve did not finish in {timeout} s; stderr:\n{err[-3000:]}") from None
+        self.stdout += out
+        self.stderr += err
+        return self.proc.returncode
+
+    def records(self, kind: str | None = None) -> list[dict]:
+        path = self.log_dir / "mission.jsonl"
+        if not path.exists():
+            return []
+        out = []
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if kind is None or r.get("kind") == kind:
+                out.append(r)
+        return out
+
+    def wait_for_record(self, kind: str, count: int = 1, timeout: float = 60.0) -> list[dict]:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            recs = self.records(kind)
+            if len(recs) >= count:
+                return recs
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no {count} {kind!r} record(s) within {timeout} s")
+
+
+@contextlib.contextmanager
+def gcs_serve(log_dir: Path, *args: str, config: Path = DEMO) -> Iterator[Gcs]:
+    cmd = [sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(config),
+           "--log-dir", str(log_dir), "--status", "off", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    gcs = Gcs(proc, 0, log_dir)
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            gcs.stdout += line
+            m = LISTEN.search(line)
+            if m:
+                gcs.port = int(m.group(2))
+                break
+        if not gcs.port:
+            proc.kill()
+            raise AssertionError(f"gcs serve did not start: {proc.stderr.read()[-2000:]}")
+        yield gcs
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@dataclass
+class FleetProc:
+    proc: subprocess.Popen
+    lines: list[str] = field(default_factory=list)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+
+@contextlib.contextmanager
+def fleet(*args: str, config: Path = DEMO) -> Iterator[FleetProc]:
+    cmd = [sys.executable, "-m", "sim_vehicles.cli", "spawn", "--config", str(config), *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
+    f = FleetProc(proc)
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                raise AssertionError(f"sim_vehicles exited early: {''.join(f.lines)[-2000:]}")
+            f.lines.append(line)
+            if "ready:" in line:
+                break
+        yield f
+    finally:
+        f.stop()
+
+
+def read_truth(path: Path) -> tuple[dict, list[dict]]:
+    lines = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return lines[0]["header"], [r for r in lines[1:] if "tick" in r]
+
+
+def min_separation(ticks: list[dict]) -> float:
+    """Smallest 3-D distance between two airborne vehicles over the whole truth log."""
+    import numpy as np
+
+    best = float("inf")
+    for r in ticks:
+        pts = np.array([v["pos"] for v in r["vehicles"] if v["pos"][2] > 0.5])
+        if len(pts) > 1:
+            d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+            d[np.diag_indices(len(pts))] = np.inf
+            best = min(best, float(d.min()))
+    return best
+
+
+def run_json(*args: str) -> dict:
+    out = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=120,
+                         env=ENV, check=True)
+    return json.loads(out.stdout)
