@@ -16,6 +16,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from gcs.config_vehicles import EmulatorConfig, OriginConfig
 from gcs.model.quadtree import MAX_DEPTH, QuadTree
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -112,6 +113,8 @@ class Config(Section):
     planner: PlannerConfig = PlannerConfig()
     mission: MissionConfig = MissionConfig()
     simulation: SimulationConfig = SimulationConfig()
+    origin: OriginConfig = OriginConfig()
+    emulator: EmulatorConfig = EmulatorConfig()
 
     @property
     def z0(self) -> float:

@@ -1,0 +1,92 @@
+"""Configuration of the flying side: the geographic origin and the vehicle emulator.
+
+Same rules as :mod:`gcs.config` (unknown keys refused, strict types, frozen, validated ranges), so
+a typo in ``[emulator]`` stops ``sim_vehicles spawn`` before a socket is opened.  The emulator's
+knobs that have a PX4 parameter carry that parameter's name in their description; the emulator
+exposes them under those names over the MAVLink parameter protocol, with these values as defaults.
+All times are simulated seconds (``--speedup`` compresses them on the wall clock).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class Section(BaseModel):
+    """Same base as :class:`gcs.config.Section` (kept here so gcs.config can import this module)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class OriginConfig(Section):
+    """WGS-84 position of the region's south-west corner: local (0, 0, 0), x east, y north, z up.
+
+    ``alt`` is the ground's altitude above mean sea level (the world is flat: targets move at z = 0
+    and vehicles take off from it).  The default is PX4 SITL's default home (Zurich).
+    """
+
+    lat: float = Field(47.397742, ge=-89.0, le=89.0)
+    lon: float = Field(8.545594, ge=-180.0, le=180.0)
+    alt: float = Field(488.0, ge=-500.0, le=9000.0)
+
+
+class EmulatorConfig(Section):
+    """The emulated PX4 multirotors of ``sim_vehicles spawn`` (rates in simulated Hz)."""
+
+    world_hz: float = Field(20.0, ge=1.0, le=200.0, description="world tick: kinematics, failsafes, targets")
+    heartbeat_hz: float = Field(1.0, gt=0.0, le=50.0)
+    telemetry_hz: float = Field(
+        10.0, gt=0.0, le=100.0, description="GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE"
+    )
+    status_hz: float = Field(
+        1.0, gt=0.0, le=50.0, description="SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, VFR_HUD, SYSTEM_TIME"
+    )
+    home_hz: float = Field(0.5, gt=0.0, le=10.0, description="HOME_POSITION")
+    detection_hz: float = Field(1.0, gt=0.0, le=50.0, description="camera frames (TARGET_RELATIVE) per second")
+
+    max_speed_xy: float = Field(12.0, gt=0.0, le=100.0, description="MPC_XY_VEL_MAX (m/s)")
+    max_speed_up: float = Field(3.0, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_UP (m/s)")
+    max_speed_down: float = Field(1.5, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_DN (m/s)")
+    max_accel_xy: float = Field(5.0, gt=0.0, le=50.0, description="MPC_ACC_HOR_MAX (m/s^2)")
+    max_accel_z: float = Field(4.0, gt=0.0, le=50.0, description="MPC_ACC_UP_MAX (m/s^2)")
+    max_yaw_rate_deg: float = Field(45.0, gt=0.0, le=720.0, description="MPC_YAWRAUTO_MAX (deg/s)")
+    land_speed: float = Field(0.7, gt=0.0, le=20.0, description="MPC_LAND_SPEED (m/s)")
+    takeoff_altitude: float = Field(2.5, gt=0.0, le=10_000.0, description="MIS_TAKEOFF_ALT (m above home)")
+    rtl_return_altitude: float = Field(60.0, ge=0.0, le=10_000.0, description="RTL_RETURN_ALT (m above home)")
+    disarm_after_land: float = Field(2.0, ge=0.0, le=600.0, description="COM_DISARM_LAND (s)")
+
+    fence_margin: float = Field(
+        50.0, ge=0.0, description="setpoints further than this outside the region are refused (m)"
+    )
+    fence_max_distance: float = Field(
+        0.0, ge=0.0, description="GF_MAX_HOR_DIST: max horizontal distance from home (m), 0 = off"
+    )
+    ceiling: float | None = Field(
+        None, gt=0.0, description="GF_MAX_VER_DIST (m above home); None = 1.25 x the quad-tree root altitude"
+    )
+    fence_action: Literal[1, 2] = Field(2, description="GF_ACTION: 1 = warn and refuse, 2 = refuse and HOLD")
+
+    offboard_loss_timeout: float = Field(1.0, gt=0.0, le=600.0, description="COM_OF_LOSS_T (s), then HOLD")
+    datalink_loss_timeout: int = Field(10, ge=1, le=3600, description="COM_DL_LOSS_T (s)")
+    datalink_loss_action: Literal[0, 1, 2, 3] = Field(
+        2, description="NAV_DLL_ACT: 0 off, 1 HOLD, 2 RTL (then land), 3 LAND"
+    )
+
+    battery_flight_time: float = Field(1800.0, gt=0.0, description="seconds of flight on a full battery")
+    battery_initial: float = Field(1.0, gt=0.0, le=1.0, description="state of charge at boot (0-1]")
+    battery_low: float = Field(0.15, ge=0.0, lt=1.0, description="BAT_LOW_THR: below it, RTL")
+    battery_critical: float = Field(0.07, ge=0.0, lt=1.0, description="BAT_CRIT_THR: below it, LAND")
+
+    spawn_x: float | None = Field(None, description="east of the origin of the first vehicle (m); None = centre")
+    spawn_y: float | None = Field(None, description="north of the origin of the first vehicle (m); None = centre")
+    spawn_spacing: float = Field(5.0, ge=0.0, le=1000.0, description="vehicles stand in a row, this far apart (m)")
+
+    @model_validator(mode="after")
+    def _battery_order(self) -> "EmulatorConfig":
+        if self.battery_critical > self.battery_low:
+            raise ValueError(
+                f"battery_critical = {self.battery_critical} must not exceed battery_low = {self.battery_low}"
+            )
+        return self

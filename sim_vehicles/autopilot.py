@@ -1,0 +1,357 @@
+"""One emulated PX4 multirotor's brain: modes, arming, setpoints, fence and failsafes.
+
+Why apart from the link: everything here is decided on simulated time handed in by the caller
+(``tick(now, dt)``, ``setpoint(..., now)``), with no sockets and no clock of its own, so the rules
+a ground station depends on -- OFFBOARD only while setpoints stream, HOLD when they stop, the
+NAV_DLL_ACT action when the GCS heartbeat stops, RTL on low battery, refusal of setpoints outside
+the fence -- are plain method calls that a test can drive step by step.  The MAVLink layer
+(:mod:`sim_vehicles.vehicle`) translates messages into these calls and the results back.
+
+Positions are local ENU (m) around the fleet's origin; home is where the vehicle booted.
+Events a ground station should hear about are queued in ``events`` as (severity, text) for
+STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_vehicles import px4
+from sim_vehicles.kinematics import Goal, KinState, Limits, step
+from sim_vehicles.px4 import Mode
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_SEVERITY
+EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = 0, 1, 2, 3, 4, 5, 6
+# MAV_LANDED_STATE
+ON_GROUND, IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+
+GROUND_Z = 0.05  # below this altitude (m) and not climbing, the vehicle stands on the ground
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that overrides checks
+
+
+@dataclass(frozen=True)
+class Fence:
+    """Where setpoints may lead: the region grown by ``margin``, a radius around home, a ceiling."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    ceiling: float  # m above home
+    max_distance: float = 0.0  # from home, 0 = off
+
+    def violation(self, pos: np.ndarray, home: np.ndarray) -> str | None:
+        """Why ``pos`` is outside the fence, or None when it is inside."""
+        x, y, z = (float(v) for v in pos)
+        if not (self.x0 <= x <= self.x1 and self.y0 <= y <= self.y1):
+            return f"({x:.0f},{y:.0f}) outside fence"
+        if z > self.ceiling:
+            return f"alt {z:.0f}m above ceiling {self.ceiling:.0f}m"
+        if self.max_distance > 0.0 and math.hypot(x - home[0], y - home[1]) > self.max_distance:
+            return f"more than {self.max_distance:.0f}m from home"
+        return None
+
+
+@dataclass
+class Setpoint:
+    """The latest accepted SET_POSITION_TARGET_*: what to track, when it came, how to echo it."""
+
+    goal: Goal
+    received: float  # simulated time
+    kind: str  # "local" or "global"
+    echo: dict[str, Any]  # fields of the POSITION_TARGET_* echo
+
+
+@dataclass
+class Autopilot:
+    sysid: int
+    home: np.ndarray  # (3,) ENU
+    params: dict[str, float]
+    fence: Fence
+    battery_flight_time: float
+    soc: float = 1.0  # state of charge, 0..1
+    state: KinState = field(init=False)
+    mode: Mode = Mode.HOLD
+    armed: bool = False
+    events: list[tuple[int, str]] = field(default_factory=list)
+    setpoint: Setpoint | None = None
+    hold_at: np.ndarray | None = None
+    takeoff_z: float = 0.0
+    rtl_phase: str = ""  # climb, return, descend
+    landed_since: float | None = None
+    last_gcs_heartbeat: float | None = None
+    datalink_lost: bool = False
+    battery_warned: int = 0  # 0 none, 1 low, 2 critical
+
+    def __post_init__(self) -> None:
+        self.state = KinState.at(*self.home)
+
+    # ------------------------------------------------------------------ derived state
+    @property
+    def pos(self) -> np.ndarray:
+        return self.state.pos
+
+    @property
+    def in_air(self) -> bool:
+        return self.state.pos[2] > GROUND_Z or self.state.vel[2] > 0.05
+
+    @property
+    def landed_state(self) -> int:
+        if not self.in_air:
+            return ON_GROUND
+        if self.mode is Mode.TAKEOFF:
+            return LANDED_TAKEOFF
+        if self.mode is Mode.LAND or (self.mode is Mode.RTL and self.rtl_phase == "descend"):
+            return LANDED_LANDING
+        return IN_AIR
+
+    @property
+    def in_failsafe(self) -> bool:
+        """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL while armed)."""
+        return self.datalink_lost or self.battery_warned > 0
+
+    @property
+    def prearm_ok(self) -> bool:
+        return self.soc > self.params["BAT_LOW_THR"]
+
+    def limits(self) -> Limits:
+        p = self.params
+        return Limits(
+            speed_xy=p["MPC_XY_VEL_MAX"],
+            speed_up=p["MPC_Z_VEL_MAX_UP"],
+            speed_down=p["MPC_Z_VEL_MAX_DN"],
+            accel_xy=p["MPC_ACC_HOR_MAX"],
+            accel_z=p["MPC_ACC_UP_MAX"],
+            yaw_rate=math.radians(p["MPC_YAWRAUTO_MAX"]),
+        )
+
+    def current_fence(self) -> Fence:
+        return Fence(
+            self.fence.x0,
+            self.fence.y0,
+            self.fence.x1,
+            self.fence.y1,
+            ceiling=self.params["GF_MAX_VER_DIST"],
+            max_distance=self.params["GF_MAX_HOR_DIST"],
+        )
+
+    def say(self, severity: int, text: str) -> None:
+        self.events.append((severity, text[:50]))
+
+    # ------------------------------------------------------------------ mode changes
+    def _enter(self, mode: Mode, why: str = "") -> None:
+        if mode is Mode.HOLD:
+            self.hold_at = self.state.pos.copy()
+        if mode is Mode.RTL:
+            self.rtl_phase = "climb"
+        if mode is not self.mode and why:
+            self.say(WARNING if why.startswith("Failsafe") else INFO, why)
+        self.mode = mode
+
+    def set_mode(self, mode: Mode, now: float) -> int:
+        """DO_SET_MODE / SET_MODE: PX4's rules for which switches are allowed."""
+        if mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
+            self.say(WARNING, "Switching to Offboard denied: no setpoint stream")
+            return DENIED
+        if mode is Mode.TAKEOFF:
+            return self.takeoff(None, now)
+        if mode is Mode.RTL:
+            return self.return_to_launch()
+        if mode is Mode.LAND:
+            return self.land()
+        self._enter(mode)
+        return ACCEPTED
+
+    def arm(self, force: bool = False) -> int:
+        if self.armed:
+            return ACCEPTED
+        if not force and not self.prearm_ok:
+            self.say(CRITICAL, "Arming denied: battery low")
+            return DENIED
+        if not force and self.in_air:
+            self.say(CRITICAL, "Arming denied: vehicle in air")
+            return DENIED
+        self.armed = True
+        self.landed_since = None
+        self.say(INFO, "Armed by external command")
+        return ACCEPTED
+
+    def disarm(self, force: bool = False) -> int:
+        if not self.armed:
+            return ACCEPTED
+        if self.in_air and not force:
+            self.say(CRITICAL, "Disarming denied: vehicle in air")
+            return DENIED
+        self._disarm("Disarmed by external command")
+        return ACCEPTED
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        if self.in_air:  # forced disarm in flight: the motors stop and it falls
+            self.state = KinState.at(self.state.pos[0], self.state.pos[1], 0.0, self.state.yaw)
+        self.say(INFO, why)
+
+    def takeoff(self, altitude: float | None, now: float) -> int:
+        """Climb straight up to ``altitude`` m above home (None: MIS_TAKEOFF_ALT), then HOLD."""
+        if not self.armed:
+            self.say(CRITICAL, "Takeoff denied: disarmed")
+            return DENIED
+        z = self.params["MIS_TAKEOFF_ALT"] if altitude is None or not math.isfinite(altitude) else altitude
+        if z <= 0:
+            self.say(CRITICAL, f"Takeoff denied: altitude {z:.1f}m")
+            return DENIED
+        if z > self.params["GF_MAX_VER_DIST"]:
+            self.say(CRITICAL, f"Takeoff denied: {z:.0f}m above ceiling")
+            return DENIED
+        self.takeoff_z = z
+        self.hold_at = np.array([self.state.pos[0], self.state.pos[1], z])
+        self._enter(Mode.TAKEOFF, "Takeoff to %.1f m" % z)
+        return ACCEPTED
+
+    def land(self) -> int:
+        self._enter(Mode.LAND, "Landing at current position")
+        return ACCEPTED
+
+    def return_to_launch(self) -> int:
+        self._enter(Mode.RTL, "Returning to launch")
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ inputs
+    def gcs_heartbeat(self, now: float) -> None:
+        self.last_gcs_heartbeat = now
+        if self.datalink_lost:
+            self.datalink_lost = False
+            self.say(INFO, "Data link regained")
+
+    def setpoint_streaming(self, now: float) -> bool:
+        return self.setpoint is not None and now - self.setpoint.received <= self.params["COM_OF_LOSS_T"]
+
+    def offer_setpoint(self, sp: Setpoint, target: np.ndarray | None) -> bool:
+        """A SET_POSITION_TARGET_* arrived; ``target`` is its position goal (ENU) if it has one.
+
+        A setpoint outside the fence or above the ceiling is refused with a STATUSTEXT, and the
+        vehicle holds where it is (GF_ACTION 2: HOLD mode; 1: stay in OFFBOARD at this position).
+        """
+        if target is not None:
+            why = self.current_fence().violation(target, self.home)
+            if why is not None:
+                self._fence_refusal(f"Geofence: setpoint {why}", sp.received)
+                return False
+        self.setpoint = sp
+        return True
+
+    def _fence_refusal(self, text: str, now: float) -> None:
+        self.say(CRITICAL, text)
+        here = self.state.pos.copy()
+        if self.mode is Mode.OFFBOARD and int(self.params["GF_ACTION"]) == 2:
+            self._enter(Mode.HOLD)
+        else:  # keep streaming alive but hold here until a valid setpoint arrives
+            self.setpoint = Setpoint(Goal(pos_xy=here[:2], pos_z=float(here[2])), now, "local", {})
+            self.hold_at = here
+
+    # ------------------------------------------------------------------ time
+    def tick(self, now: float, dt: float) -> None:
+        """Advance ``dt`` simulated seconds ending at ``now``: failsafes, then motion, then battery."""
+        self._failsafes(now)
+        if self.armed:
+            goal = self._goal(now)
+            before = self.state.pos.copy()
+            self.state = step(self.state, goal, self.limits(), dt)
+            if self.mode is Mode.OFFBOARD and self.setpoint is not None and self.setpoint.goal.pos_xy is None:
+                why = self.current_fence().violation(self.state.pos, self.home)  # velocity control
+                if why is not None and self.current_fence().violation(before, self.home) is None:
+                    self.state = KinState(before, np.zeros(3), self.state.yaw, np.zeros(3))
+                    self._fence_refusal(f"Geofence: {why}", now)
+            self._progress(now)
+            self.soc = max(0.0, self.soc - dt / self.battery_flight_time)
+        elif self.in_air:  # disarmed in flight cannot happen except by force, which drops it
+            self.state = KinState.at(self.state.pos[0], self.state.pos[1], 0.0, self.state.yaw)
+
+    def _goal(self, now: float) -> Goal:
+        p = self.params
+        pos = self.state.pos
+        if self.mode is Mode.OFFBOARD and self.setpoint is not None:
+            return self.setpoint.goal
+        if self.mode is Mode.TAKEOFF:
+            return Goal(pos_xy=self.hold_at[:2], pos_z=self.takeoff_z)
+        if self.mode is Mode.LAND:
+            return Goal(vel_z=-p["MPC_LAND_SPEED"])
+        if self.mode is Mode.RTL:
+            z_rtl = max(float(pos[2]), p["RTL_RETURN_ALT"])
+            if self.rtl_phase == "climb":
+                return Goal(pos_z=z_rtl)
+            if self.rtl_phase == "return":
+                return Goal(pos_xy=self.home[:2], pos_z=float(pos[2]))
+            return Goal(pos_xy=self.home[:2], vel_z=-p["MPC_LAND_SPEED"] if pos[2] < 10 else -p["MPC_Z_VEL_MAX_DN"])
+        if self.hold_at is None:
+            self.hold_at = pos.copy()
+        return Goal(pos_xy=self.hold_at[:2], pos_z=float(self.hold_at[2]) if self.in_air else float(pos[2]))
+
+    def _progress(self, now: float) -> None:
+        """Mode transitions that come from reaching something: takeoff height, home, the ground."""
+        pos = self.state.pos
+        if self.mode is Mode.TAKEOFF and abs(pos[2] - self.takeoff_z) < 0.2 and abs(self.state.vel[2]) < 0.3:
+            self._enter(Mode.HOLD)
+        elif self.mode is Mode.RTL:
+            if self.rtl_phase == "climb" and pos[2] >= self.params["RTL_RETURN_ALT"] - 0.5:
+                self.rtl_phase = "return"
+            elif self.rtl_phase == "return" and np.hypot(*(pos[:2] - self.home[:2])) < 1.0:
+                self.rtl_phase = "descend"
+                self.say(INFO, "RTL: landing at home")
+        if self.armed and not self.in_air and self.mode in (Mode.LAND, Mode.RTL, Mode.HOLD):
+            if self.landed_since is None:
+                self.landed_since = now
+                if self.mode in (Mode.LAND, Mode.RTL):
+                    self.say(INFO, "Landing detected")
+            elif now - self.landed_since >= self.params["COM_DISARM_LAND"] and self.mode is not Mode.HOLD:
+                self._disarm("Disarmed after landing")
+                self._enter(Mode.HOLD)
+        else:
+            self.landed_since = None
+
+    def _failsafes(self, now: float) -> None:
+        p = self.params
+        if self.mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
+            self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
+        if (
+            self.last_gcs_heartbeat is not None
+            and not self.datalink_lost
+            and now - self.last_gcs_heartbeat > p["COM_DL_LOSS_T"]
+        ):
+            self.datalink_lost = True
+            action = int(p["NAV_DLL_ACT"])
+            if action == 0 or not (self.armed and self.in_air):
+                self.say(WARNING, "Data link lost")
+            elif action == 1:
+                self._enter(Mode.HOLD, "Failsafe: data link lost, holding")
+            elif action == 2:
+                self._enter(Mode.RTL, "Failsafe: data link lost, RTL")
+            elif action == 3:
+                self._enter(Mode.LAND, "Failsafe: data link lost, landing")
+        if self.armed and self.in_air:
+            if self.soc < p["BAT_CRIT_THR"] and self.battery_warned < 2:
+                self.battery_warned = 2
+                self._enter(Mode.LAND, "Failsafe: battery critical, landing")
+            elif self.soc < p["BAT_LOW_THR"] and self.battery_warned < 1:
+                self.battery_warned = 1
+                if self.mode is not Mode.LAND:
+                    self._enter(Mode.RTL, "Failsafe: battery low, RTL")
+
+
+def default_params(emu: Any, ceiling: float, sysid: int) -> dict[str, float]:
+    """Initial parameter values from an :class:`gcs.config_vehicles.EmulatorConfig`."""
+    values: dict[str, float] = {}
+    for spec in px4.PARAMS:
+        if spec.name == "GF_MAX_VER_DIST":
+            values[spec.name] = ceiling
+        elif spec.name == "MAV_SYS_ID":
+            values[spec.name] = float(sysid)
+        else:
+            values[spec.name] = float(getattr(emu, spec.field))
+    return values

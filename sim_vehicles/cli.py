@@ -1,0 +1,112 @@
+"""``sim_vehicles``: the command line of the vehicle emulator.
+
+``sim_vehicles spawn --count N [--out HOST:PORT ...] [--sysid-start S] [--targets B] [--seed S]
+[--config PATH] [--speedup K] [--truth-log PATH] [--stats PATH]``
+
+A configuration problem is one line on stderr and exit status 2, before any socket is opened.
+SIGINT and SIGTERM stop the fleet cleanly: sockets closed, truth log flushed, link counters
+logged (and written to ``--stats``), exit status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from gcs.config import ConfigError, load_config
+
+EXIT_CONFIG = 2
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port), with a one-line reason when it is not one."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise ConfigError(f"--out = {text!r}: expected HOST:PORT")
+    try:
+        number = int(port)
+    except ValueError:
+        raise ConfigError(f"--out = {text!r}: port {port!r} is not a number") from None
+    if not 1 <= number <= 65535:
+        raise ConfigError(f"--out = {text!r}: port {number} is outside 1..65535")
+    return host, number
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sim_vehicles", description="Emulated PX4 multirotors over MAVLink 2")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("spawn", help="start N emulated vehicles sharing one world of moving targets")
+    p.add_argument("--count", type=int, help="number of vehicles (default: mission.mavs)")
+    p.add_argument(
+        "--out", action="append", metavar="HOST:PORT", help="where every vehicle sends (repeatable; 127.0.0.1:14550)"
+    )
+    p.add_argument("--sysid-start", type=int, default=1, help="system id of the first vehicle (default 1)")
+    p.add_argument("--targets", type=int, help="B, number of moving targets (targets.count)")
+    p.add_argument("--seed", type=int, help="seed of the targets and the sensors (simulation.seed)")
+    p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument("--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)")
+    p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
+    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    p.set_defaults(handler=cmd_spawn)
+    return parser
+
+
+def cmd_spawn(args: argparse.Namespace) -> int:
+    from sim_vehicles.fleet import Fleet, FleetSpec
+
+    logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
+    cfg = load_config(
+        args.config,
+        {"targets.count": args.targets, "simulation.seed": args.seed},
+        {"targets.count": "--targets", "simulation.seed": "--seed"},
+    )
+    outs = tuple(parse_address(a) for a in (args.out or ["127.0.0.1:14550"]))
+    spec = FleetSpec(
+        count=args.count if args.count is not None else cfg.mission.mavs,
+        sysid_start=args.sysid_start,
+        outs=outs,
+        speedup=args.speedup,
+        truth_log=args.truth_log,
+        stats=args.stats,
+    )
+    if args.truth_log is not None and not args.truth_log.parent.is_dir():
+        raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")
+    fleet = Fleet(cfg, spec, cfg.simulation.seed)
+    asyncio.run(_serve(fleet))
+    return 0
+
+
+async def _serve(fleet: "Fleet") -> None:  # type: ignore[name-defined]  # noqa: F821
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+
+    def announce(line: str) -> None:
+        print(line, flush=True)
+
+    await fleet.run(stop, announce)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except ConfigError as exc:
+        print(f"sim_vehicles: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except OSError as exc:
+        print(f"sim_vehicles: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # before the signal handlers are installed
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,247 @@
+"""The fleet: N vehicles and one world of targets in one asyncio process.
+
+Why one process: SITL runs one heavy autopilot per process and knows nothing of targets; here N
+light vehicles share one world, so every camera sees the same targets at the same instant.
+Each vehicle has its own UDP socket (127.0.0.1, ephemeral port) so ground stations see N
+separate links exactly as with N SITL instances.  One task runs the world clock: each tick
+moves the targets, advances every autopilot, sends due telemetry and camera frames, and writes
+the truth log; inbound datagrams are handled by the sockets' callbacks between ticks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.config import Config, ConfigError
+from gcs.model.randomness import run_streams
+from gcs.model.world import TargetModel
+from sim_vehicles import telemetry
+from sim_vehicles.autopilot import Autopilot, Fence, default_params
+from sim_vehicles.camera import CameraModel, detect, footprint
+from sim_vehicles.link import Address
+from sim_vehicles.vehicle import Vehicle
+from sim_vehicles.world import SimClock, TargetWorld, TruthLog
+from vehicles import dialect as dialect_pkg
+from vehicles.geodesy import Origin
+
+log = logging.getLogger("sim_vehicles.fleet")
+
+MAX_TARGET_ID = 256  # TARGET_RELATIVE.id is a uint8
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """What ``sim_vehicles spawn`` was asked for, on top of the config file."""
+
+    count: int
+    sysid_start: int = 1
+    outs: tuple[Address, ...] = (("127.0.0.1", 14550),)
+    speedup: float = 1.0
+    truth_log: Path | None = None
+    stats: Path | None = None
+
+    def check(self, cfg: Config) -> None:
+        """Refuse what cannot work, before any socket is opened (ConfigError: exit 2)."""
+        if self.count < 1:
+            raise ConfigError(f"--count = {self.count}: need at least one vehicle")
+        if not 1 <= self.sysid_start <= 255 or self.sysid_start + self.count - 1 > 255:
+            raise ConfigError(
+                f"--sysid-start = {self.sysid_start} with --count = {self.count}: "
+                "system ids must stay within 1..255"
+            )
+        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
+            raise ConfigError(f"--speedup = {self.speedup}: must be in (0, 1000]")
+        if cfg.targets.count > MAX_TARGET_ID:
+            raise ConfigError(
+                f"targets.count = {cfg.targets.count}: TARGET_RELATIVE carries a uint8 id, at most {MAX_TARGET_ID}"
+            )
+
+
+def ceiling_of(cfg: Config) -> float:
+    """GF_MAX_VER_DIST: explicit, or 1.25 x the altitude of the quad-tree's root node."""
+    if cfg.emulator.ceiling is not None:
+        return cfg.emulator.ceiling
+    return 1.25 * cfg.z0 * 2 ** (cfg.tree.depth - 1)
+
+
+def homes_of(cfg: Config, count: int) -> np.ndarray:
+    """(count, 3) take-off points: a row eastwards from the spawn point (default: region centre)."""
+    emu = cfg.emulator
+    x0 = emu.spawn_x if emu.spawn_x is not None else cfg.region.length / 2.0
+    y0 = emu.spawn_y if emu.spawn_y is not None else cfg.region.width / 2.0
+    homes = np.zeros((count, 3))
+    homes[:, 0] = x0 + emu.spawn_spacing * np.arange(count)
+    homes[:, 1] = y0
+    return homes
+
+
+class Fleet:
+    """N vehicles over one world; :meth:`run` until ``stop`` is set."""
+
+    def __init__(self, cfg: Config, spec: FleetSpec, seed: int) -> None:
+        spec.check(cfg)
+        self.cfg, self.spec, self.seed = cfg, spec, seed
+        emu = cfg.emulator
+        self.dialect = dialect_pkg.load()
+        self.origin = Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)
+        self.dt = 1.0 / emu.world_hz
+        self.camera = CameraModel(
+            fov_deg=cfg.camera.fov_deg,
+            noise=cfg.sensor.noise,
+            miss_probability=cfg.sensor.miss_probability,
+            false_positive_rate=cfg.sensor.false_positive_rate,
+        )
+        streams = run_streams(seed, 0)
+        model = TargetModel(
+            count=cfg.targets.count,
+            length=cfg.region.length,
+            width=cfg.region.width,
+            speed=cfg.targets.speed,
+            heading_deg=cfg.targets.heading_deg,
+            process_noise=cfg.targets.process_noise,
+        )
+        self.world = TargetWorld(model, streams.world)
+        self.sensor_rngs = streams.sensor.spawn(spec.count)
+        m = emu.fence_margin
+        fence = Fence(-m, -m, cfg.region.length + m, cfg.region.width + m, ceiling_of(cfg), emu.fence_max_distance)
+        homes = homes_of(cfg, spec.count)
+        self.epoch0 = time.time()
+        rates = telemetry.default_rates(emu)
+        self.vehicles: list[Vehicle] = []
+        for i in range(spec.count):
+            sysid = spec.sysid_start + i
+            if fence.violation(homes[i], homes[i]) is not None:
+                raise ConfigError(
+                    f"emulator.spawn_x/spawn_y: vehicle {sysid} would start at ({homes[i][0]:.0f}, "
+                    f"{homes[i][1]:.0f}), outside the fence"
+                )
+            ap = Autopilot(
+                sysid=sysid,
+                home=homes[i],
+                params=default_params(emu, fence.ceiling, sysid),
+                fence=fence,
+                battery_flight_time=emu.battery_flight_time,
+                soc=emu.battery_initial,
+            )
+            uid = int.from_bytes(hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little")
+            self.vehicles.append(Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid))
+        self.clock = SimClock(spec.speedup)
+        self.ticks = 0
+        self.truth: TruthLog | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
+        loop = asyncio.get_running_loop()
+        transports = []
+        try:
+            for v in self.vehicles:
+                transport, _ = await loop.create_datagram_endpoint(lambda v=v: v.link, local_addr=("127.0.0.1", 0))
+                transports.append(transport)
+            if self.spec.truth_log is not None:
+                self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))
+                self.truth.header(self._header())
+            outs = ", ".join(f"{h}:{p}" for h, p in self.spec.outs)
+            for v in self.vehicles:
+                announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs}")
+            announce(
+                f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), {self.world.states.shape[0]} target(s), "
+                f"speedup {self.spec.speedup:g}"
+            )
+            self.clock = SimClock(self.spec.speedup)
+            async with asyncio.TaskGroup() as tg:
+                world = tg.create_task(self._world_loop())
+                await stop.wait()
+                world.cancel()
+        finally:
+            for t in transports:
+                t.close()
+            if self.truth is not None:
+                self.truth.close()
+            self._report()
+
+    def _header(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return {
+            "origin": cfg.origin.model_dump(),
+            "region": cfg.region.model_dump(),
+            "fov_deg": cfg.camera.fov_deg,
+            "world_hz": cfg.emulator.world_hz,
+            "detection_hz": cfg.emulator.detection_hz,
+            "speedup": self.spec.speedup,
+            "seed": self.seed,
+            "targets": int(self.world.states.shape[0]),
+            "sysids": [v.sysid for v in self.vehicles],
+            "epoch0": self.epoch0,
+            "frame": "local ENU (x east, y north, z up) from the origin; target state (x, vx, y, vy)",
+        }
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks,
+            "sim_time": round(self.ticks * self.dt, 6),
+            "vehicles": {str(v.sysid): v.link.counters.as_dict() for v in self.vehicles},
+        }
+
+    def _report(self) -> None:
+        stats = self.stats()
+        log.info("stats %s", json.dumps(stats, separators=(",", ":")))
+        if self.spec.stats is not None:
+            tmp = self.spec.stats.with_suffix(self.spec.stats.suffix + ".tmp")
+            tmp.write_text(json.dumps(stats, indent=1), encoding="utf-8")
+            os.replace(tmp, self.spec.stats)
+
+    # ------------------------------------------------------------------ the world clock
+    async def _world_loop(self) -> None:
+        dt = self.dt
+        frame_period = 1.0 / self.cfg.emulator.detection_hz
+        next_frame = frame_period
+        while True:
+            # sleep until the next tick is due; when behind, still yield so sockets are served
+            await asyncio.sleep(max(0.0, self.clock.wall_delay((self.ticks + 1) * dt)))
+            self.ticks += 1
+            t = self.ticks * dt
+            self.world.step(dt)
+            for v in self.vehicles:
+                v.tick(t, dt)
+            frame = t + 1e-9 >= next_frame
+            if frame:
+                next_frame += frame_period
+                seen = self._camera_frame(t)
+            if self.truth is not None:
+                self.truth.tick(self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None))
+
+    def _camera_frame(self, t: float) -> list[list[int]]:
+        seen = []
+        for v, rng in zip(self.vehicles, self.sensor_rngs):
+            dets = detect(self.camera, v.ap.pos, self.world.states, rng)
+            v.send_detections(dets, t)
+            seen.append([d.target for d in dets if not d.false_positive])
+        return seen
+
+    def _truth_vehicles(self, seen: list[list[int]] | None) -> list[dict[str, Any]]:
+        out = []
+        fov = self.cfg.camera.fov_deg
+        for i, v in enumerate(self.vehicles):
+            x, y, z = (float(c) for c in v.ap.pos)
+            row: dict[str, Any] = {
+                "sysid": v.sysid,
+                "pos": [round(x, 3), round(y, 3), round(z, 3)],
+                "footprint": [round(c, 3) for c in footprint(fov, x, y, z)],
+                "armed": v.ap.armed,
+                "mode": v.ap.mode.name,
+            }
+            if seen is not None:
+                row["detected"] = seen[i]
+            out.append(row)
+        return out

@@ -1,0 +1,163 @@
+"""One vehicle's UDP link: decode every datagram defensively, send to every known address.
+
+Why per-datagram decoding with a reset parser: UDP delivers whole datagrams, so a frame that
+ends mid-way is truncated for good; carrying its bytes into the next datagram (as a stream
+parser would) would corrupt a good frame.  Each datagram is parsed from a clean state, every
+malformed part is dropped and counted by kind, and nothing a peer sends can raise out of
+``datagram_received`` -- a bad packet costs the vehicle one callback, never the fleet's loop.
+
+Addressing, as SITL does: the vehicle sends to every configured ``--out`` address and to every
+peer it has received a valid frame from (bounded, oldest forgotten first), so a ground station
+that connects to the vehicle's own port is answered there.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from types import ModuleType
+from typing import Any
+
+log = logging.getLogger("sim_vehicles.link")
+
+Address = tuple[str, int]
+MAX_PEERS = 16
+
+
+@dataclass
+class Counters:
+    """What a vehicle's link has seen; ``dropped_*`` never reached the autopilot."""
+
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_messages: int = 0
+    rx_mavlink1: int = 0
+    dropped_garbage: int = 0  # bytes that are not a MAVLink frame start (runs counted once)
+    dropped_bad_crc: int = 0
+    dropped_truncated: int = 0  # a frame cut short by the end of its datagram
+    dropped_malformed: int = 0  # bad header, length or flags
+    dropped_unknown: int = 0  # a message id not in the dialect
+    dropped_other_system: int = 0  # target_system / target_component is not this vehicle
+    tx_messages: int = 0
+    tx_errors: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    @property
+    def dropped(self) -> int:
+        return sum(v for k, v in asdict(self).items() if k.startswith("dropped_"))
+
+
+class _Sink:
+    """File-like object for ``MAVLink(file=...)``: one packed frame in, one datagram per address out."""
+
+    def __init__(self, link: "VehicleLink") -> None:
+        self._link = link
+
+    def write(self, buf: bytes) -> None:
+        self._link.send_bytes(bytes(buf))
+
+
+def decode_datagram(parser: Any, data: bytes, counters: Counters, dialect: ModuleType) -> list[Any]:
+    """All good messages of one datagram; every bad part is counted in ``counters``."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = dialect.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+    out: list[Any] = []
+    try:
+        msgs = parser.parse_buffer(data) or []
+    except Exception:  # robust_parsing should prevent this; never let a peer crash us
+        counters.dropped_malformed += 1
+        return out
+    for m in msgs:
+        if isinstance(m, dialect.MAVLink_bad_data):
+            reason = str(getattr(m, "reason", ""))
+            if reason == "Bad prefix":
+                counters.dropped_garbage += 1
+            elif "CRC" in reason:
+                counters.dropped_bad_crc += 1
+            else:
+                counters.dropped_malformed += 1
+        elif isinstance(m, dialect.MAVLink_unknown):
+            counters.dropped_unknown += 1
+        else:
+            out.append(m)
+    if parser.buf_len() > 0:
+        counters.dropped_truncated += 1
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    return out
+
+
+class VehicleLink(asyncio.DatagramProtocol):
+    """The socket of one vehicle; ``on_message(msg, addr)`` gets every good decoded message."""
+
+    def __init__(
+        self, dialect: ModuleType, sysid: int, outs: list[Address], on_message: Callable[[Any, Address], None]
+    ) -> None:
+        self.dialect = dialect
+        self.counters = Counters()
+        self.outs = list(dict.fromkeys(outs))
+        self.peers: OrderedDict[Address, None] = OrderedDict()
+        self.on_message = on_message
+        self.transport: asyncio.DatagramTransport | None = None
+        self.mav = dialect.MAVLink(_Sink(self), srcSystem=sysid, srcComponent=1)  # MAVLink 2 out
+        self.parser = dialect.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    # -------------------------------------------------------------- asyncio callbacks
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += len(data)
+        msgs = decode_datagram(self.parser, data, c, self.dialect)
+        if not msgs:
+            return
+        if addr not in self.peers and addr not in self.outs:
+            self.peers[addr] = None
+            while len(self.peers) > MAX_PEERS:
+                self.peers.popitem(last=False)
+        for m in msgs:
+            c.rx_messages += 1
+            if bytes(m.get_msgbuf()[:1]) == b"\xfe":
+                c.rx_mavlink1 += 1
+            try:
+                self.on_message(m, addr)
+            except Exception:  # a handler bug must not take the fleet down; say it once per type
+                log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable for an --out nobody listens on: normal until the GCS starts
+        self.counters.tx_errors += 1
+
+    # -------------------------------------------------------------- sending
+    @property
+    def addresses(self) -> list[Address]:
+        return self.outs + [a for a in self.peers if a not in self.outs]
+
+    def send(self, msg: Any) -> None:
+        """Pack ``msg`` as MAVLink 2 from (sysid, compid 1) and send it to every address."""
+        self.mav.send(msg)
+
+    def send_bytes(self, buf: bytes) -> None:
+        if self.transport is None or self.transport.is_closing():
+            return
+        self.counters.tx_messages += 1
+        for addr in self.addresses:
+            try:
+                self.transport.sendto(buf, addr)
+            except OSError:
+                self.counters.tx_errors += 1
+
+    @property
+    def port(self) -> int:
+        assert self.transport is not None
+        return int(self.transport.get_extra_info("sockname")[1])

@@ -1,0 +1,246 @@
+"""What a PX4 multirotor streams, built from the autopilot's state at one simulated instant.
+
+One builder per message, all with the signature ``build(v, now) -> message`` so that streaming
+(at a rate SET_MESSAGE_INTERVAL can change) and REQUEST_MESSAGE (once, on demand) share them.
+Units are MAVLink's: degE7, mm, cm/s, centidegrees, NED; times are simulated (``now`` seconds
+since the fleet booted; UNIX times are the fleet's boot epoch plus ``now``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from sim_vehicles import px4
+from sim_vehicles.kinematics import attitude
+from vehicles.geodesy import to_degE7
+
+if TYPE_CHECKING:
+    from sim_vehicles.vehicle import Vehicle
+
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_PX4 = 12
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+# MAV_SYS_STATUS_SENSOR bits a healthy PX4 quad reports
+SENSORS = (
+    1 | 2 | 4 | 8 | 32  # 3D gyro, accel, mag, absolute pressure, GPS
+    | 0x400 | 0x800 | 0x1000  # angular rate control, attitude stabilisation, yaw position
+    | 0x2000 | 0x4000 | 0x8000  # z/altitude control, x/y position control, motor outputs
+    | 0x200000 | 0x2000000  # AHRS, battery
+)
+PREARM_CHECK = 0x10000000
+CAPABILITIES = 2 | 4 | 8 | 16 | 128 | 256 | 8192  # PARAM_FLOAT, MISSION_INT, COMMAND_INT, BYTEWISE, SET_POS_*, MAVLINK2
+PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+CELLS = 4
+CELL_FULL, CELL_EMPTY = 4.2, 3.5  # V
+HOVER_CURRENT = 18.0  # A
+CAPACITY_MAH = 5000
+
+
+def _ms(now: float) -> int:
+    return int(now * 1000.0) & 0xFFFFFFFF
+
+
+def _us(now: float) -> int:
+    return int(now * 1e6)
+
+
+def heartbeat(v: "Vehicle", now: float) -> Any:
+    ap = v.ap
+    if not ap.armed:
+        status = MAV_STATE_STANDBY
+    else:
+        status = MAV_STATE_CRITICAL if ap.in_failsafe else MAV_STATE_ACTIVE
+    return v.mav.heartbeat_encode(
+        MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, ap.mode.base_mode(ap.armed), ap.mode.custom_mode, status, 3
+    )
+
+
+def _voltage(v: "Vehicle") -> float:
+    return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * v.ap.soc)
+
+
+def sys_status(v: "Vehicle", now: float) -> Any:
+    ap = v.ap
+    health = SENSORS | (PREARM_CHECK if ap.prearm_ok else 0)
+    current = int(HOVER_CURRENT * 100) if ap.armed else 50
+    drop = v.link.counters.dropped
+    total = max(v.link.counters.rx_datagrams, 1)
+    return v.mav.sys_status_encode(
+        SENSORS | PREARM_CHECK,
+        SENSORS | PREARM_CHECK,
+        health,
+        150,
+        int(_voltage(v) * 1000),
+        current,
+        int(round(ap.soc * 100)),
+        min(10000, int(10000 * drop / total)),
+        min(65535, drop),
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+def battery_status(v: "Vehicle", now: float) -> Any:
+    ap = v.ap
+    cell = int(_voltage(v) / CELLS * 1000)
+    used = int((1.0 - ap.soc) * CAPACITY_MAH)
+    remaining_s = int(ap.soc * ap.battery_flight_time)
+    if ap.soc < ap.params["BAT_CRIT_THR"]:
+        charge = 3  # MAV_BATTERY_CHARGE_STATE_CRITICAL
+    elif ap.soc < ap.params["BAT_LOW_THR"]:
+        charge = 2  # LOW
+    else:
+        charge = 1  # OK
+    return v.mav.battery_status_encode(
+        0,
+        1,  # MAV_BATTERY_FUNCTION_ALL
+        1,  # MAV_BATTERY_TYPE_LIPO
+        32767,  # temperature unknown
+        [cell] * CELLS + [65535] * (10 - CELLS),
+        int(HOVER_CURRENT * 100) if ap.armed else 50,
+        used,
+        -1,
+        int(round(ap.soc * 100)),
+        remaining_s,
+        charge,
+    )
+
+
+def gps_raw_int(v: "Vehicle", now: float) -> Any:
+    lat, lon, alt = v.geodetic(now)
+    vel = v.ap.state.vel
+    speed = math.hypot(vel[0], vel[1])
+    cog = (math.degrees(math.atan2(vel[0], vel[1])) % 360.0) if speed > 0.2 else 0.0
+    return v.mav.gps_raw_int_encode(
+        _us(now), 3, to_degE7(lat), to_degE7(lon), int(alt * 1000), 80, 120, int(speed * 100), int(cog * 100), 12
+    )
+
+
+def global_position_int(v: "Vehicle", now: float) -> Any:
+    lat, lon, alt = v.geodetic(now)
+    st = v.ap.state
+    hdg = _heading_deg(st.yaw)
+    rel = alt - v.home_geodetic[2]
+    return v.mav.global_position_int_encode(
+        _ms(now),
+        to_degE7(lat),
+        to_degE7(lon),
+        int(round(alt * 1000)),
+        int(round(rel * 1000)),
+        int(round(st.vel[1] * 100)),  # north
+        int(round(st.vel[0] * 100)),  # east
+        int(round(-st.vel[2] * 100)),  # down
+        int(hdg * 100) % 36000,
+    )
+
+
+def local_position_ned(v: "Vehicle", now: float) -> Any:
+    p, vel = v.ap.state.pos, v.ap.state.vel
+    return v.mav.local_position_ned_encode(
+        _ms(now), float(p[1]), float(p[0]), float(-p[2]), float(vel[1]), float(vel[0]), float(-vel[2])
+    )
+
+
+def _heading_deg(yaw_enu: float) -> float:
+    """ENU yaw (anti-clockwise from east) -> compass heading (clockwise from north), degrees."""
+    return (90.0 - math.degrees(yaw_enu)) % 360.0
+
+
+def ned_yaw(yaw_enu: float) -> float:
+    """ENU yaw -> MAVLink yaw (rad, clockwise from north, in [-pi, pi))."""
+    return (math.pi / 2.0 - yaw_enu + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def attitude_msg(v: "Vehicle", now: float) -> Any:
+    roll, pitch = attitude(v.ap.state)
+    return v.mav.attitude_encode(_ms(now), roll, pitch, ned_yaw(v.ap.state.yaw), 0.0, 0.0, 0.0)
+
+
+def extended_sys_state(v: "Vehicle", now: float) -> Any:
+    return v.mav.extended_sys_state_encode(0, v.ap.landed_state)
+
+
+def home_position(v: "Vehicle", now: float) -> Any:
+    lat, lon, alt = v.home_geodetic
+    h = v.ap.home
+    return v.mav.home_position_encode(
+        to_degE7(lat), to_degE7(lon), int(round(alt * 1000)), float(h[1]), float(h[0]), float(-h[2]),
+        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, _us(now),
+    )  # fmt: skip
+
+
+def gps_global_origin(v: "Vehicle", now: float) -> Any:
+    o = v.origin
+    return v.mav.gps_global_origin_encode(to_degE7(o.lat), to_degE7(o.lon), int(round(o.alt * 1000)), _us(now))
+
+
+def system_time(v: "Vehicle", now: float) -> Any:
+    return v.mav.system_time_encode(v.unix_usec(now), _ms(now))
+
+
+def vfr_hud(v: "Vehicle", now: float) -> Any:
+    st = v.ap.state
+    speed = math.hypot(st.vel[0], st.vel[1])
+    _, _, alt = v.geodetic(now)
+    throttle = 50 if v.ap.armed and v.ap.in_air else 0
+    return v.mav.vfr_hud_encode(speed, speed, int(_heading_deg(st.yaw)), throttle, alt, float(st.vel[2]))
+
+
+def autopilot_version(v: "Vehicle", now: float) -> Any:
+    return v.mav.autopilot_version_encode(
+        CAPABILITIES, PX4_VERSION, PX4_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
+    )
+
+
+def position_target(v: "Vehicle", now: float) -> Any | None:
+    """The echo of the setpoint being followed, in the form it was sent (local or global)."""
+    sp = v.ap.setpoint
+    if sp is None or not sp.echo:
+        return None
+    if sp.kind == "global":
+        return v.mav.position_target_global_int_encode(_ms(now), **sp.echo)
+    return v.mav.position_target_local_ned_encode(_ms(now), **sp.echo)
+
+
+Builder = Callable[["Vehicle", float], Any]
+
+# message id -> builder; what REQUEST_MESSAGE can produce and SET_MESSAGE_INTERVAL can schedule
+BUILDERS: dict[int, Builder] = {
+    0: heartbeat,
+    1: sys_status,
+    147: battery_status,
+    24: gps_raw_int,
+    33: global_position_int,
+    32: local_position_ned,
+    30: attitude_msg,
+    245: extended_sys_state,
+    242: home_position,
+    49: gps_global_origin,
+    2: system_time,
+    74: vfr_hud,
+    148: autopilot_version,
+}
+POSITION_TARGET_IDS = (85, 87)  # POSITION_TARGET_LOCAL_NED, POSITION_TARGET_GLOBAL_INT
+
+
+def default_rates(emu: Any) -> dict[int, float]:
+    """Message id -> default rate (Hz) of the streams every vehicle starts with."""
+    return {
+        0: emu.heartbeat_hz,
+        1: emu.status_hz,
+        147: emu.status_hz,
+        245: emu.status_hz,
+        74: emu.status_hz,
+        2: emu.status_hz,
+        24: emu.telemetry_hz,
+        33: emu.telemetry_hz,
+        32: emu.telemetry_hz,
+        30: emu.telemetry_hz,
+        242: emu.home_hz,
+        85: emu.telemetry_hz,  # only while a local setpoint is followed
+        87: emu.telemetry_hz,  # only while a global setpoint is followed
+    }

@@ -1,0 +1,443 @@
+"""One emulated vehicle on the wire: MAVLink messages in, autopilot calls, MAVLink out.
+
+Why this layer exists: it is the only place that knows both MAVLink and the autopilot, so the
+autopilot stays a plain state machine and the link stays a plain socket.  It drops what is not
+for this vehicle (target_system / target_component of another vehicle: MAVSDK and others send
+every vehicle's commands to every address on a shared port), answers every command with a
+COMMAND_ACK, serves PX4's parameter and (empty) mission protocols, turns setpoints into goals,
+and runs the telemetry streams on simulated time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from sim_vehicles import px4, telemetry
+from sim_vehicles.autopilot import (
+    ACCEPTED,
+    DENIED,
+    FORCE_MAGIC,
+    UNSUPPORTED,
+    WARNING,
+    Autopilot,
+    Setpoint,
+)
+from sim_vehicles.camera import Detection
+from sim_vehicles.kinematics import Goal
+from sim_vehicles.link import Address, VehicleLink
+from vehicles.geodesy import Origin, global_to_local, local_to_global
+
+log = logging.getLogger("sim_vehicles.vehicle")
+
+MAV_TYPE_GCS = 6
+FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_GLOBAL_RELATIVE_ALT = 0, 1, 3
+FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_BODY_NED = 5, 6, 8
+RELATIVE_FRAMES = {FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT}
+GLOBAL_FRAMES = {FRAME_GLOBAL, FRAME_GLOBAL_INT} | RELATIVE_FRAMES
+# POSITION_TARGET_TYPEMASK
+IGN_X, IGN_Y, IGN_Z, IGN_VX, IGN_VY, IGN_VZ, IGN_YAW, IGN_YAW_RATE = 1, 2, 4, 8, 16, 32, 1024, 2048
+TARGET_OBS_FRAME_LOCAL_NED = 0
+LANDING_TARGET_TYPE_VISION_OTHER = 3
+
+# MAV_CMD
+CMD_RTL, CMD_LAND, CMD_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_REPOSITION = 20, 21, 22, 176, 192
+CMD_ARM_DISARM, CMD_GET_HOME, CMD_GET_INTERVAL, CMD_SET_INTERVAL = 400, 410, 510, 511
+CMD_REQUEST_MESSAGE, CMD_REQUEST_CAPABILITIES = 512, 520
+
+
+@dataclass
+class Command:
+    """COMMAND_LONG and COMMAND_INT in one shape: params 1-7 and the sender."""
+
+    command: int
+    p: tuple[float, ...]  # params 1..7 (index 0..6); COMMAND_INT x/y already in degrees
+    relative_alt: bool  # whether p[6] is above home (COMMAND_INT relative frames)
+    src: tuple[int, int]
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Vehicle:
+    """A PX4 quadrotor as a ground station sees it, over one :class:`VehicleLink`."""
+
+    def __init__(
+        self,
+        dialect: ModuleType,
+        ap: Autopilot,
+        origin: Origin,
+        outs: list[Address],
+        rates: dict[int, float],
+        epoch0: float,
+        uid: int,
+    ) -> None:
+        self.d = dialect
+        self.ap = ap
+        self.sysid = ap.sysid
+        self.origin = origin
+        self.epoch0 = epoch0
+        self.uid = uid
+        self.link = VehicleLink(dialect, ap.sysid, outs, self.handle)
+        self.mav = self.link.mav
+        self.now = 0.0
+        self.home_geodetic = tuple(float(v) for v in local_to_global(origin, *ap.home))
+        self._geo_cache: tuple[float, tuple[float, float, float]] | None = None
+        self.default_rates = dict(rates)
+        self.intervals: dict[int, float | None] = {}
+        self.next_due: dict[int, float] = {}
+        for msgid, hz in rates.items():
+            self.set_rate(msgid, hz)
+        self.handlers: dict[str, Callable[[Any], None]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_setpoint_global,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
+            "MISSION_COUNT": self._on_mission_count,
+            "TIMESYNC": self._on_timesync,
+        }
+        self._src: tuple[int, int] = (0, 0)
+
+    # ------------------------------------------------------------------ helpers
+    def geodetic(self, now: float) -> tuple[float, float, float]:
+        """(lat, lon, alt AMSL) of the vehicle now; computed once per tick (pymap3d is not free)."""
+        if self._geo_cache is None or self._geo_cache[0] != now:
+            lat, lon, alt = local_to_global(self.origin, *self.ap.state.pos)
+            self._geo_cache = (now, (float(lat), float(lon), float(alt)))
+        return self._geo_cache[1]
+
+    def unix_usec(self, now: float) -> int:
+        return int((self.epoch0 + now) * 1e6)
+
+    def set_rate(self, msgid: int, hz: float | None) -> None:
+        self.intervals[msgid] = None if hz is None or hz <= 0 else 1.0 / hz
+        self.next_due[msgid] = self.now
+
+    def send(self, msg: Any) -> None:
+        self.link.send(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+    # ------------------------------------------------------------------ time
+    def tick(self, now: float, dt: float) -> None:
+        """One world tick: the autopilot moves, its events go out, due streams are sent."""
+        self.now = now
+        self.ap.tick(now, dt)
+        self._flush_events()
+        for msgid, interval in self.intervals.items():
+            if interval is None or now + 1e-9 < self.next_due[msgid]:
+                continue
+            due = self.next_due[msgid] + interval
+            self.next_due[msgid] = due if due > now else now + interval
+            self._send_stream(msgid, now)
+
+    def _send_stream(self, msgid: int, now: float) -> None:
+        if msgid in telemetry.POSITION_TARGET_IDS:
+            sp = self.ap.setpoint
+            if self.ap.mode is px4.Mode.OFFBOARD and sp is not None and sp.echo:
+                if (msgid == 87) == (sp.kind == "global"):
+                    self.send(telemetry.position_target(self, now))
+            return
+        builder = telemetry.BUILDERS.get(msgid)
+        if builder is not None:
+            self.send(builder(self, now))
+
+    def _flush_events(self) -> None:
+        events, self.ap.events = self.ap.events, []
+        for severity, text in events:
+            self.statustext(severity, text)
+
+    def send_detections(self, detections: list[Detection], now: float) -> None:
+        """One camera frame: a TARGET_RELATIVE per detection, in the fleet's local NED frame."""
+        usec = self.unix_usec(now)
+        for det in detections:
+            self.send(
+                self.mav.target_relative_encode(
+                    usec,
+                    det.target,
+                    TARGET_OBS_FRAME_LOCAL_NED,
+                    det.y,  # north
+                    det.x,  # east
+                    0.0,  # down: targets move on the ground (local z = 0)
+                    [det.std, det.std, 0.0],
+                    math.nan,  # orientation is not measured
+                    [0.0, 0.0, 0.0, 0.0],
+                    [0.0, 0.0, 0.0, 0.0],
+                    LANDING_TARGET_TYPE_VISION_OTHER,
+                )
+            )
+
+    # ------------------------------------------------------------------ dispatch
+    def _for_me(self, msg: Any) -> bool:
+        """Whether a targeted message addresses this vehicle (0 = broadcast), else drop and count."""
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts not in (0, self.sysid) or tc not in (0, 1):
+            self.link.counters.dropped_other_system += 1
+            return False
+        return True
+
+    def handle(self, msg: Any, addr: Address) -> None:
+        handler = self.handlers.get(msg.get_type())
+        if handler is None or not self._for_me(msg):
+            return
+        self._src = (msg.get_srcSystem(), msg.get_srcComponent())
+        handler(msg)
+        self._flush_events()
+
+    def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
+        self.send(self.mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
+
+    # ------------------------------------------------------------------ messages
+    def _on_heartbeat(self, msg: Any) -> None:
+        if msg.type == MAV_TYPE_GCS:
+            self.ap.gcs_heartbeat(self.now)
+
+    def _on_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0:  # a request: answer with our (simulated) clock in ns
+            self.send(self.mav.timesync_encode(int(self.now * 1e9), msg.ts1))
+
+    def _on_set_mode(self, msg: Any) -> None:
+        main, sub = px4.custom_mode_parts(msg.custom_mode)
+        mode = px4.decode_mode(main, sub)
+        if mode is not None:
+            self.ap.set_mode(mode, self.now)
+
+    def _on_command_long(self, msg: Any) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(Command(msg.command, p, False, self._src))
+
+    def _on_command_int(self, msg: Any) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
+        if msg.command in (CMD_SET_INTERVAL, CMD_GET_INTERVAL, CMD_REQUEST_MESSAGE):
+            p = p[:4] + (float(msg.x), float(msg.y), msg.z)  # these carry plain numbers in x/y
+        self._command(Command(msg.command, p, msg.frame in RELATIVE_FRAMES, self._src))
+
+    def _command(self, cmd: Command) -> None:
+        result = self._execute(cmd)
+        if result is not None:
+            self._ack(cmd.command, result, cmd.src)
+
+    def _execute(self, cmd: Command) -> int | None:
+        ap, p = self.ap, cmd.p
+        c = cmd.command
+        if c == CMD_ARM_DISARM:
+            force = int(p[1]) == FORCE_MAGIC
+            return ap.arm(force) if p[0] >= 0.5 else ap.disarm(force)
+        if c == CMD_TAKEOFF:
+            alt = p[6]
+            if _finite(alt) and not cmd.relative_alt:
+                alt = alt - self.home_geodetic[2]
+            return ap.takeoff(alt if _finite(alt) else None, self.now)
+        if c == CMD_LAND:
+            return ap.land()
+        if c == CMD_RTL:
+            return ap.return_to_launch()
+        if c == CMD_DO_SET_MODE:
+            if not int(p[0]) & px4.FLAG_CUSTOM_MODE_ENABLED:
+                return UNSUPPORTED
+            mode = px4.decode_mode(int(p[1]), int(p[2]))
+            if mode is None:
+                ap.say(WARNING, f"Mode {int(p[1])}.{int(p[2])} not available")
+                return UNSUPPORTED
+            return ap.set_mode(mode, self.now)
+        if c == CMD_DO_REPOSITION:
+            return self._reposition(cmd)
+        if c == CMD_SET_INTERVAL:
+            msgid, interval_us = int(p[0]), p[1]
+            if msgid not in telemetry.BUILDERS and msgid not in telemetry.POSITION_TARGET_IDS:
+                return UNSUPPORTED
+            if interval_us < 0:
+                self.set_rate(msgid, None)
+            elif interval_us == 0:
+                self.set_rate(msgid, self.default_rates.get(msgid))
+            else:
+                self.set_rate(msgid, 1e6 / interval_us)
+            return ACCEPTED
+        if c == CMD_GET_INTERVAL:
+            msgid = int(p[0])
+            interval = self.intervals.get(msgid)
+            us = -1 if interval is None else int(interval * 1e6)
+            self._ack(c, ACCEPTED, cmd.src)
+            self.send(self.mav.message_interval_encode(msgid, us if msgid in self.intervals else 0))
+            return None
+        if c in (CMD_REQUEST_MESSAGE, CMD_GET_HOME, CMD_REQUEST_CAPABILITIES):
+            msgid = {CMD_GET_HOME: 242, CMD_REQUEST_CAPABILITIES: 148}.get(c, int(p[0]))
+            builder = telemetry.BUILDERS.get(msgid)
+            if builder is None:
+                return UNSUPPORTED
+            self._ack(c, ACCEPTED, cmd.src)
+            self.send(builder(self, self.now))
+            return None
+        return UNSUPPORTED
+
+    def _reposition(self, cmd: Command) -> int:
+        """DO_REPOSITION (QGroundControl's "go to location"): fly there in HOLD, as PX4 does."""
+        lat, lon, alt = cmd.p[4], cmd.p[5], cmd.p[6]
+        if not _finite(lat, lon):
+            return DENIED
+        x, y, _ = global_to_local(self.origin, lat, lon, self.origin.alt)
+        if not _finite(alt):
+            z = float(self.ap.pos[2])
+        else:
+            z = alt if cmd.relative_alt else alt - self.origin.alt
+        target = np.array([float(x), float(y), float(z)])
+        why = self.ap.current_fence().violation(target, self.ap.home)
+        if why is not None:
+            self.ap.say(2, f"Geofence: reposition {why}")
+            return DENIED
+        if not self.ap.armed or not self.ap.in_air:
+            return DENIED
+        self.ap.set_mode(px4.Mode.HOLD, self.now)
+        self.ap.hold_at = target
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ setpoints
+    def _on_setpoint_local(self, msg: Any) -> None:
+        if msg.coordinate_frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+            self.ap.say(WARNING, f"Setpoint frame {msg.coordinate_frame} unsupported")
+            return
+        tm = msg.type_mask
+        yaw_now = self.ap.state.yaw
+        pos_xy = pos_z = vel_xy = vel_z = None
+        if msg.coordinate_frame == FRAME_LOCAL_NED:
+            if not tm & (IGN_X | IGN_Y) and _finite(msg.x, msg.y):
+                pos_xy = np.array([msg.y, msg.x])
+            if not tm & IGN_Z and _finite(msg.z):
+                pos_z = -float(msg.z)
+        if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
+            if msg.coordinate_frame == FRAME_BODY_NED:  # forward/right of the nose -> east/north
+                c, s = math.cos(yaw_now), math.sin(yaw_now)
+                vel_xy = np.array([c * msg.vx + s * msg.vy, s * msg.vx - c * msg.vy])
+            else:
+                vel_xy = np.array([msg.vy, msg.vx])
+        if not tm & IGN_VZ and _finite(msg.vz):
+            vel_z = -float(msg.vz)
+        goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
+        echo = dict(
+            coordinate_frame=msg.coordinate_frame, type_mask=tm, x=msg.x, y=msg.y, z=msg.z, vx=msg.vx, vy=msg.vy,
+            vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw, yaw_rate=msg.yaw_rate,
+        )  # fmt: skip
+        self._offer(goal, "local", echo)
+
+    def _on_setpoint_global(self, msg: Any) -> None:
+        if msg.coordinate_frame not in GLOBAL_FRAMES:
+            self.ap.say(WARNING, f"Setpoint frame {msg.coordinate_frame} unsupported")
+            return
+        tm = msg.type_mask
+        pos_xy = pos_z = vel_xy = vel_z = None
+        if not tm & (IGN_X | IGN_Y):
+            x, y, _ = global_to_local(self.origin, msg.lat_int / 1e7, msg.lon_int / 1e7, self.origin.alt)
+            pos_xy = np.array([float(x), float(y)])
+        if not tm & IGN_Z and _finite(msg.alt):
+            pos_z = float(msg.alt) if msg.coordinate_frame in RELATIVE_FRAMES else float(msg.alt) - self.origin.alt
+        if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
+            vel_xy = np.array([msg.vy, msg.vx])
+        if not tm & IGN_VZ and _finite(msg.vz):
+            vel_z = -float(msg.vz)
+        goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
+        echo = dict(
+            coordinate_frame=msg.coordinate_frame, type_mask=tm, lat_int=msg.lat_int, lon_int=msg.lon_int,
+            alt=msg.alt, vx=msg.vx, vy=msg.vy, vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw,
+            yaw_rate=msg.yaw_rate,
+        )  # fmt: skip
+        self._offer(goal, "global", echo)
+
+    @staticmethod
+    def _goal(
+        tm: int,
+        pos_xy: np.ndarray | None,
+        pos_z: float | None,
+        vel_xy: np.ndarray | None,
+        vel_z: float | None,
+        yaw: float,
+        yaw_rate: float,
+    ) -> Goal:
+        yaw_enu = math.pi / 2.0 - yaw if not tm & IGN_YAW and _finite(yaw) else None
+        rate = -yaw_rate if not tm & IGN_YAW_RATE and _finite(yaw_rate) and yaw_enu is None else None
+        return Goal(
+            pos_xy=pos_xy,
+            vel_xy=None if pos_xy is not None else vel_xy,
+            pos_z=pos_z,
+            vel_z=None if pos_z is not None else vel_z,
+            yaw=yaw_enu,
+            yaw_rate=rate,
+        )
+
+    def _offer(self, goal: Goal, kind: str, echo: dict[str, Any]) -> None:
+        ap = self.ap
+        target = None
+        if goal.pos_xy is not None or goal.pos_z is not None:
+            here = ap.pos
+            xy = goal.pos_xy if goal.pos_xy is not None else here[:2]
+            z = goal.pos_z if goal.pos_z is not None else float(here[2])
+            target = np.array([xy[0], xy[1], z])
+        ap.offer_setpoint(Setpoint(goal, self.now, kind, echo), target)
+
+    # ------------------------------------------------------------------ parameters
+    def _param_value(self, index: int) -> Any:
+        spec = px4.PARAMS[index]
+        value = px4.encode_value(spec.kind, self.ap.params[spec.name])
+        return self.mav.param_value_encode(spec.name.encode(), value, spec.kind, len(px4.PARAMS), index)
+
+    def _on_param_request_list(self, msg: Any) -> None:
+        for i in range(len(px4.PARAMS)):
+            self.send(self._param_value(i))
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        if msg.param_index >= 0:
+            index = msg.param_index if msg.param_index < len(px4.PARAMS) else None
+        else:
+            index = px4.PARAM_INDEX.get(px4.param_id(msg.param_id))
+        if index is None:  # PX4 stays silent for unknown parameters; say why on STATUSTEXT
+            self.ap.say(WARNING, f"Unknown parameter {px4.param_id(msg.param_id)}")
+            return
+        self.send(self._param_value(index))
+
+    def _on_param_set(self, msg: Any) -> None:
+        name = px4.param_id(msg.param_id)
+        index = px4.PARAM_INDEX.get(name)
+        if index is None:
+            self.ap.say(WARNING, f"Unknown parameter {name}")
+            return
+        spec = px4.PARAMS[index]
+        value = px4.decode_value(spec.kind, msg.param_value)
+        ok = (
+            name not in px4.READ_ONLY
+            and math.isfinite(value)
+            and spec.low <= value <= spec.high
+            and (spec.allowed is None or int(value) in spec.allowed)
+        )
+        if ok:
+            self.ap.params[name] = float(int(value)) if spec.kind == px4.INT32 else value
+        else:
+            self.ap.say(WARNING, f"{name}: {value:g} refused ({spec.low:g}..{spec.high:g})")
+        self.send(self._param_value(index))  # the value now in force, changed or not
+
+    # ------------------------------------------------------------------ missions
+    def _on_mission_request_list(self, msg: Any) -> None:
+        self.send(self.mav.mission_count_encode(self._src[0], self._src[1], 0, msg.mission_type))
+
+    def _on_mission_clear_all(self, msg: Any) -> None:
+        self.send(self.mav.mission_ack_encode(self._src[0], self._src[1], 0, msg.mission_type))
+
+    def _on_mission_count(self, msg: Any) -> None:
+        result = 0 if msg.count == 0 else 3  # MAV_MISSION_ACCEPTED, MAV_MISSION_UNSUPPORTED
+        if result:
+            self.ap.say(WARNING, "Missions are not supported: fly offboard")
+        self.send(self.mav.mission_ack_encode(self._src[0], self._src[1], result, msg.mission_type))

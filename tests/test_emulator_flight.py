@@ -1,0 +1,190 @@
+"""A real fleet process, a real pymavlink client over loopback UDP: heartbeats, arm, takeoff, OFFBOARD.
+
+Everything is simulated 10x faster than the wall clock (--speedup 10), so a flight of ~10
+simulated seconds takes about one wall second.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+from sim_vehicles.testing import MavClient, spawn_fleet, write_config
+
+SPEEDUP = 10.0
+ORIGIN_ALT = 488.0
+CONFIG = """
+[region]
+length = 400.0
+width = 400.0
+[tree]
+depth = 3
+[targets]
+count = 5
+speed = 2.0
+[emulator]
+telemetry_hz = 5.0
+max_speed_xy = 15.0
+max_speed_up = 10.0
+max_speed_down = 10.0
+max_accel_xy = 8.0
+max_accel_z = 8.0
+offboard_loss_timeout = 3.0
+"""
+# MAV_CMD / MAV_RESULT / PX4 modes used below
+ARM, TAKEOFF, DO_SET_MODE = 400, 22, 176
+ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
+OFFBOARD_MAIN, AUTO_MAIN, LOITER_SUB = 6, 4, 3
+IGNORE_VEL_ACC_YAW = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
+
+
+def main_mode(hb) -> int:
+    return (hb.custom_mode >> 16) & 0xFF
+
+
+def sub_mode(hb) -> int:
+    return (hb.custom_mode >> 24) & 0xFF
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("flight")
+    client = MavClient()
+    cfg = write_config(tmp, CONFIG)
+    with spawn_fleet(
+        "--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), "--sysid-start", "7", tmp=tmp, count=2
+    ) as proc:
+        client.wait_heartbeats({7, 8})
+        yield proc, client
+    client.close()
+
+
+def stream_setpoints(client: MavClient, sysid: int, make, until, timeout: float = 10.0, period: float = 0.05):
+    """Send ``make()`` every ``period`` wall seconds until ``until()`` returns something truthy."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        client.send(sysid, make())
+        client.pump(period)
+        result = until()
+        if result:
+            return result
+    raise TimeoutError("condition not reached while streaming setpoints")
+
+
+def test_every_vehicle_is_a_distinct_px4_quadrotor(fleet):
+    proc, client = fleet
+    assert set(proc.ports) == {7, 8}
+    assert len(set(proc.ports.values())) == 2, "each vehicle has its own socket"
+    for sysid in (7, 8):
+        hb = client.latest("HEARTBEAT", sysid)
+        assert (hb.type, hb.autopilot, hb.get_srcComponent()) == (2, 12, 1)  # QUADROTOR, PX4, autopilot
+        assert hb.base_mode & 1, "custom mode enabled"
+        assert client.raw_first_byte[sysid] == 0xFD, "MAVLink 2 on the wire"
+        assert client.addr[sysid][1] == proc.ports[sysid]
+        for mtype in ("SYS_STATUS", "BATTERY_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
+                      "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION"):  # fmt: skip
+            client.latest(mtype, sysid)
+
+
+def test_simulated_time_runs_at_the_speedup(fleet):
+    _, client = fleet
+    first = client.latest("GLOBAL_POSITION_INT", 7)
+    t0 = time.monotonic()
+    client.pump(1.0)
+    last = client.latest("GLOBAL_POSITION_INT", 7)
+    wall = time.monotonic() - t0
+    ratio = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / wall
+    assert 0.7 * SPEEDUP < ratio < 1.2 * SPEEDUP
+
+
+def test_commands_for_another_system_are_ignored(fleet):
+    _, client = fleet
+    mark = client.mark()
+    # an ARM addressed to sysid 8, sent to vehicle 7's socket (as MAVSDK does on a shared port)
+    client.send(7, client.mav.command_long_encode(8, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    client.pump(0.5)
+    assert not [
+        m for n, m in client.inbox if n > mark and m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == 7
+    ], "vehicle 7 must not answer a command for vehicle 8"
+    assert not client.latest("HEARTBEAT", 7).base_mode & 128, "still disarmed"
+
+
+def test_arm_takeoff_offboard_and_arrive(fleet):
+    _, client = fleet
+    sysid = 7
+    home = client.latest("HOME_POSITION", sysid)
+    # OFFBOARD needs a setpoint stream first, as on PX4
+    assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == DENIED
+    assert client.command(sysid, ARM, 1) == ACCEPTED
+    assert client.latest("HEARTBEAT", sysid).base_mode & 128
+    assert client.command(sysid, TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home.altitude / 1000 + 20) == ACCEPTED
+    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 19_500, timeout=10)
+    hb = client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=5)
+    assert main_mode(hb) == AUTO_MAIN, "takeoff ends in HOLD"
+
+    start = client.latest("LOCAL_POSITION_NED", sysid)
+    goal = (start.x + 30.0, start.y + 40.0, -25.0)  # north, east, down
+
+    def setpoint():
+        return client.mav.set_position_target_local_ned_encode(
+            0, sysid, 1, 1, IGNORE_VEL_ACC_YAW, *goal, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+
+    mark = client.mark()
+    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, timeout=2)
+    client.send(sysid, setpoint())
+    assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == ACCEPTED
+
+    def arrived():
+        m = client.latest("LOCAL_POSITION_NED", sysid)
+        return m if math.dist((m.x, m.y, m.z), goal) < 1.0 and math.hypot(m.vx, m.vy, m.vz) < 0.3 else None
+
+    stream_setpoints(client, sysid, setpoint, arrived, timeout=15)  # it arrives and stops there
+    hb = client.latest("HEARTBEAT", sysid)
+    assert main_mode(hb) == OFFBOARD_MAIN
+    echo = client.wait("POSITION_TARGET_LOCAL_NED", sysid, timeout=2)
+    assert (echo.x, echo.y, echo.z) == pytest.approx(goal, abs=1e-3)
+    assert echo.type_mask == IGNORE_VEL_ACC_YAW
+    # the other vehicle never moved
+    other = client.latest("GLOBAL_POSITION_INT", 8)
+    assert other.relative_alt < 100 and not client.latest("HEARTBEAT", 8).base_mode & 128
+
+
+def test_global_setpoint_relative_alt(fleet):
+    _, client = fleet
+    sysid = 7
+    here = client.latest("GLOBAL_POSITION_INT", sysid)
+    lat, lon = here.lat + 2000, here.lon - 3000  # ~22 m north, ~23 m west
+    mask = IGNORE_VEL_ACC_YAW
+
+    def setpoint():
+        return client.mav.set_position_target_global_int_encode(0, sysid, 1, 6, mask, lat, lon, 30.0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def arrived():
+        m = client.latest("GLOBAL_POSITION_INT", sysid)
+        ok = abs(m.lat - lat) < 100 and abs(m.lon - lon) < 150 and abs(m.relative_alt - 30_000) < 500
+        return m if ok else None
+
+    stream_setpoints(client, sysid, setpoint, arrived, timeout=15)
+    echo = client.wait("POSITION_TARGET_GLOBAL_INT", sysid, timeout=2)
+    assert (echo.lat_int, echo.lon_int, echo.coordinate_frame) == (lat, lon, 6)
+    assert echo.alt == pytest.approx(30.0)
+
+
+def test_unknown_command_is_unsupported(fleet):
+    _, client = fleet
+    assert client.command(7, 31000, 1, 2, 3) == UNSUPPORTED  # MAV_CMD_USER_1
+
+
+def test_fleet_stops_cleanly_on_sigint(tmp_path: Path):
+    client = MavClient()
+    with spawn_fleet("--out", client.out, "--speedup", "5", tmp=tmp_path, count=1) as proc:
+        client.wait_heartbeats({1})
+        code = proc.stop()
+    client.close()
+    assert code == 0
+    assert "Traceback" not in proc.stderr
+    assert proc.stats()["vehicles"]["1"]["tx_messages"] > 0
