@@ -17,6 +17,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gcs.config_gcs import GcsConfig
+from gcs.config_vehicles import EmulatorConfig, OriginConfig
 from gcs.model.quadtree import MAX_DEPTH, QuadTree
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -113,6 +114,8 @@ class Config(Section):
     planner: PlannerConfig = PlannerConfig()
     mission: MissionConfig = MissionConfig()
     simulation: SimulationConfig = SimulationConfig()
+    origin: OriginConfig = OriginConfig()
+    emulator: EmulatorConfig = EmulatorConfig()
     gcs: GcsConfig = GcsConfig()
 
     @property
