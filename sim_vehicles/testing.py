@@ -216,6 +216,55 @@ class MavClient:
             self.pump(0.05)
 
 
+IGNORE_VEL_ACC_YAW = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048  # POSITION_TARGET_TYPEMASK: position only
+
+
+def local_setpoint(client: MavClient, sysid: int, north: float, east: float, down: float) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) of a position only."""
+    return client.mav.set_position_target_local_ned_encode(
+        0, sysid, 1, 1, IGNORE_VEL_ACC_YAW, north, east, down, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def stream_until(
+    client: MavClient,
+    sysid: int,
+    make: Callable[[], Any] | None,
+    until: Callable[[], Any],
+    timeout: float = 10.0,
+    period: float = 0.05,
+    also: Callable[[], None] | None = None,
+) -> Any:
+    """Send ``make()`` (if given) and call ``also()`` every ``period`` wall s until ``until()`` is truthy."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if make is not None:
+            client.send(sysid, make())
+        if also is not None:
+            also()
+        client.pump(period)
+        result = until()
+        if result:
+            return result
+    raise TimeoutError("condition not reached in time")
+
+
+def take_off(client: MavClient, sysid: int, altitude: float, timeout: float = 15.0) -> None:
+    """Arm, MAV_CMD_NAV_TAKEOFF to ``altitude`` m above home, wait until there and in HOLD."""
+    home = client.latest("HOME_POSITION", sysid)
+    assert client.command(sysid, 400, 1) == 0, "arm refused"
+    amsl = home.altitude / 1000.0 + altitude
+    assert client.command(sysid, 22, 0, 0, 0, float("nan"), float("nan"), float("nan"), amsl) == 0
+    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > (altitude - 0.5) * 1000, timeout=timeout)
+    client.wait("HEARTBEAT", sysid, pred=lambda m: m.custom_mode == HOLD_MODE, timeout=timeout)
+
+
+HOLD_MODE = (3 << 24) | (4 << 16)  # PX4 AUTO.LOITER
+RTL_MODE = (5 << 24) | (4 << 16)  # PX4 AUTO.RTL
+LAND_MODE = (6 << 24) | (4 << 16)  # PX4 AUTO.LAND
+OFFBOARD_MODE = 6 << 16
+
+
 def write_config(tmp: Path, text: str, name: str = "fleet.toml") -> Path:
     """A test config: the text is TOML; unset sections keep the paper's defaults."""
     path = tmp / name

@@ -23,6 +23,7 @@ from sim_vehicles import px4, telemetry
 from sim_vehicles.autopilot import (
     ACCEPTED,
     DENIED,
+    FAILED,
     FORCE_MAGIC,
     UNSUPPORTED,
     WARNING,
@@ -64,6 +65,11 @@ class Command:
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def _int(value: float) -> int:
+    """A command parameter as an integer; NaN (MAVLink's "unset") and infinities are 0."""
+    return int(value) if math.isfinite(value) else 0
 
 
 class Vehicle:
@@ -229,7 +235,11 @@ class Vehicle:
         self._command(Command(msg.command, p, msg.frame in RELATIVE_FRAMES, self._src))
 
     def _command(self, cmd: Command) -> None:
-        result = self._execute(cmd)
+        try:
+            result = self._execute(cmd)
+        except Exception:  # a bug here must still answer, or the sender retries forever
+            log.exception("sysid %d: command %d failed", self.sysid, cmd.command)
+            result = FAILED
         if result is not None:
             self._ack(cmd.command, result, cmd.src)
 
@@ -237,8 +247,8 @@ class Vehicle:
         ap, p = self.ap, cmd.p
         c = cmd.command
         if c == CMD_ARM_DISARM:
-            force = int(p[1]) == FORCE_MAGIC
-            return ap.arm(force) if p[0] >= 0.5 else ap.disarm(force)
+            force = _int(p[1]) == FORCE_MAGIC
+            return ap.arm(force) if _int(round(p[0])) == 1 else ap.disarm(force)
         if c == CMD_TAKEOFF:
             alt = p[6]
             if _finite(alt) and not cmd.relative_alt:
@@ -249,17 +259,17 @@ class Vehicle:
         if c == CMD_RTL:
             return ap.return_to_launch()
         if c == CMD_DO_SET_MODE:
-            if not int(p[0]) & px4.FLAG_CUSTOM_MODE_ENABLED:
+            if not _int(p[0]) & px4.FLAG_CUSTOM_MODE_ENABLED:
                 return UNSUPPORTED
-            mode = px4.decode_mode(int(p[1]), int(p[2]))
+            mode = px4.decode_mode(_int(p[1]), _int(p[2]))
             if mode is None:
-                ap.say(WARNING, f"Mode {int(p[1])}.{int(p[2])} not available")
+                ap.say(WARNING, f"Mode {_int(p[1])}.{_int(p[2])} not available")
                 return UNSUPPORTED
             return ap.set_mode(mode, self.now)
         if c == CMD_DO_REPOSITION:
             return self._reposition(cmd)
         if c == CMD_SET_INTERVAL:
-            msgid, interval_us = int(p[0]), p[1]
+            msgid, interval_us = _int(p[0]), p[1] if math.isfinite(p[1]) else 0.0
             if msgid not in telemetry.BUILDERS and msgid not in telemetry.POSITION_TARGET_IDS:
                 return UNSUPPORTED
             if interval_us < 0:
@@ -270,14 +280,14 @@ class Vehicle:
                 self.set_rate(msgid, 1e6 / interval_us)
             return ACCEPTED
         if c == CMD_GET_INTERVAL:
-            msgid = int(p[0])
+            msgid = _int(p[0])
             interval = self.intervals.get(msgid)
             us = -1 if interval is None else int(interval * 1e6)
             self._ack(c, ACCEPTED, cmd.src)
             self.send(self.mav.message_interval_encode(msgid, us if msgid in self.intervals else 0))
             return None
         if c in (CMD_REQUEST_MESSAGE, CMD_GET_HOME, CMD_REQUEST_CAPABILITIES):
-            msgid = {CMD_GET_HOME: 242, CMD_REQUEST_CAPABILITIES: 148}.get(c, int(p[0]))
+            msgid = {CMD_GET_HOME: 242, CMD_REQUEST_CAPABILITIES: 148}.get(c, _int(p[0]))
             builder = telemetry.BUILDERS.get(msgid)
             if builder is None:
                 return UNSUPPORTED
@@ -420,7 +430,7 @@ class Vehicle:
         ok = (
             name not in px4.READ_ONLY
             and math.isfinite(value)
-            and spec.low <= value <= spec.high
+            and spec.low - 1e-6 * max(1.0, abs(spec.low)) <= value <= spec.high + 1e-6 * max(1.0, abs(spec.high))
             and (spec.allowed is None or int(value) in spec.allowed)
         )
         if ok:

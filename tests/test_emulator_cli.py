@@ -1,0 +1,73 @@
+"""``sim_vehicles spawn`` refuses bad arguments and configs up front, and stops cleanly on SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sim_vehicles.testing import MavClient, spawn_fleet, write_config
+
+
+def spawn(*args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "sim_vehicles.cli", "spawn", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--out", "localhost"], "--out = 'localhost': expected HOST:PORT"),
+        (["--out", "127.0.0.1:99999"], "outside 1..65535"),
+        (["--count", "0"], "--count = 0"),
+        (["--count", "10", "--sysid-start", "250"], "1..255"),
+        (["--targets", "300"], "targets.count = 300"),
+        (["--speedup", "-2"], "--speedup = -2.0"),
+        (["--targets", "0"], "--targets: targets.count = 0"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(args, needle):
+    out = spawn("--count", "1", *args) if "--count" not in args else spawn(*args)
+    assert out.returncode == 2
+    assert needle in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+def test_bad_emulator_config_names_the_field(tmp_path):
+    cfg = write_config(tmp_path, "[emulator]\nworld_hz = 0.5\nmax_sped_xy = 3.0\n[origin]\nlat = 100.0\n")
+    out = spawn("--count", "1", "--config", str(cfg))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    for needle in ("emulator.world_hz = 0.5", "emulator.max_sped_xy = 3.0: unknown key", "origin.lat = 100.0"):
+        assert needle in out.stderr
+
+
+def test_spawn_outside_the_fence_is_refused(tmp_path):
+    cfg = write_config(tmp_path, "[emulator]\nspawn_x = 9000.0\n")
+    out = spawn("--count", "1", "--config", str(cfg))
+    assert out.returncode == 2 and "outside the fence" in out.stderr
+
+
+def test_sigterm_stops_cleanly_and_truth_log_is_complete(tmp_path):
+    client = MavClient()
+    truth = tmp_path / "truth.jsonl"
+    args = ("--out", client.out, "--speedup", "20", "--truth-log", str(truth), "--targets", "3")
+    with spawn_fleet(*args, tmp=tmp_path, count=2) as proc:
+        client.wait_heartbeats({1, 2})
+        time.sleep(0.5)
+        proc.proc.send_signal(signal.SIGTERM)
+        assert proc.stop() == 0
+    client.close()
+    assert "Traceback" not in proc.stderr and "stats" in proc.stderr
+    lines = [json.loads(x) for x in truth.read_text().splitlines()]
+    header = lines[0]["header"]
+    assert header["sysids"] == [1, 2] and header["targets"] == 3 and header["speedup"] == 20.0
+    ticks = [row["tick"] for row in lines[1:]]
+    assert ticks == list(range(1, len(ticks) + 1)) and len(ticks) >= 100  # 0.5 s x 20 x 20 Hz
+    row = lines[-1]
+    assert len(row["targets"]) == 3 and [v["sysid"] for v in row["vehicles"]] == [1, 2]
+    assert row["t"] == pytest.approx(row["tick"] / 20.0)
+    assert proc.stats()["ticks"] == ticks[-1]
