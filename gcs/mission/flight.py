@@ -35,7 +35,7 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
-EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_ABORTED = 0, 3, 4, 5, 130
+EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_FAILED, EXIT_ABORTED = 0, 3, 4, 5, 6, 130
 
 
 @dataclass
@@ -77,6 +77,7 @@ class Mission:
         self._end = asyncio.Event()
         self.min_clearance_seen = float("inf")
         self.believed_g = 0.0
+        self.failure: str | None = None
         self.started = clock()
 
     # -------------------------------------------------------------- control
@@ -126,6 +127,7 @@ class Mission:
             self.end_reason = self.end_reason or exc.reason
         except (CommandError, AdapterError) as exc:
             log.error("mission failed: %s", exc)
+            self.failure = str(exc)
             self.end_reason = self.end_reason or f"failed: {exc}"
         return await self._finish()
 
@@ -393,6 +395,8 @@ class Mission:
             code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"
         elif problems:
             code, reason = EXIT_NOT_DOWN, "; ".join(problems)
+        elif self.failure is not None:
+            code, reason = EXIT_FAILED, "mission failed, every vehicle down and disarmed"
         else:
             code, reason = EXIT_OK, "all vehicles down and disarmed"
         summary = self.summary()

@@ -1,0 +1,91 @@
+"""End to end, when things go wrong or another adapter flies: a vehicle killed mid-mission, SIGINT
+mid-mission, and the same mission through the MAVSDK adapter.  Real processes on loopback."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import time
+
+from pymavlink import mavutil
+from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
+
+from gcs.config import load_config
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tmp_path):
+    """Sysids 1-2 in one emulator process, sysid 3 in another that is SIGKILLed after the first step."""
+    other = tmp_path / "other.toml"  # same world (config and seed), vehicle 3 starts 10 m further east
+    other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
+    steps = 5
+    timeout = load_config(DEMO).gcs.link_timeout_s
+    with gcs_serve(tmp_path, "--steps", str(steps)) as gcs:
+        out = f"127.0.0.1:{gcs.port}"
+        with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
+            with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as victim:
+                gcs.wait_for_record("step", 1, timeout=60)
+                killed_at = time.time()
+                victim.kill()
+                lost = gcs.wait_for_record("link", timeout=30)
+                code = gcs.wait(timeout=120)
+    lost = [r for r in gcs.records("link") if r["event"] == "lost"]
+    assert [r["sysid"] for r in lost] == [3]
+    assert lost[0]["wall"] - killed_at <= timeout + 1.0  # detected within the configured timeout
+    records = gcs.records("step")
+    assert len(records) == steps  # the mission carried on to the end
+    after = [r for r in records if r["wall"] > lost[0]["wall"]]
+    assert after and all(r["sysids"] == [1, 2] for r in after)  # re-planned without the lost vehicle
+    left = gcs.records("left")
+    assert left and left[0]["sysid"] == 3
+    assert code == 3 and "sysid 3 lost" in gcs.stdout  # not everyone is known to be down: non-zero, with the reason
+    _, ticks = read_truth(tmp_path / "truth.jsonl")
+    assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])  # 1 and 2 landed
+
+
+def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
+    with gcs_serve(tmp_path, "--steps", "100") as gcs:
+        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
+                   "--truth-log", str(tmp_path / "truth.jsonl")):
+            gcs.wait_for_record("step", 2, timeout=60)
+            gcs.proc.send_signal(signal.SIGINT)
+            code = gcs.wait(timeout=60)
+    assert code == 0, gcs.stderr[-2000:]
+    assert "Traceback" not in gcs.stderr
+    end = gcs.records("end")[-1]
+    assert end["end_reason"] == "SIGINT" and end["summary"]["steps"] < 100
+    _, ticks = read_truth(tmp_path / "truth.jsonl")
+    assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
+    assert min_separation(ticks) >= load_config(DEMO).gcs.separation_m
+
+
+def test_same_mission_through_the_mavsdk_adapter(tmp_path):
+    mavsdk_port = free_udp_port()
+    steps = 3
+    with gcs_serve(tmp_path, "--steps", str(steps), "--adapter", "mavsdk",
+                   "--mavsdk-url", f"udpin://127.0.0.1:{mavsdk_port}") as gcs:
+        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
+                   "--out", f"127.0.0.1:{mavsdk_port}", "--truth-log", str(tmp_path / "truth.jsonl")):
+            code = gcs.wait(timeout=120)
+    assert code == 0, gcs.stdout + gcs.stderr[-3000:]
+    assert gcs.records("vehicles")[0]["adapters"] == {"1": "mavsdk", "2": "mavsdk", "3": "mavsdk"}
+    assert len(gcs.records("step")) == steps
+    _, ticks = read_truth(tmp_path / "truth.jsonl")
+    modes = {v["mode"] for r in ticks for v in r["vehicles"]}
+    assert "OFFBOARD" in modes  # MAVSDK's Offboard plugin flew the plan
+    assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
+    assert min_separation(ticks) >= load_config(DEMO).gcs.separation_m
+    # Setpoints went through MAVSDK's own socket, not ours: our tlog has the vehicles' echoes only.
+    conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))
+    ours = echoes = 0
+    while (m := conn.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_LOCAL_NED"])) is not None:
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            ours += 1
+        else:
+            echoes += 1
+    assert ours == 0 and echoes > 0
