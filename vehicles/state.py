@@ -116,12 +116,15 @@ class VehicleClock:
         self.clock = clock
         self.fixed = fixed
         self._first: dict[int, tuple[float, int]] = {}
+        self._last: dict[int, int] = {}
         self._rates: dict[int, float] = {}
 
     def observe(self, sysid: int, time_boot_ms: int) -> None:
         now = self.clock()
         first = self._first.get(sysid)
-        if first is None or time_boot_ms < first[1]:
+        last = self._last.get(sysid, -1)
+        self._last[sysid] = time_boot_ms
+        if first is None or time_boot_ms + REBOOT_BACKSTEP_MS < last:  # new, or rebooted
             self._first[sysid] = (now, time_boot_ms)
             self._rates.pop(sysid, None)
             return
