@@ -3,6 +3,7 @@ mid-mission, and the same mission through the MAVSDK adapter.  Real processes on
 
 from __future__ import annotations
 
+import json
 import signal
 import socket
 import time
@@ -17,6 +18,19 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _attack(port: int) -> None:
+    """20 garbage datagrams, then 5 HEARTBEATs from a new socket that claims to be sysid 1."""
+    from pymavlink.dialects.v20 import common as dialect
+
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for i in range(20):
+            s.sendto(bytes([0xFD, 9, 0, 0, i]) + b"\xff" * 7, ("127.0.0.1", port))  # torn MAVLink 2 frames
+        for _ in range(5):
+            s.sendto(bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)), ("127.0.0.1", port))
+            time.sleep(0.01)
 
 
 def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tmp_path):
@@ -52,10 +66,15 @@ def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
     with gcs_serve(tmp_path, "--steps", "100") as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(tmp_path / "truth.jsonl")):
+            gcs.wait_for_record("step", 1, timeout=60)
+            _attack(gcs.port)  # garbage and a second device claiming sysid 1, mid-mission
             gcs.wait_for_record("step", 2, timeout=60)
             gcs.proc.send_signal(signal.SIGINT)
             code = gcs.wait(timeout=60)
     assert code == 0, gcs.stderr[-2000:]
+    link = json.loads((tmp_path / "summary.json").read_text())["link"]
+    assert link["dropped_bad"] >= 20 and link["dropped_hijack"] >= 5 and link["hijack_warnings"] >= 1
+    assert "SYSID CONFLICT" in gcs.stderr
     assert "Traceback" not in gcs.stderr
     end = gcs.records("end")[-1]
     assert end["end_reason"] == "SIGINT" and end["summary"]["steps"] < 100

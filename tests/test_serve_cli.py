@@ -1,0 +1,52 @@
+"""``gcs serve`` refuses bad input before anything runs: exit 2, one line, no traceback."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+from gcs.config import CONFIG_DIR
+
+DEMO = CONFIG_DIR / "demo.toml"
+
+
+def _serve(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _one_line_exit_2(out: subprocess.CompletedProcess, *needles: str) -> None:
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr
+    for n in needles:
+        assert n in out.stderr
+
+
+def test_envelope_violation_is_refused(tmp_path):
+    # The paper's 4 km field puts the root at 2048 m: far above the 120 m ceiling.
+    out = _serve("--log-dir", str(tmp_path))
+    _one_line_exit_2(out, "gcs.ceiling_m", "2048")
+
+
+def test_bad_udp_and_bad_values_name_the_flag(tmp_path):
+    _one_line_exit_2(_serve("--config", str(DEMO), "--udp", "127.0.0.1:x", "--log-dir", str(tmp_path)), "--udp")
+    _one_line_exit_2(_serve("--config", str(DEMO), "--udp", "70000", "--log-dir", str(tmp_path)), "--udp")
+    _one_line_exit_2(_serve("--config", str(DEMO), "--vehicles", "0", "--log-dir", str(tmp_path)), "--vehicles")
+
+
+def test_port_in_use_is_refused(tmp_path):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        out = _serve("--config", str(DEMO), "--udp", f"127.0.0.1:{port}", "--log-dir", str(tmp_path))
+    _one_line_exit_2(out, "cannot listen")
+
+
+def test_no_vehicles_ends_with_a_reason_and_exit_4(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 1.0\n"))
+    out = _serve("--config", str(cfg), "--udp", "127.0.0.1:0", "--log-dir", str(tmp_path / "logs"))
+    assert out.returncode == 4
+    assert "only 0 of 3 vehicles ready" in out.stdout and "Traceback" not in out.stderr
+    assert (tmp_path / "logs" / "mission.jsonl").exists() and (tmp_path / "logs" / "summary.json").exists()
