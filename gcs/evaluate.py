@@ -14,8 +14,9 @@ paper's scores are recomputed here without trusting anything the GCS says:
 
 Two sets of instants are reported.  ``steps``: the instants at which the mission observed (the
 ``vehicle_time`` of each step record of ``--mission``), i.e. the paper's discrete-step definition,
-comparable with ``gcs simulate``.  ``time_average``: every tick while the vehicles flew the plan
-(OFFBOARD), which also counts the transits between nodes -- the live price of moving.
+comparable with ``gcs simulate``.  ``time_average``: every tick from the first observation instant
+to the last (without ``--mission``: every tick in which a vehicle flew OFFBOARD), which also counts
+the transits between nodes -- the live price of moving.
 """
 
 from __future__ import annotations
@@ -93,7 +94,11 @@ def evaluate(truth: Truth, cfg: Config, step_times: list[float] | None = None) -
     depth = vehicle_depth(truth.pos[..., 2], eps, cfg.z0)
     out: dict = {"targets": b, "alpha": alpha, "depth": eps, "z0": cfg.z0, "vehicles": truth.sysids}
 
-    plan = np.flatnonzero(truth.offboard.any(axis=1))
+    if step_times:  # from the first observation instant to the last: the planning proper
+        lo, hi = np.searchsorted(truth.t, [min(step_times), max(step_times)])
+        plan = np.arange(lo, min(hi, truth.t.size - 1) + 1)
+    else:  # every tick in which some vehicle flew offboard
+        plan = np.flatnonzero(truth.offboard.any(axis=1))
     if plan.size:
         idx = np.arange(plan[0], plan[-1] + 1)
         obs, res, cost = instant_scores(truth, depth, idx, eps)

@@ -95,5 +95,5 @@ def test_g_from_ground_truth_is_reported_and_matches_gcs_simulate(mission):
     believed = gcs.records("end")[-1]["summary"]["believed_g"]
     offline = run_json("simulate", "--config", str(DEMO), "--steps", str(STEPS), "--runs", "1", "--json")
     # Same config, same seed, same targets' start: the tolerance is argued in docs/gcs_serve.md.
-    assert abs(s["g"] - offline["g"]) <= 0.15, (s["g"], offline["g"])
-    assert abs(s["g"] - believed) <= 0.15, (s["g"], believed)
+    assert abs(s["g"] - offline["g"]) <= 0.05, (s["g"], offline["g"])
+    assert abs(s["g"] - believed) <= 0.05, (s["g"], believed)

@@ -78,6 +78,9 @@ class Mission:
         self.min_clearance_seen = float("inf")
         self.believed_g = 0.0
         self.failure: str | None = None
+        self._latency_mark: tuple[int, float | None, float, float] | None = None
+        self.fence_clamps = 0
+        streams.on_expired = self._on_expired
         self.started = clock()
 
     # -------------------------------------------------------------- control
@@ -111,6 +114,23 @@ class Mission:
         v = self.fleet.vehicles.get(sysid)
         p = self.frame.position(v) if v is not None else None
         return None if p is None else np.array(p)
+
+    def _command(self, sysid: int, p: np.ndarray) -> None:
+        """Every commanded position goes through here: kept inside the geofence and under the ceiling."""
+        m = self.g.geofence_margin_m
+        lo = (-m, -m, 0.0)
+        hi = (self.tree.length + m, self.tree.width + m, self.g.ceiling_m)
+        q = np.clip(np.asarray(p, dtype=float), lo, hi)
+        if not np.allclose(q, p):
+            self.fence_clamps += 1
+            log.error("sysid %d: setpoint %s outside the fence/ceiling, clamped to %s", sysid, np.round(p, 1),
+                      np.round(q, 1))
+        self.points[sysid] = q
+        self.streams.set(sysid, (float(q[0]), float(q[1]), float(q[2])))
+
+    def _on_expired(self, veh: Vehicle) -> None:
+        self.record("setpoint_expired", sysid=veh.sysid)
+        asyncio.ensure_future(veh.setpoints_stopped())
 
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
@@ -191,8 +211,7 @@ class Mission:
             p = self.position(veh.sysid)
             if p is None:
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
-            self.points[veh.sysid] = p
-            self.streams.set(veh.sysid, tuple(p))
+            self._command(veh.sysid, p)
         await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
         self.set_phase("entering offboard")
         await asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles))
@@ -233,7 +252,9 @@ class Mission:
             last_instant = now
             plan = sorted(s for s in self.in_plan if self.alive(s))
             current = np.array([self.nodes[s] for s in plan], dtype=np.int64)
+            last_detection = self.buffer.last_at
             out = self.planner.step(current, detections, dt)
+            self._latency_mark = (t, last_detection, now, self.clock())
             self.record(
                 "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, sysids=plan, nodes=current, next_nodes=out.nodes,
                 points={s: self.points[s] for s in plan}, detections=detections,
@@ -259,8 +280,7 @@ class Mission:
                 self.in_plan.add(s)
                 p = self.position(s)
                 if p is not None:
-                    self.points[s] = p
-                    self.streams.set(s, tuple(p))
+                    self._command(s, p)
                 log.warning("sysid %d rejoins the plan at node %d", s, self.nodes.get(s, 0))
                 self.record("rejoined", sysid=s)
                 if not veh.in_offboard():
@@ -280,14 +300,28 @@ class Mission:
         offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
         target = hover_points(self.tree, [nodes[s] for s in plan], [self.slot[s] for s in plan], offsets)
         current = np.array([self.points[s] for s in plan])
-        deadline = self.clock() + self.vclock.wall(self.g.step_timeout_s)
+        budget = self.g.step_timeout_s
+        if self.g.step_policy == "period":  # the move must leave time to observe before the period ends
+            budget = min(budget, max(self.g.period_s - self.g.settle_s, 0.1))
+        deadline = self.clock() + self.vclock.wall(budget)
         for waypoints in transition(current, target):
             for s, p in zip(plan, waypoints):
-                self.points[s] = p
-                self.streams.set(s, tuple(float(c) for c in p))
+                self._command(s, p)
+            self._record_latency()
             await self._wait_until(lambda: self._arrived(plan), None, "move", deadline=deadline)
             if self._end.is_set():
                 return
+
+    def _record_latency(self) -> None:
+        """Planning latency of the step just planned: last detection in -> its setpoints out."""
+        if self._latency_mark is None:
+            return
+        step, last_detection, closed, planned = self._latency_mark
+        self._latency_mark = None
+        out = self.clock()
+        self.record("latency", step=step, plan_s=planned - closed, close_to_setpoints_s=out - closed,
+                    detection_to_setpoints_s=None if last_detection is None else out - last_detection,
+                    vehicles=len(self.in_plan))
 
     def _arrived(self, plan: list[int]) -> bool:
         tol = self.g.arrive_tolerance_m
@@ -347,8 +381,7 @@ class Mission:
         for s in flying:
             p = self.points[s].copy()
             p[2] = min(p[2], self.g.takeoff_altitude_m + self.slot[s] * self.g.vertical_spacing_m)
-            self.points[s] = p
-            self.streams.set(s, tuple(float(c) for c in p))
+            self._command(s, p)
         await self._wait_until(lambda: self._arrived(flying), self.g.land_timeout_s, "descent", ignore_end=True)
 
     async def _finish(self) -> Outcome:
@@ -411,6 +444,7 @@ class Mission:
             "lost": sorted(v.sysid for v in self.vehicles if not self.alive(v.sysid)),
             "detections": self.buffer.used,
             "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
+            "fence_clamps": self.fence_clamps,
             "min_clearance_m": None if self.min_clearance_seen == float("inf") else self.min_clearance_seen,
             "end_reason": self.end_reason,
         }

@@ -15,6 +15,7 @@ count as the step's observation.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,9 +37,11 @@ class DetectionBuffer:
     used: int = 0
     unusable_frame: int = 0
     outside_window: int = 0
+    last_at: float | None = None  # monotonic time of the last detection taken in this window
 
     def open(self, sysids: set[int]) -> None:
         self.latest = {}
+        self.last_at = None
         self.accepting = set(sysids)
 
     def close(self) -> dict[int, tuple[float, float]]:
@@ -59,6 +62,7 @@ class DetectionBuffer:
             self.unusable_frame += 1
             return
         self.latest[int(msg.id)] = xy
+        self.last_at = time.monotonic()
         self.by_vehicle[sysid] = self.by_vehicle.get(sysid, 0) + 1
         self.used += 1
 
