@@ -109,12 +109,12 @@ def main() -> int:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
                             "--log-dir", str(work / "gcs"), "--status", "off"],
-                           stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"), text=True, env=env)
+                           stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"), text=True, env=env)  # noqa: SIM115
     port = int(re.search(r"listening on udp [\d.]+:(\d+)", gcs.stdout.readline()).group(1))
     emu = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(args.vehicles),
                             "--config", str(cfg), "--speedup", "1", "--out", f"127.0.0.1:{port}",
                             "--stats", str(work / "emu-stats.json")],
-                           stdout=open(work / "emu.out", "w"), stderr=subprocess.STDOUT, env=env)
+                           stdout=open(work / "emu.out", "w"), stderr=subprocess.STDOUT, env=env)  # noqa: SIM115
     mission = work / "gcs" / "mission.jsonl"
     t_start = cpu0 = None
     try:
@@ -171,8 +171,8 @@ def main() -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     d, c, p = result["latency_detection_to_setpoints_ms"], result["latency_window_end_to_setpoints_ms"], result["planner_step_ms"]
-    print(f"| vehicles | telemetry | steps | detection -> setpoints p50 / p99 | window end -> setpoints p50 / p99 "
-          f"| planner p50 / p99 | GCS rx msg/s | GCS tx msg/s | CPU GCS | CPU emulator |")
+    print("| vehicles | telemetry | steps | detection -> setpoints p50 / p99 | window end -> setpoints p50 / p99 "
+          "| planner p50 / p99 | GCS rx msg/s | GCS tx msg/s | CPU GCS | CPU emulator |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     dtxt = f"{d['p50']:.0f} / {d['p99']:.0f} ms" if d else "-"
     print(f"| {args.vehicles} | 10 Hz | {len(steps)} | {dtxt} | {c['p50']:.1f} / {c['p99']:.1f} ms | "

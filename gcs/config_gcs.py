@@ -72,7 +72,7 @@ class GcsConfig(BaseModel):
     mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
 
     @model_validator(mode="after")
-    def _sysid_keys(self) -> "GcsConfig":
+    def _sysid_keys(self) -> GcsConfig:
         for key in self.adapters:
             if not key.isdigit() or not 1 <= int(key) <= 255:
                 raise ValueError(f"adapters key {key!r} is not a sysid in 1..255")
@@ -82,12 +82,12 @@ class GcsConfig(BaseModel):
         return self.adapters.get(str(sysid), self.adapter)
 
 
-def layer_offsets(cfg: "Config") -> list[float]:
+def layer_offsets(cfg: Config) -> list[float]:
     """Altitude added to a node's altitude for each vehicle slot: slot i flies i spacings higher."""
     return [i * cfg.gcs.vertical_spacing_m for i in range(cfg.mission.mavs)]
 
 
-def check_envelope(cfg: "Config") -> None:
+def check_envelope(cfg: Config) -> None:
     """Refuse a config whose commanded positions could leave the safety envelope.
 
     Every hover point is ``z_node + i * vertical_spacing`` (slot i), so the highest is the root's

@@ -103,14 +103,19 @@ async def _demo(cfg, config_path: str, speedup: float, log_dir: Path, status: bo
         url = cfg.gcs.mavsdk_url
         if url.startswith("udpin://"):
             cmd += ["--out", url.removeprefix("udpin://")]
-    with open(log_dir / "emulator.log", "w") as emu_log:
-        emu = subprocess.Popen(cmd, stdout=emu_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                               start_new_session=True)
-        try:
-            outcome = await gcs_task
-        finally:
-            rc = _stop(emu)
+    emu = _start(cmd, log_dir / "emulator.log")
+    try:
+        outcome = await gcs_task
+    finally:
+        rc = _stop(emu)
     return outcome, rc
+
+
+def _start(cmd: list[str], log_path: Path) -> subprocess.Popen:
+    """The fleet in its own session, so a terminal's Ctrl-C reaches the GCS only (which lands first)."""
+    with open(log_path, "w") as out:
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int | None:

@@ -28,7 +28,7 @@ class TlogWriter:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._fh: BinaryIO | None = open(path, "wb")
+        self._fh: BinaryIO | None = open(path, "wb")  # noqa: SIM115 - open for the whole mission
         self._last_flush = time.monotonic()
         self.frames = 0
 
@@ -72,7 +72,7 @@ class MissionLog:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._fh: TextIO | None = open(path, "w", encoding="utf-8")
+        self._fh: TextIO | None = open(path, "w", encoding="utf-8")  # noqa: SIM115 - open for the whole mission
         self._last_flush = time.monotonic()
 
     def record(self, kind: str, **fields: Any) -> None:

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from vehicles.link import MavLink
 
 
-def render(mission: "Mission", link: "MavLink") -> Group:
+def render(mission: Mission, link: MavLink) -> Group:
     tracked = int(mission.planner.tracker.seen.sum())
     head = Text(
         f"{mission.phase}   targets tracked {tracked}/{mission.planner.targets}   "
@@ -47,10 +47,13 @@ def render(mission: "Mission", link: "MavLink") -> Group:
     return Group(head, table)
 
 
-async def run_status_view(mission: "Mission", link: "MavLink", console: Console | None = None,
+async def run_status_view(mission: Mission, link: MavLink, console: Console | None = None,
                           hz: float = 4.0) -> None:
     console = console or Console(stderr=True)
     with Live(render(mission, link), console=console, refresh_per_second=hz, transient=False) as live:
-        while True:
-            await asyncio.sleep(1.0 / hz)
-            live.update(render(mission, link))
+        try:
+            while True:
+                await asyncio.sleep(1.0 / hz)
+                live.update(render(mission, link))
+        finally:  # the last frame shows the end state (everyone disarmed), not the one before it
+            live.update(render(mission, link), refresh=True)

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as dialect
 
 
 class _Proto(asyncio.DatagramProtocol):
-    def __init__(self, peer: "Peer") -> None:
+    def __init__(self, peer: Peer) -> None:
         self.peer = peer
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
@@ -36,7 +36,7 @@ class Peer:
         self.on_message: Callable[[Any, Any], None] | None = None
         self.transport: asyncio.DatagramTransport | None = None
 
-    async def open(self) -> "Peer":
+    async def open(self) -> Peer:
         loop = asyncio.get_running_loop()
         self.transport, _ = await loop.create_datagram_endpoint(lambda: _Proto(self), local_addr=("127.0.0.1", 0))
         return self

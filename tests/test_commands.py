@@ -33,11 +33,7 @@ async def _setup(answer, sysid=1):
     seen: list = []
 
     def on_message(m, addr):
-        if m.get_type() == "COMMAND_LONG":
-            seen.append(m)
-            for result in answer(m):
-                peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)
-        elif m.get_type() == "COMMAND_INT":
+        if m.get_type() == "COMMAND_LONG" or m.get_type() == "COMMAND_INT":
             seen.append(m)
             for result in answer(m):
                 peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)

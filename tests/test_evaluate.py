@@ -78,7 +78,7 @@ def test_not_a_truth_log_is_refused_with_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"hello": 1}\n')
     out = subprocess.run([sys.executable, "-m", "gcs.cli", "evaluate", "--truth", str(bad)],
-                         capture_output=True, text=True, timeout=60)
+                         capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 2
     assert "not a sim_vehicles truth log" in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1

@@ -70,7 +70,7 @@ def test_time_boot_going_back_is_a_reboot():
 
 def test_two_uids_under_one_sysid_are_warned_about(caplog):
     async def body():
-        link, fleet, events = await _setup(timeout=5)
+        link, _, events = await _setup(timeout=5)
         p = await Peer(3).open()
         try:
             p.heartbeat(link.local_address)

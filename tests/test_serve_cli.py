@@ -13,7 +13,7 @@ DEMO = CONFIG_DIR / "demo.toml"
 
 def _serve(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def _one_line_exit_2(out: subprocess.CompletedProcess, *needles: str) -> None:

@@ -7,16 +7,16 @@ the mission log, and g from ground truth against ``gcs simulate``.
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
 import pytest
 from pymavlink import mavutil
-from serve_harness import fleet, gcs_serve, min_separation, read_truth, run_json
+from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth, run_json
 
 from gcs.config import load_config
 from gcs.mission.deconflict import slot_offsets
-from serve_harness import DEMO
 
 STEPS = 6
 SPEEDUP = "10"
@@ -54,7 +54,7 @@ def test_vehicles_were_at_their_planned_nodes_when_observing(mission):
     off = slot_offsets(3, cfg.gcs.spread_m, cfg.gcs.vertical_spacing_m)
     steps = gcs.records("step")
     assert len(steps) == STEPS
-    for prev, cur in zip(steps, steps[1:]):
+    for prev, cur in itertools.pairwise(steps):
         assert cur["nodes"] == prev["next_nodes"]  # the planner's decision is what was flown next
     for rec in steps:
         for slot, (sysid, node) in enumerate(zip(rec["sysids"], rec["nodes"])):
@@ -70,7 +70,7 @@ def test_no_two_vehicles_ever_closer_than_the_separation(mission):
 
 
 def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
-    gcs, _, d = mission
+    _, _, d = mission
     conn = mavutil.mavlink_connection(str(d / "mission.tlog"))
     setpoints: dict[int, int] = {}
     heartbeats_from = set()

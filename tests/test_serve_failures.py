@@ -108,3 +108,32 @@ def test_same_mission_through_the_mavsdk_adapter(tmp_path):
         else:
             echoes += 1
     assert ours == 0 and echoes > 0
+
+
+def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
+    """Sysid 3's emulator process is frozen (SIGSTOP) past the link timeout, then resumed (SIGCONT)."""
+    other = tmp_path / "other.toml"
+    other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
+    with gcs_serve(tmp_path, "--steps", "200") as gcs:
+        out = f"127.0.0.1:{gcs.port}"
+        with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
+            with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as frozen:
+                gcs.wait_for_record("step", 1, timeout=60)
+                frozen.proc.send_signal(signal.SIGSTOP)
+                gcs.wait_for_record("left", timeout=30)
+                n = len(gcs.records("step"))
+                gcs.wait_for_record("step", n + 1, timeout=30)  # the mission goes on without it
+                frozen.proc.send_signal(signal.SIGCONT)
+                gcs.wait_for_record("rejoined", timeout=30)
+                n = len(gcs.records("step"))
+                gcs.wait_for_record("step", n + 2, timeout=60)
+                gcs.proc.send_signal(signal.SIGINT)
+                code = gcs.wait(timeout=90)
+    events = [(r["event"], r["sysid"]) for r in gcs.records("link")]
+    assert ("lost", 3) in events and ("found", 3) in events
+    steps = gcs.records("step")
+    left_at = gcs.records("left")[0]["wall"]
+    back_at = gcs.records("rejoined")[0]["wall"]
+    assert any(r["sysids"] == [1, 2] for r in steps if left_at < r["wall"] < back_at)
+    assert steps[-1]["sysids"] == [1, 2, 3]  # planned with it again
+    assert code == 0, gcs.stdout + gcs.stderr[-2000:]  # and everyone, sysid 3 included, landed

@@ -161,7 +161,7 @@ class Requester:
                 ack = await asyncio.wait_for(fut, timeout)
                 if ack.result == IN_PROGRESS:
                     ack = await asyncio.wait_for(final, 10 * timeout)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 log.debug("sysid %d: command %d attempt %d timed out", sysid, command, attempt)
                 continue
             finally:
@@ -189,7 +189,7 @@ class Requester:
         try:
             await self.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, (message_id, param2), timeout=timeout)
             return await asyncio.wait_for(fut, self.timeout_s if timeout is None else timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED, f"{mtype} never came") from None
         finally:
             fut.cancel()

@@ -67,10 +67,10 @@ class Peer:
 
 
 class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: "MavLink") -> None:
+    def __init__(self, link: MavLink) -> None:
         self.link = link
 
-    def datagram_received(self, data: bytes, addr: Any) -> None:  # noqa: D401 - asyncio callback
+    def datagram_received(self, data: bytes, addr: Any) -> None:
         self.link._on_datagram(data, (addr[0], addr[1]))
 
     def error_received(self, exc: Exception) -> None:
@@ -159,7 +159,7 @@ class MavLink:
         parser = self._parser(addr)
         try:
             msgs = parser.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some malformed frames even when robust
+        except Exception:  # noqa: BLE001 - pymavlink raises on some malformed frames even when robust
             msgs = []
             st.dropped_bad += 1
         if parser.buf_len() > 0:

@@ -39,13 +39,8 @@ class MavsdkHub:
     async def open(self) -> None:
         from mavsdk.asyncio import Configuration, Mavsdk
 
-        try:
-            config = Configuration.create_manual(self.sysid, 190, True)
-        except Exception:  # older wheels: fall back to the GCS component type
-            from mavsdk.asyncio import ComponentType
-
-            config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-        self._mavsdk = Mavsdk(config)
+        # Our own sysid for MAVSDK (not the link's): two ground stations, two identities.
+        self._mavsdk = Mavsdk(Configuration.create_manual(self.sysid, 190, True))
         await self._mavsdk.add_any_connection(self.url)
         log.info("MAVSDK %s listening on %s", await self._mavsdk.version(), self.url)
 

@@ -122,7 +122,7 @@ class PymavlinkVehicle(Vehicle):
                      self.sysid, exc)
             d = self.link.dialect
             self.link.send(self.sysid, d.MAVLink_request_data_stream_message(
-                self.sysid, 1, MAV_DATA_STREAM_ALL, int(round(telemetry_hz)), 1))
+                self.sysid, 1, MAV_DATA_STREAM_ALL, round(telemetry_hz), 1))
         try:
             await self.req.request_message(self.sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION")
         except CommandError as exc:
@@ -173,7 +173,7 @@ class PymavlinkVehicle(Vehicle):
             rel = self.frame.relative_altitude(self.state, p)
             return d.MAVLink_set_position_target_global_int_message(
                 boot, self.sysid, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY,
-                int(round(lat * 1e7)), int(round(lon * 1e7)), rel, 0, 0, 0, 0, 0, 0, 0, 0)
+                round(lat * 1e7), round(lon * 1e7), rel, 0, 0, 0, 0, 0, 0, 0, 0)
         ned = self.frame.to_local_ned(self.state, p)
         if ned is None:
             return None
