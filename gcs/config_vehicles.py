@@ -41,10 +41,15 @@ class EmulatorConfig(Section):
         10.0, gt=0.0, le=100.0, description="GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE"
     )
     status_hz: float = Field(
-        1.0, gt=0.0, le=50.0, description="SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, VFR_HUD, SYSTEM_TIME"
+        1.0,
+        gt=0.0,
+        le=50.0,
+        description="SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, VFR_HUD, SYSTEM_TIME",
     )
     home_hz: float = Field(0.5, gt=0.0, le=10.0, description="HOME_POSITION")
-    detection_hz: float = Field(1.0, gt=0.0, le=50.0, description="camera frames (TARGET_RELATIVE) per second")
+    detection_hz: float = Field(
+        1.0, gt=0.0, le=50.0, description="camera frames (TARGET_RELATIVE) per second"
+    )
 
     max_speed_xy: float = Field(12.0, gt=0.0, le=100.0, description="MPC_XY_VEL_MAX (m/s)")
     max_speed_up: float = Field(3.0, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_UP (m/s)")
@@ -79,12 +84,18 @@ class EmulatorConfig(Section):
     battery_low: float = Field(0.15, ge=0.0, lt=1.0, description="BAT_LOW_THR: below it, RTL")
     battery_critical: float = Field(0.07, ge=0.0, lt=1.0, description="BAT_CRIT_THR: below it, LAND")
 
-    spawn_x: float | None = Field(None, description="east of the origin of the first vehicle (m); None = centre")
-    spawn_y: float | None = Field(None, description="north of the origin of the first vehicle (m); None = centre")
-    spawn_spacing: float = Field(5.0, ge=0.0, le=1000.0, description="vehicles stand in a row, this far apart (m)")
+    spawn_x: float | None = Field(
+        None, description="east of the origin of the first vehicle (m); None = centre"
+    )
+    spawn_y: float | None = Field(
+        None, description="north of the origin of the first vehicle (m); None = centre"
+    )
+    spawn_spacing: float = Field(
+        5.0, ge=0.0, le=1000.0, description="vehicles stand in a row, this far apart (m)"
+    )
 
     @model_validator(mode="after")
-    def _battery_order(self) -> "EmulatorConfig":
+    def _battery_order(self) -> EmulatorConfig:
         if self.battery_critical > self.battery_low:
             raise ValueError(
                 f"battery_critical = {self.battery_critical} must not exceed battery_low = {self.battery_low}"

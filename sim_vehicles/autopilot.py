@@ -33,6 +33,7 @@ ON_GROUND, IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 
 GROUND_Z = 0.05  # below this altitude (m) and not climbing, the vehicle stands on the ground
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that overrides checks
+LAND_SLOW_ALT = 10.0  # m: below it a landing slows to MPC_LAND_SPEED (PX4's MPC_LAND_ALT1 default)
 
 
 @dataclass(frozen=True)
@@ -281,17 +282,26 @@ class Autopilot:
         if self.mode is Mode.TAKEOFF:
             return Goal(pos_xy=self.hold_at[:2], pos_z=self.takeoff_z)
         if self.mode is Mode.LAND:
-            return Goal(vel_z=-p["MPC_LAND_SPEED"])
+            return Goal(vel_z=-self._descent_speed())
         if self.mode is Mode.RTL:
             z_rtl = max(float(pos[2]), p["RTL_RETURN_ALT"])
             if self.rtl_phase == "climb":
                 return Goal(pos_z=z_rtl)
             if self.rtl_phase == "return":
                 return Goal(pos_xy=self.home[:2], pos_z=float(pos[2]))
-            return Goal(pos_xy=self.home[:2], vel_z=-p["MPC_LAND_SPEED"] if pos[2] < 10 else -p["MPC_Z_VEL_MAX_DN"])
+            return Goal(pos_xy=self.home[:2], vel_z=-self._descent_speed())
         if self.hold_at is None:
             self.hold_at = pos.copy()
         return Goal(pos_xy=self.hold_at[:2], pos_z=float(self.hold_at[2]) if self.in_air else float(pos[2]))
+
+    def _descent_speed(self) -> float:
+        """As PX4: descend at MPC_Z_VEL_MAX_DN, slowing to MPC_LAND_SPEED below LAND_SLOW_ALT."""
+        p = self.params
+        return (
+            p["MPC_LAND_SPEED"]
+            if self.state.pos[2] < LAND_SLOW_ALT
+            else max(p["MPC_Z_VEL_MAX_DN"], p["MPC_LAND_SPEED"])
+        )
 
     def _progress(self, now: float) -> None:
         """Mode transitions that come from reaching something: takeoff height, home, the ground."""

@@ -69,7 +69,9 @@ def detect(
     seen = inside(box, targets[:, X], targets[:, Y]) & (miss >= model.miss_probability)
     std = math.sqrt(model.noise)
     out = [
-        Detection(int(j), float(targets[j, X] + std * noise[j, 0]), float(targets[j, Y] + std * noise[j, 1]), std)
+        Detection(
+            int(j), float(targets[j, X] + std * noise[j, 0]), float(targets[j, Y] + std * noise[j, 1]), std
+        )
         for j in np.flatnonzero(seen)
     ]
     if b > 0 and fp_occurs < model.false_positive_rate:
@@ -77,4 +79,3 @@ def detect(
         x0, y0, x1, y1 = box
         out.append(Detection(j, x0 + fp_where[0] * (x1 - x0), y0 + fp_where[1] * (y1 - y0), std, True))
     return out
-

@@ -38,19 +38,26 @@ def parse_address(text: str) -> tuple[str, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sim_vehicles", description="Emulated PX4 multirotors over MAVLink 2")
+    parser = argparse.ArgumentParser(
+        prog="sim_vehicles", description="Emulated PX4 multirotors over MAVLink 2"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("spawn", help="start N emulated vehicles sharing one world of moving targets")
     p.add_argument("--count", type=int, help="number of vehicles (default: mission.mavs)")
     p.add_argument(
-        "--out", action="append", metavar="HOST:PORT", help="where every vehicle sends (repeatable; 127.0.0.1:14550)"
+        "--out",
+        action="append",
+        metavar="HOST:PORT",
+        help="where every vehicle sends (repeatable; 127.0.0.1:14550)",
     )
     p.add_argument("--sysid-start", type=int, default=1, help="system id of the first vehicle (default 1)")
     p.add_argument("--targets", type=int, help="B, number of moving targets (targets.count)")
     p.add_argument("--seed", type=int, help="seed of the targets and the sensors (simulation.seed)")
     p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
-    p.add_argument("--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)")
+    p.add_argument(
+        "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
+    )
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
@@ -82,7 +89,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     return 0
 
 
-async def _serve(fleet: "Fleet") -> None:  # type: ignore[name-defined]  # noqa: F821
+async def _serve(fleet: Fleet) -> None:  # type: ignore[name-defined]  # noqa: F821
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

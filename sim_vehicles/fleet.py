@@ -64,7 +64,8 @@ class FleetSpec:
             raise ConfigError(f"--speedup = {self.speedup}: must be in (0, 1000]")
         if cfg.targets.count > MAX_TARGET_ID:
             raise ConfigError(
-                f"targets.count = {cfg.targets.count}: TARGET_RELATIVE carries a uint8 id, at most {MAX_TARGET_ID}"
+                f"targets.count = {cfg.targets.count}: "
+                f"TARGET_RELATIVE carries a uint8 id, at most {MAX_TARGET_ID} targets"
             )
 
 
@@ -114,7 +115,9 @@ class Fleet:
         self.world = TargetWorld(model, streams.world)
         self.sensor_rngs = streams.sensor.spawn(spec.count)
         m = emu.fence_margin
-        fence = Fence(-m, -m, cfg.region.length + m, cfg.region.width + m, ceiling_of(cfg), emu.fence_max_distance)
+        fence = Fence(
+            -m, -m, cfg.region.length + m, cfg.region.width + m, ceiling_of(cfg), emu.fence_max_distance
+        )
         homes = homes_of(cfg, spec.count)
         self.epoch0 = time.time()
         rates = telemetry.default_rates(emu)
@@ -134,8 +137,12 @@ class Fleet:
                 battery_flight_time=emu.battery_flight_time,
                 soc=emu.battery_initial,
             )
-            uid = int.from_bytes(hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little")
-            self.vehicles.append(Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid))
+            uid = int.from_bytes(
+                hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
+            )
+            self.vehicles.append(
+                Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid)
+            )
         self.clock = SimClock(spec.speedup)
         self.ticks = 0
         self.truth: TruthLog | None = None
@@ -146,7 +153,9 @@ class Fleet:
         transports = []
         try:
             for v in self.vehicles:
-                transport, _ = await loop.create_datagram_endpoint(lambda v=v: v.link, local_addr=("127.0.0.1", 0))
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda v=v: v.link, local_addr=("127.0.0.1", 0)
+                )
                 transports.append(transport)
             if self.spec.truth_log is not None:
                 self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))
@@ -155,8 +164,8 @@ class Fleet:
             for v in self.vehicles:
                 announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs}")
             announce(
-                f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), {self.world.states.shape[0]} target(s), "
-                f"speedup {self.spec.speedup:g}"
+                f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
+                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}"
             )
             self.clock = SimClock(self.spec.speedup)
             async with asyncio.TaskGroup() as tg:
@@ -219,7 +228,9 @@ class Fleet:
                 next_frame += frame_period
                 seen = self._camera_frame(t)
             if self.truth is not None:
-                self.truth.tick(self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None))
+                self.truth.tick(
+                    self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None)
+                )
 
     def _camera_frame(self, t: float) -> list[list[int]]:
         seen = []

@@ -43,7 +43,7 @@ class KinState:
     accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @staticmethod
-    def at(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> "KinState":
+    def at(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> KinState:
         return KinState(np.array([x, y, z], float), np.zeros(3), yaw, np.zeros(3))
 
 
@@ -104,7 +104,9 @@ def step(state: KinState, goal: Goal, limits: Limits, dt: float) -> KinState:
     if goal.pos_xy is not None:
         delta = np.asarray(goal.pos_xy, float) - pos[:2]
         dist = float(np.linalg.norm(delta))
-        want_xy = np.zeros(2) if dist < 1e-9 else delta / dist * _approach_speed(dist, vmax_xy, limits.accel_xy, dt)
+        want_xy = (
+            np.zeros(2) if dist < 1e-9 else delta / dist * _approach_speed(dist, vmax_xy, limits.accel_xy, dt)
+        )
     elif goal.vel_xy is not None:
         want_xy = np.asarray(goal.vel_xy, float)
         speed = float(np.linalg.norm(want_xy))

@@ -55,7 +55,7 @@ class Counters:
 class _Sink:
     """File-like object for ``MAVLink(file=...)``: one packed frame in, one datagram per address out."""
 
-    def __init__(self, link: "VehicleLink") -> None:
+    def __init__(self, link: VehicleLink) -> None:
         self._link = link
 
     def write(self, buf: bytes) -> None:

@@ -12,7 +12,6 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from sim_vehicles import px4
 from sim_vehicles.kinematics import attitude
 from vehicles.geodesy import to_degE7
 
@@ -24,13 +23,24 @@ MAV_AUTOPILOT_PX4 = 12
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
 # MAV_SYS_STATUS_SENSOR bits a healthy PX4 quad reports
 SENSORS = (
-    1 | 2 | 4 | 8 | 32  # 3D gyro, accel, mag, absolute pressure, GPS
-    | 0x400 | 0x800 | 0x1000  # angular rate control, attitude stabilisation, yaw position
-    | 0x2000 | 0x4000 | 0x8000  # z/altitude control, x/y position control, motor outputs
-    | 0x200000 | 0x2000000  # AHRS, battery
+    1
+    | 2
+    | 4
+    | 8
+    | 32  # 3D gyro, accel, mag, absolute pressure, GPS
+    | 0x400
+    | 0x800
+    | 0x1000  # angular rate control, attitude stabilisation, yaw position
+    | 0x2000
+    | 0x4000
+    | 0x8000  # z/altitude control, x/y position control, motor outputs
+    | 0x200000
+    | 0x2000000  # AHRS, battery
 )
 PREARM_CHECK = 0x10000000
-CAPABILITIES = 2 | 4 | 8 | 16 | 128 | 256 | 8192  # PARAM_FLOAT, MISSION_INT, COMMAND_INT, BYTEWISE, SET_POS_*, MAVLINK2
+CAPABILITIES = (
+    2 | 4 | 8 | 16 | 128 | 256 | 8192
+)  # PARAM_FLOAT, MISSION_INT, COMMAND_INT, BYTEWISE, SET_POS_*, MAVLINK2
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL
 CELLS = 4
 CELL_FULL, CELL_EMPTY = 4.2, 3.5  # V
@@ -46,7 +56,7 @@ def _us(now: float) -> int:
     return int(now * 1e6)
 
 
-def heartbeat(v: "Vehicle", now: float) -> Any:
+def heartbeat(v: Vehicle, now: float) -> Any:
     ap = v.ap
     if not ap.armed:
         status = MAV_STATE_STANDBY
@@ -57,11 +67,11 @@ def heartbeat(v: "Vehicle", now: float) -> Any:
     )
 
 
-def _voltage(v: "Vehicle") -> float:
+def _voltage(v: Vehicle) -> float:
     return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * v.ap.soc)
 
 
-def sys_status(v: "Vehicle", now: float) -> Any:
+def sys_status(v: Vehicle, now: float) -> Any:
     ap = v.ap
     health = SENSORS | (PREARM_CHECK if ap.prearm_ok else 0)
     current = int(HOVER_CURRENT * 100) if ap.armed else 50
@@ -84,7 +94,7 @@ def sys_status(v: "Vehicle", now: float) -> Any:
     )
 
 
-def battery_status(v: "Vehicle", now: float) -> Any:
+def battery_status(v: Vehicle, now: float) -> Any:
     ap = v.ap
     cell = int(_voltage(v) / CELLS * 1000)
     used = int((1.0 - ap.soc) * CAPACITY_MAH)
@@ -110,17 +120,26 @@ def battery_status(v: "Vehicle", now: float) -> Any:
     )
 
 
-def gps_raw_int(v: "Vehicle", now: float) -> Any:
+def gps_raw_int(v: Vehicle, now: float) -> Any:
     lat, lon, alt = v.geodetic(now)
     vel = v.ap.state.vel
     speed = math.hypot(vel[0], vel[1])
     cog = (math.degrees(math.atan2(vel[0], vel[1])) % 360.0) if speed > 0.2 else 0.0
     return v.mav.gps_raw_int_encode(
-        _us(now), 3, to_degE7(lat), to_degE7(lon), int(alt * 1000), 80, 120, int(speed * 100), int(cog * 100), 12
+        _us(now),
+        3,
+        to_degE7(lat),
+        to_degE7(lon),
+        int(alt * 1000),
+        80,
+        120,
+        int(speed * 100),
+        int(cog * 100),
+        12,
     )
 
 
-def global_position_int(v: "Vehicle", now: float) -> Any:
+def global_position_int(v: Vehicle, now: float) -> Any:
     lat, lon, alt = v.geodetic(now)
     st = v.ap.state
     hdg = _heading_deg(st.yaw)
@@ -138,7 +157,7 @@ def global_position_int(v: "Vehicle", now: float) -> Any:
     )
 
 
-def local_position_ned(v: "Vehicle", now: float) -> Any:
+def local_position_ned(v: Vehicle, now: float) -> Any:
     p, vel = v.ap.state.pos, v.ap.state.vel
     return v.mav.local_position_ned_encode(
         _ms(now), float(p[1]), float(p[0]), float(-p[2]), float(vel[1]), float(vel[0]), float(-vel[2])
@@ -155,16 +174,16 @@ def ned_yaw(yaw_enu: float) -> float:
     return (math.pi / 2.0 - yaw_enu + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def attitude_msg(v: "Vehicle", now: float) -> Any:
+def attitude_msg(v: Vehicle, now: float) -> Any:
     roll, pitch = attitude(v.ap.state)
     return v.mav.attitude_encode(_ms(now), roll, pitch, ned_yaw(v.ap.state.yaw), 0.0, 0.0, 0.0)
 
 
-def extended_sys_state(v: "Vehicle", now: float) -> Any:
+def extended_sys_state(v: Vehicle, now: float) -> Any:
     return v.mav.extended_sys_state_encode(0, v.ap.landed_state)
 
 
-def home_position(v: "Vehicle", now: float) -> Any:
+def home_position(v: Vehicle, now: float) -> Any:
     lat, lon, alt = v.home_geodetic
     h = v.ap.home
     return v.mav.home_position_encode(
@@ -173,16 +192,18 @@ def home_position(v: "Vehicle", now: float) -> Any:
     )  # fmt: skip
 
 
-def gps_global_origin(v: "Vehicle", now: float) -> Any:
+def gps_global_origin(v: Vehicle, now: float) -> Any:
     o = v.origin
-    return v.mav.gps_global_origin_encode(to_degE7(o.lat), to_degE7(o.lon), int(round(o.alt * 1000)), _us(now))
+    return v.mav.gps_global_origin_encode(
+        to_degE7(o.lat), to_degE7(o.lon), int(round(o.alt * 1000)), _us(now)
+    )
 
 
-def system_time(v: "Vehicle", now: float) -> Any:
+def system_time(v: Vehicle, now: float) -> Any:
     return v.mav.system_time_encode(v.unix_usec(now), _ms(now))
 
 
-def vfr_hud(v: "Vehicle", now: float) -> Any:
+def vfr_hud(v: Vehicle, now: float) -> Any:
     st = v.ap.state
     speed = math.hypot(st.vel[0], st.vel[1])
     _, _, alt = v.geodetic(now)
@@ -190,13 +211,13 @@ def vfr_hud(v: "Vehicle", now: float) -> Any:
     return v.mav.vfr_hud_encode(speed, speed, int(_heading_deg(st.yaw)), throttle, alt, float(st.vel[2]))
 
 
-def autopilot_version(v: "Vehicle", now: float) -> Any:
+def autopilot_version(v: Vehicle, now: float) -> Any:
     return v.mav.autopilot_version_encode(
         CAPABILITIES, PX4_VERSION, PX4_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
     )
 
 
-def position_target(v: "Vehicle", now: float) -> Any | None:
+def position_target(v: Vehicle, now: float) -> Any | None:
     """The echo of the setpoint being followed, in the form it was sent (local or global)."""
     sp = v.ap.setpoint
     if sp is None or not sp.echo:

@@ -125,7 +125,7 @@ class MavClient:
             self.sock.settimeout(max(0.001, min(0.05, remaining)))
             try:
                 data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 data = b""
             if data:
                 self._absorb(data, addr)
@@ -180,9 +180,18 @@ class MavClient:
         """A fresh ``mtype`` from ``sysid`` (received after this call)."""
         return self.wait(mtype, sysid, timeout=timeout, after=self.mark())
 
+    def last(self, mtype: str, sysid: int) -> Any:
+        """The most recent ``mtype`` from ``sysid`` received so far (no waiting), or None."""
+        for _, m in reversed(self.inbox):
+            if m.get_type() == mtype and m.get_srcSystem() == sysid:
+                return m
+        return None
+
     def statustexts(self, sysid: int, after: int = 0) -> list[str]:
         return [
-            m.text for n, m in self.inbox if n > after and m.get_type() == "STATUSTEXT" and m.get_srcSystem() == sysid
+            m.text
+            for n, m in self.inbox
+            if n > after and m.get_type() == "STATUSTEXT" and m.get_srcSystem() == sysid
         ]
 
     # ------------------------------------------------------------------ sending
@@ -205,7 +214,9 @@ class MavClient:
         tgt = sysid if target is None else target
         mark = self.mark()
         self.send(sysid, self.mav.command_long_encode(tgt, 1, command, 0, *p))
-        ack = self.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == command, timeout=timeout, after=mark)
+        ack = self.wait(
+            "COMMAND_ACK", sysid, pred=lambda m: m.command == command, timeout=timeout, after=mark
+        )
         return int(ack.result)
 
     def wait_heartbeats(self, sysids: set[int], timeout: float = 10.0) -> None:
@@ -255,7 +266,9 @@ def take_off(client: MavClient, sysid: int, altitude: float, timeout: float = 15
     assert client.command(sysid, 400, 1) == 0, "arm refused"
     amsl = home.altitude / 1000.0 + altitude
     assert client.command(sysid, 22, 0, 0, 0, float("nan"), float("nan"), float("nan"), amsl) == 0
-    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > (altitude - 0.5) * 1000, timeout=timeout)
+    client.wait(
+        "GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > (altitude - 0.5) * 1000, timeout=timeout
+    )
     client.wait("HEARTBEAT", sysid, pred=lambda m: m.custom_mode == HOLD_MODE, timeout=timeout)
 
 

@@ -51,6 +51,10 @@ LANDING_TARGET_TYPE_VISION_OTHER = 3
 CMD_RTL, CMD_LAND, CMD_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_REPOSITION = 20, 21, 22, 176, 192
 CMD_ARM_DISARM, CMD_GET_HOME, CMD_GET_INTERVAL, CMD_SET_INTERVAL = 400, 410, 510, 511
 CMD_REQUEST_MESSAGE, CMD_REQUEST_CAPABILITIES = 512, 520
+# fields a SET_POSITION_TARGET_* shares with its POSITION_TARGET_* echo
+_ECHO_COMMON = ("coordinate_frame", "type_mask", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
+ECHO_LOCAL = ("x", "y", "z", *_ECHO_COMMON)
+ECHO_GLOBAL = ("lat_int", "lon_int", "alt", *_ECHO_COMMON)
 
 
 @dataclass
@@ -339,10 +343,7 @@ class Vehicle:
         if not tm & IGN_VZ and _finite(msg.vz):
             vel_z = -float(msg.vz)
         goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
-        echo = dict(
-            coordinate_frame=msg.coordinate_frame, type_mask=tm, x=msg.x, y=msg.y, z=msg.z, vx=msg.vx, vy=msg.vy,
-            vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw, yaw_rate=msg.yaw_rate,
-        )  # fmt: skip
+        echo = {name: getattr(msg, name) for name in ECHO_LOCAL}
         self._offer(goal, "local", echo)
 
     def _on_setpoint_global(self, msg: Any) -> None:
@@ -355,17 +356,17 @@ class Vehicle:
             x, y, _ = global_to_local(self.origin, msg.lat_int / 1e7, msg.lon_int / 1e7, self.origin.alt)
             pos_xy = np.array([float(x), float(y)])
         if not tm & IGN_Z and _finite(msg.alt):
-            pos_z = float(msg.alt) if msg.coordinate_frame in RELATIVE_FRAMES else float(msg.alt) - self.origin.alt
+            pos_z = (
+                float(msg.alt)
+                if msg.coordinate_frame in RELATIVE_FRAMES
+                else float(msg.alt) - self.origin.alt
+            )
         if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
             vel_xy = np.array([msg.vy, msg.vx])
         if not tm & IGN_VZ and _finite(msg.vz):
             vel_z = -float(msg.vz)
         goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
-        echo = dict(
-            coordinate_frame=msg.coordinate_frame, type_mask=tm, lat_int=msg.lat_int, lon_int=msg.lon_int,
-            alt=msg.alt, vx=msg.vx, vy=msg.vy, vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw,
-            yaw_rate=msg.yaw_rate,
-        )  # fmt: skip
+        echo = {name: getattr(msg, name) for name in ECHO_GLOBAL}
         self._offer(goal, "global", echo)
 
     @staticmethod
@@ -430,7 +431,9 @@ class Vehicle:
         ok = (
             name not in px4.READ_ONLY
             and math.isfinite(value)
-            and spec.low - 1e-6 * max(1.0, abs(spec.low)) <= value <= spec.high + 1e-6 * max(1.0, abs(spec.high))
+            and spec.low - 1e-6 * max(1.0, abs(spec.low))
+            <= value
+            <= spec.high + 1e-6 * max(1.0, abs(spec.high))
             and (spec.allowed is None or int(value) in spec.allowed)
         )
         if ok:

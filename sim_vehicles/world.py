@@ -60,7 +60,9 @@ class TruthLog:
         self._write({"header": info})
 
     def tick(self, tick: int, t: float, targets: np.ndarray, vehicles: list[dict[str, Any]]) -> None:
-        self._write({"tick": tick, "t": round(t, 6), "targets": np.round(targets, 4).tolist(), "vehicles": vehicles})
+        self._write(
+            {"tick": tick, "t": round(t, 6), "targets": np.round(targets, 4).tolist(), "vehicles": vehicles}
+        )
 
     def _write(self, obj: dict[str, Any]) -> None:
         self.fh.write(json.dumps(obj, separators=(",", ":")))

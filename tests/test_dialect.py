@@ -11,9 +11,20 @@ import pytest
 from vehicles import dialect
 
 # upstream development.xml's TARGET_RELATIVE as C sees it (mavlink_msg_target_relative.h)
-UPSTREAM_FIELDS = ["timestamp", "id", "frame", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "type"]
-UPSTREAM_TYPES = ["uint64_t", "uint8_t", "uint8_t", "float", "float", "float", "float", "float", "float", "float",
-                  "uint8_t"]  # fmt: skip
+UPSTREAM_FIELDS = [
+    "timestamp",
+    "id",
+    "frame",
+    "x",
+    "y",
+    "z",
+    "pos_std",
+    "yaw_std",
+    "q_target",
+    "q_sensor",
+    "type",
+]
+UPSTREAM_TYPES = ["uint64_t", "uint8_t", "uint8_t"] + ["float"] * 7 + ["uint8_t"]
 UPSTREAM_LENGTH, UPSTREAM_CRC_EXTRA = 71, 28
 
 
@@ -24,8 +35,8 @@ def test_target_relative_is_upstreams_message():
     assert cls.fieldnames == UPSTREAM_FIELDS
     assert cls.fieldtypes == UPSTREAM_TYPES
     # the wire order of upstream's C struct, largest types first, and its array lengths
-    assert cls.ordered_fieldnames == ["timestamp", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "id",
-                                      "frame", "type"]  # fmt: skip
+    wire = ["timestamp", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "id", "frame", "type"]
+    assert cls.ordered_fieldnames == wire
     assert cls.array_lengths == [0, 0, 0, 0, 3, 0, 4, 4, 0, 0, 0]
     assert cls.unpacker.size == UPSTREAM_LENGTH
     assert cls.crc_extra == UPSTREAM_CRC_EXTRA
@@ -56,12 +67,16 @@ def test_generated_in_a_cache_outside_the_source_tree(tmp_path, monkeypatch):
     assert repo not in dialect.module_path().parents
     # a fresh cache: generated on first use by another process, then importable
     monkeypatch.setenv(dialect.CACHE_ENV, str(tmp_path / "cache"))
-    out = subprocess.run([sys.executable, "-m", "vehicles.dialect"], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "vehicles.dialect"], capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())
     assert path.is_file() and tmp_path in path.parents
     assert "MAVLink_target_relative_message" in path.read_text()
-    assert not list(repo.glob("vehicles/dialect/gcs_multiscale*.py")), "nothing generated into the source tree"
+    assert not list(repo.glob("vehicles/dialect/gcs_multiscale*.py")), (
+        "nothing generated into the source tree"
+    )
 
 
 def test_cache_key_follows_the_xml(monkeypatch, tmp_path):
@@ -74,7 +89,9 @@ def test_cache_key_follows_the_xml(monkeypatch, tmp_path):
 
 def test_broken_xml_is_a_clear_error(monkeypatch, tmp_path):
     broken = tmp_path / "gcs_multiscale.xml"
-    broken.write_text(dialect.XML_PATH.read_text().replace('type="uint8_t" name="type"', 'type="uint9_t" name="type"'))
+    broken.write_text(
+        dialect.XML_PATH.read_text().replace('type="uint8_t" name="type"', 'type="uint9_t" name="type"')
+    )
     monkeypatch.setattr(dialect, "XML_PATH", broken)
     monkeypatch.setenv(dialect.CACHE_ENV, str(tmp_path / "cache"))
     with pytest.raises(dialect.DialectError, match="mavgen"):

@@ -17,7 +17,9 @@ def make(**emu) -> Autopilot:
     cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
     fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0)
     home = np.array([200.0, 200.0, 0.0])
-    return Autopilot(1, home, default_params(cfg, 250.0, 1), fence, cfg.battery_flight_time, soc=cfg.battery_initial)
+    return Autopilot(
+        1, home, default_params(cfg, 250.0, 1), fence, cfg.battery_flight_time, soc=cfg.battery_initial
+    )
 
 
 def run(ap: Autopilot, t0: float, seconds: float, until=None) -> float:

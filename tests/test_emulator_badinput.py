@@ -11,7 +11,9 @@ N = 150  # datagrams of each bad kind, sent in small bursts so the kernel drops 
 
 
 def frame_v2(msgid: int, payload: bytes, incompat: int = 0, crc: int = 0x1234) -> bytes:
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), incompat, 0, 0, 255, 190, msgid & 0xFFFF, msgid >> 16)
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), incompat, 0, 0, 255, 190, msgid & 0xFFFF, msgid >> 16
+    )
     return header + payload + struct.pack("<H", crc)
 
 

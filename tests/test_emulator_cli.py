@@ -41,7 +41,11 @@ def test_bad_emulator_config_names_the_field(tmp_path):
     cfg = write_config(tmp_path, "[emulator]\nworld_hz = 0.5\nmax_sped_xy = 3.0\n[origin]\nlat = 100.0\n")
     out = spawn("--count", "1", "--config", str(cfg))
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    for needle in ("emulator.world_hz = 0.5", "emulator.max_sped_xy = 3.0: unknown key", "origin.lat = 100.0"):
+    for needle in (
+        "emulator.world_hz = 0.5",
+        "emulator.max_sped_xy = 3.0: unknown key",
+        "origin.lat = 100.0",
+    ):
         assert needle in out.stderr
 
 

@@ -33,7 +33,18 @@ def test_detections_match_the_truth_log(tmp_path):
     client = MavClient()
     truth = tmp_path / "truth.jsonl"
     cfg = write_config(tmp_path, CONFIG)
-    args = ("--out", client.out, "--config", str(cfg), "--speedup", "10", "--truth-log", str(truth), "--seed", "3")
+    args = (
+        "--out",
+        client.out,
+        "--config",
+        str(cfg),
+        "--speedup",
+        "10",
+        "--truth-log",
+        str(truth),
+        "--seed",
+        "3",
+    )
     with spawn_fleet(*args, tmp=tmp_path, count=1) as proc:
         client.wait_heartbeats({1})
         assert client.command(1, 400, 1) == 0
@@ -65,8 +76,11 @@ def test_detections_match_the_truth_log(tmp_path):
         v = ticks[tick]["vehicles"][0]
         x0, y0, x1, y1 = v["footprint"]
         assert v["footprint"] == pytest.approx(footprint(90.0, *v["pos"]), abs=1e-2)
-        inside = {j for j, (x, _, y, _) in enumerate(ticks[tick]["targets"]) if x0 <= x <= x1 and y0 <= y <= y1}
+        inside = {
+            j for j, (x, _, y, _) in enumerate(ticks[tick]["targets"]) if x0 <= x <= x1 and y0 <= y <= y1
+        }
         assert frames.get(tick, set()) == inside == set(v["detected"])
+
 
 def test_camera_statistics():
     """The pure camera: noise of std sqrt(u), misses and false positives at their configured rates."""

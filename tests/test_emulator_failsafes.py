@@ -47,7 +47,9 @@ def fleet(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("failsafes")
     client = MavClient()
     cfg = write_config(tmp, CONFIG)
-    with spawn_fleet("--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), tmp=tmp, count=3) as proc:
+    with spawn_fleet(
+        "--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), tmp=tmp, count=3
+    ) as proc:
         client.wait_heartbeats({1, 2, 3})
         yield proc, client
     client.close()
@@ -98,13 +100,20 @@ def test_offboard_stream_lost_holds_after_com_of_loss_t(fleet):
     start = client.latest("LOCAL_POSITION_NED", 1)
     if start.z > -10:
         take_off(client, 1, 15.0)
-    enter_offboard(client, 1, (start.x - 20.0, start.y + 10.0, -18.0))
-    assert client.latest("HEARTBEAT", 1).custom_mode == OFFBOARD_MODE
-    t_stop = sim_ms(client, 1)  # the stream stops here
+    goal = (start.x - 20.0, start.y + 10.0, -18.0)
+    enter_offboard(client, 1, goal)
+
+    def offboard_seen():
+        return client.latest("HEARTBEAT", 1).custom_mode == OFFBOARD_MODE
+
+    stream_until(client, 1, lambda: local_setpoint(client, 1, *goal), offboard_seen, timeout=3)
+    client.send(1, local_setpoint(client, 1, *goal))  # the last setpoint: the stream stops here
+    client.pump(0.0)
+    t_stop = client.last("GLOBAL_POSITION_INT", 1).time_boot_ms  # at most one report (0.2 s) old
     mark = client.mark()
     client.wait("HEARTBEAT", 1, pred=lambda m: m.custom_mode == HOLD_MODE, after=mark, timeout=5)
     elapsed = (sim_ms(client, 1) - t_stop) / 1000.0
-    assert 2.0 - 0.5 <= elapsed <= 2.0 + 2.5, "COM_OF_LOSS_T is 2 s (telemetry at 5 Hz, heartbeat at 1 Hz)"
+    assert 2.0 <= elapsed <= 2.0 + 2.5, "COM_OF_LOSS_T is 2 s (then up to a heartbeat period to see it)"
     assert any("offboard lost" in t for t in client.statustexts(1, mark))
 
 
@@ -112,13 +121,14 @@ def test_datalink_lost_returns_home_and_lands(fleet):
     _, client = fleet
     home = client.latest("HOME_POSITION", 2)
     take_off(client, 2, 12.0)  # no GCS heard yet: no datalink failsafe (as on PX4)
-    beat = lambda: client.heartbeat(2)  # noqa: E731
-    enter_offboard(client, 2, (home.x + 30.0, home.y - 30.0, -12.0), also=beat)
+    enter_offboard(client, 2, (home.x + 30.0, home.y - 30.0, -12.0), also=lambda: client.heartbeat(2))
     # stop both the setpoints and the GCS heartbeat: HOLD after 2 s, then NAV_DLL_ACT = RTL after 5 s
     mark = client.mark()
     client.wait("HEARTBEAT", 2, pred=lambda m: m.custom_mode == RTL_MODE, after=mark, timeout=5)
     assert any("data link lost" in t for t in client.statustexts(2, mark))
-    client.wait("HEARTBEAT", 2, pred=lambda m: not m.base_mode & 128, after=mark, timeout=10)  # landed, disarmed
+    client.wait(
+        "HEARTBEAT", 2, pred=lambda m: not m.base_mode & 128, after=mark, timeout=10
+    )  # landed, disarmed
     pos = client.latest("LOCAL_POSITION_NED", 2)
     assert math.dist((pos.x, pos.y), (home.x, home.y)) < 1.5 and pos.z > -0.1
     assert client.latest("EXTENDED_SYS_STATE", 2).landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
@@ -128,7 +138,9 @@ def test_low_battery_returns_and_then_refuses_to_arm(fleet):
     _, client = fleet
     # BAT_LOW_THR 0.99: a full battery falls below it after 3 s of flight (battery_flight_time 300 s)
     client.send(3, client.mav.param_set_encode(3, 1, b"BAT_LOW_THR", 0.99, 9))
-    assert client.wait("PARAM_VALUE", 3, pred=lambda m: m.param_id == "BAT_LOW_THR").param_value == pytest.approx(0.99)
+    assert client.wait(
+        "PARAM_VALUE", 3, pred=lambda m: m.param_id == "BAT_LOW_THR"
+    ).param_value == pytest.approx(0.99)
     mark = client.mark()
     assert client.command(3, 400, 1) == 0
     assert client.command(3, 22, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 40.0) == 0

@@ -33,11 +33,21 @@ max_speed_down = 10.0
 max_accel_xy = 8.0
 max_accel_z = 8.0
 offboard_loss_timeout = 3.0
+land_speed = 3.0
 """
 # MAV_CMD / MAV_RESULT / PX4 modes used below
 ARM, TAKEOFF, DO_SET_MODE = 400, 22, 176
 ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
 OFFBOARD_MAIN, AUTO_MAIN, LOITER_SUB = 6, 4, 3
+STREAMED = (
+    "SYS_STATUS",
+    "BATTERY_STATUS",
+    "GPS_RAW_INT",
+    "GLOBAL_POSITION_INT",
+    "LOCAL_POSITION_NED",
+    "ATTITUDE",
+)
+STREAMED += ("EXTENDED_SYS_STATE", "HOME_POSITION", "VFR_HUD", "SYSTEM_TIME")
 IGNORE_VEL_ACC_YAW = 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
 
 
@@ -55,7 +65,16 @@ def fleet(tmp_path_factory):
     client = MavClient()
     cfg = write_config(tmp, CONFIG)
     with spawn_fleet(
-        "--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), "--sysid-start", "7", tmp=tmp, count=2
+        "--out",
+        client.out,
+        "--config",
+        str(cfg),
+        "--speedup",
+        str(SPEEDUP),
+        "--sysid-start",
+        "7",
+        tmp=tmp,
+        count=2,
     ) as proc:
         client.wait_heartbeats({7, 8})
         yield proc, client
@@ -84,8 +103,7 @@ def test_every_vehicle_is_a_distinct_px4_quadrotor(fleet):
         assert hb.base_mode & 1, "custom mode enabled"
         assert client.raw_first_byte[sysid] == 0xFD, "MAVLink 2 on the wire"
         assert client.addr[sysid][1] == proc.ports[sysid]
-        for mtype in ("SYS_STATUS", "BATTERY_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
-                      "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION"):  # fmt: skip
+        for mtype in STREAMED:
             client.latest(mtype, sysid)
 
 
@@ -120,7 +138,10 @@ def test_arm_takeoff_offboard_and_arrive(fleet):
     assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == DENIED
     assert client.command(sysid, ARM, 1) == ACCEPTED
     assert client.latest("HEARTBEAT", sysid).base_mode & 128
-    assert client.command(sysid, TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home.altitude / 1000 + 20) == ACCEPTED
+    assert (
+        client.command(sysid, TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home.altitude / 1000 + 20)
+        == ACCEPTED
+    )
     client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 19_500, timeout=10)
     hb = client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=5)
     assert main_mode(hb) == AUTO_MAIN, "takeoff ends in HOLD"
@@ -161,7 +182,9 @@ def test_global_setpoint_relative_alt(fleet):
     mask = IGNORE_VEL_ACC_YAW
 
     def setpoint():
-        return client.mav.set_position_target_global_int_encode(0, sysid, 1, 6, mask, lat, lon, 30.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        return client.mav.set_position_target_global_int_encode(
+            0, sysid, 1, 6, mask, lat, lon, 30.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
 
     def arrived():
         m = client.latest("GLOBAL_POSITION_INT", sysid)
@@ -172,6 +195,65 @@ def test_global_setpoint_relative_alt(fleet):
     echo = client.wait("POSITION_TARGET_GLOBAL_INT", sysid, timeout=2)
     assert (echo.lat_int, echo.lon_int, echo.coordinate_frame) == (lat, lon, 6)
     assert echo.alt == pytest.approx(30.0)
+
+
+def test_command_int_velocity_yaw_setpoints_and_land(fleet):
+    """Vehicle 8: COMMAND_INT takeoff and reposition, a velocity + yaw setpoint, DO_SET_MODE LAND."""
+    _, client = fleet
+    sysid = 8
+    assert client.command(sysid, ARM, 1) == ACCEPTED
+    here = client.latest("GLOBAL_POSITION_INT", sysid)
+    mark = client.mark()
+    # MAV_CMD_NAV_TAKEOFF as COMMAND_INT in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: z is above home
+    client.send(
+        sysid, client.mav.command_int_encode(sysid, 1, 6, TAKEOFF, 0, 0, 0, 0, 0, math.nan, 0, 0, 15.0)
+    )
+    assert (
+        client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == TAKEOFF, after=mark).result == ACCEPTED
+    )
+    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 14_500, timeout=10)
+    client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=5)
+    # MAV_CMD_DO_REPOSITION (192) as COMMAND_INT: fly there and hold, as PX4 does
+    lat, lon = here.lat + 1500, here.lon
+    mark = client.mark()
+    client.send(
+        sysid, client.mav.command_int_encode(sysid, 1, 6, 192, 0, 0, -1, 0, 0, math.nan, lat, lon, 20.0)
+    )
+    assert client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == 192, after=mark).result == ACCEPTED
+    client.wait(
+        "GLOBAL_POSITION_INT", sysid, timeout=10,
+        pred=lambda m: abs(m.lat - lat) < 50 and abs(m.relative_alt - 20_000) < 300,
+    )  # fmt: skip
+    # velocity north at 4 m/s with the nose east (yaw 90 deg): only vx, vy, vz and yaw are used
+    mask = 1 | 2 | 4 | 64 | 128 | 256 | 2048
+
+    def setpoint():
+        return client.mav.set_position_target_local_ned_encode(
+            0, sysid, 1, 1, mask, 0, 0, 0, 4.0, 0, 0, 0, 0, 0, math.pi / 2, 0
+        )
+
+    mark = client.mark()
+    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, timeout=2)
+    assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == ACCEPTED
+
+    def cruising():
+        p, a = client.latest("LOCAL_POSITION_NED", sysid), client.latest("ATTITUDE", sysid)
+        return (
+            abs(p.vx - 4.0) < 0.05
+            and abs(p.vy) < 0.05
+            and abs(p.vz) < 0.05
+            and abs(a.yaw - math.pi / 2) < 0.01
+        )
+
+    stream_setpoints(client, sysid, setpoint, cruising, timeout=10)
+    # LAND by DO_SET_MODE (AUTO.LAND): down to the ground, then disarmed (COM_DISARM_LAND)
+    mark = client.mark()
+    assert client.command(sysid, DO_SET_MODE, 1, AUTO_MAIN, 6) == ACCEPTED
+    client.wait(
+        "EXTENDED_SYS_STATE", sysid, pred=lambda m: m.landed_state == 4, after=mark, timeout=3
+    )  # landing
+    client.wait("HEARTBEAT", sysid, pred=lambda m: not m.base_mode & 128, after=mark, timeout=15)
+    assert client.latest("GLOBAL_POSITION_INT", sysid).relative_alt < 100
 
 
 def test_unknown_command_is_unsupported(fleet):

@@ -81,7 +81,9 @@ async def fly(port: int, count: int) -> dict:
 def test_mavsdk_discovers_and_flies_offboard(tmp_path):
     port = free_udp_port()
     cfg = write_config(tmp_path, CONFIG)
-    with spawn_fleet("--out", f"127.0.0.1:{port}", "--config", str(cfg), "--speedup", "4", tmp=tmp_path, count=2):
+    with spawn_fleet(
+        "--out", f"127.0.0.1:{port}", "--config", str(cfg), "--speedup", "4", tmp=tmp_path, count=2
+    ):
         result = asyncio.run(asyncio.wait_for(fly(port, 2), timeout=60))
     assert result["sysids"] == [1, 2]
     assert set(result["autopilot"].values()) == {"PX4"}

@@ -43,7 +43,9 @@ def test_param_list_has_px4_names_types_and_count(fleet):
     m = seen["COM_DL_LOSS_T"]
     assert m.param_type == 6 and m.param_count == len(px4.PARAMS)  # MAV_PARAM_TYPE_INT32
     assert struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 10, "PX4 encodes integers bytewise"
-    assert seen["MPC_XY_VEL_MAX"].param_type == 9 and seen["MPC_XY_VEL_MAX"].param_value == pytest.approx(12.0)
+    assert seen["MPC_XY_VEL_MAX"].param_type == 9 and seen["MPC_XY_VEL_MAX"].param_value == pytest.approx(
+        12.0
+    )
     assert seen["MAV_SYS_ID"].param_value == struct.unpack("<f", struct.pack("<i", 1))[0]
     assert seen["GF_MAX_VER_DIST"].param_value == pytest.approx(1.25 * 2048.0)  # paper: root altitude 2048 m
 
@@ -63,7 +65,10 @@ def test_param_set_and_read_back_and_refusals(fleet):
     client.send(2, client.mav.param_set_encode(2, 1, b"MPC_XY_VEL_MAX", -4.0, 9))
     got = client.wait("PARAM_VALUE", 2, pred=lambda m: m.param_id == "MPC_XY_VEL_MAX", after=mark)
     assert got.param_value == 7.5
-    assert "-4 refused" in client.wait("STATUSTEXT", 2, pred=lambda m: "MPC_XY_VEL_MAX" in m.text, after=mark).text
+    assert (
+        "-4 refused"
+        in client.wait("STATUSTEXT", 2, pred=lambda m: "MPC_XY_VEL_MAX" in m.text, after=mark).text
+    )
     # by index
     mark = client.mark()
     client.send(2, client.mav.param_request_read_encode(2, 1, b"", 0))
@@ -138,7 +143,9 @@ def test_mavlink1_client_is_understood(fleet):
         old.addr[1] = ("127.0.0.1", proc.ports[1])
         old.heartbeat(1)
         mark = old.mark()
-        old.send(1, old.mav.command_long_encode(1, 1, REQUEST_MESSAGE, 0, AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
+        old.send(
+            1, old.mav.command_long_encode(1, 1, REQUEST_MESSAGE, 0, AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        )
         assert old.wait("COMMAND_ACK", 1, after=mark).result == 0
         assert old.raw_first_byte[1] == 0xFD, "answers in MAVLink 2"
         assert old.wait("AUTOPILOT_VERSION", 1, after=mark).get_srcComponent() == 1

@@ -86,7 +86,9 @@ def _generate(target: Path) -> None:
         for name in INCLUDES:
             shutil.copyfile(defs / name, tmp / name)
         shutil.copyfile(XML_PATH, tmp / XML_PATH.name)
-        opts = mavgen.Opts(str(tmp / f"{DIALECT_NAME}.py"), wire_protocol="2.0", language="Python3", validate=True)
+        opts = mavgen.Opts(
+            str(tmp / f"{DIALECT_NAME}.py"), wire_protocol="2.0", language="Python3", validate=True
+        )
         chatter = io.StringIO()  # mavgen prints progress; keep it unless generation fails
         try:
             with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
