@@ -33,11 +33,12 @@ from sim_vehicles.link import Address
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import SimClock, TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
-from vehicles.geodesy import Origin
+from vehicles.geodesy import Origin, local_to_global
 
 log = logging.getLogger("sim_vehicles.fleet")
 
 MAX_TARGET_ID = 256  # TARGET_RELATIVE.id is a uint8
+LAG_WARNING = 1.0  # wall seconds behind schedule before saying so (once)
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,7 @@ class Fleet:
         self.clock = SimClock(spec.speedup)
         self.ticks = 0
         self.truth: TruthLog | None = None
+        self._lag_warned = False
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
@@ -217,12 +219,24 @@ class Fleet:
         next_frame = frame_period
         while True:
             # sleep until the next tick is due; when behind, still yield so sockets are served
-            await asyncio.sleep(max(0.0, self.clock.wall_delay((self.ticks + 1) * dt)))
+            delay = self.clock.wall_delay((self.ticks + 1) * dt)
+            await asyncio.sleep(max(0.0, delay))
+            if delay < -LAG_WARNING and not self._lag_warned:
+                self._lag_warned = True  # the CPU cannot keep up: simulated time runs slower than K
+                log.warning(
+                    "falling behind by %.1f s: simulated time runs slower than --speedup %g "
+                    "(fewer vehicles, lower rates or a lower speedup would keep up)",
+                    -delay,
+                    self.spec.speedup,
+                )
             self.ticks += 1
             t = self.ticks * dt
             self.world.step(dt)
             for v in self.vehicles:
-                v.tick(t, dt)
+                v.advance(t, dt)
+            self._geodetic(t)
+            for v in self.vehicles:
+                v.publish(t)
             frame = t + 1e-9 >= next_frame
             if frame:
                 next_frame += frame_period
@@ -231,6 +245,13 @@ class Fleet:
                 self.truth.tick(
                     self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None)
                 )
+
+    def _geodetic(self, t: float) -> None:
+        """WGS-84 of every vehicle in one vectorised pymap3d call (per vehicle it dominated the CPU)."""
+        pos = np.array([v.ap.pos for v in self.vehicles])
+        lat, lon, alt = local_to_global(self.origin, pos[:, 0], pos[:, 1], pos[:, 2])
+        for i, v in enumerate(self.vehicles):
+            v.set_geodetic(t, float(lat[i]), float(lon[i]), float(alt[i]))
 
     def _camera_frame(self, t: float) -> list[list[int]]:
         seen = []

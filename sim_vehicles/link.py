@@ -43,6 +43,7 @@ class Counters:
     dropped_other_system: int = 0  # target_system / target_component is not this vehicle
     tx_messages: int = 0
     tx_errors: int = 0
+    handler_errors: int = 0  # good messages whose handling raised (a bug: logged once per type)
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -109,6 +110,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.mav = dialect.MAVLink(_Sink(self), srcSystem=sysid, srcComponent=1)  # MAVLink 2 out
         self.parser = dialect.MAVLink(None)
         self.parser.robust_parsing = True
+        self._failed_types: set[str] = set()
 
     # -------------------------------------------------------------- asyncio callbacks
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -132,7 +134,10 @@ class VehicleLink(asyncio.DatagramProtocol):
             try:
                 self.on_message(m, addr)
             except Exception:  # a handler bug must not take the fleet down; say it once per type
-                log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
+                self.counters.handler_errors += 1
+                if m.get_type() not in self._failed_types:
+                    self._failed_types.add(m.get_type())
+                    log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable for an --out nobody listens on: normal until the GCS starts

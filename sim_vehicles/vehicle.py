@@ -145,10 +145,22 @@ class Vehicle:
 
     # ------------------------------------------------------------------ time
     def tick(self, now: float, dt: float) -> None:
-        """One world tick: the autopilot moves, its events go out, due streams are sent."""
+        """One world tick: :meth:`advance`, then :meth:`publish`."""
+        self.advance(now, dt)
+        self.publish(now)
+
+    def advance(self, now: float, dt: float) -> None:
+        """The autopilot moves to ``now``; its events go out."""
         self.now = now
         self.ap.tick(now, dt)
         self._flush_events()
+
+    def set_geodetic(self, now: float, lat: float, lon: float, alt: float) -> None:
+        """Hand in this tick's WGS-84 position (the fleet converts all vehicles in one pymap3d call)."""
+        self._geo_cache = (now, (lat, lon, alt))
+
+    def publish(self, now: float) -> None:
+        """Send every stream that is due at ``now``."""
         for msgid, interval in self.intervals.items():
             if interval is None or now + 1e-9 < self.next_due[msgid]:
                 continue
@@ -428,12 +440,11 @@ class Vehicle:
             return
         spec = px4.PARAMS[index]
         value = px4.decode_value(spec.kind, msg.param_value)
+        slack = 1e-6 * max(1.0, abs(spec.low), abs(spec.high))  # the value came as a float32
         ok = (
             name not in px4.READ_ONLY
             and math.isfinite(value)
-            and spec.low - 1e-6 * max(1.0, abs(spec.low))
-            <= value
-            <= spec.high + 1e-6 * max(1.0, abs(spec.high))
+            and spec.low - slack <= value <= spec.high + slack
             and (spec.allowed is None or int(value) in spec.allowed)
         )
         if ok:

@@ -35,15 +35,18 @@ async def fly(port: int, count: int) -> dict:
         await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         first = await sdk.first_autopilot(timeout_s=10.0)
         assert first is not None
-        systems = []
+        # a system appears with its first packet; it is known as a PX4 autopilot once its HEARTBEAT came
+        by_id: dict = {}
         for _ in range(100):
             systems = await sdk.get_systems()
-            if len(systems) >= count:
+            by_id = {await s.get_system_id(): s for s in systems}
+            kinds = [Autopilot(await s.autopilot_type()) for s in systems]
+            if len(by_id) >= count and all(k == Autopilot.PX4 for k in kinds):
                 break
             await asyncio.sleep(0.1)
-        by_id = {await s.get_system_id(): s for s in systems}
         out["sysids"] = sorted(by_id)
         out["autopilot"] = {i: Autopilot(await s.autopilot_type()).name for i, s in by_id.items()}
+        out["has_autopilot"] = [await s.has_autopilot() for s in by_id.values()]
         out["positions"] = {}
         for i, s in by_id.items():
             async for pos in TelemetryAsync(s).subscribe_position():
@@ -86,7 +89,7 @@ def test_mavsdk_discovers_and_flies_offboard(tmp_path):
     ):
         result = asyncio.run(asyncio.wait_for(fly(port, 2), timeout=60))
     assert result["sysids"] == [1, 2]
-    assert set(result["autopilot"].values()) == {"PX4"}
+    assert set(result["autopilot"].values()) == {"PX4"} and all(result["has_autopilot"])
     for pos in result["positions"].values():
         assert pos.latitude_deg == pytest.approx(47.397742, abs=0.05)
         assert pos.absolute_altitude_m == pytest.approx(488.0, abs=0.5)

@@ -91,6 +91,8 @@ def ned_to_enu(n: ArrayLike, e: ArrayLike, d: ArrayLike) -> tuple[ArrayLike, Arr
 
 def to_degE7(deg: ArrayLike) -> int | np.ndarray:
     """Degrees -> MAVLink's int32 degE7, rounded to nearest (1e-7 deg ~ 1 cm)."""
+    if isinstance(deg, float | int):  # the telemetry hot path: skip numpy for scalars
+        return int(round(deg * 1e7))
     out = np.rint(np.asarray(deg, dtype=float) * 1e7).astype(np.int64)
     return int(out) if out.ndim == 0 else out
 
