@@ -54,13 +54,19 @@ class FleetProcess:
         return json.loads(self.stats_path.read_text())
 
 
+def fleet_command() -> list[str]:
+    """The installed ``sim_vehicles`` console script of this interpreter's environment."""
+    script = Path(sys.executable).with_name("sim_vehicles")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "sim_vehicles.cli"]
+
+
 @contextlib.contextmanager
 def spawn_fleet(
     *args: str, tmp: Path, count: int = 1, stats: bool = True, ready_timeout: float = 30.0
 ) -> Iterator[FleetProcess]:
     """Run ``sim_vehicles spawn --count N *args`` until the block ends; yield once all are listening."""
     stats_path = tmp / "fleet-stats.json" if stats else None
-    cmd = [sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(count), *args]
+    cmd = [*fleet_command(), "spawn", "--count", str(count), *args]
     if stats_path is not None:
         cmd += ["--stats", str(stats_path)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -215,8 +215,10 @@ class Vehicle:
         return True
 
     def handle(self, msg: Any, addr: Address) -> None:
+        if not self._for_me(msg):
+            return
         handler = self.handlers.get(msg.get_type())
-        if handler is None or not self._for_me(msg):
+        if handler is None:
             return
         self._src = (msg.get_srcSystem(), msg.get_srcComponent())
         handler(msg)

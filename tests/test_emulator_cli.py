@@ -5,16 +5,17 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
 
-from sim_vehicles.testing import MavClient, spawn_fleet, write_config
+from gcs.config import load_config
+from sim_vehicles.fleet import Fleet, FleetSpec
+from sim_vehicles.testing import MavClient, fleet_command, spawn_fleet, write_config
 
 
 def spawn(*args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "sim_vehicles.cli", "spawn", *args]
+    cmd = [*fleet_command(), "spawn", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
 
 
@@ -75,3 +76,16 @@ def test_sigterm_stops_cleanly_and_truth_log_is_complete(tmp_path):
     assert len(row["targets"]) == 3 and [v["sysid"] for v in row["vehicles"]] == [1, 2]
     assert row["t"] == pytest.approx(row["tick"] / 20.0)
     assert proc.stats()["ticks"] == ticks[-1]
+
+
+def test_seed_names_the_target_tracks():
+    cfg = load_config(overrides={"targets.count": 6})
+    a, b, c = (Fleet(cfg, FleetSpec(count=2), seed) for seed in (5, 5, 6))
+    assert (a.world.states == b.world.states).all() and not (a.world.states == c.world.states).all()
+    for _ in range(10):
+        for f in (a, b):
+            f.world.step(f.dt)
+    assert (a.world.states == b.world.states).all()
+    assert a.world.states[:, [0, 2]].min() >= 0 and a.world.states[:, 0].max() <= cfg.region.length
+    homes = [v.ap.home.tolist() for v in a.vehicles]
+    assert homes == [[2048.0, 2048.0, 0.0], [2053.0, 2048.0, 0.0]]  # a row from the centre, 5 m apart
