@@ -52,8 +52,9 @@ def reflect(pos: np.ndarray, vel: np.ndarray, size: float) -> tuple[np.ndarray, 
     folded = np.mod(pos, 2.0 * size)
     mirrored = folded > size
     new_pos = np.where(mirrored, 2.0 * size - folded, folded)
-    bounces = np.floor(pos / size).astype(np.int64)
-    new_vel = np.where(bounces % 2 == 1, -vel, vel)
+    # Walls crossed (touching a wall is not crossing it): 0 inside [0, size], 1 in (size, 2 size] ...
+    crossings = np.where(pos >= 0, np.maximum(np.ceil(pos / size) - 1, 0), np.ceil(-pos / size))
+    new_vel = np.where(crossings % 2 == 1, -vel, vel)
     return new_pos, new_vel
 
 
