@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.model.quadtree import QuadTree, depth_offset
+from gcs.model.quadtree import QuadTree
 
 
 def occupancy(tree: QuadTree, nodes: np.ndarray) -> np.ndarray:
@@ -34,11 +34,10 @@ def occupancy(tree: QuadTree, nodes: np.ndarray) -> np.ndarray:
 def ancestors(tree: QuadTree, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Node at every depth holding each point: (...,) -> (eps, ...) flat indices (depth d at row d-1)."""
     ix, iy = tree.leaf_xy(x, y)
-    out = np.empty((tree.eps,) + ix.shape, dtype=np.int64)
-    for d in range(1, tree.eps + 1):
-        shift = tree.eps - d
-        out[d - 1] = depth_offset(d) + (iy >> shift) * (2 ** (d - 1)) + (ix >> shift)
-    return out
+    depth = np.arange(1, tree.eps + 1, dtype=np.int64).reshape((tree.eps,) + (1,) * ix.ndim)
+    shift = tree.eps - depth
+    offset = (4 ** (depth - 1) - 1) // 3
+    return offset + ((iy[None] >> shift) << (depth - 1)) + (ix[None] >> shift)
 
 
 @dataclass(frozen=True)
@@ -53,23 +52,35 @@ class Coverage:
         return self.best_depth > 0
 
 
-def coverage(tree: QuadTree, occ: np.ndarray, x: np.ndarray, y: np.ndarray) -> Coverage:
-    """Coverage of points (R, B) [or (R, B, K)] given the occupancy table (R, kappa)."""
-    anc = ancestors(tree, x, y)
-    r = occ.shape[0]
-    run = np.arange(r).reshape((r,) + (1,) * (x.ndim - 1))
-    best = np.zeros(x.shape, dtype=np.int64)
-    viewers = np.zeros(x.shape, dtype=np.int64)
-    for d in range(1, tree.eps + 1):
-        here = occ[run, anc[d - 1]]
-        viewers += here
-        best = np.where(here > 0, d, best)
-    return Coverage(best_depth=best, viewers=viewers)
+def coverage(
+    tree: QuadTree, occ: np.ndarray, x: np.ndarray, y: np.ndarray, run: np.ndarray | None = None
+) -> Coverage:
+    """Coverage of points given the occupancy table (R, kappa).
+
+    Points are (R, ...) arrays whose leading axis is the run, or any shape when ``run`` gives the
+    run of each point (broadcastable to the points' shape).
+    """
+    anc = ancestors(tree, x, y)  # (eps, ...)
+    if run is None:
+        r = occ.shape[0]
+        run = np.arange(r, dtype=np.int64).reshape((r,) + (1,) * (x.ndim - 1))
+    base = np.asarray(run, dtype=np.int64) * tree.kappa
+    here = np.take(occ.ravel(), anc + base)  # MAVs at each ancestor, (eps, R, ...)
+    seen = here > 0
+    deepest = tree.eps - np.argmax(seen[::-1], axis=0)
+    best = np.where(seen.any(axis=0), deepest, 0)
+    return Coverage(best_depth=best, viewers=here.sum(axis=0))
 
 
-def covered(tree: QuadTree, occ: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def covered(
+    tree: QuadTree, occ: np.ndarray, x: np.ndarray, y: np.ndarray, run: np.ndarray | None = None
+) -> np.ndarray:
     """Whether each point lies in at least one MAV footprint (no detection semantics)."""
-    return coverage(tree, occ, x, y).viewers > 0
+    anc = ancestors(tree, x, y)
+    if run is None:
+        r = occ.shape[0]
+        run = np.arange(r, dtype=np.int64).reshape((r,) + (1,) * (x.ndim - 1))
+    return np.take(occ.ravel(), anc + np.asarray(run, dtype=np.int64) * tree.kappa).any(axis=0)
 
 
 @dataclass(frozen=True)

@@ -66,10 +66,10 @@ class BatchTracker:
         """Advance every filter one step with Q-bar; reflect means at the border."""
         dt, q = self.model.dt, self.model.process_noise
         c = self.cov
-        pp = c[..., PP] + 2.0 * dt * c[..., PV] + dt * dt * c[..., VV] + q
-        pv = c[..., PV] + dt * c[..., VV]
-        vv = c[..., VV] + q
-        c[..., PP], c[..., PV], c[..., VV] = pp, pv, vv
+        # F P F' + Q-bar on the shared 2x2 block, in place (columns: Ppp, Ppv, Pvv).
+        c[..., PP] += 2.0 * dt * c[..., PV] + dt * dt * c[..., VV] + q
+        c[..., PV] += dt * c[..., VV]
+        c[..., VV] += q
         m = self.mean
         m[..., 0] += dt * m[..., 1]
         m[..., 2] += dt * m[..., 3]
@@ -101,10 +101,14 @@ class BatchTracker:
         self.mean[r, t] = m
         self.cov[r, t] = np.stack([pp * u / s, pv * u / s, vv - pv * pv / s], axis=1)
 
-    def update_all(self, *batches: Measurements) -> None:
-        """Fuse several measurement sets in order; repeated targets within one set go in rounds."""
-        for meas in batches:
-            for part in split_unique(meas):
+    def update_all(self, unique: Measurements, repeated: Measurements | None = None) -> None:
+        """Fuse a set with one measurement per (run, target) at most, then one that may repeat targets.
+
+        The second set (false positives, several detections of a target) is fused in rounds.
+        """
+        self.update(unique)
+        if repeated is not None:
+            for part in split_unique(repeated):
                 self.update(part)
 
     def positions(self) -> np.ndarray:
@@ -153,16 +157,18 @@ def guess_unseen(
     out = positions.copy()
     if seen.all():
         return out
+    run, target = np.nonzero(~seen)
+    pending = np.arange(run.size)
     k = candidates.shape[2]
-    cx = candidates[..., 0] * tree.length
-    cy = candidates[..., 1] * tree.width
-    inside = covered(tree, occ, cx, cy)  # (R, B, K)
-    free = ~inside
-    pick = np.where(free.any(axis=2), np.argmax(free, axis=2), k - 1)
-    gx = np.take_along_axis(cx, pick[..., None], axis=2)[..., 0]
-    gy = np.take_along_axis(cy, pick[..., None], axis=2)[..., 0]
-    out[..., 0] = np.where(seen, out[..., 0], gx)
-    out[..., 1] = np.where(seen, out[..., 1], gy)
+    for j in range(k):  # try candidate j for the targets still without an unobserved guess
+        cx = candidates[run[pending], target[pending], j, 0] * tree.length
+        cy = candidates[run[pending], target[pending], j, 1] * tree.width
+        ok = ~covered(tree, occ, cx, cy, run[pending]) if j < k - 1 else np.ones(pending.size, bool)
+        out[run[pending[ok]], target[pending[ok]], 0] = cx[ok]
+        out[run[pending[ok]], target[pending[ok]], 1] = cy[ok]
+        pending = pending[~ok]
+        if pending.size == 0:
+            break
     return out
 
 

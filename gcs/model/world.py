@@ -49,6 +49,8 @@ def initial_states(model: TargetModel, rng: np.random.Generator) -> np.ndarray:
 
 def reflect(pos: np.ndarray, vel: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """Fold positions into [0, size] by mirror reflection; flip velocity on an odd number of bounces."""
+    if np.all((pos >= 0.0) & (pos <= size)):  # the common case: nobody crossed a wall
+        return pos, vel
     folded = np.mod(pos, 2.0 * size)
     mirrored = folded > size
     new_pos = np.where(mirrored, 2.0 * size - folded, folded)
