@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 
 ## make demo: the main job on the embedded default configuration
 demo: $(STAMP)
-	$(BIN)/gcs demo
+	$(BIN)/gcs simulate --runs 10 --workers 2
 
 ## make test: the whole test suite
 test: $(STAMP)
