@@ -14,12 +14,14 @@ import numpy as np
 
 from gcs.simulation import BatchResult, MissionSpec, run_batch
 
-MAX_LOCKSTEP = 32  # runs stepped together in one process
+MAX_LOCKSTEP = 64  # runs stepped together in one process (per-step overhead is shared by them)
 
 
 def chunk_runs(runs: int, workers: int) -> list[list[int]]:
-    """Contiguous chunks, small enough to keep every worker busy and report progress."""
-    size = max(1, min(MAX_LOCKSTEP, math.ceil(runs / (4 * workers)) if workers > 1 else MAX_LOCKSTEP))
+    """Contiguous chunks: as large as possible (lockstep amortises the per-step overhead), but at
+    least two per worker so a slow worker on a shared machine does not hold everyone up."""
+    per_chunk = runs if workers <= 1 else math.ceil(runs / (2 * workers))
+    size = max(1, min(MAX_LOCKSTEP, per_chunk))
     return [list(range(i, min(i + size, runs))) for i in range(0, runs, size)]
 
 

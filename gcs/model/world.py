@@ -49,15 +49,18 @@ def initial_states(model: TargetModel, rng: np.random.Generator) -> np.ndarray:
 
 def reflect(pos: np.ndarray, vel: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """Fold positions into [0, size] by mirror reflection; flip velocity on an odd number of bounces."""
-    if np.all((pos >= 0.0) & (pos <= size)):  # the common case: nobody crossed a wall
+    pos, vel = np.asarray(pos, dtype=np.float64), np.asarray(vel, dtype=np.float64)
+    outside = (pos < 0.0) | (pos > size)
+    if not outside.any():  # the common case: nobody crossed a wall
         return pos, vel
-    folded = np.mod(pos, 2.0 * size)
-    mirrored = folded > size
-    new_pos = np.where(mirrored, 2.0 * size - folded, folded)
-    # Walls crossed (touching a wall is not crossing it): 0 inside [0, size], 1 in (size, 2 size] ...
-    crossings = np.where(pos >= 0, np.maximum(np.ceil(pos / size) - 1, 0), np.ceil(-pos / size))
-    new_vel = np.where(crossings % 2 == 1, -vel, vel)
-    return new_pos, new_vel
+    pos, vel = pos.copy(), vel.copy()
+    p = pos[outside]
+    folded = np.mod(p, 2.0 * size)
+    # Walls crossed (touching a wall is not crossing it): 1 in (size, 2 size] or [-size, 0), ...
+    crossings = np.where(p >= 0, np.maximum(np.ceil(p / size) - 1, 0), np.ceil(-p / size))
+    pos[outside] = np.where(folded > size, 2.0 * size - folded, folded)
+    vel[outside] = np.where(crossings % 2 == 1, -vel[outside], vel[outside])
+    return pos, vel
 
 
 def reflect_states(states: np.ndarray, length: float, width: float) -> np.ndarray:
