@@ -33,11 +33,12 @@ from sim_vehicles.link import Address
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import SimClock, TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
-from vehicles.geodesy import Origin
+from vehicles.geodesy import Origin, local_to_global
 
 log = logging.getLogger("sim_vehicles.fleet")
 
 MAX_TARGET_ID = 256  # TARGET_RELATIVE.id is a uint8
+LAG_WARNING = 1.0  # wall seconds behind schedule before saying so (once)
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,8 @@ class FleetSpec:
             raise ConfigError(f"--speedup = {self.speedup}: must be in (0, 1000]")
         if cfg.targets.count > MAX_TARGET_ID:
             raise ConfigError(
-                f"targets.count = {cfg.targets.count}: TARGET_RELATIVE carries a uint8 id, at most {MAX_TARGET_ID}"
+                f"targets.count = {cfg.targets.count}: "
+                f"TARGET_RELATIVE carries a uint8 id, at most {MAX_TARGET_ID} targets"
             )
 
 
@@ -114,7 +116,9 @@ class Fleet:
         self.world = TargetWorld(model, streams.world)
         self.sensor_rngs = streams.sensor.spawn(spec.count)
         m = emu.fence_margin
-        fence = Fence(-m, -m, cfg.region.length + m, cfg.region.width + m, ceiling_of(cfg), emu.fence_max_distance)
+        fence = Fence(
+            -m, -m, cfg.region.length + m, cfg.region.width + m, ceiling_of(cfg), emu.fence_max_distance
+        )
         homes = homes_of(cfg, spec.count)
         self.epoch0 = time.time()
         rates = telemetry.default_rates(emu)
@@ -134,11 +138,16 @@ class Fleet:
                 battery_flight_time=emu.battery_flight_time,
                 soc=emu.battery_initial,
             )
-            uid = int.from_bytes(hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little")
-            self.vehicles.append(Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid))
+            uid = int.from_bytes(
+                hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
+            )
+            self.vehicles.append(
+                Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid)
+            )
         self.clock = SimClock(spec.speedup)
         self.ticks = 0
         self.truth: TruthLog | None = None
+        self._lag_warned = False
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
@@ -146,7 +155,9 @@ class Fleet:
         transports = []
         try:
             for v in self.vehicles:
-                transport, _ = await loop.create_datagram_endpoint(lambda v=v: v.link, local_addr=("127.0.0.1", 0))
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda v=v: v.link, local_addr=("127.0.0.1", 0)
+                )
                 transports.append(transport)
             if self.spec.truth_log is not None:
                 self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))
@@ -155,8 +166,8 @@ class Fleet:
             for v in self.vehicles:
                 announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs}")
             announce(
-                f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), {self.world.states.shape[0]} target(s), "
-                f"speedup {self.spec.speedup:g}"
+                f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
+                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}"
             )
             self.clock = SimClock(self.spec.speedup)
             async with asyncio.TaskGroup() as tg:
@@ -208,18 +219,39 @@ class Fleet:
         next_frame = frame_period
         while True:
             # sleep until the next tick is due; when behind, still yield so sockets are served
-            await asyncio.sleep(max(0.0, self.clock.wall_delay((self.ticks + 1) * dt)))
+            delay = self.clock.wall_delay((self.ticks + 1) * dt)
+            await asyncio.sleep(max(0.0, delay))
+            if delay < -LAG_WARNING and not self._lag_warned:
+                self._lag_warned = True  # the CPU cannot keep up: simulated time runs slower than K
+                log.warning(
+                    "falling behind by %.1f s: simulated time runs slower than --speedup %g "
+                    "(fewer vehicles, lower rates or a lower speedup would keep up)",
+                    -delay,
+                    self.spec.speedup,
+                )
             self.ticks += 1
             t = self.ticks * dt
             self.world.step(dt)
             for v in self.vehicles:
-                v.tick(t, dt)
+                v.advance(t, dt)
+            self._geodetic(t)
+            for v in self.vehicles:
+                v.publish(t)
             frame = t + 1e-9 >= next_frame
             if frame:
                 next_frame += frame_period
                 seen = self._camera_frame(t)
             if self.truth is not None:
-                self.truth.tick(self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None))
+                self.truth.tick(
+                    self.ticks, t, self.world.states, self._truth_vehicles(seen if frame else None)
+                )
+
+    def _geodetic(self, t: float) -> None:
+        """WGS-84 of every vehicle in one vectorised pymap3d call (per vehicle it dominated the CPU)."""
+        pos = np.array([v.ap.pos for v in self.vehicles])
+        lat, lon, alt = local_to_global(self.origin, pos[:, 0], pos[:, 1], pos[:, 2])
+        for i, v in enumerate(self.vehicles):
+            v.set_geodetic(t, float(lat[i]), float(lon[i]), float(alt[i]))
 
     def _camera_frame(self, t: float) -> list[list[int]]:
         seen = []

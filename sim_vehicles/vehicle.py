@@ -51,6 +51,10 @@ LANDING_TARGET_TYPE_VISION_OTHER = 3
 CMD_RTL, CMD_LAND, CMD_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_REPOSITION = 20, 21, 22, 176, 192
 CMD_ARM_DISARM, CMD_GET_HOME, CMD_GET_INTERVAL, CMD_SET_INTERVAL = 400, 410, 510, 511
 CMD_REQUEST_MESSAGE, CMD_REQUEST_CAPABILITIES = 512, 520
+# fields a SET_POSITION_TARGET_* shares with its POSITION_TARGET_* echo
+_ECHO_COMMON = ("coordinate_frame", "type_mask", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
+ECHO_LOCAL = ("x", "y", "z", *_ECHO_COMMON)
+ECHO_GLOBAL = ("lat_int", "lon_int", "alt", *_ECHO_COMMON)
 
 
 @dataclass
@@ -141,10 +145,22 @@ class Vehicle:
 
     # ------------------------------------------------------------------ time
     def tick(self, now: float, dt: float) -> None:
-        """One world tick: the autopilot moves, its events go out, due streams are sent."""
+        """One world tick: :meth:`advance`, then :meth:`publish`."""
+        self.advance(now, dt)
+        self.publish(now)
+
+    def advance(self, now: float, dt: float) -> None:
+        """The autopilot moves to ``now``; its events go out."""
         self.now = now
         self.ap.tick(now, dt)
         self._flush_events()
+
+    def set_geodetic(self, now: float, lat: float, lon: float, alt: float) -> None:
+        """Hand in this tick's WGS-84 position (the fleet converts all vehicles in one pymap3d call)."""
+        self._geo_cache = (now, (lat, lon, alt))
+
+    def publish(self, now: float) -> None:
+        """Send every stream that is due at ``now``."""
         for msgid, interval in self.intervals.items():
             if interval is None or now + 1e-9 < self.next_due[msgid]:
                 continue
@@ -199,8 +215,10 @@ class Vehicle:
         return True
 
     def handle(self, msg: Any, addr: Address) -> None:
+        if not self._for_me(msg):
+            return
         handler = self.handlers.get(msg.get_type())
-        if handler is None or not self._for_me(msg):
+        if handler is None:
             return
         self._src = (msg.get_srcSystem(), msg.get_srcComponent())
         handler(msg)
@@ -339,10 +357,7 @@ class Vehicle:
         if not tm & IGN_VZ and _finite(msg.vz):
             vel_z = -float(msg.vz)
         goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
-        echo = dict(
-            coordinate_frame=msg.coordinate_frame, type_mask=tm, x=msg.x, y=msg.y, z=msg.z, vx=msg.vx, vy=msg.vy,
-            vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw, yaw_rate=msg.yaw_rate,
-        )  # fmt: skip
+        echo = {name: getattr(msg, name) for name in ECHO_LOCAL}
         self._offer(goal, "local", echo)
 
     def _on_setpoint_global(self, msg: Any) -> None:
@@ -355,17 +370,17 @@ class Vehicle:
             x, y, _ = global_to_local(self.origin, msg.lat_int / 1e7, msg.lon_int / 1e7, self.origin.alt)
             pos_xy = np.array([float(x), float(y)])
         if not tm & IGN_Z and _finite(msg.alt):
-            pos_z = float(msg.alt) if msg.coordinate_frame in RELATIVE_FRAMES else float(msg.alt) - self.origin.alt
+            pos_z = (
+                float(msg.alt)
+                if msg.coordinate_frame in RELATIVE_FRAMES
+                else float(msg.alt) - self.origin.alt
+            )
         if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
             vel_xy = np.array([msg.vy, msg.vx])
         if not tm & IGN_VZ and _finite(msg.vz):
             vel_z = -float(msg.vz)
         goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
-        echo = dict(
-            coordinate_frame=msg.coordinate_frame, type_mask=tm, lat_int=msg.lat_int, lon_int=msg.lon_int,
-            alt=msg.alt, vx=msg.vx, vy=msg.vy, vz=msg.vz, afx=msg.afx, afy=msg.afy, afz=msg.afz, yaw=msg.yaw,
-            yaw_rate=msg.yaw_rate,
-        )  # fmt: skip
+        echo = {name: getattr(msg, name) for name in ECHO_GLOBAL}
         self._offer(goal, "global", echo)
 
     @staticmethod
@@ -427,10 +442,11 @@ class Vehicle:
             return
         spec = px4.PARAMS[index]
         value = px4.decode_value(spec.kind, msg.param_value)
+        slack = 1e-6 * max(1.0, abs(spec.low), abs(spec.high))  # the value came as a float32
         ok = (
             name not in px4.READ_ONLY
             and math.isfinite(value)
-            and spec.low - 1e-6 * max(1.0, abs(spec.low)) <= value <= spec.high + 1e-6 * max(1.0, abs(spec.high))
+            and spec.low - slack <= value <= spec.high + slack
             and (spec.allowed is None or int(value) in spec.allowed)
         )
         if ok:
