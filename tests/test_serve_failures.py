@@ -3,6 +3,7 @@ mid-mission, and the same mission through the MAVSDK adapter.  Real processes on
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import socket
@@ -63,7 +64,8 @@ def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tm
 
 
 def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
-    with gcs_serve(tmp_path, "--steps", "100") as gcs:
+    """Also flies the other frame and the other step policy: global setpoints, a plan every period_s."""
+    with gcs_serve(tmp_path, "--steps", "100", "--frame", "global", "--step-policy", "period") as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(tmp_path / "truth.jsonl")):
             gcs.wait_for_record("step", 1, timeout=60)
@@ -78,6 +80,14 @@ def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
     assert "Traceback" not in gcs.stderr
     end = gcs.records("end")[-1]
     assert end["end_reason"] == "SIGINT" and end["summary"]["steps"] < 100
+    period = load_config(DEMO).gcs.period_s
+    instants = [r["vehicle_time"] for r in gcs.records("step")]
+    assert all(b - a >= period - 0.5 for a, b in itertools.pairwise(instants))  # one plan per period
+    conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))
+    kinds = set()
+    while (m := conn.recv_match(type=["SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED"])) is not None:
+        kinds.add((m.get_type(), m.coordinate_frame))
+    assert kinds == {("SET_POSITION_TARGET_GLOBAL_INT", 6)}  # MAV_FRAME_GLOBAL_RELATIVE_ALT_INT only
     _, ticks = read_truth(tmp_path / "truth.jsonl")
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
     assert min_separation(ticks) >= load_config(DEMO).gcs.separation_m

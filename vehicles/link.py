@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -34,6 +35,7 @@ Address = tuple[str, int]
 Handler = Callable[[Any], None]
 
 HIJACK_WARN_INTERVAL_S = 10.0
+MAX_PARSERS = 1024  # per-address decoders kept; a spray from many source ports cannot grow memory
 
 
 class Recorder(Protocol):
@@ -112,7 +114,7 @@ class MavLink:
         self.stats = LinkStats()
         self.peers: dict[int, Peer] = {}
         self._encoder = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self._parsers: dict[Address, Any] = {}
+        self._parsers: OrderedDict[Address, Any] = OrderedDict()
         self._handlers: list[Handler] = []
         self._transport: asyncio.DatagramTransport | None = None
         self._hijack_warned: dict[tuple[int, Address], float] = {}
@@ -150,6 +152,10 @@ class MavLink:
             p = self.dialect.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
             p.robust_parsing = True
             self._parsers[addr] = p
+            while len(self._parsers) > MAX_PARSERS:
+                self._parsers.popitem(last=False)
+            if len(self._hijack_warned) > MAX_PARSERS:
+                self._hijack_warned.clear()
         return p
 
     def _on_datagram(self, data: bytes, addr: Address) -> None:

@@ -246,6 +246,8 @@ class Mission:
             else:
                 await self._sleep_vehicle(self.g.settle_s)
             detections = self.buffer.close()
+            if self._end.is_set():
+                break  # the end cut this observation short: it is not a step of the mission
             vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
             now = self.clock()
             dt = 0.0 if last_instant is None else (now - last_instant) * self.vclock.scale
