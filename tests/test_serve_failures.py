@@ -147,3 +147,16 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
     assert any(r["sysids"] == [1, 2] for r in steps if left_at < r["wall"] < back_at)
     assert steps[-1]["sysids"] == [1, 2, 3]  # planned with it again
     assert code == 0, gcs.stdout + gcs.stderr[-2000:]  # and everyone, sysid 3 included, landed
+
+
+def test_failed_preflight_flies_nothing_and_says_why(tmp_path):
+    low = tmp_path / "low.toml"  # the emulator boots with 10 % charge; the GCS wants 20 %
+    low.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nbattery_initial = 0.1\n"))
+    with gcs_serve(tmp_path, config=low) as gcs:
+        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
+                   "--truth-log", str(tmp_path / "truth.jsonl"), config=low):
+            code = gcs.wait(timeout=60)
+    assert code == 5, gcs.stdout
+    assert "battery 10% < 20%" in gcs.stdout
+    _, ticks = read_truth(tmp_path / "truth.jsonl")
+    assert not any(v["armed"] for r in ticks for v in r["vehicles"])

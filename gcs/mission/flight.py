@@ -35,6 +35,7 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
+PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS sensor bits
 EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_FAILED, EXIT_ABORTED = 0, 3, 4, 5, 6, 130
 
 
@@ -188,6 +189,8 @@ class Mission:
                 problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.g.min_battery:.0%}")
             if s.armed or s.in_air:
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
+            if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
+                problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
         self.planner.warm_up()
