@@ -15,8 +15,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -81,6 +82,7 @@ class Mission:
         self.failure: str | None = None
         self._latency_mark: tuple[int, float | None, float, float] | None = None
         self.fence_clamps = 0
+        self._background: set[asyncio.Future] = set()
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -131,7 +133,13 @@ class Mission:
 
     def _on_expired(self, veh: Vehicle) -> None:
         self.record("setpoint_expired", sysid=veh.sysid)
-        asyncio.ensure_future(veh.setpoints_stopped())
+        self._spawn(veh.setpoints_stopped())
+
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+        """A short side job (a mode change, a stop) that must not hold up the mission's own loop."""
+        task = asyncio.ensure_future(coro)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
 
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
@@ -261,8 +269,8 @@ class Mission:
             out = self.planner.step(current, detections, dt)
             self._latency_mark = (t, last_detection, now, self.clock())
             self.record(
-                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, sysids=plan, nodes=current, next_nodes=out.nodes,
-                points={s: self.points[s] for s in plan}, detections=detections,
+                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, sysids=plan, nodes=current,
+                next_nodes=out.nodes, points={s: self.points[s] for s in plan}, detections=detections,
                 tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
                 believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
             )
@@ -279,6 +287,7 @@ class Mission:
             if s in self.in_plan and not self.alive(s):
                 self.in_plan.discard(s)
                 self.streams.stop(s)
+                self._spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
                 log.warning("sysid %d left the plan (link lost); re-planning with %d vehicles", s, len(self.in_plan))
                 self.record("left", sysid=s, remaining=sorted(self.in_plan))
             elif s not in self.in_plan and self.alive(s) and veh.state.in_air and veh.state.armed:
@@ -289,7 +298,7 @@ class Mission:
                 log.warning("sysid %d rejoins the plan at node %d", s, self.nodes.get(s, 0))
                 self.record("rejoined", sysid=s)
                 if not veh.in_offboard():
-                    asyncio.ensure_future(self._reenter_offboard(veh))
+                    self._spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self, veh: Vehicle) -> None:
         try:
