@@ -70,13 +70,15 @@ def test_no_two_vehicles_ever_closer_than_the_separation(mission):
 
 
 def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
-    _, _, d = mission
+    gcs, _, d = mission
     conn = mavutil.mavlink_connection(str(d / "mission.tlog"))
     setpoints: dict[int, int] = {}
+    stamps: dict[int, list[float]] = {}
     heartbeats_from = set()
     while (m := conn.recv_match()) is not None:
         if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.get_srcSystem() == 255:
             setpoints[m.target_system] = setpoints.get(m.target_system, 0) + 1
+            stamps.setdefault(m.target_system, []).append(m._timestamp)
             assert m.coordinate_frame == 1 and m.type_mask & 0b111 == 0  # LOCAL_NED, position used
             assert -125.0 < m.z < 0.0  # NED: up is negative, never above the ceiling
         elif m.get_type() == "HEARTBEAT":
@@ -85,6 +87,10 @@ def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
     sent = json.loads((d / "summary.json").read_text())["link"]["tx_messages"]
     assert sum(setpoints.values()) > 20 * STEPS and sum(setpoints.values()) < sent
     assert heartbeats_from >= {1, 2, 3, 255}
+    # >= 4 Hz in vehicle time for each vehicle: the wall-clock gaps shrink with the vehicles' clock
+    scale = gcs.records("vehicles")[0]["clock_scale"]
+    for sysid, t in stamps.items():
+        assert float(np.median(np.diff(t))) <= 1.0 / (4.0 * scale), sysid
 
 
 def test_g_from_ground_truth_is_reported_and_matches_gcs_simulate(mission):
