@@ -22,21 +22,14 @@ MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
 # MAV_SYS_STATUS_SENSOR bits a healthy PX4 quad reports
-SENSORS = (
-    1
-    | 2
-    | 4
-    | 8
-    | 32  # 3D gyro, accel, mag, absolute pressure, GPS
-    | 0x400
-    | 0x800
-    | 0x1000  # angular rate control, attitude stabilisation, yaw position
-    | 0x2000
-    | 0x4000
-    | 0x8000  # z/altitude control, x/y position control, motor outputs
-    | 0x200000
-    | 0x2000000  # AHRS, battery
-)
+SENSORS = sum(
+    (
+        1, 2, 4, 8, 32,  # 3D gyro, accel, mag, absolute pressure, GPS
+        0x400, 0x800, 0x1000,  # angular rate control, attitude stabilisation, yaw position
+        0x2000, 0x4000, 0x8000,  # z/altitude control, x/y position control, motor outputs
+        0x100000, 0x200000, 0x2000000,  # geofence (setpoints outside are refused), AHRS, battery
+    )
+)  # fmt: skip
 PREARM_CHECK = 0x10000000
 CAPABILITIES = (
     2 | 4 | 8 | 16 | 128 | 256 | 8192
