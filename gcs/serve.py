@@ -77,6 +77,10 @@ def load_serve_config(args: argparse.Namespace) -> Config:
         {dotted: getattr(args, name, None) for name, dotted in SERVE_OVERRIDES.items()},
         {dotted: f"--{name.replace('_', '-')}" for name, dotted in SERVE_OVERRIDES.items()},
     )
+    from gcs.model.planners import PLANNERS
+
+    if cfg.planner.name not in PLANNERS:
+        raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
     check_envelope(cfg)
     return cfg
 

@@ -35,6 +35,12 @@ def test_bad_udp_and_bad_values_name_the_flag(tmp_path):
     _one_line_exit_2(_serve("--config", str(DEMO), "--vehicles", "0", "--log-dir", str(tmp_path)), "--vehicles")
 
 
+def test_unknown_planner_is_refused(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(DEMO.read_text().replace('name = "paper"', 'name = "nope"'))
+    _one_line_exit_2(_serve("--config", str(cfg), "--log-dir", str(tmp_path / "l")), "planner.name", "nope")
+
+
 def test_port_in_use_is_refused(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
