@@ -5,12 +5,23 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from gcs.model.planners.base import Planner, PlanningState, node_values
+from gcs.model.planners.acmommt import ACMOMMTPlanner
+from gcs.model.planners.baselines import RandomPlanner, StaticRootPlanner
 from gcs.model.planners.literal import LiteralPaperPlanner
+from gcs.model.planners.lookahead import LookaheadPlanner
+from gcs.model.planners.marginal import MarginalPlanner
+from gcs.model.planners.optimal import OptimalPlanner
 from gcs.model.planners.paper import PaperPlanner
 
 PLANNERS: dict[str, Callable[[], Planner]] = {
     "paper": PaperPlanner,
     "paper-literal": LiteralPaperPlanner,
+    "marginal": MarginalPlanner,
+    "optimal": OptimalPlanner,
+    "lookahead": LookaheadPlanner,
+    "static-root": StaticRootPlanner,
+    "random": RandomPlanner,
+    "acmommt": ACMOMMTPlanner,
 }
 
 

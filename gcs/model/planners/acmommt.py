@@ -1,0 +1,208 @@
+"""``acmommt``: Parker's A-CMOMMT (local weighted force vectors) at a fixed depth of the tree.
+
+The classical CMOMMT robot has one fixed sensor footprint, so here every MAV flies to one fixed
+depth d* and then moves only among its same-level options (stay or one of 8 neighbours).  Its moves
+follow Parker's local force vectors (Parker 2002, as summarised in the paper's Section I), built from
+what the ground station believes:
+
+* attraction to each believed target j at distance x: magnitude 1 while x <= do2 (the target is in
+  or at the footprint), falling linearly to 0 at do3 (the predictive tracking range), 0 beyond;
+* the attraction of a target is weighted by 1 / (1 + m_j), m_j the number of *other* MAVs whose
+  footprint holds it (the A-CMOMMT weighting: a target already watched pulls less);
+* repulsion from each teammate at distance x: magnitude 1 while x <= dr1, falling linearly to 0 at
+  dr2 (spreading the team to avoid overlapping footprints).
+
+Forces live in the plane but moves are discrete, so a MAV evaluates the force field's potential
+(attraction potential minus repulsion potential, whose gradient is Parker's force) at the centre of
+each same-level option and takes the highest, the first in priority order on ties (staying comes
+first).  Only targets with a filter (``state.seen``) exert forces: a never-seen target's belief is
+a guess redrawn every step and carries no information.  When no tracked target lies within do3
+(Parker's *search* mode) the MAV heads for the nearest tracked target that no teammate watches, or,
+if there is none, for the nearest guess (a random point of the unobserved region: exploration).  A MAV above d* descends into
+the child holding the most (weighted) tracked targets; one below d* climbs to its parent.
+
+The ground station decides for U_1..U_A in turn, as in Algorithm 1: "the other MAVs" are U_1..U_{i-1}
+at their new nodes and the rest at their current ones.  Besides being what a centralised station
+knows, this breaks the symmetry of MAVs sharing a node (all start at the root), which would otherwise
+receive identical forces and move as one.
+
+Ranges are in units of s, the cell side at d*: do2 = s/2, do3 = 2 s, dr1 = s/2, dr2 = 2 s.  The
+default d* = max(1, eps - 2) (depth 3 in the paper's 5-level tree: three MAVs then see 3/16 of the
+region, the regime where CMOMMT is hard) can be changed with ``depth``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from gcs.model.planners.base import PlanningState
+from gcs.model.planners.objective import leaf_coords
+
+
+@numba.njit(cache=True, inline="always")
+def _potential(x: float, full: float, zero: float) -> float:
+    """Potential of Parker's piecewise-linear magnitude (1 up to ``full``, linear to 0 at ``zero``).
+
+    It is the integral of that magnitude from x out to ``zero``, so its negative gradient is the force.
+    """
+    if x >= zero:
+        return 0.0
+    if x <= full:
+        return (full - x) + 0.5 * (zero - full)
+    return 0.5 * (zero - x) * (zero - x) / (zero - full)
+
+
+@numba.njit(cache=True)
+def _forces(
+    bx: np.ndarray,  # (R, B) believed positions
+    by: np.ndarray,
+    seen: np.ndarray,  # (R, B) bool: the belief comes from a filter (else it is a guess)
+    tx: np.ndarray,  # (R, B) leaf coordinates of the beliefs
+    ty: np.ndarray,
+    nodes: np.ndarray,  # (R, A)
+    options: np.ndarray,
+    node_depth: np.ndarray,
+    node_ix: np.ndarray,
+    node_iy: np.ndarray,
+    centre: np.ndarray,  # (kappa, 3)
+    eps: int,
+    target_depth: int,
+    side: float,
+) -> np.ndarray:
+    runs, mavs = nodes.shape
+    b = bx.shape[1]
+    out = np.empty_like(nodes)
+    do2, do3, dr1, dr2 = 0.5 * side, 2.0 * side, 0.5 * side, 2.0 * side
+    watched = np.zeros(b, dtype=np.int64)
+    near = np.zeros(b, dtype=np.int64)
+    mate = np.zeros(mavs, dtype=np.int64)
+    width = options.shape[1]
+    for run in range(runs):
+        for i in range(mavs):
+            here = nodes[run, i]
+            d = node_depth[here]
+            if d > target_depth:  # climb: the parent is the last option
+                last = here
+                for o in range(width):
+                    if options[here, o] < 0:
+                        break
+                    last = options[here, o]
+                out[run, i] = last
+                continue
+            # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
+            # their current one (the order of Algorithm 1; it also breaks the symmetry of MAVs that
+            # share a node, which would otherwise all make the same move).
+            for l in range(mavs):
+                mate[l] = out[run, l] if l < i else nodes[run, l]
+            # m_j: teammates whose footprint holds target j
+            for j in range(b):
+                m = 0
+                for l in range(mavs):
+                    if l == i:
+                        continue
+                    k = mate[l]
+                    shift = eps - node_depth[k]
+                    if (tx[run, j] >> shift) == node_ix[k] and (ty[run, j] >> shift) == node_iy[k]:
+                        m += 1
+                watched[j] = m
+            if d < target_depth:  # descend into the child with the most weighted tracked targets
+                shift = eps - (d + 1)
+                best_c, best_n = options[here, 0], -1.0
+                for o in range(4):
+                    c = options[here, o]
+                    n = 0.0
+                    for j in range(b):
+                        if seen[run, j] and (tx[run, j] >> shift) == node_ix[c] and (ty[run, j] >> shift) == node_iy[c]:
+                            n += 1.0 / (1.0 + watched[j])
+                    if n > best_n:
+                        best_n, best_c = n, c
+                out[run, i] = best_c
+                continue
+            hx, hy = centre[here, 0], centre[here, 1]
+            tracking = False
+            nearest, nearest_dist = -1, np.inf  # nearest unwatched tracked target
+            guess, guess_dist = -1, np.inf  # nearest guess, when no tracked target is free
+            reach = do3 + 1.5 * side  # beyond this from here a target pulls no candidate
+            n_near = 0
+            for j in range(b):
+                dist = np.sqrt((bx[run, j] - hx) ** 2 + (by[run, j] - hy) ** 2)
+                if not seen[run, j]:
+                    if dist < guess_dist:
+                        guess, guess_dist = j, dist
+                    continue
+                if dist < do3:
+                    tracking = True
+                if dist < reach:
+                    near[n_near] = j
+                    n_near += 1
+                if watched[j] == 0 and dist < nearest_dist:
+                    nearest, nearest_dist = j, dist
+            if nearest < 0:
+                nearest = guess
+            best_k, best_score = here, -np.inf
+            for o in range(width):
+                k = options[here, o]
+                if k < 0:
+                    break
+                if node_depth[k] != d:
+                    continue  # children and parent: a fixed-depth robot does not change altitude
+                cx, cy = centre[k, 0], centre[k, 1]
+                score = 0.0
+                if tracking:
+                    for q in range(n_near):
+                        j = near[q]
+                        dist = np.sqrt((bx[run, j] - cx) ** 2 + (by[run, j] - cy) ** 2)
+                        score += _potential(dist, do2, do3) / (1.0 + watched[j])
+                elif nearest >= 0:
+                    score -= np.sqrt((bx[run, nearest] - cx) ** 2 + (by[run, nearest] - cy) ** 2)
+                for l in range(mavs):
+                    if l == i:
+                        continue
+                    k2 = mate[l]
+                    dist = np.sqrt((centre[k2, 0] - cx) ** 2 + (centre[k2, 1] - cy) ** 2)
+                    score -= _potential(dist, dr1, dr2)
+                if score > best_score:
+                    best_score, best_k = score, k
+            out[run, i] = best_k
+    return out
+
+
+class ACMOMMTPlanner:
+    """A-CMOMMT force-vector coordination at a fixed depth (see module docstring)."""
+
+    name = "acmommt"
+
+    def __init__(self, depth: int | None = None) -> None:
+        if depth is not None and depth < 1:
+            raise ValueError(f"acmommt depth must be >= 1, got {depth}")
+        self.depth = depth
+
+    def target_depth(self, eps: int) -> int:
+        return min(eps, self.depth) if self.depth is not None else max(1, eps - 2)
+
+    def plan(self, state: PlanningState) -> np.ndarray:
+        tree = state.tree
+        d_star = self.target_depth(tree.eps)
+        side = max(tree.length, tree.width) / 2 ** (d_star - 1)
+        tx, ty = leaf_coords(tree, state.beliefs)
+        if state.seen is None:
+            seen = np.ones(state.beliefs.shape[:2], dtype=np.bool_)
+        else:
+            seen = np.ascontiguousarray(state.seen, dtype=np.bool_)
+        return _forces(
+            np.ascontiguousarray(state.beliefs[..., 0]),
+            np.ascontiguousarray(state.beliefs[..., 1]),
+            seen,
+            tx,
+            ty,
+            np.ascontiguousarray(state.nodes, dtype=np.int64),
+            tree.option_table,
+            tree.node_depth,
+            tree.node_ix,
+            tree.node_iy,
+            tree.centre,
+            tree.eps,
+            d_star,
+            float(side),
+        )

@@ -1,0 +1,88 @@
+"""The believed instantaneous objective, shared by the planners that go beyond the paper.
+
+The paper scores a mission with g (Eq. 11), whose per-step form is g_t (Eq. 15, with the maximum
+over MAVs, see ``metrics``).  The planners here optimise that very quantity on what the ground
+station *believes*:
+
+    F(Y) = 1/B sum_j [alpha * covered_j(Y) + (1 - alpha) * rhat_j(Y)]
+
+where target j is placed at its believed position, ``covered_j`` says some chosen node's cell holds
+it and ``rhat_j`` is the best normalised resolution among those nodes (Eq. 9, 13).  A target covered
+at depth d is therefore worth ``w_d = alpha + (1 - alpha) r_d`` and an uncovered one 0, and F is a
+weighted coverage function: monotone and submodular in the set of chosen nodes (the reason greedy
+is within 1/2 of the per-step optimum).
+
+:func:`believed_objective` evaluates F with the very code the metrics use (``sensor.coverage`` and
+``metrics.instantaneous_g``), so a planner's objective and the score it is judged by cannot drift
+apart.  The compiled kernels test membership with integer leaf coordinates: target j lies in node k
+at depth d exactly when ``(leaf_ix_j >> (eps - d), leaf_iy_j >> (eps - d)) == (ix_k, iy_k)``, the
+same half-open cells as ``QuadTree.node_at``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from gcs.model.metrics import instantaneous_g
+from gcs.model.quadtree import QuadTree
+from gcs.model.sensor import coverage, occupancy
+
+
+def believed_objective(tree: QuadTree, nodes: np.ndarray, beliefs: np.ndarray, alpha: float) -> np.ndarray:
+    """F of the nodes ``nodes`` (R, A) on believed positions ``beliefs`` (R, B, 2): shape (R,)."""
+    occ = occupancy(tree, np.asarray(nodes, dtype=np.int64))
+    cov = coverage(tree, occ, beliefs[..., 0], beliefs[..., 1])
+    return instantaneous_g(cov.best_depth, tree.eps, alpha)
+
+
+def leaf_coords(tree: QuadTree, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leaf column and row of points (..., 2), clamped to the region, as contiguous int64 arrays."""
+    ix, iy = tree.leaf_xy(positions[..., 0], positions[..., 1])
+    return np.ascontiguousarray(ix, dtype=np.int64), np.ascontiguousarray(iy, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def marginal_gain(
+    k: int,
+    tx: np.ndarray,  # (B,) leaf columns of the targets (one run)
+    ty: np.ndarray,  # (B,)
+    value: np.ndarray,  # (B,) what each target is already worth this step (0 = uncovered)
+    node_depth: np.ndarray,
+    node_ix: np.ndarray,
+    node_iy: np.ndarray,
+    resolution: np.ndarray,
+    eps: int,
+    alpha: float,
+) -> float:
+    """F gained (times B) by adding node k to the nodes already chosen, summarised by ``value``."""
+    w = alpha + (1.0 - alpha) * resolution[k]
+    shift = eps - node_depth[k]
+    kx, ky = node_ix[k], node_iy[k]
+    gain = 0.0
+    for j in range(tx.shape[0]):
+        if (tx[j] >> shift) == kx and (ty[j] >> shift) == ky and w > value[j]:
+            gain += w - value[j]
+    return gain
+
+
+@numba.njit(cache=True)
+def claim(
+    k: int,
+    tx: np.ndarray,
+    ty: np.ndarray,
+    value: np.ndarray,
+    node_depth: np.ndarray,
+    node_ix: np.ndarray,
+    node_iy: np.ndarray,
+    resolution: np.ndarray,
+    eps: int,
+    alpha: float,
+) -> None:
+    """Record that node k is chosen: every target it holds is now worth at least ``w_k``."""
+    w = alpha + (1.0 - alpha) * resolution[k]
+    shift = eps - node_depth[k]
+    kx, ky = node_ix[k], node_iy[k]
+    for j in range(tx.shape[0]):
+        if (tx[j] >> shift) == kx and (ty[j] >> shift) == ky and w > value[j]:
+            value[j] = w
