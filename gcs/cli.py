@@ -13,6 +13,7 @@ import time
 from collections.abc import Sequence
 
 from gcs.config import ConfigError, load_config
+from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
 
 EXIT_CONFIG = 2
@@ -98,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gcs", description="Multiscale multi-MAV ground control station")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
+    add_experiments(sub)
     return parser
 
 

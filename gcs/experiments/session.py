@@ -1,0 +1,121 @@
+"""One ``gcs experiments`` invocation: resolve the grids, run them, write every output file.
+
+Kept apart from the argument parsing so that tests and the benchmark drive it directly.
+"""
+
+from __future__ import annotations
+
+import argparse
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gcs.config import ConfigError
+from gcs.experiments import runner
+from gcs.experiments.grids import NAMES, Experiment, Point, build, compared_planners
+from gcs.experiments.outcomes import ExperimentOutcome, collect
+from gcs.model.planners.optimal import MAX_MAVS as OPTIMAL_MAX_MAVS
+from gcs.progress import progress_bar
+from gcs.simulation import MissionSpec
+
+
+def _out_dir(out: str) -> Path:
+    path = Path(out)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
+    return path
+
+
+@dataclass
+class Session:
+    names: tuple[str, ...]
+    out: Path
+    base: runner.Base
+    workers: int
+    planner: str = "paper"
+    compared: tuple[str, ...] = ()
+    scheduler: str | None = None  # Dask scheduler address; None = local
+    outcomes: dict[str, ExperimentOutcome] = field(default_factory=dict)
+    settings: int = 0
+    steps: int = 0
+
+    @staticmethod
+    def from_args(args: argparse.Namespace) -> "Session":
+        names = NAMES if args.name == "all" else (args.name,)
+        chosen = args.planner or []
+        figure_planner = chosen[0] if chosen and args.name != "planners" else "paper"
+        try:
+            compared = compared_planners(chosen if args.name in ("planners", "all") else None)
+        except ValueError as exc:
+            raise ConfigError(f"--planner: {exc}") from None
+        return Session(
+            names=names,
+            out=_out_dir(args.out),
+            base=runner.Base(config=args.config, runs=args.runs, steps=args.steps, seed=args.seed),
+            workers=args.workers or runner.default_workers(),
+            planner=figure_planner,
+            compared=compared,
+            scheduler=args.scheduler if args.executor == "dask" else None,
+        )
+
+    @property
+    def executor_label(self) -> str:
+        return f"dask at {self.scheduler}" if self.scheduler else f"{self.workers} local worker(s)"
+
+    def experiments(self) -> list[Experiment]:
+        exps = [build(n, self.planner, self.compared or compared_planners(None)) for n in self.names]
+        for ex in exps:
+            too_many = sorted({p.mavs for p in ex.points if p.planner == "optimal" and (p.mavs or 0) > OPTIMAL_MAX_MAVS})
+            if too_many:
+                raise ConfigError(
+                    f"--planner optimal: {ex.name} has A = {', '.join(map(str, too_many))}, but the exhaustive "
+                    f"search supports A <= {OPTIMAL_MAX_MAVS}"
+                )
+        return exps
+
+    def _executor(self) -> AbstractContextManager:
+        if self.scheduler:
+            return runner.dask_executor(self.scheduler)
+        return runner.local_executor(self.workers)
+
+    def run(self) -> list[Path]:
+        """Simulate every setting of the chosen experiments and write their CSV, PNG and Markdown."""
+        from gcs.experiments.csvout import write_csv, write_trace_csv
+        from gcs.experiments.figures import draw
+        from gcs.experiments.markdown import write_markdown
+
+        exps = self.experiments()
+        specs: dict[Point, MissionSpec] = {}
+        requests: list[tuple[MissionSpec, bool]] = []
+        for ex in exps:
+            for p in ex.points:
+                if p not in specs:
+                    specs[p] = self.base.spec(p)
+                requests.append((specs[p], ex.keep_trace))
+        tasks = runner.plan_tasks(requests, self.base.runs, self.workers)
+        self.settings = len({t.spec for t in tasks})
+        self.steps = next(iter(specs.values())).steps
+        with self._executor() as executor, progress_bar("experiments", runner.total_run_steps(tasks)) as advance:
+            results = runner.execute(tasks, executor, advance)
+        written: list[Path] = []
+        for ex in exps:
+            outcome = collect(ex, specs, results)
+            self.outcomes[ex.name] = outcome
+            for suffix, writer in ((".csv", write_csv), (".png", draw), (".md", write_markdown)):
+                path = self.out / f"{ex.name}{suffix}"
+                writer(outcome, path)
+                written.append(path)
+            if ex.name == "fig9":
+                path = self.out / "fig9_trace.csv"
+                write_trace_csv(outcome, path)
+                written.append(path)
+        return written
+
+    def write_report(self, command: str, elapsed: float) -> Path:
+        from gcs.experiments.report import write_report
+
+        path = self.out / "report.md"
+        write_report(self.outcomes, path, command, elapsed)
+        return path
