@@ -14,7 +14,8 @@ Conventions used by the criteria (all stated again in ``report.md``):
   has its whole 95% confidence interval above 0.
 * *x does not differ from y*: equivalence -- the 95% confidence interval of the paired difference
   lies inside +-MARGIN (0.01 on the scale of g, i.e. 1% of g's range [0, 1]).
-* *trend of g in B*: the sign of the least-squares slope of the mean g against log2 B.
+* *trend of g in B*: the sign of the least-squares slope of the mean g against log2 B (|slope| <= 1e-9,
+  a constant curve up to rounding, is no trend).
 * Comparisons along a curve of means (fig7's "always increases", "decreases") use the mean paired
   difference between neighbouring points, as the paper's plotted curves do.
 """
@@ -31,6 +32,7 @@ from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome
 from gcs.experiments.stats import paired, slope
 
 MARGIN = 0.01
+FLAT = 1e-9  # a slope this small is rounding noise of a constant curve, not a trend
 SMALL_ALPHA, LARGE_ALPHA = min(FIG7_ALPHAS), max(FIG7_ALPHAS)
 SMALL_A, LARGE_A = min(FIG7_MAVS), max(FIG7_MAVS)
 ALL_OBSERVED = 0.95  # fig5b "all the targets are observed": at least 95% of target-steps
@@ -162,11 +164,11 @@ def fig7_claims(data: Data) -> list[Claim]:
             s = _trend(ex, mavs, alpha)
             word = "increases" if sign > 0 else "decreases"
             out = [Check(f"α = {alpha}, A = {mavs}: g {word} with B (slope per doubling of B)",
-                         f"{s:+.4f}", s * sign > 0)]
+                         f"{s:+.5f}", s * sign > FLAT)]
             if slower_than is not None:
                 s2 = _trend(ex, *slower_than)
                 out.append(Check(f"... more slowly than for α = {slower_than[1]}, A = {slower_than[0]}",
-                                 f"{s:+.4f} vs {s2:+.4f}", s < s2))
+                                 f"{s:+.5f} vs {s2:+.5f}", s < s2 - FLAT))
             return out
         return checks
 
@@ -182,7 +184,7 @@ def fig7_claims(data: Data) -> list[Claim]:
         ratio = {al: _spread(ex, b_hi, al) / max(_spread(ex, b_lo, al), 1e-12) for al in FIG7_ALPHAS}
         return [
             Check(f"spread ratio B = {b_hi} / B = {b_lo}: α = {a1} below α = {a0}",
-                  f"{ratio[a1]:.3f} vs {ratio[a0]:.3f}", ratio[a1] < ratio[a0])
+                  f"{ratio[a1]:.5f} vs {ratio[a0]:.5f}", ratio[a1] < ratio[a0])
             for a0, a1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:])
         ]
 

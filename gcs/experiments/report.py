@@ -62,7 +62,8 @@ def write_report(data: dict[str, ExperimentOutcome], path: Path, command: str, e
         "the same runs (same seeds, hence the same target tracks and sensor noise) lies above 0.",
         f"- *x does not differ from y*: equivalence, the 95% CI of the paired difference lies inside ±{cl.MARGIN} "
         "(1% of the range of g).",
-        "- *g increases / decreases with B*: the sign of the least-squares slope of the mean g against log2 B.",
+        "- *g increases / decreases with B*: the sign of the least-squares slope of the mean g against log2 B "
+        "(a slope within ±1e-9, a constant curve up to rounding, is no trend).",
         "- Comparisons along a plotted curve (\"always increases\") use the sign of the mean paired difference "
         "between neighbouring grid points, as one reads the paper's curves.",
         "- Verdict: **holds** when every check passes, **partly** when some do, **does not hold** when none does.",

@@ -1,0 +1,76 @@
+"""Wall time of ``gcs experiments``: each experiment alone, then ``all`` (the 5-minute target).
+
+Every measurement is a fresh ``gcs experiments`` process, exactly as a user runs it (interpreter
+start, numba's cached kernels, the process pool, writing the files), into a scratch directory.
+``all`` simulates the settings that experiments share once, so it takes less than the sum of the
+experiments alone.
+
+    .venv/bin/python bench/bench_experiments.py              # --runs 100, every experiment and all
+    .venv/bin/python bench/bench_experiments.py --only all   # just the target
+
+The timings are printed and written as JSON (default results/bench_experiments.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+NAMES = ("fig5", "fig7", "fig8", "fig9", "fig10", "planners")
+TARGET_SECONDS = 300.0
+
+
+def measure(name: str, runs: int, steps: int | None, workers: int | None) -> float:
+    with tempfile.TemporaryDirectory(prefix=f"bench-{name}-") as out:
+        cmd = [sys.executable, "-m", "gcs.cli", "experiments", name, "--runs", str(runs), "--out", out]
+        if steps is not None:
+            cmd += ["--steps", str(steps)]
+        if workers is not None:
+            cmd += ["--workers", str(workers)]
+        started = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        return time.perf_counter() - started
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=100)
+    p.add_argument("--steps", type=int, help="Gamma (default: the config's, 1000)")
+    p.add_argument("--workers", type=int, help="default: one per CPU")
+    p.add_argument("--only", choices=["each", "all", "both"], default="both")
+    p.add_argument("--json", default="results/bench_experiments.json", help="where to write the timings")
+    args = p.parse_args()
+
+    names = (NAMES if args.only in ("each", "both") else ()) + (("all",) if args.only in ("all", "both") else ())
+    timings: dict[str, float] = {}
+    for name in names:
+        timings[name] = measure(name, args.runs, args.steps, args.workers)
+        print(f"{name:9s} {timings[name]:7.1f} s", flush=True)
+    if "all" in timings:
+        verdict = "within" if timings["all"] <= TARGET_SECONDS else "OVER"
+        print(f"all: {timings['all']:.1f} s, {verdict} the {TARGET_SECONDS:.0f} s target")
+    record = {
+        "runs": args.runs,
+        "steps": args.steps or 1000,
+        "workers": args.workers or len(os.sched_getaffinity(0)),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "seconds": timings,
+    }
+    path = Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"written to {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
