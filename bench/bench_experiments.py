@@ -7,6 +7,7 @@ experiments alone.
 
     .venv/bin/python bench/bench_experiments.py              # --runs 100, every experiment and all
     .venv/bin/python bench/bench_experiments.py --only all   # just the target
+    .venv/bin/python bench/bench_experiments.py --only all --keep results   # ... and keep its outputs
 
 The timings are printed and written as JSON (default results/bench_experiments.json).
 """
@@ -27,15 +28,16 @@ NAMES = ("fig5", "fig7", "fig8", "fig9", "fig10", "planners")
 TARGET_SECONDS = 300.0
 
 
-def measure(name: str, runs: int, steps: int | None, workers: int | None) -> float:
-    with tempfile.TemporaryDirectory(prefix=f"bench-{name}-") as out:
+def measure(name: str, runs: int, steps: int | None, workers: int | None, keep: str | None = None) -> float:
+    with tempfile.TemporaryDirectory(prefix=f"bench-{name}-") as scratch:
+        out = keep or scratch
         cmd = [sys.executable, "-m", "gcs.cli", "experiments", name, "--runs", str(runs), "--out", out]
         if steps is not None:
             cmd += ["--steps", str(steps)]
         if workers is not None:
             cmd += ["--workers", str(workers)]
         started = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         return time.perf_counter() - started
 
 
@@ -46,12 +48,13 @@ def main() -> int:
     p.add_argument("--workers", type=int, help="default: one per CPU")
     p.add_argument("--only", choices=["each", "all", "both"], default="both")
     p.add_argument("--json", default="results/bench_experiments.json", help="where to write the timings")
+    p.add_argument("--keep", metavar="DIR", help="write the outputs of 'all' to DIR instead of a scratch directory")
     args = p.parse_args()
 
     names = (NAMES if args.only in ("each", "both") else ()) + (("all",) if args.only in ("all", "both") else ())
     timings: dict[str, float] = {}
     for name in names:
-        timings[name] = measure(name, args.runs, args.steps, args.workers)
+        timings[name] = measure(name, args.runs, args.steps, args.workers, args.keep if name == "all" else None)
         print(f"{name:9s} {timings[name]:7.1f} s", flush=True)
     if "all" in timings:
         verdict = "within" if timings["all"] <= TARGET_SECONDS else "OVER"

@@ -97,7 +97,8 @@ class Session:
         tasks = runner.plan_tasks(requests, self.base.runs, self.workers)
         self.settings = len({t.spec for t in tasks})
         self.steps = next(iter(specs.values())).steps
-        with self._executor() as executor, progress_bar("experiments", runner.total_run_steps(tasks)) as advance:
+        label = f"{self.names[0] if len(self.names) == 1 else 'all'} ({self.settings} settings)"
+        with self._executor() as executor, progress_bar(label, runner.total_run_steps(tasks)) as advance:
             results = runner.execute(tasks, executor, advance)
         written: list[Path] = []
         for ex in exps:

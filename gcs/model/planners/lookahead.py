@@ -15,11 +15,14 @@ it will hold; the whole plan is redone at the next step (receding horizon).
 Pruning: paths that reach the same node at the same step are merged (dynamic programming over the
 reachable set of each step), so a MAV costs O(sum_h |reach_h| * 14 + H * B * eps) instead of
 14**H paths: the gains of all reachable nodes are accumulated target by target over the eps nodes
-that hold each predicted position.  With H = 3 the reachable sets hold a few dozen nodes.  With H = 1 and zero velocities this is exactly
-``marginal`` (a test checks it).
+that hold each predicted position.  With H = 1 and zero velocities this is exactly ``marginal``
+(a test checks it).
 
-Defaults H = 3 and discount 0.8 reflect that predictions grow less reliable with h (Q-bar in the
-tracker); they were chosen on seeds other than the ones the experiments report.
+Defaults H = 3 and discount 0.8 (later steps count less: predictions grow less reliable with h)
+come from ``python -m gcs.experiments.tuning``, a small grid over H in 1..4 and discount in
+{0.5, 0.8, 1} on seed 1000, which the reported experiments (seed 0) never use.  On that grid they are
+within 0.001 of the best mean g (H = 4, discount 1, a step more of search); H = 1 (prediction only,
+no horizon) is 0.008 lower.
 """
 
 from __future__ import annotations
