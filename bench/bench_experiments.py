@@ -48,13 +48,19 @@ def main() -> int:
     p.add_argument("--workers", type=int, help="default: one per CPU")
     p.add_argument("--only", choices=["each", "all", "both"], default="both")
     p.add_argument("--json", default="results/bench_experiments.json", help="where to write the timings")
-    p.add_argument("--keep", metavar="DIR", help="write the outputs of 'all' to DIR instead of a scratch directory")
+    p.add_argument(
+        "--keep", metavar="DIR", help="write the outputs of 'all' to DIR instead of a scratch directory"
+    )
     args = p.parse_args()
 
-    names = (NAMES if args.only in ("each", "both") else ()) + (("all",) if args.only in ("all", "both") else ())
+    names = (NAMES if args.only in ("each", "both") else ()) + (
+        ("all",) if args.only in ("all", "both") else ()
+    )
     timings: dict[str, float] = {}
     for name in names:
-        timings[name] = measure(name, args.runs, args.steps, args.workers, args.keep if name == "all" else None)
+        timings[name] = measure(
+            name, args.runs, args.steps, args.workers, args.keep if name == "all" else None
+        )
         print(f"{name:9s} {timings[name]:7.1f} s", flush=True)
     if "all" in timings:
         verdict = "within" if timings["all"] <= TARGET_SECONDS else "OVER"

@@ -39,8 +39,19 @@ def test_cluster_listens_on_loopback_only(cluster: LocalCluster) -> None:
 def test_dask_gives_the_same_csv_as_local(cluster: LocalCluster, name: str, tmp_path: Path) -> None:
     common = ["--runs", "3", "--steps", "15", "--seed", "7"]
     assert run(name, *common, "--out", str(tmp_path / "local"), "--workers", "1") == 0
-    assert run(name, *common, "--out", str(tmp_path / "dask"), "--executor", "dask",
-               "--scheduler", cluster.scheduler_address) == 0
+    assert (
+        run(
+            name,
+            *common,
+            "--out",
+            str(tmp_path / "dask"),
+            "--executor",
+            "dask",
+            "--scheduler",
+            cluster.scheduler_address,
+        )
+        == 0
+    )
     csvs = sorted(p.name for p in (tmp_path / "local").glob("*.csv"))
     assert csvs and csvs == sorted(p.name for p in (tmp_path / "dask").glob("*.csv"))
     for f in csvs:

@@ -33,8 +33,19 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 
 
 def tiny(name: str, out: Path, *extra: str) -> list[Path]:
-    code, stdout, _ = run_cli("experiments", name, "--runs", str(RUNS), "--steps", str(STEPS), "--out", str(out),
-                              "--workers", "1", *extra)
+    code, stdout, _ = run_cli(
+        "experiments",
+        name,
+        "--runs",
+        str(RUNS),
+        "--steps",
+        str(STEPS),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        *extra,
+    )
     assert code == 0
     return [Path(line) for line in stdout.splitlines()]
 
@@ -44,8 +55,26 @@ def check_csv(path: Path, settings: int, runs: int) -> list[dict[str, str]]:
         rows = list(csv.DictReader(fh))
     assert len(rows) == settings * runs
     header = list(rows[0])
-    for col in ("experiment", "planner", "mavs", "targets", "alpha", "depth", "steps", "noise", "start", "seed",
-                "run", "g", "upsilon", "psi", "cost", "a_metric", "obs_d1", "unobserved"):
+    for col in (
+        "experiment",
+        "planner",
+        "mavs",
+        "targets",
+        "alpha",
+        "depth",
+        "steps",
+        "noise",
+        "start",
+        "seed",
+        "run",
+        "g",
+        "upsilon",
+        "psi",
+        "cost",
+        "a_metric",
+        "obs_d1",
+        "unobserved",
+    ):
         assert col in header, col
     for row in rows:
         assert row.keys() == set(header) and None not in row
@@ -93,7 +122,9 @@ def check_markdown(path: Path, name: str, settings: int) -> None:
 def test_each_experiment_writes_well_formed_csv_png_and_markdown(name: str, tmp_path: Path) -> None:
     written = tiny(name, tmp_path)
     settings = len(build(name).points)
-    expected = {f"{name}.csv", f"{name}.png", f"{name}.md"} | ({"fig9_trace.csv"} if name == "fig9" else set())
+    expected = {f"{name}.csv", f"{name}.png", f"{name}.md"} | (
+        {"fig9_trace.csv"} if name == "fig9" else set()
+    )
     assert {p.name for p in written} == expected
     rows = check_csv(tmp_path / f"{name}.csv", settings, RUNS)
     assert {r["experiment"] for r in rows} == {name}
@@ -116,9 +147,14 @@ def test_all_writes_every_file_and_a_computed_report(tmp_path: Path) -> None:
     code, stdout, _ = run_cli("experiments", "all", "--runs", "2", "--steps", "8", "--out", str(tmp_path))
     assert code == 0
     names = {Path(p).name for p in stdout.splitlines()}
-    assert names == {f"{n}{s}" for n in NAMES for s in (".csv", ".png", ".md")} | {"fig9_trace.csv", "report.md"}
+    assert names == {f"{n}{s}" for n in NAMES for s in (".csv", ".png", ".md")} | {
+        "fig9_trace.csv",
+        "report.md",
+    }
     report = (tmp_path / "report.md").read_text()
-    claims = re.findall(r"^\| (\d+[a-z]) \| Fig\. .*\*\*(holds|partly|does not hold|not tested)\*\* \|$", report, re.M)
+    claims = re.findall(
+        r"^\| (\d+[a-z]) \| Fig\. .*\*\*(holds|partly|does not hold|not tested)\*\* \|$", report, re.M
+    )
     keys = [k for k, _ in claims]
     assert keys == [c.key for c in cl.all_claims({})]  # every claim, in order, with a verdict
     assert "not tested" not in {v for _, v in claims}
@@ -129,12 +165,24 @@ def test_all_writes_every_file_and_a_computed_report(tmp_path: Path) -> None:
 def test_results_do_not_depend_on_workers(tmp_path: Path) -> None:
     one, two = tmp_path / "one", tmp_path / "two"
     tiny("fig10", one)
-    code, _, _ = run_cli("experiments", "fig10", "--runs", str(RUNS + 1), "--steps", str(STEPS), "--out", str(two),
-                         "--workers", "2")
+    code, _, _ = run_cli(
+        "experiments",
+        "fig10",
+        "--runs",
+        str(RUNS + 1),
+        "--steps",
+        str(STEPS),
+        "--out",
+        str(two),
+        "--workers",
+        "2",
+    )
     assert code == 0
     rows_two = (two / "fig10.csv").read_text().splitlines()
     # runs 0..R-1 of the 2-worker, R+1-run batch are the 1-worker rows, byte for byte
-    wanted = [r for r in rows_two if r.split(",")[12] in {str(i) for i in range(RUNS)} or r.startswith("experiment")]
+    wanted = [
+        r for r in rows_two if r.split(",")[12] in {str(i) for i in range(RUNS)} or r.startswith("experiment")
+    ]
     assert (one / "fig10.csv").read_text().splitlines() == wanted
 
 
@@ -187,14 +235,23 @@ def test_fixed_z0_reading_rescales_psi_from_the_depth_counts() -> None:
 
 
 # ------------------------------------------------------------------ verdicts follow the data
-def fake(point: Point, g: list[float], cost: list[float] | None = None, trace: np.ndarray | None = None,
-         depth_counts: np.ndarray | None = None) -> Outcome:
+def fake(
+    point: Point,
+    g: list[float],
+    cost: list[float] | None = None,
+    trace: np.ndarray | None = None,
+    depth_counts: np.ndarray | None = None,
+) -> Outcome:
     spec = Base(runs=len(g), steps=100).spec(point)
     n = len(g)
     counts = depth_counts if depth_counts is not None else np.tile([0, 0, 0, 0, 800], (n, 1))
     result = BatchResult(
-        runs=np.arange(n), g=np.asarray(g, float), upsilon=counts.sum(axis=1).astype(float), psi=np.zeros(n),
-        cost=np.asarray(cost if cost is not None else [0.0] * n, float), depth_counts=counts,
+        runs=np.arange(n),
+        g=np.asarray(g, float),
+        upsilon=counts.sum(axis=1).astype(float),
+        psi=np.zeros(n),
+        cost=np.asarray(cost if cost is not None else [0.0] * n, float),
+        depth_counts=counts,
         g_trace=trace if trace is not None else np.zeros((n, 0)),
     )
     return Outcome(point, spec, result)
@@ -207,8 +264,11 @@ def test_fig10_verdicts_are_computed_from_the_numbers() -> None:
 
     def data(shift_g: float, shift_e: float) -> dict[str, ExperimentOutcome]:
         outs = tuple(
-            fake(p, list(g0 + (shift_g if p.noise else 0.0) + 1e-4 * rng.standard_normal(30)),
-                 cost=list(100 + (shift_e if p.noise else 0.0) + rng.standard_normal(30)))
+            fake(
+                p,
+                list(g0 + (shift_g if p.noise else 0.0) + 1e-4 * rng.standard_normal(30)),
+                cost=list(100 + (shift_e if p.noise else 0.0) + rng.standard_normal(30)),
+            )
             for p in ex.points
         )
         return {"fig10": ExperimentOutcome(ex, outs)}
@@ -226,8 +286,11 @@ def test_fig9_verdicts_are_computed_from_the_numbers() -> None:
     def data(gap_early: float, gap_late: float) -> dict[str, ExperimentOutcome]:
         base = 0.5 + 0.001 * np.random.default_rng(1).standard_normal((20, 200))
         leaves = base - np.where(t < 100, gap_early, gap_late)
-        return {"fig9": ExperimentOutcome(ex, (fake(ex.points[0], [0.5] * 20, trace=base),
-                                               fake(ex.points[1], [0.5] * 20, trace=leaves)))}
+        return {
+            "fig9": ExperimentOutcome(
+                ex, (fake(ex.points[0], [0.5] * 20, trace=base), fake(ex.points[1], [0.5] * 20, trace=leaves))
+            )
+        }
 
     early, late = cl.fig9_claims(data(0.2, 0.0))
     assert (early.verdict, late.verdict) == ("holds", "holds")

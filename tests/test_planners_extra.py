@@ -22,13 +22,21 @@ ALPHAS = (0.0, 0.25, 0.5, 1.0)  # dyadic: every w_d is exact in floating point, 
 
 
 def random_state(
-    rng: np.random.Generator, tree: QuadTree, runs: int, mavs: int, targets: int, alpha: float, clustered: bool = False
+    rng: np.random.Generator,
+    tree: QuadTree,
+    runs: int,
+    mavs: int,
+    targets: int,
+    alpha: float,
+    clustered: bool = False,
 ) -> PlanningState:
     nodes = rng.integers(0, tree.kappa, size=(runs, mavs))
     if clustered:  # targets bunched around a few points, so that MAVs compete for them
         centres = rng.uniform(0, 1, size=(runs, 2, 2)) * [tree.length, tree.width]
         pick = rng.integers(0, 2, size=(runs, targets))
-        beliefs = np.take_along_axis(centres, pick[..., None], axis=1) + rng.normal(0, tree.length / 16, (runs, targets, 2))
+        beliefs = np.take_along_axis(centres, pick[..., None], axis=1) + rng.normal(
+            0, tree.length / 16, (runs, targets, 2)
+        )
         beliefs = np.clip(beliefs, 0, [tree.length, tree.width])
     else:
         beliefs = rng.uniform(0, 1, size=(runs, targets, 2)) * [tree.length, tree.width]
@@ -65,8 +73,13 @@ def test_every_planner_only_moves_to_legal_options(name: str) -> None:
             assert_legal(tree, state.nodes, nxt)
             moved = random_state(rng, tree, runs=12, mavs=mavs, targets=targets, alpha=0.5)
             state = PlanningState(
-                tree=tree, nodes=nxt, beliefs=moved.beliefs, alpha=0.5,
-                velocities=moved.velocities, seen=moved.seen, random=moved.random,
+                tree=tree,
+                nodes=nxt,
+                beliefs=moved.beliefs,
+                alpha=0.5,
+                velocities=moved.velocities,
+                seen=moved.seen,
+                random=moved.random,
             )
 
 
@@ -106,12 +119,19 @@ def test_optimal_equals_brute_force_including_tie_breaking() -> None:
     for trial in range(40):
         tree = QuadTree(eps=int(rng.integers(2, 5)), length=1024.0, width=1024.0)
         state = random_state(
-            rng, tree, runs=1, mavs=int(rng.integers(1, 4)), targets=int(rng.integers(1, 12)),
-            alpha=ALPHAS[trial % 4], clustered=bool(trial % 2),
+            rng,
+            tree,
+            runs=1,
+            mavs=int(rng.integers(1, 4)),
+            targets=int(rng.integers(1, 12)),
+            alpha=ALPHAS[trial % 4],
+            clustered=bool(trial % 2),
         )
         value, combo = brute_force(state)
         chosen = planner.plan(state)[0]
-        assert believed_objective(tree, chosen[None], state.beliefs, state.alpha)[0] == pytest.approx(value, abs=1e-12)
+        assert believed_objective(tree, chosen[None], state.beliefs, state.alpha)[0] == pytest.approx(
+            value, abs=1e-12
+        )
         assert tuple(int(k) for k in chosen) == combo
 
 
@@ -124,7 +144,10 @@ def test_optimal_spreads_where_the_paper_stacks() -> None:
     nw, se = tree.index(2, 0, 1), tree.index(2, 1, 0)
     assert sorted(make_planner("optimal").plan(state)[0].tolist()) == sorted([nw, se])
     assert make_planner("paper").plan(state)[0].tolist() == [nw, 0]
-    f = {n: believed_objective(tree, make_planner(n).plan(state), beliefs, 0.5)[0] for n in ("paper", "optimal")}
+    f = {
+        n: believed_objective(tree, make_planner(n).plan(state), beliefs, 0.5)[0]
+        for n in ("paper", "optimal")
+    }
     assert f["optimal"] == pytest.approx(2 * 0.75 / 2) and f["optimal"] > f["paper"]
 
 
@@ -155,8 +178,12 @@ def test_lookahead_goes_where_the_target_will_be() -> None:
     tree = QuadTree(eps=3, length=400.0, width=400.0)  # leaves of 100 m
     here = tree.index(3, 1, 1)
     state = PlanningState(
-        tree=tree, nodes=np.array([[here]]), beliefs=np.array([[[195.0, 150.0]]]), alpha=0.5,
-        velocities=np.array([[[100.0, 0.0]]]), seen=np.array([[True]]),
+        tree=tree,
+        nodes=np.array([[here]]),
+        beliefs=np.array([[[195.0, 150.0]]]),
+        alpha=0.5,
+        velocities=np.array([[[100.0, 0.0]]]),
+        seen=np.array([[True]]),
     )
     assert make_planner("marginal").plan(state)[0, 0] == here
     assert make_planner("lookahead").plan(state)[0, 0] == tree.index(3, 2, 1)
@@ -169,11 +196,15 @@ def test_random_is_a_pure_function_of_state_random() -> None:
     options = tree.option_table[node]
     n = int(tree.option_count[node])
     u = (np.arange(n) + 0.5) / n
-    state = PlanningState(tree=tree, nodes=np.full((1, n), node), beliefs=np.zeros((1, 2, 2)), alpha=0.5, random=u[None])
+    state = PlanningState(
+        tree=tree, nodes=np.full((1, n), node), beliefs=np.zeros((1, 2, 2)), alpha=0.5, random=u[None]
+    )
     np.testing.assert_array_equal(planner.plan(state)[0], options[:n])  # u in [k/n, (k+1)/n) -> option k
     np.testing.assert_array_equal(planner.plan(state), planner.plan(state))
     with pytest.raises(ValueError, match="state.random"):
-        planner.plan(PlanningState(tree=tree, nodes=np.zeros((1, 1), np.int64), beliefs=np.zeros((1, 1, 2)), alpha=0.5))
+        planner.plan(
+            PlanningState(tree=tree, nodes=np.zeros((1, 1), np.int64), beliefs=np.zeros((1, 1, 2)), alpha=0.5)
+        )
 
 
 def test_static_root_climbs_to_the_root_and_stays() -> None:
@@ -182,7 +213,7 @@ def test_static_root_climbs_to_the_root_and_stays() -> None:
     state = random_state(rng, tree, runs=5, mavs=4, targets=3, alpha=0.5)
     planner = make_planner("static-root")
     nodes = state.nodes
-    for step in range(tree.eps + 2):
+    for _ in range(tree.eps + 2):
         depth_before = tree.node_depth[nodes]
         nodes = planner.plan(PlanningState(tree=tree, nodes=nodes, beliefs=state.beliefs, alpha=0.5))
         np.testing.assert_array_equal(tree.node_depth[nodes], np.maximum(depth_before - 1, 1))

@@ -71,8 +71,15 @@ class Claim:
 Data = dict[str, ExperimentOutcome]
 
 
-def _claim(key: str, figure: str, quote: str, criterion: str, needs: str, data: Data,
-           checks: Callable[[ExperimentOutcome], list[Check]]) -> Claim:
+def _claim(
+    key: str,
+    figure: str,
+    quote: str,
+    criterion: str,
+    needs: str,
+    data: Data,
+    checks: Callable[[ExperimentOutcome], list[Check]],
+) -> Claim:
     if needs not in data:
         return Claim(key, figure, quote, criterion, (), tested=False)
     return Claim(key, figure, quote, criterion, tuple(checks(data[needs])))
@@ -99,10 +106,16 @@ def fig5_claims(data: Data) -> list[Claim]:
         share_hi = hi.result.depth_counts.sum(axis=0) / max(1, hi.result.depth_counts.sum())
         modal = int(np.argmax(share_lo)) + 1
         return [
-            Check(f"most observations at α = 0.1 are made from the leaves (d = {eps})",
-                  f"modal depth {modal}, share at d = {eps}: {100 * share_lo[-1]:.1f}%", modal == eps),
-            Check(f"share at d = {eps} is larger at α = 0.1 than at α = 0.9",
-                  f"{100 * share_lo[-1]:.1f}% vs {100 * share_hi[-1]:.1f}%", share_lo[-1] > share_hi[-1]),
+            Check(
+                f"most observations at α = 0.1 are made from the leaves (d = {eps})",
+                f"modal depth {modal}, share at d = {eps}: {100 * share_lo[-1]:.1f}%",
+                modal == eps,
+            ),
+            Check(
+                f"share at d = {eps} is larger at α = 0.1 than at α = 0.9",
+                f"{100 * share_lo[-1]:.1f}% vs {100 * share_hi[-1]:.1f}%",
+                share_lo[-1] > share_hi[-1],
+            ),
         ]
 
     def all_high(ex: ExperimentOutcome) -> list[Check]:
@@ -112,23 +125,53 @@ def fig5_claims(data: Data) -> list[Claim]:
         leaf_share = counts[-1] / max(1, counts.sum())
         return [
             Check(f"at α = 0.1, Υ/(BΓ) ≥ {ALL_OBSERVED}", _f(observed), observed >= ALL_OBSERVED),
-            Check(f"at α = 0.1, ≥ {100 * HIGH_RESOLUTION:.0f}% of observations at d = eps",
-                  f"{100 * leaf_share:.1f}%", leaf_share >= HIGH_RESOLUTION),
+            Check(
+                f"at α = 0.1, ≥ {100 * HIGH_RESOLUTION:.0f}% of observations at d = eps",
+                f"{100 * leaf_share:.1f}%",
+                leaf_share >= HIGH_RESOLUTION,
+            ),
         ]
 
     return [
-        _claim("5a", "Fig. 5", "Higher values of α affect the movement of MAVs to increase the number of targets "
-               "under observation", "More target-steps are observed at α = 0.9 than at α = 0.1.",
-               "fig5", data, more_observed),
-        _claim("5b", "Fig. 5", "... but do not care for quality of observation",
-               "Observations are made from shallower depths (lower resolution) at α = 0.9 than at α = 0.1.",
-               "fig5", data, coarser),
-        _claim("5c", "Fig. 5", "Reducing the value of α affects the movement of MAVs by forcing them towards "
-               "leaf nodes d = 5", "At α = 0.1 the leaves are the most frequent observation depth, and more "
-               "frequent than at α = 0.9.", "fig5", data, leaves),
-        _claim("5d", "Fig. 5b", "on average, all the targets are observed at high resolution",
-               f"At α = 0.1 at least {100 * ALL_OBSERVED:.0f}% of target-steps are observed and at least "
-               f"{100 * HIGH_RESOLUTION:.0f}% of the observations come from the leaves.", "fig5", data, all_high),
+        _claim(
+            "5a",
+            "Fig. 5",
+            "Higher values of α affect the movement of MAVs to increase the number of targets "
+            "under observation",
+            "More target-steps are observed at α = 0.9 than at α = 0.1.",
+            "fig5",
+            data,
+            more_observed,
+        ),
+        _claim(
+            "5b",
+            "Fig. 5",
+            "... but do not care for quality of observation",
+            "Observations are made from shallower depths (lower resolution) at α = 0.9 than at α = 0.1.",
+            "fig5",
+            data,
+            coarser,
+        ),
+        _claim(
+            "5c",
+            "Fig. 5",
+            "Reducing the value of α affects the movement of MAVs by forcing them towards leaf nodes d = 5",
+            "At α = 0.1 the leaves are the most frequent observation depth, and more "
+            "frequent than at α = 0.9.",
+            "fig5",
+            data,
+            leaves,
+        ),
+        _claim(
+            "5d",
+            "Fig. 5b",
+            "on average, all the targets are observed at high resolution",
+            f"At α = 0.1 at least {100 * ALL_OBSERVED:.0f}% of target-steps are observed and at least "
+            f"{100 * HIGH_RESOLUTION:.0f}% of the observations come from the leaves.",
+            "fig5",
+            data,
+            all_high,
+        ),
     ]
 
 
@@ -154,8 +197,10 @@ def fig7_claims(data: Data) -> list[Claim]:
         for al in FIG7_ALPHAS:
             for b in FIG7_TARGETS:
                 for a0, a1 in zip(FIG7_MAVS, FIG7_MAVS[1:]):
-                    d = paired(ex.find(mavs=a1, targets=b, alpha=al).result.g,
-                               ex.find(mavs=a0, targets=b, alpha=al).result.g)
+                    d = paired(
+                        ex.find(mavs=a1, targets=b, alpha=al).result.g,
+                        ex.find(mavs=a0, targets=b, alpha=al).result.g,
+                    )
                     out.append(Check(f"α = {al}, B = {b}: g(A = {a1}) − g(A = {a0})", d.text(), d.mean > 0))
         return out
 
@@ -163,28 +208,44 @@ def fig7_claims(data: Data) -> list[Claim]:
         def checks(ex: ExperimentOutcome) -> list[Check]:
             s = _trend(ex, mavs, alpha)
             word = "increases" if sign > 0 else "decreases"
-            out = [Check(f"α = {alpha}, A = {mavs}: g {word} with B (slope per doubling of B)",
-                         f"{s:+.5f}", s * sign > FLAT)]
+            out = [
+                Check(
+                    f"α = {alpha}, A = {mavs}: g {word} with B (slope per doubling of B)",
+                    f"{s:+.5f}",
+                    s * sign > FLAT,
+                )
+            ]
             if slower_than is not None:
                 s2 = _trend(ex, *slower_than)
-                out.append(Check(f"... more slowly than for α = {slower_than[1]}, A = {slower_than[0]}",
-                                 f"{s:+.5f} vs {s2:+.5f}", s < s2 - FLAT))
+                out.append(
+                    Check(
+                        f"... more slowly than for α = {slower_than[1]}, A = {slower_than[0]}",
+                        f"{s:+.5f} vs {s2:+.5f}",
+                        s < s2 - FLAT,
+                    )
+                )
             return out
+
         return checks
 
     def converge(ex: ExperimentOutcome) -> list[Check]:
         return [
-            Check(f"α = {al}: spread of g over A at B = {b_hi} below that at B = {b_lo}",
-                  f"{_spread(ex, b_hi, al):.4f} vs {_spread(ex, b_lo, al):.4f}",
-                  _spread(ex, b_hi, al) < _spread(ex, b_lo, al))
+            Check(
+                f"α = {al}: spread of g over A at B = {b_hi} below that at B = {b_lo}",
+                f"{_spread(ex, b_hi, al):.4f} vs {_spread(ex, b_lo, al):.4f}",
+                _spread(ex, b_hi, al) < _spread(ex, b_lo, al),
+            )
             for al in FIG7_ALPHAS
         ]
 
     def faster(ex: ExperimentOutcome) -> list[Check]:
         ratio = {al: _spread(ex, b_hi, al) / max(_spread(ex, b_lo, al), 1e-12) for al in FIG7_ALPHAS}
         return [
-            Check(f"spread ratio B = {b_hi} / B = {b_lo}: α = {a1} below α = {a0}",
-                  f"{ratio[a1]:.5f} vs {ratio[a0]:.5f}", ratio[a1] < ratio[a0])
+            Check(
+                f"spread ratio B = {b_hi} / B = {b_lo}: α = {a1} below α = {a0}",
+                f"{ratio[a1]:.5f} vs {ratio[a0]:.5f}",
+                ratio[a1] < ratio[a0],
+            )
             for a0, a1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:])
         ]
 
@@ -193,37 +254,90 @@ def fig7_claims(data: Data) -> list[Claim]:
         for a in FIG7_MAVS:
             for b in FIG7_TARGETS:
                 for al0, al1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:]):
-                    d = paired(ex.find(mavs=a, targets=b, alpha=al1).result.g,
-                               ex.find(mavs=a, targets=b, alpha=al0).result.g)
+                    d = paired(
+                        ex.find(mavs=a, targets=b, alpha=al1).result.g,
+                        ex.find(mavs=a, targets=b, alpha=al0).result.g,
+                    )
                     out.append(Check(f"A = {a}, B = {b}: g(α = {al1}) − g(α = {al0})", d.text(), d.mean > 0))
         return out
 
     return [
-        _claim("7a", "Fig. 7", "The increase in the number of MAVs (A) for a given value of B and a given value "
-               "of α always increases the resolution observation of targets (g)",
-               "For every α and B, the mean g rises from each A to the next larger A of the grid.",
-               "fig7", data, more_mavs),
-        _claim("7b", "Fig. 7 (i)", "smaller values of both α and A result in slower increase of g",
-               f"At α = {SMALL_ALPHA}, A = {SMALL_A}, g increases with B, more slowly than at α = {LARGE_ALPHA}, "
-               f"A = {SMALL_A}.", "fig7", data,
-               trend(SMALL_A, SMALL_ALPHA, +1, slower_than=(SMALL_A, LARGE_ALPHA))),
-        _claim("7c", "Fig. 7 (ii)", "the combination of smaller value of α and larger value of A decreases g",
-               f"At α = {SMALL_ALPHA}, A = {LARGE_A}, g decreases with B.", "fig7", data,
-               trend(LARGE_A, SMALL_ALPHA, -1)),
-        _claim("7d", "Fig. 7 (iii)", "the combination of larger value of α and smaller value of A increases g",
-               f"At α = {LARGE_ALPHA}, A = {SMALL_A}, g increases with B.", "fig7", data,
-               trend(SMALL_A, LARGE_ALPHA, +1)),
-        _claim("7e", "Fig. 7 (iv)", "larger values of both α and A decrease g",
-               f"At α = {LARGE_ALPHA}, A = {LARGE_A}, g decreases with B.", "fig7", data,
-               trend(LARGE_A, LARGE_ALPHA, -1)),
-        _claim("7f", "Fig. 7", "the value of g for different values of A converges as we decrease the value of "
-               "the ratio A/B", f"For every α, the spread (max − min over A) of the mean g is smaller at "
-               f"B = {b_hi} than at B = {b_lo}.", "fig7", data, converge),
-        _claim("7g", "Fig. 7", "This convergence is faster for higher values of α",
-               f"The ratio spread(B = {b_hi}) / spread(B = {b_lo}) falls as α grows.", "fig7", data, faster),
-        _claim("7h", "Fig. 7", "a decrease in α for given values of A and B decreases the value of g",
-               "For every A and B, the mean g rises from each α to the next larger α of the grid.",
-               "fig7", data, alpha_order),
+        _claim(
+            "7a",
+            "Fig. 7",
+            "The increase in the number of MAVs (A) for a given value of B and a given value "
+            "of α always increases the resolution observation of targets (g)",
+            "For every α and B, the mean g rises from each A to the next larger A of the grid.",
+            "fig7",
+            data,
+            more_mavs,
+        ),
+        _claim(
+            "7b",
+            "Fig. 7 (i)",
+            "smaller values of both α and A result in slower increase of g",
+            f"At α = {SMALL_ALPHA}, A = {SMALL_A}, g increases with B, "
+            f"more slowly than at α = {LARGE_ALPHA}, "
+            f"A = {SMALL_A}.",
+            "fig7",
+            data,
+            trend(SMALL_A, SMALL_ALPHA, +1, slower_than=(SMALL_A, LARGE_ALPHA)),
+        ),
+        _claim(
+            "7c",
+            "Fig. 7 (ii)",
+            "the combination of smaller value of α and larger value of A decreases g",
+            f"At α = {SMALL_ALPHA}, A = {LARGE_A}, g decreases with B.",
+            "fig7",
+            data,
+            trend(LARGE_A, SMALL_ALPHA, -1),
+        ),
+        _claim(
+            "7d",
+            "Fig. 7 (iii)",
+            "the combination of larger value of α and smaller value of A increases g",
+            f"At α = {LARGE_ALPHA}, A = {SMALL_A}, g increases with B.",
+            "fig7",
+            data,
+            trend(SMALL_A, LARGE_ALPHA, +1),
+        ),
+        _claim(
+            "7e",
+            "Fig. 7 (iv)",
+            "larger values of both α and A decrease g",
+            f"At α = {LARGE_ALPHA}, A = {LARGE_A}, g decreases with B.",
+            "fig7",
+            data,
+            trend(LARGE_A, LARGE_ALPHA, -1),
+        ),
+        _claim(
+            "7f",
+            "Fig. 7",
+            "the value of g for different values of A converges as we decrease the value of the ratio A/B",
+            f"For every α, the spread (max − min over A) of the mean g is smaller at "
+            f"B = {b_hi} than at B = {b_lo}.",
+            "fig7",
+            data,
+            converge,
+        ),
+        _claim(
+            "7g",
+            "Fig. 7",
+            "This convergence is faster for higher values of α",
+            f"The ratio spread(B = {b_hi}) / spread(B = {b_lo}) falls as α grows.",
+            "fig7",
+            data,
+            faster,
+        ),
+        _claim(
+            "7h",
+            "Fig. 7",
+            "a decrease in α for given values of A and B decreases the value of g",
+            "For every A and B, the mean g rises from each α to the next larger α of the grid.",
+            "fig7",
+            data,
+            alpha_order,
+        ),
     ]
 
 
@@ -252,6 +366,7 @@ def fig8_claims(data: Data) -> list[Claim]:
                     d = paired(hi.result.g, lo.result.g)
                 out.append(Check(f"α = {al}: g(ε = {e_hi}) − g(ε = {e_lo})", d.text(), d.above_zero))
             return out
+
         return checks
 
     def both(ex: ExperimentOutcome) -> list[Check]:
@@ -262,24 +377,55 @@ def fig8_claims(data: Data) -> list[Claim]:
             du = paired(hi.a_metric, lo.a_metric)
             dp = paired(hi.psi_reference(ex.max_depth) / hi.norm, lo.psi_reference(ex.max_depth) / lo.norm)
             out.append(Check(f"α = {al}: Υ/(BΓ) at ε = {e_hi} − at ε = {e_lo}", du.text(), du.above_zero))
-            out.append(Check(f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero))
+            out.append(
+                Check(f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero)
+            )
         return out
 
-    quote_grow = "for smaller values of α, increase in size of the quad-tree abruptly increases the performance"
+    quote_grow = (
+        "for smaller values of α, increase in size of the quad-tree abruptly increases the performance"
+    )
     return [
-        _claim("8a", "Fig. 8", "the size of the quad-tree does not affect the performance for α = 1",
-               f"At α = 1, g at every ε does not differ from g at ε = 5 (equivalence margin ±{MARGIN}). "
-               "Both readings of r agree at α = 1.", "fig8", data, flat),
-        _claim("8b", "Fig. 8", quote_grow + " [Eq. 13 reading: r = 2**(d − ε) of each tree]",
-               "For every α < 1, g of the largest tree is larger than g of the one-node tree.",
-               "fig8", data, grows("eq13")),
-        _claim("8c", "Fig. 8", quote_grow + " [fixed-z0 reading: r = 2**(d − ε_max)]",
-               "For every α < 1, g of the largest tree is larger than g of the one-node tree, resolutions "
-               "measured against the deepest tree.", "fig8", data, grows("fixed")),
-        _claim("8d", "Fig. 8", "allowing more locations for the MAV movement can maximize both the collective "
-               "time and collective resolution of observation",
-               "For every α < 1, both Υ and Ψ (fixed-z0 reading) are larger for the largest tree than for the "
-               "one-node tree.", "fig8", data, both),
+        _claim(
+            "8a",
+            "Fig. 8",
+            "the size of the quad-tree does not affect the performance for α = 1",
+            f"At α = 1, g at every ε does not differ from g at ε = 5 (equivalence margin ±{MARGIN}). "
+            "Both readings of r agree at α = 1.",
+            "fig8",
+            data,
+            flat,
+        ),
+        _claim(
+            "8b",
+            "Fig. 8",
+            quote_grow + " [Eq. 13 reading: r = 2**(d − ε) of each tree]",
+            "For every α < 1, g of the largest tree is larger than g of the one-node tree.",
+            "fig8",
+            data,
+            grows("eq13"),
+        ),
+        _claim(
+            "8c",
+            "Fig. 8",
+            quote_grow + " [fixed-z0 reading: r = 2**(d − ε_max)]",
+            "For every α < 1, g of the largest tree is larger than g of the one-node tree, resolutions "
+            "measured against the deepest tree.",
+            "fig8",
+            data,
+            grows("fixed"),
+        ),
+        _claim(
+            "8d",
+            "Fig. 8",
+            "allowing more locations for the MAV movement can maximize both the collective "
+            "time and collective resolution of observation",
+            "For every α < 1, both Υ and Ψ (fixed-z0 reading) are larger for the largest tree than for the "
+            "one-node tree.",
+            "fig8",
+            data,
+            both,
+        ),
     ]
 
 
@@ -294,12 +440,26 @@ def fig9_claims(data: Data) -> list[Claim]:
         return [Check("mean g_t over the second half: root − leaves", d.text(), d.within(MARGIN))]
 
     return [
-        _claim("9a", "Fig. 9", "initialization at root node is better for immediate performance (notice first "
-               "50 time steps)", f"Over the first {FIRST_STEPS} steps the mean g_t is larger when the MAVs start "
-               "at the root than at random leaves.", "fig9", data, early),
-        _claim("9b", "Fig. 9", "As time passes, performance due to both types of initializations converges to "
-               "the same value", f"Over the second half of the mission the mean g_t does not differ between "
-               f"the two starts (equivalence margin ±{MARGIN}).", "fig9", data, late),
+        _claim(
+            "9a",
+            "Fig. 9",
+            "initialization at root node is better for immediate performance (notice first 50 time steps)",
+            f"Over the first {FIRST_STEPS} steps the mean g_t is larger when the MAVs start "
+            "at the root than at random leaves.",
+            "fig9",
+            data,
+            early,
+        ),
+        _claim(
+            "9b",
+            "Fig. 9",
+            "As time passes, performance due to both types of initializations converges to the same value",
+            f"Over the second half of the mission the mean g_t does not differ between "
+            f"the two starts (equivalence margin ±{MARGIN}).",
+            "fig9",
+            data,
+            late,
+        ),
     ]
 
 
@@ -322,12 +482,24 @@ def fig10_claims(data: Data) -> list[Claim]:
         return out
 
     return [
-        _claim("10a", "Fig. 10a", "an increased sensor noise does not affect g",
-               f"For every u > 0, g does not differ from g at u = 0 (equivalence margin ±{MARGIN}).",
-               "fig10", data, same_g),
-        _claim("10b", "Fig. 10b", "it increases the movement cost by moving the MAVs upwards",
-               "For every u > 0, the cost e (Eq. 17, which grows with altitude) is larger than at u = 0.",
-               "fig10", data, cost_up),
+        _claim(
+            "10a",
+            "Fig. 10a",
+            "an increased sensor noise does not affect g",
+            f"For every u > 0, g does not differ from g at u = 0 (equivalence margin ±{MARGIN}).",
+            "fig10",
+            data,
+            same_g,
+        ),
+        _claim(
+            "10b",
+            "Fig. 10b",
+            "it increases the movement cost by moving the MAVs upwards",
+            "For every u > 0, the cost e (Eq. 17, which grows with altitude) is larger than at u = 0.",
+            "fig10",
+            data,
+            cost_up,
+        ),
     ]
 
 

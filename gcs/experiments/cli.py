@@ -25,7 +25,9 @@ def add_experiments(sub: argparse._SubParsersAction) -> None:
         description="Reproduce Fig. 5, 7, 8, 9, 10 of the paper and compare planners; 'all' adds report.md.",
     )
     p.add_argument("name", choices=[*NAMES, "all"], help="experiment to run")
-    p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs per setting (default 100, as the paper)")
+    p.add_argument(
+        "--runs", type=int, default=100, help="Monte Carlo runs per setting (default 100, as the paper)"
+    )
     p.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
     p.add_argument("--out", default="results", help="output directory (default results/)")
     p.add_argument("--seed", type=int, help="base seed (default: the config's simulation.seed)")
@@ -35,11 +37,16 @@ def add_experiments(sub: argparse._SubParsersAction) -> None:
         "--planner",
         action="append",
         choices=sorted(PLANNERS),
-        help="planner of the figure experiments (default paper); for 'planners', repeat to choose the planners "
+        help="planner of the figure experiments (default paper); for 'planners', repeat to choose "
+        "the planners "
         "compared with the paper's (default: all)",
     )
-    p.add_argument("--executor", choices=["local", "dask"], default="local", help="where the runs go (default local)")
-    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (with --executor dask)")
+    p.add_argument(
+        "--executor", choices=["local", "dask"], default="local", help="where the runs go (default local)"
+    )
+    p.add_argument(
+        "--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (with --executor dask)"
+    )
     p.set_defaults(handler=cmd_experiments)
 
 
@@ -56,7 +63,9 @@ def _validate(args: argparse.Namespace) -> None:
         raise ConfigError("--scheduler is only used with --executor dask")
     figures = [n for n in (NAMES if args.name == "all" else (args.name,)) if n != "planners"]
     if figures and args.planner and len(args.planner) > 1 and args.name != "planners":
-        raise ConfigError(f"--planner given {len(args.planner)} times: the figure experiments take one planner")
+        raise ConfigError(
+            f"--planner given {len(args.planner)} times: the figure experiments take one planner"
+        )
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -89,4 +98,3 @@ def cmd_experiments(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
-

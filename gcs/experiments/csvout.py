@@ -16,9 +16,26 @@ import numpy as np
 from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome, Outcome
 
 PARAMETERS = (
-    "experiment", "planner", "mavs", "targets", "alpha", "depth", "steps", "noise", "miss_probability",
-    "false_positive_rate", "start", "seed", "run", "length", "width", "z0", "target_speed",
-    "target_process_noise", "tracker_process_noise", "step_seconds",
+    "experiment",
+    "planner",
+    "mavs",
+    "targets",
+    "alpha",
+    "depth",
+    "steps",
+    "noise",
+    "miss_probability",
+    "false_positive_rate",
+    "start",
+    "seed",
+    "run",
+    "length",
+    "width",
+    "z0",
+    "target_speed",
+    "target_process_noise",
+    "tracker_process_noise",
+    "step_seconds",
 )
 OUTPUTS = ("g", "upsilon", "psi", "cost", "a_metric", "psi_norm", "mean_depth")
 

@@ -37,8 +37,12 @@ def fig5(ex: ExperimentOutcome, path: Path) -> None:
         ax.bar(depths, per_run.mean(axis=0), yerr=per_run.std(axis=0), color="tab:blue", capsize=3)
         ax.set_xticks(depths)
         ax.set_xlabel("depth d of the observing MAV")
-        ax.set_title(f"({tag}) α = {al}: {100 * np.mean(o.a_metric):.1f}% of target-steps observed", fontsize=9)
-    np.atleast_1d(axes)[0].set_ylabel(f"targets observed per step (of B = {ex.outcomes[0].spec.targets.count})")
+        ax.set_title(
+            f"({tag}) α = {al}: {100 * np.mean(o.a_metric):.1f}% of target-steps observed", fontsize=9
+        )
+    np.atleast_1d(axes)[0].set_ylabel(
+        f"targets observed per step (of B = {ex.outcomes[0].spec.targets.count})"
+    )
     _save(fig, path)
 
 
@@ -49,7 +53,9 @@ def fig7(ex: ExperimentOutcome, path: Path) -> None:
         for a in ex.values("mavs"):
             bs = ex.values("targets")
             stats = [_mean_sem(ex.find(mavs=a, targets=b, alpha=al).result.g) for b in bs]
-            ax.errorbar(bs, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", ms=3, label=f"A = {a}")
+            ax.errorbar(
+                bs, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", ms=3, label=f"A = {a}"
+            )
         ax.set_xscale("log", base=2)
         ax.set_xlabel("number of targets B")
         ax.set_title(f"({tag}) α = {al}", fontsize=10)
@@ -65,8 +71,12 @@ def fig8(ex: ExperimentOutcome, path: Path) -> None:
     for al in [a for a in FIG8_ALPHAS if a in ex.values("alpha")]:
         own = [_mean_sem(ex.find(alpha=al, depth=e).result.g) for e in depths]
         ref = [_mean_sem(ex.find(alpha=al, depth=e).g_reference(ex.max_depth)) for e in depths]
-        axes[0].errorbar(depths, [m for m, _ in own], yerr=[s for _, s in own], marker="o", ms=3, label=f"α = {al}")
-        axes[1].errorbar(depths, [m for m, _ in ref], yerr=[s for _, s in ref], marker="o", ms=3, label=f"α = {al}")
+        axes[0].errorbar(
+            depths, [m for m, _ in own], yerr=[s for _, s in own], marker="o", ms=3, label=f"α = {al}"
+        )
+        axes[1].errorbar(
+            depths, [m for m, _ in ref], yerr=[s for _, s in ref], marker="o", ms=3, label=f"α = {al}"
+        )
     axes[0].set_title("(a) r = 2^(d − ε) of each tree (Eq. 13)", fontsize=10)
     axes[1].set_title(f"(b) z0 fixed: r = 2^(d − {ex.max_depth})", fontsize=10)
     for ax in axes:
@@ -86,7 +96,10 @@ def fig9(ex: ExperimentOutcome, path: Path) -> None:
         traces[start] = trace
         t = np.arange(trace.shape[1])
         ax.plot(t, trace.mean(axis=0), lw=0.8)
-        ax.set_title(f"({tag}) MAVs start at the {'root node' if start == 'root' else 'random leaf nodes'}", fontsize=10)
+        ax.set_title(
+            f"({tag}) MAVs start at the {'root node' if start == 'root' else 'random leaf nodes'}",
+            fontsize=10,
+        )
         ax.set_xlabel("time step t")
         ax.grid(alpha=0.3)
     t = np.arange(traces["root"].shape[1])
@@ -105,7 +118,10 @@ def fig9(ex: ExperimentOutcome, path: Path) -> None:
 def fig10(ex: ExperimentOutcome, path: Path) -> None:
     noise = ex.values("noise")
     fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.2))
-    for ax, field, label, tag in ((axes[0], "g", "g (Eq. 11)", "a"), (axes[1], "cost", "cost e (Eq. 17)", "b")):
+    for ax, field, label, tag in (
+        (axes[0], "g", "g (Eq. 11)", "a"),
+        (axes[1], "cost", "cost e (Eq. 17)", "b"),
+    ):
         stats = [_mean_sem(getattr(ex.find(noise=u).result, field)) for u in noise]
         ax.errorbar(noise, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", ms=3)
         ax.set_xscale("symlog", linthresh=1.0)

@@ -71,11 +71,16 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
         return Experiment(name, "Observations by quad-tree depth (A = 3, B = 8)", pts)
     if name == "fig7":
         pts = tuple(
-            Point(planner, mavs=a, targets=b, alpha=al) for al in FIG7_ALPHAS for a in FIG7_MAVS for b in FIG7_TARGETS
+            Point(planner, mavs=a, targets=b, alpha=al)
+            for al in FIG7_ALPHAS
+            for a in FIG7_MAVS
+            for b in FIG7_TARGETS
         )
         return Experiment(name, "g against the number of targets B, for A MAVs and alpha", pts)
     if name == "fig8":
-        pts = tuple(Point(planner, mavs=3, targets=8, alpha=al, depth=e) for al in FIG8_ALPHAS for e in FIG8_DEPTHS)
+        pts = tuple(
+            Point(planner, mavs=3, targets=8, alpha=al, depth=e) for al in FIG8_ALPHAS for e in FIG8_DEPTHS
+        )
         return Experiment(
             name,
             "g against the size of the quad-tree eps (A = 3, B = 8)",
@@ -84,13 +89,16 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
                 "Panel (a) scores each tree with its own Eq. 13, r = 2**(d - eps): the leaves of every tree "
                 "have resolution 1, so a one-node tree observes everything at full resolution.",
                 f"Panel (b) holds z0 fixed across tree sizes: altitudes are those of the deepest tree "
-                f"(eps = {max(FIG8_DEPTHS)}) and r = 2**(d - {max(FIG8_DEPTHS)}), rescaled from the per-depth "
+                f"(eps = {max(FIG8_DEPTHS)}) and r = 2**(d - {max(FIG8_DEPTHS)}), "
+                "rescaled from the per-depth "
                 "observation counts of the same runs (the planner still uses its own tree's r).",
             ),
         )
     if name == "fig9":
         pts = tuple(Point(planner, mavs=3, targets=8, alpha=0.5, start=s) for s in ("root", "leaves"))
-        return Experiment(name, "g_t over time: MAVs start at the root or at random leaves", pts, keep_trace=True)
+        return Experiment(
+            name, "g_t over time: MAVs start at the root or at random leaves", pts, keep_trace=True
+        )
     if name == "fig10":
         pts = tuple(Point(planner, mavs=3, targets=8, alpha=0.5, noise=u) for u in FIG10_NOISE)
         return Experiment(name, "g and movement cost e against the observation noise R = u I", pts)

@@ -24,8 +24,10 @@ def table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 
 def _setting(ex: ExperimentOutcome) -> str:
     s = ex.outcomes[0].spec
-    return (f"{s.steps} steps (Γ), {ex.outcomes[0].result.g.size} runs per setting, seed {s.seed}, "
-            f"region {s.tree.length:g} × {s.tree.width:g} m")
+    return (
+        f"{s.steps} steps (Γ), {ex.outcomes[0].result.g.size} runs per setting, seed {s.seed}, "
+        f"region {s.tree.length:g} × {s.tree.width:g} m"
+    )
 
 
 def wtl(d: Paired) -> str:
@@ -38,16 +40,23 @@ def fig5(ex: ExperimentOutcome) -> str:
     rows = []
     for o in ex.outcomes:
         share = 100 * o.depth_share
-        rows.append([o.point.alpha, pm(o.result.g), pm(o.a_metric),
-                     *[pm(share[:, d], 1) + " %" for d in range(eps)]])
-    return "Share of the observed target-steps made from each depth d (per run, then mean ± std).\n\n" + table(header, rows)
+        rows.append(
+            [o.point.alpha, pm(o.result.g), pm(o.a_metric), *[pm(share[:, d], 1) + " %" for d in range(eps)]]
+        )
+    return (
+        "Share of the observed target-steps made from each depth d (per run, then mean ± std).\n\n"
+        + table(header, rows)
+    )
 
 
 def fig7(ex: ExperimentOutcome) -> str:
     parts = []
     bs = ex.values("targets")
     for al in [a for a in FIG7_ALPHAS if a in ex.values("alpha")]:
-        rows = [[f"A = {a}", *[pm(ex.find(mavs=a, targets=b, alpha=al).result.g) for b in bs]] for a in ex.values("mavs")]
+        rows = [
+            [f"A = {a}", *[pm(ex.find(mavs=a, targets=b, alpha=al).result.g) for b in bs]]
+            for a in ex.values("mavs")
+        ]
         parts.append(f"**α = {al}**: g\n\n" + table(["", *[f"B = {b}" for b in bs]], rows))
     return "\n\n".join(parts)
 
@@ -55,11 +64,15 @@ def fig7(ex: ExperimentOutcome) -> str:
 def fig8(ex: ExperimentOutcome) -> str:
     alphas = ex.values("alpha")
     rows_a = [[e, *[pm(ex.find(alpha=al, depth=e).result.g) for al in alphas]] for e in ex.values("depth")]
-    rows_b = [[e, *[pm(ex.find(alpha=al, depth=e).g_reference(ex.max_depth)) for al in alphas]]
-              for e in ex.values("depth")]
+    rows_b = [
+        [e, *[pm(ex.find(alpha=al, depth=e).g_reference(ex.max_depth)) for al in alphas]]
+        for e in ex.values("depth")
+    ]
     header = ["ε", *[f"α = {al}" for al in alphas]]
-    return (f"**(a) Eq. 13 reading**, r = 2^(d − ε) of each tree: g\n\n{table(header, rows_a)}\n\n"
-            f"**(b) z0 fixed**, r = 2^(d − {ex.max_depth}): g\n\n{table(header, rows_b)}")
+    return (
+        f"**(a) Eq. 13 reading**, r = 2^(d − ε) of each tree: g\n\n{table(header, rows_a)}\n\n"
+        f"**(b) z0 fixed**, r = 2^(d − {ex.max_depth}): g\n\n{table(header, rows_b)}"
+    )
 
 
 def fig9(ex: ExperimentOutcome) -> str:
@@ -68,8 +81,10 @@ def fig9(ex: ExperimentOutcome) -> str:
     d1, d2 = paired(root.g_first, leaves.g_first), paired(root.g_second_half, leaves.g_second_half)
     diff = [["root − leaves", d1.text() + f" ({wtl(d1)})", d2.text() + f" ({wtl(d2)})", ""]]
     header = ["start", f"g_t, t < {FIRST_STEPS}", "g_t, second half", "g (whole mission)"]
-    return ("Mean g_t (Eq. 15) per run over each window; paired difference with 95% CI and "
-            "wins/ties/losses of the runs.\n\n" + table(header, rows + diff))
+    return (
+        "Mean g_t (Eq. 15) per run over each window; paired difference with 95% CI and "
+        "wins/ties/losses of the runs.\n\n" + table(header, rows + diff)
+    )
 
 
 def fig10(ex: ExperimentOutcome) -> str:
@@ -91,8 +106,17 @@ def planner_rows(ex: ExperimentOutcome, mavs: int, targets: int) -> list[list[ob
             except KeyError:
                 continue
             d = paired(o.result.g, ref.result.g)
-            rows.append([al, f"`{name}`", pm(o.result.g), pm(o.a_metric), pm(o.result.cost, 0),
-                         "—" if name == "paper" else d.text(), "—" if name == "paper" else wtl(d)])
+            rows.append(
+                [
+                    al,
+                    f"`{name}`",
+                    pm(o.result.g),
+                    pm(o.a_metric),
+                    pm(o.result.cost, 0),
+                    "—" if name == "paper" else d.text(),
+                    "—" if name == "paper" else wtl(d),
+                ]
+            )
     return rows
 
 
@@ -116,10 +140,29 @@ def planner_summary(ex: ExperimentOutcome) -> str:
             better += d.above_zero
             worse += d.below_zero
             same += not (d.above_zero or d.below_zero)
-        rows.append([f"`{name}`", len(diffs), better, same, worse, f"{np.mean(diffs):+.4f}",
-                     f"{min(diffs):+.4f} … {max(diffs):+.4f}"])
-    return table(["planner", "settings", "better than paper", "no significant difference", "worse than paper",
-                  "mean Δg", "range of Δg"], rows)
+        rows.append(
+            [
+                f"`{name}`",
+                len(diffs),
+                better,
+                same,
+                worse,
+                f"{np.mean(diffs):+.4f}",
+                f"{min(diffs):+.4f} … {max(diffs):+.4f}",
+            ]
+        )
+    return table(
+        [
+            "planner",
+            "settings",
+            "better than paper",
+            "no significant difference",
+            "worse than paper",
+            "mean Δg",
+            "range of Δg",
+        ],
+        rows,
+    )
 
 
 BODY = {"fig5": fig5, "fig7": fig7, "fig8": fig8, "fig9": fig9, "fig10": fig10, "planners": planners}
@@ -130,7 +173,13 @@ def write_markdown(ex: ExperimentOutcome, path: Path) -> None:
     lines += [f"- {n}" for n in ex.experiment.notes] + ([""] if ex.experiment.notes else [])
     lines += [BODY[ex.name](ex), ""]
     if ex.name == "planners":
-        lines += ["## Summary against the paper's planner", "",
-                  "A setting counts as better (worse) when the 95% CI of the paired difference in g lies above "
-                  "(below) 0.", "", planner_summary(ex), ""]
+        lines += [
+            "## Summary against the paper's planner",
+            "",
+            "A setting counts as better (worse) when the 95% CI of the paired difference in g lies above "
+            "(below) 0.",
+            "",
+            planner_summary(ex),
+            "",
+        ]
     path.write_text("\n".join(lines))

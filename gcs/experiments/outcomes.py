@@ -103,5 +103,9 @@ class ExperimentOutcome:
         return max(o.spec.tree.eps for o in self.outcomes)
 
 
-def collect(experiment: Experiment, specs: dict[Point, MissionSpec], results: dict[MissionSpec, BatchResult]) -> ExperimentOutcome:
-    return ExperimentOutcome(experiment, tuple(Outcome(p, specs[p], results[specs[p]]) for p in experiment.points))
+def collect(
+    experiment: Experiment, specs: dict[Point, MissionSpec], results: dict[MissionSpec, BatchResult]
+) -> ExperimentOutcome:
+    return ExperimentOutcome(
+        experiment, tuple(Outcome(p, specs[p], results[specs[p]]) for p in experiment.points)
+    )

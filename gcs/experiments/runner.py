@@ -137,7 +137,9 @@ def execute(
         futures = {executor.submit(simulate_task, t): t for t in tasks}
         for fut in as_completed(futures):
             done(futures[fut], fut.result())
-    return {spec: BatchResult.concat([r for _, r in sorted(p, key=lambda x: x[0])]) for spec, p in parts.items()}
+    return {
+        spec: BatchResult.concat([r for _, r in sorted(p, key=lambda x: x[0])]) for spec, p in parts.items()
+    }
 
 
 def total_run_steps(tasks: Sequence[Task]) -> int:

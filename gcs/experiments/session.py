@@ -42,7 +42,7 @@ class Session:
     steps: int = 0
 
     @staticmethod
-    def from_args(args: argparse.Namespace) -> "Session":
+    def from_args(args: argparse.Namespace) -> Session:
         names = NAMES if args.name == "all" else (args.name,)
         chosen = args.planner or []
         figure_planner = chosen[0] if chosen and args.name != "planners" else "paper"
@@ -67,10 +67,13 @@ class Session:
     def experiments(self) -> list[Experiment]:
         exps = [build(n, self.planner, self.compared or compared_planners(None)) for n in self.names]
         for ex in exps:
-            too_many = sorted({p.mavs for p in ex.points if p.planner == "optimal" and (p.mavs or 0) > OPTIMAL_MAX_MAVS})
+            too_many = sorted(
+                {p.mavs for p in ex.points if p.planner == "optimal" and (p.mavs or 0) > OPTIMAL_MAX_MAVS}
+            )
             if too_many:
                 raise ConfigError(
-                    f"--planner optimal: {ex.name} has A = {', '.join(map(str, too_many))}, but the exhaustive "
+                    f"--planner optimal: {ex.name} has A = {', '.join(map(str, too_many))}, "
+                    "but the exhaustive "
                     f"search supports A <= {OPTIMAL_MAX_MAVS}"
                 )
         return exps

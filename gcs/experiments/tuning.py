@@ -46,7 +46,10 @@ def main() -> int:
             spec = base.spec(Point("paper", mavs=a, targets=b, alpha=al))
             spec = type(spec)(**{**spec.__dict__, "planner": name})
             scores.append(float(np.mean(run_batch(spec, range(args.runs)).g)))
-        print(f"{h}  {disc:8.1f}  " + "  ".join(f"{s:13.4f}" for s in scores) + f"   {np.mean(scores):.4f}", flush=True)
+        print(
+            f"{h}  {disc:8.1f}  " + "  ".join(f"{s:13.4f}" for s in scores) + f"   {np.mean(scores):.4f}",
+            flush=True,
+        )
     return 0
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from gcs.model.planners.base import Planner, PlanningState, node_values
 from gcs.model.planners.acmommt import ACMOMMTPlanner
+from gcs.model.planners.base import Planner, PlanningState, node_values
 from gcs.model.planners.baselines import RandomPlanner, StaticRootPlanner
 from gcs.model.planners.literal import LiteralPaperPlanner
 from gcs.model.planners.lookahead import LookaheadPlanner

@@ -18,8 +18,9 @@ each same-level option and takes the highest, the first in priority order on tie
 first).  Only targets with a filter (``state.seen``) exert forces: a never-seen target's belief is
 a guess redrawn every step and carries no information.  When no tracked target lies within do3
 (Parker's *search* mode) the MAV heads for the nearest tracked target that no teammate watches, or,
-if there is none, for the nearest guess (a random point of the unobserved region: exploration).  A MAV above d* descends into
-the child holding the most (weighted) tracked targets; one below d* climbs to its parent.
+if there is none, for the nearest guess (a random point of the unobserved region: exploration).
+A MAV above d* descends into the child holding the most (weighted) tracked targets; one below d*
+climbs to its parent.
 
 The ground station decides for U_1..U_A in turn, as in Algorithm 1: "the other MAVs" are U_1..U_{i-1}
 at their new nodes and the rest at their current ones.  Besides being what a centralised station
@@ -93,15 +94,15 @@ def _forces(
             # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
             # their current one (the order of Algorithm 1; it also breaks the symmetry of MAVs that
             # share a node, which would otherwise all make the same move).
-            for l in range(mavs):
-                mate[l] = out[run, l] if l < i else nodes[run, l]
+            for q in range(mavs):
+                mate[q] = out[run, q] if q < i else nodes[run, q]
             # m_j: teammates whose footprint holds target j
             for j in range(b):
                 m = 0
-                for l in range(mavs):
-                    if l == i:
+                for q in range(mavs):
+                    if q == i:
                         continue
-                    k = mate[l]
+                    k = mate[q]
                     shift = eps - node_depth[k]
                     if (tx[run, j] >> shift) == node_ix[k] and (ty[run, j] >> shift) == node_iy[k]:
                         m += 1
@@ -113,7 +114,11 @@ def _forces(
                     c = options[here, o]
                     n = 0.0
                     for j in range(b):
-                        if seen[run, j] and (tx[run, j] >> shift) == node_ix[c] and (ty[run, j] >> shift) == node_iy[c]:
+                        if (
+                            seen[run, j]
+                            and (tx[run, j] >> shift) == node_ix[c]
+                            and (ty[run, j] >> shift) == node_iy[c]
+                        ):
                             n += 1.0 / (1.0 + watched[j])
                     if n > best_n:
                         best_n, best_c = n, c
@@ -156,10 +161,10 @@ def _forces(
                         score += _potential(dist, do2, do3) / (1.0 + watched[j])
                 elif nearest >= 0:
                     score -= np.sqrt((bx[run, nearest] - cx) ** 2 + (by[run, nearest] - cy) ** 2)
-                for l in range(mavs):
-                    if l == i:
+                for q in range(mavs):
+                    if q == i:
                         continue
-                    k2 = mate[l]
+                    k2 = mate[q]
                     dist = np.sqrt((centre[k2, 0] - cx) ** 2 + (centre[k2, 1] - cy) ** 2)
                     score -= _potential(dist, dr1, dr2)
                 if score > best_score:

@@ -72,7 +72,9 @@ def _receding_horizon(
                 for d in range(1, eps + 1):
                     shift = eps - d
                     n_d = 1 << (d - 1)
-                    ancestor[h, j, d - 1] = (n_d * n_d - 1) // 3 + (ty[h, run, j] >> shift) * n_d + (tx[h, run, j] >> shift)
+                    ancestor[h, j, d - 1] = (
+                        (n_d * n_d - 1) // 3 + (ty[h, run, j] >> shift) * n_d + (tx[h, run, j] >> shift)
+                    )
         for i in range(mavs):
             # ---- reachable sets
             reach[0, 0] = nodes[run, i]
@@ -133,8 +135,18 @@ def _receding_horizon(
                         top = f
                         choice = c
                 path[h] = choice
-                claim(choice, tx[h - 1, run], ty[h - 1, run], value[h - 1],
-                      node_depth, node_ix, node_iy, resolution, eps, alpha)
+                claim(
+                    choice,
+                    tx[h - 1, run],
+                    ty[h - 1, run],
+                    value[h - 1],
+                    node_depth,
+                    node_ix,
+                    node_iy,
+                    resolution,
+                    eps,
+                    alpha,
+                )
             out[run, i] = path[1]
             # ---- clean the node -> slot maps for the next MAV
             for h in range(horizon + 1):

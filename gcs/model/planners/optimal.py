@@ -157,7 +157,8 @@ class OptimalPlanner:
         mavs = state.nodes.shape[1]
         if mavs > MAX_MAVS:
             raise ValueError(
-                f"planner 'optimal' searches all 14**A joint moves and supports A <= {MAX_MAVS} MAVs, got A = {mavs}"
+                f"planner 'optimal' searches all 14**A joint moves and supports A <= {MAX_MAVS} MAVs, "
+                f"got A = {mavs}"
             )
         tree = state.tree
         tx, ty = leaf_coords(tree, state.beliefs)
