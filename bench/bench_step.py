@@ -52,11 +52,10 @@ def full_step_parts(a: int, b: int, eps: int, repeat: int) -> dict[str, float]:
     tracker = BatchTracker(TrackerModel(measurement_noise=1.0), 1, b, 4096.0, 4096.0)
     metrics = MetricsAccumulator(1, eps, 0.5, b)
     planner = make_planner("paper")
-    d = draw_sensor(rng, 1, b, a)
-    draws = SensorDraws(*(d[k] for k in ("noise", "miss", "fp_occurs", "fp_target", "fp_where")))
+    model = SensorModel(noise=1.0)
+    draws = SensorDraws.at({k: v[:, None] for k, v in draw_sensor(rng, model, 1, b, a).items()}, 0)
     guesses = rng.uniform(size=(1, b, 4, 2))
     noise = rng.standard_normal((1, b, 4))
-    model = SensorModel(noise=1.0)
     box: dict = {}
 
     def observe():

@@ -64,6 +64,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     if cfg.planner.name not in PLANNERS:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
+    limit = getattr(PLANNERS[cfg.planner.name], "max_mavs", None)
+    if limit is not None and cfg.mission.mavs > limit:
+        raise ConfigError(
+            f"mission.mavs = {cfg.mission.mavs}: planner {cfg.planner.name!r} handles at most {limit} MAVs"
+        )
     spec = MissionSpec.from_config(cfg)
     runs, workers = cfg.simulation.runs, cfg.simulation.workers
     started = time.perf_counter()

@@ -110,14 +110,19 @@ def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
     return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
 
 
-def _draw_block(streams: list, spec: MissionSpec, steps: int) -> dict[str, np.ndarray]:
-    """One block of every random number the batch may need, arrays (T, R, ...)."""
+def _draw_block(streams: list, spec: MissionSpec, steps: int, guessing: np.ndarray) -> dict[str, np.ndarray]:
+    """One block of every random number the batch may need, arrays (T, R, ...).
+
+    ``guessing[r]`` says whether run r still has never-seen targets; once every target has been
+    seen it stays so, and the run draws no more guesses (a decision that depends on the run alone).
+    """
     b, a = spec.targets.count, spec.mavs
     per_run = []
-    for s in streams:
+    no_guesses = np.zeros((steps, b, GUESSES, 2))
+    for s, guess in zip(streams, guessing):
         d = {"world": s.world.standard_normal((steps, b, 4))}
-        d.update(draw_sensor(s.sensor, steps, b, a))
-        d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2))
+        d.update(draw_sensor(s.sensor, spec.sensor, steps, b, a))
+        d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2)) if guess else no_guesses
         d["planner"] = s.planner.uniform(size=(steps, a))
         per_run.append(d)
     return {k: np.stack([d[k] for d in per_run], axis=1) for k in per_run[0]}
@@ -140,16 +145,13 @@ def run_batch(
     metrics = MetricsAccumulator(r, tree.eps, spec.alpha, spec.targets.count, keep_trace=keep_trace)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
-        draws = _draw_block(streams, spec, t_block)
+        draws = _draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1))
         for t in range(t_block):
             occ = occupancy(tree, nodes)
             pos = targets[..., [0, 2]]
             cov = coverage(tree, occ, pos[..., 0], pos[..., 1])
             metrics.add(cov.best_depth, tree.node_depth[nodes])
-            sensor_draws = SensorDraws(
-                draws["noise"][t], draws["miss"][t], draws["fp_occurs"][t], draws["fp_target"][t], draws["fp_where"][t]
-            )
-            true, false = detect(tree, spec.sensor, cov, pos, nodes, sensor_draws)
+            true, false = detect(tree, spec.sensor, cov, pos, nodes, SensorDraws.at(draws, t))
             if block_start + t > 0:
                 tracker.predict()
             tracker.update_all(true, false)
@@ -161,6 +163,7 @@ def run_batch(
                 velocities=tracker.mean[..., [1, 3]],
                 seen=tracker.seen,
                 random=draws["planner"][t],
+                step_seconds=spec.dt,
             )
             nodes = planner.plan(state)
             targets = step_states(targets, draws["world"][t], spec.targets, spec.dt)

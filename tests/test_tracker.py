@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from gcs.model.quadtree import QuadTree
 from gcs.model.sensor import Measurements, covered, occupancy
-from gcs.model.tracker import BatchTracker, FilterpyTracker, TrackerModel, split_unique
+from gcs.model.tracker import BatchTracker, FilterpyTracker, TrackerModel
 
 L, W = 1000.0, 800.0
 
@@ -73,8 +73,15 @@ def test_never_seen_targets_are_believed_in_the_unobserved_region():
     assert np.isfinite(guess).all()
 
 
-def test_split_unique_keeps_order_and_separates_repeats():
-    m = Measurements(np.array([0, 0, 1, 0, 0]), np.array([3, 1, 3, 3, 3]), np.arange(10.0).reshape(5, 2))
-    parts = split_unique(m)
-    assert [list(p.target) for p in parts] == [[3, 1, 3], [3], [3]]
-    assert [p.z[0, 0] for p in parts] == [0.0, 6.0, 8.0]
+def test_repeated_measurements_of_one_target_are_fused_in_order_like_filterpy():
+    model = TrackerModel(process_noise=1.0, measurement_noise=4.0)
+    batch = BatchTracker(model, 1, 2, L, W)
+    ref = FilterpyTracker(model, 2, L, W)
+    zs = np.array([[10.0, 20.0], [12.0, 19.0], [400.0, 300.0], [11.0, 21.0]])
+    targets = np.array([0, 0, 1, 0])
+    batch.update_all(Measurements(np.zeros(4, np.int64), targets, zs))
+    for j, z in zip(targets, zs):
+        ref.update(int(j), z)
+    for j in (0, 1):
+        np.testing.assert_allclose(batch.mean[0, j], ref.mean(j), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(batch.full_covariance(0, j), ref.covariance(j), rtol=1e-9, atol=1e-9)

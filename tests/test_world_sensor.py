@@ -72,11 +72,6 @@ def test_coverage_equals_brute_force_pairwise_test():
     assert (cov.best_depth == best).all() and (cov.viewers == viewers).all()
 
 
-def draws_for(rng, r, b, a):
-    d = draw_sensor(rng, 1, b, a)
-    return SensorDraws(*(d[k][0][None].repeat(r, 0) for k in ("noise", "miss", "fp_occurs", "fp_target", "fp_where")))
-
-
 def test_detections_have_noise_r_and_misses_follow_the_viewer_count():
     rng = np.random.default_rng(5)
     tree = QuadTree(eps=2, length=100.0, width=100.0)
@@ -85,8 +80,8 @@ def test_detections_have_noise_r_and_misses_follow_the_viewer_count():
     nodes = np.array([[0, 0]])  # two MAVs at the root: every target seen twice
     cov = coverage(tree, occupancy(tree, nodes), pos[..., 0], pos[..., 1])
     model = SensorModel(noise=4.0, miss_probability=0.5)
-    d = draw_sensor(rng, 1, b, 2)
-    draws = SensorDraws(d["noise"][:1], d["miss"][:1], d["fp_occurs"][:1], d["fp_target"][:1], d["fp_where"][:1])
+    draws = SensorDraws.at(draw_sensor(rng, model, 1, b, 2), 0)
+    draws = SensorDraws(noise=draws.noise[None], miss=draws.miss[None])
     true, false = detect(tree, model, cov, pos, nodes, draws)
     assert true.run.size / b == pytest.approx(0.75, abs=0.02)  # 1 - 0.5**2
     err = true.z - pos[0, true.target]
@@ -100,9 +95,8 @@ def test_false_positives_fall_in_the_footprint_of_their_mav():
     nodes = rng.integers(0, tree.kappa, size=(50, 3))
     pos = rng.uniform(0, 100, (50, 5, 2))
     cov = coverage(tree, occupancy(tree, nodes), pos[..., 0], pos[..., 1])
-    d = draw_sensor(rng, 1, 5, 3)
-    draws = SensorDraws(*(np.repeat(d[k], 50, axis=0) for k in ("noise", "miss", "fp_occurs", "fp_target", "fp_where")))
-    draws = SensorDraws(draws.noise, draws.miss, rng.uniform(size=(50, 3)), rng.uniform(size=(50, 3)), rng.uniform(size=(50, 3, 2)))
+    draws = SensorDraws(fp_occurs=rng.uniform(size=(50, 3)), fp_target=rng.uniform(size=(50, 3)),
+                        fp_where=rng.uniform(size=(50, 3, 2)))
     _, false = detect(tree, SensorModel(false_positive_rate=0.3), cov, pos, nodes, draws)
     assert 0.2 < false.run.size / 150 < 0.4
     assert ((false.target >= 0) & (false.target < 5)).all()

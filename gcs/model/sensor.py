@@ -105,24 +105,39 @@ class Measurements:
 
 @dataclass(frozen=True)
 class SensorDraws:
-    """The random numbers one step of the sensor may use, drawn whether used or not (R leading)."""
+    """The random numbers one step of the sensor uses (R leading); None where the model needs none."""
 
-    noise: np.ndarray  # (R, B, 2) standard normal
-    miss: np.ndarray  # (R, B) uniform
-    fp_occurs: np.ndarray  # (R, A) uniform
-    fp_target: np.ndarray  # (R, A) uniform -> target id
-    fp_where: np.ndarray  # (R, A, 2) uniform -> point of the footprint
+    noise: np.ndarray | None = None  # (R, B, 2) standard normal, when noise > 0
+    miss: np.ndarray | None = None  # (R, B) uniform, when miss_probability > 0
+    fp_occurs: np.ndarray | None = None  # (R, A) uniform   } when false_positive_rate > 0
+    fp_target: np.ndarray | None = None  # (R, A) uniform   } -> target id
+    fp_where: np.ndarray | None = None  # (R, A, 2) uniform } -> point of the footprint
+
+    @staticmethod
+    def at(block: dict[str, np.ndarray], t: int) -> "SensorDraws":
+        """Step ``t`` of a block drawn by :func:`draw_sensor` and stacked over runs (T, R, ...)."""
+        return SensorDraws(**{k: block[k][t] for k in SENSOR_DRAWS if k in block})
 
 
-def draw_sensor(rng: np.random.Generator, steps: int, b: int, a: int) -> dict[str, np.ndarray]:
-    """``steps`` steps of sensor randomness for one run (time leading)."""
-    return {
-        "noise": rng.standard_normal((steps, b, 2)),
-        "miss": rng.uniform(size=(steps, b)),
-        "fp_occurs": rng.uniform(size=(steps, a)),
-        "fp_target": rng.uniform(size=(steps, a)),
-        "fp_where": rng.uniform(size=(steps, a, 2)),
-    }
+SENSOR_DRAWS = ("noise", "miss", "fp_occurs", "fp_target", "fp_where")
+
+
+def draw_sensor(rng: np.random.Generator, model: SensorModel, steps: int, b: int, a: int) -> dict[str, np.ndarray]:
+    """``steps`` steps of the sensor randomness ``model`` needs, for one run (time leading).
+
+    Every draw a model needs is made whether a target is seen or not, so the numbers do not depend
+    on where the MAVs are (common random numbers across planners).
+    """
+    d: dict[str, np.ndarray] = {}
+    if model.noise > 0.0:
+        d["noise"] = rng.standard_normal((steps, b, 2))
+    if model.miss_probability > 0.0:
+        d["miss"] = rng.uniform(size=(steps, b))
+    if model.false_positive_rate > 0.0:
+        d["fp_occurs"] = rng.uniform(size=(steps, a))
+        d["fp_target"] = rng.uniform(size=(steps, a))
+        d["fp_where"] = rng.uniform(size=(steps, a, 2))
+    return d
 
 
 def detect(
@@ -144,7 +159,9 @@ def detect(
     else:
         hit = cov.observed
     run, target = np.nonzero(hit)
-    z = positions[run, target] + np.sqrt(model.noise) * draws.noise[run, target]
+    z = positions[run, target]
+    if model.noise > 0.0:
+        z = z + np.sqrt(model.noise) * draws.noise[run, target]
     true = Measurements(run, target, z)
     if model.false_positive_rate <= 0.0:
         return true, Measurements.empty()

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
@@ -76,40 +77,18 @@ class BatchTracker:
         self.mean = reflect_states(m, self.length, self.width)
 
     def update(self, meas: Measurements) -> None:
-        """Fuse measurements; each (run, target) pair may appear at most once per call."""
+        """Fuse measurements in order; a (run, target) pair may repeat (sequential updates)."""
         if meas.run.size == 0:
             return
-        r, t = meas.run, meas.target
-        new = ~self.seen[r, t]
-        if new.any():
-            nr, nt = r[new], t[new]
-            self.mean[nr, nt] = np.stack(
-                [meas.z[new, 0], np.zeros(nr.size), meas.z[new, 1], np.zeros(nr.size)], axis=1
-            )
-            self.cov[nr, nt] = (self.model.initial_position_var, 0.0, self.model.initial_velocity_var)
-            self.seen[nr, nt] = True
-        u = self.model.measurement_noise
-        c = self.cov[r, t]
-        pp, pv, vv = c[:, PP], c[:, PV], c[:, VV]
-        s = pp + u
-        kp, kv = pp / s, pv / s
-        m = self.mean[r, t]
-        for axis, (p_i, v_i) in enumerate(((0, 1), (2, 3))):
-            innovation = meas.z[:, axis] - m[:, p_i]
-            m[:, p_i] += kp * innovation
-            m[:, v_i] += kv * innovation
-        self.mean[r, t] = m
-        self.cov[r, t] = np.stack([pp * u / s, pv * u / s, vv - pv * pv / s], axis=1)
+        m = self.model
+        _fuse(self.mean, self.cov, self.seen, meas.run.astype(np.int64), meas.target.astype(np.int64),
+              np.ascontiguousarray(meas.z, dtype=np.float64), float(m.measurement_noise),
+              float(m.initial_position_var), float(m.initial_velocity_var))
 
-    def update_all(self, unique: Measurements, repeated: Measurements | None = None) -> None:
-        """Fuse a set with one measurement per (run, target) at most, then one that may repeat targets.
-
-        The second set (false positives, several detections of a target) is fused in rounds.
-        """
-        self.update(unique)
-        if repeated is not None:
-            for part in split_unique(repeated):
-                self.update(part)
+    def update_all(self, *batches: Measurements) -> None:
+        """Fuse several measurement sets, in order (true detections, then false positives)."""
+        for meas in batches:
+            self.update(meas)
 
     def positions(self) -> np.ndarray:
         """Filter means' positions (R, B, 2); meaningless where ``seen`` is False."""
@@ -133,21 +112,30 @@ class BatchTracker:
         return full
 
 
-def split_unique(meas: Measurements) -> list[Measurements]:
-    """Split a measurement set into rounds in which each (run, target) appears once, keeping order."""
-    if meas.run.size == 0:
-        return []
-    key = meas.run * (int(meas.target.max()) + 1) + meas.target
-    order = np.argsort(key, kind="stable")
-    sorted_key = key[order]
-    first = np.r_[True, sorted_key[1:] != sorted_key[:-1]]
-    group_start = np.maximum.accumulate(np.where(first, np.arange(key.size), 0))
-    rank = np.empty(key.size, dtype=np.int64)
-    rank[order] = np.arange(key.size) - group_start
-    return [
-        Measurements(meas.run[rank == k], meas.target[rank == k], meas.z[rank == k])
-        for k in range(int(rank.max()) + 1)
-    ]
+@numba.njit(cache=True)
+def _fuse(mean, cov, seen, run, target, z, u, p0, v0):  # pragma: no cover - compiled
+    """Kalman update of filter (run[i], target[i]) with z[i], for each i in order.
+
+    A first measurement starts the filter at z with zero velocity and variances (p0, v0).  With
+    H = [I 0] per axis and R = u I: S = Ppp + u, K = (Ppp, Ppv) / S, and the shared 2x2 block
+    becomes (Ppp u / S, Ppv u / S, Pvv - Ppv^2 / S).
+    """
+    for i in range(run.size):
+        r, t = run[i], target[i]
+        if not seen[r, t]:
+            mean[r, t, 0], mean[r, t, 1], mean[r, t, 2], mean[r, t, 3] = z[i, 0], 0.0, z[i, 1], 0.0
+            cov[r, t, 0], cov[r, t, 1], cov[r, t, 2] = p0, 0.0, v0
+            seen[r, t] = True
+        pp, pv, vv = cov[r, t, 0], cov[r, t, 1], cov[r, t, 2]
+        s = pp + u
+        kp, kv = pp / s, pv / s
+        ex = z[i, 0] - mean[r, t, 0]
+        ey = z[i, 1] - mean[r, t, 2]
+        mean[r, t, 0] += kp * ex
+        mean[r, t, 1] += kv * ex
+        mean[r, t, 2] += kp * ey
+        mean[r, t, 3] += kv * ey
+        cov[r, t, 0], cov[r, t, 1], cov[r, t, 2] = pp * u / s, pv * u / s, vv - pv * pv / s
 
 
 def guess_unseen(

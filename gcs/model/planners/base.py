@@ -24,6 +24,7 @@ class PlanningState:
     velocities: np.ndarray | None = None  # (R, B, 2): believed velocities, where known
     seen: np.ndarray | None = None  # (R, B) bool: target has a filter (else its belief is a guess)
     random: np.ndarray | None = None  # (R, A) uniforms in [0, 1) for randomised planners
+    step_seconds: float = 1.0  # duration of one planning step (for planners that predict motion)
 
 
 class Planner(Protocol):

@@ -1,22 +1,40 @@
-"""n_k for every node at once: each believed target counted at its ancestor on every level.
+"""n_k: the believed targets under node k, counted by walking each target up its ancestors.
 
-Believed positions are located in the leaf grid (clamped to the region); the node holding a
-target at depth d is found by shifting its leaf column/row, so one ``bincount`` over the
-(eps x B) ancestor indices gives n_k for all kappa nodes of all runs -- O(eps B + kappa) array work
-per step and no Python loop over nodes.
+A target in leaf (ix, iy) lies under node ``offset(d) + (iy >> (eps-d)) * 2**(d-1) + (ix >> (eps-d))``
+at every depth d, so adding 1 at those eps nodes for each of the B targets fills n_k for the whole
+tree in O(eps B) -- no loop over the kappa nodes and no kappa-sized work per step.  The planners
+call :func:`add_counts` inside their compiled loops on a scratch array they clean afterwards with
+``sign = -1``; :func:`target_counts` is the same thing for every node of every run, as an array.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import ancestors
+
+
+@numba.njit(cache=True)
+def add_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, sign: float) -> None:
+    """counts[k] += sign for every ancestor k of every leaf (ix[j], iy[j])."""
+    for j in range(ix.size):
+        for d in range(1, eps + 1):
+            shift = eps - d
+            n = 1 << (d - 1)
+            counts[(n * n - 1) // 3 + (iy[j] >> shift) * n + (ix[j] >> shift)] += sign
+
+
+def leaf_coords(tree: QuadTree, beliefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leaf column and row of believed positions (R, B, 2), clamped to the region, contiguous int64."""
+    ix, iy = tree.leaf_xy(beliefs[..., 0], beliefs[..., 1])
+    return np.ascontiguousarray(ix, dtype=np.int64), np.ascontiguousarray(iy, dtype=np.int64)
 
 
 def target_counts(tree: QuadTree, beliefs: np.ndarray) -> np.ndarray:
     """Number of believed targets under every node: (R, B, 2) -> (R, kappa) float64."""
-    runs = beliefs.shape[0]
-    anc = ancestors(tree, beliefs[..., 0], beliefs[..., 1])  # (eps, R, B)
-    flat = (anc + (np.arange(runs, dtype=np.int64) * tree.kappa)[None, :, None]).ravel()
-    return np.bincount(flat, minlength=runs * tree.kappa).reshape(runs, tree.kappa).astype(np.float64)
+    ix, iy = leaf_coords(tree, beliefs)
+    out = np.zeros((beliefs.shape[0], tree.kappa))
+    for r in range(out.shape[0]):
+        add_counts(out[r], ix[r], iy[r], tree.eps, 1.0)
+    return out

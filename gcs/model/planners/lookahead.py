@@ -175,7 +175,7 @@ class LookaheadPlanner:
 
     name = "lookahead"
 
-    def __init__(self, horizon: int = HORIZON, discount: float = DISCOUNT, dt: float = 1.0) -> None:
+    def __init__(self, horizon: int = HORIZON, discount: float = DISCOUNT, dt: float | None = None) -> None:
         if horizon < 1:
             raise ValueError(f"lookahead horizon must be >= 1, got {horizon}")
         if not 0.0 <= discount <= 1.0:
@@ -184,7 +184,8 @@ class LookaheadPlanner:
 
     def plan(self, state: PlanningState) -> np.ndarray:
         tree = state.tree
-        tx, ty = leaf_coords(tree, predict_positions(state, self.horizon, self.dt))
+        dt = state.step_seconds if self.dt is None else self.dt
+        tx, ty = leaf_coords(tree, predict_positions(state, self.horizon, dt))
         return _receding_horizon(
             tx,
             ty,

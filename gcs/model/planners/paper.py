@@ -7,9 +7,10 @@ option with the maximum value in priority order wins (children, current, same-le
 anti-clockwise from East, parent), which is exactly the paper's tie-breaking: deeper first, then
 anti-clockwise.
 
-Speed: n_k comes from :func:`target_counts` (one histogram for all nodes); the sequential loop over
-MAVs touches only the <= 14 options of each and is compiled with numba, so a step costs O(kappa)
-array work plus O(14 A) compiled work.  ``literal.py`` keeps the slow, line-by-line transcription
+Speed: the whole step is one numba-compiled call per batch: n_k is filled by walking each believed
+target up its eps ancestors (``counts.add_counts``) on a scratch array reused across runs, and the
+sequential loop over MAVs touches only the <= 14 options of each -- O(eps B + 14 A) per run and
+nothing proportional to the kappa nodes.  ``literal.py`` keeps the slow, line-by-line transcription
 that tests compare this against.
 """
 
@@ -19,12 +20,14 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.counts import target_counts
+from gcs.model.planners.counts import add_counts, leaf_coords
 
 
 @numba.njit(cache=True)
 def _assign_sequentially(
-    counts: np.ndarray,  # (R, kappa) float64: n_k
+    ix: np.ndarray,  # (R, B) int64: leaf column of each believed target
+    iy: np.ndarray,  # (R, B) int64: leaf row
+    eps: int,
     resolution: np.ndarray,  # (kappa,) r_k
     options: np.ndarray,  # (kappa, 14) int64, -1 padded, priority order
     nodes: np.ndarray,  # (R, A) int64 current nodes
@@ -33,7 +36,9 @@ def _assign_sequentially(
     runs, mavs = nodes.shape
     out = nodes.copy()
     occupied = np.zeros(resolution.shape[0], dtype=np.int64)  # m_k scratch, cleaned after each run
+    counts = np.zeros(resolution.shape[0])  # n_k scratch, cleaned after each run
     for run in range(runs):
+        add_counts(counts, ix[run], iy[run], eps, 1.0)
         for i in range(mavs):
             occupied[nodes[run, i]] += 1  # everyone starts at their current node
         for i in range(mavs):
@@ -45,7 +50,7 @@ def _assign_sequentially(
                 k = options[here, j]
                 if k < 0:
                     break
-                n = counts[run, k]
+                n = counts[k]
                 # Same expression, same order as base.node_values (ties must agree exactly).
                 v = (alpha * n + (1.0 - alpha) * n * resolution[k]) / (1.0 + occupied[k])
                 if v > best_v:
@@ -55,6 +60,7 @@ def _assign_sequentially(
             occupied[best_k] += 1
         for i in range(mavs):
             occupied[out[run, i]] -= 1
+        add_counts(counts, ix[run], iy[run], eps, -1.0)
     return out
 
 
@@ -65,7 +71,7 @@ class PaperPlanner:
 
     def plan(self, state: PlanningState) -> np.ndarray:
         tree = state.tree
-        counts = target_counts(tree, state.beliefs)
+        ix, iy = leaf_coords(tree, state.beliefs)
         return _assign_sequentially(
-            counts, tree.resolution, tree.option_table, state.nodes.astype(np.int64), float(state.alpha)
+            ix, iy, tree.eps, tree.resolution, tree.option_table, state.nodes.astype(np.int64), float(state.alpha)
         )
