@@ -13,6 +13,7 @@ import time
 from collections.abc import Sequence
 
 from gcs.config import ConfigError, load_config
+from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
 
 EXIT_CONFIG = 2
@@ -63,6 +64,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     if cfg.planner.name not in PLANNERS:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
+    limit = getattr(PLANNERS[cfg.planner.name], "max_mavs", None)
+    if limit is not None and cfg.mission.mavs > limit:
+        raise ConfigError(
+            f"mission.mavs = {cfg.mission.mavs}: planner {cfg.planner.name!r} handles at most {limit} MAVs"
+        )
     spec = MissionSpec.from_config(cfg)
     runs, workers = cfg.simulation.runs, cfg.simulation.workers
     started = time.perf_counter()
@@ -98,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gcs", description="Multiscale multi-MAV ground control station")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
+    add_experiments(sub)
     from gcs.demo import add_demo
     from gcs.evaluate import add_evaluate
     from gcs.serve import add_serve

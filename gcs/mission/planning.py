@@ -78,7 +78,10 @@ class LivePlanner:
         z = np.array([detections[int(t)] for t in ids], dtype=float).reshape(-1, 2)
         self.tracker.update_all(Measurements(np.zeros(ids.size, dtype=np.int64), ids, z))
         occ = occupancy(tree, nodes)
-        guesses = self.streams.tracker.uniform(size=(1, self.targets, GUESSES, 2))
+        if self.tracker.seen.all():  # as offline: once every target is seen, no more guesses are drawn
+            guesses = np.zeros((1, self.targets, GUESSES, 2))
+        else:
+            guesses = self.streams.tracker.uniform(size=(1, self.targets, GUESSES, 2))
         beliefs = self.tracker.beliefs(tree, occ, guesses)
         cov = coverage(tree, occ, beliefs[..., 0], beliefs[..., 1])
         believed_g = float(instantaneous_g(cov.best_depth, tree.eps, self.alpha)[0])
@@ -86,6 +89,7 @@ class LivePlanner:
         state = PlanningState(
             tree=tree, nodes=nodes, beliefs=beliefs, alpha=self.alpha,
             velocities=self.tracker.mean[..., [1, 3]], seen=self.tracker.seen, random=random,
+            step_seconds=self.model.dt,
         )
         new = self.planner.plan(state) if nodes.shape[1] else nodes
         self.steps += 1
