@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 
 ## make demo: the main job on the embedded default configuration
 demo: $(STAMP)
-	$(BIN)/gcs simulate --runs 10 --workers 2
+	$(BIN)/gcs demo
 
 ## make test: the whole test suite
 test: $(STAMP)
@@ -23,6 +23,8 @@ test: $(STAMP)
 ## make bench: speed measurements (not part of the test suite)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py
+	$(BIN)/python bench/bench_serve.py
+	$(BIN)/python bench/bench_experiments.py --only all
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
