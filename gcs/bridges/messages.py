@@ -1,0 +1,116 @@
+"""The JSON the ground station publishes on MQTT and the commands it accepts, as pydantic models.
+
+Every message carries ``schema_version`` so consumers can refuse what they do not understand;
+bump :data:`SCHEMA_VERSION` on any incompatible change.  Topics (``P`` is the configured prefix):
+
+| topic                      | model             | QoS | retained |
+|----------------------------|-------------------|-----|----------|
+| ``P/vehicles/<sysid>/state`` | :class:`VehicleState` | 0 | yes |
+| ``P/targets``              | :class:`Tracks`   | 0   | no       |
+| ``P/plan``                 | :class:`Plan`     | 0   | no       |
+| ``P/metrics``              | :class:`Metrics`  | 0   | no       |
+| ``P/status``               | :class:`Status`   | 1   | yes (last will: state "offline") |
+| ``P/cmd/<verb>``           | :class:`CommandRequest` (verbs: pause, resume, land, rtl, set_alpha) | 1 | no |
+| ``P/cmd/<verb>/result``    | :class:`CommandResult` | 1 | no |
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SCHEMA_VERSION = 1
+
+MissionState = Literal["starting", "waiting", "preflight", "takeoff", "flying", "paused", "landing", "done",
+                       "failed", "offline"]
+VERBS = ("pause", "resume", "land", "rtl", "set_alpha")
+
+
+class Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    schema_version: int = SCHEMA_VERSION
+    time: float = Field(description="seconds since the Unix epoch when the GCS produced the message")
+
+
+class VehicleState(Message):
+    sysid: int = Field(ge=1, le=255)
+    mode: str
+    armed: bool
+    landed: bool
+    x: float | None = Field(None, description="local ENU east (m)")
+    y: float | None = Field(None, description="local ENU north (m)")
+    z: float | None = Field(None, description="altitude above the origin (m)")
+    lat: float | None = None
+    lon: float | None = None
+    node: int | None = Field(None, description="quad-tree node the vehicle is assigned to")
+    depth: int | None = None
+    battery: float | None = Field(None, description="remaining charge, 0..1")
+    link: Literal["ok", "lost"] = "ok"
+    last_heard: float | None = Field(None, description="seconds since the last packet")
+
+
+class Track(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    id: int = Field(ge=0)
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    position_std: float | None = Field(None, description="sqrt of the position variance (m); None if never seen")
+    seen: bool
+
+
+class Tracks(Message):
+    step: int = Field(ge=0)
+    targets: list[Track]
+
+
+class Assignment(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    sysid: int = Field(ge=1, le=255)
+    node: int = Field(ge=0)
+    depth: int = Field(ge=1)
+    x: float
+    y: float
+    z: float
+
+
+class Plan(Message):
+    step: int = Field(ge=0)
+    alpha: float = Field(ge=0, le=1)
+    planner: str
+    assignments: list[Assignment]
+
+
+class Metrics(Message):
+    step: int = Field(ge=0)
+    g_t: float = Field(description="believed instantaneous score (Eq. 15) at this step")
+    g: float = Field(description="believed running score (Eq. 11) so far")
+    observed: int = Field(ge=0, description="targets believed observed at this step")
+    targets: int = Field(ge=0)
+    mqtt_dropped: int = Field(0, ge=0, description="bridge messages dropped so far (buffer full)")
+
+
+class Status(Message):
+    state: MissionState
+    step: int = Field(0, ge=0)
+    steps: int | None = None
+    alpha: float | None = None
+    vehicles: int = Field(0, ge=0)
+    message: str = ""
+
+
+class CommandRequest(BaseModel):
+    """A command on ``P/cmd/<verb>``; the payload may be empty for verbs without arguments."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    request_id: str | None = Field(None, max_length=128)
+    alpha: float | None = Field(None, ge=0, le=1, description="for set_alpha")
+
+
+class CommandResult(Message):
+    verb: str
+    request_id: str | None = None
+    ok: bool
+    error: str | None = None

@@ -1,0 +1,197 @@
+"""MQTT bridge: publishes the mission's state, takes operator commands, never stalls the mission.
+
+The mission calls :meth:`MqttBridge.publish`, which only appends to a bounded buffer and returns at
+once: a broker that is down, slow or restarting can cost messages (the oldest are dropped first,
+and counted) but never flight control.  :meth:`MqttBridge.run` is the bridge's own task: it
+connects with exponential backoff, re-publishes the latest retained messages after every
+(re)connection (a restarted broker may have forgotten them), drains the buffer, and answers
+commands on ``P/cmd/<verb>`` with a :class:`CommandResult` on ``P/cmd/<verb>/result``.
+A message whose publication fails stays at the head of the buffer and goes out after reconnecting.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from collections import deque
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from urllib.parse import urlsplit
+
+import aiomqtt
+from pydantic import BaseModel, ValidationError
+
+from gcs.bridges.messages import VERBS, CommandRequest, CommandResult, Status
+
+log = logging.getLogger("gcs.mqtt")
+
+
+class CommandRefused(Exception):
+    """Raised by a command handler to refuse a valid command (the reason goes to the operator)."""
+
+
+CommandHandler = Callable[[str, CommandRequest], Awaitable[None]]
+
+
+def parse_mqtt_url(url: str) -> tuple[str, int]:
+    """``mqtt://HOST[:PORT]`` -> (host, port); raises ValueError with the reason."""
+    parts = urlsplit(url)
+    if parts.scheme != "mqtt" or not parts.hostname:
+        raise ValueError(f"{url!r}: expected mqtt://HOST[:PORT]")
+    try:
+        port = parts.port or 1883
+    except ValueError:
+        raise ValueError(f"{url!r}: port must be a number in 1..65535") from None
+    return parts.hostname, port
+
+
+@dataclass
+class BridgeStats:
+    published: int = 0
+    dropped: int = 0
+    connects: int = 0
+    commands: int = 0
+    command_errors: int = 0
+    connected: bool = False
+    last_error: str = ""
+
+
+@dataclass(frozen=True)
+class _Outgoing:
+    topic: str
+    payload: bytes
+    qos: int
+    retain: bool
+
+
+@dataclass
+class MqttBridge:
+    host: str
+    port: int
+    prefix: str = "gcs"
+    handler: CommandHandler | None = None
+    buffer: int = 1000
+    identifier: str | None = None
+    backoff_initial: float = 0.2
+    backoff_max: float = 5.0
+    publish_timeout: float = 5.0
+    stats: BridgeStats = field(default_factory=BridgeStats)
+
+    def __post_init__(self) -> None:
+        self._outbox: deque[_Outgoing] = deque()
+        self._retained: dict[str, _Outgoing] = {}
+        self._wake = asyncio.Event()
+
+    # ------------------------------------------------------------------ the mission's side
+    def topic(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    def publish(self, suffix: str, message: BaseModel, *, qos: int = 0, retain: bool = False) -> None:
+        """Queue ``message`` for ``P/suffix``; never blocks, never raises for broker trouble."""
+        item = _Outgoing(self.topic(suffix), message.model_dump_json().encode(), qos, retain)
+        if retain:
+            self._retained[item.topic] = item
+        if len(self._outbox) >= self.buffer:
+            self._outbox.popleft()
+            self.stats.dropped += 1
+        self._outbox.append(item)
+        self._wake.set()
+
+    async def flush(self, timeout: float) -> bool:
+        """Wait until the buffer is empty (True) or ``timeout`` passes (False)."""
+        deadline = time.monotonic() + timeout
+        while self._outbox and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
+        return not self._outbox
+
+    # ------------------------------------------------------------------ the bridge's task
+    async def run(self) -> None:
+        """Connect, publish, answer commands; reconnect with backoff; until cancelled."""
+        backoff = self.backoff_initial
+        will = aiomqtt.Will(
+            self.topic("status"), Status(time=time.time(), state="offline").model_dump_json(), qos=1, retain=True
+        )
+        while True:
+            try:
+                async with aiomqtt.Client(
+                    self.host, self.port, identifier=self.identifier, will=will, keepalive=10, timeout=5.0
+                ) as client:
+                    self.stats.connected = True
+                    self.stats.connects += 1
+                    backoff = self.backoff_initial
+                    log.info("MQTT connected to %s:%d", self.host, self.port)
+                    await client.subscribe(self.topic("cmd/+"), qos=1)
+                    self._requeue_retained()
+                    async with asyncio.TaskGroup() as tasks:
+                        tasks.create_task(self._drain(client))
+                        tasks.create_task(self._receive(client))
+            except* aiomqtt.MqttError as group:
+                self.stats.connected = False
+                self.stats.last_error = str(group.exceptions[0])
+                log.warning("MQTT %s:%d unavailable (%s); retrying in %.1f s", self.host, self.port,
+                            self.stats.last_error, backoff)
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2.0, self.backoff_max)
+
+    def _requeue_retained(self) -> None:
+        queued = {item.topic for item in self._outbox if item.retain}
+        for topic, item in self._retained.items():
+            if topic not in queued:
+                self._outbox.appendleft(item)
+        self._wake.set()
+
+    async def _drain(self, client: aiomqtt.Client) -> None:
+        while True:
+            if not self._outbox:
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            item = self._outbox[0]
+            await client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain,
+                                 timeout=self.publish_timeout)
+            if self._outbox and self._outbox[0] is item:
+                self._outbox.popleft()
+            self.stats.published += 1
+
+    async def _receive(self, client: aiomqtt.Client) -> None:
+        async for message in client.messages:
+            await self._handle(str(message.topic), message.payload)
+
+    async def _handle(self, topic: str, payload: object) -> None:
+        verb = topic.removeprefix(self.topic("cmd/"))
+        self.stats.commands += 1
+        request_id = None
+        try:
+            raw = payload if isinstance(payload, (bytes, bytearray)) else str(payload or "").encode()
+            data = json.loads(raw) if raw.strip() else {}
+            if not isinstance(data, dict):
+                raise ValueError("payload must be a JSON object")
+            request_id = data.get("request_id") if isinstance(data.get("request_id"), str) else None
+            if verb not in VERBS:
+                raise ValueError(f"unknown command {verb!r} (known: {', '.join(VERBS)})")
+            request = CommandRequest.model_validate(data)
+            if verb == "set_alpha" and request.alpha is None:
+                raise ValueError("set_alpha needs a field 'alpha' in [0, 1]")
+            if self.handler is None:
+                raise CommandRefused("this ground station takes no commands")
+            await self.handler(verb, request)
+            result = CommandResult(time=time.time(), verb=verb, request_id=request_id, ok=True)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(p) for p in err["loc"]) or "payload"
+            result = self._error(verb, request_id, f"{where}: {err['msg']}")
+        except (ValueError, UnicodeDecodeError) as exc:
+            result = self._error(verb, request_id, f"malformed command: {exc}")
+        except CommandRefused as exc:
+            result = self._error(verb, request_id, f"refused: {exc}")
+        except Exception as exc:  # a failing handler must not take the bridge (or the mission) down
+            log.exception("MQTT command %s failed", verb)
+            result = self._error(verb, request_id, f"failed: {type(exc).__name__}: {exc}")
+        self.publish(f"cmd/{verb}/result", result, qos=1)
+
+    def _error(self, verb: str, request_id: str | None, reason: str) -> CommandResult:
+        self.stats.command_errors += 1
+        log.warning("MQTT command %s rejected: %s", verb, reason)
+        return CommandResult(time=time.time(), verb=verb, request_id=request_id, ok=False, error=reason)
