@@ -9,6 +9,7 @@ bump :data:`SCHEMA_VERSION` on any incompatible change.  Topics (``P`` is the co
 | ``P/targets``              | :class:`Tracks`   | 0   | no       |
 | ``P/plan``                 | :class:`Plan`     | 0   | no       |
 | ``P/metrics``              | :class:`Metrics`  | 0   | no       |
+| ``P/layout``               | :class:`Layout`   | 1   | yes      |
 | ``P/status``               | :class:`Status`   | 1   | yes (last will: state "offline") |
 | ``P/cmd/<verb>``           | :class:`CommandRequest` (verbs: pause, resume, land, rtl, set_alpha) | 1 | no |
 | ``P/cmd/<verb>/result``    | :class:`CommandResult` | 1 | no |
@@ -90,6 +91,18 @@ class Metrics(Message):
     observed: int = Field(ge=0, description="targets believed observed at this step")
     targets: int = Field(ge=0)
     mqtt_dropped: int = Field(0, ge=0, description="bridge messages dropped so far (buffer full)")
+
+
+class Layout(Message):
+    """The fixed geometry of the mission, so a viewer can draw the region and the tree."""
+
+    length: float = Field(gt=0, description="region extent east (m)")
+    width: float = Field(gt=0, description="region extent north (m)")
+    eps: int = Field(ge=1, le=9, description="quad-tree depth")
+    z0: float = Field(gt=0, description="lowest altitude (m)")
+    planner: str = "paper"
+    origin_lat: float | None = None
+    origin_lon: float | None = None
 
 
 class Status(Message):

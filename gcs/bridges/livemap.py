@@ -1,0 +1,116 @@
+"""Live map: a small web page served by the GCS, updated over server-sent events.
+
+The page (``static/``: plain HTML, CSS and JavaScript, no CDN, so it works offline in the field)
+draws the region, the quad-tree grid, each MAV's footprint coloured by depth, the tracks with their
+uncertainty and recent trails, and a per-vehicle status table.  The server keeps the latest message
+of every topic (a new viewer gets the whole picture at once) and pushes each new one to every open
+page through a bounded queue: a slow or stalled browser loses updates, never the mission's time.
+
+It takes the same ``publish(suffix, message, qos=, retain=)`` calls as the MQTT bridge, so the
+mission feeds both through one interface.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from dataclasses import dataclass, field
+from importlib import resources
+
+from aiohttp import web
+from pydantic import BaseModel
+
+log = logging.getLogger("gcs.livemap")
+
+ASSETS = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascript"),
+          "/style.css": ("style.css", "text/css")}
+
+
+@dataclass
+class LiveMap:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    queue_size: int = 256
+    dropped: int = 0
+    _latest: dict[str, str] = field(default_factory=dict)
+    _clients: set[asyncio.Queue[str]] = field(default_factory=set)
+    _bound_port: int | None = None
+    _ready: asyncio.Event = field(default_factory=asyncio.Event)
+
+    # ------------------------------------------------------------------ the mission's side
+    def publish(self, suffix: str, message: BaseModel, *, qos: int = 0, retain: bool = False) -> None:
+        """Remember the newest ``message`` of ``suffix`` and push it to every open page."""
+        event = json.dumps({"topic": suffix, "message": json.loads(message.model_dump_json())})
+        self._latest[suffix] = event
+        for q in self._clients:
+            if q.full():
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+                self.dropped += 1
+            q.put_nowait(event)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self._bound_port or self.port}/"
+
+    async def ready(self) -> int:
+        """Wait until the server listens; returns the bound port (useful with port 0)."""
+        await self._ready.wait()
+        assert self._bound_port is not None
+        return self._bound_port
+
+    # ------------------------------------------------------------------ the server's task
+    async def run(self) -> None:
+        app = web.Application()
+        for path in ASSETS:
+            app.router.add_get(path, self._asset)
+        app.router.add_get("/events", self._events)
+        app.router.add_get("/api/snapshot", self._snapshot)
+        runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=0.5)
+        await runner.setup()
+        try:
+            site = web.TCPSite(runner, self.host, self.port)
+            await site.start()
+            sockets = site._server.sockets if site._server else []  # noqa: SLF001 - aiohttp has no public API for it
+            self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
+            self._ready.set()
+            log.info("live map on %s", self.url)
+            await asyncio.Event().wait()
+        finally:
+            for q in list(self._clients):
+                q.put_nowait("")  # wake every stream so it ends
+            await runner.cleanup()
+
+    async def _asset(self, request: web.Request) -> web.Response:
+        name, kind = ASSETS[request.path]
+        body = resources.files("gcs.bridges").joinpath("static", name).read_bytes()
+        return web.Response(body=body, content_type=kind, headers={"Cache-Control": "no-cache"})
+
+    async def _snapshot(self, request: web.Request) -> web.Response:
+        return web.json_response({k: json.loads(v)["message"] for k, v in self._latest.items()})
+
+    async def _events(self, request: web.Request) -> web.StreamResponse:
+        resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
+        await resp.prepare(request)
+        q: asyncio.Queue[str] = asyncio.Queue(self.queue_size)
+        for event in list(self._latest.values()):
+            if not q.full():
+                q.put_nowait(event)
+        self._clients.add(q)
+        try:
+            while True:
+                try:
+                    event = await asyncio.wait_for(q.get(), timeout=15.0)
+                except asyncio.TimeoutError:
+                    await resp.write(b": keep-alive\n\n")
+                    continue
+                if not event:
+                    break
+                await resp.write(f"data: {event}\n\n".encode())
+        except ConnectionResetError:
+            pass  # the page went away
+        finally:
+            self._clients.discard(q)
+        return resp

@@ -1,0 +1,116 @@
+"""A tiny Chrome DevTools Protocol client for testing pages in Debian's headless Chromium.
+
+Launches ``chromium --headless`` on a free loopback debugging port, opens one tab and offers
+``evaluate`` and ``screenshot`` over the DevTools WebSocket (aiohttp's client; no browser download,
+no extra test dependency).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import itertools
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import aiohttp
+
+from tests.mqtt_broker import free_port
+
+FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--remote-debugging-address=127.0.0.1", "--window-size=1200,850"]
+
+
+def chromium_path() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+class Browser:
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.profile = tempfile.mkdtemp(prefix="chromium-")
+        exe = chromium_path()
+        if exe is None:
+            raise RuntimeError("chromium is not installed (Debian package 'chromium'; .ci/run installs it)")
+        self.proc = subprocess.Popen(
+            [exe, *FLAGS, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self._ids = itertools.count(1)
+        self._ws: aiohttp.ClientWebSocketResponse | None = None
+        self._session: aiohttp.ClientSession | None = None
+
+    def _page_ws_url(self, timeout: float = 20.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/json/list", timeout=1) as r:
+                    pages = [t for t in json.load(r) if t.get("type") == "page"]
+                if pages:
+                    return pages[0]["webSocketDebuggerUrl"]
+            except OSError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError("chromium did not open its debugging port")
+
+    async def __aenter__(self) -> "Browser":
+        url = await asyncio.to_thread(self._page_ws_url)
+        self._session = aiohttp.ClientSession()
+        self._ws = await self._session.ws_connect(url, max_msg_size=64 * 2**20)
+        await self.call("Page.enable")
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        if self._ws is not None:
+            await self._ws.close()
+        if self._session is not None:
+            await self._session.close()
+        self.proc.terminate()
+        try:
+            self.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+    async def call(self, method: str, **params) -> dict:
+        assert self._ws is not None
+        ident = next(self._ids)
+        await self._ws.send_json({"id": ident, "method": method, "params": params})
+        async with asyncio.timeout(20):
+            while True:
+                msg = json.loads((await self._ws.receive()).data)
+                if msg.get("id") == ident:
+                    if "error" in msg:
+                        raise RuntimeError(f"{method}: {msg['error']}")
+                    return msg.get("result", {})
+
+    async def goto(self, url: str) -> None:
+        await self.call("Page.navigate", url=url)
+
+    async def evaluate(self, expression: str):
+        result = await self.call("Runtime.evaluate", expression=expression, returnByValue=True)
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"page error: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    async def wait_for(self, expression: str, timeout: float = 15.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                value = await self.evaluate(expression)
+            except RuntimeError:
+                value = None
+            if value:
+                return value
+            await asyncio.sleep(0.1)
+        raise TimeoutError(f"page never satisfied {expression!r}")
+
+    async def screenshot(self, path: Path) -> Path:
+        data = (await self.call("Page.captureScreenshot", format="png"))["data"]
+        path.write_bytes(base64.b64decode(data))
+        return path

@@ -1,0 +1,80 @@
+"""The live map in headless Chromium: the page loads, shows the vehicles moving, and draws them."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import math
+import time
+import urllib.request
+
+import numpy as np
+from PIL import Image
+
+from gcs.bridges.livemap import LiveMap
+from gcs.bridges.messages import Layout, Status, Track, Tracks, VehicleState
+from tests.cdp import Browser
+
+DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
+
+
+async def feed(lm: LiveMap) -> None:
+    """Three vehicles circling over a 400 m region at depths 1..3, and eight tracks."""
+    lm.publish("layout", Layout(time=time.time(), length=400.0, width=400.0, eps=4, z0=10.0), retain=True)
+    step = 0
+    while True:
+        for i in range(3):
+            a = step * 0.08 + i * 2.0
+            lm.publish(f"vehicles/{i + 1}/state", VehicleState(
+                time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
+                x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=40.0 / (i + 1),
+                node=[0, 2, 10][i], depth=i + 1, battery=0.8), retain=True)
+        lm.publish("targets", Tracks(time=time.time(), step=step, targets=[
+            Track(id=j, x=40 + 40 * j, y=100 + 20 * j + step % 50, seen=True, position_std=4.0) for j in range(8)]))
+        lm.publish("status", Status(time=time.time(), state="flying", step=step, steps=100, alpha=0.5, vehicles=3),
+                   retain=True)
+        step += 1
+        await asyncio.sleep(0.05)
+
+
+def colour_pixels(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+    return int((np.abs(pixels - np.array(rgb, dtype=np.int16)) <= tol).all(axis=-1).sum())
+
+
+def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
+    async def scenario():
+        lm = LiveMap(port=0)
+        server = asyncio.create_task(lm.run())
+        port = await lm.ready()
+        feeder = asyncio.create_task(feed(lm))
+        try:
+            html = await asyncio.to_thread(lambda: urllib.request.urlopen(f"http://127.0.0.1:{port}/").read())
+            assert b"live map" in html and b"cdn" not in html.lower()
+            async with Browser() as browser:
+                await browser.goto(f"http://127.0.0.1:{port}/")
+                await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3")
+                before = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
+                await asyncio.sleep(1.0)
+                after = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
+                table = await browser.evaluate("document.querySelector('#vehicles tbody').innerText")
+                summary = await browser.evaluate("document.getElementById('summary').textContent")
+                shot = await browser.screenshot(tmp_path / "map.png")
+        finally:
+            feeder.cancel()
+            server.cancel()
+            for t in (feeder, server):
+                with contextlib.suppress(asyncio.CancelledError):
+                    await t
+        return before, after, table, summary, shot.read_bytes()
+
+    before, after, table, summary, png = asyncio.run(scenario())
+    moved = [math.dist(a, b) for a, b in zip(before, after)]
+    assert all(d > 5.0 for d in moved), moved  # every vehicle moved on the page
+    assert "OFFBOARD" in table and "flying" in summary and "tracked 8/8" in summary
+    # the screenshot shows the footprints in their depth colours (blended on white) and the tracks in red
+    for d, rgb in DEPTH_RGB.items():
+        faded = tuple(int(c * 0.33 + 255 * 0.67) for c in rgb)
+        assert colour_pixels(png, rgb) + colour_pixels(png, faded, tol=30) > 200, f"depth {d} footprint not drawn"
+    assert colour_pixels(png, (0xD6, 0x27, 0x28)) > 50, "tracks not drawn"
