@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import subprocess
@@ -28,17 +29,22 @@ def wait_for_port(port: int, timeout: float = 10.0) -> None:
     raise TimeoutError(f"broker did not open 127.0.0.1:{port}")
 
 
+def mosquitto_path() -> str | None:
+    return shutil.which("mosquitto") or ("/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None)
+
+
 class Broker:
     """Start/stop a broker process; ``restart()`` keeps the port (the bridge must reconnect)."""
 
-    def __init__(self, port: int | None = None) -> None:
+    def __init__(self, port: int | None = None, kind: str | None = None) -> None:
         self.port = port or free_port()
+        self.kind = kind or os.environ.get("GCS_TEST_BROKER") or ("mosquitto" if mosquitto_path() else "amqtt")
         self.dir = Path(tempfile.mkdtemp(prefix="mqtt-"))
         self.proc: subprocess.Popen | None = None
 
     def command(self) -> list[str]:
-        mosquitto = shutil.which("mosquitto") or ("/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None)
-        if mosquitto:
+        mosquitto = mosquitto_path()
+        if self.kind == "mosquitto" and mosquitto:
             conf = self.dir / "mosquitto.conf"
             conf.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
             return [mosquitto, "-c", str(conf)]

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 import time
+import uuid
 
 import aiomqtt
 import pytest
@@ -15,9 +16,10 @@ from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
 from tests.mqtt_broker import Broker, free_port
 
 
-@pytest.fixture
-def broker():
-    b = Broker().start()
+@pytest.fixture(params=["mosquitto", "amqtt"])
+def broker(request):
+    """Both brokers the tests may run on (amqtt is the fallback where Mosquitto is not installed)."""
+    b = Broker(kind=request.param).start()
     yield b
     b.stop()
 
@@ -29,13 +31,16 @@ def state(sysid: int, x: float) -> VehicleState:
 async def collect(port: int, topic: str, count: int, timeout: float = 10.0, send=None) -> list[aiomqtt.Message]:
     """Subscribe, optionally send (topic, payload) pairs, and gather ``count`` messages."""
     got: list[aiomqtt.Message] = []
-    async with aiomqtt.Client("127.0.0.1", port) as client:
+    # A client id of our own: amqtt hands every empty-id client the same session (and its subscriptions).
+    async with aiomqtt.Client("127.0.0.1", port, identifier=f"test-{uuid.uuid4().hex[:12]}") as client:
         await client.subscribe(topic, qos=1)
         for t, p in send or []:
             await client.publish(t, p, qos=1)
         with contextlib.suppress(asyncio.TimeoutError):
             async with asyncio.timeout(timeout):
                 async for m in client.messages:
+                    if not m.topic.matches(topic):
+                        continue  # amqtt 0.12 sends a new client the retained messages of other clients' filters
                     got.append(m)
                     if len(got) >= count:
                         break

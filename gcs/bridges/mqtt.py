@@ -14,6 +14,8 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
+import secrets
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable
@@ -80,6 +82,8 @@ class MqttBridge:
     stats: BridgeStats = field(default_factory=BridgeStats)
 
     def __post_init__(self) -> None:
+        if self.identifier is None:  # never the empty id: some brokers (amqtt) share one session between them
+            self.identifier = f"gcs-{self.prefix.replace('/', '-')}-{os.getpid()}-{secrets.token_hex(3)}"
         self._outbox: deque[_Outgoing] = deque()
         self._retained: dict[str, _Outgoing] = {}
         self._wake = asyncio.Event()
@@ -156,8 +160,12 @@ class MqttBridge:
             self.stats.published += 1
 
     async def _receive(self, client: aiomqtt.Client) -> None:
+        commands = self.topic("cmd/+")
         async for message in client.messages:
-            await self._handle(str(message.topic), message.payload)
+            # Only what we subscribed to is a command: a broker may deliver more (amqtt 0.12 sends a new
+            # connection the retained messages of every filter any client has subscribed to).
+            if message.topic.matches(commands):
+                await self._handle(str(message.topic), message.payload)
 
     async def _handle(self, topic: str, payload: object) -> None:
         verb = topic.removeprefix(self.topic("cmd/"))
