@@ -3,7 +3,7 @@
 Everything a field operator may want to tune without touching code lives here: the GCS's own
 MAVLink identity, link-loss timeouts (MAVSDK #2727 asks for exactly this), setpoint rate and
 expiry, the step policy, the safety envelope (separation, vertical spacing, geofence, ceiling,
-minimum altitude) and the adapter of every vehicle.
+minimum altitude), the adapter of every vehicle, and the operators' bridges (``[gcs.bridges]``).
 
 Times are in *vehicle seconds*: the GCS follows the vehicles' own clock (``time_boot_ms``), so an
 emulator running ``--speedup 10`` and a real autopilot are flown by the same numbers.
@@ -19,12 +19,51 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from gcs.bridges.addresses import check_prefix, parse_http_address, parse_mqtt_url
 
 if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
     from gcs.config import Config
 
 AdapterName = Literal["pymavlink", "mavsdk"]
+
+
+class BridgesConfig(BaseModel):
+    """``[gcs.bridges]``: the operators' view -- MQTT bridge and live map; both off unless configured.
+
+    ``mqtt = "mqtt://HOST[:PORT]"`` publishes the mission under ``mqtt_prefix`` and takes operator
+    commands (``gcs serve --mqtt``); ``http = "[HOST:]PORT"`` serves the live map (``--http``; HOST
+    defaults to 127.0.0.1).  Rates are wall-clock: they are for people and dashboards, not autopilots.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    mqtt: str | None = Field(None, description="broker URL mqtt://HOST[:PORT]; None = no MQTT bridge")
+    mqtt_prefix: str = Field("gcs", description="topic prefix P of every topic (P/status, P/cmd/<verb>, ...)")
+    mqtt_buffer: int = Field(1000, ge=10, le=1_000_000, description="outgoing messages kept while the broker is away")
+    http: str | None = Field(None, description="live map address [HOST:]PORT; None = no live map")
+    state_hz: float = Field(2.0, gt=0, le=20, description="per-vehicle state messages per second (wall)")
+    status_period_s: float = Field(5.0, gt=0, le=3600, description="status re-sent this often besides phase changes")
+
+    @field_validator("mqtt")
+    @classmethod
+    def _mqtt_url(cls, v: str | None) -> str | None:
+        if v is not None:
+            parse_mqtt_url(v)
+        return v
+
+    @field_validator("mqtt_prefix")
+    @classmethod
+    def _prefix(cls, v: str) -> str:
+        return check_prefix(v)
+
+    @field_validator("http")
+    @classmethod
+    def _http(cls, v: str | None) -> str | None:
+        if v is not None:
+            parse_http_address(v)
+        return v
 
 
 class GcsConfig(BaseModel):
@@ -70,6 +109,8 @@ class GcsConfig(BaseModel):
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> adapter"
     )
     mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
+
+    bridges: BridgesConfig = BridgesConfig()
 
     @model_validator(mode="after")
     def _sysid_keys(self) -> GcsConfig:

@@ -1,7 +1,9 @@
 """``gcs serve``: the ground station process -- wiring only.
 
 One asyncio.TaskGroup, one task per concern: the mission, our HEARTBEAT, the setpoint streams,
-the link watchdog, the record flusher and (on a terminal) the status view.  When the mission
+the link watchdog, the record flusher, (on a terminal) the status view and, when configured, the
+operators' bridges: the MQTT bridge, the live map and the feed that publishes to both
+(``gcs.bridges``).  A bridge's trouble is logged and retried, never passed to the mission.  When the mission
 coroutine returns, the helpers are cancelled and the socket and files closed -- also on
 SIGINT/SIGTERM, which ask the mission to land everyone first (a second one stops waiting).
 """
@@ -16,9 +18,12 @@ import logging
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
 from gcs.config import Config, ConfigError, load_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
@@ -31,6 +36,11 @@ from vehicles.geodesy import Origin
 from vehicles.link import MavLink, open_dialect
 from vehicles.state import Fleet, VehicleClock, VehicleState
 
+if TYPE_CHECKING:  # imported when configured: a GCS without bridges does not load aiohttp or aiomqtt
+    from gcs.bridges.feed import MissionFeed
+    from gcs.bridges.livemap import LiveMap
+    from gcs.bridges.mqtt import MqttBridge
+
 log = logging.getLogger("gcs.serve")
 
 SERVE_OVERRIDES = {
@@ -41,6 +51,9 @@ SERVE_OVERRIDES = {
     "frame": "gcs.frame",
     "mavsdk_url": "gcs.mavsdk_url",
     "step_policy": "gcs.step_policy",
+    "mqtt": "gcs.bridges.mqtt",
+    "mqtt_prefix": "gcs.bridges.mqtt_prefix",
+    "http": "gcs.bridges.http",
 }
 
 
@@ -69,6 +82,11 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step-policy", choices=["arrive", "period"], help="gcs.step_policy")
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
     p.add_argument("--status", choices=["auto", "on", "off"], default="auto", help="live status table")
+    p.add_argument("--mqtt", metavar="mqtt://HOST:PORT", help="publish to and take commands from this MQTT broker "
+                   "(gcs.bridges.mqtt; default off)")
+    p.add_argument("--mqtt-prefix", metavar="P", help="topic prefix (gcs.bridges.mqtt_prefix, default gcs)")
+    p.add_argument("--http", metavar="[HOST:]PORT", help="serve the live map here; HOST defaults to 127.0.0.1 "
+                   "(gcs.bridges.http; default off)")
 
 
 def load_serve_config(args: argparse.Namespace) -> Config:
@@ -131,6 +149,96 @@ def format_outcome(o: Outcome) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class Bridges:
+    """The operators' side of one mission: the feed, its sinks, and the jobs to run beside the mission."""
+
+    feed: MissionFeed | None = None
+    mqtt: MqttBridge | None = None
+    livemap: LiveMap | None = None
+    jobs: list[tuple[str, Callable[[], Coroutine[Any, Any, None]]]] = field(default_factory=list)
+
+    async def around(self, mission: Coroutine[Any, Any, Outcome]) -> Outcome:
+        """Run the mission, then say how it ended and give the broker a moment to take it."""
+        outcome = await mission
+        if self.feed is not None:
+            self.feed.publish_end(outcome)
+        if self.mqtt is not None and not await self.mqtt.flush(FINAL_FLUSH_S):
+            log.warning("MQTT: %d messages not delivered at the end (broker away)", len(self.mqtt._outbox))
+        if self.mqtt is not None or self.livemap is not None:
+            outcome.summary["bridges"] = self.stats()
+        return outcome
+
+    def stats(self) -> dict:
+        out: dict = {}
+        if self.mqtt is not None:
+            out["mqtt"] = {k: v for k, v in vars(self.mqtt.stats).items()}
+        if self.livemap is not None:
+            out["http"] = {"dropped": self.livemap.dropped}
+        if self.feed is not None:
+            out["feed_errors"] = self.feed.errors
+        return out
+
+    async def close(self) -> None:
+        if self.livemap is not None:
+            await self.livemap.close()
+
+
+FINAL_FLUSH_S = 2.0
+
+
+async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], None] | None) -> Bridges:
+    """Open what ``[gcs.bridges]`` asks for; a live-map port that cannot be bound is a config error."""
+    b = cfg.gcs.bridges
+    ops = Bridges()
+    if b.mqtt is None and b.http is None:
+        return ops
+    from gcs.bridges.feed import MissionFeed
+    from gcs.bridges.livemap import LiveMap
+    from gcs.bridges.mqtt import MqttBridge
+
+    sinks: list = []
+    if b.http is not None:
+        host, port = parse_http_address(b.http)
+        ops.livemap = LiveMap(host, port)
+        try:
+            bound = await ops.livemap.start()
+        except OSError as exc:
+            raise ConfigError(f"--http {b.http}: cannot listen: {exc.strerror or exc}") from None
+        sinks.append(ops.livemap)
+        ops.jobs.append(("livemap", ops.livemap.run))
+        if announce is not None:
+            announce(f"gcs serve: live map on http://{host}:{bound}/")
+    if b.mqtt is not None:
+        host, port = parse_mqtt_url(b.mqtt)
+        ops.mqtt = MqttBridge(host, port, prefix=b.mqtt_prefix, buffer=b.mqtt_buffer)
+        sinks.append(ops.mqtt)
+        ops.jobs.append(("mqtt", ops.mqtt.run))
+        if announce is not None:
+            announce(f"gcs serve: MQTT {b.mqtt} prefix {b.mqtt_prefix}/")
+    mqtt = ops.mqtt
+    ops.feed = MissionFeed(cfg, mission, sinks, dropped=(lambda: mqtt.stats.dropped) if mqtt else (lambda: 0))
+    if mqtt is not None:
+        mqtt.handler = ops.feed.handle
+    ops.feed.publish_layout()
+    ops.feed.publish_status()
+    ops.jobs.append(("feed", ops.feed.run))
+    return ops
+
+
+async def supervised(name: str, job: Callable[[], Coroutine[Any, Any, None]], pause_s: float = 1.0) -> None:
+    """Run a side job until cancelled; if it fails, log and start it again (it must not end the mission)."""
+    while True:
+        try:
+            await job()
+            return
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("%s failed; restarting it in %.0f s", name, pause_s)
+            await asyncio.sleep(pause_s)
+
+
 def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, hub_box: list):
     from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
 
@@ -158,6 +266,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     vclock = VehicleClock()
     link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog)
     hub_box: list = []
+    ops: Bridges | None = None
     try:
         try:
             addr = await link.open(host, port)
@@ -173,6 +282,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
+        ops = await open_bridges(cfg, mission, announce)
         fleet.on_event = lambda e, v: mlog.record("link", event=e.value, sysid=v.sysid)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -204,7 +314,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
                 from gcs.status_view import run_status_view
 
                 helpers.append(tg.create_task(run_status_view(mission, link), name="status"))
-            task = tg.create_task(mission.run(), name="mission")
+            helpers += [tg.create_task(supervised(name, job), name=name) for name, job in ops.jobs]
+            task = tg.create_task(ops.around(mission.run()), name="mission")
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
@@ -218,6 +329,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
                 loop.remove_signal_handler(sig)
         for hub in hub_box:
             hub.close()
+        if ops is not None:
+            await ops.close()
         link.close()
         tlog.close()
         mlog.close()

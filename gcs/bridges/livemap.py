@@ -38,6 +38,7 @@ class LiveMap:
     _clients: set[asyncio.Queue[str]] = field(default_factory=set)
     _bound_port: int | None = None
     _ready: asyncio.Event = field(default_factory=asyncio.Event)
+    _runner: web.AppRunner | None = None
 
     # ------------------------------------------------------------------ the mission's side
     def publish(self, suffix: str, message: BaseModel, *, qos: int = 0, retain: bool = False) -> None:
@@ -62,26 +63,48 @@ class LiveMap:
         return self._bound_port
 
     # ------------------------------------------------------------------ the server's task
-    async def run(self) -> None:
+    async def start(self) -> int:
+        """Bind and listen (raises OSError, e.g. for a port in use); returns the bound port."""
         app = web.Application()
         for path in ASSETS:
             app.router.add_get(path, self._asset)
         app.router.add_get("/events", self._events)
         app.router.add_get("/api/snapshot", self._snapshot)
-        runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=0.5)
-        await runner.setup()
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=0.5)
+        await self._runner.setup()
         try:
-            site = web.TCPSite(runner, self.host, self.port)
+            site = web.TCPSite(self._runner, self.host, self.port)
             await site.start()
-            sockets = site._server.sockets if site._server else []  # noqa: SLF001 - aiohttp has no public API for it
-            self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
-            self._ready.set()
-            log.info("live map on %s", self.url)
+        except BaseException:
+            await self._runner.cleanup()
+            self._runner = None
+            raise
+        sockets = site._server.sockets if site._server else []  # noqa: SLF001 - aiohttp has no public API for it
+        self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
+        self._ready.set()
+        log.info("live map on %s", self.url)
+        return self._bound_port
+
+    async def run(self) -> None:
+        """Serve until cancelled (starting first if :meth:`start` was not called), then close every stream."""
+        if self._runner is None:
+            await self.start()
+        try:
             await asyncio.Event().wait()
         finally:
-            for q in list(self._clients):
-                q.put_nowait("")  # wake every stream so it ends
-            await runner.cleanup()
+            for q in list(self._clients):  # wake every stream so it ends
+                if q.full():
+                    q.get_nowait()
+                q.put_nowait("")
+            if self._runner is not None:
+                await self._runner.cleanup()
+                self._runner = None
+
+    async def close(self) -> None:
+        """Release the listening socket if :meth:`run` never got to (idempotent)."""
+        if self._runner is not None:
+            await self._runner.cleanup()
+            self._runner = None
 
     async def _asset(self, request: web.Request) -> web.Response:
         name, kind = ASSETS[request.path]

@@ -20,11 +20,11 @@ import time
 from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from urllib.parse import urlsplit
 
 import aiomqtt
 from pydantic import BaseModel, ValidationError
 
+from gcs.bridges.addresses import parse_mqtt_url
 from gcs.bridges.messages import VERBS, CommandRequest, CommandResult, Status
 
 log = logging.getLogger("gcs.mqtt")
@@ -35,18 +35,7 @@ class CommandRefused(Exception):
 
 
 CommandHandler = Callable[[str, CommandRequest], Awaitable[None]]
-
-
-def parse_mqtt_url(url: str) -> tuple[str, int]:
-    """``mqtt://HOST[:PORT]`` -> (host, port); raises ValueError with the reason."""
-    parts = urlsplit(url)
-    if parts.scheme != "mqtt" or not parts.hostname:
-        raise ValueError(f"{url!r}: expected mqtt://HOST[:PORT]")
-    try:
-        port = parts.port or 1883
-    except ValueError:
-        raise ValueError(f"{url!r}: port must be a number in 1..65535") from None
-    return parts.hostname, port
+__all__ = ["BridgeStats", "CommandHandler", "CommandRefused", "MqttBridge", "parse_mqtt_url"]
 
 
 @dataclass

@@ -5,8 +5,13 @@ watchdog and the status view are sibling tasks of the same TaskGroup (see ``gcs.
 mission never blocks the loop: every wait polls with a short period and renews the setpoint
 streams' expiry while it still means them -- if this coroutine stalls, the streams stop.
 
-The end -- steps done, SIGINT/SIGTERM (:meth:`Mission.request_end`) or SIGUSR1 -- lands (or
-returns) every vehicle, and the exit status is 0 only when every vehicle of the mission is on the
+Operators (the MQTT bridge, ``gcs.bridges.feed``) may pause and resume the planning, change
+alpha, or end the mission with a landing or a return (:meth:`Mission.pause` ...); the mission
+tells them what it does through two hooks, :attr:`Mission.on_phase` and :attr:`Mission.on_step`,
+whose failures are logged and never reach the flight.
+
+The end -- steps done, SIGINT/SIGTERM (:meth:`Mission.request_end`), SIGUSR1 or an operator's
+land/rtl -- lands (or returns) every vehicle, and the exit status is 0 only when every vehicle of the mission is on the
 ground and disarmed; otherwise non-zero with the reason (:class:`Outcome`).
 """
 
@@ -47,6 +52,30 @@ class Outcome:
     summary: dict = field(default_factory=dict)
 
 
+class OperatorRefused(Exception):
+    """An operator command that is valid but cannot be done now (the message says why)."""
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one planning step decided, for the operators' view (plain values, no references kept)."""
+
+    step: int
+    alpha: float
+    planner: str
+    sysids: list[int]
+    nodes: np.ndarray  # (A,) where the step observed
+    next_nodes: np.ndarray  # (A,) the plan: where they go next
+    next_points: np.ndarray  # (A, 3) the hover points of the plan (slots included)
+    beliefs: np.ndarray  # (B, 2)
+    velocities: np.ndarray  # (B, 2)
+    position_var: np.ndarray  # (B,)
+    seen: np.ndarray  # (B,) bool
+    believed_g: float  # g_t of this step (believed)
+    believed_g_mean: float  # running g so far (believed)
+    believed_observed: int
+
+
 class MissionAbort(Exception):
     def __init__(self, code: int, reason: str) -> None:
         super().__init__(reason)
@@ -83,6 +112,10 @@ class Mission:
         self._latency_mark: tuple[int, float | None, float, float] | None = None
         self.fence_clamps = 0
         self._background: set[asyncio.Future] = set()
+        self.end_action = self.g.end_action  # an operator's rtl/land may change it
+        self.paused = False
+        self.on_phase: Callable[[Mission], None] = lambda m: None
+        self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -96,6 +129,50 @@ class Mission:
             log.error("second end request (%s): stop waiting for the landing", reason)
             self.aborted = True
 
+    # ------------------------------------------------------------ operators
+    def pause(self) -> None:
+        """Stop planning at the next step boundary; the vehicles hold (streamed) where they are."""
+        self._refuse_if_ending("pause")
+        self.paused = True
+        log.warning("operator: pause")
+        self.record("operator", verb="pause", step=self.step)
+
+    def resume(self) -> None:
+        self._refuse_if_ending("resume")
+        if not self.paused:
+            raise OperatorRefused("the mission is not paused")
+        self.paused = False
+        log.warning("operator: resume")
+        self.record("operator", verb="resume", step=self.step)
+
+    def set_alpha(self, alpha: float) -> None:
+        """Change the planner's alpha; the next planning step uses it."""
+        if not 0.0 <= alpha <= 1.0:
+            raise OperatorRefused(f"alpha = {alpha}: must be in [0, 1]")
+        self._refuse_if_ending("set_alpha")
+        self.planner.alpha = float(alpha)
+        log.warning("operator: alpha = %s", alpha)
+        self.record("operator", verb="set_alpha", alpha=float(alpha), step=self.step)
+
+    def operator_end(self, action: str) -> None:
+        """End the mission now: ``land`` (descend, LAND) or ``return`` (RTL) every vehicle."""
+        self._refuse_if_ending("land" if action == "land" else "rtl")
+        self.end_action = "land" if action == "land" else "return"
+        self.paused = False
+        self.record("operator", verb=action, step=self.step)
+        self.request_end(f"operator: {'land' if action == 'land' else 'rtl'}")
+
+    def _refuse_if_ending(self, verb: str) -> None:
+        if self.end_reason is not None or self.phase == "done":
+            raise OperatorRefused(f"{verb}: the mission is already ending ({self.end_reason or 'done'})")
+
+    def _notify(self, hook: Callable[..., None], *args: object) -> None:
+        """Tell the operators' view; whatever goes wrong there must not touch the flight."""
+        try:
+            hook(self, *args)
+        except Exception:
+            log.exception("operator view hook failed (ignored)")
+
     def record(self, kind: str, **fields: object) -> None:
         if self.log is not None:
             self.log.record(kind, t=round(self.clock() - self.started, 3), **fields)
@@ -104,6 +181,7 @@ class Mission:
         self.phase = phase
         log.info("phase: %s", phase)
         self.record("phase", phase=phase, step=self.step)
+        self._notify(self.on_phase)
 
     @property
     def poll_s(self) -> float:
@@ -243,6 +321,10 @@ class Mission:
             if self._end.is_set():
                 break
             self.step = t
+            if self.paused:
+                await self._hold()
+                if self._end.is_set():
+                    break
             self._rejoin()
             step_start = self.clock()
             if t > 0:
@@ -266,10 +348,11 @@ class Mission:
             plan = sorted(s for s in self.in_plan if self.alive(s))
             current = np.array([self.nodes[s] for s in plan], dtype=np.int64)
             last_detection = self.buffer.last_at
+            alpha = self.planner.alpha
             out = self.planner.step(current, detections, dt)
             self._latency_mark = (t, last_detection, now, self.clock())
             self.record(
-                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, sysids=plan, nodes=current,
+                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, alpha=alpha, sysids=plan, nodes=current,
                 next_nodes=out.nodes, points={s: self.points[s] for s in plan}, detections=detections,
                 tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
                 believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
@@ -277,8 +360,36 @@ class Mission:
             self.believed_g = out.believed_g
             for s, k in zip(plan, out.nodes):
                 self.nodes[s] = int(k)
+            self._notify(self.on_step, self._report(t, alpha, plan, current, out))
         if self.end_reason is None:
             self.end_reason = f"{self.cfg.mission.steps} steps done"
+
+    async def _hold(self) -> None:
+        """Paused: no planning, every vehicle keeps its current setpoint, streamed and renewed.
+
+        Holding is an active decision of the mission, so the streams are renewed (not left to
+        expire -- an expired stream would hand the vehicles to the autopilot's failsafe).
+        """
+        self.set_phase("paused")
+        while self.paused and not self._end.is_set() and not self.aborted:
+            self._rejoin()
+            self.streams.renew()
+            await asyncio.sleep(self.poll_s)
+        self.streams.renew()
+        if not self._end.is_set():
+            self.set_phase(f"step {self.step + 1}/{self.cfg.mission.steps}: resumed")
+
+    def _report(self, t: int, alpha: float, plan: list[int], current: np.ndarray, out) -> StepReport:
+        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
+        points = hover_points(self.tree, [int(k) for k in out.nodes], [self.slot[s] for s in plan], offsets)
+        tracker = self.planner.tracker
+        return StepReport(
+            step=t, alpha=alpha, planner=self.cfg.planner.name, sysids=list(plan), nodes=current.copy(),
+            next_nodes=np.asarray(out.nodes).copy(), next_points=np.asarray(points, dtype=float).reshape(-1, 3),
+            beliefs=out.beliefs, velocities=tracker.mean[0][:, [1, 3]].copy(), position_var=tracker.cov[0][:, 0].copy(),
+            seen=out.seen, believed_g=out.believed_g, believed_g_mean=self.planner.believed_g_mean,
+            believed_observed=out.believed_observed,
+        )
 
     def _rejoin(self) -> None:
         """Lost vehicles leave the plan; vehicles heard again and still flying offboard rejoin it."""
@@ -399,16 +510,16 @@ class Mission:
         await self._wait_until(lambda: self._arrived(flying), self.g.land_timeout_s, "descent", ignore_end=True)
 
     async def _finish(self) -> Outcome:
-        if self.g.end_action == "land":
+        if self.end_action == "land":
             await self._descend()
-        self.set_phase("landing" if self.g.end_action == "land" else "returning")
+        self.set_phase("landing" if self.end_action == "land" else "returning")
         self.streams.stop_all()
         flying = [v for v in self.vehicles if self.alive(v.sysid) and (v.state.armed or v.state.in_air)]
 
         async def bring_down(v: Vehicle) -> None:
             try:
                 await v.setpoints_stopped()
-                if self.g.end_action == "land":
+                if self.end_action == "land":
                     await v.land()
                 else:
                     await v.return_to_launch()
