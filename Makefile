@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench clean system-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,8 +16,20 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/gcs demo
 
+## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if missing
+SYSTEM_DEPS := mosquitto:/usr/sbin/mosquitto chromium:/usr/bin/chromium
+system-deps:
+	@missing=""; for dep in $(SYSTEM_DEPS); do pkg=$${dep%%:*}; bin=$${dep#*:}; \
+	  if [ ! -x "$$bin" ]; then missing="$$missing $$pkg"; fi; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "system-deps: installing$$missing with apt-get"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
+	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; \
+	else echo "system-deps: mosquitto and chromium present"; fi
+
 ## make test: the whole test suite
-test: $(STAMP)
+test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q
 
 ## make bench: speed measurements (not part of the test suite)

@@ -107,11 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_experiments(sub)
     from gcs.demo import add_demo
     from gcs.evaluate import add_evaluate
+    from gcs.replay import add_replay
     from gcs.serve import add_serve
 
     add_serve(sub)
     add_demo(sub)
     add_evaluate(sub)
+    add_replay(sub)
     return parser
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import aiohttp
 
-from tests.mqtt_broker import free_port
+from mqtt_broker import free_port
 
 FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",

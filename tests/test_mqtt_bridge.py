@@ -13,7 +13,7 @@ import pytest
 
 from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
-from tests.mqtt_broker import Broker, free_port
+from mqtt_broker import Broker, free_port
 
 
 @pytest.fixture(params=["mosquitto", "amqtt"])
