@@ -17,9 +17,9 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+from typing import Self
 
 import aiohttp
-
 from mqtt_broker import free_port
 
 FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -58,7 +58,7 @@ class Browser:
             time.sleep(0.1)
         raise TimeoutError("chromium did not open its debugging port")
 
-    async def __aenter__(self) -> "Browser":
+    async def __aenter__(self) -> Self:
         url = await asyncio.to_thread(self._page_ws_url)
         self._session = aiohttp.ClientSession()
         self._ws = await self._session.ws_connect(url, max_msg_size=64 * 2**20)

@@ -55,7 +55,7 @@ class Broker:
         )
         return [sys.executable, "-m", "amqtt.scripts.broker_script", "-c", str(conf)]
 
-    def start(self) -> "Broker":
+    def start(self) -> Broker:
         self.proc = subprocess.Popen(self.command(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         wait_for_port(self.port)
         return self

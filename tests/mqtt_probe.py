@@ -14,6 +14,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Self
 
 import aiomqtt
 from pydantic import BaseModel
@@ -48,7 +49,7 @@ class Probe:
     def _run(self) -> None:
         try:
             self._loop.run_until_complete(self._main())
-        except BaseException as exc:  # reported to the test through _error / wait_for
+        except BaseException as exc:  # noqa: BLE001 - reported to the test through _error / wait_for
             self._error = exc
         finally:
             self._loop.close()
@@ -81,7 +82,7 @@ class Probe:
             self._loop.call_soon_threadsafe(self._stop.set)
         self._thread.join(10)
 
-    def __enter__(self) -> Probe:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -10,11 +10,11 @@ import time
 import urllib.request
 
 import numpy as np
+from cdp import Browser
 from PIL import Image
 
 from gcs.bridges.livemap import LiveMap
 from gcs.bridges.messages import Layout, Status, Track, Tracks, VehicleState
-from cdp import Browser
 
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
 

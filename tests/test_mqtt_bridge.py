@@ -10,10 +10,10 @@ import uuid
 
 import aiomqtt
 import pytest
+from mqtt_broker import Broker, free_port
 
 from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
-from mqtt_broker import Broker, free_port
 
 
 @pytest.fixture(params=["mosquitto", "amqtt"])

@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
-from serve_harness import ENV, fleet, gcs_serve, read_truth
-
-from gcs.bridges.messages import CommandResult, Layout, Metrics, Plan, Status, Tracks, VehicleState
 from cdp import Browser, chromium_path
 from mqtt_broker import Broker
 from mqtt_probe import Probe
+from PIL import Image
+from serve_harness import ENV, fleet, gcs_serve, read_truth
+
+from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleState
 
 SPEEDUP = "10"
 PREFIX = "e2e"
@@ -233,7 +233,7 @@ def test_land_ends_the_mission_with_everyone_down_and_exit_0(commanded):
 
 def _replay(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "replay", *args], capture_output=True, text=True,
-                          timeout=120, env=ENV)
+                          timeout=120, env=ENV, check=False)
 
 
 def test_replay_draws_the_recorded_mission(commanded, tmp_path):
@@ -266,26 +266,28 @@ def test_replay_refuses_bad_input_with_one_line_and_exit_2(commanded, tmp_path):
 def test_broker_restart_mid_mission_loses_no_flight_control(tmp_path):
     broker = Broker().start()
     try:
-        with gcs_serve(tmp_path, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-prefix",
-                       PREFIX) as gcs:
-            with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                       "--truth-log", str(tmp_path / "truth.jsonl")):
-                with Probe(broker.port, PREFIX) as probe:
-                    probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
-                broker.stop()  # no persistence: it forgets every retained message
-                down_at = steps_recorded(gcs)
-                time.sleep(3.0)
-                during = steps_recorded(gcs)
-                broker.start()
-                with Probe(broker.port, PREFIX) as probe:
-                    # the bridge reconnects by itself and restores the retained state on the new broker
-                    status = probe.wait_for("status", Status, timeout=30, what="after the restart")
-                    state = probe.wait_for("vehicles/+/state", VehicleState, timeout=10, what="after the restart")
-                    fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=30,
-                                           what="after the restart")
-                    layout = probe.wait_for("layout", Layout, timeout=5, what="after the restart")
-                    rtl = probe.command("rtl", json.dumps({"request_id": "r1"}))  # commands work again
-                    code = gcs.wait(timeout=150)
+        with (
+            gcs_serve(tmp_path, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-prefix",
+                      PREFIX) as gcs,
+            fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
+                  "--truth-log", str(tmp_path / "truth.jsonl")),
+        ):
+            with Probe(broker.port, PREFIX) as probe:
+                probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
+            broker.stop()  # no persistence: it forgets every retained message
+            down_at = steps_recorded(gcs)
+            time.sleep(3.0)
+            during = steps_recorded(gcs)
+            broker.start()
+            with Probe(broker.port, PREFIX) as probe:
+                # the bridge reconnects by itself and restores the retained state on the new broker
+                status = probe.wait_for("status", Status, timeout=30, what="after the restart")
+                state = probe.wait_for("vehicles/+/state", VehicleState, timeout=10, what="after the restart")
+                fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=30,
+                                       what="after the restart")
+                layout = probe.wait_for("layout", Layout, timeout=5, what="after the restart")
+                rtl = probe.command("rtl", json.dumps({"request_id": "r1"}))  # commands work again
+                code = gcs.wait(timeout=150)
     finally:
         broker.stop()
     assert during > down_at  # the mission went on planning while the broker was away

@@ -63,7 +63,7 @@ def mission_state(phase: str) -> MissionState:
         return "takeoff"
     if phase == "paused":
         return "paused"
-    if phase.startswith("step") or phase.startswith("flying"):
+    if phase.startswith(("step", "flying")):
         return "flying"
     if phase in ("descending", "landing", "returning"):
         return "landing"

@@ -79,7 +79,7 @@ class LiveMap:
             await self._runner.cleanup()
             self._runner = None
             raise
-        sockets = site._server.sockets if site._server else []  # noqa: SLF001 - aiohttp has no public API for it
+        sockets = site._server.sockets if site._server else []
         self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
         self._ready.set()
         log.info("live map on %s", self.url)
@@ -126,7 +126,7 @@ class LiveMap:
             while True:
                 try:
                     event = await asyncio.wait_for(q.get(), timeout=15.0)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     await resp.write(b": keep-alive\n\n")
                     continue
                 if not event:

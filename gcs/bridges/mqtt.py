@@ -164,7 +164,7 @@ class MqttBridge:
             raw = payload if isinstance(payload, (bytes, bytearray)) else str(payload or "").encode()
             data = json.loads(raw) if raw.strip() else {}
             if not isinstance(data, dict):
-                raise ValueError("payload must be a JSON object")
+                raise ValueError("payload must be a JSON object")  # noqa: TRY004 - reported as malformed
             request_id = data.get("request_id") if isinstance(data.get("request_id"), str) else None
             if verb not in VERBS:
                 raise ValueError(f"unknown command {verb!r} (known: {', '.join(VERBS)})")
