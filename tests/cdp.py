@@ -42,8 +42,13 @@ class Browser:
             [exe, *FLAGS, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self._ids = itertools.count(1)
+        self._ws_url: str | None = None
         self._ws: aiohttp.ClientWebSocketResponse | None = None
         self._session: aiohttp.ClientSession | None = None
+
+    def wait_ready(self, timeout: float = 20.0) -> None:
+        """Block until the browser listens (its start-up is the expensive part: do it before timing matters)."""
+        self._ws_url = self._page_ws_url(timeout)
 
     def _page_ws_url(self, timeout: float = 20.0) -> str:
         deadline = time.monotonic() + timeout
@@ -59,7 +64,7 @@ class Browser:
         raise TimeoutError("chromium did not open its debugging port")
 
     async def __aenter__(self) -> Self:
-        url = await asyncio.to_thread(self._page_ws_url)
+        url = self._ws_url or await asyncio.to_thread(self._page_ws_url)
         self._session = aiohttp.ClientSession()
         self._ws = await self._session.ws_connect(url, max_msg_size=64 * 2**20)
         await self.call("Page.enable")
@@ -70,11 +75,17 @@ class Browser:
             await self._ws.close()
         if self._session is not None:
             await self._session.close()
-        self.proc.terminate()
-        try:
-            self.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+        self.stop()
+
+    def stop(self) -> None:
+        """End the browser process (idempotent)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
         shutil.rmtree(self.profile, ignore_errors=True)
 
     async def call(self, method: str, **params) -> dict:

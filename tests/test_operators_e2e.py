@@ -13,6 +13,7 @@ client (:class:`tests.mqtt_probe.Probe`) and headless Chromium.  Two missions:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import json
 import math
@@ -60,10 +61,10 @@ def colour_pixels(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:
     return int((np.abs(pixels - np.array(rgb, dtype=np.int16)) <= tol).all(axis=-1).sum())
 
 
-async def look_at_the_map(url: str, shot: Path) -> dict:
+async def look_at_the_map(browser: Browser, url: str, shot: Path) -> dict:
     """Open the page, read the vehicles twice (until one moved), take a screenshot."""
     js_positions = "Object.values(liveMapState.vehicles).map(v => [v.sysid, v.x, v.y])"
-    async with Browser() as browser:
+    async with browser:
         await browser.goto(url)
         await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3", timeout=20)
         await browser.wait_for("liveMapState.layout !== null && liveMapState.tracks.length > 0", timeout=20)
@@ -86,60 +87,62 @@ def commanded(tmp_path_factory):
     """One mission, commanded from start to end; every observation kept for the tests below."""
     d = tmp_path_factory.mktemp("commanded")
     obs: dict = {"dir": d}
-    broker = Broker().start()
-    try:
-        with Probe(broker.port, PREFIX) as probe:
-            with gcs_serve(d, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-prefix",
-                           PREFIX, "--http", "127.0.0.1:0") as gcs:
-                url = read_until(gcs, MAP).group(1)
-                with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                           "--truth-log", str(d / "truth.jsonl")):
-                    probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
-                    obs["map"] = asyncio.run(look_at_the_map(url, d / "map.png"))
+    with contextlib.ExitStack() as stack:  # unwound in reverse: fleet, browser, gcs, probe, broker
+        broker = Broker().start()
+        stack.callback(broker.stop)
+        probe = stack.enter_context(Probe(broker.port, PREFIX))
+        gcs = stack.enter_context(gcs_serve(d, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}",
+                                            "--mqtt-prefix", PREFIX, "--http", "127.0.0.1:0"))
+        url = read_until(gcs, MAP).group(1)
+        # Chromium starts before anything flies: its start-up takes both cores for a moment, and at
+        # --speedup 10 the emulator's COM_OF_LOSS_T (1 s) is 0.1 s of wall time.
+        browser = Browser()
+        stack.callback(browser.stop)
+        browser.wait_ready()
+        stack.enter_context(fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
+                                  "--truth-log", str(d / "truth.jsonl")))
+        probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
+        obs["map"] = asyncio.run(look_at_the_map(browser, url, d / "map.png"))
 
-                    # set_alpha: answered, and the next plan uses it
-                    mark = probe.mark()
-                    obs["alpha_result"] = probe.command("set_alpha", json.dumps({"alpha": 0.9, "request_id": "a1"}))
-                    obs["alpha_step"] = steps_recorded(gcs)
-                    obs["plan_after_alpha"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["alpha_step"],
-                                                             since=mark, timeout=30, what="after set_alpha")
+        # set_alpha: answered, and the next plan uses it
+        mark = probe.mark()
+        obs["alpha_result"] = probe.command("set_alpha", json.dumps({"alpha": 0.9, "request_id": "a1"}))
+        obs["alpha_step"] = steps_recorded(gcs)
+        obs["plan_after_alpha"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["alpha_step"], since=mark,
+                                                 timeout=30, what="after set_alpha")
 
-                    # malformed or impossible commands: an error each, nothing changes
-                    obs["bad"] = [probe.command(v, p) for v, p in [
-                        ("set_alpha", json.dumps({"alpha": 7})), ("set_alpha", "{not json"),
-                        ("set_alpha", "{}"), ("explode", "{}"), ("land", json.dumps({"colour": "red"})),
-                        ("pause", "[1, 2]"), ("resume", "")]]
-                    mark = probe.mark()
-                    obs["after_bad_step"] = steps_recorded(gcs)
-                    obs["plan_after_bad"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["after_bad_step"],
-                                                           since=mark, timeout=30, what="after the bad commands")
+        # malformed or impossible commands: an error each, nothing changes
+        obs["bad"] = [probe.command(v, p) for v, p in [
+            ("set_alpha", json.dumps({"alpha": 7})), ("set_alpha", "{not json"), ("set_alpha", "{}"),
+            ("explode", "{}"), ("land", json.dumps({"colour": "red"})), ("pause", "[1, 2]"), ("resume", "")]]
+        mark = probe.mark()
+        obs["after_bad_step"] = steps_recorded(gcs)
+        obs["plan_after_bad"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["after_bad_step"], since=mark,
+                                               timeout=30, what="after the bad commands")
 
-                    # pause: the steps stop, the vehicles hold in OFFBOARD without expiring streams
-                    obs["pause_result"] = probe.command("pause", json.dumps({"request_id": "p1"}))
-                    probe.wait_for("status", Status, lambda s: s.state == "paused", timeout=30, what="paused")
-                    paused_at = steps_recorded(gcs)
-                    mark = probe.mark()
-                    time.sleep(3.0)  # 30 vehicle seconds: thirty setpoint expiries
-                    obs["paused_steps"] = (paused_at, steps_recorded(gcs))
-                    obs["paused_states"] = probe.models("vehicles/+/state", VehicleState, since=mark)
-                    obs["paused_metrics"] = probe.models("metrics", Metrics, since=mark)
+        # pause: the steps stop, the vehicles hold in OFFBOARD without expiring streams
+        obs["pause_result"] = probe.command("pause", json.dumps({"request_id": "p1"}))
+        probe.wait_for("status", Status, lambda s: s.state == "paused", timeout=30, what="paused")
+        paused_at = steps_recorded(gcs)
+        mark = probe.mark()
+        time.sleep(3.0)  # 30 vehicle seconds: thirty setpoint expiries
+        obs["paused_steps"] = (paused_at, steps_recorded(gcs))
+        obs["paused_states"] = probe.models("vehicles/+/state", VehicleState, since=mark)
+        obs["paused_metrics"] = probe.models("metrics", Metrics, since=mark)
 
-                    # resume: the steps go on
-                    obs["resume_result"] = probe.command("resume")
-                    mark = probe.mark()
-                    obs["resumed_metrics"] = probe.wait_for("metrics", Metrics, lambda m: m.step >= paused_at,
-                                                            since=mark, timeout=30, what="after resume")
+        # resume: the steps go on
+        obs["resume_result"] = probe.command("resume")
+        mark = probe.mark()
+        obs["resumed_metrics"] = probe.wait_for("metrics", Metrics, lambda m: m.step >= paused_at, since=mark,
+                                                timeout=30, what="after resume")
 
-                    # land: ends the mission, everyone down, exit 0
-                    obs["land_result"] = probe.command("land", json.dumps({"request_id": "l1"}))
-                    obs["code"] = gcs.wait(timeout=120)
-                    obs["final_status"] = probe.wait_for("status", Status, lambda s: s.state in ("done", "failed"),
-                                                         timeout=10, what="final")
-                obs["gcs"] = gcs
-            obs["probe_messages"] = list(probe.messages)
-            obs["probe"] = probe
-    finally:
-        broker.stop()
+        # land: ends the mission, everyone down, exit 0
+        obs["land_result"] = probe.command("land", json.dumps({"request_id": "l1"}))
+        obs["code"] = gcs.wait(timeout=120)
+        obs["final_status"] = probe.wait_for("status", Status, lambda s: s.state in ("done", "failed"),
+                                             timeout=10, what="final")
+        obs["gcs"] = gcs
+        obs["probe"] = probe
     return obs
 
 
