@@ -218,8 +218,9 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
             announce(f"gcs serve: MQTT {b.mqtt} prefix {b.mqtt_prefix}/")
     mqtt = ops.mqtt
     ops.feed = MissionFeed(cfg, mission, sinks, dropped=(lambda: mqtt.stats.dropped) if mqtt else (lambda: 0))
-    if mqtt is not None:
-        mqtt.handler = ops.feed.handle
+    for bridge in (mqtt, ops.livemap):  # the same commands by MQTT and from the map page
+        if bridge is not None:
+            bridge.handler = ops.feed.handle
     ops.feed.publish_layout()
     ops.feed.publish_status()
     ops.jobs.append(("feed", ops.feed.run))

@@ -5,16 +5,19 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import io
+import json
 import math
 import time
+import urllib.error
 import urllib.request
 
 import numpy as np
 from cdp import Browser
 from PIL import Image
 
+from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
-from gcs.bridges.messages import Layout, Status, Track, Tracks, VehicleState
+from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleState
 
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
 
@@ -78,3 +81,59 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
         faded = tuple(int(c * 0.33 + 255 * 0.67) for c in rgb)
         assert colour_pixels(png, rgb) + colour_pixels(png, faded, tol=30) > 200, f"depth {d} footprint not drawn"
     assert colour_pixels(png, (0xD6, 0x27, 0x28)) > 50, "tracks not drawn"
+
+
+def test_commands_from_the_page_are_validated_and_answered():
+    """The page's buttons post the MQTT commands' payloads; bad ones never reach the mission."""
+    calls: list[tuple[str, float | None]] = []
+
+    async def handler(verb: str, req: CommandRequest) -> None:
+        if verb == "resume":
+            raise CommandRefused("the mission is not paused")
+        calls.append((verb, req.alpha))
+
+    def post(port: int, verb: str, body: bytes, headers: dict[str, str]) -> tuple[int, dict]:
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/api/cmd/{verb}", data=body, headers=headers)
+        try:
+            with urllib.request.urlopen(req, timeout=5) as r:
+                return r.status, json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read())
+
+    async def scenario():
+        lm = LiveMap(port=0, handler=handler)
+        server = asyncio.create_task(lm.run())
+        port = await lm.ready()
+        lm.publish("layout", Layout(time=time.time(), length=400.0, width=400.0, eps=4, z0=10.0), retain=True)
+        shown = {}
+        try:
+            async with Browser() as browser:
+                await browser.goto(f"http://127.0.0.1:{port}/")
+                await browser.wait_for("document.getElementById('cmd-pause') !== null")
+                for verb, alpha in [("pause", None), ("set_alpha", "0.3"), ("set_alpha", "7"), ("resume", None)]:
+                    if alpha is not None:
+                        await browser.evaluate(f"document.getElementById('alpha').value = '{alpha}'")
+                    await browser.evaluate(f"document.getElementById('cmd-{verb}').click()")
+                    shown[(verb, alpha)] = await browser.wait_for(
+                        f"(t => t.startsWith('{verb}: ') && t !== '{verb}: sent' && t)"
+                        f"(document.getElementById('cmd-result').textContent)")
+            json_ = {"Content-Type": "application/json"}
+            outside = [
+                await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "text/plain"}),
+                await asyncio.to_thread(post, port, "land", b"{}", {**json_, "Origin": "http://evil.example"}),
+                await asyncio.to_thread(post, port, "land", b"[1]", json_),
+                await asyncio.to_thread(post, port, "rtl", b'{"request_id": "r"}', json_),
+            ]
+        finally:
+            server.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await server
+        return shown, outside
+
+    shown, outside = asyncio.run(scenario())
+    assert shown[("pause", None)] == "pause: ok" and shown[("set_alpha", "0.3")] == "set_alpha: ok"
+    assert "less than or equal to 1" in shown[("set_alpha", "7")]
+    assert "not paused" in shown[("resume", None)]
+    assert [code for code, _ in outside] == [415, 403, 400, 200]
+    assert outside[3][1]["ok"] and outside[3][1]["request_id"] == "r"
+    assert calls == [("pause", None), ("set_alpha", 0.3), ("rtl", None)]  # only the valid ones, in order

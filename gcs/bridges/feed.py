@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from pydantic import BaseModel
 
+from gcs.bridges.commands import CommandRefused
 from gcs.bridges.messages import (
     Assignment,
     CommandRequest,
@@ -37,7 +38,6 @@ from gcs.bridges.messages import (
     Tracks,
     VehicleState,
 )
-from gcs.bridges.mqtt import CommandRefused
 from gcs.mission.flight import Mission, OperatorRefused, Outcome, StepReport
 from vehicles.adapters.pymavlink_vehicle import FLAVOURS
 from vehicles.state import LinkState

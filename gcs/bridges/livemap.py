@@ -7,7 +7,11 @@ of every topic (a new viewer gets the whole picture at once) and pushes each new
 page through a bounded queue: a slow or stalled browser loses updates, never the mission's time.
 
 It takes the same ``publish(suffix, message, qos=, retain=)`` calls as the MQTT bridge, so the
-mission feeds both through one interface.
+mission feeds both through one interface, and the same commands: ``POST /api/cmd/<verb>`` with the
+JSON payload of ``P/cmd/<verb>`` answers with the :class:`~gcs.bridges.messages.CommandResult`
+(200 when done, 400 when malformed or refused).  Only ``Content-Type: application/json`` from the
+page's own origin is taken, so another web site open in the operator's browser cannot post one
+(a cross-origin JSON POST needs a CORS preflight, which this server never grants).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from importlib import resources
 from aiohttp import web
 from pydantic import BaseModel
 
+from gcs.bridges.commands import CommandHandler, execute
+
 log = logging.getLogger("gcs.livemap")
 
 ASSETS = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascript"),
@@ -33,6 +39,7 @@ class LiveMap:
     host: str = "127.0.0.1"
     port: int = 8080
     queue_size: int = 256
+    handler: CommandHandler | None = None
     dropped: int = 0
     _latest: dict[str, str] = field(default_factory=dict)
     _clients: set[asyncio.Queue[str]] = field(default_factory=set)
@@ -70,6 +77,7 @@ class LiveMap:
             app.router.add_get(path, self._asset)
         app.router.add_get("/events", self._events)
         app.router.add_get("/api/snapshot", self._snapshot)
+        app.router.add_post("/api/cmd/{verb}", self._command)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=0.5)
         await self._runner.setup()
         try:
@@ -110,6 +118,16 @@ class LiveMap:
         name, kind = ASSETS[request.path]
         body = resources.files("gcs.bridges").joinpath("static", name).read_bytes()
         return web.Response(body=body, content_type=kind, headers={"Cache-Control": "no-cache"})
+
+    async def _command(self, request: web.Request) -> web.Response:
+        verb = request.match_info["verb"]
+        origin = request.headers.get("Origin")
+        if origin is not None and origin != f"{request.scheme}://{request.host}":
+            return web.json_response({"ok": False, "error": f"origin {origin} may not command"}, status=403)
+        if request.content_type != "application/json":
+            return web.json_response({"ok": False, "error": "Content-Type must be application/json"}, status=415)
+        result = await execute(verb, await request.read(), self.handler, source="HTTP")
+        return web.json_response(json.loads(result.model_dump_json()), status=200 if result.ok else 400)
 
     async def _snapshot(self, request: web.Request) -> web.Response:
         return web.json_response({k: json.loads(v)["message"] for k, v in self._latest.items()})

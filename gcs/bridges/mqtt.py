@@ -12,29 +12,23 @@ A message whose publication fails stays at the head of the buffer and goes out a
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import os
 import secrets
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 import aiomqtt
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel
 
 from gcs.bridges.addresses import parse_mqtt_url
-from gcs.bridges.messages import VERBS, CommandRequest, CommandResult, Status
+from gcs.bridges.commands import CommandHandler, CommandRefused, execute
+from gcs.bridges.messages import Status
 
 log = logging.getLogger("gcs.mqtt")
 
 
-class CommandRefused(Exception):
-    """Raised by a command handler to refuse a valid command (the reason goes to the operator)."""
-
-
-CommandHandler = Callable[[str, CommandRequest], Awaitable[None]]
 __all__ = ["BridgeStats", "CommandHandler", "CommandRefused", "MqttBridge", "parse_mqtt_url"]
 
 
@@ -159,36 +153,7 @@ class MqttBridge:
     async def _handle(self, topic: str, payload: object) -> None:
         verb = topic.removeprefix(self.topic("cmd/"))
         self.stats.commands += 1
-        request_id = None
-        try:
-            raw = payload if isinstance(payload, (bytes, bytearray)) else str(payload or "").encode()
-            data = json.loads(raw) if raw.strip() else {}
-            if not isinstance(data, dict):
-                raise ValueError("payload must be a JSON object")  # noqa: TRY004 - reported as malformed
-            request_id = data.get("request_id") if isinstance(data.get("request_id"), str) else None
-            if verb not in VERBS:
-                raise ValueError(f"unknown command {verb!r} (known: {', '.join(VERBS)})")
-            request = CommandRequest.model_validate(data)
-            if verb == "set_alpha" and request.alpha is None:
-                raise ValueError("set_alpha needs a field 'alpha' in [0, 1]")
-            if self.handler is None:
-                raise CommandRefused("this ground station takes no commands")
-            await self.handler(verb, request)
-            result = CommandResult(time=time.time(), verb=verb, request_id=request_id, ok=True)
-        except ValidationError as exc:
-            err = exc.errors()[0]
-            where = ".".join(str(p) for p in err["loc"]) or "payload"
-            result = self._error(verb, request_id, f"{where}: {err['msg']}")
-        except (ValueError, UnicodeDecodeError) as exc:
-            result = self._error(verb, request_id, f"malformed command: {exc}")
-        except CommandRefused as exc:
-            result = self._error(verb, request_id, f"refused: {exc}")
-        except Exception as exc:  # a failing handler must not take the bridge (or the mission) down
-            log.exception("MQTT command %s failed", verb)
-            result = self._error(verb, request_id, f"failed: {type(exc).__name__}: {exc}")
+        result = await execute(verb, payload, self.handler, source="MQTT")
+        if not result.ok:
+            self.stats.command_errors += 1
         self.publish(f"cmd/{verb}/result", result, qos=1)
-
-    def _error(self, verb: str, request_id: str | None, reason: str) -> CommandResult:
-        self.stats.command_errors += 1
-        log.warning("MQTT command %s rejected: %s", verb, reason)
-        return CommandResult(time=time.time(), verb=verb, request_id=request_id, ok=False, error=reason)

@@ -152,5 +152,23 @@ events.onmessage = (e) => {
   apply(JSON.parse(e.data));
   if (!pending) { pending = true; setTimeout(() => { pending = false; render(); }, 30); }
 };
+// Operator commands: the same verbs and payloads as MQTT P/cmd/<verb>, answered with a CommandResult.
+async function command(verb) {
+  const body = verb === "set_alpha" ? { alpha: Number(document.getElementById("alpha").value) } : {};
+  const out = document.getElementById("cmd-result");
+  out.textContent = `${verb}: sent`;
+  try {
+    const resp = await fetch(`/api/cmd/${verb}`, {
+      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+    });
+    const result = await resp.json();
+    out.textContent = result.ok ? `${verb}: ok` : `${verb}: ${result.error}`;
+  } catch (err) {
+    out.textContent = `${verb}: no answer (${err})`;
+  }
+}
+for (const button of document.querySelectorAll("#controls button")) {
+  button.addEventListener("click", () => command(button.dataset.verb));
+}
 window.liveMapState = state;
 fitCanvas();
