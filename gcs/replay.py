@@ -200,7 +200,7 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
         ax2.step(steps, m.alpha, where="post", color="0.5", lw=1.0)
         ax2.set_ylabel("alpha", color="0.5")
         ax2.set_ylim(-0.05, 1.05)
-    ax.set_ylim(0, 1.02)
+    ax.set_ylim(-0.05, 1.05)  # the same scale as alpha's axis
     ax.set_xlabel("step t")
     ax.set_ylabel("g_t (Eq. 15)")
     ax.set_title("Instantaneous score g_t")
