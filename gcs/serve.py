@@ -164,7 +164,7 @@ class Bridges:
         if self.feed is not None:
             self.feed.publish_end(outcome)
         if self.mqtt is not None and not await self.mqtt.flush(FINAL_FLUSH_S):
-            log.warning("MQTT: %d messages not delivered at the end (broker away)", len(self.mqtt._outbox))
+            log.warning("MQTT: %d messages not delivered at the end (broker away)", self.mqtt.pending)
         if self.mqtt is not None or self.livemap is not None:
             outcome.summary["bridges"] = self.stats()
         return outcome

@@ -86,6 +86,11 @@ class MqttBridge:
         self._outbox.append(item)
         self._wake.set()
 
+    @property
+    def pending(self) -> int:
+        """Messages waiting for the broker."""
+        return len(self._outbox)
+
     async def flush(self, timeout: float) -> bool:
         """Wait until the buffer is empty (True) or ``timeout`` passes (False)."""
         deadline = time.monotonic() + timeout
