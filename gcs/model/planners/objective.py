@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from gcs.model.metrics import instantaneous_g
+from gcs.model.planners.counts import leaf_coords  # noqa: F401 - re-exported for the planners
 from gcs.model.quadtree import QuadTree
 from gcs.model.sensor import coverage, occupancy
 
@@ -34,12 +35,6 @@ def believed_objective(tree: QuadTree, nodes: np.ndarray, beliefs: np.ndarray, a
     occ = occupancy(tree, np.asarray(nodes, dtype=np.int64))
     cov = coverage(tree, occ, beliefs[..., 0], beliefs[..., 1])
     return instantaneous_g(cov.best_depth, tree.eps, alpha)
-
-
-def leaf_coords(tree: QuadTree, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Leaf column and row of points (..., 2), clamped to the region, as contiguous int64 arrays."""
-    ix, iy = tree.leaf_xy(positions[..., 0], positions[..., 1])
-    return np.ascontiguousarray(ix, dtype=np.int64), np.ascontiguousarray(iy, dtype=np.int64)
 
 
 @numba.njit(cache=True)
