@@ -121,7 +121,7 @@ def _draw_block(streams: list, spec: MissionSpec, steps: int, guessing: np.ndarr
     no_guesses = np.zeros((steps, b, GUESSES, 2))
     for s, guess in zip(streams, guessing):
         d = {"world": s.world.standard_normal((steps, b, 4))}
-        d.update(draw_sensor(s.sensor, spec.sensor, steps, b, a))
+        d.update(draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false))
         d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2)) if guess else no_guesses
         d["planner"] = s.planner.uniform(size=(steps, a))
         per_run.append(d)

@@ -81,3 +81,20 @@ def test_seeds_matter():
     b = run_batch(spec_for(**{"mission.steps": 100, "simulation.seed": 2}), [0, 1])
     assert not np.array_equal(a.psi, b.psi)
     assert a.g[0] != a.g[1]
+
+
+def test_misses_and_false_positives_do_not_change_the_noise_numbers():
+    """Paired comparisons over the sensor's parameters: each draws from its own stream."""
+    from gcs.model.randomness import run_streams
+    from gcs.simulation import _draw_block
+
+    def block(**sensor):
+        spec = spec_for(**{"sensor.noise": 25.0, **{f"sensor.{k}": v for k, v in sensor.items()}})
+        return _draw_block([run_streams(3, i) for i in range(2)], spec, 20, np.array([True, True]))
+
+    plain, missing, false = block(), block(miss_probability=0.3), block(false_positive_rate=0.2)
+    assert "miss" not in plain and "miss" in missing and "fp_where" in false
+    assert np.array_equal(plain["noise"], missing["noise"]) and np.array_equal(plain["noise"], false["noise"])
+    assert np.array_equal(plain["world"], false["world"]) and np.array_equal(plain["guesses"], missing["guesses"])
+    both = block(miss_probability=0.3, false_positive_rate=0.2)
+    assert np.array_equal(both["miss"], missing["miss"]) and np.array_equal(both["fp_target"], false["fp_target"])

@@ -2,8 +2,9 @@
 
 Run ``i`` of a batch seeded with ``seed`` always draws from ``SeedSequence(seed, spawn_key=(i,))``,
 whatever the number of runs, workers or lockstep batch it shares; each concern (the world's
-motion, the sensor, the tracker's guesses, randomised planners, the start positions) has its own
-child stream, so changing the planner never changes the targets' tracks or the sensor noise
+motion, the sensor's noise, misses and false positives, the tracker's guesses, randomised planners,
+the start positions) has its own child stream, so changing the planner never changes the targets'
+tracks or the sensor noise, and changing the miss or false-positive rate never changes the noise
 (common random numbers for paired comparisons).  No global random state is used anywhere.
 """
 
@@ -13,16 +14,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STREAMS = ("world", "sensor", "tracker", "planner", "start")
+# Appending a stream never changes the earlier ones (child i of a SeedSequence depends on i only).
+STREAMS = ("world", "sensor", "tracker", "planner", "start", "sensor_miss", "sensor_false")
 
 
 @dataclass
 class RunStreams:
     world: np.random.Generator
-    sensor: np.random.Generator
+    sensor: np.random.Generator  # measurement noise
     tracker: np.random.Generator
     planner: np.random.Generator
     start: np.random.Generator
+    sensor_miss: np.random.Generator  # missed detections
+    sensor_false: np.random.Generator  # false positives
 
 
 def run_streams(seed: int, run: int) -> RunStreams:

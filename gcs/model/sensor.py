@@ -122,21 +122,33 @@ class SensorDraws:
 SENSOR_DRAWS = ("noise", "miss", "fp_occurs", "fp_target", "fp_where")
 
 
-def draw_sensor(rng: np.random.Generator, model: SensorModel, steps: int, b: int, a: int) -> dict[str, np.ndarray]:
+def draw_sensor(
+    rng: np.random.Generator,
+    model: SensorModel,
+    steps: int,
+    b: int,
+    a: int,
+    miss_rng: np.random.Generator | None = None,
+    false_rng: np.random.Generator | None = None,
+) -> dict[str, np.ndarray]:
     """``steps`` steps of the sensor randomness ``model`` needs, for one run (time leading).
 
     Every draw a model needs is made whether a target is seen or not, so the numbers do not depend
-    on where the MAVs are (common random numbers across planners).
+    on where the MAVs are (common random numbers across planners).  Noise, misses and false
+    positives come from their own generators when given (``rng`` otherwise), so switching one
+    of them on or off leaves the others' numbers unchanged.
     """
+    miss_rng = rng if miss_rng is None else miss_rng
+    false_rng = rng if false_rng is None else false_rng
     d: dict[str, np.ndarray] = {}
     if model.noise > 0.0:
         d["noise"] = rng.standard_normal((steps, b, 2))
     if model.miss_probability > 0.0:
-        d["miss"] = rng.uniform(size=(steps, b))
+        d["miss"] = miss_rng.uniform(size=(steps, b))
     if model.false_positive_rate > 0.0:
-        d["fp_occurs"] = rng.uniform(size=(steps, a))
-        d["fp_target"] = rng.uniform(size=(steps, a))
-        d["fp_where"] = rng.uniform(size=(steps, a, 2))
+        d["fp_occurs"] = false_rng.uniform(size=(steps, a))
+        d["fp_target"] = false_rng.uniform(size=(steps, a))
+        d["fp_where"] = false_rng.uniform(size=(steps, a, 2))
     return d
 
 
