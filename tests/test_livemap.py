@@ -109,7 +109,7 @@ def test_commands_from_the_page_are_validated_and_answered():
         try:
             async with Browser() as browser:
                 await browser.goto(f"http://127.0.0.1:{port}/")
-                await browser.wait_for("document.getElementById('cmd-pause') !== null")
+                await browser.wait_for("window.liveMapState !== undefined")  # app.js ran: the buttons have handlers
                 for verb, alpha in [("pause", None), ("set_alpha", "0.3"), ("set_alpha", "7"), ("resume", None)]:
                     if alpha is not None:
                         await browser.evaluate(f"document.getElementById('alpha').value = '{alpha}'")
