@@ -95,7 +95,7 @@ def commanded(tmp_path_factory):
                                             "--mqtt-prefix", PREFIX, "--http", "127.0.0.1:0"))
         url = read_until(gcs, MAP).group(1)
         # Chromium starts before anything flies: its start-up takes both cores for a moment, and at
-        # --speedup 10 the emulator's COM_OF_LOSS_T (1 s) is 0.1 s of wall time.
+        # --speedup 10 the emulator's COM_OF_LOSS_T (3 s in demo.toml) is 0.3 s of wall time.
         browser = Browser()
         stack.callback(browser.stop)
         browser.wait_ready()

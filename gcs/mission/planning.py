@@ -59,10 +59,14 @@ class LivePlanner:
         self.believed_sum = 0.0
 
     def warm_up(self) -> None:
-        """Compile the planner (numba) before anything flies, so the first step does not stall the streams."""
+        """Compile (or load from numba's cache) the planner and the tracker before anything flies,
+        so the first step does not stall the event loop -- and with it the heartbeats and setpoints."""
         nodes = np.zeros((1, 1), dtype=np.int64)
         beliefs = np.full((1, self.targets, 2), 0.5) * np.array([self.tree.length, self.tree.width])
         self.planner.plan(PlanningState(tree=self.tree, nodes=nodes, beliefs=beliefs, alpha=self.alpha))
+        scratch = BatchTracker(self.model, 1, self.targets, self.tree.length, self.tree.width)
+        scratch.update_all(Measurements(np.zeros(1, np.int64), np.zeros(1, np.int64), beliefs[0, :1]))
+        scratch.predict()
 
     def step(self, nodes: np.ndarray, detections: dict[int, tuple[float, float]], dt: float) -> StepOutcome:
         """Observe at ``nodes`` (A,), fuse ``detections`` (target id -> x, y), plan the next nodes.
