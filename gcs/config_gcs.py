@@ -17,16 +17,18 @@ refused before anything flies.
 from __future__ import annotations
 
 import math
+import re
 from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from gcs.bridges.addresses import check_prefix, parse_http_address, parse_mqtt_url
+from gcs.bridges.addresses import WILDCARDS, check_prefix, is_loopback, parse_http_address, parse_mqtt_url
 
 if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
     from gcs.config import Config
 
 AdapterName = Literal["pymavlink", "mavsdk"]
+_HOST_NAME = re.compile(r"^(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)$")
 
 
 class BridgesConfig(BaseModel):
@@ -45,6 +47,22 @@ class BridgesConfig(BaseModel):
     http: str | None = Field(None, description="live map address [HOST:]PORT; None = no live map")
     state_hz: float = Field(2.0, gt=0, le=20, description="per-vehicle state messages per second (wall)")
     status_period_s: float = Field(5.0, gt=0, le=3600, description="status re-sent this often besides phase changes")
+    # --- authenticated operators: secrets come from files (or the environment), never from here
+    mqtt_username: str | None = Field(None, min_length=1, description="MQTT user of the GCS (password: "
+                                      "mqtt_password_file or $GCS_MQTT_PASSWORD)")
+    mqtt_password_file: str | None = Field(None, description="file holding the MQTT password (mode 600)")
+    mqtt_ca_file: str | None = Field(None, description="PEM CA that signed the broker's certificate "
+                                     "(mqtts://; default: the system's CAs)")
+    mqtt_cert_file: str | None = Field(None, description="PEM client certificate, if the broker asks for one")
+    mqtt_key_file: str | None = Field(None, description="its private key (mode 600), unless in mqtt_cert_file")
+    http_token_file: str | None = Field(None, description="file holding the live map's bearer token (mode 600); "
+                                        "commands need it")
+    http_token_view: bool = Field(False, description="viewing (/events, /api/snapshot) needs the token too")
+    http_hosts: list[str] = Field(default_factory=list, description="host names the live map answers to "
+                                  "besides loopback's (Host and Origin are checked against them)")
+    http_max_clients: int = Field(16, ge=1, le=1000, description="live-map event streams open at once")
+    log_lines_per_s: float = Field(10.0, gt=0, le=1000, description="log lines per second per bridge logger; "
+                                   "the rest are counted")
 
     @field_validator("mqtt")
     @classmethod
@@ -64,6 +82,38 @@ class BridgesConfig(BaseModel):
         if v is not None:
             parse_http_address(v)
         return v
+
+    @field_validator("http_hosts")
+    @classmethod
+    def _hosts(cls, v: list[str]) -> list[str]:
+        for name in v:
+            if not _HOST_NAME.match(name):
+                raise ValueError(f"{name!r}: a host name or IP address, without scheme, port or path")
+        return v
+
+    @model_validator(mode="after")
+    def _operators(self) -> BridgesConfig:
+        """Combinations that would authenticate nobody, or everybody, are refused here."""
+        problems = []
+        if self.mqtt is not None and not parse_mqtt_url(self.mqtt).tls:
+            for key in ("mqtt_ca_file", "mqtt_cert_file", "mqtt_key_file"):
+                if getattr(self, key) is not None:
+                    problems.append(f"{key} needs an mqtts:// broker URL (mqtt = {self.mqtt!r})")
+        if self.mqtt_key_file is not None and self.mqtt_cert_file is None:
+            problems.append("mqtt_key_file without mqtt_cert_file")
+        if self.http is not None:
+            host, _ = parse_http_address(self.http)
+            if not is_loopback(host) and self.http_token_file is None:
+                problems.append(f"http = {self.http!r} is reachable from other machines: set http_token_file "
+                                "(--http-token-file), or bind to 127.0.0.1")
+            if host in WILDCARDS and not self.http_hosts:
+                problems.append(f"http = {self.http!r} listens on every interface: name the addresses operators "
+                                "use in http_hosts (--http-host), so a forged Host (DNS rebinding) is refused")
+        if self.http_token_view and self.http_token_file is None:
+            problems.append("http_token_view needs http_token_file")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class GcsConfig(BaseModel):

@@ -37,6 +37,7 @@ from vehicles.link import MavLink, open_dialect
 from vehicles.state import Fleet, VehicleClock, VehicleState
 
 if TYPE_CHECKING:  # imported when configured: a GCS without bridges does not load aiohttp or aiomqtt
+    from gcs.bridges.credentials import Credentials
     from gcs.bridges.feed import MissionFeed
     from gcs.bridges.livemap import LiveMap
     from gcs.bridges.mqtt import MqttBridge
@@ -54,6 +55,14 @@ SERVE_OVERRIDES = {
     "mqtt": "gcs.bridges.mqtt",
     "mqtt_prefix": "gcs.bridges.mqtt_prefix",
     "http": "gcs.bridges.http",
+    "mqtt_username": "gcs.bridges.mqtt_username",
+    "mqtt_password_file": "gcs.bridges.mqtt_password_file",
+    "mqtt_ca_file": "gcs.bridges.mqtt_ca_file",
+    "mqtt_cert_file": "gcs.bridges.mqtt_cert_file",
+    "mqtt_key_file": "gcs.bridges.mqtt_key_file",
+    "http_token_file": "gcs.bridges.http_token_file",
+    "http_token_view": "gcs.bridges.http_token_view",
+    "http_host": "gcs.bridges.http_hosts",
 }
 
 
@@ -82,11 +91,25 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step-policy", choices=["arrive", "period"], help="gcs.step_policy")
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
     p.add_argument("--status", choices=["auto", "on", "off"], default="auto", help="live status table")
-    p.add_argument("--mqtt", metavar="mqtt://HOST:PORT", help="publish to and take commands from this MQTT broker "
-                   "(gcs.bridges.mqtt; default off)")
+    p.add_argument("--mqtt", metavar="mqtt[s]://HOST:PORT", help="publish to and take commands from this MQTT "
+                   "broker; mqtts:// is TLS (gcs.bridges.mqtt; default off)")
     p.add_argument("--mqtt-prefix", metavar="P", help="topic prefix (gcs.bridges.mqtt_prefix, default gcs)")
     p.add_argument("--http", metavar="[HOST:]PORT", help="serve the live map here; HOST defaults to 127.0.0.1 "
                    "(gcs.bridges.http; default off)")
+    # Secrets only by file or environment: a command line is visible to every user of the machine (ps).
+    p.add_argument("--mqtt-username", metavar="USER", help="MQTT user (gcs.bridges.mqtt_username); the password "
+                   "comes from --mqtt-password-file or $GCS_MQTT_PASSWORD")
+    p.add_argument("--mqtt-password-file", metavar="FILE", help="file holding the MQTT password, mode 600 "
+                   "(gcs.bridges.mqtt_password_file)")
+    p.add_argument("--mqtt-ca-file", metavar="PEM", help="CA of the broker's certificate (gcs.bridges.mqtt_ca_file)")
+    p.add_argument("--mqtt-cert-file", metavar="PEM", help="client certificate (gcs.bridges.mqtt_cert_file)")
+    p.add_argument("--mqtt-key-file", metavar="PEM", help="its private key, mode 600 (gcs.bridges.mqtt_key_file)")
+    p.add_argument("--http-token-file", metavar="FILE", help="bearer token the live map's commands need, mode 600 "
+                   "(gcs.bridges.http_token_file)")
+    p.add_argument("--http-token-view", action="store_const", const=True, help="viewing the live map needs "
+                   "the token too (gcs.bridges.http_token_view)")
+    p.add_argument("--http-host", metavar="NAME", action="append", help="a name or address operators reach the "
+                   "live map by (repeatable; gcs.bridges.http_hosts); loopback's are always allowed")
 
 
 def load_serve_config(args: argparse.Namespace) -> Config:
@@ -100,7 +123,18 @@ def load_serve_config(args: argparse.Namespace) -> Config:
     if cfg.planner.name not in PLANNERS:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
     check_envelope(cfg)
+    credentials(cfg)  # a missing, empty or world-readable secret is refused before anything runs
     return cfg
+
+
+def credentials(cfg: Config) -> Credentials:
+    """The bridges' secrets and TLS context, or a ConfigError with one line per problem."""
+    from gcs.bridges.credentials import CredentialError, load_credentials
+
+    try:
+        return load_credentials(cfg.gcs.bridges)
+    except CredentialError as exc:
+        raise ConfigError("\n".join(f"gcs.bridges.{line}" for line in str(exc).splitlines())) from None
 
 
 def add_serve(sub: argparse._SubParsersAction) -> None:
@@ -157,6 +191,7 @@ class Bridges:
     mqtt: MqttBridge | None = None
     livemap: LiveMap | None = None
     jobs: list[tuple[str, Callable[[], Coroutine[Any, Any, None]]]] = field(default_factory=list)
+    log_limits: dict = field(default_factory=dict)
 
     async def around(self, mission: Coroutine[Any, Any, Outcome]) -> Outcome:
         """Run the mission, then say how it ended and give the broker a moment to take it."""
@@ -174,7 +209,9 @@ class Bridges:
         if self.mqtt is not None:
             out["mqtt"] = {k: v for k, v in vars(self.mqtt.stats).items()}
         if self.livemap is not None:
-            out["http"] = {"dropped": self.livemap.dropped}
+            out["http"] = dict(vars(self.livemap.stats))
+        if self.log_limits:
+            out["log_lines_suppressed"] = sum(limit.suppressed for limit in self.log_limits.values())
         if self.feed is not None:
             out["feed_errors"] = self.feed.errors
         return out
@@ -197,10 +234,15 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     from gcs.bridges.livemap import LiveMap
     from gcs.bridges.mqtt import MqttBridge
 
+    from gcs.bridges.loglimit import install
+
+    ops.log_limits = install(b.log_lines_per_s)
+    secrets = credentials(cfg)
     sinks: list = []
     if b.http is not None:
         host, port = parse_http_address(b.http)
-        ops.livemap = LiveMap(host, port)
+        ops.livemap = LiveMap(host, port, token=secrets.http_token, token_view=b.http_token_view,
+                              hosts=tuple(b.http_hosts), max_clients=b.http_max_clients)
         try:
             bound = await ops.livemap.start()
         except OSError as exc:
@@ -208,14 +250,18 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
         sinks.append(ops.livemap)
         ops.jobs.append(("livemap", ops.livemap.run))
         if announce is not None:
-            announce(f"gcs serve: live map on http://{host}:{bound}/")
+            guard = "token needed for commands" + (" and viewing" if b.http_token_view else "") \
+                if secrets.http_token else "commands from this machine's browser only"
+            announce(f"gcs serve: live map on http://{host}:{bound}/ ({guard})")
     if b.mqtt is not None:
-        host, port = parse_mqtt_url(b.mqtt)
-        ops.mqtt = MqttBridge(host, port, prefix=b.mqtt_prefix, buffer=b.mqtt_buffer)
+        address = parse_mqtt_url(b.mqtt)
+        ops.mqtt = MqttBridge(address.host, address.port, prefix=b.mqtt_prefix, buffer=b.mqtt_buffer,
+                              username=secrets.mqtt_username, password=secrets.mqtt_password, tls=secrets.mqtt_tls)
         sinks.append(ops.mqtt)
         ops.jobs.append(("mqtt", ops.mqtt.run))
         if announce is not None:
-            announce(f"gcs serve: MQTT {b.mqtt} prefix {b.mqtt_prefix}/")
+            who = f" as {secrets.mqtt_username}" if secrets.mqtt_username else ""
+            announce(f"gcs serve: MQTT {b.mqtt}{who} prefix {b.mqtt_prefix}/")
     mqtt = ops.mqtt
     ops.feed = MissionFeed(cfg, mission, sinks, dropped=(lambda: mqtt.stats.dropped) if mqtt else (lambda: 0))
     for bridge in (mqtt, ops.livemap):  # the same commands by MQTT and from the map page

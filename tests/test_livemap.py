@@ -117,12 +117,15 @@ def test_commands_from_the_page_are_validated_and_answered():
                     shown[(verb, alpha)] = await browser.wait_for(
                         f"(t => t.startsWith('{verb}: ') && t !== '{verb}: sent' && t)"
                         f"(document.getElementById('cmd-result').textContent)")
-            json_ = {"Content-Type": "application/json"}
+            page = {"Origin": f"http://127.0.0.1:{port}"}  # as the page's fetch() sends it
+            json_ = {"Content-Type": "application/json", **page}
             outside = [
-                await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "text/plain"}),
+                await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "text/plain", **page}),
                 await asyncio.to_thread(post, port, "land", b"{}", {**json_, "Origin": "http://evil.example"}),
                 await asyncio.to_thread(post, port, "land", b"[1]", json_),
                 await asyncio.to_thread(post, port, "rtl", b'{"request_id": "r"}', json_),
+                # no Origin and no token configured: not the page, so no command (tests/test_livemap_auth.py)
+                await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "application/json"}),
             ]
         finally:
             server.cancel()
@@ -134,6 +137,6 @@ def test_commands_from_the_page_are_validated_and_answered():
     assert shown[("pause", None)] == "pause: ok" and shown[("set_alpha", "0.3")] == "set_alpha: ok"
     assert "less than or equal to 1" in shown[("set_alpha", "7")]
     assert "not paused" in shown[("resume", None)]
-    assert [code for code, _ in outside] == [415, 403, 400, 200]
+    assert [code for code, _ in outside] == [415, 403, 400, 200, 401]
     assert outside[3][1]["ok"] and outside[3][1]["request_id"] == "r"
     assert calls == [("pause", None), ("set_alpha", 0.3), ("rtl", None)]  # only the valid ones, in order

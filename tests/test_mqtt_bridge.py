@@ -58,8 +58,8 @@ async def with_bridge(bridge: MqttBridge, body):
 
 
 def test_url_parsing():
-    assert parse_mqtt_url("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884)
-    assert parse_mqtt_url("mqtt://broker") == ("broker", 1883)
+    assert parse_mqtt_url("mqtt://127.0.0.1:1884") == ("127.0.0.1", 1884, False)
+    assert parse_mqtt_url("mqtt://broker") == ("broker", 1883, False)
     for bad in ("http://x", "mqtt://", "mqtt://h:99999"):
         with pytest.raises(ValueError):
             parse_mqtt_url(bad)

@@ -9,9 +9,14 @@ page through a bounded queue: a slow or stalled browser loses updates, never the
 It takes the same ``publish(suffix, message, qos=, retain=)`` calls as the MQTT bridge, so the
 mission feeds both through one interface, and the same commands: ``POST /api/cmd/<verb>`` with the
 JSON payload of ``P/cmd/<verb>`` answers with the :class:`~gcs.bridges.messages.CommandResult`
-(200 when done, 400 when malformed or refused).  Only ``Content-Type: application/json`` from the
-page's own origin is taken, so another web site open in the operator's browser cannot post one
+(200 when done, 400 when malformed or refused).  Only ``Content-Type: application/json`` is taken
 (a cross-origin JSON POST needs a CORS preflight, which this server never grants).
+
+Every request first passes :class:`~gcs.bridges.access.AccessPolicy`: the Host and Origin allow-list
+(DNS rebinding, other web sites in the operator's browser) and the bearer token (commands; viewing
+too with ``token_view``).  Memory is bounded whoever connects: at most ``max_clients`` event
+streams (the next gets 503, counted), ``queue_size`` events queued per page, a page that stops
+reading for ``WRITE_TIMEOUT_S`` is closed, and a request body is at most ``BODY_LIMIT`` bytes.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from importlib import resources
 from aiohttp import web
 from pydantic import BaseModel
 
+from gcs.bridges.access import AccessPolicy
 from gcs.bridges.commands import CommandHandler, execute
 
 log = logging.getLogger("gcs.livemap")
@@ -34,18 +40,42 @@ ASSETS = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascri
           "/style.css": ("style.css", "text/css")}
 
 
+WRITE_TIMEOUT_S = 10.0  # a page that takes longer than this to take one event is dropped (its slot freed)
+BODY_LIMIT = 64 * 1024  # a command is a few dozen bytes
+
+
+@dataclass
+class HttpStats:
+    dropped: int = 0  # events a slow page lost (its queue was full)
+    unauthorized: int = 0  # 401: no or wrong token
+    forbidden: int = 0  # 403: foreign Host or Origin
+    streams: int = 0  # event streams open now
+    streams_peak: int = 0
+    streams_refused: int = 0  # 503: http_max_clients already open
+    streams_stalled: int = 0  # closed because the page stopped reading
+
+
 @dataclass
 class LiveMap:
     host: str = "127.0.0.1"
     port: int = 8080
     queue_size: int = 256
     handler: CommandHandler | None = None
-    dropped: int = 0
+    token: str | None = field(default=None, repr=False)
+    token_view: bool = False
+    hosts: tuple[str, ...] = ()
+    max_clients: int = 16
+    stats: HttpStats = field(default_factory=HttpStats)
     _latest: dict[str, str] = field(default_factory=dict)
     _clients: set[asyncio.Queue[str]] = field(default_factory=set)
     _bound_port: int | None = None
     _ready: asyncio.Event = field(default_factory=asyncio.Event)
     _runner: web.AppRunner | None = None
+    _policy: AccessPolicy | None = None
+
+    @property
+    def dropped(self) -> int:
+        return self.stats.dropped
 
     # ------------------------------------------------------------------ the mission's side
     def publish(self, suffix: str, message: BaseModel, *, qos: int = 0, retain: bool = False) -> None:
@@ -56,7 +86,7 @@ class LiveMap:
             if q.full():
                 with contextlib.suppress(asyncio.QueueEmpty):
                     q.get_nowait()
-                self.dropped += 1
+                self.stats.dropped += 1
             q.put_nowait(event)
 
     @property
@@ -72,7 +102,7 @@ class LiveMap:
     # ------------------------------------------------------------------ the server's task
     async def start(self) -> int:
         """Bind and listen (raises OSError, e.g. for a port in use); returns the bound port."""
-        app = web.Application()
+        app = web.Application(middlewares=[self._guard], client_max_size=BODY_LIMIT)
         for path in ASSETS:
             app.router.add_get(path, self._asset)
         app.router.add_get("/events", self._events)
@@ -89,9 +119,27 @@ class LiveMap:
             raise
         sockets = site._server.sockets if site._server else []
         self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
+        self._policy = AccessPolicy.for_server(self.host, self._bound_port, self.hosts, self.token, self.token_view)
         self._ready.set()
-        log.info("live map on %s", self.url)
+        log.info("live map on %s (commands %s)", self.url,
+                 "need the bearer token" if self.token else "from the map page on this machine only")
         return self._bound_port
+
+    @web.middleware
+    async def _guard(self, request: web.Request, handler) -> web.StreamResponse:
+        """Every request passes the access policy first (Host, Origin, token: see gcs.bridges.access)."""
+        assert self._policy is not None
+        refusal = self._policy.check(request.method, request.path, request.headers)
+        if refusal is None:
+            return await handler(request)
+        if refusal.status == 401:
+            self.stats.unauthorized += 1
+        else:
+            self.stats.forbidden += 1
+        log.warning("HTTP %s %s from %s refused (%d): %s", request.method, request.path, request.remote,
+                    refusal.status, refusal.reason)
+        headers = {"WWW-Authenticate": 'Bearer realm="gcs"'} if refusal.status == 401 else {}
+        return web.json_response({"ok": False, "error": refusal.reason}, status=refusal.status, headers=headers)
 
     async def run(self) -> None:
         """Serve until cancelled (starting first if :meth:`start` was not called), then close every stream."""
@@ -121,9 +169,6 @@ class LiveMap:
 
     async def _command(self, request: web.Request) -> web.Response:
         verb = request.match_info["verb"]
-        origin = request.headers.get("Origin")
-        if origin is not None and origin != f"{request.scheme}://{request.host}":
-            return web.json_response({"ok": False, "error": f"origin {origin} may not command"}, status=403)
         if request.content_type != "application/json":
             return web.json_response({"ok": False, "error": "Content-Type must be application/json"}, status=415)
         result = await execute(verb, await request.read(), self.handler, source="HTTP")
@@ -133,25 +178,37 @@ class LiveMap:
         return web.json_response({k: json.loads(v)["message"] for k, v in self._latest.items()})
 
     async def _events(self, request: web.Request) -> web.StreamResponse:
-        resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
-        await resp.prepare(request)
+        if len(self._clients) >= self.max_clients:
+            self.stats.streams_refused += 1
+            log.warning("HTTP event stream from %s refused: %d open (http_max_clients)", request.remote,
+                        len(self._clients))
+            return web.json_response({"ok": False, "error": f"{len(self._clients)} viewers already (the limit)"},
+                                     status=503, headers={"Retry-After": "5"})
         q: asyncio.Queue[str] = asyncio.Queue(self.queue_size)
         for event in list(self._latest.values()):
             if not q.full():
                 q.put_nowait(event)
-        self._clients.add(q)
+        self._clients.add(q)  # before the first await: the limit holds however many arrive at once
+        self.stats.streams = len(self._clients)
+        self.stats.streams_peak = max(self.stats.streams_peak, self.stats.streams)
+        resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
         try:
+            await resp.prepare(request)
             while True:
                 try:
                     event = await asyncio.wait_for(q.get(), timeout=15.0)
                 except TimeoutError:
-                    await resp.write(b": keep-alive\n\n")
+                    await asyncio.wait_for(resp.write(b": keep-alive\n\n"), WRITE_TIMEOUT_S)
                     continue
                 if not event:
                     break
-                await resp.write(f"data: {event}\n\n".encode())
+                await asyncio.wait_for(resp.write(f"data: {event}\n\n".encode()), WRITE_TIMEOUT_S)
+        except TimeoutError:
+            self.stats.streams_stalled += 1
+            log.warning("HTTP event stream to %s stalled for %.0f s: closed", request.remote, WRITE_TIMEOUT_S)
         except ConnectionResetError:
             pass  # the page went away
         finally:
             self._clients.discard(q)
+            self.stats.streams = len(self._clients)
         return resp

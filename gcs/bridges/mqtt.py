@@ -7,6 +7,12 @@ connects with exponential backoff, re-publishes the latest retained messages aft
 (re)connection (a restarted broker may have forgotten them), drains the buffer, and answers
 commands on ``P/cmd/<verb>`` with a :class:`CommandResult` on ``P/cmd/<verb>/result``.
 A message whose publication fails stays at the head of the buffer and goes out after reconnecting.
+
+With ``mqtts://`` the connection is TLS (the broker's certificate and name verified against the
+configured CA), with a username and password and optionally a client certificate; who may publish
+or read which topic is the broker's ACL (``config/mosquitto/``).  A broker that refuses us (bad
+password, not authorised) is retried with the same backoff as one that is down, and the reason is
+kept in :attr:`BridgeStats.last_error`.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import asyncio
 import logging
 import os
 import secrets
+import ssl
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -27,6 +34,9 @@ from gcs.bridges.commands import CommandHandler, CommandRefused, execute
 from gcs.bridges.messages import Status
 
 log = logging.getLogger("gcs.mqtt")
+client_log = logging.getLogger("gcs.mqtt.client")  # aiomqtt's and paho's lines, rate-limited like ours
+
+INCOMING_LIMIT = 1000  # commands waiting for the handler; a flood beyond this is discarded by aiomqtt
 
 
 __all__ = ["BridgeStats", "CommandHandler", "CommandRefused", "MqttBridge", "parse_mqtt_url"]
@@ -62,6 +72,9 @@ class MqttBridge:
     backoff_initial: float = 0.2
     backoff_max: float = 5.0
     publish_timeout: float = 5.0
+    username: str | None = None
+    password: str | None = field(default=None, repr=False)  # never in a repr, a log or a traceback
+    tls: ssl.SSLContext | None = None  # mqtts://: verifies the broker, may carry our client certificate
     stats: BridgeStats = field(default_factory=BridgeStats)
 
     def __post_init__(self) -> None:
@@ -108,12 +121,15 @@ class MqttBridge:
         while True:
             try:
                 async with aiomqtt.Client(
-                    self.host, self.port, identifier=self.identifier, will=will, keepalive=10, timeout=5.0
+                    self.host, self.port, identifier=self.identifier, will=will, keepalive=10, timeout=5.0,
+                    username=self.username, password=self.password, tls_context=self.tls,
+                    max_queued_incoming_messages=INCOMING_LIMIT, logger=client_log,
                 ) as client:
                     self.stats.connected = True
                     self.stats.connects += 1
                     backoff = self.backoff_initial
-                    log.info("MQTT connected to %s:%d", self.host, self.port)
+                    log.info("MQTT connected to %s:%d%s%s", self.host, self.port, " (TLS)" if self.tls else "",
+                             f" as {self.username!r}" if self.username else "")
                     await client.subscribe(self.topic("cmd/+"), qos=1)
                     self._requeue_retained()
                     async with asyncio.TaskGroup() as tasks:
