@@ -16,6 +16,7 @@ import subprocess
 import tempfile
 import time
 import urllib.request
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Self
 
@@ -32,14 +33,15 @@ def chromium_path() -> str | None:
 
 
 class Browser:
-    def __init__(self) -> None:
+    def __init__(self, extra_flags: Sequence[str] = ()) -> None:
+        """``extra_flags``: more Chromium switches (e.g. ``--host-resolver-rules`` to emulate DNS rebinding)."""
         self.port = free_port()
         self.profile = tempfile.mkdtemp(prefix="chromium-")
         exe = chromium_path()
         if exe is None:
             raise RuntimeError("chromium is not installed (Debian package 'chromium'; .ci/run installs it)")
         self.proc = subprocess.Popen(
-            [exe, *FLAGS, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
+            [exe, *FLAGS, *extra_flags, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self._ids = itertools.count(1)
         self._ws_url: str | None = None

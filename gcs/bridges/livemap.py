@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -41,6 +42,8 @@ ASSETS = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascri
 
 
 WRITE_TIMEOUT_S = 10.0  # a page that takes longer than this to take one event is dropped (its slot freed)
+KEEPALIVE_S = 15.0  # a comment line on an idle stream, so proxies and browsers keep it open
+GONE_POLL_S = 0.5  # how soon an idle stream notices its page has gone
 BODY_LIMIT = 64 * 1024  # a command is a few dozen bytes
 
 
@@ -194,15 +197,21 @@ class LiveMap:
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
         try:
             await resp.prepare(request)
+            last_write = time.monotonic()
             while True:
                 try:
-                    event = await asyncio.wait_for(q.get(), timeout=15.0)
+                    event = await asyncio.wait_for(q.get(), timeout=GONE_POLL_S)
                 except TimeoutError:
-                    await asyncio.wait_for(resp.write(b": keep-alive\n\n"), WRITE_TIMEOUT_S)
+                    if request.transport is None or request.transport.is_closing():
+                        break  # the page went away: free its slot now, not at the next write
+                    if time.monotonic() - last_write >= KEEPALIVE_S:
+                        await asyncio.wait_for(resp.write(b": keep-alive\n\n"), WRITE_TIMEOUT_S)
+                        last_write = time.monotonic()
                     continue
                 if not event:
                     break
                 await asyncio.wait_for(resp.write(f"data: {event}\n\n".encode()), WRITE_TIMEOUT_S)
+                last_write = time.monotonic()
         except TimeoutError:
             self.stats.streams_stalled += 1
             log.warning("HTTP event stream to %s stalled for %.0f s: closed", request.remote, WRITE_TIMEOUT_S)

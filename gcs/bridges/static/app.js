@@ -146,12 +146,72 @@ function apply({ topic, message }) {
   else if (topic === "status") state.status = message;
 }
 
+// Access: the bearer token (if the GCS has one) comes from the URL fragment, "#token=..." -- never sent to
+// the server, removed from the address bar at once -- or from the token field; kept for this tab only.
+const TOKEN_KEY = "gcs-live-map-token";
+const access = document.getElementById("access");
+const tokenField = document.getElementById("token");
+(function takeTokenFromFragment() {
+  const m = location.hash.match(/(?:^#|&)token=([^&]+)/);
+  if (m) {
+    sessionStorage.setItem(TOKEN_KEY, decodeURIComponent(m[1]));
+    history.replaceState(null, "", location.pathname + location.search);
+  }
+})();
+function token() { return sessionStorage.getItem(TOKEN_KEY) || ""; }
+function authHeaders() { const t = token(); return t ? { Authorization: `Bearer ${t}` } : {}; }
+let stream = null; // AbortController of the open event stream
+tokenField.addEventListener("change", () => {
+  sessionStorage.setItem(TOKEN_KEY, tokenField.value.trim());
+  tokenField.value = "";
+  if (stream) stream.abort(); // reconnect with the new token
+});
+
 let pending = false;
-const events = new EventSource("/events");
-events.onmessage = (e) => {
-  apply(JSON.parse(e.data));
+function onEvent(data) {
+  apply(JSON.parse(data));
   if (!pending) { pending = true; setTimeout(() => { pending = false; render(); }, 30); }
-};
+}
+
+// Server-sent events read with fetch(), not EventSource, which cannot send an Authorization header.
+const delay = (ms) => new Promise((r) => setTimeout(r, ms));
+async function streamEvents() {
+  for (;;) {
+    stream = new AbortController();
+    try {
+      const resp = await fetch("/events", { headers: authHeaders(), cache: "no-store", signal: stream.signal });
+      if (resp.status === 401) {
+        access.textContent = token() ? "the token was refused: enter the right one" : "viewing needs the token: enter it";
+        await delay(2000);
+        continue;
+      }
+      if (!resp.ok) {
+        access.textContent = `event stream refused (${resp.status}: ${(await resp.json()).error}); retrying`;
+        await delay(5000);
+        continue;
+      }
+      access.textContent = token() ? "token set" : "";
+      const reader = resp.body.getReader();
+      const decoder = new TextDecoder();
+      let buffer = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buffer += decoder.decode(value, { stream: true });
+        let end;
+        while ((end = buffer.indexOf("\n\n")) >= 0) {
+          const chunk = buffer.slice(0, end);
+          buffer = buffer.slice(end + 2);
+          for (const line of chunk.split("\n")) if (line.startsWith("data: ")) onEvent(line.slice(6));
+        }
+      }
+    } catch (err) {
+      if (err.name !== "AbortError") access.textContent = `event stream lost (${err}); reconnecting`;
+    }
+    await delay(1000);
+  }
+}
+
 // Operator commands: the same verbs and payloads as MQTT P/cmd/<verb>, answered with a CommandResult.
 async function command(verb) {
   const body = verb === "set_alpha" ? { alpha: Number(document.getElementById("alpha").value) } : {};
@@ -159,10 +219,11 @@ async function command(verb) {
   out.textContent = `${verb}: sent`;
   try {
     const resp = await fetch(`/api/cmd/${verb}`, {
-      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+      method: "POST", headers: { "Content-Type": "application/json", ...authHeaders() }, body: JSON.stringify(body),
     });
     const result = await resp.json();
-    out.textContent = result.ok ? `${verb}: ok` : `${verb}: ${result.error}`;
+    if (resp.status === 401) out.textContent = `${verb}: not authorised (${result.error})`;
+    else out.textContent = result.ok ? `${verb}: ok` : `${verb}: ${result.error}`;
   } catch (err) {
     out.textContent = `${verb}: no answer (${err})`;
   }
@@ -172,3 +233,4 @@ for (const button of document.querySelectorAll("#controls button")) {
 }
 window.liveMapState = state;
 fitCanvas();
+streamEvents();
