@@ -64,6 +64,15 @@ class BridgesConfig(BaseModel):
     log_lines_per_s: float = Field(10.0, gt=0, le=1000, description="log lines per second per bridge logger; "
                                    "the rest are counted")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _no_secret_in_url(cls, data: object) -> object:
+        """A URL with credentials is refused here, on the whole section, so the error shows no value."""
+        url = data.get("mqtt") if isinstance(data, dict) else None
+        if isinstance(url, str) and "@" in url.partition("//")[2].partition("/")[0]:
+            parse_mqtt_url(url)  # raises, naming the host only (never the password)
+        return data
+
     @field_validator("mqtt")
     @classmethod
     def _mqtt_url(cls, v: str | None) -> str | None:

@@ -142,3 +142,30 @@ def _user() -> str:
     import pwd
 
     return pwd.getpwuid(os.getuid()).pw_name
+
+
+def viewer_statuses(broker: SecureBroker, topic: str, until, timeout: float = 60.0) -> list[dict]:
+    """JSON payloads on ``topic`` seen by the read-only ``viewer`` until ``until(payloads)`` holds (blocking)."""
+    import asyncio
+    import json
+    import uuid
+
+    import aiomqtt
+
+    async def run() -> list[dict]:
+        got: list[dict] = []
+        ctx = ssl.create_default_context(cafile=broker.pki.ca_pem)
+        try:
+            async with asyncio.timeout(timeout):
+                async with aiomqtt.Client("127.0.0.1", broker.port, identifier=f"viewer-{uuid.uuid4().hex[:8]}",
+                                          username="viewer", password=USERS["viewer"], tls_context=ctx) as c:
+                    await c.subscribe(topic, qos=1)
+                    async for m in c.messages:
+                        got.append(json.loads(m.payload))
+                        if until(got):
+                            return got
+        except TimeoutError:
+            raise AssertionError(f"viewer never saw what was awaited on {topic} in {timeout} s: {got}") from None
+        return got
+
+    return asyncio.run(run())

@@ -41,7 +41,7 @@ def parse_mqtt_url(url: str) -> BrokerAddress:
     except ValueError:
         raise ValueError(f"{url!r}: port must be a number in 1..65535") from None
     if parts.username is not None or parts.password is not None:
-        raise ValueError(f"{parts.scheme}://...@{parts.hostname}: no credentials in the URL (they would show in "
+        raise ValueError(f"mqtt = {parts.scheme}://...@{parts.hostname}: no credentials in the URL (they would show in "
                          "ps and logs): use mqtt_username and mqtt_password_file or $GCS_MQTT_PASSWORD")
     if parts.path not in ("", "/") or parts.query or parts.fragment:
         raise ValueError(f"{url!r}: expected {parts.scheme}://HOST[:PORT] (no path or query)")
