@@ -57,6 +57,8 @@ class BridgesConfig(BaseModel):
     mqtt_key_file: str | None = Field(None, description="its private key (mode 600), unless in mqtt_cert_file")
     http_token_file: str | None = Field(None, description="file holding the live map's bearer token (mode 600); "
                                         "commands need it")
+    http_cert_file: str | None = Field(None, description="PEM certificate: serve the live map over HTTPS")
+    http_key_file: str | None = Field(None, description="its private key (mode 600), unless in http_cert_file")
     http_token_view: bool = Field(False, description="viewing (/events, /api/snapshot) needs the token too")
     http_hosts: list[str] = Field(default_factory=list, description="host names the live map answers to "
                                   "besides loopback's (Host and Origin are checked against them)")
@@ -118,6 +120,8 @@ class BridgesConfig(BaseModel):
             if host in WILDCARDS and not self.http_hosts:
                 problems.append(f"http = {self.http!r} listens on every interface: name the addresses operators "
                                 "use in http_hosts (--http-host), so a forged Host (DNS rebinding) is refused")
+        if self.http_key_file is not None and self.http_cert_file is None:
+            problems.append("http_key_file without http_cert_file")
         if self.http_token_view and self.http_token_file is None:
             problems.append("http_token_view needs http_token_file")
         if problems:

@@ -62,6 +62,8 @@ SERVE_OVERRIDES = {
     "mqtt_key_file": "gcs.bridges.mqtt_key_file",
     "http_token_file": "gcs.bridges.http_token_file",
     "http_token_view": "gcs.bridges.http_token_view",
+    "http_cert_file": "gcs.bridges.http_cert_file",
+    "http_key_file": "gcs.bridges.http_key_file",
     "http_host": "gcs.bridges.http_hosts",
 }
 
@@ -108,6 +110,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
                    "(gcs.bridges.http_token_file)")
     p.add_argument("--http-token-view", action="store_const", const=True, help="viewing the live map needs "
                    "the token too (gcs.bridges.http_token_view)")
+    p.add_argument("--http-cert-file", metavar="PEM", help="serve the live map over HTTPS with this certificate "
+                   "(gcs.bridges.http_cert_file)")
+    p.add_argument("--http-key-file", metavar="PEM", help="its private key, mode 600 (gcs.bridges.http_key_file)")
     p.add_argument("--http-host", metavar="NAME", action="append", help="a name or address operators reach the "
                    "live map by (repeatable; gcs.bridges.http_hosts); loopback's are always allowed")
 
@@ -242,7 +247,7 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     if b.http is not None:
         host, port = parse_http_address(b.http)
         ops.livemap = LiveMap(host, port, token=secrets.http_token, token_view=b.http_token_view,
-                              hosts=tuple(b.http_hosts), max_clients=b.http_max_clients)
+                              hosts=tuple(b.http_hosts), max_clients=b.http_max_clients, tls=secrets.http_tls)
         try:
             bound = await ops.livemap.start()
         except OSError as exc:
@@ -252,7 +257,7 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
         if announce is not None:
             guard = "token needed for commands" + (" and viewing" if b.http_token_view else "") \
                 if secrets.http_token else "commands from this machine's browser only"
-            announce(f"gcs serve: live map on http://{host}:{bound}/ ({guard})")
+            announce(f"gcs serve: live map on {ops.livemap.scheme}://{host}:{bound}/ ({guard})")
     if b.mqtt is not None:
         address = parse_mqtt_url(b.mqtt)
         ops.mqtt = MqttBridge(address.host, address.port, prefix=b.mqtt_prefix, buffer=b.mqtt_buffer,

@@ -173,3 +173,48 @@ def test_event_streams_are_bounded_and_counted():
     assert fourth[0] == 503 and fourth[1] == "5" and "limit" in fourth[2], fourth
     assert again == 200
     assert lm.stats.streams_refused == 1 and lm.stats.streams_peak == 3, lm.stats
+
+
+def test_the_map_over_https_with_the_token(tmp_path):
+    """HTTPS (a certificate of a CA made here): the token is not in clear; an http:// origin is a foreign one."""
+    import ssl
+
+    from secure_broker import make_pki
+
+    from gcs.bridges.credentials import server_tls_context
+
+    pki = make_pki(tmp_path / "pki")
+    calls: list[str] = []
+
+    async def handler(verb: str, req: CommandRequest) -> None:
+        calls.append(verb)
+
+    lm = LiveMap(port=0, handler=handler, token=TOKEN, tls=server_tls_context(pki.broker_pem, pki.broker_key))
+    trust = ssl.create_default_context(cafile=pki.ca_pem)
+
+    async def body(http, port):
+        base = f"https://127.0.0.1:{port}"
+        ok = {"Content-Type": "application/json", "Authorization": f"Bearer {TOKEN}"}
+        out = {}
+        async with http.get(base + "/", ssl=trust) as r:
+            out["page"] = r.status
+        for name, origin in [("https origin", f"https://127.0.0.1:{port}"), ("http origin", f"http://127.0.0.1:{port}")]:
+            async with http.post(base + "/api/cmd/pause", data=b"{}", ssl=trust, headers={**ok, "Origin": origin}) as r:
+                out[name] = r.status
+        try:
+            async with http.get(f"http://127.0.0.1:{port}/", timeout=aiohttp.ClientTimeout(total=10)) as r:
+                out["plain http"] = r.status
+        except aiohttp.ClientError as exc:
+            out["plain http"] = type(exc).__name__
+        try:
+            async with http.get(base + "/", timeout=aiohttp.ClientTimeout(total=10)) as r:  # system CAs only
+                out["untrusted"] = r.status
+        except aiohttp.ClientError as exc:
+            out["untrusted"] = type(exc).__name__
+        return out
+
+    out = asyncio.run(serving(lm, body))
+    assert lm.url.startswith("https://")
+    assert out["page"] == 200 and out["https origin"] == 200 and out["http origin"] == 403, out
+    assert out["plain http"] != 200 and out["untrusted"] == "ClientConnectorCertificateError", out
+    assert calls == ["pause"]

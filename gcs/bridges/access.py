@@ -5,7 +5,7 @@ The checks, in order (the first that fails answers):
 1. **Host** must be one of the map's own names (loopback's, the address it is bound to, and
    ``http_hosts``) with its port, else 403.  This is what defeats DNS rebinding: a hostile page
    whose name the attacker re-points at the GCS still sends *its* name in Host.
-2. **Origin**, when a browser sends one, must be ``http://<one of those names>:<port>``, else
+2. **Origin**, when a browser sends one, must be ``http[s]://<one of those names>:<port>``, else
    403.  It is compared with the allow-list, not with the Host header: under DNS rebinding Host
    and Origin are both the attacker's and agree with each other.
 3. **Token.** With a token configured, a command (``POST /api/cmd/...``) needs
@@ -57,15 +57,16 @@ class AccessPolicy:
     port: int
     token: str | None = None
     token_view: bool = False
+    scheme: str = "http"  # "https" when the map is served over TLS: an http:// origin is then another one
 
     @classmethod
     def for_server(cls, bind_host: str, port: int, hosts: Iterable[str] = (), token: str | None = None,
-                   token_view: bool = False) -> AccessPolicy:
+                   token_view: bool = False, scheme: str = "http") -> AccessPolicy:
         """The names a server bound to ``bind_host:port`` answers to."""
         names = {*LOOPBACK_NAMES, *(h.lower() for h in hosts)}
         if bind_host not in ("", "0.0.0.0", "::"):
             names.add(f"[{bind_host}]" if ":" in bind_host and not bind_host.startswith("[") else bind_host.lower())
-        return cls(frozenset(names), port, token, token_view)
+        return cls(frozenset(names), port, token, token_view, scheme)
 
     def _our_host(self, value: str, default_port: int) -> bool:
         name, port = split_host(value)
@@ -73,7 +74,7 @@ class AccessPolicy:
 
     def origin_allowed(self, origin: str) -> bool:
         parts = urlsplit(origin)
-        if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
+        if parts.scheme != self.scheme or not parts.netloc or parts.path not in ("", "/"):
             return False
         return self._our_host(parts.netloc, 80 if parts.scheme == "http" else 443)
 

@@ -42,6 +42,7 @@ class Credentials:
     mqtt_password: str | None = field(default=None, repr=False)
     mqtt_tls: ssl.SSLContext | None = None
     http_token: str | None = field(default=None, repr=False)
+    http_tls: ssl.SSLContext | None = None
 
 
 def read_secret(path: str, key: str) -> str:
@@ -87,6 +88,20 @@ def tls_context(ca_file: str | None, cert_file: str | None, key_file: str | None
     return ctx
 
 
+def server_tls_context(cert_file: str, key_file: str | None) -> ssl.SSLContext:
+    """The live map's HTTPS context (TLS 1.2 at least), from our certificate and key."""
+    if key_file is not None:
+        _private(key_file, "http_key_file")
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    try:
+        ctx.load_cert_chain(cert_file, key_file)
+    except (OSError, ssl.SSLError) as exc:
+        raise CredentialError(f"http_cert_file = {cert_file}: cannot load the certificate and key "
+                              f"({_reason(exc)})") from None
+    return ctx
+
+
 def _private(path: str, key: str) -> None:
     try:
         mode = os.stat(path).st_mode
@@ -106,7 +121,7 @@ def load_credentials(b: BridgesConfig, environ: Mapping[str, str] | None = None)
     env = os.environ if environ is None else environ
     problems: list[str] = []
     password = token = None
-    tls = None
+    tls = http_tls = None
 
     def attempt(fn, *args):
         try:
@@ -139,6 +154,8 @@ def load_credentials(b: BridgesConfig, environ: Mapping[str, str] | None = None)
         if token is not None and len(token) < MIN_TOKEN_CHARS:
             problems.append(f"http_token_file = {b.http_token_file}: token of {len(token)} characters, at least "
                             f"{MIN_TOKEN_CHARS} needed (e.g. openssl rand -hex 32)")
+    if b.http is not None and b.http_cert_file is not None:
+        http_tls = attempt(server_tls_context, b.http_cert_file, b.http_key_file)
     if problems:
         raise CredentialError("\n".join(problems))
-    return Credentials(b.mqtt_username, password if b.mqtt is not None else None, tls, token)
+    return Credentials(b.mqtt_username, password if b.mqtt is not None else None, tls, token, http_tls)

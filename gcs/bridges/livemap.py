@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import ssl
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -33,6 +34,7 @@ from aiohttp import web
 from pydantic import BaseModel
 
 from gcs.bridges.access import AccessPolicy
+from gcs.bridges.addresses import is_loopback
 from gcs.bridges.commands import CommandHandler, execute
 
 log = logging.getLogger("gcs.livemap")
@@ -68,6 +70,7 @@ class LiveMap:
     token_view: bool = False
     hosts: tuple[str, ...] = ()
     max_clients: int = 16
+    tls: ssl.SSLContext | None = None  # HTTPS, so a token sent over a network is not in clear
     stats: HttpStats = field(default_factory=HttpStats)
     _latest: dict[str, str] = field(default_factory=dict)
     _clients: set[asyncio.Queue[str]] = field(default_factory=set)
@@ -94,7 +97,11 @@ class LiveMap:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self._bound_port or self.port}/"
+        return f"{self.scheme}://{self.host}:{self._bound_port or self.port}/"
+
+    @property
+    def scheme(self) -> str:
+        return "https" if self.tls is not None else "http"
 
     async def ready(self) -> int:
         """Wait until the server listens; returns the bound port (useful with port 0)."""
@@ -114,7 +121,7 @@ class LiveMap:
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=0.5)
         await self._runner.setup()
         try:
-            site = web.TCPSite(self._runner, self.host, self.port)
+            site = web.TCPSite(self._runner, self.host, self.port, ssl_context=self.tls)
             await site.start()
         except BaseException:
             await self._runner.cleanup()
@@ -122,7 +129,11 @@ class LiveMap:
             raise
         sockets = site._server.sockets if site._server else []
         self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
-        self._policy = AccessPolicy.for_server(self.host, self._bound_port, self.hosts, self.token, self.token_view)
+        self._policy = AccessPolicy.for_server(self.host, self._bound_port, self.hosts, self.token, self.token_view,
+                                               self.scheme)
+        if self.tls is None and self.token is not None and not is_loopback(self.host):
+            log.warning("live map on %s over plain HTTP: the token travels in clear on the network "
+                        "(set http_cert_file)", self.url)
         self._ready.set()
         log.info("live map on %s (commands %s)", self.url,
                  "need the bearer token" if self.token else "from the map page on this machine only")

@@ -138,8 +138,10 @@ class MqttBridge:
             except* aiomqtt.MqttError as group:
                 self.stats.connected = False
                 self.stats.last_error = str(group.exceptions[0])
-                log.warning("MQTT %s:%d unavailable (%s); retrying in %.1f s", self.host, self.port,
-                            self.stats.last_error, backoff)
+                hint = " -- check mqtt_username, the password and the broker's ACL" \
+                    if "authori" in self.stats.last_error.lower() or "password" in self.stats.last_error.lower() else ""
+                log.warning("MQTT %s:%d unavailable (%s%s); retrying in %.1f s", self.host, self.port,
+                            self.stats.last_error, hint, backoff)
             await asyncio.sleep(backoff)
             backoff = min(backoff * 2.0, self.backoff_max)
 
