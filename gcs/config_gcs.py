@@ -34,14 +34,20 @@ _HOST_NAME = re.compile(r"^(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z
 class BridgesConfig(BaseModel):
     """``[gcs.bridges]``: the operators' view -- MQTT bridge and live map; both off unless configured.
 
-    ``mqtt = "mqtt://HOST[:PORT]"`` publishes the mission under ``mqtt_prefix`` and takes operator
+    ``mqtt = "mqtt[s]://HOST[:PORT]"`` publishes the mission under ``mqtt_prefix`` and takes operator
     commands (``gcs serve --mqtt``); ``http = "[HOST:]PORT"`` serves the live map (``--http``; HOST
     defaults to 127.0.0.1).  Rates are wall-clock: they are for people and dashboards, not autopilots.
+
+    Only *where* secrets are lives here (files; the MQTT password may also come from
+    ``$GCS_MQTT_PASSWORD``), never a secret itself: this section is copied into the mission log.
+    The validators refuse combinations that would authenticate nobody or everybody (TLS options on
+    plain ``mqtt://``, a map reachable from other machines without a token, every interface without
+    ``http_hosts``); :mod:`gcs.bridges.credentials` checks the files themselves.
     """
 
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
-    mqtt: str | None = Field(None, description="broker URL mqtt://HOST[:PORT]; None = no MQTT bridge")
+    mqtt: str | None = Field(None, description="broker URL mqtt[s]://HOST[:PORT]; None = no MQTT bridge")
     mqtt_prefix: str = Field("gcs", description="topic prefix P of every topic (P/status, P/cmd/<verb>, ...)")
     mqtt_buffer: int = Field(1000, ge=10, le=1_000_000, description="outgoing messages kept while the broker is away")
     http: str | None = Field(None, description="live map address [HOST:]PORT; None = no live map")

@@ -3,7 +3,8 @@
 One asyncio.TaskGroup, one task per concern: the mission, our HEARTBEAT, the setpoint streams,
 the link watchdog, the record flusher, (on a terminal) the status view and, when configured, the
 operators' bridges: the MQTT bridge, the live map and the feed that publishes to both
-(``gcs.bridges``).  A bridge's trouble is logged and retried, never passed to the mission.  When the mission
+(``gcs.bridges``; their secrets are read from files or the environment and checked with the rest of
+the config, so a bad one is refused before anything flies).  A bridge's trouble is logged and retried, never passed to the mission.  When the mission
 coroutine returns, the helpers are cancelled and the socket and files closed -- also on
 SIGINT/SIGTERM, which ask the mission to land everyone first (a second one stops waiting).
 """
@@ -15,6 +16,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -235,14 +237,15 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     ops = Bridges()
     if b.mqtt is None and b.http is None:
         return ops
+    from gcs.bridges.credentials import PASSWORD_ENV
     from gcs.bridges.feed import MissionFeed
     from gcs.bridges.livemap import LiveMap
-    from gcs.bridges.mqtt import MqttBridge
-
     from gcs.bridges.loglimit import install
+    from gcs.bridges.mqtt import MqttBridge
 
     ops.log_limits = install(b.log_lines_per_s)
     secrets = credentials(cfg)
+    os.environ.pop(PASSWORD_ENV, None)  # read: child processes (mavsdk_server) need not inherit it
     sinks: list = []
     if b.http is not None:
         host, port = parse_http_address(b.http)

@@ -18,6 +18,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 from mqtt_broker import free_port, mosquitto_path
 
@@ -131,7 +132,7 @@ class SecureBroker:
                 self.proc.wait(5)
         self.proc = None
 
-    def __enter__(self) -> SecureBroker:
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
