@@ -120,3 +120,25 @@ def test_config_refuses_setups_that_would_authenticate_nobody():
     assert policy.check("GET", "/", {"Host": "[fd00::1]:8080"}) is None
     assert policy.check("GET", "/", {"Host": "gcs.lan.evil.example:8080"}).status == 403
     assert policy.check("GET", "/", {}).status == 403  # HTTP/1.0 without Host: not one of our names
+
+
+def test_oversized_commands_are_refused_and_not_echoed():
+    import asyncio
+    import json as json_
+
+    from gcs.bridges.commands import execute
+
+    calls: list[str] = []
+
+    async def handler(verb, req) -> None:
+        calls.append(verb)
+
+    big = json_.dumps({"request_id": "r", "pad": "x" * 5000}).encode()
+    long_id = json_.dumps({"request_id": "i" * 200}).encode()
+    r1 = asyncio.run(execute("pause", big, handler))
+    r2 = asyncio.run(execute("pause", long_id, handler))
+    r3 = asyncio.run(execute("v" * 10_000, b"{}", handler))
+    assert not r1.ok and "at most 4096" in r1.error and r1.request_id is None
+    assert not r2.ok and r2.request_id is None and "at most 128 characters" in r2.error
+    assert not r3.ok and len(r3.verb) <= 67 and len(r3.error) < 200
+    assert calls == []

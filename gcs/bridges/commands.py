@@ -20,6 +20,9 @@ from gcs.bridges.messages import VERBS, CommandRequest, CommandResult
 
 log = logging.getLogger("gcs.commands")
 
+MAX_PAYLOAD = 4096  # a command is a few dozen bytes; more is refused before parsing
+MAX_REQUEST_ID = 128
+
 
 class CommandRefused(Exception):
     """Raised by a command handler to refuse a valid command (the reason goes to the operator)."""
@@ -31,6 +34,7 @@ CommandHandler = Callable[[str, CommandRequest], Awaitable[None]]
 async def execute(verb: str, payload: object, handler: CommandHandler | None, source: str = "") -> CommandResult:
     """Validate ``payload`` for ``verb``, run ``handler``; the answer for the operator, never an exception."""
     request_id = None
+    verb = verb if len(verb) <= 64 else verb[:64] + "..."  # it is echoed in the log and the answer
 
     def error(reason: str) -> CommandResult:
         log.warning("%scommand %s rejected: %s", f"{source} " if source else "", verb, reason)
@@ -38,10 +42,13 @@ async def execute(verb: str, payload: object, handler: CommandHandler | None, so
 
     try:
         raw = payload if isinstance(payload, (bytes, bytearray)) else str(payload or "").encode()
+        if len(raw) > MAX_PAYLOAD:
+            raise ValueError(f"payload of {len(raw)} bytes (at most {MAX_PAYLOAD})")
         data = json.loads(raw) if raw.strip() else {}
         if not isinstance(data, dict):
             raise ValueError("payload must be a JSON object")  # noqa: TRY004 - reported as malformed
-        request_id = data.get("request_id") if isinstance(data.get("request_id"), str) else None
+        rid = data.get("request_id")
+        request_id = rid if isinstance(rid, str) and len(rid) <= MAX_REQUEST_ID else None  # echoed: keep it small
         if verb not in VERBS:
             raise ValueError(f"unknown command {verb!r} (known: {', '.join(VERBS)})")
         request = CommandRequest.model_validate(data)

@@ -36,6 +36,7 @@ from gcs.bridges.messages import Status
 log = logging.getLogger("gcs.mqtt")
 client_log = logging.getLogger("gcs.mqtt.client")  # aiomqtt's and paho's lines, rate-limited like ours
 
+MAX_VERB = 64  # longer topic levels under P/cmd/ are dropped unanswered
 INCOMING_LIMIT = 1000  # commands waiting for the handler; a flood beyond this is discarded by aiomqtt
 
 
@@ -176,6 +177,10 @@ class MqttBridge:
     async def _handle(self, topic: str, payload: object) -> None:
         verb = topic.removeprefix(self.topic("cmd/"))
         self.stats.commands += 1
+        if len(verb) > MAX_VERB:  # an answer on P/cmd/<64 KiB of junk>/result would only feed the flood
+            self.stats.command_errors += 1
+            log.warning("MQTT command on a topic level of %d characters dropped", len(verb))
+            return
         result = await execute(verb, payload, self.handler, source="MQTT")
         if not result.ok:
             self.stats.command_errors += 1
