@@ -68,19 +68,20 @@ def test_the_broker_refuses_anonymous_wrong_password_plain_and_untrusted(broker)
     viewer = {"username": "viewer", "password": USERS["viewer"]}
 
     async def scenario() -> dict[str, str]:
-        return {
-            "anonymous": await connects(broker.port, tls_context=trusting(ca)),
-            "wrong password": await connects(broker.port, tls_context=trusting(ca), username="viewer",
-                                             password="not-the-password"),
-            "other user's password": await connects(broker.port, tls_context=trusting(ca), username="gcs",
-                                                    password=USERS["viewer"]),
-            "plain tcp": await connects(broker.port, **viewer),
-            "untrusted broker": await connects(broker.port, tls_context=trusting(broker.pki.other_ca_pem), **viewer),
-            "no client cert": await connects(broker.cert_port, tls_context=trusting(ca), **viewer),
-            "viewer": await connects(broker.port, tls_context=trusting(ca), **viewer),
-            "viewer with cert": await connects(broker.cert_port, tls_context=trusting(
+        cases = {  # all at once: the refused ones end in a timeout, which need not add up
+            "anonymous": connects(broker.port, tls_context=trusting(ca)),
+            "wrong password": connects(broker.port, tls_context=trusting(ca), username="viewer",
+                                       password="not-the-password"),
+            "other user's password": connects(broker.port, tls_context=trusting(ca), username="gcs",
+                                              password=USERS["viewer"]),
+            "plain tcp": connects(broker.port, **viewer),
+            "untrusted broker": connects(broker.port, tls_context=trusting(broker.pki.other_ca_pem), **viewer),
+            "no client cert": connects(broker.cert_port, tls_context=trusting(ca), **viewer),
+            "viewer": connects(broker.port, tls_context=trusting(ca), **viewer),
+            "viewer with cert": connects(broker.cert_port, tls_context=trusting(
                 ca, (broker.pki.client_pem, broker.pki.client_key)), **viewer),
         }
+        return dict(zip(cases, await asyncio.gather(*cases.values())))
 
     got = asyncio.run(scenario())
     assert got["viewer"] == "ok" and got["viewer with cert"] == "ok", got

@@ -117,8 +117,8 @@ def post(url: str, headers: dict[str, str]) -> int:
 
 
 def test_serve_with_tls_broker_password_and_token_leaks_no_secret(tmp_path):
-    cfg = tmp_path / "short.toml"  # no vehicles come: the mission waits 20 s then ends (exit 4), broker or not
-    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 20.0\n"))
+    cfg = tmp_path / "short.toml"  # no vehicles come: the mission waits 10 s then ends (exit 4), broker or not
+    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 10.0\n"))
     token = secret(tmp_path / "token", TOKEN)
     logs = tmp_path / "logs"
     with SecureBroker() as broker:
