@@ -5,12 +5,14 @@ URL, a secret file that others may read or that is missing or empty, TLS options
 ``mqtt://``, a password in clear to another machine, a live map on a non-loopback address without a
 token or (on every interface) without host names, a short token.  And one real run against the
 TLS + password Mosquitto with a tokened live map: the bridge connects as ``gcs``, the final status
-reaches a viewer, the map refuses a command without the token and takes one with it, and neither
-the password nor the token appears in anything the GCS wrote or printed.
+reaches a viewer, the map refuses a command without the token and takes one with it, Chromium
+shows the map of the running GCS when opened with the token, and neither the password nor the
+token appears in anything the GCS wrote or printed.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import re
@@ -22,6 +24,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from cdp import Browser
 from secure_broker import USERS, SecureBroker, viewer_statuses
 
 from gcs.config import CONFIG_DIR
@@ -116,17 +119,27 @@ def post(url: str, headers: dict[str, str]) -> int:
         return e.code
 
 
+@pytest.mark.browser
 def test_serve_with_tls_broker_password_and_token_leaks_no_secret(tmp_path):
-    cfg = tmp_path / "short.toml"  # no vehicles come: the mission waits 10 s then ends (exit 4), broker or not
-    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 10.0\n"))
+    cfg = tmp_path / "short.toml"  # no vehicles come: the mission waits 15 s then ends (exit 4), broker or not
+    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 15.0\n"))
     token = secret(tmp_path / "token", TOKEN)
     logs = tmp_path / "logs"
+    browser = Browser()
+    browser.wait_ready()  # Chromium's start-up is the expensive part: before the GCS's clock runs
+
+    async def page(port: int) -> str:
+        async with browser:
+            await browser.goto(f"http://127.0.0.1:{port}/#token={TOKEN}")
+            return await browser.wait_for("(t => t.includes('alpha 0.7') && t)"
+                                          "(document.getElementById('summary').textContent)", timeout=30)
+
     with SecureBroker() as broker:
         proc = subprocess.Popen(
             [sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--udp", "127.0.0.1:0", "--config",
              str(cfg), "--log-dir", str(logs), "--mqtt", f"mqtts://127.0.0.1:{broker.port}",
              "--mqtt-username", "gcs", "--mqtt-ca-file", broker.pki.ca_pem,
-             "--http", "127.0.0.1:0", "--http-token-file", token],
+             "--http", "127.0.0.1:0", "--http-token-file", token, "--http-token-view"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             env={**os.environ, "GCS_MQTT_PASSWORD": USERS["gcs"]})
         try:
@@ -135,13 +148,16 @@ def test_serve_with_tls_broker_password_and_token_leaks_no_secret(tmp_path):
             codes = [post(url, {}), post(url, {"Authorization": "Bearer nope"}),
                      post(url, {"Authorization": f"Bearer {TOKEN}", "Host": f"evil.example:{port}"}),
                      post(url, {"Authorization": f"Bearer {TOKEN}"})]
+            shown = asyncio.run(page(port))  # the map of the running GCS, opened with the token
             states = viewer_statuses(broker, "gcs/status", lambda s: s and s[-1]["state"] in ("done", "failed"),
                                      timeout=90)
             stdout, stderr = proc.communicate(timeout=60)
         finally:
+            browser.stop()
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
+    assert "waiting" in shown, shown  # the phase, and the operator's alpha, on the page
     assert proc.returncode == 4, stdout + stderr  # no vehicles: as without the bridges
     assert codes == [401, 401, 403, 200], codes
     assert states[-1]["message"].startswith("exit 4"), states[-1]
