@@ -114,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_demo(sub)
     add_evaluate(sub)
     add_replay(sub)
+    from gcs.keys import add_keygen, add_provision
+
+    add_keygen(sub)
+    add_provision(sub)
     return parser
 
 

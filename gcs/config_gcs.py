@@ -66,6 +66,56 @@ class BridgesConfig(BaseModel):
         return v
 
 
+# ---- signing and the named vehicles of a mission (issue 11; vehicles/signing.py, gcs/roster.py) ----
+class SigningConfig(BaseModel):
+    """``[gcs.signing]``: MAVLink 2 signing; off unless a key file is given (``gcs serve --signing-key``).
+
+    With a key every frame we send is signed and every frame we get must be signed with it and
+    fresh; ``allow_unsigned`` names the few types accepted unsigned anyway (each logged, and never
+    used to keep a vehicle alive or to learn its address).  ``state_file`` keeps our timestamp and
+    the replay state across restarts (default: beside the key, ``KEY.sysid255.state.json``).
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    key_file: str | None = Field(None, description="32-byte key written by `gcs keygen`; None = signing off")
+    allow_unsigned: list[str] = Field(default_factory=lambda: ["RADIO_STATUS"],
+                                      description="message names accepted unsigned (narrow; logged)")
+    state_file: str | None = Field(None, description="timestamp and replay state; default beside the key")
+
+    @field_validator("allow_unsigned")
+    @classmethod
+    def _names(cls, v: list[str]) -> list[str]:
+        for name in v:
+            if not name.isidentifier() or name.upper() != name:
+                raise ValueError(f"{name!r} is not a MAVLink message name (upper case, like RADIO_STATUS)")
+            if name in ("SETUP_SIGNING", "HEARTBEAT", "COMMAND_LONG", "COMMAND_INT", "COMMAND_ACK"):
+                raise ValueError(f"{name!r} may never be accepted unsigned")
+        return v
+
+
+class NamedVehicle(BaseModel):
+    """One vehicle of the mission: its sysid and, optionally, its AUTOPILOT_VERSION uid (int or "0x..." hex)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    sysid: int = Field(ge=1, le=254)
+    uid: int | str | None = Field(None, description="AUTOPILOT_VERSION.uid; the vehicle must report exactly this")
+
+    @field_validator("uid")
+    @classmethod
+    def _uid(cls, v: int | str | None) -> int | str | None:
+        if isinstance(v, str):
+            try:
+                n = int(v, 0)
+            except ValueError:
+                raise ValueError(f"uid {v!r}: not an integer (decimal, or hex like \"0x1f2e\")") from None
+            v = n
+        if v is not None and not 0 < v < 2**64:
+            raise ValueError(f"uid {v}: must be in 1..2^64-1 (0 means 'no uid' in MAVLink)")
+        return v
+
+
 class GcsConfig(BaseModel):
     """The live ground station (``gcs serve``); every key has a field-sensible default."""
 
@@ -112,11 +162,28 @@ class GcsConfig(BaseModel):
 
     bridges: BridgesConfig = BridgesConfig()
 
+    # issue 11: signing, and the vehicles of the mission by name (empty = any vehicle heard, lowest sysids)
+    signing: SigningConfig = SigningConfig()
+    vehicles: list[NamedVehicle] = Field(default_factory=list, description="the mission's vehicles; others "
+                                         "are watched and reported, never commanded")
+
     @model_validator(mode="after")
     def _sysid_keys(self) -> GcsConfig:
         for key in self.adapters:
             if not key.isdigit() or not 1 <= int(key) <= 255:
                 raise ValueError(f"adapters key {key!r} is not a sysid in 1..255")
+        seen: set[int] = set()
+        for v in self.vehicles:
+            if v.sysid in seen:
+                raise ValueError(f"vehicles: sysid {v.sysid} named twice")
+            if v.sysid == self.sysid:
+                raise ValueError(f"vehicles: sysid {v.sysid} is the GCS's own sysid")
+            seen.add(v.sysid)
+        if self.signing.key_file is not None:
+            mavsdk = sorted(k for k, a in self.adapters.items() if a == "mavsdk")
+            if self.adapter == "mavsdk" or mavsdk:
+                raise ValueError("signing.key_file: the mavsdk adapter speaks on its own unsigned link; "
+                                 "use the pymavlink adapter with signing")
         return self
 
     def adapter_for(self, sysid: int) -> AdapterName:

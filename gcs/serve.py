@@ -54,6 +54,7 @@ SERVE_OVERRIDES = {
     "mqtt": "gcs.bridges.mqtt",
     "mqtt_prefix": "gcs.bridges.mqtt_prefix",
     "http": "gcs.bridges.http",
+    "signing_key": "gcs.signing.key_file",
 }
 
 
@@ -85,6 +86,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mqtt", metavar="mqtt://HOST:PORT", help="publish to and take commands from this MQTT broker "
                    "(gcs.bridges.mqtt; default off)")
     p.add_argument("--mqtt-prefix", metavar="P", help="topic prefix (gcs.bridges.mqtt_prefix, default gcs)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (gcs keygen FILE): sign everything, "
+                   "refuse unsigned and badly signed frames (gcs.signing.key_file; default off)")
     p.add_argument("--http", metavar="[HOST:]PORT", help="serve the live map here; HOST defaults to 127.0.0.1 "
                    "(gcs.bridges.http; default off)")
 
@@ -100,6 +103,11 @@ def load_serve_config(args: argparse.Namespace) -> Config:
     if cfg.planner.name not in PLANNERS:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
     check_envelope(cfg)
+    from gcs.roster import check_roster
+
+    problems = check_roster(cfg)
+    if problems:
+        raise ConfigError("\n".join(problems))
     return cfg
 
 
@@ -265,7 +273,10 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     tlog = TlogWriter(log_dir / "mission.tlog")
     mlog = MissionLog(log_dir / "mission.jsonl")
     vclock = VehicleClock()
-    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog)
+    from gcs.keys import signing_from_config
+
+    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
+                   signing=signing_from_config(g, dialect))
     hub_box: list = []
     ops: Bridges | None = None
     try:
@@ -284,7 +295,10 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
         ops = await open_bridges(cfg, mission, announce)
-        fleet.on_event = lambda e, v: mlog.record("link", event=e.value, sysid=v.sysid)
+        roster = mission.roster
+        fleet.on_event = lambda e, v: (mlog.record("link", event=e.value, sysid=v.sysid), roster.on_fleet_event(e, v))
+        link.on_conflict = roster.on_link_conflict
+        roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, mission.request_end, sig.name)
@@ -310,6 +324,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
                 tg.create_task(streams.run(), name="setpoints"),
                 tg.create_task(watchdog(), name="watchdog"),
                 tg.create_task(flusher(), name="flusher"),
+                tg.create_task(roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION")),
+                               name="identify"),
             ]
             if status:
                 from gcs.status_view import run_status_view
@@ -320,6 +336,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
+        outcome.summary["roster"] = roster.summary()
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome

@@ -59,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
     )
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key (gcs keygen FILE): sign everything, refuse unsigned frames")
+    p.add_argument("--trust-setup-signing", action="store_true",
+                   help="accept SETUP_SIGNING (key provisioning) over these UDP links; off by default, as PX4 "
+                        "accepts it over USB only")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
     return parser
@@ -81,6 +86,8 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         truth_log=args.truth_log,
         stats=args.stats,
+        signing_key=args.signing_key,
+        trust_setup_signing=args.trust_setup_signing,
     )
     if args.truth_log is not None and not args.truth_log.parent.is_dir():
         raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")

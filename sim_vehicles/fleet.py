@@ -29,7 +29,7 @@ from gcs.model.world import TargetModel
 from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
-from sim_vehicles.link import Address
+from sim_vehicles.link import Address, configure_signing
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import SimClock, TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
@@ -51,6 +51,8 @@ class FleetSpec:
     speedup: float = 1.0
     truth_log: Path | None = None
     stats: Path | None = None
+    signing_key: Path | None = None  # --signing-key: sign and check from boot
+    trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
 
     def check(self, cfg: Config) -> None:
         """Refuse what cannot work, before any socket is opened (ConfigError: exit 2)."""
@@ -144,6 +146,7 @@ class Fleet:
             self.vehicles.append(
                 Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid)
             )
+        configure_signing(self.vehicles, spec.signing_key, spec.trust_setup_signing)
         self.clock = SimClock(spec.speedup)
         self.ticks = 0
         self.truth: TruthLog | None = None

@@ -9,6 +9,14 @@ malformed part is dropped and counted by kind, and nothing a peer sends can rais
 Addressing, as SITL does: the vehicle sends to every configured ``--out`` address and to every
 peer it has received a valid frame from (bounded, oldest forgotten first), so a ground station
 that connects to the vehicle's own port is answered there.
+
+Signing (``vehicles.signing``, the same check as the GCS's): once the vehicle has a key -- from
+``--signing-key`` or provisioned by SETUP_SIGNING -- it signs everything it sends and refuses
+every unsigned, badly signed or replayed frame before the autopilot sees it (an unsigned ARM is
+counted in ``rejected_unsigned`` and does nothing); only verified frames teach it a peer.
+SETUP_SIGNING is refused unless the operator marked the links trusted (``--trust-setup-signing``,
+standing in for PX4's "USB only"), and a vehicle that already has a key takes a new one only in a
+frame signed with the current key.
 """
 
 from __future__ import annotations
@@ -18,8 +26,12 @@ import logging
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
+
+from vehicles.lograte import LogLimiter
+from vehicles.signing import KEY_LEN, Signing, SigningError, Verdict, load_key, state_path_for
 
 log = logging.getLogger("sim_vehicles.link")
 
@@ -44,13 +56,21 @@ class Counters:
     tx_messages: int = 0
     tx_errors: int = 0
     handler_errors: int = 0  # good messages whose handling raised (a bug: logged once per type)
+    verified: int = 0  # signed with our key and fresh
+    unsigned_allowed: int = 0  # unsigned but on the allow-list (never handed to the autopilot)
+    unverified: int = 0  # no key: nothing checked
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+    rejected_replay: int = 0
+    rejected_setup_signing: int = 0  # SETUP_SIGNING over an untrusted link, or unsigned while keyed
+    setup_signing_accepted: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
 
     @property
     def dropped(self) -> int:
-        return sum(v for k, v in asdict(self).items() if k.startswith("dropped_"))
+        return sum(v for k, v in asdict(self).items() if k.startswith(("dropped_", "rejected_")))
 
 
 class _Sink:
@@ -111,6 +131,15 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.parser = dialect.MAVLink(None)
         self.parser.robust_parsing = True
         self._failed_types: set[str] = set()
+        self.signing = Signing(None)
+        self.trust_setup_signing = False
+        self._limiter = LogLimiter()
+
+    def configure_signing(self, signing: Signing, trust_setup_signing: bool = False) -> None:
+        """Sign and check with ``signing`` from now on; ``trust_setup_signing``: accept SETUP_SIGNING."""
+        self.signing = signing
+        self.trust_setup_signing = trust_setup_signing
+        signing.attach(self.mav)
 
     # -------------------------------------------------------------- asyncio callbacks
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -121,13 +150,18 @@ class VehicleLink(asyncio.DatagramProtocol):
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
         msgs = decode_datagram(self.parser, data, c, self.dialect)
-        if not msgs:
-            return
-        if addr not in self.peers and addr not in self.outs:
-            self.peers[addr] = None
-            while len(self.peers) > MAX_PEERS:
-                self.peers.popitem(last=False)
         for m in msgs:
+            verdict = self.signing.check(bytes(m.get_msgbuf()))
+            setattr(c, verdict.value, getattr(c, verdict.value) + 1)
+            if m.get_type() == "SETUP_SIGNING":
+                self._setup_signing(m, verdict, addr)
+                continue
+            if verdict is not Verdict.VERIFIED and verdict is not Verdict.UNVERIFIED:
+                continue  # rejected, or unsigned-but-allowed: counted, never reaches the autopilot
+            if addr not in self.peers and addr not in self.outs:
+                self.peers[addr] = None
+                while len(self.peers) > MAX_PEERS:
+                    self.peers.popitem(last=False)
             c.rx_messages += 1
             if bytes(m.get_msgbuf()[:1]) == b"\xfe":
                 c.rx_mavlink1 += 1
@@ -139,6 +173,29 @@ class VehicleLink(asyncio.DatagramProtocol):
                     self._failed_types.add(m.get_type())
                     log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
 
+    def _setup_signing(self, m: Any, verdict: Verdict, addr: Address) -> None:
+        """SETUP_SIGNING for this vehicle: take the key only over a trusted link (the key is never logged)."""
+        c = self.counters
+        sysid = self.mav.srcSystem
+        why = None
+        if m.target_system != sysid:
+            why = f"for sysid {m.target_system}"
+        elif not self.trust_setup_signing:
+            why = "links not trusted for provisioning (--trust-setup-signing)"
+        elif self.signing.enabled and verdict is not Verdict.VERIFIED:
+            why = f"already keyed and the frame is {verdict.value}"
+        if why is not None:
+            c.rejected_setup_signing += 1
+            if self._limiter.allow(("setup_signing", addr)):
+                log.warning("sysid %d: SETUP_SIGNING from %s:%d refused: %s", sysid, *addr, why)
+            return
+        key = bytes(m.secret_key)
+        self.signing.rekey(key if len(key) == KEY_LEN else None, m.initial_timestamp)
+        self.signing.attach(self.mav)
+        c.setup_signing_accepted += 1
+        log.warning("sysid %d: signing %s by SETUP_SIGNING from %s:%d", sysid,
+                    "provisioned" if self.signing.enabled else "turned off", *addr)
+
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable for an --out nobody listens on: normal until the GCS starts
         self.counters.tx_errors += 1
@@ -149,7 +206,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         return self.outs + [a for a in self.peers if a not in self.outs]
 
     def send(self, msg: Any) -> None:
-        """Pack ``msg`` as MAVLink 2 from (sysid, compid 1) and send it to every address."""
+        """Pack ``msg`` as MAVLink 2 from (sysid, compid 1), signed when keyed, and send it to every address."""
+        self.signing.prepare(self.mav)
         self.mav.send(msg)
 
     def send_bytes(self, buf: bytes) -> None:
@@ -166,3 +224,21 @@ class VehicleLink(asyncio.DatagramProtocol):
     def port(self) -> int:
         assert self.transport is not None
         return int(self.transport.get_extra_info("sockname")[1])
+
+
+def configure_signing(vehicles: list[Any], key_path: Path | None, trust_setup_signing: bool) -> None:
+    """Give every vehicle its own signing state (one replay/timestamp file per sysid beside the key).
+
+    A key that cannot be used is a config error (exit 2), raised before any socket is opened.
+    """
+    from gcs.config import ConfigError
+
+    if key_path is None and not trust_setup_signing:
+        return
+    try:
+        key = load_key(key_path) if key_path is not None else None
+        for v in vehicles:
+            state = state_path_for(key_path, v.sysid) if key_path is not None else None
+            v.link.configure_signing(Signing(key, state_path=state), trust_setup_signing)
+    except SigningError as exc:
+        raise ConfigError(str(exc)) from None

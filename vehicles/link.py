@@ -13,6 +13,15 @@ Why it looks like this:
   timeout (a vehicle that rebooted onto another port).
 * Bad input never raises into the loop: garbage, wrong-CRC and truncated frames are dropped and
   counted; a handler that raises is logged and counted, and the next handler still runs.
+* Signing (``vehicles.signing``) is decided on the raw frame *before* anything else looks at it:
+  a rejected frame teaches no address, reaches no handler and is only counted.  With a key, the
+  few unsigned types on the allow-list (RADIO_STATUS) reach only handlers that asked for them
+  (``add_handler(h, unsigned=True)``), so a forged one cannot keep a lost vehicle "alive".
+  Everything we send is signed when we have a key; SETUP_SIGNING never goes to the tlog.
+* Memory and log volume are bounded whatever a peer sends: per-address decoders, sysid-conflict
+  warnings, unknown message ids logged (:data:`MAX_UNKNOWN_LOGGED`), unknown frames written to the
+  tlog (:data:`UNKNOWN_TLOG_PER_S`), and log lines per key and per second (``vehicles.lograte``);
+  each limit has a counter in :class:`LinkStats`.
 
 The link knows nothing about vehicles beyond their sysid and address; state, commands and the
 mission subscribe with :meth:`MavLink.add_handler`.
@@ -29,6 +38,9 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any, Protocol
 
+from vehicles.lograte import LogLimiter
+from vehicles.signing import Signing, Verdict, redact
+
 log = logging.getLogger("gcs.link")
 
 Address = tuple[str, int]
@@ -36,6 +48,9 @@ Handler = Callable[[Any], None]
 
 HIJACK_WARN_INTERVAL_S = 10.0
 MAX_PARSERS = 1024  # per-address decoders kept; a spray from many source ports cannot grow memory
+MAX_UNKNOWN_LOGGED = 64  # distinct unknown message ids named in the log; the rest only counted
+UNKNOWN_TLOG_PER_S = 50.0  # unknown frames written to the tlog per second at most
+ConflictHandler = Callable[[int, "Address", "Address", bool], None]
 
 
 class Recorder(Protocol):
@@ -59,6 +74,18 @@ class LinkStats:
     tx_messages: int = 0
     tx_no_address: int = 0  # sends to a sysid never heard
     hijack_warnings: int = 0
+    signing_enabled: bool = False
+    verified: int = 0  # frames whose signature we checked and found good and fresh
+    unsigned_allowed: int = 0  # unsigned, on the allow-list (with a key)
+    unverified: int = 0  # no key: nothing checked
+    unverified_signed: int = 0  # no key, and the frame was signed: NOT verified (pymavlink trap c)
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+    rejected_replay: int = 0
+    redacted: int = 0  # SETUP_SIGNING frames kept out of the tlog
+    unknown_ids_unlogged: int = 0  # unknown message ids past MAX_UNKNOWN_LOGGED
+    tlog_unknown_skipped: int = 0  # unknown frames past UNKNOWN_TLOG_PER_S
+    log_lines_suppressed: int = 0
     per_sysid_rx: dict[int, int] = field(default_factory=dict)
 
 
@@ -105,15 +132,23 @@ class MavLink:
         link_timeout_s: float = 3.0,
         recorder: Recorder | None = None,
         clock: Callable[[], float] = time.monotonic,
+        signing: Signing | None = None,
     ) -> None:
         self.dialect = dialect
         self.sysid, self.compid = sysid, compid
         self.link_timeout_s = link_timeout_s
         self.recorder = recorder
         self.clock = clock
-        self.stats = LinkStats()
+        self.signing = signing if signing is not None else Signing(None)
+        self.stats = LinkStats(signing_enabled=self.signing.enabled)
         self.peers: dict[int, Peer] = {}
+        self.on_conflict: ConflictHandler = lambda sysid, owner, other, moved: None
         self._encoder = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.signing.attach(self._encoder)
+        self._unsigned_handlers: list[Handler] = []
+        self._limiter = LogLimiter(HIJACK_WARN_INTERVAL_S, clock=clock)
+        self._unknown_tokens = UNKNOWN_TLOG_PER_S
+        self._unknown_refill = clock()
         self._parsers: OrderedDict[Address, Any] = OrderedDict()
         self._handlers: list[Handler] = []
         self._transport: asyncio.DatagramTransport | None = None
@@ -134,16 +169,21 @@ class MavLink:
         return host, port
 
     def close(self) -> None:
+        self.signing.save()
         if self._transport is not None:
             self._transport.close()
             self._transport = None
 
-    def add_handler(self, handler: Handler) -> None:
+    def add_handler(self, handler: Handler, unsigned: bool = False) -> None:
+        """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones."""
         self._handlers.append(handler)
+        if unsigned:
+            self._unsigned_handlers.append(handler)
 
     def remove_handler(self, handler: Handler) -> None:
-        if handler in self._handlers:
-            self._handlers.remove(handler)
+        for table in (self._handlers, self._unsigned_handlers):
+            if handler in table:
+                table.remove(handler)
 
     # -------------------------------------------------------------- receive
     def _parser(self, addr: Address) -> Any:
@@ -189,39 +229,81 @@ class MavLink:
         if sysid == self.sysid or sysid == 0:
             st.dropped_own += 1
             return
-        if not self._accept_address(sysid, addr, now):
+        frame = bytes(msg.get_msgbuf())
+        verdict = self.signing.check(frame)
+        setattr(st, verdict.value, getattr(st, verdict.value) + 1)
+        if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
+            st.unverified_signed += 1
+        if not verdict.accepted:
+            return  # counted by kind; no address learnt, no handler, no tlog
+        if not self._accept_address(sysid, addr, now, verdict):
             st.dropped_hijack += 1
             return
         st.rx_messages += 1
         st.per_sysid_rx[sysid] = st.per_sysid_rx.get(sysid, 0) + 1
-        if self.recorder is not None:
-            self.recorder.write(bytes(msg.get_msgbuf()))
-        if mtype.startswith("UNKNOWN"):
+        unknown = mtype.startswith("UNKNOWN")
+        self._record(frame, unknown, now)
+        if unknown:
             st.unknown_messages += 1
-            if mtype not in self._unknown_logged:
-                self._unknown_logged.add(mtype)
-                log.info("message %s not in the dialect; ignored from now on", mtype)
+            if mtype in self._unknown_logged:
+                return
+            if len(self._unknown_logged) >= MAX_UNKNOWN_LOGGED:
+                st.unknown_ids_unlogged += 1
+                return
+            self._unknown_logged.add(mtype)
+            log.info("message %s not in the dialect; ignored from now on", mtype)
             return
-        for handler in list(self._handlers):
+        handlers = self._unsigned_handlers if verdict is Verdict.UNSIGNED_ALLOWED else self._handlers
+        for handler in list(handlers):
             try:
                 handler(msg)
             except Exception:
                 st.handler_errors += 1
-                log.exception("handler %r failed on %s from sysid %d", handler, mtype, sysid)
+                if self._limiter.allow(("handler", id(handler), mtype)):
+                    log.exception("handler %r failed on %s from sysid %d", handler, mtype, sysid)
+                else:
+                    st.log_lines_suppressed += 1
 
-    def _accept_address(self, sysid: int, addr: Address, now: float) -> bool:
+    def _record(self, frame: bytes, unknown: bool, now: float) -> None:
+        """Into the tlog, except SETUP_SIGNING (the key in clear) and unknown frames past their budget."""
+        if self.recorder is None:
+            return
+        if redact(frame):
+            self.stats.redacted += 1
+            return
+        if unknown:
+            self._unknown_tokens = min(UNKNOWN_TLOG_PER_S,
+                                       self._unknown_tokens + (now - self._unknown_refill) * UNKNOWN_TLOG_PER_S)
+            self._unknown_refill = now
+            if self._unknown_tokens < 1.0:
+                self.stats.tlog_unknown_skipped += 1
+                return
+            self._unknown_tokens -= 1.0
+        self.recorder.write(frame)
+
+    def _accept_address(self, sysid: int, addr: Address, now: float, verdict: Verdict = Verdict.UNVERIFIED) -> bool:
+        """Whether ``addr`` may speak for ``sysid``; only accepted frames get here, and only they teach addresses.
+
+        An allow-listed unsigned frame (RADIO_STATUS) neither creates nor moves a peer.
+        """
         peer = self.peers.get(sysid)
+        unsigned_only = verdict is Verdict.UNSIGNED_ALLOWED
         if peer is None:
+            if unsigned_only:
+                return True
             self.peers[sysid] = Peer(addr, now)
             log.info("sysid %d heard from %s:%d", sysid, *addr)
             return True
         if peer.address == addr:
-            peer.last_heard = now
+            if not unsigned_only:
+                peer.last_heard = now
             return True
-        if now - peer.last_heard > self.link_timeout_s:
+        if now - peer.last_heard > self.link_timeout_s and not unsigned_only:
             log.warning("sysid %d moved from %s:%d to %s:%d after %.1f s of silence", sysid, *peer.address, *addr,
                         now - peer.last_heard)
+            old = peer.address
             self.peers[sysid] = Peer(addr, now)
+            self._notify_conflict(sysid, old, addr, True)
             return True
         key = (sysid, addr)
         last = self._hijack_warned.get(key)
@@ -232,12 +314,20 @@ class MavLink:
                 "SYSID CONFLICT: sysid %d speaks from %s:%d while %s:%d owns it; packets from the newcomer dropped",
                 sysid, *addr, *peer.address,
             )
+            self._notify_conflict(sysid, peer.address, addr, False)
         return False
+
+    def _notify_conflict(self, sysid: int, owner: Address, other: Address, moved: bool) -> None:
+        try:
+            self.on_conflict(sysid, owner, other, moved)
+        except Exception:
+            log.exception("conflict handler failed (ignored)")
 
     # ----------------------------------------------------------------- send
     def encode(self, msg: Any) -> bytes:
         """Pack with our sysid/compid and the next sequence number."""
         enc = self._encoder
+        self.signing.prepare(enc)
         buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) % 256
         return bytes(buf)
@@ -269,7 +359,10 @@ class MavLink:
         self._transport.sendto(buf, address)
         self.stats.tx_messages += 1
         if self.recorder is not None:
-            self.recorder.write(buf)
+            if redact(buf):
+                self.stats.redacted += 1
+            else:
+                self.recorder.write(buf)
 
     # ------------------------------------------------------------- heartbeat
     def heartbeat_message(self) -> Any:

@@ -41,6 +41,8 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from vehicles.lograte import LogLimiter
+
 log = logging.getLogger("vehicles.signing")
 
 KEY_LEN = 32
@@ -209,7 +211,7 @@ class Signing:
         self.timestamp = now_timestamp(clock)
         self._last_save = monotonic()
         self._dirty = False
-        self._logged: dict[tuple[str, int, int], float] = {}
+        self._limiter = LogLimiter(LOG_PERIOD_S, clock=monotonic)
         if state_path is not None and key is not None:
             self._load_state()
 
@@ -288,15 +290,9 @@ class Signing:
     def _log(self, verdict: Verdict, fields: FrameFields | None) -> None:
         sysid = fields.sysid if fields else -1
         msgid = fields.msgid if fields else -1
-        key = (verdict.value, sysid, msgid)
-        now = self.monotonic()
-        last = self._logged.get(key)
-        if last is not None and now - last < LOG_PERIOD_S:
+        if not self._limiter.allow((verdict.value, sysid, msgid)):
             self.stats.log_lines_suppressed += 1
             return
-        if len(self._logged) > 1024:
-            self._logged.clear()
-        self._logged[key] = now
         level = logging.INFO if verdict is Verdict.UNSIGNED_ALLOWED else logging.WARNING
         log.log(level, "signing: %s frame, message id %d from sysid %d (%d so far; repeats quiet for %.0f s)",
                 verdict.value, msgid, sysid, getattr(self.stats, verdict.value), LOG_PERIOD_S)

@@ -33,6 +33,7 @@ from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
 from gcs.model.randomness import run_streams
 from gcs.records import MissionLog
+from gcs.roster import Roster
 from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
@@ -94,6 +95,7 @@ class Mission:
         self.streams, self.log, self.vclock, self.clock = streams, mission_log, vclock, clock
         self.tree = cfg.tree_geometry()
         self.planner = LivePlanner(cfg)
+        self.roster = Roster.from_config(cfg.gcs)  # which heard sysids may be flown (gcs.vehicles, conflicts)
         self.buffer = DetectionBuffer(frame, fleet.vehicles.get)
         fleet.detection_handlers.append(self.buffer.feed)
         self.vehicles: list[Vehicle] = []  # in slot order
@@ -244,7 +246,8 @@ class Mission:
         want = self.cfg.mission.mavs
         deadline = self.clock() + self.g.wait_timeout_s
         while True:
-            ready = sorted(v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None)
+            ready = self.roster.eligible(self.fleet, sorted(
+                v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None))
             if len(ready) >= want and self.vclock.known:
                 break
             if self._end.is_set():
