@@ -84,7 +84,7 @@ class LinkStats:
     rejected_replay: int = 0
     redacted: int = 0  # SETUP_SIGNING frames kept out of the tlog
     unknown_ids_unlogged: int = 0  # unknown message ids past MAX_UNKNOWN_LOGGED
-    tlog_unknown_skipped: int = 0  # unknown frames past UNKNOWN_TLOG_PER_S
+    tlog_unknown_skipped: int = 0  # unknown or allowed-unsigned frames past UNKNOWN_TLOG_PER_S
     log_lines_suppressed: int = 0
     per_sysid_rx: dict[int, int] = field(default_factory=dict)
 
@@ -236,7 +236,13 @@ class MavLink:
             st.unverified_signed += 1
         if not verdict.accepted:
             return  # counted by kind; no address learnt, no handler, no tlog
-        if not self._accept_address(sysid, addr, now, verdict):
+        if verdict is Verdict.UNSIGNED_ALLOWED:
+            # The narrow exception: recorded (within the budget) and handed to the handlers that asked
+            # for it -- never to the state, never teaching or disputing an address.
+            self._record(frame, True, now)
+            self._dispatch(self._unsigned_handlers, msg, mtype, sysid)
+            return
+        if not self._accept_address(sysid, addr, now):
             st.dropped_hijack += 1
             return
         st.rx_messages += 1
@@ -253,7 +259,10 @@ class MavLink:
             self._unknown_logged.add(mtype)
             log.info("message %s not in the dialect; ignored from now on", mtype)
             return
-        handlers = self._unsigned_handlers if verdict is Verdict.UNSIGNED_ALLOWED else self._handlers
+        self._dispatch(self._handlers, msg, mtype, sysid)
+
+    def _dispatch(self, handlers: list[Handler], msg: Any, mtype: str, sysid: int) -> None:
+        st = self.stats
         for handler in list(handlers):
             try:
                 handler(msg)
@@ -264,14 +273,14 @@ class MavLink:
                 else:
                     st.log_lines_suppressed += 1
 
-    def _record(self, frame: bytes, unknown: bool, now: float) -> None:
-        """Into the tlog, except SETUP_SIGNING (the key in clear) and unknown frames past their budget."""
+    def _record(self, frame: bytes, untrusted: bool, now: float) -> None:
+        """Into the tlog, except SETUP_SIGNING (the key in clear) and unknown or unsigned frames past their budget."""
         if self.recorder is None:
             return
         if redact(frame):
             self.stats.redacted += 1
             return
-        if unknown:
+        if untrusted:
             self._unknown_tokens = min(UNKNOWN_TLOG_PER_S,
                                        self._unknown_tokens + (now - self._unknown_refill) * UNKNOWN_TLOG_PER_S)
             self._unknown_refill = now
@@ -281,24 +290,17 @@ class MavLink:
             self._unknown_tokens -= 1.0
         self.recorder.write(frame)
 
-    def _accept_address(self, sysid: int, addr: Address, now: float, verdict: Verdict = Verdict.UNVERIFIED) -> bool:
-        """Whether ``addr`` may speak for ``sysid``; only accepted frames get here, and only they teach addresses.
-
-        An allow-listed unsigned frame (RADIO_STATUS) neither creates nor moves a peer.
-        """
+    def _accept_address(self, sysid: int, addr: Address, now: float) -> bool:
+        """Whether ``addr`` may speak for ``sysid``; only verified frames (or, without a key, any) get here."""
         peer = self.peers.get(sysid)
-        unsigned_only = verdict is Verdict.UNSIGNED_ALLOWED
         if peer is None:
-            if unsigned_only:
-                return True
             self.peers[sysid] = Peer(addr, now)
             log.info("sysid %d heard from %s:%d", sysid, *addr)
             return True
         if peer.address == addr:
-            if not unsigned_only:
-                peer.last_heard = now
+            peer.last_heard = now
             return True
-        if now - peer.last_heard > self.link_timeout_s and not unsigned_only:
+        if now - peer.last_heard > self.link_timeout_s:
             log.warning("sysid %d moved from %s:%d to %s:%d after %.1f s of silence", sysid, *peer.address, *addr,
                         now - peer.last_heard)
             old = peer.address
