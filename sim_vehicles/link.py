@@ -158,10 +158,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 continue
             if verdict is not Verdict.VERIFIED and verdict is not Verdict.UNVERIFIED:
                 continue  # rejected, or unsigned-but-allowed: counted, never reaches the autopilot
-            if addr not in self.peers and addr not in self.outs:
-                self.peers[addr] = None
-                while len(self.peers) > MAX_PEERS:
-                    self.peers.popitem(last=False)
+            self._learn(addr)
             c.rx_messages += 1
             if bytes(m.get_msgbuf()[:1]) == b"\xfe":
                 c.rx_mavlink1 += 1
@@ -172,6 +169,12 @@ class VehicleLink(asyncio.DatagramProtocol):
                 if m.get_type() not in self._failed_types:
                     self._failed_types.add(m.get_type())
                     log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
+
+    def _learn(self, addr: Address) -> None:
+        if addr not in self.peers and addr not in self.outs:
+            self.peers[addr] = None
+            while len(self.peers) > MAX_PEERS:
+                self.peers.popitem(last=False)
 
     def _setup_signing(self, m: Any, verdict: Verdict, addr: Address) -> None:
         """SETUP_SIGNING for this vehicle: take the key only over a trusted link (the key is never logged)."""
@@ -193,6 +196,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.signing.rekey(key if len(key) == KEY_LEN else None, m.initial_timestamp)
         self.signing.attach(self.mav)
         c.setup_signing_accepted += 1
+        self._learn(addr)  # the provisioner hears our first signed frames: its proof that the key took
         log.warning("sysid %d: signing %s by SETUP_SIGNING from %s:%d", sysid,
                     "provisioned" if self.signing.enabled else "turned off", *addr)
 
