@@ -141,6 +141,10 @@ def setup_logging(log_dir: Path) -> None:
     sh = logging.StreamHandler(sys.stderr)
     sh.setFormatter(fmt)
     sh.setLevel(logging.WARNING)
+    from vehicles.lograte import RateLimitFilter
+
+    fh.addFilter(RateLimitFilter())  # whatever a peer sends, the log grows by a bounded number of lines a second
+    sh.addFilter(RateLimitFilter())
     root.addHandler(fh)
     root.addHandler(sh)
 
@@ -337,6 +341,9 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
         outcome.summary["roster"] = roster.summary()
+        from vehicles.lograte import suppressed_total
+
+        outcome.summary["log_lines_suppressed"] = suppressed_total()
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome

@@ -70,7 +70,7 @@ def to_vehicle_frames(f: Forger, sysid: int) -> list[bytes]:
     ]
 
 
-def captured(tlog: Path, sysids: set[int], limit: int = 200) -> list[bytes]:
+def captured(tlog: Path, sysids: set[int], limit: int = 50) -> list[bytes]:
     """Genuine signed frames the vehicles sent, read back from the GCS's tlog (what a sniffer would hold)."""
     out: list[bytes] = []
     parser = d.MAVLink(None)

@@ -152,7 +152,7 @@ class MavLink:
         self._parsers: OrderedDict[Address, Any] = OrderedDict()
         self._handlers: list[Handler] = []
         self._transport: asyncio.DatagramTransport | None = None
-        self._hijack_warned: dict[tuple[int, Address], float] = {}
+        self._hijack_warned: dict[int, float] = {}
         self._unknown_logged: set[str] = set()
 
     # ------------------------------------------------------------ lifecycle
@@ -225,11 +225,13 @@ class MavLink:
         if mtype == "BAD_DATA":
             st.dropped_bad += 1
             return
+        frame = bytes(msg.get_msgbuf())
         sysid = msg.get_srcSystem()
+        if mtype.startswith("UNKNOWN") and len(frame) >= 6:  # pymavlink leaves its header empty
+            sysid = frame[5] if frame[0] == 0xFD else frame[3]
         if sysid == self.sysid or sysid == 0:
             st.dropped_own += 1
             return
-        frame = bytes(msg.get_msgbuf())
         verdict = self.signing.check(frame)
         setattr(st, verdict.value, getattr(st, verdict.value) + 1)
         if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
@@ -307,7 +309,7 @@ class MavLink:
             self.peers[sysid] = Peer(addr, now)
             self._notify_conflict(sysid, old, addr, True)
             return True
-        key = (sysid, addr)
+        key = sysid  # one warning per sysid and interval, however many addresses the intruder uses
         last = self._hijack_warned.get(key)
         if last is None or now - last > HIJACK_WARN_INTERVAL_S:
             self._hijack_warned[key] = now

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
@@ -29,6 +30,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_LANDED_STATE_NAMES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
+MAX_EVENTS = 10_000  # the newest events kept; events_total counts them all
 REBOOT_BACKSTEP_MS = 2000  # time_boot_ms going back further than this is a reboot, not reordering
 
 
@@ -165,7 +167,8 @@ class Fleet:
         self.vehicles: dict[int, VehicleState] = {}
         self.on_event = on_event or (lambda e, v: None)
         self.vehicle_clock = vehicle_clock or VehicleClock(clock)
-        self.events: list[tuple[float, Event, int]] = []
+        self.events: deque[tuple[float, Event, int]] = deque(maxlen=MAX_EVENTS)  # bounded (issue 11)
+        self.events_total = 0
         self.detection_handlers: list[Callable[[int, Any], None]] = []
         self._table: dict[str, Callable[[VehicleState, Any], None]] = {
             "HEARTBEAT": self._heartbeat,
@@ -184,6 +187,7 @@ class Fleet:
 
     def _emit(self, event: Event, v: VehicleState) -> None:
         self.events.append((self.clock(), event, v.sysid))
+        self.events_total += 1
         self.on_event(event, v)
 
     def feed(self, msg: Any) -> None:

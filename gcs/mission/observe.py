@@ -15,6 +15,7 @@ count as the step's observation.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,7 +59,7 @@ class DetectionBuffer:
         if v is None:
             return
         xy = self.to_region(v, msg)
-        if xy is None:
+        if xy is None or not (math.isfinite(xy[0]) and math.isfinite(xy[1])):  # NaN/inf never reach the tracker
             self.unusable_frame += 1
             return
         self.latest[int(msg.id)] = xy
