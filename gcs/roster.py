@@ -68,10 +68,8 @@ class Roster:
             why = self._why_not(sysid, v)
             if why is None:
                 out.append(sysid)
-            elif sysid not in self.watched and len(self.watched) < MAX_WATCHED:
-                self.watched.add(sysid)
-                log.warning("sysid %d heard but not flown: %s (watched, never commanded)", sysid, why)
-                self.on_change("watched", sysid, why)
+            elif not why.startswith(("blocked", "uid not reported")):
+                self._watch(sysid, why)
         return out
 
     def _why_not(self, sysid: int, v: VehicleState | None) -> str | None:
@@ -124,6 +122,14 @@ class Roster:
     def on_fleet_event(self, event: Event, v: VehicleState) -> None:
         if event is Event.UID_CONFLICT:
             self.block(v.sysid, "two AUTOPILOT_VERSION uids")
+        elif event is Event.DISCOVERED and not self.open and v.sysid not in self.named:
+            self._watch(v.sysid, "not in gcs.vehicles")
+
+    def _watch(self, sysid: int, why: str) -> None:
+        if sysid not in self.watched and sysid not in self.blocked and len(self.watched) < MAX_WATCHED:
+            self.watched.add(sysid)
+            log.warning("sysid %d heard but not flown: %s (watched, never commanded)", sysid, why)
+            self.on_change("watched", sysid, why)
 
     # ------------------------------------------------------------ identify
     async def identify(self, fleet: Fleet, request: Callable[[int], Any]) -> None:

@@ -198,3 +198,79 @@ def hypothesis_datagrams(max_size: int = 40):
         return list(Fuzzer(seed).datagrams(n))
 
     return draw()
+
+
+# ------------------------------------------------------------------ a sender process
+def send(to: tuple[str, int], count: int, seed: int, rate: float, ports: int = 8,
+         sysids: Sequence[int] = tuple(range(4, 255)), hijack_share: float = 0.05,
+         corpus: bool = True) -> dict[str, Any]:
+    """Send ``count`` datagrams to ``to`` at about ``rate`` per second from ``ports`` sockets.
+
+    Each non-flown sysid always speaks from one of our ports (as a real stray vehicle would);
+    ``hijack_share`` of the datagrams carry the sysids 1..3 of the flown vehicles instead.
+    """
+    import socket
+    import time
+
+    socks = []
+    for _ in range(ports):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        socks.append(s)
+    stray, hijack = Fuzzer(seed, sysids=sysids), Fuzzer(seed + 1, sysids=(1, 2, 3))
+    sent = errors = 0
+    start = time.monotonic()
+    pending = load_corpus() if corpus else []
+    rng = random.Random(seed)
+    while sent < count:
+        batch = []
+        for _ in range(min(200, count - sent)):
+            if pending:
+                batch.append(pending.pop())
+            elif rng.random() < hijack_share:
+                batch.append(hijack.datagram())
+            else:
+                batch.append(stray.datagram())
+        for data in batch:
+            sock = socks[source_sysid(data) % ports]
+            try:
+                sock.sendto(data, to)
+            except (BlockingIOError, OSError):
+                errors += 1
+            sent += 1
+        ahead = sent / rate - (time.monotonic() - start)
+        if ahead > 0:
+            time.sleep(ahead)  # pacing the sender, not synchronising a test
+    elapsed = time.monotonic() - start
+    for s in socks:
+        s.close()
+    return {"sent": sent, "send_errors": errors, "seconds": round(elapsed, 3), "rate": round(sent / elapsed, 1)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(description="send structure-aware hostile MAVLink datagrams")
+    p.add_argument("--to", required=True, metavar="HOST:PORT")
+    p.add_argument("--count", type=int, default=10_000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--rate", type=float, default=2000.0, help="datagrams per second")
+    p.add_argument("--hijack-share", type=float, default=0.05, help="share carrying the flown sysids 1..3")
+    p.add_argument("--no-corpus", action="store_true", help="do not start with the committed corpus")
+    p.add_argument("--report", type=Path)
+    a = p.parse_args(argv)
+    host, port = a.to.rsplit(":", 1)
+    out = send((host, int(port)), a.count, a.seed, a.rate, hijack_share=a.hijack_share, corpus=not a.no_corpus)
+    text = json.dumps(out)
+    if a.report is not None:
+        a.report.write_text(text)
+    print(text, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -143,6 +143,7 @@ class MavLink:
         self.stats = LinkStats(signing_enabled=self.signing.enabled)
         self.peers: dict[int, Peer] = {}
         self.on_conflict: ConflictHandler = lambda sysid, owner, other, moved: None
+        self.tlog_sysids: set[int] | None = None  # when set, others' frames share the untrusted tlog budget
         self._encoder = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.signing.attach(self._encoder)
         self._unsigned_handlers: list[Handler] = []
@@ -250,7 +251,7 @@ class MavLink:
         st.rx_messages += 1
         st.per_sysid_rx[sysid] = st.per_sysid_rx.get(sysid, 0) + 1
         unknown = mtype.startswith("UNKNOWN")
-        self._record(frame, unknown, now)
+        self._record(frame, unknown or (self.tlog_sysids is not None and sysid not in self.tlog_sysids), now)
         if unknown:
             st.unknown_messages += 1
             if mtype in self._unknown_logged:
