@@ -303,6 +303,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         fleet.on_event = lambda e, v: (mlog.record("link", event=e.value, sysid=v.sysid), roster.on_fleet_event(e, v))
         link.on_conflict = roster.on_link_conflict
         link.tlog_sysids = set(roster.named) or None  # unnamed vehicles' frames share a bounded tlog budget
+        vclock.restrict(set(roster.named) or None)  # only the named vehicles' clocks set ours
         roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -34,7 +34,7 @@ from vehicles.geodesy import Origin
 from vehicles.link import MavLink
 from vehicles.lograte import RateLimitFilter
 from vehicles.signing import Signing
-from vehicles.state import Fleet
+from vehicles.state import Fleet, VehicleClock
 
 pytestmark = pytest.mark.unit
 
@@ -199,3 +199,16 @@ def test_emulator_volume_run(sim_fleet):
     _sim_check(sim_fleet)
     total = sum(v.link.counters.rx_messages for v in sim_fleet.vehicles)
     assert total > VOLUME // 10
+
+
+def test_stray_clocks_do_not_set_ours():
+    """Found by the e2e fuzz: strays' fuzzed time_boot_ms moved the median clock and starved the heartbeat."""
+    t = [0.0]
+    clock = VehicleClock(clock=lambda: t[0])
+    clock.restrict({1})
+    for i in range(20):
+        t[0] = i * 0.1
+        clock.observe(1, int(i * 100 * 10))  # the flown vehicle at x10
+        for stray in range(50, 60):
+            clock.observe(stray, (2**32 - 1) if i % 2 else 0)
+    assert clock.scale == pytest.approx(10.0)

@@ -56,10 +56,11 @@ def fuzzed(tmp_path_factory):
         before = fuzz(gcs.port, BEFORE, 1, root / "before.json", hijack_share=0.0)
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}"):
             gcs.wait_for_record("step", timeout=120)
+            steps_before = len(gcs.records("step"))
             rss0 = rss_mb(gcs.proc.pid)
             during = fuzz(gcs.port, DURING, 2, root / "during.json", hijack_share=0.05)
             rss1 = rss_mb(gcs.proc.pid)
-            steps_during = len(gcs.records("step"))
+            steps_during = len(gcs.records("step")) - steps_before
             os.kill(gcs.proc.pid, signal.SIGUSR1)  # the operator ends it: land everyone
             code = gcs.wait(timeout=180)
     return {"code": code, "gcs": gcs, "summary": json.loads((logs / "summary.json").read_text()),
@@ -70,7 +71,9 @@ def test_the_fuzzed_mission_flies_its_named_vehicles_and_exits_0(fuzzed):
     s, gcs = fuzzed["summary"], fuzzed["gcs"]
     assert fuzzed["code"] == 0, gcs.stdout + gcs.stderr[-3000:]
     assert sorted(s["vehicles"]) == [1, 2, 3] and s["lost"] == []
-    assert s["steps"] >= 1 and fuzzed["steps"] >= 1
+    assert fuzzed["steps"] >= 2, "the plan did not go on while the port was fuzzed"
+    log = (fuzzed["logs"] / "gcs.log").read_text()
+    assert "Failsafe" not in log, "a vehicle fell into a failsafe under fuzz"
     # the stray systems were seen and reported (watched, or blocked when they used several addresses),
     # never flown; the flown ones may be blocked by the in-flight hijack attempts, and keep flying
     strays = set(s["roster"]["watched"]) | {int(k) for k in s["roster"]["blocked"]}

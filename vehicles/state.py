@@ -120,8 +120,17 @@ class VehicleClock:
         self._first: dict[int, tuple[float, int]] = {}
         self._last: dict[int, int] = {}
         self._rates: dict[int, float] = {}
+        self.only: set[int] | None = None  # when set, only these sysids' clocks count (issue 11: strays lie)
+
+    def restrict(self, sysids: set[int] | None) -> None:
+        """Count only ``sysids`` (the mission's vehicles): a stray or hostile sender must not set our clock."""
+        self.only = None if sysids is None else set(sysids)
+        if self.only is not None:
+            self._rates = {s: r for s, r in self._rates.items() if s in self.only}
 
     def observe(self, sysid: int, time_boot_ms: int) -> None:
+        if self.only is not None and sysid not in self.only:
+            return
         now = self.clock()
         first = self._first.get(sysid)
         last = self._last.get(sysid, -1)

@@ -257,6 +257,7 @@ class Mission:
                                    f"position and home) after {self.g.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         chosen = ready[:want]
+        self.vclock.restrict(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
         log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
         for i, sysid in enumerate(chosen):
             v = self.factory(self.fleet.vehicles[sysid])
