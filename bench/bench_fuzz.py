@@ -61,14 +61,15 @@ def main(argv: list[str] | None = None) -> int:
         config = d / "named.toml"
         config.write_text(DEMO.read_text() + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
         logs = d / "gcs"
+        stderr = open(d / "gcs.stderr", "w")  # noqa: SIM115 - a file, not a pipe nobody drains during the run
         gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config",
                                 str(config), "--log-dir", str(logs), "--status", "off", "--steps", "100000"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                               stdout=subprocess.PIPE, stderr=stderr, text=True, env=env, cwd=ROOT)
         port = 0
         while not port:
             line = gcs.stdout.readline()
             if not line:
-                raise SystemExit(f"gcs serve did not start: {gcs.stderr.read()[-2000:]}")
+                raise SystemExit(f"gcs serve did not start: {(d / 'gcs.stderr').read_text()[-2000:]}")
             if m := LISTEN.search(line):
                 port = int(m.group(2))
         fleet = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--config", str(config),
@@ -89,12 +90,12 @@ def main(argv: list[str] | None = None) -> int:
             while fuzzer.poll() is None:
                 if gcs.poll() is not None:
                     raise SystemExit(f"bench_fuzz: gcs serve exited {gcs.returncode} under fuzz: "
-                                     f"{gcs.stderr.read()[-2000:]}")
+                                     f"{(d / 'gcs.stderr').read_text()[-2000:]}")
                 samples.append(rss_mb(gcs.pid))
                 time.sleep(1.0)
             steps_during = jsonl.read_text().count('"kind": "step"') - 1
             os.kill(gcs.pid, signal.SIGUSR1)
-            out, err = gcs.communicate(timeout=300)
+            gcs.communicate(timeout=300)
         finally:
             for proc in (fleet, gcs):
                 if proc.poll() is None:
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                         proc.wait(30)
                     except subprocess.TimeoutExpired:
                         proc.kill()
+        stderr.close()
         summary = json.loads((logs / "summary.json").read_text())
         fuzz = json.loads(report.read_text())
         link = summary["link"]
@@ -118,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             "rss_mb_max": round(max(samples, default=rss0), 1),
             "rss_mb_growth": round(max(samples, default=rss0) - rss0, 1),
             "gcs_log_bytes": (logs / "gcs.log").stat().st_size,
+            "gcs_stderr_bytes": (d / "gcs.stderr").stat().st_size,
             "tlog_bytes": (logs / "mission.tlog").stat().st_size,
             "log_lines_suppressed": summary.get("log_lines_suppressed"),
             "roster_blocked": len(summary["roster"]["blocked"]),

@@ -144,7 +144,7 @@ def setup_logging(log_dir: Path) -> None:
     from vehicles.lograte import RateLimitFilter
 
     fh.addFilter(RateLimitFilter())  # whatever a peer sends, the log grows by a bounded number of lines a second
-    sh.addFilter(RateLimitFilter())
+    sh.addFilter(RateLimitFilter(period_s=60.0, burst=3, max_lines_per_s=5.0))  # the operator's terminal: fewer
     root.addHandler(fh)
     root.addHandler(sh)
 
