@@ -143,7 +143,7 @@ def setup_logging(log_dir: Path) -> None:
     sh.setLevel(logging.WARNING)
     from vehicles.lograte import RateLimitFilter
 
-    fh.addFilter(RateLimitFilter())  # whatever a peer sends, the log grows by a bounded number of lines a second
+    fh.addFilter(RateLimitFilter(max_lines_per_s=20.0))  # whatever a peer sends, the log grows by a bounded number of lines a second
     sh.addFilter(RateLimitFilter(period_s=60.0, burst=3, max_lines_per_s=5.0))  # the operator's terminal: fewer
     root.addHandler(fh)
     root.addHandler(sh)
@@ -300,9 +300,14 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
         ops = await open_bridges(cfg, mission, announce)
         roster = mission.roster
-        fleet.on_event = lambda e, v: (mlog.record("link", event=e.value, sysid=v.sysid), roster.on_fleet_event(e, v))
+        def on_event(e: Any, v: VehicleState) -> None:
+            if roster.open or v.sysid in roster.named:  # strays' events are counted (fleet.events), not logged
+                mlog.record("link", event=e.value, sysid=v.sysid)
+            roster.on_fleet_event(e, v)
+
+        fleet.on_event = on_event
         link.on_conflict = roster.on_link_conflict
-        link.tlog_sysids = set(roster.named) or None  # unnamed vehicles' frames share a bounded tlog budget
+        link.mission_sysids = set(roster.named) or None  # unnamed: bounded tlog budget, no HEARTBEAT from us
         vclock.restrict(set(roster.named) or None)  # only the named vehicles' clocks set ours
         roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
         loop = asyncio.get_running_loop()

@@ -143,7 +143,8 @@ class MavLink:
         self.stats = LinkStats(signing_enabled=self.signing.enabled)
         self.peers: dict[int, Peer] = {}
         self.on_conflict: ConflictHandler = lambda sysid, owner, other, moved: None
-        self.tlog_sysids: set[int] | None = None  # when set, others' frames share the untrusted tlog budget
+        # The mission's vehicles, when named: others' frames share the untrusted tlog budget and get no HEARTBEAT.
+        self.mission_sysids: set[int] | None = None
         self._encoder = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.signing.attach(self._encoder)
         self._unsigned_handlers: list[Handler] = []
@@ -251,7 +252,7 @@ class MavLink:
         st.rx_messages += 1
         st.per_sysid_rx[sysid] = st.per_sysid_rx.get(sysid, 0) + 1
         unknown = mtype.startswith("UNKNOWN")
-        self._record(frame, unknown or (self.tlog_sysids is not None and sysid not in self.tlog_sysids), now)
+        self._record(frame, unknown or (self.mission_sysids is not None and sysid not in self.mission_sysids), now)
         if unknown:
             st.unknown_messages += 1
             if mtype in self._unknown_logged:
@@ -350,20 +351,21 @@ class MavLink:
         self._send_to(self.encode(msg), address)
 
     def broadcast(self, msg: Any) -> int:
-        """Send one encoding of ``msg`` to every known vehicle (used for our HEARTBEAT)."""
+        """Send one encoding of ``msg`` to every known vehicle of the mission (our HEARTBEAT); recorded once."""
         if self._transport is None or not self.peers:
             return 0
         buf = self.encode(msg)
-        for peer in self.peers.values():
-            self._send_to(buf, peer.address)
-        return len(self.peers)
+        peers = [p for s, p in self.peers.items() if self.mission_sysids is None or s in self.mission_sysids]
+        for i, peer in enumerate(peers):
+            self._send_to(buf, peer.address, record=i == 0)
+        return len(peers)
 
-    def _send_to(self, buf: bytes, address: Address) -> None:
+    def _send_to(self, buf: bytes, address: Address, record: bool = True) -> None:
         if self._transport is None:
             return
         self._transport.sendto(buf, address)
         self.stats.tx_messages += 1
-        if self.recorder is not None:
+        if self.recorder is not None and record:
             if redact(buf):
                 self.stats.redacted += 1
             else:
