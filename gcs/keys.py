@@ -18,7 +18,15 @@ from typing import Any
 
 from gcs.config import ConfigError
 from gcs.config_gcs import GcsConfig
-from vehicles.signing import Signing, SigningError, Verdict, generate_key, load_key, message_ids, state_path_for
+from vehicles.signing import (
+    Signing,
+    SigningError,
+    Verdict,
+    generate_key,
+    load_key,
+    message_ids,
+    state_path_for,
+)
 
 PROVISION_ATTEMPTS = 5
 PROVISION_WAIT_S = 1.0  # per attempt: the vehicle answers with its next (now signed) frame

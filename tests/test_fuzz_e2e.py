@@ -41,7 +41,7 @@ def fuzz(port: int, count: int, seed: int, report: Path, hijack_share: float) ->
     out = subprocess.run([sys.executable, str(HERE / "mav_fuzz.py"), "--to", f"127.0.0.1:{port}", "--count",
                           str(count), "--seed", str(seed), "--rate", str(RATE), "--hijack-share", str(hijack_share),
                           "--report", str(report), *extra], env=ENV, capture_output=True, text=True,
-                         timeout=60 + 4 * count / RATE)
+                         timeout=60 + 4 * count / RATE, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(report.read_text())
 

@@ -49,19 +49,19 @@ def attacked(tmp_path_factory):
     key_path = root / "fleet.key"
     key = keygen(key_path)
     logs = root / "gcs"
-    with gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path)) as gcs:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}", "--signing-key",
-                   str(key_path), "--stats", str(root / "fleet.json"), "--truth-log", str(root / "truth.jsonl")) as f:
-            ports = vehicle_ports(f.lines)
-            assert sorted(ports) == [1, 2, 3], f.lines
-            gcs.wait_for_record("step", timeout=120)  # flying the plan: now attack
-            attack = subprocess.run(
-                [sys.executable, str(HERE / "mav_attacker.py"), "--gcs", f"127.0.0.1:{gcs.port}",
-                 *[f"--vehicle={s}:{p}" for s, p in ports.items()], "--tlog", str(logs / "mission.tlog"),
-                 "--seconds", "6", "--report", str(root / "attack.json")],
-                env=ENV, capture_output=True, text=True, timeout=120)
-            assert attack.returncode == 0, attack.stderr
-            code = gcs.wait(timeout=240)
+    with gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path)) as gcs, \
+            fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}", "--signing-key",
+                  str(key_path), "--stats", str(root / "fleet.json"), "--truth-log", str(root / "truth.jsonl")) as f:
+        ports = vehicle_ports(f.lines)
+        assert sorted(ports) == [1, 2, 3], f.lines
+        gcs.wait_for_record("step", timeout=120)  # flying the plan: now attack
+        attack = subprocess.run(
+            [sys.executable, str(HERE / "mav_attacker.py"), "--gcs", f"127.0.0.1:{gcs.port}",
+             *[f"--vehicle={s}:{p}" for s, p in ports.items()], "--tlog", str(logs / "mission.tlog"),
+             "--seconds", "6", "--report", str(root / "attack.json")],
+            env=ENV, capture_output=True, text=True, timeout=120, check=False)
+        assert attack.returncode == 0, attack.stderr
+        code = gcs.wait(timeout=240)
     summary = json.loads((logs / "summary.json").read_text())
     return {"code": code, "gcs": gcs, "summary": summary, "key": key, "root": root,
             "attack": json.loads((root / "attack.json").read_text()),
@@ -180,7 +180,7 @@ async def _arm_attempts(port: int, key: bytes) -> dict:
         good(arm)
         await _until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in rx.messages),
                      "the ACK of the signed ARM")
-        ack = [m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400][0]
+        ack = next(m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400)
         checker = Signing(key)
         verdicts = {checker.check(bytes(m.get_msgbuf())) for m in rx.messages[-5:]}
         return {"refused_acks": refused_acks, "armed_before": armed_before, "ack": ack.result,
@@ -209,10 +209,10 @@ def test_setup_signing_provisions_only_over_a_link_marked_trusted(tmp_path):
     with fleet("--count", "1", "--out", "127.0.0.1:9", "--stats", str(tmp_path / "plain.json")) as f:
         port = vehicle_ports(f.lines)[1]
         refused = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}"], env=ENV, capture_output=True,
-                                 text=True, timeout=60)
+                                 text=True, timeout=60, check=False)
         assert refused.returncode == 2 and "--trusted-link" in refused.stderr
         untrusted = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"], env=ENV,
-                                   capture_output=True, text=True, timeout=60)
+                                   capture_output=True, text=True, timeout=60, check=False)
         assert untrusted.returncode == 1  # the vehicle does not trust its UDP links: refused, key not taken
     plain = json.loads((tmp_path / "plain.json").read_text())["vehicles"]["1"]
     assert plain["rejected_setup_signing"] >= 1 and plain["setup_signing_accepted"] == 0
@@ -220,7 +220,7 @@ def test_setup_signing_provisions_only_over_a_link_marked_trusted(tmp_path):
                "--stats", str(tmp_path / "trusted.json")) as f:
         port = vehicle_ports(f.lines)[1]
         done = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"], env=ENV,
-                              capture_output=True, text=True, timeout=60)
+                              capture_output=True, text=True, timeout=60, check=False)
         assert done.returncode == 0, done.stderr
         assert key.hex() not in done.stdout + done.stderr
         got = asyncio.run(asyncio.wait_for(_arm_attempts(port, key), 90))  # now signed: unsigned ARM refused

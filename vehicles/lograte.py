@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Hashable
+from typing import ClassVar
 
 
 class LogLimiter:
@@ -50,7 +51,7 @@ class RateLimitFilter(logging.Filter):
     no sender can flood the log whatever code path it finds; :func:`suppressed_total` is the counter.
     """
 
-    instances: list[RateLimitFilter] = []
+    instances: ClassVar[list[RateLimitFilter]] = []
 
     def __init__(self, period_s: float = 10.0, burst: int = 10, max_lines_per_s: float = 50.0) -> None:
         super().__init__()
