@@ -38,6 +38,11 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def wait_for(cond, what: str, timeout: float) -> None:
     end = time.monotonic() + timeout
     while not cond():
@@ -80,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             jsonl = logs / "mission.jsonl"
             wait_for(lambda: jsonl.exists() and '"kind": "step"' in jsonl.read_text(), "the first step", 180)
             rss0 = rss_mb(gcs.pid)
+            cpu0 = cpu_s(gcs.pid)
             fuzz_start = time.monotonic()
             report = d / "fuzz.json"
             fuzzer = subprocess.Popen([sys.executable, str(ROOT / "tests" / "mav_fuzz.py"), "--to",
@@ -94,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
                 samples.append(rss_mb(gcs.pid))
                 time.sleep(1.0)
             steps_during = jsonl.read_text().count('"kind": "step"') - 1
+            cpu_fuzz = cpu_s(gcs.pid) - cpu0
+            fuzz_wall = time.monotonic() - fuzz_start
             os.kill(gcs.pid, signal.SIGUSR1)
             gcs.communicate(timeout=300)
         finally:
@@ -113,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
             "reason": summary.get("reason"),
             "vehicles": summary.get("vehicles"),
             "steps_flown_under_fuzz": steps_during,
-            "fuzz_seconds": round(time.monotonic() - fuzz_start, 1),
+            "fuzz_seconds": round(fuzz_wall, 1),
+            "gcs_cpu_share_during_fuzz": round(cpu_fuzz / fuzz_wall, 3),
+            "gcs_cpu_us_per_datagram": round(1e6 * cpu_fuzz / max(1, fuzz["sent"]), 1),
+            "failsafe_lines": (logs / "gcs.log").read_text(errors="replace").count("Failsafe"),
             "fuzz": fuzz,
             "gcs_rx_datagrams": link["rx_datagrams"],
             "rss_mb_at_start": round(rss0, 1),

@@ -50,7 +50,15 @@ def fuzz(port: int, count: int, seed: int, report: Path, hijack_share: float) ->
 def fuzzed(tmp_path_factory):
     root = tmp_path_factory.mktemp("fuzzed")
     config = root / "named.toml"
-    config.write_text(DEMO.read_text() + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
+    # The fuzz costs the GCS CPU on a shared 2-core machine; at --speedup 10 the demo's 1 s setpoint expiry is
+    # 0.1 s of wall time, less than the scheduling jitter under that load.  What is tested here is the content
+    # of the datagrams, so the timeouts get the >= 10x margin the house rules ask for (bench_fuzz keeps the demo's).
+    text = DEMO.read_text()
+    for old, new in (("offboard_loss_timeout = 3.0", "offboard_loss_timeout = 20.0"),
+                     ("setpoint_expiry_s = 1.0", "setpoint_expiry_s = 10.0")):
+        assert old in text, old
+        text = text.replace(old, new)
+    config.write_text(text + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
     logs = root / "gcs"
     with gcs_serve(logs, "--steps", "500", config=config) as gcs:
         before = fuzz(gcs.port, BEFORE, 1, root / "before.json", hijack_share=0.0)
