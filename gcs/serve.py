@@ -106,6 +106,13 @@ def load_serve_config(args: argparse.Namespace) -> Config:
     from gcs.roster import check_roster
 
     problems = check_roster(cfg)
+    if cfg.gcs.signing.key_file is not None:  # a key that cannot be used is refused before the log dir exists
+        from vehicles.signing import SigningError, load_key
+
+        try:
+            load_key(Path(cfg.gcs.signing.key_file))
+        except SigningError as exc:
+            problems.append(str(exc))
     if problems:
         raise ConfigError("\n".join(problems))
     return cfg

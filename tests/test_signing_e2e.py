@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from serve_harness import ENV, fleet, gcs_serve, read_truth
+from serve_harness import DEMO, ENV, fleet, gcs_serve, read_truth
 
 from vehicles.dialect import load
 from vehicles.signing import Signing, Verdict, load_key
@@ -229,3 +229,24 @@ def test_setup_signing_provisions_only_over_a_link_marked_trusted(tmp_path):
     assert trusted["setup_signing_accepted"] >= 1 and trusted["rejected_unsigned"] >= 1
     lines = "".join(f.lines)
     assert key.hex() not in lines
+
+
+def test_unusable_keys_are_refused_before_anything_flies(tmp_path):
+    readable = tmp_path / "readable.key"
+    readable.write_text("ab" * 32)
+    readable.chmod(0o644)
+    short = tmp_path / "short.key"
+    short.write_text("abcd")
+    short.chmod(0o600)
+    for key, why in ((tmp_path / "missing.key", "cannot read"), (readable, "chmod 600"),
+                     (short, "expected 64 hex digits")):
+        logs = tmp_path / f"logs-{key.stem}"
+        serve = subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--config", str(DEMO), "--udp",
+                                "127.0.0.1:0", "--log-dir", str(logs), "--signing-key", str(key)],
+                               env=ENV, capture_output=True, text=True, timeout=60, check=False)
+        assert serve.returncode == 2 and why in serve.stderr and len(serve.stderr.strip().splitlines()) == 1
+        assert not logs.exists()
+        spawn = subprocess.run([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--config", str(DEMO),
+                                "--count", "1", "--signing-key", str(key)],
+                               env=ENV, capture_output=True, text=True, timeout=60, check=False)
+        assert spawn.returncode == 2 and why in spawn.stderr, spawn.stderr
