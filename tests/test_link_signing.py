@@ -213,3 +213,40 @@ def test_two_addresses_verified_for_one_sysid_block_it_in_the_roster():
             a.close(), b.close(), link.close()
 
     run(body())
+
+
+def test_roster_asks_a_named_vehicle_for_its_uid_and_flies_only_the_right_one():
+    """``[gcs] vehicles`` with a uid: identify() requests AUTOPILOT_VERSION; a wrong uid blocks the sysid."""
+    from gcs.config_gcs import GcsConfig
+    from vehicles.commands import Requester
+
+    async def body():
+        link, fleet, _, _ = await _setup()
+        req = Requester(link, timeout_s=2.0, retries=2)
+        roster = Roster.from_config(GcsConfig.model_validate({"vehicles": [{"sysid": 1, "uid": "0xabc"},
+                                                                           {"sysid": 2, "uid": "0xabc"}]}))
+        fleet.on_event = roster.on_fleet_event
+        right, wrong = SignedPeer(1, KEY), SignedPeer(2, KEY)
+        for peer, uid in ((right, 0xABC), (wrong, 0xDEF)):
+            def answer(m, addr, peer=peer, uid=uid):
+                if m.get_type() == "COMMAND_LONG" and m.command == 512 and int(m.param1) == 148:
+                    peer.send(dialect.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190), addr)
+                    peer.send(dialect.MAVLink_autopilot_version_message(
+                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18), addr)
+            peer.on_message = answer
+            await peer.open()
+        task = asyncio.create_task(roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION")))
+        try:
+            right.heartbeat(link.local_address)
+            wrong.heartbeat(link.local_address)
+            assert await settle(lambda: 1 in fleet.vehicles and 2 in fleet.vehicles, WAIT)
+            assert roster.eligible(fleet, [1, 2]) == []  # no uid known yet
+            assert await settle(lambda: fleet.vehicles[1].uid is not None and fleet.vehicles[2].uid is not None,
+                                WAIT), "AUTOPILOT_VERSION was not requested or not answered"
+            assert roster.eligible(fleet, [1, 2]) == [1]
+            assert "0xdef" in roster.blocked[2]
+        finally:
+            task.cancel()
+            right.close(), wrong.close(), link.close()
+
+    run(body())
