@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             "fuzz_seconds": round(fuzz_wall, 1),
             "gcs_cpu_share_during_fuzz": round(cpu_fuzz / fuzz_wall, 3),
             "gcs_cpu_us_per_datagram": round(1e6 * cpu_fuzz / max(1, fuzz["sent"]), 1),
+            "setpoints_expired": summary.get("setpoints_expired"),
             "failsafe_lines": (logs / "gcs.log").read_text(errors="replace").count("Failsafe"),
             "fuzz": fuzz,
             "gcs_rx_datagrams": link["rx_datagrams"],
