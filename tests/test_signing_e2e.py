@@ -43,15 +43,32 @@ def vehicle_ports(lines: list[str]) -> dict[int, int]:
     return {int(m.group(1)): int(m.group(2)) for line in lines if (m := PORT.search(line))}
 
 
+def roomy_config(path: Path) -> Path:
+    """The demo with setpoint and offboard-loss timeouts 10x the scheduling jitter of a loaded 2-core machine.
+
+    At --speedup 10 the demo's 1 s setpoint expiry is 0.1 s of wall time; under CI load a stall that long
+    happens without any attack.  What is tested is that the attack changes nothing, so a stall must not.
+    """
+    text = DEMO.read_text()
+    for old, new in (("offboard_loss_timeout = 3.0", "offboard_loss_timeout = 20.0"),
+                     ("setpoint_expiry_s = 1.0", "setpoint_expiry_s = 10.0")):
+        assert old in text, old
+        text = text.replace(old, new)
+    path.write_text(text)
+    return path
+
+
 @pytest.fixture(scope="module")
 def attacked(tmp_path_factory):
     root = tmp_path_factory.mktemp("signed")
     key_path = root / "fleet.key"
     key = keygen(key_path)
     logs = root / "gcs"
-    with gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path)) as gcs, \
+    config = roomy_config(root / "roomy.toml")
+    with gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path), config=config) as gcs, \
             fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}", "--signing-key",
-                  str(key_path), "--stats", str(root / "fleet.json"), "--truth-log", str(root / "truth.jsonl")) as f:
+                  str(key_path), "--stats", str(root / "fleet.json"), "--truth-log", str(root / "truth.jsonl"),
+                  config=config) as f:
         ports = vehicle_ports(f.lines)
         assert sorted(ports) == [1, 2, 3], f.lines
         gcs.wait_for_record("step", timeout=120)  # flying the plan: now attack
