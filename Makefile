@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py
 	$(BIN)/python bench/bench_serve.py
 	$(BIN)/python bench/bench_experiments.py --only all
+	$(BIN)/python bench/bench_fuzz.py --count 1000000
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

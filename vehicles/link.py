@@ -238,6 +238,9 @@ class MavLink:
         setattr(st, verdict.value, getattr(st, verdict.value) + 1)
         if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
             st.unverified_signed += 1
+            if st.unverified_signed == 1:
+                log.warning("sysid %d sends signed frames but this GCS has no key: nothing is verified "
+                            "(gcs serve --signing-key)", sysid)
         if not verdict.accepted:
             return  # counted by kind; no address learnt, no handler, no tlog
         if verdict is Verdict.UNSIGNED_ALLOWED:
