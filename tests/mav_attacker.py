@@ -8,7 +8,8 @@ It does what someone on the network could do to a signed mission, in rounds unti
 * the same again *from the vehicle's own address* (a raw socket forges the UDP source; needs
   root/CAP_NET_RAW, which the report says it had or not);
 * genuine frames captured from the GCS's tlog, replayed to the GCS from our port and from the
-  vehicle's address (a replay: right key, old timestamp).
+  vehicle's address, and the GCS's own signed commands replayed to every vehicle (a replay: right
+  key, old timestamp).
 
 It writes what it sent as JSON to ``--report``.  Real sockets on 127.0.0.1 only.
 """
@@ -113,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     forgers = {s: (Forger(s, None), Forger(s, wrong)) for s in vehicles}
     gcs_forgers = (Forger(255, None, 190), Forger(255, wrong, 190))
     replay = captured(a.tlog, set(vehicles))
+    replay_gcs = captured(a.tlog, {255})  # the GCS's own signed commands, for the vehicles
     sent["captured"] = len(replay)
+    sent["captured_gcs"] = len(replay_gcs)
+    sent["replayed_to_vehicles"] = 0
     end = time.monotonic() + a.seconds
     while time.monotonic() < end:
         for sysid, vaddr in vehicles.items():
@@ -135,6 +139,10 @@ def main(argv: list[str] | None = None) -> int:
                 sysid = frame[5]
                 raw.sendto(udp_ip_packet(vehicles[sysid], gcs, frame), gcs)
                 sent["replayed"] += 1
+        for frame in replay_gcs:
+            for vaddr in vehicles.values():
+                sock.sendto(frame, vaddr)
+                sent["replayed_to_vehicles"] += 1
         time.sleep(0.05)  # pacing of the attack, not synchronisation: about 20 rounds a second
     a.report.write_text(json.dumps(sent))
     return 0

@@ -95,7 +95,7 @@ def test_the_attacked_mission_is_flown_to_the_end_and_exits_0(attacked):
 def test_every_kind_of_attack_is_counted_in_summary_json(attacked):
     link, sent = attacked["summary"]["link"], attacked["attack"]
     assert link["signing_enabled"] is True
-    assert sent["captured"] > 0 and sent["raw_socket"] is True  # the attack really had all its parts
+    assert sent["captured"] > 0 and sent["captured_gcs"] > 0 and sent["raw_socket"] is True  # all its parts
     assert link["rejected_unsigned"] > 0 and link["rejected_bad_signature"] > 0 and link["rejected_replay"] > 0
     # 4 of the 5 unsigned frames per round are refused (RADIO_STATUS is the allowed exception);
     # more were refused than came from the attacker's own port: the forged-source ones arrived too.
@@ -112,7 +112,7 @@ def test_the_vehicles_refused_every_forged_command(attacked):
     stats = attacked["fleet"]["vehicles"]
     for sysid in ("1", "2", "3"):
         c = stats[sysid]
-        assert c["rejected_unsigned"] > 0 and c["rejected_bad_signature"] > 0, c
+        assert c["rejected_unsigned"] > 0 and c["rejected_bad_signature"] > 0 and c["rejected_replay"] > 0, c
         assert c["verified"] > 0 and c["setup_signing_accepted"] == 0
     _, ticks = read_truth(attacked["root"] / "truth.jsonl")
     for slot in range(3):
