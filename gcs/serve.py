@@ -67,6 +67,7 @@ SERVE_OVERRIDES = {
     "http_cert_file": "gcs.bridges.http_cert_file",
     "http_key_file": "gcs.bridges.http_key_file",
     "http_host": "gcs.bridges.http_hosts",
+    "signing_key": "gcs.signing.key_file",
 }
 
 
@@ -98,6 +99,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mqtt", metavar="mqtt[s]://HOST:PORT", help="publish to and take commands from this MQTT "
                    "broker; mqtts:// is TLS (gcs.bridges.mqtt; default off)")
     p.add_argument("--mqtt-prefix", metavar="P", help="topic prefix (gcs.bridges.mqtt_prefix, default gcs)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (gcs keygen FILE): sign everything, "
+                   "refuse unsigned and badly signed frames (gcs.signing.key_file; default off)")
     p.add_argument("--http", metavar="[HOST:]PORT", help="serve the live map here; HOST defaults to 127.0.0.1 "
                    "(gcs.bridges.http; default off)")
     # Secrets only by file or environment: a command line is visible to every user of the machine (ps).
@@ -131,6 +134,18 @@ def load_serve_config(args: argparse.Namespace) -> Config:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
     check_envelope(cfg)
     credentials(cfg)  # a missing, empty or world-readable secret is refused before anything runs
+    from gcs.roster import check_roster
+
+    problems = check_roster(cfg)
+    if cfg.gcs.signing.key_file is not None:  # a key that cannot be used is refused before the log dir exists
+        from vehicles.signing import SigningError, load_key
+
+        try:
+            load_key(Path(cfg.gcs.signing.key_file))
+        except SigningError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise ConfigError("\n".join(problems))
     return cfg
 
 
@@ -174,6 +189,10 @@ def setup_logging(log_dir: Path) -> None:
     sh = logging.StreamHandler(sys.stderr)
     sh.setFormatter(fmt)
     sh.setLevel(logging.WARNING)
+    from vehicles.lograte import RateLimitFilter
+
+    fh.addFilter(RateLimitFilter(max_lines_per_s=20.0))  # whatever a peer sends, the log grows by a bounded number of lines a second
+    sh.addFilter(RateLimitFilter(period_s=60.0, burst=3, max_lines_per_s=5.0))  # the operator's terminal: fewer
     root.addHandler(fh)
     root.addHandler(sh)
 
@@ -319,7 +338,10 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     tlog = TlogWriter(log_dir / "mission.tlog")
     mlog = MissionLog(log_dir / "mission.jsonl")
     vclock = VehicleClock()
-    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog)
+    from gcs.keys import signing_from_config
+
+    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
+                   signing=signing_from_config(g, dialect))
     hub_box: list = []
     ops: Bridges | None = None
     try:
@@ -338,7 +360,17 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
         ops = await open_bridges(cfg, mission, announce)
-        fleet.on_event = lambda e, v: mlog.record("link", event=e.value, sysid=v.sysid)
+        roster = mission.roster
+        def on_event(e: Any, v: VehicleState) -> None:
+            if roster.open or v.sysid in roster.named:  # strays' events are counted (fleet.events), not logged
+                mlog.record("link", event=e.value, sysid=v.sysid)
+            roster.on_fleet_event(e, v)
+
+        fleet.on_event = on_event
+        link.on_conflict = roster.on_link_conflict
+        link.mission_sysids = set(roster.named) or None  # unnamed: bounded tlog budget, no HEARTBEAT from us
+        vclock.restrict(set(roster.named) or None)  # only the named vehicles' clocks set ours
+        roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, mission.request_end, sig.name)
@@ -364,6 +396,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
                 tg.create_task(streams.run(), name="setpoints"),
                 tg.create_task(watchdog(), name="watchdog"),
                 tg.create_task(flusher(), name="flusher"),
+                tg.create_task(roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION")),
+                               name="identify"),
             ]
             if status:
                 from gcs.status_view import run_status_view
@@ -374,6 +408,10 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
+        outcome.summary["roster"] = roster.summary()
+        from vehicles.lograte import suppressed_total
+
+        outcome.summary["log_lines_suppressed"] = suppressed_total()
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome
