@@ -27,6 +27,7 @@ if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
     from gcs.config import Config
 
 AdapterName = Literal["pymavlink", "mavsdk"]
+FlavourName = Literal["auto", "px4", "ardupilot", "generic"]
 
 
 class BridgesConfig(BaseModel):
@@ -91,6 +92,8 @@ class GcsConfig(BaseModel):
     settle_s: float = Field(0.5, ge=0, description="dwell at the node before the step's observations count")
 
     takeoff_altitude_m: float = Field(10.0, gt=0)
+    takeoff_margin_m: float = Field(5.0, gt=0, le=50, description="take-off guard: a climb past its altitude "
+                                    "plus this (or past the ceiling) is stopped at once")
     end_action: Literal["land", "return"] = "land"
     land_timeout_s: float = Field(120.0, gt=0)
 
@@ -109,18 +112,29 @@ class GcsConfig(BaseModel):
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> adapter"
     )
     mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
+    flavour: FlavourName = Field("auto", description="how to speak to each autopilot; auto = from HEARTBEAT "
+                                 "and AUTOPILOT_VERSION (logged with the reason)")
+    flavours: dict[str, FlavourName] = Field(
+        default_factory=dict, description="per-vehicle override: sysid (as a string key) -> flavour"
+    )
+    vehicle_clock: float | None = Field(None, ge=0.05, le=100, description="pin the vehicles' clock "
+                                        "(vehicle s per wall s; 1.0 for real autopilots); None = estimate")
 
     bridges: BridgesConfig = BridgesConfig()
 
     @model_validator(mode="after")
     def _sysid_keys(self) -> GcsConfig:
-        for key in self.adapters:
-            if not key.isdigit() or not 1 <= int(key) <= 255:
-                raise ValueError(f"adapters key {key!r} is not a sysid in 1..255")
+        for name, table in (("adapters", self.adapters), ("flavours", self.flavours)):
+            for key in table:
+                if not key.isdigit() or not 1 <= int(key) <= 255:
+                    raise ValueError(f"{name} key {key!r} is not a sysid in 1..255")
         return self
 
     def adapter_for(self, sysid: int) -> AdapterName:
         return self.adapters.get(str(sysid), self.adapter)
+
+    def flavour_for(self, sysid: int) -> FlavourName:
+        return self.flavours.get(str(sysid), self.flavour)
 
 
 def layer_offsets(cfg: Config) -> list[float]:

@@ -54,6 +54,8 @@ SERVE_OVERRIDES = {
     "mqtt": "gcs.bridges.mqtt",
     "mqtt_prefix": "gcs.bridges.mqtt_prefix",
     "http": "gcs.bridges.http",
+    "flavour": "gcs.flavour",
+    "vehicle_clock": "gcs.vehicle_clock",
 }
 
 
@@ -81,6 +83,10 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame", choices=["local", "global"], help="setpoint frame (gcs.frame)")
     p.add_argument("--step-policy", choices=["arrive", "period"], help="gcs.step_policy")
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
+    p.add_argument("--flavour", choices=["auto", "px4", "ardupilot", "generic"],
+                   help="how to speak to every autopilot (gcs.flavour; default auto: from HEARTBEAT/AUTOPILOT_VERSION)")
+    p.add_argument("--vehicle-clock", type=float, metavar="SCALE",
+                   help="pin the vehicles' clock, vehicle s per wall s (gcs.vehicle_clock; 1.0 for real autopilots)")
     p.add_argument("--status", choices=["auto", "on", "off"], default="auto", help="live status table")
     p.add_argument("--mqtt", metavar="mqtt://HOST:PORT", help="publish to and take commands from this MQTT broker "
                    "(gcs.bridges.mqtt; default off)")
@@ -264,7 +270,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     dialect = open_dialect()
     tlog = TlogWriter(log_dir / "mission.tlog")
     mlog = MissionLog(log_dir / "mission.jsonl")
-    vclock = VehicleClock()
+    vclock = VehicleClock(fixed=g.vehicle_clock)
     link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog)
     hub_box: list = []
     ops: Bridges | None = None
@@ -277,7 +283,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         if announce is not None:
             announce(f"gcs serve: listening on udp {addr[0]}:{addr[1]}, logs in {log_dir}")
         mlog.record("start", listen=list(addr), config=cfg.model_dump(mode="json"))
-        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock)
+        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
         link.add_handler(fleet.feed)
         req = Requester(link, g.command_timeout_s, g.command_retries)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
@@ -320,6 +326,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
+        outcome.summary["vehicle_clock"] = vclock.report()
+        outcome.summary["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome

@@ -50,18 +50,27 @@ def test_loss_after_timeout_then_found_again():
     run(body())
 
 
-def test_time_boot_going_back_is_a_reboot():
+def _position(boot_ms: int):
+    return dialect.MAVLink_global_position_int_message(boot_ms, 473977420, 85455940, 488000, 0, 0, 0, 0, 0)
+
+
+def test_time_boot_going_back_after_a_silence_is_a_reboot():
     async def body():
         link, fleet, events = await _setup(timeout=5)
         p = await Peer(2).open()
         try:
             p.heartbeat(link.local_address)
-            p.send(_attitude(60_000), link.local_address)
+            p.send(_position(60_000), link.local_address)
             assert await settle(lambda: 2 in fleet.vehicles and fleet.vehicles[2].time_boot_ms == 60_000)
-            p.send(_attitude(59_500), link.local_address)  # reordering: not a reboot
-            p.send(_attitude(1_000), link.local_address)  # a fresh boot
+            p.send(_position(59_500), link.local_address)  # reordering: not a reboot
+            p.send(_position(1_000), link.local_address)  # one odd stamp, no silence: not a reboot either
+            assert await settle(lambda: fleet.vehicles[2].messages == 4)
+            assert fleet.vehicles[2].reboots == 0 and fleet.vehicles[2].time_boot_ms == 60_000
+            await asyncio.sleep(1.3)  # the test's subject: a silence longer than REBOOT_GAP_S (1 s)
+            p.heartbeat(link.local_address)
+            p.send(_position(1_500), link.local_address)  # a fresh boot after a silence
             assert await settle(lambda: fleet.vehicles[2].reboots == 1)
-            assert (Event.REBOOTED, 2) in events
+            assert (Event.REBOOTED, 2) in events and fleet.vehicles[2].time_boot_ms == 1_500
         finally:
             p.close(), link.close()
 
@@ -147,11 +156,11 @@ def test_vehicle_clock_estimates_the_speedup():
     now = [0.0]
     clock = VehicleClock(clock=lambda: now[0])
     assert not clock.known and clock.scale == 1.0
-    clock.observe(1, 0)
-    now[0] = 1.0
-    clock.observe(1, 10_000)  # 10 vehicle seconds in 1 wall second
-    clock.observe(2, 0)
-    assert clock.known and abs(clock.scale - 10.0) < 1e-9
-    assert abs(clock.wall(5.0) - 0.5) < 1e-9
-    clock.observe(1, 0)  # reboot: the estimate for it restarts
+    for i in range(31):  # 3 wall seconds of stamps at 10 Hz, 10 vehicle seconds per wall second
+        now[0] = i * 0.1
+        clock.observe(1, 1 + i * 1000)
+    assert clock.known and abs(clock.scale - 10.0) < 1e-6
+    assert abs(clock.wall(5.0) - 0.5) < 1e-6
+    clock.restart(1)  # a confirmed reboot: the estimate for it restarts
+    now[0] += 1.0
     assert clock.known is False

@@ -1,14 +1,24 @@
 """What the GCS knows about each vehicle, from its telemetry alone.
 
-One :class:`VehicleState` per sysid, created on the first packet (skybrush's habit), updated by a
-table from message type to method.  A watchdog on monotonic time marks vehicles lost after the
-configured silence and found again when they speak; a ``time_boot_ms`` that went backwards means
-the autopilot rebooted (its arming state, home and offboard mode are gone).  Two AUTOPILOT_VERSION
-uids under one sysid are two devices sharing a sysid: warned about loudly.
+One :class:`VehicleState` per sysid, created on the first HEARTBEAT of its *autopilot component*
+(the component whose HEARTBEAT has ``autopilot != MAV_AUTOPILOT_INVALID``), updated by a table
+from message type to method.  Why per component: a system is more than its autopilot -- a camera,
+a gimbal, a companion computer speak under the same sysid, and their HEARTBEATs must not make
+armed/offboard flicker nor keep a silent autopilot "alive" (ArduPilot's GCS failsafe has the same
+trap, dronekit-python #947).  So only the autopilot component sets mode, armed, state and
+liveness; every other component is tracked in :attr:`VehicleState.components`, and what it sends
+is ignored except its detections and its STATUSTEXT.
 
-:class:`VehicleClock` estimates how fast the vehicles' clock runs against ours (1 for a real
-autopilot, K for an emulator at ``--speedup K``), from ``time_boot_ms`` against monotonic time, so
-that rates and durations the config gives in vehicle seconds are kept in vehicle seconds.
+A watchdog on monotonic time marks vehicles lost after the configured silence and found again when
+they speak.  A reboot is never one message: the autopilot's own ``GLOBAL_POSITION_INT.time_boot_ms``
+going back *and* evidence that it restarted -- a silence before the stamp went back, or a HEARTBEAT
+reporting MAV_STATE_BOOT/UNINIT -- or, with no such evidence, the stamps staying on the new time
+base for :data:`BACKSTEP_PERSIST` messages (then the clock is re-based, and it is logged, but no
+reboot is declared).  Two AUTOPILOT_VERSION uids under one sysid are two devices sharing a sysid:
+warned about loudly.
+
+:class:`~vehicles.clock.VehicleClock` (re-exported here) estimates how fast the vehicles' clock runs
+against ours, from that same family of stamps only.
 """
 
 from __future__ import annotations
@@ -17,9 +27,11 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
+
+from vehicles.clock import CLOCK_MESSAGE, VehicleClock
 
 log = logging.getLogger("gcs.state")
 
@@ -28,8 +40,27 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
+MAV_AUTOPILOT_GENERIC = 0
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_UNINIT, MAV_STATE_BOOT = 0, 1
 MAV_LANDED_STATE_NAMES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
-REBOOT_BACKSTEP_MS = 2000  # time_boot_ms going back further than this is a reboot, not reordering
+REBOOT_BACKSTEP_MS = 2000  # time_boot_ms going back further than this may be a reboot; less is reordering
+REBOOT_GAP_S = 1.0  # wall seconds of autopilot silence before a back-step that make it a reboot
+BACKSTEP_PERSIST = 10  # back-stepped stamps in a row (no other evidence) after which the time base moved
+
+
+@dataclass
+class Component:
+    """One MAVLink component of a system, as its HEARTBEAT describes it."""
+
+    compid: int
+    type: int = 0
+    autopilot: int = MAV_AUTOPILOT_INVALID
+    base_mode: int = 0
+    system_status: int = 0
+    last_heard: float = 0.0
+    messages: int = 0
+    last_seq: int | None = None
 
 
 class LinkState(str, Enum):
@@ -81,6 +112,14 @@ class VehicleState:
     reboots: int = 0
     statustext: str = ""
     target_echo: Any = None  # last POSITION_TARGET_* the vehicle echoed
+    autopilot_compid: int | None = None
+    components: dict[int, Component] = field(default_factory=dict)  # every component heard, autopilot too
+    ignored_from_components: int = 0  # telemetry from non-autopilot components, not used
+    capabilities: int = 0  # AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits)
+    flight_sw_version: int = 0
+    flavour_setting: str = "auto"  # [gcs] flavour(s) for this sysid
+    _backsteps: int = 0
+    _backstep_evidence: bool = False
 
     @property
     def armed(self) -> bool:
@@ -102,52 +141,8 @@ class VehicleState:
 
     @property
     def flavour(self) -> str:
-        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-            return "ardupilot"
-        return "px4"
-
-
-class VehicleClock:
-    """Vehicle seconds per wall second, from ``time_boot_ms`` progress (median over vehicles)."""
-
-    MIN_WINDOW_S = 0.5
-
-    def __init__(self, clock: Callable[[], float] = time.monotonic, fixed: float | None = None) -> None:
-        self.clock = clock
-        self.fixed = fixed
-        self._first: dict[int, tuple[float, int]] = {}
-        self._last: dict[int, int] = {}
-        self._rates: dict[int, float] = {}
-
-    def observe(self, sysid: int, time_boot_ms: int) -> None:
-        now = self.clock()
-        first = self._first.get(sysid)
-        last = self._last.get(sysid, -1)
-        self._last[sysid] = time_boot_ms
-        if first is None or time_boot_ms + REBOOT_BACKSTEP_MS < last:  # new, or rebooted
-            self._first[sysid] = (now, time_boot_ms)
-            self._rates.pop(sysid, None)
-            return
-        dt = now - first[0]
-        if dt >= self.MIN_WINDOW_S:
-            self._rates[sysid] = (time_boot_ms - first[1]) / 1000.0 / dt
-
-    @property
-    def known(self) -> bool:
-        return self.fixed is not None or bool(self._rates)
-
-    @property
-    def scale(self) -> float:
-        if self.fixed is not None:
-            return self.fixed
-        if not self._rates:
-            return 1.0
-        rates = sorted(self._rates.values())
-        return max(0.01, rates[len(rates) // 2])
-
-    def wall(self, vehicle_seconds: float) -> float:
-        """Wall seconds that ``vehicle_seconds`` of vehicle time take."""
-        return vehicle_seconds / self.scale
+        """The flavour the GCS speaks to this vehicle: the configured one, or what ``auto`` decides."""
+        return choose_flavour(self)[0]
 
 
 class Fleet:
@@ -159,7 +154,9 @@ class Fleet:
         clock: Callable[[], float] = time.monotonic,
         on_event: Callable[[Event, VehicleState], None] | None = None,
         vehicle_clock: VehicleClock | None = None,
+        flavour_for: Callable[[int], str] = lambda sysid: "auto",
     ) -> None:
+        self.flavour_for = flavour_for
         self.link_timeout_s = link_timeout_s
         self.clock = clock
         self.vehicles: dict[int, VehicleState] = {}
@@ -188,45 +185,102 @@ class Fleet:
 
     def feed(self, msg: Any) -> None:
         mtype = msg.get_type()
-        sysid = msg.get_srcSystem()
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
             return  # another ground station, not a vehicle
         v = self.vehicles.get(sysid)
         if v is None:
-            if mtype != "HEARTBEAT":
-                return  # a vehicle exists from its first heartbeat on
-            v = self.vehicles[sysid] = VehicleState(sysid=sysid)
+            if mtype != "HEARTBEAT" or msg.autopilot == MAV_AUTOPILOT_INVALID:
+                return  # a vehicle exists from its autopilot's first heartbeat on
+            v = self.vehicles[sysid] = VehicleState(sysid=sysid, flavour_setting=self.flavour_for(sysid))
         now = self.clock()
+        comp = self._component(v, msg, compid, now)
+        if mtype == "HEARTBEAT":
+            comp.type, comp.autopilot = msg.type, msg.autopilot
+            comp.base_mode, comp.system_status = msg.base_mode, msg.system_status
+            if v.autopilot_compid is None and msg.autopilot != MAV_AUTOPILOT_INVALID:
+                v.autopilot_compid = compid
+                log.info("sysid %d: autopilot is component %d (autopilot %d, type %d)", sysid, compid,
+                         msg.autopilot, msg.type)
+        if compid != v.autopilot_compid:
+            # A camera, gimbal or companion computer: tracked in v.components, never the vehicle's state.
+            if mtype == "TARGET_RELATIVE":
+                for h in self.detection_handlers:
+                    h(sysid, msg)
+            elif mtype == "STATUSTEXT":
+                self._statustext(v, msg, compid)
+            elif mtype != "HEARTBEAT":
+                v.ignored_from_components += 1
+            return
+        silent = now - v.last_heard if v.last_heard else 0.0
         v.last_heard = now
-        seq = msg.get_seq()
-        if v._last_seq is not None:
-            gap = (seq - v._last_seq - 1) % 256
-            if gap < 128:  # larger gaps are reordering or a restart, not loss
-                v.seq_lost += gap
-        v._last_seq = seq
         v.messages += 1
         if v.link is LinkState.NEW:
             v.link = LinkState.OK
             self._emit(Event.DISCOVERED, v)
         elif v.link is LinkState.LOST:
             v.link = LinkState.OK
+            v._backstep_evidence = True  # it was silent: a back-step now may well be a reboot
             log.warning("sysid %d: link back after loss", sysid)
             self._emit(Event.FOUND, v)
-        boot = getattr(msg, "time_boot_ms", None)
-        if boot is not None:
-            if v.time_boot_ms and boot + REBOOT_BACKSTEP_MS < v.time_boot_ms:
-                v.reboots += 1
-                v.home = v.home_local_ned = None
-                log.warning("sysid %d: rebooted (time_boot_ms %d -> %d)", sysid, v.time_boot_ms, boot)
-                self._emit(Event.REBOOTED, v)
-            v.time_boot_ms = boot
-            self.vehicle_clock.observe(sysid, boot)
+        if silent > REBOOT_GAP_S:
+            v._backstep_evidence = True
+        if mtype == CLOCK_MESSAGE:
+            self._clock_stamp(v, int(msg.time_boot_ms))
         handler = self._table.get(mtype)
         if handler is not None:
             handler(v, msg)
         elif mtype == "TARGET_RELATIVE":
             for h in self.detection_handlers:
                 h(sysid, msg)
+
+    def _component(self, v: VehicleState, msg: Any, compid: int, now: float) -> Component:
+        """Count the packet against its own component (MAVLink sequence numbers are per component)."""
+        comp = v.components.get(compid)
+        if comp is None:
+            comp = v.components[compid] = Component(compid)
+            if v.components and len(v.components) > 1:
+                log.info("sysid %d: component %d heard (tracked apart from the autopilot)", v.sysid, compid)
+        seq = msg.get_seq()
+        if comp.last_seq is not None and compid == v.autopilot_compid:
+            gap = (seq - comp.last_seq - 1) % 256
+            if gap < 128:  # larger gaps are reordering or a restart, not loss
+                v.seq_lost += gap
+        comp.last_seq = seq
+        comp.last_heard = now
+        comp.messages += 1
+        return comp
+
+    def _clock_stamp(self, v: VehicleState, boot: int) -> None:
+        """One stamp of the autopilot's own monotonic clock family: reboots, then the vehicle clock."""
+        if boot <= 0:
+            self.vehicle_clock.observe(v.sysid, boot)  # refused and counted there
+            return
+        if v.time_boot_ms and boot + REBOOT_BACKSTEP_MS < v.time_boot_ms:
+            v._backsteps += 1
+            if v._backstep_evidence or v.system_status in (MAV_STATE_UNINIT, MAV_STATE_BOOT):
+                v.reboots += 1
+                v.home = v.home_local_ned = None
+                log.warning("sysid %d: rebooted (time_boot_ms %d -> %d after %s)", v.sysid, v.time_boot_ms, boot,
+                            "a silence" if v._backstep_evidence else f"system_status {v.system_status}")
+                self._emit(Event.REBOOTED, v)
+            elif v._backsteps >= BACKSTEP_PERSIST:
+                log.warning("sysid %d: time_boot_ms moved back to %d for %d messages with no other sign of a "
+                            "reboot (no silence, status %d): new time base, not a reboot", v.sysid, boot,
+                            v._backsteps, v.system_status)
+            else:
+                return  # one odd stamp (or a few) is not a reboot: wait for more evidence
+            v._backsteps = 0
+            v._backstep_evidence = False
+            v.time_boot_ms = boot
+            self.vehicle_clock.restart(v.sysid)
+            self.vehicle_clock.observe(v.sysid, boot)
+            return
+        v._backsteps = 0
+        v._backstep_evidence = False
+        if boot > v.time_boot_ms:
+            v.time_boot_ms = boot
+        self.vehicle_clock.observe(v.sysid, boot)
 
     def watchdog(self) -> list[VehicleState]:
         """Mark vehicles silent for longer than the timeout as lost; returns the newly lost."""
@@ -245,6 +299,8 @@ class Fleet:
 
     # ------------------------------------------------------------- handlers
     def _heartbeat(self, v: VehicleState, m: Any) -> None:
+        if v.autopilot is not None and m.autopilot != v.autopilot:
+            log.warning("sysid %d: HEARTBEAT.autopilot changed %d -> %d", v.sysid, v.autopilot, m.autopilot)
         v.autopilot, v.vehicle_type = m.autopilot, m.type
         v.base_mode, v.custom_mode, v.system_status = m.base_mode, m.custom_mode, m.system_status
 
@@ -284,11 +340,16 @@ class Fleet:
                       "share this sysid", v.sysid, v.uid, uid)
             self._emit(Event.UID_CONFLICT, v)
         v.uid = uid
+        v.capabilities = int(m.capabilities)
+        v.flight_sw_version = int(m.flight_sw_version)
 
-    def _statustext(self, v: VehicleState, m: Any) -> None:
-        text = m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")
-        v.statustext = text.rstrip("\x00")
-        log.info("sysid %d says: %s", v.sysid, v.statustext)
+    def _statustext(self, v: VehicleState, m: Any, compid: int | None = None) -> None:
+        text = (m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")).rstrip("\x00")
+        if compid is None:
+            v.statustext = text
+            log.info("sysid %d says: %s", v.sysid, text)
+        else:
+            log.info("sysid %d component %d says: %s", v.sysid, compid, text)
 
     def _target_echo(self, v: VehicleState, m: Any) -> None:
         v.target_echo = m
@@ -296,3 +357,33 @@ class Fleet:
 
 def distance(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
     return math.dist(a, b)
+
+
+AUTOPILOT_NAMES = {0: "GENERIC", 3: "ARDUPILOTMEGA", 12: "PX4", 8: "INVALID"}
+MAV_PROTOCOL_CAPABILITY_COMMAND_INT = 8
+FLAVOUR_NAMES = ("px4", "ardupilot", "generic")
+
+
+def choose_flavour(v: VehicleState) -> tuple[str, str]:
+    """(flavour, why): the configured flavour, or what ``auto`` reads from HEARTBEAT and AUTOPILOT_VERSION.
+
+    ``auto``: HEARTBEAT.autopilot ARDUPILOTMEGA -> ardupilot, PX4 -> px4; anything else (GENERIC:
+    MAVSDK's server plugins, home-grown stacks) -> generic, which uses PX4's mode encoding (what
+    MAVSDK's ActionServer reports) but takes nothing about the take-off altitude for granted.
+    AUTOPILOT_VERSION adds what the autopilot says it can do (COMMAND_INT), used to pick the take-off.
+    """
+    if v.flavour_setting != "auto":
+        return v.flavour_setting, "configured"
+    name = AUTOPILOT_NAMES.get(v.autopilot if v.autopilot is not None else -1, str(v.autopilot))
+    why = f"HEARTBEAT.autopilot = {name}"
+    if v.uid is not None:
+        sw = v.flight_sw_version
+        why += (f", AUTOPILOT_VERSION sw {sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}, COMMAND_INT "
+                f"{'yes' if v.capabilities & MAV_PROTOCOL_CAPABILITY_COMMAND_INT else 'no'}")
+    else:
+        why += ", no AUTOPILOT_VERSION"
+    if v.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ardupilot", why
+    if v.autopilot == MAV_AUTOPILOT_PX4:
+        return "px4", why
+    return "generic", why

@@ -35,6 +35,7 @@ from gcs.model.randomness import run_streams
 from gcs.records import MissionLog
 from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
 from vehicles.commands import CommandError
 from vehicles.frames import RegionFrame
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
@@ -254,6 +255,7 @@ class Mission:
                                    f"position and home) after {self.g.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         chosen = ready[:want]
+        self.vclock.follow(chosen)  # from now on only the flown vehicles' clocks set the timeouts
         log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
         for i, sysid in enumerate(chosen):
             v = self.factory(self.fleet.vehicles[sysid])
@@ -287,19 +289,27 @@ class Mission:
         self.set_phase("taking off")
         spacing = self.g.vertical_spacing_m
         alts = {v.sysid: self.g.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
+        guard = TakeoffGuard({s: ClimbLimits(a, self.g.takeoff_margin_m, self.g.ceiling_m) for s, a in alts.items()})
+        by_sysid = {v.sysid: v for v in self.vehicles}
         await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
 
         def up(sysid: int) -> bool:
             v = self.fleet.vehicles[sysid]
             return v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
 
-        await self._wait_until(lambda: all(up(v.sysid) for v in self.vehicles if self.alive(v.sysid)),
-                               self.g.step_timeout_s, "take-off")
-        # Hold where they are, start the streams, then switch to offboard (PX4: only with a stream).
+        def climbed() -> bool:
+            for s in guard.check(self.fleet.vehicles):  # past its limit: stop it now, the stream brings it down
+                self.record("takeoff_guard", sysid=s, why=guard.tripped[s])
+                self._spawn(self._stop_climb(by_sysid[s]))
+            return all(up(v.sysid) or v.sysid in guard.tripped for v in self.vehicles if self.alive(v.sysid))
+
+        await self._wait_until(climbed, self.g.step_timeout_s, "take-off")
+        # Hold at their layers, start the streams, then switch to offboard (PX4: only with a stream).
         for veh in self.vehicles:
             p = self.position(veh.sysid)
             if p is None:
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
+            p[2] = alts[veh.sysid]  # a vehicle the guard stopped higher up comes down to its layer
             self._command(veh.sysid, p)
         await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
         self.set_phase("entering offboard")
@@ -410,6 +420,12 @@ class Mission:
                 self.record("rejoined", sysid=s)
                 if not veh.in_offboard():
                     self._spawn(self._reenter_offboard(veh))
+
+    async def _stop_climb(self, veh: Vehicle) -> None:
+        try:
+            await veh.stop_climb()
+        except (CommandError, AdapterError) as exc:
+            log.error("sysid %d: could not stop the climb: %s", veh.sysid, exc)
 
     async def _reenter_offboard(self, veh: Vehicle) -> None:
         try:

@@ -47,6 +47,10 @@ class Vehicle(ABC):
     async def takeoff(self, altitude_m: float) -> None:
         """Climb to ``altitude_m`` above home and hold."""
 
+    async def stop_climb(self) -> None:
+        """Stop climbing now, where it is (the take-off guard tripped); the mission then brings it to its layer."""
+        await self.set_mode("hold")
+
     @abstractmethod
     async def set_mode(self, mode: str) -> None:
         """One of :data:`MODES`."""

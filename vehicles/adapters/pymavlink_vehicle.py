@@ -7,7 +7,12 @@ PX4 and ArduPilot agree on the messages but not on the rules, so the differences
 * following external setpoints: PX4's OFFBOARD can only be entered while a setpoint stream is
   already arriving; ArduCopter's GUIDED is entered first and then accepts setpoints;
 * take-off: PX4's NAV_TAKEOFF takes an AMSL altitude (param 7) in any mode and climbs in
-  AUTO.TAKEOFF; ArduCopter needs GUIDED and armed and takes the altitude above home;
+  AUTO.TAKEOFF; ArduCopter needs GUIDED and armed and takes the altitude above home; a *generic*
+  autopilot (HEARTBEAT.autopilot GENERIC: MAVSDK's server plugins, home-grown stacks) gets
+  COMMAND_INT with an explicit MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, and if it refuses COMMAND_INT,
+  COMMAND_LONG with the altitude above home -- misread as AMSL that is below the ground and the
+  vehicle does not climb, the safe way to be wrong.  Every take-off is watched by the guard
+  (:mod:`vehicles.adapters.takeoff_guard`) whatever the flavour;
 * telemetry rates: both take SET_MESSAGE_INTERVAL; older ArduPilot only REQUEST_DATA_STREAM, so
   that is the fallback when the command is unsupported or unanswered (MAVSDK #2823).
 """
@@ -23,7 +28,7 @@ from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
 from vehicles.frames import Point, RegionFrame
 from vehicles.link import MavLink
-from vehicles.state import VehicleState
+from vehicles.state import VehicleState, choose_flavour
 
 log = logging.getLogger("gcs.adapter")
 
@@ -36,6 +41,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+INT32_MAX = 2**31 - 1  # COMMAND_INT x/y "not given"
 POSITION_ONLY = 0b0000_1111_1111_1000  # ignore velocity, acceleration, yaw and yaw rate (type_mask)
 
 # Messages the mission reads, and the rate factor relative to telemetry_hz.
@@ -58,16 +64,22 @@ class Flavour:
     offboard_needs_stream: bool
     takeoff_needs_guided: bool
     takeoff_amsl: bool
+    takeoff_command_int: bool = False  # COMMAND_INT with an explicit relative frame first
 
     def mode_params(self, mode: str) -> tuple[float, float, float]:
         """DO_SET_MODE params 1-3 for ``mode``."""
         custom = self.modes[mode]
-        if self.name == "px4":
+        if self.px4_modes:
             return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
         return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom, 0
 
+    @property
+    def px4_modes(self) -> bool:
+        """Whether custom_mode packs PX4's (main, sub) modes (PX4 and the generic stacks do)."""
+        return self.name != "ardupilot"
+
     def mode_of(self, custom_mode: int) -> str | None:
-        if self.name == "px4":
+        if self.px4_modes:
             main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
             if main == 6:
                 return "offboard"
@@ -96,7 +108,15 @@ ARDUCOPTER = Flavour(
     takeoff_needs_guided=True,
     takeoff_amsl=False,
 )
-FLAVOURS = {"px4": PX4, "ardupilot": ARDUCOPTER}
+GENERIC = Flavour(
+    "generic",
+    dict(PX4.modes),
+    offboard_needs_stream=True,
+    takeoff_needs_guided=False,
+    takeoff_amsl=False,
+    takeoff_command_int=True,
+)
+FLAVOURS = {"px4": PX4, "ardupilot": ARDUCOPTER, "generic": GENERIC}
 
 
 class PymavlinkVehicle(Vehicle):
@@ -127,6 +147,9 @@ class PymavlinkVehicle(Vehicle):
             await self.req.request_message(self.sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION")
         except CommandError as exc:
             log.info("sysid %d: no AUTOPILOT_VERSION (%s)", self.sysid, exc)
+        name, why = choose_flavour(self.state)
+        self.flavour = FLAVOURS[name]
+        log.warning("sysid %d: flavour %s (%s: %s)", self.sysid, name, self.state.flavour_setting, why)
 
     # ------------------------------------------------------------- commands
     async def arm(self) -> None:
@@ -141,15 +164,33 @@ class PymavlinkVehicle(Vehicle):
         await self.req.command_long(self.sysid, MAV_CMD_DO_SET_MODE, self.flavour.mode_params(mode))
 
     async def takeoff(self, altitude_m: float) -> None:
+        """Climb to ``altitude_m`` above home, said the way this flavour cannot misread (see the module)."""
+        nan = math.nan
         if self.flavour.takeoff_needs_guided:
             await self.set_mode("offboard")
+        if self.flavour.takeoff_command_int:
+            try:
+                await self.req.command_int(self.sysid, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                           (nan, 0, 0, nan), INT32_MAX, INT32_MAX, float(altitude_m))
+                log.info("sysid %d: take-off to %.1f m above home (COMMAND_INT, relative frame)", self.sysid,
+                         altitude_m)
+                return
+            except CommandUnsupported:
+                log.warning("sysid %d: COMMAND_INT take-off unsupported; COMMAND_LONG with %.1f m above home",
+                            self.sysid, altitude_m)
         if self.flavour.takeoff_amsl:
             home_alt = self.state.home[2] if self.state.home else self.frame.origin.alt
             alt = home_alt + altitude_m
         else:
             alt = altitude_m
-        nan = math.nan
+        log.info("sysid %d: take-off, NAV_TAKEOFF param7 = %.1f m (%s)", self.sysid, alt,
+                 "AMSL" if self.flavour.takeoff_amsl else "above home")
         await self.req.command_long(self.sysid, MAV_CMD_NAV_TAKEOFF, (nan, 0, 0, nan, nan, nan, alt))
+
+    async def stop_climb(self) -> None:
+        """The take-off guard tripped: stop where it is (PX4 HOLD, ArduCopter BRAKE) before the mission
+        brings it down to its layer."""
+        await self.set_mode("brake" if "brake" in self.flavour.modes else "hold")
 
     async def land(self) -> None:
         nan = math.nan
