@@ -7,6 +7,9 @@ NAV_DLL_ACT action when the GCS heartbeat stops, RTL on low battery, refusal of 
 the fence -- are plain method calls that a test can drive step by step.  The MAVLink layer
 (:mod:`sim_vehicles.vehicle`) translates messages into these calls and the results back.
 
+The few rules in which autopilot stacks differ (GUIDED before take-off, which setpoints time out,
+which failsafe parameters) are asked of ``flavour`` (:mod:`sim_vehicles.flavours`; PX4 by default).
+
 Positions are local ENU (m) around the fleet's origin; home is where the vehicle booted.
 Events a ground station should hear about are queued in ``events`` as (severity, text) for
 STATUSTEXT.
@@ -21,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import px4
+from sim_vehicles.flavours import PX4, Flavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
 
@@ -77,6 +81,7 @@ class Autopilot:
     fence: Fence
     battery_flight_time: float
     soc: float = 1.0  # state of charge, 0..1
+    flavour: Flavour = PX4
     state: KinState = field(init=False)
     mode: Mode = Mode.HOLD
     armed: bool = False
@@ -158,8 +163,11 @@ class Autopilot:
     def set_mode(self, mode: Mode, now: float) -> int:
         """DO_SET_MODE / SET_MODE: PX4's rules for which switches are allowed."""
         if mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
-            self.say(WARNING, "Switching to Offboard denied: no setpoint stream")
-            return DENIED
+            if self.flavour.offboard_needs_stream:
+                self.say(WARNING, "Switching to Offboard denied: no setpoint stream")
+                return DENIED
+            self.setpoint = None  # ArduCopter GUIDED: entered first, holds until a target comes
+            self.hold_at = self.state.pos.copy()
         if mode is Mode.TAKEOFF:
             return self.takeoff(None, now)
         if mode is Mode.RTL:
@@ -203,11 +211,14 @@ class Autopilot:
         if not self.armed:
             self.say(CRITICAL, "Takeoff denied: disarmed")
             return DENIED
+        if self.flavour.takeoff_needs_guided and self.mode is not Mode.OFFBOARD:
+            self.say(CRITICAL, "Takeoff denied: not in GUIDED")
+            return DENIED
         z = self.params["MIS_TAKEOFF_ALT"] if altitude is None or not math.isfinite(altitude) else altitude
         if z <= 0:
             self.say(CRITICAL, f"Takeoff denied: altitude {z:.1f}m")
             return DENIED
-        if z > self.params["GF_MAX_VER_DIST"]:
+        if self.flavour.takeoff_checks_ceiling and z > self.params["GF_MAX_VER_DIST"]:
             self.say(CRITICAL, f"Takeoff denied: {z:.0f}m above ceiling")
             return DENIED
         self.takeoff_z = z
@@ -224,14 +235,16 @@ class Autopilot:
         return ACCEPTED
 
     # ------------------------------------------------------------------ inputs
-    def gcs_heartbeat(self, now: float) -> None:
+    def gcs_heartbeat(self, now: float, sysid: int = 255) -> None:
+        if not self.flavour.counts_gcs_heartbeat(self.params, sysid):
+            return  # ArduPilot: only SYSID_MYGCS keeps the GCS failsafe away
         self.last_gcs_heartbeat = now
         if self.datalink_lost:
             self.datalink_lost = False
             self.say(INFO, "Data link regained")
 
     def setpoint_streaming(self, now: float) -> bool:
-        return self.setpoint is not None and now - self.setpoint.received <= self.params["COM_OF_LOSS_T"]
+        return self.setpoint is not None and now - self.setpoint.received <= self.flavour.offboard_timeout(self.params)
 
     def offer_setpoint(self, sp: Setpoint, target: np.ndarray | None) -> bool:
         """A SET_POSITION_TARGET_* arrived; ``target`` is its position goal (ENU) if it has one.
@@ -307,7 +320,12 @@ class Autopilot:
         """Mode transitions that come from reaching something: takeoff height, home, the ground."""
         pos = self.state.pos
         if self.mode is Mode.TAKEOFF and abs(pos[2] - self.takeoff_z) < 0.2 and abs(self.state.vel[2]) < 0.3:
-            self._enter(Mode.HOLD)
+            if self.flavour.takeoff_needs_guided:  # ArduCopter stays in GUIDED, holding where it got to
+                self.setpoint = None
+                self.hold_at = pos.copy()
+                self._enter(Mode.OFFBOARD)
+            else:
+                self._enter(Mode.HOLD)
         elif self.mode is Mode.RTL:
             if self.rtl_phase == "climb" and pos[2] >= self.params["RTL_RETURN_ALT"] - 0.5:
                 self.rtl_phase = "return"
@@ -327,15 +345,21 @@ class Autopilot:
 
     def _failsafes(self, now: float) -> None:
         p = self.params
-        if self.mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
-            self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
+        if self.mode is Mode.OFFBOARD and self.setpoint is not None and not self.setpoint_streaming(now):
+            if self.flavour.position_targets_expire:
+                self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
+            elif self.setpoint.goal.pos_xy is None or self.setpoint.goal.pos_z is None:
+                # ArduCopter GUID_TIMEOUT: a velocity target that is not renewed stops; it stays GUIDED
+                self.setpoint = None
+                self.hold_at = self.state.pos.copy()
+                self.say(WARNING, "GUIDED: velocity target timed out, stopping")
         if (
             self.last_gcs_heartbeat is not None
             and not self.datalink_lost
-            and now - self.last_gcs_heartbeat > p["COM_DL_LOSS_T"]
+            and now - self.last_gcs_heartbeat > self.flavour.datalink_timeout(p)
         ):
             self.datalink_lost = True
-            action = int(p["NAV_DLL_ACT"])
+            action = self.flavour.datalink_action(p)
             if action == 0 or not (self.armed and self.in_air):
                 self.say(WARNING, "Data link lost")
             elif action == 1:
@@ -354,11 +378,14 @@ class Autopilot:
                     self._enter(Mode.RTL, "Failsafe: battery low, RTL")
 
 
-def default_params(emu: Any, ceiling: float, sysid: int) -> dict[str, float]:
+def default_params(emu: Any, ceiling: float, sysid: int, flavour: Flavour = PX4) -> dict[str, float]:
     """Initial parameter values from an :class:`gcs.config_vehicles.EmulatorConfig`."""
     values: dict[str, float] = {}
-    for spec in px4.PARAMS:
-        if spec.name == "GF_MAX_VER_DIST":
+    for spec in flavour.params:
+        own = default_value(flavour, spec, emu)
+        if own is not None:
+            values[spec.name] = own
+        elif spec.name == "GF_MAX_VER_DIST":
             values[spec.name] = ceiling
         elif spec.name == "MAV_SYS_ID":
             values[spec.name] = float(sysid)

@@ -1,7 +1,7 @@
 """``sim_vehicles``: the command line of the vehicle emulator.
 
 ``sim_vehicles spawn --count N [--out HOST:PORT ...] [--sysid-start S] [--targets B] [--seed S]
-[--config PATH] [--speedup K] [--truth-log PATH] [--stats PATH]``
+[--config PATH] [--speedup K] [--autopilot px4|ardupilot|generic] [--truth-log PATH] [--stats PATH]``
 
 A configuration problem is one line on stderr and exit status 2, before any socket is opened.
 SIGINT and SIGTERM stop the fleet cleanly: sockets closed, truth log flushed, link counters
@@ -58,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
     )
+    p.add_argument("--autopilot", choices=["px4", "ardupilot", "generic"], default="px4",
+                   help="which autopilot the vehicles behave like: PX4 (default), ArduCopter, or a generic "
+                   "MAVSDK-server-like stack (sim_vehicles.flavours)")
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
@@ -81,6 +84,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         truth_log=args.truth_log,
         stats=args.stats,
+        autopilot=args.autopilot,
     )
     if args.truth_log is not None and not args.truth_log.parent.is_dir():
         raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")

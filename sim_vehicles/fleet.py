@@ -29,6 +29,7 @@ from gcs.model.world import TargetModel
 from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
+from sim_vehicles.flavours import FLAVOURS
 from sim_vehicles.link import Address
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import SimClock, TargetWorld, TruthLog
@@ -51,6 +52,7 @@ class FleetSpec:
     speedup: float = 1.0
     truth_log: Path | None = None
     stats: Path | None = None
+    autopilot: str = "px4"  # sim_vehicles.flavours: px4, ardupilot, generic
 
     def check(self, cfg: Config) -> None:
         """Refuse what cannot work, before any socket is opened (ConfigError: exit 2)."""
@@ -63,6 +65,8 @@ class FleetSpec:
             )
         if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
             raise ConfigError(f"--speedup = {self.speedup}: must be in (0, 1000]")
+        if self.autopilot not in FLAVOURS:
+            raise ConfigError(f"--autopilot = {self.autopilot!r}: one of {', '.join(FLAVOURS)}")
         if cfg.targets.count > MAX_TARGET_ID:
             raise ConfigError(
                 f"targets.count = {cfg.targets.count}: "
@@ -133,10 +137,11 @@ class Fleet:
             ap = Autopilot(
                 sysid=sysid,
                 home=homes[i],
-                params=default_params(emu, fence.ceiling, sysid),
+                params=default_params(emu, fence.ceiling, sysid, FLAVOURS[spec.autopilot]),
                 fence=fence,
                 battery_flight_time=emu.battery_flight_time,
                 soc=emu.battery_initial,
+                flavour=FLAVOURS[spec.autopilot],
             )
             uid = int.from_bytes(
                 hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
@@ -167,7 +172,7 @@ class Fleet:
                 announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs}")
             announce(
                 f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
-                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}"
+                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}, autopilot {self.spec.autopilot}"
             )
             self.clock = SimClock(self.spec.speedup)
             async with asyncio.TaskGroup() as tg:

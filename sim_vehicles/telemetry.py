@@ -55,8 +55,9 @@ def heartbeat(v: Vehicle, now: float) -> Any:
         status = MAV_STATE_STANDBY
     else:
         status = MAV_STATE_CRITICAL if ap.in_failsafe else MAV_STATE_ACTIVE
+    f = ap.flavour
     return v.mav.heartbeat_encode(
-        MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, ap.mode.base_mode(ap.armed), ap.mode.custom_mode, status, 3
+        MAV_TYPE_QUADROTOR, f.autopilot, f.base_mode(ap.mode, ap.armed), f.custom_mode(ap.mode), status, 3
     )
 
 
@@ -193,7 +194,8 @@ def gps_global_origin(v: Vehicle, now: float) -> Any:
 
 
 def system_time(v: Vehicle, now: float) -> Any:
-    return v.mav.system_time_encode(v.unix_usec(now), _ms(now))
+    # A MAVSDK-server vehicle (TelemetryServer.publish_unix_epoch_time) sends time_boot_ms = 0.
+    return v.mav.system_time_encode(v.unix_usec(now), 0 if v.ap.flavour.system_time_boot_zero else _ms(now))
 
 
 def vfr_hud(v: Vehicle, now: float) -> Any:

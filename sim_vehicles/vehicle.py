@@ -65,6 +65,7 @@ class Command:
     p: tuple[float, ...]  # params 1..7 (index 0..6); COMMAND_INT x/y already in degrees
     relative_alt: bool  # whether p[6] is above home (COMMAND_INT relative frames)
     src: tuple[int, int]
+    amsl_alt: bool | None = None  # COMMAND_INT said AMSL (True); COMMAND_LONG said nothing (False)
 
 
 def _finite(*values: float) -> bool:
@@ -230,27 +231,27 @@ class Vehicle:
     # ------------------------------------------------------------------ messages
     def _on_heartbeat(self, msg: Any) -> None:
         if msg.type == MAV_TYPE_GCS:
-            self.ap.gcs_heartbeat(self.now)
+            self.ap.gcs_heartbeat(self.now, self._src[0])
 
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:  # a request: answer with our (simulated) clock in ns
             self.send(self.mav.timesync_encode(int(self.now * 1e9), msg.ts1))
 
     def _on_set_mode(self, msg: Any) -> None:
-        main, sub = px4.custom_mode_parts(msg.custom_mode)
-        mode = px4.decode_mode(main, sub)
+        mode = self.ap.flavour.decode(msg.custom_mode, packed=True)
         if mode is not None:
             self.ap.set_mode(mode, self.now)
 
     def _on_command_long(self, msg: Any) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(Command(msg.command, p, False, self._src))
+        self._command(Command(msg.command, p, False, self._src, amsl_alt=False))
 
     def _on_command_int(self, msg: Any) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
         if msg.command in (CMD_SET_INTERVAL, CMD_GET_INTERVAL, CMD_REQUEST_MESSAGE):
             p = p[:4] + (float(msg.x), float(msg.y), msg.z)  # these carry plain numbers in x/y
-        self._command(Command(msg.command, p, msg.frame in RELATIVE_FRAMES, self._src))
+        self._command(Command(msg.command, p, msg.frame in RELATIVE_FRAMES, self._src,
+                              amsl_alt=msg.frame not in RELATIVE_FRAMES))
 
     def _command(self, cmd: Command) -> None:
         try:
@@ -269,7 +270,8 @@ class Vehicle:
             return ap.arm(force) if _int(round(p[0])) == 1 else ap.disarm(force)
         if c == CMD_TAKEOFF:
             alt = p[6]
-            if _finite(alt) and not cmd.relative_alt:
+            relative = cmd.relative_alt or (cmd.amsl_alt is False and self.ap.flavour.takeoff_long_relative)
+            if _finite(alt) and not relative:
                 alt = alt - self.home_geodetic[2]
             return ap.takeoff(alt if _finite(alt) else None, self.now)
         if c == CMD_LAND:
@@ -279,7 +281,7 @@ class Vehicle:
         if c == CMD_DO_SET_MODE:
             if not _int(p[0]) & px4.FLAG_CUSTOM_MODE_ENABLED:
                 return UNSUPPORTED
-            mode = px4.decode_mode(_int(p[1]), _int(p[2]))
+            mode = self.ap.flavour.decode(_int(p[1]), _int(p[2]))
             if mode is None:
                 ap.say(WARNING, f"Mode {_int(p[1])}.{_int(p[2])} not available")
                 return UNSUPPORTED
@@ -416,19 +418,20 @@ class Vehicle:
 
     # ------------------------------------------------------------------ parameters
     def _param_value(self, index: int) -> Any:
-        spec = px4.PARAMS[index]
+        params = self.ap.flavour.params
+        spec = params[index]
         value = px4.encode_value(spec.kind, self.ap.params[spec.name])
-        return self.mav.param_value_encode(spec.name.encode(), value, spec.kind, len(px4.PARAMS), index)
+        return self.mav.param_value_encode(spec.name.encode(), value, spec.kind, len(params), index)
 
     def _on_param_request_list(self, msg: Any) -> None:
-        for i in range(len(px4.PARAMS)):
+        for i in range(len(self.ap.flavour.params)):
             self.send(self._param_value(i))
 
     def _on_param_request_read(self, msg: Any) -> None:
         if msg.param_index >= 0:
-            index = msg.param_index if msg.param_index < len(px4.PARAMS) else None
+            index = msg.param_index if msg.param_index < len(self.ap.flavour.params) else None
         else:
-            index = px4.PARAM_INDEX.get(px4.param_id(msg.param_id))
+            index = self.ap.flavour.param_index.get(px4.param_id(msg.param_id))
         if index is None:  # PX4 stays silent for unknown parameters; say why on STATUSTEXT
             self.ap.say(WARNING, f"Unknown parameter {px4.param_id(msg.param_id)}")
             return
@@ -436,11 +439,11 @@ class Vehicle:
 
     def _on_param_set(self, msg: Any) -> None:
         name = px4.param_id(msg.param_id)
-        index = px4.PARAM_INDEX.get(name)
+        index = self.ap.flavour.param_index.get(name)
         if index is None:
             self.ap.say(WARNING, f"Unknown parameter {name}")
             return
-        spec = px4.PARAMS[index]
+        spec = self.ap.flavour.params[index]
         value = px4.decode_value(spec.kind, msg.param_value)
         slack = 1e-6 * max(1.0, abs(spec.low), abs(spec.high))  # the value came as a float32
         ok = (

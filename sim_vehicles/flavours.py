@@ -1,0 +1,127 @@
+"""The autopilot dialects of behaviour the emulator speaks: PX4 (default), ArduCopter, and a generic stack.
+
+Why: a GCS tested only against the autopilot its authors emulate breaks on first contact with
+another one (issue 13).  The physics and the state machine (:mod:`sim_vehicles.autopilot`) are
+shared; what differs between stacks is how they say things and a few rules, and that lives here:
+
+* **px4** -- HEARTBEAT.autopilot PX4, custom_mode packs (main, sub); OFFBOARD only while setpoints
+  stream and HOLD when they stop (COM_OF_LOSS_T); NAV_TAKEOFF param 7 is AMSL; the data-link
+  failsafe is NAV_DLL_ACT after COM_DL_LOSS_T.
+* **ardupilot** -- HEARTBEAT.autopilot ARDUPILOTMEGA, ArduCopter's mode numbers (GUIDED 4, LOITER 5,
+  RTL 6, LAND 9, BRAKE 17); take-off only when armed *in GUIDED*, param 7 above home, and the
+  vehicle stays in GUIDED when it gets there; GUIDED accepts setpoints without a stream and
+  GUID_TIMEOUT only stops *velocity* targets (ardupilot #17955: a position target is flown to the
+  end); the GCS failsafe is FS_GCS_ENABLE after FS_GCS_TIMEOUT, counting only heartbeats from
+  SYSID_MYGCS (ardupilot #1515).
+* **generic** -- what a vehicle built on MAVSDK's server plugins looks like: HEARTBEAT.autopilot
+  GENERIC, PX4's mode encoding, SYSTEM_TIME with ``time_boot_ms = 0``, NAV_TAKEOFF param 7 read as
+  *relative* by COMMAND_LONG (COMMAND_INT's frame is honoured), and no take-off ceiling check of
+  its own -- the naive stack the GCS's take-off guard exists for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sim_vehicles import px4
+from sim_vehicles.px4 import INT32, REAL32, Mode, ParamSpec
+
+MAV_AUTOPILOT_GENERIC, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4 = 0, 3, 12
+
+# ArduCopter flight modes (ArduCopter/mode.h)
+AC_STABILIZE, AC_AUTO, AC_GUIDED, AC_LOITER, AC_RTL, AC_LAND, AC_BRAKE = 0, 3, 4, 5, 6, 9, 17
+AC_MODES = {Mode.HOLD: AC_LOITER, Mode.TAKEOFF: AC_GUIDED, Mode.LAND: AC_LAND, Mode.RTL: AC_RTL,
+            Mode.OFFBOARD: AC_GUIDED}
+AC_DECODE = {AC_GUIDED: Mode.OFFBOARD, AC_LOITER: Mode.HOLD, AC_BRAKE: Mode.HOLD, AC_RTL: Mode.RTL,
+             AC_LAND: Mode.LAND}
+# FS_GCS_ENABLE -> the shared state machine's data-link action (0 none, 1 hold, 2 RTL, 3 land)
+FS_GCS_ACTION = {0: 0, 1: 2, 2: 2, 3: 2, 4: 3, 5: 3, 6: 2, 7: 1}
+NAV_DLL_TO_FS_GCS = {0: 0, 1: 7, 2: 1, 3: 5}
+
+_ARDUPILOT_ONLY = (
+    ParamSpec("FS_GCS_ENABLE", INT32, 0, 7, None, allowed=tuple(FS_GCS_ACTION)),
+    ParamSpec("FS_GCS_TIMEOUT", REAL32, 2.0, 120.0, "datalink_loss_timeout"),
+    ParamSpec("GUID_TIMEOUT", REAL32, 0.1, 5.0 * 60, "offboard_loss_timeout"),
+    ParamSpec("SYSID_MYGCS", INT32, 1, 255, None, default=255.0),
+)
+_PX4_FAILSAFE = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT"}
+
+
+@dataclass(frozen=True)
+class Flavour:
+    """How one autopilot stack says things, and the few rules in which stacks differ."""
+
+    name: str
+    autopilot: int  # HEARTBEAT.autopilot
+    params: tuple[ParamSpec, ...]
+    takeoff_long_relative: bool  # COMMAND_LONG NAV_TAKEOFF param 7 above home (else AMSL)
+    takeoff_needs_guided: bool
+    takeoff_checks_ceiling: bool
+    offboard_needs_stream: bool
+    position_targets_expire: bool  # a position setpoint stream that stops ends OFFBOARD/GUIDED
+    system_time_boot_zero: bool
+
+    @property
+    def param_index(self) -> dict[str, int]:
+        return {p.name: i for i, p in enumerate(self.params)}
+
+    # ------------------------------------------------------------ modes on the wire
+    def custom_mode(self, mode: Mode) -> int:
+        if self.name == "ardupilot":
+            return AC_MODES[mode]
+        return mode.custom_mode
+
+    def base_mode(self, mode: Mode, armed: bool) -> int:
+        if self.name == "ardupilot":  # ArduCopter: custom mode, guided and stabilise enabled
+            flags = px4.FLAG_CUSTOM_MODE_ENABLED | px4.FLAG_GUIDED_ENABLED | px4.FLAG_STABILIZE_ENABLED
+            return flags | (px4.FLAG_SAFETY_ARMED if armed else 0)
+        return mode.base_mode(armed)
+
+    def decode(self, custom_mode: int, sub: int = 0, packed: bool = False) -> Mode | None:
+        """The mode a DO_SET_MODE (params 2, 3) or SET_MODE (``packed`` custom_mode) asks for."""
+        if self.name == "ardupilot":
+            return AC_DECODE.get(int(custom_mode))
+        if packed:
+            custom_mode, sub = px4.custom_mode_parts(custom_mode)
+        return px4.decode_mode(int(custom_mode), int(sub))
+
+    # ------------------------------------------------------------ failsafe parameters
+    def datalink_timeout(self, p: dict[str, float]) -> float:
+        return p["FS_GCS_TIMEOUT"] if self.name == "ardupilot" else p["COM_DL_LOSS_T"]
+
+    def datalink_action(self, p: dict[str, float]) -> int:
+        if self.name == "ardupilot":
+            return FS_GCS_ACTION.get(int(p["FS_GCS_ENABLE"]), 2)
+        return int(p["NAV_DLL_ACT"])
+
+    def offboard_timeout(self, p: dict[str, float]) -> float:
+        return p["GUID_TIMEOUT"] if self.name == "ardupilot" else p["COM_OF_LOSS_T"]
+
+    def counts_gcs_heartbeat(self, p: dict[str, float], sysid: int) -> bool:
+        return self.name != "ardupilot" or sysid == int(p["SYSID_MYGCS"])
+
+
+PX4 = Flavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relative=False, takeoff_needs_guided=False,
+              takeoff_checks_ceiling=True, offboard_needs_stream=True, position_targets_expire=True,
+              system_time_boot_zero=False)
+ARDUPILOT = Flavour(
+    "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA,
+    tuple(p for p in px4.PARAMS if p.name not in _PX4_FAILSAFE) + _ARDUPILOT_ONLY,
+    takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
+    offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
+)
+GENERIC = Flavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
+                  takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
+                  position_targets_expire=True, system_time_boot_zero=True)
+FLAVOURS = {f.name: f for f in (PX4, ARDUPILOT, GENERIC)}
+
+
+def default_value(flavour: Flavour, spec: ParamSpec, emu: object) -> float | None:
+    """Values of the flavour's own parameters that do not come straight from an EmulatorConfig field."""
+    if spec.name == "FS_GCS_ENABLE":
+        return float(NAV_DLL_TO_FS_GCS.get(int(getattr(emu, "datalink_loss_action")), 1))
+    if spec.name == "SYSID_MYGCS":
+        return spec.default
+    if spec.name == "FS_GCS_TIMEOUT":
+        return max(spec.low, float(getattr(emu, "datalink_loss_timeout")))
+    return None
