@@ -1,0 +1,42 @@
+"""Issue 13 end to end: the demo mission against autopilots we did not write (emulated dialects of behaviour).
+
+Real processes on loopback: ``gcs serve`` with its defaults (flavour ``auto``, the clock estimated)
+against ``sim_vehicles spawn --autopilot px4|ardupilot|generic``.  In each: exit 0, no spurious
+reboot, the clock estimate within 10 % of the true speed, every vehicle down and disarmed (ground
+truth).  Then the take-off guard against a generic autopilot that reads param 7 as relative while
+the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling.
+"""
+
+from __future__ import annotations
+
+import pytest
+from openworld_harness import assert_clean_flight, fly_emulated
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot", "generic"])
+def test_demo_mission_at_speedup_5(tmp_path, autopilot):
+    f = fly_emulated(tmp_path, autopilot, 5, 3)
+    assert_clean_flight(f, 5.0)
+    expected = {"px4": "flavour px4", "ardupilot": "flavour ardupilot", "generic": "flavour generic"}[autopilot]
+    assert expected in f.gcs_log  # auto chose it, and said so (with why)
+
+
+def test_generic_autopilot_at_real_time(tmp_path):
+    f = fly_emulated(tmp_path, "generic", 1, 1, timeout=400)
+    assert_clean_flight(f, 1.0)
+
+
+def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
+    # The GCS is told it is PX4, so NAV_TAKEOFF carries 498-506 m AMSL; the vehicle reads it as above home.
+    f = fly_emulated(tmp_path, "generic", 5, 1, "--flavour", "px4")
+    guarded = f.gcs.records("takeoff_guard")
+    assert {r["sysid"] for r in guarded} == {1, 2, 3}, f.explain()
+    ceiling = 120.0
+    assert f.top_altitude() <= ceiling + 5.0  # the whole flight, from ground truth
+    top = f.top_before_offboard()
+    for slot, sysid in enumerate((1, 2, 3)):  # each stopped near its take-off limit (10 m + 4 m per layer + 5 m)
+        assert top[sysid] <= 10.0 + 4.0 * slot + 5.0 + 2.0, top
+    assert f.code == 0, f.explain()
+    assert f.all_down_and_disarmed()
