@@ -193,3 +193,14 @@ def test_takeoff_guard_trips_once_past_the_altitude_plus_margin_or_the_ceiling()
                                             ClimbLimits(118.0, 5.0, 120.0))
     guard = TakeoffGuard({1: lim})
     assert guard.check({1: s}) == [1] and guard.check({1: s}) == []  # reported once
+
+
+def test_home_altitude_that_contradicts_global_position_is_corrected():
+    w = World()
+    ap = Sender(1)
+    w.fly({ap: 1.0}, seconds=0.5)
+    # MAVSDK 4.1 TelemetryServer.publish_home: HOME_POSITION.altitude carries the relative altitude (0 m)
+    w.fleet.feed(ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 0, 0, 0, 0, [1, 0, 0, 0],
+                                                                0, 0, 0)))
+    v = w.fleet.vehicles[1]
+    assert v.home is not None and abs(v.home[2] - 488.0) < 0.01 and v.home_alt_corrected == 1

@@ -46,6 +46,7 @@ MAV_STATE_UNINIT, MAV_STATE_BOOT = 0, 1
 MAV_LANDED_STATE_NAMES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
 REBOOT_BACKSTEP_MS = 2000  # time_boot_ms going back further than this may be a reboot; less is reordering
 REBOOT_GAP_S = 1.0  # wall seconds of autopilot silence before a back-step that make it a reboot
+HOME_ALT_TOLERANCE_M = 5.0  # HOME_POSITION vs GLOBAL_POSITION_INT (alt - relative_alt) disagreement
 BACKSTEP_PERSIST = 10  # back-stepped stamps in a row (no other evidence) after which the time base moved
 
 
@@ -118,6 +119,7 @@ class VehicleState:
     capabilities: int = 0  # AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits)
     flight_sw_version: int = 0
     flavour_setting: str = "auto"  # [gcs] flavour(s) for this sysid
+    home_alt_corrected: int = 0  # HOME_POSITION altitudes replaced by GLOBAL_POSITION_INT's (see _home_position)
     _backsteps: int = 0
     _backstep_evidence: bool = False
 
@@ -330,7 +332,19 @@ class Fleet:
         v.gps_fix, v.satellites = m.fix_type, m.satellites_visible
 
     def _home_position(self, v: VehicleState, m: Any) -> None:
-        v.home = (m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+        alt = m.altitude / 1000.0
+        if v.alt_amsl is not None and v.relative_alt is not None:
+            # Cross-check with GLOBAL_POSITION_INT (alt - relative_alt is home's AMSL altitude): MAVSDK 4.1's
+            # TelemetryServer.publish_home sends the *relative* altitude (0) here, and a local origin
+            # 488 m too low turns every local setpoint into a climb.
+            measured = v.alt_amsl - v.relative_alt
+            if abs(alt - measured) > HOME_ALT_TOLERANCE_M:
+                if not v.home_alt_corrected:
+                    log.error("sysid %d: HOME_POSITION.altitude %.1f m disagrees with GLOBAL_POSITION_INT "
+                              "(alt - relative_alt = %.1f m); using the latter", v.sysid, alt, measured)
+                v.home_alt_corrected += 1
+                alt = measured
+        v.home = (m.latitude / 1e7, m.longitude / 1e7, alt)
         v.home_local_ned = (m.x, m.y, m.z)
 
     def _autopilot_version(self, v: VehicleState, m: Any) -> None:
