@@ -75,3 +75,103 @@ def assert_clean_flight(f: Flight, true_speed: float) -> None:
     for scale in (start_scale, s["vehicle_clock"]["scale"]):
         assert abs(scale - true_speed) <= 0.1 * true_speed, (scale, true_speed, s["vehicle_clock"])
     assert f.all_down_and_disarmed(), f.ticks[-1]["vehicles"]
+
+
+MAVSDK_VEHICLE = Path(__file__).with_name("mavsdk_server_vehicle.py")
+
+
+def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0) -> Flight:
+    """The demo mission against three MAVSDK-server test vehicles (real time), in their own process."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from serve_harness import ENV
+
+    truth = log_dir / "truth.jsonl"
+    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args) as gcs:
+        cmd = [sys.executable, str(MAVSDK_VEHICLE), "--count", "3", "--gcs", f"127.0.0.1:{gcs.port}",
+               "--truth", str(truth)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
+        try:
+            end = time.monotonic() + 60
+            lines = []
+            while time.monotonic() < end:
+                line = proc.stdout.readline()
+                if not line:
+                    raise AssertionError(f"MAVSDK test vehicles exited early: {''.join(lines)[-2000:]}")
+                lines.append(line)
+                if "ready:" in line:
+                    break
+            code = gcs.wait(timeout=timeout)
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    _, ticks = read_truth(truth)
+    return Flight(gcs, code, log_dir, ticks)
+
+
+class Rogue:
+    """Another sysid on the GCS's port whose clock runs 50x: HEARTBEAT and GLOBAL_POSITION_INT at 10 Hz.
+
+    A real UDP socket on 127.0.0.1 in a thread of the test process; pymavlink packs the bytes.
+    """
+
+    def __init__(self, port: int, sysid: int = 77, rate: float = 50.0) -> None:
+        import socket
+        import threading
+
+        from pymavlink.dialects.v20 import common as dialect
+
+        self.d = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.to = ("127.0.0.1", port)
+        self.rate = rate
+        self.stop = threading.Event()
+        self.sent = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        import time
+
+        t0 = time.monotonic()
+        i = 0
+        while not self.stop.wait(0.1):  # the rogue's own send period, not synchronisation
+            boot = 1 + int((time.monotonic() - t0) * self.rate * 1000)
+            msgs = [self.d.MAVLink_global_position_int_message(boot, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0)]
+            if i % 10 == 0:
+                msgs.append(self.d.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))
+            for m in msgs:
+                self.sock.sendto(bytes(m.pack(self.mav)), self.to)
+                self.mav.seq = (self.mav.seq + 1) % 256
+                self.sent += 1
+            i += 1
+
+    def __enter__(self) -> Rogue:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.sock.close()
+
+
+def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps: int,
+                            timeout: float = 300.0) -> tuple[Flight, int]:
+    truth = log_dir / "truth.jsonl"
+    with gcs_serve(log_dir, "--steps", str(steps)) as gcs:
+        with Rogue(gcs.port) as rogue:
+            with fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
+                       "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
+                code = gcs.wait(timeout=timeout)
+            sent = rogue.sent
+    _, ticks = read_truth(truth)
+    return Flight(gcs, code, log_dir, ticks), sent

@@ -10,7 +10,7 @@ the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling
 from __future__ import annotations
 
 import pytest
-from openworld_harness import assert_clean_flight, fly_emulated
+from openworld_harness import assert_clean_flight, fly_emulated, fly_emulated_with_rogue, fly_mavsdk
 
 pytestmark = pytest.mark.e2e
 
@@ -40,3 +40,20 @@ def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
         assert top[sysid] <= 10.0 + 4.0 * slot + 5.0 + 2.0, top
     assert f.code == 0, f.explain()
     assert f.all_down_and_disarmed()
+
+
+def test_three_mavsdk_server_vehicles(tmp_path):
+    f = fly_mavsdk(tmp_path, 2)
+    assert_clean_flight(f, 1.0)
+    log = f.gcs_log
+    assert "flavour generic" in log and "COMMAND_INT, relative frame" in log
+    assert "HOME_POSITION.altitude 0.0 m disagrees" in log  # MAVSDK's publish_home gap, caught by the GCS
+    assert f.summary["vehicle_clock"]["refused"] == {}  # SYSTEM_TIME's zero stamps never reached the clock
+
+
+def test_a_rogue_sysid_with_a_50x_clock_leaves_the_timeouts_alone(tmp_path):
+    f, sent = fly_emulated_with_rogue(tmp_path, "px4", 5, 2)
+    assert sent > 20
+    assert_clean_flight(f, 5.0)
+    assert f.summary["setpoints_expired"] == 0
+    assert "77" not in f.summary["vehicle_clock"]["rates"]  # the mission follows only the vehicles it flies

@@ -194,10 +194,20 @@ class PymavlinkVehicle(Vehicle):
 
     async def land(self) -> None:
         nan = math.nan
-        await self.req.command_long(self.sysid, MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+        try:
+            await self.req.command_long(self.sysid, MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+        except (CommandUnsupported, CommandTimeout) as exc:
+            # MAVSDK 4.1's ActionServer neither answers nor reports NAV_LAND; its LAND mode works.
+            log.warning("sysid %d: NAV_LAND failed (%s); switching to the land mode instead", self.sysid, exc)
+            await self.set_mode("land")
 
     async def return_to_launch(self) -> None:
-        await self.req.command_long(self.sysid, MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        try:
+            await self.req.command_long(self.sysid, MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        except (CommandUnsupported, CommandTimeout) as exc:
+            log.warning("sysid %d: NAV_RETURN_TO_LAUNCH failed (%s); switching to the RTL mode instead",
+                        self.sysid, exc)
+            await self.set_mode("rtl")
 
     def in_offboard(self) -> bool:
         return self.flavour.mode_of(self.state.custom_mode) == "offboard"
