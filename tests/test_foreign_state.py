@@ -204,3 +204,14 @@ def test_home_altitude_that_contradicts_global_position_is_corrected():
                                                                 0, 0, 0)))
     v = w.fleet.vehicles[1]
     assert v.home is not None and abs(v.home[2] - 488.0) < 0.01 and v.home_alt_corrected == 1
+
+
+def test_a_rogue_heard_alone_first_sets_nothing_for_the_vehicles_the_mission_will_fly():
+    w = World()
+    rogue, fleet = Sender(77), {Sender(1): 5.0, Sender(2): 5.0, Sender(3): 5.0}
+    w.fly({rogue: 50.0}, seconds=3.0)
+    assert w.clock.scale == pytest.approx(50.0, rel=0.05)  # alone, it is everyone's clock
+    w.clock.follow([1, 2, 3])  # what the mission does before it waits for the clock
+    assert not w.clock.known and w.clock.scale == 1.0
+    w.fly({rogue: 50.0, **fleet}, seconds=3.0, boot0=200_000)
+    assert w.clock.known and w.clock.scale == pytest.approx(5.0, rel=0.02)

@@ -16,8 +16,9 @@ every timeout fired twenty times too early.  So the estimate is defensive:
 * the fleet's scale is the median of the largest group of vehicles whose rates agree within
   :data:`AGREE`; that group must be a strict majority of the vehicles heard, otherwise the clock
   stays *unknown* and the scale stays at its last agreed value (1.0 before any agreement);
-* :meth:`follow` narrows the evidence to the vehicles the mission flies: a rogue sysid with a 50x
-  clock next to the fleet changes nobody's timeouts;
+* :meth:`follow` narrows the evidence to the vehicles the mission flies (it starts afresh at 1.0):
+  the mission waits for the clock of exactly the vehicles it is about to fly, so a rogue sysid with
+  a 50x clock next to the fleet -- even one heard alone before the fleet -- changes nobody's timeouts;
 * ``fixed`` pins it (``[gcs] vehicle_clock`` / ``--vehicle-clock``): nothing is estimated then.
 """
 
@@ -127,7 +128,10 @@ class VehicleClock:
 
     def follow(self, sysids: Iterable[int] | None) -> None:
         """Only these vehicles' clocks count from now on (the ones the mission flies); None = all."""
-        self.followed = None if sysids is None else set(sysids)
+        followed = None if sysids is None else set(sysids)
+        if followed != self.followed:  # new evidence set: what others agreed on says nothing about it
+            self.followed = followed
+            self._agreed, self._known, self._disagreement_logged = 1.0, False, False
         self._computed_at = -math.inf
 
     # ------------------------------------------------------------ estimate

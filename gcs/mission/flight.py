@@ -246,8 +246,10 @@ class Mission:
         deadline = self.clock() + self.g.wait_timeout_s
         while True:
             ready = sorted(v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None)
-            if len(ready) >= want and self.vclock.known:
-                break
+            if len(ready) >= want:
+                self.vclock.follow(ready[:want])  # the clock of exactly the vehicles about to fly
+                if self.vclock.known:
+                    break
             if self._end.is_set():
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
@@ -255,7 +257,6 @@ class Mission:
                                    f"position and home) after {self.g.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         chosen = ready[:want]
-        self.vclock.follow(chosen)  # from now on only the flown vehicles' clocks set the timeouts
         log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
         for i, sysid in enumerate(chosen):
             v = self.factory(self.fleet.vehicles[sysid])
