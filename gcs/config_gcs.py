@@ -111,7 +111,8 @@ class GcsConfig(BaseModel):
     adapters: dict[str, AdapterName] = Field(
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> adapter"
     )
-    mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
+    mavsdk_url: str = Field("raw://", description="MAVSDK adapters' connection: raw:// = fed from the GCS's own "
+                            "link (one port); or a MAVSDK URL it listens on itself, e.g. udpin://127.0.0.1:14551")
     flavour: FlavourName = Field("auto", description="how to speak to each autopilot; auto = from HEARTBEAT "
                                  "and AUTOPILOT_VERSION (logged with the reason)")
     flavours: dict[str, FlavourName] = Field(

@@ -256,7 +256,7 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
             from vehicles.adapters.mavsdk_vehicle import MavsdkHub, MavsdkVehicle
 
             if not hub_box:
-                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url))
+                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url, link=link))
             return MavsdkVehicle(state, frame, hub_box[0], global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
         return PymavlinkVehicle(state, frame, link, req, global_frame)
 
@@ -337,6 +337,9 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
         for hub in hub_box:
+            if hub.raw:
+                log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
+                         hub.raw_unroutable)
             hub.close()
         if ops is not None:
             await ops.close()

@@ -57,3 +57,18 @@ def test_a_rogue_sysid_with_a_50x_clock_leaves_the_timeouts_alone(tmp_path):
     assert_clean_flight(f, 5.0)
     assert f.summary["setpoints_expired"] == 0
     assert "77" not in f.summary["vehicle_clock"]["rates"]  # the mission follows only the vehicles it flies
+
+
+def test_mavsdk_adapter_on_the_one_udp_port(tmp_path):
+    # No second --out: MAVSDK is fed from the GCS's own link (raw connection) and sends through it.
+    f = fly_emulated(tmp_path, "px4", 10, 2, "--adapter", "mavsdk")
+    assert_clean_flight(f, 10.0)
+    assert f.gcs.records("vehicles")[0]["adapters"] == {"1": "mavsdk", "2": "mavsdk", "3": "mavsdk"}
+    assert "OFFBOARD" in {v["mode"] for r in f.ticks for v in r["vehicles"]}  # MAVSDK's Offboard flew the plan
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))
+    from_mavsdk = 0
+    while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        from_mavsdk += m.get_srcSystem() == 245  # MAVSDK's own sysid, through our socket and our tlog
+    assert from_mavsdk > 50

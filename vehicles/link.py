@@ -251,6 +251,22 @@ class MavLink:
         self._send_to(self.encode(msg), peer.address)
         return True
 
+    def send_raw(self, sysid: int, frame: bytes) -> bool:
+        """Send already-packed MAVLink bytes (another MAVLink stack's, e.g. MAVSDK's) to ``sysid``'s address;
+        ``sysid`` 0 sends them to every vehicle heard.  False when there is nobody to send to."""
+        if self._transport is None:
+            return False
+        if sysid == 0:
+            for peer in self.peers.values():
+                self._send_to(frame, peer.address)
+            return bool(self.peers)
+        peer = self.peers.get(sysid)
+        if peer is None:
+            self.stats.tx_no_address += 1
+            return False
+        self._send_to(frame, peer.address)
+        return True
+
     def send_to(self, msg: Any, address: Address) -> None:
         self._send_to(self.encode(msg), address)
 

@@ -1,10 +1,15 @@
 """The MAVSDK adapter (MAVSDK-Python 4.x native API), for PX4 users who trust MAVSDK's command logic.
 
-MAVSDK opens its own connection (``[gcs] mavsdk_url``, by default ``udpin://127.0.0.1:14551``); the
-vehicles are pointed at it as a second output, as a field setup fans a radio out with
-mavlink-router.  The GCS's own link still hears every vehicle: it keeps the state, the watchdog,
-the records and the detections (MAVSDK knows nothing of the project dialect), while arming,
-take-off, modes, setpoints and landing go through MAVSDK's Action and Offboard plugins.
+By default (``[gcs] mavsdk_url = "raw://"``) MAVSDK is fed from our own link through MAVSDK 4.x's
+raw connection -- every frame the link accepts from a vehicle is passed in
+(``pass_received_raw_bytes``), and every frame MAVSDK wants to send is routed by its
+``target_system`` to that vehicle's learnt address (``subscribe_raw_bytes_to_be_sent``) -- so one
+``--udp`` port serves both adapters, with the link's sysid-hijack protection, tlog and counters
+in front of MAVSDK too.  Any other URL (``udpin://127.0.0.1:14551``) makes MAVSDK open its own
+connection, as before; the vehicles must then send to it as a second output.  Either way the GCS's
+own link keeps the state, the watchdog, the records and the detections (MAVSDK knows nothing of
+the project dialect), while arming, take-off, modes, setpoints and landing go through MAVSDK's
+Action and Offboard plugins.
 
 One :class:`MavsdkHub` (one ``Mavsdk`` instance, one connection) serves every MAVSDK vehicle; each
 adapter picks its ``System`` by sysid.  MAVSDK's Offboard re-sends the last setpoint at 20 Hz from
@@ -28,21 +33,75 @@ log = logging.getLogger("gcs.mavsdk")
 PX4_OFFBOARD_MAIN = 6
 
 
+RAW_URL = "raw://"
+
+
 class MavsdkHub:
     """One MAVSDK instance and connection shared by all MAVSDK vehicles."""
 
-    def __init__(self, url: str, sysid: int = 245) -> None:
+    def __init__(self, url: str, sysid: int = 245, link: Any = None) -> None:
         self.url = url
         self.sysid = sysid
+        self.link = link  # vehicles.link.MavLink, needed for the raw connection
         self._mavsdk: Any = None
+        self._raw: Any = None  # the non-asyncio Mavsdk object behind the wrapper (raw byte calls)
+        self._parser: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.raw_in = self.raw_out = self.raw_unroutable = 0
+
+    @property
+    def raw(self) -> bool:
+        return self.url == RAW_URL
 
     async def open(self) -> None:
         from mavsdk.asyncio import Configuration, Mavsdk
 
         # Our own sysid for MAVSDK (not the link's): two ground stations, two identities.
         self._mavsdk = Mavsdk(Configuration.create_manual(self.sysid, 190, True))
-        await self._mavsdk.add_any_connection(self.url)
-        log.info("MAVSDK %s listening on %s", await self._mavsdk.version(), self.url)
+        if self.raw:
+            if self.link is None:
+                raise AdapterError("MAVSDK raw connection needs the GCS link")
+            self._loop = asyncio.get_running_loop()
+            self._parser = self.link.dialect.MAVLink(None)
+            self._parser.robust_parsing = True
+            self._raw = self._mavsdk._mavsdk  # the wrapper offers no raw-bytes calls of its own
+            await self._mavsdk.add_any_connection(RAW_URL)
+            self._raw.subscribe_raw_bytes_to_be_sent(self._from_mavsdk)
+            self.link.add_handler(self.feed)
+            log.info("MAVSDK %s fed from the GCS link (raw connection)", await self._mavsdk.version())
+        else:
+            await self._mavsdk.add_any_connection(self.url)
+            log.info("MAVSDK %s listening on %s", await self._mavsdk.version(), self.url)
+
+    def feed(self, msg: Any) -> None:
+        """Link handler: every frame our link accepted from a vehicle goes into MAVSDK as received bytes."""
+        if self._raw is not None:
+            self._raw.pass_received_raw_bytes(bytes(msg.get_msgbuf()))
+            self.raw_in += 1
+
+    def _from_mavsdk(self, data: bytes) -> None:
+        """MAVSDK's thread: hand its outgoing bytes to the loop (the link is not thread-safe)."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._route, data)
+
+    def _route(self, data: bytes) -> None:
+        """Send each frame MAVSDK produced to the vehicle it targets (target_system 0: to all of them)."""
+        if self.link is None or self._parser is None:
+            return
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - MAVSDK's own bytes; never let them break the loop
+            msgs = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.raw_unroutable += 1
+                continue
+            target = int(getattr(m, "target_system", 0) or 0)
+            if self.link.send_raw(target, bytes(m.get_msgbuf())):
+                self.raw_out += 1
+            else:
+                self.raw_unroutable += 1
 
     async def system(self, sysid: int, timeout: float) -> Any:
         """The MAVSDK ``System`` with this sysid, waiting up to ``timeout`` wall seconds."""
@@ -58,6 +117,10 @@ class MavsdkHub:
             await asyncio.sleep(0.1)
 
     def close(self) -> None:
+        if self.link is not None and self.raw:
+            self.link.remove_handler(self.feed)
+        self._raw = None
+        self._loop = None
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
