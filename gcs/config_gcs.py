@@ -118,6 +118,8 @@ class GcsConfig(BaseModel):
     flavours: dict[str, FlavourName] = Field(
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> flavour"
     )
+    forward: list[str] = Field(default_factory=list, description="udp:HOST:PORT monitors (QGroundControl, "
+                               "MAVProxy) that get the vehicles' traffic; only their read requests come back")
     vehicle_clock: float | None = Field(None, ge=0.05, le=100, description="pin the vehicles' clock "
                                         "(vehicle s per wall s; 1.0 for real autopilots); None = estimate")
 
@@ -130,6 +132,15 @@ class GcsConfig(BaseModel):
                 if not key.isdigit() or not 1 <= int(key) <= 255:
                     raise ValueError(f"{name} key {key!r} is not a sysid in 1..255")
         return self
+
+    @field_validator("forward")
+    @classmethod
+    def _forward(cls, v: list[str]) -> list[str]:
+        from vehicles.forward import parse_forward
+
+        for item in v:
+            parse_forward(item)
+        return v
 
     def adapter_for(self, sysid: int) -> AdapterName:
         return self.adapters.get(str(sysid), self.adapter)

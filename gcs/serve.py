@@ -56,6 +56,7 @@ SERVE_OVERRIDES = {
     "http": "gcs.bridges.http",
     "flavour": "gcs.flavour",
     "vehicle_clock": "gcs.vehicle_clock",
+    "forward": "gcs.forward",
 }
 
 
@@ -85,6 +86,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
     p.add_argument("--flavour", choices=["auto", "px4", "ardupilot", "generic"],
                    help="how to speak to every autopilot (gcs.flavour; default auto: from HEARTBEAT/AUTOPILOT_VERSION)")
+    p.add_argument("--forward", action="append", metavar="udp:HOST:PORT",
+                   help="mirror the vehicles' traffic to a monitor such as QGroundControl, and pass its read "
+                   "requests back (repeatable; gcs.forward)")
     p.add_argument("--vehicle-clock", type=float, metavar="SCALE",
                    help="pin the vehicles' clock, vehicle s per wall s (gcs.vehicle_clock; 1.0 for real autopilots)")
     p.add_argument("--status", choices=["auto", "on", "off"], default="auto", help="live status table")
@@ -274,6 +278,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog)
     hub_box: list = []
     ops: Bridges | None = None
+    forwarder = None
     try:
         try:
             addr = await link.open(host, port)
@@ -285,6 +290,11 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         mlog.record("start", listen=list(addr), config=cfg.model_dump(mode="json"))
         fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
         link.add_handler(fleet.feed)
+        if g.forward:
+            from vehicles.forward import Forwarder, parse_forward
+
+            forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
+            await forwarder.open()
         req = Requester(link, g.command_timeout_s, g.command_retries)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
@@ -327,6 +337,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
         outcome.summary["vehicle_clock"] = vclock.report()
+        if forwarder is not None:
+            outcome.summary["forward"] = forwarder.report()
         outcome.summary["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
@@ -343,6 +355,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             hub.close()
         if ops is not None:
             await ops.close()
+        if forwarder is not None:
+            forwarder.close()
         link.close()
         tlog.close()
         mlog.close()

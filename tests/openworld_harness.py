@@ -175,3 +175,76 @@ def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps
             sent = rogue.sent
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks), sent
+
+
+class Monitor:
+    """A QGroundControl stand-in on a real 127.0.0.1 UDP socket (a thread of the test process).
+
+    It records what it hears; once it has heard sysid 1 it asks for one parameter (a read, which the
+    GCS passes on) and tries to command (a HEARTBEAT as another GCS, a LAND mode, a disarm: all refused).
+    """
+
+    def __init__(self) -> None:
+        import socket
+        import threading
+
+        from pymavlink.dialects.v20 import common as dialect
+
+        self.d = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=254, srcComponent=190)
+        self.parser = dialect.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.heard: dict[str, set[int]] = {}
+        self.param_values: list[str] = []
+        self.sent_commands = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _send(self, msg, to) -> None:
+        self.sock.sendto(bytes(msg.pack(self.mav)), to)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def _run(self) -> None:
+        d = self.d
+        gcs = None
+        while not self.stop.is_set():
+            try:
+                data, gcs = self.sock.recvfrom(65536)
+            except OSError:
+                data = b""
+            for m in self.parser.parse_buffer(data) or [] if data else []:
+                t = m.get_type()
+                self.heard.setdefault(t, set()).add(m.get_srcSystem())
+                if t == "PARAM_VALUE":
+                    self.param_values.append(m.param_id)
+            if gcs is not None and 1 in self.heard.get("HEARTBEAT", set()) and not self.param_values \
+                    and self.sent_commands < 200:
+                self._send(d.MAVLink_param_request_read_message(1, 1, b"MPC_XY_VEL_MAX", -1), gcs)
+                self._send(d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), gcs)
+                self._send(d.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0), gcs)  # AUTO.LAND
+                self._send(d.MAVLink_command_long_message(2, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0), gcs)  # force disarm
+                self.sent_commands += 1
+
+    def __enter__(self) -> Monitor:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.sock.close()
+
+
+def fly_with_monitor(log_dir: Path, speedup: float, steps: int, timeout: float = 300.0) -> tuple[Flight, Monitor]:
+    truth = log_dir / "truth.jsonl"
+    with Monitor() as mon:
+        with gcs_serve(log_dir, "--steps", str(steps), "--forward", f"udp:127.0.0.1:{mon.port}") as gcs:
+            with fleet("--count", "3", "--speedup", str(speedup), "--out", f"127.0.0.1:{gcs.port}",
+                       "--truth-log", str(truth)):
+                code = gcs.wait(timeout=timeout)
+    _, ticks = read_truth(truth)
+    return Flight(gcs, code, log_dir, ticks), mon

@@ -31,6 +31,7 @@ def test_vehicle_clock_and_flavour_are_checked(tmp_path):
     _refused(_run(*serve, "--vehicle-clock", "0"), "--vehicle-clock")
     _refused(_run(*serve, "--vehicle-clock", "500"), "--vehicle-clock")
     _refused(_run(*serve, "--flavour", "betaflight"), "--flavour")
+    _refused(_run(*serve, "--forward", "tcp:127.0.0.1:5760"), "--forward", "udp:HOST:PORT")
     cfg = tmp_path / "c.toml"
     cfg.write_text(DEMO.read_text().replace("[gcs]\n", '[gcs]\nflavours = { "x1" = "px4" }\n'))
     _refused(_run("gcs.cli", "serve", "--status", "off", "--config", str(cfg), "--log-dir", str(tmp_path)),

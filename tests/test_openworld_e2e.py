@@ -10,7 +10,13 @@ the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling
 from __future__ import annotations
 
 import pytest
-from openworld_harness import assert_clean_flight, fly_emulated, fly_emulated_with_rogue, fly_mavsdk
+from openworld_harness import (
+    assert_clean_flight,
+    fly_emulated,
+    fly_emulated_with_rogue,
+    fly_mavsdk,
+    fly_with_monitor,
+)
 
 pytestmark = pytest.mark.e2e
 
@@ -72,3 +78,13 @@ def test_mavsdk_adapter_on_the_one_udp_port(tmp_path):
     while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
         from_mavsdk += m.get_srcSystem() == 245  # MAVSDK's own sysid, through our socket and our tlog
     assert from_mavsdk > 50
+
+
+def test_forward_mirrors_to_a_monitor_and_passes_only_its_reads(tmp_path):
+    f, mon = fly_with_monitor(tmp_path, 5, 2)
+    assert_clean_flight(f, 5.0)  # the monitor's LAND and disarm never reached the vehicles
+    assert mon.heard["HEARTBEAT"] >= {1, 2, 3} and mon.heard["GLOBAL_POSITION_INT"] >= {1, 2, 3}
+    assert "MPC_XY_VEL_MAX" in mon.param_values  # its read request went through and the answer came back
+    fwd = f.summary["forward"]
+    assert fwd["passed"] >= 1 and fwd["to_monitors"] > 100
+    assert {"HEARTBEAT", "COMMAND_LONG:176", "COMMAND_LONG:400"} <= set(fwd["refused"]), fwd
