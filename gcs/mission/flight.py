@@ -42,6 +42,7 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
+CLIMB_DONE_MPS = 0.5  # vertical speed below which a vehicle at its take-off altitude has stopped climbing
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS sensor bits
 EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_FAILED, EXIT_ABORTED = 0, 3, 4, 5, 6, 130
 
@@ -296,7 +297,9 @@ class Mission:
 
         def up(sysid: int) -> bool:
             v = self.fleet.vehicles[sysid]
-            return v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+            # ... and no longer climbing: one passing its altitude on the way up (param 7 misread) is not "up"
+            return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+                    and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS)
 
         def climbed() -> bool:
             for s in guard.check(self.fleet.vehicles):  # past its limit: stop it now, the stream brings it down
