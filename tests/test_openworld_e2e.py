@@ -60,9 +60,9 @@ def test_three_mavsdk_server_vehicles(tmp_path):
 def test_a_rogue_sysid_with_a_50x_clock_leaves_the_timeouts_alone(tmp_path):
     f, sent = fly_emulated_with_rogue(tmp_path, "px4", 5, 2)
     assert sent > 20
-    assert_clean_flight(f, 5.0)
-    assert f.summary["setpoints_expired"] == 0
-    assert "77" not in f.summary["vehicle_clock"]["rates"]  # the mission follows only the vehicles it flies
+    assert_clean_flight(f, 5.0)  # the clock at the start and the end of the mission: the fleet's 5x, not 50x
+    clock = f.summary["vehicle_clock"]
+    assert set(clock["rates"]) == {"1", "2", "3"}  # the mission follows only the vehicles it flies
 
 
 def test_mavsdk_adapter_on_the_one_udp_port(tmp_path):

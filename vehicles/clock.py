@@ -42,7 +42,8 @@ MAX_SAMPLES = 400
 STALE_S = 5.0  # a vehicle whose last accepted stamp is older than this no longer votes
 MIN_SCALE, MAX_SCALE = 0.05, 100.0  # the bounds of any rate we believe
 AGREE = 0.10  # two rates agree when within 10 % of each other
-JUMP_SLACK_MS = 2000.0  # forward jumps beyond MAX_SCALE x elapsed + this are outliers
+JUMP_SLACK_MS = 10_000.0  # forward jumps beyond MAX_SCALE x elapsed + this are outliers (a stalled sender or
+# receiver under load delivers a few seconds at once; an hour in a blink is not that)
 RECOMPUTE_S = 0.25  # the scale is recomputed at most this often (it is read in every wait loop)
 
 
