@@ -22,6 +22,7 @@ shared; what differs between stacks is how they say things and a few rules, and 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from sim_vehicles import px4
 from sim_vehicles.px4 import INT32, REAL32, Mode, ParamSpec
@@ -60,6 +61,7 @@ class Flavour:
     offboard_needs_stream: bool
     position_targets_expire: bool  # a position setpoint stream that stops ends OFFBOARD/GUIDED
     system_time_boot_zero: bool
+    sw_version: int = (1 << 24) | (15 << 16) | 255  # AUTOPILOT_VERSION.flight_sw_version (PX4 v1.15.0 official)
 
     @property
     def param_index(self) -> dict[str, int]:
@@ -109,19 +111,20 @@ ARDUPILOT = Flavour(
     tuple(p for p in px4.PARAMS if p.name not in _PX4_FAILSAFE) + _ARDUPILOT_ONLY,
     takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
     offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
+    sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
 )
 GENERIC = Flavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
                   takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
-                  position_targets_expire=True, system_time_boot_zero=True)
+                  position_targets_expire=True, system_time_boot_zero=True, sw_version=0)  # MAVSDK sends 0
 FLAVOURS = {f.name: f for f in (PX4, ARDUPILOT, GENERIC)}
 
 
-def default_value(flavour: Flavour, spec: ParamSpec, emu: object) -> float | None:
+def default_value(flavour: Flavour, spec: ParamSpec, emu: Any) -> float | None:
     """Values of the flavour's own parameters that do not come straight from an EmulatorConfig field."""
     if spec.name == "FS_GCS_ENABLE":
-        return float(NAV_DLL_TO_FS_GCS.get(int(getattr(emu, "datalink_loss_action")), 1))
+        return float(NAV_DLL_TO_FS_GCS.get(int(emu.datalink_loss_action), 1))
     if spec.name == "SYSID_MYGCS":
         return spec.default
     if spec.name == "FS_GCS_TIMEOUT":
-        return max(spec.low, float(getattr(emu, "datalink_loss_timeout")))
+        return max(spec.low, float(emu.datalink_loss_timeout))
     return None

@@ -208,7 +208,7 @@ def vfr_hud(v: Vehicle, now: float) -> Any:
 
 def autopilot_version(v: Vehicle, now: float) -> Any:
     return v.mav.autopilot_version_encode(
-        CAPABILITIES, PX4_VERSION, PX4_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
+        CAPABILITIES, v.ap.flavour.sw_version, v.ap.flavour.sw_version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
     )
 
 

@@ -200,8 +200,17 @@ class ServerVehicle:
 
     def publish(self, now: float, slow: bool) -> None:
         from mavsdk.plugins.telemetry_server import (
-            Battery, FixType, GpsInfo, Heading, LandedState, Position, PositionNed, PositionVelocityNed, RawGps,
-            VelocityNed, VtolState,
+            Battery,
+            FixType,
+            GpsInfo,
+            Heading,
+            LandedState,
+            Position,
+            PositionNed,
+            PositionVelocityNed,
+            RawGps,
+            VelocityNed,
+            VtolState,
         )
 
         b, ts = self.body, self.telemetry._plugin

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 from serve_harness import Gcs, fleet, gcs_serve, read_truth
 
@@ -56,10 +57,10 @@ def fly_emulated(log_dir: Path, autopilot: str, speedup: float, steps: int, *gcs
                  timeout: float = 300.0) -> Flight:
     """The demo mission against ``sim_vehicles spawn --autopilot A --speedup K`` (3 vehicles)."""
     truth = log_dir / "truth.jsonl"
-    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args) as gcs:
-        with fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
-                   "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
-            code = gcs.wait(timeout=timeout)
+    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args) as gcs, \
+            fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
+                  "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
+        code = gcs.wait(timeout=timeout)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks)
 
@@ -154,7 +155,7 @@ class Rogue:
                 self.sent += 1
             i += 1
 
-    def __enter__(self) -> Rogue:
+    def __enter__(self) -> Self:
         self.thread.start()
         return self
 
@@ -167,12 +168,11 @@ class Rogue:
 def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps: int,
                             timeout: float = 300.0) -> tuple[Flight, int]:
     truth = log_dir / "truth.jsonl"
-    with gcs_serve(log_dir, "--steps", str(steps)) as gcs:
-        with Rogue(gcs.port) as rogue:
-            with fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
-                       "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
-                code = gcs.wait(timeout=timeout)
-            sent = rogue.sent
+    with gcs_serve(log_dir, "--steps", str(steps)) as gcs, Rogue(gcs.port) as rogue:
+        with fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
+                   "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
+            code = gcs.wait(timeout=timeout)
+        sent = rogue.sent
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks), sent
 
@@ -229,7 +229,7 @@ class Monitor:
                 self._send(d.MAVLink_command_long_message(2, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0), gcs)  # force disarm
                 self.sent_commands += 1
 
-    def __enter__(self) -> Monitor:
+    def __enter__(self) -> Self:
         self.thread.start()
         return self
 
@@ -241,10 +241,9 @@ class Monitor:
 
 def fly_with_monitor(log_dir: Path, speedup: float, steps: int, timeout: float = 300.0) -> tuple[Flight, Monitor]:
     truth = log_dir / "truth.jsonl"
-    with Monitor() as mon:
-        with gcs_serve(log_dir, "--steps", str(steps), "--forward", f"udp:127.0.0.1:{mon.port}") as gcs:
-            with fleet("--count", "3", "--speedup", str(speedup), "--out", f"127.0.0.1:{gcs.port}",
-                       "--truth-log", str(truth)):
-                code = gcs.wait(timeout=timeout)
+    with Monitor() as mon, gcs_serve(log_dir, "--steps", str(steps), "--forward", f"udp:127.0.0.1:{mon.port}") as gcs:
+        with fleet("--count", "3", "--speedup", str(speedup), "--out", f"127.0.0.1:{gcs.port}",
+                   "--truth-log", str(truth)):
+            code = gcs.wait(timeout=timeout)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks), mon

@@ -25,7 +25,7 @@ def make(flavour: Flavour, **emu) -> Autopilot:
 
 def run(ap: Autopilot, t0: float, seconds: float, until=None) -> float:
     t = t0
-    for _ in range(int(round(seconds / DT))):
+    for _ in range(round(seconds / DT)):
         t += DT
         ap.tick(t, DT)
         if until is not None and until(ap):

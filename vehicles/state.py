@@ -280,8 +280,7 @@ class Fleet:
             return
         v._backsteps = 0
         v._backstep_evidence = False
-        if boot > v.time_boot_ms:
-            v.time_boot_ms = boot
+        v.time_boot_ms = max(v.time_boot_ms, boot)
         self.vehicle_clock.observe(v.sysid, boot)
 
     def watchdog(self) -> list[VehicleState]:
