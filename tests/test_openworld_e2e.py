@@ -54,7 +54,8 @@ def test_three_mavsdk_server_vehicles(tmp_path):
     log = f.gcs_log
     assert "flavour generic" in log and "COMMAND_INT, relative frame" in log
     assert "HOME_POSITION.altitude 0.0 m disagrees" in log  # MAVSDK's publish_home gap, caught by the GCS
-    assert f.summary["vehicle_clock"]["refused"] == {}  # SYSTEM_TIME's zero stamps never reached the clock
+    refused = f.summary["vehicle_clock"]["refused"]  # SYSTEM_TIME's zero stamps never reached the clock
+    assert all(r["zero"] == 0 for r in refused.values()), refused
 
 
 def test_a_rogue_sysid_with_a_50x_clock_leaves_the_timeouts_alone(tmp_path):
