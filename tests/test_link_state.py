@@ -54,7 +54,7 @@ def _position(boot_ms: int):
     return dialect.MAVLink_global_position_int_message(boot_ms, 473977420, 85455940, 488000, 0, 0, 0, 0, 0)
 
 
-def test_time_boot_going_back_after_a_silence_is_a_reboot():
+def test_time_boot_going_back_with_boot_status_is_a_reboot():
     async def body():
         link, fleet, events = await _setup(timeout=5)
         p = await Peer(2).open()
@@ -66,9 +66,9 @@ def test_time_boot_going_back_after_a_silence_is_a_reboot():
             p.send(_position(1_000), link.local_address)  # one odd stamp, no silence: not a reboot either
             assert await settle(lambda: fleet.vehicles[2].messages == 4)
             assert fleet.vehicles[2].reboots == 0 and fleet.vehicles[2].time_boot_ms == 60_000
-            await asyncio.sleep(1.3)  # the test's subject: a silence longer than REBOOT_GAP_S (1 s)
-            p.heartbeat(link.local_address)
-            p.send(_position(1_500), link.local_address)  # a fresh boot after a silence
+            # the evidence: the autopilot says it is booting (a silence would do too: tests/test_foreign_state.py)
+            p.send(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 1, 3), link.local_address)  # MAV_STATE_BOOT
+            p.send(_position(1_500), link.local_address)  # a fresh boot
             assert await settle(lambda: fleet.vehicles[2].reboots == 1)
             assert (Event.REBOOTED, 2) in events and fleet.vehicles[2].time_boot_ms == 1_500
         finally:
