@@ -205,8 +205,8 @@ def test_stray_clocks_do_not_set_ours():
     """Found by the e2e fuzz: strays' fuzzed time_boot_ms moved the median clock and starved the heartbeat."""
     t = [0.0]
     clock = VehicleClock(clock=lambda: t[0])
-    clock.restrict({1})
-    for i in range(20):
+    clock.follow({1})
+    for i in range(40):
         t[0] = i * 0.1
         clock.observe(1, int(i * 100 * 10))  # the flown vehicle at x10
         for stray in range(50, 60):
