@@ -3,6 +3,9 @@
 ``sim_vehicles spawn --count N [--out HOST:PORT ...] [--sysid-start S] [--targets B] [--seed S]
 [--config PATH] [--speedup K] [--truth-log PATH] [--stats PATH]``
 
+``sim_vehicles proxy --listen HOST:PORT --to HOST:PORT [--loss P] ...``: the link impairment proxy
+(``vehicles.netem``), placed between the vehicles and the GCS.
+
 A configuration problem is one line on stderr and exit status 2, before any socket is opened.
 SIGINT and SIGTERM stop the fleet cleanly: sockets closed, truth log flushed, link counters
 logged (and written to ``--stats``), exit status 0.
@@ -61,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
+    from vehicles.netem.cli import add_proxy_arguments, cmd_proxy
+
+    proxy = sub.add_parser("proxy", help="a UDP proxy that impairs the link: loss, bursts, reordering, delay, outages")
+    add_proxy_arguments(proxy)
+    proxy.set_defaults(handler=cmd_proxy)
     return parser
 
 
