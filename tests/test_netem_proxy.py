@@ -1,0 +1,266 @@
+"""The impairment proxy through real UDP on loopback: an echo server behind it, clients in front.
+
+In-process (one event loop, real sockets) for the counting tests; the ``sim_vehicles proxy``
+process for the CLI: its ready line, a SIGUSR1 outage, its counters and its refusals.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+
+from vehicles.netem.impairment import Impairment
+from vehicles.netem.model import DOWN, UP, DirectionModel, stream
+from vehicles.netem.proxy import UdpProxy
+
+pytestmark = pytest.mark.integration
+
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+class Echo(asyncio.DatagramProtocol):
+    """The server: sends every datagram back to where it came from, and remembers the sources."""
+
+    def __init__(self) -> None:
+        self.sources: set = set()
+        self.received = 0
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def datagram_received(self, data, addr) -> None:
+        self.received += 1
+        self.sources.add(addr)
+        self.transport.sendto(data, addr)
+
+
+class Client(asyncio.DatagramProtocol):
+    def __init__(self) -> None:
+        self.got: list[tuple[int, float]] = []  # (sequence number, arrival loop time)
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def datagram_received(self, data, addr) -> None:
+        self.got.append((struct.unpack(">I", data[:4])[0], asyncio.get_running_loop().time()))
+
+
+async def until(cond, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        await asyncio.sleep(0.01)
+
+
+async def rig(up: Impairment, down: Impairment, seed: int = 1, clients: int = 1):
+    loop = asyncio.get_running_loop()
+    server_t, echo = await loop.create_datagram_endpoint(Echo, local_addr=("127.0.0.1", 0))
+    server = server_t.get_extra_info("sockname")[:2]
+    proxy = UdpProxy(("127.0.0.1", 0), server, DirectionModel(up, stream(seed, UP)),
+                     DirectionModel(down, stream(seed, DOWN)))
+    addr = await proxy.start()
+    cs = []
+    for _ in range(clients):
+        t, c = await loop.create_datagram_endpoint(Client, remote_addr=addr)
+        cs.append(c)
+    return proxy, server_t, echo, cs
+
+
+async def pump(c: Client, n: int, gap: float, tag: int = 0) -> dict[int, float]:
+    """Send ``n`` numbered datagrams every ``gap`` s; returns their send times."""
+    loop = asyncio.get_running_loop()
+    sent = {}
+    for i in range(n):
+        sent[i] = loop.time()
+        c.transport.sendto(struct.pack(">II", i, tag) + b"x" * 40)
+        await asyncio.sleep(gap)
+    return sent
+
+
+def test_loss_both_ways_counts_and_rates():
+    async def body():
+        proxy, st, echo, (c,) = await rig(Impairment(loss=0.2), Impairment(loss=0.2))
+        try:
+            n = 1500
+            await pump(c, n, 0.0005)
+            up, down = proxy.models[UP].stats, proxy.models[DOWN].stats
+            await until(lambda: echo.received == up.sent, 10, "every datagram the proxy let up to reach the server")
+            await until(lambda: down.received == echo.received and len(c.got) == down.sent, 10,
+                        "the echoes the proxy let down to reach the client")
+            assert up.received == n and 0.15 < up.lost / n < 0.25
+            assert 0.15 < down.lost / down.received < 0.25
+            assert len(c.got) == pytest.approx(n * 0.8 * 0.8, rel=0.1)
+        finally:
+            proxy.close(), st.close()
+
+    asyncio.run(asyncio.wait_for(body(), 60))
+
+
+def test_delay_jitter_and_reordering_are_measured_on_the_wire():
+    async def body():
+        proxy, st, echo, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
+                                          Impairment())
+        try:
+            sent = await pump(c, 300, 0.005)
+            await until(lambda: len(c.got) == 300, 20, "all 300 echoes (no loss configured)")
+            rtt = sorted(t - sent[i] for i, t in c.got)
+            assert rtt[0] >= 0.025  # nothing faster than delay - jitter
+            assert 0.04 < rtt[len(rtt) // 2] < 0.25  # the median near the 50 ms delay (plus scheduling under load)
+            order = [i for i, _ in c.got]
+            inversions = sum(1 for a, b in zip(order, order[1:]) if b < a)
+            assert inversions >= 10  # 10 % held back 100 ms -> overtaken by ~20 later ones each
+            assert proxy.models[UP].stats.reordered == pytest.approx(30, abs=20)
+        finally:
+            proxy.close(), st.close()
+
+    asyncio.run(asyncio.wait_for(body(), 60))
+
+
+def test_each_client_gets_its_own_upstream_address_and_its_own_replies():
+    async def body():
+        proxy, st, echo, cs = await rig(Impairment(), Impairment(), clients=3)
+        try:
+            for k, c in enumerate(cs):
+                await pump(c, 5, 0.001, tag=k)
+            await until(lambda: all(len(c.got) == 5 for c in cs), 10, "5 echoes at each of 3 clients")
+            assert len(echo.sources) == 3  # the server sees three peers, as without the proxy
+            assert len(proxy.flows) == 3
+        finally:
+            proxy.close(), st.close()
+
+    asyncio.run(asyncio.wait_for(body(), 30))
+
+
+def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
+    async def body():
+        proxy, st, echo, (c,) = await rig(Impairment(), Impairment())
+        try:
+            await pump(c, 10, 0.001)
+            await until(lambda: len(c.got) == 10, 10, "10 echoes before the outage")
+            proxy.start_outage(0.5)
+            t0 = time.monotonic()
+            await pump(c, 10, 0.001)
+            assert time.monotonic() - t0 < 0.5, "the machine was too slow to send 10 datagrams inside the outage"
+            assert echo.received == 10 and proxy.models[UP].stats.outage == 10
+            await until(lambda: not proxy.models[UP].in_outage(proxy.now()), 10, "the end of the 0.5 s outage")
+            await pump(c, 10, 0.001)
+            await until(lambda: len(c.got) == 20, 10, "10 echoes after the outage")
+        finally:
+            proxy.close(), st.close()
+
+    asyncio.run(asyncio.wait_for(body(), 30))
+
+
+# ----------------------------------------------------------------------------- the process
+
+
+class BlockingEcho:
+    """A plain-socket echo server the test drives itself: ``receive_until`` reads (and echoes) until told."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.got: list[bytes] = []
+
+    def receive_until(self, cond, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            try:
+                data, addr = self.sock.recvfrom(100)
+            except TimeoutError:
+                continue
+            self.got.append(data)
+            self.sock.sendto(data, addr)
+
+
+def test_cli_proxy_process_forwards_outage_on_sigusr1_and_reports_counters(tmp_path):
+    """Down-loss 0.5 (echoes), no up-loss: what reaches the server tells exactly what the proxy has handled."""
+    server = BlockingEcho()
+    stats = tmp_path / "stats.json"
+    proc = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
+                             "--to", f"127.0.0.1:{server.port}", "--down-loss", "0.5", "--seed", "3",
+                             "--outage-on-signal", "1", "--stats", str(stats)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.settimeout(0.05)
+    sent = 0
+
+    def send(tag: bytes) -> None:
+        nonlocal sent
+        client.sendto(tag, listen)
+        sent += 1
+
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"listening on udp 127.0.0.1:(\d+) -> 127.0.0.1:%d seed 3" % server.port, line)
+        assert m, line + proc.stderr.read()
+        listen = ("127.0.0.1", int(m.group(1)))
+        for i in range(200):
+            send(b"a%d" % i)
+        server.receive_until(lambda: len(server.got) == 200, 20, "the 200 datagrams at the server (no up-loss)")
+        echoes = set()
+        end = time.monotonic() + 20
+        while time.monotonic() < end and len(echoes) < 60:
+            try:
+                echoes.add(client.recv(100))
+            except TimeoutError:
+                pass
+        assert 60 <= len(echoes) < 140  # half of the echoes came back, roughly
+        proc.send_signal(signal.SIGUSR1)
+        while "outage at" not in (line := proc.stdout.readline()):
+            assert line, "the proxy exited instead of announcing the outage"
+        for i in range(100):
+            send(b"b%d" % i)
+        n = len(server.got)
+        deadline = time.monotonic() + 20
+        while len(server.got) == n:  # a marker every 50 ms until the 1 s outage is over and one gets through
+            assert time.monotonic() < deadline, "no marker got through within 20 s of a 1 s outage"
+            send(b"marker")
+            try:
+                server.got.append(server.sock.recvfrom(100)[0])
+            except TimeoutError:
+                pass
+        send(b"last")  # the proxy handles datagrams in order: once this one is through, all were
+        server.receive_until(lambda: server.got[-1] == b"last", 20, "the last datagram at the server")
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+        assert not any(g.startswith(b"b") for g in server.got)  # nothing sent inside the outage arrived
+        up = json.loads(stats.read_text())["up"]
+        assert up["received"] == sent
+        assert up["outage"] >= 100 and up["outage"] + up["sent"] == sent and up["sent"] == len(server.got)
+        assert "stopped after" in out
+    finally:
+        client.close(), server.sock.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_cli_refuses_bad_flags_one_line_each_exit_2():
+    r = subprocess.run([sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
+                        "--to", "127.0.0.1:70000", "--loss", "1.5", "--down-burst", "0.1",
+                        "--delay-ms", "10", "--jitter-ms", "30"],
+                       capture_output=True, text=True, timeout=60, env=ENV)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert "Traceback" not in r.stderr
+    assert any("--to = '127.0.0.1:70000': port 70000 is outside 1..65535" in x for x in lines)
+    assert any("loss = 1.5" in x for x in lines)
+    assert any("--down-burst = '0.1'" in x for x in lines)
+    assert all(x.startswith("sim_vehicles proxy: ") for x in lines)
