@@ -79,6 +79,9 @@ class GcsConfig(BaseModel):
     wait_timeout_s: float = Field(60.0, gt=0, description="wall seconds to wait for the configured vehicles")
     command_timeout_s: float = Field(1.0, gt=0, le=60, description="per attempt, vehicle seconds")
     command_retries: int = Field(3, ge=0, le=20)
+    # Loss tolerance (issue 14): re-send an unanswered command this often within its budget of
+    # command_timeout_s x (command_retries + 1); null = once per command_timeout_s.
+    command_resend_s: float | None = Field(0.25, gt=0, le=60, description="re-send interval of a command (wall s)")
 
     setpoint_hz: float = Field(5.0, ge=4.0, le=100, description="stream rate per vehicle (>= 4 Hz)")
     setpoint_expiry_s: float = Field(1.0, gt=0, le=30, description="a setpoint not renewed in time stops")

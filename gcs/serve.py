@@ -279,7 +279,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         mlog.record("start", listen=list(addr), config=cfg.model_dump(mode="json"))
         fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock)
         link.add_handler(fleet.feed)
-        req = Requester(link, g.command_timeout_s, g.command_retries)
+        req = Requester(link, g.command_timeout_s, g.command_retries, g.command_resend_s)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)

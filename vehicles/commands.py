@@ -6,6 +6,11 @@ The rules (skybrush's ``send_command_long``, MAVLink's command protocol):
   the sender's next line is never missed;
 * a command that goes unanswered is re-sent with ``confirmation`` counting up (0, 1, 2, ...), as the
   protocol asks, so the vehicle can tell a retry from a new command;
+* on a lossy link a command is re-sent every ``resend_s`` *within* its budget (``timeout_s`` x
+  ``retries + 1``), not once per ``timeout_s``: at 20 % loss each way an attempt fails 36 % of the
+  time, so 4 attempts leave 1.7 % of commands unanswered -- one of the ~40 commands of a mission
+  start every other time -- while 16 re-sends in the same 4 s leave 1e-7.  A late answer to an
+  earlier send is as good as any (it is matched by command, not by send);
 * MAV_RESULT_IN_PROGRESS keeps the waiter alive for the final answer;
 * the outcome is a value or one of a few typed errors -- timeout, denied, unsupported, failed --
   so a caller can react to each (a denied arm is not a lost link).
@@ -15,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -57,6 +63,15 @@ class CommandFailed(CommandError):
     """FAILED or CANCELLED."""
 
 
+def send_schedule(timeout_s: float, retries: int, resend_s: float | None) -> tuple[float, int]:
+    """(wait per send, number of sends) of one command: ``retries + 1`` sends of ``timeout_s`` each,
+    or, with ``resend_s``, as many sends ``resend_s`` apart as fit the same budget (never fewer)."""
+    if resend_s is None or resend_s >= timeout_s:
+        return timeout_s, retries + 1
+    budget = timeout_s * (retries + 1)
+    return resend_s, max(retries + 1, math.floor(budget / resend_s + 1e-9))
+
+
 @dataclass
 class _Waiter:
     sysid: int
@@ -68,9 +83,11 @@ class _Waiter:
 class Requester:
     """Matches replies to requests; register :meth:`feed` as a link handler."""
 
-    def __init__(self, link: MavLink, timeout_s: float = 1.0, retries: int = 3) -> None:
+    def __init__(self, link: MavLink, timeout_s: float = 1.0, retries: int = 3,
+                 resend_s: float | None = None) -> None:
         self.link = link
         self.timeout_s, self.retries = timeout_s, retries
+        self.resend_s = resend_s  # None: one send per timeout_s (the plain protocol)
         self._waiters: list[_Waiter] = []
         self.sent = 0
         self.retried = 0
@@ -146,19 +163,20 @@ class Requester:
                        timeout: float | None, retries: int | None) -> Any:
         timeout = self.timeout_s if timeout is None else timeout
         retries = self.retries if retries is None else retries
+        interval, sends = send_schedule(timeout, retries, self.resend_s)
         last: int | None = None
-        for attempt in range(retries + 1):
+        for attempt in range(sends):
             # Both waiters exist before the send: the first answer, and the final one should the
             # first be IN_PROGRESS (several ACKs may arrive in one burst).
             fut = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command)
             final = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command and m.result != IN_PROGRESS)
             try:
-                if not self.link.send(sysid, build(attempt)):
+                if not self.link.send(sysid, build(min(attempt, 255))):
                     raise CommandTimeout(sysid, command, None, "vehicle never heard, no address")
                 self.sent += 1
                 if attempt:
                     self.retried += 1
-                ack = await asyncio.wait_for(fut, timeout)
+                ack = await asyncio.wait_for(fut, interval)
                 if ack.result == IN_PROGRESS:
                     ack = await asyncio.wait_for(final, 10 * timeout)
             except TimeoutError:
@@ -177,10 +195,10 @@ class Requester:
             if ack.result == DENIED:
                 raise CommandDenied(sysid, command, ack.result)
             # TEMPORARILY_REJECTED: worth another try after a pause.
-            await asyncio.sleep(timeout / 2)
+            await asyncio.sleep(interval / 2)
         if last == TEMPORARILY_REJECTED:
-            raise CommandDenied(sysid, command, last, f"still rejected after {retries + 1} attempts")
-        raise CommandTimeout(sysid, command, None, f"{retries + 1} attempts of {timeout:.2f} s")
+            raise CommandDenied(sysid, command, last, f"still rejected after {sends} attempts")
+        raise CommandTimeout(sysid, command, None, f"{sends} attempts of {interval:.2f} s")
 
     async def request_message(self, sysid: int, message_id: int, mtype: str, param2: float = 0.0,
                               timeout: float | None = None) -> Any:
