@@ -20,7 +20,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -303,7 +303,7 @@ class Mission:
             self._command(veh.sysid, p)
         await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
         self.set_phase("entering offboard")
-        await asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles))
+        await self._renewing(asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles)))
         await self._wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
                                5.0, "offboard")
         self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
@@ -483,6 +483,18 @@ class Mission:
             await asyncio.sleep(self.poll_s)
         self.streams.renew()
         return True
+
+    async def _renewing(self, aw: Awaitable[Any]) -> Any:
+        """Await commands (re-sent for seconds on a lossy link) while the streams keep their expiry."""
+        task = asyncio.ensure_future(aw)
+        try:
+            while not task.done():
+                self.streams.renew()
+                await asyncio.wait({task}, timeout=self.poll_s)
+            self.streams.renew()
+            return task.result()
+        finally:
+            task.cancel()
 
     async def _sleep_vehicle(self, seconds: float) -> None:
         end = self.clock() + self.vclock.wall(seconds)

@@ -6,7 +6,8 @@ client and its replies find their way back to the right one.  "Up" is client -> 
 server -> client.  Datagrams are carried as bytes; nothing is parsed, so a torn or malformed
 datagram is impaired like any other.
 
-Delivery is scheduled on the event loop (``call_at``) at the times the model chose; the model's
+Delivery waits in a heap per direction and one loop timer (``call_at``) per direction sends
+whatever is due, at the times the model chose (a timer per datagram costs too much at 1000/s); the model's
 clock is the loop's, counted from :meth:`UdpProxy.start`.  The number of client flows is bounded
 (oldest forgotten first) so a spray of source ports cannot grow memory.
 """
@@ -14,6 +15,7 @@ clock is the loop's, counted from :meth:`UdpProxy.start`.  The number of client 
 from __future__ import annotations
 
 import asyncio
+import heapq
 import logging
 from collections import OrderedDict
 from collections.abc import Callable
@@ -69,7 +71,10 @@ class UdpProxy:
         self._transport: asyncio.DatagramTransport | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._t0 = 0.0
-        self._timers: set[asyncio.TimerHandle] = set()
+        # departures waiting, per direction: (time, order, deliver, datagram); one timer per direction
+        self._queues: dict[str, list[tuple[float, int, Callable[[bytes], None], bytes]]] = {UP: [], DOWN: []}
+        self._timer: dict[str, asyncio.TimerHandle] = {}
+        self._pushed = 0
         self._connecting: set[asyncio.Task] = set()
 
     # ------------------------------------------------------------ lifecycle
@@ -93,9 +98,11 @@ class UdpProxy:
         return self._loop.time() - self._t0
 
     def close(self) -> None:
-        for timer in self._timers:
+        for timer in self._timer.values():
             timer.cancel()
-        self._timers.clear()
+        self._timer.clear()
+        for queue in self._queues.values():
+            queue.clear()
         for task in self._connecting:
             task.cancel()
         for flow in self.flows.values():
@@ -126,17 +133,37 @@ class UdpProxy:
         self._impair(DOWN, data, lambda d, c=client: self._send_down(c, d))
 
     def _impair(self, direction: str, data: bytes, deliver: Callable[[bytes], None]) -> None:
-        assert self._loop is not None
         decision = self.models[direction].decide(self.now())
+        queue = self._queues[direction]
         for t in decision.departures:
-            timer: asyncio.TimerHandle | None = None
+            self._pushed += 1
+            heapq.heappush(queue, (t, self._pushed, deliver, data))
+        if decision.departures:
+            self._wake(direction)
 
-            def fire(d: bytes = data) -> None:
-                self._timers.discard(timer)  # type: ignore[arg-type]
-                deliver(d)
+    def _wake(self, direction: str) -> None:
+        """Keep one timer per direction, set for the earliest departure waiting."""
+        assert self._loop is not None
+        queue = self._queues[direction]
+        if not queue:
+            return
+        first = queue[0][0]
+        timer = self._timer.get(direction)
+        if timer is not None and not timer.cancelled() and timer.when() <= self._t0 + first:
+            return
+        if timer is not None:
+            timer.cancel()
+        self._timer[direction] = self._loop.call_at(self._t0 + first, self._drain, direction)
 
-            timer = self._loop.call_at(self._t0 + t, fire)
-            self._timers.add(timer)
+    def _drain(self, direction: str) -> None:
+        """Send everything due (one timer wake-up serves a burst of datagrams)."""
+        self._timer.pop(direction, None)
+        queue = self._queues[direction]
+        now = self.now()
+        while queue and queue[0][0] <= now:
+            _, _, deliver, data = heapq.heappop(queue)
+            deliver(data)
+        self._wake(direction)
 
     def _send_up(self, flow: Flow, data: bytes) -> None:
         if flow.transport is not None:
