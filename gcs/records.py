@@ -7,7 +7,13 @@
   commanded positions, tracks, believed metrics) plus the mission's events (phases, vehicles lost
   and found, the end).  ``gcs evaluate --mission`` reads the step times from it.
 
-Both are flushed at least every second (:data:`FLUSH_S`), so a crash loses at most the last second.
+Both are flushed at least every second (:data:`FLUSH_S` here, and ``gcs serve``'s flusher task), so a
+crash -- even ``kill -9``, which runs no handler -- loses at most the last second: what was flushed is
+in the kernel's page cache and reaches the disk without the process.  Each flush writes a prefix of
+the stream, so a killed GCS leaves at most one torn record at the end: a partial last line, a
+partial last (timestamp, frame).  Every reader tolerates it (:func:`read_jsonl`, pymavlink's tlog
+reader), and a writer opened with ``append=True`` (a restarted mission) first cuts it off
+(:func:`repair`), so the records it appends start on a clean boundary.
 """
 
 from __future__ import annotations
@@ -23,12 +29,60 @@ import numpy as np
 FLUSH_S = 0.5
 
 
-class TlogWriter:
-    """Appends timestamped raw frames; implements the link's ``Recorder`` protocol."""
+MAVLINK1_STX, MAVLINK2_STX = 0xFE, 0xFD
+MAVLINK2_SIGNED = 0x01  # incompat_flags bit: a 13-byte signature follows the CRC
+STAMP = 8  # the big-endian uint64 in front of each frame
 
-    def __init__(self, path: Path) -> None:
+
+def tlog_complete_prefix(data: bytes) -> int:
+    """Length of the leading run of whole (timestamp, frame) records of a tlog.
+
+    Walks the records by their MAVLink length fields (v1: 8 + payload bytes; v2: 12 + payload,
+    13 more when signed); stops at the first record cut short or not starting with a frame.
+    """
+    pos, n = 0, len(data)
+    while pos + STAMP + 3 <= n:
+        stx = data[pos + STAMP]
+        length = data[pos + STAMP + 1]
+        if stx == MAVLINK2_STX:
+            size = 12 + length + (13 if data[pos + STAMP + 2] & MAVLINK2_SIGNED else 0)
+        elif stx == MAVLINK1_STX:
+            size = 8 + length
+        else:
+            break
+        if pos + STAMP + size > n:
+            break
+        pos += STAMP + size
+    return pos
+
+
+def jsonl_complete_prefix(data: bytes) -> int:
+    """Length up to and including the last newline: a torn last line is not part of it."""
+    return data.rfind(b"\n") + 1
+
+
+def repair(path: Path, complete_prefix) -> int:
+    """Cut a torn last record off ``path`` (in place); returns the bytes removed (0: already whole)."""
+    if not path.exists():
+        return 0
+    data = path.read_bytes()
+    keep = complete_prefix(data)
+    if keep < len(data):
+        with open(path, "r+b") as fh:
+            fh.truncate(keep)
+    return len(data) - keep
+
+
+class TlogWriter:
+    """Appends timestamped raw frames; implements the link's ``Recorder`` protocol.
+
+    ``append=True`` continues an existing tlog (a restarted mission) after cutting off a torn last
+    record, so pymavlink reads straight through the restart."""
+
+    def __init__(self, path: Path, append: bool = False) -> None:
         self.path = path
-        self._fh: BinaryIO | None = open(path, "wb")  # noqa: SIM115 - open for the whole mission
+        self.repaired = repair(path, tlog_complete_prefix) if append else 0
+        self._fh: BinaryIO | None = open(path, "ab" if append else "wb")  # noqa: SIM115 - open for the whole mission
         self._last_flush = time.monotonic()
         self.frames = 0
 
@@ -68,11 +122,14 @@ def _plain(value: Any) -> Any:
 
 
 class MissionLog:
-    """JSON lines, one record per call, flushed within :data:`FLUSH_S`."""
+    """JSON lines, one record per call, flushed within :data:`FLUSH_S` (events at once).
 
-    def __init__(self, path: Path) -> None:
+    ``append=True`` continues an existing log after cutting off a torn last line."""
+
+    def __init__(self, path: Path, append: bool = False) -> None:
         self.path = path
-        self._fh: TextIO | None = open(path, "w", encoding="utf-8")  # noqa: SIM115 - open for the whole mission
+        self.repaired = repair(path, jsonl_complete_prefix) if append else 0
+        self._fh: TextIO | None = open(path, "a" if append else "w", encoding="utf-8")  # noqa: SIM115
         self._last_flush = time.monotonic()
 
     def record(self, kind: str, **fields: Any) -> None:

@@ -1,0 +1,113 @@
+"""Bench: what each loss level costs in g -- the demo mission through the impairment proxy.
+
+For every seed: one mission straight to the GCS (the lossless reference) and one through
+``sim_vehicles proxy`` at each loss level (both directions, with 10 % reordering and 50 +- 25 ms
+delay), all real processes on loopback, scored from the emulator's ground truth (``gcs evaluate``).
+Prints a markdown table (g per run, g - lossless, exit status, setpoints expired, vehicles lost,
+commands re-sent, wall time) and writes the rows as JSON.  Not part of ``make test``.
+
+    .venv/bin/python bench/bench_faults.py [--seeds 1 2 3] [--loss 0 0.1 0.2 0.4] [--steps 6]
+        [--speedup 5] [--out results/bench_faults.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))  # the fault tests' harness: the table flies what the tests fly
+
+from faults_harness import Flown, fly, impairment_args  # noqa: E402
+
+
+def resent(run: Flown) -> int:
+    """Commands re-sent by the GCS (COMMAND_LONG with confirmation > 0 in its tlog)."""
+    from pymavlink import mavutil
+
+    from vehicles.dialect import load
+
+    load()
+    conn = mavutil.mavlink_connection(str(run.log_dir / "mission.tlog"))
+    n = 0
+    while (m := conn.recv_match(type="COMMAND_LONG")) is not None:
+        if m.get_srcSystem() == 255 and m.confirmation > 0:
+            n += 1
+    return n
+
+
+def row(seed: int, loss: float | None, run: Flown, reference: float | None) -> dict:
+    scores = run.evaluate().get("steps", {}) if (run.log_dir / "truth.jsonl").exists() else {}
+    end = (run.kind("end") or [{}])[-1].get("summary", {})
+    g = scores.get("g")
+    return {
+        "seed": seed, "loss": loss, "code": run.code, "steps": len(run.kind("step")), "g": g,
+        "dg": None if g is None or reference is None else g - reference,
+        "setpoints_expired": end.get("setpoints_expired"), "lost": end.get("lost"),
+        "resent": resent(run), "wall_s": round(run.wall_s, 1),
+        "proxy": run.proxy_stats,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    out = ["| seed | link | exit | steps | g | g - lossless | setpoints expired | lost | commands re-sent | wall s |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        link = "direct" if r["loss"] is None else f"{r['loss']:.0%} loss"
+        g = "-" if r["g"] is None else f"{r['g']:.4f}"
+        dg = "" if r["dg"] is None else f"{r['dg']:+.4f}"
+        out.append(f"| {r['seed']} | {link} | {r['code']} | {r['steps']} | {g} | {dg} | {r['setpoints_expired']} | "
+                   f"{r['lost']} | {r['resent']} | {r['wall_s']} |")
+    return "\n".join(out)
+
+
+def summary(rows: list[dict]) -> str:
+    out = ["| link | missions | exit 0 | mean g - lossless | max abs | setpoints expired |", "|---|---|---|---|---|---|"]
+    for loss in sorted({r["loss"] for r in rows if r["loss"] is not None}):
+        rs = [r for r in rows if r["loss"] == loss]
+        dg = [r["dg"] for r in rs if r["dg"] is not None]
+        mean = f"{sum(dg) / len(dg):+.4f}" if dg else "-"
+        worst = f"{max(abs(x) for x in dg):.4f}" if dg else "-"
+        out.append(f"| {loss:.0%} loss, 10% reorder, 50+-25 ms | {len(rs)} | {sum(r['code'] == 0 for r in rs)} | "
+                   f"{mean} | {worst} | {sum(r['setpoints_expired'] or 0 for r in rs)} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.4])
+    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_faults.json")
+    args = ap.parse_args(argv)
+    rows: list[dict] = []
+    t0 = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="bench_faults-") as tmp:
+        for seed in args.seeds:
+            base = fly(Path(tmp) / f"s{seed}-direct", seed, args.steps, None, speedup=args.speedup)
+            rows.append(row(seed, None, base, None))
+            reference = rows[-1]["g"]
+            for loss in args.loss:
+                run = fly(Path(tmp) / f"s{seed}-{loss}", seed, args.steps, impairment_args(loss), speedup=args.speedup)
+                rows.append(row(seed, loss, run, reference))
+                r = rows[-1]
+                print(f"seed {seed} loss {loss:.0%}: exit {r['code']} g {r['g']} dg {r['dg']}", file=sys.stderr,
+                      flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"machine": f"{platform.node()} {platform.machine()}, {__import__('os').cpu_count()} "
+                                    f"CPUs", "speedup": args.speedup, "steps": args.steps, "rows": rows}, indent=2))
+    print(table(rows))
+    print()
+    print(summary(rows))
+    print(f"\n{len(rows)} missions in {time.monotonic() - t0:.0f} s (--speedup {args.speedup:g}, {args.steps} steps)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
