@@ -7,14 +7,16 @@ Prints a markdown table (g per run, g - lossless, exit status, setpoints expired
 commands re-sent, wall time) and writes the rows as JSON.  Not part of ``make test``.
 
     .venv/bin/python bench/bench_faults.py [--seeds 1 2 3] [--loss 0 0.1 0.2 0.4] [--steps 6]
-        [--speedup 5] [--out results/bench_faults.json]
+        [--speedup 5] [--alpha A] [--out results/bench_faults.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import re
 import sys
 import tempfile
 import time
@@ -24,6 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))  # the fault tests' harness: the table flies what the tests fly
 
 from faults_harness import Flown, fly, impairment_args  # noqa: E402
+from serve_harness import DEMO  # noqa: E402
 
 
 def resent(run: Flown) -> int:
@@ -84,28 +87,39 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.4])
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--alpha", type=float, help="planner.alpha instead of the demo's 0.5")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_faults.json")
     args = ap.parse_args(argv)
     rows: list[dict] = []
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bench_faults-") as tmp:
+        config = DEMO
+        if args.alpha is not None:
+            text, n = re.subn(r"^alpha = .*$", f"alpha = {args.alpha}", DEMO.read_text(), flags=re.M)
+            assert n == 1, f"no alpha line in {DEMO}"
+            config = Path(tmp) / "demo-alpha.toml"
+            config.write_text(text)
         for seed in args.seeds:
-            base = fly(Path(tmp) / f"s{seed}-direct", seed, args.steps, None, speedup=args.speedup)
+            base = fly(Path(tmp) / f"s{seed}-direct", seed, args.steps, None, speedup=args.speedup, config=config)
             rows.append(row(seed, None, base, None))
             reference = rows[-1]["g"]
             for loss in args.loss:
-                run = fly(Path(tmp) / f"s{seed}-{loss}", seed, args.steps, impairment_args(loss), speedup=args.speedup)
+                run = fly(Path(tmp) / f"s{seed}-{loss}", seed, args.steps, impairment_args(loss), speedup=args.speedup,
+                          config=config)
                 rows.append(row(seed, loss, run, reference))
                 r = rows[-1]
                 print(f"seed {seed} loss {loss:.0%}: exit {r['code']} g {r['g']} dg {r['dg']}", file=sys.stderr,
                       flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"machine": f"{platform.node()} {platform.machine()}, {__import__('os').cpu_count()} "
-                                    f"CPUs", "speedup": args.speedup, "steps": args.steps, "rows": rows}, indent=2))
+    args.out.write_text(json.dumps({"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
+                                    "speedup": args.speedup, "steps": args.steps, "alpha": args.alpha, "rows": rows},
+                                   indent=2))
     print(table(rows))
     print()
     print(summary(rows))
-    print(f"\n{len(rows)} missions in {time.monotonic() - t0:.0f} s (--speedup {args.speedup:g}, {args.steps} steps)")
+    print(f"\n{len(rows)} missions in {time.monotonic() - t0:.0f} s (--speedup {args.speedup:g}, {args.steps} steps, "
+          f"alpha {args.alpha if args.alpha is not None else 'of the demo'}; {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.1f} at the end)")
     return 0
 
 
