@@ -83,7 +83,9 @@ class GcsConfig(BaseModel):
     # command_timeout_s x (command_retries + 1); null = once per command_timeout_s.
     command_resend_s: float | None = Field(0.25, gt=0, le=60, description="re-send interval of a command (wall s)")
 
-    setpoint_hz: float = Field(5.0, ge=4.0, le=100, description="stream rate per vehicle (>= 4 Hz)")
+    # 10 Hz: PX4's COM_OF_LOSS_T is 1 s by default; at 20 % independent loss a window of 1 s goes without a
+    # setpoint with probability 0.2^10 = 1e-7 (5 Hz: 0.2^5 = 3e-4, about once per vehicle in 10 minutes).
+    setpoint_hz: float = Field(10.0, ge=4.0, le=100, description="stream rate per vehicle (>= 4 Hz)")
     setpoint_expiry_s: float = Field(1.0, gt=0, le=30, description="a setpoint not renewed in time stops")
     frame: Literal["local", "global"] = "local"
 
