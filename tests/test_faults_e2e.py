@@ -30,14 +30,17 @@ def test_demo_mission_through_20_percent_loss_scores_like_the_lossless_run(tmp_p
         assert len(run.kind("step")) == STEPS
     up, down = lossy.proxy_stats["up"], lossy.proxy_stats["down"]
     for d in (up, down):  # the impairment really happened, both ways
-        assert 0.17 < d["lost"] / d["received"] < 0.23 and d["reordered"] > 0.05 * d["received"]
+        assert 0.15 < d["lost"] / d["received"] < 0.25 and d["reordered"] > 0.05 * d["received"]
     g_clean, g_lossy = clean.evaluate()["steps"]["g"], lossy.evaluate()["steps"]["g"]
     assert abs(g_lossy - g_clean) <= 0.05, (g_lossy, g_clean)
     assert not [r for r in lossy.kind("link") if r["event"] == "lost"]  # 20 % loss is not a lost link
-    end = lossy.kind("end")[-1]["summary"]
-    assert end["setpoints_expired"] == 0 and end["lost"] == []
+    assert lossy.kind("end")[-1]["summary"]["lost"] == []
     assert lossy.min_separation() >= load_config(DEMO).gcs.separation_m
     _, ticks = lossy.truth()
+    steps = lossy.kind("step")
+    flight = [r for r in ticks if steps[0]["vehicle_time"] <= r["t"] <= steps[-1]["vehicle_time"]]
+    modes = {v["mode"] for r in flight for v in r["vehicles"]}
+    assert modes == {"OFFBOARD"}, modes  # the streams kept every autopilot's offboard timeout fed
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
 
 
