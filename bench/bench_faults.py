@@ -25,8 +25,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))  # the fault tests' harness: the table flies what the tests fly
 
-from faults_harness import Flown, fly, impairment_args  # noqa: E402
-from serve_harness import DEMO  # noqa: E402
+from faults_harness import Flown, fly, impairment_args
+from serve_harness import DEMO
 
 
 def resent(run: Flown) -> int:
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_faults-") as tmp:
         config = DEMO
         if args.alpha is not None:
-            text, n = re.subn(r"^alpha = .*$", f"alpha = {args.alpha}", DEMO.read_text(), flags=re.M)
+            text, n = re.subn(r"^alpha = .*$", f"alpha = {args.alpha}", DEMO.read_text(), flags=re.MULTILINE)
             assert n == 1, f"no alpha line in {DEMO}"
             config = Path(tmp) / "demo-alpha.toml"
             config.write_text(text)

@@ -7,6 +7,7 @@ would be half a second, more than a field radio adds), and the proxy carries ~60
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import pytest
@@ -56,7 +57,7 @@ def outage_config(tmp_path, outage_s: float):
     text = DEMO.read_text()
     for key, value in (("offboard_loss_timeout", f"{sized:.1f}"), ("datalink_loss_timeout", str(int(sized))),
                        ("link_timeout_s", f"{2.0 * outage_s:.1f}")):
-        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
         assert n == 1, f"{key} not found once in {DEMO}"
     path = tmp_path / "outage.toml"
     path.write_text(text)
@@ -90,7 +91,7 @@ def test_five_second_total_outage_mid_mission_is_survived_without_a_landing(tmp_
     cfg = load_config(cfg_path)
     lowest = min(v["pos"][2] for r in flight for v in r["vehicles"])
     assert lowest > cfg.tree_geometry().z0 - cfg.gcs.arrive_tolerance_m - 1.0  # nobody sank towards the ground
-    gaps = [b["vehicle_time"] - a["vehicle_time"] for a, b in zip(steps, steps[1:])]
+    gaps = [b["vehicle_time"] - a["vehicle_time"] for a, b in itertools.pairwise(steps)]
     assert max(gaps) >= outage_s * SPEEDUP  # one step spanned the outage (vehicle seconds)
     assert run.min_separation() >= cfg.gcs.separation_m
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])

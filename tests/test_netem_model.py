@@ -42,7 +42,7 @@ def test_directions_draw_from_independent_streams():
 
 def test_changing_the_loss_leaves_the_other_draws_in_place():
     """Runs at two loss levels with one seed differ by the loss alone: delays of surviving datagrams agree."""
-    base = dict(delay_s=0.05, jitter_s=0.025, reorder=0.0)
+    base = {"delay_s": 0.05, "jitter_s": 0.025, "reorder": 0.0}
     _, lossless = run(Impairment(**base), n=2000)
     _, lossy = run(Impairment(loss=0.2, **base), n=2000)
     for i, (a, b) in enumerate(zip(lossless, lossy)):
@@ -55,7 +55,7 @@ def test_changing_the_loss_leaves_the_other_draws_in_place():
 
 @pytest.mark.parametrize("p", [0.1, 0.2, 0.4])
 def test_independent_loss_rate(p):
-    m, d = run(Impairment(loss=p))
+    m, _ = run(Impairment(loss=p))
     rate = m.stats.lost / N
     assert abs(rate - p) < 4 * np.sqrt(p * (1 - p) / N)
     assert m.stats.sent == N - m.stats.lost
@@ -63,7 +63,7 @@ def test_independent_loss_rate(p):
 
 def test_gilbert_elliott_mean_loss_and_bursts():
     b = Burst(p=0.02, r=0.25)  # mean loss 0.0741, mean burst 4 datagrams
-    m, d = run(Impairment(burst=b), n=100_000)
+    _, d = run(Impairment(burst=b), n=100_000)
     lost = np.array([x.fate is Fate.BURST for x in d])
     assert abs(lost.mean() - b.mean_loss) < 0.01
     # bursts: runs of losses are much longer than independent loss at the same rate would give (1 / (1 - q))
@@ -74,7 +74,7 @@ def test_gilbert_elliott_mean_loss_and_bursts():
 
 
 def test_delay_and_jitter_bounds_and_order_kept():
-    m, d = run(Impairment(delay_s=0.05, jitter_s=0.025), gap=0.002)
+    _, d = run(Impairment(delay_s=0.05, jitter_s=0.025), gap=0.002)
     deps = np.array([x.departures[0] for x in d])
     arrivals = np.arange(N) * 0.002
     lag = deps - arrivals

@@ -7,6 +7,7 @@ process for the CLI: its ready line, a SIGUSR1 outage, its counters and its refu
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import os
 import re
@@ -72,7 +73,7 @@ async def rig(up: Impairment, down: Impairment, seed: int = 1, clients: int = 1)
     addr = await proxy.start()
     cs = []
     for _ in range(clients):
-        t, c = await loop.create_datagram_endpoint(Client, remote_addr=addr)
+        _, c = await loop.create_datagram_endpoint(Client, remote_addr=addr)
         cs.append(c)
     return proxy, server_t, echo, cs
 
@@ -109,7 +110,7 @@ def test_loss_both_ways_counts_and_rates():
 
 def test_delay_jitter_and_reordering_are_measured_on_the_wire():
     async def body():
-        proxy, st, echo, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
+        proxy, st, _, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
                                           Impairment())
         try:
             sent = await pump(c, 300, 0.005)
@@ -118,7 +119,7 @@ def test_delay_jitter_and_reordering_are_measured_on_the_wire():
             assert rtt[0] >= 0.025  # nothing faster than delay - jitter
             assert 0.04 < rtt[len(rtt) // 2] < 0.25  # the median near the 50 ms delay (plus scheduling under load)
             order = [i for i, _ in c.got]
-            inversions = sum(1 for a, b in zip(order, order[1:]) if b < a)
+            inversions = sum(1 for a, b in itertools.pairwise(order) if b < a)
             assert inversions >= 10  # 10 % held back 100 ms -> overtaken by ~20 later ones each
             assert proxy.models[UP].stats.reordered == pytest.approx(30, abs=20)
         finally:
@@ -207,7 +208,7 @@ def test_cli_proxy_process_forwards_outage_on_sigusr1_and_reports_counters(tmp_p
 
     try:
         line = proc.stdout.readline()
-        m = re.search(r"listening on udp 127.0.0.1:(\d+) -> 127.0.0.1:%d seed 3" % server.port, line)
+        m = re.search(rf"listening on udp 127.0.0.1:(\d+) -> 127.0.0.1:{server.port} seed 3", line)
         assert m, line + proc.stderr.read()
         listen = ("127.0.0.1", int(m.group(1)))
         for i in range(200):
@@ -256,7 +257,7 @@ def test_cli_refuses_bad_flags_one_line_each_exit_2():
     r = subprocess.run([sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
                         "--to", "127.0.0.1:70000", "--loss", "1.5", "--down-burst", "0.1",
                         "--delay-ms", "10", "--jitter-ms", "30"],
-                       capture_output=True, text=True, timeout=60, env=ENV)
+                       capture_output=True, text=True, timeout=60, env=ENV, check=False)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert "Traceback" not in r.stderr

@@ -86,10 +86,11 @@ def test_kill_9_mid_mission_loses_at_most_the_last_second_and_leaves_readable_re
     out = tmp_path / "figures"
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "replay", str(mission), "--truth",
                         str(tmp_path / "truth.jsonl"), "--out", str(out)], capture_output=True, text=True,
-                       timeout=180, env=ENV)
+                       timeout=180, env=ENV, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert sorted(p.name for p in out.iterdir()) == ["g_t.png", "mavs.png", "targets.png"]
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "evaluate", "--truth", str(tmp_path / "truth.jsonl"),
-                        "--mission", str(mission), "--json"], capture_output=True, text=True, timeout=120, env=ENV)
+                        "--mission", str(mission), "--json"], capture_output=True, text=True, timeout=120, env=ENV,
+                       check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(r.stdout)["steps"]["count"] == len(steps)

@@ -16,7 +16,14 @@ from pymavlink.dialects.v20 import common as dialect
 
 from gcs.config import CONFIG_DIR, load_config
 from gcs.evaluate import mission_inputs
-from gcs.records import MissionLog, TlogWriter, jsonl_complete_prefix, read_jsonl, repair, tlog_complete_prefix
+from gcs.records import (
+    MissionLog,
+    TlogWriter,
+    jsonl_complete_prefix,
+    read_jsonl,
+    repair,
+    tlog_complete_prefix,
+)
 from gcs.replay import load_mission
 
 pytestmark = pytest.mark.unit
