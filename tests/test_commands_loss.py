@@ -124,3 +124,31 @@ def test_every_command_answered_through_20_percent_loss_each_way():
             px.close(), link.close()
 
     asyncio.run(asyncio.wait_for(body(), 120))
+
+
+def test_a_requested_message_lost_after_its_ack_is_requested_again():
+    async def body():
+        link = MavLink(dialect, sysid=255)
+        await link.open("127.0.0.1", 0)
+        req = Requester(link, timeout_s=0.2, retries=3, resend_s=0.05)
+        peer = await Peer(1).open()
+        requests = []
+
+        def on_message(m, addr):
+            if m.get_type() == "COMMAND_LONG" and m.command == 512:
+                requests.append(m)
+                peer.send(dialect.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190), addr)
+                if len(requests) == 3:  # the first two answers "lost": only the ACK came back
+                    peer.send(dialect.MAVLink_autopilot_version_message(
+                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0xABCDEF, [0] * 18), addr)
+
+        peer.on_message = on_message
+        try:
+            peer.heartbeat(link.local_address)
+            assert await settle(lambda: 1 in link.peers)
+            msg = await req.request_message(1, 148, "AUTOPILOT_VERSION")
+            assert msg.uid == 0xABCDEF and len(requests) == 3
+        finally:
+            peer.close(), link.close()
+
+    asyncio.run(asyncio.wait_for(body(), 20))

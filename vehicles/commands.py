@@ -202,12 +202,20 @@ class Requester:
 
     async def request_message(self, sysid: int, message_id: int, mtype: str, param2: float = 0.0,
                               timeout: float | None = None) -> Any:
-        """MAV_CMD_REQUEST_MESSAGE and the message itself (waiter registered before the command)."""
+        """MAV_CMD_REQUEST_MESSAGE and the message itself (waiter registered before the command).
+
+        The message can be lost after its request was acknowledged: the request is repeated (up to
+        ``retries + 1`` times) until the message comes; one waiter catches it from any of them."""
         fut = self.expect(sysid, mtype)
+        wait = self.timeout_s if timeout is None else timeout
         try:
-            await self.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, (message_id, param2), timeout=timeout)
-            return await asyncio.wait_for(fut, self.timeout_s if timeout is None else timeout)
-        except TimeoutError:
-            raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED, f"{mtype} never came") from None
+            for attempt in range(self.retries + 1):
+                await self.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, (message_id, param2), timeout=timeout)
+                try:
+                    return await asyncio.wait_for(asyncio.shield(fut), wait)
+                except TimeoutError:
+                    log.debug("sysid %d: %s not received after request %d", sysid, mtype, attempt)
+            raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED,
+                                 f"{mtype} never came ({self.retries + 1} requests)")
         finally:
             fut.cancel()
