@@ -7,7 +7,7 @@ Prints a markdown table (g per run, g - lossless, exit status, setpoints expired
 commands re-sent, wall time) and writes the rows as JSON.  Not part of ``make test``.
 
     .venv/bin/python bench/bench_faults.py [--seeds 1 2 3] [--loss 0 0.1 0.2 0.4] [--steps 6]
-        [--speedup 5] [--alpha A] [--out results/bench_faults.json]
+        [--speedup 5] [--alpha A] [--burst P:R ...] [--out results/bench_faults.json]
 """
 
 from __future__ import annotations
@@ -44,12 +44,12 @@ def resent(run: Flown) -> int:
     return n
 
 
-def row(seed: int, loss: float | None, run: Flown, reference: float | None) -> dict:
+def row(seed: int, link: str, run: Flown, reference: float | None) -> dict:
     scores = run.evaluate().get("steps", {}) if (run.log_dir / "truth.jsonl").exists() else {}
     end = (run.kind("end") or [{}])[-1].get("summary", {})
     g = scores.get("g")
     return {
-        "seed": seed, "loss": loss, "code": run.code, "steps": len(run.kind("step")), "g": g,
+        "seed": seed, "link": link, "code": run.code, "steps": len(run.kind("step")), "g": g,
         "dg": None if g is None or reference is None else g - reference,
         "setpoints_expired": end.get("setpoints_expired"), "lost": end.get("lost"),
         "resent": resent(run), "wall_s": round(run.wall_s, 1),
@@ -57,26 +57,31 @@ def row(seed: int, loss: float | None, run: Flown, reference: float | None) -> d
     }
 
 
+def burst_loss(text: str) -> float:
+    from vehicles.netem.impairment import parse_burst
+
+    return parse_burst(text).mean_loss
+
+
 def table(rows: list[dict]) -> str:
     out = ["| seed | link | exit | steps | g | g - lossless | setpoints expired | lost | commands re-sent | wall s |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        link = "direct" if r["loss"] is None else f"{r['loss']:.0%} loss"
         g = "-" if r["g"] is None else f"{r['g']:.4f}"
         dg = "" if r["dg"] is None else f"{r['dg']:+.4f}"
-        out.append(f"| {r['seed']} | {link} | {r['code']} | {r['steps']} | {g} | {dg} | {r['setpoints_expired']} | "
+        out.append(f"| {r['seed']} | {r['link']} | {r['code']} | {r['steps']} | {g} | {dg} | {r['setpoints_expired']} | "
                    f"{r['lost']} | {r['resent']} | {r['wall_s']} |")
     return "\n".join(out)
 
 
 def summary(rows: list[dict]) -> str:
     out = ["| link | missions | exit 0 | mean g - lossless | max abs | setpoints expired |", "|---|---|---|---|---|---|"]
-    for loss in sorted({r["loss"] for r in rows if r["loss"] is not None}):
-        rs = [r for r in rows if r["loss"] == loss]
+    for link in dict.fromkeys(r["link"] for r in rows if r["link"] != "direct"):
+        rs = [r for r in rows if r["link"] == link]
         dg = [r["dg"] for r in rs if r["dg"] is not None]
         mean = f"{sum(dg) / len(dg):+.4f}" if dg else "-"
         worst = f"{max(abs(x) for x in dg):.4f}" if dg else "-"
-        out.append(f"| {loss:.0%} loss, 10% reorder, 50+-25 ms | {len(rs)} | {sum(r['code'] == 0 for r in rs)} | "
+        out.append(f"| {link}, 10% reorder, 50+-25 ms | {len(rs)} | {sum(r['code'] == 0 for r in rs)} | "
                    f"{mean} | {worst} | {sum(r['setpoints_expired'] or 0 for r in rs)} |")
     return "\n".join(out)
 
@@ -85,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.4])
+    ap.add_argument("--burst", nargs="*", default=[], metavar="P:R",
+                    help="also Gilbert-Elliott links (sim_vehicles proxy --burst P:R)")
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--alpha", type=float, help="planner.alpha instead of the demo's 0.5")
@@ -101,15 +108,16 @@ def main(argv: list[str] | None = None) -> int:
             config.write_text(text)
         for seed in args.seeds:
             base = fly(Path(tmp) / f"s{seed}-direct", seed, args.steps, None, speedup=args.speedup, config=config)
-            rows.append(row(seed, None, base, None))
+            rows.append(row(seed, "direct", base, None))
             reference = rows[-1]["g"]
-            for loss in args.loss:
-                run = fly(Path(tmp) / f"s{seed}-{loss}", seed, args.steps, impairment_args(loss), speedup=args.speedup,
-                          config=config)
-                rows.append(row(seed, loss, run, reference))
+            links = [(f"{loss:.0%} loss", impairment_args(loss)) for loss in args.loss]
+            links += [(f"burst {b} ({burst_loss(b):.0%} loss)", ["--burst", b, *impairment_args(0.0)[2:]])
+                      for b in args.burst]
+            for i, (label, flags) in enumerate(links):
+                run = fly(Path(tmp) / f"s{seed}-{i}", seed, args.steps, flags, speedup=args.speedup, config=config)
+                rows.append(row(seed, label, run, reference))
                 r = rows[-1]
-                print(f"seed {seed} loss {loss:.0%}: exit {r['code']} g {r['g']} dg {r['dg']}", file=sys.stderr,
-                      flush=True)
+                print(f"seed {seed} {label}: exit {r['code']} g {r['g']} dg {r['dg']}", file=sys.stderr, flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
                                     "speedup": args.speedup, "steps": args.steps, "alpha": args.alpha, "rows": rows},
