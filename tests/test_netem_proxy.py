@@ -108,6 +108,26 @@ def test_loss_both_ways_counts_and_rates():
     asyncio.run(asyncio.wait_for(body(), 60))
 
 
+def test_same_seed_same_datagrams_through_the_wire():
+    """Two proxies with one seed drop the very same datagrams of the same sequence; another seed does not."""
+    async def delivered(seed: int) -> set[int]:
+        proxy, st, echo, (c,) = await rig(Impairment(loss=0.3, burst=None), Impairment(), seed=seed)
+        try:
+            await pump(c, 400, 0.0005)
+            up = proxy.models[UP].stats
+            await until(lambda: len(c.got) == up.sent, 10, "the echoes of every datagram let through")
+            return {i for i, _ in c.got}
+        finally:
+            proxy.close(), st.close()
+
+    async def body():
+        a, b, other = await delivered(11), await delivered(11), await delivered(12)
+        assert a == b and 0.6 * 400 < len(a) < 0.8 * 400
+        assert a != other
+
+    asyncio.run(asyncio.wait_for(body(), 60))
+
+
 def test_delay_jitter_and_reordering_are_measured_on_the_wire():
     async def body():
         proxy, st, _, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
