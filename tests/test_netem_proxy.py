@@ -111,7 +111,7 @@ def test_loss_both_ways_counts_and_rates():
 def test_same_seed_same_datagrams_through_the_wire():
     """Two proxies with one seed drop the very same datagrams of the same sequence; another seed does not."""
     async def delivered(seed: int) -> set[int]:
-        proxy, st, echo, (c,) = await rig(Impairment(loss=0.3, burst=None), Impairment(), seed=seed)
+        proxy, st, _, (c,) = await rig(Impairment(loss=0.3, burst=None), Impairment(), seed=seed)
         try:
             await pump(c, 400, 0.0005)
             up = proxy.models[UP].stats
