@@ -163,6 +163,28 @@ def test_each_client_gets_its_own_upstream_address_and_its_own_replies():
     asyncio.run(asyncio.wait_for(body(), 30))
 
 
+def test_a_spray_from_many_source_ports_does_not_grow_the_flows():
+    async def body():
+        from vehicles.netem.proxy import MAX_FLOWS
+
+        proxy, st, echo, _ = await rig(Impairment(), Impairment(), clients=0)
+        loop = asyncio.get_running_loop()
+        sockets = []
+        try:
+            for _ in range(MAX_FLOWS + 44):
+                t, _c = await loop.create_datagram_endpoint(Client, remote_addr=proxy.address)
+                sockets.append(t)
+                t.sendto(b"\x00\x00\x00\x01spray")
+            await until(lambda: echo.received >= MAX_FLOWS, 20, f"{MAX_FLOWS} sprayed datagrams at the server")
+            assert len(proxy.flows) <= MAX_FLOWS
+        finally:
+            for t in sockets:
+                t.close()
+            proxy.close(), st.close()
+
+    asyncio.run(asyncio.wait_for(body(), 60))
+
+
 def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
     async def body():
         proxy, st, echo, (c,) = await rig(Impairment(), Impairment())
