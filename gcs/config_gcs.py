@@ -80,7 +80,7 @@ class GcsConfig(BaseModel):
     command_timeout_s: float = Field(1.0, gt=0, le=60, description="per attempt, vehicle seconds")
     command_retries: int = Field(3, ge=0, le=20)
     # Loss tolerance (issue 14): re-send an unanswered command this often within its budget of
-    # command_timeout_s x (command_retries + 1); null = once per command_timeout_s.
+    # command_timeout_s x (command_retries + 1); >= command_timeout_s: once per command_timeout_s.
     command_resend_s: float | None = Field(0.25, gt=0, le=60, description="re-send interval of a command (wall s)")
 
     # 10 Hz: PX4's COM_OF_LOSS_T is 1 s by default; at 20 % independent loss a window of 1 s goes without a
