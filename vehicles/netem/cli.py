@@ -5,7 +5,8 @@
 [--outage START:DURATION ...] [--seed S] [--stats PATH]``
 
 Every impairment flag sets both directions; ``--up-*`` (client -> server, i.e. vehicles -> GCS)
-and ``--down-*`` (server -> client) override it for one.  ``kill -USR1`` starts a total outage of
+and ``--down-*`` (server -> client) override it for one.  A client is whoever sends to ``--listen``
+first; the proxy then carries the server's answers back to it.  ``kill -USR1`` starts a total outage of
 ``--outage-on-signal`` seconds at once (for a test that wants one "mid-mission").  A bad flag is
 one line per problem on stderr and exit status 2, before any socket is opened.  SIGINT/SIGTERM
 stop it: counters on stdout (and in ``--stats``), exit 0.
