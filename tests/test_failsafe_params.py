@@ -1,0 +1,161 @@
+"""Failsafe parameters: read, compared with the policy, fixed with read-back -- against real UDP peers.
+
+The peers answer the parameter protocol as PX4 (integers bytewise in the float) and ArduPilot
+(integers cast to float) do, keep their own values, and may refuse a PARAM_SET (answering with
+the value still in force, as both autopilots do).
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from mav_peer import Peer, settle
+from pymavlink.dialects.v20 import common as dialect
+
+from vehicles.commands import Requester
+from vehicles.failsafe_params import (
+    INT32,
+    REAL32,
+    Policy,
+    check,
+    decode,
+    encode,
+    expected_params,
+    format_table,
+)
+from vehicles.link import MavLink
+
+
+def run(coro):
+    return asyncio.run(asyncio.wait_for(coro, 60))
+
+
+class ParamVehicle:
+    """A parameter server on a real socket: ``values`` name -> (value, MAV_PARAM_TYPE)."""
+
+    def __init__(self, flavour, values, refuse=(), sysid=1):
+        self.flavour, self.values, self.refuse = flavour, dict(values), set(refuse)
+        self.peer = Peer(sysid)
+        self.sets: list[str] = []
+
+    def _value_msg(self, name):
+        value, kind = self.values[name]
+        return dialect.MAVLink_param_value_message(name.encode(), encode(self.flavour, kind, value), kind,
+                                                   len(self.values), list(self.values).index(name))
+
+    def _on(self, m, addr):
+        t = m.get_type()
+        if t not in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            return
+        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+        name = name.split("\x00")[0]
+        if name not in self.values:
+            return  # both autopilots stay silent for an unknown parameter
+        if t == "PARAM_SET":
+            self.sets.append(name)
+            if name not in self.refuse:
+                kind = self.values[name][1]
+                self.values[name] = (decode(self.flavour, kind, m.param_value), kind)
+        self.peer.send(self._value_msg(name), addr)
+
+    async def open(self, link):
+        await self.peer.open()
+        self.peer.on_message = self._on
+        self.peer.heartbeat(link.local_address)
+        assert await settle(lambda: self.peer.sysid in link.peers, 10.0), "the GCS never heard the vehicle"
+        return self
+
+
+async def _link():
+    link = MavLink(dialect, sysid=255)
+    await link.open("127.0.0.1", 0)
+    return link, Requester(link, timeout_s=0.3, retries=3)
+
+
+POLICY = Policy(on_gcs_loss="land", gcs_loss_timeout_s=10.0, on_offboard_loss="hold", offboard_loss_timeout_s=1.0,
+                on_fence_breach="hold")
+
+
+def px4_values(**over):
+    base = {"COM_OF_LOSS_T": (1.0, REAL32), "COM_OBL_RC_ACT": (5.0, INT32), "COM_DL_LOSS_T": (10.0, INT32),
+            "NAV_DLL_ACT": (3.0, INT32), "GF_ACTION": (2.0, INT32), "GF_MAX_VER_DIST": (120.0, REAL32)}
+    base.update({k: (v, base[k][1]) for k, v in over.items()})
+    return base
+
+
+@pytest.mark.unit
+def test_bytewise_and_cast_encodings_round_trip():
+    for flavour in ("px4", "ardupilot"):
+        for kind, value in ((INT32, 3.0), (INT32, -7.0), (REAL32, 1.5), (2, 5.0)):
+            assert decode(flavour, kind, encode(flavour, kind, value)) == value
+    assert encode("px4", INT32, 3.0) != 3.0 and encode("ardupilot", INT32, 3.0) == 3.0
+
+
+@pytest.mark.unit
+def test_the_policy_in_each_flavours_words():
+    px4 = {e.name: e.value for e in expected_params("px4", POLICY, 120.0, 255)}
+    assert px4 == {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "COM_DL_LOSS_T": 10, "NAV_DLL_ACT": 3, "GF_ACTION": 2,
+                   "GF_MAX_VER_DIST": 120.0}
+    ardu = {e.name: e.value for e in expected_params("ardupilot", POLICY, 120.0, 250)}
+    assert ardu["SYSID_MYGCS"] == 250 and ardu["FS_GCS_ENABLE"] == 5 and ardu["FENCE_ALT_MAX"] == 120.0
+    assert ardu["FENCE_ENABLE"] == 1 and ardu["FENCE_TYPE"] == 5 and ardu["GUID_TIMEOUT"] == 1.0
+
+
+@pytest.mark.integration
+def test_px4_as_configured_passes_without_a_single_set():
+    async def body():
+        link, req = await _link()
+        veh = await ParamVehicle("px4", px4_values()).open(link)
+        try:
+            checks = await check(req, 1, expected_params("px4", POLICY, 120.0, 255), "px4", fix=True)
+            assert all(c.ok and not c.fixed for c in checks) and veh.sets == []
+            assert format_table(1, checks) == "sysid 1: failsafe parameters as configured"
+        finally:
+            veh.peer.close(), link.close()
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_differences_are_refused_with_a_table_or_fixed_and_read_back():
+    async def body():
+        link, req = await _link()
+        veh = await ParamVehicle("px4", px4_values(NAV_DLL_ACT=0.0, COM_DL_LOSS_T=30.0)).open(link)
+        try:
+            exp = expected_params("px4", POLICY, 120.0, 255)
+            refused = await check(req, 1, exp, "px4", fix=False)
+            bad = {c.expected.name: c.actual for c in refused if not c.ok}
+            assert bad == {"NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 30.0} and veh.sets == []
+            table = format_table(1, refused)
+            assert "NAV_DLL_ACT" in table and "DIFFERS" in table and "GCS lost: land" in table
+            fixed = await check(req, 1, exp, "px4", fix=True)
+            assert all(c.ok for c in fixed) and {c.expected.name for c in fixed if c.fixed} == set(bad)
+            assert veh.values["NAV_DLL_ACT"][0] == 3.0 and veh.values["COM_DL_LOSS_T"][0] == 10.0
+        finally:
+            veh.peer.close(), link.close()
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_a_refused_set_and_a_missing_parameter_stay_reported():
+    async def body():
+        link, req = await _link()
+        values = {"FS_GCS_ENABLE": (0.0, 2), "FS_GCS_TIMEOUT": (5.0, REAL32), "SYSID_MYGCS": (255.0, 4),
+                  "FENCE_ENABLE": (0.0, 2), "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32),
+                  "FENCE_ACTION": (1.0, 2)}  # no GUID_TIMEOUT
+        veh = await ParamVehicle("ardupilot", values, refuse={"SYSID_MYGCS"}).open(link)
+        try:
+            exp = expected_params("ardupilot", POLICY, 120.0, 250)
+            checks = await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2)
+            state = {c.expected.name: (c.ok, c.fixed, c.actual) for c in checks}
+            assert state["SYSID_MYGCS"] == (False, False, 255.0)  # refused: the vehicle kept 255
+            assert state["GUID_TIMEOUT"] == (False, False, None)
+            assert state["FS_GCS_ENABLE"] == (True, True, 5.0) and state["FENCE_ALT_MAX"] == (True, True, 120.0)
+            table = format_table(1, checks)
+            assert "SYSID_MYGCS" in table and "MISSING" in table and "fixed" in table
+        finally:
+            veh.peer.close(), link.close()
+
+    run(body())

@@ -1,0 +1,219 @@
+"""The on-board fence: the ground's mission-protocol client against the emulator's store, over real UDP.
+
+The vehicle side here is :class:`sim_vehicles.mission_store.MissionStore` behind a real loopback
+socket (tests/mav_peer.py); the link in between can drop datagrams on purpose, so both sides'
+retries are exercised, not just the happy path.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+
+import pytest
+from mav_peer import Peer, settle
+from pymavlink.dialects.v20 import common as dialect
+
+from sim_vehicles.mission_store import MissionStore
+from vehicles.commands import Requester
+from vehicles.fence import (
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    Polygon,
+    differences,
+    inclusion_fence,
+    polygons_of,
+)
+from vehicles.geodesy import Origin, local_to_global
+from vehicles.link import MavLink
+from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, MissionItem, download, upload
+
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+
+
+def to_geodetic(p):
+    lat, lon, alt = local_to_global(ORIGIN, *p)
+    return float(lat), float(lon), float(alt)
+
+
+def run(coro):
+    return asyncio.run(asyncio.wait_for(coro, 60))
+
+
+# ---------------------------------------------------------------------------------------- pure
+@pytest.mark.unit
+def test_inclusion_fence_is_the_region_grown_by_the_margin():
+    items = inclusion_fence(to_geodetic, 360.0, 200.0, 10.0)
+    assert [it.seq for it in items] == [0, 1, 2, 3]
+    assert all(it.command == MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION and it.param1 == 4 for it in items)
+    (poly,), problems = polygons_of(items)
+    assert problems == []
+    inside = to_geodetic((-9.0, 195.0, 0.0))
+    outside_w = to_geodetic((-11.0, 100.0, 0.0))
+    outside_n = to_geodetic((100.0, 211.0, 0.0))
+    assert poly.contains(*inside[:2])
+    assert not poly.contains(*outside_w[:2]) and not poly.contains(*outside_n[:2])
+
+
+@pytest.mark.unit
+def test_malformed_fences_are_named():
+    good = inclusion_fence(to_geodetic, 100.0, 100.0, 0.0)
+    _, problems = polygons_of(good[:2])
+    assert problems and "incomplete" in problems[0]
+    circle = MissionItem(0, 0, 5003, param1=50.0)
+    _, problems = polygons_of([circle])
+    assert problems == ["item 0: command 5003 not supported"]
+
+
+@pytest.mark.unit
+def test_differences_name_each_changed_field_and_accept_equivalent_frames():
+    sent = inclusion_fence(to_geodetic, 100.0, 100.0, 5.0)
+    same_other_frame = [MissionItem(**{**it.__dict__, "frame": 5}) for it in sent]
+    assert differences(sent, same_other_frame) == []
+    moved = list(sent)
+    moved[2] = MissionItem(**{**sent[2].__dict__, "x": sent[2].x + 500})
+    diff = differences(sent, moved)
+    assert len(diff) == 1 and diff[0].startswith("item 2: vertex")
+    assert differences(sent, sent[:3]) == ["3 items read back, 4 uploaded"]
+
+
+@pytest.mark.unit
+def test_polygon_contains_follows_the_even_odd_rule_on_a_concave_shape():
+    # A "U": the notch in the middle is outside.
+    u = Polygon(((0, 0), (0, 3), (3, 3), (3, 2), (1, 2), (1, 1), (3, 1), (3, 0)))
+    assert all(u.contains(*p) for p in [(0.5, 0.5), (0.5, 2.5), (2.5, 0.5), (2.5, 2.5)])
+    assert not u.contains(2.0, 1.5)  # in the notch
+    assert not u.contains(-0.1, 1.0) and not u.contains(1.0, 3.1)
+
+
+# ------------------------------------------------------------------------------- over real UDP
+class FenceVehicle:
+    """A real UDP peer whose mission protocol is the emulator's :class:`MissionStore`.
+
+    ``drop`` decides, per received message, whether the vehicle pretends it never arrived.
+    """
+
+    def __init__(self, sysid: int = 1, drop=lambda n, m: False) -> None:
+        self.peer = Peer(sysid)
+        self.drop = drop
+        self.counter = itertools.count()
+        self.addr = None
+        self.polygons: list = []
+        self.store = MissionStore(self.peer.mav, self._send, on_fence=self._fence, retry_s=0.2)
+        self.ticker: asyncio.Task | None = None
+
+    def _fence(self, polygons):
+        self.polygons = polygons
+
+    def _send(self, msg):
+        if self.addr is not None:
+            self.peer.send(msg, self.addr)
+
+    def _on(self, m, addr):
+        self.addr = addr
+        if self.drop(next(self.counter), m):
+            return
+        now = asyncio.get_running_loop().time()
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        t = m.get_type()
+        if t == "MISSION_COUNT":
+            self.store.on_count(m, src, now)
+        elif t == "MISSION_ITEM_INT":
+            self.store.on_item(m, src, now)
+        elif t == "MISSION_REQUEST_LIST":
+            self.store.on_request_list(m, src)
+        elif t == "MISSION_REQUEST_INT":
+            self.store.on_request_item(m, src)
+        elif t == "MISSION_CLEAR_ALL":
+            self.store.on_clear_all(m, src)
+
+    async def _tick(self):
+        loop = asyncio.get_running_loop()
+        while True:
+            self.store.tick(loop.time())
+            await asyncio.sleep(0.02)
+
+    async def open(self, link: MavLink) -> FenceVehicle:
+        await self.peer.open()
+        self.peer.on_message = self._on
+        self.peer.heartbeat(link.local_address)
+        self.ticker = asyncio.create_task(self._tick())
+        assert await settle(lambda: self.peer.sysid in link.peers, 10.0), "the GCS never heard the vehicle"
+        return self
+
+    def close(self):
+        if self.ticker is not None:
+            self.ticker.cancel()
+        self.peer.close()
+
+
+async def _link():
+    link = MavLink(dialect, sysid=255)
+    await link.open("127.0.0.1", 0)
+    return link, Requester(link, timeout_s=0.3, retries=5)
+
+
+@pytest.mark.integration
+def test_fence_upload_then_read_back_is_identical_and_enforced_by_the_store():
+    async def body():
+        link, req = await _link()
+        veh = await FenceVehicle().open(link)
+        try:
+            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
+            assert veh.store.fence_items == fence and len(veh.polygons) == 1
+            back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3)
+            assert differences(fence, back) == []
+        finally:
+            veh.close(), link.close()
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_upload_and_download_survive_a_link_that_drops_every_third_datagram():
+    async def body():
+        link, req = await _link()
+        veh = await FenceVehicle(drop=lambda n, m: n % 3 == 1).open(link)
+        try:
+            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
+            back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
+            assert differences(fence, back) == []
+        finally:
+            veh.close(), link.close()
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_a_malformed_fence_is_refused_and_the_one_in_force_kept():
+    async def body():
+        link, req = await _link()
+        veh = await FenceVehicle().open(link)
+        try:
+            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
+            with pytest.raises(MissionError) as err:
+                await upload(req, 1, fence[:2], MISSION_TYPE_FENCE, timeout_s=0.3)
+            assert err.value.result == 5 and "INVALID" in str(err.value)
+            assert veh.store.fence_items == fence
+        finally:
+            veh.close(), link.close()
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
+    async def body():
+        link, req = await _link()
+        veh = await FenceVehicle(drop=lambda n, m: m.get_type().startswith("MISSION")).open(link)
+        try:
+            with pytest.raises(MissionError) as err:
+                await upload(req, 1, inclusion_fence(to_geodetic, 10, 10, 0), MISSION_TYPE_FENCE,
+                             timeout_s=0.1, retries=2)
+            assert "no answer after 3 tries" in str(err.value)
+        finally:
+            veh.close(), link.close()
+
+    run(body())
