@@ -68,7 +68,7 @@ class Expected:
 
     def matches(self, actual: float) -> bool:
         if self.is_int:
-            return math.isfinite(actual) and int(round(actual)) == int(round(self.value))
+            return math.isfinite(actual) and round(actual) == round(self.value)
         return math.isfinite(actual) and abs(actual - self.value) <= 1e-3 * max(1.0, abs(self.value))
 
 
@@ -125,7 +125,7 @@ def encode(flavour: Flavour, kind: int, value: float) -> float:
     """The value -> PARAM_SET.param_value."""
     if flavour == "px4" and kind in _BYTEWISE_FORMAT:
         fmt = _BYTEWISE_FORMAT[kind]
-        return float(struct.unpack("<f", struct.pack(fmt, int(round(value))))[0])
+        return float(struct.unpack("<f", struct.pack(fmt, round(value)))[0])
     return float(value)
 
 

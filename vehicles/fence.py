@@ -106,7 +106,7 @@ def differences(sent: Sequence[MissionItem], got: Sequence[MissionItem]) -> list
             out.append(f"item {a.seq}: command {b.command}, uploaded {a.command}")
         if _SAME_FRAME.get(a.frame, a.frame) != _SAME_FRAME.get(b.frame, b.frame):
             out.append(f"item {a.seq}: frame {b.frame}, uploaded {a.frame}")
-        if int(round(a.param1)) != int(round(b.param1)):
+        if round(a.param1) != round(b.param1):
             out.append(f"item {a.seq}: param1 {b.param1:g}, uploaded {a.param1:g}")
         if abs(a.x - b.x) > 1 or abs(a.y - b.y) > 1:
             out.append(f"item {a.seq}: vertex ({b.x}, {b.y}), uploaded ({a.x}, {a.y}) degE7")
