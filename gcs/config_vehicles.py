@@ -71,9 +71,14 @@ class EmulatorConfig(Section):
     ceiling: float | None = Field(
         None, gt=0.0, description="GF_MAX_VER_DIST (m above home); None = 1.25 x the quad-tree root altitude"
     )
-    fence_action: Literal[1, 2] = Field(2, description="GF_ACTION: 1 = warn and refuse, 2 = refuse and HOLD")
+    fence_action: Literal[1, 2, 3, 5] = Field(
+        2, description="GF_ACTION: 1 = warn and refuse, 2 = refuse and HOLD, 3 = refuse and RTL, 5 = refuse and LAND"
+    )
 
-    offboard_loss_timeout: float = Field(1.0, gt=0.0, le=600.0, description="COM_OF_LOSS_T (s), then HOLD")
+    offboard_loss_timeout: float = Field(1.0, gt=0.0, le=600.0, description="COM_OF_LOSS_T (s)")
+    offboard_loss_action: Literal[3, 4, 5] = Field(
+        5, description="COM_OBL_RC_ACT: what follows COM_OF_LOSS_T: 3 RTL, 4 LAND, 5 HOLD"
+    )
     datalink_loss_timeout: int = Field(10, ge=1, le=3600, description="COM_DL_LOSS_T (s)")
     datalink_loss_action: Literal[0, 1, 2, 3] = Field(
         2, description="NAV_DLL_ACT: 0 off, 1 HOLD, 2 RTL (then land), 3 LAND"

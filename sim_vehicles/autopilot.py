@@ -23,6 +23,7 @@ import numpy as np
 from sim_vehicles import px4
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
+from vehicles.fence import Polygon
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -46,11 +47,17 @@ class Fence:
     y1: float
     ceiling: float  # m above home
     max_distance: float = 0.0  # from home, 0 = off
+    # Inclusion polygons uploaded by a ground station (FENCE mission), as (north, east) vertices in the
+    # local frame; when any is set they replace the configured rectangle, as on PX4 and ArduPilot.
+    polygons: tuple[Polygon, ...] = ()
 
     def violation(self, pos: np.ndarray, home: np.ndarray) -> str | None:
         """Why ``pos`` is outside the fence, or None when it is inside."""
         x, y, z = (float(v) for v in pos)
-        if not (self.x0 <= x <= self.x1 and self.y0 <= y <= self.y1):
+        if self.polygons:
+            if not any(p.contains(y, x) for p in self.polygons):
+                return f"({x:.0f},{y:.0f}) outside fence"
+        elif not (self.x0 <= x <= self.x1 and self.y0 <= y <= self.y1):
             return f"({x:.0f},{y:.0f}) outside fence"
         if z > self.ceiling:
             return f"alt {z:.0f}m above ceiling {self.ceiling:.0f}m"
@@ -89,6 +96,7 @@ class Autopilot:
     last_gcs_heartbeat: float | None = None
     datalink_lost: bool = False
     battery_warned: int = 0  # 0 none, 1 low, 2 critical
+    fence_polygons: tuple[Polygon, ...] = ()  # uploaded FENCE, local (north, east) vertices
 
     def __post_init__(self) -> None:
         self.state = KinState.at(*self.home)
@@ -140,6 +148,7 @@ class Autopilot:
             self.fence.y1,
             ceiling=self.params["GF_MAX_VER_DIST"],
             max_distance=self.params["GF_MAX_HOR_DIST"],
+            polygons=self.fence_polygons,
         )
 
     def say(self, severity: int, text: str) -> None:
@@ -250,8 +259,13 @@ class Autopilot:
     def _fence_refusal(self, text: str, now: float) -> None:
         self.say(CRITICAL, text)
         here = self.state.pos.copy()
-        if self.mode is Mode.OFFBOARD and int(self.params["GF_ACTION"]) == 2:
+        action = int(self.params["GF_ACTION"])
+        if self.mode is Mode.OFFBOARD and action == 2:
             self._enter(Mode.HOLD)
+        elif self.mode is Mode.OFFBOARD and action == 3:
+            self._enter(Mode.RTL, "Geofence breached: RTL")
+        elif self.mode is Mode.OFFBOARD and action == 5:
+            self._enter(Mode.LAND, "Geofence breached: landing")
         else:  # keep streaming alive but hold here until a valid setpoint arrives
             self.setpoint = Setpoint(Goal(pos_xy=here[:2], pos_z=float(here[2])), now, "local", {})
             self.hold_at = here
@@ -328,7 +342,13 @@ class Autopilot:
     def _failsafes(self, now: float) -> None:
         p = self.params
         if self.mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
-            self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
+            action = int(p.get("COM_OBL_RC_ACT", 5))
+            if action == 3:
+                self._enter(Mode.RTL, "Failsafe: offboard lost, RTL")
+            elif action == 4:
+                self._enter(Mode.LAND, "Failsafe: offboard lost, landing")
+            else:
+                self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
         if (
             self.last_gcs_heartbeat is not None
             and not self.datalink_lost

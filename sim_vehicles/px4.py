@@ -92,6 +92,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OF_LOSS_T", REAL32, 0.0, 600.0, "offboard_loss_timeout"),
     ParamSpec("COM_DL_LOSS_T", INT32, 1, 3600, "datalink_loss_timeout"),
     ParamSpec("NAV_DLL_ACT", INT32, 0, 3, "datalink_loss_action", allowed=(0, 1, 2, 3)),
+    ParamSpec("COM_OBL_RC_ACT", INT32, 0, 7, "offboard_loss_action", allowed=(3, 4, 5)),
     ParamSpec("COM_DISARM_LAND", REAL32, 0.0, 600.0, "disarm_after_land"),
     ParamSpec("MPC_XY_VEL_MAX", REAL32, 0.1, 100.0, "max_speed_xy"),
     ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 0.1, 50.0, "max_speed_up"),
@@ -104,7 +105,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("RTL_RETURN_ALT", REAL32, 0.0, 10_000.0, "rtl_return_altitude"),
     ParamSpec("GF_MAX_HOR_DIST", REAL32, 0.0, 1e6, "fence_max_distance"),
     ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 1e5, None),  # filled from the resolved ceiling
-    ParamSpec("GF_ACTION", INT32, 1, 2, "fence_action", allowed=(1, 2)),
+    ParamSpec("GF_ACTION", INT32, 1, 5, "fence_action", allowed=(1, 2, 3, 5)),
     ParamSpec("BAT_LOW_THR", REAL32, 0.0, 0.99, "battery_low"),
     ParamSpec("BAT_CRIT_THR", REAL32, 0.0, 0.99, "battery_critical"),
     ParamSpec("MAV_SYS_ID", INT32, 1, 255, None),  # read back only: the fleet assigns sysids

@@ -4,7 +4,8 @@ Why this layer exists: it is the only place that knows both MAVLink and the auto
 autopilot stays a plain state machine and the link stays a plain socket.  It drops what is not
 for this vehicle (target_system / target_component of another vehicle: MAVSDK and others send
 every vehicle's commands to every address on a shared port), answers every command with a
-COMMAND_ACK, serves PX4's parameter and (empty) mission protocols, turns setpoints into goals,
+COMMAND_ACK, serves PX4's parameter protocol and the mission protocol for an on-board fence
+(:mod:`sim_vehicles.mission_store`; plain missions are refused), turns setpoints into goals,
 and runs the telemetry streams on simulated time.
 """
 
@@ -33,6 +34,8 @@ from sim_vehicles.autopilot import (
 from sim_vehicles.camera import Detection
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.link import Address, VehicleLink
+from sim_vehicles.mission_store import MissionStore
+from vehicles.fence import Polygon
 from vehicles.geodesy import Origin, global_to_local, local_to_global
 
 log = logging.getLogger("sim_vehicles.vehicle")
@@ -115,12 +118,16 @@ class Vehicle:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
-            "MISSION_REQUEST_LIST": self._on_mission_request_list,
-            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
-            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_REQUEST_LIST": lambda m: self.missions.on_request_list(m, self._src),
+            "MISSION_REQUEST_INT": lambda m: self.missions.on_request_item(m, self._src),
+            "MISSION_REQUEST": lambda m: self.missions.on_request_item(m, self._src),
+            "MISSION_CLEAR_ALL": lambda m: self.missions.on_clear_all(m, self._src),
+            "MISSION_COUNT": lambda m: self.missions.on_count(m, self._src, self.now),
+            "MISSION_ITEM_INT": lambda m: self.missions.on_item(m, self._src, self.now),
             "TIMESYNC": self._on_timesync,
         }
         self._src: tuple[int, int] = (0, 0)
+        self.missions = MissionStore(self.mav, self.send, on_fence=self._fence_uploaded)
 
     # ------------------------------------------------------------------ helpers
     def geodetic(self, now: float) -> tuple[float, float, float]:
@@ -153,6 +160,7 @@ class Vehicle:
         """The autopilot moves to ``now``; its events go out."""
         self.now = now
         self.ap.tick(now, dt)
+        self.missions.tick(now)
         self._flush_events()
 
     def set_geodetic(self, now: float, lat: float, lon: float, alt: float) -> None:
@@ -456,14 +464,12 @@ class Vehicle:
         self.send(self._param_value(index))  # the value now in force, changed or not
 
     # ------------------------------------------------------------------ missions
-    def _on_mission_request_list(self, msg: Any) -> None:
-        self.send(self.mav.mission_count_encode(self._src[0], self._src[1], 0, msg.mission_type))
-
-    def _on_mission_clear_all(self, msg: Any) -> None:
-        self.send(self.mav.mission_ack_encode(self._src[0], self._src[1], 0, msg.mission_type))
-
-    def _on_mission_count(self, msg: Any) -> None:
-        result = 0 if msg.count == 0 else 3  # MAV_MISSION_ACCEPTED, MAV_MISSION_UNSUPPORTED
-        if result:
-            self.ap.say(WARNING, "Missions are not supported: fly offboard")
-        self.send(self.mav.mission_ack_encode(self._src[0], self._src[1], result, msg.mission_type))
+    def _fence_uploaded(self, polygons: list[Polygon]) -> None:
+        """A FENCE mission was accepted: enforce it in the local frame from now on (empty = back to the config's)."""
+        local = []
+        for poly in polygons:
+            lat, lon = np.array(poly.vertices).T
+            east, north, _ = global_to_local(self.origin, lat, lon, self.origin.alt)
+            local.append(Polygon(tuple(zip(np.atleast_1d(north).tolist(), np.atleast_1d(east).tolist(), strict=True))))
+        self.ap.fence_polygons = tuple(local)
+        self.ap.say(6, f"Geofence: {len(local)} polygon(s) uploaded" if local else "Geofence: uploaded fence cleared")

@@ -1,0 +1,81 @@
+"""The emulator carries an uploaded fence: a real ``sim_vehicles spawn`` process, the GCS's protocol code.
+
+Uploaded and read back over loopback UDP, then enforced by the vehicle itself: a setpoint that the
+configured rectangle would allow but the uploaded polygon does not is refused on board.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from sim_vehicles.testing import spawn_fleet, write_config
+from vehicles.commands import Requester
+from vehicles.dialect import load
+from vehicles.fence import differences, inclusion_fence
+from vehicles.geodesy import Origin, local_to_global
+from vehicles.link import MavLink
+from vehicles.mission_protocol import MISSION_TYPE_FENCE, download, upload
+
+pytestmark = pytest.mark.e2e
+
+CONFIG = """
+[region]
+length = 400.0
+width = 400.0
+[tree]
+depth = 3
+[emulator]
+telemetry_hz = 5.0
+fence_margin = 50.0
+offboard_loss_timeout = 30.0
+"""
+ORIGIN = Origin(47.397742, 8.545594, 488.0)  # the config's default origin
+IGNORE_ALL_BUT_POSITION = 0b0000_1101_1111_1000
+
+
+def to_geodetic(p):
+    lat, lon, alt = local_to_global(ORIGIN, *p)
+    return float(lat), float(lon), float(alt)
+
+
+async def _wait(cond, timeout, what):
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while not cond():
+        if loop.time() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
+def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
+    async def body():
+        d = load()
+        link = MavLink(d, sysid=255)
+        port = (await link.open("127.0.0.1", 0))[1]
+        req = Requester(link, timeout_s=0.5, retries=6)
+        texts: list[str] = []
+        link.add_handler(lambda m: texts.append(m.text) if m.get_type() == "STATUSTEXT" else None)
+        cfg = write_config(tmp_path, CONFIG)
+        with spawn_fleet("--out", f"127.0.0.1:{port}", "--config", str(cfg), tmp=tmp_path, count=1):
+            await _wait(lambda: 1 in link.peers, 30.0, "the vehicle's first packet")
+            fence = inclusion_fence(to_geodetic, 400.0, 400.0, 0.0)
+            await upload(req, 1, fence, MISSION_TYPE_FENCE)
+            assert differences(fence, await download(req, 1, MISSION_TYPE_FENCE)) == []
+            await _wait(lambda: any("polygon(s) uploaded" in t for t in texts), 20.0, "the upload's STATUSTEXT")
+
+            def setpoint(north, east):
+                return d.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, 1, IGNORE_ALL_BUT_POSITION, north, east, -20.0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+            link.send(1, setpoint(200.0, 100.0))  # inside both
+            link.send(1, setpoint(200.0, -30.0))  # inside the 50 m rectangle, outside the uploaded fence
+            # The configured rectangle (region + 50 m) allows (-30, 200): only the uploaded fence refuses it.
+            await _wait(lambda: any("Geofence: setpoint" in t for t in texts), 20.0,
+                        "the vehicle's refusal of a setpoint outside the uploaded fence")
+            refusals = [t for t in texts if "Geofence: setpoint" in t]
+            assert len(refusals) == 1 and "(-30,200) outside fence" in refusals[0], refusals
+        link.close()
+
+    asyncio.run(asyncio.wait_for(body(), 120))

@@ -1,0 +1,69 @@
+"""What the emulated autopilot does on its own: COM_OBL_RC_ACT after offboard loss, GF_ACTION on a breach,
+an uploaded fence polygon in place of the configured rectangle (simulated time, no sockets)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.config_vehicles import EmulatorConfig
+from sim_vehicles.autopilot import ACCEPTED, Autopilot, Fence, Setpoint, default_params
+from sim_vehicles.kinematics import Goal
+from sim_vehicles.px4 import Mode
+from vehicles.fence import Polygon
+
+pytestmark = pytest.mark.unit
+DT = 0.05
+
+
+def make(**emu) -> Autopilot:
+    cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
+    fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0)
+    return Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(cfg, 250.0, 1), fence,
+                     cfg.battery_flight_time, soc=cfg.battery_initial)
+
+
+def run(ap: Autopilot, t: float, seconds: float, until=None) -> float:
+    for _ in range(round(seconds / DT)):
+        t += DT
+        ap.tick(t, DT)
+        if until is not None and until(ap):
+            break
+    return t
+
+
+def offboard_at(ap: Autopilot, goal=(220.0, 210.0, 20.0)) -> float:
+    assert ap.arm() == ACCEPTED and ap.takeoff(20.0, 0.0) == ACCEPTED
+    t = run(ap, 0.0, 30.0, until=lambda a: a.mode is Mode.HOLD)
+    sp = Setpoint(Goal(pos_xy=np.array(goal[:2]), pos_z=goal[2]), t, "local", {"x": 1})
+    assert ap.offer_setpoint(sp, np.array(goal)) and ap.set_mode(Mode.OFFBOARD, t) == ACCEPTED
+    return t
+
+
+@pytest.mark.parametrize("action,mode", [(3, Mode.RTL), (4, Mode.LAND), (5, Mode.HOLD)])
+def test_offboard_loss_runs_com_obl_rc_act(action, mode):
+    ap = make(offboard_loss_timeout=1.0, offboard_loss_action=action)
+    t = offboard_at(ap)
+    run(ap, t, 3.0, until=lambda a: a.mode is not Mode.OFFBOARD)
+    assert ap.mode is mode
+
+
+@pytest.mark.parametrize("action,mode", [(2, Mode.HOLD), (3, Mode.RTL), (5, Mode.LAND)])
+def test_a_setpoint_out_of_the_fence_runs_gf_action(action, mode):
+    ap = make(fence_action=action, offboard_loss_timeout=30.0)
+    t = offboard_at(ap)
+    out = np.array([600.0, 200.0, 20.0])
+    assert not ap.offer_setpoint(Setpoint(Goal(pos_xy=out[:2], pos_z=20.0), t, "local", {}), out)
+    assert ap.mode is mode
+
+
+def test_an_uploaded_polygon_replaces_the_configured_rectangle():
+    ap = make()
+    home = ap.home
+    inside_rect_outside_poly = np.array([-20.0, 200.0, 10.0])
+    assert ap.current_fence().violation(inside_rect_outside_poly, home) is None
+    # (north, east) vertices of a 400 m square from the origin
+    ap.fence_polygons = (Polygon(((0.0, 0.0), (0.0, 400.0), (400.0, 400.0), (400.0, 0.0))),)
+    assert "outside fence" in ap.current_fence().violation(inside_rect_outside_poly, home)
+    assert ap.current_fence().violation(np.array([20.0, 200.0, 10.0]), home) is None
+    assert "above ceiling" in ap.current_fence().violation(np.array([20.0, 200.0, 300.0]), home)
