@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gcs.bridges.addresses import check_prefix, parse_http_address, parse_mqtt_url
+from gcs.config_failsafe import FailsafeConfig
 
 if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
     from gcs.config import Config
@@ -111,6 +112,7 @@ class GcsConfig(BaseModel):
     mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
 
     bridges: BridgesConfig = BridgesConfig()
+    failsafe: FailsafeConfig = FailsafeConfig()
 
     @model_validator(mode="after")
     def _sysid_keys(self) -> GcsConfig:

@@ -28,6 +28,7 @@ from gcs.config import Config, ConfigError, load_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.setpoints import SetpointStreams
+from gcs.onboard_limits import OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
 from vehicles.adapters.base import Vehicle
 from vehicles.commands import Requester
@@ -257,6 +258,18 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
     return factory
 
 
+def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
+    """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
+    g = cfg.gcs
+
+    async def secure_one(sysid: int, flavour: str) -> OnboardReport:
+        return await secure(req, sysid, flavour, g.failsafe, frame.to_geodetic, cfg.region.length,
+                            cfg.region.width, g.geofence_margin_m, g.ceiling_m, g.sysid,
+                            timeout_s=g.command_timeout_s)
+
+    return secure_one
+
+
 async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool = False,
                 ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None) -> Outcome:
     """Run one mission on ``host:port``; returns its :class:`Outcome` (never raises on a bad packet)."""
@@ -283,6 +296,7 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
+        mission.secure_vehicle = onboard_securer(cfg, req, frame)
         ops = await open_bridges(cfg, mission, announce)
         fleet.on_event = lambda e, v: mlog.record("link", event=e.value, sysid=v.sysid)
         loop = asyncio.get_running_loop()

@@ -32,6 +32,7 @@ from gcs.mission.observe import DetectionBuffer
 from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
 from gcs.model.randomness import run_streams
+from gcs.onboard_limits import OnboardReport
 from gcs.records import MissionLog
 from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
@@ -116,6 +117,9 @@ class Mission:
         self.paused = False
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
+        # Injected by gcs serve: (sysid, flavour) -> OnboardReport (fence uploaded, failsafes checked).
+        self.secure_vehicle: Callable[[int, str], Coroutine[Any, Any, OnboardReport]] | None = None
+        self.onboard: dict[int, OnboardReport] = {}
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -279,7 +283,21 @@ class Mission:
                 problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
+        await self._secure_onboard()
         self.planner.warm_up()
+
+    async def _secure_onboard(self) -> None:
+        """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py)."""
+        if self.secure_vehicle is None:
+            return
+        self.set_phase("uploading fence, checking failsafes")
+        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour) for v in self.vehicles))
+        for r in reports:
+            self.onboard[r.sysid] = r
+            self.record("onboard", **r.as_record())
+        problems = [p for r in reports for p in r.problems]
+        if problems:
+            raise MissionAbort(EXIT_PREFLIGHT, "\n".join(problems))
 
     async def _take_off(self) -> None:
         self.set_phase("arming")
@@ -570,6 +588,7 @@ class Mission:
             "detections": self.buffer.used,
             "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
             "fence_clamps": self.fence_clamps,
+            "onboard": {str(k): r.as_record() for k, r in self.onboard.items()},
             "min_clearance_m": None if self.min_clearance_seen == float("inf") else self.min_clearance_seen,
             "end_reason": self.end_reason,
         }

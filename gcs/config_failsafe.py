@@ -1,0 +1,45 @@
+"""``[gcs.failsafe]``: what every vehicle must do on its own when the GCS is gone (checked before take-off).
+
+Kept apart from :mod:`gcs.onboard_limits`, which does the checking over MAVLink, so loading a config
+needs nothing but pydantic.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:
+    from vehicles.failsafe_params import Policy
+
+Action = Literal["hold", "land", "rtl"]
+
+
+class FailsafeConfig(BaseModel):
+    """``[gcs.failsafe]``: what every vehicle must do on its own, checked (or set) before take-off.
+
+    The default is a careful operator's: GCS lost for 10 s -> land; offboard setpoints lost for 1 s ->
+    hold (so a restarted GCS can ``--resume`` within the 10 s); fence breached -> hold.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    on_gcs_loss: Action = Field("land", description="PX4 NAV_DLL_ACT / ArduPilot FS_GCS_ENABLE")
+    gcs_loss_timeout_s: float = Field(10.0, ge=1.0, le=3600.0,
+                                      description="PX4 COM_DL_LOSS_T / ArduPilot FS_GCS_TIMEOUT (vehicle s)")
+    on_offboard_loss: Action = Field("hold", description="PX4 COM_OBL_RC_ACT (ArduPilot holds by itself)")
+    offboard_loss_timeout_s: float = Field(1.0, gt=0.0, le=600.0,
+                                           description="PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT (vehicle s)")
+    on_fence_breach: Action = Field("hold", description="PX4 GF_ACTION / ArduPilot FENCE_ACTION")
+    on_mismatch: Literal["refuse", "fix"] = Field(
+        "refuse", description="a differing parameter: refuse to fly (with a table) or set it and read it back")
+    fence: Literal["required", "best_effort", "off"] = Field(
+        "required", description="upload the fence; a vehicle that refuses it does not fly unless best_effort")
+
+    def policy(self) -> Policy:
+        from vehicles.failsafe_params import Policy  # the MAVLink side, only when flying
+
+        return Policy(on_gcs_loss=self.on_gcs_loss, gcs_loss_timeout_s=self.gcs_loss_timeout_s,
+                      on_offboard_loss=self.on_offboard_loss, offboard_loss_timeout_s=self.offboard_loss_timeout_s,
+                      on_fence_breach=self.on_fence_breach)

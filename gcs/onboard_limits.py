@@ -1,0 +1,93 @@
+"""Defence in depth: before take-off every vehicle is given the mission's limits to carry itself.
+
+Everything the GCS enforces while it runs (fence, ceiling, what to do when setpoints stop) is
+lost the moment the GCS dies.  So, in the pre-flight phase, for every vehicle of the mission:
+
+1. the fence -- the region grown by ``geofence_margin_m`` -- is uploaded as a FENCE mission, read
+   back and compared (:mod:`vehicles.fence`, :mod:`vehicles.mission_protocol`); the ceiling goes
+   with the failsafe parameters;
+2. the failsafe parameters of its flavour are read and compared with ``[gcs.failsafe]``
+   (:mod:`vehicles.failsafe_params`); with ``on_mismatch = "fix"`` the differing ones are set and
+   read back, with ``"refuse"`` the vehicle does not fly and the table says why.
+
+A vehicle that refuses the fence, returns another one, or keeps a differing parameter does not
+fly: the mission stops in pre-flight (exit 5) with one line per problem.  ``fence = "best_effort"``
+lets a stack without FENCE missions (e.g. MAVSDK's server plugins) fly on the GCS's own fence
+alone, logged as a warning; ``"off"`` skips the upload.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+from gcs.config_failsafe import FailsafeConfig
+from vehicles.commands import Requester
+from vehicles.failsafe_params import Check, check, expected_params, format_table
+from vehicles.fence import ToGeodetic, differences, inclusion_fence
+from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, download, upload
+
+log = logging.getLogger("gcs.onboard")
+
+@dataclass
+class OnboardReport:
+    """What one vehicle carries: the fence's state, the parameter checks, and why it may not fly."""
+
+    sysid: int
+    flavour: str
+    fence: str = "not uploaded"  # "verified", "not supported (best effort)", "off", or the failure
+    checks: list[Check] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def as_record(self) -> dict[str, object]:
+        return {
+            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence,
+            "params": {c.expected.name: {"wanted": c.expected.value, "vehicle": c.actual, "fixed": c.fixed}
+                       for c in self.checks},
+            "problems": self.problems,
+        }
+
+
+async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, to_geodetic: ToGeodetic,
+                 length: float, width: float, margin: float, ceiling_m: float, gcs_sysid: int,
+                 timeout_s: float = 1.0) -> OnboardReport:
+    """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring."""
+    report = OnboardReport(sysid, flavour)
+    if cfg.fence == "off":
+        report.fence = "off"
+    else:
+        fence = inclusion_fence(to_geodetic, length, width, margin)
+        try:
+            await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+            diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
+        except MissionError as exc:
+            diff = [str(exc)]
+        if not diff:
+            report.fence = "verified"
+        elif cfg.fence == "best_effort":
+            report.fence = "not carried (best effort): " + "; ".join(diff)
+            log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, "; ".join(diff))
+        else:
+            report.fence = "refused"
+            report.problems.append(f"sysid {sysid}: fence not carried: {'; '.join(diff)}")
+    if flavour not in ("px4", "ardupilot"):
+        log.warning("sysid %d: flavour %s: its failsafe parameters are unknown, not checked", sysid, flavour)
+        if cfg.fence == "required":
+            report.problems.append(f"sysid {sysid}: failsafe parameters of flavour {flavour!r} cannot be checked "
+                                   f"(set [gcs.failsafe] fence = \"best_effort\" to fly on the GCS's limits alone)")
+        return report
+    expected = expected_params(flavour, cfg.policy(), ceiling_m, gcs_sysid)  # type: ignore[arg-type]
+    report.checks = await check(req, sysid, expected, flavour, fix=cfg.on_mismatch == "fix",  # type: ignore[arg-type]
+                                timeout_s=timeout_s)
+    table = format_table(sysid, report.checks)
+    if any(not c.ok for c in report.checks):
+        report.problems.append(table)
+    elif any(c.fixed for c in report.checks):
+        log.warning("%s", table)
+    else:
+        log.info("%s", table)
+    return report
