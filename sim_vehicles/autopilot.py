@@ -164,8 +164,24 @@ class Autopilot:
             self.say(WARNING if why.startswith("Failsafe") else INFO, why)
         self.mode = mode
 
+    @property
+    def failsafe_latched(self) -> Mode | None:
+        """The mode a data-link-loss failsafe holds the vehicle in while the GCS stays silent, if any.
+
+        As PX4's failsafe state machine: while the condition lasts, its action keeps the vehicle; a
+        MAVLink mode change (from whoever is still talking without a heartbeat) is denied, so the
+        configured landing cannot be undone until a GCS is heard again.
+        """
+        if not (self.datalink_lost and self.armed and self.in_air):
+            return None
+        return {1: Mode.HOLD, 2: Mode.RTL, 3: Mode.LAND}.get(int(self.params["NAV_DLL_ACT"]))
+
     def set_mode(self, mode: Mode, now: float) -> int:
         """DO_SET_MODE / SET_MODE: PX4's rules for which switches are allowed."""
+        latched = self.failsafe_latched
+        if latched is not None and mode is not latched:
+            self.say(WARNING, f"Failsafe {latched.name}: mode change denied")
+            return DENIED
         if mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
             self.say(WARNING, "Switching to Offboard denied: no setpoint stream")
             return DENIED
@@ -266,9 +282,11 @@ class Autopilot:
             self._enter(Mode.RTL, "Geofence breached: RTL")
         elif self.mode is Mode.OFFBOARD and action == 5:
             self._enter(Mode.LAND, "Geofence breached: landing")
-        else:  # keep streaming alive but hold here until a valid setpoint arrives
+        elif self.mode is Mode.OFFBOARD:  # GF_ACTION 1: keep the stream alive but hold here until a valid one
             self.setpoint = Setpoint(Goal(pos_xy=here[:2], pos_z=float(here[2])), now, "local", {})
             self.hold_at = here
+        # In any other mode a refused setpoint changes nothing: it does not count as a stream either, so a
+        # client that only sends points outside the fence can never switch the vehicle to OFFBOARD.
 
     # ------------------------------------------------------------------ time
     def tick(self, now: float, dt: float) -> None:

@@ -67,3 +67,25 @@ def test_an_uploaded_polygon_replaces_the_configured_rectangle():
     assert "outside fence" in ap.current_fence().violation(inside_rect_outside_poly, home)
     assert ap.current_fence().violation(np.array([20.0, 200.0, 10.0]), home) is None
     assert "above ceiling" in ap.current_fence().violation(np.array([20.0, 200.0, 300.0]), home)
+
+
+def test_a_data_link_failsafe_cannot_be_undone_by_a_mode_change_until_a_gcs_is_heard():
+    ap = make(datalink_loss_timeout=5, datalink_loss_action=3, offboard_loss_timeout=30.0)
+    ap.gcs_heartbeat(0.0)
+    t = offboard_at(ap, goal=(220.0, 210.0, 40.0))
+    t = run(ap, t, 10.0, until=lambda a: a.mode is Mode.LAND)
+    assert ap.mode is Mode.LAND
+    assert ap.set_mode(Mode.OFFBOARD, t) != ACCEPTED and ap.set_mode(Mode.HOLD, t) != ACCEPTED
+    assert ap.mode is Mode.LAND and any("mode change denied" in text for _, text in ap.events)
+    ap.gcs_heartbeat(t)  # a GCS is back (e.g. gcs serve --resume): it may take the vehicle again
+    assert ap.set_mode(Mode.HOLD, t) == ACCEPTED
+
+
+def test_setpoints_refused_outside_offboard_do_not_make_a_stream():
+    ap = make(offboard_loss_timeout=30.0)
+    assert ap.arm() == ACCEPTED and ap.takeoff(20.0, 0.0) == ACCEPTED
+    t = run(ap, 0.0, 30.0, until=lambda a: a.mode is Mode.HOLD)
+    out = np.array([600.0, 200.0, 20.0])
+    for _ in range(5):
+        assert not ap.offer_setpoint(Setpoint(Goal(pos_xy=out[:2], pos_z=20.0), t, "local", {}), out)
+    assert ap.set_mode(Mode.OFFBOARD, t) != ACCEPTED and ap.mode is Mode.HOLD

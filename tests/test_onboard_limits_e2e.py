@@ -1,0 +1,78 @@
+"""Defence in depth, end to end: the GCS is killed mid-mission and the vehicles protect themselves.
+
+Real processes on loopback: ``gcs serve`` uploads the fence and sets the failsafe policy of
+config/demo.toml (on GCS loss: hold after the offboard timeout, land after ``gcs_loss_timeout_s``),
+flies, and is killed with SIGKILL at step 2.  A rogue client, also an output of the fleet, then
+tries to lead every vehicle out of the fence.  From the emulator's ground truth: every vehicle
+holds, then lands by itself, ends on the ground disarmed, and none ever leaves the fence.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+from serve_harness import DEMO, fleet, gcs_serve, read_truth
+
+from gcs.config import load_config
+from sim_vehicles.testing import MavClient, local_setpoint
+
+pytestmark = pytest.mark.e2e
+
+SPEEDUP = "10"
+OFFBOARD = 6 << 16  # PX4 custom_mode main mode 6
+
+
+def _wait_truth(path, cond, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists():
+            try:
+                _, ticks = read_truth(path)
+            except ValueError:  # a line being written
+                ticks = []
+            if ticks and cond(ticks):
+                return ticks
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_path):
+    cfg = load_config(DEMO)
+    truth = tmp_path / "truth.jsonl"
+    rogue = MavClient(sysid=200)
+    try:
+        with gcs_serve(tmp_path, "--steps", "20") as gcs:
+            with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}", "--out", rogue.out,
+                       "--truth-log", str(truth)):
+                onboard = gcs.wait_for_record("onboard", count=3, timeout=120)
+                assert all(r["fence"] == "verified" and not r["problems"] for r in onboard), onboard
+                gcs.wait_for_record("step", count=2, timeout=180)
+                gcs.proc.send_signal(signal.SIGKILL)
+                gcs.proc.wait(10)
+                rogue.wait_heartbeats({1, 2, 3}, timeout=20)
+                # The rogue streams, for 3 wall seconds (30 vehicle s at --speedup 10), a point 30 m west of the
+                # region (inside the emulator's own 50 m rectangle, outside the uploaded fence) and asks for
+                # OFFBOARD, without a heartbeat of its own (which would keep the vehicles' datalink alive).
+                end = time.monotonic() + 3.0
+                while time.monotonic() < end:
+                    for sysid in (1, 2, 3):
+                        rogue.send(sysid, local_setpoint(rogue, sysid, 180.0, -30.0, -50.0))
+                        rogue.send(sysid, rogue.mav.set_mode_encode(sysid, 1, OFFBOARD))
+                    rogue.pump(0.1)
+                ticks = _wait_truth(truth, lambda t: all(v["pos"][2] == 0.0 and not v["armed"]
+                                                         for v in t[-1]["vehicles"]), 120,
+                                    "every vehicle on the ground and disarmed")
+    finally:
+        rogue.close()
+    m = cfg.gcs.geofence_margin_m
+    worst = max(max(-v["pos"][0] - m, v["pos"][0] - cfg.region.length - m, -v["pos"][1] - m,
+                    v["pos"][1] - cfg.region.width - m) for r in ticks for v in r["vehicles"])
+    assert worst <= 0.5, f"a vehicle left the fence by {worst:.1f} m"
+    for sysid in (1, 2, 3):
+        modes = [next(v["mode"] for v in r["vehicles"] if v["sysid"] == sysid) for r in ticks]
+        after = modes[max(i for i, mode in enumerate(modes) if mode == "OFFBOARD"):]
+        seen = [mode for i, mode in enumerate(after) if i == 0 or after[i - 1] != mode]
+        assert "LAND" in seen and seen.index("LAND") > 0, f"sysid {sysid}: modes after the kill {seen}"
+        assert "HOLD" in seen[:seen.index("LAND")], f"sysid {sysid}: no hold before the landing: {seen}"
