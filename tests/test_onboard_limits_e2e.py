@@ -76,3 +76,21 @@ def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_pat
         seen = [mode for i, mode in enumerate(after) if i == 0 or after[i - 1] != mode]
         assert "LAND" in seen and seen.index("LAND") > 0, f"sysid {sysid}: modes after the kill {seen}"
         assert "HOLD" in seen[:seen.index("LAND")], f"sysid {sysid}: no hold before the landing: {seen}"
+
+
+def test_differing_failsafe_parameters_are_refused_with_a_table_and_nothing_flies(tmp_path):
+    text = DEMO.read_text().replace('on_mismatch = "fix"', 'on_mismatch = "refuse"')
+    assert 'on_mismatch = "refuse"' in text
+    config = tmp_path / "refuse.toml"
+    config.write_text(text)
+    truth = tmp_path / "truth.jsonl"
+    with gcs_serve(tmp_path, "--steps", "2", config=config) as gcs:
+        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
+                   "--truth-log", str(truth), config=config):
+            code = gcs.wait(timeout=120)
+    out = gcs.stdout + gcs.stderr
+    assert code == 5, out[-3000:]
+    # The emulator boots with NAV_DLL_ACT = 2 (RTL); the policy says land (3): one row per vehicle.
+    assert out.count("NAV_DLL_ACT") >= 3 and "DIFFERS" in out and "GCS lost: land" in out, out[-3000:]
+    _, ticks = read_truth(truth)
+    assert not any(v["armed"] for r in ticks for v in r["vehicles"])
