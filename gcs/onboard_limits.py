@@ -85,7 +85,9 @@ async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, 
                                 timeout_s=timeout_s)
     table = format_table(sysid, report.checks)
     if any(not c.ok for c in report.checks):
-        report.problems.append(table)
+        hint = ("set them on the vehicle, or let the GCS do it: [gcs.failsafe] on_mismatch = \"fix\""
+                if cfg.on_mismatch == "refuse" else "the vehicle kept its values or has no such parameter")
+        report.problems.append(f"{table}\n  ({hint})")
     elif any(c.fixed for c in report.checks):
         log.warning("%s", table)
     else:
