@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gcs.bridges.addresses import WILDCARDS, check_prefix, is_loopback, parse_http_address, parse_mqtt_url
+from gcs.config_failsafe import FailsafeConfig
 
 if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
     from gcs.config import Config
@@ -248,6 +249,7 @@ class GcsConfig(BaseModel):
                                         "(vehicle s per wall s; 1.0 for real autopilots); None = estimate")
 
     bridges: BridgesConfig = BridgesConfig()
+    failsafe: FailsafeConfig = FailsafeConfig()
 
     # issue 11: signing, and the vehicles of the mission by name (empty = any vehicle heard, lowest sysids)
     signing: SigningConfig = SigningConfig()

@@ -27,6 +27,7 @@ from sim_vehicles import px4
 from sim_vehicles.flavours import PX4, Flavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
+from vehicles.fence import Polygon
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -50,11 +51,17 @@ class Fence:
     y1: float
     ceiling: float  # m above home
     max_distance: float = 0.0  # from home, 0 = off
+    # Inclusion polygons uploaded by a ground station (FENCE mission), as (north, east) vertices in the
+    # local frame; when any is set they replace the configured rectangle, as on PX4 and ArduPilot.
+    polygons: tuple[Polygon, ...] = ()
 
     def violation(self, pos: np.ndarray, home: np.ndarray) -> str | None:
         """Why ``pos`` is outside the fence, or None when it is inside."""
         x, y, z = (float(v) for v in pos)
-        if not (self.x0 <= x <= self.x1 and self.y0 <= y <= self.y1):
+        if self.polygons:
+            if not any(p.contains(y, x) for p in self.polygons):
+                return f"({x:.0f},{y:.0f}) outside fence"
+        elif not (self.x0 <= x <= self.x1 and self.y0 <= y <= self.y1):
             return f"({x:.0f},{y:.0f}) outside fence"
         if z > self.ceiling:
             return f"alt {z:.0f}m above ceiling {self.ceiling:.0f}m"
@@ -94,6 +101,7 @@ class Autopilot:
     last_gcs_heartbeat: float | None = None
     datalink_lost: bool = False
     battery_warned: int = 0  # 0 none, 1 low, 2 critical
+    fence_polygons: tuple[Polygon, ...] = ()  # uploaded FENCE, local (north, east) vertices
 
     def __post_init__(self) -> None:
         self.state = KinState.at(*self.home)
@@ -145,6 +153,7 @@ class Autopilot:
             self.fence.y1,
             ceiling=self.params["GF_MAX_VER_DIST"],
             max_distance=self.params["GF_MAX_HOR_DIST"],
+            polygons=self.fence_polygons,
         )
 
     def say(self, severity: int, text: str) -> None:
@@ -160,8 +169,24 @@ class Autopilot:
             self.say(WARNING if why.startswith("Failsafe") else INFO, why)
         self.mode = mode
 
+    @property
+    def failsafe_latched(self) -> Mode | None:
+        """The mode a data-link-loss failsafe holds the vehicle in while the GCS stays silent, if any.
+
+        As PX4's failsafe state machine: while the condition lasts, its action keeps the vehicle; a
+        MAVLink mode change (from whoever is still talking without a heartbeat) is denied, so the
+        configured landing cannot be undone until a GCS is heard again.
+        """
+        if not (self.datalink_lost and self.armed and self.in_air):
+            return None
+        return {1: Mode.HOLD, 2: Mode.RTL, 3: Mode.LAND}.get(int(self.params["NAV_DLL_ACT"]))
+
     def set_mode(self, mode: Mode, now: float) -> int:
         """DO_SET_MODE / SET_MODE: PX4's rules for which switches are allowed."""
+        latched = self.failsafe_latched
+        if latched is not None and mode is not latched:
+            self.say(WARNING, f"Failsafe {latched.name}: mode change denied")
+            return DENIED
         if mode is Mode.OFFBOARD and not self.setpoint_streaming(now):
             if self.flavour.offboard_needs_stream:
                 self.say(WARNING, "Switching to Offboard denied: no setpoint stream")
@@ -263,11 +288,18 @@ class Autopilot:
     def _fence_refusal(self, text: str, now: float) -> None:
         self.say(CRITICAL, text)
         here = self.state.pos.copy()
-        if self.mode is Mode.OFFBOARD and int(self.params["GF_ACTION"]) == 2:
+        action = int(self.params["GF_ACTION"])
+        if self.mode is Mode.OFFBOARD and action == 2:
             self._enter(Mode.HOLD)
-        else:  # keep streaming alive but hold here until a valid setpoint arrives
+        elif self.mode is Mode.OFFBOARD and action == 3:
+            self._enter(Mode.RTL, "Geofence breached: RTL")
+        elif self.mode is Mode.OFFBOARD and action == 5:
+            self._enter(Mode.LAND, "Geofence breached: landing")
+        elif self.mode is Mode.OFFBOARD:  # GF_ACTION 1: keep the stream alive but hold here until a valid one
             self.setpoint = Setpoint(Goal(pos_xy=here[:2], pos_z=float(here[2])), now, "local", {})
             self.hold_at = here
+        # In any other mode a refused setpoint changes nothing: it does not count as a stream either, so a
+        # client that only sends points outside the fence can never switch the vehicle to OFFBOARD.
 
     # ------------------------------------------------------------------ time
     def tick(self, now: float, dt: float) -> None:
@@ -347,7 +379,13 @@ class Autopilot:
         p = self.params
         if self.mode is Mode.OFFBOARD and self.setpoint is not None and not self.setpoint_streaming(now):
             if self.flavour.position_targets_expire:
-                self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
+                action = int(p.get("COM_OBL_RC_ACT", 5))
+                if action == 3:
+                    self._enter(Mode.RTL, "Failsafe: offboard lost, RTL")
+                elif action == 4:
+                    self._enter(Mode.LAND, "Failsafe: offboard lost, landing")
+                else:
+                    self._enter(Mode.HOLD, "Failsafe: offboard lost, holding")
             elif self.setpoint.goal.pos_xy is None or self.setpoint.goal.pos_z is None:
                 # ArduCopter GUID_TIMEOUT: a velocity target that is not renewed stops; it stays GUIDED
                 self.setpoint = None
