@@ -35,7 +35,8 @@ class OnboardReport:
 
     sysid: int
     flavour: str
-    fence: str = "not uploaded"  # "verified", "not supported (best effort)", "off", or the failure
+    fence: str = "not uploaded"  # "verified", "not carried (best effort): why", "off", or "refused"
+    failsafe: str = "checked"  # "checked" (see checks), or "unknown" for a flavour without a parameter table
     checks: list[Check] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
 
@@ -45,7 +46,7 @@ class OnboardReport:
 
     def as_record(self) -> dict[str, object]:
         return {
-            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence,
+            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence, "failsafe": self.failsafe,
             "params": {c.expected.name: {"wanted": c.expected.value, "vehicle": c.actual, "fixed": c.fixed}
                        for c in self.checks},
             "problems": self.problems,
@@ -75,10 +76,11 @@ async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, 
             report.fence = "refused"
             report.problems.append(f"sysid {sysid}: fence not carried: {'; '.join(diff)}")
     if flavour not in ("px4", "ardupilot"):
-        log.warning("sysid %d: flavour %s: its failsafe parameters are unknown, not checked", sysid, flavour)
-        if cfg.fence == "required":
-            report.problems.append(f"sysid {sysid}: failsafe parameters of flavour {flavour!r} cannot be checked "
-                                   f"(set [gcs.failsafe] fence = \"best_effort\" to fly on the GCS's limits alone)")
+        # A stack we know no parameter names of (MAVSDK's server plugins, a home-made autopilot): what it
+        # does without us is unknown, and said so in the log and the report rather than guessed.
+        log.warning("sysid %d: flavour %s: its failsafe parameters are unknown to the GCS, not checked",
+                    sysid, flavour)
+        report.failsafe = "unknown"
         return report
     expected = expected_params(flavour, cfg.policy(), ceiling_m, gcs_sysid)  # type: ignore[arg-type]
     report.checks = await check(req, sysid, expected, flavour, fix=cfg.on_mismatch == "fix",  # type: ignore[arg-type]

@@ -151,8 +151,8 @@ class Autopilot:
             self.fence.y0,
             self.fence.x1,
             self.fence.y1,
-            ceiling=self.params["GF_MAX_VER_DIST"],
-            max_distance=self.params["GF_MAX_HOR_DIST"],
+            ceiling=self.flavour.ceiling(self.params),
+            max_distance=self.flavour.max_distance(self.params),
             polygons=self.fence_polygons,
         )
 
@@ -243,7 +243,7 @@ class Autopilot:
         if z <= 0:
             self.say(CRITICAL, f"Takeoff denied: altitude {z:.1f}m")
             return DENIED
-        if self.flavour.takeoff_checks_ceiling and z > self.params["GF_MAX_VER_DIST"]:
+        if self.flavour.takeoff_checks_ceiling and z > self.flavour.ceiling(self.params):
             self.say(CRITICAL, f"Takeoff denied: {z:.0f}m above ceiling")
             return DENIED
         self.takeoff_z = z
@@ -288,7 +288,7 @@ class Autopilot:
     def _fence_refusal(self, text: str, now: float) -> None:
         self.say(CRITICAL, text)
         here = self.state.pos.copy()
-        action = int(self.params["GF_ACTION"])
+        action = self.flavour.fence_action(self.params)
         if self.mode is Mode.OFFBOARD and action == 2:
             self._enter(Mode.HOLD)
         elif self.mode is Mode.OFFBOARD and action == 3:
@@ -379,7 +379,7 @@ class Autopilot:
         p = self.params
         if self.mode is Mode.OFFBOARD and self.setpoint is not None and not self.setpoint_streaming(now):
             if self.flavour.position_targets_expire:
-                action = int(p.get("COM_OBL_RC_ACT", 5))
+                action = self.flavour.offboard_loss_action(p)
                 if action == 3:
                     self._enter(Mode.RTL, "Failsafe: offboard lost, RTL")
                 elif action == 4:
@@ -423,7 +423,7 @@ def default_params(emu: Any, ceiling: float, sysid: int, flavour: Flavour = PX4)
         own = default_value(flavour, spec, emu)
         if own is not None:
             values[spec.name] = own
-        elif spec.name == "GF_MAX_VER_DIST":
+        elif spec.name in ("GF_MAX_VER_DIST", "FENCE_ALT_MAX"):
             values[spec.name] = ceiling
         elif spec.name == "MAV_SYS_ID":
             values[spec.name] = float(sysid)

@@ -39,13 +39,24 @@ AC_DECODE = {AC_GUIDED: Mode.OFFBOARD, AC_LOITER: Mode.HOLD, AC_BRAKE: Mode.HOLD
 FS_GCS_ACTION = {0: 0, 1: 2, 2: 2, 3: 2, 4: 3, 5: 3, 6: 2, 7: 1}
 NAV_DLL_TO_FS_GCS = {0: 0, 1: 7, 2: 1, 3: 5}
 
+# ArduCopter FENCE_ACTION -> the shared state machine's refusal action (PX4 GF_ACTION codes: 1 warn, 2 hold,
+# 3 RTL, 5 land): 0 report only, 1 RTL or land, 2 always land, 3 SmartRTL or RTL, 4 brake or land, 5 SmartRTL or land
+FENCE_ACTION_TO_GF = {0: 1, 1: 3, 2: 5, 3: 3, 4: 2, 5: 3}
+GF_TO_FENCE_ACTION = {1: 0, 2: 4, 3: 1, 5: 2}
+FENCE_TYPE_ALT_MAX = 1
+
 _ARDUPILOT_ONLY = (
     ParamSpec("FS_GCS_ENABLE", INT32, 0, 7, None, allowed=tuple(FS_GCS_ACTION)),
     ParamSpec("FS_GCS_TIMEOUT", REAL32, 2.0, 120.0, "datalink_loss_timeout"),
     ParamSpec("GUID_TIMEOUT", REAL32, 0.1, 5.0 * 60, "offboard_loss_timeout"),
     ParamSpec("SYSID_MYGCS", INT32, 1, 255, None, default=255.0),
+    ParamSpec("FENCE_ENABLE", INT32, 0, 1, None, default=0.0, allowed=(0, 1)),
+    ParamSpec("FENCE_TYPE", INT32, 0, 15, None, default=7.0),
+    ParamSpec("FENCE_ALT_MAX", REAL32, 10.0, 1000.0, None),  # filled from the resolved ceiling
+    ParamSpec("FENCE_ACTION", INT32, 0, 5, None, allowed=tuple(FENCE_ACTION_TO_GF)),
 )
-_PX4_FAILSAFE = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT"}
+_PX4_ONLY = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "GF_MAX_VER_DIST", "GF_ACTION",
+             "GF_MAX_HOR_DIST"}
 
 
 @dataclass(frozen=True)
@@ -61,6 +72,7 @@ class Flavour:
     offboard_needs_stream: bool
     position_targets_expire: bool  # a position setpoint stream that stops ends OFFBOARD/GUIDED
     system_time_boot_zero: bool
+    bytewise_params: bool = True  # PARAM_VALUE integers bytewise in the float (PX4); ArduPilot casts them
     sw_version: int = (1 << 24) | (15 << 16) | 255  # AUTOPILOT_VERSION.flight_sw_version (PX4 v1.15.0 official)
 
     @property
@@ -99,6 +111,32 @@ class Flavour:
     def offboard_timeout(self, p: dict[str, float]) -> float:
         return p["GUID_TIMEOUT"] if self.name == "ardupilot" else p["COM_OF_LOSS_T"]
 
+    def ceiling(self, p: dict[str, float]) -> float:
+        """The altitude limit above home the vehicle enforces itself (inf: none)."""
+        if self.name == "ardupilot":
+            on = int(p["FENCE_ENABLE"]) == 1 and int(p["FENCE_TYPE"]) & FENCE_TYPE_ALT_MAX
+            return p["FENCE_ALT_MAX"] if on else float("inf")
+        return p["GF_MAX_VER_DIST"]
+
+    def max_distance(self, p: dict[str, float]) -> float:
+        return 0.0 if self.name == "ardupilot" else p["GF_MAX_HOR_DIST"]
+
+    def fence_action(self, p: dict[str, float]) -> int:
+        """What a fence breach does, in PX4's GF_ACTION codes (1 warn, 2 hold, 3 RTL, 5 land)."""
+        if self.name == "ardupilot":
+            return FENCE_ACTION_TO_GF.get(int(p["FENCE_ACTION"]), 3)
+        return int(p["GF_ACTION"])
+
+    def offboard_loss_action(self, p: dict[str, float]) -> int:
+        """After the offboard timeout, in PX4's COM_OBL_RC_ACT codes (3 RTL, 4 land, 5 hold)."""
+        return int(p.get("COM_OBL_RC_ACT", 5))
+
+    def encode_param(self, kind: int, value: float) -> float:
+        return px4.encode_value(kind, value) if self.bytewise_params else float(value)
+
+    def decode_param(self, kind: int, raw: float) -> float:
+        return px4.decode_value(kind, raw) if self.bytewise_params else float(raw)
+
     def counts_gcs_heartbeat(self, p: dict[str, float], sysid: int) -> bool:
         return self.name != "ardupilot" or sysid == int(p["SYSID_MYGCS"])
 
@@ -108,9 +146,10 @@ PX4 = Flavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relative=False,
               system_time_boot_zero=False)
 ARDUPILOT = Flavour(
     "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA,
-    tuple(p for p in px4.PARAMS if p.name not in _PX4_FAILSAFE) + _ARDUPILOT_ONLY,
+    tuple(p for p in px4.PARAMS if p.name not in _PX4_ONLY) + _ARDUPILOT_ONLY,
     takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
     offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
+    bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
 )
 GENERIC = Flavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
@@ -127,4 +166,8 @@ def default_value(flavour: Flavour, spec: ParamSpec, emu: Any) -> float | None:
         return spec.default
     if spec.name == "FS_GCS_TIMEOUT":
         return max(spec.low, float(emu.datalink_loss_timeout))
+    if spec.name in ("FENCE_ENABLE", "FENCE_TYPE"):
+        return spec.default
+    if spec.name == "FENCE_ACTION":
+        return float(GF_TO_FENCE_ACTION.get(int(emu.fence_action), 1))
     return None

@@ -428,7 +428,7 @@ class Vehicle:
     def _param_value(self, index: int) -> Any:
         params = self.ap.flavour.params
         spec = params[index]
-        value = px4.encode_value(spec.kind, self.ap.params[spec.name])
+        value = self.ap.flavour.encode_param(spec.kind, self.ap.params[spec.name])
         return self.mav.param_value_encode(spec.name.encode(), value, spec.kind, len(params), index)
 
     def _on_param_request_list(self, msg: Any) -> None:
@@ -452,7 +452,7 @@ class Vehicle:
             self.ap.say(WARNING, f"Unknown parameter {name}")
             return
         spec = self.ap.flavour.params[index]
-        value = px4.decode_value(spec.kind, msg.param_value)
+        value = self.ap.flavour.decode_param(spec.kind, msg.param_value)
         slack = 1e-6 * max(1.0, abs(spec.low), abs(spec.high))  # the value came as a float32
         ok = (
             name not in px4.READ_ONLY

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
 
-from serve_harness import Gcs, fleet, gcs_serve, read_truth
+from serve_harness import DEMO, Gcs, fleet, gcs_serve, read_truth
 
 
 @dataclass
@@ -91,7 +91,11 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
     from serve_harness import ENV
 
     truth = log_dir / "truth.jsonl"
-    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args) as gcs:
+    # MAVSDK's server plugins have no FENCE mission (gap 7 in the README): these vehicles fly on the GCS's
+    # own fence alone, which the operator must allow explicitly.
+    config = log_dir / "mavsdk.toml"
+    config.write_text(DEMO.read_text().replace("[gcs.failsafe]", '[gcs.failsafe]\nfence = "best_effort"', 1))
+    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args, config=config) as gcs:
         cmd = [sys.executable, str(MAVSDK_VEHICLE), "--count", "3", "--gcs", f"127.0.0.1:{gcs.port}",
                "--truth", str(truth)]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)

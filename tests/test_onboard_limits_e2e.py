@@ -94,3 +94,20 @@ def test_differing_failsafe_parameters_are_refused_with_a_table_and_nothing_flie
     assert out.count("NAV_DLL_ACT") >= 3 and "DIFFERS" in out and "GCS lost: land" in out, out[-3000:]
     _, ticks = read_truth(truth)
     assert not any(v["armed"] for r in ticks for v in r["vehicles"])
+
+
+def test_an_ardupilot_that_would_ignore_our_heartbeat_is_reported(tmp_path):
+    """ArduPilot's GCS failsafe counts only SYSID_MYGCS's heartbeats: a GCS of another sysid is refused, saying so."""
+    text = DEMO.read_text().replace('on_mismatch = "fix"', 'on_mismatch = "refuse"').replace(
+        "[gcs]\n", "[gcs]\nsysid = 250\n", 1)
+    assert "sysid = 250" in text
+    config = tmp_path / "ardupilot.toml"
+    config.write_text(text)
+    with gcs_serve(tmp_path, "--steps", "2", config=config) as gcs:
+        with fleet("--count", "3", "--speedup", SPEEDUP, "--autopilot", "ardupilot",
+                   "--out", f"127.0.0.1:{gcs.port}", config=config):
+            code = gcs.wait(timeout=120)
+    out = gcs.stdout + gcs.stderr
+    assert code == 5, out[-3000:]
+    assert out.count("SYSID_MYGCS") >= 3 and "the only sysid whose heartbeat counts" in out, out[-3000:]
+    assert "FENCE_ENABLE" in out and "FS_GCS_ENABLE" in out  # ArduPilot's own names, not PX4's
