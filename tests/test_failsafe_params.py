@@ -159,3 +159,10 @@ def test_a_refused_set_and_a_missing_parameter_stay_reported():
             veh.peer.close(), link.close()
 
     run(body())
+
+
+@pytest.mark.unit
+def test_a_bitmask_needs_its_bits_not_its_exact_value():
+    fence_type = next(e for e in expected_params("ardupilot", POLICY, 120.0, 255) if e.name == "FENCE_TYPE")
+    assert fence_type.matches(5.0) and fence_type.matches(7.0) and fence_type.matches(13.0)
+    assert not fence_type.matches(4.0) and not fence_type.matches(3.0)

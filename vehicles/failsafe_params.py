@@ -61,12 +61,16 @@ class Expected:
     value: float
     kind: int
     why: str
+    bits: bool = False  # a bitmask: the vehicle's value must have (at least) these bits set
+
 
     @property
     def is_int(self) -> bool:
         return self.kind not in (REAL32, REAL64)
 
     def matches(self, actual: float) -> bool:
+        if self.bits:
+            return math.isfinite(actual) and (round(actual) & round(self.value)) == round(self.value)
         if self.is_int:
             return math.isfinite(actual) and round(actual) == round(self.value)
         return math.isfinite(actual) and abs(actual - self.value) <= 1e-3 * max(1.0, abs(self.value))
@@ -104,7 +108,8 @@ def expected_params(flavour: Flavour, policy: Policy, ceiling_m: float, gcs_sysi
             Expected("FS_GCS_TIMEOUT", p.gcs_loss_timeout_s, REAL32, "GCS heartbeat lost after"),
             Expected("SYSID_MYGCS", float(gcs_sysid), INT16, "the only sysid whose heartbeat counts"),
             Expected("FENCE_ENABLE", 1.0, INT8, "fence enforced on board"),
-            Expected("FENCE_TYPE", float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON), INT8, "ceiling and polygon"),
+            Expected("FENCE_TYPE", float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON), INT8, "ceiling and polygon (bits 1, 4)",
+                     bits=True),
             Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
             Expected("FENCE_ACTION", ARDU_FENCE_ACTION[p.on_fence_breach], INT8,
                      f"fence breached: {p.on_fence_breach}"),
