@@ -23,7 +23,15 @@ Why it looks like this:
   tlog (:data:`UNKNOWN_TLOG_PER_S`), and log lines per key and per second (``vehicles.lograte``);
   each limit has a counter in :class:`LinkStats`.
 
-The link knows nothing about vehicles beyond their sysid and address; state, commands and the
+* Several links, one vehicle: besides UDP sockets the link can own serial lines (telemetry radios,
+  :meth:`MavLink.open_serial`).  A vehicle heard on several of them is one vehicle with several
+  *routes*; the second copy of a frame is dropped (:mod:`vehicles.dedup`), commands and setpoints go
+  over the best live route (fewest sequence gaps, then the freshest), our HEARTBEAT over every live
+  one, and a route that falls silent while another still carries the vehicle is a warning, not a
+  link loss.  A UDP route's address follows the conflict rule above, per link; a serial line is
+  point to point, so it has no address to hijack.
+
+The link knows nothing about vehicles beyond their sysid and routes; state, commands and the
 mission subscribe with :meth:`MavLink.add_handler`.
 """
 
@@ -38,6 +46,7 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any, Protocol
 
+from vehicles.dedup import DuplicateFilter, frame_key
 from vehicles.lograte import LogLimiter
 from vehicles.signing import Signing, Verdict, redact
 
@@ -86,25 +95,143 @@ class LinkStats:
     unknown_ids_unlogged: int = 0  # unknown message ids past MAX_UNKNOWN_LOGGED
     tlog_unknown_skipped: int = 0  # unknown or allowed-unsigned frames past UNKNOWN_TLOG_PER_S
     log_lines_suppressed: int = 0
+    duplicates_dropped: int = 0  # the second copy of a frame heard on another link (or twice)
+    route_losses: int = 0  # a route fell silent while another still carried the vehicle
+    tx_dropped_backlog: int = 0  # frames a serial line could not take in time (its buffer was full)
     per_sysid_rx: dict[int, int] = field(default_factory=dict)
 
 
 @dataclass
-class Peer:
-    address: Address
+class Route:
+    """One way to a vehicle: a link and, on UDP, the address the vehicle speaks from there."""
+
+    link: str
+    address: Address | None
     last_heard: float
+    frames: int = 0
+    lost: float = 0.0  # sequence gaps, exponentially forgotten (per about 200 frames)
+    last_seq: dict[int, int] = field(default_factory=dict)  # compid -> last sequence number
+    silent: bool = False  # reported silent (and not heard since)
+
+    def heard(self, seq: int, compid: int, now: float) -> None:
+        self.last_heard = now
+        last = self.last_seq.get(compid)
+        gap = 0 if last is None else (seq - last - 1) % 256
+        self.last_seq[compid] = seq
+        decay = 0.995
+        self.frames = self.frames + 1
+        self.lost = self.lost * decay + (gap if gap < 128 else 0)
+
+    @property
+    def loss(self) -> float:
+        """Estimated share of frames lost on this route recently (0..1)."""
+        window = min(self.frames, 200)
+        return 0.0 if window == 0 else min(1.0, self.lost / (window + self.lost))
+
+
+@dataclass
+class Peer:
+    """A vehicle (sysid) as the link knows it: its routes, one per link it was heard on."""
+
+    routes: dict[str, Route]
+
+    @classmethod
+    def on(cls, link: str, address: Address | None, now: float) -> Peer:
+        return cls({link: Route(link, address, now)})
+
+    @property
+    def address(self) -> Address | None:
+        """The UDP address of its first UDP route (None if it is heard on serial lines only)."""
+        return next((r.address for r in self.routes.values() if r.address is not None), None)
+
+    @property
+    def last_heard(self) -> float:
+        return max(r.last_heard for r in self.routes.values())
+
+    def best(self, now: float, timeout_s: float) -> Route:
+        """The live route with the fewest recent losses (then the freshest); the freshest if none is live."""
+        live = [r for r in self.routes.values() if now - r.last_heard <= timeout_s]
+        if not live:
+            return max(self.routes.values(), key=lambda r: r.last_heard)
+        return min(live, key=lambda r: (round(r.loss, 2), -r.last_heard))
+
+    def live(self, now: float, timeout_s: float) -> list[Route]:
+        return [r for r in self.routes.values() if now - r.last_heard <= timeout_s]
+
+
+class _Wire(Protocol):
+    """A link's way out: a UDP socket (to an address) or a serial line (address ignored)."""
+
+    def write(self, buf: bytes, address: Address | None) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: MavLink) -> None:
-        self.link = link
+    def __init__(self, link: MavLink, name: str) -> None:
+        self.link, self.name = link, name
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.link._on_datagram(data, (addr[0], addr[1]))
+        self.link._on_datagram(data, (addr[0], addr[1]), self.name)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable after a vehicle died: expected, the watchdog reports the loss.
         log.debug("udp error: %s", exc)
+
+    def write(self, buf: bytes, address: Address | None) -> None:
+        if self.transport is not None and address is not None:
+            self.transport.sendto(buf, address)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+
+class _SerialProtocol(asyncio.Protocol):
+    """A serial line (pyserial-asyncio-fast): a byte stream, framed by the link's stream parser."""
+
+    def __init__(self, link: MavLink, name: str, max_backlog: int) -> None:
+        self.link, self.name, self.max_backlog = link, name, max_backlog
+        self.transport: asyncio.WriteTransport | None = None
+        self.closed = asyncio.get_running_loop().create_future()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def data_received(self, data: bytes) -> None:
+        self.link._on_stream(data, self.name)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        log.warning("%s closed%s", self.name, f": {exc}" if exc else "")
+        self.transport = None
+        if not self.closed.done():
+            self.closed.set_result(None)
+
+    def write(self, buf: bytes, address: Address | None) -> None:
+        """Queue ``buf``; a radio that cannot keep up drops what would wait longer than its backlog allows."""
+        t = self.transport
+        if t is None or t.is_closing():
+            return
+        if t.get_write_buffer_size() + len(buf) > self.max_backlog:
+            self.link.stats.tx_dropped_backlog += 1
+            return
+        t.write(buf)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+
+def frame_seq(frame: bytes) -> int:
+    return frame[4] if frame[0] == 0xFD else frame[2]
+
+
+def frame_compid(frame: bytes) -> int:
+    return frame[6] if frame[0] == 0xFD else frame[4]
 
 
 def open_dialect(dialect: ModuleType | None = None) -> ModuleType:
@@ -151,30 +278,61 @@ class MavLink:
         self._limiter = LogLimiter(HIJACK_WARN_INTERVAL_S, clock=clock)
         self._unknown_tokens = UNKNOWN_TLOG_PER_S
         self._unknown_refill = clock()
-        self._parsers: OrderedDict[Address, Any] = OrderedDict()
+        self._parsers: OrderedDict[tuple[str, Address], Any] = OrderedDict()
+        self._stream_parsers: dict[str, Any] = {}
         self._handlers: list[Handler] = []
-        self._transport: asyncio.DatagramTransport | None = None
+        self._wires: dict[str, _Wire] = {}  # link name -> its way out, in the order opened
+        self._udp_names: list[str] = []
+        self.dedup = DuplicateFilter()
         self._hijack_warned: dict[int, float] = {}
         self._unknown_logged: set[str] = set()
 
     # ------------------------------------------------------------ lifecycle
     async def open(self, host: str = "127.0.0.1", port: int = 14550) -> Address:
+        """Listen on one more UDP socket (``gcs serve --udp``, repeatable); returns its address."""
         loop = asyncio.get_running_loop()
-        transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), local_addr=(host, port))
-        self._transport = transport  # type: ignore[assignment]
-        return self.local_address
+        proto = _Protocol(self, "")
+        transport, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
+        bound = transport.get_extra_info("sockname")[:2]
+        proto.name = f"udp {bound[0]}:{bound[1]}"
+        self._wires[proto.name] = proto
+        self._udp_names.append(proto.name)
+        return bound[0], bound[1]
+
+    async def open_serial(self, device: str, baud: int = 57600, max_backlog_s: float = 0.5) -> str:
+        """Open a serial line (a telemetry radio, ``gcs serve --serial DEVICE[:BAUD]``); returns the link's name.
+
+        Frames that would wait longer than ``max_backlog_s`` in the output buffer are dropped and
+        counted: a setpoint that arrives a second late is worse than one that does not arrive.
+        """
+        import serial_asyncio_fast  # the serial transport, only when a serial link is asked for
+
+        loop = asyncio.get_running_loop()
+        name = f"serial {device}"
+        backlog = max(256, int(baud / 10 * max_backlog_s))
+        _, proto = await serial_asyncio_fast.create_serial_connection(
+            loop, lambda: _SerialProtocol(self, name, backlog), device, baudrate=baud)
+        self._wires[name] = proto
+        return name
 
     @property
     def local_address(self) -> Address:
-        assert self._transport is not None, "link not open"
-        host, port = self._transport.get_extra_info("sockname")[:2]
+        """The first UDP socket's address."""
+        assert self._udp_names, "link not open"
+        transport = self._wires[self._udp_names[0]].transport  # type: ignore[attr-defined]
+        host, port = transport.get_extra_info("sockname")[:2]
         return host, port
+
+    @property
+    def links(self) -> list[str]:
+        return list(self._wires)
 
     def close(self) -> None:
         self.signing.save()
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        for wire in self._wires.values():
+            wire.close()
+        self._wires.clear()
+        self._udp_names.clear()
 
     def add_handler(self, handler: Handler, unsigned: bool = False) -> None:
         """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones."""
@@ -188,23 +346,43 @@ class MavLink:
                 table.remove(handler)
 
     # -------------------------------------------------------------- receive
-    def _parser(self, addr: Address) -> Any:
-        p = self._parsers.get(addr)
+    def _new_parser(self) -> Any:
+        p = self.dialect.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        p.robust_parsing = True
+        return p
+
+    def _parser(self, addr: Address, link: str = "") -> Any:
+        p = self._parsers.get((link, addr))
         if p is None:
-            p = self.dialect.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
-            p.robust_parsing = True
-            self._parsers[addr] = p
+            p = self._parsers[(link, addr)] = self._new_parser()
             while len(self._parsers) > MAX_PARSERS:
                 self._parsers.popitem(last=False)
             if len(self._hijack_warned) > MAX_PARSERS:
                 self._hijack_warned.clear()
         return p
 
-    def _on_datagram(self, data: bytes, addr: Address) -> None:
+    def _on_stream(self, data: bytes, link: str) -> None:
+        """Bytes from a serial line: a stream, so a frame may span two reads (the parser keeps the rest)."""
+        st = self.stats
+        st.rx_bytes += len(data)
+        parser = self._stream_parsers.get(link)
+        if parser is None:
+            parser = self._stream_parsers[link] = self._new_parser()
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - as for datagrams: never let a peer raise into the loop
+            msgs = []
+            st.dropped_bad += 1
+        now = self.clock()
+        for msg in msgs:
+            self._on_message(msg, None, now, link)
+
+    def _on_datagram(self, data: bytes, addr: Address, link: str = "") -> None:
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
-        parser = self._parser(addr)
+        link = link or (self._udp_names[0] if self._udp_names else "udp")
+        parser = self._parser(addr, link)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises on some malformed frames even when robust
@@ -219,9 +397,9 @@ class MavLink:
             parser.expected_length = self.dialect.HEADER_LEN_V1 + 2
         now = self.clock()
         for msg in msgs:
-            self._on_message(msg, addr, now)
+            self._on_message(msg, addr, now, link)
 
-    def _on_message(self, msg: Any, addr: Address, now: float) -> None:
+    def _on_message(self, msg: Any, addr: Address | None, now: float, link: str = "udp") -> None:
         st = self.stats
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
@@ -233,6 +411,22 @@ class MavLink:
             sysid = frame[5] if frame[0] == 0xFD else frame[3]
         if sysid == self.sysid or sysid == 0:
             st.dropped_own += 1
+            return
+        key = frame_key(frame)
+        first_link = self.dedup.seen(key, now) if key is not None else None
+        # With signing, an identical frame on the *same* link is a replay, for the signature check to count.
+        if first_link is not None and not (self.signing.enabled and first_link == link):
+            # The copy of a frame already taken, from another link (or the same one twice): it only
+            # tells that this route is alive -- and, with signing, only on a route already known.
+            route = self._route(sysid, link, addr)
+            if route is None and not self.signing.enabled:
+                if not self._accept_address(sysid, addr, now, link):
+                    st.dropped_hijack += 1  # a copy from an address that does not own the sysid: a conflict
+                    return
+                route = self._route(sysid, link, addr)
+            st.duplicates_dropped += 1
+            if route is not None:
+                route.heard(frame_seq(frame), frame_compid(frame), now)
             return
         verdict = self.signing.check(frame)
         setattr(st, verdict.value, getattr(st, verdict.value) + 1)
@@ -249,9 +443,14 @@ class MavLink:
             self._record(frame, True, now)
             self._dispatch(self._unsigned_handlers, msg, mtype, sysid)
             return
-        if not self._accept_address(sysid, addr, now):
+        if not self._accept_address(sysid, addr, now, link):
             st.dropped_hijack += 1
             return
+        if key is not None:
+            self.dedup.add(key, now, link)
+        route = self._route(sysid, link, addr)
+        if route is not None:
+            route.heard(frame_seq(frame), frame_compid(frame), now)
         st.rx_messages += 1
         st.per_sysid_rx[sysid] = st.per_sysid_rx.get(sysid, 0) + 1
         unknown = mtype.startswith("UNKNOWN")
@@ -297,21 +496,32 @@ class MavLink:
             self._unknown_tokens -= 1.0
         self.recorder.write(frame)
 
-    def _accept_address(self, sysid: int, addr: Address, now: float) -> bool:
-        """Whether ``addr`` may speak for ``sysid``; only verified frames (or, without a key, any) get here."""
+    def _route(self, sysid: int, link: str, addr: Address | None) -> Route | None:
+        peer = self.peers.get(sysid)
+        route = peer.routes.get(link) if peer is not None else None
+        return route if route is not None and route.address == addr else None
+
+    def _accept_address(self, sysid: int, addr: Address | None, now: float, link: str = "") -> bool:
+        """Whether ``addr`` may speak for ``sysid`` on ``link``; only verified frames (or, without a key, any) get here."""
+        link = link or (self._udp_names[0] if self._udp_names else "udp")
         peer = self.peers.get(sysid)
         if peer is None:
-            self.peers[sysid] = Peer(addr, now)
-            log.info("sysid %d heard from %s:%d", sysid, *addr)
+            self.peers[sysid] = Peer.on(link, addr, now)
+            log.info("sysid %d heard on %s%s", sysid, link, f" from {addr[0]}:{addr[1]}" if addr else "")
             return True
-        if peer.address == addr:
-            peer.last_heard = now
+        route = peer.routes.get(link)
+        if route is None:
+            peer.routes[link] = Route(link, addr, now)
+            log.info("sysid %d also heard on %s%s", sysid, link, f" from {addr[0]}:{addr[1]}" if addr else "")
             return True
-        if now - peer.last_heard > self.link_timeout_s:
-            log.warning("sysid %d moved from %s:%d to %s:%d after %.1f s of silence", sysid, *peer.address, *addr,
-                        now - peer.last_heard)
-            old = peer.address
-            self.peers[sysid] = Peer(addr, now)
+        if route.address == addr:
+            route.last_heard = now
+            return True
+        if now - route.last_heard > self.link_timeout_s:
+            log.warning("sysid %d moved from %s:%d to %s:%d after %.1f s of silence", sysid, *route.address, *addr,
+                        now - route.last_heard)
+            old = route.address
+            peer.routes[link] = Route(link, addr, now)
             self._notify_conflict(sysid, old, addr, True)
             return True
         key = sysid  # one warning per sysid and interval, however many addresses the intruder uses
@@ -321,9 +531,9 @@ class MavLink:
             self.stats.hijack_warnings += 1
             log.warning(
                 "SYSID CONFLICT: sysid %d speaks from %s:%d while %s:%d owns it; packets from the newcomer dropped",
-                sysid, *addr, *peer.address,
+                sysid, *addr, *route.address,
             )
-            self._notify_conflict(sysid, peer.address, addr, False)
+            self._notify_conflict(sysid, route.address, addr, False)
         return False
 
     def _notify_conflict(self, sysid: int, owner: Address, other: Address, moved: bool) -> None:
@@ -342,37 +552,90 @@ class MavLink:
         return bytes(buf)
 
     def send(self, sysid: int, msg: Any) -> bool:
-        """Send ``msg`` to the address learnt for ``sysid``; False when it was never heard."""
+        """Send ``msg`` over ``sysid``'s best route; False when it was never heard."""
         peer = self.peers.get(sysid)
-        if peer is None or self._transport is None:
+        if peer is None or not self._wires:
             self.stats.tx_no_address += 1
             return False
-        self._send_to(self.encode(msg), peer.address)
+        route = peer.best(self.clock(), self.route_timeout_s)
+        self._write(self.encode(msg), route.link, route.address)
         return True
 
     def send_to(self, msg: Any, address: Address) -> None:
-        self._send_to(self.encode(msg), address)
+        """To an address on the first UDP socket (a vehicle not heard yet, a test)."""
+        if self._udp_names:
+            self._write(self.encode(msg), self._udp_names[0], address)
 
     def broadcast(self, msg: Any) -> int:
-        """Send one encoding of ``msg`` to every known vehicle of the mission (our HEARTBEAT); recorded once."""
-        if self._transport is None or not self.peers:
+        """One encoding of ``msg`` over every live route of every vehicle of the mission (our HEARTBEAT); recorded once."""
+        if not self._wires or not self.peers:
             return 0
         buf = self.encode(msg)
+        now = self.clock()
         peers = [p for s, p in self.peers.items() if self.mission_sysids is None or s in self.mission_sysids]
-        for i, peer in enumerate(peers):
-            self._send_to(buf, peer.address, record=i == 0)
+        first = True
+        for peer in peers:
+            for route in peer.live(now, self.route_timeout_s) or [peer.best(now, self.route_timeout_s)]:
+                self._write(buf, route.link, route.address, record=first)
+                first = False
         return len(peers)
 
     def _send_to(self, buf: bytes, address: Address, record: bool = True) -> None:
-        if self._transport is None:
+        """Raw bytes to an address on the first UDP socket."""
+        if self._udp_names:
+            self._write(buf, self._udp_names[0], address, record)
+
+    def _write(self, buf: bytes, link: str, address: Address | None, record: bool = True) -> None:
+        wire = self._wires.get(link)
+        if wire is None:
             return
-        self._transport.sendto(buf, address)
+        wire.write(buf, address)
         self.stats.tx_messages += 1
         if self.recorder is not None and record:
             if redact(buf):
                 self.stats.redacted += 1
             else:
                 self.recorder.write(buf)
+
+    # ---------------------------------------------------------------- routes
+    @property
+    def route_timeout_s(self) -> float:
+        """A route unheard for this long is not used while another is live (a third of the link timeout)."""
+        return self.link_timeout_s / 3
+
+    def check_routes(self) -> list[tuple[int, str, bool]]:
+        """Warn once when a route falls silent while the vehicle is still heard elsewhere, and when it is back.
+
+        Returns the changes as (sysid, link, silent).  Called by the watchdog; not a link loss.
+        """
+        now = self.clock()
+        changes = []
+        for sysid, peer in self.peers.items():
+            if len(peer.routes) < 2:
+                continue
+            for route in peer.routes.values():
+                silent = now - route.last_heard > self.route_timeout_s
+                if silent == route.silent:
+                    continue
+                route.silent = silent
+                changes.append((sysid, route.link, silent))
+                if silent and now - peer.last_heard <= self.route_timeout_s:
+                    self.stats.route_losses += 1
+                    log.warning("sysid %d: %s silent for %.1f s; still heard on %s", sysid, route.link,
+                                now - route.last_heard, peer.best(now, self.route_timeout_s).link)
+                elif not silent:
+                    log.info("sysid %d: %s heard again", sysid, route.link)
+        return changes
+
+    def routes_of(self, sysid: int) -> list[dict[str, Any]]:
+        """Every route of ``sysid``: link, live, estimated loss and seconds since heard (status, MQTT, summary)."""
+        peer = self.peers.get(sysid)
+        if peer is None:
+            return []
+        now = self.clock()
+        best = peer.best(now, self.route_timeout_s)
+        return [{"link": r.link, "live": now - r.last_heard <= self.route_timeout_s, "best": r is best,
+                 "loss": round(r.loss, 3), "last_heard_s": round(now - r.last_heard, 3)} for r in peer.routes.values()]
 
     # ------------------------------------------------------------- heartbeat
     def heartbeat_message(self) -> Any:
