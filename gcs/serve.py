@@ -20,7 +20,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -84,8 +84,25 @@ def parse_udp(value: str) -> tuple[str, int]:
     return host, p
 
 
+def parse_serial(value: str) -> tuple[str, int]:
+    """``DEVICE[:BAUD]`` -> (device, baud); BAUD defaults to 57600 (a SiK radio's serial rate)."""
+    device, sep, baud = value.rpartition(":")
+    if not sep or not baud.isdigit():
+        device, baud = value, "57600"
+    b = int(baud)
+    if not device:
+        raise ConfigError(f"--serial {value!r}: DEVICE is missing")
+    if not 300 <= b <= 4_000_000:
+        raise ConfigError(f"--serial {value!r}: BAUD must be in 300..4000000")
+    return device, b
+
+
 def add_serve_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--udp", default="127.0.0.1:14550", help="[HOST:]PORT to listen on (default 127.0.0.1:14550)")
+    p.add_argument("--udp", action="append", metavar="[HOST:]PORT",
+                   help="listen on this UDP address (repeatable; default 127.0.0.1:14550 unless --serial is given)")
+    p.add_argument("--serial", action="append", metavar="DEVICE[:BAUD]",
+                   help="a serial telemetry radio, e.g. /dev/ttyUSB0:57600 (repeatable; BAUD defaults to 57600); "
+                        "a vehicle heard on several links is one vehicle")
     p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
     p.add_argument("--vehicles", type=int, help="number of vehicles to fly (mission.mavs)")
     p.add_argument("--steps", type=int, help="planning steps (mission.steps)")
@@ -167,7 +184,8 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     cfg = load_serve_config(args)
-    host, port = parse_udp(args.udp)
+    serial = [parse_serial(v) for v in args.serial or []]
+    udp = [parse_udp(v) for v in args.udp or ([] if serial else ["127.0.0.1:14550"])]
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / time.strftime("serve-%Y%m%d-%H%M%S")
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -175,7 +193,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise ConfigError(f"--log-dir {log_dir}: cannot create: {exc.strerror}") from None
     setup_logging(log_dir)
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
-    outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True)))
+    host, port = udp[0] if udp else (None, 0)
+    outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True),
+                                extra_udp=udp[1:], serial=serial))
     print(format_outcome(outcome))
     return outcome.code
 
@@ -330,9 +350,11 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
     return factory
 
 
-async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool = False,
-                ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None) -> Outcome:
-    """Run one mission on ``host:port``; returns its :class:`Outcome` (never raises on a bad packet)."""
+async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status: bool = False,
+                ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None,
+                extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = ()) -> Outcome:
+    """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
+    :class:`Outcome` (never raises on a bad packet)."""
     g = cfg.gcs
     dialect = open_dialect()
     tlog = TlogWriter(log_dir / "mission.tlog")
@@ -345,14 +367,28 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
     hub_box: list = []
     ops: Bridges | None = None
     try:
-        try:
-            addr = await link.open(host, port)
-        except OSError as exc:
-            raise ConfigError(f"--udp {host}:{port}: cannot listen: {exc.strerror}") from None
-        log.info("listening on %s:%d", *addr)
+        listening: list[str] = []
+        addr: tuple[str, int] | None = None
+        for h, p in ([(host, port)] if host is not None else []) + list(extra_udp):
+            try:
+                a = await link.open(h, p)
+            except OSError as exc:
+                raise ConfigError(f"--udp {h}:{p}: cannot listen: {exc.strerror}") from None
+            addr = addr or a
+            listening.append(f"udp {a[0]}:{a[1]}")
+        for device, baud in serial:
+            try:
+                await link.open_serial(device, baud)
+            except (OSError, ValueError) as exc:  # pyserial's SerialException is an OSError
+                raise ConfigError(f"--serial {device}:{baud}: cannot open: {exc}") from None
+            listening.append(f"serial {device} at {baud} baud")
+        if not listening:
+            raise ConfigError("no link: give --udp and/or --serial")
+        log.info("listening on %s", ", ".join(listening))
         if announce is not None:
-            announce(f"gcs serve: listening on udp {addr[0]}:{addr[1]}, logs in {log_dir}")
-        mlog.record("start", listen=list(addr), config=cfg.model_dump(mode="json"))
+            announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
+        mlog.record("start", listen=list(addr) if addr else None, links=listening,
+                    config=cfg.model_dump(mode="json"))
         fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock)
         link.add_handler(fleet.feed)
         req = Requester(link, g.command_timeout_s, g.command_retries)
@@ -382,6 +418,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             period = min(0.25, g.link_timeout_s / 4)
             while True:
                 fleet.watchdog()
+                for sysid, name, silent in link.check_routes():  # one of several links: a warning, not a loss
+                    mlog.record("route", sysid=sysid, link=name, event="silent" if silent else "heard")
                 await asyncio.sleep(period)
 
         async def flusher() -> None:
@@ -408,6 +446,8 @@ async def serve(cfg: Config, host: str, port: int, log_dir: Path, status: bool =
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
+        outcome.summary["routes"] = {str(s): link.routes_of(s) for s in sorted(link.peers)
+                                     if link.mission_sysids is None or s in link.mission_sysids}
         outcome.summary["roster"] = roster.summary()
         from vehicles.lograte import suppressed_total
 

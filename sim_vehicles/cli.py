@@ -13,10 +13,12 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import math
 import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from gcs.config import ConfigError, load_config
 
@@ -35,6 +37,20 @@ def parse_address(text: str) -> tuple[str, int]:
     if not 1 <= number <= 65535:
         raise ConfigError(f"--out = {text!r}: port {number} is outside 1..65535")
     return host, number
+
+
+def parse_outage(text: str) -> Any:
+    """``START:DURATION`` in wall seconds -> an :class:`~sim_vehicles.radio.Outage`."""
+    from sim_vehicles.radio import Outage
+
+    start, sep, duration = text.partition(":")
+    try:
+        a, b = float(start), float(duration)
+    except ValueError:
+        raise ConfigError(f"--serial-outage = {text!r}: expected START:DURATION in seconds") from None
+    if not sep or not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= 0:
+        raise ConfigError(f"--serial-outage = {text!r}: START must be >= 0 and DURATION > 0 seconds")
+    return Outage(a, b)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +80,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trust-setup-signing", action="store_true",
                    help="accept SETUP_SIGNING (key provisioning) over these UDP links; off by default, as PX4 "
                         "accepts it over USB only")
+    p.add_argument("--serial", action="store_true",
+                   help="every vehicle also gets a telemetry radio on a pseudo-terminal (path printed); "
+                        "open it with gcs serve --serial PATH:BAUD")
+    p.add_argument("--serial-baud", type=int, default=57600, help="the radios' air rate, 8N1 (default 57600)")
+    p.add_argument("--serial-outage", action="append", metavar="START:DURATION", default=[],
+                   help="a radio fade: nothing crosses from START for DURATION wall seconds (repeatable)")
+    p.add_argument("--serial-only", action="store_true", help="the radio is the only link (no UDP output)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
     return parser
@@ -86,9 +109,15 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         truth_log=args.truth_log,
         stats=args.stats,
+        serial=args.serial or args.serial_only,
+        serial_baud=args.serial_baud,
+        serial_outages=tuple(parse_outage(o) for o in args.serial_outage),
+        serial_only=args.serial_only,
         signing_key=args.signing_key,
         trust_setup_signing=args.trust_setup_signing,
     )
+    if not 300 <= args.serial_baud <= 4_000_000:
+        raise ConfigError(f"--serial-baud = {args.serial_baud}: must be in 300..4000000")
     if args.truth_log is not None and not args.truth_log.parent.is_dir():
         raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")
     fleet = Fleet(cfg, spec, cfg.simulation.seed)

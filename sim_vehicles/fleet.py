@@ -30,6 +30,7 @@ from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.link import Address, configure_signing
+from sim_vehicles.radio import Outage, PtyRadio
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import SimClock, TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
@@ -51,6 +52,10 @@ class FleetSpec:
     speedup: float = 1.0
     truth_log: Path | None = None
     stats: Path | None = None
+    serial: bool = False  # --serial: every vehicle also has a telemetry radio on a pseudo-terminal
+    serial_baud: int = 57600
+    serial_outages: tuple[Outage, ...] = ()  # --serial-outage: radio fades, wall seconds after start
+    serial_only: bool = False  # --serial-only: no UDP output at all
     signing_key: Path | None = None  # --signing-key: sign and check from boot
     trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
 
@@ -144,7 +149,8 @@ class Fleet:
                 hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
             )
             self.vehicles.append(
-                Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid)
+                Vehicle(self.dialect, ap, self.origin, [] if spec.serial_only else list(spec.outs), rates,
+                        self.epoch0, uid)
             )
         configure_signing(self.vehicles, spec.signing_key, spec.trust_setup_signing)
         self.clock = SimClock(spec.speedup)
@@ -156,18 +162,30 @@ class Fleet:
     async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
         loop = asyncio.get_running_loop()
         transports = []
+        self.radios: dict[int, PtyRadio] = {}
         try:
             for v in self.vehicles:
                 transport, _ = await loop.create_datagram_endpoint(
                     lambda v=v: v.link, local_addr=("127.0.0.1", 0)
                 )
                 transports.append(transport)
+                if self.spec.serial:
+                    # The air rate counts simulated seconds, like every rate of the emulator: at --speedup K
+                    # a 57600-baud radio carries K x 5760 bytes per wall second.
+                    radio = PtyRadio(self.spec.serial_baud * self.spec.speedup, v.link.stream_received,
+                                     outages=self.spec.serial_outages)
+                    radio.open()
+                    v.link.attach_radio(radio)
+                    self.radios[v.sysid] = radio
             if self.spec.truth_log is not None:
                 self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))
                 self.truth.header(self._header())
-            outs = ", ".join(f"{h}:{p}" for h, p in self.spec.outs)
+            outs = "" if self.spec.serial_only else ", ".join(f"{h}:{p}" for h, p in self.spec.outs)
             for v in self.vehicles:
-                announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs}")
+                announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs or 'nowhere'}")
+                if v.sysid in self.radios:
+                    announce(f"sim_vehicles: sysid {v.sysid} on serial {self.radios[v.sysid].path} "
+                             f"at {self.spec.serial_baud} baud")
             announce(
                 f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
                 f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}"
@@ -180,6 +198,8 @@ class Fleet:
         finally:
             for t in transports:
                 t.close()
+            for radio in self.radios.values():
+                radio.close()
             if self.truth is not None:
                 self.truth.close()
             self._report()
@@ -205,6 +225,8 @@ class Fleet:
             "ticks": self.ticks,
             "sim_time": round(self.ticks * self.dt, 6),
             "vehicles": {str(v.sysid): v.link.counters.as_dict() for v in self.vehicles},
+            "radios": {str(sysid): {**r.stats.as_dict(), "baud": self.spec.serial_baud, "path": r.path}
+                       for sysid, r in getattr(self, "radios", {}).items()},
         }
 
     def _report(self) -> None:

@@ -37,6 +37,7 @@ log = logging.getLogger("sim_vehicles.link")
 
 Address = tuple[str, int]
 MAX_PEERS = 16
+RADIO: Address = ("radio", 0)  # where frames from the serial radio come from (not a UDP peer)
 
 
 @dataclass
@@ -133,6 +134,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._failed_types: set[str] = set()
         self.signing = Signing(None)
         self.trust_setup_signing = False
+        self.radio: Any = None  # a PtyRadio when the vehicle also has a serial telemetry radio
         self._limiter = LogLimiter()
 
     def configure_signing(self, signing: Signing, trust_setup_signing: bool = False) -> None:
@@ -149,7 +151,37 @@ class VehicleLink(asyncio.DatagramProtocol):
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
-        msgs = decode_datagram(self.parser, data, c, self.dialect)
+        self._handle(decode_datagram(self.parser, data, c, self.dialect), addr)
+
+    # -------------------------------------------------------------- the radio (a serial line)
+    def attach_radio(self, radio: Any) -> None:
+        """Also speak over ``radio`` (:class:`sim_vehicles.radio.PtyRadio`): every frame out, a byte stream in."""
+        self.radio = radio
+        self._stream_parser = self.dialect.MAVLink(None)
+        self._stream_parser.robust_parsing = True
+
+    def stream_received(self, data: bytes) -> None:
+        """Bytes from the radio: a stream, so a frame may span two reads (the parser keeps the rest)."""
+        c = self.counters
+        c.rx_bytes += len(data)
+        try:
+            msgs = self._stream_parser.parse_buffer(data) or []
+        except Exception:  # robust_parsing should prevent this; never let a peer crash us
+            c.dropped_malformed += 1
+            return
+        good = []
+        for m in msgs:
+            if isinstance(m, self.dialect.MAVLink_bad_data):
+                c.dropped_bad_crc += 1 if "CRC" in str(getattr(m, "reason", "")) else 0
+                c.dropped_garbage += 0 if "CRC" in str(getattr(m, "reason", "")) else 1
+            elif isinstance(m, self.dialect.MAVLink_unknown):
+                c.dropped_unknown += 1
+            else:
+                good.append(m)
+        self._handle(good, RADIO)
+
+    def _handle(self, msgs: list[Any], addr: Address) -> None:
+        c = self.counters
         for m in msgs:
             verdict = self.signing.check(bytes(m.get_msgbuf()))
             setattr(c, verdict.value, getattr(c, verdict.value) + 1)
@@ -171,7 +203,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                     log.exception("sysid %d: handler failed on %s", self.mav.srcSystem, m.get_type())
 
     def _learn(self, addr: Address) -> None:
-        if addr not in self.peers and addr not in self.outs:
+        if addr != RADIO and addr not in self.peers and addr not in self.outs:
             self.peers[addr] = None
             while len(self.peers) > MAX_PEERS:
                 self.peers.popitem(last=False)
@@ -215,6 +247,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.mav.send(msg)
 
     def send_bytes(self, buf: bytes) -> None:
+        if self.radio is not None:
+            self.radio.send(buf)
         if self.transport is None or self.transport.is_closing():
             return
         self.counters.tx_messages += 1
