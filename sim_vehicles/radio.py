@@ -124,7 +124,9 @@ class PtyRadio:
 
     def _drain(self) -> None:
         now = self.clock()
-        self._tx_tokens = min(self.rate * 0.05 + 1.0, self._tx_tokens + (now - self._tx_at) * self.rate)
+        # Air time that passed while frames waited was spent sending them (even if our loop was late to
+        # notice); air time with nothing queued is gone.
+        self._tx_tokens = min(self._queued + self.rate * 0.05, self._tx_tokens + (now - self._tx_at) * self.rate)
         self._tx_at = now
         while self._queue and self._tx_tokens >= len(self._queue[0]):
             frame = self._queue.popleft()
