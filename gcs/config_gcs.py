@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
 
 AdapterName = Literal["pymavlink", "mavsdk"]
 _HOST_NAME = re.compile(r"^(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)$")
+FlavourName = Literal["auto", "px4", "ardupilot", "generic"]
 
 
 class BridgesConfig(BaseModel):
@@ -210,6 +211,8 @@ class GcsConfig(BaseModel):
     settle_s: float = Field(0.5, ge=0, description="dwell at the node before the step's observations count")
 
     takeoff_altitude_m: float = Field(10.0, gt=0)
+    takeoff_margin_m: float = Field(5.0, gt=0, le=50, description="take-off guard: a climb past its altitude "
+                                    "plus this (or past the ceiling) is stopped at once")
     end_action: Literal["land", "return"] = "land"
     land_timeout_s: float = Field(120.0, gt=0)
 
@@ -227,7 +230,17 @@ class GcsConfig(BaseModel):
     adapters: dict[str, AdapterName] = Field(
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> adapter"
     )
-    mavsdk_url: str = Field("udpin://127.0.0.1:14551", description="connection MAVSDK adapters listen on")
+    mavsdk_url: str = Field("raw://", description="MAVSDK adapters' connection: raw:// = fed from the GCS's own "
+                            "link (one port); or a MAVSDK URL it listens on itself, e.g. udpin://127.0.0.1:14551")
+    flavour: FlavourName = Field("auto", description="how to speak to each autopilot; auto = from HEARTBEAT "
+                                 "and AUTOPILOT_VERSION (logged with the reason)")
+    flavours: dict[str, FlavourName] = Field(
+        default_factory=dict, description="per-vehicle override: sysid (as a string key) -> flavour"
+    )
+    forward: list[str] = Field(default_factory=list, description="udp:HOST:PORT monitors (QGroundControl, "
+                               "MAVProxy) that get the vehicles' traffic; only their read requests come back")
+    vehicle_clock: float | None = Field(None, ge=0.05, le=100, description="pin the vehicles' clock "
+                                        "(vehicle s per wall s; 1.0 for real autopilots); None = estimate")
 
     bridges: BridgesConfig = BridgesConfig()
 
@@ -238,9 +251,10 @@ class GcsConfig(BaseModel):
 
     @model_validator(mode="after")
     def _sysid_keys(self) -> GcsConfig:
-        for key in self.adapters:
-            if not key.isdigit() or not 1 <= int(key) <= 255:
-                raise ValueError(f"adapters key {key!r} is not a sysid in 1..255")
+        for name, table in (("adapters", self.adapters), ("flavours", self.flavours)):
+            for key in table:
+                if not key.isdigit() or not 1 <= int(key) <= 255:
+                    raise ValueError(f"{name} key {key!r} is not a sysid in 1..255")
         seen: set[int] = set()
         for v in self.vehicles:
             if v.sysid in seen:
@@ -255,8 +269,20 @@ class GcsConfig(BaseModel):
                                  "use the pymavlink adapter with signing")
         return self
 
+    @field_validator("forward")
+    @classmethod
+    def _forward(cls, v: list[str]) -> list[str]:
+        from vehicles.forward import parse_forward
+
+        for item in v:
+            parse_forward(item)
+        return v
+
     def adapter_for(self, sysid: int) -> AdapterName:
         return self.adapters.get(str(sysid), self.adapter)
+
+    def flavour_for(self, sysid: int) -> FlavourName:
+        return self.flavours.get(str(sysid), self.flavour)
 
 
 def layer_offsets(cfg: Config) -> list[float]:

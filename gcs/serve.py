@@ -68,6 +68,9 @@ SERVE_OVERRIDES = {
     "http_key_file": "gcs.bridges.http_key_file",
     "http_host": "gcs.bridges.http_hosts",
     "signing_key": "gcs.signing.key_file",
+    "flavour": "gcs.flavour",
+    "vehicle_clock": "gcs.vehicle_clock",
+    "forward": "gcs.forward",
 }
 
 
@@ -112,6 +115,13 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame", choices=["local", "global"], help="setpoint frame (gcs.frame)")
     p.add_argument("--step-policy", choices=["arrive", "period"], help="gcs.step_policy")
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
+    p.add_argument("--flavour", choices=["auto", "px4", "ardupilot", "generic"],
+                   help="how to speak to every autopilot (gcs.flavour; default auto: from HEARTBEAT/AUTOPILOT_VERSION)")
+    p.add_argument("--forward", action="append", metavar="udp:HOST:PORT",
+                   help="mirror the vehicles' traffic to a monitor such as QGroundControl, and pass its read "
+                   "requests back (repeatable; gcs.forward)")
+    p.add_argument("--vehicle-clock", type=float, metavar="SCALE",
+                   help="pin the vehicles' clock, vehicle s per wall s (gcs.vehicle_clock; 1.0 for real autopilots)")
     p.add_argument("--status", choices=["auto", "on", "off"], default="auto", help="live status table")
     p.add_argument("--mqtt", metavar="mqtt[s]://HOST:PORT", help="publish to and take commands from this MQTT "
                    "broker; mqtts:// is TLS (gcs.bridges.mqtt; default off)")
@@ -343,7 +353,7 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
             from vehicles.adapters.mavsdk_vehicle import MavsdkHub, MavsdkVehicle
 
             if not hub_box:
-                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url))
+                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url, link=link))
             return MavsdkVehicle(state, frame, hub_box[0], global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
         return PymavlinkVehicle(state, frame, link, req, global_frame)
 
@@ -359,13 +369,14 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
     dialect = open_dialect()
     tlog = TlogWriter(log_dir / "mission.tlog")
     mlog = MissionLog(log_dir / "mission.jsonl")
-    vclock = VehicleClock()
+    vclock = VehicleClock(fixed=g.vehicle_clock)
     from gcs.keys import signing_from_config
 
     link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
                    signing=signing_from_config(g, dialect))
     hub_box: list = []
     ops: Bridges | None = None
+    forwarder = None
     try:
         listening: list[str] = []
         addr: tuple[str, int] | None = None
@@ -389,8 +400,13 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
         mlog.record("start", listen=list(addr) if addr else None, links=listening,
                     config=cfg.model_dump(mode="json"))
-        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock)
+        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
         link.add_handler(fleet.feed)
+        if g.forward:
+            from vehicles.forward import Forwarder, parse_forward
+
+            forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
+            await forwarder.open()
         req = Requester(link, g.command_timeout_s, g.command_retries)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
@@ -405,7 +421,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         fleet.on_event = on_event
         link.on_conflict = roster.on_link_conflict
         link.mission_sysids = set(roster.named) or None  # unnamed: bounded tlog budget, no HEARTBEAT from us
-        vclock.restrict(set(roster.named) or None)  # only the named vehicles' clocks set ours
+        vclock.follow(set(roster.named) or None)  # only the named vehicles' clocks set ours
         roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -452,6 +468,10 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         from vehicles.lograte import suppressed_total
 
         outcome.summary["log_lines_suppressed"] = suppressed_total()
+        outcome.summary["vehicle_clock"] = vclock.report()
+        if forwarder is not None:
+            outcome.summary["forward"] = forwarder.report()
+        outcome.summary["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome
@@ -461,9 +481,14 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
         for hub in hub_box:
+            if hub.raw:
+                log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
+                         hub.raw_unroutable)
             hub.close()
         if ops is not None:
             await ops.close()
+        if forwarder is not None:
+            forwarder.close()
         link.close()
         tlog.close()
         mlog.close()

@@ -1,7 +1,7 @@
 """``sim_vehicles``: the command line of the vehicle emulator.
 
 ``sim_vehicles spawn --count N [--out HOST:PORT ...] [--sysid-start S] [--targets B] [--seed S]
-[--config PATH] [--speedup K] [--truth-log PATH] [--stats PATH]``
+[--config PATH] [--speedup K] [--autopilot px4|ardupilot|generic] [--truth-log PATH] [--stats PATH]``
 
 A configuration problem is one line on stderr and exit status 2, before any socket is opened.
 SIGINT and SIGTERM stop the fleet cleanly: sockets closed, truth log flushed, link counters
@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
     )
+    p.add_argument("--autopilot", choices=["px4", "ardupilot", "generic"], default="px4",
+                   help="which autopilot the vehicles behave like: PX4 (default), ArduCopter, or a generic "
+                   "MAVSDK-server-like stack (sim_vehicles.flavours)")
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing key (gcs keygen FILE): sign everything, refuse unsigned frames")
@@ -115,6 +118,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         serial_only=args.serial_only,
         signing_key=args.signing_key,
         trust_setup_signing=args.trust_setup_signing,
+        autopilot=args.autopilot,
     )
     if not 300 <= args.serial_baud <= 4_000_000:
         raise ConfigError(f"--serial-baud = {args.serial_baud}: must be in 300..4000000")

@@ -561,6 +561,25 @@ class MavLink:
         self._write(self.encode(msg), route.link, route.address)
         return True
 
+    def send_raw(self, sysid: int, frame: bytes) -> bool:
+        """Send already-packed MAVLink bytes (another MAVLink stack's, e.g. MAVSDK's) to ``sysid``'s address;
+        ``sysid`` 0 sends them to every vehicle heard.  False when there is nobody to send to."""
+        if not self._wires:
+            return False
+        now = self.clock()
+        if sysid == 0:
+            for peer in self.peers.values():
+                route = peer.best(now, self.route_timeout_s)
+                self._write(frame, route.link, route.address)
+            return bool(self.peers)
+        peer = self.peers.get(sysid)
+        if peer is None:
+            self.stats.tx_no_address += 1
+            return False
+        route = peer.best(now, self.route_timeout_s)
+        self._write(frame, route.link, route.address)
+        return True
+
     def send_to(self, msg: Any, address: Address) -> None:
         """To an address on the first UDP socket (a vehicle not heard yet, a test)."""
         if self._udp_names:

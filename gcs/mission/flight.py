@@ -36,12 +36,14 @@ from gcs.records import MissionLog
 from gcs.roster import Roster
 from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
 from vehicles.commands import CommandError
 from vehicles.frames import RegionFrame
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
+CLIMB_DONE_MPS = 0.5  # vertical speed below which a vehicle at its take-off altitude has stopped climbing
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS sensor bits
 EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_FAILED, EXIT_ABORTED = 0, 3, 4, 5, 6, 130
 
@@ -248,8 +250,10 @@ class Mission:
         while True:
             ready = self.roster.eligible(self.fleet, sorted(
                 v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None))
-            if len(ready) >= want and self.vclock.known:
-                break
+            if len(ready) >= want:
+                self.vclock.follow(ready[:want])  # the clock of exactly the vehicles about to fly
+                if self.vclock.known:
+                    break
             if self._end.is_set():
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
@@ -257,7 +261,7 @@ class Mission:
                                    f"position and home) after {self.g.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         chosen = ready[:want]
-        self.vclock.restrict(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
+        self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
         log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
         for i, sysid in enumerate(chosen):
             v = self.factory(self.fleet.vehicles[sysid])
@@ -291,19 +295,29 @@ class Mission:
         self.set_phase("taking off")
         spacing = self.g.vertical_spacing_m
         alts = {v.sysid: self.g.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
+        guard = TakeoffGuard({s: ClimbLimits(a, self.g.takeoff_margin_m, self.g.ceiling_m) for s, a in alts.items()})
+        by_sysid = {v.sysid: v for v in self.vehicles}
         await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
 
         def up(sysid: int) -> bool:
             v = self.fleet.vehicles[sysid]
-            return v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+            # ... and no longer climbing: one passing its altitude on the way up (param 7 misread) is not "up"
+            return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+                    and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS)
 
-        await self._wait_until(lambda: all(up(v.sysid) for v in self.vehicles if self.alive(v.sysid)),
-                               self.g.step_timeout_s, "take-off")
-        # Hold where they are, start the streams, then switch to offboard (PX4: only with a stream).
+        def climbed() -> bool:
+            for s in guard.check(self.fleet.vehicles):  # past its limit: stop it now, the stream brings it down
+                self.record("takeoff_guard", sysid=s, why=guard.tripped[s])
+                self._spawn(self._stop_climb(by_sysid[s]))
+            return all(up(v.sysid) or v.sysid in guard.tripped for v in self.vehicles if self.alive(v.sysid))
+
+        await self._wait_until(climbed, self.g.step_timeout_s, "take-off")
+        # Hold at their layers, start the streams, then switch to offboard (PX4: only with a stream).
         for veh in self.vehicles:
             p = self.position(veh.sysid)
             if p is None:
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
+            p[2] = alts[veh.sysid]  # a vehicle the guard stopped higher up comes down to its layer
             self._command(veh.sysid, p)
         await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
         self.set_phase("entering offboard")
@@ -414,6 +428,12 @@ class Mission:
                 self.record("rejoined", sysid=s)
                 if not veh.in_offboard():
                     self._spawn(self._reenter_offboard(veh))
+
+    async def _stop_climb(self, veh: Vehicle) -> None:
+        try:
+            await veh.stop_climb()
+        except (CommandError, AdapterError) as exc:
+            log.error("sysid %d: could not stop the climb: %s", veh.sysid, exc)
 
     async def _reenter_offboard(self, veh: Vehicle) -> None:
         try:
