@@ -407,7 +407,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
 
             forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
             await forwarder.open()
-        req = Requester(link, g.command_timeout_s, g.command_retries)
+        req = Requester(link, g.command_timeout_s, g.command_retries, g.command_resend_s)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
