@@ -12,6 +12,7 @@ import re
 import socket
 
 import pytest
+from faults_harness import proxy
 from serve_harness import fleet, gcs_serve, read_truth
 
 pytestmark = pytest.mark.e2e
@@ -55,6 +56,31 @@ def test_udp_and_radio_per_vehicle_survive_a_radio_fade_without_a_link_loss(tmp_
     assert all(len(summary["routes"][str(s)]) == 2 for s in (1, 2, 3)), summary["routes"]
     _, ticks = read_truth(truth)
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
+
+
+def test_udp_and_radio_per_vehicle_survive_losing_the_udp_link_without_a_link_loss(tmp_path):
+    gcs_port = free_udp_port()
+    truth = tmp_path / "truth.jsonl"
+    with proxy(gcs_port, "--outage-on-signal", "6") as net:  # the UDP link: the proxy cuts it on SIGUSR1
+        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{net.port}", "--serial",
+                   "--truth-log", str(truth)) as f:
+            with gcs_serve(tmp_path, "--steps", "8", "--udp", f"127.0.0.1:{gcs_port}",
+                           *serial_args(radio_paths(f))) as gcs:
+                gcs.wait_for_record("step", count=2, timeout=240)
+                net.outage()  # 6 wall seconds without UDP, three times the link timeout
+                code = gcs.wait(timeout=300)
+    assert code == 0, gcs.stdout + gcs.stderr[-3000:]
+    assert [r for r in gcs.records("link") if r.get("event") == "lost"] == []
+    routes = gcs.records("route")
+    for sysid in (1, 2, 3):
+        events = [r["event"] for r in routes if r["sysid"] == sysid and r["link"].startswith("udp")]
+        assert "silent" in events and events[-1] == "heard", (sysid, routes)
+    _, ticks = read_truth(truth)
+    assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
+    for sysid in (1, 2, 3):  # the setpoints kept coming over the radio: offboard from the start to the landing
+        modes = [next(v["mode"] for v in r["vehicles"] if v["sysid"] == sysid) for r in ticks]
+        flown = modes[modes.index("OFFBOARD"):modes.index("LAND")]
+        assert set(flown) == {"OFFBOARD"}, (sysid, sorted(set(flown)))
 
 
 def test_a_mission_over_one_57600_baud_radio_per_vehicle_completes(tmp_path):
