@@ -44,6 +44,17 @@ class OnboardReport:
     def ok(self) -> bool:
         return not self.problems
 
+    def states(self) -> tuple[str, str]:
+        """(fence, failsafe) in a word each, for the status view, MQTT and the map.
+
+        fence: verified, not carried, off, refused; failsafe: ok, fixed, differs, unknown.
+        """
+        failsafe = self.failsafe
+        if failsafe == "checked":
+            failsafe = ("differs" if any(not c.ok for c in self.checks)
+                        else "fixed" if any(c.fixed for c in self.checks) else "ok")
+        return self.fence.split(" (")[0].split(":")[0], failsafe
+
     def as_record(self) -> dict[str, object]:
         return {
             "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence, "failsafe": self.failsafe,

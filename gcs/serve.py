@@ -425,6 +425,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
+        mission.routes_of = link.routes_of
         ops = await open_bridges(cfg, mission, announce)
         roster = mission.roster
         def on_event(e: Any, v: VehicleState) -> None:

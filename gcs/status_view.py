@@ -1,6 +1,7 @@
 """The operator's live view: one rich table, redrawn a few times a second.
 
-Per vehicle: mode, armed, position (region frame), node, battery, link; above the table the phase,
+Per vehicle: mode, armed, position (region frame), node, battery, link and its quality, each route
+(link) with its recent loss, the fence and failsafe parameters as checked before take-off; above the table the phase,
 the step, the targets tracked and the live *believed* g (the GCS cannot know the true g; ``gcs
 evaluate`` computes that afterwards from the emulator's ground truth).  Shown only on a terminal
 (or when forced); a log file or a pipe gets the log lines instead.
@@ -18,6 +19,7 @@ from rich.text import Text
 
 if TYPE_CHECKING:
     from gcs.mission.flight import Mission
+    from gcs.onboard_limits import OnboardReport
     from vehicles.link import MavLink
 
 
@@ -31,7 +33,8 @@ def render(mission: Mission, link: MavLink) -> Group:
         style="bold",
     )
     table = Table(expand=False)
-    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "link", "quality"):
+    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "link", "quality", "routes",
+                "fence", "failsafe"):
         table.add_column(col, justify="right")
     for veh in mission.vehicles:
         s = veh.state
@@ -43,8 +46,20 @@ def render(mission: Mission, link: MavLink) -> Group:
             str(mission.nodes.get(s.sysid, "-")),
             "-" if s.battery_remaining is None else f"{s.battery_remaining:.0%}",
             s.link.value, f"{s.link_quality:.0%}",
+            routes_text(link.routes_of(s.sysid)), *onboard_text(mission.onboard.get(s.sysid)),
         )
     return Group(head, table)
+
+
+def routes_text(routes: list[dict]) -> str:
+    """``udp 12% * serial 0%``: each link's recent loss, ``*`` on the one in use, ``!`` on a silent one."""
+    return "  ".join(f"{r['link'].split()[0]}{'' if r['live'] else '!'} {r['loss']:.0%}{' *' if r['best'] else ''}"
+                     for r in routes) or "-"
+
+
+def onboard_text(report: OnboardReport | None) -> tuple[str, str]:
+    """The fence's and the failsafe parameters' state as checked before take-off."""
+    return ("-", "-") if report is None else report.states()
 
 
 async def run_status_view(mission: Mission, link: MavLink, console: Console | None = None,

@@ -153,6 +153,11 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     states = probe.models("vehicles/+/state", VehicleState)
     assert {s.sysid for s in states} == {1, 2, 3}
     assert any(s.mode == "OFFBOARD" and s.armed and s.z > 50 for s in states)
+    flying = [s for s in states if s.mode == "OFFBOARD"]
+    # what the vehicle carries and how it is reached, as checked before take-off (issue 12)
+    assert all(s.fence == "verified" and s.failsafe in ("ok", "fixed") for s in flying), flying[:1]
+    assert all(len(s.routes) == 1 and s.routes[0].link.startswith("udp") and s.routes[0].best for s in flying)
+    assert all(s.link_quality is not None and 0.0 <= s.link_quality <= 1.0 for s in flying)
     metrics = probe.models("metrics", Metrics)
     steps = [m.step for m in metrics]
     assert steps == sorted(steps) and len(steps) == len(commanded["gcs"].records("step"))

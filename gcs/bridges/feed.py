@@ -33,6 +33,7 @@ from gcs.bridges.messages import (
     Metrics,
     MissionState,
     Plan,
+    Route,
     Status,
     Track,
     Tracks,
@@ -151,6 +152,8 @@ class MissionFeed:
         m = self.mission
         p = m.frame.position(v)
         node = m.nodes.get(v.sysid)
+        report = m.onboard.get(v.sysid)
+        fence, failsafe = report.states() if report is not None else (None, None)
         return VehicleState(
             time=time.time(), sysid=v.sysid, mode=mode_name(v), armed=v.armed, landed=v.on_ground,
             x=None if p is None else float(p[0]), y=None if p is None else float(p[1]),
@@ -158,6 +161,10 @@ class MissionFeed:
             depth=None if node is None else int(self.tree.node_depth[node]), battery=v.battery_remaining,
             link="lost" if v.link is LinkState.LOST else "ok",
             last_heard=round(max(0.0, self.clock() - v.last_heard), 3) if v.last_heard else None,
+            link_quality=round(v.link_quality, 3),
+            routes=[Route(link=r["link"], live=r["live"], best=r["best"], loss=r["loss"])
+                    for r in self.mission.routes_of(v.sysid)],
+            fence=fence, failsafe=failsafe,
         )
 
     def publish_vehicles(self) -> None:

@@ -34,6 +34,16 @@ class Message(BaseModel):
     time: float = Field(description="seconds since the Unix epoch when the GCS produced the message")
 
 
+class Route(BaseModel):
+    """One link a vehicle is heard on (a UDP socket or a serial radio)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    link: str = Field(description="e.g. 'udp 127.0.0.1:14550' or 'serial /dev/ttyUSB0'")
+    live: bool = Field(description="heard within a third of the link timeout")
+    best: bool = Field(description="the one commands and setpoints go over")
+    loss: float = Field(ge=0, le=1, description="recent share of frames lost on this link (sequence gaps)")
+
+
 class VehicleState(Message):
     sysid: int = Field(ge=1, le=255)
     mode: str
@@ -49,6 +59,10 @@ class VehicleState(Message):
     battery: float | None = Field(None, description="remaining charge, 0..1")
     link: Literal["ok", "lost"] = "ok"
     last_heard: float | None = Field(None, description="seconds since the last packet")
+    link_quality: float | None = Field(None, description="share of the autopilot's frames received (sequence gaps)")
+    routes: list[Route] = Field(default_factory=list, description="every link the vehicle is heard on")
+    fence: str | None = Field(None, description="on-board fence: verified, not carried (best effort), off")
+    failsafe: str | None = Field(None, description="failsafe parameters before take-off: ok, fixed, differs, unknown")
 
 
 class Track(BaseModel):

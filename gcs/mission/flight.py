@@ -124,6 +124,8 @@ class Mission:
         # Injected by gcs serve: (sysid, flavour) -> OnboardReport (fence uploaded, failsafes checked).
         self.secure_vehicle: Callable[[int, str], Coroutine[Any, Any, OnboardReport]] | None = None
         self.onboard: dict[int, OnboardReport] = {}
+        # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
+        self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
         streams.on_expired = self._on_expired
         self.started = clock()
 

@@ -103,7 +103,9 @@ function renderTable() {
     row.dataset.sysid = v.sysid;
     const cells = [v.sysid, v.mode, v.armed ? "yes" : "no", `${fmt(v.x)}, ${fmt(v.y)}, ${fmt(v.z)}`,
       v.node === null || v.node === undefined ? "–" : `${v.node} (${v.depth})`,
-      v.battery === null || v.battery === undefined ? "–" : `${Math.round(100 * v.battery)}%`, v.link];
+      v.battery === null || v.battery === undefined ? "–" : `${Math.round(100 * v.battery)}%`, v.link,
+      (v.routes || []).map((r) => `${r.link.split(" ")[0]}${r.live ? "" : "!"} ${Math.round(100 * r.loss)}%${r.best ? " *" : ""}`).join("  ") || "–",
+      v.fence || "–", v.failsafe || "–"];
     cells.forEach((c, i) => { const td = document.createElement("td"); td.textContent = c; if (i === 6 && c === "lost") td.className = "lost"; row.appendChild(td); });
     body.appendChild(row);
   }
