@@ -53,7 +53,7 @@ CASES: dict[str, tuple[dict[str, Any], list[int]]] = {
         {"mission.steps": 120, "mission.mavs": 64, "targets.count": 1024, "tree.depth": 8, "simulation.seed": 5},
         [0, 1],
     ),
-    "paper-literal": ({"mission.steps": 60, "planner.name": "paper-literal", "tree.depth": 4}, [0, 1]),
+    "paper-literal": ({"mission.steps": 100, "planner.name": "paper-literal", "tree.depth": 4, "planner.alpha": 0.2}, [0, 1, 2]),
     "marginal": ({"mission.steps": 120, "planner.name": "marginal", "sensor.noise": 1.0}, [0, 1]),
     "optimal": ({"mission.steps": 80, "planner.name": "optimal", "mission.mavs": 2}, [0, 1]),
     "lookahead": ({"mission.steps": 80, "planner.name": "lookahead", "sensor.noise": 1.0}, [0, 1]),
