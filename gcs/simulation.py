@@ -22,13 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.config import Config
+from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners import PlanningState, make_planner
 from gcs.model.quadtree import QuadTree
 from gcs.model.randomness import run_streams
-from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
+from gcs.model.sensor import SensorModel, draw_sensor
 from gcs.model.tracker import BatchTracker, TrackerModel
-from gcs.model.world import TargetModel, initial_states, step_states
+from gcs.model.world import TargetModel, initial_states
 
 BLOCK = 50  # steps of randomness drawn at once per run
 GUESSES = 4  # candidate points per step for a never-seen target's believed position
@@ -110,22 +111,53 @@ def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
     return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
 
 
-def _draw_block(streams: list, spec: MissionSpec, steps: int, guessing: np.ndarray) -> dict[str, np.ndarray]:
-    """One block of every random number the batch may need, arrays (T, R, ...).
+@dataclass
+class BlockDraws:
+    """Buffers for one block of every random number a batch may need, reused block after block.
+
+    The large arrays are (R, BLOCK, ...) so that each run's generator fills its own contiguous
+    slice in place (``out=``), with exactly the numbers ``standard_normal``/``uniform`` of that
+    shape would return: no per-block allocation and no stacking copy.
+    """
+
+    world: np.ndarray  # (R, BLOCK, B, 4) standard normal
+    guesses: np.ndarray  # (R, BLOCK, B, GUESSES, 2) uniform; stale in runs that no longer guess
+    planner: np.ndarray  # (BLOCK, R, A) uniform
+
+    @staticmethod
+    def allocate(runs: int, spec: MissionSpec) -> "BlockDraws":
+        b, a, steps = spec.targets.count, spec.mavs, min(BLOCK, spec.steps)
+        return BlockDraws(
+            world=np.empty((runs, steps, b, 4)),
+            guesses=np.zeros((runs, steps, b, GUESSES, 2)),
+            planner=np.empty((steps, runs, a)),
+        )
+
+
+def draw_block(
+    streams: list, spec: MissionSpec, steps: int, guessing: np.ndarray, buffers: BlockDraws
+) -> dict[str, np.ndarray]:
+    """One block of every random number the batch may need: (R, T, ...) arrays, planner's (T, R, A).
 
     ``guessing[r]`` says whether run r still has never-seen targets; once every target has been
-    seen it stays so, and the run draws no more guesses (a decision that depends on the run alone).
+    seen it stays so, and the run draws no more guesses (a decision that depends on the run alone;
+    its slice of the guesses is then never read).
     """
     b, a = spec.targets.count, spec.mavs
-    per_run = []
-    no_guesses = np.zeros((steps, b, GUESSES, 2))
-    for s, guess in zip(streams, guessing):
-        d = {"world": s.world.standard_normal((steps, b, 4))}
-        d.update(draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false))
-        d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2)) if guess else no_guesses
-        d["planner"] = s.planner.uniform(size=(steps, a))
-        per_run.append(d)
-    return {k: np.stack([d[k] for d in per_run], axis=1) for k in per_run[0]}
+    sensor = []
+    for i, (s, guess) in enumerate(zip(streams, guessing)):
+        s.world.standard_normal(out=buffers.world[i, :steps])
+        sensor.append(
+            draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false)
+        )
+        if guess:
+            s.tracker.random(out=buffers.guesses[i, :steps])  # == uniform(size=...), number for number
+        buffers.planner[:steps, i] = s.planner.uniform(size=(steps, a))
+    draws = {k: np.stack([d[k] for d in sensor]) for k in sensor[0]}
+    draws["world"] = buffers.world
+    draws["guesses"] = buffers.guesses
+    draws["planner"] = buffers.planner
+    return draws
 
 
 def run_batch(
@@ -134,7 +166,11 @@ def run_batch(
     keep_trace: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> BatchResult:
-    """Simulate the missions ``runs`` (indices under ``spec.seed``) side by side."""
+    """Simulate the missions ``runs`` (indices under ``spec.seed``) side by side.
+
+    Each step is one compiled pass (``fused.step_runs``: observe, score, detect, track, believe,
+    move) and one planner call; the numpy modules it fuses stay the reference it is tested against.
+    """
     tree = spec.tree
     planner = make_planner(spec.planner)
     streams = [run_streams(spec.seed, int(i)) for i in runs]
@@ -143,30 +179,38 @@ def run_batch(
     nodes = np.stack([start_nodes(spec, s.start) for s in streams])
     tracker = BatchTracker(spec.tracker, r, spec.targets.count, tree.length, tree.width)
     metrics = MetricsAccumulator(r, tree.eps, spec.alpha, spec.targets.count, keep_trace=keep_trace)
+    tm = spec.tracker
+    constants = StepConstants.build(
+        tree, spec.sensor, spec.mavs, spec.targets.process_noise, spec.dt,
+        tm.dt, tm.process_noise, tm.measurement_noise, tm.initial_position_var, tm.initial_velocity_var,
+    )
+    b = spec.targets.count
+    best_depth = np.zeros((r, b), dtype=np.int64)
+    buffers = BlockDraws.allocate(r, spec)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
-        draws = _draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1))
+        draws = draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1), buffers)
         for t in range(t_block):
-            occ = occupancy(tree, nodes)
-            pos = targets[..., [0, 2]]
-            cov = coverage(tree, occ, pos[..., 0], pos[..., 1])
-            metrics.add(cov.best_depth, tree.node_depth[nodes])
-            true, false = detect(tree, spec.sensor, cov, pos, nodes, SensorDraws.at(draws, t))
-            if block_start + t > 0:
-                tracker.predict()
-            tracker.update_all(true, false)
+            beliefs = np.empty((r, b, 2))
+            leaves = np.empty((2, r, b), dtype=np.int64)
+            step_runs(
+                constants, targets, nodes, tracker.mean, tracker.cov, tracker.seen, block_start + t > 0,
+                draws, t, metrics.upsilon, metrics.psi, metrics.cost, metrics.depth_counts, best_depth,
+                beliefs, leaves,
+            )
+            metrics.count_step(best_depth)
             state = PlanningState(
                 tree=tree,
                 nodes=nodes,
-                beliefs=tracker.beliefs(tree, occ, draws["guesses"][t]),
+                beliefs=beliefs,
                 alpha=spec.alpha,
                 velocities=tracker.mean[..., [1, 3]],
                 seen=tracker.seen,
                 random=draws["planner"][t],
                 step_seconds=spec.dt,
+                belief_leaves=(leaves[0], leaves[1]),
             )
             nodes = planner.plan(state)
-            targets = step_states(targets, draws["world"][t], spec.targets, spec.dt)
         if progress is not None:
             progress(t_block * r)
     return BatchResult(

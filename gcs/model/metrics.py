@@ -69,6 +69,12 @@ class MetricsAccumulator:
             self.trace.append(instantaneous_g(best_depth, self.eps, self.alpha))
         self.steps += 1
 
+    def count_step(self, best_depth: np.ndarray) -> None:
+        """One observation instant whose sums were already added in place (``fused.step_runs``)."""
+        if self.keep_trace:
+            self.trace.append(instantaneous_g(best_depth, self.eps, self.alpha))
+        self.steps += 1
+
     @property
     def g(self) -> np.ndarray:
         return g_score(self.upsilon, self.psi, self.alpha, self.targets, max(self.steps, 1))

@@ -25,6 +25,9 @@ class PlanningState:
     seen: np.ndarray | None = None  # (R, B) bool: target has a filter (else its belief is a guess)
     random: np.ndarray | None = None  # (R, A) uniforms in [0, 1) for randomised planners
     step_seconds: float = 1.0  # duration of one planning step (for planners that predict motion)
+    # (ix, iy), each (R, B) int64: the leaf holding each belief, when the caller already has it (the
+    # offline step computes it in its compiled pass); planners compute it from ``beliefs`` otherwise.
+    belief_leaves: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class Planner(Protocol):

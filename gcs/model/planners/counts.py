@@ -9,10 +9,15 @@ call :func:`add_counts` inside their compiled loops on a scratch array they clea
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numba
 import numpy as np
 
 from gcs.model.quadtree import QuadTree
+
+if TYPE_CHECKING:
+    from gcs.model.planners.base import PlanningState
 
 
 @numba.njit(cache=True)
@@ -25,10 +30,46 @@ def add_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, sig
             counts[(n * n - 1) // 3 + (iy[j] >> shift) * n + (ix[j] >> shift)] += sign
 
 
+@numba.njit(cache=True)
+def add_counts_at(
+    counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, depths: np.ndarray, sign: float
+) -> None:
+    """:func:`add_counts` at the listed depths only (the others' entries are left untouched)."""
+    for j in range(ix.size):
+        for q in range(depths.size):
+            d = depths[q]
+            shift = eps - d
+            n = 1 << (d - 1)
+            counts[(n * n - 1) // 3 + (iy[j] >> shift) * n + (ix[j] >> shift)] += sign
+
+
+@numba.njit(cache=True)
+def needed_depths(nodes: np.ndarray, node_depth: np.ndarray, eps: int) -> np.ndarray:
+    """Depths whose n_k a planner scoring the options of ``nodes`` reads: d - 1..d + 1 of each."""
+    need = np.zeros(eps + 2, dtype=np.bool_)
+    for i in range(nodes.size):
+        d = node_depth[nodes[i]]
+        need[d - 1] = need[d] = need[d + 1] = True
+    out = np.empty(eps, dtype=np.int64)
+    n = 0
+    for d in range(1, eps + 1):
+        if need[d]:
+            out[n] = d
+            n += 1
+    return out[:n]
+
+
 def leaf_coords(tree: QuadTree, beliefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Leaf column and row of believed positions (R, B, 2), clamped to the region, contiguous int64."""
     ix, iy = tree.leaf_xy(beliefs[..., 0], beliefs[..., 1])
     return np.ascontiguousarray(ix, dtype=np.int64), np.ascontiguousarray(iy, dtype=np.int64)
+
+
+def belief_leaves(state: "PlanningState") -> tuple[np.ndarray, np.ndarray]:
+    """The leaf of every belief: handed in by the caller, or computed here (same numbers)."""
+    if state.belief_leaves is not None:
+        return state.belief_leaves
+    return leaf_coords(state.tree, state.beliefs)
 
 
 def target_counts(tree: QuadTree, beliefs: np.ndarray) -> np.ndarray:

@@ -8,9 +8,13 @@ anti-clockwise from East, parent), which is exactly the paper's tie-breaking: de
 anti-clockwise.
 
 Speed: the whole step is one numba-compiled call per batch: n_k is filled by walking each believed
-target up its eps ancestors (``counts.add_counts``) on a scratch array reused across runs, and the
+target up its ancestors (``counts.add_counts``) on a scratch array reused across runs, and the
 sequential loop over MAVs touches only the <= 14 options of each -- O(eps B + 14 A) per run and
-nothing proportional to the kappa nodes.  ``literal.py`` keeps the slow, line-by-line transcription
+nothing proportional to the kappa nodes.  The options of a MAV at depth d lie at depths d - 1..d + 1
+and only its current node's options are ever scored, so n_k is filled only at the depths next to
+some MAV's (``counts.needed_depths``): a team spread over two or three levels walks three or four
+ancestors per target instead of eps.  The counts are integers, so the values, and the ties, are
+exactly those of the full table.  ``literal.py`` keeps the slow, line-by-line transcription
 that tests compare this against.
 """
 
@@ -20,7 +24,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.counts import add_counts, leaf_coords
+from gcs.model.planners.counts import add_counts_at, belief_leaves, needed_depths
 
 
 @numba.njit(cache=True)
@@ -30,6 +34,7 @@ def _assign_sequentially(
     eps: int,
     resolution: np.ndarray,  # (kappa,) r_k
     options: np.ndarray,  # (kappa, 14) int64, -1 padded, priority order
+    node_depth: np.ndarray,  # (kappa,) int64
     nodes: np.ndarray,  # (R, A) int64 current nodes
     alpha: float,
 ) -> np.ndarray:
@@ -38,7 +43,8 @@ def _assign_sequentially(
     occupied = np.zeros(resolution.shape[0], dtype=np.int64)  # m_k scratch, cleaned after each run
     counts = np.zeros(resolution.shape[0])  # n_k scratch, cleaned after each run
     for run in range(runs):
-        add_counts(counts, ix[run], iy[run], eps, 1.0)
+        depths = needed_depths(nodes[run], node_depth, eps)
+        add_counts_at(counts, ix[run], iy[run], eps, depths, 1.0)
         for i in range(mavs):
             occupied[nodes[run, i]] += 1  # everyone starts at their current node
         for i in range(mavs):
@@ -60,7 +66,7 @@ def _assign_sequentially(
             occupied[best_k] += 1
         for i in range(mavs):
             occupied[out[run, i]] -= 1
-        add_counts(counts, ix[run], iy[run], eps, -1.0)
+        add_counts_at(counts, ix[run], iy[run], eps, depths, -1.0)
     return out
 
 
@@ -71,7 +77,8 @@ class PaperPlanner:
 
     def plan(self, state: PlanningState) -> np.ndarray:
         tree = state.tree
-        ix, iy = leaf_coords(tree, state.beliefs)
+        ix, iy = belief_leaves(state)
         return _assign_sequentially(
-            ix, iy, tree.eps, tree.resolution, tree.option_table, state.nodes.astype(np.int64), float(state.alpha)
+            ix, iy, tree.eps, tree.resolution, tree.option_table, tree.node_depth,
+            state.nodes.astype(np.int64), float(state.alpha),
         )

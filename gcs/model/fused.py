@@ -1,0 +1,311 @@
+"""One offline step minus the planner, in one compiled pass per run.
+
+Why: at the paper's large setting (A, B, eps) = (64, 1024, 8) a step is a few tens of microseconds
+of arithmetic, but done as numpy calls (``sensor.coverage``, ``metrics.add``, ``sensor.detect``,
+``tracker.predict``/``update``, ``tracker.beliefs``, ``world.step_states``) it is some sixty array
+operations, each paying call overhead and a pass over (R, B) memory.  Here the same arithmetic runs
+as one loop over each run's targets, touching each target's state once.
+
+Equality: every number is computed by the very expression, in the very order, that the numpy
+modules use (they stay the reference and the live path), so results are bit-identical:
+
+* sums the numpy code does with pairwise summation (Upsilon, Psi, cost per step) add small integers
+  or dyadic fractions 1 / 2**k with k < eps, which floating point adds exactly in any order;
+* the detection probability 1 - p_miss**n comes from a table numpy computes (``detect_table``), so
+  ``pow`` is numpy's;
+* the instantaneous g (a mean of non-dyadic values) is not computed here: the kernel hands back
+  each target's best depth and numpy averages it, as before.
+
+``tests/test_offline_reference.py`` holds the stored numbers from before this module existed;
+``tests/test_fused_step.py`` compares this kernel with the numpy modules step by step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from gcs.model.quadtree import QuadTree
+from gcs.model.sensor import SensorModel
+
+
+@dataclass(frozen=True)
+class StepConstants:
+    """Everything the kernel needs that does not change during a mission (scalars and tables)."""
+
+    eps: int
+    length: float
+    width: float
+    bounds: np.ndarray  # (kappa, 4) cells, the tree's
+    node_depth: np.ndarray  # (kappa,) int64
+    resolution: np.ndarray  # (eps + 1,) r of a target whose deepest viewer is at depth d (0: unseen)
+    noise_sd: float  # sqrt(u); 0 = exact measurements
+    p_detect: np.ndarray  # (A + 1,) 1 - p_miss**n; empty when every covered target is detected
+    fp_rate: float
+    world_sd: float  # sqrt(q dt) of the targets' motion
+    dt: float
+    track_dt: float  # the tracker's step
+    track_q: float  # Q-bar added per predict
+    track_u: float
+    track_p0: float
+    track_v0: float
+
+    @staticmethod
+    def build(tree: QuadTree, sensor: SensorModel, mavs: int, world_q: float, dt: float,
+              track_dt: float, track_q: float, u: float, p0: float, v0: float) -> "StepConstants":
+        eps = tree.eps
+        best = np.arange(eps + 1, dtype=np.int64)
+        # resolution_of_depth's expression, evaluated once per depth.
+        resolution = np.where(best > 0, 1.0 / 2.0 ** (eps - np.maximum(best, 1)), 0.0)
+        return StepConstants(
+            eps=eps, length=float(tree.length), width=float(tree.width),
+            bounds=np.ascontiguousarray(tree.bounds), node_depth=np.ascontiguousarray(tree.node_depth),
+            resolution=resolution,
+            noise_sd=float(np.sqrt(sensor.noise)) if sensor.noise > 0.0 else 0.0,
+            p_detect=detect_table(sensor, mavs),
+            fp_rate=float(sensor.false_positive_rate),
+            world_sd=float(np.sqrt(world_q * dt)), dt=float(dt),
+            track_dt=float(track_dt), track_q=float(track_q), track_u=float(u),
+            track_p0=float(p0), track_v0=float(v0),
+        )
+
+
+def detect_table(sensor: SensorModel, mavs: int) -> np.ndarray:
+    """P(detected | n viewers) for n = 0..A, by the numpy expression ``sensor.detect`` uses."""
+    if sensor.miss_probability <= 0.0:
+        return np.zeros(0)
+    return 1.0 - sensor.miss_probability ** np.arange(mavs + 1, dtype=np.int64)
+
+
+_NONE3 = np.zeros((0, 0, 0))
+_NONE4 = np.zeros((0, 0, 0, 0))
+
+
+def step_runs(
+    c: StepConstants,
+    targets: np.ndarray,
+    nodes: np.ndarray,
+    mean: np.ndarray,
+    cov: np.ndarray,
+    seen: np.ndarray,
+    predict: bool,
+    draws: dict[str, np.ndarray],
+    t: int,
+    upsilon: np.ndarray,
+    psi: np.ndarray,
+    cost: np.ndarray,
+    depth_counts: np.ndarray,
+    best_depth: np.ndarray,
+    beliefs: np.ndarray,
+    leaves: np.ndarray,
+) -> None:
+    """Step ``t`` of a randomness block for every run, in place (see the module docstring).
+
+    ``draws`` holds the block's random numbers as (R, T, ...) arrays (``simulation.draw_block``).
+    Reads the true ``targets`` (R, B, 4) and the MAVs' ``nodes`` (R, A); scores the observation
+    into the metric sums; detects, predicts (when ``predict``) and fuses into the tracker's
+    ``mean``/``cov``/``seen``; writes the believed positions (R, B, 2), their leaf columns and rows
+    ``leaves`` (2, R, B) and the targets' best depths (R, B); finally moves ``targets`` to the next
+    step.
+    """
+    fp = "fp_occurs" in draws
+    _step(
+        c.eps, c.length, c.width, c.bounds, c.node_depth, c.resolution,
+        c.noise_sd, draws.get("noise", _NONE4), c.p_detect, draws.get("miss", _NONE3),
+        c.fp_rate if fp else 0.0, draws["fp_occurs"] if fp else _NONE3,
+        draws["fp_target"] if fp else _NONE3, draws["fp_where"] if fp else _NONE4,
+        mean, cov, seen, predict, c.track_dt, c.track_q, c.track_u, c.track_p0, c.track_v0,
+        draws["guesses"], c.world_sd, c.dt, draws["world"], t,
+        targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _leaf(v, n, size):  # pragma: no cover - compiled
+    """``QuadTree.leaf_xy`` for one coordinate: floor(v * (n / size)) clipped to [0, n - 1]."""
+    f = math.floor(v * (n / size))
+    if f < 0.0:
+        f = 0.0
+    elif f > n - 1:
+        f = float(n - 1)
+    return np.int64(f)
+
+
+@numba.njit(cache=True, inline="always")
+def _reflect(p, v, size):  # pragma: no cover - compiled
+    """``world.reflect`` for one coordinate."""
+    if not (p < 0.0 or p > size):
+        return p, v
+    two = 2.0 * size
+    folded = p % two  # Python's float mod, which is numpy's: sign of the divisor, +0.0 for zero
+    if p >= 0:
+        crossings = max(math.ceil(p / size) - 1, 0.0)
+    else:
+        crossings = math.ceil(-p / size)
+    p = two - folded if folded > size else folded
+    if crossings % 2.0 == 1.0:
+        v = -v
+    return p, v
+
+
+@numba.njit(cache=True)
+def _step(  # pragma: no cover - compiled
+    eps, length, width, bounds, node_depth, resolution,
+    noise_sd, noise, p_detect, miss,
+    fp_rate, fp_occurs, fp_target, fp_where,
+    mean, cov, seen, predict, tdt, tq, u, p0, v0,
+    guesses, world_sd, dt, world, t,
+    targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
+):
+    runs, b = targets.shape[0], targets.shape[1]
+    a = nodes.shape[1]
+    kappa = node_depth.shape[0]
+    n_leaf = 1 << (eps - 1)
+    k_guess = guesses.shape[3]
+    occ = np.zeros(kappa, dtype=np.int32)
+    at_depth = np.zeros(eps + 1, dtype=np.int64)  # MAVs per depth: depths without any are skipped
+    depths = np.empty(eps, dtype=np.int64)
+    hit = np.zeros(b, dtype=np.bool_)
+    zs = np.empty((b, 2))
+    mt = np.empty(b + a, dtype=np.int64)  # one step's measurements: target, (x, y)
+    mz = np.empty((b + a, 2))
+    m_pp = m_pv = m_vv = np.nan  # NaN equals nothing: the first measurement computes the gain
+    kp = kv = n_pp = n_pv = n_vv = 0.0
+    for r in range(runs):
+        # -- observe: occupancy, coverage of the true targets, metrics (Eq. 9-11, 16-17)
+        mav_cost = 0.0
+        for i in range(a):
+            occ[nodes[r, i]] += 1
+            d = node_depth[nodes[r, i]]
+            at_depth[d] += 1
+            mav_cost += eps - d
+        n_depths = 0
+        for d in range(1, eps + 1):
+            if at_depth[d] > 0:
+                depths[n_depths] = d
+                n_depths += 1
+        observed_sum = 0.0
+        psi_sum = 0.0
+        for j in range(b):
+            x, y = targets[r, j, 0], targets[r, j, 2]
+            lx, ly = _leaf(x, n_leaf, length), _leaf(y, n_leaf, width)
+            best = 0
+            viewers = 0
+            for q in range(n_depths):
+                d = depths[q]
+                shift = eps - d
+                k = ((1 << (2 * (d - 1))) - 1) // 3 + ((ly >> shift) << (d - 1)) + (lx >> shift)
+                m = occ[k]
+                if m > 0:
+                    best = d
+                    viewers += m
+            best_depth[r, j] = best
+            if best > 0:
+                observed_sum += 1.0
+                psi_sum += resolution[best]
+                depth_counts[r, best - 1] += 1
+            # -- detect (Eq. 6): a covered target is detected unless every viewer misses
+            ok = best > 0
+            if ok and p_detect.size > 0:
+                ok = miss[r, t, j] < p_detect[viewers]
+            hit[j] = ok
+            if ok:
+                if noise_sd > 0.0:
+                    zs[j, 0] = x + noise_sd * noise[r, t, j, 0]
+                    zs[j, 1] = y + noise_sd * noise[r, t, j, 1]
+                else:
+                    zs[j, 0], zs[j, 1] = x, y
+        upsilon[r] += observed_sum
+        psi[r] += psi_sum
+        cost[r] += mav_cost
+        # -- track: predict with Q-bar (F P F' + Q-bar on the shared 2x2 block), reflect the means
+        if predict:
+            for j in range(b):
+                pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
+                cov[r, j, 0] = pp + (2.0 * tdt * pv + tdt * tdt * vv + tq)
+                cov[r, j, 1] = pv + tdt * vv
+                cov[r, j, 2] = vv + tq
+                mx = mean[r, j, 0] + tdt * mean[r, j, 1]
+                my = mean[r, j, 2] + tdt * mean[r, j, 3]
+                mean[r, j, 0], mean[r, j, 1] = _reflect(mx, mean[r, j, 1], length)
+                mean[r, j, 2], mean[r, j, 3] = _reflect(my, mean[r, j, 3], width)
+        # -- fuse (tracker._fuse, same expressions, same order): true detections in target order,
+        #    then false positives in MAV order.  Gain and new covariance depend on the covariance
+        #    alone, which targets observed at the same steps share exactly: the last one is kept
+        #    (memo) so a run of such targets pays the five divisions once -- equal inputs, equal bits.
+        n_meas = 0
+        for j in range(b):
+            if hit[j]:
+                mt[n_meas], mz[n_meas, 0], mz[n_meas, 1] = j, zs[j, 0], zs[j, 1]
+                n_meas += 1
+        if fp_rate > 0.0:
+            for i in range(a):
+                if fp_occurs[r, t, i] < fp_rate:
+                    ft = np.int64(fp_target[r, t, i] * b)
+                    if ft > b - 1:
+                        ft = b - 1
+                    box = bounds[nodes[r, i]]
+                    mt[n_meas] = ft
+                    mz[n_meas, 0] = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
+                    mz[n_meas, 1] = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
+                    n_meas += 1
+        for i in range(n_meas):
+            j = mt[i]
+            zx, zy = mz[i, 0], mz[i, 1]
+            if not seen[r, j]:
+                mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
+                cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
+                seen[r, j] = True
+            pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
+            if not (pp == m_pp and pv == m_pv and vv == m_vv):
+                s = pp + u
+                m_pp, m_pv, m_vv = pp, pv, vv
+                kp, kv = pp / s, pv / s
+                n_pp, n_pv, n_vv = pp * u / s, pv * u / s, vv - pv * pv / s
+            ex = zx - mean[r, j, 0]
+            ey = zy - mean[r, j, 2]
+            mean[r, j, 0] += kp * ex
+            mean[r, j, 1] += kv * ex
+            mean[r, j, 2] += kp * ey
+            mean[r, j, 3] += kv * ey
+            cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
+        # -- believe: filter means, or the first guess outside every footprint (else the last)
+        for j in range(b):
+            if seen[r, j]:
+                bx, by = mean[r, j, 0], mean[r, j, 2]
+            else:
+                for g in range(k_guess):
+                    bx = guesses[r, t, j, g, 0] * length
+                    by = guesses[r, t, j, g, 1] * width
+                    if g == k_guess - 1:
+                        break
+                    gx, gy = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
+                    inside = False
+                    for q in range(n_depths):
+                        d = depths[q]
+                        shift = eps - d
+                        k = ((1 << (2 * (d - 1))) - 1) // 3 + ((gy >> shift) << (d - 1)) + (gx >> shift)
+                        if occ[k] > 0:
+                            inside = True
+                            break
+                    if not inside:
+                        break
+            beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
+            leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
+        # -- move the true targets (Eq. 2): Phi x + sqrt(q dt) noise, reflected
+        for j in range(b):
+            vx, vy = targets[r, j, 1], targets[r, j, 3]
+            px = targets[r, j, 0] + world_sd * world[r, t, j, 0]
+            nvx = vx + world_sd * world[r, t, j, 1]
+            py = targets[r, j, 2] + world_sd * world[r, t, j, 2]
+            nvy = vy + world_sd * world[r, t, j, 3]
+            px += dt * vx
+            py += dt * vy
+            targets[r, j, 0], targets[r, j, 1] = _reflect(px, nvx, length)
+            targets[r, j, 2], targets[r, j, 3] = _reflect(py, nvy, width)
+        for i in range(a):
+            occ[nodes[r, i]] -= 1
+            at_depth[node_depth[nodes[r, i]]] -= 1
