@@ -31,19 +31,6 @@ def add_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, sig
 
 
 @numba.njit(cache=True)
-def add_counts_at(
-    counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, depths: np.ndarray, sign: float
-) -> None:
-    """:func:`add_counts` at the listed depths only (the others' entries are left untouched)."""
-    for j in range(ix.size):
-        for q in range(depths.size):
-            d = depths[q]
-            shift = eps - d
-            n = 1 << (d - 1)
-            counts[(n * n - 1) // 3 + (iy[j] >> shift) * n + (ix[j] >> shift)] += sign
-
-
-@numba.njit(cache=True)
 def needed_depths(nodes: np.ndarray, node_depth: np.ndarray, eps: int) -> np.ndarray:
     """Depths whose n_k a planner scoring the options of ``nodes`` reads: d - 1..d + 1 of each."""
     need = np.zeros(eps + 2, dtype=np.bool_)
@@ -57,6 +44,49 @@ def needed_depths(nodes: np.ndarray, node_depth: np.ndarray, eps: int) -> np.nda
             out[n] = d
             n += 1
     return out[:n]
+
+
+@numba.njit(cache=True)
+def fill_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, depths: np.ndarray) -> None:
+    """n_k at the listed depths (ascending), into a zeroed ``counts``; undo with :func:`clear_counts`.
+
+    A depth whose next-deeper level was just filled and has at most B nodes is summed from its
+    children (4**d additions) instead of walking the B targets again; the counts are integers, so
+    both give the same numbers.
+    """
+    b = ix.size
+    for q in range(depths.size - 1, -1, -1):
+        d = depths[q]
+        below = q + 1 < depths.size and depths[q + 1] == d + 1
+        if below and (1 << (2 * d)) <= b:
+            n = 1 << (d - 1)
+            first, child_first = (n * n - 1) // 3, (4 * n * n - 1) // 3
+            for cy in range(n):
+                for cx in range(n):
+                    c = child_first + (2 * cy) * (2 * n) + 2 * cx
+                    counts[first + cy * n + cx] = (counts[c] + counts[c + 1]) + (counts[c + 2 * n] + counts[c + 2 * n + 1])
+        else:
+            shift = eps - d
+            n = 1 << (d - 1)
+            first = (n * n - 1) // 3
+            for j in range(b):
+                counts[first + (iy[j] >> shift) * n + (ix[j] >> shift)] += 1.0
+
+
+@numba.njit(cache=True)
+def clear_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, depths: np.ndarray) -> None:
+    """Zero what :func:`fill_counts` wrote: small levels wholesale, large ones target by target."""
+    b = ix.size
+    for q in range(depths.size):
+        d = depths[q]
+        n = 1 << (d - 1)
+        first = (n * n - 1) // 3
+        if n * n <= b:
+            counts[first:first + n * n] = 0.0
+        else:
+            shift = eps - d
+            for j in range(b):
+                counts[first + (iy[j] >> shift) * n + (ix[j] >> shift)] = 0.0
 
 
 def leaf_coords(tree: QuadTree, beliefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

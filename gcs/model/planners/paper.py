@@ -12,9 +12,10 @@ target up its ancestors (``counts.add_counts``) on a scratch array reused across
 sequential loop over MAVs touches only the <= 14 options of each -- O(eps B + 14 A) per run and
 nothing proportional to the kappa nodes.  The options of a MAV at depth d lie at depths d - 1..d + 1
 and only its current node's options are ever scored, so n_k is filled only at the depths next to
-some MAV's (``counts.needed_depths``): a team spread over two or three levels walks three or four
-ancestors per target instead of eps.  The counts are integers, so the values, and the ties, are
-exactly those of the full table.  ``literal.py`` keeps the slow, line-by-line transcription
+some MAV's (``counts.needed_depths``), and a small level is summed from its children rather than
+walked again (``counts.fill_counts``): a team spread over the top three levels walks one ancestor
+per target instead of eps.  The counts are integers, so the values, and the ties, are exactly
+those of the full table.  ``literal.py`` keeps the slow, line-by-line transcription
 that tests compare this against.
 """
 
@@ -24,7 +25,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.counts import add_counts_at, belief_leaves, needed_depths
+from gcs.model.planners.counts import belief_leaves, clear_counts, fill_counts, needed_depths
 
 
 @numba.njit(cache=True)
@@ -44,7 +45,7 @@ def _assign_sequentially(
     counts = np.zeros(resolution.shape[0])  # n_k scratch, cleaned after each run
     for run in range(runs):
         depths = needed_depths(nodes[run], node_depth, eps)
-        add_counts_at(counts, ix[run], iy[run], eps, depths, 1.0)
+        fill_counts(counts, ix[run], iy[run], eps, depths)
         for i in range(mavs):
             occupied[nodes[run, i]] += 1  # everyone starts at their current node
         for i in range(mavs):
@@ -66,7 +67,7 @@ def _assign_sequentially(
             occupied[best_k] += 1
         for i in range(mavs):
             occupied[out[run, i]] -= 1
-        add_counts_at(counts, ix[run], iy[run], eps, depths, -1.0)
+        clear_counts(counts, ix[run], iy[run], eps, depths)
     return out
 
 
