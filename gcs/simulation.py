@@ -26,7 +26,7 @@ from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners import PlanningState, make_planner
 from gcs.model.quadtree import QuadTree
-from gcs.model.randomness import run_streams
+from gcs.model.randomness import fill_standard_normal, fill_uniform, run_streams
 from gcs.model.sensor import SensorModel, draw_sensor
 from gcs.model.tracker import BatchTracker, TrackerModel
 from gcs.model.world import TargetModel, initial_states
@@ -116,8 +116,8 @@ class BlockDraws:
     """Buffers for one block of every random number a batch may need, reused block after block.
 
     The large arrays are (R, BLOCK, ...) so that each run's generator fills its own contiguous
-    slice in place (``out=``), with exactly the numbers ``standard_normal``/``uniform`` of that
-    shape would return: no per-block allocation and no stacking copy.
+    slice in place (``randomness.fill_*``), with exactly the numbers ``standard_normal``/``uniform``
+    of that shape would return: no per-block allocation and no stacking copy.
     """
 
     world: np.ndarray  # (R, BLOCK, B, 4) standard normal
@@ -146,12 +146,12 @@ def draw_block(
     b, a = spec.targets.count, spec.mavs
     sensor = []
     for i, (s, guess) in enumerate(zip(streams, guessing)):
-        s.world.standard_normal(out=buffers.world[i, :steps])
+        fill_standard_normal(s.world, buffers.world[i, :steps])
         sensor.append(
             draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false)
         )
         if guess:
-            s.tracker.random(out=buffers.guesses[i, :steps])  # == uniform(size=...), number for number
+            fill_uniform(s.tracker, buffers.guesses[i, :steps])
         buffers.planner[:steps, i] = s.planner.uniform(size=(steps, a))
     draws = {k: np.stack([d[k] for d in sensor]) for k in sensor[0]}
     draws["world"] = buffers.world

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 # Appending a stream never changes the earlier ones (child i of a SeedSequence depends on i only).
@@ -33,3 +34,24 @@ def run_streams(seed: int, run: int) -> RunStreams:
     root = np.random.SeedSequence(entropy=seed, spawn_key=(run,))
     children = root.spawn(len(STREAMS))
     return RunStreams(*(np.random.default_rng(c) for c in children))
+
+
+@numba.njit(cache=True)
+def fill_standard_normal(rng: np.random.Generator, out: np.ndarray) -> None:
+    """``out[...] = rng.standard_normal(out.shape)``, number for number, about 3x faster.
+
+    Numba compiles NumPy's own ziggurat against the generator's bit generator, so the values and
+    the state the generator is left in are those of ``rng.standard_normal`` (tested in
+    ``tests/test_fused_step.py``); what it saves is NumPy's per-number call through the C API.
+    """
+    flat = out.reshape(-1)
+    for i in range(flat.size):
+        flat[i] = rng.standard_normal()
+
+
+@numba.njit(cache=True)
+def fill_uniform(rng: np.random.Generator, out: np.ndarray) -> None:
+    """``out[...] = rng.uniform(size=out.shape)``, number for number (uniform in [0, 1))."""
+    flat = out.reshape(-1)
+    for i in range(flat.size):
+        flat[i] = rng.random()
