@@ -20,7 +20,7 @@ Conventions (one name per idea across the code base):
 Movement options, in the paper's priority order (Algorithm 1, lines 25-26), which is also the
 tie-breaking order of every planner:
 
-1. the four children NW, NE, SE, SW (paper's k1..k4);
+1. the four children NW, NE, SE, SW (the paper's k1..k4, in its order, which is clockwise);
 2. the current node;
 3. the up-to-eight same-level neighbours, anti-clockwise starting East:
    E, NE, N, NW, W, SW, S, SE;

@@ -36,7 +36,9 @@ PP, PV, VV = 0, 1, 2
 
 @dataclass(frozen=True)
 class TrackerModel:
-    process_noise: float = 1.0  # q of Q-bar = q I4
+    """The filter's constants.  ``process_noise`` is Q-bar per step of ``dt`` seconds."""
+
+    process_noise: float = 1.0  # q of Q-bar = q I4, added once per step of dt seconds
     measurement_noise: float = 0.0  # u of R = u I2
     initial_position_var: float = 100.0
     initial_velocity_var: float = 25.0
@@ -63,9 +65,21 @@ class BatchTracker:
         self.cov = np.zeros((runs, targets, 3))
         self.seen = np.zeros((runs, targets), dtype=bool)
 
-    def predict(self) -> None:
-        """Advance every filter one step with Q-bar; reflect means at the border."""
-        dt, q = self.model.dt, self.model.process_noise
+    def predict(self, elapsed: float | None = None) -> None:
+        """Advance every filter by ``elapsed`` seconds (default: one step, ``model.dt``); reflect means.
+
+        Q-bar is scaled with the elapsed time, q * elapsed / dt, as the world's noise scales with
+        q dt: a live step lasts 2-30 s, and a Q-bar added once per step whatever its length would
+        fall below the true Q over long steps, breaking the paper's Q-bar > Q.  Offline every
+        step is exactly one ``dt``, so the default adds q itself (no scaling at all) and offline
+        results do not change.
+        """
+        if elapsed is None:
+            dt, q = self.model.dt, self.model.process_noise
+        else:
+            if not elapsed > 0.0:
+                raise ValueError(f"elapsed = {elapsed!r}: a prediction needs a positive time in seconds")
+            dt, q = float(elapsed), self.model.process_noise * (float(elapsed) / self.model.dt)
         c = self.cov
         # F P F' + Q-bar on the shared 2x2 block, in place (columns: Ppp, Ppv, Pvv).
         c[..., PP] += 2.0 * dt * c[..., PV] + dt * dt * c[..., VV] + q

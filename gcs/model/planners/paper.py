@@ -3,9 +3,10 @@
 For MAV U_i, taken in order U_1..U_A, every option k of its current node is scored with
 v_k = (alpha n_k + (1 - alpha) n_k r_k) / (1 + m_k), where m_k counts the *other* MAVs at k:
 those already assigned this step at their new node, the rest at their current node.  The first
-option with the maximum value in priority order wins (children, current, same-level neighbours
-anti-clockwise from East, parent), which is exactly the paper's tie-breaking: deeper first, then
-anti-clockwise.
+option with the maximum value in priority order wins (children NW, NE, SE, SW -- the paper's
+k1..k4, which run clockwise --, current, same-level neighbours anti-clockwise from East, parent),
+which is the paper's tie-breaking: deeper first, then, among the same-level neighbours, the first
+in the anti-clockwise direction.
 
 Speed: the whole step is one numba-compiled call per batch: n_k is filled by walking each believed
 target up its ancestors (``counts.add_counts``) on a scratch array reused across runs, and the
