@@ -120,7 +120,7 @@ def test_the_reference_sees_the_cases_the_kernel_must_match():
     assert cov.observed.any() and not cov.observed.all()
 
 
-@pytest.mark.parametrize("shape", [(7,), (3, 50, 4), (2, 5, 4, 2)])
+@pytest.mark.parametrize("shape", [(7,), (3, 50, 4), (2, 5, 4, 2), (50, 1024, 4), (3, 50, 64, 4, 2)])
 def test_compiled_fills_draw_exactly_what_numpy_draws(shape):
     for fill, draw in ((fill_standard_normal, lambda g: g.standard_normal(shape)),
                        (fill_uniform, lambda g: g.uniform(size=shape))):

@@ -36,22 +36,38 @@ def run_streams(seed: int, run: int) -> RunStreams:
     return RunStreams(*(np.random.default_rng(c) for c in children))
 
 
-@numba.njit(cache=True)
-def fill_standard_normal(rng: np.random.Generator, out: np.ndarray) -> None:
-    """``out[...] = rng.standard_normal(out.shape)``, number for number, about 3x faster.
+COMPILED_FILL_FROM = 20_000
+"""Below this many numbers NumPy's own fill is faster (handing a Generator to numba costs ~40 us)."""
 
-    Numba compiles NumPy's own ziggurat against the generator's bit generator, so the values and
-    the state the generator is left in are those of ``rng.standard_normal`` (tested in
-    ``tests/test_fused_step.py``); what it saves is NumPy's per-number call through the C API.
+
+def fill_standard_normal(rng: np.random.Generator, out: np.ndarray) -> None:
+    """``out[...] = rng.standard_normal(out.shape)``, number for number; ``out`` C-contiguous.
+
+    Large blocks go through :func:`_normal_compiled`: numba compiles NumPy's own ziggurat against
+    the generator's bit generator, so the values and the state the generator is left in are those
+    of ``rng.standard_normal`` (tested in ``tests/test_fused_step.py``), about 3x faster.
     """
-    flat = out.reshape(-1)
+    if out.size >= COMPILED_FILL_FROM:
+        _normal_compiled(rng, out.reshape(-1))
+    else:
+        rng.standard_normal(out=out)
+
+
+def fill_uniform(rng: np.random.Generator, out: np.ndarray) -> None:
+    """``out[...] = rng.uniform(size=out.shape)``, number for number (uniform in [0, 1))."""
+    if out.size >= COMPILED_FILL_FROM:
+        _uniform_compiled(rng, out.reshape(-1))
+    else:
+        rng.random(out=out)  # uniform(0, 1) is 0 + 1 * random(): the same numbers
+
+
+@numba.njit(cache=True)
+def _normal_compiled(rng: np.random.Generator, flat: np.ndarray) -> None:  # pragma: no cover - compiled
     for i in range(flat.size):
         flat[i] = rng.standard_normal()
 
 
 @numba.njit(cache=True)
-def fill_uniform(rng: np.random.Generator, out: np.ndarray) -> None:
-    """``out[...] = rng.uniform(size=out.shape)``, number for number (uniform in [0, 1))."""
-    flat = out.reshape(-1)
+def _uniform_compiled(rng: np.random.Generator, flat: np.ndarray) -> None:  # pragma: no cover - compiled
     for i in range(flat.size):
         flat[i] = rng.random()
