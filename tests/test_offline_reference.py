@@ -1,9 +1,11 @@
 """Offline results with fixed seeds are exactly the stored numbers (the README's tables depend on them).
 
 ``tests/data/offline_reference.json`` was written from the simulator as it was *before* the speed
-work of issue 15 (commit 7d1fcc2), by running this module as a script::
+work of issue 15 (commit 7d1fcc2), by running this module as a script with that commit's code on
+the path::
 
-    PYTHONPATH=$PWD .venv/bin/python tests/test_offline_reference.py --write
+    git archive 7d1fcc2 | tar -x -C /tmp/orig
+    PYTHONPATH=/tmp/orig .venv/bin/python tests/test_offline_reference.py --write
 
 Every optimisation since must reproduce those numbers bit for bit: g, Upsilon, Psi and the cost of
 every run, the per-depth observation counts, and the per-step trace g_t.  The cases cover every
@@ -60,6 +62,13 @@ CASES: dict[str, tuple[dict[str, Any], list[int]]] = {
     "acmommt": ({"mission.steps": 120, "planner.name": "acmommt", "mission.mavs": 5}, [0, 1]),
     "random": ({"mission.steps": 120, "planner.name": "random"}, [0, 1]),
     "static-root": ({"mission.steps": 60, "planner.name": "static-root"}, [0]),
+    # The planners experiment's largest team, for the planners that cost the most there.
+    "acmommt-team": ({"mission.steps": 120, "planner.name": "acmommt", "mission.mavs": 8, "targets.count": 64},
+                     [0, 1, 2]),
+    "lookahead-team": ({"mission.steps": 120, "planner.name": "lookahead", "mission.mavs": 8, "targets.count": 64,
+                        "planner.alpha": 0.9}, [0, 1, 2]),
+    "marginal-team": ({"mission.steps": 120, "planner.name": "marginal", "mission.mavs": 8, "targets.count": 64,
+                       "planner.alpha": 0.1}, [0, 1]),
 }
 
 
