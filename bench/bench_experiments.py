@@ -1,4 +1,4 @@
-"""Wall time of ``gcs experiments``: each experiment alone, then ``all`` (the 5-minute target).
+"""Wall time of ``gcs experiments``: each experiment alone, then ``all`` (the 60-second target of issue 15).
 
 Every measurement is a fresh ``gcs experiments`` process, exactly as a user runs it (interpreter
 start, numba's cached kernels, the process pool, writing the files), into a scratch directory.
@@ -8,6 +8,11 @@ experiments alone.
     .venv/bin/python bench/bench_experiments.py              # --runs 100, every experiment and all
     .venv/bin/python bench/bench_experiments.py --only all   # just the target
     .venv/bin/python bench/bench_experiments.py --only all --keep results   # ... and keep its outputs
+    .venv/bin/python bench/bench_experiments.py --only all --dask 1,2        # ... and on Dask LocalClusters
+
+``--dask 1,2`` also times ``all`` with ``--executor dask`` against a ``dask.distributed.LocalCluster``
+of 1 and then 2 worker processes (one thread each, on 127.0.0.1), started here for the measurement,
+and prints the speed-up of each against the first.
 
 The timings are printed and written as JSON (default results/bench_experiments.json).
 """
@@ -25,20 +30,40 @@ import time
 from pathlib import Path
 
 NAMES = ("fig5", "fig7", "fig8", "fig9", "fig10", "planners")
-TARGET_SECONDS = 300.0
+TARGET_SECONDS = 60.0
 
 
-def measure(name: str, runs: int, steps: int | None, workers: int | None, keep: str | None = None) -> float:
+def measure(
+    name: str,
+    runs: int,
+    steps: int | None,
+    workers: int | None,
+    keep: str | None = None,
+    scheduler: str | None = None,
+) -> float:
     with tempfile.TemporaryDirectory(prefix=f"bench-{name}-") as scratch:
         out = keep or scratch
         cmd = [sys.executable, "-m", "gcs.cli", "experiments", name, "--runs", str(runs), "--out", out]
         if steps is not None:
             cmd += ["--steps", str(steps)]
-        if workers is not None:
+        if scheduler is not None:
+            cmd += ["--executor", "dask", "--scheduler", scheduler]
+        elif workers is not None:
             cmd += ["--workers", str(workers)]
         started = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         return time.perf_counter() - started
+
+
+def measure_dask(workers: int, runs: int, steps: int | None) -> float:
+    """``all`` with ``--executor dask`` against a fresh LocalCluster of ``workers`` processes."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster, Client(cluster) as client:
+        client.wait_for_workers(workers, timeout=120)
+        return measure("all", runs, steps, None, scheduler=cluster.scheduler_address)
 
 
 def main() -> int:
@@ -51,6 +76,7 @@ def main() -> int:
     p.add_argument(
         "--keep", metavar="DIR", help="write the outputs of 'all' to DIR instead of a scratch directory"
     )
+    p.add_argument("--dask", metavar="N,M", help="also time 'all' on Dask LocalClusters of these worker counts")
     args = p.parse_args()
 
     names = (NAMES if args.only in ("each", "both") else ()) + (
@@ -65,6 +91,13 @@ def main() -> int:
     if "all" in timings:
         verdict = "within" if timings["all"] <= TARGET_SECONDS else "OVER"
         print(f"all: {timings['all']:.1f} s, {verdict} the {TARGET_SECONDS:.0f} s target")
+    dask: dict[str, float] = {}
+    for n in [int(x) for x in args.dask.split(",")] if args.dask else []:
+        dask[str(n)] = measure_dask(n, args.runs, args.steps)
+        first = dask[next(iter(dask))]
+        print(f"all on Dask, {n} worker(s): {dask[str(n)]:7.1f} s  (speed-up {first / dask[str(n)]:.2f}x)", flush=True)
+    if dask:
+        timings.update({f"all-dask-{n}": t for n, t in dask.items()})
     record = {
         "runs": args.runs,
         "steps": args.steps or 1000,

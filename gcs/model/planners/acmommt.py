@@ -54,6 +54,24 @@ def _potential(x: float, full: float, zero: float) -> float:
     return 0.5 * (zero - x) * (zero - x) / (zero - full)
 
 
+@numba.njit(cache=True, inline="always")
+def _holds(k, tx, ty, eps, node_depth, node_ix, node_iy):  # pragma: no cover - compiled
+    """1 if node k's footprint holds the leaf (tx, ty), else 0."""
+    shift = eps - node_depth[k]
+    return 1 if (tx >> shift) == node_ix[k] and (ty >> shift) == node_iy[k] else 0
+
+
+@numba.njit(cache=True)
+def _move_mate(holders, old, new, tx, ty, eps, node_depth, node_ix, node_iy):  # pragma: no cover - compiled
+    """A MAV of ``mate`` moved from node ``old`` to ``new``: update the footprint counts."""
+    if old == new:
+        return
+    for j in range(tx.size):
+        holders[j] += _holds(new, tx[j], ty[j], eps, node_depth, node_ix, node_iy) - _holds(
+            old, tx[j], ty[j], eps, node_depth, node_ix, node_iy
+        )
+
+
 @numba.njit(cache=True)
 def _forces(
     bx: np.ndarray,  # (R, B) believed positions
@@ -79,7 +97,20 @@ def _forces(
     near = np.zeros(b, dtype=np.int64)
     mate = np.zeros(mavs, dtype=np.int64)
     width = options.shape[1]
+    holders = np.zeros(b, dtype=np.int64)  # MAVs of ``mate`` whose footprint holds target j
     for run in range(runs):
+        # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
+        # their current one (the order of Algorithm 1; it also breaks the symmetry of MAVs that
+        # share a node, which would otherwise all make the same move).  ``holders`` counts, for
+        # the whole of ``mate``, the footprints holding each target, and follows each MAV's move,
+        # so m_j for U_i (the others only) is holders - [U_i's own footprint holds j]: O(B) per
+        # MAV instead of O(A B), the same integers.
+        for q in range(mavs):
+            mate[q] = nodes[run, q]
+        for j in range(b):
+            holders[j] = 0
+            for q in range(mavs):
+                holders[j] += _holds(mate[q], tx[run, j], ty[run, j], eps, node_depth, node_ix, node_iy)
         for i in range(mavs):
             here = nodes[run, i]
             d = node_depth[here]
@@ -90,23 +121,12 @@ def _forces(
                         break
                     last = options[here, o]
                 out[run, i] = last
+                _move_mate(holders, here, last, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
+                mate[i] = last
                 continue
-            # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
-            # their current one (the order of Algorithm 1; it also breaks the symmetry of MAVs that
-            # share a node, which would otherwise all make the same move).
-            for q in range(mavs):
-                mate[q] = out[run, q] if q < i else nodes[run, q]
-            # m_j: teammates whose footprint holds target j
+            # m_j: teammates (not U_i) whose footprint holds target j
             for j in range(b):
-                m = 0
-                for q in range(mavs):
-                    if q == i:
-                        continue
-                    k = mate[q]
-                    shift = eps - node_depth[k]
-                    if (tx[run, j] >> shift) == node_ix[k] and (ty[run, j] >> shift) == node_iy[k]:
-                        m += 1
-                watched[j] = m
+                watched[j] = holders[j] - _holds(here, tx[run, j], ty[run, j], eps, node_depth, node_ix, node_iy)
             if d < target_depth:  # descend into the child with the most weighted tracked targets
                 shift = eps - (d + 1)
                 best_c, best_n = options[here, 0], -1.0
@@ -123,6 +143,8 @@ def _forces(
                     if n > best_n:
                         best_n, best_c = n, c
                 out[run, i] = best_c
+                _move_mate(holders, here, best_c, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
+                mate[i] = best_c
                 continue
             hx, hy = centre[here, 0], centre[here, 1]
             tracking = False
@@ -158,7 +180,8 @@ def _forces(
                     for q in range(n_near):
                         j = near[q]
                         dist = np.sqrt((bx[run, j] - cx) ** 2 + (by[run, j] - cy) ** 2)
-                        score += _potential(dist, do2, do3) / (1.0 + watched[j])
+                        if dist < do3:  # beyond, the potential is 0 and adding +0.0 changes nothing
+                            score += _potential(dist, do2, do3) / (1.0 + watched[j])
                 elif nearest >= 0:
                     score -= np.sqrt((bx[run, nearest] - cx) ** 2 + (by[run, nearest] - cy) ** 2)
                 for q in range(mavs):
@@ -166,10 +189,13 @@ def _forces(
                         continue
                     k2 = mate[q]
                     dist = np.sqrt((centre[k2, 0] - cx) ** 2 + (centre[k2, 1] - cy) ** 2)
-                    score -= _potential(dist, dr1, dr2)
+                    if dist < dr2:  # likewise: subtracting 0.0 changes nothing
+                        score -= _potential(dist, dr1, dr2)
                 if score > best_score:
                     best_score, best_k = score, k
             out[run, i] = best_k
+            _move_mate(holders, here, best_k, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
+            mate[i] = best_k
     return out
 
 
