@@ -36,7 +36,7 @@ def run_streams(seed: int, run: int) -> RunStreams:
     return RunStreams(*(np.random.default_rng(c) for c in children))
 
 
-COMPILED_FILL_FROM = 20_000
+COMPILED_FILL_FROM = 4_096
 """Below this many numbers NumPy's own fill is faster (handing a Generator to numba costs ~40 us)."""
 
 

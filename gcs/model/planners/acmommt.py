@@ -181,7 +181,8 @@ def _forces(
                         j = near[q]
                         dist = np.sqrt((bx[run, j] - cx) ** 2 + (by[run, j] - cy) ** 2)
                         if dist < do3:  # beyond, the potential is 0 and adding +0.0 changes nothing
-                            score += _potential(dist, do2, do3) / (1.0 + watched[j])
+                            pull = _potential(dist, do2, do3)  # x / 1.0 is x: unwatched, no division
+                            score += pull if watched[j] == 0 else pull / (1.0 + watched[j])
                 elif nearest >= 0:
                     score -= np.sqrt((bx[run, nearest] - cx) ** 2 + (by[run, nearest] - cy) ** 2)
                 for q in range(mavs):
