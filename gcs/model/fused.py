@@ -160,6 +160,15 @@ def _step(  # pragma: no cover - compiled
     guesses, world_sd, dt, world, t,
     targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
 ):
+    """Per run: one loop over the targets (observe, score, detect, predict, fuse, believe, move),
+    then the false positives, fused after every true detection as ``sensor.detect`` orders them.
+
+    A target's true detection, prediction and update touch only that target, so doing them target
+    by target is the numpy modules' order for each filter.  The Kalman gain and the new covariance
+    depend on the covariance alone, which targets observed at the same steps share exactly: the last
+    one is kept (``m_*``) so a run of such targets pays the five divisions once -- equal inputs,
+    equal bits.
+    """
     runs, b = targets.shape[0], targets.shape[1]
     a = nodes.shape[1]
     kappa = node_depth.shape[0]
@@ -168,14 +177,9 @@ def _step(  # pragma: no cover - compiled
     occ = np.zeros(kappa, dtype=np.int32)
     at_depth = np.zeros(eps + 1, dtype=np.int64)  # MAVs per depth: depths without any are skipped
     depths = np.empty(eps, dtype=np.int64)
-    hit = np.zeros(b, dtype=np.bool_)
-    zs = np.empty((b, 2))
-    mt = np.empty(b + a, dtype=np.int64)  # one step's measurements: target, (x, y)
-    mz = np.empty((b + a, 2))
     m_pp = m_pv = m_vv = np.nan  # NaN equals nothing: the first measurement computes the gain
     kp = kv = n_pp = n_pv = n_vv = 0.0
     for r in range(runs):
-        # -- observe: occupancy, coverage of the true targets, metrics (Eq. 9-11, 16-17)
         mav_cost = 0.0
         for i in range(a):
             occ[nodes[r, i]] += 1
@@ -190,6 +194,7 @@ def _step(  # pragma: no cover - compiled
         observed_sum = 0.0
         psi_sum = 0.0
         for j in range(b):
+            # -- observe and score (Eq. 9-11): the deepest MAV whose footprint holds the target
             x, y = targets[r, j, 0], targets[r, j, 2]
             lx, ly = _leaf(x, n_leaf, length), _leaf(y, n_leaf, width)
             best = 0
@@ -208,22 +213,11 @@ def _step(  # pragma: no cover - compiled
                 psi_sum += resolution[best]
                 depth_counts[r, best - 1] += 1
             # -- detect (Eq. 6): a covered target is detected unless every viewer misses
-            ok = best > 0
-            if ok and p_detect.size > 0:
-                ok = miss[r, t, j] < p_detect[viewers]
-            hit[j] = ok
-            if ok:
-                if noise_sd > 0.0:
-                    zs[j, 0] = x + noise_sd * noise[r, t, j, 0]
-                    zs[j, 1] = y + noise_sd * noise[r, t, j, 1]
-                else:
-                    zs[j, 0], zs[j, 1] = x, y
-        upsilon[r] += observed_sum
-        psi[r] += psi_sum
-        cost[r] += mav_cost
-        # -- track: predict with Q-bar (F P F' + Q-bar on the shared 2x2 block), reflect the means
-        if predict:
-            for j in range(b):
+            hit = best > 0
+            if hit and p_detect.size > 0:
+                hit = miss[r, t, j] < p_detect[viewers]
+            # -- predict with Q-bar (F P F' + Q-bar on the shared 2x2 block), reflect the mean
+            if predict:
                 pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
                 cov[r, j, 0] = pp + (2.0 * tdt * pv + tdt * tdt * vv + tq)
                 cov[r, j, 1] = pv + tdt * vv
@@ -232,48 +226,31 @@ def _step(  # pragma: no cover - compiled
                 my = mean[r, j, 2] + tdt * mean[r, j, 3]
                 mean[r, j, 0], mean[r, j, 1] = _reflect(mx, mean[r, j, 1], length)
                 mean[r, j, 2], mean[r, j, 3] = _reflect(my, mean[r, j, 3], width)
-        # -- fuse (tracker._fuse, same expressions, same order): true detections in target order,
-        #    then false positives in MAV order.  Gain and new covariance depend on the covariance
-        #    alone, which targets observed at the same steps share exactly: the last one is kept
-        #    (memo) so a run of such targets pays the five divisions once -- equal inputs, equal bits.
-        n_meas = 0
-        for j in range(b):
-            if hit[j]:
-                mt[n_meas], mz[n_meas, 0], mz[n_meas, 1] = j, zs[j, 0], zs[j, 1]
-                n_meas += 1
-        if fp_rate > 0.0:
-            for i in range(a):
-                if fp_occurs[r, t, i] < fp_rate:
-                    ft = np.int64(fp_target[r, t, i] * b)
-                    if ft > b - 1:
-                        ft = b - 1
-                    box = bounds[nodes[r, i]]
-                    mt[n_meas] = ft
-                    mz[n_meas, 0] = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
-                    mz[n_meas, 1] = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
-                    n_meas += 1
-        for i in range(n_meas):
-            j = mt[i]
-            zx, zy = mz[i, 0], mz[i, 1]
-            if not seen[r, j]:
-                mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
-                cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
-                seen[r, j] = True
-            pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
-            if not (pp == m_pp and pv == m_pv and vv == m_vv):
-                s = pp + u
-                m_pp, m_pv, m_vv = pp, pv, vv
-                kp, kv = pp / s, pv / s
-                n_pp, n_pv, n_vv = pp * u / s, pv * u / s, vv - pv * pv / s
-            ex = zx - mean[r, j, 0]
-            ey = zy - mean[r, j, 2]
-            mean[r, j, 0] += kp * ex
-            mean[r, j, 1] += kv * ex
-            mean[r, j, 2] += kp * ey
-            mean[r, j, 3] += kv * ey
-            cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
-        # -- believe: filter means, or the first guess outside every footprint (else the last)
-        for j in range(b):
+            # -- fuse the true detection (tracker._fuse, same expressions, same order)
+            if hit:
+                if noise_sd > 0.0:
+                    zx = x + noise_sd * noise[r, t, j, 0]
+                    zy = y + noise_sd * noise[r, t, j, 1]
+                else:
+                    zx, zy = x, y
+                if not seen[r, j]:
+                    mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
+                    cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
+                    seen[r, j] = True
+                pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
+                if not (pp == m_pp and pv == m_pv and vv == m_vv):
+                    s = pp + u
+                    m_pp, m_pv, m_vv = pp, pv, vv
+                    kp, kv = pp / s, pv / s
+                    n_pp, n_pv, n_vv = pp * u / s, pv * u / s, vv - pv * pv / s
+                ex = zx - mean[r, j, 0]
+                ey = zy - mean[r, j, 2]
+                mean[r, j, 0] += kp * ex
+                mean[r, j, 1] += kv * ex
+                mean[r, j, 2] += kp * ey
+                mean[r, j, 3] += kv * ey
+                cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
+            # -- believe: the filter mean, or the first guess outside every footprint (else the last)
             if seen[r, j]:
                 bx, by = mean[r, j, 0], mean[r, j, 2]
             else:
@@ -295,17 +272,50 @@ def _step(  # pragma: no cover - compiled
                         break
             beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
             leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
-        # -- move the true targets (Eq. 2): Phi x + sqrt(q dt) noise, reflected
-        for j in range(b):
+            # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
             vx, vy = targets[r, j, 1], targets[r, j, 3]
-            px = targets[r, j, 0] + world_sd * world[r, t, j, 0]
+            px = x + world_sd * world[r, t, j, 0]
             nvx = vx + world_sd * world[r, t, j, 1]
-            py = targets[r, j, 2] + world_sd * world[r, t, j, 2]
+            py = y + world_sd * world[r, t, j, 2]
             nvy = vy + world_sd * world[r, t, j, 3]
             px += dt * vx
             py += dt * vy
             targets[r, j, 0], targets[r, j, 1] = _reflect(px, nvx, length)
             targets[r, j, 2], targets[r, j, 3] = _reflect(py, nvy, width)
+        upsilon[r] += observed_sum
+        psi[r] += psi_sum
+        cost[r] += mav_cost
+        # -- false positives, in MAV order after every true detection; their targets' beliefs are
+        #    then the updated filter means
+        if fp_rate > 0.0:
+            for i in range(a):
+                if fp_occurs[r, t, i] < fp_rate:
+                    j = np.int64(fp_target[r, t, i] * b)
+                    if j > b - 1:
+                        j = b - 1
+                    box = bounds[nodes[r, i]]
+                    zx = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
+                    zy = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
+                    if not seen[r, j]:
+                        mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
+                        cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
+                        seen[r, j] = True
+                    pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
+                    if not (pp == m_pp and pv == m_pv and vv == m_vv):
+                        s = pp + u
+                        m_pp, m_pv, m_vv = pp, pv, vv
+                        kp, kv = pp / s, pv / s
+                        n_pp, n_pv, n_vv = pp * u / s, pv * u / s, vv - pv * pv / s
+                    ex = zx - mean[r, j, 0]
+                    ey = zy - mean[r, j, 2]
+                    mean[r, j, 0] += kp * ex
+                    mean[r, j, 1] += kv * ex
+                    mean[r, j, 2] += kp * ey
+                    mean[r, j, 3] += kv * ey
+                    cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
+                    bx, by = mean[r, j, 0], mean[r, j, 2]
+                    beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
+                    leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
         for i in range(a):
             occ[nodes[r, i]] -= 1
             at_depth[node_depth[nodes[r, i]]] -= 1
