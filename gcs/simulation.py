@@ -204,7 +204,7 @@ def run_batch(
                 nodes=nodes,
                 beliefs=beliefs,
                 alpha=spec.alpha,
-                velocities=tracker.mean[..., [1, 3]],
+                velocities=tracker.mean[..., 1::2],  # a view: planners only read it during plan()
                 seen=tracker.seen,
                 random=draws["planner"][t],
                 step_seconds=spec.dt,

@@ -82,5 +82,5 @@ class PaperPlanner:
         ix, iy = belief_leaves(state)
         return _assign_sequentially(
             ix, iy, tree.eps, tree.resolution, tree.option_table, tree.node_depth,
-            state.nodes.astype(np.int64), float(state.alpha),
+            np.ascontiguousarray(state.nodes, dtype=np.int64), float(state.alpha),
         )
