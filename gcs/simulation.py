@@ -120,13 +120,18 @@ class BlockDraws:
     of that shape would return: no per-block allocation and no stacking copy.
     """
 
-    world: np.ndarray  # (R, BLOCK, B, 4) standard normal
-    guesses: np.ndarray  # (R, BLOCK, B, GUESSES, 2) uniform; stale in runs that no longer guess
-    planner: np.ndarray  # (BLOCK, R, A) uniform
+    world: np.ndarray  # (R, T, B, 4) standard normal
+    guesses: np.ndarray  # (R, T, B, GUESSES, 2) uniform; stale in runs that no longer guess
+    planner: np.ndarray  # (T, R, A) uniform
+
+    @property
+    def steps(self) -> int:
+        return self.world.shape[1]
 
     @staticmethod
-    def allocate(runs: int, spec: MissionSpec) -> "BlockDraws":
-        b, a, steps = spec.targets.count, spec.mavs, min(BLOCK, spec.steps)
+    def allocate(runs: int, spec: MissionSpec, steps: int) -> "BlockDraws":
+        """Buffers for blocks of ``steps`` steps (every block is BLOCK steps but maybe the last)."""
+        b, a = spec.targets.count, spec.mavs
         return BlockDraws(
             world=np.empty((runs, steps, b, 4)),
             guesses=np.zeros((runs, steps, b, GUESSES, 2)),
@@ -141,18 +146,20 @@ def draw_block(
 
     ``guessing[r]`` says whether run r still has never-seen targets; once every target has been
     seen it stays so, and the run draws no more guesses (a decision that depends on the run alone;
-    its slice of the guesses is then never read).
+    its slice of the guesses is then never read).  ``buffers`` must hold exactly ``steps`` steps.
     """
+    if buffers.steps != steps:
+        raise ValueError(f"buffers hold {buffers.steps} steps, the block has {steps}")
     b, a = spec.targets.count, spec.mavs
     sensor = []
     for i, (s, guess) in enumerate(zip(streams, guessing)):
-        fill_standard_normal(s.world, buffers.world[i, :steps])
+        fill_standard_normal(s.world, buffers.world[i])
         sensor.append(
             draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false)
         )
         if guess:
-            fill_uniform(s.tracker, buffers.guesses[i, :steps])
-        buffers.planner[:steps, i] = s.planner.uniform(size=(steps, a))
+            fill_uniform(s.tracker, buffers.guesses[i])
+        buffers.planner[:, i] = s.planner.uniform(size=(steps, a))
     draws = {k: np.stack([d[k] for d in sensor]) for k in sensor[0]}
     draws["world"] = buffers.world
     draws["guesses"] = buffers.guesses
@@ -186,9 +193,11 @@ def run_batch(
     )
     b = spec.targets.count
     best_depth = np.zeros((r, b), dtype=np.int64)
-    buffers = BlockDraws.allocate(r, spec)
+    buffers = BlockDraws.allocate(r, spec, min(BLOCK, spec.steps))
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
+        if t_block != buffers.steps:  # a shorter last block
+            buffers = BlockDraws.allocate(r, spec, t_block)
         draws = draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1), buffers)
         for t in range(t_block):
             beliefs = np.empty((r, b, 2))
