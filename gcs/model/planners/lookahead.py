@@ -65,6 +65,7 @@ def _receding_horizon(
     gain = np.zeros((horizon + 1, kappa))  # marginal gain at step h, by slot
     ancestor = np.zeros((horizon, b, eps), dtype=np.int64)  # node at each depth holding each target
     path = np.zeros(horizon + 1, dtype=np.int64)
+    weight = alpha + (1.0 - alpha) * resolution  # per node, the expression the gains use
     for run in range(runs):
         value[:] = 0.0
         for h in range(horizon):
@@ -93,16 +94,20 @@ def _receding_horizon(
                             reach[h, n] = k
                             n += 1
                 size[h] = n
-            # ---- gains of every reachable node: each target adds to the <= eps nodes holding it
+            # ---- gains of every reachable node: each target adds to the <= eps nodes holding it,
+            #      looked up only at the depths reach[h] spans (elsewhere no slot is set)
             for h in range(1, horizon + 1):
+                d_lo, d_hi = eps, 1
                 for s in range(size[h]):
                     gain[h, s] = 0.0
+                    dk = node_depth[reach[h, s]]
+                    d_lo, d_hi = min(d_lo, dk), max(d_hi, dk)
                 for j in range(b):
-                    for d in range(1, eps + 1):
+                    for d in range(d_lo, d_hi + 1):
                         k = ancestor[h - 1, j, d - 1]
                         s = slot[h, k]
                         if s >= 0:
-                            w = alpha + (1.0 - alpha) * resolution[k]
+                            w = weight[k]
                             if w > value[h - 1, j]:
                                 gain[h, s] += w - value[h - 1, j]
             # ---- backward pass: best[h, s] = gain_h(reach[h, s]) + discount * max over its options
