@@ -141,8 +141,8 @@ def planner_table(args: argparse.Namespace) -> None:
     rng = np.random.default_rng(1)
     fast, literal = make_planner("paper"), make_planner("paper-literal")
     print("Per-step planning time, R = 1 run (median)\n")
-    print(f"| (A, B, eps) | literal Algorithm 1 | fast | literal / fast |")
-    print(f"|---|---|---|---|")
+    print("| (A, B, eps) | literal Algorithm 1 | fast | literal / fast |")
+    print("|---|---|---|---|")
     for a, b, eps in CASES:
         state = planning_state(a, b, eps, rng)
         t_fast = best_of(lambda: fast.plan(state), args.repeat)
@@ -174,7 +174,7 @@ def whole_step_table(args: argparse.Namespace) -> None:
           f" | {ref_cpu * 1e3:.3f} ms | 1 |")
     verdict = "within" if ours <= 0.25e-3 and ours / ref <= 0.2 else "OVER"
     print(f"\ntarget <= 0.25 ms and <= 0.2x plain numpy: {verdict}")
-    print(f"\nProfile of our step (2050 steps, in-process), top entries by own time:\n")
+    print("\nProfile of our step (2050 steps, in-process), top entries by own time:\n")
     print("```")
     print(profile_top(2050, args.top))
     print("```")

@@ -52,7 +52,7 @@ class MissionSpec:
     seed: int
 
     @staticmethod
-    def from_config(cfg: Config) -> "MissionSpec":
+    def from_config(cfg: Config) -> MissionSpec:
         return MissionSpec(
             tree=cfg.tree_geometry(),
             targets=TargetModel(
@@ -98,7 +98,7 @@ class BatchResult:
     g_trace: np.ndarray  # (R, steps) or (R, 0)
 
     @staticmethod
-    def concat(parts: Sequence["BatchResult"]) -> "BatchResult":
+    def concat(parts: Sequence[BatchResult]) -> BatchResult:
         fields = BatchResult.__dataclass_fields__
         return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
 
@@ -129,7 +129,7 @@ class BlockDraws:
         return self.world.shape[1]
 
     @staticmethod
-    def allocate(runs: int, spec: MissionSpec, steps: int) -> "BlockDraws":
+    def allocate(runs: int, spec: MissionSpec, steps: int) -> BlockDraws:
         """Buffers for blocks of ``steps`` steps (every block is BLOCK steps but maybe the last)."""
         b, a = spec.targets.count, spec.mavs
         return BlockDraws(

@@ -12,7 +12,7 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from gcs.model.sensor import Measurements
-from gcs.model.tracker import H, BatchTracker, TrackerModel, cv_transition
+from gcs.model.tracker import BatchTracker, H, TrackerModel, cv_transition
 
 pytestmark = pytest.mark.unit
 

@@ -55,7 +55,7 @@ class StepConstants:
 
     @staticmethod
     def build(tree: QuadTree, sensor: SensorModel, mavs: int, world_q: float, dt: float,
-              track_dt: float, track_q: float, u: float, p0: float, v0: float) -> "StepConstants":
+              track_dt: float, track_q: float, u: float, p0: float, v0: float) -> StepConstants:
         eps = tree.eps
         best = np.arange(eps + 1, dtype=np.int64)
         # resolution_of_depth's expression, evaluated once per depth.

@@ -95,7 +95,7 @@ def leaf_coords(tree: QuadTree, beliefs: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.ascontiguousarray(ix, dtype=np.int64), np.ascontiguousarray(iy, dtype=np.int64)
 
 
-def belief_leaves(state: "PlanningState") -> tuple[np.ndarray, np.ndarray]:
+def belief_leaves(state: PlanningState) -> tuple[np.ndarray, np.ndarray]:
     """The leaf of every belief: handed in by the caller, or computed here (same numbers)."""
     if state.belief_leaves is not None:
         return state.belief_leaves
