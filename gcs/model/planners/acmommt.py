@@ -97,6 +97,8 @@ def _forces(
     near = np.zeros(b, dtype=np.int64)
     mate = np.zeros(mavs, dtype=np.int64)
     width = options.shape[1]
+    cand = np.zeros(width, dtype=np.int64)  # U_i's same-level options, their centres and scores
+    cand_x, cand_y, score = np.zeros(width), np.zeros(width), np.zeros(width)
     holders = np.zeros(b, dtype=np.int64)  # MAVs of ``mate`` whose footprint holds target j
     for run in range(runs):
         # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
@@ -167,33 +169,46 @@ def _forces(
                     nearest, nearest_dist = j, dist
             if nearest < 0:
                 nearest = guess
-            best_k, best_score = here, -np.inf
+            # The same-level options (stay and neighbours), in priority order, with their centres.
+            n_cand = 0
             for o in range(width):
                 k = options[here, o]
                 if k < 0:
                     break
                 if node_depth[k] != d:
                     continue  # children and parent: a fixed-depth robot does not change altitude
-                cx, cy = centre[k, 0], centre[k, 1]
-                score = 0.0
-                if tracking:
-                    for q in range(n_near):
-                        j = near[q]
-                        dist = np.sqrt((bx[run, j] - cx) ** 2 + (by[run, j] - cy) ** 2)
+                cand[n_cand] = k
+                cand_x[n_cand], cand_y[n_cand] = centre[k, 0], centre[k, 1]
+                score[n_cand] = 0.0
+                n_cand += 1
+            # Scores, each candidate's terms added in the same order as one candidate at a time
+            # (targets in ``near`` order, then teammates), but targets outer and candidates inner:
+            # the candidates' sums are independent chains, so the CPU overlaps them.
+            if tracking:
+                for q in range(n_near):
+                    j = near[q]
+                    tjx, tjy = bx[run, j], by[run, j]
+                    unwatched = watched[j] == 0
+                    for c in range(n_cand):
+                        dist = np.sqrt((tjx - cand_x[c]) ** 2 + (tjy - cand_y[c]) ** 2)
                         if dist < do3:  # beyond, the potential is 0 and adding +0.0 changes nothing
                             pull = _potential(dist, do2, do3)  # x / 1.0 is x: unwatched, no division
-                            score += pull if watched[j] == 0 else pull / (1.0 + watched[j])
-                elif nearest >= 0:
-                    score -= np.sqrt((bx[run, nearest] - cx) ** 2 + (by[run, nearest] - cy) ** 2)
-                for q in range(mavs):
-                    if q == i:
-                        continue
-                    k2 = mate[q]
-                    dist = np.sqrt((centre[k2, 0] - cx) ** 2 + (centre[k2, 1] - cy) ** 2)
+                            score[c] += pull if unwatched else pull / (1.0 + watched[j])
+            elif nearest >= 0:
+                for c in range(n_cand):
+                    score[c] -= np.sqrt((bx[run, nearest] - cand_x[c]) ** 2 + (by[run, nearest] - cand_y[c]) ** 2)
+            for q in range(mavs):
+                if q == i:
+                    continue
+                k2 = mate[q]
+                for c in range(n_cand):
+                    dist = np.sqrt((centre[k2, 0] - cand_x[c]) ** 2 + (centre[k2, 1] - cand_y[c]) ** 2)
                     if dist < dr2:  # likewise: subtracting 0.0 changes nothing
-                        score -= _potential(dist, dr1, dr2)
-                if score > best_score:
-                    best_score, best_k = score, k
+                        score[c] -= _potential(dist, dr1, dr2)
+            best_k, best_score = here, -np.inf
+            for c in range(n_cand):
+                if score[c] > best_score:
+                    best_score, best_k = score[c], cand[c]
             out[run, i] = best_k
             _move_mate(holders, here, best_k, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
             mate[i] = best_k
