@@ -12,6 +12,11 @@ streams (``randomness.run_streams``), in blocks of :data:`BLOCK` steps of which 
 whether used or not; so a run's result depends on (seed, run index, parameters) only -- never on
 which runs share its batch, on the number of workers, or (for the tracks and the sensor noise) on
 the planner.
+
+Steps 1, 2 and 4 of every run are one compiled pass (``gcs.model.fused``; the targets' move does not
+depend on the plan, so it is done in that pass, before the planner), bit for bit what the numpy
+modules ``sensor``, ``metrics``, ``tracker`` and ``world`` compute -- they stay the reference, and
+the live mission's path.
 """
 
 from __future__ import annotations
