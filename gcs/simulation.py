@@ -116,38 +116,81 @@ def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
     return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
 
 
-@dataclass
-class BlockDraws:
-    """Buffers for one block of every random number a batch may need, reused block after block.
+WORLD_AHEAD_BYTES = 16 * 2**20
+"""Budget for the targets' normals drawn ahead (see :class:`WorldNoise`)."""
 
-    The large arrays are (R, BLOCK, ...) so that each run's generator fills its own contiguous
-    slice in place (``randomness.fill_*``), with exactly the numbers ``standard_normal``/``uniform``
-    of that shape would return: no per-block allocation and no stacking copy.
+
+@dataclass
+class WorldNoise:
+    """The targets' standard normals (R, S, B, 4), drawn ahead for S steps, a whole number of blocks.
+
+    Once the initial states are drawn the world stream serves nothing but these normals, and a
+    stream's draws are sequential, so drawing k blocks' worth at once gives exactly the numbers k
+    block-sized draws give -- in one call per run instead of k, which is what small missions spend
+    their time on.
     """
 
-    world: np.ndarray  # (R, T, B, 4) standard normal
+    normals: np.ndarray
+    first: int = 0  # mission step of normals[:, 0]
+    filled: bool = False
+
+    @staticmethod
+    def allocate(runs: int, spec: MissionSpec) -> WorldNoise:
+        per_block = runs * BLOCK * spec.targets.count * 4 * 8
+        blocks = max(1, min(-(-spec.steps // BLOCK), WORLD_AHEAD_BYTES // per_block))
+        return WorldNoise(np.empty((runs, min(blocks * BLOCK, spec.steps), spec.targets.count, 4)))
+
+    def at(self, streams: list, spec: MissionSpec, step: int) -> int:
+        """Index in ``normals`` of mission step ``step`` (a block start, asked in increasing order),
+        drawing the next span first when ``step`` lies beyond the current one."""
+        span = self.normals.shape[1]
+        if not self.filled or step >= self.first + span:
+            left = spec.steps - step
+            if left < span:  # the last span is shorter
+                self.normals = np.empty((self.normals.shape[0], left) + self.normals.shape[2:])
+            for i, s in enumerate(streams):
+                fill_standard_normal(s.world, self.normals[i])
+            self.first, self.filled = step, True
+        return step - self.first
+
+
+@dataclass
+class BlockDraws:
+    """Buffers for one block of the other random numbers a batch may need, reused block after block.
+
+    The guesses are (R, BLOCK, ...) so that each run's generator fills its own contiguous slice in
+    place (``randomness.fill_uniform``), with exactly the numbers ``uniform`` of that shape would
+    return: no per-block allocation and no stacking copy.
+    """
+
     guesses: np.ndarray  # (R, T, B, GUESSES, 2) uniform; stale in runs that no longer guess
     planner: np.ndarray  # (T, R, A) uniform
 
     @property
     def steps(self) -> int:
-        return self.world.shape[1]
+        return self.planner.shape[0]
 
     @staticmethod
     def allocate(runs: int, spec: MissionSpec, steps: int) -> BlockDraws:
         """Buffers for blocks of ``steps`` steps (every block is BLOCK steps but maybe the last)."""
         b, a = spec.targets.count, spec.mavs
         return BlockDraws(
-            world=np.empty((runs, steps, b, 4)),
             guesses=np.zeros((runs, steps, b, GUESSES, 2)),
             planner=np.empty((steps, runs, a)),
         )
 
 
 def draw_block(
-    streams: list, spec: MissionSpec, steps: int, guessing: np.ndarray, buffers: BlockDraws
+    streams: list,
+    spec: MissionSpec,
+    steps: int,
+    guessing: np.ndarray,
+    buffers: BlockDraws,
+    world: WorldNoise,
+    block_start: int,
 ) -> dict[str, np.ndarray]:
-    """One block of every random number the batch may need: (R, T, ...) arrays, planner's (T, R, A).
+    """One block of every random number the batch may need: (R, T, ...) arrays, planner's (T, R, A),
+    the targets' normals as ``world`` (R, S, B, 4) with this block's first step at ``world_step``.
 
     ``guessing[r]`` says whether run r still has never-seen targets; once every target has been
     seen it stays so, and the run draws no more guesses (a decision that depends on the run alone;
@@ -156,9 +199,9 @@ def draw_block(
     if buffers.steps != steps:
         raise ValueError(f"buffers hold {buffers.steps} steps, the block has {steps}")
     b, a = spec.targets.count, spec.mavs
+    world_step = world.at(streams, spec, block_start)
     sensor = []
     for i, (s, guess) in enumerate(zip(streams, guessing)):
-        fill_standard_normal(s.world, buffers.world[i])
         sensor.append(
             draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false)
         )
@@ -166,7 +209,8 @@ def draw_block(
             fill_uniform(s.tracker, buffers.guesses[i])
         buffers.planner[:, i] = s.planner.uniform(size=(steps, a))
     draws = {k: np.stack([d[k] for d in sensor]) for k in sensor[0]}
-    draws["world"] = buffers.world
+    draws["world"] = world.normals
+    draws["world_step"] = world_step
     draws["guesses"] = buffers.guesses
     draws["planner"] = buffers.planner
     return draws
@@ -199,11 +243,12 @@ def run_batch(
     b = spec.targets.count
     best_depth = np.zeros((r, b), dtype=np.int64)
     buffers = BlockDraws.allocate(r, spec, min(BLOCK, spec.steps))
+    world = WorldNoise.allocate(r, spec)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
         if t_block != buffers.steps:  # a shorter last block
             buffers = BlockDraws.allocate(r, spec, t_block)
-        draws = draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1), buffers)
+        draws = draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1), buffers, world, block_start)
         for t in range(t_block):
             beliefs = np.empty((r, b, 2))
             leaves = np.empty((2, r, b), dtype=np.int64)

@@ -86,12 +86,13 @@ def test_seeds_matter():
 def test_misses_and_false_positives_do_not_change_the_noise_numbers():
     """Paired comparisons over the sensor's parameters: each draws from its own stream."""
     from gcs.model.randomness import run_streams
-    from gcs.simulation import BlockDraws, draw_block
+    from gcs.simulation import BlockDraws, WorldNoise, draw_block
 
     def block(**sensor):
         spec = spec_for(**{"sensor.noise": 25.0, **{f"sensor.{k}": v for k, v in sensor.items()}})
         buffers = BlockDraws.allocate(2, spec, 20)
-        return draw_block([run_streams(3, i) for i in range(2)], spec, 20, np.array([True, True]), buffers)
+        world = WorldNoise.allocate(2, spec)
+        return draw_block([run_streams(3, i) for i in range(2)], spec, 20, np.array([True, True]), buffers, world, 0)
 
     plain, missing, false = block(), block(miss_probability=0.3), block(false_positive_rate=0.2)
     assert "miss" not in plain and "miss" in missing and "fp_where" in false

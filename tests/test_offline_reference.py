@@ -119,3 +119,18 @@ if __name__ == "__main__":
     REFERENCE.parent.mkdir(exist_ok=True)
     REFERENCE.write_text(json.dumps({name: simulate(name) for name in CASES}, indent=1) + "\n")
     print(f"written {REFERENCE}")
+
+
+@pytest.mark.parametrize("blocks_ahead", [1, 2, 3])
+def test_drawing_the_targets_normals_ahead_changes_no_number(monkeypatch, blocks_ahead):
+    """The world's normals come in spans of whole blocks; any span length gives the same missions."""
+    from gcs import simulation
+
+    spec = MissionSpec.from_config(load_config(None, {"mission.steps": 230, "sensor.noise": 1.0}))
+    whole = run_batch(spec, [0, 1, 2], keep_trace=True)
+    per_block = 3 * simulation.BLOCK * spec.targets.count * 4 * 8
+    monkeypatch.setattr(simulation, "WORLD_AHEAD_BYTES", blocks_ahead * per_block)
+    assert simulation.WorldNoise.allocate(3, spec).normals.shape[1] == blocks_ahead * simulation.BLOCK
+    spans = run_batch(spec, [0, 1, 2], keep_trace=True)
+    for name in ("g", "upsilon", "psi", "cost", "depth_counts", "g_trace"):
+        assert np.array_equal(getattr(whole, name), getattr(spans, name)), name

@@ -104,7 +104,9 @@ def step_runs(
 ) -> None:
     """Step ``t`` of a randomness block for every run, in place (see the module docstring).
 
-    ``draws`` holds the block's random numbers as (R, T, ...) arrays (``simulation.draw_block``).
+    ``draws`` holds the block's random numbers as (R, T, ...) arrays (``simulation.draw_block``),
+    the targets' normals at ``draws["world"][:, draws["world_step"] + t]`` (step t of a span drawn
+    ahead; ``world_step`` 0 when absent).
     Reads the true ``targets`` (R, B, 4) and the MAVs' ``nodes`` (R, A); scores the observation
     into the metric sums; detects, predicts (when ``predict``) and fuses into the tracker's
     ``mean``/``cov``/``seen``; writes the believed positions (R, B, 2), their leaf columns and rows
@@ -118,7 +120,7 @@ def step_runs(
         c.fp_rate if fp else 0.0, draws["fp_occurs"] if fp else _NONE3,
         draws["fp_target"] if fp else _NONE3, draws["fp_where"] if fp else _NONE4,
         mean, cov, seen, predict, c.track_dt, c.track_q, c.track_u, c.track_p0, c.track_v0,
-        draws["guesses"], c.world_sd, c.dt, draws["world"], t,
+        draws["guesses"], c.world_sd, c.dt, draws["world"], t, int(draws.get("world_step", 0)) + t,
         targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
     )
 
@@ -157,7 +159,7 @@ def _step(  # pragma: no cover - compiled
     noise_sd, noise, p_detect, miss,
     fp_rate, fp_occurs, fp_target, fp_where,
     mean, cov, seen, predict, tdt, tq, u, p0, v0,
-    guesses, world_sd, dt, world, t,
+    guesses, world_sd, dt, world, t, tw,
     targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
 ):
     """Per run: one loop over the targets (observe, score, detect, predict, fuse, believe, move),
@@ -274,10 +276,10 @@ def _step(  # pragma: no cover - compiled
             leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
             # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
             vx, vy = targets[r, j, 1], targets[r, j, 3]
-            px = x + world_sd * world[r, t, j, 0]
-            nvx = vx + world_sd * world[r, t, j, 1]
-            py = y + world_sd * world[r, t, j, 2]
-            nvy = vy + world_sd * world[r, t, j, 3]
+            px = x + world_sd * world[r, tw, j, 0]
+            nvx = vx + world_sd * world[r, tw, j, 1]
+            py = y + world_sd * world[r, tw, j, 2]
+            nvy = vy + world_sd * world[r, tw, j, 3]
             px += dt * vx
             py += dt * vy
             targets[r, j, 0], targets[r, j, 1] = _reflect(px, nvx, length)
