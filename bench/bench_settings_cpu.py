@@ -2,11 +2,12 @@
 
 Where the experiments' time goes, without the process pool, the files or the figures: each of the
 154 settings is simulated here with 100 runs (``--runs``) for ``--steps`` steps after a small
-warm-up, its CPU time (``time.process_time``) scaled to Gamma = 1000, and the groups printed
+warm-up, its CPU time (``time.process_time``) scaled to Gamma = 1000 (fewer steps overstate the
+per-batch costs, such as creating the streams, by the scale factor), and the groups printed
 largest first.  Run it with another checkout on ``PYTHONPATH`` to compare two versions of the core
 the same way.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/bench_settings_cpu.py [--steps 100] [--top 15]
+    PYTHONPATH=$PWD .venv/bin/python bench/bench_settings_cpu.py [--steps 1000] [--top 15]
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from gcs.simulation import run_batch
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=100, help="steps simulated per setting (scaled to 1000)")
+    ap.add_argument("--steps", type=int, default=1000, help="steps simulated per setting (scaled to 1000)")
     ap.add_argument("--top", type=int, default=15)
     args = ap.parse_args()
     base = Base(runs=args.runs, steps=args.steps)
