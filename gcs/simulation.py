@@ -12,6 +12,11 @@ streams (``randomness.run_streams``), in blocks of :data:`BLOCK` steps of which 
 whether used or not; so a run's result depends on (seed, run index, parameters) only -- never on
 which runs share its batch, on the number of workers, or (for the tracks and the sensor noise) on
 the planner.
+
+Steps 1, 2 and 4 of every run are one compiled pass (``gcs.model.fused``; the targets' move does not
+depend on the plan, so it is done in that pass, before the planner), bit for bit what the numpy
+modules ``sensor``, ``metrics``, ``tracker`` and ``world`` compute -- they stay the reference, and
+the live mission's path.
 """
 
 from __future__ import annotations
@@ -22,13 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.config import Config
+from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners import PlanningState, make_planner
 from gcs.model.quadtree import QuadTree
-from gcs.model.randomness import run_streams
-from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
+from gcs.model.randomness import fill_standard_normal, fill_uniform, run_streams
+from gcs.model.sensor import SensorModel, draw_sensor
 from gcs.model.tracker import BatchTracker, TrackerModel
-from gcs.model.world import TargetModel, initial_states, step_states
+from gcs.model.world import TargetModel, initial_states
 
 BLOCK = 50  # steps of randomness drawn at once per run
 GUESSES = 4  # candidate points per step for a never-seen target's believed position
@@ -51,7 +57,7 @@ class MissionSpec:
     seed: int
 
     @staticmethod
-    def from_config(cfg: Config) -> "MissionSpec":
+    def from_config(cfg: Config) -> MissionSpec:
         return MissionSpec(
             tree=cfg.tree_geometry(),
             targets=TargetModel(
@@ -97,7 +103,7 @@ class BatchResult:
     g_trace: np.ndarray  # (R, steps) or (R, 0)
 
     @staticmethod
-    def concat(parts: Sequence["BatchResult"]) -> "BatchResult":
+    def concat(parts: Sequence[BatchResult]) -> BatchResult:
         fields = BatchResult.__dataclass_fields__
         return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
 
@@ -110,22 +116,104 @@ def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
     return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
 
 
-def _draw_block(streams: list, spec: MissionSpec, steps: int, guessing: np.ndarray) -> dict[str, np.ndarray]:
-    """One block of every random number the batch may need, arrays (T, R, ...).
+WORLD_AHEAD_BYTES = 16 * 2**20
+"""Budget for the targets' normals drawn ahead (see :class:`WorldNoise`)."""
+
+
+@dataclass
+class WorldNoise:
+    """The targets' standard normals (R, S, B, 4), drawn ahead for S steps, a whole number of blocks.
+
+    Once the initial states are drawn the world stream serves nothing but these normals, and a
+    stream's draws are sequential, so drawing k blocks' worth at once gives exactly the numbers k
+    block-sized draws give -- in one call per run instead of k, which is what small missions spend
+    their time on.
+    """
+
+    normals: np.ndarray
+    first: int = 0  # mission step of normals[:, 0]
+    filled: bool = False
+
+    @staticmethod
+    def allocate(runs: int, spec: MissionSpec) -> WorldNoise:
+        per_block = runs * BLOCK * spec.targets.count * 4 * 8
+        blocks = max(1, min(-(-spec.steps // BLOCK), WORLD_AHEAD_BYTES // per_block))
+        return WorldNoise(np.empty((runs, min(blocks * BLOCK, spec.steps), spec.targets.count, 4)))
+
+    def at(self, streams: list, spec: MissionSpec, step: int) -> int:
+        """Index in ``normals`` of mission step ``step`` (a block start, asked in increasing order),
+        drawing the next span first when ``step`` lies beyond the current one."""
+        span = self.normals.shape[1]
+        if not self.filled or step >= self.first + span:
+            left = spec.steps - step
+            if left < span:  # the last span is shorter
+                self.normals = np.empty((self.normals.shape[0], left) + self.normals.shape[2:])
+            for i, s in enumerate(streams):
+                fill_standard_normal(s.world, self.normals[i])
+            self.first, self.filled = step, True
+        return step - self.first
+
+
+@dataclass
+class BlockDraws:
+    """Buffers for one block of the other random numbers a batch may need, reused block after block.
+
+    The guesses are (R, BLOCK, ...) so that each run's generator fills its own contiguous slice in
+    place (``randomness.fill_uniform``), with exactly the numbers ``uniform`` of that shape would
+    return: no per-block allocation and no stacking copy.
+    """
+
+    guesses: np.ndarray  # (R, T, B, GUESSES, 2) uniform; stale in runs that no longer guess
+    planner: np.ndarray  # (T, R, A) uniform
+
+    @property
+    def steps(self) -> int:
+        return self.planner.shape[0]
+
+    @staticmethod
+    def allocate(runs: int, spec: MissionSpec, steps: int) -> BlockDraws:
+        """Buffers for blocks of ``steps`` steps (every block is BLOCK steps but maybe the last)."""
+        b, a = spec.targets.count, spec.mavs
+        return BlockDraws(
+            guesses=np.zeros((runs, steps, b, GUESSES, 2)),
+            planner=np.empty((steps, runs, a)),
+        )
+
+
+def draw_block(
+    streams: list,
+    spec: MissionSpec,
+    steps: int,
+    guessing: np.ndarray,
+    buffers: BlockDraws,
+    world: WorldNoise,
+    block_start: int,
+) -> dict[str, np.ndarray]:
+    """One block of every random number the batch may need: (R, T, ...) arrays, planner's (T, R, A),
+    the targets' normals as ``world`` (R, S, B, 4) with this block's first step at ``world_step``.
 
     ``guessing[r]`` says whether run r still has never-seen targets; once every target has been
-    seen it stays so, and the run draws no more guesses (a decision that depends on the run alone).
+    seen it stays so, and the run draws no more guesses (a decision that depends on the run alone;
+    its slice of the guesses is then never read).  ``buffers`` must hold exactly ``steps`` steps.
     """
+    if buffers.steps != steps:
+        raise ValueError(f"buffers hold {buffers.steps} steps, the block has {steps}")
     b, a = spec.targets.count, spec.mavs
-    per_run = []
-    no_guesses = np.zeros((steps, b, GUESSES, 2))
-    for s, guess in zip(streams, guessing):
-        d = {"world": s.world.standard_normal((steps, b, 4))}
-        d.update(draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false))
-        d["guesses"] = s.tracker.uniform(size=(steps, b, GUESSES, 2)) if guess else no_guesses
-        d["planner"] = s.planner.uniform(size=(steps, a))
-        per_run.append(d)
-    return {k: np.stack([d[k] for d in per_run], axis=1) for k in per_run[0]}
+    world_step = world.at(streams, spec, block_start)
+    sensor = []
+    for i, (s, guess) in enumerate(zip(streams, guessing)):
+        sensor.append(
+            draw_sensor(s.sensor, spec.sensor, steps, b, a, miss_rng=s.sensor_miss, false_rng=s.sensor_false)
+        )
+        if guess:
+            fill_uniform(s.tracker, buffers.guesses[i])
+        buffers.planner[:, i] = s.planner.uniform(size=(steps, a))
+    draws = {k: np.stack([d[k] for d in sensor]) for k in sensor[0]}
+    draws["world"] = world.normals
+    draws["world_step"] = world_step
+    draws["guesses"] = buffers.guesses
+    draws["planner"] = buffers.planner
+    return draws
 
 
 def run_batch(
@@ -134,7 +222,11 @@ def run_batch(
     keep_trace: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> BatchResult:
-    """Simulate the missions ``runs`` (indices under ``spec.seed``) side by side."""
+    """Simulate the missions ``runs`` (indices under ``spec.seed``) side by side.
+
+    Each step is one compiled pass (``fused.step_runs``: observe, score, detect, track, believe,
+    move) and one planner call; the numpy modules it fuses stay the reference it is tested against.
+    """
     tree = spec.tree
     planner = make_planner(spec.planner)
     streams = [run_streams(spec.seed, int(i)) for i in runs]
@@ -143,30 +235,41 @@ def run_batch(
     nodes = np.stack([start_nodes(spec, s.start) for s in streams])
     tracker = BatchTracker(spec.tracker, r, spec.targets.count, tree.length, tree.width)
     metrics = MetricsAccumulator(r, tree.eps, spec.alpha, spec.targets.count, keep_trace=keep_trace)
+    tm = spec.tracker
+    constants = StepConstants.build(
+        tree, spec.sensor, spec.mavs, spec.targets.process_noise, spec.dt,
+        tm.dt, tm.process_noise, tm.measurement_noise, tm.initial_position_var, tm.initial_velocity_var,
+    )
+    b = spec.targets.count
+    best_depth = np.zeros((r, b), dtype=np.int64)
+    buffers = BlockDraws.allocate(r, spec, min(BLOCK, spec.steps))
+    world = WorldNoise.allocate(r, spec)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
-        draws = _draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1))
+        if t_block != buffers.steps:  # a shorter last block
+            buffers = BlockDraws.allocate(r, spec, t_block)
+        draws = draw_block(streams, spec, t_block, ~tracker.seen.all(axis=1), buffers, world, block_start)
         for t in range(t_block):
-            occ = occupancy(tree, nodes)
-            pos = targets[..., [0, 2]]
-            cov = coverage(tree, occ, pos[..., 0], pos[..., 1])
-            metrics.add(cov.best_depth, tree.node_depth[nodes])
-            true, false = detect(tree, spec.sensor, cov, pos, nodes, SensorDraws.at(draws, t))
-            if block_start + t > 0:
-                tracker.predict()
-            tracker.update_all(true, false)
+            beliefs = np.empty((r, b, 2))
+            leaves = np.empty((2, r, b), dtype=np.int64)
+            step_runs(
+                constants, targets, nodes, tracker.mean, tracker.cov, tracker.seen, block_start + t > 0,
+                draws, t, metrics.upsilon, metrics.psi, metrics.cost, metrics.depth_counts, best_depth,
+                beliefs, leaves,
+            )
+            metrics.count_step(best_depth)
             state = PlanningState(
                 tree=tree,
                 nodes=nodes,
-                beliefs=tracker.beliefs(tree, occ, draws["guesses"][t]),
+                beliefs=beliefs,
                 alpha=spec.alpha,
-                velocities=tracker.mean[..., [1, 3]],
+                velocities=tracker.mean[..., 1::2],  # a view: planners only read it during plan()
                 seen=tracker.seen,
                 random=draws["planner"][t],
                 step_seconds=spec.dt,
+                belief_leaves=(leaves[0], leaves[1]),
             )
             nodes = planner.plan(state)
-            targets = step_states(targets, draws["world"][t], spec.targets, spec.dt)
         if progress is not None:
             progress(t_block * r)
     return BatchResult(
