@@ -14,7 +14,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from gcs.config_gcs import GcsConfig
 from gcs.config_vehicles import EmulatorConfig, OriginConfig
@@ -74,6 +74,15 @@ class SensorConfig(Section):
     false_positive_rate: float = Field(
         0.0, ge=0, le=1, description="probability per MAV per step of one spurious detection"
     )
+
+    @model_validator(mode="after")
+    def _noise_for_false_positives(self) -> SensorConfig:
+        # With u = 0 every detection claims an exact position; a false one of a target measured in the
+        # same step would have to be fused with zero innovation variance (S = 0): undefined, not a result.
+        if self.false_positive_rate > 0 and self.noise == 0:
+            raise ValueError(f"false_positive_rate = {self.false_positive_rate} needs noise > 0 (noise = 0 makes "
+                             "every detection exact, so a false one cannot be weighed against a true one)")
+        return self
 
 
 class TrackerConfig(Section):
