@@ -1,0 +1,64 @@
+"""The runtime separation monitor: what the vehicles *did*, not what we told them.
+
+Every tick it takes the measured positions of the airborne vehicles, keeps the smallest 3-D
+separation seen and the (wall or vehicle) time spent below ``separation``, and returns the pairs
+that are too close so the mission can brake them (hold both).  Pure: the caller passes the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.safety.geometry import leg_distances
+
+
+@dataclass
+class SeparationMonitor:
+    separation: float
+    min_separation: float = math.inf
+    time_below_s: float = 0.0
+    events: int = 0
+    _last_t: float | None = None
+    _below: set[tuple[int, int]] = field(default_factory=set)
+
+    def observe(self, t: float, sysids: list[int], positions: np.ndarray) -> list[tuple[int, int, float]]:
+        """Record one tick; returns the pairs (a, b, distance) that are *newly* closer than the separation.
+
+        Non-finite rows are ignored (an unknown position is no evidence of a conflict, the
+        inbound validation drops non-finite telemetry anyway).
+        """
+        p = np.asarray(positions, dtype=float).reshape(-1, 3)
+        ok = np.all(np.isfinite(p), axis=1)
+        ids = [s for s, k in zip(sysids, ok) if k]
+        p = p[ok]
+        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        self._last_t = t
+        if len(p) < 2:
+            if self._below:
+                self.time_below_s += dt
+            self._below = set()
+            return []
+        d = leg_distances(p, p)
+        self.min_separation = min(self.min_separation, float(d.min()))
+        now_below = {(ids[i], ids[j]) for i, j in zip(*np.nonzero(d < self.separation)) if i < j}
+        if self._below:  # the interval since the last tick was spent below
+            self.time_below_s += dt
+        new = [(a, b, float(d[ids.index(a), ids.index(b)])) for a, b in sorted(now_below - self._below)]
+        self.events += len(new)
+        self._below = now_below
+        return new
+
+    @property
+    def below(self) -> set[tuple[int, int]]:
+        """The pairs currently closer than the separation."""
+        return set(self._below)
+
+    def summary(self) -> dict:
+        return {
+            "min_measured_separation_m": None if self.min_separation == math.inf else round(self.min_separation, 3),
+            "time_below_separation_s": round(self.time_below_s, 3),
+            "separation_events": self.events,
+        }
