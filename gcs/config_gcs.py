@@ -104,6 +104,11 @@ class GcsConfig(BaseModel):
     min_altitude_m: float = Field(5.0, ge=0, description="no command below this while flying the plan")
     geofence_margin_m: float = Field(0.0, ge=0, description="fence = region grown by this margin")
 
+    # safety layer (issue 10): who flies a vehicle its autopilot took back
+    retake_control: bool = Field(
+        False, description="take back (offboard again) a vehicle whose autopilot left offboard/guided by itself"
+    )
+
     adapter: AdapterName = "pymavlink"
     adapters: dict[str, AdapterName] = Field(
         default_factory=dict, description="per-vehicle override: sysid (as a string key) -> adapter"

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
+from vehicles.inbound import InboundCheck
+
 log = logging.getLogger("gcs.state")
 
 # MAVLink constants used here (common.xml), kept local so state does not depend on a dialect object.
@@ -167,6 +169,7 @@ class Fleet:
         self.vehicle_clock = vehicle_clock or VehicleClock(clock)
         self.events: list[tuple[float, Event, int]] = []
         self.detection_handlers: list[Callable[[int, Any], None]] = []
+        self.inbound = InboundCheck()  # every field we read is checked before it is used
         self._table: dict[str, Callable[[VehicleState, Any], None]] = {
             "HEARTBEAT": self._heartbeat,
             "GLOBAL_POSITION_INT": self._global_position,
@@ -191,6 +194,8 @@ class Fleet:
         sysid = msg.get_srcSystem()
         if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
             return  # another ground station, not a vehicle
+        if not self.inbound.accept(msg):
+            return  # dropped and counted (vehicles/inbound.py)
         v = self.vehicles.get(sysid)
         if v is None:
             if mtype != "HEARTBEAT":

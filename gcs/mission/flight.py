@@ -1,18 +1,23 @@
 """The live mission, start to end: wait, check, arm, take off, fly to the start nodes, plan, land.
 
-One coroutine, :meth:`Mission.run`, owns the sequence; the link, the setpoint streams, the
-watchdog and the status view are sibling tasks of the same TaskGroup (see ``gcs.serve``).  The
-mission never blocks the loop: every wait polls with a short period and renews the setpoint
-streams' expiry while it still means them -- if this coroutine stalls, the streams stop.
+This module is the *sequencing*; the pieces it sequences live beside it: :mod:`.moves` (a move as
+a per-vehicle state machine), :mod:`.command` (every setpoint through the safety layer,
+:mod:`gcs.safety`), :mod:`.modes` (autopilot modes as facts), :mod:`.ending` (the safe ending) and
+:mod:`.outcome` (exit codes).  One coroutine, :meth:`Mission.run`, owns the sequence; the link,
+the setpoint streams, the watchdog and the status view are sibling tasks of the same TaskGroup
+(see ``gcs.serve``).  Every wait of the mission runs :meth:`Mission.tick` at a short period, and
+the tick is where the facts are read and the safety guarantees kept:
 
-Operators (the MQTT bridge, ``gcs.bridges.feed``) may pause and resume the planning, change
-alpha, or end the mission with a landing or a return (:meth:`Mission.pause` ...); the mission
-tells them what it does through two hooks, :attr:`Mission.on_phase` and :attr:`Mission.on_step`,
-whose failures are logged and never reach the flight.
+* link lost, or the autopilot out of OFFBOARD/GUIDED without our command -> out of the plan at
+  once (its path becomes an obstacle column for the others' legs);
+* the current move's state machine proposes points, the safety layer disposes, the streams send;
+* the separation monitor checks the measured positions and brakes a pair that is too close.
 
-The end -- steps done, SIGINT/SIGTERM (:meth:`Mission.request_end`), SIGUSR1 or an operator's
-land/rtl -- lands (or returns) every vehicle, and the exit status is 0 only when every vehicle of the mission is on the
-ground and disarmed; otherwise non-zero with the reason (:class:`Outcome`).
+If this coroutine stalls, the streams stop by themselves (expiry).  Operators (the MQTT bridge)
+may pause, resume, change alpha or end the mission (:meth:`Mission.pause` ...); two hooks,
+:attr:`Mission.on_phase` and :attr:`Mission.on_step`, tell them what happens, and their failures
+never reach the flight.  Any error the mission did not expect ends in the safe ending with a
+non-zero exit (:data:`EXIT_FAILED`), never in an abandoned fleet.
 """
 
 from __future__ import annotations
@@ -21,18 +26,35 @@ import asyncio
 import logging
 import time
 from collections.abc import Callable, Coroutine
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from gcs.config import Config
-from gcs.mission.deconflict import hover_points, min_clearance, slot_offsets, transition
+from gcs.mission.command import Commander
+from gcs.mission.deconflict import hover_points, slot_offsets
+from gcs.mission.ending import finish
+from gcs.mission.modes import leave_reason, obstacle
+from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
+from gcs.mission.outcome import (
+    EXIT_ABORTED,
+    EXIT_FAILED,
+    EXIT_NO_VEHICLES,
+    EXIT_NOT_DOWN,
+    EXIT_OK,
+    EXIT_PREFLIGHT,
+    PREARM_CHECK,
+    MissionAbort,
+    OperatorRefused,
+    Outcome,
+    StepReport,
+)
 from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
 from gcs.model.randomness import run_streams
 from gcs.records import MissionLog
+from gcs.safety import Envelope, SeparationMonitor
 from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
@@ -41,46 +63,8 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
-PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS sensor bits
-EXIT_OK, EXIT_NOT_DOWN, EXIT_NO_VEHICLES, EXIT_PREFLIGHT, EXIT_FAILED, EXIT_ABORTED = 0, 3, 4, 5, 6, 130
-
-
-@dataclass
-class Outcome:
-    code: int
-    reason: str
-    summary: dict = field(default_factory=dict)
-
-
-class OperatorRefused(Exception):
-    """An operator command that is valid but cannot be done now (the message says why)."""
-
-
-@dataclass(frozen=True)
-class StepReport:
-    """What one planning step decided, for the operators' view (plain values, no references kept)."""
-
-    step: int
-    alpha: float
-    planner: str
-    sysids: list[int]
-    nodes: np.ndarray  # (A,) where the step observed
-    next_nodes: np.ndarray  # (A,) the plan: where they go next
-    next_points: np.ndarray  # (A, 3) the hover points of the plan (slots included)
-    beliefs: np.ndarray  # (B, 2)
-    velocities: np.ndarray  # (B, 2)
-    position_var: np.ndarray  # (B,)
-    seen: np.ndarray  # (B,) bool
-    believed_g: float  # g_t of this step (believed)
-    believed_g_mean: float  # running g so far (believed)
-    believed_observed: int
-
-
-class MissionAbort(Exception):
-    def __init__(self, code: int, reason: str) -> None:
-        super().__init__(reason)
-        self.code, self.reason = code, reason
-
+__all__ = ["EXIT_ABORTED", "EXIT_FAILED", "EXIT_NOT_DOWN", "EXIT_NO_VEHICLES", "EXIT_OK", "EXIT_PREFLIGHT",
+           "Mission", "MissionAbort", "OperatorRefused", "Outcome", "StepReport"]
 
 VehicleFactory = Callable[[VehicleState], Vehicle]
 
@@ -99,23 +83,29 @@ class Mission:
         self.vehicles: list[Vehicle] = []  # in slot order
         self.slot: dict[int, int] = {}
         self.nodes: dict[int, int] = {}  # sysid -> current (assigned) node
-        self.points: dict[int, np.ndarray] = {}  # sysid -> current commanded point
         self.in_plan: set[int] = set()
+        self.out_of_plan: dict[int, str] = {}  # sysid -> why it left the plan
         self.phase = "starting"
         self.step = 0
         self.end_reason: str | None = None
         self.aborted = False
+        self.ending = False
         self._end = asyncio.Event()
-        self.min_clearance_seen = float("inf")
         self.believed_g = 0.0
         self.failure: str | None = None
         self._latency_mark: tuple[int, float | None, float, float] | None = None
-        self.fence_clamps = 0
         self._background: set[asyncio.Future] = set()
         self.end_action = self.g.end_action  # an operator's rtl/land may change it
         self.paused = False
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
+        m = self.g.geofence_margin_m
+        self.envelope = Envelope.of(self.tree.length, self.tree.width, m, self.g.min_altitude_m, self.g.ceiling_m)
+        self.monitor = SeparationMonitor(self.g.separation_m)
+        self.commander = Commander(streams, self.g.separation_m, self.envelope, self.monitor, self.record)
+        self.move: Move | None = None
+        self.move_done = False
+        self._last_positions: dict[int, np.ndarray] = {}
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -196,19 +186,6 @@ class Mission:
         p = self.frame.position(v) if v is not None else None
         return None if p is None else np.array(p)
 
-    def _command(self, sysid: int, p: np.ndarray) -> None:
-        """Every commanded position goes through here: kept inside the geofence and under the ceiling."""
-        m = self.g.geofence_margin_m
-        lo = (-m, -m, 0.0)
-        hi = (self.tree.length + m, self.tree.width + m, self.g.ceiling_m)
-        q = np.clip(np.asarray(p, dtype=float), lo, hi)
-        if not np.allclose(q, p):
-            self.fence_clamps += 1
-            log.error("sysid %d: setpoint %s outside the fence/ceiling, clamped to %s", sysid, np.round(p, 1),
-                      np.round(q, 1))
-        self.points[sysid] = q
-        self.streams.set(sysid, (float(q[0]), float(q[1]), float(q[2])))
-
     def _on_expired(self, veh: Vehicle) -> None:
         self.record("setpoint_expired", sysid=veh.sysid)
         self._spawn(veh.setpoints_stopped())
@@ -218,6 +195,82 @@ class Mission:
         task = asyncio.ensure_future(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)
+
+    # ------------------------------------------------------------------ tick
+    def tick(self) -> None:
+        """One safety tick: facts (link, modes) -> the move's proposals -> the safety layer -> streams."""
+        positions = {v.sysid: self.position(v.sysid) for v in self.vehicles}
+        for s, p in positions.items():
+            if p is not None and self.alive(s):
+                self._last_positions[s] = p
+        if not self.ending:
+            for veh in self.vehicles:
+                s = veh.sysid
+                if s not in self.in_plan:
+                    continue
+                if not self.alive(s):
+                    self.leave(veh, "link lost")
+                else:
+                    why = leave_reason(veh.in_offboard(), self._mode(veh))
+                    if why is not None:
+                        self.leave(veh, why)
+        if self.move is not None:
+            mt = self.move.tick(self.clock(), positions)
+            for s, p in mt.desired.items():
+                self.commander.want(s, p)
+            for s, why in mt.dropped:
+                self._stalled(s, why)
+            self.move_done = mt.done
+        self.commander.tick(positions, self._obstacles())
+        airborne = [v.sysid for v in self.vehicles if self.alive(v.sysid) and positions.get(v.sysid) is not None
+                    and v.state.in_air and positions[v.sysid][2] > 0.5]
+        pts = np.array([positions[s] for s in airborne]).reshape(-1, 3)
+        for a, b, d in self.monitor.observe(self.clock(), airborne, pts):
+            log.error("separation: sysids %d and %d measured %.2f m apart (< %.1f m): braking both", a, b, d,
+                      self.g.separation_m)
+            self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
+
+    def _mode(self, veh: Vehicle) -> str | None:
+        name = getattr(veh, "mode_name", None)
+        try:
+            return name() if callable(name) else None
+        except Exception:  # noqa: BLE001 -- a mode we cannot name is "unknown", not a crash
+            return None
+
+    def _obstacles(self) -> list[np.ndarray]:
+        """The paths of airborne vehicles we do not command: columns (see :mod:`.modes`)."""
+        out = []
+        for veh in self.vehicles:
+            s = veh.sysid
+            if s in self.commander.wanted:
+                continue
+            p = self._last_positions.get(s)
+            if p is None or not veh.state.in_air and self.alive(s):
+                continue
+            mode = self._mode(veh) if self.alive(s) else None
+            out.append(obstacle(mode, p, self.g.ceiling_m))
+        return out
+
+    def leave(self, veh: Vehicle, why: str) -> None:
+        """``veh`` leaves the plan now and is no longer commanded (its autopilot flies it)."""
+        s = veh.sysid
+        self.in_plan.discard(s)
+        self.out_of_plan[s] = why
+        self.commander.release(s)
+        if self.move is not None:
+            self.move.leave(s)
+        self._spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
+        log.warning("sysid %d left the plan (%s); re-planning with %d vehicles", s, why, len(self.in_plan))
+        self.record("left", sysid=s, reason=why, remaining=sorted(self.in_plan))
+
+    def _stalled(self, s: int, why: str) -> None:
+        """Dropped by its move: out of the plan, held in its own column by us (it still follows us)."""
+        self.in_plan.discard(s)
+        self.out_of_plan[s] = f"stalled: {why}"
+        p = self.position(s)
+        self.commander.want(s, p if p is not None else self.commander.commanded(s))
+        log.warning("sysid %d left the plan (stalled: %s): holds in its column", s, why)
+        self.record("left", sysid=s, reason=f"stalled: {why}", remaining=sorted(self.in_plan))
 
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
@@ -236,7 +289,19 @@ class Mission:
             log.error("mission failed: %s", exc)
             self.failure = str(exc)
             self.end_reason = self.end_reason or f"failed: {exc}"
-        return await self._finish()
+        except Exception as exc:  # noqa: BLE001 -- never abandon the fleet: land it, then say what broke
+            log.exception("unexpected error in the mission: safe ending")
+            self.failure = f"{type(exc).__name__}: {exc}"
+            self.end_reason = self.end_reason or f"error: {self.failure}"
+            self.record("error", error=self.failure, phase=self.phase)
+        try:
+            return await finish(self)
+        except Exception as exc:  # noqa: BLE001 -- the last resort: every vehicle to LAND, non-zero exit
+            log.exception("the ending failed: LAND every vehicle")
+            for v in self.vehicles:
+                self._spawn(v.land())
+            await asyncio.sleep(0.5)
+            return Outcome(EXIT_FAILED, f"ending failed: {type(exc).__name__}: {exc}", self.summary())
 
     # ----------------------------------------------------------- wait/check
     async def _wait_for_vehicles(self) -> None:
@@ -293,19 +358,20 @@ class Mission:
             v = self.fleet.vehicles[sysid]
             return v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
 
-        await self._wait_until(lambda: all(up(v.sysid) for v in self.vehicles if self.alive(v.sysid)),
-                               self.g.step_timeout_s, "take-off")
-        # Hold where they are, start the streams, then switch to offboard (PX4: only with a stream).
+        await self.wait_until(lambda: all(up(v.sysid) for v in self.vehicles if self.alive(v.sysid)),
+                              self.g.step_timeout_s, "take-off")
+        # Hold where they are (through the safety layer: an overshoot above the ceiling is brought
+        # down as a whole stack), start the streams, then switch to offboard (PX4: only with a stream).
         for veh in self.vehicles:
             p = self.position(veh.sysid)
             if p is None:
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
-            self._command(veh.sysid, p)
+            self.commander.want(veh.sysid, p)
         await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
         self.set_phase("entering offboard")
         await asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles))
-        await self._wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
-                               5.0, "offboard")
+        await self.wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
+                              5.0, "offboard")
         self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
 
     # ----------------------------------------------------------------- plan
@@ -332,6 +398,8 @@ class Mission:
                 await self._move(self.nodes)
             self.phase = f"step {t + 1}/{self.cfg.mission.steps}: observing"
             plan = sorted(s for s in self.in_plan if self.alive(s))
+            if not plan:
+                raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
             self.buffer.open(set(plan))
             if self.g.step_policy == "period":
                 remaining = self.g.period_s - (self.clock() - step_start) * self.vclock.scale
@@ -341,11 +409,13 @@ class Mission:
             detections = self.buffer.close()
             if self._end.is_set():
                 break  # the end cut this observation short: it is not a step of the mission
+            plan = sorted(s for s in self.in_plan if self.alive(s))
+            if not plan:
+                raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
             vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
             now = self.clock()
             dt = 0.0 if last_instant is None else (now - last_instant) * self.vclock.scale
             last_instant = now
-            plan = sorted(s for s in self.in_plan if self.alive(s))
             current = np.array([self.nodes[s] for s in plan], dtype=np.int64)
             last_detection = self.buffer.last_at
             alpha = self.planner.alpha
@@ -353,7 +423,7 @@ class Mission:
             self._latency_mark = (t, last_detection, now, self.clock())
             self.record(
                 "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, alpha=alpha, sysids=plan, nodes=current,
-                next_nodes=out.nodes, points={s: self.points[s] for s in plan}, detections=detections,
+                next_nodes=out.nodes, points={s: self.commander.commanded(s) for s in plan}, detections=detections,
                 tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
                 believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
             )
@@ -373,9 +443,9 @@ class Mission:
         self.set_phase("paused")
         while self.paused and not self._end.is_set() and not self.aborted:
             self._rejoin()
-            self.streams.renew()
+            self.tick()
             await asyncio.sleep(self.poll_s)
-        self.streams.renew()
+        self.tick()
         if not self._end.is_set():
             self.set_phase(f"step {self.step + 1}/{self.cfg.mission.steps}: resumed")
 
@@ -392,24 +462,32 @@ class Mission:
         )
 
     def _rejoin(self) -> None:
-        """Lost vehicles leave the plan; vehicles heard again and still flying offboard rejoin it."""
+        """At a step boundary: vehicles out of the plan that may come back do (the next move regroups them).
+
+        A stalled vehicle (we still command it) or one heard again after a link loss comes back if
+        its autopilot still follows our setpoints.  One whose mode was taken from us comes back only
+        if ``gcs.retake_control`` says so (then we stream its hold point and ask for offboard again).
+        """
         for veh in self.vehicles:
             s = veh.sysid
-            if s in self.in_plan and not self.alive(s):
-                self.in_plan.discard(s)
-                self.streams.stop(s)
-                self._spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
-                log.warning("sysid %d left the plan (link lost); re-planning with %d vehicles", s, len(self.in_plan))
-                self.record("left", sysid=s, remaining=sorted(self.in_plan))
-            elif s not in self.in_plan and self.alive(s) and veh.state.in_air and veh.state.armed:
-                self.in_plan.add(s)
-                p = self.position(s)
-                if p is not None:
-                    self._command(s, p)
-                log.warning("sysid %d rejoins the plan at node %d", s, self.nodes.get(s, 0))
-                self.record("rejoined", sysid=s)
-                if not veh.in_offboard():
-                    self._spawn(self._reenter_offboard(veh))
+            if s in self.in_plan or s not in self.out_of_plan:
+                continue
+            if not (self.alive(s) and veh.state.in_air and veh.state.armed):
+                continue
+            following = veh.in_offboard()
+            if not following and not self.g.retake_control:
+                continue
+            p = self.position(s)
+            if p is None:
+                continue
+            self.in_plan.add(s)
+            why = self.out_of_plan.pop(s)
+            if s not in self.commander.wanted:
+                self.commander.want(s, p)
+            log.warning("sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why)
+            self.record("rejoined", sysid=s)
+            if not following:
+                self._spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self, veh: Vehicle) -> None:
         try:
@@ -417,25 +495,28 @@ class Mission:
         except (CommandError, AdapterError) as exc:
             log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
 
+    def lattices(self, sysids: list[int]) -> list[np.ndarray]:
+        """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots)."""
+        levels = np.unique(self.tree.altitude)
+        return [levels + self.slot[s] * self.g.vertical_spacing_m for s in sysids]
+
     async def _move(self, nodes: dict[int, int]) -> None:
-        """Fly the vehicles in the plan to their slots at ``nodes`` through the three safe phases."""
+        """Fly the vehicles in the plan to their slots at ``nodes``: regroup, climb, across, descend."""
         plan = sorted(s for s in self.in_plan if self.alive(s))
         if not plan:
-            raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left on the link")
+            raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
         offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
         target = hover_points(self.tree, [nodes[s] for s in plan], [self.slot[s] for s in plan], offsets)
-        current = np.array([self.points[s] for s in plan])
-        budget = self.g.step_timeout_s
-        if self.g.step_policy == "period":  # the move must leave time to observe before the period ends
-            budget = min(budget, max(self.g.period_s - self.g.settle_s, 0.1))
-        deadline = self.clock() + self.vclock.wall(budget)
-        for waypoints in transition(current, target):
-            for s, p in zip(plan, waypoints):
-                self._command(s, p)
-            self._record_latency()
-            await self._wait_until(lambda: self._arrived(plan), None, "move", deadline=deadline)
-            if self._end.is_set():
-                return
+        start = []
+        for s in plan:
+            p = self.position(s)
+            start.append(p if p is not None else self.commander.commanded(s))
+        self.move = Move(plan, np.array(start, dtype=float), target, self.g.arrive_tolerance_m,
+                         self.vclock.wall(self.g.step_timeout_s), self.clock(), self.lattices(plan))
+        self.move_done = False
+        self._record_latency()
+        await self.wait_until(lambda: self.move_done, None, "move", deadline=float("inf"))
+        self.move = None
 
     def _record_latency(self) -> None:
         """Planning latency of the step just planned: last detection in -> its setpoints out."""
@@ -448,30 +529,16 @@ class Mission:
                     detection_to_setpoints_s=None if last_detection is None else out - last_detection,
                     vehicles=len(self.in_plan))
 
-    def _arrived(self, plan: list[int]) -> bool:
-        tol = self.g.arrive_tolerance_m
-        positions = []
-        ok = True
-        for s in plan:
-            if not self.alive(s):
-                continue
-            p = self.position(s)
-            if p is None:
-                return False
-            positions.append(p)
-            if np.linalg.norm(p - self.points[s]) > tol:
-                ok = False
-        if len(positions) > 1:
-            self.min_clearance_seen = min(self.min_clearance_seen, min_clearance(np.array(positions)))
-        return ok
-
     # ---------------------------------------------------------------- waits
-    async def _wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
-                          deadline: float | None = None, ignore_end: bool = False) -> bool:
+    async def wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
+                         deadline: float | None = None, ignore_end: bool = False) -> bool:
+        """Tick until ``cond`` holds, the end is asked (unless ``ignore_end``) or the deadline passes."""
         if deadline is None:
             deadline = self.clock() + self.vclock.wall(timeout_vehicle_s or 0.0)
-        while not cond():
-            self.streams.renew()
+        while True:
+            self.tick()
+            if cond():
+                return True
             if self._end.is_set() and not ignore_end:
                 return False
             if self.aborted:
@@ -481,95 +548,30 @@ class Mission:
                 self.record("timeout", what=what, step=self.step)
                 return False
             await asyncio.sleep(self.poll_s)
-        self.streams.renew()
-        return True
 
     async def _sleep_vehicle(self, seconds: float) -> None:
         end = self.clock() + self.vclock.wall(seconds)
         while self.clock() < end and not self._end.is_set():
-            self.streams.renew()
+            self.tick()
             await asyncio.sleep(min(self.poll_s, max(0.0, end - self.clock())))
-        self.streams.renew()
-
-    # ------------------------------------------------------------------ end
-    async def _descend(self) -> None:
-        """Before LAND: a fast descent in place, in offboard, to the take-off layers.
-
-        LAND sinks at MPC_LAND_SPEED (~0.7 m/s) all the way; from the root's altitude that is minutes.
-        A vertical descent in each vehicle's own column is as safe as the phases of a step.
-        """
-        flying = [v.sysid for v in self.vehicles if v.sysid in self.points and self.alive(v.sysid)
-                  and v.in_offboard()]
-        if not flying or self.aborted:
-            return
-        self.set_phase("descending")
-        for s in flying:
-            p = self.points[s].copy()
-            p[2] = min(p[2], self.g.takeoff_altitude_m + self.slot[s] * self.g.vertical_spacing_m)
-            self._command(s, p)
-        await self._wait_until(lambda: self._arrived(flying), self.g.land_timeout_s, "descent", ignore_end=True)
-
-    async def _finish(self) -> Outcome:
-        if self.end_action == "land":
-            await self._descend()
-        self.set_phase("landing" if self.end_action == "land" else "returning")
-        self.streams.stop_all()
-        flying = [v for v in self.vehicles if self.alive(v.sysid) and (v.state.armed or v.state.in_air)]
-
-        async def bring_down(v: Vehicle) -> None:
-            try:
-                await v.setpoints_stopped()
-                if self.end_action == "land":
-                    await v.land()
-                else:
-                    await v.return_to_launch()
-            except (CommandError, AdapterError) as exc:
-                log.error("sysid %d: could not command the landing: %s", v.sysid, exc)
-
-        await asyncio.gather(*(bring_down(v) for v in flying))
-
-        def down(v: Vehicle) -> bool:
-            return v.state.on_ground and not v.state.armed
-
-        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)),
-                               self.g.land_timeout_s, "landing", ignore_end=True)
-        for v in self.vehicles:  # landed but still armed: disarm explicitly
-            if self.alive(v.sysid) and v.state.on_ground and v.state.armed:
-                try:
-                    await v.disarm()
-                except (CommandError, AdapterError) as exc:
-                    log.error("sysid %d: disarm failed: %s", v.sysid, exc)
-        await self._wait_until(lambda: all(down(v) for v in self.vehicles if self.alive(v.sysid)), 5.0, "disarm",
-                               ignore_end=True)
-        problems = []
-        for v in self.vehicles:
-            if not self.alive(v.sysid):
-                problems.append(f"sysid {v.sysid} lost (state unknown)")
-            elif not down(v):
-                problems.append(f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
-                                f"landed_state {v.state.landed_state})")
-        self.phase = "done"
-        if self.aborted and problems:
-            code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"
-        elif problems:
-            code, reason = EXIT_NOT_DOWN, "; ".join(problems)
-        elif self.failure is not None:
-            code, reason = EXIT_FAILED, "mission failed, every vehicle down and disarmed"
-        else:
-            code, reason = EXIT_OK, "all vehicles down and disarmed"
-        summary = self.summary()
-        self.record("end", code=code, reason=reason, end_reason=self.end_reason, summary=summary)
-        return Outcome(code, f"{self.end_reason}: {reason}" if self.end_reason else reason, summary)
+        self.tick()
 
     def summary(self) -> dict:
+        mon = self.monitor.summary()
         return {
             "steps": self.planner.steps,
             "believed_g": self.planner.believed_g_mean,
             "vehicles": [v.sysid for v in self.vehicles],
             "lost": sorted(v.sysid for v in self.vehicles if not self.alive(v.sysid)),
+            "left_plan": {str(s): why for s, why in sorted(self.out_of_plan.items())},
             "detections": self.buffer.used,
             "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
-            "fence_clamps": self.fence_clamps,
-            "min_clearance_m": None if self.min_clearance_seen == float("inf") else self.min_clearance_seen,
+            "fence_clamps": self.commander.clamps,
+            "safety_holds": self.commander.holds,
+            "safety_unresolved_ticks": self.commander.unresolved,
+            "min_clearance_m": mon["min_measured_separation_m"],
+            **mon,
+            "inbound_dropped": dict(self.fleet.inbound.dropped),
+            "failure": self.failure,
             "end_reason": self.end_reason,
         }

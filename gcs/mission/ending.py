@@ -1,0 +1,114 @@
+"""The safe ending, whatever led to it: a deconflicted vertical descent in place, then LAND (or RTL).
+
+Why from the *measured* position: ending during a move used to lower the last commanded point,
+so a vehicle in its horizontal phase descended diagonally.  The descent is a :class:`Move` from
+where each vehicle is to the same x, y at its take-off layer (own column, own altitude), through
+the safety layer like every other move; a vehicle the layer holds, or that does not arrive, is
+landed by its autopilot (PX4 LAND and ArduCopter LAND descend vertically).  Each stage of the
+ending is guarded on its own: a stage that fails is logged and the next one still runs, so an
+error never leaves the fleet without a landing command.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs.mission.moves import Move
+from gcs.mission.outcome import EXIT_ABORTED, EXIT_FAILED, EXIT_NOT_DOWN, EXIT_OK, Outcome
+from vehicles.adapters.base import AdapterError, Vehicle
+from vehicles.commands import CommandError
+
+if TYPE_CHECKING:
+    from gcs.mission.flight import Mission
+
+log = logging.getLogger("gcs.mission")
+
+
+async def descend(m: Mission) -> None:
+    """Before LAND: every vehicle we command, straight down in its column to its take-off layer."""
+    flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
+              and v.in_offboard()]
+    if not flying or m.aborted:
+        return
+    m.set_phase("descending")
+    start, target = [], []
+    for s in flying:
+        p = m.position(s)
+        if p is None:
+            p = m.commander.commanded(s)
+        p = np.array(p, dtype=float)
+        start.append(p.copy())
+        p[2] = min(p[2], m.g.takeoff_altitude_m + m.slot[s] * m.g.vertical_spacing_m)
+        target.append(p)
+    m.move = Move(flying, np.array(start), np.array(target), m.g.arrive_tolerance_m,
+                  m.vclock.wall(m.g.step_timeout_s), m.clock())
+    await m.wait_until(lambda: m.move is None or m.move_done, m.g.land_timeout_s, "descent", ignore_end=True)
+    m.move = None
+
+
+async def finish(m: Mission) -> Outcome:
+    """Descend, land (or return), disarm, and say whether every vehicle is down."""
+    m.ending = True
+    if m.end_action == "land":
+        try:
+            await descend(m)
+        except Exception:  # noqa: BLE001 -- the landing below must still be commanded
+            log.exception("descent failed; landing from where they are")
+            m.failure = m.failure or "descent failed"
+    m.move = None
+    m.set_phase("landing" if m.end_action == "land" else "returning")
+    m.commander.release_all()
+    m.streams.stop_all()
+    flying = [v for v in m.vehicles if m.alive(v.sysid) and (v.state.armed or v.state.in_air)]
+
+    async def bring_down(v: Vehicle) -> None:
+        try:
+            await v.setpoints_stopped()
+            if m.end_action == "land":
+                await v.land()
+            else:
+                await v.return_to_launch()
+        except (CommandError, AdapterError) as exc:
+            log.error("sysid %d: could not command the landing: %s", v.sysid, exc)
+        except Exception:  # noqa: BLE001 -- one vehicle's trouble must not stop the others' landing
+            log.exception("sysid %d: landing command failed", v.sysid)
+
+
+    await asyncio.gather(*(bring_down(v) for v in flying))
+
+    def down(v: Vehicle) -> bool:
+        return v.state.on_ground and not v.state.armed
+
+    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.g.land_timeout_s,
+                       "landing", ignore_end=True)
+    for v in m.vehicles:  # landed but still armed: disarm explicitly
+        if m.alive(v.sysid) and v.state.on_ground and v.state.armed:
+            try:
+                await v.disarm()
+            except (CommandError, AdapterError) as exc:
+                log.error("sysid %d: disarm failed: %s", v.sysid, exc)
+    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), 5.0, "disarm",
+                       ignore_end=True)
+    problems = []
+    for v in m.vehicles:
+        if not m.alive(v.sysid):
+            problems.append(f"sysid {v.sysid} lost (state unknown)")
+        elif not down(v):
+            problems.append(f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
+                            f"landed_state {v.state.landed_state})")
+    m.phase = "done"
+    if m.aborted and problems:
+        code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"
+    elif problems:
+        code, reason = EXIT_NOT_DOWN, "; ".join(problems)
+    elif m.failure is not None:
+        code, reason = EXIT_FAILED, f"mission failed ({m.failure}), every vehicle down and disarmed"
+    else:
+        code, reason = EXIT_OK, "all vehicles down and disarmed"
+    summary = m.summary()
+    m.record("end", code=code, reason=reason, end_reason=m.end_reason, summary=summary)
+    return Outcome(code, f"{m.end_reason}: {reason}" if m.end_reason else reason, summary)

@@ -1,0 +1,32 @@
+"""Autopilot modes are facts: who flies a vehicle is what its HEARTBEAT says, not what we asked.
+
+A vehicle in the plan whose autopilot leaves OFFBOARD/GUIDED without our command (its failsafe
+put it in HOLD, an RC pilot took over) or reports RTL/LAND leaves the plan at once.  Whether the
+GCS then takes it back is the operator's choice (``gcs.retake_control``, default no, as a careful
+operator would).  Until it is down, the path its autopilot may fly is an obstacle for everyone
+else's legs: a *column* through where it is -- LAND descends in it, RTL climbs in it first; a
+vehicle in HOLD stays where it is.  Pure functions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.safety.geometry import column
+
+
+def leave_reason(following: bool, mode: str | None) -> str | None:
+    """Why a vehicle in the plan must leave it now (None: it still follows our setpoints)."""
+    if following:
+        return None
+    return f"autopilot mode {mode or 'unknown'} (left offboard/guided without our command)"
+
+
+def obstacle(mode: str | None, position: np.ndarray, ceiling: float) -> np.ndarray:
+    """The segment (2, 3) a vehicle we do not command may fly in, from its mode and measured position."""
+    p = np.asarray(position, dtype=float)
+    if mode == "hold":
+        return np.array([p, p])
+    if mode == "land":
+        return column(p, 0.0, p[2])
+    return column(p, 0.0, ceiling)  # rtl, unknown or anything else: the whole column

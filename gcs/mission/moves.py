@@ -1,0 +1,109 @@
+"""A move as a per-vehicle state machine: regroup, climb, across, descend -- each phase in lockstep.
+
+Why not one shared deadline (what issue 10 found): when one vehicle overran, the remaining phases
+went out back to back and became the straight-line move the phases exist to avoid.  Here:
+
+* a phase advances only when every vehicle still in the move has arrived at its waypoint of that
+  phase (vehicles with nothing to do in a phase are there already);
+* a vehicle that does not arrive within ``phase_timeout`` leaves the move (``dropped`` says which
+  and why) -- the mission takes it out of the plan and holds it in its own column -- and the
+  others go on;
+* the move always starts from the *measured* positions, and its first phase, the **regroup**,
+  puts every vehicle vertically, in its own column, onto the nearest altitude of its own lattice
+  (its slot's layer at some tree level).  Distinct slots have distinct lattices (checked at load),
+  so after the regroup no two vehicles share an altitude, whatever state they were in: above the
+  ceiling, all at one altitude, after a pause or a stall.  Recovery is this planned move, not a
+  special case.
+
+Pure: positions and time in, desired points out; the safety layer (:func:`gcs.safety.guard`)
+disposes of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from gcs.mission.deconflict import transition
+
+
+class Phase(IntEnum):
+    REGROUP = 0
+    CLIMB = 1
+    ACROSS = 2
+    DESCEND = 3
+    DONE = 4
+
+
+@dataclass
+class MoveTick:
+    """What the move wants now: a point per vehicle still in it, who left it, whether it is over."""
+
+    desired: dict[int, np.ndarray]
+    dropped: list[tuple[int, str]] = field(default_factory=list)
+    phase: Phase = Phase.REGROUP
+    done: bool = False
+
+
+def regroup_points(start: np.ndarray, lattices: list[np.ndarray] | None, tol: float) -> np.ndarray:
+    """Each vehicle straight up or down to the nearest altitude of its own lattice (if it is not on it)."""
+    out = np.array(start, dtype=float).reshape(-1, 3)
+    if lattices is None:
+        return out
+    for i, lattice in enumerate(lattices):
+        z = out[i, 2]
+        nearest = float(lattice[np.argmin(np.abs(lattice - z))])
+        if abs(nearest - z) > tol:
+            out[i, 2] = nearest
+    return out
+
+
+class Move:
+    """Fly ``sysids`` from ``start`` (measured, (n, 3)) to ``target`` ((n, 3)) through the phases."""
+
+    def __init__(self, sysids: list[int], start: np.ndarray, target: np.ndarray, tol: float,
+                 phase_timeout: float, now: float, lattices: list[np.ndarray] | None = None) -> None:
+        self.sysids = list(sysids)
+        self.tol, self.phase_timeout = tol, phase_timeout
+        regroup = regroup_points(start, lattices, tol)
+        climb, across, descend = transition(regroup, np.asarray(target, dtype=float).reshape(-1, 3))
+        self.waypoints = np.stack([regroup, climb, across, descend])  # (4, n, 3)
+        self.index = {s: i for i, s in enumerate(self.sysids)}
+        self.active: set[int] = set(self.sysids)
+        self.phase = Phase.REGROUP
+        self.since = now
+        self.dropped: list[tuple[int, str]] = []
+
+    def waypoint(self, sysid: int, phase: Phase | None = None) -> np.ndarray:
+        k = min(int(self.phase if phase is None else phase), int(Phase.DESCEND))
+        return self.waypoints[k, self.index[sysid]]
+
+    def leave(self, sysid: int) -> None:
+        """The mission took ``sysid`` out of the plan (mode, link): the move goes on without it."""
+        self.active.discard(sysid)
+
+    def arrived(self, sysid: int, position: np.ndarray | None) -> bool:
+        if position is None or not np.all(np.isfinite(position)):
+            return False
+        return bool(np.linalg.norm(np.asarray(position) - self.waypoint(sysid)) <= self.tol)
+
+    def tick(self, now: float, positions: dict[int, np.ndarray | None]) -> MoveTick:
+        dropped: list[tuple[int, str]] = []
+        while self.phase < Phase.DONE and self.active:
+            late = [s for s in sorted(self.active) if not self.arrived(s, positions.get(s))]
+            if not late:
+                self.phase = Phase(self.phase + 1)
+                self.since = now
+                continue
+            if now - self.since > self.phase_timeout:
+                for s in late:
+                    self.active.discard(s)
+                    dropped.append((s, f"not at its {self.phase.name.lower()} waypoint after {self.phase_timeout:g} s"))
+                self.since = now if self.active else self.since
+                continue
+            break
+        self.dropped += dropped
+        done = self.phase >= Phase.DONE or not self.active
+        return MoveTick({s: self.waypoint(s).copy() for s in sorted(self.active)}, dropped, self.phase, done)
