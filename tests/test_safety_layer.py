@@ -53,25 +53,27 @@ def test_segment_distance_degenerate_cases():
     assert parallel == pytest.approx(4)
 
 
-def _hold_safe(measured: np.ndarray) -> bool:
-    hold = stack_clamp(measured, ENV)
-    return bool(leg_distances(measured, hold).min() >= SEP)
+def _apart(measured: np.ndarray) -> bool:
+    """The precondition: the vehicles are ``SEP`` apart now (else no command can make it so)."""
+    return bool(leg_distances(measured, measured).min() >= SEP)
 
 
 @SETTINGS
 @given(fleets())
-def test_guarded_points_are_always_inside_the_envelope_and_finite(fleet):
+def test_guarded_points_are_finite_and_inside_the_envelope_unless_frozen_to_keep_apart(fleet):
     measured, proposed = fleet
     out = guard(measured, proposed, SEP, ENV)
     assert np.all(np.isfinite(out.points))
-    assert ENV.contains(out.points).all()
+    inside = ENV.contains(out.points)
+    assert np.all(inside | out.frozen)
+    assert np.allclose(out.points[out.frozen], measured[out.frozen])  # frozen means: exactly where it is
 
 
 @SETTINGS
 @given(fleets())
 def test_guarded_legs_keep_the_separation_whenever_holding_would(fleet):
     measured, proposed = fleet
-    assume(_hold_safe(measured))
+    assume(_apart(measured))
     out = guard(measured, proposed, SEP, ENV)
     assert not out.unresolved
     assert leg_distances(measured, out.points).min() >= SEP - 1e-9
@@ -83,8 +85,7 @@ def test_guarded_legs_keep_the_separation_whenever_holding_would(fleet):
 def test_legs_keep_off_obstacle_columns(fleet, others):
     measured, proposed = fleet
     obstacles = np.array([column(p, 0.0, 130.0) for p in others])
-    hold = stack_clamp(measured, ENV)
-    assume(_hold_safe(measured) and obstacle_distances(measured, hold, obstacles).min() >= SEP)
+    assume(_apart(measured) and obstacle_distances(measured, measured, obstacles).min() >= SEP)
     out = guard(measured, proposed, SEP, ENV, obstacles=obstacles)
     assert not out.unresolved
     assert obstacle_distances(measured, out.points, obstacles).min() >= SEP - 1e-9

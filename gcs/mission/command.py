@@ -34,6 +34,7 @@ class Commander:
         self.clamps = 0  # ticks where the proposed stack was moved into the envelope
         self.unresolved = 0  # ticks where even holding could not keep the separation
         self._held: set[int] = set()
+        self.frozen: set[int] = set()  # held exactly where they are (separation before the envelope)
 
     def want(self, sysid: int, point: np.ndarray) -> None:
         """The mission proposes ``point`` for ``sysid`` (sent at the next :meth:`tick`)."""
@@ -45,6 +46,7 @@ class Commander:
         self.sent.pop(sysid, None)
         self.hold_at.pop(sysid, None)
         self._held.discard(sysid)
+        self.frozen.discard(sysid)
         self.streams.stop(sysid)
 
     def release_all(self) -> None:
@@ -67,6 +69,7 @@ class Commander:
         measured = np.array([self._measured(s, positions.get(s)) for s in ids])
         if self.bypass:
             points, held = np.clip(proposed, self.env.lo, self.env.hi), np.zeros(len(ids), dtype=bool)
+            self.frozen = set()
         else:
             braked = {s for pair in self.monitor.below for s in pair}
             hold_at = np.array([self.hold_at.get(s, np.full(3, np.nan)) for s in ids])
@@ -74,6 +77,7 @@ class Commander:
                       force_hold=np.array([s in braked for s in ids]),
                       obstacles=np.array(obstacles).reshape(-1, 2, 3) if obstacles else None, names=ids)
             points, held = g.points, g.held
+            self.frozen = {s for s, f in zip(ids, g.frozen) if f}
             self.clamps += int(g.clamped)
             self.unresolved += int(g.unresolved)
             started = {s for s, h in zip(ids, held) if h} - self._held
@@ -90,7 +94,9 @@ class Commander:
             else:
                 self.hold_at.pop(s, None)
             last = self.sent.get(s)
-            if last is None or not np.allclose(last, p, atol=1e-3):
+            stream = self.streams.streams.get(s)
+            revive = stream is not None and not stream.active  # expired while we stalled: we still mean it
+            if revive or last is None or not np.allclose(last, p, atol=1e-3):
                 self.sent[s] = p.copy()
                 self.streams.set(s, (float(p[0]), float(p[1]), float(p[2])))
         self.streams.renew(ids)

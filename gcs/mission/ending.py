@@ -28,25 +28,38 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs.mission")
 
 
-async def descend(m: Mission) -> None:
-    """Before LAND: every vehicle we command, straight down in its column to its take-off layer."""
+def begin_descent(m: Mission) -> list[int]:
+    """Start the descent of every vehicle we command that follows us; returns their sysids."""
     flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
               and v.in_offboard()]
-    if not flying or m.aborted:
-        return
-    m.set_phase("descending")
+    if not flying:
+        return []
     start, target = [], []
     for s in flying:
         p = m.position(s)
-        if p is None:
+        if p is None or not np.all(np.isfinite(p)):
             p = m.commander.commanded(s)
         p = np.array(p, dtype=float)
         start.append(p.copy())
         p[2] = min(p[2], m.g.takeoff_altitude_m + m.slot[s] * m.g.vertical_spacing_m)
         target.append(p)
+    for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
+        if s not in flying:
+            m.commander.release(s)
     m.move = Move(flying, np.array(start), np.array(target), m.g.arrive_tolerance_m,
                   m.vclock.wall(m.g.step_timeout_s), m.clock())
-    await m.wait_until(lambda: m.move is None or m.move_done, m.g.land_timeout_s, "descent", ignore_end=True)
+    m.move_done = False
+    return flying
+
+
+async def descend(m: Mission) -> None:
+    """Before LAND: every vehicle we command, straight down in its column to its take-off layer."""
+    if m.aborted:
+        return
+    m.set_phase("descending")
+    if not begin_descent(m):
+        return
+    await m.wait_until(lambda: m.move_done, m.g.land_timeout_s, "descent", ignore_end=True)
     m.move = None
 
 

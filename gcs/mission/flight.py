@@ -106,6 +106,7 @@ class Mission:
         self.move: Move | None = None
         self.move_done = False
         self._last_positions: dict[int, np.ndarray] = {}
+        self._released_to: dict[int, np.ndarray] = {}
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -199,10 +200,19 @@ class Mission:
     # ------------------------------------------------------------------ tick
     def tick(self) -> None:
         """One safety tick: facts (link, modes) -> the move's proposals -> the safety layer -> streams."""
+        began = time.perf_counter()
+        self._tick()
+        took = time.perf_counter() - began
+        if took > self.vclock.wall(self.g.setpoint_expiry_s) / 4:
+            log.warning("slow safety tick: %.0f ms", took * 1000)
+
+    def _tick(self) -> None:
         positions = {v.sysid: self.position(v.sysid) for v in self.vehicles}
         for s, p in positions.items():
-            if p is not None and self.alive(s):
+            if p is not None and np.all(np.isfinite(p)) and self.alive(s):
                 self._last_positions[s] = p
+            else:  # unknown now: the last position we knew is the best guess for the safety checks
+                positions[s] = self._last_positions.get(s)
         if not self.ending:
             for veh in self.vehicles:
                 s = veh.sysid
@@ -247,8 +257,13 @@ class Mission:
             p = self._last_positions.get(s)
             if p is None or not veh.state.in_air and self.alive(s):
                 continue
-            mode = self._mode(veh) if self.alive(s) else None
-            out.append(obstacle(mode, p, self.g.ceiling_m))
+            if self.alive(s):
+                out.append(obstacle(self._mode(veh), p, self.g.ceiling_m))
+                continue
+            out.append(obstacle(None, p, self.g.ceiling_m))  # lost: anything in its column ...
+            going = self._released_to.get(s)
+            if going is not None:  # ... or still on its way to our last setpoint (until its failsafe)
+                out.append(np.array([p, going]))
         return out
 
     def leave(self, veh: Vehicle, why: str) -> None:
@@ -256,6 +271,9 @@ class Mission:
         s = veh.sysid
         self.in_plan.discard(s)
         self.out_of_plan[s] = why
+        last = self.commander.commanded(s)
+        if last is not None:
+            self._released_to[s] = last  # where it was going: a lost vehicle may still fly there
         self.commander.release(s)
         if self.move is not None:
             self.move.leave(s)
@@ -500,8 +518,8 @@ class Mission:
         levels = np.unique(self.tree.altitude)
         return [levels + self.slot[s] * self.g.vertical_spacing_m for s in sysids]
 
-    async def _move(self, nodes: dict[int, int]) -> None:
-        """Fly the vehicles in the plan to their slots at ``nodes``: regroup, climb, across, descend."""
+    def begin_move(self, nodes: dict[int, int]) -> None:
+        """Start the move of the vehicles in the plan to their slots at ``nodes`` (ticks fly it)."""
         plan = sorted(s for s in self.in_plan if self.alive(s))
         if not plan:
             raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
@@ -510,10 +528,14 @@ class Mission:
         start = []
         for s in plan:
             p = self.position(s)
-            start.append(p if p is not None else self.commander.commanded(s))
+            start.append(p if p is not None and np.all(np.isfinite(p)) else self.commander.commanded(s))
         self.move = Move(plan, np.array(start, dtype=float), target, self.g.arrive_tolerance_m,
                          self.vclock.wall(self.g.step_timeout_s), self.clock(), self.lattices(plan))
         self.move_done = False
+
+    async def _move(self, nodes: dict[int, int]) -> None:
+        """Fly the vehicles in the plan to their slots at ``nodes``: regroup, climb, across, descend."""
+        self.begin_move(nodes)
         self._record_latency()
         await self.wait_until(lambda: self.move_done, None, "move", deadline=float("inf"))
         self.move = None
