@@ -14,6 +14,8 @@ import numpy as np
 
 from gcs.safety.geometry import column
 
+RTL_HEADROOM = 1.25
+
 
 def leave_reason(following: bool, mode: str | None) -> str | None:
     """Why a vehicle in the plan must leave it now (None: it still follows our setpoints)."""
@@ -29,4 +31,6 @@ def obstacle(mode: str | None, position: np.ndarray, ceiling: float) -> np.ndarr
         return np.array([p, p])
     if mode == "land":
         return column(p, 0.0, p[2])
-    return column(p, 0.0, ceiling)  # rtl, unknown or anything else: the whole column
+    # rtl, unknown or anything else: the whole column, up to the autopilot's own fence (PX4's
+    # GF_MAX_VER_DIST; 1.25 x our ceiling is the emulator's default), not only up to ours
+    return column(p, 0.0, RTL_HEADROOM * max(ceiling, float(p[2])))

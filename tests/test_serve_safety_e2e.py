@@ -1,0 +1,263 @@
+"""End to end, whatever goes wrong (issue 10's Done-when): real ``gcs serve``, real ``sim_vehicles
+spawn`` processes on loopback, and faults injected from outside:
+
+* a vehicle frozen mid-move: its emulator process stopped with SIGSTOP for 5 s, then SIGCONT;
+* a vehicle pushed above the ceiling (a relay replaces the GCS's setpoints with its own);
+* a vehicle switched to HOLD by its own failsafe (the relay drops the GCS's setpoints to it);
+* a NaN detection (and NaN / out-of-range telemetry) injected from a vehicle's own address.
+
+In each the mission completes or ends safely, every vehicle is down at the end, and the minimum
+3-D separation from the emulator's ground truth stays >= ``separation_m`` minus a position error:
+``TRUTH_ERROR_M`` = 0.5 m.  Why 0.5 m: the layer keeps *legs* ``separation_m`` apart, but a real
+multirotor does not fly exactly along its leg: the emulator's PX4-like position controller rounds
+corners within its acceleration limits (8 m/s^2 here), and a vehicle that is braked or whose
+autopilot takes over leaves its leg for up to one safety tick (<= 50 ms wall = 0.5 s simulated at
+x10, at the 3 m/s vertical limit 1.5 m in the worst case, typically far less: the measured
+minimum in these runs is printed by the tests).  For the frozen vehicle, which lives in a second
+emulator process, the cross-process separation is a conservative bound (see
+:func:`cross_min_separation`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safety_relay import Relay
+from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
+
+from gcs.config import load_config
+from vehicles.link import open_dialect
+
+pytestmark = pytest.mark.e2e
+
+CFG = load_config(DEMO)
+SEP = CFG.gcs.separation_m
+TRUTH_ERROR_M = 0.5
+STEPS = "5"
+SPEEDUP = "10"
+
+
+def _summary(d: Path) -> dict:
+    return json.loads((d / "summary.json").read_text())
+
+
+def _all_down(ticks: list[dict]) -> bool:
+    return all(v["pos"][2] < 0.05 and not v["armed"] for v in ticks[-1]["vehicles"])
+
+
+def _relay_config(tmp: Path, emulator_ceiling: float | None = None) -> Path:
+    text = DEMO.read_text()
+    if emulator_ceiling is not None:  # the vehicles' own fence higher than the GCS's ceiling
+        text = text.replace("ceiling = 120.0\n\n[gcs]", f"ceiling = {emulator_ceiling}\n\n[gcs]")
+        assert f"ceiling = {emulator_ceiling}" in text
+    p = tmp / "demo.toml"
+    p.write_text(text)
+    return p
+
+
+def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str) -> tuple[int, object, list[dict]]:
+    """One mission through the relay; ``fault(gcs, relay)`` runs mid-mission."""
+    relay = Relay()
+    try:
+        with gcs_serve(tmp, "--steps", STEPS, *gcs_args, config=config) as gcs:
+            relay.start(gcs.port)
+            with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{relay.port}",
+                       "--truth-log", str(tmp / "truth.jsonl"), config=config):
+                gcs.wait_for_record("step", 1, timeout=90)
+                fault(gcs, relay)
+                code = gcs.wait(timeout=180)
+    finally:
+        relay.close()
+    _, ticks = read_truth(tmp / "truth.jsonl")
+    return code, gcs, ticks
+
+
+def _wait(cond, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+# ------------------------------------------------------------------------------ HOLD by failsafe
+
+def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_lands(tmp_path):
+    def fault(gcs, relay: Relay) -> None:
+        relay.drop_setpoints.add(2)  # its offboard-loss failsafe (COM_OF_LOSS_T) puts it in HOLD
+        _wait(lambda: any(r["sysid"] == 2 for r in gcs.records("left")), 60, "sysid 2 to leave the plan")
+        relay.drop_setpoints.discard(2)  # the GCS's stream is back: it must not take the vehicle back
+
+    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
+    left = [r for r in gcs.records("left") if r["sysid"] == 2]
+    assert left and "hold" in left[0]["reason"], left
+    assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2]  # retake_control defaults to no
+    after = [r for r in gcs.records("step") if r["wall"] > left[0]["wall"]]
+    assert after and all(2 not in r["sysids"] for r in after)  # the others carried on without it
+    assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-2000:]
+    assert _all_down(ticks)
+    worst = min_separation(ticks)
+    print(f"HOLD failsafe: min 3-D separation from ground truth {worst:.2f} m")
+    assert worst >= SEP - TRUTH_ERROR_M
+    assert "Traceback" not in gcs.stderr
+
+
+# ------------------------------------------------------------------------------ above the ceiling
+
+def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path):
+    ceiling = CFG.gcs.ceiling_m
+    d = open_dialect()
+
+    def fault(gcs, relay: Relay) -> None:
+        relay.drop_setpoints.add(2)
+        relay.wait_for(2)
+        g = relay.position[2]
+
+        def above() -> bool:
+            relay.to_vehicle(2, d.MAVLink_set_position_target_global_int_message(
+                0, 2, 1, 6, 0x0FF8, g.lat, g.lon, ceiling + 20.0, 0, 0, 0, 0, 0, 0, 0, 0))
+            return relay.position[2].relative_alt / 1000.0 > ceiling + 5.0
+
+        _wait(above, 60, f"sysid 2 above {ceiling + 5} m")
+        relay.drop_setpoints.discard(2)
+
+    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path, emulator_ceiling=200.0),
+                                          "--frame", "global")
+    peak = max(v["pos"][2] for r in ticks for v in r["vehicles"] if v["sysid"] == 2)
+    assert peak > ceiling + 5.0  # it really was above the ceiling
+    assert code in (0, 3, 6), gcs.stdout[-2000:]
+    assert _all_down(ticks), gcs.stdout[-2000:]
+    worst = min_separation(ticks)
+    print(f"above the ceiling: peak {peak:.1f} m, min 3-D separation from ground truth {worst:.2f} m")
+    assert worst >= SEP - TRUTH_ERROR_M
+    # the GCS never commanded anyone above its ceiling (global frame: alt is above home)
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"), dialect="common", notimestamps=False)
+    highest = -math.inf
+    while (m := log.recv_match(type="SET_POSITION_TARGET_GLOBAL_INT")) is not None:
+        if m.get_srcSystem() == CFG.gcs.sysid:
+            highest = max(highest, m.alt)
+    assert highest <= ceiling + 0.01 or _summary(tmp_path)["safety_holds"] > 0
+    assert "Traceback" not in gcs.stderr
+
+
+# ------------------------------------------------------------------------------ NaN from a vehicle
+
+def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and_counted(tmp_path):
+    d = open_dialect()
+
+    def fault(gcs, relay: Relay) -> None:
+        relay.wait_for(1)
+        for _ in range(5):
+            relay.as_vehicle(1, d.MAVLink_target_relative_message(
+                0, 0, 2, float("nan"), 1.0, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0))
+            relay.as_vehicle(1, d.MAVLink_home_position_message(
+                473977420, 85455940, 488000, float("nan"), 0.0, 0.0, [1, 0, 0, 0], 0.0, 0.0, 0.0))
+            relay.as_vehicle(1, d.MAVLink_global_position_int_message(0, 2_000_000_000, 85455940, 500000, 10000,
+                                                                      0, 0, 0, 0))
+        _wait(lambda: len(gcs.records("step")) >= 2, 90, "a second step after the injection")
+
+    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
+    assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-3000:]
+    dropped = _summary(tmp_path)["inbound_dropped"]
+    assert dropped.get("TARGET_RELATIVE.x", 0) >= 5, dropped
+    assert dropped.get("HOME_POSITION.x", 0) >= 5, dropped
+    assert dropped.get("GLOBAL_POSITION_INT.lat", 0) >= 5, dropped
+    assert len(gcs.records("step")) == int(STEPS)
+    for r in gcs.records("step"):  # nothing non-finite reached the records
+        assert "NaN" not in json.dumps(r)
+    assert _all_down(ticks)
+    assert min_separation(ticks) >= SEP - TRUTH_ERROR_M
+    assert "Traceback" not in gcs.stderr
+
+
+# ------------------------------------------------------------------------------ SIGSTOP mid-move
+
+def _series(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Nominal wall time of every truth tick, and each vehicle's positions at those ticks."""
+    header, ticks = read_truth(path)
+    t = np.array([header["epoch0"] + r["t"] / header["speedup"] for r in ticks])
+    pos: dict[int, list] = {}
+    for r in ticks:
+        for v in r["vehicles"]:
+            pos.setdefault(v["sysid"], []).append(v["pos"])
+    return t, {s: np.array(p) for s, p in pos.items()}
+
+
+def cross_min_separation(a: Path, b: Path, stopped: float, resumed: float, slack: float = 0.1) -> float:
+    """A lower bound of the 3-D separation between the vehicles of two emulator processes.
+
+    Each process logs its own ticks; a tick's nominal wall time (``epoch0 + t / speedup``) is its
+    real time within ``slack`` while the process keeps up.  Process ``b`` was frozen from
+    ``stopped`` to ``resumed`` (real wall times) and then ran its backlog of ticks as fast as it
+    could, so: its last tick before the freeze stood where it was until ``resumed``; its backlog
+    ticks happened some time in [resumed, resumed + 3 s].  Every tick of ``b`` is given the interval
+    of real times it may have happened in, and is compared with every tick of ``a`` (airborne
+    vehicles only) in that interval: the minimum over these pairs can only be smaller than the
+    true minimum.
+    """
+    ta, pa = _series(a)
+    tb, pb = _series(b)
+    lo, hi = tb - slack, tb + slack
+    before = np.flatnonzero(tb <= stopped)
+    if len(before):
+        hi[before[-1]] = resumed + slack  # frozen in place
+    backlog = (tb > stopped) & (tb < resumed + 3.0)
+    lo[backlog], hi[backlog] = resumed - slack, resumed + 3.0
+    best = math.inf
+    order = np.argsort(ta)
+    ta = ta[order]
+    for sb, qb in pb.items():
+        for sa, qa in pa.items():
+            qa = qa[order]
+            for k in range(len(tb)):
+                if qb[k, 2] <= 0.5:
+                    continue
+                i0, i1 = np.searchsorted(ta, lo[k]), np.searchsorted(ta, hi[k], side="right")
+                seg = qa[i0:i1]
+                seg = seg[seg[:, 2] > 0.5]
+                if len(seg):
+                    best = min(best, float(np.linalg.norm(seg - qb[k], axis=1).min()))
+    return best
+
+
+def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
+    other = tmp_path / "other.toml"  # same world, vehicle 3 starts 10 m further east
+    other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
+    with gcs_serve(tmp_path, "--steps", STEPS) as gcs:
+        out = f"127.0.0.1:{gcs.port}"
+        with fleet("--count", "2", "--speedup", SPEEDUP, "--out", out, "--truth-log", str(tmp_path / "a.jsonl")):
+            with fleet("--count", "1", "--sysid-start", "3", "--speedup", SPEEDUP, "--out", out,
+                       "--truth-log", str(tmp_path / "b.jsonl"), config=other) as victim:
+                gcs.wait_for_record("step", 1, timeout=90)
+                moves = len(gcs.records("latency"))
+                _wait(lambda: len(gcs.records("latency")) > moves, 60, "the next move to start")
+                stopped = time.time()
+                os.kill(victim.proc.pid, signal.SIGSTOP)
+                try:
+                    freeze_until = time.monotonic() + 5.0  # the fault: 5 s frozen (not a synchronisation)
+                    _wait(lambda: time.monotonic() >= freeze_until, 10, "the 5 s freeze")
+                finally:
+                    resumed = time.time()
+                    os.kill(victim.proc.pid, signal.SIGCONT)
+                code = gcs.wait(timeout=180)
+    left = [r for r in gcs.records("left") if r["sysid"] == 3]
+    assert left, gcs.records("left")  # it left the plan while frozen
+    assert code in (0, 6), gcs.stdout[-2000:] + gcs.stderr[-2000:]
+    _, ticks_a = read_truth(tmp_path / "a.jsonl")
+    _, ticks_b = read_truth(tmp_path / "b.jsonl")
+    assert _all_down(ticks_a) and _all_down(ticks_b), gcs.stdout[-2000:]
+    inside = min_separation(ticks_a)
+    across = cross_min_separation(tmp_path / "a.jsonl", tmp_path / "b.jsonl", stopped, resumed)
+    print(f"SIGSTOP: min 3-D separation 1-2 {inside:.2f} m, with 3 (conservative) {across:.2f} m")
+    assert inside >= SEP - TRUTH_ERROR_M
+    assert across >= SEP - TRUTH_ERROR_M
+    assert "Traceback" not in gcs.stderr
