@@ -124,7 +124,9 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
     """Sysid 3's emulator process is frozen (SIGSTOP) past the link timeout, then resumed (SIGCONT)."""
     other = tmp_path / "other.toml"
     other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
-    with gcs_serve(tmp_path, "--steps", "200") as gcs:
+    retake = tmp_path / "retake.toml"  # its failsafe held it meanwhile: taking it back is the operator's choice
+    retake.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nretake_control = true\n"))
+    with gcs_serve(tmp_path, "--steps", "200", config=retake) as gcs:
         out = f"127.0.0.1:{gcs.port}"
         with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
             with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as frozen:

@@ -107,6 +107,7 @@ class Mission:
         self.move_done = False
         self._last_positions: dict[int, np.ndarray] = {}
         self._released_to: dict[int, np.ndarray] = {}
+        self._retaking: dict[int, float] = {}  # sysid -> until when a retake (offboard again) may take
         streams.on_expired = self._on_expired
         self.started = clock()
 
@@ -220,7 +221,10 @@ class Mission:
                     continue
                 if not self.alive(s):
                     self.leave(veh, "link lost")
+                elif s in self._retaking and not veh.in_offboard() and self.clock() < self._retaking[s]:
+                    continue  # we asked for offboard again: give the autopilot time to answer
                 else:
+                    self._retaking.pop(s, None)
                     why = leave_reason(veh.in_offboard(), self._mode(veh))
                     if why is not None:
                         self.leave(veh, why)
@@ -248,7 +252,8 @@ class Mission:
             return None
 
     def _obstacles(self) -> list[np.ndarray]:
-        """The paths of airborne vehicles we do not command: columns (see :mod:`.modes`)."""
+        """The paths of airborne vehicles we do not command: by mode (see :mod:`.modes`); a lost one
+        is assumed to fly on to our last setpoint and hold there, its offboard-loss failsafe."""
         out = []
         for veh in self.vehicles:
             s = veh.sysid
@@ -260,10 +265,10 @@ class Mission:
             if self.alive(s):
                 out.append(obstacle(self._mode(veh), p, self.g.ceiling_m))
                 continue
-            out.append(obstacle(None, p, self.g.ceiling_m))  # lost: anything in its column ...
+            # lost: still on its way to our last setpoint until its offboard-loss failsafe holds it
+            # there (PX4 COM_OF_LOSS_T -> HOLD); the column only once it says RTL/LAND again
             going = self._released_to.get(s)
-            if going is not None:  # ... or still on its way to our last setpoint (until its failsafe)
-                out.append(np.array([p, going]))
+            out.append(np.array([p, going if going is not None else p]))
         return out
 
     def leave(self, veh: Vehicle, why: str) -> None:
@@ -505,6 +510,9 @@ class Mission:
             log.warning("sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why)
             self.record("rejoined", sysid=s)
             if not following:
+                self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
+                g = self.g
+                self._retaking[s] = self.clock() + self.vclock.wall(g.command_timeout_s * (g.command_retries + 1) + 1.0)
                 self._spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self, veh: Vehicle) -> None:
