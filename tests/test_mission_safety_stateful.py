@@ -16,6 +16,7 @@ for at most one tick before the next tick sees its column: ``TOL = 2 * VMAX * DT
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
@@ -268,7 +269,7 @@ class MissionUnderFaults(RuleBasedStateMachine):
         self.ended = True
         m.ending = True
         begin_descent(m)
-        for _ in range(int(60 / DT)):
+        for _ in range(int(20 / DT)):  # 20 s: then LAND from where they are, as the mission would
             if m.move is None or m.move_done:
                 break
             self._ticks(1)
@@ -310,7 +311,18 @@ SETTINGS = settings(max_examples=EXAMPLES, stateful_step_count=20, deadline=None
                     suppress_health_check=list(HealthCheck))
 
 
+@pytest.fixture(autouse=True)
+def _quiet_mission_log():
+    """Thousands of holds and brakes are the point here: logging each one would be most of the run."""
+    log = logging.getLogger("gcs")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    yield
+    log.setLevel(level)
+
+
 def test_mission_logic_keeps_every_invariant_under_random_faults():
+    """``SAFETY_STATEFUL_EXAMPLES`` scenarios (200 by default; the README gives a run of thousands)."""
     run_state_machine_as_test(MissionUnderFaults, settings=SETTINGS)
 
 
