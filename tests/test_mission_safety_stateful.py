@@ -36,9 +36,9 @@ from hypothesis.stateful import (
 from gcs.config import CONFIG_DIR, load_config
 from gcs.mission.ending import begin_descent
 from gcs.mission.flight import Mission
+from gcs.mission.modes import obstacle
 from gcs.mission.outcome import MissionAbort
 from gcs.mission.setpoints import SetpointStreams
-from gcs.mission.modes import obstacle
 from gcs.safety.geometry import leg_distances, obstacle_distances
 from vehicles.adapters.base import Vehicle
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState

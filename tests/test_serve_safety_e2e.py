@@ -215,8 +215,8 @@ def cross_min_separation(a: Path, b: Path, stopped: float, resumed: float, slack
     best = math.inf
     order = np.argsort(ta)
     ta = ta[order]
-    for sb, qb in pb.items():
-        for sa, qa in pa.items():
+    for qb in pb.values():
+        for qa in pa.values():
             qa = qa[order]
             for k in range(len(tb)):
                 if qb[k, 2] <= 0.5:

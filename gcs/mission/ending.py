@@ -69,7 +69,7 @@ async def finish(m: Mission) -> Outcome:
     if m.end_action == "land":
         try:
             await descend(m)
-        except Exception:  # noqa: BLE001 -- the landing below must still be commanded
+        except Exception:  # the landing below must still be commanded
             log.exception("descent failed; landing from where they are")
             m.failure = m.failure or "descent failed"
     m.move = None
@@ -87,7 +87,7 @@ async def finish(m: Mission) -> Outcome:
                 await v.return_to_launch()
         except (CommandError, AdapterError) as exc:
             log.error("sysid %d: could not command the landing: %s", v.sysid, exc)
-        except Exception:  # noqa: BLE001 -- one vehicle's trouble must not stop the others' landing
+        except Exception:  # one vehicle's trouble must not stop the others' landing
             log.exception("sysid %d: landing command failed", v.sysid)
 
 

@@ -312,14 +312,14 @@ class Mission:
             log.error("mission failed: %s", exc)
             self.failure = str(exc)
             self.end_reason = self.end_reason or f"failed: {exc}"
-        except Exception as exc:  # noqa: BLE001 -- never abandon the fleet: land it, then say what broke
+        except Exception as exc:  # never abandon the fleet: land it, then say what broke
             log.exception("unexpected error in the mission: safe ending")
             self.failure = f"{type(exc).__name__}: {exc}"
             self.end_reason = self.end_reason or f"error: {self.failure}"
             self.record("error", error=self.failure, phase=self.phase)
         try:
             return await finish(self)
-        except Exception as exc:  # noqa: BLE001 -- the last resort: every vehicle to LAND, non-zero exit
+        except Exception as exc:  # the last resort: every vehicle to LAND, non-zero exit
             log.exception("the ending failed: LAND every vehicle")
             for v in self.vehicles:
                 self._spawn(v.land())
