@@ -145,7 +145,8 @@ def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path
     while (m := log.recv_match(type="SET_POSITION_TARGET_GLOBAL_INT")) is not None:
         if m.get_srcSystem() == CFG.gcs.sysid:
             highest = max(highest, m.alt)
-    assert highest <= ceiling + 0.01 or _summary(tmp_path)["safety_holds"] > 0
+    frozen = [r for r in gcs.records("safety_hold") if "freezes" in json.dumps(r["reasons"])]
+    assert highest <= ceiling + 0.01 or frozen, highest  # above it only to freeze where it was
     assert "Traceback" not in gcs.stderr
 
 
