@@ -58,6 +58,7 @@ def test_an_unexpected_error_in_flight_lands_everyone_and_exits_non_zero():
             for v in fakes.values():
                 v.mode = "offboard"
             m.in_plan = set(fakes)
+            m.flying = True
 
         async def broken_plan() -> None:
             await m._sleep_vehicle(1.0)

@@ -153,6 +153,7 @@ class MissionUnderFaults(RuleBasedStateMachine):
         for v in self.fakes.values():
             v.mode = "offboard"
         m.in_plan = set(self.fakes)
+        m.flying = True
         self.rng = np.random.default_rng(0)
         self.ended = False
         self.landed = False

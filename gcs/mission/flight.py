@@ -90,6 +90,7 @@ class Mission:
         self.end_reason: str | None = None
         self.aborted = False
         self.ending = False
+        self.flying = False  # offboard entered: from now on a mode we did not ask for is a fact
         self._end = asyncio.Event()
         self.believed_g = 0.0
         self.failure: str | None = None
@@ -217,8 +218,8 @@ class Mission:
         if not self.ending:
             for veh in self.vehicles:
                 s = veh.sysid
-                if s not in self.in_plan:
-                    continue
+                if s not in self.in_plan and not (self.flying and s in self.commander.wanted):
+                    continue  # (a stalled vehicle we hold is checked too: its autopilot may take it)
                 if not self.alive(s):
                     self.leave(veh, "link lost")
                 elif s in self._retaking and not veh.in_offboard() and self.clock() < self._retaking[s]:
@@ -396,6 +397,7 @@ class Mission:
         await self.wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
                               5.0, "offboard")
         self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
+        self.flying = True
 
     # ----------------------------------------------------------------- plan
     async def _fly_plan(self) -> None:
