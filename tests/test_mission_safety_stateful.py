@@ -234,8 +234,8 @@ class MissionUnderFaults(RuleBasedStateMachine):
     def overshoot(self, i: int, dz: float) -> None:
         """A gust or a bad altitude estimate: up in its own column (only where it hits nobody)."""
         v = self._fake(i)
-        if not v.state.in_air:
-            return
+        if not v.state.in_air or v.state.link is LinkState.LOST:
+            return  # unseen, a lost vehicle is assumed to fly on to our last setpoint and hold there
         new = v.pos + np.array([0.0, 0.0, dz])
         others = [u.pos for u in self.fakes.values() if u is not v and u.state.in_air]
         if others and leg_distances(np.array([v.pos] + others), np.array([new] + others))[0].min() < SEP + TOL:
