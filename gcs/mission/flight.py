@@ -1,9 +1,10 @@
 """The live mission, start to end: wait, check, arm, take off, fly to the start nodes, plan, land.
 
-This module is the *sequencing*; the pieces it sequences live beside it: :mod:`.moves` (a move as
-a per-vehicle state machine), :mod:`.command` (every setpoint through the safety layer,
-:mod:`gcs.safety`), :mod:`.modes` (autopilot modes as facts), :mod:`.ending` (the safe ending) and
-:mod:`.outcome` (exit codes).  One coroutine, :meth:`Mission.run`, owns the sequence; the link,
+This module is the *sequencing*; the pieces it sequences live beside it: :mod:`.tick` (the
+safety tick: facts, moves, the layer, the monitor), :mod:`.moves` (a move as a per-vehicle state
+machine), :mod:`.command` (every setpoint through the safety layer, :mod:`gcs.safety`),
+:mod:`.modes` (autopilot modes as facts), :mod:`.operators` (pause, resume, alpha, end),
+:mod:`.ending` (the safe ending) and :mod:`.outcome` (exit codes).  One coroutine, :meth:`Mission.run`, owns the sequence; the link,
 the setpoint streams, the watchdog and the status view are sibling tasks of the same TaskGroup
 (see ``gcs.serve``).  Every wait of the mission runs :meth:`Mission.tick` at a short period, and
 the tick is where the facts are read and the safety guarantees kept:
@@ -34,9 +35,9 @@ from gcs.config import Config
 from gcs.mission.command import Commander
 from gcs.mission.deconflict import hover_points, slot_offsets
 from gcs.mission.ending import finish
-from gcs.mission.modes import leave_reason, obstacle
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
+from gcs.mission.operators import OperatorCommands
 from gcs.mission.outcome import (
     EXIT_ABORTED,
     EXIT_FAILED,
@@ -52,6 +53,7 @@ from gcs.mission.outcome import (
 )
 from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
+from gcs.mission.tick import SafetyTick
 from gcs.model.randomness import run_streams
 from gcs.records import MissionLog
 from gcs.safety import Envelope, SeparationMonitor
@@ -69,7 +71,9 @@ __all__ = ["EXIT_ABORTED", "EXIT_FAILED", "EXIT_NOT_DOWN", "EXIT_NO_VEHICLES", "
 VehicleFactory = Callable[[VehicleState], Vehicle]
 
 
-class Mission:
+class Mission(OperatorCommands, SafetyTick):
+    """One live mission; operators' commands and the safety tick are its two mixins."""
+
     def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
                  streams: SetpointStreams, mission_log: MissionLog | None, vclock: VehicleClock,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -122,43 +126,6 @@ class Mission:
             log.error("second end request (%s): stop waiting for the landing", reason)
             self.aborted = True
 
-    # ------------------------------------------------------------ operators
-    def pause(self) -> None:
-        """Stop planning at the next step boundary; the vehicles hold (streamed) where they are."""
-        self._refuse_if_ending("pause")
-        self.paused = True
-        log.warning("operator: pause")
-        self.record("operator", verb="pause", step=self.step)
-
-    def resume(self) -> None:
-        self._refuse_if_ending("resume")
-        if not self.paused:
-            raise OperatorRefused("the mission is not paused")
-        self.paused = False
-        log.warning("operator: resume")
-        self.record("operator", verb="resume", step=self.step)
-
-    def set_alpha(self, alpha: float) -> None:
-        """Change the planner's alpha; the next planning step uses it."""
-        if not 0.0 <= alpha <= 1.0:
-            raise OperatorRefused(f"alpha = {alpha}: must be in [0, 1]")
-        self._refuse_if_ending("set_alpha")
-        self.planner.alpha = float(alpha)
-        log.warning("operator: alpha = %s", alpha)
-        self.record("operator", verb="set_alpha", alpha=float(alpha), step=self.step)
-
-    def operator_end(self, action: str) -> None:
-        """End the mission now: ``land`` (descend, LAND) or ``return`` (RTL) every vehicle."""
-        self._refuse_if_ending("land" if action == "land" else "rtl")
-        self.end_action = "land" if action == "land" else "return"
-        self.paused = False
-        self.record("operator", verb=action, step=self.step)
-        self.request_end(f"operator: {'land' if action == 'land' else 'rtl'}")
-
-    def _refuse_if_ending(self, verb: str) -> None:
-        if self.end_reason is not None or self.phase == "done":
-            raise OperatorRefused(f"{verb}: the mission is already ending ({self.end_reason or 'done'})")
-
     def _notify(self, hook: Callable[..., None], *args: object) -> None:
         """Tell the operators' view; whatever goes wrong there must not touch the flight."""
         try:
@@ -198,103 +165,6 @@ class Mission:
         task = asyncio.ensure_future(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)
-
-    # ------------------------------------------------------------------ tick
-    def tick(self) -> None:
-        """One safety tick: facts (link, modes) -> the move's proposals -> the safety layer -> streams."""
-        began = time.perf_counter()
-        self._tick()
-        took = time.perf_counter() - began
-        if took > self.vclock.wall(self.g.setpoint_expiry_s) / 4:
-            log.warning("slow safety tick: %.0f ms", took * 1000)
-
-    def _tick(self) -> None:
-        positions = {v.sysid: self.position(v.sysid) for v in self.vehicles}
-        for s, p in positions.items():
-            if p is not None and np.all(np.isfinite(p)) and self.alive(s):
-                self._last_positions[s] = p
-            else:  # unknown now: the last position we knew is the best guess for the safety checks
-                positions[s] = self._last_positions.get(s)
-        if not self.ending:
-            for veh in self.vehicles:
-                s = veh.sysid
-                if s not in self.in_plan and not (self.flying and s in self.commander.wanted):
-                    continue  # (a stalled vehicle we hold is checked too: its autopilot may take it)
-                if not self.alive(s):
-                    self.leave(veh, "link lost")
-                elif s in self._retaking and not veh.in_offboard() and self.clock() < self._retaking[s]:
-                    continue  # we asked for offboard again: give the autopilot time to answer
-                else:
-                    self._retaking.pop(s, None)
-                    why = leave_reason(veh.in_offboard(), self._mode(veh))
-                    if why is not None:
-                        self.leave(veh, why)
-        if self.move is not None:
-            mt = self.move.tick(self.clock(), positions)
-            for s, p in mt.desired.items():
-                self.commander.want(s, p)
-            for s, why in mt.dropped:
-                self._stalled(s, why)
-            self.move_done = mt.done
-        self.commander.tick(positions, self._obstacles())
-        airborne = [v.sysid for v in self.vehicles if self.alive(v.sysid) and positions.get(v.sysid) is not None
-                    and v.state.in_air and positions[v.sysid][2] > 0.5]
-        pts = np.array([positions[s] for s in airborne]).reshape(-1, 3)
-        for a, b, d in self.monitor.observe(self.clock(), airborne, pts):
-            log.error("separation: sysids %d and %d measured %.2f m apart (< %.1f m): braking both", a, b, d,
-                      self.g.separation_m)
-            self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
-
-    def _mode(self, veh: Vehicle) -> str | None:
-        name = getattr(veh, "mode_name", None)
-        try:
-            return name() if callable(name) else None
-        except Exception:  # noqa: BLE001 -- a mode we cannot name is "unknown", not a crash
-            return None
-
-    def _obstacles(self) -> list[np.ndarray]:
-        """The paths of airborne vehicles we do not command: by mode (see :mod:`.modes`); a lost one
-        is assumed to fly on to our last setpoint and hold there, its offboard-loss failsafe."""
-        out = []
-        for veh in self.vehicles:
-            s = veh.sysid
-            if s in self.commander.wanted:
-                continue
-            p = self._last_positions.get(s)
-            if p is None or not veh.state.in_air and self.alive(s):
-                continue
-            if self.alive(s):
-                out.append(obstacle(self._mode(veh), p, self.g.ceiling_m))
-                continue
-            # lost: still on its way to our last setpoint until its offboard-loss failsafe holds it
-            # there (PX4 COM_OF_LOSS_T -> HOLD); the column only once it says RTL/LAND again
-            going = self._released_to.get(s)
-            out.append(np.array([p, going if going is not None else p]))
-        return out
-
-    def leave(self, veh: Vehicle, why: str) -> None:
-        """``veh`` leaves the plan now and is no longer commanded (its autopilot flies it)."""
-        s = veh.sysid
-        self.in_plan.discard(s)
-        self.out_of_plan[s] = why
-        last = self.commander.commanded(s)
-        if last is not None:
-            self._released_to[s] = last  # where it was going: a lost vehicle may still fly there
-        self.commander.release(s)
-        if self.move is not None:
-            self.move.leave(s)
-        self._spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
-        log.warning("sysid %d left the plan (%s); re-planning with %d vehicles", s, why, len(self.in_plan))
-        self.record("left", sysid=s, reason=why, remaining=sorted(self.in_plan))
-
-    def _stalled(self, s: int, why: str) -> None:
-        """Dropped by its move: out of the plan, held in its own column by us (it still follows us)."""
-        self.in_plan.discard(s)
-        self.out_of_plan[s] = f"stalled: {why}"
-        p = self.position(s)
-        self.commander.want(s, p if p is not None else self.commander.commanded(s))
-        log.warning("sysid %d left the plan (stalled: %s): holds in its column", s, why)
-        self.record("left", sysid=s, reason=f"stalled: {why}", remaining=sorted(self.in_plan))
 
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
@@ -485,43 +355,6 @@ class Mission:
             seen=out.seen, believed_g=out.believed_g, believed_g_mean=self.planner.believed_g_mean,
             believed_observed=out.believed_observed,
         )
-
-    def _rejoin(self) -> None:
-        """At a step boundary: vehicles out of the plan that may come back do (the next move regroups them).
-
-        A stalled vehicle (we still command it) or one heard again after a link loss comes back if
-        its autopilot still follows our setpoints.  One whose mode was taken from us comes back only
-        if ``gcs.retake_control`` says so (then we stream its hold point and ask for offboard again).
-        """
-        for veh in self.vehicles:
-            s = veh.sysid
-            if s in self.in_plan or s not in self.out_of_plan:
-                continue
-            if not (self.alive(s) and veh.state.in_air and veh.state.armed):
-                continue
-            following = veh.in_offboard()
-            if not following and not self.g.retake_control:
-                continue
-            p = self.position(s)
-            if p is None:
-                continue
-            self.in_plan.add(s)
-            why = self.out_of_plan.pop(s)
-            if s not in self.commander.wanted:
-                self.commander.want(s, p)
-            log.warning("sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why)
-            self.record("rejoined", sysid=s)
-            if not following:
-                self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
-                g = self.g
-                self._retaking[s] = self.clock() + self.vclock.wall(g.command_timeout_s * (g.command_retries + 1) + 1.0)
-                self._spawn(self._reenter_offboard(veh))
-
-    async def _reenter_offboard(self, veh: Vehicle) -> None:
-        try:
-            await veh.set_mode("offboard")
-        except (CommandError, AdapterError) as exc:
-            log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
 
     def lattices(self, sysids: list[int]) -> list[np.ndarray]:
         """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots)."""
