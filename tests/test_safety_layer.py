@@ -41,7 +41,8 @@ def test_segment_distance_is_the_true_minimum(p1, q1, p2, q2):
     d = float(segment_distance(p1, q1, p2, q2))
     sampled = _sampled_min(p1, q1, p2, q2)
     step = (np.linalg.norm(q1 - p1) + np.linalg.norm(q2 - p2)) / 100
-    assert d <= sampled + 1e-6  # never more than a distance that is actually reached
+    rounding = 1e-6 * (1 + np.linalg.norm(q1 - p1) + np.linalg.norm(q2 - p2))  # nearly parallel legs
+    assert d <= sampled + rounding  # never more than a distance that is actually reached (to a micrometre)
     assert d >= sampled - step - 1e-6  # and no less than the sampled minimum allows
 
 
