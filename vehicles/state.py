@@ -33,6 +33,7 @@ from enum import Enum
 from typing import Any
 
 from vehicles.clock import CLOCK_MESSAGE, VehicleClock
+from vehicles.inbound import InboundCheck
 
 log = logging.getLogger("gcs.state")
 
@@ -169,6 +170,7 @@ class Fleet:
         self.events: deque[tuple[float, Event, int]] = deque(maxlen=MAX_EVENTS)  # bounded (issue 11)
         self.events_total = 0
         self.detection_handlers: list[Callable[[int, Any], None]] = []
+        self.inbound = InboundCheck()  # every field we read is checked before it is used
         self._table: dict[str, Callable[[VehicleState, Any], None]] = {
             "HEARTBEAT": self._heartbeat,
             "GLOBAL_POSITION_INT": self._global_position,
@@ -194,6 +196,8 @@ class Fleet:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
             return  # another ground station, not a vehicle
+        if not self.inbound.accept(msg):
+            return  # dropped and counted (vehicles/inbound.py)
         v = self.vehicles.get(sysid)
         if v is None:
             if mtype != "HEARTBEAT" or msg.autopilot == MAV_AUTOPILOT_INVALID:

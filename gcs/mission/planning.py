@@ -15,7 +15,7 @@ mission log and tested on its own.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -76,8 +76,7 @@ class LivePlanner:
         tree = self.tree
         nodes = np.asarray(nodes, dtype=np.int64).reshape(1, -1)
         if self.steps > 0 and dt > 0:
-            self.tracker.model = replace(self.model, dt=float(dt))
-            self.tracker.predict()
+            self.tracker.predict(elapsed=float(dt))  # Q-bar scaled by the step's length (it lasts 2-30 s live)
         ids = np.array(sorted(t for t in detections if 0 <= t < self.targets), dtype=np.int64)
         z = np.array([detections[int(t)] for t in ids], dtype=float).reshape(-1, 2)
         self.tracker.update_all(Measurements(np.zeros(ids.size, dtype=np.int64), ids, z))
