@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean system-deps
+.PHONY: demo test test-fast flaky bench clean system-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,9 +28,19 @@ system-deps:
 	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; \
 	else echo "system-deps: mosquitto and chromium present"; fi
 
-## make test: the whole test suite
+## make test: the whole test suite, every layer (unit, integration, e2e, browser)
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
+
+## make test-fast: the unit layer only (pure code: no sockets, no processes), under a minute
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m unit
+
+## make flaky: each layer (or LAYER=...) RUNS times with as many CPU hogs as cores beside it
+RUNS  ?= 5
+LAYER ?= all
+flaky: $(STAMP) system-deps
+	$(BIN)/python bench/flaky.py --runs $(RUNS) --layer $(LAYER)
 
 ## make bench: speed measurements (not part of the test suite)
 bench: $(STAMP)

@@ -21,7 +21,11 @@ from gcs.config_vehicles import EmulatorConfig, OriginConfig
 from gcs.model.quadtree import MAX_DEPTH, QuadTree
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
-DEFAULT_CONFIG = CONFIG_DIR / "paper.toml"
+# Both defaults ship inside the package (package data beside this module), so every command finds them
+# from any directory and in any install; config/paper.toml and config/demo.toml are links to them.
+PACKAGE_DIR = Path(__file__).resolve().parent
+DEFAULT_CONFIG = PACKAGE_DIR / "paper.toml"  # offline commands: the paper's Section V (4096 m, cannot fly under 120 m)
+LIVE_DEFAULT_CONFIG = PACKAGE_DIR / "live.toml"  # live commands: the demo field, flyable under the ceiling
 
 
 class ConfigError(ValueError):
@@ -179,13 +183,14 @@ def load_config(
     path: Path | str | None = None,
     overrides: dict[str, Any] | None = None,
     flags: dict[str, str] | None = None,
+    default: Path = DEFAULT_CONFIG,
 ) -> Config:
-    """Load ``path`` (default ``config/paper.toml``), apply dotted ``overrides``, validate.
+    """Load ``path`` (default: ``default``, the paper's setup), apply dotted ``overrides``, validate.
 
     ``flags`` names the command-line flag behind each override, for error messages.  Raises
     :class:`ConfigError` with a readable message for any problem.
     """
-    source = Path(path) if path is not None else DEFAULT_CONFIG
+    source = Path(path) if path is not None else default
     data = load_toml(source)
     applied = {}
     for dotted, value in (overrides or {}).items():
@@ -196,3 +201,18 @@ def load_config(
         return Config.model_validate(data)
     except ValidationError as err:
         raise ConfigError(describe_errors(err, str(source), applied)) from None
+
+
+def load_live_config(
+    path: Path | str | None = None,
+    overrides: dict[str, Any] | None = None,
+    flags: dict[str, str] | None = None,
+) -> Config:
+    """What ``gcs serve`` and ``sim_vehicles spawn`` load: ``path``, or the embedded live default.
+
+    Why a separate default: the paper's 4096 m region puts the root at 2048 m, which no vehicle may
+    fly under a 120 m ceiling, so the live commands would refuse to start without ``--config``.
+    Both live commands call this one function, so with no flags at all they agree on one flyable
+    field (``gcs/live.toml``, the same file as ``config/demo.toml``).
+    """
+    return load_config(path, overrides, flags, default=LIVE_DEFAULT_CONFIG)

@@ -20,13 +20,13 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.config import CONFIG_DIR, ConfigError
+from gcs.config import LIVE_DEFAULT_CONFIG, ConfigError
 from gcs.evaluate import evaluate, format_result, read_truth
 from gcs.mission.flight import Outcome
 from gcs.records import read_jsonl
 from gcs.serve import add_serve_arguments, format_outcome, load_serve_config, serve, setup_logging
 
-DEMO_CONFIG = CONFIG_DIR / "demo.toml"
+DEMO_CONFIG = LIVE_DEFAULT_CONFIG  # = config/demo.toml, shipped inside the package
 DEMO_SPEEDUP = 5.0  # about a minute on the wall clock for config/demo.toml
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
-from gcs.config import Config, ConfigError, load_config
+from gcs.config import Config, ConfigError, load_live_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.setpoints import SetpointStreams
@@ -72,7 +72,7 @@ def parse_udp(value: str) -> tuple[str, int]:
 
 def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--udp", default="127.0.0.1:14550", help="[HOST:]PORT to listen on (default 127.0.0.1:14550)")
-    p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
+    p.add_argument("--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)")
     p.add_argument("--vehicles", type=int, help="number of vehicles to fly (mission.mavs)")
     p.add_argument("--steps", type=int, help="planning steps (mission.steps)")
     p.add_argument("--log-dir", help="where mission.tlog, mission.jsonl and summary.json go (default logs/serve-TIME)")
@@ -90,7 +90,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_serve_config(args: argparse.Namespace) -> Config:
-    cfg = load_config(
+    cfg = load_live_config(
         args.config,
         {dotted: getattr(args, name, None) for name, dotted in SERVE_OVERRIDES.items()},
         {dotted: f"--{name.replace('_', '-')}" for name, dotted in SERVE_OVERRIDES.items()},

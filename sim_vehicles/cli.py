@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from gcs.config import ConfigError, load_config
+from gcs.config import ConfigError, load_live_config
 
 EXIT_CONFIG = 2
 
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid-start", type=int, default=1, help="system id of the first vehicle (default 1)")
     p.add_argument("--targets", type=int, help="B, number of moving targets (targets.count)")
     p.add_argument("--seed", type=int, help="seed of the targets and the sensors (simulation.seed)")
-    p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
+    p.add_argument("--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
     p.add_argument(
         "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
@@ -68,7 +68,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     from sim_vehicles.fleet import Fleet, FleetSpec
 
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
-    cfg = load_config(
+    cfg = load_live_config(
         args.config,
         {"targets.count": args.targets, "simulation.seed": args.seed},
         {"targets.count": "--targets", "simulation.seed": "--seed"},

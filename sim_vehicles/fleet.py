@@ -5,7 +5,10 @@ light vehicles share one world, so every camera sees the same targets at the sam
 Each vehicle has its own UDP socket (127.0.0.1, ephemeral port) so ground stations see N
 separate links exactly as with N SITL instances.  One task runs the world clock: each tick
 moves the targets, advances every autopilot, sends due telemetry and camera frames, and writes
-the truth log; inbound datagrams are handled by the sockets' callbacks between ticks.
+the truth log; inbound datagrams are handled by the sockets' callbacks between ticks.  The ticks
+are paced by :class:`sim_vehicles.pacing.Pacer`: after a stall the world advances one step, never
+a burst, so simulated time dilates rather than skips (and the failsafes count only time the
+vehicles simulated with their sockets served).
 """
 
 from __future__ import annotations
@@ -30,15 +33,16 @@ from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.link import Address
+from sim_vehicles.pacing import Pacer, SpeedWatch
 from sim_vehicles.vehicle import Vehicle
-from sim_vehicles.world import SimClock, TargetWorld, TruthLog
+from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
 from vehicles.geodesy import Origin, local_to_global
 
 log = logging.getLogger("sim_vehicles.fleet")
 
 MAX_TARGET_ID = 256  # TARGET_RELATIVE.id is a uint8
-LAG_WARNING = 1.0  # wall seconds behind schedule before saying so (once)
+SPEED_WINDOW_S = 5.0  # wall seconds over which the effective speed is checked against --speedup
 
 
 @dataclass(frozen=True)
@@ -144,10 +148,10 @@ class Fleet:
             self.vehicles.append(
                 Vehicle(self.dialect, ap, self.origin, list(spec.outs), rates, self.epoch0, uid)
             )
-        self.clock = SimClock(spec.speedup)
+        self.pacer = Pacer(spec.speedup, self.dt, time.monotonic())
+        self.watch = SpeedWatch(spec.speedup, self.dt, self.pacer.wall0, window=SPEED_WINDOW_S)
         self.ticks = 0
         self.truth: TruthLog | None = None
-        self._lag_warned = False
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
@@ -169,7 +173,8 @@ class Fleet:
                 f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
                 f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}"
             )
-            self.clock = SimClock(self.spec.speedup)
+            self.pacer = Pacer(self.spec.speedup, self.dt, time.monotonic())
+            self.watch = SpeedWatch(self.spec.speedup, self.dt, self.pacer.wall0, window=SPEED_WINDOW_S)
             async with asyncio.TaskGroup() as tg:
                 world = tg.create_task(self._world_loop())
                 await stop.wait()
@@ -198,9 +203,16 @@ class Fleet:
         }
 
     def stats(self) -> dict[str, Any]:
+        now = time.monotonic()
         return {
             "ticks": self.ticks,
             "sim_time": round(self.ticks * self.dt, 6),
+            "wall_time": round(now - self.pacer.wall0, 3),
+            "speedup": self.spec.speedup,
+            "effective_speed": round(self.pacer.effective_speed(self.ticks, now), 4),
+            "slowest_speed": None if self.watch.slowest is None else round(self.watch.slowest, 4),
+            "dilations": self.pacer.dilations,
+            "dilated_wall_s": round(self.pacer.dilated_wall_s, 3),
             "vehicles": {str(v.sysid): v.link.counters.as_dict() for v in self.vehicles},
         }
 
@@ -218,15 +230,17 @@ class Fleet:
         frame_period = 1.0 / self.cfg.emulator.detection_hz
         next_frame = frame_period
         while True:
-            # sleep until the next tick is due; when behind, still yield so sockets are served
-            delay = self.clock.wall_delay((self.ticks + 1) * dt)
-            await asyncio.sleep(max(0.0, delay))
-            if delay < -LAG_WARNING and not self._lag_warned:
-                self._lag_warned = True  # the CPU cannot keep up: simulated time runs slower than K
+            # sleep until the next tick is due; when behind, still yield so sockets are served first
+            await asyncio.sleep(max(0.0, self.pacer.delay(self.ticks + 1, time.monotonic())))
+            now = time.monotonic()
+            self.pacer.start(self.ticks + 1, now)  # late: one step only, the schedule moves on (dilation)
+            slow = self.watch.check(self.ticks, now)
+            if slow is not None:
                 log.warning(
-                    "falling behind by %.1f s: simulated time runs slower than --speedup %g "
-                    "(fewer vehicles, lower rates or a lower speedup would keep up)",
-                    -delay,
+                    "simulated time ran at x%.2f over the last %.0f s instead of --speedup %g: time dilates "
+                    "(the machine is busy; fewer vehicles, lower rates or a lower speedup would keep up)",
+                    slow,
+                    SPEED_WINDOW_S,
                     self.spec.speedup,
                 )
             self.ticks += 1

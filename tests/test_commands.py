@@ -17,6 +17,8 @@ from vehicles.commands import (
 )
 from vehicles.link import MavLink
 
+pytestmark = pytest.mark.integration
+
 ARM = 400
 
 

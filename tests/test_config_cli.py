@@ -9,6 +9,8 @@ import pytest
 
 from gcs.config import ConfigError, load_config
 
+pytestmark = pytest.mark.e2e
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -15,6 +15,8 @@ from gcs.cli import main as gcs_main
 from gcs.config import ConfigError
 from gcs.experiments.runner import dask_executor
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[LocalCluster]:

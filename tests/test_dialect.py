@@ -10,6 +10,8 @@ import pytest
 
 from vehicles import dialect
 
+pytestmark = pytest.mark.e2e
+
 # upstream development.xml's TARGET_RELATIVE as C sees it (mavlink_msg_target_relative.h)
 UPSTREAM_FIELDS = [
     "timestamp",

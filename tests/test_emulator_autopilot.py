@@ -10,6 +10,8 @@ from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Fence, Setpoint,
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 
+pytestmark = pytest.mark.unit
+
 DT = 0.05
 
 

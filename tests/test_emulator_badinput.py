@@ -5,7 +5,11 @@ from __future__ import annotations
 import struct
 import time
 
+import pytest
+
 from sim_vehicles.testing import MavClient, spawn_fleet
+
+pytestmark = pytest.mark.e2e
 
 N = 150  # datagrams of each bad kind, sent in small bursts so the kernel drops none
 

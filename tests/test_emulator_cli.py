@@ -13,6 +13,8 @@ from gcs.config import load_config
 from sim_vehicles.fleet import Fleet, FleetSpec
 from sim_vehicles.testing import MavClient, fleet_command, spawn_fleet, write_config
 
+pytestmark = pytest.mark.e2e
+
 
 def spawn(*args: str) -> subprocess.CompletedProcess[str]:
     cmd = [*fleet_command(), "spawn", *args]

@@ -11,6 +11,8 @@ import pytest
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.testing import MavClient, spawn_fleet, write_config
 
+pytestmark = pytest.mark.e2e
+
 CONFIG = """
 [region]
 length = 400.0

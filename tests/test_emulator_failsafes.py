@@ -18,6 +18,8 @@ from sim_vehicles.testing import (
     write_config,
 )
 
+pytestmark = pytest.mark.e2e
+
 SPEEDUP = 10.0
 CONFIG = """
 [region]

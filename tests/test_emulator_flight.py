@@ -14,6 +14,8 @@ import pytest
 
 from sim_vehicles.testing import MavClient, spawn_fleet, write_config
 
+pytestmark = pytest.mark.e2e
+
 SPEEDUP = 10.0
 ORIGIN_ALT = 488.0
 CONFIG = """

@@ -9,6 +9,8 @@ import pytest
 
 from sim_vehicles.kinematics import Goal, KinState, Limits, attitude, step
 
+pytestmark = pytest.mark.unit
+
 LIM = Limits(
     speed_xy=12.0, speed_up=3.0, speed_down=1.5, accel_xy=5.0, accel_z=4.0, yaw_rate=math.radians(45)
 )

@@ -10,6 +10,8 @@ import pytest
 
 from sim_vehicles.testing import spawn_fleet, write_config
 
+pytestmark = pytest.mark.e2e
+
 CONFIG = """
 [emulator]
 max_speed_up = 6.0

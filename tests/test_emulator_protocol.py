@@ -9,6 +9,8 @@ import pytest
 from sim_vehicles import px4
 from sim_vehicles.testing import MavClient, spawn_fleet
 
+pytestmark = pytest.mark.e2e
+
 SET_INTERVAL, REQUEST_MESSAGE = 511, 512
 ATTITUDE, AUTOPILOT_VERSION = 30, 148
 

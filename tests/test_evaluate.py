@@ -11,6 +11,8 @@ import pytest
 from gcs.config import CONFIG_DIR, load_config
 from gcs.evaluate import evaluate, read_truth, vehicle_depth
 
+pytestmark = pytest.mark.e2e
+
 DEMO = CONFIG_DIR / "demo.toml"  # eps = 4, z0 = 12.99 m, alpha = 0.5, region 360 m
 
 

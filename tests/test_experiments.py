@@ -21,6 +21,8 @@ from gcs.experiments.runner import Base
 from gcs.experiments.stats import paired, slope
 from gcs.simulation import BatchResult, run_batch
 
+pytestmark = pytest.mark.unit
+
 RUNS, STEPS = 2, 12
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -160,30 +162,6 @@ def test_all_writes_every_file_and_a_computed_report(tmp_path: Path) -> None:
     assert "not tested" not in {v for _, v in claims}
     assert "gcs experiments all --runs 2" in report
     assert "Beyond the paper" in report
-
-
-def test_results_do_not_depend_on_workers(tmp_path: Path) -> None:
-    one, two = tmp_path / "one", tmp_path / "two"
-    tiny("fig10", one)
-    code, _, _ = run_cli(
-        "experiments",
-        "fig10",
-        "--runs",
-        str(RUNS + 1),
-        "--steps",
-        str(STEPS),
-        "--out",
-        str(two),
-        "--workers",
-        "2",
-    )
-    assert code == 0
-    rows_two = (two / "fig10.csv").read_text().splitlines()
-    # runs 0..R-1 of the 2-worker, R+1-run batch are the 1-worker rows, byte for byte
-    wanted = [
-        r for r in rows_two if r.split(",")[12] in {str(i) for i in range(RUNS)} or r.startswith("experiment")
-    ]
-    assert (one / "fig10.csv").read_text().splitlines() == wanted
 
 
 @pytest.mark.parametrize(

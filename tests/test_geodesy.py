@@ -7,6 +7,8 @@ import pytest
 
 from vehicles import geodesy as g
 
+pytestmark = pytest.mark.unit
+
 ZURICH = g.Origin(47.397742, 8.545594, 488.0)
 
 

@@ -6,6 +6,7 @@ import asyncio
 import logging
 import struct
 
+import pytest
 from mav_peer import Peer, settle
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as dialect
@@ -13,6 +14,8 @@ from pymavlink.dialects.v20 import common as dialect
 from gcs.records import TlogWriter
 from vehicles.link import MavLink
 from vehicles.state import Fleet
+
+pytestmark = pytest.mark.integration
 
 
 def run(coro):

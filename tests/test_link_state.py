@@ -5,11 +5,14 @@ from __future__ import annotations
 import asyncio
 import logging
 
+import pytest
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from vehicles.link import MavLink
 from vehicles.state import Event, Fleet, LinkState, VehicleClock
+
+pytestmark = pytest.mark.integration
 
 
 def run(coro):

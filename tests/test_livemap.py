@@ -12,12 +12,15 @@ import urllib.error
 import urllib.request
 
 import numpy as np
+import pytest
 from cdp import Browser
 from PIL import Image
 
 from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
 from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleState
+
+pytestmark = pytest.mark.browser
 
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
 

@@ -8,8 +8,9 @@ import pytest
 from gcs.config import load_config
 from gcs.model import planners
 from gcs.model.metrics import MetricsAccumulator, g_score, instantaneous_g
-from gcs.montecarlo import run_many
 from gcs.simulation import MissionSpec, run_batch
+
+pytestmark = pytest.mark.unit
 
 
 class StayPut:
@@ -72,8 +73,6 @@ def test_a_run_does_not_depend_on_its_batch_or_the_worker_count():
         i = int(res.runs[0])
         assert res.g[0] == together.g[i] and res.cost[0] == together.cost[i]
         assert (res.depth_counts[0] == together.depth_counts[i]).all()
-    pooled = run_many(spec, 4, workers=2)
-    assert (pooled.g == together.g).all() and (pooled.psi == together.psi).all()
 
 
 def test_seeds_matter():

@@ -15,6 +15,8 @@ from mqtt_broker import Broker, free_port
 from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture(params=["mosquitto", "amqtt"])
 def broker(request):

@@ -8,9 +8,12 @@ import subprocess
 import sys
 import time
 
+import pytest
 from mqtt_broker import free_port
 
 from gcs.config import CONFIG_DIR
+
+pytestmark = pytest.mark.e2e
 
 DEMO = CONFIG_DIR / "demo.toml"
 

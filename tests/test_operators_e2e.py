@@ -33,6 +33,8 @@ from serve_harness import ENV, fleet, gcs_serve, read_truth
 
 from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleState
 
+pytestmark = pytest.mark.browser
+
 SPEEDUP = "10"
 PREFIX = "e2e"
 MAP = re.compile(r"live map on (http://[\d.]+:\d+/)")

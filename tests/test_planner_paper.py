@@ -10,6 +10,8 @@ from gcs.model.planners.counts import target_counts
 from gcs.model.planners.literal import move_mavs, targets_under
 from gcs.model.quadtree import QuadTree
 
+pytestmark = pytest.mark.unit
+
 FAST = make_planner("paper")
 
 

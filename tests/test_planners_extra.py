@@ -17,6 +17,8 @@ from gcs.model.planners.lookahead import LookaheadPlanner
 from gcs.model.planners.objective import believed_objective
 from gcs.model.quadtree import QuadTree
 
+pytestmark = pytest.mark.unit
+
 NEW = ["marginal", "optimal", "lookahead", "static-root", "random", "acmommt"]
 ALPHAS = (0.0, 0.25, 0.5, 1.0)  # dyadic: every w_d is exact in floating point, so ties are exact
 

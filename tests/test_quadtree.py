@@ -7,6 +7,8 @@ from hypothesis import strategies as st
 
 from gcs.model.quadtree import QuadTree, node_count
 
+pytestmark = pytest.mark.unit
+
 trees = st.builds(
     QuadTree,
     eps=st.integers(1, 6),

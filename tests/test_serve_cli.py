@@ -6,9 +6,14 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from gcs.config import CONFIG_DIR
 
+pytestmark = pytest.mark.e2e
+
 DEMO = CONFIG_DIR / "demo.toml"
+PAPER = CONFIG_DIR / "paper.toml"
 
 
 def _serve(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -25,7 +30,7 @@ def _one_line_exit_2(out: subprocess.CompletedProcess, *needles: str) -> None:
 
 def test_envelope_violation_is_refused(tmp_path):
     # The paper's 4 km field puts the root at 2048 m: far above the 120 m ceiling.
-    out = _serve("--log-dir", str(tmp_path))
+    out = _serve("--config", str(PAPER), "--log-dir", str(tmp_path))
     _one_line_exit_2(out, "gcs.ceiling_m", "2048")
 
 

@@ -7,6 +7,10 @@ import os
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.e2e
+
 
 def test_demo_flies_and_reports_g_from_ground_truth_and_offline(tmp_path):
     out = subprocess.run(

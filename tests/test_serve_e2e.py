@@ -18,6 +18,8 @@ from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth, ru
 from gcs.config import load_config
 from gcs.mission.deconflict import slot_offsets
 
+pytestmark = pytest.mark.e2e
+
 STEPS = 6
 SPEEDUP = "10"
 

@@ -9,10 +9,13 @@ import signal
 import socket
 import time
 
+import pytest
 from pymavlink import mavutil
 from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
 
 from gcs.config import load_config
+
+pytestmark = pytest.mark.e2e
 
 
 def free_udp_port() -> int:

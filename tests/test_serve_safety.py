@@ -11,6 +11,8 @@ from gcs.config import CONFIG_DIR, ConfigError, load_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.deconflict import hover_points, min_clearance, slot_offsets, transition
 
+pytestmark = pytest.mark.unit
+
 DEMO = CONFIG_DIR / "demo.toml"
 
 

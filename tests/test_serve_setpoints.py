@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import time
 
+import pytest
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
@@ -15,6 +16,8 @@ from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 from vehicles.link import MavLink
 from vehicles.state import Fleet
+
+pytestmark = pytest.mark.integration
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 

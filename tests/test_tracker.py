@@ -9,6 +9,8 @@ from gcs.model.quadtree import QuadTree
 from gcs.model.sensor import Measurements, covered, occupancy
 from gcs.model.tracker import BatchTracker, FilterpyTracker, TrackerModel
 
+pytestmark = pytest.mark.unit
+
 L, W = 1000.0, 800.0
 
 

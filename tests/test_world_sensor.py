@@ -9,6 +9,8 @@ from gcs.model.quadtree import QuadTree
 from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
 from gcs.model.world import TargetModel, initial_states, reflect, step_states
 
+pytestmark = pytest.mark.unit
+
 
 def test_initial_targets_move_at_the_configured_speed_inside_the_region():
     model = TargetModel(count=500, length=4096.0, width=1000.0, speed=5.0)
