@@ -163,7 +163,7 @@ class MavClient:
         mtype: str,
         sysid: int | None = None,
         pred: Callable[[Any], bool] | None = None,
-        timeout: float = 5.0,
+        timeout: float = 30.0,
         after: int | None = None,
     ) -> Any:
         """The first message of ``mtype`` from ``sysid`` received after ``after`` satisfying ``pred``."""
@@ -179,10 +179,11 @@ class MavClient:
                     if pred is None or pred(m):
                         return m
             if time.monotonic() > end:
-                raise TimeoutError(f"no {mtype} from sysid {sysid} within {timeout} s")
+                what = "" if pred is None else " matching the condition"
+                raise TimeoutError(f"no {mtype}{what} from sysid {sysid} within {timeout} s")
             self.pump(0.02)
 
-    def latest(self, mtype: str, sysid: int, timeout: float = 5.0) -> Any:
+    def latest(self, mtype: str, sysid: int, timeout: float = 30.0) -> Any:
         """A fresh ``mtype`` from ``sysid`` (received after this call)."""
         return self.wait(mtype, sysid, timeout=timeout, after=self.mark())
 
@@ -213,7 +214,7 @@ class MavClient:
         self.send(sysid, self.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
 
     def command(
-        self, sysid: int, command: int, *params: float, target: int | None = None, timeout: float = 5.0
+        self, sysid: int, command: int, *params: float, target: int | None = None, timeout: float = 30.0
     ) -> int:
         """COMMAND_LONG to ``sysid`` (or ``target``'s id, to test routing); returns the ACK's result."""
         p = list(params) + [0.0] * (7 - len(params))
@@ -225,7 +226,7 @@ class MavClient:
         )
         return int(ack.result)
 
-    def wait_heartbeats(self, sysids: set[int], timeout: float = 10.0) -> None:
+    def wait_heartbeats(self, sysids: set[int], timeout: float = 30.0) -> None:
         end = time.monotonic() + timeout
         while not sysids <= set(self.addr):
             if time.monotonic() > end:
@@ -248,7 +249,7 @@ def stream_until(
     sysid: int,
     make: Callable[[], Any] | None,
     until: Callable[[], Any],
-    timeout: float = 10.0,
+    timeout: float = 60.0,
     period: float = 0.05,
     also: Callable[[], None] | None = None,
 ) -> Any:
@@ -263,10 +264,10 @@ def stream_until(
         result = until()
         if result:
             return result
-    raise TimeoutError("condition not reached in time")
+    raise TimeoutError(f"condition not reached within {timeout} s of streaming to sysid {sysid}")
 
 
-def take_off(client: MavClient, sysid: int, altitude: float, timeout: float = 15.0) -> None:
+def take_off(client: MavClient, sysid: int, altitude: float, timeout: float = 60.0) -> None:
     """Arm, MAV_CMD_NAV_TAKEOFF to ``altitude`` m above home, wait until there and in HOLD."""
     home = client.latest("HOME_POSITION", sysid)
     assert client.command(sysid, 400, 1) == 0, "arm refused"

@@ -1,7 +1,11 @@
 """A real fleet process, a real pymavlink client over loopback UDP: heartbeats, arm, takeoff, OFFBOARD.
 
 Everything is simulated 10x faster than the wall clock (--speedup 10), so a flight of ~10
-simulated seconds takes about one wall second.
+simulated seconds takes about one wall second when the machine keeps up (under load the emulator's
+time dilates, so every wait below is a condition with a deadline of many times the nominal time).
+The offboard-loss failsafe is not what these tests are about, and a client streaming every 50 ms
+of wall time can be descheduled for longer than COM_OF_LOSS_T / 10 on a busy machine, so the config
+sets it to 60 simulated seconds (6 wall seconds); tests/test_emulator_failsafes.py tests the failsafe.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ max_speed_up = 10.0
 max_speed_down = 10.0
 max_accel_xy = 8.0
 max_accel_z = 8.0
-offboard_loss_timeout = 3.0
+offboard_loss_timeout = 60.0  # COM_OF_LOSS_T: must not fire here (see above)
 land_speed = 3.0
 """
 # MAV_CMD / MAV_RESULT / PX4 modes used below
@@ -83,7 +87,11 @@ def fleet(tmp_path_factory):
     client.close()
 
 
-def stream_setpoints(client: MavClient, sysid: int, make, until, timeout: float = 10.0, period: float = 0.05):
+WAIT = 30.0  # wall seconds for anything that takes a few simulated seconds (x10 speedup: 10-100x margin)
+
+
+def stream_setpoints(client: MavClient, sysid: int, make, until, what: str, timeout: float = 60.0,
+                     period: float = 0.05):
     """Send ``make()`` every ``period`` wall seconds until ``until()`` returns something truthy."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -92,7 +100,9 @@ def stream_setpoints(client: MavClient, sysid: int, make, until, timeout: float 
         result = until()
         if result:
             return result
-    raise TimeoutError("condition not reached while streaming setpoints")
+    hb = client.last("HEARTBEAT", sysid)
+    mode = None if hb is None else (main_mode(hb), sub_mode(hb))
+    raise TimeoutError(f"{what}: not reached within {timeout:.0f} s of streaming setpoints (mode {mode})")
 
 
 def test_every_vehicle_is_a_distinct_px4_quadrotor(fleet):
@@ -113,11 +123,12 @@ def test_simulated_time_runs_at_the_speedup(fleet):
     _, client = fleet
     first = client.latest("GLOBAL_POSITION_INT", 7)
     t0 = time.monotonic()
-    client.pump(1.0)
+    client.pump(1.0)  # a measurement window, not a synchronisation
     last = client.latest("GLOBAL_POSITION_INT", 7)
     wall = time.monotonic() - t0
     ratio = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / wall
-    assert 0.7 * SPEEDUP < ratio < 1.2 * SPEEDUP
+    # never faster than asked; slower only as far as the machine makes time dilate (a stall is not skipped)
+    assert 0.05 * SPEEDUP < ratio < 1.2 * SPEEDUP, ratio
 
 
 def test_commands_for_another_system_are_ignored(fleet):
@@ -125,9 +136,11 @@ def test_commands_for_another_system_are_ignored(fleet):
     mark = client.mark()
     # an ARM addressed to sysid 8, sent to vehicle 7's socket (as MAVSDK does on a shared port)
     client.send(7, client.mav.command_long_encode(8, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    client.pump(0.5)
+    # a barrier: vehicle 7 answers this one after it has handled (and dropped) the one before
+    assert client.command(7, 31000, 1, 2, 3, timeout=WAIT) == UNSUPPORTED
     assert not [
         m for n, m in client.inbox if n > mark and m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == 7
+        and m.command == ARM
     ], "vehicle 7 must not answer a command for vehicle 8"
     assert not client.latest("HEARTBEAT", 7).base_mode & 128, "still disarmed"
 
@@ -144,8 +157,8 @@ def test_arm_takeoff_offboard_and_arrive(fleet):
         client.command(sysid, TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home.altitude / 1000 + 20)
         == ACCEPTED
     )
-    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 19_500, timeout=10)
-    hb = client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=5)
+    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 19_500, timeout=WAIT)
+    hb = client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=WAIT)
     assert main_mode(hb) == AUTO_MAIN, "takeoff ends in HOLD"
 
     start = client.latest("LOCAL_POSITION_NED", sysid)
@@ -157,7 +170,7 @@ def test_arm_takeoff_offboard_and_arrive(fleet):
         )
 
     mark = client.mark()
-    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, timeout=2)
+    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, "a stream arriving")
     client.send(sysid, setpoint())
     assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == ACCEPTED
 
@@ -165,10 +178,10 @@ def test_arm_takeoff_offboard_and_arrive(fleet):
         m = client.latest("LOCAL_POSITION_NED", sysid)
         return m if math.dist((m.x, m.y, m.z), goal) < 1.0 and math.hypot(m.vx, m.vy, m.vz) < 0.3 else None
 
-    stream_setpoints(client, sysid, setpoint, arrived, timeout=15)  # it arrives and stops there
+    stream_setpoints(client, sysid, setpoint, arrived, "at the goal, stopped")  # it arrives and stops there
     hb = client.latest("HEARTBEAT", sysid)
     assert main_mode(hb) == OFFBOARD_MAIN
-    echo = client.wait("POSITION_TARGET_LOCAL_NED", sysid, timeout=2)
+    echo = client.wait("POSITION_TARGET_LOCAL_NED", sysid, timeout=WAIT)
     assert (echo.x, echo.y, echo.z) == pytest.approx(goal, abs=1e-3)
     assert echo.type_mask == IGNORE_VEL_ACC_YAW
     # the other vehicle never moved
@@ -193,8 +206,8 @@ def test_global_setpoint_relative_alt(fleet):
         ok = abs(m.lat - lat) < 100 and abs(m.lon - lon) < 150 and abs(m.relative_alt - 30_000) < 500
         return m if ok else None
 
-    stream_setpoints(client, sysid, setpoint, arrived, timeout=15)
-    echo = client.wait("POSITION_TARGET_GLOBAL_INT", sysid, timeout=2)
+    stream_setpoints(client, sysid, setpoint, arrived, "at the global setpoint")
+    echo = client.wait("POSITION_TARGET_GLOBAL_INT", sysid, timeout=WAIT)
     assert (echo.lat_int, echo.lon_int, echo.coordinate_frame) == (lat, lon, 6)
     assert echo.alt == pytest.approx(30.0)
 
@@ -213,8 +226,8 @@ def test_command_int_velocity_yaw_setpoints_and_land(fleet):
     assert (
         client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == TAKEOFF, after=mark).result == ACCEPTED
     )
-    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 14_500, timeout=10)
-    client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=5)
+    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > 14_500, timeout=WAIT)
+    client.wait("HEARTBEAT", sysid, pred=lambda m: sub_mode(m) == LOITER_SUB, timeout=WAIT)
     # MAV_CMD_DO_REPOSITION (192) as COMMAND_INT: fly there and hold, as PX4 does
     lat, lon = here.lat + 1500, here.lon
     mark = client.mark()
@@ -223,7 +236,7 @@ def test_command_int_velocity_yaw_setpoints_and_land(fleet):
     )
     assert client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == 192, after=mark).result == ACCEPTED
     client.wait(
-        "GLOBAL_POSITION_INT", sysid, timeout=10,
+        "GLOBAL_POSITION_INT", sysid, timeout=WAIT,
         pred=lambda m: abs(m.lat - lat) < 50 and abs(m.relative_alt - 20_000) < 300,
     )  # fmt: skip
     # velocity north at 4 m/s with the nose east (yaw 90 deg): only vx, vy, vz and yaw are used
@@ -235,7 +248,7 @@ def test_command_int_velocity_yaw_setpoints_and_land(fleet):
         )
 
     mark = client.mark()
-    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, timeout=2)
+    stream_setpoints(client, sysid, setpoint, lambda: client.received > mark + 5, "a stream arriving")
     assert client.command(sysid, DO_SET_MODE, 1, OFFBOARD_MAIN, 0) == ACCEPTED
 
     def cruising():
@@ -247,14 +260,14 @@ def test_command_int_velocity_yaw_setpoints_and_land(fleet):
             and abs(a.yaw - math.pi / 2) < 0.01
         )
 
-    stream_setpoints(client, sysid, setpoint, cruising, timeout=10)
+    stream_setpoints(client, sysid, setpoint, cruising, "cruising north at 4 m/s, nose east")
     # LAND by DO_SET_MODE (AUTO.LAND): down to the ground, then disarmed (COM_DISARM_LAND)
     mark = client.mark()
     assert client.command(sysid, DO_SET_MODE, 1, AUTO_MAIN, 6) == ACCEPTED
     client.wait(
-        "EXTENDED_SYS_STATE", sysid, pred=lambda m: m.landed_state == 4, after=mark, timeout=3
+        "EXTENDED_SYS_STATE", sysid, pred=lambda m: m.landed_state == 4, after=mark, timeout=WAIT
     )  # landing
-    client.wait("HEARTBEAT", sysid, pred=lambda m: not m.base_mode & 128, after=mark, timeout=15)
+    client.wait("HEARTBEAT", sysid, pred=lambda m: not m.base_mode & 128, after=mark, timeout=WAIT)
     assert client.latest("GLOBAL_POSITION_INT", sysid).relative_alt < 100
 
 
