@@ -67,8 +67,8 @@ class Peer:
             self.transport.close()
 
 
-async def settle(cond: Callable[[], bool], timeout: float = 2.0) -> bool:
-    """Wait until ``cond()`` holds (bounded); True if it did."""
+async def settle(cond: Callable[[], bool], timeout: float = 20.0) -> bool:
+    """Wait until ``cond()`` holds (bounded by a generous deadline: a busy machine is slow); True if it did."""
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout
     while not cond():

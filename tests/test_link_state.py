@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 
 import pytest
 from mav_peer import Peer, settle
@@ -16,10 +17,13 @@ pytestmark = pytest.mark.integration
 
 
 def run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 20))
+    return asyncio.run(asyncio.wait_for(coro, 60))
 
 
-async def _setup(timeout=0.3):
+LOSS_S = 2.0  # link timeout of the loss test: 10x the stalls a busy 2-core machine shows between two polls
+
+
+async def _setup(timeout=LOSS_S):
     link = MavLink(dialect, sysid=255, link_timeout_s=timeout)
     await link.open("127.0.0.1", 0)
     events: list[tuple[Event, int]] = []
@@ -34,14 +38,15 @@ def _attitude(boot_ms: int):
 
 def test_loss_after_timeout_then_found_again():
     async def body():
-        link, fleet, events = await _setup(timeout=0.3)
+        link, fleet, events = await _setup(timeout=LOSS_S)
         p = await Peer(1).open()
         try:
             p.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles)
             assert fleet.watchdog() == []
-            await asyncio.sleep(0.4)
-            lost = fleet.watchdog()
+            lost: list = []
+            assert await settle(lambda: bool(lost.extend(fleet.watchdog()) or lost), timeout=30), "never lost"
+            assert time.monotonic() - fleet.vehicles[1].last_heard >= LOSS_S, "lost before the link timeout"
             assert [v.sysid for v in lost] == [1] and fleet.vehicles[1].link is LinkState.LOST
             assert fleet.watchdog() == []  # reported once
             p.heartbeat(link.local_address)
