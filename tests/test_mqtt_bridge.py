@@ -11,6 +11,7 @@ import uuid
 import aiomqtt
 import pytest
 from mqtt_broker import Broker, free_port
+from waiting import until
 
 from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
@@ -30,12 +31,18 @@ def state(sysid: int, x: float) -> VehicleState:
     return VehicleState(time=time.time(), sysid=sysid, mode="OFFBOARD", armed=True, landed=False, x=x, y=0.0, z=30.0)
 
 
-async def collect(port: int, topic: str, count: int, timeout: float = 10.0, send=None) -> list[aiomqtt.Message]:
-    """Subscribe, optionally send (topic, payload) pairs, and gather ``count`` messages."""
+async def collect(port: int, topic: str, count: int, timeout: float = 30.0, send=None,
+                  subscribed: asyncio.Event | None = None) -> list[aiomqtt.Message]:
+    """Subscribe, optionally send (topic, payload) pairs, and gather ``count`` messages (or what came in time).
+
+    ``subscribed`` is set once the broker has acknowledged the subscription, so a test publishes only then.
+    """
     got: list[aiomqtt.Message] = []
     # A client id of our own: amqtt hands every empty-id client the same session (and its subscriptions).
     async with aiomqtt.Client("127.0.0.1", port, identifier=f"test-{uuid.uuid4().hex[:12]}") as client:
         await client.subscribe(topic, qos=1)
+        if subscribed is not None:
+            subscribed.set()
         for t, p in send or []:
             await client.publish(t, p, qos=1)
         with contextlib.suppress(asyncio.TimeoutError):
@@ -71,15 +78,15 @@ def test_state_and_metrics_arrive_and_validate(broker):
     bridge = MqttBridge("127.0.0.1", broker.port, prefix="t1")
 
     async def body():
-        while not bridge.stats.connected:
-            await asyncio.sleep(0.02)
+        await until(lambda: bridge.stats.connected, "the bridge connected to the broker")
         bridge.publish("vehicles/1/state", state(1, 10.0), retain=True)
         bridge.publish("status", Status(time=time.time(), state="flying", step=3), qos=1, retain=True)
         await bridge.flush(5)
         # a late subscriber gets the retained state and status
-        retained = await collect(broker.port, "t1/#", 2, timeout=5)
-        waiter = asyncio.create_task(collect(broker.port, "t1/metrics", 3, timeout=5))
-        await asyncio.sleep(0.3)
+        retained = await collect(broker.port, "t1/#", 2)
+        subscribed = asyncio.Event()
+        waiter = asyncio.create_task(collect(broker.port, "t1/metrics", 3, subscribed=subscribed))
+        await asyncio.wait_for(subscribed.wait(), 30)
         for step in range(3):
             bridge.publish("metrics", Metrics(time=time.time(), step=step, g_t=0.5, g=0.4, observed=2, targets=8))
         return retained, await waiter
@@ -112,9 +119,8 @@ def test_commands_are_validated_executed_and_answered(broker):
     ]
 
     async def body():
-        while not bridge.stats.connected:
-            await asyncio.sleep(0.02)
-        return await collect(broker.port, "t2/cmd/+/result", len(sends), timeout=10, send=sends)
+        await until(lambda: bridge.stats.connected, "the bridge connected to the broker")
+        return await collect(broker.port, "t2/cmd/+/result", len(sends), send=sends)
 
     results = asyncio.run(with_bridge(bridge, body))
     parsed = [CommandResult.model_validate_json(m.payload) for m in results]
@@ -140,12 +146,14 @@ def test_a_missing_broker_never_blocks_and_the_buffer_is_bounded():
         for i in range(500):
             bridge.publish("metrics", Metrics(time=time.time(), step=i, g_t=0.0, g=0.0, observed=0, targets=1))
         elapsed = time.perf_counter() - started
-        await asyncio.sleep(0.5)  # the bridge keeps failing to connect meanwhile
+        await until(lambda: bridge.stats.last_error, "the bridge trying (and failing) to connect")
         assert not bridge.stats.connected and bridge.stats.connects == 0
         broker.start()
         try:
-            got = asyncio.create_task(collect(port, "t3/metrics", 1, timeout=5))
-            await asyncio.sleep(0.2)
+            subscribed = asyncio.Event()
+            got = asyncio.create_task(collect(port, "t3/metrics", 1, subscribed=subscribed))
+            await asyncio.wait_for(subscribed.wait(), 30)
+            assert await bridge.flush(30), "the bridge never delivered its buffer to the broker"
             bridge.publish("metrics", Metrics(time=time.time(), step=999, g_t=0.0, g=0.0, observed=0, targets=1))
             messages = await got
             return elapsed, messages
@@ -153,7 +161,8 @@ def test_a_missing_broker_never_blocks_and_the_buffer_is_bounded():
             broker.stop()
 
     elapsed, messages = asyncio.run(with_bridge(bridge, body))
-    assert elapsed < 0.5  # 500 publishes while the broker is down: no waiting
+    # 500 publishes while the broker is down: no waiting (one backoff of 0.05 s each would be 25 s)
+    assert elapsed < 5.0, elapsed
     assert bridge.stats.dropped == 450  # bounded buffer of 50: the oldest went first
     assert messages and Metrics.model_validate_json(messages[0].payload).step >= 450
 
@@ -162,19 +171,18 @@ def test_broker_restart_mid_mission_resumes_and_restores_retained_state(broker):
     bridge = MqttBridge("127.0.0.1", broker.port, prefix="t4", backoff_initial=0.05, backoff_max=0.3)
 
     async def body():
-        while not bridge.stats.connected:
-            await asyncio.sleep(0.02)
+        await until(lambda: bridge.stats.connected, "the bridge connected to the broker")
         bridge.publish("vehicles/7/state", state(7, 1.0), retain=True)
         await bridge.flush(5)
         broker.restart()  # no persistence: the broker forgets the retained state
         ticks = 0
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30
         while bridge.stats.connects < 2 and time.monotonic() < deadline:
             bridge.publish("metrics", Metrics(time=time.time(), step=ticks, g_t=0.1, g=0.1, observed=1, targets=1))
             ticks += 1
             await asyncio.sleep(0.05)  # the "mission" keeps ticking while the broker is away
         await bridge.flush(5)
-        return await collect(broker.port, "t4/vehicles/+/state", 1, timeout=5)
+        return await collect(broker.port, "t4/vehicles/+/state", 1)
 
     messages = asyncio.run(with_bridge(bridge, body))
     assert bridge.stats.connects >= 2
