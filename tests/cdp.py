@@ -27,6 +27,13 @@ FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "-
          "--remote-debugging-address=127.0.0.1", "--window-size=1200,850"]
 
 
+MISSING_BROWSER = (
+    "no headless browser: neither 'chromium' nor 'chromium-browser' is on PATH. `make test` installs Debian's "
+    "'chromium' package with apt-get (`make system-deps`, with sudo when not root); install it, or run the "
+    "layers that need no browser: pytest -m 'not browser'"
+)
+
+
 def chromium_path() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -37,7 +44,7 @@ class Browser:
         self.profile = tempfile.mkdtemp(prefix="chromium-")
         exe = chromium_path()
         if exe is None:
-            raise RuntimeError("chromium is not installed (Debian package 'chromium'; .ci/run installs it)")
+            raise RuntimeError(MISSING_BROWSER)
         self.proc = subprocess.Popen(
             [exe, *FLAGS, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -46,11 +53,11 @@ class Browser:
         self._ws: aiohttp.ClientWebSocketResponse | None = None
         self._session: aiohttp.ClientSession | None = None
 
-    def wait_ready(self, timeout: float = 20.0) -> None:
+    def wait_ready(self, timeout: float = 60.0) -> None:
         """Block until the browser listens (its start-up is the expensive part: do it before timing matters)."""
         self._ws_url = self._page_ws_url(timeout)
 
-    def _page_ws_url(self, timeout: float = 20.0) -> str:
+    def _page_ws_url(self, timeout: float = 60.0) -> str:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:
@@ -61,7 +68,7 @@ class Browser:
             except OSError:
                 pass
             time.sleep(0.1)
-        raise TimeoutError("chromium did not open its debugging port")
+        raise TimeoutError(f"chromium did not open its debugging port within {timeout:.0f} s")
 
     async def __aenter__(self) -> Self:
         url = self._ws_url or await asyncio.to_thread(self._page_ws_url)
@@ -92,7 +99,7 @@ class Browser:
         assert self._ws is not None
         ident = next(self._ids)
         await self._ws.send_json({"id": ident, "method": method, "params": params})
-        async with asyncio.timeout(20):
+        async with asyncio.timeout(60):
             while True:
                 msg = json.loads((await self._ws.receive()).data)
                 if msg.get("id") == ident:
@@ -109,7 +116,7 @@ class Browser:
             raise RuntimeError(f"page error: {result['exceptionDetails']}")
         return result["result"].get("value")
 
-    async def wait_for(self, expression: str, timeout: float = 15.0):
+    async def wait_for(self, expression: str, timeout: float = 30.0):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:
@@ -119,7 +126,7 @@ class Browser:
             if value:
                 return value
             await asyncio.sleep(0.1)
-        raise TimeoutError(f"page never satisfied {expression!r}")
+        raise TimeoutError(f"page never satisfied {expression!r} within {timeout:.0f} s")
 
     async def screenshot(self, path: Path) -> Path:
         data = (await self.call("Page.captureScreenshot", format="png"))["data"]

@@ -21,3 +21,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                             " set pytestmark = pytest.mark.<layer> in the module)")
     if problems:
         raise pytest.UsageError("tests without exactly one layer:\n" + "\n".join(problems))
+
+
+@pytest.fixture(autouse=True)
+def _browser_present(request: pytest.FixtureRequest) -> None:
+    """A browser test fails at once, saying what is missing, when no Chromium is installed (never skipped)."""
+    if request.node.get_closest_marker("browser") is None:
+        return
+    from cdp import MISSING_BROWSER, chromium_path
+
+    if chromium_path() is None:
+        pytest.fail(MISSING_BROWSER, pytrace=False)

@@ -7,21 +7,49 @@ pointed at that port.  Every wait is bounded; every process is stopped by the co
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gcs.config import CONFIG_DIR
+from gcs.config import LIVE_DEFAULT_CONFIG
 
-DEMO = CONFIG_DIR / "demo.toml"
+# The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.
+# The emulator's time dilates when *it* stalls, but when only the GCS is descheduled the vehicles keep
+# counting: PX4's COM_OF_LOSS_T of 3 s would be 0.3 s of wall time, COM_DL_LOSS_T 30 s would be 3 s, and the
+# GCS's own setpoint expiry of 1 vehicle second 0.1 s.  The failsafes themselves are tested on their own
+# (test_emulator_failsafes.py, test_serve_setpoints.py); here they are set far out of the way.
+TEST_TIMERS = {
+    "offboard_loss_timeout": "30.0",  # 3 s of wall time at x10
+    "datalink_loss_timeout": "300",  # 30 s of wall time at x10
+    "setpoint_expiry_s": "10.0",  # 1 s of wall time at x10
+}
+
+
+def _test_config() -> Path:
+    text = LIVE_DEFAULT_CONFIG.read_text()
+    for key, value in TEST_TIMERS.items():
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}  # tests: see serve_harness.TEST_TIMERS", text,
+                          flags=re.M)
+        assert n == 1, f"{key} is no longer set once in {LIVE_DEFAULT_CONFIG}: update serve_harness.TEST_TIMERS"
+    directory = tempfile.mkdtemp(prefix="gcs-tests-")
+    atexit.register(shutil.rmtree, directory, True)
+    path = Path(directory) / "demo-tests.toml"
+    path.write_text(text)
+    return path
+
+
+DEMO = _test_config()
 LISTEN = re.compile(r"listening on udp ([\d.]+):(\d+)")
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
@@ -59,7 +87,7 @@ class Gcs:
                 out.append(r)
         return out
 
-    def wait_for_record(self, kind: str, count: int = 1, timeout: float = 60.0) -> list[dict]:
+    def wait_for_record(self, kind: str, count: int = 1, timeout: float = 180.0) -> list[dict]:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             recs = self.records(kind)
@@ -78,7 +106,7 @@ def gcs_serve(log_dir: Path, *args: str, config: Path = DEMO) -> Iterator[Gcs]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     gcs = Gcs(proc, 0, log_dir)
     try:
-        end = time.monotonic() + 30
+        end = time.monotonic() + 120
         while time.monotonic() < end:
             line = proc.stdout.readline()
             if not line:
@@ -128,7 +156,7 @@ def fleet(*args: str, config: Path = DEMO) -> Iterator[FleetProc]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     f = FleetProc(proc)
     try:
-        end = time.monotonic() + 30
+        end = time.monotonic() + 120
         while time.monotonic() < end:
             line = proc.stdout.readline()
             if not line:
@@ -161,6 +189,6 @@ def min_separation(ticks: list[dict]) -> float:
 
 
 def run_json(*args: str) -> dict:
-    out = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=120,
+    out = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=300,
                          env=ENV, check=True)
     return json.loads(out.stdout)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import time
 
 import pytest
 
@@ -37,8 +36,7 @@ def test_bad_input_is_dropped_and_counted(tmp_path):
             "dropped_malformed": frame_v2(0, bytes(9), incompat=0x02),  # an incompat flag nobody knows
             "dropped_other_system": mav.command_long_encode(99, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),
         }
-        other_before = client.seen.get((2, "ATTITUDE"), 0)
-        t0 = time.monotonic()
+        other_before = client.mark()
         for _ in range(N // 10):
             for data in kinds.values():
                 for _ in range(10):
@@ -48,12 +46,15 @@ def test_bad_input_is_dropped_and_counted(tmp_path):
         mark = client.mark()
         client.send_raw(1, b"\x00\x01junk" + good)
         assert client.wait("COMMAND_ACK", 1, pred=lambda m: m.command == 512, after=mark).result == 0
-        # vehicle 1 still flies, vehicle 2 kept streaming at its rate (10 Hz simulated x 5)
+        # vehicle 1 still flies, vehicle 2 kept streaming at its rate (10 Hz simulated) without a gap
         assert client.command(1, 400, 1) == 0
-        client.pump(0.3)
-        wall = time.monotonic() - t0
-        other_rate = (client.seen[(2, "ATTITUDE")] - other_before) / wall
-        assert other_rate > 0.6 * 50, f"vehicle 2 stalled: {other_rate:.0f} ATTITUDE/s"
+        client.latest("ATTITUDE", 2)
+        two = [m.time_boot_ms for n, m in client.inbox
+               if n > other_before and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 2]
+        span = (two[-1] - two[0]) / 1000.0
+        assert span > 0 and (len(two) - 1) / span > 0.8 * 10, f"vehicle 2 streamed at {(len(two) - 1) / span:.1f} Hz"
+        gaps = [b - a for a, b in zip(two, two[1:])]
+        assert max(gaps) <= 300, f"vehicle 2's ATTITUDE stopped for {max(gaps)} simulated ms"
         assert proc.stop() == 0
     client.close()
     assert "Traceback" not in proc.stderr

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import time
 
 import pytest
 
@@ -18,7 +17,7 @@ pytestmark = pytest.mark.e2e
 
 def spawn(*args: str) -> subprocess.CompletedProcess[str]:
     cmd = [*fleet_command(), "spawn", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=90)
 
 
 @pytest.mark.parametrize(
@@ -64,7 +63,8 @@ def test_sigterm_stops_cleanly_and_truth_log_is_complete(tmp_path):
     args = ("--out", client.out, "--speedup", "20", "--truth-log", str(truth), "--targets", "3")
     with spawn_fleet(*args, tmp=tmp_path, count=2) as proc:
         client.wait_heartbeats({1, 2})
-        time.sleep(0.5)
+        # some world ticks logged: five simulated seconds (0.25 s of wall time at x20 when the machine keeps up)
+        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.time_boot_ms > 5000)
         proc.proc.send_signal(signal.SIGTERM)
         assert proc.stop() == 0
     client.close()

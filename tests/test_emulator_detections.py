@@ -51,9 +51,12 @@ def test_detections_match_the_truth_log(tmp_path):
         client.wait_heartbeats({1})
         assert client.command(1, 400, 1) == 0
         assert client.command(1, 22, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 150.0) == 0
-        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.relative_alt > 149_000, timeout=10)
+        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.relative_alt > 149_000, timeout=60)
         mark = client.mark()
-        client.pump(2.0)  # ~20 simulated seconds, ~80 camera frames
+        client.wait("TARGET_RELATIVE", 1, after=mark)
+        # ~20 simulated seconds of camera frames
+        t_end = client.latest("GLOBAL_POSITION_INT", 1).time_boot_ms + 20_000
+        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.time_boot_ms > t_end, after=mark, timeout=120)
         proc.stop()
     client.close()
     reports = [m for n, m in client.inbox if n > mark and m.get_type() == "TARGET_RELATIVE"]

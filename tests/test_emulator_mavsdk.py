@@ -89,7 +89,7 @@ def test_mavsdk_discovers_and_flies_offboard(tmp_path):
     with spawn_fleet(
         "--out", f"127.0.0.1:{port}", "--config", str(cfg), "--speedup", "4", tmp=tmp_path, count=2
     ):
-        result = asyncio.run(asyncio.wait_for(fly(port, 2), timeout=60))
+        result = asyncio.run(asyncio.wait_for(fly(port, 2), timeout=180))
     assert result["sysids"] == [1, 2]
     assert set(result["autopilot"].values()) == {"PX4"} and all(result["has_autopilot"])
     for pos in result["positions"].values():

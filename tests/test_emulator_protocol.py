@@ -6,6 +6,7 @@ import struct
 
 import pytest
 
+from gcs.config import DEFAULT_CONFIG
 from sim_vehicles import px4
 from sim_vehicles.testing import MavClient, spawn_fleet
 
@@ -19,7 +20,9 @@ ATTITUDE, AUTOPILOT_VERSION = 30, 148
 def fleet(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("protocol")
     client = MavClient()
-    with spawn_fleet("--out", client.out, "--speedup", "5", tmp=tmp, count=2) as proc:
+    # the paper's setup (the live default is the small demo field): its 2048 m root sets GF_MAX_VER_DIST
+    with spawn_fleet("--out", client.out, "--config", str(DEFAULT_CONFIG), "--speedup", "5", tmp=tmp,
+                     count=2) as proc:
         client.wait_heartbeats({1, 2})
         yield proc, client
     client.close()
@@ -30,7 +33,7 @@ def params_of(client: MavClient, sysid: int) -> dict[str, object]:
     client.send(sysid, client.mav.param_request_list_encode(sysid, 1))
     seen: dict[str, object] = {}
     while len(seen) < len(px4.PARAMS):
-        m = client.wait("PARAM_VALUE", sysid, pred=lambda m: m.param_id not in seen, after=mark, timeout=5)
+        m = client.wait("PARAM_VALUE", sysid, pred=lambda m: m.param_id not in seen, after=mark, timeout=30)
         seen[m.param_id] = m
     return seen
 
@@ -108,24 +111,30 @@ def test_request_message_autopilot_version_unique_uid(fleet):
     assert client.command(1, REQUEST_MESSAGE, 12345) == 3  # nothing to produce: UNSUPPORTED
 
 
+def _attitude_times(client: MavClient, after: int) -> list[int]:
+    """time_boot_ms (simulated) of vehicle 1's ATTITUDE messages received after ``after``."""
+    return [m.time_boot_ms for n, m in client.inbox if n > after and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1]
+
+
+def _sim_rate(client: MavClient, seconds: float, what: str) -> float:
+    """Vehicle 1's ATTITUDE rate in simulated Hz over the next ``seconds`` simulated seconds (+ one to settle)."""
+    start = client.latest("GLOBAL_POSITION_INT", 1).time_boot_ms + 1000  # one simulated second to take effect
+    end = start + seconds * 1000
+    mark = client.mark()
+    client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.time_boot_ms > end + 500, after=mark, timeout=120)
+    times = [t for t in _attitude_times(client, mark) if start <= t < end]
+    return len(times) / seconds
+
+
 def test_set_message_interval_changes_and_stops_a_stream(fleet):
+    """Rates are simulated Hz: counted against the vehicle's own time_boot_ms, whatever the machine's load."""
     _, client = fleet
-    assert client.command(1, SET_INTERVAL, ATTITUDE, 1_000_000) == 0  # 1 Hz simulated = 5 per wall second
-    client.pump(0.3)
-    before = client.seen.get((1, "ATTITUDE"), 0)
-    client.pump(2.0)
-    rate = (client.seen[(1, "ATTITUDE")] - before) / 2.0
-    assert 3.0 <= rate <= 7.0
+    assert client.command(1, SET_INTERVAL, ATTITUDE, 1_000_000) == 0  # 1 Hz simulated
+    assert 0.7 <= _sim_rate(client, 10.0, "1 Hz") <= 1.3
     assert client.command(1, SET_INTERVAL, ATTITUDE, -1) == 0
-    client.pump(0.3)
-    before = client.seen[(1, "ATTITUDE")]
-    client.pump(1.0)
-    assert client.seen[(1, "ATTITUDE")] == before, "disabled"
+    assert _sim_rate(client, 5.0, "disabled") == 0.0, "disabled"
     assert client.command(1, SET_INTERVAL, ATTITUDE, 0) == 0  # back to the default (10 Hz)
-    client.pump(0.3)
-    before = client.seen[(1, "ATTITUDE")]
-    client.pump(1.0)
-    assert client.seen[(1, "ATTITUDE")] - before >= 30
+    assert _sim_rate(client, 5.0, "default") >= 8.0
     assert client.command(1, SET_INTERVAL, 4242, 100_000) == 3
 
 

@@ -71,7 +71,7 @@ def test_cli_reads_the_mission_log_for_config_and_instants(truth, tmp_path):
         '{"kind": "step", "step": 2, "vehicle_ti',  # a torn last line (crash mid-write) is skipped
     ][:-1]) + '\n{"kind": "step", "ste\n')
     out = subprocess.run([sys.executable, "-m", "gcs.cli", "evaluate", "--truth", str(truth), "--mission", str(mission),
-                          "--json"], capture_output=True, text=True, timeout=60, check=True)
+                          "--json"], capture_output=True, text=True, timeout=180, check=True)
     r = json.loads(out.stdout)
     assert r["steps"]["count"] == 2 and r["steps"]["g"] == pytest.approx(0.53125)
 
@@ -80,7 +80,7 @@ def test_not_a_truth_log_is_refused_with_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"hello": 1}\n')
     out = subprocess.run([sys.executable, "-m", "gcs.cli", "evaluate", "--truth", str(bad)],
-                         capture_output=True, text=True, timeout=60, check=False)
+                         capture_output=True, text=True, timeout=180, check=False)
     assert out.returncode == 2
     assert "not a sim_vehicles truth log" in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1

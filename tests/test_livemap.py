@@ -62,7 +62,9 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
                 await browser.goto(f"http://127.0.0.1:{port}/")
                 await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3")
                 before = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
-                await asyncio.sleep(1.0)
+                await browser.wait_for(  # every vehicle has moved on the page
+                    f"(b => Object.values(liveMapState.vehicles).every((v, i) => Math.hypot(v.x - b[i][0], "
+                    f"v.y - b[i][1]) > 5.0))({json.dumps(before)})")
                 after = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
                 table = await browser.evaluate("document.querySelector('#vehicles tbody').innerText")
                 summary = await browser.evaluate("document.getElementById('summary').textContent")

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.e2e
 DEMO = CONFIG_DIR / "demo.toml"
 
 
-def _serve(*args: str, config=DEMO, timeout: float = 60) -> subprocess.CompletedProcess:
+def _serve(*args: str, config=DEMO, timeout: float = 180) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--udp", "127.0.0.1:0",
                            "--config", str(config), *args], capture_output=True, text=True, timeout=timeout,
                           check=False)

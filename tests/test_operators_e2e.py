@@ -30,6 +30,7 @@ from mqtt_broker import Broker
 from mqtt_probe import Probe
 from PIL import Image
 from serve_harness import ENV, fleet, gcs_serve, read_truth
+from waiting import wait_until
 
 from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleState
 
@@ -41,7 +42,7 @@ MAP = re.compile(r"live map on (http://[\d.]+:\d+/)")
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C), 4: (0xFF, 0x7F, 0x00)}
 
 
-def read_until(gcs, pattern: re.Pattern, timeout: float = 20.0) -> re.Match:
+def read_until(gcs, pattern: re.Pattern, timeout: float = 60.0) -> re.Match:
     """Read the GCS's stdout (after the harness saw 'listening') until ``pattern`` appears."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -68,13 +69,13 @@ async def look_at_the_map(browser: Browser, url: str, shot: Path) -> dict:
     js_positions = "Object.values(liveMapState.vehicles).map(v => [v.sysid, v.x, v.y])"
     async with browser:
         await browser.goto(url)
-        await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3", timeout=20)
-        await browser.wait_for("liveMapState.layout !== null && liveMapState.tracks.length > 0", timeout=20)
+        await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3", timeout=60)
+        await browser.wait_for("liveMapState.layout !== null && liveMapState.tracks.length > 0", timeout=60)
         before = await browser.evaluate(js_positions)
         moved = 0.0
         after = before
-        end = time.monotonic() + 15
-        while time.monotonic() < end and moved < 5.0:
+        end = time.monotonic() + 90
+        while time.monotonic() < end and moved < 5.0:  # poll the page until a vehicle moved (or the deadline)
             await asyncio.sleep(0.5)
             after = await browser.evaluate(js_positions)
             moved = max(math.dist(a[1:], b[1:]) for a, b in zip(sorted(before), sorted(after)))
@@ -96,14 +97,14 @@ def commanded(tmp_path_factory):
         gcs = stack.enter_context(gcs_serve(d, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}",
                                             "--mqtt-prefix", PREFIX, "--http", "127.0.0.1:0"))
         url = read_until(gcs, MAP).group(1)
-        # Chromium starts before anything flies: its start-up takes both cores for a moment, and at
-        # --speedup 10 the emulator's COM_OF_LOSS_T (3 s in demo.toml) is 0.3 s of wall time.
+        # Chromium starts before anything flies: its start-up takes both cores for a moment (the harness's
+        # config also keeps the emulator's failsafes out of the way: serve_harness.TEST_TIMERS).
         browser = Browser()
         stack.callback(browser.stop)
         browser.wait_ready()
         stack.enter_context(fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
                                   "--truth-log", str(d / "truth.jsonl")))
-        probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
+        probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=240, what="of step 1")
         obs["map"] = asyncio.run(look_at_the_map(browser, url, d / "map.png"))
 
         # set_alpha: answered, and the next plan uses it
@@ -111,7 +112,7 @@ def commanded(tmp_path_factory):
         obs["alpha_result"] = probe.command("set_alpha", json.dumps({"alpha": 0.9, "request_id": "a1"}))
         obs["alpha_step"] = steps_recorded(gcs)
         obs["plan_after_alpha"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["alpha_step"], since=mark,
-                                                 timeout=30, what="after set_alpha")
+                                                 timeout=90, what="after set_alpha")
 
         # malformed or impossible commands: an error each, nothing changes
         obs["bad"] = [probe.command(v, p) for v, p in [
@@ -120,14 +121,19 @@ def commanded(tmp_path_factory):
         mark = probe.mark()
         obs["after_bad_step"] = steps_recorded(gcs)
         obs["plan_after_bad"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["after_bad_step"], since=mark,
-                                               timeout=30, what="after the bad commands")
+                                               timeout=90, what="after the bad commands")
 
         # pause: the steps stop, the vehicles hold in OFFBOARD without expiring streams
         obs["pause_result"] = probe.command("pause", json.dumps({"request_id": "p1"}))
-        probe.wait_for("status", Status, lambda s: s.state == "paused", timeout=30, what="paused")
+        probe.wait_for("status", Status, lambda s: s.state == "paused", timeout=90, what="paused")
         paused_at = steps_recorded(gcs)
         mark = probe.mark()
-        time.sleep(3.0)  # 30 vehicle seconds: thirty setpoint expiries
+
+        def held_a_while() -> bool:  # 8 states from each vehicle: >= 4 s of wall time at state_hz 2
+            states = probe.models("vehicles/+/state", VehicleState, since=mark)
+            return all(sum(x.sysid == sysid for x in states) >= 8 for sysid in (1, 2, 3))
+
+        wait_until(held_a_while, "eight vehicle states from each of the three while paused", timeout=120)
         obs["paused_steps"] = (paused_at, steps_recorded(gcs))
         obs["paused_states"] = probe.models("vehicles/+/state", VehicleState, since=mark)
         obs["paused_metrics"] = probe.models("metrics", Metrics, since=mark)
@@ -136,13 +142,13 @@ def commanded(tmp_path_factory):
         obs["resume_result"] = probe.command("resume")
         mark = probe.mark()
         obs["resumed_metrics"] = probe.wait_for("metrics", Metrics, lambda m: m.step >= paused_at, since=mark,
-                                                timeout=30, what="after resume")
+                                                timeout=90, what="after resume")
 
         # land: ends the mission, everyone down, exit 0
         obs["land_result"] = probe.command("land", json.dumps({"request_id": "l1"}))
-        obs["code"] = gcs.wait(timeout=120)
+        obs["code"] = gcs.wait(timeout=300)
         obs["final_status"] = probe.wait_for("status", Status, lambda s: s.state in ("done", "failed"),
-                                             timeout=10, what="final")
+                                             timeout=60, what="final")
         obs["gcs"] = gcs
         obs["probe"] = probe
     return obs
@@ -238,7 +244,7 @@ def test_land_ends_the_mission_with_everyone_down_and_exit_0(commanded):
 
 def _replay(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "replay", *args], capture_output=True, text=True,
-                          timeout=120, env=ENV, check=False)
+                          timeout=300, env=ENV, check=False)
 
 
 def test_replay_draws_the_recorded_mission(commanded, tmp_path):
@@ -278,21 +284,21 @@ def test_broker_restart_mid_mission_loses_no_flight_control(tmp_path):
                   "--truth-log", str(tmp_path / "truth.jsonl")),
         ):
             with Probe(broker.port, PREFIX) as probe:
-                probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=90, what="of step 1")
+                probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=240, what="of step 1")
             broker.stop()  # no persistence: it forgets every retained message
             down_at = steps_recorded(gcs)
-            time.sleep(3.0)
+            gcs.wait_for_record("step", down_at + 2, timeout=180)  # planning goes on while the broker is away
             during = steps_recorded(gcs)
             broker.start()
             with Probe(broker.port, PREFIX) as probe:
                 # the bridge reconnects by itself and restores the retained state on the new broker
-                status = probe.wait_for("status", Status, timeout=30, what="after the restart")
-                state = probe.wait_for("vehicles/+/state", VehicleState, timeout=10, what="after the restart")
-                fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=30,
+                status = probe.wait_for("status", Status, timeout=90, what="after the restart")
+                state = probe.wait_for("vehicles/+/state", VehicleState, timeout=60, what="after the restart")
+                fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=90,
                                        what="after the restart")
-                layout = probe.wait_for("layout", Layout, timeout=5, what="after the restart")
+                layout = probe.wait_for("layout", Layout, timeout=30, what="after the restart")
                 rtl = probe.command("rtl", json.dumps({"request_id": "r1"}))  # commands work again
-                code = gcs.wait(timeout=150)
+                code = gcs.wait(timeout=300)
     finally:
         broker.stop()
     assert during > down_at  # the mission went on planning while the broker was away

@@ -16,7 +16,7 @@ DEMO = CONFIG_DIR / "demo.toml"
 PAPER = CONFIG_DIR / "paper.toml"
 
 
-def _serve(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+def _serve(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
                           capture_output=True, text=True, timeout=timeout, check=False)
 

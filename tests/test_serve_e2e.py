@@ -30,7 +30,7 @@ def mission(tmp_path_factory):
     with gcs_serve(d, "--steps", str(STEPS)) as gcs:
         with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(d / "truth.jsonl")):
-            code = gcs.wait(timeout=120)
+            code = gcs.wait(timeout=300)
     return gcs, code, d
 
 

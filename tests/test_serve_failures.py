@@ -47,11 +47,11 @@ def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tm
         out = f"127.0.0.1:{gcs.port}"
         with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
             with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as victim:
-                gcs.wait_for_record("step", 1, timeout=60)
+                gcs.wait_for_record("step", 1, timeout=180)
                 killed_at = time.time()
                 victim.kill()
-                lost = gcs.wait_for_record("link", timeout=30)
-                code = gcs.wait(timeout=120)
+                lost = gcs.wait_for_record("link", timeout=90)
+                code = gcs.wait(timeout=300)
     lost = [r for r in gcs.records("link") if r["event"] == "lost"]
     assert [r["sysid"] for r in lost] == [3]
     assert lost[0]["wall"] - killed_at <= timeout + 1.0  # detected within the configured timeout
@@ -71,11 +71,11 @@ def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
     with gcs_serve(tmp_path, "--steps", "100", "--frame", "global", "--step-policy", "period") as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(tmp_path / "truth.jsonl")):
-            gcs.wait_for_record("step", 1, timeout=60)
+            gcs.wait_for_record("step", 1, timeout=180)
             _attack(gcs.port)  # garbage and a second device claiming sysid 1, mid-mission
-            gcs.wait_for_record("step", 2, timeout=60)
+            gcs.wait_for_record("step", 2, timeout=180)
             gcs.proc.send_signal(signal.SIGINT)
-            code = gcs.wait(timeout=60)
+            code = gcs.wait(timeout=180)
     assert code == 0, gcs.stderr[-2000:]
     link = json.loads((tmp_path / "summary.json").read_text())["link"]
     assert link["dropped_bad"] >= 20 and link["dropped_hijack"] >= 5 and link["hijack_warnings"] >= 1
@@ -103,7 +103,7 @@ def test_same_mission_through_the_mavsdk_adapter(tmp_path):
                    "--mavsdk-url", f"udpin://127.0.0.1:{mavsdk_port}") as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--out", f"127.0.0.1:{mavsdk_port}", "--truth-log", str(tmp_path / "truth.jsonl")):
-            code = gcs.wait(timeout=120)
+            code = gcs.wait(timeout=300)
     assert code == 0, gcs.stdout + gcs.stderr[-3000:]
     assert gcs.records("vehicles")[0]["adapters"] == {"1": "mavsdk", "2": "mavsdk", "3": "mavsdk"}
     assert len(gcs.records("step")) == steps
@@ -131,17 +131,17 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
         out = f"127.0.0.1:{gcs.port}"
         with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
             with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as frozen:
-                gcs.wait_for_record("step", 1, timeout=60)
+                gcs.wait_for_record("step", 1, timeout=180)
                 frozen.proc.send_signal(signal.SIGSTOP)
-                gcs.wait_for_record("left", timeout=30)
+                gcs.wait_for_record("left", timeout=90)
                 n = len(gcs.records("step"))
-                gcs.wait_for_record("step", n + 1, timeout=30)  # the mission goes on without it
+                gcs.wait_for_record("step", n + 1, timeout=90)  # the mission goes on without it
                 frozen.proc.send_signal(signal.SIGCONT)
-                gcs.wait_for_record("rejoined", timeout=30)
+                gcs.wait_for_record("rejoined", timeout=90)
                 n = len(gcs.records("step"))
-                gcs.wait_for_record("step", n + 2, timeout=60)
+                gcs.wait_for_record("step", n + 2, timeout=180)
                 gcs.proc.send_signal(signal.SIGINT)
-                code = gcs.wait(timeout=90)
+                code = gcs.wait(timeout=240)
     events = [(r["event"], r["sysid"]) for r in gcs.records("link")]
     assert ("lost", 3) in events and ("found", 3) in events
     steps = gcs.records("step")
@@ -158,7 +158,7 @@ def test_failed_preflight_flies_nothing_and_says_why(tmp_path):
     with gcs_serve(tmp_path, config=low) as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(tmp_path / "truth.jsonl"), config=low):
-            code = gcs.wait(timeout=60)
+            code = gcs.wait(timeout=180)
     assert code == 5, gcs.stdout
     assert "battery 10% < 20%" in gcs.stdout
     _, ticks = read_truth(tmp_path / "truth.jsonl")
