@@ -16,7 +16,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/gcs demo
 
-## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if missing
+## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if
+## missing, with apt-get (with sudo when not root).  If they cannot be installed the suite still runs: the MQTT
+## tests fall back to amqtt, and the browser tests fail saying that Chromium is missing.
 SYSTEM_DEPS := mosquitto:/usr/sbin/mosquitto chromium:/usr/bin/chromium
 system-deps:
 	@missing=""; for dep in $(SYSTEM_DEPS); do pkg=$${dep%%:*}; bin=$${dep#*:}; \
@@ -24,8 +26,9 @@ system-deps:
 	if [ -n "$$missing" ]; then \
 	  echo "system-deps: installing$$missing with apt-get"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
-	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; \
+	  { $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
+	    $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; } || \
+	  echo "system-deps: could not install$$missing (see above); the tests that need them will say so"; \
 	else echo "system-deps: mosquitto and chromium present"; fi
 
 ## make test: the whole test suite, every layer (unit, integration, e2e, browser)

@@ -27,7 +27,7 @@ from gcs.records import read_jsonl
 from gcs.serve import add_serve_arguments, format_outcome, load_serve_config, serve, setup_logging
 
 DEMO_CONFIG = LIVE_DEFAULT_CONFIG  # = config/demo.toml, shipped inside the package
-DEMO_SPEEDUP = 5.0  # about a minute on the wall clock for config/demo.toml
+DEMO_SPEEDUP = 2.0  # the default mission (~80 simulated seconds) in about 40 s of wall time
 
 
 def add_demo(sub: argparse._SubParsersAction) -> None:
