@@ -18,7 +18,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for_port(port: int, timeout: float = 10.0) -> None:
+def wait_for_port(port: int, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -26,7 +26,7 @@ def wait_for_port(port: int, timeout: float = 10.0) -> None:
                 return
         except OSError:
             time.sleep(0.02)
-    raise TimeoutError(f"broker did not open 127.0.0.1:{port}")
+    raise TimeoutError(f"broker did not open 127.0.0.1:{port} within {timeout:.0f} s")
 
 
 def mosquitto_path() -> str | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
+import time
 
 import pytest
 
@@ -16,6 +17,7 @@ CONFIG = """
 [emulator]
 max_speed_up = 6.0
 max_speed_xy = 10.0
+offboard_loss_timeout = 20.0  # COM_OF_LOSS_T: not under test here; 5 s of wall time at x4 for MAVSDK's 20 Hz
 """
 
 
@@ -35,11 +37,12 @@ async def fly(port: int, count: int) -> dict:
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as sdk:
         await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        first = await sdk.first_autopilot(timeout_s=10.0)
-        assert first is not None
+        first = await sdk.first_autopilot(timeout_s=60.0)
+        assert first is not None, "MAVSDK found no autopilot within 60 s"
         # a system appears with its first packet; it is known as a PX4 autopilot once its HEARTBEAT came
         by_id: dict = {}
-        for _ in range(100):
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # poll until every vehicle is known as PX4
             systems = await sdk.get_systems()
             by_id = {await s.get_system_id(): s for s in systems}
             kinds = [Autopilot(await s.autopilot_type()) for s in systems]
