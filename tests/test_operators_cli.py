@@ -7,7 +7,6 @@ import re
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 from mqtt_broker import free_port
@@ -54,11 +53,13 @@ def test_live_map_port_in_use_is_refused(tmp_path):
 def test_a_broker_that_is_not_there_does_not_hold_up_the_mission(tmp_path):
     cfg = tmp_path / "short.toml"  # no vehicles will come: the mission ends after its 2 s wait, broker or not
     cfg.write_text(re.sub(r"^wait_timeout_s = .*$", "wait_timeout_s = 2.0", DEMO.read_text(), flags=re.M))
-    started = time.monotonic()
     out = _serve("--mqtt", f"mqtt://127.0.0.1:{free_port()}", "--log-dir", str(tmp_path), config=cfg)
-    elapsed = time.monotonic() - started
     assert out.returncode == 4, out.stdout + out.stderr  # "no vehicles", as without a bridge
     assert "Traceback" not in out.stderr
-    assert elapsed < 15, elapsed  # 2 s wait + at most the 2 s final flush + start-up
+    # from the mission's first record to the summary written at the very end (the process's start-up,
+    # seconds of imports on a loaded machine, does not count): the 2 s wait + at most the 2 s final flush
+    first = json.loads((tmp_path / "mission.jsonl").read_text().splitlines()[0])["wall"]
+    elapsed = (tmp_path / "summary.json").stat().st_mtime - first
+    assert elapsed < 2.0 + 2.0 + 6.0, elapsed
     mqtt = json.loads((tmp_path / "summary.json").read_text())["bridges"]["mqtt"]
     assert mqtt["connects"] == 0 and not mqtt["connected"] and mqtt["last_error"]
