@@ -1,8 +1,9 @@
-"""Every test belongs to exactly one layer (unit, integration, e2e, browser): checked at collection.
+"""Every test belongs to a layer (unit, integration, e2e, browser): checked at collection.
 
 Why: `make test-fast` selects the unit layer with ``-m unit``, and the README says what each layer
-proves; a module without its ``pytestmark`` (or with two layers) would silently fall out of that
-picture, so collection refuses it with the test's name.
+proves; a module without its ``pytestmark`` would silently fall out of that picture, so collection
+refuses it with the test's name.  (A test may add ``browser`` to its module's layer when it also
+drives Chromium.)
 """
 
 from __future__ import annotations
@@ -16,11 +17,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     problems = []
     for item in items:
         found = sorted({m.name for m in item.iter_markers() if m.name in LAYERS})
-        if len(found) != 1:
-            problems.append(f"{item.nodeid}: layer markers {found or 'none'} (need exactly one of {', '.join(LAYERS)};"
+        if not found:
+            problems.append(f"{item.nodeid}: no layer marker (one of {', '.join(LAYERS)};"
                             " set pytestmark = pytest.mark.<layer> in the module)")
     if problems:
-        raise pytest.UsageError("tests without exactly one layer:\n" + "\n".join(problems))
+        raise pytest.UsageError("tests without a layer:\n" + "\n".join(problems))
 
 
 @pytest.fixture(autouse=True)

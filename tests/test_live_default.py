@@ -21,7 +21,7 @@ def test_the_live_default_flies_under_the_ceiling():
     assert cfg.mission.mavs == 3
     root = cfg.z0 * 2 ** (cfg.tree.depth - 1)
     assert root + (cfg.mission.mavs - 1) * cfg.gcs.vertical_spacing_m <= cfg.gcs.ceiling_m
-    assert cfg.gcs.wait_timeout_s >= 120, "time to start the vehicles in a second terminal"
+    assert cfg.gcs.wait_timeout_s >= 60, "time to start the vehicles in a second terminal"
 
 
 def test_it_is_package_data_and_config_demo_toml_is_the_same_file():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import socket
 import subprocess
 import sys
@@ -52,7 +51,7 @@ def test_live_map_port_in_use_is_refused(tmp_path):
 
 def test_a_broker_that_is_not_there_does_not_hold_up_the_mission(tmp_path):
     cfg = tmp_path / "short.toml"  # no vehicles will come: the mission ends after its 2 s wait, broker or not
-    cfg.write_text(re.sub(r"^wait_timeout_s = .*$", "wait_timeout_s = 2.0", DEMO.read_text(), flags=re.M))
+    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 2.0\n"))
     out = _serve("--mqtt", f"mqtt://127.0.0.1:{free_port()}", "--log-dir", str(tmp_path), config=cfg)
     assert out.returncode == 4, out.stdout + out.stderr  # "no vehicles", as without a bridge
     assert "Traceback" not in out.stderr

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import socket
 import subprocess
 import sys
@@ -57,7 +56,7 @@ def test_port_in_use_is_refused(tmp_path):
 
 def test_no_vehicles_ends_with_a_reason_and_exit_4(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text(re.sub(r"^wait_timeout_s = .*$", "wait_timeout_s = 1.0", DEMO.read_text(), flags=re.M))
+    cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 1.0\n"))
     out = _serve("--config", str(cfg), "--udp", "127.0.0.1:0", "--log-dir", str(tmp_path / "logs"))
     assert out.returncode == 4
     assert "only 0 of 3 vehicles ready" in out.stdout and "Traceback" not in out.stderr
