@@ -58,6 +58,13 @@ def test_detections_match_the_truth_log(tmp_path):
         t_end = client.latest("GLOBAL_POSITION_INT", 1).time_boot_ms + 20_000
         client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.time_boot_ms > t_end, after=mark, timeout=120)
         proc.stop()
+    # the fleet has exited: whatever it sent is in our socket's buffer (a tick's detections follow its
+    # telemetry, so the last frame may still be there); read it all, so no frame is checked half-received
+    while True:
+        before = client.received
+        client.pump(0.0)
+        if client.received == before:
+            break
     client.close()
     reports = [m for n, m in client.inbox if n > mark and m.get_type() == "TARGET_RELATIVE"]
     assert len(reports) > 20
