@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean system-deps
+.PHONY: demo test test-fast flaky bench clean system-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,7 +16,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/gcs demo
 
-## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if missing
+## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if
+## missing, with apt-get (with sudo when not root).  If they cannot be installed the suite still runs: the MQTT
+## tests fall back to amqtt, and the browser tests fail saying that Chromium is missing.
 SYSTEM_DEPS := mosquitto:/usr/sbin/mosquitto chromium:/usr/bin/chromium
 system-deps:
 	@missing=""; for dep in $(SYSTEM_DEPS); do pkg=$${dep%%:*}; bin=$${dep#*:}; \
@@ -24,13 +26,24 @@ system-deps:
 	if [ -n "$$missing" ]; then \
 	  echo "system-deps: installing$$missing with apt-get"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
-	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; \
+	  { $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
+	    $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; } || \
+	  echo "system-deps: could not install$$missing (see above); the tests that need them will say so"; \
 	else echo "system-deps: mosquitto and chromium present"; fi
 
-## make test: the whole test suite
+## make test: the whole test suite, every layer (unit, integration, e2e, browser)
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
+
+## make test-fast: the unit layer only (pure code: no sockets, no processes), under a minute
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m unit
+
+## make flaky: each layer (or LAYER=...) RUNS times with as many CPU hogs as cores beside it
+RUNS  ?= 5
+LAYER ?= all
+flaky: $(STAMP) system-deps
+	$(BIN)/python bench/flaky.py --runs $(RUNS) --layer $(LAYER)
 
 ## make bench: speed measurements (not part of the test suite)
 bench: $(STAMP)

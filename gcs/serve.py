@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
-from gcs.config import Config, ConfigError, load_config
+from gcs.config import Config, ConfigError, load_live_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.setpoints import SetpointStreams
@@ -107,7 +107,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--serial", action="append", metavar="DEVICE[:BAUD]",
                    help="a serial telemetry radio, e.g. /dev/ttyUSB0:57600 (repeatable; BAUD defaults to 57600); "
                         "a vehicle heard on several links is one vehicle")
-    p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
+    p.add_argument("--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)")
     p.add_argument("--vehicles", type=int, help="number of vehicles to fly (mission.mavs)")
     p.add_argument("--steps", type=int, help="planning steps (mission.steps)")
     p.add_argument("--log-dir", help="where mission.tlog, mission.jsonl and summary.json go (default logs/serve-TIME)")
@@ -151,7 +151,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_serve_config(args: argparse.Namespace) -> Config:
-    cfg = load_config(
+    cfg = load_live_config(
         args.config,
         {dotted: getattr(args, name, None) for name, dotted in SERVE_OVERRIDES.items()},
         {dotted: f"--{name.replace('_', '-')}" for name, dotted in SERVE_OVERRIDES.items()},

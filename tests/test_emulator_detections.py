@@ -11,6 +11,8 @@ import pytest
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.testing import MavClient, spawn_fleet, write_config
 
+pytestmark = pytest.mark.e2e
+
 CONFIG = """
 [region]
 length = 400.0
@@ -49,10 +51,20 @@ def test_detections_match_the_truth_log(tmp_path):
         client.wait_heartbeats({1})
         assert client.command(1, 400, 1) == 0
         assert client.command(1, 22, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 150.0) == 0
-        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.relative_alt > 149_000, timeout=10)
+        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.relative_alt > 149_000, timeout=60)
         mark = client.mark()
-        client.pump(2.0)  # ~20 simulated seconds, ~80 camera frames
+        client.wait("TARGET_RELATIVE", 1, after=mark)
+        # ~20 simulated seconds of camera frames
+        t_end = client.latest("GLOBAL_POSITION_INT", 1).time_boot_ms + 20_000
+        client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.time_boot_ms > t_end, after=mark, timeout=120)
         proc.stop()
+    # the fleet has exited: whatever it sent is in our socket's buffer (a tick's detections follow its
+    # telemetry, so the last frame may still be there); read it all, so no frame is checked half-received
+    while True:
+        before = client.received
+        client.pump(0.0)
+        if client.received == before:
+            break
     client.close()
     reports = [m for n, m in client.inbox if n > mark and m.get_type() == "TARGET_RELATIVE"]
     assert len(reports) > 20

@@ -12,12 +12,15 @@ import urllib.error
 import urllib.request
 
 import numpy as np
+import pytest
 from cdp import Browser
 from PIL import Image
 
 from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
 from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleState
+
+pytestmark = pytest.mark.browser
 
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
 
@@ -59,7 +62,9 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
                 await browser.goto(f"http://127.0.0.1:{port}/")
                 await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3")
                 before = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
-                await asyncio.sleep(1.0)
+                await browser.wait_for(  # every vehicle has moved on the page
+                    f"(b => Object.values(liveMapState.vehicles).every((v, i) => Math.hypot(v.x - b[i][0], "
+                    f"v.y - b[i][1]) > 5.0))({json.dumps(before)})")
                 after = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
                 table = await browser.evaluate("document.querySelector('#vehicles tbody').innerText")
                 summary = await browser.evaluate("document.getElementById('summary').textContent")

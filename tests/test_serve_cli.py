@@ -6,12 +6,17 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from gcs.config import CONFIG_DIR
 
+pytestmark = pytest.mark.e2e
+
 DEMO = CONFIG_DIR / "demo.toml"
+PAPER = CONFIG_DIR / "paper.toml"
 
 
-def _serve(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+def _serve(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
                           capture_output=True, text=True, timeout=timeout, check=False)
 
@@ -25,7 +30,7 @@ def _one_line_exit_2(out: subprocess.CompletedProcess, *needles: str) -> None:
 
 def test_envelope_violation_is_refused(tmp_path):
     # The paper's 4 km field puts the root at 2048 m: far above the 120 m ceiling.
-    out = _serve("--log-dir", str(tmp_path))
+    out = _serve("--config", str(PAPER), "--log-dir", str(tmp_path))
     _one_line_exit_2(out, "gcs.ceiling_m", "2048")
 
 
