@@ -16,10 +16,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/gcs demo
 
-## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser), installed only if
+## make system-deps: Debian packages the tests run for real (MQTT broker, headless browser, openssl for the test
+## CA), installed only if
 ## missing, with apt-get (with sudo when not root).  If they cannot be installed the suite still runs: the MQTT
 ## tests fall back to amqtt, and the browser tests fail saying that Chromium is missing.
-SYSTEM_DEPS := mosquitto:/usr/sbin/mosquitto chromium:/usr/bin/chromium
+SYSTEM_DEPS := mosquitto:/usr/sbin/mosquitto chromium:/usr/bin/chromium openssl:/usr/bin/openssl
 system-deps:
 	@missing=""; for dep in $(SYSTEM_DEPS); do pkg=$${dep%%:*}; bin=$${dep#*:}; \
 	  if [ ! -x "$$bin" ]; then missing="$$missing $$pkg"; fi; done; \
@@ -29,7 +30,7 @@ system-deps:
 	  { $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -q && \
 	    $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends$$missing; } || \
 	  echo "system-deps: could not install$$missing (see above); the tests that need them will say so"; \
-	else echo "system-deps: mosquitto and chromium present"; fi
+	else echo "system-deps: mosquitto, chromium and openssl present"; fi
 
 ## make test: the whole test suite, every layer (unit, integration, e2e, browser)
 test: $(STAMP) system-deps
