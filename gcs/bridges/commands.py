@@ -54,6 +54,8 @@ async def execute(verb: str, payload: object, handler: CommandHandler | None, so
         request = CommandRequest.model_validate(data)
         if verb == "set_alpha" and request.alpha is None:
             raise ValueError("set_alpha needs a field 'alpha' in [0, 1]")
+        if verb == "unblock" and request.sysid is None:
+            raise ValueError("unblock needs a field 'sysid' in 1..255")
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"]) or "payload"

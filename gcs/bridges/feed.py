@@ -205,6 +205,9 @@ class MissionFeed:
             elif verb == "set_alpha":
                 assert request.alpha is not None  # the bridge checked it
                 m.set_alpha(request.alpha)
+            elif verb == "unblock":
+                assert request.sysid is not None  # the bridge checked it
+                m.unblock(request.sysid)
             else:
                 raise CommandRefused(f"unknown command {verb!r}")
         except OperatorRefused as exc:

@@ -25,7 +25,7 @@ SCHEMA_VERSION = 1
 
 MissionState = Literal["starting", "waiting", "preflight", "takeoff", "flying", "paused", "landing", "done",
                        "failed", "offline"]
-VERBS = ("pause", "resume", "land", "rtl", "set_alpha")
+VERBS = ("pause", "resume", "land", "rtl", "set_alpha", "unblock")
 
 
 class Message(BaseModel):
@@ -134,6 +134,7 @@ class CommandRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     request_id: str | None = Field(None, max_length=128)
     alpha: float | None = Field(None, ge=0, le=1, description="for set_alpha")
+    sysid: int | None = Field(None, ge=1, le=255, description="for unblock: the sysid an operator clears")
 
 
 class CommandResult(Message):

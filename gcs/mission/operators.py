@@ -51,6 +51,18 @@ class OperatorCommands:
         self.record("operator", verb=action, step=self.step)
         self.request_end(f"operator: {'land' if action == 'land' else 'rtl'}")
 
+    def unblock(self: Mission, sysid: int) -> None:
+        """An operator decided a blocked sysid (two addresses or uids, a wrong uid) may be flown again.
+
+        It is only eligible again: a mission still waiting for its vehicles may now choose it; one
+        already flying does not add it.
+        """
+        if not self.roster.resolve(sysid):
+            why = "not blocked" if sysid not in self.roster.watched else "watched, not named in [gcs] vehicles"
+            raise OperatorRefused(f"unblock: sysid {sysid} is {why}")
+        log.warning("operator: unblock sysid %d", sysid)
+        self.record("operator", verb="unblock", sysid=sysid, step=self.step)
+
     def _refuse_if_ending(self: Mission, verb: str) -> None:
         if self.end_reason is not None or self.phase == "done":
             raise OperatorRefused(f"{verb}: the mission is already ending ({self.end_reason or 'done'})")
