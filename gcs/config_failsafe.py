@@ -32,6 +32,11 @@ class FailsafeConfig(BaseModel):
     offboard_loss_timeout_s: float = Field(1.0, gt=0.0, le=600.0,
                                            description="PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT (vehicle s)")
     on_fence_breach: Action = Field("hold", description="PX4 GF_ACTION / ArduPilot FENCE_ACTION")
+    ceiling_margin_m: float = Field(
+        0.0, ge=0.0, le=1000.0,
+        description="the vehicles' own ceiling (GF_MAX_VER_DIST / FENCE_ALT_MAX) is [gcs] ceiling_m plus this: a "
+                    "backstop above the GCS's operational ceiling, so that an overshoot the GCS brings back itself "
+                    "does not trip the vehicle's fence action")
     on_mismatch: Literal["refuse", "fix"] = Field(
         "refuse", description="a differing parameter: refuse to fly (with a table) or set it and read it back")
     fence: Literal["required", "best_effort", "off"] = Field(

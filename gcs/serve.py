@@ -367,7 +367,7 @@ def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
 
     async def secure_one(sysid: int, flavour: str) -> OnboardReport:
         return await secure(req, sysid, flavour, g.failsafe, frame.to_geodetic, cfg.region.length,
-                            cfg.region.width, g.geofence_margin_m, g.ceiling_m, g.sysid,
+                            cfg.region.width, g.geofence_margin_m, g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid,
                             timeout_s=g.command_timeout_s)
 
     return secure_one

@@ -33,6 +33,10 @@ TEST_TIMERS = {
     "offboard_loss_timeout": "30.0",  # 3 s of wall time at x10
     "datalink_loss_timeout": "300",  # 30 s of wall time at x10
     "setpoint_expiry_s": "10.0",  # 1 s of wall time at x10
+    # ... and the failsafe policy the GCS checks (and fixes) before take-off must say the same, or it would set
+    # the vehicles' timers back to the demo's ([gcs.failsafe], gcs/onboard_limits.py)
+    "offboard_loss_timeout_s": "30.0",
+    "gcs_loss_timeout_s": "300.0",
 }
 
 

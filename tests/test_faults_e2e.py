@@ -56,6 +56,7 @@ def outage_config(tmp_path, outage_s: float):
     sized = 2.4 * outage_s * SPEEDUP  # vehicle seconds
     text = DEMO.read_text()
     for key, value in (("offboard_loss_timeout", f"{sized:.1f}"), ("datalink_loss_timeout", str(int(sized))),
+                       ("offboard_loss_timeout_s", f"{sized:.1f}"), ("gcs_loss_timeout_s", f"{int(sized)}.0"),
                        ("link_timeout_s", f"{2.0 * outage_s:.1f}")):
         text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
         assert n == 1, f"{key} not found once in {DEMO}"

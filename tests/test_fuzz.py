@@ -149,7 +149,10 @@ def test_fuzzed_detections_never_become_non_finite_positions():
     for _ in range(2000):
         gcs.n = 0  # keep every frame on sysid 1's own port
         gcs.feed([fz.frame(fz.message(511))])  # TARGET_RELATIVE with extreme fields
-    assert gcs.buffer.received > 1000
+    # Every fuzzed detection either stopped at the link boundary (vehicles/inbound.py) or reached the buffer,
+    # which keeps only finite positions: none got lost without being counted.
+    at_boundary = sum(n for k, n in gcs.fleet.inbound.dropped.items() if k.startswith("TARGET_RELATIVE"))
+    assert gcs.buffer.received > 100 and gcs.buffer.received + at_boundary > 1000, (gcs.buffer, at_boundary)
     assert all(math.isfinite(x) and math.isfinite(y) for x, y in gcs.buffer.latest.values()), \
         "a non-finite detection was kept for the tracker"
 

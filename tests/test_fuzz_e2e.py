@@ -54,10 +54,10 @@ def fuzzed(tmp_path_factory):
     # 0.1 s of wall time, less than the scheduling jitter under that load.  What is tested here is the content
     # of the datagrams, so the timeouts get the >= 10x margin the house rules ask for (bench_fuzz keeps the demo's).
     text = DEMO.read_text()
-    for old, new in (("offboard_loss_timeout = 3.0", "offboard_loss_timeout = 20.0"),
-                     ("setpoint_expiry_s = 1.0", "setpoint_expiry_s = 10.0")):
-        assert old in text, old
-        text = text.replace(old, new)
+    # serve_harness.DEMO already has them (TEST_TIMERS: offboard loss 30 s, setpoint expiry 10 s, the failsafe
+    # policy alike); check rather than assume.
+    for needed in ("offboard_loss_timeout = 30.0", "setpoint_expiry_s = 10.0", "offboard_loss_timeout_s = 30.0"):
+        assert needed in text, needed
     config.write_text(text + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
     logs = root / "gcs"
     with gcs_serve(logs, "--steps", "500", config=config) as gcs:

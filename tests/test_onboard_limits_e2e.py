@@ -9,6 +9,7 @@ holds, then lands by itself, ends on the ground disarmed, and none ever leaves t
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -39,13 +40,21 @@ def _wait_truth(path, cond, timeout, what):
 
 
 def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_path):
-    cfg = load_config(DEMO)
+    # The policy under test: hold when the setpoints stop, land 60 vehicle seconds (6 s here) after our last
+    # heartbeat; the GCS sets it on the vehicles before take-off, whatever they booted with.
+    text = DEMO.read_text()
+    for key, value in (("gcs_loss_timeout_s", "60.0"), ("datalink_loss_timeout", "60")):
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
+        assert n == 1, key
+    config = tmp_path / "killed.toml"
+    config.write_text(text)
+    cfg = load_config(config)
     truth = tmp_path / "truth.jsonl"
     rogue = MavClient(sysid=200)
     try:
-        with gcs_serve(tmp_path, "--steps", "20") as gcs:
+        with gcs_serve(tmp_path, "--steps", "20", config=config) as gcs:
             with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}", "--out", rogue.out,
-                       "--truth-log", str(truth)):
+                       "--truth-log", str(truth), config=config):
                 onboard = gcs.wait_for_record("onboard", count=3, timeout=120)
                 assert all(r["fence"] == "verified" and not r["problems"] for r in onboard), onboard
                 gcs.wait_for_record("step", count=2, timeout=180)

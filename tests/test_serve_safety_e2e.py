@@ -57,6 +57,8 @@ def _relay_config(tmp: Path, emulator_ceiling: float | None = None) -> Path:
     if emulator_ceiling is not None:  # the vehicles' own fence higher than the GCS's ceiling
         text = text.replace("ceiling = 120.0\n\n[gcs]", f"ceiling = {emulator_ceiling}\n\n[gcs]")
         assert f"ceiling = {emulator_ceiling}" in text
+        # ... and the policy the GCS gives them before take-off keeps it (else it sets theirs to its own)
+        text = text.replace("[gcs.failsafe]", f"[gcs.failsafe]\nceiling_margin_m = {emulator_ceiling - 120.0}", 1)
     p = tmp / "demo.toml"
     p.write_text(text)
     return p

@@ -50,10 +50,10 @@ def roomy_config(path: Path) -> Path:
     happens without any attack.  What is tested is that the attack changes nothing, so a stall must not.
     """
     text = DEMO.read_text()
-    for old, new in (("offboard_loss_timeout = 3.0", "offboard_loss_timeout = 20.0"),
-                     ("setpoint_expiry_s = 1.0", "setpoint_expiry_s = 10.0")):
-        assert old in text, old
-        text = text.replace(old, new)
+    # serve_harness.DEMO already has them (TEST_TIMERS: offboard loss 30 s, setpoint expiry 10 s, the failsafe
+    # policy alike); check rather than assume.
+    for needed in ("offboard_loss_timeout = 30.0", "setpoint_expiry_s = 10.0", "offboard_loss_timeout_s = 30.0"):
+        assert needed in text, needed
     path.write_text(text)
     return path
 
