@@ -223,6 +223,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
     def lose_link(self, i: int, ticks: int) -> None:
         v = self._fake(i)
         if v.state.link is LinkState.OK:
+            # The GCS knows where a vehicle is from its last message before the silence: one tick of telemetry
+            # first (an overshoot is a jump in this model; a real one is seen on its way, at 10 Hz).
+            self._ticks(1)
             v.state.link = LinkState.LOST
             v.loss_ticks = ticks
 
