@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--serial-outage", action="append", metavar="START:DURATION", default=[],
                    help="a radio fade: nothing crosses from START for DURATION wall seconds (repeatable)")
     p.add_argument("--serial-only", action="store_true", help="the radio is the only link (no UDP output)")
+    p.add_argument("--serial-fade-on-signal", type=float, default=5.0, metavar="SECONDS",
+                   help="kill -USR1 makes every radio fade for this long, from then (default 5)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
     from vehicles.netem.cli import add_proxy_arguments, cmd_proxy
@@ -124,6 +126,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         serial_baud=args.serial_baud,
         serial_outages=tuple(parse_outage(o) for o in args.serial_outage),
         serial_only=args.serial_only,
+        serial_fade_s=args.serial_fade_on_signal,
         signing_key=args.signing_key,
         trust_setup_signing=args.trust_setup_signing,
         autopilot=args.autopilot,
@@ -142,6 +145,7 @@ async def _serve(fleet: Fleet) -> None:  # type: ignore[name-defined]  # noqa: F
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    loop.add_signal_handler(signal.SIGUSR1, fleet.fade_radios)  # a radio fade "now" (--serial-fade-on-signal)
 
     def announce(line: str) -> None:
         print(line, flush=True)

@@ -61,6 +61,7 @@ class FleetSpec:
     serial_baud: int = 57600
     serial_outages: tuple[Outage, ...] = ()  # --serial-outage: radio fades, wall seconds after start
     serial_only: bool = False  # --serial-only: no UDP output at all
+    serial_fade_s: float = 5.0  # --serial-fade-on-signal: how long SIGUSR1 cuts every radio
     signing_key: Path | None = None  # --signing-key: sign and check from boot
     trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
     autopilot: str = "px4"  # sim_vehicles.flavours: px4, ardupilot, generic
@@ -213,6 +214,13 @@ class Fleet:
             if self.truth is not None:
                 self.truth.close()
             self._report()
+
+    def fade_radios(self) -> None:
+        """Every radio fades now for ``serial_fade_s`` (SIGUSR1); nothing if the fleet has none."""
+        for radio in getattr(self, "radios", {}).values():
+            radio.fade(self.spec.serial_fade_s)
+        if getattr(self, "radios", None):
+            log.warning("radios fade for %.1f s (SIGUSR1)", self.spec.serial_fade_s)
 
     def _header(self) -> dict[str, Any]:
         cfg = self.cfg

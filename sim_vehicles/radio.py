@@ -102,6 +102,10 @@ class PtyRadio:
                     os.close(fd)
         self._master = self._slave = -1
 
+    def fade(self, duration_s: float) -> None:
+        """A fade from now on for ``duration_s`` wall seconds (``kill -USR1`` of the fleet, for a test's "mid-mission")."""
+        self.outages = (*self.outages, Outage(self.clock() - self._t0, duration_s))
+
     def in_outage(self) -> bool:
         t = self.clock() - self._t0
         return any(o.covers(t) for o in self.outages)

@@ -54,12 +54,12 @@ class Flight:
 
 
 def fly_emulated(log_dir: Path, autopilot: str, speedup: float, steps: int, *gcs_args: str,
-                 timeout: float = 300.0) -> Flight:
+                 timeout: float = 300.0, config: Path = DEMO) -> Flight:
     """The demo mission against ``sim_vehicles spawn --autopilot A --speedup K`` (3 vehicles)."""
     truth = log_dir / "truth.jsonl"
-    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args) as gcs, \
+    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args, config=config) as gcs, \
             fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
-                  "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
+                  "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth), config=config):
         code = gcs.wait(timeout=timeout)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks)

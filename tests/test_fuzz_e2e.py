@@ -58,7 +58,7 @@ def fuzzed(tmp_path_factory):
     # policy alike); check rather than assume.
     for needed in ("offboard_loss_timeout = 30.0", "setpoint_expiry_s = 10.0", "offboard_loss_timeout_s = 30.0"):
         assert needed in text, needed
-    config.write_text(text + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
+    config.write_text(text.replace("[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1))
     logs = root / "gcs"
     with gcs_serve(logs, "--steps", "500", config=config) as gcs:
         before = fuzz(gcs.port, BEFORE, 1, root / "before.json", hijack_share=0.0)

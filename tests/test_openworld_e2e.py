@@ -9,6 +9,8 @@ the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from openworld_harness import (
     assert_clean_flight,
@@ -17,6 +19,7 @@ from openworld_harness import (
     fly_mavsdk,
     fly_with_monitor,
 )
+from serve_harness import DEMO
 
 pytestmark = pytest.mark.e2e
 
@@ -36,7 +39,11 @@ def test_generic_autopilot_at_real_time(tmp_path):
 
 def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
     # The GCS is told it is PX4, so NAV_TAKEOFF carries 498-506 m AMSL; the vehicle reads it as above home.
-    f = fly_emulated(tmp_path, "generic", 5, 1, "--flavour", "px4")
+    # Climbing at 3 m/s (PX4's default MPC_Z_VEL_MAX_UP; the demo's 8 m/s would add a vehicle second of
+    # reaction at x5 under load to the 2 m allowed below).
+    config = tmp_path / "climb3.toml"
+    config.write_text(re.sub(r"^max_speed_up = .*$", "max_speed_up = 3.0", DEMO.read_text(), count=1, flags=re.M))
+    f = fly_emulated(tmp_path, "generic", 5, 1, "--flavour", "px4", config=config)
     guarded = f.gcs.records("takeoff_guard")
     assert {r["sysid"] for r in guarded} == {1, 2, 3}, f.explain()
     ceiling = 120.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import signal
 import socket
 
 import pytest
@@ -39,10 +40,12 @@ def serial_args(paths: list[str]) -> list[str]:
 def test_udp_and_radio_per_vehicle_survive_a_radio_fade_without_a_link_loss(tmp_path):
     port = free_udp_port()
     truth = tmp_path / "truth.jsonl"
-    # The radios fade for 6 wall seconds (30 vehicle seconds) from 25 s after the fleet starts: mid-mission.
+    # The radios fade for 6 wall seconds (30 vehicle seconds) once the mission has planned twice: mid-mission.
     with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{port}", "--serial",
-               "--serial-outage", "25:6", "--truth-log", str(truth)) as f:
+               "--serial-fade-on-signal", "6", "--truth-log", str(truth)) as f:
         with gcs_serve(tmp_path, "--steps", "10", "--udp", f"127.0.0.1:{port}", *serial_args(radio_paths(f))) as gcs:
+            gcs.wait_for_record("step", count=2, timeout=240)
+            f.proc.send_signal(signal.SIGUSR1)
             code = gcs.wait(timeout=300)
     assert code == 0, gcs.stdout + gcs.stderr[-3000:]
     lost = [r for r in gcs.records("link") if r.get("event") == "lost"]

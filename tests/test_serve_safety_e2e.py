@@ -159,12 +159,12 @@ def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and
 
     def fault(gcs, relay: Relay) -> None:
         relay.wait_for(1)
-        for _ in range(5):
+        for k in range(5):  # five distinct frames of each (an identical copy would be dropped as a duplicate)
             relay.as_vehicle(1, d.MAVLink_target_relative_message(
-                0, 0, 2, float("nan"), 1.0, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0))
+                k, 0, 2, float("nan"), 1.0, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0))
             relay.as_vehicle(1, d.MAVLink_home_position_message(
-                473977420, 85455940, 488000, float("nan"), 0.0, 0.0, [1, 0, 0, 0], 0.0, 0.0, 0.0))
-            relay.as_vehicle(1, d.MAVLink_global_position_int_message(0, 2_000_000_000, 85455940, 500000, 10000,
+                473977420, 85455940, 488000, float("nan"), 0.0, float(k), [1, 0, 0, 0], 0.0, 0.0, 0.0))
+            relay.as_vehicle(1, d.MAVLink_global_position_int_message(k, 2_000_000_000, 85455940, 500000, 10000,
                                                                       0, 0, 0, 0))
         _wait(lambda: len(gcs.records("step")) >= 2, 90, "a second step after the injection")
 
@@ -235,7 +235,9 @@ def cross_min_separation(a: Path, b: Path, stopped: float, resumed: float, slack
 def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
     other = tmp_path / "other.toml"  # same world, vehicle 3 starts 10 m further east
     other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
-    with gcs_serve(tmp_path, "--steps", STEPS) as gcs:
+    # 12 steps: a move lasts about a second at x10 and the mission log is read from disk (flushed every 0.5 s),
+    # so the freeze must have moves left after it, whatever the machine's load makes of the timing.
+    with gcs_serve(tmp_path, "--steps", "12") as gcs:
         out = f"127.0.0.1:{gcs.port}"
         with fleet("--count", "2", "--speedup", SPEEDUP, "--out", out, "--truth-log", str(tmp_path / "a.jsonl")):
             with fleet("--count", "1", "--sysid-start", "3", "--speedup", SPEEDUP, "--out", out,
