@@ -14,7 +14,7 @@ vehicles (one Mavsdk instance each, sysids 1..N) until SIGINT/SIGTERM; ``--truth
 true states in the emulator's truth-log shape.  It prints ``ready`` once all are publishing.
 
 The gaps of the server plugins met on the way (worked around here only, written down in
-NOTES-openworld.md): see :data:`GAPS`.
+docs/open-world.md): see :data:`GAPS`.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ def outage_config(tmp_path, outage_s: float):
     The GCS's ``link_timeout_s`` (wall) and the autopilot's COM_OF_LOSS_T and COM_DL_LOSS_T (vehicle
     seconds) are set above the outage with margin: the vehicles keep flying to their last setpoint
     (each one a hover point in its own layer and column), and nobody is declared lost.  With the
-    demo's 2 s link timeout the same outage makes every vehicle leave the plan: see NOTES-faults.md.
+    demo's 2 s link timeout the same outage makes every vehicle leave the plan: see docs/faults.md.
     """
     sized = 2.4 * outage_s * SPEEDUP  # vehicle seconds
     text = DEMO.read_text()
