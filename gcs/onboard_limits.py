@@ -29,6 +29,9 @@ from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, download
 
 log = logging.getLogger("gcs.onboard")
 
+TRANSFER_ATTEMPTS = 3  # whole fence transfers before a vehicle is refused (each already retries every message)
+MAV_MISSION_OPERATION_CANCELLED = 15
+
 @dataclass
 class OnboardReport:
     """What one vehicle carries: the fence's state, the parameter checks, and why it may not fly."""
@@ -73,11 +76,18 @@ async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, 
         report.fence = "off"
     else:
         fence = inclusion_fence(to_geodetic, length, width, margin)
-        try:
-            await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
-            diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
-        except MissionError as exc:
-            diff = [str(exc)]
+        for attempt in range(TRANSFER_ATTEMPTS):
+            try:
+                await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+                diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
+                break
+            except MissionError as exc:
+                diff = [str(exc)]
+                # Silence, or the vehicle gave the transfer up (a lossy link): the whole transfer again. A
+                # refusal (INVALID, NO_SPACE, UNSUPPORTED, ...) is an answer, and final.
+                if exc.result not in (None, MAV_MISSION_OPERATION_CANCELLED) or attempt + 1 == TRANSFER_ATTEMPTS:
+                    break
+                log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1, exc)
         if not diff:
             report.fence = "verified"
         elif cfg.fence == "best_effort":

@@ -217,3 +217,23 @@ def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
             veh.close(), link.close()
 
     run(body())
+
+
+@pytest.mark.integration
+def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
+    from gcs.config_failsafe import FailsafeConfig
+    from gcs.onboard_limits import secure
+
+    async def body():
+        link, req = await _link()
+        # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
+        veh = await FenceVehicle(drop=lambda n, m: m.get_type().startswith("MISSION") and n < 12).open(link)
+        try:
+            report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255,
+                                  timeout_s=0.1)
+            assert report.fence == "verified" and report.ok, report
+            assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
+        finally:
+            veh.close(), link.close()
+
+    run(body())

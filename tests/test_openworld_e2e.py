@@ -49,8 +49,10 @@ def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
     ceiling = 120.0
     assert f.top_altitude() <= ceiling + 5.0  # the whole flight, from ground truth
     top = f.top_before_offboard()
-    for slot, sysid in enumerate((1, 2, 3)):  # each stopped near its take-off limit (10 m + 4 m per layer + 5 m)
-        assert top[sysid] <= 10.0 + 4.0 * slot + 5.0 + 2.0, top
+    # Each stopped near its take-off limit (10 m + 4 m per layer + 5 m): the guard checks every 50 ms and the
+    # HOLD takes a round trip and the vehicle's braking; 4 m is a vehicle second at 3 m/s plus braking.
+    for slot, sysid in enumerate((1, 2, 3)):
+        assert top[sysid] <= 10.0 + 4.0 * slot + 5.0 + 4.0, top
     assert f.code == 0, f.explain()
     assert f.all_down_and_disarmed()
 
