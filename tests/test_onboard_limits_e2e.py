@@ -120,3 +120,25 @@ def test_an_ardupilot_that_would_ignore_our_heartbeat_is_reported(tmp_path):
     assert code == 5, out[-3000:]
     assert out.count("SYSID_MYGCS") >= 3 and "the only sysid whose heartbeat counts" in out, out[-3000:]
     assert "FENCE_ENABLE" in out and "FS_GCS_ENABLE" in out  # ArduPilot's own names, not PX4's
+
+
+def test_a_restarted_gcs_refuses_an_airborne_fleet_and_says_why(tmp_path):
+    """Without --resume (not built yet) a GCS restarted mid-mission does not take a flying fleet: exit 5, and why."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    first, second = tmp_path / "first", tmp_path / "second"
+    first.mkdir()
+    second.mkdir()
+    with gcs_serve(first, "--steps", "20", "--udp", f"127.0.0.1:{port}") as gcs:
+        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{port}"):
+            gcs.wait_for_record("step", count=1, timeout=180)
+            gcs.proc.send_signal(signal.SIGKILL)
+            gcs.proc.wait(10)
+            with gcs_serve(second, "--steps", "2", "--udp", f"127.0.0.1:{port}") as again:
+                code = again.wait(timeout=120)
+    out = again.stdout + again.stderr
+    assert code == 5, out[-3000:]
+    assert "already armed or in the air" in out and "not taken over" in out and "--resume" in out, out[-3000:]

@@ -251,6 +251,11 @@ class Mission(OperatorCommands, SafetyTick):
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
             if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
                 problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
+        if any(v.state.armed or v.state.in_air for v in self.vehicles):
+            # Most likely a GCS restarted mid-mission: say so, and what the fleet does without us.
+            problems.append("vehicles already flying are not taken over: this GCS takes off its own fleet only "
+                            "(taking an airborne fleet back, --resume, is not built yet); they follow the failsafe "
+                            "policy they were given before take-off (hold, then land after gcs_loss_timeout_s)")
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
         await self._secure_onboard()
