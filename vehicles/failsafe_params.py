@@ -140,8 +140,13 @@ def _param_name(raw: str | bytes) -> str:
     return raw.split("\x00", 1)[0]
 
 
+# Tries per parameter exchange: PX4 and ArduPilot stay silent for a parameter they do not have, so silence is
+# "absent" only after enough tries that a 20 %-each-way lossy link (64 % per round trip) almost never fakes it.
+PARAM_RETRIES = 8
+
+
 async def read_param(req: Requester, sysid: int, name: str, flavour: Flavour, compid: int = 1,
-                     timeout_s: float = 1.0, retries: int = 3) -> tuple[float, int] | None:
+                     timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> tuple[float, int] | None:
     """(value, MAV_PARAM_TYPE) of ``name`` on the vehicle, or None when it never answers (no such parameter)."""
     d = req.link.dialect
     msg = d.MAVLink_param_request_read_message(sysid, compid, name.encode(), -1)
@@ -153,7 +158,7 @@ async def read_param(req: Requester, sysid: int, name: str, flavour: Flavour, co
 
 
 async def set_param(req: Requester, sysid: int, exp: Expected, flavour: Flavour, kind: int | None = None,
-                    compid: int = 1, timeout_s: float = 1.0, retries: int = 3) -> float | None:
+                    compid: int = 1, timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> float | None:
     """PARAM_SET ``exp``; returns the value the vehicle answers with (its read-back), None if it never does."""
     d = req.link.dialect
     kind = exp.kind if kind is None else kind
