@@ -48,7 +48,9 @@ from typing import Any, Protocol
 
 from vehicles.dedup import DuplicateFilter, frame_key
 from vehicles.lograte import LogLimiter
+from vehicles.routes import Peer, Route
 from vehicles.signing import Signing, Verdict, redact
+from vehicles.transports import Wire, _Protocol, _SerialProtocol
 
 log = logging.getLogger("gcs.link")
 
@@ -99,131 +101,6 @@ class LinkStats:
     route_losses: int = 0  # a route fell silent while another still carried the vehicle
     tx_dropped_backlog: int = 0  # frames a serial line could not take in time (its buffer was full)
     per_sysid_rx: dict[int, int] = field(default_factory=dict)
-
-
-@dataclass
-class Route:
-    """One way to a vehicle: a link and, on UDP, the address the vehicle speaks from there."""
-
-    link: str
-    address: Address | None
-    last_heard: float
-    frames: int = 0
-    lost: float = 0.0  # sequence gaps, exponentially forgotten (per about 200 frames)
-    last_seq: dict[int, int] = field(default_factory=dict)  # compid -> last sequence number
-    silent: bool = False  # reported silent (and not heard since)
-
-    def heard(self, seq: int, compid: int, now: float) -> None:
-        self.last_heard = now
-        last = self.last_seq.get(compid)
-        gap = 0 if last is None else (seq - last - 1) % 256
-        self.last_seq[compid] = seq
-        decay = 0.995
-        self.frames = self.frames + 1
-        self.lost = self.lost * decay + (gap if gap < 128 else 0)
-
-    @property
-    def loss(self) -> float:
-        """Estimated share of frames lost on this route recently (0..1)."""
-        window = min(self.frames, 200)
-        return 0.0 if window == 0 else min(1.0, self.lost / (window + self.lost))
-
-
-@dataclass
-class Peer:
-    """A vehicle (sysid) as the link knows it: its routes, one per link it was heard on."""
-
-    routes: dict[str, Route]
-
-    @classmethod
-    def on(cls, link: str, address: Address | None, now: float) -> Peer:
-        return cls({link: Route(link, address, now)})
-
-    @property
-    def address(self) -> Address | None:
-        """The UDP address of its first UDP route (None if it is heard on serial lines only)."""
-        return next((r.address for r in self.routes.values() if r.address is not None), None)
-
-    @property
-    def last_heard(self) -> float:
-        return max(r.last_heard for r in self.routes.values())
-
-    def best(self, now: float, timeout_s: float) -> Route:
-        """The live route with the fewest recent losses (then the freshest); the freshest if none is live."""
-        live = [r for r in self.routes.values() if now - r.last_heard <= timeout_s]
-        if not live:
-            return max(self.routes.values(), key=lambda r: r.last_heard)
-        return min(live, key=lambda r: (round(r.loss, 2), -r.last_heard))
-
-    def live(self, now: float, timeout_s: float) -> list[Route]:
-        return [r for r in self.routes.values() if now - r.last_heard <= timeout_s]
-
-
-class _Wire(Protocol):
-    """A link's way out: a UDP socket (to an address) or a serial line (address ignored)."""
-
-    def write(self, buf: bytes, address: Address | None) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: MavLink, name: str) -> None:
-        self.link, self.name = link, name
-        self.transport: asyncio.DatagramTransport | None = None
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.link._on_datagram(data, (addr[0], addr[1]), self.name)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP port unreachable after a vehicle died: expected, the watchdog reports the loss.
-        log.debug("udp error: %s", exc)
-
-    def write(self, buf: bytes, address: Address | None) -> None:
-        if self.transport is not None and address is not None:
-            self.transport.sendto(buf, address)
-
-    def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
-
-
-class _SerialProtocol(asyncio.Protocol):
-    """A serial line (pyserial-asyncio-fast): a byte stream, framed by the link's stream parser."""
-
-    def __init__(self, link: MavLink, name: str, max_backlog: int) -> None:
-        self.link, self.name, self.max_backlog = link, name, max_backlog
-        self.transport: asyncio.WriteTransport | None = None
-        self.closed = asyncio.get_running_loop().create_future()
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
-
-    def data_received(self, data: bytes) -> None:
-        self.link._on_stream(data, self.name)
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        log.warning("%s closed%s", self.name, f": {exc}" if exc else "")
-        self.transport = None
-        if not self.closed.done():
-            self.closed.set_result(None)
-
-    def write(self, buf: bytes, address: Address | None) -> None:
-        """Queue ``buf``; a radio that cannot keep up drops what would wait longer than its backlog allows."""
-        t = self.transport
-        if t is None or t.is_closing():
-            return
-        if t.get_write_buffer_size() + len(buf) > self.max_backlog:
-            self.link.stats.tx_dropped_backlog += 1
-            return
-        t.write(buf)
-
-    def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
 
 
 def frame_seq(frame: bytes) -> int:
@@ -281,7 +158,7 @@ class MavLink:
         self._parsers: OrderedDict[tuple[str, Address], Any] = OrderedDict()
         self._stream_parsers: dict[str, Any] = {}
         self._handlers: list[Handler] = []
-        self._wires: dict[str, _Wire] = {}  # link name -> its way out, in the order opened
+        self._wires: dict[str, Wire] = {}  # link name -> its way out, in the order opened
         self._udp_names: list[str] = []
         self.dedup = DuplicateFilter()
         self._hijack_warned: dict[int, float] = {}

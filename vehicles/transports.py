@@ -1,0 +1,93 @@
+"""The link's ways out and in: a UDP socket and a serial line, behind one small interface.
+
+Each hands what it receives to the link (``_on_datagram`` for a datagram, ``_on_stream`` for bytes of
+a stream) and writes what the link gives it; the serial one drops a frame rather than let it wait
+longer than its backlog allows (a late setpoint is worse than a lost one).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any, Protocol
+
+log = logging.getLogger("gcs.link")
+
+Address = tuple[str, int]
+
+
+class Receiver(Protocol):
+    """What a transport hands its input to (:class:`vehicles.link.MavLink`)."""
+
+    stats: Any
+
+    def _on_datagram(self, data: bytes, addr: Address, link: str = "") -> None: ...
+
+    def _on_stream(self, data: bytes, link: str) -> None: ...
+
+
+class Wire(Protocol):
+    """A link's way out: a UDP socket (to an address) or a serial line (address ignored)."""
+
+    def write(self, buf: bytes, address: Address | None) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, link: Receiver, name: str) -> None:
+        self.link, self.name = link, name
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.link._on_datagram(data, (addr[0], addr[1]), self.name)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable after a vehicle died: expected, the watchdog reports the loss.
+        log.debug("udp error: %s", exc)
+
+    def write(self, buf: bytes, address: Address | None) -> None:
+        if self.transport is not None and address is not None:
+            self.transport.sendto(buf, address)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+
+class _SerialProtocol(asyncio.Protocol):
+    """A serial line (pyserial-asyncio-fast): a byte stream, framed by the link's stream parser."""
+
+    def __init__(self, link: Receiver, name: str, max_backlog: int) -> None:
+        self.link, self.name, self.max_backlog = link, name, max_backlog
+        self.transport: asyncio.WriteTransport | None = None
+        self.closed = asyncio.get_running_loop().create_future()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def data_received(self, data: bytes) -> None:
+        self.link._on_stream(data, self.name)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        log.warning("%s closed%s", self.name, f": {exc}" if exc else "")
+        self.transport = None
+        if not self.closed.done():
+            self.closed.set_result(None)
+
+    def write(self, buf: bytes, address: Address | None) -> None:
+        """Queue ``buf``; a radio that cannot keep up drops what would wait longer than its backlog allows."""
+        t = self.transport
+        if t is None or t.is_closing():
+            return
+        if t.get_write_buffer_size() + len(buf) > self.max_backlog:
+            self.link.stats.tx_dropped_backlog += 1
+            return
+        t.write(buf)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
