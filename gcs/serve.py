@@ -446,11 +446,22 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             ready.set_result(addr)
 
         async def watchdog() -> None:
+            """Silent vehicles are lost -- but not for a silence of our own making.  When this process
+            itself stalled (the machine was busy: the loop woke us late), the datagrams that queued in
+            the socket meanwhile are read first: the round is skipped once, then judged."""
             period = min(0.25, g.link_timeout_s / 4)
+            due, skipped = loop.time(), False
             while True:
-                fleet.watchdog()
-                for sysid, name, silent in link.check_routes():  # one of several links: a warning, not a loss
-                    mlog.record("route", sysid=sysid, link=name, event="silent" if silent else "heard")
+                late = loop.time() - due
+                if late > period and not skipped:
+                    skipped = True
+                    log.debug("watchdog woke %.2f s late: reading the backlog before judging links", late)
+                else:
+                    skipped = False
+                    fleet.watchdog()
+                    for sysid, name, silent in link.check_routes():  # one of several links: a warning, not a loss
+                        mlog.record("route", sysid=sysid, link=name, event="silent" if silent else "heard")
+                due = loop.time() + period
                 await asyncio.sleep(period)
 
         async def flusher() -> None:

@@ -264,7 +264,7 @@ async def run(count: int, gcs: str, truth: Path | None, spacing: float) -> None:
                 if tick % 2 == 0:
                     v.publish(now, slow=tick % 10 == 0)
             if out:
-                out.write(json.dumps({"tick": tick, "t": round(now - t0, 3), "vehicles": [
+                out.write(json.dumps({"tick": tick, "t": round(now - t0, 3), "wall": round(time.time(), 3), "vehicles": [
                     {"sysid": b.sysid, "pos": [round(c, 3) for c in b.pos], "armed": b.armed, "mode": b.mode}
                     for b in bodies]}) + "\n")
                 if tick % 20 == 0:

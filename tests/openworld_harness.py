@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Self
 
 from serve_harness import DEMO, Gcs, fleet, gcs_serve, read_truth
+from vehicles.clock import WINDOW_S
 
 
 @dataclass
@@ -65,16 +66,35 @@ def fly_emulated(log_dir: Path, autopilot: str, speedup: float, steps: int, *gcs
     return Flight(gcs, code, log_dir, ticks)
 
 
-def assert_clean_flight(f: Flight, true_speed: float) -> None:
-    """The issue's done-when for one flight: exit 0, no spurious reboot, clock within 10 %, all down."""
+def emulator_speed(ticks: list[dict], wall_end: float, span_s: float = WINDOW_S) -> float:
+    """How fast the emulator's simulated time really ran over the ``span_s`` wall seconds before ``wall_end``.
+
+    Its ``--speedup`` is an upper bound: on a busy machine simulated time dilates (sim_vehicles/pacing.py),
+    so the vehicles' clock -- the thing the GCS estimates -- runs slower than asked, and the truth log's
+    (simulated t, wall) pairs say by how much.
+    """
+    window = [r for r in ticks if wall_end - span_s <= r["wall"] <= wall_end]
+    assert len(window) >= 2 and window[-1]["wall"] > window[0]["wall"], f"no emulator ticks before {wall_end}"
+    return (window[-1]["t"] - window[0]["t"]) / (window[-1]["wall"] - window[0]["wall"])
+
+
+def assert_clean_flight(f: Flight, nominal_speed: float) -> None:
+    """The issue's done-when for one flight: exit 0, no spurious reboot, clock within 10 %, all down.
+
+    The clock is held against the speed the emulator really ran at over the estimator's window (at most
+    ``nominal_speed``; less when the machine made it dilate), at the mission's start and at its end.
+    """
     assert f.code == 0, f.explain()
     s = f.summary
     assert s["reboots"] == {}, s["reboots"]
     assert "rebooted" not in f.gcs_log
     assert [r for r in f.gcs.records("link") if r["event"] == "rebooted"] == []
-    start_scale = f.gcs.records("vehicles")[0]["clock_scale"]
-    for scale in (start_scale, s["vehicle_clock"]["scale"]):
-        assert abs(scale - true_speed) <= 0.1 * true_speed, (scale, true_speed, s["vehicle_clock"])
+    start = f.gcs.records("vehicles")[0]
+    end_wall = (f.log_dir / "summary.json").stat().st_mtime
+    for scale, wall in ((start["clock_scale"], start["wall"]), (s["vehicle_clock"]["scale"], end_wall)):
+        true_speed = emulator_speed(f.ticks, wall)
+        assert true_speed <= 1.02 * nominal_speed, (true_speed, nominal_speed)
+        assert abs(scale - true_speed) <= 0.1 * true_speed, (scale, true_speed, nominal_speed, s["vehicle_clock"])
     assert f.all_down_and_disarmed(), f.ticks[-1]["vehicles"]
 
 

@@ -150,7 +150,9 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
     left_at = gcs.records("left")[0]["wall"]
     back_at = gcs.records("rejoined")[0]["wall"]
     assert any(r["sysids"] == [1, 2] for r in steps if left_at < r["wall"] < back_at)
-    assert steps[-1]["sysids"] == [1, 2, 3]  # planned with it again
+    history = [(r["kind"], r.get("event") or r.get("reason"), r.get("sysid"), r.get("sysids"))
+               for r in gcs.records() if r["kind"] in ("link", "left", "rejoined", "step")]
+    assert steps[-1]["sysids"] == [1, 2, 3], history  # planned with it again
     assert code == 0, gcs.stdout + gcs.stderr[-2000:]  # and everyone, sysid 3 included, landed
 
 
