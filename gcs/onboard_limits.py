@@ -69,14 +69,26 @@ class OnboardReport:
 
 async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, to_geodetic: ToGeodetic,
                  length: float, width: float, margin: float, ceiling_m: float, gcs_sysid: int,
-                 timeout_s: float = 1.0) -> OnboardReport:
-    """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring."""
+                 timeout_s: float = 1.0, verify_first: bool = False) -> OnboardReport:
+    """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring.
+
+    ``verify_first`` (a resumed mission, the vehicle in the air): the fence on board is read first and
+    uploaded again only if it differs; the parameters are only ever written where they differ."""
     report = OnboardReport(sysid, flavour)
     if cfg.fence == "off":
         report.fence = "off"
     else:
         fence = inclusion_fence(to_geodetic, length, width, margin)
-        for attempt in range(TRANSFER_ATTEMPTS):
+        if verify_first:
+            try:
+                on_board = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
+            except MissionError as exc:
+                on_board = [str(exc)]
+            if not on_board:
+                report.fence = "verified (already on board)"
+            else:
+                log.warning("sysid %d: the fence on board differs (%s): uploading it again", sysid, "; ".join(on_board))
+        for attempt in range(0 if report.fence.startswith("verified") else TRANSFER_ATTEMPTS):
             try:
                 await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
                 diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
@@ -88,7 +100,9 @@ async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, 
                 if exc.result not in (None, MAV_MISSION_OPERATION_CANCELLED) or attempt + 1 == TRANSFER_ATTEMPTS:
                     break
                 log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1, exc)
-        if not diff:
+        if report.fence.startswith("verified"):
+            pass
+        elif not diff:
             report.fence = "verified"
         elif cfg.fence == "best_effort":
             report.fence = "not carried (best effort): " + "; ".join(diff)

@@ -29,6 +29,7 @@ from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
 from gcs.config import Config, ConfigError, load_live_config
 from gcs.config_gcs import check_envelope
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
+from gcs.mission.journal import Journal, JournalError, config_differences, config_hash, load_journal
 from gcs.mission.setpoints import SetpointStreams
 from gcs.onboard_limits import OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
@@ -111,6 +112,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicles", type=int, help="number of vehicles to fly (mission.mavs)")
     p.add_argument("--steps", type=int, help="planning steps (mission.steps)")
     p.add_argument("--log-dir", help="where mission.tlog, mission.jsonl and summary.json go (default logs/serve-TIME)")
+    p.add_argument("--resume", metavar="LOGDIR", help="take back the airborne fleet of the mission logged in LOGDIR "
+                   "(a GCS that crashed): no take-off, the step and tracker from its journal, appending to its "
+                   "logs; its config is the journal's (a --config or config flag given must be the same)")
     p.add_argument("--seed", type=int, help="seed of the tracker's guesses and the start nodes (simulation.seed)")
     p.add_argument("--adapter", choices=["pymavlink", "mavsdk"], help="adapter of every vehicle (gcs.adapter)")
     p.add_argument("--frame", choices=["local", "global"], help="setpoint frame (gcs.frame)")
@@ -156,6 +160,44 @@ def load_serve_config(args: argparse.Namespace) -> Config:
         {dotted: getattr(args, name, None) for name, dotted in SERVE_OVERRIDES.items()},
         {dotted: f"--{name.replace('_', '-')}" for name, dotted in SERVE_OVERRIDES.items()},
     )
+    return check_serve_config(cfg)
+
+
+def resume_config(args: argparse.Namespace) -> tuple[Journal, Config, Path]:
+    """``--resume LOGDIR``: its journal, the mission's config and the log dir, or a ConfigError saying why not."""
+    from pydantic import ValidationError
+
+    log_dir = Path(args.resume)
+    if args.log_dir is not None and Path(args.log_dir).resolve() != log_dir.resolve():
+        raise ConfigError(f"--log-dir {args.log_dir} with --resume {args.resume}: a resumed mission appends to "
+                          "its own logs; give --resume alone")
+    try:
+        journal = load_journal(log_dir)
+    except JournalError as exc:
+        raise ConfigError(f"--resume {args.resume}: {exc}") from None
+    if journal.ended is not None:
+        raise ConfigError(f"--resume {args.resume}: the mission already ended after step {journal.state.step + 1} "
+                          f"(exit {journal.ended.get('code')}: {journal.ended.get('reason')}): nothing to resume")
+    if args.config is not None or any(getattr(args, name, None) is not None for name in SERVE_OVERRIDES):
+        cfg = load_serve_config(args)
+        now = cfg.model_dump(mode="json")
+        if config_hash(now) != journal.config_hash:
+            raise ConfigError(f"--resume {args.resume}: this config (hash {config_hash(now)}) is not the one the "
+                              f"mission flew ({journal.config_hash}): "
+                              + "; ".join(config_differences(journal.config, now))
+                              + " -- give the first run's --config and flags, or none (the journal's config is used)")
+        return journal, cfg, log_dir
+    try:
+        cfg = Config.model_validate(journal.config)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        raise ConfigError(f"--resume {args.resume}: the journal's config is not valid: "
+                          f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}") from None
+    return journal, check_serve_config(cfg), log_dir
+
+
+def check_serve_config(cfg: Config) -> Config:
+    """What ``gcs serve`` refuses beyond the schema: planner, envelope, secrets, roster, signing key."""
     from gcs.model.planners import PLANNERS
 
     if cfg.planner.name not in PLANNERS:
@@ -194,10 +236,14 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    cfg = load_serve_config(args)
+    journal = None
+    if getattr(args, "resume", None):
+        journal, cfg, log_dir = resume_config(args)
+    else:
+        cfg = load_serve_config(args)
+        log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / time.strftime("serve-%Y%m%d-%H%M%S")
     serial = [parse_serial(v) for v in args.serial or []]
     udp = [parse_udp(v) for v in args.udp or ([] if serial else ["127.0.0.1:14550"])]
-    log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / time.strftime("serve-%Y%m%d-%H%M%S")
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -206,7 +252,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     host, port = udp[0] if udp else (None, 0)
     outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True),
-                                extra_udp=udp[1:], serial=serial))
+                                extra_udp=udp[1:], serial=serial, journal=journal))
     print(format_outcome(outcome))
     return outcome.code
 
@@ -365,23 +411,29 @@ def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
     """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
     g = cfg.gcs
 
-    async def secure_one(sysid: int, flavour: str) -> OnboardReport:
+    async def secure_one(sysid: int, flavour: str, verify_first: bool = False) -> OnboardReport:
         return await secure(req, sysid, flavour, g.failsafe, frame.to_geodetic, cfg.region.length,
                             cfg.region.width, g.geofence_margin_m, g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid,
-                            timeout_s=g.command_timeout_s)
+                            timeout_s=g.command_timeout_s, verify_first=verify_first)
 
     return secure_one
 
 
 async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status: bool = False,
                 ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None,
-                extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = ()) -> Outcome:
+                extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = (),
+                journal: Journal | None = None) -> Outcome:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
-    :class:`Outcome` (never raises on a bad packet)."""
+    :class:`Outcome` (never raises on a bad packet).  With ``journal`` (``--resume``) the mission takes its
+    airborne fleet back and both logs are appended to (a torn last record cut off first)."""
     g = cfg.gcs
     dialect = open_dialect()
-    tlog = TlogWriter(log_dir / "mission.tlog")
-    mlog = MissionLog(log_dir / "mission.jsonl")
+    resuming = journal is not None
+    tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
+    mlog = MissionLog(log_dir / "mission.jsonl", append=resuming)
+    if resuming and (tlog.repaired or mlog.repaired):
+        log.warning("resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
+                    tlog.repaired, mlog.repaired)
     vclock = VehicleClock(fixed=g.vehicle_clock)
     from gcs.keys import signing_from_config
 
@@ -411,8 +463,12 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         log.info("listening on %s", ", ".join(listening))
         if announce is not None:
             announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
-        mlog.record("start", listen=list(addr) if addr else None, links=listening,
-                    config=cfg.model_dump(mode="json"))
+        dump = cfg.model_dump(mode="json")
+        mlog.record("start", listen=list(addr) if addr else None, links=listening, config=dump,
+                    config_hash=config_hash(dump),
+                    resume=None if journal is None else {"from_step": journal.state.step + 1, "run": journal.runs + 1,
+                                                         "repaired_bytes": {"tlog": tlog.repaired,
+                                                                            "journal": mlog.repaired}})
         fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
         link.add_handler(fleet.feed)
         if g.forward:
@@ -425,6 +481,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
+        mission.resume = journal
         mission.routes_of = link.routes_of
         ops = await open_bridges(cfg, mission, announce)
         roster = mission.roster

@@ -35,6 +35,7 @@ from gcs.config import Config
 from gcs.mission.command import Commander
 from gcs.mission.deconflict import hover_points, slot_offsets
 from gcs.mission.ending import finish
+from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
 from gcs.mission.operators import OperatorCommands
@@ -52,6 +53,7 @@ from gcs.mission.outcome import (
     StepReport,
 )
 from gcs.mission.planning import LivePlanner
+from gcs.mission.resume import take_back
 from gcs.mission.setpoints import SetpointStreams
 from gcs.mission.tick import SafetyTick
 from gcs.model.randomness import run_streams
@@ -111,7 +113,7 @@ class Mission(OperatorCommands, SafetyTick):
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
         # Injected by gcs serve: (sysid, flavour) -> OnboardReport (fence uploaded, failsafes checked).
-        self.secure_vehicle: Callable[[int, str], Coroutine[Any, Any, OnboardReport]] | None = None
+        self.secure_vehicle: Callable[[int, str, bool], Coroutine[Any, Any, OnboardReport]] | None = None
         self.onboard: dict[int, OnboardReport] = {}
         # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
@@ -126,6 +128,12 @@ class Mission(OperatorCommands, SafetyTick):
         self._retaking: dict[int, float] = {}  # sysid -> until when a retake (offboard again) may take
         streams.on_expired = self._on_expired
         self.started = clock()
+        # --resume (gcs/mission/resume.py): the journal to go on from, set by gcs serve before run()
+        self.resume: Journal | None = None
+        self.resumed_from: ResumeState | None = None
+        self.stay_out: set[int] = set()  # taken over by its autopilot or on the ground at the resume: never rejoins
+        self.counters_before: dict[str, float | int | None] = {}  # the journal's running counters (earlier runs)
+        self.config_hash = config_hash(cfg.model_dump(mode="json"))
 
     # -------------------------------------------------------------- control
     def request_end(self, reason: str) -> None:
@@ -180,11 +188,15 @@ class Mission(OperatorCommands, SafetyTick):
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
         try:
-            await self._wait_for_vehicles()
-            await self._preflight()
-            await self._take_off()
+            if self.resume is None:
+                await self._wait_for_vehicles()
+                await self._preflight()
+                await self._take_off()
+                first = 0
+            else:  # no arming, no take-off: the fleet is in the air (gcs/mission/resume.py)
+                first = await take_back(self, self.resume)
             if not self._end.is_set():
-                await self._fly_plan()
+                await self._fly_plan(first)
         except MissionAbort as exc:
             if exc.code in (EXIT_NO_VEHICLES, EXIT_PREFLIGHT):
                 self.record("end", code=exc.code, reason=exc.reason)
@@ -235,8 +247,8 @@ class Mission(OperatorCommands, SafetyTick):
             self.slot[sysid] = i
             self.streams.add(v)
         await asyncio.gather(*(v.prepare(self.g.telemetry_hz) for v in self.vehicles))
-        self.record("vehicles", sysids=chosen, adapters={v.sysid: v.name for v in self.vehicles},
-                    clock_scale=self.vclock.scale)
+        self.record("vehicles", sysids=chosen, slots=self.slot, uids={v.sysid: v.state.uid for v in self.vehicles},
+                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale)
 
     async def _preflight(self) -> None:
         self.set_phase("pre-flight checks")
@@ -253,20 +265,24 @@ class Mission(OperatorCommands, SafetyTick):
                 problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
         if any(v.state.armed or v.state.in_air for v in self.vehicles):
             # Most likely a GCS restarted mid-mission: say so, and what the fleet does without us.
-            problems.append("vehicles already flying are not taken over: this GCS takes off its own fleet only "
-                            "(taking an airborne fleet back, --resume, is not built yet); they follow the failsafe "
-                            "policy they were given before take-off (hold, then land after gcs_loss_timeout_s)")
+            problems.append("vehicles already flying are not taken over by a new mission: if they fly a mission "
+                            "of this GCS that stopped (a crash, kill -9), take them back with `gcs serve --resume "
+                            "<the log dir of that mission>` before their datalink-loss timeout; until then they "
+                            "follow the failsafe policy they were given before take-off (hold, then "
+                            f"{self.g.failsafe.on_gcs_loss} after gcs_loss_timeout_s)")
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
         await self._secure_onboard()
         self.planner.warm_up()
 
-    async def _secure_onboard(self) -> None:
-        """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py)."""
+    async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
+        """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
+        ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
         if self.secure_vehicle is None:
             return
-        self.set_phase("uploading fence, checking failsafes")
-        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour) for v in self.vehicles))
+        self.set_phase("checking fence and failsafes" if verify_first else "uploading fence, checking failsafes")
+        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour, verify_first)
+                                         for v in (self.vehicles if vehicles is None else vehicles)))
         for r in reports:
             self.onboard[r.sysid] = r
             self.record("onboard", **r.as_record())
@@ -314,15 +330,20 @@ class Mission(OperatorCommands, SafetyTick):
         self.flying = True
 
     # ----------------------------------------------------------------- plan
-    async def _fly_plan(self) -> None:
-        spec = MissionSpec.from_config(self.cfg)
-        start = start_nodes(spec, run_streams(self.cfg.simulation.seed, 0).start)
-        for veh in self.vehicles:
-            self.nodes[veh.sysid] = int(start[self.slot[veh.sysid]])
-        self.set_phase("flying to start nodes")
+    async def _fly_plan(self, first: int = 0) -> None:
+        """Steps ``first`` .. steps - 1; a resumed mission (``first`` > 0) regroups from where each vehicle
+        is to the nodes the journal assigned, then goes on as if it had not stopped."""
+        if first == 0:
+            spec = MissionSpec.from_config(self.cfg)
+            start = start_nodes(spec, run_streams(self.cfg.simulation.seed, 0).start)
+            for veh in self.vehicles:
+                self.nodes[veh.sysid] = int(start[self.slot[veh.sysid]])
+            self.set_phase("flying to start nodes")
+        else:
+            self.set_phase(f"resumed: regrouping to the nodes of step {first + 1}")
         await self._move(self.nodes)
         last_instant = None
-        for t in range(self.cfg.mission.steps):
+        for t in range(first, self.cfg.mission.steps):
             if self._end.is_set():
                 break
             self.step = t
@@ -332,7 +353,7 @@ class Mission(OperatorCommands, SafetyTick):
                     break
             self._rejoin()
             step_start = self.clock()
-            if t > 0:
+            if t > first:
                 self.phase = f"step {t + 1}/{self.cfg.mission.steps}: moving"
                 await self._move(self.nodes)
             self.phase = f"step {t + 1}/{self.cfg.mission.steps}: observing"
@@ -354,6 +375,8 @@ class Mission(OperatorCommands, SafetyTick):
             vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
             now = self.clock()
             dt = 0.0 if last_instant is None else (now - last_instant) * self.vclock.scale
+            if last_instant is None and self.resumed_from is not None:
+                dt = self._resumed_dt(vehicle_time)
             last_instant = now
             current = np.array([self.nodes[s] for s in plan], dtype=np.int64)
             last_detection = self.buffer.last_at
@@ -369,9 +392,44 @@ class Mission(OperatorCommands, SafetyTick):
             self.believed_g = out.believed_g
             for s, k in zip(plan, out.nodes):
                 self.nodes[s] = int(k)
+            self._journal(t, vehicle_time)
             self._notify(self.on_step, self._report(t, alpha, plan, current, out))
         if self.end_reason is None:
             self.end_reason = f"{self.cfg.mission.steps} steps done"
+
+    def _resumed_dt(self, vehicle_time: float) -> float:
+        """The first resumed step predicts over the vehicles' own time since the journalled step (the crash
+        included); a clock that went back (a reboot) or is unknown falls back to one nominal step."""
+        was = self.resumed_from.vehicle_time if self.resumed_from is not None else None
+        if was is not None and vehicle_time > was:
+            return round(vehicle_time - was, 3)
+        log.warning("resumed: vehicle time %.1f s not after the journal's %s: predicting one nominal step",
+                    vehicle_time, was)
+        return self.cfg.mission.step_seconds
+
+    def _journal(self, t: int, vehicle_time: float) -> None:
+        """The resume state after step ``t`` (gcs/mission/journal.py): written after its step record."""
+        snap = self.planner.snapshot()
+        self.record(STATE_KIND, config_hash=self.config_hash, step=t, steps=self.cfg.mission.steps,
+                    sysids=[v.sysid for v in self.vehicles], uids={v.sysid: v.state.uid for v in self.vehicles},
+                    nodes=dict(self.nodes), out_of_plan=dict(self.out_of_plan), vehicle_time=vehicle_time,
+                    counters=self._counters(), **snap)
+
+    def _counters(self) -> dict[str, float | int | None]:
+        """The summary's running counters over every run of the mission (earlier runs: from the journal)."""
+        before = self.counters_before
+        mon = self.monitor.summary()
+        now: dict[str, float | int | None] = {
+            "detections": self.buffer.used,
+            "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
+            "fence_clamps": self.commander.clamps, "safety_holds": self.commander.holds,
+            "safety_unresolved_ticks": self.commander.unresolved,
+            "time_below_separation_s": mon["time_below_separation_s"], "separation_events": mon["separation_events"],
+        }
+        out = {k: (v or 0) + (before.get(k) or 0) for k, v in now.items()}
+        seps = [x for x in (mon["min_measured_separation_m"], before.get("min_measured_separation_m")) if x is not None]
+        out["min_measured_separation_m"] = min(seps) if seps else None
+        return out
 
     async def _hold(self) -> None:
         """Paused: no planning, every vehicle keeps its current setpoint, streamed and renewed.
@@ -484,8 +542,15 @@ class Mission(OperatorCommands, SafetyTick):
         self.tick()
 
     def summary(self) -> dict:
+        """The mission's summary; after ``--resume`` it covers every run: ``steps``, ``believed_g`` and the
+        counters add the journal's (earlier runs, up to their last journalled step) to this run's."""
         mon = self.monitor.summary()
-        return {
+        total = self._counters()
+        resumed = None if self.resumed_from is None else {
+            "runs": (self.resume.runs if self.resume is not None else 1) + 1, "from_step": self.resumed_from.step + 1,
+            "taken_back": sorted(set(self.slot) - self.stay_out), "stayed_out": sorted(self.stay_out),
+            "earlier_runs": self.counters_before}
+        out = {
             "steps": self.planner.steps,
             "believed_g": self.planner.believed_g_mean,
             "vehicles": [v.sysid for v in self.vehicles],
@@ -502,4 +567,11 @@ class Mission(OperatorCommands, SafetyTick):
             "inbound_dropped": dict(self.fleet.inbound.dropped),
             "failure": self.failure,
             "end_reason": self.end_reason,
+            "resumed": resumed,
         }
+        if resumed is not None:
+            out.update({k: total[k] for k in ("detections", "setpoints_expired", "fence_clamps", "safety_holds",
+                                              "safety_unresolved_ticks", "time_below_separation_s",
+                                              "separation_events", "min_measured_separation_m")})
+            out["min_clearance_m"] = total["min_measured_separation_m"]
+        return out

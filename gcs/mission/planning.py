@@ -57,6 +57,7 @@ class LivePlanner:
         self.streams = run_streams(cfg.simulation.seed, 0)
         self.steps = 0
         self.believed_sum = 0.0
+        self.last_seen = np.full(self.targets, -1, dtype=np.int64)  # the step of each target's last detection
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) the planner and the tracker before anything flies,
@@ -80,6 +81,7 @@ class LivePlanner:
         ids = np.array(sorted(t for t in detections if 0 <= t < self.targets), dtype=np.int64)
         z = np.array([detections[int(t)] for t in ids], dtype=float).reshape(-1, 2)
         self.tracker.update_all(Measurements(np.zeros(ids.size, dtype=np.int64), ids, z))
+        self.last_seen[ids] = self.steps
         occ = occupancy(tree, nodes)
         if self.tracker.seen.all():  # as offline: once every target is seen, no more guesses are drawn
             guesses = np.zeros((1, self.targets, GUESSES, 2))
@@ -105,6 +107,34 @@ class LivePlanner:
             believed_observed=int(cov.observed.sum()),
             detections_used=int(ids.size),
         )
+
+    def snapshot(self) -> dict:
+        """Everything a restarted mission needs to go on planning exactly as this one would (plain values)."""
+        t = self.tracker
+        return {
+            "tracker": {"mean": t.mean[0].tolist(), "cov": t.cov[0].tolist(), "seen": t.seen[0].tolist(),
+                        "last_seen": self.last_seen.tolist()},
+            "rng": {"tracker": self.streams.tracker.bit_generator.state,
+                    "planner": self.streams.planner.bit_generator.state},
+            "planner_steps": self.steps, "believed_sum": self.believed_sum, "alpha": self.alpha,
+        }
+
+    def restore(self, tracker: dict, rng: dict, planner_steps: int, believed_sum: float, alpha: float) -> None:
+        """Take back a :meth:`snapshot` (as the journal holds it); shapes are checked, nothing half-restored."""
+        mean = np.asarray(tracker["mean"], dtype=float)
+        cov = np.asarray(tracker["cov"], dtype=float)
+        seen = np.asarray(tracker["seen"], dtype=bool)
+        last = np.asarray(tracker["last_seen"], dtype=np.int64)
+        b = self.targets
+        if mean.shape != (b, 4) or cov.shape != (b, 3) or seen.shape != (b,) or last.shape != (b,):
+            raise ValueError(f"tracker state of shapes {mean.shape}, {cov.shape}, {seen.shape}, {last.shape}: "
+                             f"this mission has {b} targets")
+        t_state, p_state = dict(rng["tracker"]), dict(rng["planner"])
+        self.streams.tracker.bit_generator.state = t_state  # raises on a state of another generator
+        self.streams.planner.bit_generator.state = p_state
+        self.tracker.mean[0], self.tracker.cov[0], self.tracker.seen[0] = mean, cov, seen
+        self.last_seen = last
+        self.steps, self.believed_sum, self.alpha = int(planner_steps), float(believed_sum), float(alpha)
 
     @property
     def believed_g_mean(self) -> float:

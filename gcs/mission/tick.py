@@ -135,7 +135,7 @@ class SafetyTick:
         """
         for veh in self.vehicles:
             s = veh.sysid
-            if s in self.in_plan or s not in self.out_of_plan:
+            if s in self.in_plan or s not in self.out_of_plan or s in self.stay_out:
                 continue
             if not (self.alive(s) and veh.state.in_air and veh.state.armed):
                 continue
