@@ -112,9 +112,6 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicles", type=int, help="number of vehicles to fly (mission.mavs)")
     p.add_argument("--steps", type=int, help="planning steps (mission.steps)")
     p.add_argument("--log-dir", help="where mission.tlog, mission.jsonl and summary.json go (default logs/serve-TIME)")
-    p.add_argument("--resume", metavar="LOGDIR", help="take back the airborne fleet of the mission logged in LOGDIR "
-                   "(a GCS that crashed): no take-off, the step and tracker from its journal, appending to its "
-                   "logs; its config is the journal's (a --config or config flag given must be the same)")
     p.add_argument("--seed", type=int, help="seed of the tracker's guesses and the start nodes (simulation.seed)")
     p.add_argument("--adapter", choices=["pymavlink", "mavsdk"], help="adapter of every vehicle (gcs.adapter)")
     p.add_argument("--frame", choices=["local", "global"], help="setpoint frame (gcs.frame)")
@@ -232,6 +229,9 @@ def credentials(cfg: Config) -> Credentials:
 def add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="fly the planner over MAVLink (the live ground station)")
     add_serve_arguments(p)
+    p.add_argument("--resume", metavar="LOGDIR", help="take back the airborne fleet of the mission logged in LOGDIR "
+                   "(a GCS that crashed): no take-off, the step and tracker from its journal, appending to its "
+                   "logs; its config is the journal's (a --config or config flag given must be the same)")
     p.set_defaults(handler=cmd_serve)
 
 

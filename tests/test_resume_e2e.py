@@ -1,0 +1,97 @@
+"""Crash and resume, end to end: ``kill -9`` of ``gcs serve`` at a random step, then ``gcs serve --resume``.
+
+Real processes on loopback (``gcs serve`` twice on one UDP port, ``sim_vehicles spawn --speedup 10``
+with its ground truth).  The first GCS is killed with SIGKILL once a seeded random number of steps
+is journalled; the vehicles hold (offboard-loss failsafe after 3 s of wall time, serve_harness's
+TEST_TIMERS) and would land after 30 s of wall time without a GCS.  ``gcs serve --resume LOGDIR``
+then takes them back.  Required: exit 0; every vehicle on the ground and disarmed (ground truth);
+no NAV_TAKEOFF sent by the second run (its part of the tlog, after the kill); the journal's steps go
+on from the last journalled one, none repeated but the one in flight at the kill; the separation on
+the ground truth never below ``separation_m``; the summary covers the whole mission.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import socket
+import time
+
+import pytest
+from pymavlink import mavutil
+from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
+
+from gcs.config import load_config
+
+pytestmark = pytest.mark.e2e
+
+STEPS = 6
+NAV_TAKEOFF = 22
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _takeoffs(tlog, after: float | None = None, before: float | None = None) -> list[tuple[float, int, str]]:
+    """(time, target sysid, type) of every NAV_TAKEOFF command in the tlog between the two wall times."""
+    out = []
+    mlog = mavutil.mavlink_connection(str(tlog), dialect="common")
+    while True:
+        m = mlog.recv_match(type=["COMMAND_LONG", "COMMAND_INT"])
+        if m is None:
+            break
+        ts = m._timestamp
+        if m.command == NAV_TAKEOFF and (after is None or ts > after) and (before is None or ts < before):
+            out.append((ts, m.target_system, m.get_type()))
+    return out
+
+
+def test_kill_9_then_resume_finishes_the_mission_without_a_second_takeoff(tmp_path):
+    seed = random.randrange(1 << 30)
+    kill_after = random.Random(seed).randint(1, 3)  # journalled steps before the kill
+    print(f"seed {seed}: kill -9 after {kill_after} journalled steps of {STEPS}")
+    cfg = load_config(DEMO)
+    port = _free_udp_port()
+    logs, truth = tmp_path / "logs", tmp_path / "truth.jsonl"
+    with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{port}", "--truth-log", str(truth)):
+        with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}") as first:
+            first.wait_for_record("state", count=kill_after, timeout=180)
+            first.proc.send_signal(signal.SIGKILL)
+            first.proc.wait(10)
+            killed = time.time()  # every frame of the first run is older, every frame of the second newer
+        journalled = [r["step"] for r in first.records("state")]
+        with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", "--resume", str(logs)) as again:
+            code = again.wait(timeout=180)
+        out = again.stdout + again.stderr
+        assert code == 0, f"seed {seed}: exit {code}\n{out[-3000:]}"
+    _, ticks = read_truth(truth)
+    last = ticks[-1]["vehicles"]
+    assert all(v["pos"][2] == 0.0 and not v["armed"] for v in last), f"seed {seed}: not all down: {last}"
+
+    records = again.records()
+    resumed = [r for r in records if r["kind"] == "resumed"]
+    assert len(resumed) == 1, resumed
+    second_start = resumed[0]["wall"]
+    # the tlog: the first run took off (the reader finds NAV_TAKEOFF), the second run never did
+    tlog = logs / "mission.tlog"
+    assert {s for _, s, _ in _takeoffs(tlog, before=killed)} == {1, 2, 3}, f"seed {seed}: first run's take-offs"
+    assert _takeoffs(tlog, after=killed) == [], f"seed {seed}: NAV_TAKEOFF after the kill"
+    # the steps: on from the last journalled one; only a step in flight at the kill may appear twice
+    steps = [r for r in records if r["kind"] == "step"]
+    before = [r["step"] for r in steps if r["wall"] < second_start]
+    after = [r["step"] for r in steps if r["wall"] > second_start]
+    assert resumed[0]["step"] == journalled[-1] + 1, (journalled, resumed)
+    assert after == list(range(journalled[-1] + 1, STEPS)), f"seed {seed}: resumed steps {after}"
+    assert before == list(range(len(before))) and len(before) - 1 in (journalled[-1], journalled[-1] + 1), before
+    assert not any(r["kind"] == "phase" and r["phase"] in ("arming", "taking off") and r["wall"] > second_start
+                   for r in records)
+    sep = min_separation(ticks)
+    assert sep >= cfg.gcs.separation_m, f"seed {seed}: separation {sep:.2f} m < {cfg.gcs.separation_m} m"
+    summary = json.loads((logs / "summary.json").read_text())
+    assert summary["code"] == 0 and summary["steps"] == STEPS, summary
+    assert summary["resumed"]["from_step"] == journalled[-1] + 1 and summary["resumed"]["runs"] == 2, summary
+    assert sorted(summary["resumed"]["taken_back"]) == [1, 2, 3], summary
