@@ -16,11 +16,14 @@ import json
 import random
 import signal
 import socket
+import subprocess
+import sys
 import time
 
 import pytest
 from pymavlink import mavutil
-from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
+from resume_harness import write_journal
+from serve_harness import DEMO, ENV, fleet, gcs_serve, min_separation, read_truth
 
 from gcs.config import load_config
 
@@ -95,3 +98,49 @@ def test_kill_9_then_resume_finishes_the_mission_without_a_second_takeoff(tmp_pa
     assert summary["code"] == 0 and summary["steps"] == STEPS, summary
     assert summary["resumed"]["from_step"] == journalled[-1] + 1 and summary["resumed"]["runs"] == 2, summary
     assert sorted(summary["resumed"]["taken_back"]) == [1, 2, 3], summary
+
+
+def _serve(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args], capture_output=True,
+                          text=True, timeout=120, env=ENV)
+
+
+def test_resume_refuses_a_log_dir_it_cannot_go_on_from_exit_2_saying_why(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = _serve("--resume", str(empty), "--udp", "127.0.0.1:0")
+    assert r.returncode == 2 and "no mission journal there" in r.stderr, r.stderr
+    # a journal of another mission than the config given: the differing keys are named
+    logs = tmp_path / "logs"
+    write_journal(logs, load_config(DEMO), [1, 2, 3], 2)
+    r = _serve("--resume", str(logs), "--config", str(DEMO), "--steps", "3", "--udp", "127.0.0.1:0")
+    assert r.returncode == 2 and "mission.steps: 8 in the journal, 3 now" in r.stderr, r.stderr
+    r = _serve("--resume", str(logs), "--log-dir", str(tmp_path / "other"), "--udp", "127.0.0.1:0")
+    assert r.returncode == 2 and "appends to its own logs" in r.stderr, r.stderr
+    with open(logs / "mission.jsonl", "a") as fh:
+        fh.write(json.dumps({"kind": "end", "code": 0, "reason": "all vehicles down and disarmed"}) + "\n")
+    r = _serve("--resume", str(logs), "--udp", "127.0.0.1:0")
+    assert r.returncode == 2 and "the mission already ended" in r.stderr, r.stderr
+    assert not (tmp_path / "other").exists()
+
+
+def test_resume_refuses_a_fleet_missing_a_vehicle_or_on_the_ground_and_commands_nothing(tmp_path):
+    """A vehicle of the journal not heard: exit 4, naming it; all on the ground: exit 5; nobody armed either time."""
+    text = DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 5.0\n", 1)
+    config = tmp_path / "short-wait.toml"
+    config.write_text(text)
+    cfg = load_config(config)
+    for count, code, says in ((2, 4, "sysid 3 (slot 2) not heard (heartbeat, position and home) after 5 s"),
+                              (3, 5, "sysid 1: on the ground and disarmed")):
+        logs, truth, port = tmp_path / f"logs{count}", tmp_path / f"truth{count}.jsonl", _free_udp_port()
+        write_journal(logs, cfg, [1, 2, 3], 2)
+        with fleet("--count", str(count), "--speedup", "10", "--out", f"127.0.0.1:{port}", "--truth-log", str(truth),
+                   config=config):
+            with gcs_serve(logs, "--resume", str(logs), "--udp", f"127.0.0.1:{port}", config=config) as gcs:
+                assert gcs.wait(timeout=120) == code, (gcs.stdout + gcs.stderr)[-3000:]
+        out = gcs.stdout + gcs.stderr
+        assert "resume refused" in out and says in out, out[-3000:]
+        assert count == 3 or "no vehicle was taken back; they go on with the failsafe they carry" in out, out[-3000:]
+        _, ticks = read_truth(truth)
+        assert not any(v["armed"] for r in ticks for v in r["vehicles"]), f"{count} vehicles: one was armed"
+        assert any(r["kind"] == "end" and r["code"] == code for r in gcs.records()), "no end record"
