@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import signal
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -26,11 +28,13 @@ from resume_harness import write_journal
 from serve_harness import DEMO, ENV, fleet, gcs_serve, min_separation, read_truth
 
 from gcs.config import load_config
+from sim_vehicles.testing import MavClient
 
 pytestmark = pytest.mark.e2e
 
 STEPS = 6
 NAV_TAKEOFF = 22
+NAV_LAND = 21
 
 
 def _free_udp_port() -> int:
@@ -53,28 +57,48 @@ def _takeoffs(tlog, after: float | None = None, before: float | None = None) -> 
     return out
 
 
-def test_kill_9_then_resume_finishes_the_mission_without_a_second_takeoff(tmp_path):
+def _resume_config(tmp_path) -> Path:
+    """The tests' demo field with the vehicles' GCS-loss landing 900 vehicle s (~90 s of wall time at x10) away:
+    the resumed GCS must be up before it, and a Python start-up on a loaded machine can take 10-20 s."""
+    text = DEMO.read_text()
+    for key, value in (("gcs_loss_timeout_s", "900.0"), ("datalink_loss_timeout", "900")):
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
+        assert n == 1, key
+    path = tmp_path / "resume.toml"
+    path.write_text(text)
+    return path
+
+
+def _kill_and_resume(tmp_path, while_away=None) -> dict:
+    """Fly, kill -9 the GCS after a seeded random number of journalled steps, (do ``while_away``), resume."""
     seed = random.randrange(1 << 30)
     kill_after = random.Random(seed).randint(1, 3)  # journalled steps before the kill
     print(f"seed {seed}: kill -9 after {kill_after} journalled steps of {STEPS}")
-    cfg = load_config(DEMO)
+    config = _resume_config(tmp_path)
     port = _free_udp_port()
     logs, truth = tmp_path / "logs", tmp_path / "truth.jsonl"
-    with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{port}", "--truth-log", str(truth)):
-        with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}") as first:
-            first.wait_for_record("state", count=kill_after, timeout=180)
-            first.proc.send_signal(signal.SIGKILL)
-            first.proc.wait(10)
-            killed = time.time()  # every frame of the first run is older, every frame of the second newer
-        journalled = [r["step"] for r in first.records("state")]
-        with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", "--resume", str(logs)) as again:
-            code = again.wait(timeout=180)
-        out = again.stdout + again.stderr
-        assert code == 0, f"seed {seed}: exit {code}\n{out[-3000:]}"
+    pilot = MavClient(sysid=200)  # another station on the fleet's outputs: the one a pilot would use
+    try:
+        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{port}", "--out", pilot.out,
+                   "--truth-log", str(truth), config=config):
+            with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", config=config) as first:
+                first.wait_for_record("state", count=kill_after, timeout=180)
+                first.proc.send_signal(signal.SIGKILL)
+                first.proc.wait(10)
+                killed = time.time()  # every frame of the first run is older, every frame of the second newer
+            if while_away is not None:
+                while_away(pilot)
+            journalled = [r["step"] for r in first.records("state")]
+            with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", "--resume", str(logs),
+                           config=config) as again:
+                code = again.wait(timeout=180)
+            out = again.stdout + again.stderr
+            assert code == 0, f"seed {seed}: exit {code}\n{out[-3000:]}"
+    finally:
+        pilot.close()
     _, ticks = read_truth(truth)
     last = ticks[-1]["vehicles"]
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in last), f"seed {seed}: not all down: {last}"
-
     records = again.records()
     resumed = [r for r in records if r["kind"] == "resumed"]
     assert len(resumed) == 1, resumed
@@ -93,11 +117,28 @@ def test_kill_9_then_resume_finishes_the_mission_without_a_second_takeoff(tmp_pa
     assert not any(r["kind"] == "phase" and r["phase"] in ("arming", "taking off") and r["wall"] > second_start
                    for r in records)
     sep = min_separation(ticks)
-    assert sep >= cfg.gcs.separation_m, f"seed {seed}: separation {sep:.2f} m < {cfg.gcs.separation_m} m"
+    separation = load_config(config).gcs.separation_m
+    assert sep >= separation, f"seed {seed}: separation {sep:.2f} m < {separation} m"
     summary = json.loads((logs / "summary.json").read_text())
     assert summary["code"] == 0 and summary["steps"] == STEPS, summary
     assert summary["resumed"]["from_step"] == journalled[-1] + 1 and summary["resumed"]["runs"] == 2, summary
-    assert sorted(summary["resumed"]["taken_back"]) == [1, 2, 3], summary
+    return {"summary": summary, "resumed": resumed[0], "steps": steps, "second_start": second_start}
+
+
+def test_kill_9_then_resume_finishes_the_mission_without_a_second_takeoff(tmp_path):
+    run = _kill_and_resume(tmp_path)
+    assert run["resumed"]["taken_back"] == [1, 2, 3] and run["summary"]["resumed"]["stayed_out"] == []
+
+
+def test_a_vehicle_its_pilot_landed_while_the_gcs_was_away_stays_out_and_the_rest_fly_on(tmp_path):
+    def land_sysid_3(pilot: MavClient) -> None:
+        pilot.wait_heartbeats({3}, timeout=30)
+        assert pilot.command(3, NAV_LAND) == 0  # MAV_RESULT_ACCEPTED
+
+    run = _kill_and_resume(tmp_path, land_sysid_3)
+    assert run["resumed"]["taken_back"] == [1, 2], run["resumed"]
+    assert "3" in run["resumed"]["stay_out"], run["resumed"]
+    assert all(r["sysids"] == [1, 2] for r in run["steps"] if r["wall"] > run["second_start"]), run["steps"]
 
 
 def _serve(*args: str) -> subprocess.CompletedProcess:
