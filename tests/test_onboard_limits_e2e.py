@@ -123,7 +123,7 @@ def test_an_ardupilot_that_would_ignore_our_heartbeat_is_reported(tmp_path):
 
 
 def test_a_restarted_gcs_refuses_an_airborne_fleet_and_says_why(tmp_path):
-    """Without --resume (not built yet) a GCS restarted mid-mission does not take a flying fleet: exit 5, and why."""
+    """Without --resume a GCS restarted mid-mission does not take a flying fleet: exit 5, why, and how to resume."""
     import socket
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -141,4 +141,5 @@ def test_a_restarted_gcs_refuses_an_airborne_fleet_and_says_why(tmp_path):
                 code = again.wait(timeout=120)
     out = again.stdout + again.stderr
     assert code == 5, out[-3000:]
-    assert "already armed or in the air" in out and "not taken over" in out and "--resume" in out, out[-3000:]
+    assert "already armed or in the air" in out and "not taken over" in out, out[-3000:]
+    assert f"gcs serve --resume {first}`" in out, out[-3000:]  # the journal beside its own log dir

@@ -161,3 +161,39 @@ def test_a_state_must_name_the_same_vehicles_in_its_slots_and_nodes():
         ResumeState.model_validate({**base, "nodes": {1: 0}})
     with pytest.raises(ValueError, match="repeat a sysid"):
         ResumeState.model_validate({**base, "sysids": [1, 1], "nodes": {1: 0}})
+
+
+class _Vehicle:
+    """The two things :func:`sort_out` asks a vehicle: its state (a real VehicleState) and whether it follows us."""
+
+    def __init__(self, sysid: int, landed_state: int, armed: bool, mode: str) -> None:
+        from vehicles.state import MAV_MODE_FLAG_SAFETY_ARMED, VehicleState
+
+        self.sysid, self.mode = sysid, mode
+        self.state = VehicleState(sysid)
+        self.state.landed_state = landed_state
+        self.state.base_mode = MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+
+    def in_offboard(self) -> bool:
+        return self.mode == "offboard"
+
+    def mode_name(self) -> str:
+        return self.mode
+
+
+def test_who_is_taken_back_follows_what_each_autopilot_says_now():
+    from types import SimpleNamespace
+
+    from gcs.mission.resume import sort_out
+    from gcs.mission.tick import SafetyTick
+
+    vehicles = [_Vehicle(1, 2, True, "hold"), _Vehicle(2, 2, True, "offboard"), _Vehicle(3, 2, True, "rtl"),
+                _Vehicle(4, 4, True, "land"), _Vehicle(5, 1, False, "hold"), _Vehicle(6, 1, True, "hold"),
+                _Vehicle(7, 2, True, "brake")]
+    m = SimpleNamespace(vehicles=vehicles)
+    m._mode = lambda v: SafetyTick._mode(m, v)
+    back, out = sort_out(m)
+    assert back == [1, 2, 7]  # holding (its offboard-loss failsafe) or still following: taken back
+    assert "rtl: the autopilot took over" in out[3] and "land: the autopilot took over" in out[4]
+    assert "landed while the GCS was away): not re-armed" in out[5]
+    assert "armed: not taken off again" in out[6]

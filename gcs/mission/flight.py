@@ -35,7 +35,7 @@ from gcs.config import Config
 from gcs.mission.command import Commander
 from gcs.mission.deconflict import hover_points, slot_offsets
 from gcs.mission.ending import finish
-from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash
+from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash, find_resumable
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
 from gcs.mission.operators import OperatorCommands
@@ -263,13 +263,15 @@ class Mission(OperatorCommands, SafetyTick):
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
             if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
                 problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
-        if any(v.state.armed or v.state.in_air for v in self.vehicles):
-            # Most likely a GCS restarted mid-mission: say so, and what the fleet does without us.
+        flying = {v.sysid for v in self.vehicles if v.state.armed or v.state.in_air}
+        if flying:
+            # Most likely a GCS restarted mid-mission: say so, how to take them back, and what they do without us.
+            found = find_resumable(self.log.path.parent, flying) if self.log is not None else None
             problems.append("vehicles already flying are not taken over by a new mission: if they fly a mission "
                             "of this GCS that stopped (a crash, kill -9), take them back with `gcs serve --resume "
-                            "<the log dir of that mission>` before their datalink-loss timeout; until then they "
-                            "follow the failsafe policy they were given before take-off (hold, then "
-                            f"{self.g.failsafe.on_gcs_loss} after gcs_loss_timeout_s)")
+                            f"{found if found is not None else '<the log dir of that mission>'}` before their "
+                            "datalink-loss timeout; until then they follow the failsafe policy they were given before "
+                            f"take-off (hold, then {self.g.failsafe.on_gcs_loss} after gcs_loss_timeout_s)")
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
         await self._secure_onboard()

@@ -174,3 +174,23 @@ def load_journal(log_dir: Path) -> Journal:
     ended = next((r for r in records[last_state:] if r.get("kind") == "end"), None)
     return Journal(path=path, config=config, config_hash=h, state=state, runs=len(starts),
                    resumed=sum(1 for r in records if r.get("kind") == "resumed"), ended=ended)
+
+
+def find_resumable(near: Path, sysids: set[int]) -> Path | None:
+    """The newest log directory beside ``near`` (its siblings, e.g. ``logs/serve-*``) whose journal can be
+    resumed and flew one of ``sysids``: what a GCS restarted without ``--resume`` tells its operator."""
+    best: tuple[float, Path] | None = None
+    try:
+        candidates = [d for d in Path(near).parent.iterdir() if d.is_dir() and d.resolve() != Path(near).resolve()]
+    except OSError:
+        return None
+    for d in candidates:
+        path = d / JOURNAL
+        try:
+            j = load_journal(d)
+            mtime = path.stat().st_mtime
+        except (JournalError, OSError):
+            continue
+        if j.ended is None and sysids & set(j.state.sysids) and (best is None or mtime > best[0]):
+            best = (mtime, d)
+    return None if best is None else best[1]
