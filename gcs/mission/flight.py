@@ -192,11 +192,10 @@ class Mission(OperatorCommands, SafetyTick):
                 await self._wait_for_vehicles()
                 await self._preflight()
                 await self._take_off()
-                first = 0
-            else:  # no arming, no take-off: the fleet is in the air (gcs/mission/resume.py)
-                first = await take_back(self, self.resume)
+            else:  # no arming, no take-off: the fleet is in the air (gcs/mission/resume.py); sets self.step
+                await take_back(self, self.resume)
             if not self._end.is_set():
-                await self._fly_plan(first)
+                await self._fly_plan()
         except MissionAbort as exc:
             if exc.code in (EXIT_NO_VEHICLES, EXIT_PREFLIGHT):
                 self.record("end", code=exc.code, reason=exc.reason)
@@ -332,9 +331,11 @@ class Mission(OperatorCommands, SafetyTick):
         self.flying = True
 
     # ----------------------------------------------------------------- plan
-    async def _fly_plan(self, first: int = 0) -> None:
-        """Steps ``first`` .. steps - 1; a resumed mission (``first`` > 0) regroups from where each vehicle
-        is to the nodes the journal assigned, then goes on as if it had not stopped."""
+    async def _fly_plan(self) -> None:
+        """Steps ``self.step`` .. steps - 1: from 0, or from where a resumed mission goes on (set by
+        :func:`~gcs.mission.resume.take_back`), which first regroups from where each vehicle is to the
+        nodes the journal assigned, then goes on as if it had not stopped."""
+        first = self.step
         if first == 0:
             spec = MissionSpec.from_config(self.cfg)
             start = start_nodes(spec, run_streams(self.cfg.simulation.seed, 0).start)
