@@ -60,10 +60,10 @@ def _takeoffs(tlog, after: float | None = None, before: float | None = None) -> 
 def _resume_config(tmp_path) -> Path:
     """The tests' demo field with the vehicles' GCS-loss landing 900 vehicle s (~90 s of wall time at x10) away:
     the resumed GCS must be up before it, and a Python start-up on a loaded machine can take 10-20 s."""
-    text = DEMO.read_text()
-    for key, value in (("gcs_loss_timeout_s", "900.0"), ("datalink_loss_timeout", "900")):
-        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
-        assert n == 1, key
+    keys = {"gcs_loss_timeout_s": "900.0", "datalink_loss_timeout": "900"}
+    pattern = re.compile(rf"^({'|'.join(keys)}) = .*$", re.MULTILINE)
+    text, n = pattern.subn(lambda m: f"{m.group(1)} = {keys[m.group(1)]}", DEMO.read_text())
+    assert n == len(keys), f"{n} of the keys {sorted(keys)} found in {DEMO}"
     path = tmp_path / "resume.toml"
     path.write_text(text)
     return path

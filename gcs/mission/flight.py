@@ -240,6 +240,10 @@ class Mission(OperatorCommands, SafetyTick):
         chosen = ready[:want]
         self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
         log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
+        await self.adopt(chosen)
+
+    async def adopt(self, chosen: list[int], **extra: object) -> None:
+        """Fly ``chosen`` in this order (slot i = chosen[i]): adapters, streams, telemetry rates, the record."""
         for i, sysid in enumerate(chosen):
             v = self.factory(self.fleet.vehicles[sysid])
             self.vehicles.append(v)
@@ -247,7 +251,7 @@ class Mission(OperatorCommands, SafetyTick):
             self.streams.add(v)
         await asyncio.gather(*(v.prepare(self.g.telemetry_hz) for v in self.vehicles))
         self.record("vehicles", sysids=chosen, slots=self.slot, uids={v.sysid: v.state.uid for v in self.vehicles},
-                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale)
+                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale, **extra)
 
     async def _preflight(self) -> None:
         self.set_phase("pre-flight checks")
@@ -344,7 +348,8 @@ class Mission(OperatorCommands, SafetyTick):
             self.set_phase("flying to start nodes")
         else:
             self.set_phase(f"resumed: regrouping to the nodes of step {first + 1}")
-        await self._move(self.nodes)
+        if first < self.cfg.mission.steps:  # (killed after its last step was journalled: straight to the ending)
+            await self._move(self.nodes)
         last_instant = None
         for t in range(first, self.cfg.mission.steps):
             if self._end.is_set():

@@ -52,8 +52,8 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     want = journal.state.sysids
     deadline = m.clock() + m.g.wait_timeout_s
     while True:
-        ready = [s for s in want if m.alive(s) and m.fleet.vehicles[s].lat is not None
-                 and m.fleet.vehicles[s].home is not None]
+        ready = m.roster.eligible(m.fleet, [s for s in want if m.alive(s) and m.fleet.vehicles[s].lat is not None
+                                            and m.fleet.vehicles[s].home is not None])  # conflicts, uids
         if len(ready) == len(want):
             m.vclock.follow(set(want))
             if m.vclock.known:
@@ -63,8 +63,9 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
         if m.clock() > deadline:
             missing = [s for s in want if s not in ready]
             raise MissionAbort(EXIT_NO_VEHICLES, "resume refused: " + "; ".join(
-                f"sysid {s} (slot {journal.state.slots[s]}) not heard (heartbeat, position and home) after "
-                f"{m.g.wait_timeout_s:.0f} s" for s in missing)
+                f"sysid {s} (slot {journal.state.slots[s]}) " + (f"blocked: {m.roster.blocked[s]}" if s in m.roster.blocked
+                                                                 else "not heard (heartbeat, position and home)")
+                + f" after {m.g.wait_timeout_s:.0f} s" for s in missing)
                 + f" -- an unheard vehicle may be anywhere in the air, so no vehicle was taken back; "
                 + _failsafe_note(m))
         await asyncio.sleep(0.05)
@@ -76,14 +77,7 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     if problems:
         raise MissionAbort(EXIT_PREFLIGHT, "resume refused: " + "; ".join(problems) + "; " + _failsafe_note(m))
     m.vclock.follow(set(want))
-    for i, s in enumerate(want):
-        v = m.factory(m.fleet.vehicles[s])
-        m.vehicles.append(v)
-        m.slot[s] = i
-        m.streams.add(v)
-    await asyncio.gather(*(v.prepare(m.g.telemetry_hz) for v in m.vehicles))
-    m.record("vehicles", sysids=want, slots=journal.state.slots, uids={v.sysid: v.state.uid for v in m.vehicles},
-             adapters={v.sysid: v.name for v in m.vehicles}, clock_scale=m.vclock.scale, resumed=True)
+    await m.adopt(want, resumed=True)  # in the journal's slot order
 
 
 def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
