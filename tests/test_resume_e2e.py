@@ -2,8 +2,9 @@
 
 Real processes on loopback (``gcs serve`` twice on one UDP port, ``sim_vehicles spawn --speedup 10``
 with its ground truth).  The first GCS is killed with SIGKILL once a seeded random number of steps
-is journalled; the vehicles hold (offboard-loss failsafe after 3 s of wall time, serve_harness's
-TEST_TIMERS) and would land after 30 s of wall time without a GCS.  ``gcs serve --resume LOGDIR``
+is journalled; the test waits until the vehicles hold (offboard-loss failsafe after 3 s of wall
+time, serve_harness's TEST_TIMERS), as a GCS that took seconds to come back finds them; they would
+land after ~90 s of wall time without a GCS (this test's GCS-loss timeout).  ``gcs serve --resume LOGDIR``
 then takes them back.  Required: exit 0; every vehicle on the ground and disarmed (ground truth);
 no NAV_TAKEOFF sent by the second run (its part of the tlog, after the kill); the journal's steps go
 on from the last journalled one, none repeated but the one in flight at the kill; the separation on
@@ -26,6 +27,7 @@ import pytest
 from pymavlink import mavutil
 from resume_harness import write_journal
 from serve_harness import DEMO, ENV, fleet, gcs_serve, min_separation, read_truth
+from waiting import wait_until
 
 from gcs.config import load_config
 from sim_vehicles.testing import MavClient
@@ -35,6 +37,7 @@ pytestmark = pytest.mark.e2e
 STEPS = 6
 NAV_TAKEOFF = 22
 NAV_LAND = 21
+PX4_HOLD = (3 << 24) | (4 << 16)  # custom_mode: AUTO (4) . LOITER (3)
 
 
 def _free_udp_port() -> int:
@@ -86,6 +89,12 @@ def _kill_and_resume(tmp_path, while_away=None) -> dict:
                 first.proc.send_signal(signal.SIGKILL)
                 first.proc.wait(10)
                 killed = time.time()  # every frame of the first run is older, every frame of the second newer
+
+            def holding() -> bool:  # what a crashed GCS leaves: vehicles in their offboard-loss failsafe
+                pilot.pump(0.1)
+                return all(getattr(pilot.last("HEARTBEAT", s), "custom_mode", None) == PX4_HOLD for s in (1, 2, 3))
+
+            wait_until(holding, "all three in HOLD after the kill (offboard-loss failsafe)", timeout=60)
             if while_away is not None:
                 while_away(pilot)
             journalled = [r["step"] for r in first.records("state")]
