@@ -143,9 +143,14 @@ def test_a_damaged_state_record_is_refused_naming_the_field(tmp_path):
         load_journal(tmp_path)
 
 
-def test_an_ended_mission_is_said_so(tmp_path):
+def test_an_ended_mission_is_said_so_but_a_refused_resume_does_not_end_it(tmp_path):
     cfg = load_config(LIVE_DEFAULT_CONFIG)
     _journal(tmp_path, cfg)
+    with open(tmp_path / "mission.jsonl", "a") as fh:  # a --resume that found a vehicle missing: try again later
+        fh.write(json.dumps({"kind": "start", "config": cfg.model_dump(mode="json")}) + "\n")
+        fh.write(json.dumps({"kind": "end", "code": 4, "reason": "resume refused: sysid 3 not heard"}) + "\n")
+    j = load_journal(tmp_path)
+    assert j.ended is None and j.runs == 2 and j.state.step == 2
     with open(tmp_path / "mission.jsonl", "a") as fh:
         fh.write(json.dumps({"kind": "end", "code": 0, "reason": "all vehicles down and disarmed"}) + "\n")
     assert load_journal(tmp_path).ended["code"] == 0

@@ -555,7 +555,8 @@ class Mission(OperatorCommands, SafetyTick):
         mon = self.monitor.summary()
         total = self._counters()
         resumed = None if self.resumed_from is None else {
-            "runs": (self.resume.runs if self.resume is not None else 1) + 1, "from_step": self.resumed_from.step + 1,
+            "runs": (self.resume.runs if self.resume is not None else 1) + 1,  # the journal's starts + this one
+            "from_step": self.resumed_from.step + 1,
             "taken_back": sorted(set(self.slot) - self.stay_out), "stayed_out": sorted(self.stay_out),
             "earlier_runs": self.counters_before}
         out = {

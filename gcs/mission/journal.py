@@ -33,6 +33,7 @@ from gcs.records import read_jsonl
 
 JOURNAL = "mission.jsonl"
 STATE_KIND = "state"
+REFUSED = (4, 5)  # the exit codes of a run that commanded nothing (gcs.mission.outcome: no vehicles, pre-flight)
 HASH_EXCLUDED = (("gcs", "bridges"),)  # the operators' view may change across a restart: not the mission
 
 
@@ -136,7 +137,7 @@ class Journal(BaseModel):
     state: ResumeState
     runs: int  # how many ``start`` records (runs of gcs serve) the journal holds
     resumed: int  # how many of them resumed
-    ended: dict[str, Any] | None  # the last ``end`` record after the last state, if the mission ended
+    ended: dict[str, Any] | None  # the ``end`` record after the last state, if the mission ended (not a refusal)
 
 
 class JournalError(Exception):
@@ -171,7 +172,8 @@ def load_journal(log_dir: Path) -> Journal:
     if h != state.config_hash:
         raise JournalError(f"{path}: the last 'state' record belongs to config {state.config_hash}, the journal's "
                            f"first 'start' record to {h}: two missions in one journal")
-    ended = next((r for r in records[last_state:] if r.get("kind") == "end"), None)
+    # A run that refused (exit 4: a vehicle not heard, 5: a check failed) commanded nothing: the mission goes on.
+    ended = next((r for r in records[last_state:] if r.get("kind") == "end" and r.get("code") not in REFUSED), None)
     return Journal(path=path, config=config, config_hash=h, state=state, runs=len(starts),
                    resumed=sum(1 for r in records if r.get("kind") == "resumed"), ended=ended)
 
