@@ -14,14 +14,14 @@ import json
 import shutil
 import subprocess
 import tempfile
-import time
 import urllib.request
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Self
 
 import aiohttp
-from mqtt_broker import free_port
+from procs import free_port, stop_process
+from waiting import until, wait_until
 
 FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -60,17 +60,17 @@ class Browser:
         self._ws_url = self._page_ws_url(timeout)
 
     def _page_ws_url(self, timeout: float = 60.0) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/json/list", timeout=1) as r:
-                    pages = [t for t in json.load(r) if t.get("type") == "page"]
-                if pages:
-                    return pages[0]["webSocketDebuggerUrl"]
-            except OSError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError(f"chromium did not open its debugging port within {timeout:.0f} s")
+        return wait_until(self._page, f"chromium to open its debugging port {self.port} with a page", timeout,
+                          poll=0.1)
+
+    def _page(self) -> str | None:
+        """The DevTools WebSocket URL of the first tab, or None while the browser does not answer yet."""
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/json/list", timeout=1) as r:
+                pages = [t for t in json.load(r) if t.get("type") == "page"]
+        except OSError:
+            return None
+        return pages[0]["webSocketDebuggerUrl"] if pages else None
 
     async def __aenter__(self) -> Self:
         url = self._ws_url or await asyncio.to_thread(self._page_ws_url)
@@ -88,13 +88,7 @@ class Browser:
 
     def stop(self) -> None:
         """End the browser process (idempotent)."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        stop_process(self.proc)
         shutil.rmtree(self.profile, ignore_errors=True)
 
     async def call(self, method: str, **params) -> dict:
@@ -119,16 +113,15 @@ class Browser:
         return result["result"].get("value")
 
     async def wait_for(self, expression: str, timeout: float = 30.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                value = await self.evaluate(expression)
-            except RuntimeError:
-                value = None
-            if value:
-                return value
-            await asyncio.sleep(0.1)
-        raise TimeoutError(f"page never satisfied {expression!r} within {timeout:.0f} s")
+        """Until the page's ``expression`` is truthy (a page error counts as not yet); its value."""
+        return await until(lambda: self._value_or_none(expression), f"the page to satisfy {expression!r}",
+                           timeout, poll=0.1)
+
+    async def _value_or_none(self, expression: str):
+        try:
+            return await self.evaluate(expression)
+        except RuntimeError:
+            return None
 
     async def screenshot(self, path: Path) -> Path:
         data = (await self.call("Page.captureScreenshot", format="png"))["data"]

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as dialect
+from waiting import until
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -68,11 +69,12 @@ class Peer:
 
 
 async def settle(cond: Callable[[], bool], timeout: float = 20.0) -> bool:
-    """Wait until ``cond()`` holds (bounded by a generous deadline: a busy machine is slow); True if it did."""
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout
-    while not cond():
-        if loop.time() > end:
-            return False
-        await asyncio.sleep(0.005)
+    """Wait until ``cond()`` holds (bounded by a generous deadline: a busy machine is slow); True if it did.
+
+    The boolean form of :func:`waiting.until`, for ``assert await settle(...)`` in the link tests.
+    """
+    try:
+        await until(cond, "a link-test condition", timeout, poll=0.005)
+    except AssertionError:
+        return False
     return True

@@ -11,16 +11,15 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import ssl
 import subprocess
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
 
-from mqtt_broker import free_port, mosquitto_path
+from mqtt_broker import mosquitto_path
+from procs import free_port, stop_process, wait_for_port
 
 from gcs.config import CONFIG_DIR
 
@@ -73,20 +72,10 @@ def make_pki(where: Path) -> Pki:
     return Pki(where)
 
 
-def wait_for_tls(port: int, ca: str, timeout: float = 15.0) -> None:
+def wait_for_tls(port: int, ca: str, timeout: float = 30.0) -> None:
     """Until a TLS handshake with the broker succeeds (it listens and its certificate is ours)."""
-    ctx = ssl.create_default_context(cafile=ca)
-    deadline = time.monotonic() + timeout
-    last: Exception | None = None
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=1) as raw, \
-                    ctx.wrap_socket(raw, server_hostname="127.0.0.1"):
-                return
-        except (OSError, ssl.SSLError) as exc:
-            last = exc
-            time.sleep(0.05)
-    raise TimeoutError(f"broker did not complete a TLS handshake on 127.0.0.1:{port}: {last}")
+    wait_for_port(port, "mosquitto's TLS listener (a handshake with the test CA)", timeout,
+                  tls=ssl.create_default_context(cafile=ca))
 
 
 class SecureBroker:
@@ -117,19 +106,13 @@ class SecureBroker:
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
             wait_for_tls(self.port, self.pki.ca_pem)
-        except TimeoutError:
+        except AssertionError:
             self.stop()
             raise
         return self
 
     def stop(self) -> None:
-        if self.proc and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        stop_process(self.proc)
         self.proc = None
 
     def __enter__(self) -> Self:

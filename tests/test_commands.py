@@ -7,6 +7,7 @@ import asyncio
 import pytest
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
+from waiting import quiet_for
 
 from vehicles.commands import (
     CommandDenied,
@@ -20,6 +21,9 @@ from vehicles.link import MavLink
 pytestmark = pytest.mark.integration
 
 ARM = 400
+# The ack timeout: 20x the worst event-loop stall measured beside two CPU hogs (45 ms),
+# so an answered command is never retried by accident; the retry tests pay 4x it.
+ACK_TIMEOUT_S = 1.0
 
 
 def run(coro):
@@ -30,7 +34,7 @@ async def _setup(answer, sysid=1):
     """A link, a requester and a peer whose reply to each COMMAND_LONG is ``answer(msg) -> [results]``."""
     link = MavLink(dialect, sysid=255)
     await link.open("127.0.0.1", 0)
-    req = Requester(link, timeout_s=0.15, retries=3)
+    req = Requester(link, timeout_s=ACK_TIMEOUT_S, retries=3)
     peer = await Peer(sysid).open()
     seen: list = []
 
@@ -102,7 +106,7 @@ def test_refusals_raise_typed_errors_without_retrying(result, error):
             with pytest.raises(error) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.result == result
-            await asyncio.sleep(0.2)
+            await quiet_for(3 * ACK_TIMEOUT_S, "a retry of a refused command", lambda: len(seen) > 1)
             assert len(seen) == 1
         finally:
             peer.close(), link.close()

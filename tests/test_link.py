@@ -10,6 +10,7 @@ import pytest
 from mav_peer import Peer, settle
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as dialect
+from waiting import quiet_for, until
 
 from gcs.records import TlogWriter
 from vehicles.link import MavLink
@@ -40,9 +41,11 @@ def test_learns_addresses_and_routes_each_vehicle_to_its_own():
             link.send(1, dialect.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
             link.send(2, dialect.MAVLink_command_long_message(2, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0))
             assert await settle(lambda: a.received and b.received)
-            await asyncio.sleep(0.05)
-            assert [m.target_system for m in a.received] == [1]
-            assert [m.target_system for m in b.received] == [2]
+            for sysid in (1, 2):  # a barrier: whatever was misrouted before it would have arrived by now
+                link.send(sysid, link.heartbeat_message())
+            await until(lambda: "HEARTBEAT" in a.types() and "HEARTBEAT" in b.types(), "the barrier heartbeats")
+            assert [m.target_system for m in a.received if m.get_type() == "COMMAND_LONG"] == [1]
+            assert [m.target_system for m in b.received if m.get_type() == "COMMAND_LONG"] == [2]
             assert a.received[0].get_srcSystem() == 250 and a.received[0].get_srcComponent() == 190
             assert not link.send(9, dialect.MAVLink_command_long_message(9, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0))
             assert link.stats.tx_no_address == 1
@@ -70,8 +73,7 @@ def test_second_address_with_same_sysid_is_refused_and_warned(caplog):
             assert link.peers[3].address == owner.address
             link.send(3, link.heartbeat_message())
             assert await settle(lambda: owner.received)
-            await asyncio.sleep(0.05)
-            assert not intruder.received
+            await quiet_for(0.5, "a datagram to the intruder's address", lambda: intruder.received)
         finally:
             owner.close(), intruder.close(), link.close()
 
@@ -87,7 +89,8 @@ def test_owner_silent_past_timeout_may_move_to_a_new_address():
         try:
             old.heartbeat(link.local_address)
             assert await settle(lambda: 4 in link.peers)
-            await asyncio.sleep(0.3)
+            await until(lambda: link.clock() - link.peers[4].last_heard > link.link_timeout_s,
+                        "the old address to be silent for longer than the link timeout")
             new.heartbeat(link.local_address)
             assert await settle(lambda: link.peers[4].address == new.address)
             assert link.stats.dropped_hijack == 0
@@ -114,7 +117,7 @@ def test_bad_input_is_dropped_and_counted_and_good_frames_still_decode():
             p.send_raw(good, to)
             p.send(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3), to, mavlink1=True)
             assert await settle(lambda: len(got) == 2)
-            await asyncio.sleep(0.05)
+            await quiet_for(0.5, "a message decoded from the garbage", lambda: len(got) > 2)
             assert got == ["HEARTBEAT", "HEARTBEAT"]  # MAVLink 2 and MAVLink 1
             assert link.stats.dropped_bad >= 3
             assert link.stats.rx_messages == 2
