@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from procs import read_until
 from serve_harness import DEMO, ENV, fleet, gcs_serve, min_separation, read_truth, run_json
 
 READY = re.compile(r"listening on udp ([\d.]+):(\d+) ->")
@@ -53,18 +54,7 @@ def proxy(to_port: int, *args: str) -> Iterator[ProxyProc]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     p = ProxyProc(proc)
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line:
-                raise AssertionError(f"sim_vehicles proxy exited early: {''.join(p.lines)[-2000:]}")
-            p.lines.append(line)
-            m = READY.search(line)
-            if m:
-                p.port = int(m.group(2))
-                break
-        if not p.port:
-            raise AssertionError("sim_vehicles proxy did not announce its port within 30 s")
+        p.port = int(read_until(proc, READY, "sim_vehicles proxy to announce its port", p.lines, 30).group(2))
         yield p
     finally:
         p.stop()

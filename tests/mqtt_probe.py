@@ -18,6 +18,7 @@ from typing import Self
 
 import aiomqtt
 from pydantic import BaseModel
+from waiting import wait_until
 
 from gcs.bridges.messages import CommandResult
 
@@ -108,18 +109,21 @@ class Probe:
     def wait_for(self, suffix: str, model: type[BaseModel], cond: Callable[[object], bool] = lambda m: True,
                  timeout: float = 30.0, since: int = 0, what: str = ""):
         """The first message on ``P/suffix`` from ``since`` on whose model satisfies ``cond``."""
-        end = time.monotonic() + timeout
         seen = since
-        while time.monotonic() < end:
+
+        def first_match():
+            nonlocal seen
+            upto = self.mark()  # taken first: a message arriving meanwhile is read again, never skipped
             for m in self.received(suffix, seen):
                 obj = model.model_validate_json(m.payload)
                 if cond(obj):
                     return obj
-            seen = self.mark()
+            seen = upto
             if not self._thread.is_alive():
                 raise AssertionError(f"probe disconnected: {self._error!r}")
-            time.sleep(0.05)
-        raise AssertionError(f"no {suffix} message {what} within {timeout} s")
+            return None
+
+        return wait_until(first_match, f"a {suffix} message {what}".rstrip(), timeout, poll=0.05)
 
     # ------------------------------------------------------------------ commands
     def publish(self, suffix: str, payload: str | bytes) -> None:

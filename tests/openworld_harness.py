@@ -86,8 +86,8 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
     import signal
     import subprocess
     import sys
-    import time
 
+    from procs import read_until, stop_process
     from serve_harness import ENV
 
     truth = log_dir / "truth.jsonl"
@@ -100,23 +100,10 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
                "--truth", str(truth)]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
         try:
-            end = time.monotonic() + 60
-            lines = []
-            while time.monotonic() < end:
-                line = proc.stdout.readline()
-                if not line:
-                    raise AssertionError(f"MAVSDK test vehicles exited early: {''.join(lines)[-2000:]}")
-                lines.append(line)
-                if "ready:" in line:
-                    break
+            read_until(proc, "ready:", "the MAVSDK test vehicles to say they are ready", [], timeout=60)
             code = gcs.wait(timeout=timeout)
         finally:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop_process(proc, 20, signal.SIGINT)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks)
 

@@ -6,11 +6,13 @@ sleep) and ended with SIGTERM then SIGKILL; written once, a fix (e.g. a longer g
 
 from __future__ import annotations
 
+import re
+import signal
 import socket
 import ssl
 import subprocess
 
-from waiting import wait_until
+from waiting import Deadline, wait_until
 
 
 def free_port() -> int:
@@ -36,11 +38,30 @@ def wait_for_port(port: int, what: str, timeout: float = 30.0, tls: ssl.SSLConte
     wait_until(lambda: accepts(port, tls), f"{what} to accept connections on 127.0.0.1:{port}", timeout, poll=0.05)
 
 
-def stop_process(proc: subprocess.Popen | None, grace: float = 5.0) -> None:
-    """End ``proc``: SIGTERM, then SIGKILL after ``grace`` s (idempotent; None or an exited one is a no-op)."""
+def read_until(proc: subprocess.Popen, pattern: str | re.Pattern, what: str, lines: list[str],
+               timeout: float = 120.0) -> re.Match:
+    """Read ``proc``'s stdout lines into ``lines`` until one matches ``pattern`` (e.g. its "ready:" line).
+
+    AssertionError naming ``what`` if the process closes its output first or the deadline passes
+    (checked between lines: a process that prints nothing at all is caught by its own exit).
+    """
+    deadline = Deadline(timeout, what)
+    while line := proc.stdout.readline():
+        lines.append(line)
+        if m := re.search(pattern, line):
+            return m
+        deadline.check("".join(lines)[-2000:])
+    raise AssertionError(f"{what}: the process ended its output first: {''.join(lines)[-2000:]}")
+
+
+def stop_process(proc: subprocess.Popen | None, grace: float = 5.0, sig: int = signal.SIGTERM) -> None:
+    """End ``proc``: ``sig`` (SIGINT for one that shuts down cleanly), then SIGKILL after ``grace`` s.
+
+    Idempotent: None or a process that already exited is a no-op.
+    """
     if proc is None or proc.poll() is not None:
         return
-    proc.terminate()
+    proc.send_signal(sig)
     try:
         proc.wait(grace)
     except subprocess.TimeoutExpired:

@@ -14,10 +14,10 @@ from __future__ import annotations
 import selectors
 import socket
 import threading
-import time
 from typing import Any
 
 from pymavlink.dialects.v20 import common as dialect
+from waiting import wait_until
 
 SETPOINT_IDS = {84, 86}  # SET_POSITION_TARGET_LOCAL_NED, SET_POSITION_TARGET_GLOBAL_INT
 
@@ -104,12 +104,8 @@ class Relay:
 
     # ------------------------------------------------------------------ what tests do
     def wait_for(self, sysid: int, timeout: float = 30.0) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if sysid in self.addr_of and sysid in self.position:
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"relay: no position from sysid {sysid} within {timeout} s")
+        wait_until(lambda: sysid in self.addr_of and sysid in self.position,
+                   f"the relay to hear a position from sysid {sysid}", timeout, poll=0.05)
 
     def to_vehicle(self, sysid: int, msg: Any, src: int = 255, compid: int = 190) -> None:
         """Send ``msg`` to vehicle ``sysid`` as a ground station would (from the relay's port)."""

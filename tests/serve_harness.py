@@ -17,10 +17,12 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from procs import read_until, stop_process
+from waiting import wait_until
 
 from gcs.config import LIVE_DEFAULT_CONFIG
 
@@ -92,15 +94,15 @@ class Gcs:
         return out
 
     def wait_for_record(self, kind: str, count: int = 1, timeout: float = 180.0) -> list[dict]:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        def enough() -> list[dict] | None:
             recs = self.records(kind)
             if len(recs) >= count:
                 return recs
             if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"no {count} {kind!r} record(s) within {timeout} s")
+                raise AssertionError(f"gcs exited ({self.proc.returncode}) before {count} {kind!r} record(s)")
+            return None
+
+        return wait_until(enough, f"{count} {kind!r} record(s) in the GCS's log", timeout, poll=0.05)
 
 
 @contextlib.contextmanager
@@ -110,28 +112,17 @@ def gcs_serve(log_dir: Path, *args: str, config: Path = DEMO) -> Iterator[Gcs]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     gcs = Gcs(proc, 0, log_dir)
     try:
-        end = time.monotonic() + 120
-        while time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            gcs.stdout += line
-            m = LISTEN.search(line)
-            if m:
-                gcs.port = int(m.group(2))
-                break
-        if not gcs.port:
+        lines: list[str] = []
+        try:
+            gcs.port = int(read_until(proc, LISTEN, "gcs serve to say where it listens", lines).group(2))
+        except AssertionError:
             proc.kill()
-            raise AssertionError(f"gcs serve did not start: {proc.stderr.read()[-2000:]}")
+            raise AssertionError(f"gcs serve did not start: {proc.stderr.read()[-2000:]}") from None
+        finally:
+            gcs.stdout += "".join(lines)
         yield gcs
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_process(proc, 30, signal.SIGINT)
 
 
 @dataclass
@@ -140,13 +131,7 @@ class FleetProc:
     lines: list[str] = field(default_factory=list)
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        stop_process(self.proc, 15, signal.SIGINT)
         return self.proc.returncode
 
     def kill(self) -> None:
@@ -160,14 +145,7 @@ def fleet(*args: str, config: Path = DEMO) -> Iterator[FleetProc]:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     f = FleetProc(proc)
     try:
-        end = time.monotonic() + 120
-        while time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line:
-                raise AssertionError(f"sim_vehicles exited early: {''.join(f.lines)[-2000:]}")
-            f.lines.append(line)
-            if "ready:" in line:
-                break
+        read_until(proc, "ready:", "sim_vehicles to say it is ready", f.lines)
         yield f
     finally:
         f.stop()

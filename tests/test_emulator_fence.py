@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from waiting import until
 
 from sim_vehicles.testing import spawn_fleet, write_config
 from vehicles.commands import Requester
@@ -40,15 +41,6 @@ def to_geodetic(p):
     return float(lat), float(lon), float(alt)
 
 
-async def _wait(cond, timeout, what):
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout
-    while not cond():
-        if loop.time() > end:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        await asyncio.sleep(0.02)
-
-
 def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
     async def body():
         d = load()
@@ -59,11 +51,11 @@ def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
         link.add_handler(lambda m: texts.append(m.text) if m.get_type() == "STATUSTEXT" else None)
         cfg = write_config(tmp_path, CONFIG)
         with spawn_fleet("--out", f"127.0.0.1:{port}", "--config", str(cfg), tmp=tmp_path, count=1):
-            await _wait(lambda: 1 in link.peers, 30.0, "the vehicle's first packet")
+            await until(lambda: 1 in link.peers, "the vehicle's first packet", 30.0)
             fence = inclusion_fence(to_geodetic, 400.0, 400.0, 0.0)
             await upload(req, 1, fence, MISSION_TYPE_FENCE)
             assert differences(fence, await download(req, 1, MISSION_TYPE_FENCE)) == []
-            await _wait(lambda: any("polygon(s) uploaded" in t for t in texts), 20.0, "the upload's STATUSTEXT")
+            await until(lambda: any("polygon(s) uploaded" in t for t in texts), "the upload's STATUSTEXT", 30.0)
 
             def setpoint(north, east):
                 return d.MAVLink_set_position_target_local_ned_message(
@@ -72,8 +64,8 @@ def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
             link.send(1, setpoint(200.0, 100.0))  # inside both
             link.send(1, setpoint(200.0, -30.0))  # inside the 50 m rectangle, outside the uploaded fence
             # The configured rectangle (region + 50 m) allows (-30, 200): only the uploaded fence refuses it.
-            await _wait(lambda: any("Geofence: setpoint" in t for t in texts), 20.0,
-                        "the vehicle's refusal of a setpoint outside the uploaded fence")
+            await until(lambda: any("Geofence: setpoint" in t for t in texts),
+                        "the vehicle's refusal of a setpoint outside the uploaded fence", 30.0)
             refusals = [t for t in texts if "Geofence: setpoint" in t]
             assert len(refusals) == 1 and "(-30,200) outside fence" in refusals[0], refusals
         link.close()

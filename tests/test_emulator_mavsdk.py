@@ -5,9 +5,9 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
-import time
 
 import pytest
+from waiting import until
 
 from sim_vehicles.testing import spawn_fleet, write_config
 
@@ -40,15 +40,13 @@ async def fly(port: int, count: int) -> dict:
         first = await sdk.first_autopilot(timeout_s=60.0)
         assert first is not None, "MAVSDK found no autopilot within 60 s"
         # a system appears with its first packet; it is known as a PX4 autopilot once its HEARTBEAT came
-        by_id: dict = {}
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # poll until every vehicle is known as PX4
+        async def every_vehicle_a_px4() -> dict | None:
             systems = await sdk.get_systems()
             by_id = {await s.get_system_id(): s for s in systems}
             kinds = [Autopilot(await s.autopilot_type()) for s in systems]
-            if len(by_id) >= count and all(k == Autopilot.PX4 for k in kinds):
-                break
-            await asyncio.sleep(0.1)
+            return by_id if len(by_id) >= count and all(k == Autopilot.PX4 for k in kinds) else None
+
+        by_id = await until(every_vehicle_a_px4, f"MAVSDK to know {count} vehicles as PX4 autopilots", 60, poll=0.1)
         out["sysids"] = sorted(by_id)
         out["autopilot"] = {i: Autopilot(await s.autopilot_type()).name for i, s in by_id.items()}
         out["has_autopilot"] = [await s.has_autopilot() for s in by_id.values()]

@@ -14,6 +14,7 @@ import time
 
 import aiohttp
 import pytest
+from waiting import until
 
 from gcs.bridges.access import AccessPolicy, split_host
 from gcs.bridges.livemap import LiveMap
@@ -142,11 +143,8 @@ def test_event_streams_are_bounded_and_counted():
     lm = LiveMap(port=0, max_clients=3)
     lm.publish("layout", Layout(time=time.time(), length=100.0, width=100.0, eps=3, z0=10.0), retain=True)
 
-    async def until(cond, what: str, timeout: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < deadline, f"never: {what} (stats {lm.stats})"
-            await asyncio.sleep(0.02)
+    def streams_open(n: int, what: str):
+        return until(lambda: lm.stats.streams == n, what, detail=lambda: f"stats {lm.stats}")
 
     async def body(http, port):
         url = f"http://127.0.0.1:{port}/events"
@@ -156,17 +154,17 @@ def test_event_streams_are_bounded_and_counted():
             assert r.status == 200
             assert (await r.content.readuntil(b"\n\n")).startswith(b"data: ")  # the retained layout
             streams.append(r)
-        await until(lambda: lm.stats.streams == 3, "3 streams open")
+        await streams_open(3, "3 streams open")
         async with http.get(url) as r:
             fourth = (r.status, r.headers.get("Retry-After"), (await r.json())["error"])
         streams.pop().close()  # a viewer leaves: its slot is free again
-        await until(lambda: lm.stats.streams == 2, "the closed stream released")
+        await streams_open(2, "the closed stream released")
         r = await http.get(url)
         again = r.status
         r.close()
         for s in streams:
             s.close()
-        await until(lambda: lm.stats.streams == 0, "every stream released")
+        await streams_open(0, "every stream released")
         return fourth, again
 
     fourth, again = asyncio.run(serving(lm, body))

@@ -19,6 +19,7 @@ import sys
 import time
 
 import pytest
+from waiting import Deadline, until
 
 from vehicles.netem.impairment import Impairment
 from vehicles.netem.model import DOWN, UP, DirectionModel, stream
@@ -56,14 +57,6 @@ class Client(asyncio.DatagramProtocol):
         self.got.append((struct.unpack(">I", data[:4])[0], asyncio.get_running_loop().time()))
 
 
-async def until(cond, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        await asyncio.sleep(0.01)
-
-
 async def rig(up: Impairment, down: Impairment, seed: int = 1, clients: int = 1):
     loop = asyncio.get_running_loop()
     server_t, echo = await loop.create_datagram_endpoint(Echo, local_addr=("127.0.0.1", 0))
@@ -85,7 +78,7 @@ async def pump(c: Client, n: int, gap: float, tag: int = 0) -> dict[int, float]:
     for i in range(n):
         sent[i] = loop.time()
         c.transport.sendto(struct.pack(">II", i, tag) + b"x" * 40)
-        await asyncio.sleep(gap)
+        await asyncio.sleep(gap)  # pacing of the sender, not a synchronisation
     return sent
 
 
@@ -96,9 +89,10 @@ def test_loss_both_ways_counts_and_rates():
             n = 1500
             await pump(c, n, 0.0005)
             up, down = proxy.models[UP].stats, proxy.models[DOWN].stats
-            await until(lambda: echo.received == up.sent, 10, "every datagram the proxy let up to reach the server")
-            await until(lambda: down.received == echo.received and len(c.got) == down.sent, 10,
-                        "the echoes the proxy let down to reach the client")
+            await until(lambda: echo.received == up.sent,
+                        "every datagram the proxy let up to reach the server", 10)
+            await until(lambda: down.received == echo.received and len(c.got) == down.sent,
+                        "the echoes the proxy let down to reach the client", 10)
             assert up.received == n and 0.15 < up.lost / n < 0.25
             assert 0.15 < down.lost / down.received < 0.25
             assert len(c.got) == pytest.approx(n * 0.8 * 0.8, rel=0.1)
@@ -115,7 +109,7 @@ def test_same_seed_same_datagrams_through_the_wire():
         try:
             await pump(c, 400, 0.0005)
             up = proxy.models[UP].stats
-            await until(lambda: len(c.got) == up.sent, 10, "the echoes of every datagram let through")
+            await until(lambda: len(c.got) == up.sent, "the echoes of every datagram let through", 10)
             return {i for i, _ in c.got}
         finally:
             proxy.close(), st.close()
@@ -134,7 +128,7 @@ def test_delay_jitter_and_reordering_are_measured_on_the_wire():
                                           Impairment())
         try:
             sent = await pump(c, 300, 0.005)
-            await until(lambda: len(c.got) == 300, 20, "all 300 echoes (no loss configured)")
+            await until(lambda: len(c.got) == 300, "all 300 echoes (no loss configured)", 20)
             rtt = sorted(t - sent[i] for i, t in c.got)
             assert rtt[0] >= 0.025  # nothing faster than delay - jitter
             assert 0.04 < rtt[len(rtt) // 2] < 0.25  # the median near the 50 ms delay (plus scheduling under load)
@@ -154,7 +148,7 @@ def test_each_client_gets_its_own_upstream_address_and_its_own_replies():
         try:
             for k, c in enumerate(cs):
                 await pump(c, 5, 0.001, tag=k)
-            await until(lambda: all(len(c.got) == 5 for c in cs), 10, "5 echoes at each of 3 clients")
+            await until(lambda: all(len(c.got) == 5 for c in cs), "5 echoes at each of 3 clients", 10)
             assert len(echo.sources) == 3  # the server sees three peers, as without the proxy
             assert len(proxy.flows) == 3
         finally:
@@ -175,7 +169,8 @@ def test_a_spray_from_many_source_ports_does_not_grow_the_flows():
                 t, _c = await loop.create_datagram_endpoint(Client, remote_addr=proxy.address)
                 sockets.append(t)
                 t.sendto(b"\x00\x00\x00\x01spray")
-            await until(lambda: echo.received >= MAX_FLOWS, 20, f"{MAX_FLOWS} sprayed datagrams at the server")
+            await until(lambda: echo.received >= MAX_FLOWS,
+                        f"{MAX_FLOWS} sprayed datagrams at the server", 20)
             assert len(proxy.flows) <= MAX_FLOWS
         finally:
             for t in sockets:
@@ -185,20 +180,25 @@ def test_a_spray_from_many_source_ports_does_not_grow_the_flows():
     asyncio.run(asyncio.wait_for(body(), 60))
 
 
+# 10 datagrams take about 10 ms to send; the outage is 40x the worst stall measured under load (45 ms).
+OUTAGE_S = 2.0
+
+
 def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
     async def body():
         proxy, st, echo, (c,) = await rig(Impairment(), Impairment())
         try:
             await pump(c, 10, 0.001)
-            await until(lambda: len(c.got) == 10, 10, "10 echoes before the outage")
-            proxy.start_outage(0.5)
+            await until(lambda: len(c.got) == 10, "10 echoes before the outage", 10)
+            proxy.start_outage(OUTAGE_S)
             t0 = time.monotonic()
             await pump(c, 10, 0.001)
-            assert time.monotonic() - t0 < 0.5, "the machine was too slow to send 10 datagrams inside the outage"
+            assert time.monotonic() - t0 < OUTAGE_S, "the machine was too slow to send 10 datagrams inside the outage"
             assert echo.received == 10 and proxy.models[UP].stats.outage == 10
-            await until(lambda: not proxy.models[UP].in_outage(proxy.now()), 10, "the end of the 0.5 s outage")
+            await until(lambda: not proxy.models[UP].in_outage(proxy.now()),
+                        f"the end of the {OUTAGE_S} s outage", 30)
             await pump(c, 10, 0.001)
-            await until(lambda: len(c.got) == 20, 10, "10 echoes after the outage")
+            await until(lambda: len(c.got) == 20, "10 echoes after the outage", 10)
         finally:
             proxy.close(), st.close()
 
@@ -219,10 +219,9 @@ class BlockingEcho:
         self.got: list[bytes] = []
 
     def receive_until(self, cond, timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
+        deadline = Deadline(timeout, what)
         while not cond():
-            if time.monotonic() > end:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            deadline.check()
             try:
                 data, addr = self.sock.recvfrom(100)
             except TimeoutError:

@@ -15,6 +15,7 @@ import time
 
 import pytest
 from serve_harness import DEMO, fleet, gcs_serve, read_truth
+from waiting import wait_until
 
 from gcs.config import load_config
 from sim_vehicles.testing import MavClient, local_setpoint
@@ -26,17 +27,17 @@ OFFBOARD = 6 << 16  # PX4 custom_mode main mode 6
 
 
 def _wait_truth(path, cond, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists():
-            try:
-                _, ticks = read_truth(path)
-            except ValueError:  # a line being written
-                ticks = []
-            if ticks and cond(ticks):
-                return ticks
-        time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    """Until the truth log's ticks satisfy ``cond``: the ticks (a line being written counts as not yet)."""
+    def ticks_if():
+        if not path.exists():
+            return None
+        try:
+            _, ticks = read_truth(path)
+        except ValueError:  # a line being written
+            return None
+        return ticks if ticks and cond(ticks) else None
+
+    return wait_until(ticks_if, what, timeout, poll=0.2)
 
 
 def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_path):

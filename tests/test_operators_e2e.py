@@ -20,7 +20,6 @@ import math
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +28,9 @@ from cdp import Browser, chromium_path
 from mqtt_broker import Broker
 from mqtt_probe import Probe
 from PIL import Image
+from procs import read_until
 from serve_harness import ENV, fleet, gcs_serve, read_truth
-from waiting import wait_until
+from waiting import until, wait_until
 
 from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleState
 
@@ -42,17 +42,13 @@ MAP = re.compile(r"live map on (http://[\d.]+:\d+/)")
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C), 4: (0xFF, 0x7F, 0x00)}
 
 
-def read_until(gcs, pattern: re.Pattern, timeout: float = 60.0) -> re.Match:
+def gcs_prints(gcs, pattern: re.Pattern, timeout: float = 60.0) -> re.Match:
     """Read the GCS's stdout (after the harness saw 'listening') until ``pattern`` appears."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        line = gcs.proc.stdout.readline()
-        if not line:
-            break
-        gcs.stdout += line
-        if m := pattern.search(line):
-            return m
-    raise AssertionError(f"gcs serve never printed {pattern.pattern!r}: {gcs.stdout}")
+    lines: list[str] = []
+    try:
+        return read_until(gcs.proc, pattern, f"gcs serve to print {pattern.pattern!r}", lines, timeout)
+    finally:
+        gcs.stdout += "".join(lines)
 
 
 def steps_recorded(gcs) -> int:
@@ -72,13 +68,13 @@ async def look_at_the_map(browser: Browser, url: str, shot: Path) -> dict:
         await browser.wait_for("document.querySelectorAll('#vehicles tbody tr').length === 3", timeout=60)
         await browser.wait_for("liveMapState.layout !== null && liveMapState.tracks.length > 0", timeout=60)
         before = await browser.evaluate(js_positions)
-        moved = 0.0
-        after = before
-        end = time.monotonic() + 90
-        while time.monotonic() < end and moved < 5.0:  # poll the page until a vehicle moved (or the deadline)
-            await asyncio.sleep(0.5)
+
+        async def a_vehicle_moved() -> tuple[list, float] | None:
             after = await browser.evaluate(js_positions)
             moved = max(math.dist(a[1:], b[1:]) for a, b in zip(sorted(before), sorted(after)))
+            return (after, moved) if moved > 5.0 else None
+
+        after, moved = await until(a_vehicle_moved, "a vehicle to move more than 5 m on the page", 90, poll=0.5)
         depths = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => v.depth)")
         summary = await browser.evaluate("document.getElementById('summary').textContent")
         png = (await browser.screenshot(shot)).read_bytes()
@@ -96,7 +92,7 @@ def commanded(tmp_path_factory):
         probe = stack.enter_context(Probe(broker.port, PREFIX))
         gcs = stack.enter_context(gcs_serve(d, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}",
                                             "--mqtt-prefix", PREFIX, "--http", "127.0.0.1:0"))
-        url = read_until(gcs, MAP).group(1)
+        url = gcs_prints(gcs, MAP).group(1)
         # Chromium starts before anything flies: its start-up takes both cores for a moment (the harness's
         # config also keeps the emulator's failsafes out of the way: serve_harness.TEST_TIMERS).
         browser = Browser()

@@ -21,6 +21,7 @@ from pathlib import Path
 import aiomqtt
 import pytest
 from secure_broker import USERS, SecureBroker
+from waiting import until
 
 from gcs.bridges.credentials import load_credentials
 from gcs.bridges.messages import CommandRequest, CommandResult, Status, VehicleState
@@ -130,9 +131,7 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
     async def scenario():
         task = asyncio.create_task(bridge.run())
         try:
-            async with asyncio.timeout(30):
-                while not bridge.stats.connected:
-                    await asyncio.sleep(0.02)
+            await until(lambda: bridge.stats.connected, "the bridge to connect over TLS with its password")
             bridge.publish("status", Status(time=time.time(), state="flying", step=7), qos=1, retain=True)
             bridge.publish("vehicles/1/state", VehicleState(time=time.time(), sysid=1, mode="OFFBOARD", armed=True,
                                                             landed=False, x=1.0, y=2.0, z=30.0), retain=True)
@@ -189,9 +188,8 @@ def test_the_bridge_with_a_client_certificate_and_a_refused_password(broker, tmp
         refused = bridge_for(bad, {"GCS_MQTT_PASSWORD": "wrong-password"})  # the environment's, but wrong
         tasks = [asyncio.create_task(b.run()) for b in (ok, refused)]
         try:
-            async with asyncio.timeout(30):
-                while not (ok.stats.connected and "Not authorized" in refused.stats.last_error):
-                    await asyncio.sleep(0.02)
+            await until(lambda: ok.stats.connected and "Not authorized" in refused.stats.last_error,
+                        "the good bridge connected and the wrong password refused ('Not authorized')")
         finally:
             for t in tasks:
                 t.cancel()

@@ -19,6 +19,7 @@ import time
 import pytest
 from pymavlink import mavutil
 from serve_harness import ENV, fleet, gcs_serve
+from waiting import wait_until
 
 from gcs.records import tlog_complete_prefix
 
@@ -46,12 +47,14 @@ def test_kill_9_mid_mission_loses_at_most_the_last_second_and_leaves_readable_re
     with gcs_serve(tmp_path, "--steps", "100") as gcs:
         with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
                    "--truth-log", str(tmp_path / "truth.jsonl")):
-            deadline = time.monotonic() + 120
-            while sum('"kind": "step"' in x for x in seen_at) < kill_at_step:
-                assert time.monotonic() < deadline, f"step {kill_at_step} not on disk within 120 s (seed {seed})"
+            def step_on_disk() -> bool:
+                if sum('"kind": "step"' in x for x in seen_at) >= kill_at_step:
+                    return True
                 assert gcs.proc.poll() is None, gcs.proc.stderr.read()[-2000:]
                 poll()
-                time.sleep(0.02)  # polling period of the reader, not a synchronisation
+                return False
+
+            wait_until(step_on_disk, f"step {kill_at_step} on disk (seed {seed})", 120)
             killed = time.time()
             gcs.proc.send_signal(signal.SIGKILL)
             gcs.proc.wait(10)

@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 from safety_relay import Relay
 from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
+from waiting import wait_until
 
 from gcs.config import load_config
 from vehicles.link import open_dialect
@@ -81,12 +82,7 @@ def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str) -> tuple[
     return code, gcs, ticks
 
 
-def _wait(cond, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)
+
 
 
 # ------------------------------------------------------------------------------ HOLD by failsafe
@@ -94,7 +90,7 @@ def _wait(cond, timeout: float, what: str) -> None:
 def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_lands(tmp_path):
     def fault(gcs, relay: Relay) -> None:
         relay.drop_setpoints.add(2)  # its offboard-loss failsafe (COM_OF_LOSS_T) puts it in HOLD
-        _wait(lambda: any(r["sysid"] == 2 for r in gcs.records("left")), 60, "sysid 2 to leave the plan")
+        wait_until(lambda: any(r["sysid"] == 2 for r in gcs.records("left")), "sysid 2 to leave the plan", 60)
         relay.drop_setpoints.discard(2)  # the GCS's stream is back: it must not take the vehicle back
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
@@ -127,7 +123,7 @@ def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path
                 0, 2, 1, 6, 0x0FF8, g.lat, g.lon, ceiling + 20.0, 0, 0, 0, 0, 0, 0, 0, 0))
             return relay.position[2].relative_alt / 1000.0 > ceiling + 5.0
 
-        _wait(above, 60, f"sysid 2 above {ceiling + 5} m")
+        wait_until(above, f"sysid 2 above {ceiling + 5} m", 60)
         relay.drop_setpoints.discard(2)
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path, emulator_ceiling=200.0),
@@ -166,7 +162,7 @@ def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and
                 473977420, 85455940, 488000, float("nan"), 0.0, float(k), [1, 0, 0, 0], 0.0, 0.0, 0.0))
             relay.as_vehicle(1, d.MAVLink_global_position_int_message(k, 2_000_000_000, 85455940, 500000, 10000,
                                                                       0, 0, 0, 0))
-        _wait(lambda: len(gcs.records("step")) >= 2, 90, "a second step after the injection")
+        wait_until(lambda: len(gcs.records("step")) >= 2, "a second step after the injection", 90)
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-3000:]
@@ -244,12 +240,12 @@ def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
                        "--truth-log", str(tmp_path / "b.jsonl"), config=other) as victim:
                 gcs.wait_for_record("step", 1, timeout=90)
                 moves = len(gcs.records("latency"))
-                _wait(lambda: len(gcs.records("latency")) > moves, 60, "the next move to start")
+                wait_until(lambda: len(gcs.records("latency")) > moves, "the next move to start", 60)
                 stopped = time.time()
                 os.kill(victim.proc.pid, signal.SIGSTOP)
                 try:
                     freeze_until = time.monotonic() + 5.0  # the fault: 5 s frozen (not a synchronisation)
-                    _wait(lambda: time.monotonic() >= freeze_until, 10, "the 5 s freeze")
+                    wait_until(lambda: time.monotonic() >= freeze_until, "the 5 s freeze", 10)
                 finally:
                     resumed = time.time()
                     os.kill(victim.proc.pid, signal.SIGCONT)

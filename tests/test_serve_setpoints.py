@@ -8,6 +8,7 @@ import time
 import pytest
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
+from waiting import quiet_for
 
 from gcs.mission.setpoints import SetpointStreams
 from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
@@ -80,7 +81,7 @@ def test_stream_runs_at_its_rate_while_renewed_and_stops_after_the_expiry():
             assert expired_at - renewed_at >= EXPIRY_S, "expired before its expiry"
             await _barrier(link, peer)
             stopped = len(_setpoint_times(peer))
-            await asyncio.sleep(QUIET_S)  # an observation window for "nothing more comes"
+            await quiet_for(QUIET_S, "a stale setpoint after the expiry", lambda: len(_setpoint_times(peer)) > stopped)
             await _barrier(link, peer)
             assert len(_setpoint_times(peer)) == stopped, "a stale setpoint after the expiry"
             during = [t for t in _setpoint_times(peer) if t <= renewed_at]

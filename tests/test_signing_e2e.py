@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from serve_harness import DEMO, ENV, fleet, gcs_serve, read_truth
+from waiting import until
 
 from vehicles.dialect import load
 from vehicles.signing import Signing, Verdict, load_key
@@ -156,14 +157,6 @@ class _Rx(asyncio.DatagramProtocol):
         self.messages.extend(m for m in self.parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA")
 
 
-async def _until(cond, what: str, timeout: float = 30.0) -> None:
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout
-    while not cond():
-        assert loop.time() < end, f"timed out after {timeout} s waiting for {what}"
-        await asyncio.sleep(0.01)
-
-
 async def _arm_attempts(port: int, key: bytes) -> dict:
     """Unsigned ARM, wrong-key ARM, then a signed ARM; returns the ACKs and the armed state seen."""
     loop = asyncio.get_running_loop()
@@ -186,17 +179,17 @@ async def _arm_attempts(port: int, key: bytes) -> dict:
     arm = d.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     try:
         good(d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # a verified frame: now we are a peer
-        await _until(lambda: any(m.get_type() == "HEARTBEAT" for m in rx.messages), "the vehicle's heartbeat")
+        await until(lambda: any(m.get_type() == "HEARTBEAT" for m in rx.messages), "the vehicle's heartbeat")
         plain(arm)
         bad(arm)
         good(d.MAVLink_command_long_message(1, 1, 511, 0, 33, 1e6, 0, 0, 0, 0, 0))  # a barrier: its ACK
-        await _until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 511 for m in rx.messages),
-                     "the ACK of the signed barrier command")
+        await until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 511 for m in rx.messages),
+                    "the ACK of the signed barrier command")
         refused_acks = [m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400]
         armed_before = any(m.get_type() == "HEARTBEAT" and m.base_mode & 128 for m in rx.messages)
         good(arm)
-        await _until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in rx.messages),
-                     "the ACK of the signed ARM")
+        await until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in rx.messages),
+                    "the ACK of the signed ARM")
         ack = next(m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400)
         checker = Signing(key)
         verdicts = {checker.check(bytes(m.get_msgbuf())) for m in rx.messages[-5:]}

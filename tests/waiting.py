@@ -39,17 +39,21 @@ class Deadline:
             raise AssertionError(f"timed out after {self.timeout:.0f} s waiting for {self.what}{extra}")
 
 
-def wait_until(cond: Callable[[], T], what: str, timeout: float = DEADLINE_S, poll: float = 0.02) -> T:
-    """Block until ``cond()`` is truthy and return it; AssertionError naming ``what`` after ``timeout`` s."""
+def wait_until(cond: Callable[[], T], what: str, timeout: float = DEADLINE_S, poll: float = 0.02,
+               detail: Callable[[], str] | None = None) -> T:
+    """Block until ``cond()`` is truthy and return it; AssertionError naming ``what`` after ``timeout`` s.
+
+    ``detail``, if given, is asked on failure for what was seen instead (e.g. a server's counters).
+    """
     deadline = Deadline(timeout, what)
     while not (value := cond()):
-        deadline.check()
+        deadline.check(detail() if detail else "")
         time.sleep(poll)
     return value
 
 
 async def until(cond: Callable[[], T | Awaitable[T]], what: str, timeout: float = DEADLINE_S,
-                poll: float = 0.01) -> T:
+                poll: float = 0.01, detail: Callable[[], str] | None = None) -> T:
     """The asyncio form of :func:`wait_until` (yields to the loop between polls).
 
     ``cond`` may be a coroutine function (e.g. a question to a browser or an SDK): its result is awaited.
@@ -61,7 +65,7 @@ async def until(cond: Callable[[], T | Awaitable[T]], what: str, timeout: float 
             value = await value
         if value:
             return value
-        deadline.check()
+        deadline.check(detail() if detail else "")
         await asyncio.sleep(poll)
 
 
