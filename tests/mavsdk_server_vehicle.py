@@ -252,7 +252,7 @@ async def run(count: int, gcs: str, truth: Path | None, spacing: float) -> None:
         tick, t0, last_modes = 0, time.monotonic(), {}
         while not stop.is_set():
             tick += 1
-            await asyncio.sleep(max(0.0, t0 + tick / HZ - time.monotonic()))
+            await asyncio.sleep(max(0.0, t0 + tick / HZ - time.monotonic()))  # pacing: the physics tick
             now = time.monotonic()
             for v in vehicles:
                 before = v.body.mode, v.body.armed

@@ -168,7 +168,7 @@ def test_request_message_registers_before_sending_and_returns_the_message():
     async def body():
         link = MavLink(dialect, sysid=255)
         await link.open("127.0.0.1", 0)
-        req = Requester(link, timeout_s=0.3, retries=1)
+        req = Requester(link, timeout_s=ACK_TIMEOUT_S, retries=1)
         peer = await Peer(1).open()
 
         def on_message(m, addr):

@@ -7,48 +7,23 @@ import math
 
 import numpy as np
 import pytest
+from emulator_harness import emulator_config, flying
 
 from sim_vehicles.camera import CameraModel, detect, footprint
-from sim_vehicles.testing import MavClient, spawn_fleet, write_config
+from sim_vehicles.testing import MavClient
 
 pytestmark = pytest.mark.e2e
 
-CONFIG = """
-[region]
-length = 400.0
-width = 400.0
-[tree]
-depth = 3
-[targets]
-count = 5
-speed = 3.0
-[emulator]
-telemetry_hz = 2.0
-detection_hz = 4.0
-max_speed_up = 40.0
-max_accel_z = 20.0
-"""
+EMULATOR = {"telemetry_hz": 2.0, "detection_hz": 4.0, "max_speed_up": 40.0, "max_accel_z": 20.0}
+TARGETS = {"count": 5, "speed": 3.0}
 
 
 def test_detections_match_the_truth_log(tmp_path):
     """From 150 m the 300 m footprint holds some of the 5 targets; every report must be exact."""
     client = MavClient()
     truth = tmp_path / "truth.jsonl"
-    cfg = write_config(tmp_path, CONFIG)
-    args = (
-        "--out",
-        client.out,
-        "--config",
-        str(cfg),
-        "--speedup",
-        "10",
-        "--truth-log",
-        str(truth),
-        "--seed",
-        "3",
-    )
-    with spawn_fleet(*args, tmp=tmp_path, count=1) as proc:
-        client.wait_heartbeats({1})
+    cfg = emulator_config(tmp_path, EMULATOR, TARGETS)
+    with flying(tmp_path, client, cfg, 10, 1, "--truth-log", str(truth), "--seed", "3") as proc:
         assert client.command(1, 400, 1) == 0
         assert client.command(1, 22, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 150.0) == 0
         client.wait("GLOBAL_POSITION_INT", 1, pred=lambda m: m.relative_alt > 149_000, timeout=60)

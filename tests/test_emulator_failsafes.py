@@ -5,44 +5,18 @@ from __future__ import annotations
 import math
 
 import pytest
+from emulator_harness import AGILE, emulator_config, flying
 
-from sim_vehicles.testing import (
-    HOLD_MODE,
-    OFFBOARD_MODE,
-    RTL_MODE,
-    MavClient,
-    local_setpoint,
-    spawn_fleet,
-    stream_until,
-    take_off,
-    write_config,
-)
+from sim_vehicles.testing import HOLD_MODE, OFFBOARD_MODE, RTL_MODE, MavClient
+from sim_vehicles.testing import local_setpoint, stream_until, take_off
 
 pytestmark = pytest.mark.e2e
 
 # x5, not x10: the offboard-loss timeout is what these tests are about, and the client streams on the wall
 # clock, so its 5 simulated seconds must be 1 s of wall time -- 10x the stalls of a busy machine.
 SPEEDUP = 5.0
-CONFIG = """
-[region]
-length = 400.0
-width = 400.0
-[tree]
-depth = 3
-[emulator]
-telemetry_hz = 5.0
-max_speed_xy = 15.0
-max_speed_up = 10.0
-max_speed_down = 10.0
-max_accel_xy = 8.0
-max_accel_z = 8.0
-land_speed = 4.0
-offboard_loss_timeout = 5.0
-datalink_loss_timeout = 10
-rtl_return_altitude = 0.0
-battery_flight_time = 300.0
-fence_margin = 20.0
-"""
+EMULATOR = {**AGILE, "land_speed": 4.0, "offboard_loss_timeout": 5.0, "datalink_loss_timeout": 10,
+            "rtl_return_altitude": 0.0, "battery_flight_time": 300.0, "fence_margin": 20.0}
 DO_SET_MODE = 176
 
 
@@ -50,11 +24,7 @@ DO_SET_MODE = 176
 def fleet(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("failsafes")
     client = MavClient()
-    cfg = write_config(tmp, CONFIG)
-    with spawn_fleet(
-        "--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), tmp=tmp, count=3
-    ) as proc:
-        client.wait_heartbeats({1, 2, 3})
+    with flying(tmp, client, emulator_config(tmp, EMULATOR), SPEEDUP, 3) as proc:
         yield proc, client
     client.close()
 

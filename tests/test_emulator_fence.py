@@ -9,9 +9,10 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from emulator_harness import emulator_config
 from waiting import until
 
-from sim_vehicles.testing import spawn_fleet, write_config
+from sim_vehicles.testing import spawn_fleet
 from vehicles.commands import Requester
 from vehicles.dialect import load
 from vehicles.fence import differences, inclusion_fence
@@ -21,17 +22,7 @@ from vehicles.mission_protocol import MISSION_TYPE_FENCE, download, upload
 
 pytestmark = pytest.mark.e2e
 
-CONFIG = """
-[region]
-length = 400.0
-width = 400.0
-[tree]
-depth = 3
-[emulator]
-telemetry_hz = 5.0
-fence_margin = 50.0
-offboard_loss_timeout = 30.0
-"""
+EMULATOR = {"telemetry_hz": 5.0, "fence_margin": 50.0, "offboard_loss_timeout": 30.0}
 ORIGIN = Origin(47.397742, 8.545594, 488.0)  # the config's default origin
 IGNORE_ALL_BUT_POSITION = 0b0000_1101_1111_1000
 
@@ -46,10 +37,10 @@ def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
         d = load()
         link = MavLink(d, sysid=255)
         port = (await link.open("127.0.0.1", 0))[1]
-        req = Requester(link, timeout_s=0.5, retries=6)
+        req = Requester(link, timeout_s=1.0, retries=6)  # 20x the worst stall measured under load
         texts: list[str] = []
         link.add_handler(lambda m: texts.append(m.text) if m.get_type() == "STATUSTEXT" else None)
-        cfg = write_config(tmp_path, CONFIG)
+        cfg = emulator_config(tmp_path, EMULATOR)
         with spawn_fleet("--out", f"127.0.0.1:{port}", "--config", str(cfg), tmp=tmp_path, count=1):
             await until(lambda: 1 in link.peers, "the vehicle's first packet", 30.0)
             fence = inclusion_fence(to_geodetic, 400.0, 400.0, 0.0)

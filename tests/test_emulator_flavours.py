@@ -4,33 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from autopilot_harness import DT, make_autopilot, run
 
-from gcs.config_vehicles import EmulatorConfig
-from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Fence, Setpoint, default_params
+from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Setpoint
 from sim_vehicles.flavours import AC_GUIDED, AC_LAND, AC_LOITER, ARDUPILOT, FLAVOURS, GENERIC, PX4, Flavour
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 
 pytestmark = pytest.mark.unit
 
-DT = 0.05
-
 
 def make(flavour: Flavour, **emu) -> Autopilot:
-    cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
-    fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=120.0)
-    return Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(cfg, 120.0, 1, flavour), fence,
-                     cfg.battery_flight_time, soc=cfg.battery_initial, flavour=flavour)
-
-
-def run(ap: Autopilot, t0: float, seconds: float, until=None) -> float:
-    t = t0
-    for _ in range(round(seconds / DT)):
-        t += DT
-        ap.tick(t, DT)
-        if until is not None and until(ap):
-            break
-    return t
+    return make_autopilot(120.0, flavour, **emu)
 
 
 def test_ardupilot_takes_off_only_in_guided_and_stays_guided():

@@ -15,32 +15,17 @@ import time
 from pathlib import Path
 
 import pytest
+from emulator_harness import AGILE, emulator_config, flying
 
-from sim_vehicles.testing import MavClient, spawn_fleet, write_config
+from sim_vehicles.testing import MavClient, spawn_fleet
 
 pytestmark = pytest.mark.e2e
 
 SPEEDUP = 10.0
 ORIGIN_ALT = 488.0
-CONFIG = """
-[region]
-length = 400.0
-width = 400.0
-[tree]
-depth = 3
-[targets]
-count = 5
-speed = 2.0
-[emulator]
-telemetry_hz = 5.0
-max_speed_xy = 15.0
-max_speed_up = 10.0
-max_speed_down = 10.0
-max_accel_xy = 8.0
-max_accel_z = 8.0
-offboard_loss_timeout = 60.0  # COM_OF_LOSS_T: must not fire here (see above)
-land_speed = 3.0
-"""
+# offboard_loss_timeout (COM_OF_LOSS_T) must not fire here: see above
+EMULATOR = {**AGILE, "offboard_loss_timeout": 60.0, "land_speed": 3.0}
+TARGETS = {"count": 5, "speed": 2.0}
 # MAV_CMD / MAV_RESULT / PX4 modes used below
 ARM, TAKEOFF, DO_SET_MODE = 400, 22, 176
 ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
@@ -69,20 +54,7 @@ def sub_mode(hb) -> int:
 def fleet(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("flight")
     client = MavClient()
-    cfg = write_config(tmp, CONFIG)
-    with spawn_fleet(
-        "--out",
-        client.out,
-        "--config",
-        str(cfg),
-        "--speedup",
-        str(SPEEDUP),
-        "--sysid-start",
-        "7",
-        tmp=tmp,
-        count=2,
-    ) as proc:
-        client.wait_heartbeats({7, 8})
+    with flying(tmp, client, emulator_config(tmp, EMULATOR, TARGETS), SPEEDUP, 2, first_sysid=7) as proc:
         yield proc, client
     client.close()
 

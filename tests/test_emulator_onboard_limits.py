@@ -5,31 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from autopilot_harness import make_autopilot, run
 
-from gcs.config_vehicles import EmulatorConfig
-from sim_vehicles.autopilot import ACCEPTED, Autopilot, Fence, Setpoint, default_params
+from sim_vehicles.autopilot import ACCEPTED, Autopilot, Setpoint
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 from vehicles.fence import Polygon
 
 pytestmark = pytest.mark.unit
-DT = 0.05
 
 
 def make(**emu) -> Autopilot:
-    cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
-    fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0)
-    return Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(cfg, 250.0, 1), fence,
-                     cfg.battery_flight_time, soc=cfg.battery_initial)
-
-
-def run(ap: Autopilot, t: float, seconds: float, until=None) -> float:
-    for _ in range(round(seconds / DT)):
-        t += DT
-        ap.tick(t, DT)
-        if until is not None and until(ap):
-            break
-    return t
+    return make_autopilot(250.0, **emu)
 
 
 def offboard_at(ap: Autopilot, goal=(220.0, 210.0, 20.0)) -> float:

@@ -14,41 +14,21 @@ import os
 import signal
 
 import pytest
+from emulator_harness import emulator_config, flying
 
-from sim_vehicles.testing import (
-    OFFBOARD_MODE,
-    MavClient,
-    local_setpoint,
-    spawn_fleet,
-    stream_until,
-    take_off,
-    write_config,
-)
+from sim_vehicles.testing import OFFBOARD_MODE, MavClient, local_setpoint, stream_until, take_off
 
 pytestmark = pytest.mark.e2e
 
 SPEEDUP = 2.0
 LOSS_S = 3.0  # COM_OF_LOSS_T, simulated: 1.5 s of wall time for the client's own hiccups at x2
 STALL_S = 4.0  # wall seconds the emulator is stopped: 8 simulated seconds at x2, well over LOSS_S
-CONFIG = f"""
-[region]
-length = 400.0
-width = 400.0
-[tree]
-depth = 3
-[emulator]
-max_speed_up = 10.0
-offboard_loss_timeout = {LOSS_S}
-datalink_loss_action = 0
-"""
+EMULATOR = {"max_speed_up": 10.0, "offboard_loss_timeout": LOSS_S, "datalink_loss_action": 0}
 
 
 def test_a_stalled_emulator_dilates_time_and_keeps_offboard(tmp_path):
     client = MavClient()
-    cfg = write_config(tmp_path, CONFIG)
-    with spawn_fleet("--out", client.out, "--config", str(cfg), "--speedup", str(SPEEDUP), tmp=tmp_path,
-                     count=1) as proc:
-        client.wait_heartbeats({1})
+    with flying(tmp_path, client, emulator_config(tmp_path, EMULATOR), SPEEDUP, 1) as proc:
         take_off(client, 1, 10.0)
         here = client.latest("LOCAL_POSITION_NED", 1)
 

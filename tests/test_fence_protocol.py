@@ -130,7 +130,7 @@ class FenceVehicle:
         loop = asyncio.get_running_loop()
         while True:
             self.store.tick(loop.time())
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.02)  # pacing: the fake vehicle's 50 Hz timer, not a synchronisation
 
     async def open(self, link: MavLink) -> FenceVehicle:
         await self.peer.open()

@@ -35,7 +35,7 @@ async def _vehicle(autopilot: int, refuse_interval: bool):
     await link.open("127.0.0.1", 0)
     fleet = Fleet(link_timeout_s=5)
     link.add_handler(fleet.feed)
-    req = Requester(link, timeout_s=0.2, retries=1)
+    req = Requester(link, timeout_s=1.0, retries=1)  # 20x the worst stall measured under load: an answer is never retried
     peer = await Peer(1).open()
     got: list = []
 

@@ -41,7 +41,7 @@ async def feed(lm: LiveMap) -> None:
         lm.publish("status", Status(time=time.time(), state="flying", step=step, steps=100, alpha=0.5, vehicles=3),
                    retain=True)
         step += 1
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(0.05)  # pacing: the fake mission publishes at 20 Hz
 
 
 def colour_pixels(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:

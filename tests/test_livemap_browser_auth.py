@@ -40,7 +40,7 @@ async def fly(lm: LiveMap) -> None:
                 x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=30.0, node=i, depth=1), retain=True)
         lm.publish("status", Status(time=time.time(), state="flying", step=step), retain=True)
         step += 1
-        await asyncio.sleep(0.1)
+        await asyncio.sleep(0.1)  # pacing: the fake mission publishes at 10 Hz
 
 
 async def hostile_site(port: int) -> web.AppRunner:

@@ -71,7 +71,7 @@ def test_an_unexpected_error_in_flight_lands_everyone_and_exits_non_zero():
 
         async def world() -> None:
             while True:
-                await asyncio.sleep(0)
+                await asyncio.sleep(0)  # pacing: the fake world yields to the mission each tick
                 t[0] += DT / 10
                 for v in fakes.values():
                     v.fly(DT / 10)

@@ -34,7 +34,7 @@ def _attack(port: int) -> None:
             s.sendto(bytes([0xFD, 9, 0, 0, i]) + b"\xff" * 7, ("127.0.0.1", port))  # torn MAVLink 2 frames
         for _ in range(5):
             s.sendto(bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)), ("127.0.0.1", port))
-            time.sleep(0.01)
+            time.sleep(0.01)  # pacing of the attacker's heartbeats, not a synchronisation
 
 
 def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tmp_path):
