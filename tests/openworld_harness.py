@@ -108,27 +108,50 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
     return Flight(gcs, code, log_dir, ticks)
 
 
-class Rogue:
-    """Another sysid on the GCS's port whose clock runs 50x: HEARTBEAT and GLOBAL_POSITION_INT at 10 Hz.
+class _UdpThread:
+    """A MAVLink party of the test process: a real 127.0.0.1 UDP socket served by a thread of its own.
 
-    A real UDP socket on 127.0.0.1 in a thread of the test process; pymavlink packs the bytes.
+    ``with`` starts the thread; leaving the block stops it and closes the socket.  Subclasses write ``_run``.
     """
 
-    def __init__(self, port: int, sysid: int = 77, rate: float = 50.0) -> None:
+    def __init__(self, sysid: int, compid: int) -> None:
         import socket
         import threading
 
         from pymavlink.dialects.v20 import common as dialect
 
         self.d = dialect
-        self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.sock.close()
+
+
+class Rogue(_UdpThread):
+    """Another sysid on the GCS's port whose clock runs 50x: HEARTBEAT and GLOBAL_POSITION_INT at 10 Hz.
+
+    A real UDP socket on 127.0.0.1 in a thread of the test process; pymavlink packs the bytes.
+    """
+
+    def __init__(self, port: int, sysid: int = 77, rate: float = 50.0) -> None:
+        super().__init__(sysid, 1)
         self.to = ("127.0.0.1", port)
         self.rate = rate
-        self.stop = threading.Event()
         self.sent = 0
-        self.thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
         import time
@@ -146,15 +169,6 @@ class Rogue:
                 self.sent += 1
             i += 1
 
-    def __enter__(self) -> Self:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop.set()
-        self.thread.join(5)
-        self.sock.close()
-
 
 def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps: int,
                             timeout: float = 300.0) -> tuple[Flight, int]:
@@ -168,7 +182,7 @@ def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps
     return Flight(gcs, code, log_dir, ticks), sent
 
 
-class Monitor:
+class Monitor(_UdpThread):
     """A QGroundControl stand-in on a real 127.0.0.1 UDP socket (a thread of the test process).
 
     It records what it hears; once it has heard sysid 1 it asks for one parameter (a read, which the
@@ -176,24 +190,13 @@ class Monitor:
     """
 
     def __init__(self) -> None:
-        import socket
-        import threading
-
-        from pymavlink.dialects.v20 import common as dialect
-
-        self.d = dialect
-        self.mav = dialect.MAVLink(None, srcSystem=254, srcComponent=190)
-        self.parser = dialect.MAVLink(None)
+        super().__init__(254, 190)
+        self.parser = self.d.MAVLink(None)
         self.parser.robust_parsing = True
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
+        self.sock.settimeout(0.2)  # how often the thread looks at ``stop`` while nothing comes
         self.heard: dict[str, set[int]] = {}
         self.param_values: list[str] = []
         self.sent_commands = 0
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
 
     def _send(self, msg, to) -> None:
         self.sock.sendto(bytes(msg.pack(self.mav)), to)
@@ -219,15 +222,6 @@ class Monitor:
                 self._send(d.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0), gcs)  # AUTO.LAND
                 self._send(d.MAVLink_command_long_message(2, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0), gcs)  # force disarm
                 self.sent_commands += 1
-
-    def __enter__(self) -> Self:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop.set()
-        self.thread.join(5)
-        self.sock.close()
 
 
 def fly_with_monitor(log_dir: Path, speedup: float, steps: int, timeout: float = 300.0) -> tuple[Flight, Monitor]:

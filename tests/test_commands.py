@@ -5,18 +5,12 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from command_harness import autopilot_version, commanded_peer
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 from waiting import quiet_for
 
-from vehicles.commands import (
-    CommandDenied,
-    CommandFailed,
-    CommandTimeout,
-    CommandUnsupported,
-    Requester,
-)
-from vehicles.link import MavLink
+from vehicles.commands import CommandDenied, CommandFailed, CommandTimeout, CommandUnsupported
 
 pytestmark = pytest.mark.integration
 
@@ -30,66 +24,44 @@ def run(coro):
     return asyncio.run(asyncio.wait_for(coro, 20))
 
 
-async def _setup(answer, sysid=1):
-    """A link, a requester and a peer whose reply to each COMMAND_LONG is ``answer(msg) -> [results]``."""
-    link = MavLink(dialect, sysid=255)
-    await link.open("127.0.0.1", 0)
-    req = Requester(link, timeout_s=ACK_TIMEOUT_S, retries=3)
-    peer = await Peer(sysid).open()
-    seen: list = []
-
-    def on_message(m, addr):
-        if m.get_type() == "COMMAND_LONG" or m.get_type() == "COMMAND_INT":
-            seen.append(m)
-            for result in answer(m):
-                peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)
-
-    peer.on_message = on_message
-    peer.heartbeat(link.local_address)
-    assert await settle(lambda: sysid in link.peers)
-    return link, req, peer, seen
+def rig(answer):
+    """The link, requester, peer and the commands it saw; the peer answers each command ``answer(msg)``."""
+    return commanded_peer(answer, timeout_s=ACK_TIMEOUT_S, retries=3)
 
 
 def test_accepted_immediately_returns_the_ack():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [dialect.MAV_RESULT_ACCEPTED])
-        try:
+        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (link, req, peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED and ack.command == ARM
             assert [m.confirmation for m in seen] == [0]
             assert seen[0].param1 == 1.0 and seen[0].target_system == 1
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_unanswered_command_is_retried_with_confirmation_counting_up_then_times_out():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [])
-        try:
+        async with rig(lambda m: []) as (link, req, peer, seen):
             with pytest.raises(CommandTimeout) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.sysid == 1 and info.value.command == ARM
             assert await settle(lambda: len(seen) == 4)
             assert [m.confirmation for m in seen] == [0, 1, 2, 3]
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_answer_to_a_retry_succeeds():
     async def body():
-        link, req, peer, seen = await _setup(
-            lambda m: [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 2 else [])
-        try:
+        def third_time(m):
+            return [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 2 else []
+
+        async with rig(third_time) as (link, req, peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED
             assert [m.confirmation for m in seen] == [0, 1, 2]
             assert req.retried == 2
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
@@ -101,104 +73,80 @@ def test_answer_to_a_retry_succeeds():
 ])
 def test_refusals_raise_typed_errors_without_retrying(result, error):
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [result])
-        try:
+        async with rig(lambda m: [result]) as (link, req, peer, seen):
             with pytest.raises(error) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.result == result
             await quiet_for(3 * ACK_TIMEOUT_S, "a retry of a refused command", lambda: len(seen) > 1)
             assert len(seen) == 1
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_temporarily_rejected_is_retried_then_denied():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [dialect.MAV_RESULT_TEMPORARILY_REJECTED])
-        try:
+        async with rig(lambda m: [dialect.MAV_RESULT_TEMPORARILY_REJECTED]) as (link, req, peer, seen):
             with pytest.raises(CommandDenied):
                 await req.command_long(1, ARM, (1,))
             assert len(seen) == 4
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_in_progress_waits_for_the_final_answer():
     async def body():
-        link, req, peer, seen = await _setup(
-            lambda m: [dialect.MAV_RESULT_IN_PROGRESS, dialect.MAV_RESULT_IN_PROGRESS, dialect.MAV_RESULT_ACCEPTED])
-        try:
+        in_progress = [dialect.MAV_RESULT_IN_PROGRESS] * 2 + [dialect.MAV_RESULT_ACCEPTED]
+        async with rig(lambda m: in_progress) as (link, req, peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED
             assert len(seen) == 1
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_ack_for_another_command_or_vehicle_does_not_satisfy_the_waiter():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [])
         other = await Peer(2).open()
-        try:
-            other.heartbeat(link.local_address)
-            assert await settle(lambda: 2 in link.peers)
+        async with rig(lambda m: []) as (link, req, peer, seen):
+            try:
+                other.heartbeat(link.local_address)
+                assert await settle(lambda: 2 in link.peers)
 
-            async def wrong_answers():
-                await settle(lambda: seen)
-                other.send(dialect.MAVLink_command_ack_message(ARM, 0, 0, 0, 255, 190), link.local_address)
-                peer.send(dialect.MAVLink_command_ack_message(176, 0, 0, 0, 255, 190), link.local_address)
+                async def wrong_answers():
+                    await settle(lambda: seen)
+                    to = link.local_address
+                    other.send(dialect.MAVLink_command_ack_message(ARM, 0, 0, 0, 255, 190), to)
+                    peer.send(dialect.MAVLink_command_ack_message(176, 0, 0, 0, 255, 190), to)
 
-            helper = asyncio.create_task(wrong_answers())
-            with pytest.raises(CommandTimeout):
-                await req.command_long(1, ARM, (1,), retries=0, timeout=0.3)
-            await helper
-        finally:
-            other.close(), peer.close(), link.close()
+                helper = asyncio.create_task(wrong_answers())
+                with pytest.raises(CommandTimeout):
+                    await req.command_long(1, ARM, (1,), retries=0, timeout=0.3)
+                await helper
+            finally:
+                other.close()
 
     run(body())
 
 
 def test_request_message_registers_before_sending_and_returns_the_message():
     async def body():
-        link = MavLink(dialect, sysid=255)
-        await link.open("127.0.0.1", 0)
-        req = Requester(link, timeout_s=ACK_TIMEOUT_S, retries=1)
-        peer = await Peer(1).open()
+        # The message arrives *before* the ACK: only a waiter registered before the command was sent
+        # can catch it.
+        def version_then_ack(m):
+            return [autopilot_version(0xABCDEF), dialect.MAV_RESULT_ACCEPTED] if m.command == 512 else []
 
-        def on_message(m, addr):
-            if m.get_type() == "COMMAND_LONG" and m.command == 512:
-                # The message arrives *before* the ACK: only a waiter registered before the
-                # command was sent can catch it.
-                peer.send(dialect.MAVLink_autopilot_version_message(
-                    0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0xABCDEF, [0] * 18), addr)
-                peer.send(dialect.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190), addr)
-
-        peer.on_message = on_message
-        try:
-            peer.heartbeat(link.local_address)
-            assert await settle(lambda: 1 in link.peers)
+        async with commanded_peer(version_then_ack, timeout_s=ACK_TIMEOUT_S, retries=1) as (_, req, _, _):
             msg = await req.request_message(1, 148, "AUTOPILOT_VERSION")
             assert msg.uid == 0xABCDEF
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
 
 def test_command_int_is_answered():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [dialect.MAV_RESULT_ACCEPTED])
-        try:
+        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (link, req, peer, seen):
             ack = await req.command_int(1, 192, 6, (0, 0, 0, 0), x=473977420, y=85455940, z=50.0)
             assert ack.result == 0
             assert seen[0].get_type() == "COMMAND_INT" and seen[0].x == 473977420
-        finally:
-            peer.close(), link.close()
 
     run(body())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from command_harness import autopilot_version, commanded_peer
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
@@ -26,49 +27,30 @@ def test_schedule_keeps_the_budget_and_never_sends_fewer():
     assert send_schedule(0.3, 0, 0.1) == (0.1, 3)
 
 
-async def _setup(answer, resend_s, timeout_s=0.4, retries=1):
-    link = MavLink(dialect, sysid=255)
-    await link.open("127.0.0.1", 0)
-    req = Requester(link, timeout_s=timeout_s, retries=retries, resend_s=resend_s)
-    peer = await Peer(1).open()
-    seen: list = []
-
-    def on_message(m, addr):
-        if m.get_type() == "COMMAND_LONG":
-            seen.append(m)
-            for result in answer(m):
-                peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)
-
-    peer.on_message = on_message
-    peer.heartbeat(link.local_address)
-    assert await settle(lambda: 1 in link.peers)
-    return link, req, peer, seen
+def rig(answer, resend_s):
+    return commanded_peer(answer, timeout_s=0.4, retries=1, resend_s=resend_s)
 
 
 def test_resends_within_the_budget_with_confirmation_counting_up():
     async def body():
-        link, req, peer, seen = await _setup(lambda m: [], resend_s=0.1)
-        try:
+        async with rig(lambda m: [], resend_s=0.1) as (link, req, peer, seen):
             with pytest.raises(CommandTimeout, match="8 attempts of 0.10 s"):
                 await req.command_long(1, ARM, (1,))
             assert await settle(lambda: len(seen) == 8)
             assert [m.confirmation for m in seen] == list(range(8))
-        finally:
-            peer.close(), link.close()
 
     asyncio.run(asyncio.wait_for(body(), 20))
 
 
 def test_the_fifth_send_answered_is_success():
     async def body():
-        link, req, peer, seen = await _setup(
-            lambda m: [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 4 else [], resend_s=0.1)
-        try:
+        def fifth_time(m):
+            return [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 4 else []
+
+        async with rig(fifth_time, resend_s=0.1) as (link, req, peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED and req.retried == 4
             assert [m.confirmation for m in seen] == [0, 1, 2, 3, 4]
-        finally:
-            peer.close(), link.close()
 
     asyncio.run(asyncio.wait_for(body(), 20))
 
@@ -128,27 +110,15 @@ def test_every_command_answered_through_20_percent_loss_each_way():
 
 def test_a_requested_message_lost_after_its_ack_is_requested_again():
     async def body():
-        link = MavLink(dialect, sysid=255)
-        await link.open("127.0.0.1", 0)
-        req = Requester(link, timeout_s=0.2, retries=3, resend_s=0.05)
-        peer = await Peer(1).open()
         requests = []
 
-        def on_message(m, addr):
-            if m.get_type() == "COMMAND_LONG" and m.command == 512:
-                requests.append(m)
-                peer.send(dialect.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190), addr)
-                if len(requests) == 3:  # the first two answers "lost": only the ACK came back
-                    peer.send(dialect.MAVLink_autopilot_version_message(
-                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0xABCDEF, [0] * 18), addr)
+        def ack_and_the_third_time_the_message(m):
+            requests.append(m)  # the first two answers "lost": only the ACK came back
+            return [0, autopilot_version(0xABCDEF)] if len(requests) == 3 else [0]
 
-        peer.on_message = on_message
-        try:
-            peer.heartbeat(link.local_address)
-            assert await settle(lambda: 1 in link.peers)
+        async with commanded_peer(ack_and_the_third_time_the_message, timeout_s=0.2, retries=3,
+                                  resend_s=0.05) as (link, req, peer, seen):
             msg = await req.request_message(1, 148, "AUTOPILOT_VERSION")
             assert msg.uid == 0xABCDEF and len(requests) == 3
-        finally:
-            peer.close(), link.close()
 
     asyncio.run(asyncio.wait_for(body(), 20))

@@ -57,26 +57,10 @@ def check_csv(path: Path, settings: int, runs: int) -> list[dict[str, str]]:
         rows = list(csv.DictReader(fh))
     assert len(rows) == settings * runs
     header = list(rows[0])
-    for col in (
-        "experiment",
-        "planner",
-        "mavs",
-        "targets",
-        "alpha",
-        "depth",
-        "steps",
-        "noise",
-        "start",
-        "seed",
-        "run",
-        "g",
-        "upsilon",
-        "psi",
-        "cost",
-        "a_metric",
-        "obs_d1",
-        "unobserved",
-    ):
+    # the columns a reader relies on, spelled here independently of gcs/experiments/csvout.py on purpose
+    required = ("experiment planner mavs targets alpha depth steps noise start seed run g upsilon psi cost a_metric "
+                "obs_d1 unobserved").split()
+    for col in required:
         assert col in header, col
     for row in rows:
         assert row.keys() == set(header) and None not in row

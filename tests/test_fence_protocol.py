@@ -146,77 +146,65 @@ class FenceVehicle:
         self.peer.close()
 
 
-async def _link():
-    link = MavLink(dialect, sysid=255)
-    await link.open("127.0.0.1", 0)
-    return link, Requester(link, timeout_s=0.3, retries=5)
+def over_udp(scenario, drop=lambda n, m: False):
+    """Run ``await scenario(req, veh)`` against a :class:`FenceVehicle` over loopback (dropping what ``drop`` says)."""
+    async def body():
+        link = MavLink(dialect, sysid=255)
+        await link.open("127.0.0.1", 0)
+        veh = await FenceVehicle(drop=drop).open(link)
+        try:
+            await scenario(Requester(link, timeout_s=0.3, retries=5), veh)
+        finally:
+            veh.close(), link.close()
+
+    run(body())
 
 
 @pytest.mark.integration
 def test_fence_upload_then_read_back_is_identical_and_enforced_by_the_store():
-    async def body():
-        link, req = await _link()
-        veh = await FenceVehicle().open(link)
-        try:
-            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
-            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
-            assert veh.store.fence_items == fence and len(veh.polygons) == 1
-            back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3)
-            assert differences(fence, back) == []
-        finally:
-            veh.close(), link.close()
+    async def scenario(req, veh):
+        fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+        await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
+        assert veh.store.fence_items == fence and len(veh.polygons) == 1
+        back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3)
+        assert differences(fence, back) == []
 
-    run(body())
+    over_udp(scenario)
 
 
 @pytest.mark.integration
 def test_upload_and_download_survive_a_link_that_drops_every_third_datagram():
-    async def body():
-        link, req = await _link()
-        veh = await FenceVehicle(drop=lambda n, m: n % 3 == 1).open(link)
-        try:
-            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
-            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
-            back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
-            assert differences(fence, back) == []
-        finally:
-            veh.close(), link.close()
+    async def scenario(req, veh):
+        fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+        await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
+        back = await download(req, 1, MISSION_TYPE_FENCE, timeout_s=0.3, retries=10)
+        assert differences(fence, back) == []
 
-    run(body())
+    over_udp(scenario, drop=lambda n, m: n % 3 == 1)
 
 
 @pytest.mark.integration
 def test_a_malformed_fence_is_refused_and_the_one_in_force_kept():
-    async def body():
-        link, req = await _link()
-        veh = await FenceVehicle().open(link)
-        try:
-            fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
-            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
-            with pytest.raises(MissionError) as err:
-                await upload(req, 1, fence[:2], MISSION_TYPE_FENCE, timeout_s=0.3)
-            assert err.value.result == 5 and "INVALID" in str(err.value)
-            assert veh.store.fence_items == fence
-        finally:
-            veh.close(), link.close()
+    async def scenario(req, veh):
+        fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+        await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.3)
+        with pytest.raises(MissionError) as err:
+            await upload(req, 1, fence[:2], MISSION_TYPE_FENCE, timeout_s=0.3)
+        assert err.value.result == 5 and "INVALID" in str(err.value)
+        assert veh.store.fence_items == fence
 
-    run(body())
+    over_udp(scenario)
 
 
 @pytest.mark.integration
 def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
-    async def body():
-        link, req = await _link()
-        veh = await FenceVehicle(drop=lambda n, m: m.get_type().startswith("MISSION")).open(link)
-        try:
-            with pytest.raises(MissionError) as err:
-                await upload(req, 1, inclusion_fence(to_geodetic, 10, 10, 0), MISSION_TYPE_FENCE,
-                             timeout_s=0.1, retries=2)
-            assert "no answer after 3 tries" in str(err.value)
-        finally:
-            veh.close(), link.close()
+    async def scenario(req, veh):
+        with pytest.raises(MissionError) as err:
+            await upload(req, 1, inclusion_fence(to_geodetic, 10, 10, 0), MISSION_TYPE_FENCE,
+                         timeout_s=0.1, retries=2)
+        assert "no answer after 3 tries" in str(err.value)
 
-    run(body())
+    over_udp(scenario, drop=lambda n, m: m.get_type().startswith("MISSION"))
 
 
 @pytest.mark.integration
@@ -224,16 +212,11 @@ def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
     from gcs.config_failsafe import FailsafeConfig
     from gcs.onboard_limits import secure
 
-    async def body():
-        link, req = await _link()
-        # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
-        veh = await FenceVehicle(drop=lambda n, m: m.get_type().startswith("MISSION") and n < 12).open(link)
-        try:
-            report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255,
-                                  timeout_s=0.1)
-            assert report.fence == "verified" and report.ok, report
-            assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
-        finally:
-            veh.close(), link.close()
+    # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
+    async def scenario(req, veh):
+        report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0,
+                              255, timeout_s=0.1)
+        assert report.fence == "verified" and report.ok, report
+        assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
 
-    run(body())
+    over_udp(scenario, drop=lambda n, m: m.get_type().startswith("MISSION") and n < 12)

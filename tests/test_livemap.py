@@ -14,34 +14,16 @@ import urllib.request
 import numpy as np
 import pytest
 from cdp import Browser
+from livemap_harness import feed
 from PIL import Image
 
 from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
-from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleState
+from gcs.bridges.messages import CommandRequest, Layout
 
 pytestmark = pytest.mark.browser
 
 DEPTH_RGB = {1: (0x6A, 0x3D, 0x9A), 2: (0x1F, 0x78, 0xB4), 3: (0x33, 0xA0, 0x2C)}
-
-
-async def feed(lm: LiveMap) -> None:
-    """Three vehicles circling over a 400 m region at depths 1..3, and eight tracks."""
-    lm.publish("layout", Layout(time=time.time(), length=400.0, width=400.0, eps=4, z0=10.0), retain=True)
-    step = 0
-    while True:
-        for i in range(3):
-            a = step * 0.08 + i * 2.0
-            lm.publish(f"vehicles/{i + 1}/state", VehicleState(
-                time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
-                x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=40.0 / (i + 1),
-                node=[0, 2, 10][i], depth=i + 1, battery=0.8), retain=True)
-        lm.publish("targets", Tracks(time=time.time(), step=step, targets=[
-            Track(id=j, x=40 + 40 * j, y=100 + 20 * j + step % 50, seen=True, position_std=4.0) for j in range(8)]))
-        lm.publish("status", Status(time=time.time(), state="flying", step=step, steps=100, alpha=0.5, vehicles=3),
-                   retain=True)
-        step += 1
-        await asyncio.sleep(0.05)  # pacing: the fake mission publishes at 20 Hz
 
 
 def colour_pixels(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:

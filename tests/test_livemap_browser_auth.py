@@ -12,35 +12,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
-import time
 
 import pytest
 from aiohttp import web
 from cdp import Browser
+from livemap_harness import feed
 from mqtt_broker import free_port
 
 from gcs.bridges.livemap import LiveMap
-from gcs.bridges.messages import CommandRequest, Layout, Status, VehicleState
+from gcs.bridges.messages import CommandRequest
 
 pytestmark = pytest.mark.browser
 
 TOKEN = "7d0c1b2a3f4e5d6c7b8a9f0e1d2c3b4a"
 ROWS = "document.querySelectorAll('#vehicles tbody tr').length"
-
-
-async def fly(lm: LiveMap) -> None:
-    lm.publish("layout", Layout(time=time.time(), length=400.0, width=400.0, eps=4, z0=10.0), retain=True)
-    step = 0
-    while True:
-        for i in range(3):
-            a = step * 0.08 + i * 2.0
-            lm.publish(f"vehicles/{i + 1}/state", VehicleState(
-                time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
-                x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=30.0, node=i, depth=1), retain=True)
-        lm.publish("status", Status(time=time.time(), state="flying", step=step), retain=True)
-        step += 1
-        await asyncio.sleep(0.1)  # pacing: the fake mission publishes at 10 Hz
 
 
 async def hostile_site(port: int) -> web.AppRunner:
@@ -72,7 +57,7 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
         lm = LiveMap(port=0, handler=handler, token=TOKEN, token_view=True)
         server = asyncio.create_task(lm.run())
         port = await lm.ready()
-        feeder = asyncio.create_task(fly(lm))
+        feeder = asyncio.create_task(feed(lm))
         evil_port = free_port()
         evil = await hostile_site(evil_port)
         out: dict = {}
