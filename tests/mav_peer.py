@@ -7,7 +7,8 @@ in for an autopilot where the test needs to control exactly what comes back.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from pymavlink.dialects.v20 import common as dialect
@@ -78,3 +79,16 @@ async def settle(cond: Callable[[], bool], timeout: float = 20.0) -> bool:
     except AssertionError:
         return False
     return True
+
+
+@contextlib.contextmanager
+def closing_all(*things: Any) -> Iterator[tuple]:
+    """Close each of ``things`` (peers, links, proxies), in order, when the block ends however it ends.
+
+    The one clean-up of the loopback tests: a failed assertion must not leave a socket open for the next test.
+    """
+    try:
+        yield things
+    finally:
+        for thing in things:
+            thing.close()

@@ -25,6 +25,7 @@ from procs import read_until, stop_process
 from waiting import wait_until
 
 from gcs.config import LIVE_DEFAULT_CONFIG
+from gcs.records import read_jsonl
 
 # The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.
 # The emulator's time dilates when *it* stalls, but when only the GCS is descheduled the vehicles keep
@@ -80,18 +81,10 @@ class Gcs:
         return self.proc.returncode
 
     def records(self, kind: str | None = None) -> list[dict]:
+        """The mission log's records (of ``kind``) so far; a line being written is not one yet."""
         path = self.log_dir / "mission.jsonl"
-        if not path.exists():
-            return []
-        out = []
-        for line in path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if kind is None or r.get("kind") == kind:
-                out.append(r)
-        return out
+        recs = read_jsonl(path) if path.exists() else []
+        return [r for r in recs if kind is None or r.get("kind") == kind]
 
     def wait_for_record(self, kind: str, count: int = 1, timeout: float = 180.0) -> list[dict]:
         def enough() -> list[dict] | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from mav_peer import Peer, settle
+from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from vehicles.commands import Requester
@@ -107,12 +107,10 @@ def test_px4_as_configured_passes_without_a_single_set():
     async def body():
         link, req = await _link()
         veh = await ParamVehicle("px4", px4_values()).open(link)
-        try:
+        with closing_all(veh.peer, link):
             checks = await check(req, 1, expected_params("px4", POLICY, 120.0, 255), "px4", fix=True)
             assert all(c.ok and not c.fixed for c in checks) and veh.sets == []
             assert format_table(1, checks) == "sysid 1: failsafe parameters as configured"
-        finally:
-            veh.peer.close(), link.close()
 
     run(body())
 
@@ -122,7 +120,7 @@ def test_differences_are_refused_with_a_table_or_fixed_and_read_back():
     async def body():
         link, req = await _link()
         veh = await ParamVehicle("px4", px4_values(NAV_DLL_ACT=0.0, COM_DL_LOSS_T=30.0)).open(link)
-        try:
+        with closing_all(veh.peer, link):
             exp = expected_params("px4", POLICY, 120.0, 255)
             refused = await check(req, 1, exp, "px4", fix=False)
             bad = {c.expected.name: c.actual for c in refused if not c.ok}
@@ -132,8 +130,6 @@ def test_differences_are_refused_with_a_table_or_fixed_and_read_back():
             fixed = await check(req, 1, exp, "px4", fix=True)
             assert all(c.ok for c in fixed) and {c.expected.name for c in fixed if c.fixed} == set(bad)
             assert veh.values["NAV_DLL_ACT"][0] == 3.0 and veh.values["COM_DL_LOSS_T"][0] == 10.0
-        finally:
-            veh.peer.close(), link.close()
 
     run(body())
 
@@ -146,7 +142,7 @@ def test_a_refused_set_and_a_missing_parameter_stay_reported():
                   "FENCE_ENABLE": (0.0, 2), "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32),
                   "FENCE_ACTION": (1.0, 2)}  # no GUID_TIMEOUT
         veh = await ParamVehicle("ardupilot", values, refuse={"SYSID_MYGCS"}).open(link)
-        try:
+        with closing_all(veh.peer, link):
             exp = expected_params("ardupilot", POLICY, 120.0, 250)
             checks = await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2)
             state = {c.expected.name: (c.ok, c.fixed, c.actual) for c in checks}
@@ -155,8 +151,6 @@ def test_a_refused_set_and_a_missing_parameter_stay_reported():
             assert state["FS_GCS_ENABLE"] == (True, True, 5.0) and state["FENCE_ALT_MAX"] == (True, True, 120.0)
             table = format_table(1, checks)
             assert "SYSID_MYGCS" in table and "MISSING" in table and "fixed" in table
-        finally:
-            veh.peer.close(), link.close()
 
     run(body())
 

@@ -7,7 +7,7 @@ import logging
 import struct
 
 import pytest
-from mav_peer import Peer, settle
+from mav_peer import Peer, closing_all, settle
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as dialect
 from waiting import quiet_for, until
@@ -33,7 +33,7 @@ def test_learns_addresses_and_routes_each_vehicle_to_its_own():
     async def body():
         link = await _link()
         a, b = await Peer(1).open(), await Peer(2).open()
-        try:
+        with closing_all(a, b, link):
             a.heartbeat(link.local_address)
             b.heartbeat(link.local_address)
             assert await settle(lambda: len(link.peers) == 2)
@@ -49,8 +49,6 @@ def test_learns_addresses_and_routes_each_vehicle_to_its_own():
             assert a.received[0].get_srcSystem() == 250 and a.received[0].get_srcComponent() == 190
             assert not link.send(9, dialect.MAVLink_command_long_message(9, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0))
             assert link.stats.tx_no_address == 1
-        finally:
-            a.close(), b.close(), link.close()
 
     run(body())
 
@@ -61,7 +59,7 @@ def test_second_address_with_same_sysid_is_refused_and_warned(caplog):
         fleet = Fleet()
         link.add_handler(fleet.feed)
         owner, intruder = await Peer(3).open(), await Peer(3).open()
-        try:
+        with closing_all(owner, intruder, link):
             owner.heartbeat(link.local_address)
             assert await settle(lambda: 3 in fleet.vehicles)
             before = fleet.vehicles[3].messages
@@ -74,8 +72,6 @@ def test_second_address_with_same_sysid_is_refused_and_warned(caplog):
             link.send(3, link.heartbeat_message())
             assert await settle(lambda: owner.received)
             await quiet_for(0.5, "a datagram to the intruder's address", lambda: intruder.received)
-        finally:
-            owner.close(), intruder.close(), link.close()
 
     with caplog.at_level(logging.WARNING, logger="gcs.link"):
         run(body())
@@ -86,7 +82,7 @@ def test_owner_silent_past_timeout_may_move_to_a_new_address():
     async def body():
         link = await _link(link_timeout_s=0.2)
         old, new = await Peer(4).open(), await Peer(4).open()
-        try:
+        with closing_all(old, new, link):
             old.heartbeat(link.local_address)
             assert await settle(lambda: 4 in link.peers)
             await until(lambda: link.clock() - link.peers[4].last_heard > link.link_timeout_s,
@@ -94,8 +90,6 @@ def test_owner_silent_past_timeout_may_move_to_a_new_address():
             new.heartbeat(link.local_address)
             assert await settle(lambda: link.peers[4].address == new.address)
             assert link.stats.dropped_hijack == 0
-        finally:
-            old.close(), new.close(), link.close()
 
     run(body())
 
@@ -106,7 +100,7 @@ def test_bad_input_is_dropped_and_counted_and_good_frames_still_decode():
         got: list = []
         link.add_handler(lambda m: got.append(m.get_type()))
         p = await Peer(5).open()
-        try:
+        with closing_all(p, link):
             to = link.local_address
             good = p.pack(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
             bad_crc = bytearray(good)
@@ -121,8 +115,6 @@ def test_bad_input_is_dropped_and_counted_and_good_frames_still_decode():
             assert got == ["HEARTBEAT", "HEARTBEAT"]  # MAVLink 2 and MAVLink 1
             assert link.stats.dropped_bad >= 3
             assert link.stats.rx_messages == 2
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -138,12 +130,10 @@ def test_failing_handler_is_counted_and_the_next_handler_still_runs():
         link.add_handler(broken)
         link.add_handler(lambda m: seen.append(m))
         p = await Peer(6).open()
-        try:
+        with closing_all(p, link):
             p.heartbeat(link.local_address)
             assert await settle(lambda: seen)
             assert link.stats.handler_errors == 1
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -178,14 +168,12 @@ def test_tlog_holds_what_was_sent_and_received_and_pymavlink_reads_it(tmp_path):
         tlog = TlogWriter(path)
         link = await _link(recorder=tlog)
         p = await Peer(9).open()
-        try:
+        with closing_all(p, link, tlog):
             p.heartbeat(link.local_address)
             assert await settle(lambda: 9 in link.peers)
             link.send(9, dialect.MAVLink_set_position_target_local_ned_message(
                 0, 9, 1, 1, 0xFF8, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
             assert await settle(lambda: p.received)
-        finally:
-            p.close(), link.close(), tlog.close()
 
     run(body())
     raw = path.read_bytes()

@@ -11,7 +11,7 @@ import asyncio
 import math
 
 import pytest
-from mav_peer import Peer, settle
+from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
@@ -68,7 +68,7 @@ def _commands(got, command=None):
 def test_ardupilot_flavour_guided_then_relative_takeoff_and_data_stream_fallback():
     async def body():
         link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_ARDUPILOTMEGA, refuse_interval=True)
-        try:
+        with closing_all(peer, link):
             assert veh.flavour is ARDUCOPTER
             await veh.prepare(10.0)
             assert await settle(lambda: any(m.get_type() == "REQUEST_DATA_STREAM" for m in got))
@@ -85,8 +85,6 @@ def test_ardupilot_flavour_guided_then_relative_takeoff_and_data_stream_fallback
             assert _commands(got, 176)[-1].param2 == 9
             veh.state.custom_mode = 4
             assert veh.in_offboard()
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
@@ -94,7 +92,7 @@ def test_ardupilot_flavour_guided_then_relative_takeoff_and_data_stream_fallback
 def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
     async def body():
         link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False)
-        try:
+        with closing_all(peer, link):
             assert veh.flavour is PX4
             await veh.prepare(10.0)
             intervals = _commands(got, 511)
@@ -117,8 +115,6 @@ def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
             # home is the local origin here (HOME_POSITION x = y = z = 0), 2 m above the region's ground
             assert abs(sp.x - 20.0) < 0.01 and abs(sp.y - 10.0) < 0.01 and abs(sp.z - (-28.0)) < 0.01
             assert sp.coordinate_frame == 1 and sp.type_mask == 0b0000_1111_1111_1000
-        finally:
-            peer.close(), link.close()
 
     run(body())
 
@@ -127,14 +123,12 @@ def test_global_setpoints_carry_degE7_and_altitude_above_home():
     async def body():
         link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False)
         veh.global_frame = True
-        try:
+        with closing_all(peer, link):
             assert veh.goto((100.0, 200.0, 50.0))
             assert await settle(lambda: any(x.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" for x in got))
             sp = next(x for x in got if x.get_type() == "SET_POSITION_TARGET_GLOBAL_INT")
             lat, lon, _ = RegionFrame(ORIGIN).to_geodetic((100.0, 200.0, 50.0))
             assert abs(sp.lat_int - lat * 1e7) <= 1 and abs(sp.lon_int - lon * 1e7) <= 1
             assert abs(sp.alt - 48.0) < 1e-3 and sp.coordinate_frame == 6  # home is 2 m above the ground
-        finally:
-            peer.close(), link.close()
 
     run(body())

@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from mav_peer import Peer, settle
+from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from gcs.records import TlogWriter
@@ -95,7 +95,7 @@ def test_trap_a_over_the_wire_a_forged_future_timestamp_blocks_nothing():
         link, fleet, _, _ = await _setup()
         owner = await SignedPeer(1, KEY).open()
         forger = await SignedPeer(1, WRONG).open()
-        try:
+        with closing_all(owner, forger, link):
             owner.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles, WAIT)
             forger.signer.timestamp = sg.TIMESTAMP_MAX - 100  # its next frames claim the far future
@@ -106,8 +106,6 @@ def test_trap_a_over_the_wire_a_forged_future_timestamp_blocks_nothing():
                 owner.heartbeat(link.local_address)
             assert await settle(lambda: fleet.vehicles[1].messages == 6, WAIT), vars(link.stats)
             assert link.stats.rejected_replay == 0
-        finally:
-            owner.close(), forger.close(), link.close()
 
     run(body())
 
@@ -142,13 +140,11 @@ def test_trap_c_link_without_key_counts_signed_frames_as_unverified():
     async def body():
         link, fleet, _, _ = await _setup(key=None)
         v = await SignedPeer(1, WRONG).open()
-        try:
+        with closing_all(v, link):
             v.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles, WAIT)
             assert link.stats.unverified_signed == 1 and link.stats.verified == 0
             assert not link.stats.signing_enabled
-        finally:
-            v.close(), link.close()
 
     run(body())
 
@@ -158,7 +154,7 @@ def test_replayed_genuine_frames_are_refused_from_any_address():
         link, fleet, _, _ = await _setup()
         owner = await SignedPeer(1, KEY).open()
         sniffer = await Peer(1).open()
-        try:
+        with closing_all(owner, sniffer, link):
             frames = [owner.pack(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)) for _ in range(3)]
             for f in frames:
                 owner.send_raw(f, link.local_address)
@@ -168,8 +164,6 @@ def test_replayed_genuine_frames_are_refused_from_any_address():
                 sniffer.send_raw(f, link.local_address)  # and from elsewhere
             assert await settle(lambda: link.stats.rejected_replay == 6, WAIT), vars(link.stats)
             assert fleet.vehicles[1].messages == 3 and link.stats.dropped_hijack == 0
-        finally:
-            owner.close(), sniffer.close(), link.close()
 
     run(body())
 
@@ -178,7 +172,7 @@ def test_gcs_signs_what_it_sends_and_keeps_the_key_out_of_the_tlog(tmp_path):
     async def body():
         link, fleet, _, tlog = await _setup(tmp_path)
         v = await SignedPeer(1, KEY).open()
-        try:
+        with closing_all(v, link):
             v.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles, WAIT)
             link.send(1, link.heartbeat_message())
@@ -187,8 +181,6 @@ def test_gcs_signs_what_it_sends_and_keeps_the_key_out_of_the_tlog(tmp_path):
             verdicts = [v.checker.check(bytes(m.get_msgbuf())) for m in v.received]
             assert verdicts == [Verdict.VERIFIED, Verdict.VERIFIED]
             assert link.stats.redacted == 1
-        finally:
-            v.close(), link.close()
         tlog.close()
         data = (tmp_path / "t.tlog").read_bytes()
         assert KEY not in data and KEY.hex().encode() not in data
@@ -201,7 +193,7 @@ def test_two_addresses_verified_for_one_sysid_block_it_in_the_roster():
     async def body():
         link, fleet, roster, _ = await _setup()
         a, b = await SignedPeer(4, KEY).open(), await SignedPeer(4, KEY, link_id=1).open()
-        try:
+        with closing_all(a, b, link):
             a.heartbeat(link.local_address)
             assert await settle(lambda: 4 in fleet.vehicles, WAIT)
             b.heartbeat(link.local_address)  # holds the key too: a second device with this sysid
@@ -209,8 +201,6 @@ def test_two_addresses_verified_for_one_sysid_block_it_in_the_roster():
             assert 4 in roster.blocked and "two addresses" in roster.blocked[4]
             assert roster.eligible(fleet, [4]) == []
             assert roster.resolve(4) and roster.eligible(fleet, [4]) == [4]
-        finally:
-            a.close(), b.close(), link.close()
 
     run(body())
 

@@ -7,7 +7,7 @@ import logging
 import time
 
 import pytest
-from mav_peer import Peer, settle
+from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from vehicles.link import MavLink
@@ -40,7 +40,7 @@ def test_loss_after_timeout_then_found_again():
     async def body():
         link, fleet, events = await _setup(timeout=LOSS_S)
         p = await Peer(1).open()
-        try:
+        with closing_all(p, link):
             p.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles)
             assert fleet.watchdog() == []
@@ -52,8 +52,6 @@ def test_loss_after_timeout_then_found_again():
             p.heartbeat(link.local_address)
             assert await settle(lambda: fleet.vehicles[1].link is LinkState.OK)
             assert events == [(Event.DISCOVERED, 1), (Event.LOST, 1), (Event.FOUND, 1)]
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -66,7 +64,7 @@ def test_time_boot_going_back_with_boot_status_is_a_reboot():
     async def body():
         link, fleet, events = await _setup(timeout=5)
         p = await Peer(2).open()
-        try:
+        with closing_all(p, link):
             p.heartbeat(link.local_address)
             p.send(_position(60_000), link.local_address)
             assert await settle(lambda: 2 in fleet.vehicles and fleet.vehicles[2].time_boot_ms == 60_000)
@@ -79,8 +77,6 @@ def test_time_boot_going_back_with_boot_status_is_a_reboot():
             p.send(_position(1_500), link.local_address)  # a fresh boot
             assert await settle(lambda: fleet.vehicles[2].reboots == 1)
             assert (Event.REBOOTED, 2) in events and fleet.vehicles[2].time_boot_ms == 1_500
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -89,14 +85,12 @@ def test_two_uids_under_one_sysid_are_warned_about(caplog):
     async def body():
         link, _, events = await _setup(timeout=5)
         p = await Peer(3).open()
-        try:
+        with closing_all(p, link):
             p.heartbeat(link.local_address)
             for uid in (0x1111, 0x2222):
                 p.send(dialect.MAVLink_autopilot_version_message(
                     0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18), link.local_address)
             assert await settle(lambda: (Event.UID_CONFLICT, 3) in events)
-        finally:
-            p.close(), link.close()
 
     with caplog.at_level(logging.ERROR, logger="gcs.state"):
         run(body())
@@ -107,7 +101,7 @@ def test_link_quality_counts_sequence_gaps():
     async def body():
         link, fleet, _ = await _setup(timeout=5)
         p = await Peer(4).open()
-        try:
+        with closing_all(p, link):
             for i in range(20):
                 msg = dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
                 data = p.pack(msg)
@@ -118,8 +112,6 @@ def test_link_quality_counts_sequence_gaps():
             v = fleet.vehicles[4]
             assert v.seq_lost == 4  # the last gap is not seen yet (no later packet)
             assert abs(v.link_quality - 15 / 19) < 1e-9
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -129,7 +121,7 @@ def test_telemetry_fills_the_state():
         link, fleet, _ = await _setup(timeout=5)
         p = await Peer(5).open()
         to = link.local_address
-        try:
+        with closing_all(p, link):
             p.send(dialect.MAVLink_heartbeat_message(2, 12, 128 | 1, (6 << 16), 4, 3), to)
             p.send(dialect.MAVLink_global_position_int_message(1000, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0), to)
             p.send(dialect.MAVLink_extended_sys_state_message(0, 2), to)
@@ -140,8 +132,6 @@ def test_telemetry_fills_the_state():
             assert v.armed and v.in_air and v.gps_fix == 3 and v.satellites == 12
             assert abs(v.lat - 47.397742) < 1e-9 and v.relative_alt == 50.0 and v.battery_remaining == 0.77
             assert v.flavour == "px4"
-        finally:
-            p.close(), link.close()
 
     run(body())
 
@@ -150,12 +140,10 @@ def test_gcs_heartbeats_from_other_ground_stations_are_not_vehicles():
     async def body():
         link, fleet, _ = await _setup(timeout=5)
         p = await Peer(200).open()
-        try:
+        with closing_all(p, link):
             p.send(dialect.MAVLink_heartbeat_message(dialect.MAV_TYPE_GCS, 8, 0, 0, 4, 3), link.local_address)
             assert await settle(lambda: link.stats.rx_messages == 1)
             assert fleet.vehicles == {}
-        finally:
-            p.close(), link.close()
 
     run(body())
 

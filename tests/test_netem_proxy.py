@@ -19,6 +19,7 @@ import sys
 import time
 
 import pytest
+from mav_peer import closing_all
 from waiting import Deadline, until
 
 from vehicles.netem.impairment import Impairment
@@ -85,7 +86,7 @@ async def pump(c: Client, n: int, gap: float, tag: int = 0) -> dict[int, float]:
 def test_loss_both_ways_counts_and_rates():
     async def body():
         proxy, st, echo, (c,) = await rig(Impairment(loss=0.2), Impairment(loss=0.2))
-        try:
+        with closing_all(proxy, st):
             n = 1500
             await pump(c, n, 0.0005)
             up, down = proxy.models[UP].stats, proxy.models[DOWN].stats
@@ -96,8 +97,6 @@ def test_loss_both_ways_counts_and_rates():
             assert up.received == n and 0.15 < up.lost / n < 0.25
             assert 0.15 < down.lost / down.received < 0.25
             assert len(c.got) == pytest.approx(n * 0.8 * 0.8, rel=0.1)
-        finally:
-            proxy.close(), st.close()
 
     asyncio.run(asyncio.wait_for(body(), 60))
 
@@ -106,13 +105,11 @@ def test_same_seed_same_datagrams_through_the_wire():
     """Two proxies with one seed drop the very same datagrams of the same sequence; another seed does not."""
     async def delivered(seed: int) -> set[int]:
         proxy, st, _, (c,) = await rig(Impairment(loss=0.3, burst=None), Impairment(), seed=seed)
-        try:
+        with closing_all(proxy, st):
             await pump(c, 400, 0.0005)
             up = proxy.models[UP].stats
             await until(lambda: len(c.got) == up.sent, "the echoes of every datagram let through", 10)
             return {i for i, _ in c.got}
-        finally:
-            proxy.close(), st.close()
 
     async def body():
         a, b, other = await delivered(11), await delivered(11), await delivered(12)
@@ -126,7 +123,7 @@ def test_delay_jitter_and_reordering_are_measured_on_the_wire():
     async def body():
         proxy, st, _, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
                                           Impairment())
-        try:
+        with closing_all(proxy, st):
             sent = await pump(c, 300, 0.005)
             await until(lambda: len(c.got) == 300, "all 300 echoes (no loss configured)", 20)
             rtt = sorted(t - sent[i] for i, t in c.got)
@@ -136,8 +133,6 @@ def test_delay_jitter_and_reordering_are_measured_on_the_wire():
             inversions = sum(1 for a, b in itertools.pairwise(order) if b < a)
             assert inversions >= 10  # 10 % held back 100 ms -> overtaken by ~20 later ones each
             assert proxy.models[UP].stats.reordered == pytest.approx(30, abs=20)
-        finally:
-            proxy.close(), st.close()
 
     asyncio.run(asyncio.wait_for(body(), 60))
 
@@ -145,14 +140,12 @@ def test_delay_jitter_and_reordering_are_measured_on_the_wire():
 def test_each_client_gets_its_own_upstream_address_and_its_own_replies():
     async def body():
         proxy, st, echo, cs = await rig(Impairment(), Impairment(), clients=3)
-        try:
+        with closing_all(proxy, st):
             for k, c in enumerate(cs):
                 await pump(c, 5, 0.001, tag=k)
             await until(lambda: all(len(c.got) == 5 for c in cs), "5 echoes at each of 3 clients", 10)
             assert len(echo.sources) == 3  # the server sees three peers, as without the proxy
             assert len(proxy.flows) == 3
-        finally:
-            proxy.close(), st.close()
 
     asyncio.run(asyncio.wait_for(body(), 30))
 
@@ -187,7 +180,7 @@ OUTAGE_S = 2.0
 def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
     async def body():
         proxy, st, echo, (c,) = await rig(Impairment(), Impairment())
-        try:
+        with closing_all(proxy, st):
             await pump(c, 10, 0.001)
             await until(lambda: len(c.got) == 10, "10 echoes before the outage", 10)
             proxy.start_outage(OUTAGE_S)
@@ -199,8 +192,6 @@ def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
                         f"the end of the {OUTAGE_S} s outage", 30)
             await pump(c, 10, 0.001)
             await until(lambda: len(c.got) == 20, "10 echoes after the outage", 10)
-        finally:
-            proxy.close(), st.close()
 
     asyncio.run(asyncio.wait_for(body(), 30))
 
