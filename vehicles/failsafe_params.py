@@ -14,7 +14,6 @@ the float of PARAM_VALUE; ArduPilot casts them to float.  Both are handled here.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 import struct
@@ -22,6 +21,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from vehicles.commands import Requester
+from vehicles.exchange import ask
 
 log = logging.getLogger("gcs.failsafe")
 
@@ -170,16 +170,8 @@ async def set_param(req: Requester, sysid: int, exp: Expected, flavour: Flavour,
 
 
 async def _ask(req: Requester, sysid: int, msg: object, name: str, timeout_s: float, retries: int) -> object | None:
-    for _ in range(retries + 1):
-        fut = req.expect(sysid, "PARAM_VALUE", lambda m: _param_name(m.param_id) == name)
-        try:
-            req.link.send(sysid, msg)
-            return await asyncio.wait_for(fut, timeout_s)
-        except TimeoutError:
-            continue
-        finally:
-            fut.cancel()
-    return None
+    """The PARAM_VALUE of ``name`` in answer to ``msg`` (a read or a set), or None after silence."""
+    return await ask(req, sysid, msg, "PARAM_VALUE", lambda m: _param_name(m.param_id) == name, timeout_s, retries)
 
 
 async def check(req: Requester, sysid: int, expected: list[Expected], flavour: Flavour, fix: bool,

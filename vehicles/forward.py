@@ -22,9 +22,9 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-log = logging.getLogger("gcs.forward")
+from vehicles.transports import Address, UdpEndpoint, port_number
 
-Address = tuple[str, int]
+log = logging.getLogger("gcs.forward")
 
 READ_ONLY_MESSAGES = frozenset({
     "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_EXT_REQUEST_LIST", "PARAM_EXT_REQUEST_READ",
@@ -41,13 +41,7 @@ def parse_forward(value: str) -> Address:
     host, _, port = rest.rpartition(":")
     if scheme != "udp" or not host:
         raise ValueError(f"--forward {value!r}: expected udp:HOST:PORT")
-    try:
-        p = int(port)
-    except ValueError:
-        raise ValueError(f"--forward {value!r}: PORT must be an integer") from None
-    if not 1 <= p <= 65535:
-        raise ValueError(f"--forward {value!r}: PORT must be in 1..65535")
-    return host, p
+    return host, port_number(port, f"--forward {value!r}")
 
 
 def may_pass(msg: Any) -> bool:
@@ -67,16 +61,12 @@ class ForwardStats:
     bad: int = 0
 
 
-class _Monitor(asyncio.DatagramProtocol):
+class _Monitor(UdpEndpoint):
+    """A monitor's own socket: what the monitor sends goes through the forwarder's gate (:func:`may_pass`)."""
+
     def __init__(self, fwd: Forwarder, address: Address) -> None:
-        self.fwd, self.address = fwd, address
-        self.transport: asyncio.DatagramTransport | None = None
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.fwd.from_monitor(data, self.address)
+        super().__init__(lambda data, _src: fwd.from_monitor(data, address))
+        self.address = address
 
     def error_received(self, exc: Exception) -> None:
         log.debug("forward %s:%d: %s", *self.address, exc)  # a monitor not (yet) listening
@@ -109,7 +99,7 @@ class Forwarder:
         frame = bytes(msg.get_msgbuf())
         for m in self._monitors:
             if m.transport is not None:
-                m.transport.sendto(frame, m.address)
+                m.write(frame, m.address)
                 self.stats.to_monitors += 1
 
     def from_monitor(self, data: bytes, addr: Address) -> None:
@@ -139,8 +129,7 @@ class Forwarder:
     def close(self) -> None:
         self.link.remove_handler(self.feed)
         for m in self._monitors:
-            if m.transport is not None:
-                m.transport.close()
+            m.close()
         self._monitors.clear()
 
     def report(self) -> dict:

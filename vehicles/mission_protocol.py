@@ -22,6 +22,7 @@ import logging
 from dataclasses import dataclass
 
 from vehicles.commands import Requester
+from vehicles.exchange import ask
 
 log = logging.getLogger("gcs.mission_protocol")
 
@@ -154,13 +155,7 @@ async def download(req: Requester, sysid: int, mission_type: int, compid: int = 
 
 async def _ask(req: Requester, sysid: int, request: object, answer: str, match: object, mission_type: int,
                timeout_s: float, retries: int) -> object:
-    for _ in range(retries + 1):
-        fut = req.expect(sysid, answer, match)  # type: ignore[arg-type]
-        try:
-            req.link.send(sysid, request)
-            return await asyncio.wait_for(fut, timeout_s)
-        except TimeoutError:
-            continue
-        finally:
-            fut.cancel()
-    raise MissionError(sysid, mission_type, None, f"no {answer} after {retries + 1} tries")
+    got = await ask(req, sysid, request, answer, match, timeout_s, retries)  # type: ignore[arg-type]
+    if got is None:
+        raise MissionError(sysid, mission_type, None, f"no {answer} after {retries + 1} tries")
+    return got

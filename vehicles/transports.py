@@ -9,11 +9,23 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
 from typing import Any, Protocol
 
 log = logging.getLogger("gcs.link")
 
 Address = tuple[str, int]
+
+
+def port_number(text: str, what: str, lowest: int = 1) -> int:
+    """``text`` as a UDP port in ``lowest``..65535; ValueError naming ``what`` (option and value) and why."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise ValueError(f"{what}: PORT must be an integer") from None
+    if not lowest <= port <= 65535:
+        raise ValueError(f"{what}: PORT must be in {lowest}..65535")
+    return port
 
 
 class Receiver(Protocol):
@@ -34,16 +46,21 @@ class Wire(Protocol):
     def close(self) -> None: ...
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: Receiver, name: str) -> None:
-        self.link, self.name = link, name
+class UdpEndpoint(asyncio.DatagramProtocol):
+    """A UDP socket that hands each datagram to ``on_datagram(data, (host, port))`` and writes to an address.
+
+    The one UDP protocol of the ground side: the link's socket and the forwarder's monitor sockets.
+    """
+
+    def __init__(self, on_datagram: Callable[[bytes, Address], None]) -> None:
+        self.on_datagram = on_datagram
         self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.link._on_datagram(data, (addr[0], addr[1]), self.name)
+        self.on_datagram(data, (addr[0], addr[1]))
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable after a vehicle died: expected, the watchdog reports the loss.
@@ -56,6 +73,14 @@ class _Protocol(asyncio.DatagramProtocol):
     def close(self) -> None:
         if self.transport is not None:
             self.transport.close()
+
+
+class _Protocol(UdpEndpoint):
+    """The link's UDP socket: each datagram to ``link._on_datagram``, tagged with the link's name."""
+
+    def __init__(self, link: Receiver, name: str) -> None:
+        super().__init__(lambda data, addr: link._on_datagram(data, addr, name))
+        self.link, self.name = link, name
 
 
 class _SerialProtocol(asyncio.Protocol):

@@ -78,28 +78,26 @@ def tls_context(ca_file: str | None, cert_file: str | None, key_file: str | None
         raise CredentialError(f"mqtt_ca_file = {ca_file}: not a readable PEM CA file ({_reason(exc)})") from None
     ctx.minimum_version = ssl.TLSVersion.TLSv1_2
     if cert_file is not None:
-        if key_file is not None:
-            _private(key_file, "mqtt_key_file")
-        try:
-            ctx.load_cert_chain(cert_file, key_file)
-        except (OSError, ssl.SSLError) as exc:
-            raise CredentialError(f"mqtt_cert_file = {cert_file}: cannot load the client certificate and key "
-                                  f"({_reason(exc)})") from None
+        _load_own(ctx, cert_file, key_file, "mqtt", "the client certificate and key")
     return ctx
 
 
 def server_tls_context(cert_file: str, key_file: str | None) -> ssl.SSLContext:
     """The live map's HTTPS context (TLS 1.2 at least), from our certificate and key."""
-    if key_file is not None:
-        _private(key_file, "http_key_file")
     ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
     ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    _load_own(ctx, cert_file, key_file, "http", "the certificate and key")
+    return ctx
+
+
+def _load_own(ctx: ssl.SSLContext, cert_file: str, key_file: str | None, prefix: str, what: str) -> None:
+    """Our certificate chain into ``ctx``; the key must be private to us (``<prefix>_key_file``)."""
+    if key_file is not None:
+        _private(key_file, f"{prefix}_key_file")
     try:
         ctx.load_cert_chain(cert_file, key_file)
     except (OSError, ssl.SSLError) as exc:
-        raise CredentialError(f"http_cert_file = {cert_file}: cannot load the certificate and key "
-                              f"({_reason(exc)})") from None
-    return ctx
+        raise CredentialError(f"{prefix}_cert_file = {cert_file}: cannot load {what} ({_reason(exc)})") from None
 
 
 def _private(path: str, key: str) -> None:
