@@ -8,6 +8,7 @@ checked here against a peer that answers like ArduCopter does.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 
 import pytest
@@ -30,12 +31,14 @@ def run(coro):
     return asyncio.run(asyncio.wait_for(coro, 20))
 
 
+@contextlib.asynccontextmanager
 async def _vehicle(autopilot: int, refuse_interval: bool):
+    """``(veh, got)``: the adapter over loopback to a peer of this autopilot; ``got`` is what the peer received."""
     link = MavLink(dialect, sysid=255)
     await link.open("127.0.0.1", 0)
     fleet = Fleet(link_timeout_s=5)
     link.add_handler(fleet.feed)
-    req = Requester(link, timeout_s=1.0, retries=1)  # 20x the worst stall measured under load: an answer is never retried
+    req = Requester(link, timeout_s=1.0, retries=1)  # 20x the worst stall measured under load: never retried
     peer = await Peer(1).open()
     got: list = []
 
@@ -57,8 +60,8 @@ async def _vehicle(autopilot: int, refuse_interval: bool):
     peer.send(dialect.MAVLink_home_position_message(lat, lon, int((ORIGIN.alt + 2.0) * 1000), 0, 0, 0,
                                                     [1, 0, 0, 0], 0, 0, 0), to)
     assert await settle(lambda: 1 in fleet.vehicles and fleet.vehicles[1].home is not None)
-    veh = PymavlinkVehicle(fleet.vehicles[1], RegionFrame(ORIGIN), link, req)
-    return link, peer, veh, got
+    with closing_all(peer, link):
+        yield PymavlinkVehicle(fleet.vehicles[1], RegionFrame(ORIGIN), link, req), got
 
 
 def _commands(got, command=None):
@@ -67,8 +70,7 @@ def _commands(got, command=None):
 
 def test_ardupilot_flavour_guided_then_relative_takeoff_and_data_stream_fallback():
     async def body():
-        link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_ARDUPILOTMEGA, refuse_interval=True)
-        with closing_all(peer, link):
+        async with _vehicle(dialect.MAV_AUTOPILOT_ARDUPILOTMEGA, refuse_interval=True) as (veh, got):
             assert veh.flavour is ARDUCOPTER
             await veh.prepare(10.0)
             assert await settle(lambda: any(m.get_type() == "REQUEST_DATA_STREAM" for m in got))
@@ -91,8 +93,7 @@ def test_ardupilot_flavour_guided_then_relative_takeoff_and_data_stream_fallback
 
 def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
     async def body():
-        link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False)
-        with closing_all(peer, link):
+        async with _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False) as (veh, got):
             assert veh.flavour is PX4
             await veh.prepare(10.0)
             intervals = _commands(got, 511)
@@ -121,9 +122,8 @@ def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
 
 def test_global_setpoints_carry_degE7_and_altitude_above_home():
     async def body():
-        link, peer, veh, got = await _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False)
-        veh.global_frame = True
-        with closing_all(peer, link):
+        async with _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False) as (veh, got):
+            veh.global_frame = True
             assert veh.goto((100.0, 200.0, 50.0))
             assert await settle(lambda: any(x.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" for x in got))
             sp = next(x for x in got if x.get_type() == "SET_POSITION_TARGET_GLOBAL_INT")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import io
 import json
 import math
@@ -16,6 +15,7 @@ import pytest
 from cdp import Browser
 from livemap_harness import feed
 from PIL import Image
+from waiting import cancelled
 
 from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
@@ -52,11 +52,7 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
                 summary = await browser.evaluate("document.getElementById('summary').textContent")
                 shot = await browser.screenshot(tmp_path / "map.png")
         finally:
-            feeder.cancel()
-            server.cancel()
-            for t in (feeder, server):
-                with contextlib.suppress(asyncio.CancelledError):
-                    await t
+            await cancelled(feeder, server)
         return before, after, table, summary, shot.read_bytes()
 
     before, after, table, summary, png = asyncio.run(scenario())
@@ -115,9 +111,7 @@ def test_commands_from_the_page_are_validated_and_answered():
                 await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "application/json"}),
             ]
         finally:
-            server.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await server
+            await cancelled(server)
         return shown, outside
 
     shown, outside = asyncio.run(scenario())

@@ -9,12 +9,11 @@ counted, and never reaches the command handler; the authenticated paths work.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
 
 import aiohttp
 import pytest
-from waiting import until
+from waiting import cancelled, until
 
 from gcs.bridges.access import AccessPolicy, split_host
 from gcs.bridges.livemap import LiveMap
@@ -43,9 +42,7 @@ async def serving(lm: LiveMap, body):
         async with aiohttp.ClientSession() as http:
             return await body(http, port)
     finally:
-        server.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await server
+        await cancelled(server)
 
 
 async def post(http: aiohttp.ClientSession, port: int, verb: str, headers: dict[str, str]) -> tuple[int, dict, dict]:

@@ -11,13 +11,13 @@ name cannot command it (its cross-origin posts get 403 and never reach the missi
 from __future__ import annotations
 
 import asyncio
-import contextlib
 
 import pytest
 from aiohttp import web
 from cdp import Browser
 from livemap_harness import feed
 from mqtt_broker import free_port
+from waiting import cancelled
 
 from gcs.bridges.livemap import LiveMap
 from gcs.bridges.messages import CommandRequest
@@ -96,11 +96,7 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
                 out["hostile posts"] = await browser.wait_for("window.tries.length === 2 && window.tries", timeout=30)
                 out["forbidden by hostile"] = lm.stats.forbidden - forbidden
         finally:
-            feeder.cancel()
-            server.cancel()
-            for t in (feeder, server):
-                with contextlib.suppress(asyncio.CancelledError):
-                    await t
+            await cancelled(feeder, server)
             await evil.cleanup()
         return out, lm.stats
 

@@ -11,7 +11,7 @@ import uuid
 import aiomqtt
 import pytest
 from mqtt_broker import Broker, free_port
-from waiting import until
+from waiting import cancelled, until
 
 from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
@@ -61,9 +61,7 @@ async def with_bridge(bridge: MqttBridge, body):
     try:
         return await body()
     finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        await cancelled(task)
 
 
 def test_url_parsing():

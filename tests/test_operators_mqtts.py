@@ -11,7 +11,6 @@ broker, an operator's command is answered.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import ssl
 import time
@@ -21,7 +20,7 @@ from pathlib import Path
 import aiomqtt
 import pytest
 from secure_broker import USERS, SecureBroker
-from waiting import until
+from waiting import cancelled, until
 
 from gcs.bridges.credentials import load_credentials
 from gcs.bridges.messages import CommandRequest, CommandResult, Status, VehicleState
@@ -155,9 +154,7 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
             late = await gather(broker.port, "gcs/status", lambda ms: len(ms) >= 1, ca, "viewer")
             return seen, answer, late
         finally:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+            await cancelled(task)
 
     seen, answer, late = asyncio.run(scenario())
     assert [s.state for s in status_of(seen)] == ["flying"]
@@ -191,10 +188,7 @@ def test_the_bridge_with_a_client_certificate_and_a_refused_password(broker, tmp
             await until(lambda: ok.stats.connected and "Not authorized" in refused.stats.last_error,
                         "the good bridge connected and the wrong password refused ('Not authorized')")
         finally:
-            for t in tasks:
-                t.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await t
+            await cancelled(*tasks)
         return ok, refused
 
     ok, refused = asyncio.run(scenario())

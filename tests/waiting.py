@@ -13,6 +13,7 @@ the one tool for "nothing happens"), or the pacing of a fake peer's or fake miss
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import inspect
 import time
 from collections.abc import Awaitable, Callable, Iterator
@@ -95,3 +96,12 @@ async def quiet_for(seconds: float, what: str, cond: Callable[[], bool] | None =
     """The asyncio form of :func:`observe_quiet_for` (the loop keeps running during the window)."""
     for step in _quiet_window(seconds, what, cond, 0.01):
         await asyncio.sleep(step)
+
+
+async def cancelled(*tasks: asyncio.Task) -> None:
+    """Cancel ``tasks`` and wait until each has ended, so that none outlives the test that started it."""
+    for task in tasks:
+        task.cancel()
+    for task in tasks:
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
