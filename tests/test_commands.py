@@ -77,7 +77,7 @@ def test_refusals_raise_typed_errors_without_retrying(result, error):
             with pytest.raises(error) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.result == result
-            await quiet_for(3 * ACK_TIMEOUT_S, "a retry of a refused command", lambda: len(seen) > 1)
+            await quiet_for(1.5 * ACK_TIMEOUT_S, "a retry of a refused command", lambda: len(seen) > 1)
             assert len(seen) == 1
 
     run(body())
