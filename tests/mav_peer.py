@@ -7,10 +7,12 @@ in for an autopilot where the test needs to control exactly what comes back.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from pymavlink.dialects.v20 import common as dialect
+from waiting import until
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -68,11 +70,25 @@ class Peer:
 
 
 async def settle(cond: Callable[[], bool], timeout: float = 20.0) -> bool:
-    """Wait until ``cond()`` holds (bounded by a generous deadline: a busy machine is slow); True if it did."""
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout
-    while not cond():
-        if loop.time() > end:
-            return False
-        await asyncio.sleep(0.005)
+    """Wait until ``cond()`` holds (bounded by a generous deadline: a busy machine is slow); True if it did.
+
+    The boolean form of :func:`waiting.until`, for ``assert await settle(...)`` in the link tests.
+    """
+    try:
+        await until(cond, "a link-test condition", timeout, poll=0.005)
+    except AssertionError:
+        return False
     return True
+
+
+@contextlib.contextmanager
+def closing_all(*things: Any) -> Iterator[tuple]:
+    """Close each of ``things`` (peers, links, proxies), in order, when the block ends however it ends.
+
+    The one clean-up of the loopback tests: a failed assertion must not leave a socket open for the next test.
+    """
+    try:
+        yield things
+    finally:
+        for thing in things:
+            thing.close()
