@@ -32,8 +32,8 @@ import numpy as np
 
 from gcs.config import load_config
 from gcs.model.planners import PlanningState, make_planner
-from gcs.model.quadtree import QuadTree
 from gcs.simulation import MissionSpec, run_batch
+from vehicles.core.quadtree import QuadTree
 
 CASES = [(3, 8, 5), (3, 8, 7), (16, 256, 7), (64, 1024, 8)]
 STEP_SIZE = (64, 1024, 8)

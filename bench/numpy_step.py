@@ -21,10 +21,10 @@ import time
 import numpy as np
 
 from gcs.config import load_config
-from gcs.model.quadtree import QuadTree
-from gcs.model.randomness import run_streams
-from gcs.model.world import initial_states, step_states
 from gcs.simulation import GUESSES, MissionSpec, start_nodes
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.randomness import run_streams
+from vehicles.core.world import initial_states, step_states
 
 
 def contains(bounds: np.ndarray, length: float, width: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:

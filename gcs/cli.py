@@ -12,9 +12,10 @@ import sys
 import time
 from collections.abc import Sequence
 
-from gcs.config import ConfigError, load_config
+from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
+from vehicles.core.config import ConfigError
 
 EXIT_CONFIG = 2
 

@@ -1,95 +1,28 @@
-"""Configuration: pydantic v2 models loaded from TOML, with command-line overrides.
+"""The ground station's configuration: the shared sections plus tracker, planner and ``[gcs]``.
 
-One file describes a whole mission (region, tree, targets, sensor, tracker, planner, simulation),
-so the offline simulator, the live GCS and the vehicle emulator can all be pointed at the same
-file and agree.  Every model forbids unknown keys and is strict about types, so a typo or a
-string where a number belongs is refused *before* anything runs; :func:`describe_errors` turns
-pydantic's report into one line per problem naming the field, the value and the reason.
+The sections both programs read (region, tree, targets, sensor, mission, origin, ...) are the shared
+core's (:mod:`vehicles.core.config`); the ground station adds the ones only it reads: the tracker
+and the planner (offline and live), and ``[gcs]`` (:mod:`gcs.config_gcs`, how the live GCS flies).
+The emulator's ``[emulator]`` is the emulator's (:mod:`sim_vehicles.config`) and is passed over here.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field
 
 from gcs.config_gcs import GcsConfig
-from gcs.config_vehicles import EmulatorConfig, OriginConfig
-from gcs.model.quadtree import MAX_DEPTH, QuadTree
+from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError, ConfigSection, SharedConfig, load_sections
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
-# Both defaults ship inside the package (package data beside this module), so every command finds them
-# from any directory and in any install; config/paper.toml and config/demo.toml are links to them.
-PACKAGE_DIR = Path(__file__).resolve().parent
-DEFAULT_CONFIG = PACKAGE_DIR / "paper.toml"  # offline commands: the paper's Section V (4096 m, cannot fly under 120 m)
-LIVE_DEFAULT_CONFIG = PACKAGE_DIR / "live.toml"  # live commands: the demo field, flyable under the ceiling
+# The offline default, the paper's Section V (its 4096 m field puts the root at 2048 m: it cannot be flown under
+# 120 m), ships inside the package (package data beside this module); config/paper.toml links to it.
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "paper.toml"
 
 
-class ConfigError(ValueError):
-    """A configuration that must be refused; ``str()`` is the one-line message for the user."""
-
-
-class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
-
-class RegionConfig(Section):
-    """The rectangular search region Omega, in metres: x runs east over ``length``, y north over ``width``."""
-
-    length: float = Field(4096.0, gt=0)
-    width: float = Field(4096.0, gt=0)
-
-
-class CameraConfig(Section):
-    """The downward camera: its field-of-view angle ties the footprint to the altitude."""
-
-    fov_deg: float = Field(90.0, gt=0, lt=180)
-
-
-class TreeConfig(Section):
-    """The quad-tree: ``depth`` is the paper's eps; ``min_altitude`` is z0 (the leaves' altitude).
-
-    When ``min_altitude`` is omitted it is derived from the camera: the altitude at which the
-    square footprint of side 2 z tan(fov/2) just covers a leaf cell.
-    """
-
-    depth: int = Field(5, ge=1, le=MAX_DEPTH)
-    min_altitude: float | None = Field(None, gt=0)
-
-
-class TargetsConfig(Section):
-    """The B moving targets (Eq. 2): constant velocity plus process noise Q = process_noise * I4."""
-
-    count: int = Field(8, ge=1, le=100_000)
-    speed: float = Field(5.0, ge=0)
-    heading_deg: float | None = Field(None, description="initial heading (deg, anti-clockwise from east); None = random")
-    process_noise: float = Field(0.1, ge=0)
-    border: Literal["reflect"] = "reflect"
-
-
-class SensorConfig(Section):
-    """Detections (Eq. 6): R = noise * I2, plus optional misses and false positives."""
-
-    noise: float = Field(0.0, ge=0, description="u in R = u * I2 (m^2)")
-    miss_probability: float = Field(0.0, ge=0, le=1)
-    false_positive_rate: float = Field(
-        0.0, ge=0, le=1, description="probability per MAV per step of one spurious detection"
-    )
-
-    @model_validator(mode="after")
-    def _noise_for_false_positives(self) -> SensorConfig:
-        # With u = 0 every detection claims an exact position; a false one of a target measured in the
-        # same step would have to be fused with zero innovation variance (S = 0): undefined, not a result.
-        if self.false_positive_rate > 0 and self.noise == 0:
-            raise ValueError(f"false_positive_rate = {self.false_positive_rate} needs noise > 0 (noise = 0 makes "
-                             "every detection exact, so a false one cannot be weighed against a true one)")
-        return self
-
-
-class TrackerConfig(Section):
+class TrackerConfig(ConfigSection):
     """The per-target constant-velocity Kalman filters on the ground station."""
 
     process_noise: float = Field(1.0, gt=0, description="Q-bar = process_noise * I4, used in every predict")
@@ -97,95 +30,19 @@ class TrackerConfig(Section):
     initial_velocity_var: float = Field(25.0, gt=0)
 
 
-class PlannerConfig(Section):
+class PlannerConfig(ConfigSection):
+    """Which planner moves the MAVs, and the paper's alpha (how many targets against how well)."""
+
     name: str = "paper"
     alpha: float = Field(0.5, ge=0, le=1)
 
 
-class MissionConfig(Section):
-    mavs: int = Field(3, ge=1, le=1000)
-    steps: int = Field(1000, ge=1, le=10_000_000, description="Gamma: the number of time steps")
-    start: Literal["root", "leaves"] = "root"
-    step_seconds: float = Field(1.0, gt=0, description="duration of one time step (target motion uses it)")
+class Config(SharedConfig):
+    """The ground station's view of a mission file; every section has the paper's Section V defaults."""
 
-
-class SimulationConfig(Section):
-    runs: int = Field(1, ge=1, le=1_000_000)
-    seed: int = Field(0, ge=0)
-    workers: int = Field(1, ge=1, le=256)
-
-
-class Config(Section):
-    """The whole mission; every section has the paper's Section V defaults."""
-
-    region: RegionConfig = RegionConfig()
-    camera: CameraConfig = CameraConfig()
-    tree: TreeConfig = TreeConfig()
-    targets: TargetsConfig = TargetsConfig()
-    sensor: SensorConfig = SensorConfig()
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig()
-    mission: MissionConfig = MissionConfig()
-    simulation: SimulationConfig = SimulationConfig()
-    origin: OriginConfig = OriginConfig()
-    emulator: EmulatorConfig = EmulatorConfig()
     gcs: GcsConfig = GcsConfig()
-
-    @property
-    def z0(self) -> float:
-        """Lowest altitude: explicit, or the one at which the camera footprint covers a leaf cell."""
-        if self.tree.min_altitude is not None:
-            return self.tree.min_altitude
-        leaves = 2 ** (self.tree.depth - 1)
-        side = max(self.region.length, self.region.width) / leaves
-        return side / (2.0 * math.tan(math.radians(self.camera.fov_deg) / 2.0))
-
-    def tree_geometry(self) -> QuadTree:
-        return QuadTree(eps=self.tree.depth, length=self.region.length, width=self.region.width, z0=self.z0)
-
-
-# ---------------------------------------------------------------------------------- loading
-def describe_errors(err: ValidationError, source: str = "", overridden: dict[str, str] | None = None) -> str:
-    """One line per problem: ``<where>: <field> = <value>: <reason>``.
-
-    ``where`` is the config file, or the command-line flag when ``overridden`` maps the field's
-    dotted name to the flag that set it.
-    """
-    lines = []
-    for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        origin = (overridden or {}).get(loc) or source
-        prefix = f"{origin}: " if origin else ""
-        reason = e["msg"]
-        if e["type"] == "extra_forbidden":
-            reason = "unknown key"
-        value = e.get("input")
-        shown = "" if isinstance(value, dict) else f" = {value!r}"
-        lines.append(f"{prefix}{loc}{shown}: {reason}")
-    return "\n".join(lines)
-
-
-def load_toml(path: Path) -> dict[str, Any]:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-
-
-def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
-    """Set ``data['a']['b'] = value`` for ``dotted = 'a.b'``, creating sections as needed."""
-    *sections, key = dotted.split(".")
-    node = data
-    for s in sections:
-        node = node.setdefault(s, {})
-        if not isinstance(node, dict):
-            raise ConfigError(f"{dotted}: '{s}' is not a section")
-    node[key] = value
 
 
 def load_config(
@@ -199,17 +56,7 @@ def load_config(
     ``flags`` names the command-line flag behind each override, for error messages.  Raises
     :class:`ConfigError` with a readable message for any problem.
     """
-    source = Path(path) if path is not None else default
-    data = load_toml(source)
-    applied = {}
-    for dotted, value in (overrides or {}).items():
-        if value is not None:
-            set_dotted(data, dotted, value)
-            applied[dotted] = (flags or {}).get(dotted, dotted)
-    try:
-        return Config.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(describe_errors(err, str(source), applied)) from None
+    return load_sections(Config, path, overrides, flags, default)
 
 
 def load_live_config(
@@ -217,11 +64,69 @@ def load_live_config(
     overrides: dict[str, Any] | None = None,
     flags: dict[str, str] | None = None,
 ) -> Config:
-    """What ``gcs serve`` and ``sim_vehicles spawn`` load: ``path``, or the embedded live default.
+    """What ``gcs serve`` loads: ``path``, or the embedded live default.
 
     Why a separate default: the paper's 4096 m region puts the root at 2048 m, which no vehicle may
     fly under a 120 m ceiling, so the live commands would refuse to start without ``--config``.
-    Both live commands call this one function, so with no flags at all they agree on one flyable
-    field (``gcs/live.toml``, the same file as ``config/demo.toml``).
+    ``sim_vehicles spawn`` falls back to the same file (``vehicles/core/live.toml``, the same file as
+    ``config/demo.toml``), so with no flags at all both sides agree on one flyable field.
     """
-    return load_config(path, overrides, flags, default=LIVE_DEFAULT_CONFIG)
+    return load_sections(Config, path, overrides, flags, LIVE_DEFAULT_CONFIG)
+
+
+def check_envelope(cfg: Config) -> None:
+    """Refuse a config whose commanded positions could leave the safety envelope.
+
+    Every hover point is ``z_node + i * vertical_spacing`` (slot i), so the highest is the root's
+    altitude plus (A - 1) spacings, the lowest the leaves' altitude.  Layers of two tree levels
+    must not interleave (else two vehicles could fly level with each other), and the smallest
+    vertical gap between any two layers must keep the separation.  Raises ``ConfigError``.
+    """
+    g = cfg.gcs
+    tree = cfg.tree_geometry()
+    a = cfg.mission.mavs
+    top = float(tree.altitude[0]) + (a - 1) * g.vertical_spacing_m
+    bottom = float(tree.z0)
+    problems = []
+    if top > g.ceiling_m:
+        problems.append(
+            f"gcs.ceiling_m = {g.ceiling_m}: the root's altitude {tree.altitude[0]:.1f} m plus {a - 1} x "
+            f"gcs.vertical_spacing_m = {top:.1f} m is above the ceiling (smaller region, wider camera, or fewer levels)"
+        )
+    if bottom < g.min_altitude_m:
+        problems.append(
+            f"gcs.min_altitude_m = {g.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m is below the minimum"
+        )
+    stack = (a - 1) * g.vertical_spacing_m
+    if a > 1 and stack >= bottom:
+        problems.append(
+            f"gcs.vertical_spacing_m = {g.vertical_spacing_m}: {a} layers span {stack:.1f} m, not less than the "
+            f"leaves' altitude {bottom:.1f} m, so layers of two tree levels would interleave"
+        )
+    gap = min(g.vertical_spacing_m, bottom - stack) if a > 1 else math.inf
+    if gap < g.separation_m:
+        problems.append(
+            f"gcs.separation_m = {g.separation_m}: the smallest vertical gap between layers is {gap:.1f} m"
+        )
+    leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
+    if a > 1 and g.spread_m > 0:
+        chord = 2 * g.spread_m * math.sin(math.pi / a)
+        if chord < g.separation_m:
+            problems.append(
+                f"gcs.spread_m = {g.spread_m}: slots around a node are only {chord:.1f} m apart, less than "
+                f"gcs.separation_m = {g.separation_m}"
+            )
+    if leaf_side / math.sqrt(2) - 2 * g.spread_m < g.separation_m:
+        problems.append(
+            f"gcs.spread_m = {g.spread_m}: slots of neighbouring nodes could come closer than gcs.separation_m "
+            f"(leaf side {leaf_side:.1f} m)"
+        )
+    if g.takeoff_altitude_m + stack > g.ceiling_m:
+        problems.append(f"gcs.takeoff_altitude_m = {g.takeoff_altitude_m}: the take-off layers exceed the ceiling")
+    if g.setpoint_expiry_s * g.setpoint_hz < 2:
+        problems.append(
+            f"gcs.setpoint_expiry_s = {g.setpoint_expiry_s}: shorter than two setpoint periods at "
+            f"gcs.setpoint_hz = {g.setpoint_hz}, so a stream would expire between two renewals"
+        )
+    if problems:
+        raise ConfigError("\n".join(problems))

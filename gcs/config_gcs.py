@@ -9,8 +9,8 @@ Times are in *vehicle seconds*: the GCS follows the vehicles' own clock (``time_
 emulator running ``--speedup 10`` and a real autopilot are flown by the same numbers.
 
 The section alone cannot check the flight envelope, because that depends on the tree and the
-number of MAVs of the root config; :func:`check_envelope` does, and ``gcs serve`` calls it right
-after loading, so a config that would command a vehicle above the ceiling or into the ground is
+number of MAVs of the root config; :func:`gcs.config.check_envelope` does, and ``gcs serve`` calls it
+right after loading, so a config that would command a vehicle above the ceiling or into the ground is
 refused before anything flies.
 """
 
@@ -18,15 +18,12 @@ from __future__ import annotations
 
 import math
 import re
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gcs.bridges.addresses import WILDCARDS, check_prefix, is_loopback, parse_http_address, parse_mqtt_url
 from gcs.config_failsafe import FailsafeConfig
-
-if TYPE_CHECKING:  # the root config imports us; avoid the cycle at run time
-    from gcs.config import Config
 
 AdapterName = Literal["pymavlink", "mavsdk"]
 _HOST_NAME = re.compile(r"^(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)$")
@@ -295,68 +292,3 @@ class GcsConfig(BaseModel):
 
     def flavour_for(self, sysid: int) -> FlavourName:
         return self.flavours.get(str(sysid), self.flavour)
-
-
-def layer_offsets(cfg: Config) -> list[float]:
-    """Altitude added to a node's altitude for each vehicle slot: slot i flies i spacings higher."""
-    return [i * cfg.gcs.vertical_spacing_m for i in range(cfg.mission.mavs)]
-
-
-def check_envelope(cfg: Config) -> None:
-    """Refuse a config whose commanded positions could leave the safety envelope.
-
-    Every hover point is ``z_node + i * vertical_spacing`` (slot i), so the highest is the root's
-    altitude plus (A - 1) spacings, the lowest the leaves' altitude.  Layers of two tree levels
-    must not interleave (else two vehicles could fly level with each other), and the smallest
-    vertical gap between any two layers must keep the separation.  Raises ``ConfigError``.
-    """
-    from gcs.config import ConfigError
-
-    g = cfg.gcs
-    tree = cfg.tree_geometry()
-    a = cfg.mission.mavs
-    top = float(tree.altitude[0]) + (a - 1) * g.vertical_spacing_m
-    bottom = float(tree.z0)
-    problems = []
-    if top > g.ceiling_m:
-        problems.append(
-            f"gcs.ceiling_m = {g.ceiling_m}: the root's altitude {tree.altitude[0]:.1f} m plus {a - 1} x "
-            f"gcs.vertical_spacing_m = {top:.1f} m is above the ceiling (smaller region, wider camera, or fewer levels)"
-        )
-    if bottom < g.min_altitude_m:
-        problems.append(
-            f"gcs.min_altitude_m = {g.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m is below the minimum"
-        )
-    stack = (a - 1) * g.vertical_spacing_m
-    if a > 1 and stack >= bottom:
-        problems.append(
-            f"gcs.vertical_spacing_m = {g.vertical_spacing_m}: {a} layers span {stack:.1f} m, not less than the "
-            f"leaves' altitude {bottom:.1f} m, so layers of two tree levels would interleave"
-        )
-    gap = min(g.vertical_spacing_m, bottom - stack) if a > 1 else math.inf
-    if gap < g.separation_m:
-        problems.append(
-            f"gcs.separation_m = {g.separation_m}: the smallest vertical gap between layers is {gap:.1f} m"
-        )
-    leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
-    if a > 1 and g.spread_m > 0:
-        chord = 2 * g.spread_m * math.sin(math.pi / a)
-        if chord < g.separation_m:
-            problems.append(
-                f"gcs.spread_m = {g.spread_m}: slots around a node are only {chord:.1f} m apart, less than "
-                f"gcs.separation_m = {g.separation_m}"
-            )
-    if leaf_side / math.sqrt(2) - 2 * g.spread_m < g.separation_m:
-        problems.append(
-            f"gcs.spread_m = {g.spread_m}: slots of neighbouring nodes could come closer than gcs.separation_m "
-            f"(leaf side {leaf_side:.1f} m)"
-        )
-    if g.takeoff_altitude_m + stack > g.ceiling_m:
-        problems.append(f"gcs.takeoff_altitude_m = {g.takeoff_altitude_m}: the take-off layers exceed the ceiling")
-    if g.setpoint_expiry_s * g.setpoint_hz < 2:
-        problems.append(
-            f"gcs.setpoint_expiry_s = {g.setpoint_expiry_s}: shorter than two setpoint periods at "
-            f"gcs.setpoint_hz = {g.setpoint_hz}, so a stream would expire between two renewals"
-        )
-    if problems:
-        raise ConfigError("\n".join(problems))

@@ -20,11 +20,11 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.config import LIVE_DEFAULT_CONFIG, ConfigError
 from gcs.evaluate import evaluate, format_result, read_truth
 from gcs.mission.flight import Outcome
 from gcs.records import read_jsonl
 from gcs.serve import add_serve_arguments, format_outcome, load_serve_config, serve, setup_logging
+from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError
 
 DEMO_CONFIG = LIVE_DEFAULT_CONFIG  # = config/demo.toml, shipped inside the package
 DEMO_SPEEDUP = 2.0  # the default mission (~80 simulated seconds) in about 40 s of wall time

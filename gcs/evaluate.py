@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.config import Config, ConfigError, load_config
+from gcs.config import Config, load_config
 from gcs.records import read_jsonl
+from vehicles.core.config import ConfigError
 
 
 @dataclass(frozen=True)

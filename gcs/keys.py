@@ -16,8 +16,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from gcs.config import ConfigError
 from gcs.config_gcs import GcsConfig
+from vehicles.core.config import ConfigError
 from vehicles.signing import (
     Signing,
     SigningError,

@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from gcs.config import Config, ConfigError
+from gcs.config import Config
 from gcs.records import read_jsonl
+from vehicles.core.config import ConfigError
 
 FIGURES = ("targets.png", "mavs.png", "g_t.png")
 

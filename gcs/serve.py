@@ -26,14 +26,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
-from gcs.config import Config, ConfigError, load_live_config
-from gcs.config_gcs import check_envelope
+from gcs.config import Config, check_envelope, load_live_config
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.setpoints import SetpointStreams
 from gcs.onboard_limits import OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
 from vehicles.adapters.base import Vehicle
 from vehicles.commands import Requester
+from vehicles.core.config import ConfigError
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 from vehicles.link import MavLink, open_dialect

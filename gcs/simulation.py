@@ -30,11 +30,11 @@ from gcs.config import Config
 from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners import PlanningState, make_planner
-from gcs.model.quadtree import QuadTree
-from gcs.model.randomness import fill_standard_normal, fill_uniform, run_streams
-from gcs.model.sensor import SensorModel, draw_sensor
 from gcs.model.tracker import BatchTracker, TrackerModel
-from gcs.model.world import TargetModel, initial_states
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.randomness import fill_standard_normal, fill_uniform, run_streams
+from vehicles.core.sensor import SensorModel, draw_sensor
+from vehicles.core.world import TargetModel, initial_states
 
 BLOCK = 50  # steps of randomness drawn at once per run
 GUESSES = 4  # candidate points per step for a never-seen target's believed position

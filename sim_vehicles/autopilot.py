@@ -417,7 +417,7 @@ class Autopilot:
 
 
 def default_params(emu: Any, ceiling: float, sysid: int, flavour: Flavour = PX4) -> dict[str, float]:
-    """Initial parameter values from an :class:`gcs.config_vehicles.EmulatorConfig`."""
+    """Initial parameter values from an :class:`sim_vehicles.config.EmulatorConfig`."""
     values: dict[str, float] = {}
     for spec in flavour.params:
         own = default_value(flavour, spec, emu)

@@ -6,7 +6,7 @@ between coverage and resolution.  A frame reports every target inside the footpr
 is missed (``miss_probability``), at its true position plus noise N(0, u I2) (``noise`` = u,
 the ground station's R), and with probability ``false_positive_rate`` adds one spurious
 detection at a uniform point of the footprint carrying a uniformly chosen target id (targets are
-identifiable, so a false positive is a misidentification), as in :mod:`gcs.model.sensor`.
+identifiable, so a false positive is a misidentification), as in :mod:`vehicles.core.sensor`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.model.world import X, Y
+from vehicles.core.world import X, Y
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from gcs.config import ConfigError, load_live_config
+from sim_vehicles.config import load_emulator_config
+from vehicles.core.config import ConfigError
 
 EXIT_CONFIG = 2
 
@@ -109,7 +110,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     from sim_vehicles.fleet import Fleet, FleetSpec
 
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
-    cfg = load_live_config(
+    cfg = load_emulator_config(
         args.config,
         {"targets.count": args.targets, "simulation.seed": args.seed},
         {"targets.count": "--targets", "simulation.seed": "--seed"},

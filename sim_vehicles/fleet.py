@@ -26,12 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from gcs.config import Config, ConfigError
-from gcs.model.randomness import run_streams
-from gcs.model.world import TargetModel
 from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
+from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.flavours import FLAVOURS
 from sim_vehicles.link import Address, configure_signing
 from sim_vehicles.pacing import Pacer, SpeedWatch
@@ -39,6 +37,9 @@ from sim_vehicles.radio import Outage, PtyRadio
 from sim_vehicles.vehicle import Vehicle
 from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
+from vehicles.core.config import ConfigError
+from vehicles.core.randomness import run_streams
+from vehicles.core.world import TargetModel
 from vehicles.geodesy import Origin, local_to_global
 
 log = logging.getLogger("sim_vehicles.fleet")
@@ -66,7 +67,7 @@ class FleetSpec:
     trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
     autopilot: str = "px4"  # sim_vehicles.flavours: px4, ardupilot, generic
 
-    def check(self, cfg: Config) -> None:
+    def check(self, cfg: EmulatorFileConfig) -> None:
         """Refuse what cannot work, before any socket is opened (ConfigError: exit 2)."""
         if self.count < 1:
             raise ConfigError(f"--count = {self.count}: need at least one vehicle")
@@ -86,14 +87,14 @@ class FleetSpec:
             )
 
 
-def ceiling_of(cfg: Config) -> float:
+def ceiling_of(cfg: EmulatorFileConfig) -> float:
     """GF_MAX_VER_DIST: explicit, or 1.25 x the altitude of the quad-tree's root node."""
     if cfg.emulator.ceiling is not None:
         return cfg.emulator.ceiling
     return 1.25 * cfg.z0 * 2 ** (cfg.tree.depth - 1)
 
 
-def homes_of(cfg: Config, count: int) -> np.ndarray:
+def homes_of(cfg: EmulatorFileConfig, count: int) -> np.ndarray:
     """(count, 3) take-off points: a row eastwards from the spawn point (default: region centre)."""
     emu = cfg.emulator
     x0 = emu.spawn_x if emu.spawn_x is not None else cfg.region.length / 2.0
@@ -107,7 +108,7 @@ def homes_of(cfg: Config, count: int) -> np.ndarray:
 class Fleet:
     """N vehicles over one world; :meth:`run` until ``stop`` is set."""
 
-    def __init__(self, cfg: Config, spec: FleetSpec, seed: int) -> None:
+    def __init__(self, cfg: EmulatorFileConfig, spec: FleetSpec, seed: int) -> None:
         spec.check(cfg)
         self.cfg, self.spec, self.seed = cfg, spec, seed
         emu = cfg.emulator

@@ -269,7 +269,7 @@ def configure_signing(vehicles: list[Any], key_path: Path | None, trust_setup_si
 
     A key that cannot be used is a config error (exit 2), raised before any socket is opened.
     """
-    from gcs.config import ConfigError
+    from vehicles.core.config import ConfigError
 
     if key_path is None and not trust_setup_signing:
         return

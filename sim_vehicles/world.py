@@ -1,6 +1,6 @@
 """The shared world of the fleet: B moving targets, a simulated clock, a truth log.
 
-The targets move exactly as in the offline simulator (``gcs.model.world``: constant velocity,
+The targets move exactly as in the offline simulator (``vehicles.core.world``: constant velocity,
 process noise scaled with dt, reflection at the border), drawn from the run-0 "world" stream of
 ``--seed``, so a seed names one set of tracks.  The clock maps the wall clock to simulated time
 at ``--speedup`` K; everything the fleet reports is simulated time.
@@ -15,7 +15,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from gcs.model.world import TargetModel, initial_states, step_states
+from vehicles.core.world import TargetModel, initial_states, step_states
 
 
 @dataclass

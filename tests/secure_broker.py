@@ -22,7 +22,7 @@ from typing import Self
 
 from mqtt_broker import free_port, mosquitto_path
 
-from gcs.config import CONFIG_DIR
+from vehicles.core.config import CONFIG_DIR
 
 EXAMPLE = CONFIG_DIR / "mosquitto"
 USERS = {"gcs": "gcs-secret-5a1f", "operator": "op-secret-77c2", "viewer": "view-secret-0b9e"}

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gcs.config import LIVE_DEFAULT_CONFIG
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 # The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.
 # The emulator's time dilates when *it* stalls, but when only the GCS is descheduled the vehicles keep

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs.config import ConfigError, load_config
+from gcs.config import load_config
+from vehicles.core.config import ConfigError
 
 pytestmark = pytest.mark.e2e
 

@@ -12,8 +12,8 @@ import pytest
 from distributed import LocalCluster
 
 from gcs.cli import main as gcs_main
-from gcs.config import ConfigError
 from gcs.experiments.runner import dask_executor
+from vehicles.core.config import ConfigError
 
 pytestmark = pytest.mark.integration
 

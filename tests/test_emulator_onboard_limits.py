@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs.config_vehicles import EmulatorConfig
 from sim_vehicles.autopilot import ACCEPTED, Autopilot, Fence, Setpoint, default_params
+from sim_vehicles.config import EmulatorConfig
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 from vehicles.fence import Polygon

@@ -8,8 +8,9 @@ import sys
 
 import pytest
 
-from gcs.config import CONFIG_DIR, load_config
+from gcs.config import load_config
 from gcs.evaluate import evaluate, read_truth, vehicle_depth
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.e2e
 

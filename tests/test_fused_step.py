@@ -17,11 +17,11 @@ from hypothesis import strategies as st
 from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners.counts import clear_counts, fill_counts, needed_depths, target_counts
-from gcs.model.quadtree import QuadTree
-from gcs.model.randomness import fill_standard_normal, fill_uniform
-from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
 from gcs.model.tracker import BatchTracker, TrackerModel
-from gcs.model.world import TargetModel, step_states
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.randomness import fill_standard_normal, fill_uniform
+from vehicles.core.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
+from vehicles.core.world import TargetModel, step_states
 
 pytestmark = pytest.mark.unit
 

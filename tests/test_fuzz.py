@@ -22,12 +22,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from mav_fuzz import Fuzzer, hypothesis_datagrams, load_corpus, source_sysid
 
-from gcs.config import CONFIG_DIR, load_config
+from gcs.config import load_config
 from gcs.mission.observe import DetectionBuffer
 from gcs.roster import Roster
 from vehicles import link as link_mod
 from vehicles import state as state_mod
 from vehicles.commands import Requester
+from vehicles.core.config import CONFIG_DIR
 from vehicles.dialect import load
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
@@ -160,10 +161,11 @@ def test_fuzzed_detections_never_become_non_finite_positions():
 # ------------------------------------------------------------------ the emulator
 @pytest.fixture(scope="module")
 def sim_fleet():
+    from sim_vehicles.config import load_emulator_config
     from sim_vehicles.fleet import Fleet as SimFleet
     from sim_vehicles.fleet import FleetSpec
 
-    cfg = load_config(CONFIG_DIR / "demo.toml")
+    cfg = load_emulator_config(CONFIG_DIR / "demo.toml")
     return SimFleet(cfg, FleetSpec(count=3), seed=1)
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs.config import DEFAULT_CONFIG, LIVE_DEFAULT_CONFIG, load_config, load_live_config
-from gcs.config_gcs import check_envelope
+from gcs.config import DEFAULT_CONFIG, check_envelope, load_config, load_live_config
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 pytestmark = pytest.mark.unit
 
@@ -25,11 +25,11 @@ def test_the_live_default_flies_under_the_ceiling():
 
 
 def test_it_is_package_data_and_config_demo_toml_is_the_same_file():
-    assert LIVE_DEFAULT_CONFIG.parent == ROOT / "gcs", "beside gcs/config.py, shipped with the package"
+    assert LIVE_DEFAULT_CONFIG.parent == ROOT / "vehicles" / "core", "beside the shared config schema, shipped with it"
     demo = ROOT / "config" / "demo.toml"
     assert demo.read_bytes() == LIVE_DEFAULT_CONFIG.read_bytes(), (
-        "config/demo.toml must be the embedded default gcs/live.toml (it is a link to it): "
-        "apply a change to gcs/live.toml"
+        "config/demo.toml must be the embedded default vehicles/core/live.toml (it is a link to it): "
+        "apply a change to vehicles/core/live.toml"
     )
     assert load_config(demo) == load_live_config()
 
@@ -38,8 +38,9 @@ def test_package_data_lists_both_defaults():
     import tomllib
 
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    shipped = data["tool"]["setuptools"]["package-data"]["gcs"]
-    assert {LIVE_DEFAULT_CONFIG.name, DEFAULT_CONFIG.name} <= set(shipped)
+    shipped = data["tool"]["setuptools"]["package-data"]
+    assert DEFAULT_CONFIG.name in shipped["gcs"]
+    assert f"core/{LIVE_DEFAULT_CONFIG.name}" in shipped["vehicles"]
 
 
 def test_offline_commands_keep_the_papers_setup():

@@ -84,8 +84,8 @@ def test_seeds_matter():
 
 def test_misses_and_false_positives_do_not_change_the_noise_numbers():
     """Paired comparisons over the sensor's parameters: each draws from its own stream."""
-    from gcs.model.randomness import run_streams
     from gcs.simulation import BlockDraws, WorldNoise, draw_block
+    from vehicles.core.randomness import run_streams
 
     def block(**sensor):
         spec = spec_for(**{"sensor.noise": 25.0, **{f"sensor.{k}": v for k, v in sensor.items()}})

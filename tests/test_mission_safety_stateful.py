@@ -33,7 +33,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
-from gcs.config import CONFIG_DIR, load_config
+from gcs.config import load_config
 from gcs.mission.ending import begin_descent
 from gcs.mission.flight import Mission
 from gcs.mission.modes import obstacle
@@ -41,6 +41,7 @@ from gcs.mission.outcome import MissionAbort
 from gcs.mission.setpoints import SetpointStreams
 from gcs.safety.geometry import leg_distances, obstacle_distances
 from vehicles.adapters.base import Vehicle
+from vehicles.core.config import CONFIG_DIR
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 pytestmark = pytest.mark.unit

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs.config import CONFIG_DIR, load_config
+from gcs.config import load_config
 from gcs.mission.moves import Move, Phase, regroup_points
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.unit
 

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from gcs.config import CONFIG_DIR
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.e2e
 

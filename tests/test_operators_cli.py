@@ -10,7 +10,7 @@ import sys
 import pytest
 from mqtt_broker import free_port
 
-from gcs.config import CONFIG_DIR
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.e2e
 

@@ -27,7 +27,7 @@ import pytest
 from cdp import Browser
 from secure_broker import USERS, SecureBroker, viewer_statuses
 
-from gcs.config import CONFIG_DIR
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.e2e
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from gcs.model.planners import PlanningState, make_planner, node_values
 from gcs.model.planners.counts import target_counts
 from gcs.model.planners.literal import move_mavs, targets_under
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 pytestmark = pytest.mark.unit
 

@@ -15,7 +15,7 @@ from gcs.model.planners import PLANNERS, PlanningState, make_planner
 from gcs.model.planners.acmommt import ACMOMMTPlanner
 from gcs.model.planners.lookahead import LookaheadPlanner
 from gcs.model.planners.objective import believed_objective
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 pytestmark = pytest.mark.unit
 

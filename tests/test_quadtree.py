@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.model.quadtree import QuadTree, node_count
+from vehicles.core.quadtree import QuadTree, node_count
 
 pytestmark = pytest.mark.unit
 

@@ -14,7 +14,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as dialect
 
-from gcs.config import CONFIG_DIR, load_config
+from gcs.config import load_config
 from gcs.evaluate import mission_inputs
 from gcs.records import (
     MissionLog,
@@ -25,6 +25,7 @@ from gcs.records import (
     tlog_complete_prefix,
 )
 from gcs.replay import load_mission
+from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.unit
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from gcs.config import ConfigError, load_config
+from gcs.config import load_config
 from gcs.config_gcs import GcsConfig
 from gcs.roster import Roster, check_roster
+from vehicles.core.config import ConfigError
 from vehicles.state import Event, Fleet, VehicleState
 
 pytestmark = pytest.mark.unit

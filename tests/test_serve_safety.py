@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.config import CONFIG_DIR, ConfigError, load_config
-from gcs.config_gcs import check_envelope
+from gcs.config import check_envelope, load_config
 from gcs.mission.deconflict import hover_points, min_clearance, slot_offsets, transition
+from vehicles.core.config import CONFIG_DIR, ConfigError
 
 pytestmark = pytest.mark.unit
 

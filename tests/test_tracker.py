@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import Measurements, covered, occupancy
 from gcs.model.tracker import BatchTracker, FilterpyTracker, TrackerModel
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.sensor import Measurements, covered, occupancy
 
 pytestmark = pytest.mark.unit
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from gcs.model.sensor import Measurements
 from gcs.model.tracker import BatchTracker, H, TrackerModel, cv_transition
+from vehicles.core.sensor import Measurements
 
 pytestmark = pytest.mark.unit
 

@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
-from gcs.model.world import TargetModel, initial_states, reflect, step_states
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
+from vehicles.core.world import TargetModel, initial_states, reflect, step_states
 
 pytestmark = pytest.mark.unit
 

@@ -13,9 +13,9 @@ import argparse
 import sys
 import time
 
-from gcs.config import ConfigError
 from gcs.experiments.grids import NAMES
 from gcs.model.planners import PLANNERS
+from vehicles.core.config import ConfigError
 
 
 def add_experiments(sub: argparse._SubParsersAction) -> None:

@@ -19,9 +19,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from gcs.config import ConfigError, load_config
+from gcs.config import load_config
 from gcs.experiments.grids import Point
 from gcs.simulation import BatchResult, MissionSpec, run_batch
+from vehicles.core.config import ConfigError
 
 # Relative cost of one run-step of a planner, against the paper's (for scheduling only).
 PLANNER_COST = {"lookahead": 3.0, "acmommt": 2.5, "optimal": 1.5, "marginal": 1.2}

@@ -10,13 +10,13 @@ from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gcs.config import ConfigError
 from gcs.experiments import runner
 from gcs.experiments.grids import NAMES, Experiment, Point, build, compared_planners
 from gcs.experiments.outcomes import ExperimentOutcome, collect
 from gcs.model.planners.optimal import MAX_MAVS as OPTIMAL_MAX_MAVS
 from gcs.progress import progress_bar
 from gcs.simulation import MissionSpec
+from vehicles.core.config import ConfigError
 
 
 def _out_dir(out: str) -> Path:

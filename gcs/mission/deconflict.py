@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 
 def slot_offsets(slots: int, spread: float, spacing: float) -> np.ndarray:

@@ -54,7 +54,6 @@ from gcs.mission.outcome import (
 from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
 from gcs.mission.tick import SafetyTick
-from gcs.model.randomness import run_streams
 from gcs.onboard_limits import OnboardReport
 from gcs.records import MissionLog
 from gcs.roster import Roster
@@ -63,6 +62,7 @@ from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
 from vehicles.commands import CommandError
+from vehicles.core.randomness import run_streams
 from vehicles.frames import RegionFrame
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 

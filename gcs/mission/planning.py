@@ -22,10 +22,10 @@ import numpy as np
 from gcs.config import Config
 from gcs.model.metrics import instantaneous_g
 from gcs.model.planners import PlanningState, make_planner
-from gcs.model.randomness import run_streams
-from gcs.model.sensor import Measurements, coverage, occupancy
 from gcs.model.tracker import BatchTracker, TrackerModel
 from gcs.simulation import GUESSES
+from vehicles.core.randomness import run_streams
+from vehicles.core.sensor import Measurements, coverage, occupancy
 
 
 @dataclass(frozen=True)

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import SensorModel
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.sensor import SensorModel
 
 
 @dataclass(frozen=True)

@@ -27,9 +27,9 @@ import numba
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import Measurements, covered
-from gcs.model.world import reflect, reflect_states
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.sensor import Measurements, covered
+from vehicles.core.world import reflect, reflect_states
 
 PP, PV, VV = 0, 1, 2
 

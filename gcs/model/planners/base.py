@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 if TYPE_CHECKING:
     from gcs.model.planners.base import PlanningState

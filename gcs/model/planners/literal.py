@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from gcs.model.planners.base import PlanningState, node_values
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 
 def targets_under(tree: QuadTree, k: int, beliefs: np.ndarray) -> int:

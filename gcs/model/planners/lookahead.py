@@ -32,7 +32,7 @@ import numpy as np
 
 from gcs.model.planners.base import PlanningState
 from gcs.model.planners.objective import claim, leaf_coords
-from gcs.model.world import reflect
+from vehicles.core.world import reflect
 
 HORIZON = 3
 DISCOUNT = 0.8

@@ -26,8 +26,8 @@ import numpy as np
 
 from gcs.model.metrics import instantaneous_g
 from gcs.model.planners.counts import leaf_coords  # noqa: F401 - re-exported for the planners
-from gcs.model.quadtree import QuadTree
-from gcs.model.sensor import coverage, occupancy
+from vehicles.core.quadtree import QuadTree
+from vehicles.core.sensor import coverage, occupancy
 
 
 def believed_objective(tree: QuadTree, nodes: np.ndarray, beliefs: np.ndarray, alpha: float) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 
 from gcs.model.planners.base import PlanningState
 from gcs.model.planners.objective import leaf_coords
-from gcs.model.quadtree import MAX_OPTIONS
+from vehicles.core.quadtree import MAX_OPTIONS
 
 MAX_MAVS = 4
 

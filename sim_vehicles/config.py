@@ -1,38 +1,26 @@
-"""Configuration of the flying side: the geographic origin and the vehicle emulator.
+"""The emulator's configuration: the shared sections plus ``[emulator]``.
 
-Same rules as :mod:`gcs.config` (unknown keys refused, strict types, frozen, validated ranges), so
-a typo in ``[emulator]`` stops ``sim_vehicles spawn`` before a socket is opened.  The emulator's
-knobs that have a PX4 parameter carry that parameter's name in their description; the emulator
-exposes them under those names over the MAVLink parameter protocol, with these values as defaults.
-All times are simulated seconds (``--speedup`` compresses them on the wall clock).
+The sections both programs read (region, tree, targets, sensor, mission, simulation, origin) are the
+shared core's (:mod:`vehicles.core.config`); ``[emulator]`` is the emulator's alone and lives here,
+beside its owner; the ground station's sections (``[gcs]``, tracker, planner) are passed over.  Same
+rules as the core's (unknown keys refused, strict types, frozen, validated ranges), so a typo in
+``[emulator]`` stops ``sim_vehicles spawn`` before a socket is opened.  The emulator's knobs that
+have a PX4 parameter carry that parameter's name in their description; the emulator exposes them
+under those names over the MAVLink parameter protocol, with these values as defaults.  All times
+are simulated seconds (``--speedup`` compresses them on the wall clock).
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-
-class Section(BaseModel):
-    """Same base as :class:`gcs.config.Section` (kept here so gcs.config can import this module)."""
-
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+from vehicles.core.config import ConfigSection, SharedConfig, load_sections
 
 
-class OriginConfig(Section):
-    """WGS-84 position of the region's south-west corner: local (0, 0, 0), x east, y north, z up.
-
-    ``alt`` is the ground's altitude above mean sea level (the world is flat: targets move at z = 0
-    and vehicles take off from it).  The default is PX4 SITL's default home (Zurich).
-    """
-
-    lat: float = Field(47.397742, ge=-89.0, le=89.0)
-    lon: float = Field(8.545594, ge=-180.0, le=180.0)
-    alt: float = Field(488.0, ge=-500.0, le=9000.0)
-
-
-class EmulatorConfig(Section):
+class EmulatorConfig(ConfigSection):
     """The emulated PX4 multirotors of ``sim_vehicles spawn`` (rates in simulated Hz)."""
 
     world_hz: float = Field(20.0, ge=1.0, le=200.0, description="world tick: kinematics, failsafes, targets")
@@ -106,3 +94,18 @@ class EmulatorConfig(Section):
                 f"battery_critical = {self.battery_critical} must not exceed battery_low = {self.battery_low}"
             )
         return self
+
+
+class EmulatorFileConfig(SharedConfig):
+    """The emulator's view of a mission file: the shared sections and ``[emulator]``."""
+
+    emulator: EmulatorConfig = EmulatorConfig()
+
+
+def load_emulator_config(
+    path: Path | str | None = None,
+    overrides: dict[str, Any] | None = None,
+    flags: dict[str, str] | None = None,
+) -> EmulatorFileConfig:
+    """What ``sim_vehicles spawn`` loads: ``path``, or the embedded live default the GCS falls back to too."""
+    return load_sections(EmulatorFileConfig, path, overrides, flags)

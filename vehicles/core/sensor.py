@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.model.quadtree import QuadTree
+from vehicles.core.quadtree import QuadTree
 
 
 def occupancy(tree: QuadTree, nodes: np.ndarray) -> np.ndarray:
