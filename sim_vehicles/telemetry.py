@@ -10,13 +10,31 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
+from sim_vehicles.autopilot import Autopilot
 from sim_vehicles.kinematics import attitude
-from vehicles.geodesy import to_degE7
+from sim_vehicles.link import VehicleLink
+from vehicles.geodesy import Origin, to_degE7
 
-if TYPE_CHECKING:
-    from sim_vehicles.vehicle import Vehicle
+
+class Telemetered(Protocol):
+    """What a builder reads of an emulated vehicle (:class:`sim_vehicles.vehicle.Vehicle` is one).
+
+    A protocol, not the vehicle class itself: the vehicle calls the builders, so the builders naming
+    the vehicle would make the two modules import each other.
+    """
+
+    ap: Autopilot
+    mav: Any  # the dialect's MAVLink encoder of the vehicle's link
+    link: VehicleLink
+    origin: Origin
+    uid: int
+    home_geodetic: tuple[float, ...]
+
+    def geodetic(self, now: float) -> tuple[float, float, float]: ...
+
+    def unix_usec(self, now: float) -> int: ...
 
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
@@ -49,7 +67,7 @@ def _us(now: float) -> int:
     return int(now * 1e6)
 
 
-def heartbeat(v: Vehicle, now: float) -> Any:
+def heartbeat(v: Telemetered, now: float) -> Any:
     ap = v.ap
     if not ap.armed:
         status = MAV_STATE_STANDBY
@@ -61,11 +79,11 @@ def heartbeat(v: Vehicle, now: float) -> Any:
     )
 
 
-def _voltage(v: Vehicle) -> float:
+def _voltage(v: Telemetered) -> float:
     return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * v.ap.soc)
 
 
-def sys_status(v: Vehicle, now: float) -> Any:
+def sys_status(v: Telemetered, now: float) -> Any:
     ap = v.ap
     health = SENSORS | (PREARM_CHECK if ap.prearm_ok else 0)
     current = int(HOVER_CURRENT * 100) if ap.armed else 50
@@ -88,7 +106,7 @@ def sys_status(v: Vehicle, now: float) -> Any:
     )
 
 
-def battery_status(v: Vehicle, now: float) -> Any:
+def battery_status(v: Telemetered, now: float) -> Any:
     ap = v.ap
     cell = int(_voltage(v) / CELLS * 1000)
     used = int((1.0 - ap.soc) * CAPACITY_MAH)
@@ -114,7 +132,7 @@ def battery_status(v: Vehicle, now: float) -> Any:
     )
 
 
-def gps_raw_int(v: Vehicle, now: float) -> Any:
+def gps_raw_int(v: Telemetered, now: float) -> Any:
     lat, lon, alt = v.geodetic(now)
     vel = v.ap.state.vel
     speed = math.hypot(vel[0], vel[1])
@@ -133,7 +151,7 @@ def gps_raw_int(v: Vehicle, now: float) -> Any:
     )
 
 
-def global_position_int(v: Vehicle, now: float) -> Any:
+def global_position_int(v: Telemetered, now: float) -> Any:
     lat, lon, alt = v.geodetic(now)
     st = v.ap.state
     hdg = _heading_deg(st.yaw)
@@ -151,7 +169,7 @@ def global_position_int(v: Vehicle, now: float) -> Any:
     )
 
 
-def local_position_ned(v: Vehicle, now: float) -> Any:
+def local_position_ned(v: Telemetered, now: float) -> Any:
     p, vel = v.ap.state.pos, v.ap.state.vel
     return v.mav.local_position_ned_encode(
         _ms(now), float(p[1]), float(p[0]), float(-p[2]), float(vel[1]), float(vel[0]), float(-vel[2])
@@ -168,16 +186,16 @@ def ned_yaw(yaw_enu: float) -> float:
     return (math.pi / 2.0 - yaw_enu + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def attitude_msg(v: Vehicle, now: float) -> Any:
+def attitude_msg(v: Telemetered, now: float) -> Any:
     roll, pitch = attitude(v.ap.state)
     return v.mav.attitude_encode(_ms(now), roll, pitch, ned_yaw(v.ap.state.yaw), 0.0, 0.0, 0.0)
 
 
-def extended_sys_state(v: Vehicle, now: float) -> Any:
+def extended_sys_state(v: Telemetered, now: float) -> Any:
     return v.mav.extended_sys_state_encode(0, v.ap.landed_state)
 
 
-def home_position(v: Vehicle, now: float) -> Any:
+def home_position(v: Telemetered, now: float) -> Any:
     lat, lon, alt = v.home_geodetic
     h = v.ap.home
     return v.mav.home_position_encode(
@@ -186,19 +204,19 @@ def home_position(v: Vehicle, now: float) -> Any:
     )  # fmt: skip
 
 
-def gps_global_origin(v: Vehicle, now: float) -> Any:
+def gps_global_origin(v: Telemetered, now: float) -> Any:
     o = v.origin
     return v.mav.gps_global_origin_encode(
         to_degE7(o.lat), to_degE7(o.lon), int(round(o.alt * 1000)), _us(now)
     )
 
 
-def system_time(v: Vehicle, now: float) -> Any:
+def system_time(v: Telemetered, now: float) -> Any:
     # A MAVSDK-server vehicle (TelemetryServer.publish_unix_epoch_time) sends time_boot_ms = 0.
     return v.mav.system_time_encode(v.unix_usec(now), 0 if v.ap.flavour.system_time_boot_zero else _ms(now))
 
 
-def vfr_hud(v: Vehicle, now: float) -> Any:
+def vfr_hud(v: Telemetered, now: float) -> Any:
     st = v.ap.state
     speed = math.hypot(st.vel[0], st.vel[1])
     _, _, alt = v.geodetic(now)
@@ -206,13 +224,13 @@ def vfr_hud(v: Vehicle, now: float) -> Any:
     return v.mav.vfr_hud_encode(speed, speed, int(_heading_deg(st.yaw)), throttle, alt, float(st.vel[2]))
 
 
-def autopilot_version(v: Vehicle, now: float) -> Any:
+def autopilot_version(v: Telemetered, now: float) -> Any:
     return v.mav.autopilot_version_encode(
         CAPABILITIES, v.ap.flavour.sw_version, v.ap.flavour.sw_version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
     )
 
 
-def position_target(v: Vehicle, now: float) -> Any | None:
+def position_target(v: Telemetered, now: float) -> Any | None:
     """The echo of the setpoint being followed, in the form it was sent (local or global)."""
     sp = v.ap.setpoint
     if sp is None or not sp.echo:
@@ -222,7 +240,7 @@ def position_target(v: Vehicle, now: float) -> Any | None:
     return v.mav.position_target_local_ned_encode(_ms(now), **sp.echo)
 
 
-Builder = Callable[["Vehicle", float], Any]
+Builder = Callable[[Telemetered, float], Any]
 
 # message id -> builder; what REQUEST_MESSAGE can produce and SET_MESSAGE_INTERVAL can schedule
 BUILDERS: dict[int, Builder] = {

@@ -13,22 +13,19 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.mission.host import MissionHost
 from gcs.mission.moves import Move
 from gcs.mission.outcome import EXIT_ABORTED, EXIT_FAILED, EXIT_NOT_DOWN, EXIT_OK, Outcome
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
 
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
-
 log = logging.getLogger("gcs.mission")
 
 
-def begin_descent(m: Mission) -> list[int]:
+def begin_descent(m: MissionHost) -> list[int]:
     """Start the descent of every vehicle we command that follows us; returns their sysids."""
     flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
               and v.in_offboard()]
@@ -52,7 +49,7 @@ def begin_descent(m: Mission) -> list[int]:
     return flying
 
 
-async def descend(m: Mission) -> None:
+async def descend(m: MissionHost) -> None:
     """Before LAND: every vehicle we command, straight down in its column to its take-off layer."""
     if m.aborted:
         return
@@ -63,7 +60,7 @@ async def descend(m: Mission) -> None:
     m.move = None
 
 
-async def finish(m: Mission) -> Outcome:
+async def finish(m: MissionHost) -> Outcome:
     """Descend, land (or return), disarm, and say whether every vehicle is down."""
     m.ending = True
     if m.end_action == "land":

@@ -1,32 +1,29 @@
 """What operators may do to a running mission (the MQTT bridge and the live map call these).
 
-A mixin of :class:`gcs.mission.flight.Mission`: each command is valid or refused with the reason
-(:class:`OperatorRefused`), recorded, and takes effect at the mission's next step boundary (pause)
-or at once (the end).
+A mixin of :class:`gcs.mission.flight.Mission`, typed against :class:`gcs.mission.host.MissionHost`:
+each command is valid or refused with the reason (:class:`OperatorRefused`), recorded, and takes
+effect at the mission's next step boundary (pause) or at once (the end).
 """
 
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
 
+from gcs.mission.host import MissionHost
 from gcs.mission.outcome import OperatorRefused
-
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
 
 log = logging.getLogger("gcs.mission")
 
 
 class OperatorCommands:
-    def pause(self: Mission) -> None:
+    def pause(self: MissionHost) -> None:
         """Stop planning at the next step boundary; the vehicles hold (streamed) where they are."""
         self._refuse_if_ending("pause")
         self.paused = True
         log.warning("operator: pause")
         self.record("operator", verb="pause", step=self.step)
 
-    def resume(self: Mission) -> None:
+    def resume(self: MissionHost) -> None:
         self._refuse_if_ending("resume")
         if not self.paused:
             raise OperatorRefused("the mission is not paused")
@@ -34,7 +31,7 @@ class OperatorCommands:
         log.warning("operator: resume")
         self.record("operator", verb="resume", step=self.step)
 
-    def set_alpha(self: Mission, alpha: float) -> None:
+    def set_alpha(self: MissionHost, alpha: float) -> None:
         """Change the planner's alpha; the next planning step uses it."""
         if not 0.0 <= alpha <= 1.0:
             raise OperatorRefused(f"alpha = {alpha}: must be in [0, 1]")
@@ -43,7 +40,7 @@ class OperatorCommands:
         log.warning("operator: alpha = %s", alpha)
         self.record("operator", verb="set_alpha", alpha=float(alpha), step=self.step)
 
-    def operator_end(self: Mission, action: str) -> None:
+    def operator_end(self: MissionHost, action: str) -> None:
         """End the mission now: ``land`` (descend, LAND) or ``return`` (RTL) every vehicle."""
         self._refuse_if_ending("land" if action == "land" else "rtl")
         self.end_action = "land" if action == "land" else "return"
@@ -51,7 +48,7 @@ class OperatorCommands:
         self.record("operator", verb=action, step=self.step)
         self.request_end(f"operator: {'land' if action == 'land' else 'rtl'}")
 
-    def unblock(self: Mission, sysid: int) -> None:
+    def unblock(self: MissionHost, sysid: int) -> None:
         """An operator decided a blocked sysid (two addresses or uids, a wrong uid) may be flown again.
 
         It is only eligible again: a mission still waiting for its vehicles may now choose it; one
@@ -63,7 +60,7 @@ class OperatorCommands:
         log.warning("operator: unblock sysid %d", sysid)
         self.record("operator", verb="unblock", sysid=sysid, step=self.step)
 
-    def _refuse_if_ending(self: Mission, verb: str) -> None:
+    def _refuse_if_ending(self: MissionHost, verb: str) -> None:
         if self.end_reason is not None or self.phase == "done":
             raise OperatorRefused(f"{verb}: the mission is already ending ({self.end_reason or 'done'})")
 

@@ -1,6 +1,7 @@
 """The safety tick: the facts read, the move advanced, every setpoint through the safety layer.
 
-A mixin of :class:`gcs.mission.flight.Mission`; every wait of the mission calls :meth:`tick`:
+A mixin of :class:`gcs.mission.flight.Mission`, typed against :class:`gcs.mission.host.MissionHost`;
+every wait of the mission calls :meth:`tick`:
 
 * link lost, or the autopilot out of OFFBOARD/GUIDED without our command -> out of the plan at
   once (:mod:`.modes`: its path becomes an obstacle for the others' legs);
@@ -14,22 +15,19 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.mission.host import MissionHost
 from gcs.mission.modes import leave_reason, obstacle
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
-
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
 
 log = logging.getLogger("gcs.mission")
 
 
 class SafetyTick:
-    def tick(self: Mission) -> None:
+    def tick(self: MissionHost) -> None:
         """One safety tick: facts (link, modes) -> the move's proposals -> the safety layer -> streams."""
         began = time.perf_counter()
         self._tick()
@@ -37,7 +35,7 @@ class SafetyTick:
         if took > self.vclock.wall(self.g.setpoint_expiry_s) / 4:
             log.warning("slow safety tick: %.0f ms", took * 1000)
 
-    def _tick(self: Mission) -> None:
+    def _tick(self: MissionHost) -> None:
         positions = {v.sysid: self.position(v.sysid) for v in self.vehicles}
         for s, p in positions.items():
             if p is not None and np.all(np.isfinite(p)) and self.alive(s):
@@ -74,14 +72,14 @@ class SafetyTick:
                       self.g.separation_m)
             self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
 
-    def _mode(self: Mission, veh: Vehicle) -> str | None:
+    def _mode(self: MissionHost, veh: Vehicle) -> str | None:
         name = getattr(veh, "mode_name", None)
         try:
             return name() if callable(name) else None
         except Exception:  # noqa: BLE001 -- a mode we cannot name is "unknown", not a crash
             return None
 
-    def _obstacles(self: Mission) -> list[np.ndarray]:
+    def _obstacles(self: MissionHost) -> list[np.ndarray]:
         """The paths of airborne vehicles we do not command: by mode (see :mod:`.modes`); a lost one
         is assumed to fly on to our last setpoint and hold there, its offboard-loss failsafe."""
         out = []
@@ -101,7 +99,7 @@ class SafetyTick:
             out.append(np.array([p, going if going is not None else p]))
         return out
 
-    def leave(self: Mission, veh: Vehicle, why: str) -> None:
+    def leave(self: MissionHost, veh: Vehicle, why: str) -> None:
         """``veh`` leaves the plan now and is no longer commanded (its autopilot flies it)."""
         s = veh.sysid
         self.in_plan.discard(s)
@@ -116,7 +114,7 @@ class SafetyTick:
         log.warning("sysid %d left the plan (%s); re-planning with %d vehicles", s, why, len(self.in_plan))
         self.record("left", sysid=s, reason=why, remaining=sorted(self.in_plan))
 
-    def _stalled(self: Mission, s: int, why: str) -> None:
+    def _stalled(self: MissionHost, s: int, why: str) -> None:
         """Dropped by its move: out of the plan, held in its own column by us (it still follows us)."""
         self.in_plan.discard(s)
         self.out_of_plan[s] = f"stalled: {why}"
@@ -126,7 +124,7 @@ class SafetyTick:
         self.record("left", sysid=s, reason=f"stalled: {why}", remaining=sorted(self.in_plan))
 
 
-    def _rejoin(self: Mission) -> None:
+    def _rejoin(self: MissionHost) -> None:
         """At a step boundary: vehicles out of the plan that may come back do (the next move regroups them).
 
         A stalled vehicle (we still command it) or one heard again after a link loss comes back if
@@ -157,7 +155,7 @@ class SafetyTick:
                 self._retaking[s] = self.clock() + self.vclock.wall(g.command_timeout_s * (g.command_retries + 1) + 1.0)
                 self._spawn(self._reenter_offboard(veh))
 
-    async def _reenter_offboard(self: Mission, veh: Vehicle) -> None:
+    async def _reenter_offboard(self: MissionHost, veh: Vehicle) -> None:
         try:
             await veh.set_mode("offboard")
         except (CommandError, AdapterError) as exc:

@@ -1,0 +1,80 @@
+"""The mission as its parts see it: what the safety tick, the operators' commands and the ending use.
+
+:class:`gcs.mission.flight.Mission` sequences the mission and hosts three parts kept in modules of
+their own (:mod:`.tick`, :mod:`.operators`, :mod:`.ending`).  The parts are typed against this
+protocol, not against ``Mission``: the mission imports its parts, so a part naming the mission
+would make the two modules import each other.  The protocol is the whole contract -- a part may use
+what is listed here and nothing else of the mission.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Coroutine
+from typing import Any, Protocol
+
+import numpy as np
+
+from gcs.config_gcs import GcsConfig
+from gcs.mission.command import Commander
+from gcs.mission.moves import Move
+from gcs.mission.planning import LivePlanner
+from gcs.mission.setpoints import SetpointStreams
+from gcs.roster import Roster
+from gcs.safety import SeparationMonitor
+from vehicles.adapters.base import Vehicle
+from vehicles.state import VehicleClock
+
+
+class MissionHost(Protocol):
+    """The state and the calls of the live mission that its parts share."""
+
+    g: GcsConfig  # the [gcs] section of the mission's config
+    vehicles: list[Vehicle]  # in slot order
+    slot: dict[int, int]
+    nodes: dict[int, int]
+    in_plan: set[int]
+    out_of_plan: dict[int, str]
+    phase: str
+    step: int
+    end_reason: str | None
+    end_action: str
+    aborted: bool
+    ending: bool
+    flying: bool
+    paused: bool
+    failure: str | None
+    planner: LivePlanner
+    roster: Roster
+    streams: SetpointStreams
+    commander: Commander
+    monitor: SeparationMonitor
+    vclock: VehicleClock
+    clock: Callable[[], float]
+    move: Move | None
+    move_done: bool
+    _last_positions: dict[int, np.ndarray]
+    _released_to: dict[int, np.ndarray]
+    _retaking: dict[int, float]
+
+    # the mission's own calls
+    def record(self, kind: str, **fields: object) -> None: ...
+    def set_phase(self, phase: str) -> None: ...
+    def request_end(self, reason: str) -> None: ...
+    def alive(self, sysid: int) -> bool: ...
+    def position(self, sysid: int) -> np.ndarray | None: ...
+    def summary(self) -> dict: ...
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None: ...
+    async def wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
+                         deadline: float | None = None, ignore_end: bool = False) -> bool: ...
+
+    # the safety tick's (gcs.mission.tick.SafetyTick), called by the other parts and by the tick itself
+    def tick(self) -> None: ...
+    def _tick(self) -> None: ...
+    def _mode(self, veh: Vehicle) -> str | None: ...
+    def _obstacles(self) -> list[np.ndarray]: ...
+    def leave(self, veh: Vehicle, why: str) -> None: ...
+    def _stalled(self, s: int, why: str) -> None: ...
+    async def _reenter_offboard(self, veh: Vehicle) -> None: ...
+
+    # the operators' commands' (gcs.mission.operators.OperatorCommands)
+    def _refuse_if_ending(self, verb: str) -> None: ...
