@@ -32,7 +32,8 @@ import numpy as np
 
 from gcs.config import load_config
 from gcs.model.planners import PlanningState, make_planner
-from gcs.simulation import MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import run_batch
 from vehicles.core.quadtree import QuadTree
 
 CASES = [(3, 8, 5), (3, 8, 7), (16, 256, 7), (64, 1024, 8)]

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from gcs.config import load_config
-from gcs.simulation import GUESSES, MissionSpec, start_nodes
+from gcs.model.spec import GUESSES, MissionSpec, start_nodes
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.randomness import run_streams
 from vehicles.core.world import initial_states, step_states

@@ -54,9 +54,9 @@ SIMULATE_OVERRIDES = {
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from gcs.model.spec import MissionSpec
     from gcs.montecarlo import Summary, run_many
     from gcs.progress import progress_bar
-    from gcs.simulation import MissionSpec
 
     cfg = load_config(
         args.config,

@@ -80,8 +80,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def offline_g(cfg) -> dict:
     """``gcs simulate`` for this config: the same seed's run 0, the same number of steps."""
+    from gcs.model.spec import MissionSpec
     from gcs.montecarlo import Summary, run_many
-    from gcs.simulation import MissionSpec
 
     spec = MissionSpec.from_config(cfg)
     return Summary(spec, run_many(spec, 1)).as_dict()

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.simulation import BatchResult, MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import BatchResult, run_batch
 
 MAX_LOCKSTEP = 64  # runs stepped together in one process (per-step overhead is shared by them)
 

@@ -26,68 +26,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.config import Config
 from gcs.model.fused import StepConstants, step_runs
 from gcs.model.metrics import MetricsAccumulator
-from gcs.model.planners import PlanningState, make_planner
-from gcs.model.tracker import BatchTracker, TrackerModel
-from vehicles.core.quadtree import QuadTree
+from gcs.model.planners import make_planner
+from gcs.model.spec import GUESSES, MissionSpec, plan_step, start_nodes
+from gcs.model.tracker import BatchTracker
 from vehicles.core.randomness import fill_standard_normal, fill_uniform, run_streams
-from vehicles.core.sensor import SensorModel, draw_sensor
-from vehicles.core.world import TargetModel, initial_states
+from vehicles.core.sensor import draw_sensor
+from vehicles.core.world import initial_states
 
 BLOCK = 50  # steps of randomness drawn at once per run
-GUESSES = 4  # candidate points per step for a never-seen target's believed position
-
-
-@dataclass(frozen=True)
-class MissionSpec:
-    """Everything one offline mission needs, resolved from a :class:`Config`."""
-
-    tree: QuadTree
-    targets: TargetModel
-    sensor: SensorModel
-    tracker: TrackerModel
-    planner: str
-    alpha: float
-    mavs: int
-    steps: int
-    start: str
-    dt: float
-    seed: int
-
-    @staticmethod
-    def from_config(cfg: Config) -> MissionSpec:
-        return MissionSpec(
-            tree=cfg.tree_geometry(),
-            targets=TargetModel(
-                count=cfg.targets.count,
-                length=cfg.region.length,
-                width=cfg.region.width,
-                speed=cfg.targets.speed,
-                heading_deg=cfg.targets.heading_deg,
-                process_noise=cfg.targets.process_noise,
-            ),
-            sensor=SensorModel(
-                noise=cfg.sensor.noise,
-                miss_probability=cfg.sensor.miss_probability,
-                false_positive_rate=cfg.sensor.false_positive_rate,
-            ),
-            tracker=TrackerModel(
-                process_noise=cfg.tracker.process_noise,
-                measurement_noise=cfg.sensor.noise,
-                initial_position_var=cfg.tracker.initial_position_var,
-                initial_velocity_var=cfg.tracker.initial_velocity_var,
-                dt=cfg.mission.step_seconds,
-            ),
-            planner=cfg.planner.name,
-            alpha=cfg.planner.alpha,
-            mavs=cfg.mission.mavs,
-            steps=cfg.mission.steps,
-            start=cfg.mission.start,
-            dt=cfg.mission.step_seconds,
-            seed=cfg.simulation.seed,
-        )
 
 
 @dataclass(frozen=True)
@@ -106,14 +54,6 @@ class BatchResult:
     def concat(parts: Sequence[BatchResult]) -> BatchResult:
         fields = BatchResult.__dataclass_fields__
         return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
-
-
-def start_nodes(spec: MissionSpec, rng: np.random.Generator) -> np.ndarray:
-    """Y^0: every MAV at the root, or each at a uniformly random leaf."""
-    if spec.start == "root":
-        return np.zeros(spec.mavs, dtype=np.int64)
-    leaves = 4 ** (spec.tree.eps - 1)
-    return spec.tree.leaf_offset + rng.integers(0, leaves, size=spec.mavs)
 
 
 WORLD_AHEAD_BYTES = 16 * 2**20
@@ -258,18 +198,10 @@ def run_batch(
                 beliefs, leaves,
             )
             metrics.count_step(best_depth)
-            state = PlanningState(
-                tree=tree,
-                nodes=nodes,
-                beliefs=beliefs,
-                alpha=spec.alpha,
-                velocities=tracker.mean[..., 1::2],  # a view: planners only read it during plan()
-                seen=tracker.seen,
-                random=draws["planner"][t],
-                step_seconds=spec.dt,
-                belief_leaves=(leaves[0], leaves[1]),
+            nodes = plan_step(
+                planner, tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, draws["planner"][t],
+                spec.dt, belief_leaves=(leaves[0], leaves[1]),
             )
-            nodes = planner.plan(state)
         if progress is not None:
             progress(t_block * r)
     return BatchResult(

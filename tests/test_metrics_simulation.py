@@ -8,7 +8,8 @@ import pytest
 from gcs.config import load_config
 from gcs.model import planners
 from gcs.model.metrics import MetricsAccumulator, g_score, instantaneous_g
-from gcs.simulation import MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import run_batch
 
 pytestmark = pytest.mark.unit
 

@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 
 from gcs.config import load_config
-from gcs.simulation import MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import run_batch
 
 pytestmark = pytest.mark.unit
 

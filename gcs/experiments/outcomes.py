@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.experiments.grids import Experiment, Point
-from gcs.simulation import BatchResult, MissionSpec
+from gcs.model.spec import MissionSpec
+from gcs.simulation import BatchResult
 
 FIRST_STEPS = 50  # fig9: "notice first 50 time steps"
 

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from gcs.config import load_config
 from gcs.experiments.grids import Point
-from gcs.simulation import BatchResult, MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import BatchResult, run_batch
 from vehicles.core.config import ConfigError
 
 # Relative cost of one run-step of a planner, against the paper's (for scheduling only).

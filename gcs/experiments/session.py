@@ -14,8 +14,8 @@ from gcs.experiments import runner
 from gcs.experiments.grids import NAMES, Experiment, Point, build, compared_planners
 from gcs.experiments.outcomes import ExperimentOutcome, collect
 from gcs.model.planners.optimal import MAX_MAVS as OPTIMAL_MAX_MAVS
+from gcs.model.spec import MissionSpec
 from gcs.progress import progress_bar
-from gcs.simulation import MissionSpec
 from vehicles.core.config import ConfigError
 
 

@@ -54,11 +54,11 @@ from gcs.mission.outcome import (
 from gcs.mission.planning import LivePlanner
 from gcs.mission.setpoints import SetpointStreams
 from gcs.mission.tick import SafetyTick
+from gcs.model.spec import MissionSpec, start_nodes
 from gcs.onboard_limits import OnboardReport
 from gcs.records import MissionLog
 from gcs.roster import Roster
 from gcs.safety import Envelope, SeparationMonitor
-from gcs.simulation import MissionSpec, start_nodes
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
 from vehicles.commands import CommandError

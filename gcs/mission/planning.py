@@ -22,8 +22,8 @@ import numpy as np
 from gcs.config import Config
 from gcs.model.metrics import instantaneous_g
 from gcs.model.planners import PlanningState, make_planner
-from gcs.model.tracker import BatchTracker, TrackerModel
-from gcs.simulation import GUESSES
+from gcs.model.spec import GUESSES, plan_step, tracker_model
+from gcs.model.tracker import BatchTracker
 from vehicles.core.randomness import run_streams
 from vehicles.core.sensor import Measurements, coverage, occupancy
 
@@ -46,13 +46,7 @@ class LivePlanner:
         self.targets = cfg.targets.count
         self.alpha = cfg.planner.alpha
         self.planner = make_planner(cfg.planner.name)
-        self.model = TrackerModel(
-            process_noise=cfg.tracker.process_noise,
-            measurement_noise=cfg.sensor.noise,
-            initial_position_var=cfg.tracker.initial_position_var,
-            initial_velocity_var=cfg.tracker.initial_velocity_var,
-            dt=cfg.mission.step_seconds,
-        )
+        self.model = tracker_model(cfg)
         self.tracker = BatchTracker(self.model, 1, self.targets, self.tree.length, self.tree.width)
         self.streams = run_streams(cfg.simulation.seed, 0)
         self.steps = 0
@@ -89,12 +83,8 @@ class LivePlanner:
         cov = coverage(tree, occ, beliefs[..., 0], beliefs[..., 1])
         believed_g = float(instantaneous_g(cov.best_depth, tree.eps, self.alpha)[0])
         random = self.streams.planner.uniform(size=(1, nodes.shape[1]))
-        state = PlanningState(
-            tree=tree, nodes=nodes, beliefs=beliefs, alpha=self.alpha,
-            velocities=self.tracker.mean[..., [1, 3]], seen=self.tracker.seen, random=random,
-            step_seconds=self.model.dt,
-        )
-        new = self.planner.plan(state) if nodes.shape[1] else nodes
+        new = plan_step(self.planner, tree, self.alpha, nodes, beliefs, self.tracker.mean, self.tracker.seen,
+                        random, self.model.dt) if nodes.shape[1] else nodes
         self.steps += 1
         self.believed_sum += believed_g
         return StepOutcome(
