@@ -344,18 +344,44 @@ async def supervised(name: str, job: Callable[[], Coroutine[Any, Any, None]], pa
             await asyncio.sleep(pause_s)
 
 
-def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, hub_box: list):
+class SharedMavsdkHub:
+    """The GCS's one MAVSDK hub, made when the first MAVSDK vehicle asks for it (never, if none does).
+
+    Lazy because MAVSDK starts a server process and is an optional extra: a fleet of pymavlink
+    vehicles neither needs it installed nor pays for it.
+    """
+
+    def __init__(self, url: str, link: MavLink) -> None:
+        self.url, self.link = url, link
+        self.hub: Any = None  # vehicles.adapters.mavsdk_vehicle.MavsdkHub, once made
+
+    def get(self) -> Any:
+        if self.hub is None:
+            from vehicles.adapters.mavsdk_vehicle import MavsdkHub
+
+            self.hub = MavsdkHub(self.url, link=self.link)
+        return self.hub
+
+    def close(self) -> None:
+        hub = self.hub
+        if hub is None:
+            return
+        if hub.raw:
+            log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
+                     hub.raw_unroutable)
+        hub.close()
+
+
+def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, mavsdk: SharedMavsdkHub):
     from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
 
     global_frame = cfg.gcs.frame == "global"
 
     def factory(state: VehicleState) -> Vehicle:
         if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
-            from vehicles.adapters.mavsdk_vehicle import MavsdkHub, MavsdkVehicle
+            from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
 
-            if not hub_box:
-                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url, link=link))
-            return MavsdkVehicle(state, frame, hub_box[0], global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
+            return MavsdkVehicle(state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
         return PymavlinkVehicle(state, frame, link, req, global_frame)
 
     return factory
@@ -387,7 +413,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
 
     link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
                    signing=signing_from_config(g, dialect))
-    hub_box: list = []
+    mavsdk = SharedMavsdkHub(g.mavsdk_url, link)
     ops: Bridges | None = None
     forwarder = None
     try:
@@ -423,7 +449,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         req = Requester(link, g.command_timeout_s, g.command_retries, g.command_resend_s)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
-        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
+        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, mavsdk), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
         mission.routes_of = link.routes_of
         ops = await open_bridges(cfg, mission, announce)
@@ -495,11 +521,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
-        for hub in hub_box:
-            if hub.raw:
-                log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
-                         hub.raw_unroutable)
-            hub.close()
+        mavsdk.close()
         if ops is not None:
             await ops.close()
         if forwarder is not None:

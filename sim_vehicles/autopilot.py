@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import px4
-from sim_vehicles.flavours import PX4, Flavour, default_value
+from sim_vehicles.flavours import PX4, EmulatedFlavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
 from vehicles.fence import Polygon
@@ -88,7 +88,7 @@ class Autopilot:
     fence: Fence
     battery_flight_time: float
     soc: float = 1.0  # state of charge, 0..1
-    flavour: Flavour = PX4
+    flavour: EmulatedFlavour = PX4
     state: KinState = field(init=False)
     mode: Mode = Mode.HOLD
     armed: bool = False
@@ -416,7 +416,7 @@ class Autopilot:
                     self._enter(Mode.RTL, "Failsafe: battery low, RTL")
 
 
-def default_params(emu: Any, ceiling: float, sysid: int, flavour: Flavour = PX4) -> dict[str, float]:
+def default_params(emu: Any, ceiling: float, sysid: int, flavour: EmulatedFlavour = PX4) -> dict[str, float]:
     """Initial parameter values from an :class:`sim_vehicles.config.EmulatorConfig`."""
     values: dict[str, float] = {}
     for spec in flavour.params:

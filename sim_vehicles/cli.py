@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_spawn(args: argparse.Namespace) -> int:
-    from sim_vehicles.fleet import Fleet, FleetSpec
+    from sim_vehicles.fleet import EmulatedFleet, FleetSpec
 
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
     cfg = load_emulator_config(
@@ -136,12 +136,12 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         raise ConfigError(f"--serial-baud = {args.serial_baud}: must be in 300..4000000")
     if args.truth_log is not None and not args.truth_log.parent.is_dir():
         raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")
-    fleet = Fleet(cfg, spec, cfg.simulation.seed)
+    fleet = EmulatedFleet(cfg, spec, cfg.simulation.seed)
     asyncio.run(_serve(fleet))
     return 0
 
 
-async def _serve(fleet: Fleet) -> None:  # type: ignore[name-defined]  # noqa: F821
+async def _serve(fleet: EmulatedFleet) -> None:  # type: ignore[name-defined]  # noqa: F821
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -60,7 +60,7 @@ _PX4_ONLY = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", 
 
 
 @dataclass(frozen=True)
-class Flavour:
+class EmulatedFlavour:
     """How one autopilot stack says things, and the few rules in which stacks differ."""
 
     name: str
@@ -141,10 +141,10 @@ class Flavour:
         return self.name != "ardupilot" or sysid == int(p["SYSID_MYGCS"])
 
 
-PX4 = Flavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relative=False, takeoff_needs_guided=False,
+PX4 = EmulatedFlavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relative=False, takeoff_needs_guided=False,
               takeoff_checks_ceiling=True, offboard_needs_stream=True, position_targets_expire=True,
               system_time_boot_zero=False)
-ARDUPILOT = Flavour(
+ARDUPILOT = EmulatedFlavour(
     "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA,
     tuple(p for p in px4.PARAMS if p.name not in _PX4_ONLY) + _ARDUPILOT_ONLY,
     takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
@@ -152,13 +152,13 @@ ARDUPILOT = Flavour(
     bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
 )
-GENERIC = Flavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
+GENERIC = EmulatedFlavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
                   takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
                   position_targets_expire=True, system_time_boot_zero=True, sw_version=0)  # MAVSDK sends 0
 FLAVOURS = {f.name: f for f in (PX4, ARDUPILOT, GENERIC)}
 
 
-def default_value(flavour: Flavour, spec: ParamSpec, emu: Any) -> float | None:
+def default_value(flavour: EmulatedFlavour, spec: ParamSpec, emu: Any) -> float | None:
     """Values of the flavour's own parameters that do not come straight from an EmulatorConfig field."""
     if spec.name == "FS_GCS_ENABLE":
         return float(NAV_DLL_TO_FS_GCS.get(int(emu.datalink_loss_action), 1))

@@ -34,7 +34,7 @@ from sim_vehicles.flavours import FLAVOURS
 from sim_vehicles.link import Address, configure_signing
 from sim_vehicles.pacing import Pacer, SpeedWatch
 from sim_vehicles.radio import Outage, PtyRadio
-from sim_vehicles.vehicle import Vehicle
+from sim_vehicles.vehicle import EmulatedVehicle
 from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
 from vehicles.core.config import ConfigError
@@ -105,7 +105,7 @@ def homes_of(cfg: EmulatorFileConfig, count: int) -> np.ndarray:
     return homes
 
 
-class Fleet:
+class EmulatedFleet:
     """N vehicles over one world; :meth:`run` until ``stop`` is set."""
 
     def __init__(self, cfg: EmulatorFileConfig, spec: FleetSpec, seed: int) -> None:
@@ -139,7 +139,7 @@ class Fleet:
         homes = homes_of(cfg, spec.count)
         self.epoch0 = time.time()
         rates = telemetry.default_rates(emu)
-        self.vehicles: list[Vehicle] = []
+        self.vehicles: list[EmulatedVehicle] = []
         for i in range(spec.count):
             sysid = spec.sysid_start + i
             if fence.violation(homes[i], homes[i]) is not None:
@@ -160,7 +160,7 @@ class Fleet:
                 hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
             )
             self.vehicles.append(
-                Vehicle(self.dialect, ap, self.origin, [] if spec.serial_only else list(spec.outs), rates,
+                EmulatedVehicle(self.dialect, ap, self.origin, [] if spec.serial_only else list(spec.outs), rates,
                         self.epoch0, uid)
             )
         configure_signing(self.vehicles, spec.signing_key, spec.trust_setup_signing)

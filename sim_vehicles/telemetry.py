@@ -19,7 +19,7 @@ from vehicles.geodesy import Origin, to_degE7
 
 
 class Telemetered(Protocol):
-    """What a builder reads of an emulated vehicle (:class:`sim_vehicles.vehicle.Vehicle` is one).
+    """What a builder reads of an emulated vehicle (:class:`sim_vehicles.vehicle.EmulatedVehicle` is one).
 
     A protocol, not the vehicle class itself: the vehicle calls the builders, so the builders naming
     the vehicle would make the two modules import each other.

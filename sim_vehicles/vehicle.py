@@ -80,7 +80,7 @@ def _int(value: float) -> int:
     return int(value) if math.isfinite(value) else 0
 
 
-class Vehicle:
+class EmulatedVehicle:
     """A PX4 quadrotor as a ground station sees it, over one :class:`VehicleLink`."""
 
     def __init__(

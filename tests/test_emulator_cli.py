@@ -9,7 +9,7 @@ import subprocess
 import pytest
 
 from sim_vehicles.config import load_emulator_config
-from sim_vehicles.fleet import Fleet, FleetSpec
+from sim_vehicles.fleet import EmulatedFleet, FleetSpec
 from sim_vehicles.testing import MavClient, fleet_command, spawn_fleet, write_config
 from vehicles.core.config import CONFIG_DIR
 
@@ -83,7 +83,7 @@ def test_sigterm_stops_cleanly_and_truth_log_is_complete(tmp_path):
 
 def test_seed_names_the_target_tracks():
     cfg = load_emulator_config(CONFIG_DIR / "paper.toml", overrides={"targets.count": 6})
-    a, b, c = (Fleet(cfg, FleetSpec(count=2), seed) for seed in (5, 5, 6))
+    a, b, c = (EmulatedFleet(cfg, FleetSpec(count=2), seed) for seed in (5, 5, 6))
     assert (a.world.states == b.world.states).all() and not (a.world.states == c.world.states).all()
     for _ in range(10):
         for f in (a, b):

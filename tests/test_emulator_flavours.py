@@ -7,7 +7,7 @@ import pytest
 
 from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Fence, Setpoint, default_params
 from sim_vehicles.config import EmulatorConfig
-from sim_vehicles.flavours import AC_GUIDED, AC_LAND, AC_LOITER, ARDUPILOT, FLAVOURS, GENERIC, PX4, Flavour
+from sim_vehicles.flavours import AC_GUIDED, AC_LAND, AC_LOITER, ARDUPILOT, FLAVOURS, GENERIC, PX4, EmulatedFlavour
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.unit
 DT = 0.05
 
 
-def make(flavour: Flavour, **emu) -> Autopilot:
+def make(flavour: EmulatedFlavour, **emu) -> Autopilot:
     cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
     fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=120.0)
     return Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(cfg, 120.0, 1, flavour), fence,

@@ -15,8 +15,8 @@ from matplotlib import image as mpimg
 
 from gcs.cli import main as gcs_main
 from gcs.experiments import claims as cl
-from gcs.experiments.grids import NAMES, Point, build
-from gcs.experiments.outcomes import ExperimentOutcome, Outcome
+from gcs.experiments.grids import NAMES, GridPoint, build
+from gcs.experiments.outcomes import ExperimentOutcome, SettingOutcome
 from gcs.experiments.runner import Base
 from gcs.experiments.stats import paired, slope
 from gcs.simulation import BatchResult, run_batch
@@ -205,8 +205,8 @@ def test_paired_difference_and_its_interval() -> None:
 def test_fixed_z0_reading_rescales_psi_from_the_depth_counts() -> None:
     base = Base(runs=3, steps=30)
     for depth in (1, 3, 5):
-        spec = base.spec(Point(mavs=3, targets=8, alpha=0.1, depth=depth))
-        o = Outcome(Point(depth=depth), spec, run_batch(spec, [0, 1, 2]))
+        spec = base.spec(GridPoint(mavs=3, targets=8, alpha=0.1, depth=depth))
+        o = SettingOutcome(GridPoint(depth=depth), spec, run_batch(spec, [0, 1, 2]))
         np.testing.assert_allclose(o.psi_reference(depth), o.result.psi)  # own depth: the core's Psi
         np.testing.assert_allclose(o.g_reference(depth), o.result.g)
         np.testing.assert_allclose(o.psi_reference(7), o.result.psi / 2 ** (7 - depth))  # all r scale alike
@@ -214,12 +214,12 @@ def test_fixed_z0_reading_rescales_psi_from_the_depth_counts() -> None:
 
 # ------------------------------------------------------------------ verdicts follow the data
 def fake(
-    point: Point,
+    point: GridPoint,
     g: list[float],
     cost: list[float] | None = None,
     trace: np.ndarray | None = None,
     depth_counts: np.ndarray | None = None,
-) -> Outcome:
+) -> SettingOutcome:
     spec = Base(runs=len(g), steps=100).spec(point)
     n = len(g)
     counts = depth_counts if depth_counts is not None else np.tile([0, 0, 0, 0, 800], (n, 1))
@@ -232,7 +232,7 @@ def fake(
         depth_counts=counts,
         g_trace=trace if trace is not None else np.zeros((n, 0)),
     )
-    return Outcome(point, spec, result)
+    return SettingOutcome(point, spec, result)
 
 
 def test_fig10_verdicts_are_computed_from_the_numbers() -> None:
@@ -279,5 +279,5 @@ def test_fig9_verdicts_are_computed_from_the_numbers() -> None:
 def test_claims_without_their_experiment_are_not_tested() -> None:
     verdicts = {c.verdict for c in cl.all_claims({})}
     assert verdicts == {"not tested"}
-    partly = cl.Claim("x", "Fig. 0", "q", "c", (cl.Check("a", "1", True), cl.Check("b", "0", False)))
+    partly = cl.Claim("x", "Fig. 0", "q", "c", (cl.ClaimCheck("a", "1", True), cl.ClaimCheck("b", "0", False)))
     assert partly.verdict == "partly" and partly.passed == 1

@@ -162,11 +162,11 @@ def test_fuzzed_detections_never_become_non_finite_positions():
 @pytest.fixture(scope="module")
 def sim_fleet():
     from sim_vehicles.config import load_emulator_config
-    from sim_vehicles.fleet import Fleet as SimFleet
+    from sim_vehicles.fleet import EmulatedFleet
     from sim_vehicles.fleet import FleetSpec
 
     cfg = load_emulator_config(CONFIG_DIR / "demo.toml")
-    return SimFleet(cfg, FleetSpec(count=3), seed=1)
+    return EmulatedFleet(cfg, FleetSpec(count=3), seed=1)
 
 
 def _sim_feed(sim, datagrams, ticks_every: int = 50) -> None:

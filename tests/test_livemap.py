@@ -18,7 +18,7 @@ from PIL import Image
 
 from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
-from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleState
+from gcs.bridges.messages import CommandRequest, Layout, Status, Track, Tracks, VehicleReport
 
 pytestmark = pytest.mark.browser
 
@@ -32,7 +32,7 @@ async def feed(lm: LiveMap) -> None:
     while True:
         for i in range(3):
             a = step * 0.08 + i * 2.0
-            lm.publish(f"vehicles/{i + 1}/state", VehicleState(
+            lm.publish(f"vehicles/{i + 1}/state", VehicleReport(
                 time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
                 x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=40.0 / (i + 1),
                 node=[0, 2, 10][i], depth=i + 1, battery=0.8), retain=True)

@@ -21,7 +21,7 @@ from cdp import Browser
 from mqtt_broker import free_port
 
 from gcs.bridges.livemap import LiveMap
-from gcs.bridges.messages import CommandRequest, Layout, Status, VehicleState
+from gcs.bridges.messages import CommandRequest, Layout, Status, VehicleReport
 
 pytestmark = pytest.mark.browser
 
@@ -35,7 +35,7 @@ async def fly(lm: LiveMap) -> None:
     while True:
         for i in range(3):
             a = step * 0.08 + i * 2.0
-            lm.publish(f"vehicles/{i + 1}/state", VehicleState(
+            lm.publish(f"vehicles/{i + 1}/state", VehicleReport(
                 time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
                 x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=30.0, node=i, depth=1), retain=True)
         lm.publish("status", Status(time=time.time(), state="flying", step=step), retain=True)

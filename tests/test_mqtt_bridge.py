@@ -13,7 +13,7 @@ import pytest
 from mqtt_broker import Broker, free_port
 from waiting import until
 
-from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleState
+from gcs.bridges.messages import CommandRequest, CommandResult, Metrics, Status, VehicleReport
 from gcs.bridges.mqtt import CommandRefused, MqttBridge, parse_mqtt_url
 
 pytestmark = pytest.mark.integration
@@ -27,8 +27,8 @@ def broker(request):
     b.stop()
 
 
-def state(sysid: int, x: float) -> VehicleState:
-    return VehicleState(time=time.time(), sysid=sysid, mode="OFFBOARD", armed=True, landed=False, x=x, y=0.0, z=30.0)
+def state(sysid: int, x: float) -> VehicleReport:
+    return VehicleReport(time=time.time(), sysid=sysid, mode="OFFBOARD", armed=True, landed=False, x=x, y=0.0, z=30.0)
 
 
 async def collect(port: int, topic: str, count: int, timeout: float = 30.0, send=None,
@@ -93,7 +93,7 @@ def test_state_and_metrics_arrive_and_validate(broker):
 
     retained, metrics = asyncio.run(with_bridge(bridge, body))
     by_topic = {str(m.topic): m.payload for m in retained}
-    assert VehicleState.model_validate_json(by_topic["t1/vehicles/1/state"]).x == 10.0
+    assert VehicleReport.model_validate_json(by_topic["t1/vehicles/1/state"]).x == 10.0
     assert Status.model_validate_json(by_topic["t1/status"]).state == "flying"
     assert [Metrics.model_validate_json(m.payload).step for m in metrics] == [0, 1, 2]
     assert bridge.stats.dropped == 0 and bridge.stats.published >= 5
@@ -186,4 +186,4 @@ def test_broker_restart_mid_mission_resumes_and_restores_retained_state(broker):
 
     messages = asyncio.run(with_bridge(bridge, body))
     assert bridge.stats.connects >= 2
-    assert messages and VehicleState.model_validate_json(messages[0].payload).sysid == 7
+    assert messages and VehicleReport.model_validate_json(messages[0].payload).sysid == 7

@@ -32,7 +32,7 @@ from PIL import Image
 from serve_harness import ENV, fleet, gcs_serve, read_truth
 from waiting import wait_until
 
-from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleState
+from gcs.bridges.messages import Layout, Metrics, Plan, Status, Tracks, VehicleReport
 
 pytestmark = pytest.mark.browser
 
@@ -130,12 +130,12 @@ def commanded(tmp_path_factory):
         mark = probe.mark()
 
         def held_a_while() -> bool:  # 8 states from each vehicle: >= 4 s of wall time at state_hz 2
-            states = probe.models("vehicles/+/state", VehicleState, since=mark)
+            states = probe.models("vehicles/+/state", VehicleReport, since=mark)
             return all(sum(x.sysid == sysid for x in states) >= 8 for sysid in (1, 2, 3))
 
         wait_until(held_a_while, "eight vehicle states from each of the three while paused", timeout=120)
         obs["paused_steps"] = (paused_at, steps_recorded(gcs))
-        obs["paused_states"] = probe.models("vehicles/+/state", VehicleState, since=mark)
+        obs["paused_states"] = probe.models("vehicles/+/state", VehicleReport, since=mark)
         obs["paused_metrics"] = probe.models("metrics", Metrics, since=mark)
 
         # resume: the steps go on
@@ -158,7 +158,7 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     probe = commanded["probe"]
     (layout,) = probe.models("layout", Layout)[:1]
     assert (layout.length, layout.width, layout.eps) == (360.0, 360.0, 4)
-    states = probe.models("vehicles/+/state", VehicleState)
+    states = probe.models("vehicles/+/state", VehicleReport)
     assert {s.sysid for s in states} == {1, 2, 3}
     assert any(s.mode == "OFFBOARD" and s.armed and s.z > 50 for s in states)
     flying = [s for s in states if s.mode == "OFFBOARD"]
@@ -298,7 +298,7 @@ def test_broker_restart_mid_mission_loses_no_flight_control(tmp_path):
             with Probe(broker.port, PREFIX) as probe:
                 # the bridge reconnects by itself and restores the retained state on the new broker
                 status = probe.wait_for("status", Status, timeout=90, what="after the restart")
-                state = probe.wait_for("vehicles/+/state", VehicleState, timeout=60, what="after the restart")
+                state = probe.wait_for("vehicles/+/state", VehicleReport, timeout=60, what="after the restart")
                 fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=90,
                                        what="after the restart")
                 layout = probe.wait_for("layout", Layout, timeout=30, what="after the restart")

@@ -23,7 +23,7 @@ import pytest
 from secure_broker import USERS, SecureBroker
 
 from gcs.bridges.credentials import load_credentials
-from gcs.bridges.messages import CommandRequest, CommandResult, Status, VehicleState
+from gcs.bridges.messages import CommandRequest, CommandResult, Status, VehicleReport
 from gcs.bridges.mqtt import MqttBridge
 from gcs.config_gcs import BridgesConfig
 
@@ -134,7 +134,7 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
                 while not bridge.stats.connected:
                     await asyncio.sleep(0.02)
             bridge.publish("status", Status(time=time.time(), state="flying", step=7), qos=1, retain=True)
-            bridge.publish("vehicles/1/state", VehicleState(time=time.time(), sysid=1, mode="OFFBOARD", armed=True,
+            bridge.publish("vehicles/1/state", VehicleReport(time=time.time(), sysid=1, mode="OFFBOARD", armed=True,
                                                             landed=False, x=1.0, y=2.0, z=30.0), retain=True)
             assert await bridge.flush(20)
             seen = await gather(broker.port, "gcs/#", lambda ms: {str(m.topic) for m in ms} >= {

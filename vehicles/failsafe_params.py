@@ -26,7 +26,7 @@ from vehicles.commands import Requester
 log = logging.getLogger("gcs.failsafe")
 
 Action = Literal["hold", "land", "rtl"]
-Flavour = Literal["px4", "ardupilot"]
+FailsafeFlavour = Literal["px4", "ardupilot"]
 
 # MAV_PARAM_TYPE
 UINT8, INT8, UINT16, INT16, UINT32, INT32, UINT64, INT64, REAL32, REAL64 = range(1, 11)
@@ -89,7 +89,7 @@ class Check:
         return self.actual is not None and self.expected.matches(self.actual)
 
 
-def expected_params(flavour: Flavour, policy: Policy, ceiling_m: float, gcs_sysid: int) -> list[Expected]:
+def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int) -> list[Expected]:
     """The parameters (name, value) that make a vehicle of ``flavour`` follow ``policy``."""
     p = policy
     if flavour == "px4":
@@ -118,7 +118,7 @@ def expected_params(flavour: Flavour, policy: Policy, ceiling_m: float, gcs_sysi
     raise ValueError(f"no failsafe parameters known for flavour {flavour!r}")
 
 
-def decode(flavour: Flavour, kind: int, raw: float) -> float:
+def decode(flavour: FailsafeFlavour, kind: int, raw: float) -> float:
     """PARAM_VALUE.param_value -> the parameter's value."""
     if flavour == "px4" and kind in _BYTEWISE_FORMAT:
         fmt = _BYTEWISE_FORMAT[kind]
@@ -126,7 +126,7 @@ def decode(flavour: Flavour, kind: int, raw: float) -> float:
     return float(raw)
 
 
-def encode(flavour: Flavour, kind: int, value: float) -> float:
+def encode(flavour: FailsafeFlavour, kind: int, value: float) -> float:
     """The value -> PARAM_SET.param_value."""
     if flavour == "px4" and kind in _BYTEWISE_FORMAT:
         fmt = _BYTEWISE_FORMAT[kind]
@@ -145,7 +145,7 @@ def _param_name(raw: str | bytes) -> str:
 PARAM_RETRIES = 8
 
 
-async def read_param(req: Requester, sysid: int, name: str, flavour: Flavour, compid: int = 1,
+async def read_param(req: Requester, sysid: int, name: str, flavour: FailsafeFlavour, compid: int = 1,
                      timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> tuple[float, int] | None:
     """(value, MAV_PARAM_TYPE) of ``name`` on the vehicle, or None when it never answers (no such parameter)."""
     d = req.link.dialect
@@ -157,7 +157,7 @@ async def read_param(req: Requester, sysid: int, name: str, flavour: Flavour, co
     return decode(flavour, kind, float(answer.param_value)), kind
 
 
-async def set_param(req: Requester, sysid: int, exp: Expected, flavour: Flavour, kind: int | None = None,
+async def set_param(req: Requester, sysid: int, exp: Expected, flavour: FailsafeFlavour, kind: int | None = None,
                     compid: int = 1, timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> float | None:
     """PARAM_SET ``exp``; returns the value the vehicle answers with (its read-back), None if it never does."""
     d = req.link.dialect
@@ -182,7 +182,7 @@ async def _ask(req: Requester, sysid: int, msg: object, name: str, timeout_s: fl
     return None
 
 
-async def check(req: Requester, sysid: int, expected: list[Expected], flavour: Flavour, fix: bool,
+async def check(req: Requester, sysid: int, expected: list[Expected], flavour: FailsafeFlavour, fix: bool,
                 timeout_s: float = 1.0) -> list[Check]:
     """Read every expected parameter; with ``fix``, set those that differ and read them back."""
     out: list[Check] = []

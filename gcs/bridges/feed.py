@@ -33,11 +33,11 @@ from gcs.bridges.messages import (
     Metrics,
     MissionState,
     Plan,
-    Route,
+    RouteReport,
     Status,
     Track,
     Tracks,
-    VehicleState,
+    VehicleReport,
 )
 from gcs.mission.flight import Mission, OperatorRefused, Outcome, StepReport
 from vehicles.adapters.pymavlink_vehicle import FLAVOURS
@@ -45,7 +45,7 @@ from vehicles.state import LinkState
 
 if TYPE_CHECKING:
     from gcs.config import Config
-    from vehicles.state import VehicleState as Telemetry
+    from vehicles.state import VehicleReport as Telemetry
 
 log = logging.getLogger("gcs.feed")
 
@@ -148,13 +148,13 @@ class MissionFeed:
             targets=len(tracks), mqtt_dropped=self.dropped(),
         ))
 
-    def vehicle_state(self, v: Telemetry) -> VehicleState:
+    def vehicle_state(self, v: Telemetry) -> VehicleReport:
         m = self.mission
         p = m.frame.position(v)
         node = m.nodes.get(v.sysid)
         report = m.onboard.get(v.sysid)
         fence, failsafe = report.states() if report is not None else (None, None)
-        return VehicleState(
+        return VehicleReport(
             time=time.time(), sysid=v.sysid, mode=mode_name(v), armed=v.armed, landed=v.on_ground,
             x=None if p is None else float(p[0]), y=None if p is None else float(p[1]),
             z=None if p is None else float(p[2]), lat=v.lat, lon=v.lon, node=node,
@@ -162,7 +162,7 @@ class MissionFeed:
             link="lost" if v.link is LinkState.LOST else "ok",
             last_heard=round(max(0.0, self.clock() - v.last_heard), 3) if v.last_heard else None,
             link_quality=round(v.link_quality, 3),
-            routes=[Route(link=r["link"], live=r["live"], best=r["best"], loss=r["loss"])
+            routes=[RouteReport(link=r["link"], live=r["live"], best=r["best"], loss=r["loss"])
                     for r in self.mission.routes_of(v.sysid)],
             fence=fence, failsafe=failsafe,
         )

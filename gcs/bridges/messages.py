@@ -5,7 +5,7 @@ bump :data:`SCHEMA_VERSION` on any incompatible change.  Topics (``P`` is the co
 
 | topic                      | model             | QoS | retained |
 |----------------------------|-------------------|-----|----------|
-| ``P/vehicles/<sysid>/state`` | :class:`VehicleState` | 0 | yes |
+| ``P/vehicles/<sysid>/state`` | :class:`VehicleReport` | 0 | yes |
 | ``P/targets``              | :class:`Tracks`   | 0   | no       |
 | ``P/plan``                 | :class:`Plan`     | 0   | no       |
 | ``P/metrics``              | :class:`Metrics`  | 0   | no       |
@@ -34,7 +34,7 @@ class Message(BaseModel):
     time: float = Field(description="seconds since the Unix epoch when the GCS produced the message")
 
 
-class Route(BaseModel):
+class RouteReport(BaseModel):
     """One link a vehicle is heard on (a UDP socket or a serial radio)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -44,7 +44,7 @@ class Route(BaseModel):
     loss: float = Field(ge=0, le=1, description="recent share of frames lost on this link (sequence gaps)")
 
 
-class VehicleState(Message):
+class VehicleReport(Message):
     sysid: int = Field(ge=1, le=255)
     mode: str
     armed: bool
@@ -60,7 +60,7 @@ class VehicleState(Message):
     link: Literal["ok", "lost"] = "ok"
     last_heard: float | None = Field(None, description="seconds since the last packet")
     link_quality: float | None = Field(None, description="share of the autopilot's frames received (sequence gaps)")
-    routes: list[Route] = Field(default_factory=list, description="every link the vehicle is heard on")
+    routes: list[RouteReport] = Field(default_factory=list, description="every link the vehicle is heard on")
     fence: str | None = Field(None, description="on-board fence: verified, not carried (best effort), off")
     failsafe: str | None = Field(None, description="failsafe parameters before take-off: ok, fixed, differs, unknown")
 

@@ -40,7 +40,7 @@ HIGH_RESOLUTION = 0.5  # fig5b "at high resolution": at least half of the observ
 
 
 @dataclass(frozen=True)
-class Check:
+class ClaimCheck:
     label: str
     measured: str
     passed: bool
@@ -52,7 +52,7 @@ class Claim:
     figure: str
     quote: str
     criterion: str
-    checks: tuple[Check, ...]
+    checks: tuple[ClaimCheck, ...]
     tested: bool = True
 
     @property
@@ -78,7 +78,7 @@ def _claim(
     criterion: str,
     needs: str,
     data: Data,
-    checks: Callable[[ExperimentOutcome], list[Check]],
+    checks: Callable[[ExperimentOutcome], list[ClaimCheck]],
 ) -> Claim:
     if needs not in data:
         return Claim(key, figure, quote, criterion, (), tested=False)
@@ -91,41 +91,41 @@ def _f(x: float, digits: int = 4) -> str:
 
 # ------------------------------------------------------------------------------------------- fig5
 def fig5_claims(data: Data) -> list[Claim]:
-    def more_observed(ex: ExperimentOutcome) -> list[Check]:
+    def more_observed(ex: ExperimentOutcome) -> list[ClaimCheck]:
         d = paired(ex.find(alpha=0.9).a_metric, ex.find(alpha=0.1).a_metric)
-        return [Check("Υ/(BΓ) at α = 0.9 minus at α = 0.1", d.text(), d.above_zero)]
+        return [ClaimCheck("Υ/(BΓ) at α = 0.9 minus at α = 0.1", d.text(), d.above_zero)]
 
-    def coarser(ex: ExperimentOutcome) -> list[Check]:
+    def coarser(ex: ExperimentOutcome) -> list[ClaimCheck]:
         d = paired(ex.find(alpha=0.1).mean_depth, ex.find(alpha=0.9).mean_depth)
-        return [Check("mean observation depth at α = 0.1 minus at α = 0.9", d.text(3), d.above_zero)]
+        return [ClaimCheck("mean observation depth at α = 0.1 minus at α = 0.9", d.text(3), d.above_zero)]
 
-    def leaves(ex: ExperimentOutcome) -> list[Check]:
+    def leaves(ex: ExperimentOutcome) -> list[ClaimCheck]:
         lo, hi = ex.find(alpha=0.1), ex.find(alpha=0.9)
         eps = lo.spec.tree.eps
         share_lo = lo.result.depth_counts.sum(axis=0) / max(1, lo.result.depth_counts.sum())
         share_hi = hi.result.depth_counts.sum(axis=0) / max(1, hi.result.depth_counts.sum())
         modal = int(np.argmax(share_lo)) + 1
         return [
-            Check(
+            ClaimCheck(
                 f"most observations at α = 0.1 are made from the leaves (d = {eps})",
                 f"modal depth {modal}, share at d = {eps}: {100 * share_lo[-1]:.1f}%",
                 modal == eps,
             ),
-            Check(
+            ClaimCheck(
                 f"share at d = {eps} is larger at α = 0.1 than at α = 0.9",
                 f"{100 * share_lo[-1]:.1f}% vs {100 * share_hi[-1]:.1f}%",
                 share_lo[-1] > share_hi[-1],
             ),
         ]
 
-    def all_high(ex: ExperimentOutcome) -> list[Check]:
+    def all_high(ex: ExperimentOutcome) -> list[ClaimCheck]:
         o = ex.find(alpha=0.1)
         observed = float(np.mean(o.a_metric))
         counts = o.result.depth_counts.sum(axis=0)
         leaf_share = counts[-1] / max(1, counts.sum())
         return [
-            Check(f"at α = 0.1, Υ/(BΓ) ≥ {ALL_OBSERVED}", _f(observed), observed >= ALL_OBSERVED),
-            Check(
+            ClaimCheck(f"at α = 0.1, Υ/(BΓ) ≥ {ALL_OBSERVED}", _f(observed), observed >= ALL_OBSERVED),
+            ClaimCheck(
                 f"at α = 0.1, ≥ {100 * HIGH_RESOLUTION:.0f}% of observations at d = eps",
                 f"{100 * leaf_share:.1f}%",
                 leaf_share >= HIGH_RESOLUTION,
@@ -192,7 +192,7 @@ def _spread(ex: ExperimentOutcome, targets: int, alpha: float) -> float:
 def fig7_claims(data: Data) -> list[Claim]:
     b_lo, b_hi = min(FIG7_TARGETS), max(FIG7_TARGETS)
 
-    def more_mavs(ex: ExperimentOutcome) -> list[Check]:
+    def more_mavs(ex: ExperimentOutcome) -> list[ClaimCheck]:
         out = []
         for al in FIG7_ALPHAS:
             for b in FIG7_TARGETS:
@@ -201,15 +201,15 @@ def fig7_claims(data: Data) -> list[Claim]:
                         ex.find(mavs=a1, targets=b, alpha=al).result.g,
                         ex.find(mavs=a0, targets=b, alpha=al).result.g,
                     )
-                    out.append(Check(f"α = {al}, B = {b}: g(A = {a1}) − g(A = {a0})", d.text(), d.mean > 0))
+                    out.append(ClaimCheck(f"α = {al}, B = {b}: g(A = {a1}) − g(A = {a0})", d.text(), d.mean > 0))
         return out
 
     def trend(mavs: int, alpha: float, sign: int, slower_than: tuple[int, float] | None = None):
-        def checks(ex: ExperimentOutcome) -> list[Check]:
+        def checks(ex: ExperimentOutcome) -> list[ClaimCheck]:
             s = _trend(ex, mavs, alpha)
             word = "increases" if sign > 0 else "decreases"
             out = [
-                Check(
+                ClaimCheck(
                     f"α = {alpha}, A = {mavs}: g {word} with B (slope per doubling of B)",
                     f"{s:+.5f}",
                     s * sign > FLAT,
@@ -218,7 +218,7 @@ def fig7_claims(data: Data) -> list[Claim]:
             if slower_than is not None:
                 s2 = _trend(ex, *slower_than)
                 out.append(
-                    Check(
+                    ClaimCheck(
                         f"... more slowly than for α = {slower_than[1]}, A = {slower_than[0]}",
                         f"{s:+.5f} vs {s2:+.5f}",
                         s < s2 - FLAT,
@@ -228,9 +228,9 @@ def fig7_claims(data: Data) -> list[Claim]:
 
         return checks
 
-    def converge(ex: ExperimentOutcome) -> list[Check]:
+    def converge(ex: ExperimentOutcome) -> list[ClaimCheck]:
         return [
-            Check(
+            ClaimCheck(
                 f"α = {al}: spread of g over A at B = {b_hi} below that at B = {b_lo}",
                 f"{_spread(ex, b_hi, al):.4f} vs {_spread(ex, b_lo, al):.4f}",
                 _spread(ex, b_hi, al) < _spread(ex, b_lo, al),
@@ -238,10 +238,10 @@ def fig7_claims(data: Data) -> list[Claim]:
             for al in FIG7_ALPHAS
         ]
 
-    def faster(ex: ExperimentOutcome) -> list[Check]:
+    def faster(ex: ExperimentOutcome) -> list[ClaimCheck]:
         ratio = {al: _spread(ex, b_hi, al) / max(_spread(ex, b_lo, al), 1e-12) for al in FIG7_ALPHAS}
         return [
-            Check(
+            ClaimCheck(
                 f"spread ratio B = {b_hi} / B = {b_lo}: α = {a1} below α = {a0}",
                 f"{ratio[a1]:.5f} vs {ratio[a0]:.5f}",
                 ratio[a1] < ratio[a0],
@@ -249,7 +249,7 @@ def fig7_claims(data: Data) -> list[Claim]:
             for a0, a1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:])
         ]
 
-    def alpha_order(ex: ExperimentOutcome) -> list[Check]:
+    def alpha_order(ex: ExperimentOutcome) -> list[ClaimCheck]:
         out = []
         for a in FIG7_MAVS:
             for b in FIG7_TARGETS:
@@ -258,7 +258,7 @@ def fig7_claims(data: Data) -> list[Claim]:
                         ex.find(mavs=a, targets=b, alpha=al1).result.g,
                         ex.find(mavs=a, targets=b, alpha=al0).result.g,
                     )
-                    out.append(Check(f"A = {a}, B = {b}: g(α = {al1}) − g(α = {al0})", d.text(), d.mean > 0))
+                    out.append(ClaimCheck(f"A = {a}, B = {b}: g(α = {al1}) − g(α = {al0})", d.text(), d.mean > 0))
         return out
 
     return [
@@ -343,7 +343,7 @@ def fig7_claims(data: Data) -> list[Claim]:
 
 # ------------------------------------------------------------------------------------------- fig8
 def fig8_claims(data: Data) -> list[Claim]:
-    def flat(ex: ExperimentOutcome) -> list[Check]:
+    def flat(ex: ExperimentOutcome) -> list[ClaimCheck]:
         ref = 5 if 5 in ex.values("depth") else ex.values("depth")[len(ex.values("depth")) // 2]
         base = ex.find(alpha=1.0, depth=ref).result.g
         out = []
@@ -351,11 +351,11 @@ def fig8_claims(data: Data) -> list[Claim]:
             if e == ref:
                 continue
             d = paired(ex.find(alpha=1.0, depth=e).result.g, base)
-            out.append(Check(f"α = 1: g(ε = {e}) − g(ε = {ref})", d.text(), d.within(MARGIN)))
+            out.append(ClaimCheck(f"α = 1: g(ε = {e}) − g(ε = {ref})", d.text(), d.within(MARGIN)))
         return out
 
     def grows(reading: str):
-        def checks(ex: ExperimentOutcome) -> list[Check]:
+        def checks(ex: ExperimentOutcome) -> list[ClaimCheck]:
             e_lo, e_hi = min(ex.values("depth")), max(ex.values("depth"))
             out = []
             for al in [a for a in FIG8_ALPHAS if a < 1.0]:
@@ -364,21 +364,21 @@ def fig8_claims(data: Data) -> list[Claim]:
                     d = paired(hi.g_reference(ex.max_depth), lo.g_reference(ex.max_depth))
                 else:
                     d = paired(hi.result.g, lo.result.g)
-                out.append(Check(f"α = {al}: g(ε = {e_hi}) − g(ε = {e_lo})", d.text(), d.above_zero))
+                out.append(ClaimCheck(f"α = {al}: g(ε = {e_hi}) − g(ε = {e_lo})", d.text(), d.above_zero))
             return out
 
         return checks
 
-    def both(ex: ExperimentOutcome) -> list[Check]:
+    def both(ex: ExperimentOutcome) -> list[ClaimCheck]:
         e_lo, e_hi = min(ex.values("depth")), max(ex.values("depth"))
         out = []
         for al in [a for a in FIG8_ALPHAS if a < 1.0]:
             lo, hi = ex.find(alpha=al, depth=e_lo), ex.find(alpha=al, depth=e_hi)
             du = paired(hi.a_metric, lo.a_metric)
             dp = paired(hi.psi_reference(ex.max_depth) / hi.norm, lo.psi_reference(ex.max_depth) / lo.norm)
-            out.append(Check(f"α = {al}: Υ/(BΓ) at ε = {e_hi} − at ε = {e_lo}", du.text(), du.above_zero))
+            out.append(ClaimCheck(f"α = {al}: Υ/(BΓ) at ε = {e_hi} − at ε = {e_lo}", du.text(), du.above_zero))
             out.append(
-                Check(f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero)
+                ClaimCheck(f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero)
             )
         return out
 
@@ -431,13 +431,13 @@ def fig8_claims(data: Data) -> list[Claim]:
 
 # ------------------------------------------------------------------------------------------- fig9
 def fig9_claims(data: Data) -> list[Claim]:
-    def early(ex: ExperimentOutcome) -> list[Check]:
+    def early(ex: ExperimentOutcome) -> list[ClaimCheck]:
         d = paired(ex.find(start="root").g_first, ex.find(start="leaves").g_first)
-        return [Check(f"mean g_t over t < {FIRST_STEPS}: root − leaves", d.text(), d.above_zero)]
+        return [ClaimCheck(f"mean g_t over t < {FIRST_STEPS}: root − leaves", d.text(), d.above_zero)]
 
-    def late(ex: ExperimentOutcome) -> list[Check]:
+    def late(ex: ExperimentOutcome) -> list[ClaimCheck]:
         d = paired(ex.find(start="root").g_second_half, ex.find(start="leaves").g_second_half)
-        return [Check("mean g_t over the second half: root − leaves", d.text(), d.within(MARGIN))]
+        return [ClaimCheck("mean g_t over the second half: root − leaves", d.text(), d.within(MARGIN))]
 
     return [
         _claim(
@@ -465,20 +465,20 @@ def fig9_claims(data: Data) -> list[Claim]:
 
 # ------------------------------------------------------------------------------------------ fig10
 def fig10_claims(data: Data) -> list[Claim]:
-    def same_g(ex: ExperimentOutcome) -> list[Check]:
+    def same_g(ex: ExperimentOutcome) -> list[ClaimCheck]:
         base = ex.find(noise=0.0).result.g
         out = []
         for u in [u for u in FIG10_NOISE if u > 0]:
             d = paired(ex.find(noise=u).result.g, base)
-            out.append(Check(f"g(u = {u:g}) − g(u = 0)", d.text(), d.within(MARGIN)))
+            out.append(ClaimCheck(f"g(u = {u:g}) − g(u = 0)", d.text(), d.within(MARGIN)))
         return out
 
-    def cost_up(ex: ExperimentOutcome) -> list[Check]:
+    def cost_up(ex: ExperimentOutcome) -> list[ClaimCheck]:
         base = ex.find(noise=0.0).result.cost
         out = []
         for u in [u for u in FIG10_NOISE if u > 0]:
             d = paired(ex.find(noise=u).result.cost, base)
-            out.append(Check(f"e(u = {u:g}) − e(u = 0)", d.text(1), d.above_zero))
+            out.append(ClaimCheck(f"e(u = {u:g}) − e(u = 0)", d.text(1), d.above_zero))
         return out
 
     return [

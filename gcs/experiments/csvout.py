@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome, Outcome
+from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome, SettingOutcome
 
 PARAMETERS = (
     "experiment",
@@ -62,7 +62,7 @@ def columns(ex: ExperimentOutcome) -> list[str]:
     return [*PARAMETERS, *OUTPUTS, *depth_cols, "unobserved", *extra_columns(ex)]
 
 
-def outcome_rows(ex: ExperimentOutcome, o: Outcome) -> list[dict[str, object]]:
+def outcome_rows(ex: ExperimentOutcome, o: SettingOutcome) -> list[dict[str, object]]:
     s, r = o.spec, o.result
     fixed = {
         "experiment": ex.name,

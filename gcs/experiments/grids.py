@@ -30,7 +30,7 @@ COMPARED = ("paper", "marginal", "optimal", "lookahead", "acmommt", "random", "s
 
 
 @dataclass(frozen=True)
-class Point:
+class GridPoint:
     """One mission setting: the parameters an experiment varies, None = keep the configured value."""
 
     planner: str = "paper"
@@ -59,7 +59,7 @@ class Point:
 class Experiment:
     name: str
     title: str
-    points: tuple[Point, ...]
+    points: tuple[GridPoint, ...]
     keep_trace: bool = False  # record g_t of every step (fig9)
     notes: tuple[str, ...] = field(default=())
 
@@ -67,11 +67,11 @@ class Experiment:
 def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARED) -> Experiment:
     """The experiment ``name`` with ``planner`` in place of the paper's (figures) or ``compared``."""
     if name == "fig5":
-        pts = tuple(Point(planner, mavs=3, targets=8, alpha=a) for a in (0.9, 0.1))
+        pts = tuple(GridPoint(planner, mavs=3, targets=8, alpha=a) for a in (0.9, 0.1))
         return Experiment(name, "Observations by quad-tree depth (A = 3, B = 8)", pts)
     if name == "fig7":
         pts = tuple(
-            Point(planner, mavs=a, targets=b, alpha=al)
+            GridPoint(planner, mavs=a, targets=b, alpha=al)
             for al in FIG7_ALPHAS
             for a in FIG7_MAVS
             for b in FIG7_TARGETS
@@ -79,7 +79,7 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
         return Experiment(name, "g against the number of targets B, for A MAVs and alpha", pts)
     if name == "fig8":
         pts = tuple(
-            Point(planner, mavs=3, targets=8, alpha=al, depth=e) for al in FIG8_ALPHAS for e in FIG8_DEPTHS
+            GridPoint(planner, mavs=3, targets=8, alpha=al, depth=e) for al in FIG8_ALPHAS for e in FIG8_DEPTHS
         )
         return Experiment(
             name,
@@ -95,16 +95,16 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
             ),
         )
     if name == "fig9":
-        pts = tuple(Point(planner, mavs=3, targets=8, alpha=0.5, start=s) for s in ("root", "leaves"))
+        pts = tuple(GridPoint(planner, mavs=3, targets=8, alpha=0.5, start=s) for s in ("root", "leaves"))
         return Experiment(
             name, "g_t over time: MAVs start at the root or at random leaves", pts, keep_trace=True
         )
     if name == "fig10":
-        pts = tuple(Point(planner, mavs=3, targets=8, alpha=0.5, noise=u) for u in FIG10_NOISE)
+        pts = tuple(GridPoint(planner, mavs=3, targets=8, alpha=0.5, noise=u) for u in FIG10_NOISE)
         return Experiment(name, "g and movement cost e against the observation noise R = u I", pts)
     if name == "planners":
         pts = tuple(
-            Point(p, mavs=a, targets=b, alpha=al)
+            GridPoint(p, mavs=a, targets=b, alpha=al)
             for a, b in PLANNER_TEAMS
             for al in PLANNER_ALPHAS
             for p in compared
@@ -128,5 +128,5 @@ def compared_planners(requested: list[str] | None) -> tuple[str, ...]:
     return ("paper",) + tuple(dict.fromkeys(p for p in chosen if p != "paper"))
 
 
-def with_planner(point: Point, planner: str) -> Point:
+def with_planner(point: GridPoint, planner: str) -> GridPoint:
     return replace(point, planner=planner)

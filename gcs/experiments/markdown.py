@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.experiments.grids import FIG7_ALPHAS
-from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome, Outcome
+from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome, SettingOutcome
 from gcs.experiments.stats import Paired, paired, pm
 
 
@@ -102,7 +102,7 @@ def planner_rows(ex: ExperimentOutcome, mavs: int, targets: int) -> list[list[ob
         ref = ex.find(planner="paper", mavs=mavs, targets=targets, alpha=al)
         for name in ex.values("planner"):
             try:
-                o: Outcome = ex.find(planner=name, mavs=mavs, targets=targets, alpha=al)
+                o: SettingOutcome = ex.find(planner=name, mavs=mavs, targets=targets, alpha=al)
             except KeyError:
                 continue
             d = paired(o.result.g, ref.result.g)

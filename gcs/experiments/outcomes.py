@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.experiments.grids import Experiment, Point
+from gcs.experiments.grids import Experiment, GridPoint
 from gcs.model.spec import MissionSpec
 from gcs.simulation import BatchResult
 
@@ -22,10 +22,10 @@ FIRST_STEPS = 50  # fig9: "notice first 50 time steps"
 
 
 @dataclass(frozen=True)
-class Outcome:
+class SettingOutcome:
     """One setting of an experiment and its runs."""
 
-    point: Point
+    point: GridPoint
     spec: MissionSpec
     result: BatchResult
 
@@ -82,13 +82,13 @@ class Outcome:
 @dataclass(frozen=True)
 class ExperimentOutcome:
     experiment: Experiment
-    outcomes: tuple[Outcome, ...]
+    outcomes: tuple[SettingOutcome, ...]
 
     @property
     def name(self) -> str:
         return self.experiment.name
 
-    def find(self, **params: object) -> Outcome:
+    def find(self, **params: object) -> SettingOutcome:
         """The single outcome whose point has these parameter values."""
         hits = [o for o in self.outcomes if all(getattr(o.point, k) == v for k, v in params.items())]
         if len(hits) != 1:
@@ -105,8 +105,8 @@ class ExperimentOutcome:
 
 
 def collect(
-    experiment: Experiment, specs: dict[Point, MissionSpec], results: dict[MissionSpec, BatchResult]
+    experiment: Experiment, specs: dict[GridPoint, MissionSpec], results: dict[MissionSpec, BatchResult]
 ) -> ExperimentOutcome:
     return ExperimentOutcome(
-        experiment, tuple(Outcome(p, specs[p], results[specs[p]]) for p in experiment.points)
+        experiment, tuple(SettingOutcome(p, specs[p], results[specs[p]]) for p in experiment.points)
     )

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gcs.config import load_config
-from gcs.experiments.grids import Point
+from gcs.experiments.grids import GridPoint
 from gcs.model.spec import MissionSpec
 from gcs.simulation import BatchResult, run_batch
 from vehicles.core.config import ConfigError
@@ -39,7 +39,7 @@ class Base:
     steps: int | None = None  # Gamma; None = the config's (1000 in config/paper.toml)
     seed: int | None = None  # None = the config's
 
-    def spec(self, point: Point) -> MissionSpec:
+    def spec(self, point: GridPoint) -> MissionSpec:
         overrides: dict[str, object] = dict(point.overrides())
         if self.steps is not None:
             overrides["mission.steps"] = self.steps

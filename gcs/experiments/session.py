@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gcs.experiments import runner
-from gcs.experiments.grids import NAMES, Experiment, Point, build, compared_planners
+from gcs.experiments.grids import NAMES, Experiment, GridPoint, build, compared_planners
 from gcs.experiments.outcomes import ExperimentOutcome, collect
 from gcs.model.planners.optimal import MAX_MAVS as OPTIMAL_MAX_MAVS
 from gcs.model.spec import MissionSpec
@@ -90,7 +90,7 @@ class Session:
         from gcs.experiments.markdown import write_markdown
 
         exps = self.experiments()
-        specs: dict[Point, MissionSpec] = {}
+        specs: dict[GridPoint, MissionSpec] = {}
         requests: list[tuple[MissionSpec, bool]] = []
         for ex in exps:
             for p in ex.points:

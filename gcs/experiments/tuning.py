@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from gcs.experiments.grids import Point
+from gcs.experiments.grids import GridPoint
 from gcs.experiments.runner import Base
 from gcs.model.planners import PLANNERS
 from gcs.model.planners.lookahead import LookaheadPlanner
@@ -43,7 +43,7 @@ def main() -> int:
         PLANNERS[name] = functools.partial(LookaheadPlanner, horizon=h, discount=disc)
         scores = []
         for a, b, al in SETTINGS:
-            spec = base.spec(Point("paper", mavs=a, targets=b, alpha=al))
+            spec = base.spec(GridPoint("paper", mavs=a, targets=b, alpha=al))
             spec = type(spec)(**{**spec.__dict__, "planner": name})
             scores.append(float(np.mean(run_batch(spec, range(args.runs)).g)))
         print(

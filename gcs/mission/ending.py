@@ -38,13 +38,13 @@ def begin_descent(m: MissionHost) -> list[int]:
             p = m.commander.commanded(s)
         p = np.array(p, dtype=float)
         start.append(p.copy())
-        p[2] = min(p[2], m.g.takeoff_altitude_m + m.slot[s] * m.g.vertical_spacing_m)
+        p[2] = min(p[2], m.gcs_cfg.takeoff_altitude_m + m.slot[s] * m.gcs_cfg.vertical_spacing_m)
         target.append(p)
     for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
         if s not in flying:
             m.commander.release(s)
-    m.move = Move(flying, np.array(start), np.array(target), m.g.arrive_tolerance_m,
-                  m.vclock.wall(m.g.step_timeout_s), m.clock())
+    m.move = Move(flying, np.array(start), np.array(target), m.gcs_cfg.arrive_tolerance_m,
+                  m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock())
     m.move_done = False
     return flying
 
@@ -56,7 +56,7 @@ async def descend(m: MissionHost) -> None:
     m.set_phase("descending")
     if not begin_descent(m):
         return
-    await m.wait_until(lambda: m.move_done, m.g.land_timeout_s, "descent", ignore_end=True)
+    await m.wait_until(lambda: m.move_done, m.gcs_cfg.land_timeout_s, "descent", ignore_end=True)
     m.move = None
 
 
@@ -93,7 +93,7 @@ async def finish(m: MissionHost) -> Outcome:
     def down(v: Vehicle) -> bool:
         return v.state.on_ground and not v.state.armed
 
-    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.g.land_timeout_s,
+    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.gcs_cfg.land_timeout_s,
                        "landing", ignore_end=True)
     for v in m.vehicles:  # landed but still armed: disarm explicitly
         if m.alive(v.sysid) and v.state.on_ground and v.state.armed:

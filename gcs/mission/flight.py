@@ -82,7 +82,7 @@ class Mission(OperatorCommands, SafetyTick):
     def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
                  streams: SetpointStreams, mission_log: MissionLog | None, vclock: VehicleClock,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.cfg, self.g = cfg, cfg.gcs
+        self.cfg, self.gcs_cfg = cfg, cfg.gcs  # the [gcs] section: how this GCS flies
         self.fleet, self.frame, self.factory = fleet, frame, factory
         self.streams, self.log, self.vclock, self.clock = streams, mission_log, vclock, clock
         self.tree = cfg.tree_geometry()
@@ -106,7 +106,7 @@ class Mission(OperatorCommands, SafetyTick):
         self.failure: str | None = None
         self._latency_mark: tuple[int, float | None, float, float] | None = None
         self._background: set[asyncio.Future] = set()
-        self.end_action = self.g.end_action  # an operator's rtl/land may change it
+        self.end_action = self.gcs_cfg.end_action  # an operator's rtl/land may change it
         self.paused = False
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
@@ -115,10 +115,10 @@ class Mission(OperatorCommands, SafetyTick):
         self.onboard: dict[int, OnboardReport] = {}
         # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
-        m = self.g.geofence_margin_m
-        self.envelope = Envelope.of(self.tree.length, self.tree.width, m, self.g.min_altitude_m, self.g.ceiling_m)
-        self.monitor = SeparationMonitor(self.g.separation_m)
-        self.commander = Commander(streams, self.g.separation_m, self.envelope, self.monitor, self.record)
+        m = self.gcs_cfg.geofence_margin_m
+        self.envelope = Envelope.of(self.tree.length, self.tree.width, m, self.gcs_cfg.min_altitude_m, self.gcs_cfg.ceiling_m)
+        self.monitor = SeparationMonitor(self.gcs_cfg.separation_m)
+        self.commander = Commander(streams, self.gcs_cfg.separation_m, self.envelope, self.monitor, self.record)
         self.move: Move | None = None
         self.move_done = False
         self._last_positions: dict[int, np.ndarray] = {}
@@ -156,7 +156,7 @@ class Mission(OperatorCommands, SafetyTick):
 
     @property
     def poll_s(self) -> float:
-        return max(0.005, min(0.05, self.vclock.wall(self.g.setpoint_expiry_s) / 4))
+        return max(0.005, min(0.05, self.vclock.wall(self.gcs_cfg.setpoint_expiry_s) / 4))
 
     def alive(self, sysid: int) -> bool:
         v = self.fleet.vehicles.get(sysid)
@@ -212,7 +212,7 @@ class Mission(OperatorCommands, SafetyTick):
     async def _wait_for_vehicles(self) -> None:
         self.set_phase("waiting for vehicles")
         want = self.cfg.mission.mavs
-        deadline = self.clock() + self.g.wait_timeout_s
+        deadline = self.clock() + self.gcs_cfg.wait_timeout_s
         while True:
             ready = self.roster.eligible(self.fleet, sorted(
                 v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None))
@@ -224,7 +224,7 @@ class Mission(OperatorCommands, SafetyTick):
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
                 raise MissionAbort(EXIT_NO_VEHICLES, f"only {len(ready)} of {want} vehicles ready (heartbeat, "
-                                   f"position and home) after {self.g.wait_timeout_s:.0f} s")
+                                   f"position and home) after {self.gcs_cfg.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         chosen = ready[:want]
         self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
@@ -234,7 +234,7 @@ class Mission(OperatorCommands, SafetyTick):
             self.vehicles.append(v)
             self.slot[sysid] = i
             self.streams.add(v)
-        await asyncio.gather(*(v.prepare(self.g.telemetry_hz) for v in self.vehicles))
+        await asyncio.gather(*(v.prepare(self.gcs_cfg.telemetry_hz) for v in self.vehicles))
         self.record("vehicles", sysids=chosen, adapters={v.sysid: v.name for v in self.vehicles},
                     clock_scale=self.vclock.scale)
 
@@ -243,10 +243,10 @@ class Mission(OperatorCommands, SafetyTick):
         problems = []
         for veh in self.vehicles:
             s = veh.state
-            if s.gps_fix < self.g.min_gps_fix:
-                problems.append(f"sysid {s.sysid}: GPS fix {s.gps_fix} < {self.g.min_gps_fix}")
-            if s.battery_remaining is not None and s.battery_remaining < self.g.min_battery:
-                problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.g.min_battery:.0%}")
+            if s.gps_fix < self.gcs_cfg.min_gps_fix:
+                problems.append(f"sysid {s.sysid}: GPS fix {s.gps_fix} < {self.gcs_cfg.min_gps_fix}")
+            if s.battery_remaining is not None and s.battery_remaining < self.gcs_cfg.min_battery:
+                problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.gcs_cfg.min_battery:.0%}")
             if s.armed or s.in_air:
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
             if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
@@ -278,16 +278,16 @@ class Mission(OperatorCommands, SafetyTick):
         self.set_phase("arming")
         await asyncio.gather(*(v.arm() for v in self.vehicles))
         self.set_phase("taking off")
-        spacing = self.g.vertical_spacing_m
-        alts = {v.sysid: self.g.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
-        guard = TakeoffGuard({s: ClimbLimits(a, self.g.takeoff_margin_m, self.g.ceiling_m) for s, a in alts.items()})
+        spacing = self.gcs_cfg.vertical_spacing_m
+        alts = {v.sysid: self.gcs_cfg.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
+        guard = TakeoffGuard({s: ClimbLimits(a, self.gcs_cfg.takeoff_margin_m, self.gcs_cfg.ceiling_m) for s, a in alts.items()})
         by_sysid = {v.sysid: v for v in self.vehicles}
         await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
 
         def up(sysid: int) -> bool:
             v = self.fleet.vehicles[sysid]
             # ... and no longer climbing: one passing its altitude on the way up (param 7 misread) is not "up"
-            return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.g.arrive_tolerance_m)
+            return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.gcs_cfg.arrive_tolerance_m)
                     and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS)
 
         def climbed() -> bool:
@@ -296,7 +296,7 @@ class Mission(OperatorCommands, SafetyTick):
                 self._spawn(self._stop_climb(by_sysid[s]))
             return all(up(v.sysid) or v.sysid in guard.tripped for v in self.vehicles if self.alive(v.sysid))
 
-        await self.wait_until(climbed, self.g.step_timeout_s, "take-off")
+        await self.wait_until(climbed, self.gcs_cfg.step_timeout_s, "take-off")
         # Hold at their layers (through the safety layer: an overshoot above the ceiling is brought
         # down as a whole stack), start the streams, then switch to offboard (PX4: only with a stream).
         for veh in self.vehicles:
@@ -305,7 +305,7 @@ class Mission(OperatorCommands, SafetyTick):
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
             p[2] = alts[veh.sysid]  # a vehicle the guard stopped higher up comes down to its layer
             self.commander.want(veh.sysid, p)
-        await self._sleep_vehicle(3.0 / self.g.setpoint_hz)
+        await self._sleep_vehicle(3.0 / self.gcs_cfg.setpoint_hz)
         self.set_phase("entering offboard")
         await self._renewing(asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles)))
         await self.wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
@@ -340,11 +340,11 @@ class Mission(OperatorCommands, SafetyTick):
             if not plan:
                 raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
             self.buffer.open(set(plan))
-            if self.g.step_policy == "period":
-                remaining = self.g.period_s - (self.clock() - step_start) * self.vclock.scale
-                await self._sleep_vehicle(max(remaining, self.g.settle_s))
+            if self.gcs_cfg.step_policy == "period":
+                remaining = self.gcs_cfg.period_s - (self.clock() - step_start) * self.vclock.scale
+                await self._sleep_vehicle(max(remaining, self.gcs_cfg.settle_s))
             else:
-                await self._sleep_vehicle(self.g.settle_s)
+                await self._sleep_vehicle(self.gcs_cfg.settle_s)
             detections = self.buffer.close()
             if self._end.is_set():
                 break  # the end cut this observation short: it is not a step of the mission
@@ -389,7 +389,7 @@ class Mission(OperatorCommands, SafetyTick):
             self.set_phase(f"step {self.step + 1}/{self.cfg.mission.steps}: resumed")
 
     def _report(self, t: int, alpha: float, plan: list[int], current: np.ndarray, out) -> StepReport:
-        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
+        offsets = slot_offsets(len(self.vehicles), self.gcs_cfg.spread_m, self.gcs_cfg.vertical_spacing_m)
         points = hover_points(self.tree, [int(k) for k in out.nodes], [self.slot[s] for s in plan], offsets)
         tracker = self.planner.tracker
         return StepReport(
@@ -403,7 +403,7 @@ class Mission(OperatorCommands, SafetyTick):
     def lattices(self, sysids: list[int]) -> list[np.ndarray]:
         """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots)."""
         levels = np.unique(self.tree.altitude)
-        return [levels + self.slot[s] * self.g.vertical_spacing_m for s in sysids]
+        return [levels + self.slot[s] * self.gcs_cfg.vertical_spacing_m for s in sysids]
 
     async def _stop_climb(self, veh: Vehicle) -> None:
         try:
@@ -416,14 +416,14 @@ class Mission(OperatorCommands, SafetyTick):
         plan = sorted(s for s in self.in_plan if self.alive(s))
         if not plan:
             raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
-        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
+        offsets = slot_offsets(len(self.vehicles), self.gcs_cfg.spread_m, self.gcs_cfg.vertical_spacing_m)
         target = hover_points(self.tree, [nodes[s] for s in plan], [self.slot[s] for s in plan], offsets)
         start = []
         for s in plan:
             p = self.position(s)
             start.append(p if p is not None and np.all(np.isfinite(p)) else self.commander.commanded(s))
-        self.move = Move(plan, np.array(start, dtype=float), target, self.g.arrive_tolerance_m,
-                         self.vclock.wall(self.g.step_timeout_s), self.clock(), self.lattices(plan))
+        self.move = Move(plan, np.array(start, dtype=float), target, self.gcs_cfg.arrive_tolerance_m,
+                         self.vclock.wall(self.gcs_cfg.step_timeout_s), self.clock(), self.lattices(plan))
         self.move_done = False
 
     async def _move(self, nodes: dict[int, int]) -> None:

@@ -28,7 +28,7 @@ from vehicles.state import VehicleClock
 class MissionHost(Protocol):
     """The state and the calls of the live mission that its parts share."""
 
-    g: GcsConfig  # the [gcs] section of the mission's config
+    gcs_cfg: GcsConfig  # the [gcs] section of the mission's config
     vehicles: list[Vehicle]  # in slot order
     slot: dict[int, int]
     nodes: dict[int, int]

@@ -32,7 +32,7 @@ class SafetyTick:
         began = time.perf_counter()
         self._tick()
         took = time.perf_counter() - began
-        if took > self.vclock.wall(self.g.setpoint_expiry_s) / 4:
+        if took > self.vclock.wall(self.gcs_cfg.setpoint_expiry_s) / 4:
             log.warning("slow safety tick: %.0f ms", took * 1000)
 
     def _tick(self: MissionHost) -> None:
@@ -69,7 +69,7 @@ class SafetyTick:
         pts = np.array([positions[s] for s in airborne]).reshape(-1, 3)
         for a, b, d in self.monitor.observe(self.clock(), airborne, pts):
             log.error("separation: sysids %d and %d measured %.2f m apart (< %.1f m): braking both", a, b, d,
-                      self.g.separation_m)
+                      self.gcs_cfg.separation_m)
             self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
 
     def _mode(self: MissionHost, veh: Vehicle) -> str | None:
@@ -91,7 +91,7 @@ class SafetyTick:
             if p is None or not veh.state.in_air and self.alive(s):
                 continue
             if self.alive(s):
-                out.append(obstacle(self._mode(veh), p, self.g.ceiling_m))
+                out.append(obstacle(self._mode(veh), p, self.gcs_cfg.ceiling_m))
                 continue
             # lost: still on its way to our last setpoint until its offboard-loss failsafe holds it
             # there (PX4 COM_OF_LOSS_T -> HOLD); the column only once it says RTL/LAND again
@@ -138,7 +138,7 @@ class SafetyTick:
             if not (self.alive(s) and veh.state.in_air and veh.state.armed):
                 continue
             following = veh.in_offboard()
-            if not following and not self.g.retake_control:
+            if not following and not self.gcs_cfg.retake_control:
                 continue
             p = self.position(s)
             if p is None:
@@ -151,7 +151,7 @@ class SafetyTick:
             self.record("rejoined", sysid=s)
             if not following:
                 self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
-                g = self.g
+                g = self.gcs_cfg
                 self._retaking[s] = self.clock() + self.vclock.wall(g.command_timeout_s * (g.command_retries + 1) + 1.0)
                 self._spawn(self._reenter_offboard(veh))
 

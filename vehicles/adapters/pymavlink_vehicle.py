@@ -1,7 +1,7 @@
 """The default adapter: raw MAVLink through our own link and pymavlink's codec.
 
 PX4 and ArduPilot agree on the messages but not on the rules, so the differences live in a
-:class:`Flavour`, chosen from HEARTBEAT.autopilot:
+:class:`AutopilotFlavour`, chosen from HEARTBEAT.autopilot:
 
 * mode numbers: PX4 packs (main, sub) into custom_mode bits 16-31; ArduCopter numbers its modes;
 * following external setpoints: PX4's OFFBOARD can only be entered while a setpoint stream is
@@ -58,7 +58,7 @@ AUTOPILOT_VERSION_ID = 148
 
 
 @dataclass(frozen=True)
-class Flavour:
+class AutopilotFlavour:
     name: str
     modes: dict[str, int]  # mode name -> custom_mode as the HEARTBEAT reports it
     offboard_needs_stream: bool
@@ -94,21 +94,21 @@ def _px4(main: int, sub: int = 0) -> int:
     return (sub << 24) | (main << 16)
 
 
-PX4 = Flavour(
+PX4 = AutopilotFlavour(
     "px4",
     {"offboard": _px4(6), "hold": _px4(4, 3), "land": _px4(4, 6), "rtl": _px4(4, 5), "takeoff": _px4(4, 2)},
     offboard_needs_stream=True,
     takeoff_needs_guided=False,
     takeoff_amsl=True,
 )
-ARDUCOPTER = Flavour(
+ARDUCOPTER = AutopilotFlavour(
     "ardupilot",
     {"offboard": 4, "hold": 5, "land": 9, "rtl": 6, "brake": 17},  # GUIDED, LOITER, LAND, RTL, BRAKE
     offboard_needs_stream=False,
     takeoff_needs_guided=True,
     takeoff_amsl=False,
 )
-GENERIC = Flavour(
+GENERIC = AutopilotFlavour(
     "generic",
     dict(PX4.modes),
     offboard_needs_stream=True,
