@@ -16,8 +16,10 @@ from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
 from vehicles.core.config import ConfigError
+from vehicles.extras import missing_extra
 
 EXIT_CONFIG = 2
+EXIT_MISSING_EXTRA = 2  # like a config error: the one line says what to install
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
@@ -129,6 +131,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    except ModuleNotFoundError as exc:
+        reason = missing_extra(exc)
+        if reason is None:
+            raise
+        print(f"gcs: {reason}", file=sys.stderr)
+        return EXIT_MISSING_EXTRA
     except KeyboardInterrupt:
         print("gcs: interrupted", file=sys.stderr)
         return 130

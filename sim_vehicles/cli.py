@@ -25,8 +25,10 @@ from typing import Any
 
 from sim_vehicles.config import load_emulator_config
 from vehicles.core.config import ConfigError
+from vehicles.extras import missing_extra
 
 EXIT_CONFIG = 2
+EXIT_MISSING_EXTRA = 2  # like a config error: the one line says what to install
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -161,6 +163,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"sim_vehicles: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    except ModuleNotFoundError as exc:
+        reason = missing_extra(exc)
+        if reason is None:
+            raise
+        print(f"sim_vehicles: {reason}", file=sys.stderr)
+        return EXIT_MISSING_EXTRA
     except OSError as exc:
         print(f"sim_vehicles: {exc}", file=sys.stderr)
         return 1

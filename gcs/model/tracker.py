@@ -22,14 +22,17 @@ Two equivalent implementations:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.sensor import Measurements, covered
 from vehicles.core.world import reflect, reflect_states
+
+if TYPE_CHECKING:  # the reference tracker only: filterpy is a test dependency, not one of the core
+    from filterpy.kalman import KalmanFilter
 
 PP, PV, VV = 0, 1, 2
 
@@ -183,6 +186,8 @@ class FilterpyTracker:
         self.filters: list[KalmanFilter | None] = [None] * targets
 
     def _new_filter(self, z: np.ndarray) -> KalmanFilter:
+        from filterpy.kalman import KalmanFilter
+
         m = self.model
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.F = cv_transition(m.dt)
