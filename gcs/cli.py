@@ -15,11 +15,9 @@ from collections.abc import Sequence
 from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
+from vehicles.command_line import run_command
 from vehicles.core.config import ConfigError
-from vehicles.extras import missing_extra
 
-EXIT_CONFIG = 2
-EXIT_MISSING_EXTRA = 2  # like a config error: the one line says what to install
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
@@ -126,20 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.handler(args)
-    except ConfigError as exc:
-        print(f"gcs: config error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
-    except ModuleNotFoundError as exc:
-        reason = missing_extra(exc)
-        if reason is None:
-            raise
-        print(f"gcs: {reason}", file=sys.stderr)
-        return EXIT_MISSING_EXTRA
-    except KeyboardInterrupt:
-        print("gcs: interrupted", file=sys.stderr)
-        return 130
+    return run_command("gcs", lambda: args.handler(args))
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import math
 import re
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from gcs.bridges.addresses import WILDCARDS, check_prefix, is_loopback, parse_http_address, parse_mqtt_url
 from gcs.config_failsafe import FailsafeConfig
@@ -80,24 +80,17 @@ class BridgesConfig(BaseModel):
             parse_mqtt_url(url)  # raises, naming the host only (never the password)
         return data
 
-    @field_validator("mqtt")
+    @field_validator("mqtt", "http")
     @classmethod
-    def _mqtt_url(cls, v: str | None) -> str | None:
+    def _address(cls, v: str | None, info: ValidationInfo) -> str | None:
         if v is not None:
-            parse_mqtt_url(v)
+            (parse_mqtt_url if info.field_name == "mqtt" else parse_http_address)(v)
         return v
 
     @field_validator("mqtt_prefix")
     @classmethod
     def _prefix(cls, v: str) -> str:
         return check_prefix(v)
-
-    @field_validator("http")
-    @classmethod
-    def _http(cls, v: str | None) -> str | None:
-        if v is not None:
-            parse_http_address(v)
-        return v
 
     @field_validator("http_hosts")
     @classmethod

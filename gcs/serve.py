@@ -36,6 +36,7 @@ from vehicles.commands import Requester
 from vehicles.core.config import ConfigError
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
+from vehicles.hostport import Address, parse_host_port
 from vehicles.link import MavLink, open_dialect
 from vehicles.state import Fleet, VehicleClock, VehicleState
 
@@ -75,17 +76,12 @@ SERVE_OVERRIDES = {
 }
 
 
-def parse_udp(value: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` -> (host, port); HOST defaults to 127.0.0.1."""
-    host, _, port = value.rpartition(":")
-    host = host or "127.0.0.1"
+def parse_udp(value: str) -> Address:
+    """``--udp [HOST:]PORT`` -> (host, port); HOST defaults to 127.0.0.1, PORT 0 is any free port."""
     try:
-        p = int(port)
-    except ValueError:
-        raise ConfigError(f"--udp {value!r}: PORT must be an integer") from None
-    if not 0 <= p <= 65535:
-        raise ConfigError(f"--udp {value!r}: PORT must be in 0..65535")
-    return host, p
+        return parse_host_port("--udp", value, allow_zero=True, default_host="127.0.0.1")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def parse_serial(value: str) -> tuple[str, int]:

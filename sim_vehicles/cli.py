@@ -16,47 +16,34 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import math
 import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from sim_vehicles.config import load_emulator_config
+from vehicles.command_line import run_command
 from vehicles.core.config import ConfigError
-from vehicles.extras import missing_extra
-
-EXIT_CONFIG = 2
-EXIT_MISSING_EXTRA = 2  # like a config error: the one line says what to install
+from vehicles.hostport import Address, parse_host_port
+from vehicles.netem.impairment import Outage, parse_outage
 
 
-def parse_address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> (host, port), with a one-line reason when it is not one."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise ConfigError(f"--out = {text!r}: expected HOST:PORT")
+
+def parse_address(text: str) -> Address:
+    """``--out HOST:PORT`` -> (host, port), with a one-line reason when it is not one."""
     try:
-        number = int(port)
-    except ValueError:
-        raise ConfigError(f"--out = {text!r}: port {port!r} is not a number") from None
-    if not 1 <= number <= 65535:
-        raise ConfigError(f"--out = {text!r}: port {number} is outside 1..65535")
-    return host, number
+        return parse_host_port("--out", text)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
-def parse_outage(text: str) -> Any:
-    """``START:DURATION`` in wall seconds -> an :class:`~sim_vehicles.radio.Outage`."""
-    from sim_vehicles.radio import Outage
-
-    start, sep, duration = text.partition(":")
+def parse_serial_outage(text: str) -> Outage:
+    """``--serial-outage START:DURATION`` in wall seconds -> an outage of the radio (as the proxy's)."""
     try:
-        a, b = float(start), float(duration)
+        return parse_outage(text)
     except ValueError:
-        raise ConfigError(f"--serial-outage = {text!r}: expected START:DURATION in seconds") from None
-    if not sep or not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= 0:
-        raise ConfigError(f"--serial-outage = {text!r}: START must be >= 0 and DURATION > 0 seconds")
-    return Outage(a, b)
+        raise ConfigError(f"--serial-outage = {text!r}: expected START:DURATION in seconds, START >= 0 and "
+                          "DURATION > 0") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -127,7 +114,7 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         stats=args.stats,
         serial=args.serial or args.serial_only,
         serial_baud=args.serial_baud,
-        serial_outages=tuple(parse_outage(o) for o in args.serial_outage),
+        serial_outages=tuple(parse_serial_outage(o) for o in args.serial_outage),
         serial_only=args.serial_only,
         serial_fade_s=args.serial_fade_on_signal,
         signing_key=args.signing_key,
@@ -158,22 +145,7 @@ async def _serve(fleet: EmulatedFleet) -> None:  # type: ignore[name-defined]  #
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.handler(args)
-    except ConfigError as exc:
-        print(f"sim_vehicles: config error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
-    except ModuleNotFoundError as exc:
-        reason = missing_extra(exc)
-        if reason is None:
-            raise
-        print(f"sim_vehicles: {reason}", file=sys.stderr)
-        return EXIT_MISSING_EXTRA
-    except OSError as exc:
-        print(f"sim_vehicles: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:  # before the signal handlers are installed
-        return 130
+    return run_command("sim_vehicles", lambda: args.handler(args))
 
 
 if __name__ == "__main__":

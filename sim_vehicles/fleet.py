@@ -31,16 +31,17 @@ from sim_vehicles.autopilot import Autopilot, Fence, default_params
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.flavours import FLAVOURS
-from sim_vehicles.link import Address, configure_signing
+from sim_vehicles.link import configure_signing
 from sim_vehicles.pacing import Pacer, SpeedWatch
-from sim_vehicles.radio import Outage, PtyRadio
+from sim_vehicles.radio import PtyRadio
 from sim_vehicles.vehicle import EmulatedVehicle
 from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
 from vehicles.core.config import ConfigError
 from vehicles.core.randomness import run_streams
-from vehicles.core.world import TargetModel
 from vehicles.geodesy import Origin, local_to_global
+from vehicles.hostport import Address
+from vehicles.netem.impairment import Outage
 
 log = logging.getLogger("sim_vehicles.fleet")
 
@@ -122,15 +123,7 @@ class EmulatedFleet:
             false_positive_rate=cfg.sensor.false_positive_rate,
         )
         streams = run_streams(seed, 0)
-        model = TargetModel(
-            count=cfg.targets.count,
-            length=cfg.region.length,
-            width=cfg.region.width,
-            speed=cfg.targets.speed,
-            heading_deg=cfg.targets.heading_deg,
-            process_noise=cfg.targets.process_noise,
-        )
-        self.world = TargetWorld(model, streams.world)
+        self.world = TargetWorld(cfg.target_model(), streams.world)
         self.sensor_rngs = streams.sensor.spawn(spec.count)
         m = emu.fence_margin
         fence = Fence(

@@ -30,12 +30,12 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.signing import KEY_LEN, Signing, SigningError, Verdict, load_key, state_path_for
 
 log = logging.getLogger("sim_vehicles.link")
 
-Address = tuple[str, int]
 MAX_PEERS = 16
 RADIO: Address = ("radio", 0)  # where frames from the serial radio come from (not a UDP peer)
 

@@ -30,6 +30,8 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
+from vehicles.netem.impairment import Outage  # one fade schedule for the proxy and the radio
+
 
 @dataclass
 class RadioStats:
@@ -43,15 +45,6 @@ class RadioStats:
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
-
-
-@dataclass(frozen=True)
-class Outage:
-    start_s: float
-    duration_s: float
-
-    def covers(self, t: float) -> bool:
-        return self.start_s <= t < self.start_s + self.duration_s
 
 
 class PtyRadio:
@@ -104,7 +97,7 @@ class PtyRadio:
 
     def fade(self, duration_s: float) -> None:
         """A fade from now on for ``duration_s`` wall seconds (``kill -USR1`` of the fleet, for a test's "mid-mission")."""
-        self.outages = (*self.outages, Outage(self.clock() - self._t0, duration_s))
+        self.outages = (*self.outages, Outage(start_s=max(0.0, self.clock() - self._t0), duration_s=duration_s))
 
     def in_outage(self) -> bool:
         t = self.clock() - self._t0

@@ -33,10 +33,11 @@ from sim_vehicles.autopilot import (
 )
 from sim_vehicles.camera import Detection
 from sim_vehicles.kinematics import Goal
-from sim_vehicles.link import Address, VehicleLink
+from sim_vehicles.link import VehicleLink
 from sim_vehicles.mission_store import MissionStore
 from vehicles.fence import Polygon
 from vehicles.geodesy import Origin, global_to_local, local_to_global
+from vehicles.hostport import Address
 
 log = logging.getLogger("sim_vehicles.vehicle")
 
@@ -352,7 +353,7 @@ class EmulatedVehicle:
             return
         tm = msg.type_mask
         yaw_now = self.ap.state.yaw
-        pos_xy = pos_z = vel_xy = vel_z = None
+        pos_xy = pos_z = vel_xy = None
         if msg.coordinate_frame == FRAME_LOCAL_NED:
             if not tm & (IGN_X | IGN_Y) and _finite(msg.x, msg.y):
                 pos_xy = np.array([msg.y, msg.x])
@@ -364,18 +365,15 @@ class EmulatedVehicle:
                 vel_xy = np.array([c * msg.vx + s * msg.vy, s * msg.vx - c * msg.vy])
             else:
                 vel_xy = np.array([msg.vy, msg.vx])
-        if not tm & IGN_VZ and _finite(msg.vz):
-            vel_z = -float(msg.vz)
-        goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
         echo = {name: getattr(msg, name) for name in ECHO_LOCAL}
-        self._offer(goal, "local", echo)
+        self._offer(self._goal(msg, pos_xy, pos_z, vel_xy), "local", echo)
 
     def _on_setpoint_global(self, msg: Any) -> None:
         if msg.coordinate_frame not in GLOBAL_FRAMES:
             self.ap.say(WARNING, f"Setpoint frame {msg.coordinate_frame} unsupported")
             return
         tm = msg.type_mask
-        pos_xy = pos_z = vel_xy = vel_z = None
+        pos_xy = pos_z = vel_xy = None
         if not tm & (IGN_X | IGN_Y):
             x, y, _ = global_to_local(self.origin, msg.lat_int / 1e7, msg.lon_int / 1e7, self.origin.alt)
             pos_xy = np.array([float(x), float(y)])
@@ -387,24 +385,17 @@ class EmulatedVehicle:
             )
         if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
             vel_xy = np.array([msg.vy, msg.vx])
-        if not tm & IGN_VZ and _finite(msg.vz):
-            vel_z = -float(msg.vz)
-        goal = self._goal(tm, pos_xy, pos_z, vel_xy, vel_z, msg.yaw, msg.yaw_rate)
         echo = {name: getattr(msg, name) for name in ECHO_GLOBAL}
-        self._offer(goal, "global", echo)
+        self._offer(self._goal(msg, pos_xy, pos_z, vel_xy), "global", echo)
 
     @staticmethod
-    def _goal(
-        tm: int,
-        pos_xy: np.ndarray | None,
-        pos_z: float | None,
-        vel_xy: np.ndarray | None,
-        vel_z: float | None,
-        yaw: float,
-        yaw_rate: float,
-    ) -> Goal:
-        yaw_enu = math.pi / 2.0 - yaw if not tm & IGN_YAW and _finite(yaw) else None
-        rate = -yaw_rate if not tm & IGN_YAW_RATE and _finite(yaw_rate) and yaw_enu is None else None
+    def _goal(msg: Any, pos_xy: np.ndarray | None, pos_z: float | None, vel_xy: np.ndarray | None) -> Goal:
+        """A SET_POSITION_TARGET_* as a goal: the horizontal part decoded by its frame's handler; the
+        vertical velocity and the yaw are the same in both frames (NED: down and clockwise from north)."""
+        tm = msg.type_mask
+        vel_z = -float(msg.vz) if not tm & IGN_VZ and _finite(msg.vz) else None
+        yaw_enu = math.pi / 2.0 - msg.yaw if not tm & IGN_YAW and _finite(msg.yaw) else None
+        rate = -msg.yaw_rate if not tm & IGN_YAW_RATE and _finite(msg.yaw_rate) and yaw_enu is None else None
         return Goal(
             pos_xy=pos_xy,
             vel_xy=None if pos_xy is not None else vel_xy,

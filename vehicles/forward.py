@@ -22,9 +22,10 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
+from vehicles.hostport import Address, parse_host_port
+
 log = logging.getLogger("gcs.forward")
 
-Address = tuple[str, int]
 
 READ_ONLY_MESSAGES = frozenset({
     "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_EXT_REQUEST_LIST", "PARAM_EXT_REQUEST_READ",
@@ -38,16 +39,9 @@ READ_ONLY_COMMANDS = frozenset({410, 510, 512, 519, 520})
 def parse_forward(value: str) -> Address:
     """``udp:HOST:PORT`` -> (host, port), with a one-line reason when it is not one."""
     scheme, _, rest = value.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme != "udp" or not host:
-        raise ValueError(f"--forward {value!r}: expected udp:HOST:PORT")
-    try:
-        p = int(port)
-    except ValueError:
-        raise ValueError(f"--forward {value!r}: PORT must be an integer") from None
-    if not 1 <= p <= 65535:
-        raise ValueError(f"--forward {value!r}: PORT must be in 1..65535")
-    return host, p
+    if scheme != "udp":
+        raise ValueError(f"--forward = {value!r}: expected udp:HOST:PORT")
+    return parse_host_port("--forward", rest)
 
 
 def may_pass(msg: Any) -> bool:

@@ -47,6 +47,7 @@ from types import ModuleType
 from typing import Any, Protocol
 
 from vehicles.dedup import DuplicateFilter, frame_key
+from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.routes import Peer, Route
 from vehicles.signing import Signing, Verdict, redact
@@ -54,7 +55,6 @@ from vehicles.transports import Wire, _Protocol, _SerialProtocol
 
 log = logging.getLogger("gcs.link")
 
-Address = tuple[str, int]
 Handler = Callable[[Any], None]
 
 HIJACK_WARN_INTERVAL_S = 10.0

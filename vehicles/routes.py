@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-Address = tuple[str, int]
+from vehicles.hostport import Address
 
 
 @dataclass

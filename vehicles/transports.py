@@ -11,9 +11,9 @@ import asyncio
 import logging
 from typing import Any, Protocol
 
-log = logging.getLogger("gcs.link")
+from vehicles.hostport import Address
 
-Address = tuple[str, int]
+log = logging.getLogger("gcs.link")
 
 
 class Receiver(Protocol):

@@ -53,19 +53,8 @@ class MissionSpec:
     def from_config(cfg: Config) -> MissionSpec:
         return MissionSpec(
             tree=cfg.tree_geometry(),
-            targets=TargetModel(
-                count=cfg.targets.count,
-                length=cfg.region.length,
-                width=cfg.region.width,
-                speed=cfg.targets.speed,
-                heading_deg=cfg.targets.heading_deg,
-                process_noise=cfg.targets.process_noise,
-            ),
-            sensor=SensorModel(
-                noise=cfg.sensor.noise,
-                miss_probability=cfg.sensor.miss_probability,
-                false_positive_rate=cfg.sensor.false_positive_rate,
-            ),
+            targets=cfg.target_model(),
+            sensor=cfg.sensor_model(),
             tracker=tracker_model(cfg),
             planner=cfg.planner.name,
             alpha=cfg.planner.alpha,

@@ -23,6 +23,8 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from vehicles.core.quadtree import MAX_DEPTH, QuadTree
+from vehicles.core.sensor import SensorModel
+from vehicles.core.world import TargetModel
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 # The live default ships inside the package (package data beside this module), so both live commands find
@@ -156,6 +158,18 @@ class SharedConfig(ConfigSection):
 
     def tree_geometry(self) -> QuadTree:
         return QuadTree(eps=self.tree.depth, length=self.region.length, width=self.region.width, z0=self.z0)
+
+    def target_model(self) -> TargetModel:
+        """The targets' motion (Eq. 2): the same for the offline world, the emulator's and the tracker's."""
+        t = self.targets
+        return TargetModel(count=t.count, length=self.region.length, width=self.region.width, speed=t.speed,
+                           heading_deg=t.heading_deg, process_noise=t.process_noise)
+
+    def sensor_model(self) -> SensorModel:
+        """The detections' noise, misses and false positives (Eq. 6)."""
+        s = self.sensor
+        return SensorModel(noise=s.noise, miss_probability=s.miss_probability,
+                           false_positive_rate=s.false_positive_rate)
 
 
 # ---------------------------------------------------------------------------------- loading

@@ -26,9 +26,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from vehicles.hostport import Address, parse_host_port
 from vehicles.netem.impairment import Impairment, parse_burst, parse_outage
 from vehicles.netem.model import DOWN, UP, DirectionModel, stream
-from vehicles.netem.proxy import Address, UdpProxy
+from vehicles.netem.proxy import UdpProxy
 
 EXIT_CONFIG = 2
 
@@ -53,19 +54,6 @@ HELP = {
     "jitter-ms": "delay spread, uniform in delay +- jitter (order kept)",
     "outage": "START:DURATION seconds after start: nothing passes (repeatable)",
 }
-
-
-def parse_address(flag: str, text: str, allow_zero: bool = False) -> Address:
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"{flag} = {text!r}: expected HOST:PORT")
-    try:
-        number = int(port)
-    except ValueError:
-        raise ValueError(f"{flag} = {text!r}: port {port!r} is not a number") from None
-    if not (0 if allow_zero else 1) <= number <= 65535:
-        raise ValueError(f"{flag} = {text!r}: port {number} is outside {0 if allow_zero else 1}..65535")
-    return host, number
 
 
 def add_proxy_arguments(p: argparse.ArgumentParser) -> None:
@@ -126,7 +114,7 @@ def cmd_proxy(args: argparse.Namespace) -> int:
     addresses: list[Address] = []
     for flag, text, zero in (("--listen", args.listen, True), ("--to", args.to, False)):
         try:
-            addresses.append(parse_address(flag, text, zero))
+            addresses.append(parse_host_port(flag, text, allow_zero=zero))
         except ValueError as exc:
             problems.append(str(exc))
     imps, more = impairments(args)

@@ -36,12 +36,15 @@ class Outage(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    start_s: float = Field(ge=0.0)
-    duration_s: float = Field(gt=0.0)
+    start_s: float = Field(ge=0.0, allow_inf_nan=False)
+    duration_s: float = Field(gt=0.0, allow_inf_nan=False)
 
     @property
     def end_s(self) -> float:
         return self.start_s + self.duration_s
+
+    def covers(self, t: float) -> bool:
+        return self.start_s <= t < self.end_s
 
 
 class Impairment(BaseModel):

@@ -22,11 +22,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from vehicles.hostport import Address
 from vehicles.netem.model import DOWN, UP, DirectionModel
 
 log = logging.getLogger("netem.proxy")
 
-Address = tuple[str, int]
 MAX_FLOWS = 256
 
 
