@@ -31,7 +31,7 @@ import numpy as np
 
 from gcs.config import Config, load_config
 from gcs.records import read_jsonl
-from vehicles.core.config import ConfigError
+from vehicles.core.config import ConfigError, validate_sections
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ def mission_inputs(path: Path) -> tuple[Config | None, list[float]]:
     cfg = None
     for r in records:
         if r.get("kind") == "start" and "config" in r:
-            cfg = Config.model_validate(r["config"])
+            cfg = validate_sections(Config, r["config"])
             break
     times = [r["vehicle_time"] for r in records if r.get("kind") == "step" and r.get("vehicle_time") is not None]
     return cfg, times

@@ -28,7 +28,7 @@ from pydantic import ValidationError
 
 from gcs.config import Config
 from gcs.records import read_jsonl
-from vehicles.core.config import ConfigError
+from vehicles.core.config import ConfigError, validate_sections
 
 FIGURES = ("targets.png", "mavs.png", "g_t.png")
 
@@ -59,7 +59,7 @@ def load_mission(path: Path) -> RecordedMission:
     if start is None:
         raise ConfigError(f"{path}: not a gcs serve mission log (no 'start' record with the config)")
     try:
-        cfg = Config.model_validate(start["config"])
+        cfg = validate_sections(Config, start["config"])
     except ValidationError as exc:
         raise ConfigError(f"{path}: the config in its 'start' record is not valid: {exc.errors()[0]['msg']}") from None
     steps = [r for r in records if r.get("kind") == "step"]

@@ -190,3 +190,16 @@ def test_every_section_of_the_file_has_one_owner():
     emulator_own = set(EmulatorFileConfig.model_fields) - shared
     assert gcs_own and emulator_own and not gcs_own & emulator_own
     assert FILE_SECTIONS == shared | gcs_own | emulator_own
+
+
+def test_each_program_passes_over_the_others_sections_and_refuses_unknown_ones():
+    from pydantic import ValidationError
+
+    from vehicles.core.config import validate_sections
+
+    tables = {"region": {"length": 360.0, "width": 360.0}, "gcs": {"ceiling_m": 100.0},
+              "emulator": {"world_hz": 10.0}}
+    assert validate_sections(Config, tables).gcs.ceiling_m == 100.0
+    assert validate_sections(EmulatorFileConfig, tables).emulator.world_hz == 10.0
+    with pytest.raises(ValidationError, match="bogus"):
+        validate_sections(EmulatorFileConfig, {**tables, "bogus": {}})

@@ -239,9 +239,17 @@ def load_sections(
         if value is not None:
             set_dotted(data, dotted, value)
             applied[dotted] = (flags or {}).get(dotted, dotted)
-    foreign = FILE_SECTIONS - model.model_fields.keys()
-    data = {key: value for key, value in data.items() if key not in foreign}
     try:
-        return model.model_validate(data)
+        return validate_sections(model, data)
     except ValidationError as err:
         raise ConfigError(describe_errors(err, str(source), applied)) from None
+
+
+def validate_sections(model: type[Root], data: dict[str, Any]) -> Root:
+    """``data`` (a whole mission file's tables) as ``model``, passing over the other program's sections.
+
+    Also what reads a config back from a mission log, which may hold sections a newer or older
+    version of the other program wrote.  Raises pydantic's ``ValidationError``.
+    """
+    foreign = FILE_SECTIONS - model.model_fields.keys()
+    return model.model_validate({key: value for key, value in data.items() if key not in foreign})
