@@ -82,51 +82,51 @@ def check_envelope(cfg: Config) -> None:
     must not interleave (else two vehicles could fly level with each other), and the smallest
     vertical gap between any two layers must keep the separation.  Raises ``ConfigError``.
     """
-    g = cfg.gcs
+    gcs_cfg = cfg.gcs
     tree = cfg.tree_geometry()
     a = cfg.mission.mavs
-    top = float(tree.altitude[0]) + (a - 1) * g.vertical_spacing_m
+    top = float(tree.altitude[0]) + (a - 1) * gcs_cfg.vertical_spacing_m
     bottom = float(tree.z0)
     problems = []
-    if top > g.ceiling_m:
+    if top > gcs_cfg.ceiling_m:
         problems.append(
-            f"gcs.ceiling_m = {g.ceiling_m}: the root's altitude {tree.altitude[0]:.1f} m plus {a - 1} x "
+            f"gcs.ceiling_m = {gcs_cfg.ceiling_m}: the root's altitude {tree.altitude[0]:.1f} m plus {a - 1} x "
             f"gcs.vertical_spacing_m = {top:.1f} m is above the ceiling (smaller region, wider camera, or fewer levels)"
         )
-    if bottom < g.min_altitude_m:
+    if bottom < gcs_cfg.min_altitude_m:
         problems.append(
-            f"gcs.min_altitude_m = {g.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m is below the minimum"
+            f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m is below the minimum"
         )
-    stack = (a - 1) * g.vertical_spacing_m
+    stack = (a - 1) * gcs_cfg.vertical_spacing_m
     if a > 1 and stack >= bottom:
         problems.append(
-            f"gcs.vertical_spacing_m = {g.vertical_spacing_m}: {a} layers span {stack:.1f} m, not less than the "
+            f"gcs.vertical_spacing_m = {gcs_cfg.vertical_spacing_m}: {a} layers span {stack:.1f} m, not less than the "
             f"leaves' altitude {bottom:.1f} m, so layers of two tree levels would interleave"
         )
-    gap = min(g.vertical_spacing_m, bottom - stack) if a > 1 else math.inf
-    if gap < g.separation_m:
+    gap = min(gcs_cfg.vertical_spacing_m, bottom - stack) if a > 1 else math.inf
+    if gap < gcs_cfg.separation_m:
         problems.append(
-            f"gcs.separation_m = {g.separation_m}: the smallest vertical gap between layers is {gap:.1f} m"
+            f"gcs.separation_m = {gcs_cfg.separation_m}: the smallest vertical gap between layers is {gap:.1f} m"
         )
     leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
-    if a > 1 and g.spread_m > 0:
-        chord = 2 * g.spread_m * math.sin(math.pi / a)
-        if chord < g.separation_m:
+    if a > 1 and gcs_cfg.spread_m > 0:
+        chord = 2 * gcs_cfg.spread_m * math.sin(math.pi / a)
+        if chord < gcs_cfg.separation_m:
             problems.append(
-                f"gcs.spread_m = {g.spread_m}: slots around a node are only {chord:.1f} m apart, less than "
-                f"gcs.separation_m = {g.separation_m}"
+                f"gcs.spread_m = {gcs_cfg.spread_m}: slots around a node are only {chord:.1f} m apart, less than "
+                f"gcs.separation_m = {gcs_cfg.separation_m}"
             )
-    if leaf_side / math.sqrt(2) - 2 * g.spread_m < g.separation_m:
+    if leaf_side / math.sqrt(2) - 2 * gcs_cfg.spread_m < gcs_cfg.separation_m:
         problems.append(
-            f"gcs.spread_m = {g.spread_m}: slots of neighbouring nodes could come closer than gcs.separation_m "
+            f"gcs.spread_m = {gcs_cfg.spread_m}: slots of neighbouring nodes could come closer than gcs.separation_m "
             f"(leaf side {leaf_side:.1f} m)"
         )
-    if g.takeoff_altitude_m + stack > g.ceiling_m:
-        problems.append(f"gcs.takeoff_altitude_m = {g.takeoff_altitude_m}: the take-off layers exceed the ceiling")
-    if g.setpoint_expiry_s * g.setpoint_hz < 2:
+    if gcs_cfg.takeoff_altitude_m + stack > gcs_cfg.ceiling_m:
+        problems.append(f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: the take-off layers exceed the ceiling")
+    if gcs_cfg.setpoint_expiry_s * gcs_cfg.setpoint_hz < 2:
         problems.append(
-            f"gcs.setpoint_expiry_s = {g.setpoint_expiry_s}: shorter than two setpoint periods at "
-            f"gcs.setpoint_hz = {g.setpoint_hz}, so a stream would expire between two renewals"
+            f"gcs.setpoint_expiry_s = {gcs_cfg.setpoint_expiry_s}: shorter than two setpoint periods at "
+            f"gcs.setpoint_hz = {gcs_cfg.setpoint_hz}, so a stream would expire between two renewals"
         )
     if problems:
         raise ConfigError("\n".join(problems))

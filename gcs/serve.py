@@ -385,12 +385,12 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
 
 def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
     """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
-    g = cfg.gcs
+    gcs_cfg = cfg.gcs
 
     async def secure_one(sysid: int, flavour: str) -> OnboardReport:
-        return await secure(req, sysid, flavour, g.failsafe, frame.to_geodetic, cfg.region.length,
-                            cfg.region.width, g.geofence_margin_m, g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid,
-                            timeout_s=g.command_timeout_s)
+        return await secure(req, sysid, flavour, gcs_cfg.failsafe, frame.to_geodetic, cfg.region.length,
+                            cfg.region.width, gcs_cfg.geofence_margin_m, gcs_cfg.ceiling_m + gcs_cfg.failsafe.ceiling_margin_m, gcs_cfg.sysid,
+                            timeout_s=gcs_cfg.command_timeout_s)
 
     return secure_one
 
@@ -400,16 +400,16 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
                 extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = ()) -> Outcome:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
     :class:`Outcome` (never raises on a bad packet)."""
-    g = cfg.gcs
+    gcs_cfg = cfg.gcs
     dialect = open_dialect()
     tlog = TlogWriter(log_dir / "mission.tlog")
     mlog = MissionLog(log_dir / "mission.jsonl")
-    vclock = VehicleClock(fixed=g.vehicle_clock)
+    vclock = VehicleClock(fixed=gcs_cfg.vehicle_clock)
     from gcs.keys import signing_from_config
 
-    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
-                   signing=signing_from_config(g, dialect))
-    mavsdk = SharedMavsdkHub(g.mavsdk_url, link)
+    link = MavLink(dialect, gcs_cfg.sysid, gcs_cfg.compid, gcs_cfg.link_timeout_s, recorder=tlog,
+                   signing=signing_from_config(gcs_cfg, dialect))
+    mavsdk = SharedMavsdkHub(gcs_cfg.mavsdk_url, link)
     ops: Bridges | None = None
     forwarder = None
     try:
@@ -435,16 +435,16 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
         mlog.record("start", listen=list(addr) if addr else None, links=listening,
                     config=cfg.model_dump(mode="json"))
-        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
+        fleet = Fleet(gcs_cfg.link_timeout_s, vehicle_clock=vclock, flavour_for=gcs_cfg.flavour_for)
         link.add_handler(fleet.feed)
-        if g.forward:
+        if gcs_cfg.forward:
             from vehicles.forward import Forwarder, parse_forward
 
-            forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
+            forwarder = Forwarder(link, [parse_forward(f) for f in gcs_cfg.forward])
             await forwarder.open()
-        req = Requester(link, g.command_timeout_s, g.command_retries, g.command_resend_s)
+        req = Requester(link, gcs_cfg.command_timeout_s, gcs_cfg.command_retries, gcs_cfg.command_resend_s)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
-        streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
+        streams = SetpointStreams(gcs_cfg.setpoint_hz, gcs_cfg.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, mavsdk), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
         mission.routes_of = link.routes_of
@@ -468,7 +468,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             ready.set_result(addr)
 
         async def watchdog() -> None:
-            period = min(0.25, g.link_timeout_s / 4)
+            period = min(0.25, gcs_cfg.link_timeout_s / 4)
             while True:
                 fleet.watchdog()
                 for sysid, name, silent in link.check_routes():  # one of several links: a warning, not a loss
@@ -483,7 +483,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
 
         async with asyncio.TaskGroup() as tg:
             helpers = [
-                tg.create_task(link.heartbeat_loop(lambda: vclock.wall(1.0 / g.heartbeat_hz)), name="heartbeat"),
+                tg.create_task(link.heartbeat_loop(lambda: vclock.wall(1.0 / gcs_cfg.heartbeat_hz)), name="heartbeat"),
                 tg.create_task(streams.run(), name="setpoints"),
                 tg.create_task(watchdog(), name="watchdog"),
                 tg.create_task(flusher(), name="flusher"),

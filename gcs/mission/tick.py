@@ -151,8 +151,9 @@ class SafetyTick:
             self.record("rejoined", sysid=s)
             if not following:
                 self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
-                g = self.gcs_cfg
-                self._retaking[s] = self.clock() + self.vclock.wall(g.command_timeout_s * (g.command_retries + 1) + 1.0)
+                gcs_cfg = self.gcs_cfg
+                budget_s = gcs_cfg.command_timeout_s * (gcs_cfg.command_retries + 1) + 1.0  # the command's own
+                self._retaking[s] = self.clock() + self.vclock.wall(budget_s)
                 self._spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self: MissionHost, veh: Vehicle) -> None:
