@@ -24,8 +24,8 @@ OPTIONAL = sorted(EXTRA_OF)
 DEADLINE_S = 120  # a cold numba compile of the planner on a busy 2-core machine takes a few seconds
 
 
-def run_without_extras(module: str, *args: str) -> subprocess.CompletedProcess:
-    code = (f"import sys\nfor m in {OPTIONAL!r}: sys.modules[m] = None\n"
+def run_without_extras(module: str, *args: str, absent: list[str] = OPTIONAL) -> subprocess.CompletedProcess:
+    code = (f"import sys\nfor m in {absent!r}: sys.modules[m] = None\n"
             f"from {module} import main\nsys.exit(main({list(args)!r}))")
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=DEADLINE_S, cwd=ROOT)
 
@@ -47,6 +47,15 @@ def test_a_command_that_needs_an_extra_names_it(module, args, extra):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
     assert f"pip install '{PACKAGE}[{extra}]'" in lines[0], lines[0]
+
+
+def test_the_operators_view_without_its_extra_names_it(tmp_path):
+    """[live] installed, [operators] not: serve starts, and stops at the bridge saying what is missing."""
+    operators = [m for m, extra in EXTRA_OF.items() if extra == "operators"]
+    done = run_without_extras("gcs.cli", "serve", "--udp", "0", "--mqtt", "mqtt://127.0.0.1:1",
+                              "--log-dir", str(tmp_path), absent=operators)
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    assert f"pip install '{PACKAGE}[operators]'" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_every_optional_module_has_its_extra_and_the_tests_pull_them_all():
