@@ -12,11 +12,12 @@ import sys
 import time
 from collections.abc import Sequence
 
-from gcs.config import ConfigError, load_config
+from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS
+from vehicles.command_line import run_command
+from vehicles.core.config import ConfigError
 
-EXIT_CONFIG = 2
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
@@ -53,9 +54,9 @@ SIMULATE_OVERRIDES = {
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from gcs.model.spec import MissionSpec
     from gcs.montecarlo import Summary, run_many
     from gcs.progress import progress_bar
-    from gcs.simulation import MissionSpec
 
     cfg = load_config(
         args.config,
@@ -123,14 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.handler(args)
-    except ConfigError as exc:
-        print(f"gcs: config error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
-    except KeyboardInterrupt:
-        print("gcs: interrupted", file=sys.stderr)
-        return 130
+    return run_command("gcs", lambda: args.handler(args))
 
 
 if __name__ == "__main__":

@@ -26,8 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
-from gcs.config import Config, ConfigError, load_live_config
-from gcs.config_gcs import check_envelope
+from gcs.config import Config, check_envelope, load_live_config
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.journal import Journal, JournalError, config_differences, config_hash, load_journal
 from gcs.mission.setpoints import SetpointStreams
@@ -35,8 +34,10 @@ from gcs.onboard_limits import OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
 from vehicles.adapters.base import Vehicle
 from vehicles.commands import Requester
+from vehicles.core.config import ConfigError
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
+from vehicles.hostport import Address, parse_host_port
 from vehicles.link import MavLink, open_dialect
 from vehicles.state import Fleet, VehicleClock, VehicleState
 
@@ -76,17 +77,12 @@ SERVE_OVERRIDES = {
 }
 
 
-def parse_udp(value: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` -> (host, port); HOST defaults to 127.0.0.1."""
-    host, _, port = value.rpartition(":")
-    host = host or "127.0.0.1"
+def parse_udp(value: str) -> Address:
+    """``--udp [HOST:]PORT`` -> (host, port); HOST defaults to 127.0.0.1, PORT 0 is any free port."""
     try:
-        p = int(port)
-    except ValueError:
-        raise ConfigError(f"--udp {value!r}: PORT must be an integer") from None
-    if not 0 <= p <= 65535:
-        raise ConfigError(f"--udp {value!r}: PORT must be in 0..65535")
-    return host, p
+        return parse_host_port("--udp", value, allow_zero=True, default_host="127.0.0.1")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def parse_serial(value: str) -> tuple[str, int]:
@@ -390,18 +386,44 @@ async def supervised(name: str, job: Callable[[], Coroutine[Any, Any, None]], pa
             await asyncio.sleep(pause_s)
 
 
-def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, hub_box: list):
+class SharedMavsdkHub:
+    """The GCS's one MAVSDK hub, made when the first MAVSDK vehicle asks for it (never, if none does).
+
+    Lazy because MAVSDK starts a server process and is an optional extra: a fleet of pymavlink
+    vehicles neither needs it installed nor pays for it.
+    """
+
+    def __init__(self, url: str, link: MavLink) -> None:
+        self.url, self.link = url, link
+        self.hub: Any = None  # vehicles.adapters.mavsdk_vehicle.MavsdkHub, once made
+
+    def get(self) -> Any:
+        if self.hub is None:
+            from vehicles.adapters.mavsdk_vehicle import MavsdkHub
+
+            self.hub = MavsdkHub(self.url, link=self.link)
+        return self.hub
+
+    def close(self) -> None:
+        hub = self.hub
+        if hub is None:
+            return
+        if hub.raw:
+            log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
+                     hub.raw_unroutable)
+        hub.close()
+
+
+def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, mavsdk: SharedMavsdkHub):
     from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
 
     global_frame = cfg.gcs.frame == "global"
 
     def factory(state: VehicleState) -> Vehicle:
         if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
-            from vehicles.adapters.mavsdk_vehicle import MavsdkHub, MavsdkVehicle
+            from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
 
-            if not hub_box:
-                hub_box.append(MavsdkHub(cfg.gcs.mavsdk_url, link=link))
-            return MavsdkVehicle(state, frame, hub_box[0], global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
+            return MavsdkVehicle(state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
         return PymavlinkVehicle(state, frame, link, req, global_frame)
 
     return factory
@@ -409,12 +431,12 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
 
 def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
     """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
-    g = cfg.gcs
+    gcs_cfg = cfg.gcs
 
     async def secure_one(sysid: int, flavour: str, verify_first: bool = False) -> OnboardReport:
-        return await secure(req, sysid, flavour, g.failsafe, frame.to_geodetic, cfg.region.length,
-                            cfg.region.width, g.geofence_margin_m, g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid,
-                            timeout_s=g.command_timeout_s, verify_first=verify_first)
+        return await secure(req, sysid, flavour, gcs_cfg.failsafe, frame.to_geodetic, cfg.region.length,
+                            cfg.region.width, gcs_cfg.geofence_margin_m, gcs_cfg.ceiling_m + gcs_cfg.failsafe.ceiling_margin_m, gcs_cfg.sysid,
+                            timeout_s=gcs_cfg.command_timeout_s, verify_first=verify_first)
 
     return secure_one
 
@@ -426,7 +448,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
     :class:`Outcome` (never raises on a bad packet).  With ``journal`` (``--resume``) the mission takes its
     airborne fleet back and both logs are appended to (a torn last record cut off first)."""
-    g = cfg.gcs
+    gcs_cfg = cfg.gcs
     dialect = open_dialect()
     resuming = journal is not None
     tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
@@ -434,12 +456,12 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
     if resuming and (tlog.repaired or mlog.repaired):
         log.warning("resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
                     tlog.repaired, mlog.repaired)
-    vclock = VehicleClock(fixed=g.vehicle_clock)
+    vclock = VehicleClock(fixed=gcs_cfg.vehicle_clock)
     from gcs.keys import signing_from_config
 
-    link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=tlog,
-                   signing=signing_from_config(g, dialect))
-    hub_box: list = []
+    link = MavLink(dialect, gcs_cfg.sysid, gcs_cfg.compid, gcs_cfg.link_timeout_s, recorder=tlog,
+                   signing=signing_from_config(gcs_cfg, dialect))
+    mavsdk = SharedMavsdkHub(gcs_cfg.mavsdk_url, link)
     ops: Bridges | None = None
     forwarder = None
     try:
@@ -469,17 +491,17 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
                     resume=None if journal is None else {"from_step": journal.state.step + 1, "run": journal.runs + 1,
                                                          "repaired_bytes": {"tlog": tlog.repaired,
                                                                             "journal": mlog.repaired}})
-        fleet = Fleet(g.link_timeout_s, vehicle_clock=vclock, flavour_for=g.flavour_for)
+        fleet = Fleet(gcs_cfg.link_timeout_s, vehicle_clock=vclock, flavour_for=gcs_cfg.flavour_for)
         link.add_handler(fleet.feed)
-        if g.forward:
+        if gcs_cfg.forward:
             from vehicles.forward import Forwarder, parse_forward
 
-            forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
+            forwarder = Forwarder(link, [parse_forward(f) for f in gcs_cfg.forward])
             await forwarder.open()
-        req = Requester(link, g.command_timeout_s, g.command_retries, g.command_resend_s)
+        req = Requester(link, gcs_cfg.command_timeout_s, gcs_cfg.command_retries, gcs_cfg.command_resend_s)
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
-        streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, vclock.wall)
-        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, hub_box), streams, mlog, vclock)
+        streams = SetpointStreams(gcs_cfg.setpoint_hz, gcs_cfg.setpoint_expiry_s, vclock.wall)
+        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, mavsdk), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
         mission.resume = journal
         mission.routes_of = link.routes_of
@@ -506,7 +528,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             """Silent vehicles are lost -- but not for a silence of our own making.  When this process
             itself stalled (the machine was busy: the loop woke us late), the datagrams that queued in
             the socket meanwhile are read first: the round is skipped once, then judged."""
-            period = min(0.25, g.link_timeout_s / 4)
+            period = min(0.25, gcs_cfg.link_timeout_s / 4)
             due, skipped = loop.time(), False
             while True:
                 late = loop.time() - due
@@ -529,7 +551,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
 
         async with asyncio.TaskGroup() as tg:
             helpers = [
-                tg.create_task(link.heartbeat_loop(lambda: vclock.wall(1.0 / g.heartbeat_hz)), name="heartbeat"),
+                tg.create_task(link.heartbeat_loop(lambda: vclock.wall(1.0 / gcs_cfg.heartbeat_hz)), name="heartbeat"),
                 tg.create_task(streams.run(), name="setpoints"),
                 tg.create_task(watchdog(), name="watchdog"),
                 tg.create_task(flusher(), name="flusher"),
@@ -563,11 +585,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
-        for hub in hub_box:
-            if hub.raw:
-                log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
-                         hub.raw_unroutable)
-            hub.close()
+        mavsdk.close()
         if ops is not None:
             await ops.close()
         if forwarder is not None:

@@ -11,14 +11,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gcs.config_vehicles import EmulatorConfig
+from sim_vehicles.config import EmulatorConfig
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
-from sim_vehicles.flavours import PX4, Flavour
+from sim_vehicles.flavours import PX4, EmulatedFlavour
 
 DT = 0.05  # the world step, simulated seconds
 
 
-def make_autopilot(ceiling: float, flavour: Flavour = PX4, **emu) -> Autopilot:
+def make_autopilot(ceiling: float, flavour: EmulatedFlavour = PX4, **emu) -> Autopilot:
     """Vehicle 1 on the ground at (200, 200) with these ``[emulator]`` settings, under ``ceiling`` m."""
     cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **emu)
     fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=ceiling)

@@ -21,7 +21,7 @@ from typing import Self
 from mqtt_broker import mosquitto_path
 from procs import free_port, stop_process, wait_for_port
 
-from gcs.config import CONFIG_DIR
+from vehicles.core.config import CONFIG_DIR
 
 EXAMPLE = CONFIG_DIR / "mosquitto"
 USERS = {"gcs": "gcs-secret-5a1f", "operator": "op-secret-77c2", "viewer": "view-secret-0b9e"}

@@ -24,7 +24,7 @@ from pathlib import Path
 from procs import read_until, stop_process
 from waiting import wait_until
 
-from gcs.config import LIVE_DEFAULT_CONFIG
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 from gcs.records import read_jsonl
 
 # The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.

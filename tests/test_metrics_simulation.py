@@ -8,7 +8,8 @@ import pytest
 from gcs.config import load_config
 from gcs.model import planners
 from gcs.model.metrics import MetricsAccumulator, g_score, instantaneous_g
-from gcs.simulation import MissionSpec, run_batch
+from gcs.model.spec import MissionSpec
+from gcs.simulation import run_batch
 
 pytestmark = pytest.mark.unit
 
@@ -84,8 +85,8 @@ def test_seeds_matter():
 
 def test_misses_and_false_positives_do_not_change_the_noise_numbers():
     """Paired comparisons over the sensor's parameters: each draws from its own stream."""
-    from gcs.model.randomness import run_streams
     from gcs.simulation import BlockDraws, WorldNoise, draw_block
+    from vehicles.core.randomness import run_streams
 
     def block(**sensor):
         spec = spec_for(**{"sensor.noise": 25.0, **{f"sensor.{k}": v for k, v in sensor.items()}})

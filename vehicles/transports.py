@@ -12,20 +12,9 @@ import logging
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from vehicles.hostport import Address
+
 log = logging.getLogger("gcs.link")
-
-Address = tuple[str, int]
-
-
-def port_number(text: str, what: str, lowest: int = 1) -> int:
-    """``text`` as a UDP port in ``lowest``..65535; ValueError naming ``what`` (option and value) and why."""
-    try:
-        port = int(text)
-    except ValueError:
-        raise ValueError(f"{what}: PORT must be an integer") from None
-    if not lowest <= port <= 65535:
-        raise ValueError(f"{what}: PORT must be in {lowest}..65535")
-    return port
 
 
 class Receiver(Protocol):

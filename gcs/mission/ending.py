@@ -13,22 +13,19 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.mission.host import MissionHost
 from gcs.mission.moves import Move
 from gcs.mission.outcome import EXIT_ABORTED, EXIT_FAILED, EXIT_NOT_DOWN, EXIT_OK, Outcome
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
 
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
-
 log = logging.getLogger("gcs.mission")
 
 
-def begin_descent(m: Mission) -> list[int]:
+def begin_descent(m: MissionHost) -> list[int]:
     """Start the descent of every vehicle we command that follows us; returns their sysids."""
     flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
               and v.in_offboard()]
@@ -41,29 +38,29 @@ def begin_descent(m: Mission) -> list[int]:
             p = m.commander.commanded(s)
         p = np.array(p, dtype=float)
         start.append(p.copy())
-        p[2] = min(p[2], m.g.takeoff_altitude_m + m.slot[s] * m.g.vertical_spacing_m)
+        p[2] = min(p[2], m.gcs_cfg.takeoff_altitude_m + m.slot[s] * m.gcs_cfg.vertical_spacing_m)
         target.append(p)
     for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
         if s not in flying:
             m.commander.release(s)
-    m.move = Move(flying, np.array(start), np.array(target), m.g.arrive_tolerance_m,
-                  m.vclock.wall(m.g.step_timeout_s), m.clock())
+    m.move = Move(flying, np.array(start), np.array(target), m.gcs_cfg.arrive_tolerance_m,
+                  m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock())
     m.move_done = False
     return flying
 
 
-async def descend(m: Mission) -> None:
+async def descend(m: MissionHost) -> None:
     """Before LAND: every vehicle we command, straight down in its column to its take-off layer."""
     if m.aborted:
         return
     m.set_phase("descending")
     if not begin_descent(m):
         return
-    await m.wait_until(lambda: m.move_done, m.g.land_timeout_s, "descent", ignore_end=True)
+    await m.wait_until(lambda: m.move_done, m.gcs_cfg.land_timeout_s, "descent", ignore_end=True)
     m.move = None
 
 
-async def finish(m: Mission) -> Outcome:
+async def finish(m: MissionHost) -> Outcome:
     """Descend, land (or return), disarm, and say whether every vehicle is down."""
     m.ending = True
     if m.end_action == "land":
@@ -96,7 +93,7 @@ async def finish(m: Mission) -> Outcome:
     def down(v: Vehicle) -> bool:
         return v.state.on_ground and not v.state.armed
 
-    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.g.land_timeout_s,
+    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.gcs_cfg.land_timeout_s,
                        "landing", ignore_end=True)
     for v in m.vehicles:  # landed but still armed: disarm explicitly
         if m.alive(v.sysid) and v.state.on_ground and v.state.armed:

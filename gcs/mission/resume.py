@@ -43,14 +43,14 @@ LEFT_TO_FAILSAFE = ("they go on with the failsafe they carry: hold, then {action
 
 
 def _failsafe_note(m: Mission) -> str:
-    return LEFT_TO_FAILSAFE.format(action=m.g.failsafe.on_gcs_loss)
+    return LEFT_TO_FAILSAFE.format(action=m.gcs_cfg.failsafe.on_gcs_loss)
 
 
 async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     """Wait for the journal's sysids (and only those), then adopt them in their slots."""
     m.set_phase("resuming: waiting for the mission's vehicles")
     want = journal.state.sysids
-    deadline = m.clock() + m.g.wait_timeout_s
+    deadline = m.clock() + m.gcs_cfg.wait_timeout_s
     while True:
         ready = m.roster.eligible(m.fleet, [s for s in want if m.alive(s) and m.fleet.vehicles[s].lat is not None
                                             and m.fleet.vehicles[s].home is not None])  # conflicts, uids
@@ -65,7 +65,7 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
             raise MissionAbort(EXIT_NO_VEHICLES, "resume refused: " + "; ".join(
                 f"sysid {s} (slot {journal.state.slots[s]}) " + (f"blocked: {m.roster.blocked[s]}" if s in m.roster.blocked
                                                                  else "not heard (heartbeat, position and home)")
-                + f" after {m.g.wait_timeout_s:.0f} s" for s in missing)
+                + f" after {m.gcs_cfg.wait_timeout_s:.0f} s" for s in missing)
                 + f" -- an unheard vehicle may be anywhere in the air, so no vehicle was taken back; "
                 + _failsafe_note(m))
         await asyncio.sleep(0.05)
@@ -124,7 +124,7 @@ async def take_back(m: Mission, journal: Journal) -> int:
             continue
         m.commander.want(s, p)
     back = [s for s in back if s not in out]
-    await m._sleep_vehicle(3.0 / m.g.setpoint_hz)
+    await m._sleep_vehicle(3.0 / m.gcs_cfg.setpoint_hz)
     by_sysid = {v.sysid: v for v in m.vehicles}
     await m._renewing(asyncio.gather(*(by_sysid[s].set_mode("offboard") for s in back
                                        if not by_sysid[s].in_offboard())))
