@@ -14,7 +14,8 @@ import json
 import numpy as np
 import pytest
 
-from gcs.config import LIVE_DEFAULT_CONFIG, load_config
+from gcs.config import load_config
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 from gcs.mission.journal import (
     JournalError,
     ResumeState,

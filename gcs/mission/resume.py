@@ -27,13 +27,32 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TYPE_CHECKING
+from collections.abc import Awaitable
+from typing import Any, Protocol
 
-from gcs.mission.journal import Journal
+from gcs.config import Config
+from gcs.mission.host import MissionHost
+from gcs.mission.journal import Journal, ResumeState
 from gcs.mission.outcome import EXIT_NO_VEHICLES, EXIT_NOT_DOWN, EXIT_PREFLIGHT, MissionAbort
+from vehicles.adapters.base import Vehicle
+from vehicles.state import Fleet
 
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
+
+class Mission(MissionHost, Protocol):
+    """What taking a fleet back uses of :class:`gcs.mission.flight.Mission` besides its parts' contract
+    (a protocol, so that the mission, which calls :func:`take_back`, and this module do not import each other)."""
+
+    cfg: Config
+    fleet: Fleet
+    _end: asyncio.Event
+    resumed_from: ResumeState | None
+    stay_out: set[int]
+    counters_before: dict[str, float | int | None]
+
+    async def adopt(self, chosen: list[int], **extra: object) -> None: ...
+    async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None: ...
+    async def _renewing(self, aw: Awaitable[Any]) -> Any: ...
+    async def _sleep_vehicle(self, seconds: float) -> None: ...
 
 log = logging.getLogger("gcs.mission")
 
