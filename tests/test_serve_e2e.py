@@ -77,6 +77,7 @@ def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
     setpoints: dict[int, int] = {}
     stamps: dict[int, list[float]] = {}
     heartbeats_from = set()
+    boots: dict[int, list[tuple[float, float]]] = {}  # (wall when logged, the vehicle's own time)
     while (m := conn.recv_match()) is not None:
         if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.get_srcSystem() == 255:
             setpoints[m.target_system] = setpoints.get(m.target_system, 0) + 1
@@ -85,14 +86,18 @@ def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
             assert -125.0 < m.z < 0.0  # NED: up is negative, never above the ceiling
         elif m.get_type() == "HEARTBEAT":
             heartbeats_from.add(m.get_srcSystem())
+        elif m.get_type() == "GLOBAL_POSITION_INT":
+            boots.setdefault(m.get_srcSystem(), []).append((m._timestamp, m.time_boot_ms / 1000.0))
     assert set(setpoints) == {1, 2, 3}
     sent = json.loads((d / "summary.json").read_text())["link"]["tx_messages"]
     assert sum(setpoints.values()) > 20 * STEPS and sum(setpoints.values()) < sent
     assert heartbeats_from >= {1, 2, 3, 255}
-    # >= 4 Hz in vehicle time for each vehicle: the wall-clock gaps shrink with the vehicles' clock
-    scale = gcs.records("vehicles")[0]["clock_scale"]
+    # >= 4 Hz in vehicle time for each vehicle: each setpoint placed on the vehicle's own clock (its
+    # GLOBAL_POSITION_INT stamps logged around it), so a clock that dilated under load does not fail it
     for sysid, t in stamps.items():
-        assert float(np.median(np.diff(t))) <= 1.0 / (4.0 * scale), sysid
+        wall, boot = np.array(boots[sysid]).T
+        vehicle_t = np.interp(t, wall, boot)
+        assert float(np.median(np.diff(vehicle_t))) <= 0.25, (sysid, np.percentile(np.diff(vehicle_t), [50, 90]))
 
 
 def test_g_from_ground_truth_is_reported_and_matches_gcs_simulate(mission):
