@@ -181,9 +181,9 @@ def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and
 # ------------------------------------------------------------------------------ SIGSTOP mid-move
 
 def _series(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
-    """Nominal wall time of every truth tick, and each vehicle's positions at those ticks."""
-    header, ticks = read_truth(path)
-    t = np.array([header["epoch0"] + r["t"] / header["speedup"] for r in ticks])
+    """The wall time each truth tick was written, and each vehicle's positions at those ticks."""
+    _, ticks = read_truth(path)
+    t = np.array([r["wall"] for r in ticks])
     pos: dict[int, list] = {}
     for r in ticks:
         for v in r["vehicles"]:
@@ -191,26 +191,20 @@ def _series(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     return t, {s: np.array(p) for s, p in pos.items()}
 
 
-def cross_min_separation(a: Path, b: Path, stopped: float, resumed: float, slack: float = 0.1) -> float:
+def cross_min_separation(a: Path, b: Path, slack: float = 0.1) -> float:
     """A lower bound of the 3-D separation between the vehicles of two emulator processes.
 
-    Each process logs its own ticks; a tick's nominal wall time (``epoch0 + t / speedup``) is its
-    real time within ``slack`` while the process keeps up.  Process ``b`` was frozen from
-    ``stopped`` to ``resumed`` (real wall times) and then ran its backlog of ticks as fast as it
-    could, so: its last tick before the freeze stood where it was until ``resumed``; its backlog
-    ticks happened some time in [resumed, resumed + 3 s].  Every tick of ``b`` is given the interval
-    of real times it may have happened in, and is compared with every tick of ``a`` (airborne
-    vehicles only) in that interval: the minimum over these pairs can only be smaller than the
-    true minimum.
+    Each process logs its own ticks with the wall time it wrote them.  A vehicle of ``b`` stands at
+    its tick ``k``'s position from that tick's wall time until its next tick's (all of a freeze, when
+    the process was stopped in between; simulated time dilates after it, it does not skip), within
+    ``slack``; it is compared with every tick of ``a`` (airborne vehicles only) in that interval: the
+    minimum over these pairs can only be smaller than the true minimum, whatever the machine's load did
+    to either process's pace.
     """
     ta, pa = _series(a)
     tb, pb = _series(b)
-    lo, hi = tb - slack, tb + slack
-    before = np.flatnonzero(tb <= stopped)
-    if len(before):
-        hi[before[-1]] = resumed + slack  # frozen in place
-    backlog = (tb > stopped) & (tb < resumed + 3.0)
-    lo[backlog], hi[backlog] = resumed - slack, resumed + 3.0
+    lo = tb - slack
+    hi = np.append(tb[1:], tb[-1]) + slack
     best = math.inf
     order = np.argsort(ta)
     ta = ta[order]
@@ -241,13 +235,11 @@ def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
                 gcs.wait_for_record("step", 1, timeout=90)
                 moves = len(gcs.records("latency"))
                 wait_until(lambda: len(gcs.records("latency")) > moves, "the next move to start", 60)
-                stopped = time.time()
                 os.kill(victim.proc.pid, signal.SIGSTOP)
                 try:
                     freeze_until = time.monotonic() + 5.0  # the fault: 5 s frozen (not a synchronisation)
                     wait_until(lambda: time.monotonic() >= freeze_until, "the 5 s freeze", 10)
                 finally:
-                    resumed = time.time()
                     os.kill(victim.proc.pid, signal.SIGCONT)
                 code = gcs.wait(timeout=180)
     left = [r for r in gcs.records("left") if r["sysid"] == 3]
@@ -257,7 +249,7 @@ def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
     _, ticks_b = read_truth(tmp_path / "b.jsonl")
     assert _all_down(ticks_a) and _all_down(ticks_b), gcs.stdout[-2000:]
     inside = min_separation(ticks_a)
-    across = cross_min_separation(tmp_path / "a.jsonl", tmp_path / "b.jsonl", stopped, resumed)
+    across = cross_min_separation(tmp_path / "a.jsonl", tmp_path / "b.jsonl")
     print(f"SIGSTOP: min 3-D separation 1-2 {inside:.2f} m, with 3 (conservative) {across:.2f} m")
     assert inside >= SEP - TRUTH_ERROR_M
     assert across >= SEP - TRUTH_ERROR_M
