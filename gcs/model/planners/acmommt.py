@@ -72,6 +72,29 @@ def _move_mate(holders, old, new, tx, ty, eps, node_depth, node_ix, node_iy):  #
         )
 
 
+@numba.njit(cache=True, inline="always")
+def _column(k, slot, used, count, dist, pull, bx, by, centre, full, zero):  # pragma: no cover - compiled
+    """Node k's column of the run's distance and pull tables, filled on first use.
+
+    A target's distance to a node, and its potential there, do not depend on which MAV asks, so
+    the MAVs of a run that look at the same node share one evaluation (the same expression as one
+    MAV at a time, so the same bits).  ``pull`` is -1 beyond ``zero``, where there is no force.
+    """
+    s = slot[k]
+    if s >= 0:
+        return s
+    s = count[0]
+    count[0] = s + 1
+    slot[k] = s
+    used[s] = k
+    cx, cy = centre[k, 0], centre[k, 1]
+    for j in range(bx.size):
+        x = np.sqrt((bx[j] - cx) ** 2 + (by[j] - cy) ** 2)
+        dist[j, s] = x
+        pull[j, s] = _potential(x, full, zero) if x < zero else -1.0
+    return s
+
+
 @numba.njit(cache=True)
 def _forces(
     bx: np.ndarray,  # (R, B) believed positions
@@ -100,6 +123,16 @@ def _forces(
     cand = np.zeros(width, dtype=np.int64)  # U_i's same-level options, their centres and scores
     cand_x, cand_y, score = np.zeros(width), np.zeros(width), np.zeros(width)
     holders = np.zeros(b, dtype=np.int64)  # MAVs of ``mate`` whose footprint holds target j
+    # Per run, the distance from every target to each node a MAV stands on or may move to, and the
+    # pull there (``_column``): node -> column, the nodes given a column, and how many.
+    kappa = node_depth.shape[0]
+    columns = min(kappa, mavs * (width + 1))
+    slot = np.full(kappa, -1, dtype=np.int64)
+    used = np.zeros(columns, dtype=np.int64)
+    count = np.zeros(1, dtype=np.int64)
+    dist = np.empty((b, columns))
+    pull = np.empty((b, columns))
+    cand_col = np.zeros(width, dtype=np.int64)
     for run in range(runs):
         # Teammates as the ground station knows them: U_1..U_{i-1} at their new node, the rest at
         # their current one (the order of Algorithm 1; it also breaks the symmetry of MAVs that
@@ -148,25 +181,25 @@ def _forces(
                 _move_mate(holders, here, best_c, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
                 mate[i] = best_c
                 continue
-            hx, hy = centre[here, 0], centre[here, 1]
+            col = _column(here, slot, used, count, dist, pull, bx[run], by[run], centre, do2, do3)
             tracking = False
             nearest, nearest_dist = -1, np.inf  # nearest unwatched tracked target
             guess, guess_dist = -1, np.inf  # nearest guess, when no tracked target is free
             reach = do3 + 1.5 * side  # beyond this from here a target pulls no candidate
             n_near = 0
             for j in range(b):
-                dist = np.sqrt((bx[run, j] - hx) ** 2 + (by[run, j] - hy) ** 2)
+                x = dist[j, col]
                 if not seen[run, j]:
-                    if dist < guess_dist:
-                        guess, guess_dist = j, dist
+                    if x < guess_dist:
+                        guess, guess_dist = j, x
                     continue
-                if dist < do3:
+                if x < do3:
                     tracking = True
-                if dist < reach:
+                if x < reach:
                     near[n_near] = j
                     n_near += 1
-                if watched[j] == 0 and dist < nearest_dist:
-                    nearest, nearest_dist = j, dist
+                if watched[j] == 0 and x < nearest_dist:
+                    nearest, nearest_dist = j, x
             if nearest < 0:
                 nearest = guess
             # The same-level options (stay and neighbours), in priority order, with their centres.
@@ -178,6 +211,7 @@ def _forces(
                 if node_depth[k] != d:
                     continue  # children and parent: a fixed-depth robot does not change altitude
                 cand[n_cand] = k
+                cand_col[n_cand] = _column(k, slot, used, count, dist, pull, bx[run], by[run], centre, do2, do3)
                 cand_x[n_cand], cand_y[n_cand] = centre[k, 0], centre[k, 1]
                 score[n_cand] = 0.0
                 n_cand += 1
@@ -187,24 +221,22 @@ def _forces(
             if tracking:
                 for q in range(n_near):
                     j = near[q]
-                    tjx, tjy = bx[run, j], by[run, j]
                     unwatched = watched[j] == 0
                     for c in range(n_cand):
-                        dist = np.sqrt((tjx - cand_x[c]) ** 2 + (tjy - cand_y[c]) ** 2)
-                        if dist < do3:  # beyond, the potential is 0 and adding +0.0 changes nothing
-                            pull = _potential(dist, do2, do3)  # x / 1.0 is x: unwatched, no division
-                            score[c] += pull if unwatched else pull / (1.0 + watched[j])
+                        p = pull[j, cand_col[c]]
+                        if p >= 0.0:  # beyond do3 the potential is 0 and adding +0.0 changes nothing
+                            score[c] += p if unwatched else p / (1.0 + watched[j])  # x / 1.0 is x
             elif nearest >= 0:
                 for c in range(n_cand):
-                    score[c] -= np.sqrt((bx[run, nearest] - cand_x[c]) ** 2 + (by[run, nearest] - cand_y[c]) ** 2)
+                    score[c] -= dist[nearest, cand_col[c]]
             for q in range(mavs):
                 if q == i:
                     continue
                 k2 = mate[q]
                 for c in range(n_cand):
-                    dist = np.sqrt((centre[k2, 0] - cand_x[c]) ** 2 + (centre[k2, 1] - cand_y[c]) ** 2)
-                    if dist < dr2:  # likewise: subtracting 0.0 changes nothing
-                        score[c] -= _potential(dist, dr1, dr2)
+                    gap = np.sqrt((centre[k2, 0] - cand_x[c]) ** 2 + (centre[k2, 1] - cand_y[c]) ** 2)
+                    if gap < dr2:  # likewise: subtracting 0.0 changes nothing
+                        score[c] -= _potential(gap, dr1, dr2)
             best_k, best_score = here, -np.inf
             for c in range(n_cand):
                 if score[c] > best_score:
@@ -212,6 +244,9 @@ def _forces(
             out[run, i] = best_k
             _move_mate(holders, here, best_k, tx[run], ty[run], eps, node_depth, node_ix, node_iy)
             mate[i] = best_k
+        for s in range(count[0]):  # free the columns for the next run
+            slot[used[s]] = -1
+        count[0] = 0
     return out
 
 
