@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import leaf_coords
+from gcs.model.planners.objective import leaf_coords, tree_tables
 
 
 @numba.njit(cache=True, inline="always")
@@ -103,15 +103,13 @@ def _forces(
     tx: np.ndarray,  # (R, B) leaf coordinates of the beliefs
     ty: np.ndarray,
     nodes: np.ndarray,  # (R, A)
-    options: np.ndarray,
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
+    tables: tuple,  # objective.tree_tables
     centre: np.ndarray,  # (kappa, 3)
     eps: int,
     target_depth: int,
     side: float,
 ) -> np.ndarray:
+    options, node_depth, node_ix, node_iy = tables
     runs, mavs = nodes.shape
     b = bx.shape[1]
     out = np.empty_like(nodes)
@@ -279,10 +277,7 @@ class ACMOMMTPlanner:
             tx,
             ty,
             np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree.option_table,
-            tree.node_depth,
-            tree.node_ix,
-            tree.node_iy,
+            tree_tables(tree),
             tree.centre,
             tree.eps,
             d_star,

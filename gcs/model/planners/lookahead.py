@@ -31,7 +31,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import claim, leaf_coords
+from gcs.model.planners.objective import claim, leaf_coords, tree_tables
 from gcs.model.world import reflect
 
 HORIZON = 3
@@ -43,15 +43,13 @@ def _receding_horizon(
     tx: np.ndarray,  # (H, R, B) leaf columns of the predicted positions at t+1..t+H
     ty: np.ndarray,
     nodes: np.ndarray,  # (R, A)
-    options: np.ndarray,  # (kappa, 14)
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
+    tables: tuple,  # objective.tree_tables
     resolution: np.ndarray,
     eps: int,
     alpha: float,
     discount: float,
 ) -> np.ndarray:
+    options, node_depth = tables[0], tables[1]
     horizon, runs, b = tx.shape
     mavs = nodes.shape[1]
     kappa = options.shape[0]
@@ -140,18 +138,7 @@ def _receding_horizon(
                         top = f
                         choice = c
                 path[h] = choice
-                claim(
-                    choice,
-                    tx[h - 1, run],
-                    ty[h - 1, run],
-                    value[h - 1],
-                    node_depth,
-                    node_ix,
-                    node_iy,
-                    resolution,
-                    eps,
-                    alpha,
-                )
+                claim(choice, tx[h - 1, run], ty[h - 1, run], value[h - 1], tables, resolution, eps, alpha)
             out[run, i] = path[1]
             # ---- clean the node -> slot maps for the next MAV
             for h in range(horizon + 1):
@@ -195,10 +182,7 @@ class LookaheadPlanner:
             tx,
             ty,
             np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree.option_table,
-            tree.node_depth,
-            tree.node_ix,
-            tree.node_iy,
+            tree_tables(tree),
             tree.resolution,
             tree.eps,
             float(state.alpha),

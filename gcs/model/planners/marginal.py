@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import claim, leaf_coords, marginal_gain
+from gcs.model.planners.objective import claim, leaf_coords, marginal_gain, tree_tables
 
 
 @numba.njit(cache=True)
@@ -28,14 +28,12 @@ def _greedy(
     tx: np.ndarray,  # (R, B)
     ty: np.ndarray,
     nodes: np.ndarray,  # (R, A)
-    options: np.ndarray,  # (kappa, 14)
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
+    tables: tuple,  # objective.tree_tables
     resolution: np.ndarray,
     eps: int,
     alpha: float,
 ) -> np.ndarray:
+    options = tables[0]
     runs, mavs = nodes.shape
     out = np.empty_like(nodes)
     value = np.zeros(tx.shape[1])
@@ -49,14 +47,12 @@ def _greedy(
                 k = options[here, o]
                 if k < 0:
                     break
-                gain = marginal_gain(
-                    k, tx[run], ty[run], value, node_depth, node_ix, node_iy, resolution, eps, alpha
-                )
+                gain = marginal_gain(k, tx[run], ty[run], value, tables, resolution, eps, alpha)
                 if gain > best_gain:
                     best_gain = gain
                     best_k = k
             out[run, i] = best_k
-            claim(best_k, tx[run], ty[run], value, node_depth, node_ix, node_iy, resolution, eps, alpha)
+            claim(best_k, tx[run], ty[run], value, tables, resolution, eps, alpha)
     return out
 
 
@@ -72,10 +68,7 @@ class MarginalPlanner:
             tx,
             ty,
             np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree.option_table,
-            tree.node_depth,
-            tree.node_ix,
-            tree.node_iy,
+            tree_tables(tree),
             tree.resolution,
             tree.eps,
             float(state.alpha),

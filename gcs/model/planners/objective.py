@@ -37,23 +37,30 @@ def believed_objective(tree: QuadTree, nodes: np.ndarray, beliefs: np.ndarray, a
     return instantaneous_g(cov.best_depth, tree.eps, alpha)
 
 
+TreeTables = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def tree_tables(tree: QuadTree) -> TreeTables:
+    """What the compiled planners read of the tree, as one argument: the option table (kappa, 14),
+    and each node's depth, column and row (kappa,).  One tuple, so that every kernel's signature and
+    every call site does not spell the four out."""
+    return (tree.option_table, tree.node_depth, tree.node_ix, tree.node_iy)
+
+
+@numba.njit(cache=True, inline="always")
+def node_weight(k, tables, resolution, eps, alpha):  # pragma: no cover - compiled
+    """Node k's worth w_k = alpha + (1 - alpha) r_k, and what a membership test compares: the shift
+    from leaf coordinates to k's depth, and k's column and row."""
+    _, node_depth, node_ix, node_iy = tables
+    return alpha + (1.0 - alpha) * resolution[k], eps - node_depth[k], node_ix[k], node_iy[k]
+
+
 @numba.njit(cache=True)
-def marginal_gain(
-    k: int,
-    tx: np.ndarray,  # (B,) leaf columns of the targets (one run)
-    ty: np.ndarray,  # (B,)
-    value: np.ndarray,  # (B,) what each target is already worth this step (0 = uncovered)
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
-    resolution: np.ndarray,
-    eps: int,
-    alpha: float,
-) -> float:
-    """F gained (times B) by adding node k to the nodes already chosen, summarised by ``value``."""
-    w = alpha + (1.0 - alpha) * resolution[k]
-    shift = eps - node_depth[k]
-    kx, ky = node_ix[k], node_iy[k]
+def marginal_gain(k, tx, ty, value, tables, resolution, eps, alpha):  # pragma: no cover - compiled
+    """F gained (times B) by adding node k to the nodes already chosen, summarised by ``value``
+    (B,), what each target is already worth this step (0 = uncovered); ``tx``, ``ty`` (B,) are the
+    targets' leaf columns and rows in one run."""
+    w, shift, kx, ky = node_weight(k, tables, resolution, eps, alpha)
     gain = 0.0
     for j in range(tx.shape[0]):
         if (tx[j] >> shift) == kx and (ty[j] >> shift) == ky and w > value[j]:
@@ -62,22 +69,9 @@ def marginal_gain(
 
 
 @numba.njit(cache=True)
-def claim(
-    k: int,
-    tx: np.ndarray,
-    ty: np.ndarray,
-    value: np.ndarray,
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
-    resolution: np.ndarray,
-    eps: int,
-    alpha: float,
-) -> None:
+def claim(k, tx, ty, value, tables, resolution, eps, alpha):  # pragma: no cover - compiled
     """Record that node k is chosen: every target it holds is now worth at least ``w_k``."""
-    w = alpha + (1.0 - alpha) * resolution[k]
-    shift = eps - node_depth[k]
-    kx, ky = node_ix[k], node_iy[k]
+    w, shift, kx, ky = node_weight(k, tables, resolution, eps, alpha)
     for j in range(tx.shape[0]):
         if (tx[j] >> shift) == kx and (ty[j] >> shift) == ky and w > value[j]:
             value[j] = w

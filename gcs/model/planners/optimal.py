@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import leaf_coords
+from gcs.model.planners.objective import leaf_coords, tree_tables
 from gcs.model.quadtree import MAX_OPTIONS
 
 MAX_MAVS = 4
@@ -46,13 +46,11 @@ def _exhaustive(
     tx: np.ndarray,  # (R, B)
     ty: np.ndarray,
     nodes: np.ndarray,  # (R, A)
-    options: np.ndarray,  # (kappa, 14)
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
+    tables: tuple,  # objective.tree_tables
     weight: np.ndarray,  # (eps + 1,) w_d, weight[0] = 0 for the empty profile
     eps: int,
 ) -> np.ndarray:
+    options, node_depth, node_ix, node_iy = tables
     runs, mavs = nodes.shape
     b = tx.shape[1]
     words = (b + 63) // 64
@@ -169,10 +167,7 @@ class OptimalPlanner:
             tx,
             ty,
             np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree.option_table,
-            tree.node_depth,
-            tree.node_ix,
-            tree.node_iy,
+            tree_tables(tree),
             weight,
             tree.eps,
         )
