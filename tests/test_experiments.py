@@ -15,6 +15,7 @@ from matplotlib import image as mpimg
 
 from gcs.cli import main as gcs_main
 from gcs.experiments import claims as cl
+from gcs.experiments.csvout import OUTPUTS, PARAMETERS
 from gcs.experiments.grids import NAMES, Point, build
 from gcs.experiments.outcomes import ExperimentOutcome, Outcome
 from gcs.experiments.runner import Base
@@ -57,26 +58,8 @@ def check_csv(path: Path, settings: int, runs: int) -> list[dict[str, str]]:
         rows = list(csv.DictReader(fh))
     assert len(rows) == settings * runs
     header = list(rows[0])
-    for col in (
-        "experiment",
-        "planner",
-        "mavs",
-        "targets",
-        "alpha",
-        "depth",
-        "steps",
-        "noise",
-        "start",
-        "seed",
-        "run",
-        "g",
-        "upsilon",
-        "psi",
-        "cost",
-        "a_metric",
-        "obs_d1",
-        "unobserved",
-    ):
+    # every parameter and every outcome column the module declares, then the per-depth counts
+    for col in (*PARAMETERS, *OUTPUTS, "obs_d1", "unobserved"):
         assert col in header, col
     for row in rows:
         assert row.keys() == set(header) and None not in row

@@ -189,20 +189,31 @@ def _spread(ex: ExperimentOutcome, targets: int, alpha: float) -> float:
     return float(max(g) - min(g))
 
 
+_SYMBOL = {"mavs": "A", "alpha": "α"}
+
+
+def _rises(ex: ExperimentOutcome, fixed: str, fixed_values: tuple, varied: str, values: tuple) -> list[Check]:
+    """Fig. 7 grid: for every ``fixed`` value and every B, g rises from each ``varied`` value to the
+    next (paired over runs)."""
+    f_sym, v_sym = _SYMBOL[fixed], _SYMBOL[varied]
+    out = []
+    for f in fixed_values:
+        for b in FIG7_TARGETS:
+            for v0, v1 in zip(values, values[1:]):
+                d = paired(
+                    ex.find(**{fixed: f, "targets": b, varied: v1}).result.g,
+                    ex.find(**{fixed: f, "targets": b, varied: v0}).result.g,
+                )
+                label = f"{f_sym} = {f}, B = {b}: g({v_sym} = {v1}) − g({v_sym} = {v0})"
+                out.append(Check(label, d.text(), d.mean > 0))
+    return out
+
+
 def fig7_claims(data: Data) -> list[Claim]:
     b_lo, b_hi = min(FIG7_TARGETS), max(FIG7_TARGETS)
 
     def more_mavs(ex: ExperimentOutcome) -> list[Check]:
-        out = []
-        for al in FIG7_ALPHAS:
-            for b in FIG7_TARGETS:
-                for a0, a1 in zip(FIG7_MAVS, FIG7_MAVS[1:]):
-                    d = paired(
-                        ex.find(mavs=a1, targets=b, alpha=al).result.g,
-                        ex.find(mavs=a0, targets=b, alpha=al).result.g,
-                    )
-                    out.append(Check(f"α = {al}, B = {b}: g(A = {a1}) − g(A = {a0})", d.text(), d.mean > 0))
-        return out
+        return _rises(ex, "alpha", FIG7_ALPHAS, "mavs", FIG7_MAVS)
 
     def trend(mavs: int, alpha: float, sign: int, slower_than: tuple[int, float] | None = None):
         def checks(ex: ExperimentOutcome) -> list[Check]:
@@ -250,16 +261,7 @@ def fig7_claims(data: Data) -> list[Claim]:
         ]
 
     def alpha_order(ex: ExperimentOutcome) -> list[Check]:
-        out = []
-        for a in FIG7_MAVS:
-            for b in FIG7_TARGETS:
-                for al0, al1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:]):
-                    d = paired(
-                        ex.find(mavs=a, targets=b, alpha=al1).result.g,
-                        ex.find(mavs=a, targets=b, alpha=al0).result.g,
-                    )
-                    out.append(Check(f"A = {a}, B = {b}: g(α = {al1}) − g(α = {al0})", d.text(), d.mean > 0))
-        return out
+        return _rises(ex, "mavs", FIG7_MAVS, "alpha", FIG7_ALPHAS)
 
     return [
         _claim(
