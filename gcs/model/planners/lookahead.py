@@ -31,7 +31,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import claim, leaf_coords, tree_tables
+from gcs.model.planners.objective import claim, gain_inputs
 from gcs.model.world import reflect
 
 HORIZON = 3
@@ -175,16 +175,6 @@ class LookaheadPlanner:
         self.horizon, self.discount, self.dt = horizon, discount, dt
 
     def plan(self, state: PlanningState) -> np.ndarray:
-        tree = state.tree
         dt = state.step_seconds if self.dt is None else self.dt
-        tx, ty = leaf_coords(tree, predict_positions(state, self.horizon, dt))
-        return _receding_horizon(
-            tx,
-            ty,
-            np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree_tables(tree),
-            tree.resolution,
-            tree.eps,
-            float(state.alpha),
-            float(self.discount),
-        )
+        predicted = predict_positions(state, self.horizon, dt)
+        return _receding_horizon(*gain_inputs(state, predicted), float(self.discount))

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import claim, leaf_coords, marginal_gain, tree_tables
+from gcs.model.planners.objective import claim, gain_inputs, marginal_gain
 
 
 @numba.njit(cache=True)
@@ -62,14 +62,4 @@ class MarginalPlanner:
     name = "marginal"
 
     def plan(self, state: PlanningState) -> np.ndarray:
-        tree = state.tree
-        tx, ty = leaf_coords(tree, state.beliefs)
-        return _greedy(
-            tx,
-            ty,
-            np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree_tables(tree),
-            tree.resolution,
-            tree.eps,
-            float(state.alpha),
-        )
+        return _greedy(*gain_inputs(state, state.beliefs))

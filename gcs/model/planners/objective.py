@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from gcs.model.metrics import instantaneous_g
+from gcs.model.planners.base import PlanningState
 from gcs.model.planners.counts import leaf_coords  # noqa: F401 - re-exported for the planners
 from gcs.model.quadtree import QuadTree
 from gcs.model.sensor import coverage, occupancy
@@ -45,6 +46,16 @@ def tree_tables(tree: QuadTree) -> TreeTables:
     and each node's depth, column and row (kappa,).  One tuple, so that every kernel's signature and
     every call site does not spell the four out."""
     return (tree.option_table, tree.node_depth, tree.node_ix, tree.node_iy)
+
+
+def gain_inputs(state: PlanningState, positions: np.ndarray) -> tuple:
+    """The arguments the marginal-gain kernels (``marginal``, ``lookahead``) start with, for the
+    targets at ``positions`` (..., R, B, 2): their leaf columns and rows, the MAVs' nodes, the tree's
+    tables, its per-node resolution, eps and alpha."""
+    tree = state.tree
+    tx, ty = leaf_coords(tree, positions)
+    nodes = np.ascontiguousarray(state.nodes, dtype=np.int64)
+    return tx, ty, nodes, tree_tables(tree), tree.resolution, tree.eps, float(state.alpha)
 
 
 @numba.njit(cache=True, inline="always")
