@@ -13,8 +13,8 @@ import pytest
 from gcs.cli import main as gcs_main
 from gcs.model.planners import PLANNERS, PlanningState, make_planner
 from gcs.model.planners.acmommt import ACMOMMTPlanner
-from gcs.model.planners.lookahead import LookaheadPlanner
-from gcs.model.planners.objective import believed_objective
+from gcs.model.planners.lookahead import LookaheadPlanner, predict_positions, predicted_leaves
+from gcs.model.planners.objective import believed_objective, leaf_coords
 from gcs.model.quadtree import QuadTree
 
 pytestmark = pytest.mark.unit
@@ -172,6 +172,26 @@ def test_lookahead_with_horizon_one_and_no_motion_is_marginal() -> None:
         s = random_state(rng, tree, runs=8, mavs=mavs, targets=targets, alpha=alpha, clustered=True)
         still = PlanningState(tree=tree, nodes=s.nodes, beliefs=s.beliefs, alpha=alpha, velocities=None)
         np.testing.assert_array_equal(one_step.plan(still), make_planner("marginal").plan(still))
+
+
+def test_lookahead_compiled_prediction_gives_the_numpy_leaves() -> None:
+    # The compiled pass the planner uses must give exactly the leaves of the numpy reference, with
+    # reflections off every wall (speeds up to several region sides per step), never-seen targets
+    # (their guess stays put), points on the border, and no velocities at all.
+    rng = np.random.default_rng(11)
+    for eps, horizon, dt in itertools.product((3, 6), (1, 3, 4), (1.0, 2.5)):
+        tree = QuadTree(eps=eps, length=3000.0, width=2000.0)
+        s = random_state(rng, tree, runs=6, mavs=2, targets=50, alpha=0.5)
+        beliefs = s.beliefs.copy()
+        beliefs[:, :4] = [[0.0, 0.0], [3000.0, 2000.0], [0.0, 2000.0], [1500.0, 0.0]]
+        velocities = rng.normal(0.0, 2000.0, beliefs.shape)
+        seen = rng.uniform(size=beliefs.shape[:2]) < 0.7
+        for vel, mask in ((velocities, seen), (velocities, None), (None, seen)):
+            state = PlanningState(tree=tree, nodes=s.nodes, beliefs=beliefs, alpha=0.5, velocities=vel, seen=mask)
+            want = leaf_coords(tree, predict_positions(state, horizon, dt))
+            got = predicted_leaves(state, horizon, dt)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
 
 
 def test_lookahead_goes_where_the_target_will_be() -> None:

@@ -126,7 +126,7 @@ def step_runs(
 
 
 @numba.njit(cache=True, inline="always")
-def _leaf(v, n, size):  # pragma: no cover - compiled
+def leaf_index(v, n, size):  # pragma: no cover - compiled
     """``QuadTree.leaf_xy`` for one coordinate: floor(v * (n / size)) clipped to [0, n - 1]."""
     f = math.floor(v * (n / size))
     if f < 0.0:
@@ -137,7 +137,7 @@ def _leaf(v, n, size):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
-def _reflect(p, v, size):  # pragma: no cover - compiled
+def reflect_scalar(p, v, size):  # pragma: no cover - compiled
     """``world.reflect`` for one coordinate."""
     if not (p < 0.0 or p > size):
         return p, v
@@ -198,7 +198,7 @@ def _step(  # pragma: no cover - compiled
         for j in range(b):
             # -- observe and score (Eq. 9-11): the deepest MAV whose footprint holds the target
             x, y = targets[r, j, 0], targets[r, j, 2]
-            lx, ly = _leaf(x, n_leaf, length), _leaf(y, n_leaf, width)
+            lx, ly = leaf_index(x, n_leaf, length), leaf_index(y, n_leaf, width)
             best = 0
             viewers = 0
             for q in range(n_depths):
@@ -226,8 +226,8 @@ def _step(  # pragma: no cover - compiled
                 cov[r, j, 2] = vv + tq
                 mx = mean[r, j, 0] + tdt * mean[r, j, 1]
                 my = mean[r, j, 2] + tdt * mean[r, j, 3]
-                mean[r, j, 0], mean[r, j, 1] = _reflect(mx, mean[r, j, 1], length)
-                mean[r, j, 2], mean[r, j, 3] = _reflect(my, mean[r, j, 3], width)
+                mean[r, j, 0], mean[r, j, 1] = reflect_scalar(mx, mean[r, j, 1], length)
+                mean[r, j, 2], mean[r, j, 3] = reflect_scalar(my, mean[r, j, 3], width)
             # -- fuse the true detection (tracker._fuse, same expressions, same order)
             if hit:
                 if noise_sd > 0.0:
@@ -261,7 +261,7 @@ def _step(  # pragma: no cover - compiled
                     by = guesses[r, t, j, g, 1] * width
                     if g == k_guess - 1:
                         break
-                    gx, gy = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
+                    gx, gy = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
                     inside = False
                     for q in range(n_depths):
                         d = depths[q]
@@ -273,7 +273,7 @@ def _step(  # pragma: no cover - compiled
                     if not inside:
                         break
             beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-            leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
+            leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
             # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
             vx, vy = targets[r, j, 1], targets[r, j, 3]
             px = x + world_sd * world[r, tw, j, 0]
@@ -282,8 +282,8 @@ def _step(  # pragma: no cover - compiled
             nvy = vy + world_sd * world[r, tw, j, 3]
             px += dt * vx
             py += dt * vy
-            targets[r, j, 0], targets[r, j, 1] = _reflect(px, nvx, length)
-            targets[r, j, 2], targets[r, j, 3] = _reflect(py, nvy, width)
+            targets[r, j, 0], targets[r, j, 1] = reflect_scalar(px, nvx, length)
+            targets[r, j, 2], targets[r, j, 3] = reflect_scalar(py, nvy, width)
         upsilon[r] += observed_sum
         psi[r] += psi_sum
         cost[r] += mav_cost
@@ -317,7 +317,7 @@ def _step(  # pragma: no cover - compiled
                     cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
                     bx, by = mean[r, j, 0], mean[r, j, 2]
                     beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-                    leaves[0, r, j], leaves[1, r, j] = _leaf(bx, n_leaf, length), _leaf(by, n_leaf, width)
+                    leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
         for i in range(a):
             occ[nodes[r, i]] -= 1
             at_depth[node_depth[nodes[r, i]]] -= 1

@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
+from gcs.model.fused import leaf_index, reflect_scalar
 from gcs.model.planners.objective import claim, gain_inputs
 from gcs.model.world import reflect
 
@@ -162,6 +163,41 @@ def predict_positions(state: PlanningState, horizon: int, dt: float = 1.0) -> np
     return out
 
 
+@numba.njit(cache=True)
+def _predicted_leaves(pos, vel, seen, horizon, dt, length, width, n_leaf):  # pragma: no cover - compiled
+    """``leaf_coords`` of ``predict_positions``, in one compiled pass: (H, R, B) columns and rows.
+
+    The same expressions per target (``h * dt * v`` added to the position, ``world.reflect`` as
+    ``fused.reflect_scalar``, ``QuadTree.leaf_xy`` as ``fused.leaf_index``), so the same leaves;
+    numpy's version costs a dozen array operations per horizon step, more than the search itself at
+    the experiments' sizes.
+    """
+    runs, b = pos.shape[0], pos.shape[1]
+    tx = np.empty((horizon, runs, b), dtype=np.int64)
+    ty = np.empty((horizon, runs, b), dtype=np.int64)
+    for h in range(1, horizon + 1):
+        step = h * dt
+        for r in range(runs):
+            for j in range(b):
+                vx, vy = (vel[r, j, 0], vel[r, j, 1]) if seen[r, j] else (0.0, 0.0)
+                x, _ = reflect_scalar(pos[r, j, 0] + step * vx, vx, length)
+                y, _ = reflect_scalar(pos[r, j, 1] + step * vy, vy, width)
+                tx[h - 1, r, j] = leaf_index(x, n_leaf, length)
+                ty[h - 1, r, j] = leaf_index(y, n_leaf, width)
+    return tx, ty
+
+
+def predicted_leaves(state: PlanningState, horizon: int, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Leaf columns and rows of :func:`predict_positions`, each (H, R, B) int64 (compiled)."""
+    tree = state.tree
+    pos = state.beliefs
+    vel = np.zeros_like(pos) if state.velocities is None else state.velocities
+    seen = np.ones(pos.shape[:2], dtype=np.bool_) if state.seen is None else state.seen
+    return _predicted_leaves(
+        pos, vel, seen, horizon, float(dt), float(tree.length), float(tree.width), tree.leaves_per_side
+    )
+
+
 class LookaheadPlanner:
     """Sequential receding-horizon planner (see module docstring)."""
 
@@ -176,5 +212,5 @@ class LookaheadPlanner:
 
     def plan(self, state: PlanningState) -> np.ndarray:
         dt = state.step_seconds if self.dt is None else self.dt
-        predicted = predict_positions(state, self.horizon, dt)
-        return _receding_horizon(*gain_inputs(state, predicted), float(self.discount))
+        leaves = predicted_leaves(state, self.horizon, dt)
+        return _receding_horizon(*gain_inputs(state, leaves), float(self.discount))

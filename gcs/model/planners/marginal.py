@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
+from gcs.model.planners.counts import belief_leaves
 from gcs.model.planners.objective import claim, gain_inputs, marginal_gain
 
 
@@ -62,4 +63,4 @@ class MarginalPlanner:
     name = "marginal"
 
     def plan(self, state: PlanningState) -> np.ndarray:
-        return _greedy(*gain_inputs(state, state.beliefs))
+        return _greedy(*gain_inputs(state, belief_leaves(state)))

@@ -48,12 +48,12 @@ def tree_tables(tree: QuadTree) -> TreeTables:
     return (tree.option_table, tree.node_depth, tree.node_ix, tree.node_iy)
 
 
-def gain_inputs(state: PlanningState, positions: np.ndarray) -> tuple:
-    """The arguments the marginal-gain kernels (``marginal``, ``lookahead``) start with, for the
-    targets at ``positions`` (..., R, B, 2): their leaf columns and rows, the MAVs' nodes, the tree's
-    tables, its per-node resolution, eps and alpha."""
+def gain_inputs(state: PlanningState, leaves: tuple[np.ndarray, np.ndarray]) -> tuple:
+    """The arguments the marginal-gain kernels (``marginal``, ``lookahead``) start with: the targets'
+    leaf columns and rows ``leaves`` (each (..., R, B) int64), the MAVs' nodes, the tree's tables,
+    its per-node resolution, eps and alpha."""
     tree = state.tree
-    tx, ty = leaf_coords(tree, positions)
+    tx, ty = leaves
     nodes = np.ascontiguousarray(state.nodes, dtype=np.int64)
     return tx, ty, nodes, tree_tables(tree), tree.resolution, tree.eps, float(state.alpha)
 
