@@ -6,6 +6,7 @@ Kept apart from the argument parsing so that tests and the benchmark drive it di
 from __future__ import annotations
 
 import argparse
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,28 @@ def _out_dir(out: str) -> Path:
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
     return path
+
+
+def write_outputs(outcome: ExperimentOutcome, out: Path) -> list[Path]:
+    """One experiment's NAME.csv, NAME.png and NAME.md (and fig9_trace.csv), in that order.
+
+    Module level so that a local pool worker can run it: the figures are most of the time spent
+    after the simulations, and the experiments' files are independent of each other.
+    """
+    from gcs.experiments.csvout import write_csv, write_trace_csv
+    from gcs.experiments.figures import draw
+    from gcs.experiments.markdown import write_markdown
+
+    written: list[Path] = []
+    for suffix, writer in ((".csv", write_csv), (".png", draw), (".md", write_markdown)):
+        path = out / f"{outcome.name}{suffix}"
+        writer(outcome, path)
+        written.append(path)
+    if outcome.name == "fig9":
+        path = out / "fig9_trace.csv"
+        write_trace_csv(outcome, path)
+        written.append(path)
+    return written
 
 
 @dataclass
@@ -84,11 +107,11 @@ class Session:
         return runner.local_executor(self.workers)
 
     def run(self) -> list[Path]:
-        """Simulate every setting of the chosen experiments and write their CSV, PNG and Markdown."""
-        from gcs.experiments.csvout import write_csv, write_trace_csv
-        from gcs.experiments.figures import draw
-        from gcs.experiments.markdown import write_markdown
+        """Simulate every setting of the chosen experiments and write their CSV, PNG and Markdown.
 
+        With a local process pool the experiments' files are written by the pool's workers, side by
+        side; otherwise (one worker, or Dask, whose workers may be other machines) here.
+        """
         exps = self.experiments()
         specs: dict[Point, MissionSpec] = {}
         requests: list[tuple[MissionSpec, bool]] = []
@@ -103,19 +126,12 @@ class Session:
         label = f"{self.names[0] if len(self.names) == 1 else 'all'} ({self.settings} settings)"
         with self._executor() as executor, progress_bar(label, runner.total_run_steps(tasks)) as advance:
             results = runner.execute(tasks, executor, advance)
-        written: list[Path] = []
-        for ex in exps:
-            outcome = collect(ex, specs, results)
-            self.outcomes[ex.name] = outcome
-            for suffix, writer in ((".csv", write_csv), (".png", draw), (".md", write_markdown)):
-                path = self.out / f"{ex.name}{suffix}"
-                writer(outcome, path)
-                written.append(path)
-            if ex.name == "fig9":
-                path = self.out / "fig9_trace.csv"
-                write_trace_csv(outcome, path)
-                written.append(path)
-        return written
+            for ex in exps:
+                self.outcomes[ex.name] = collect(ex, specs, results)
+            if isinstance(executor, ProcessPoolExecutor):
+                futures = [executor.submit(write_outputs, o, self.out) for o in self.outcomes.values()]
+                return [path for fut in futures for path in fut.result()]
+        return [path for o in self.outcomes.values() for path in write_outputs(o, self.out)]
 
     def write_report(self, command: str, elapsed: float) -> Path:
         from gcs.experiments.report import write_report
