@@ -49,12 +49,15 @@ LAYER ?= all
 flaky: $(STAMP) system-deps
 	$(BIN)/python bench/flaky.py --runs $(RUNS) --layer $(LAYER)
 
-## make bench: speed measurements (not part of the test suite)
+## make bench: speed measurements (not part of the test suite): the planner and whole offline step tables (ours
+## beside a plain-numpy step), the live table, the timing of `gcs experiments all --runs 100`, and FUZZ_COUNT
+## hostile datagrams (10^5 by default, about 20 s at 5000/s; docs/security.md quotes FUZZ_COUNT=1000000)
+FUZZ_COUNT ?= 100000
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py
 	$(BIN)/python bench/bench_serve.py
 	$(BIN)/python bench/bench_experiments.py --only all
-	$(BIN)/python bench/bench_fuzz.py --count 1000000
+	$(BIN)/python bench/bench_fuzz.py --count $(FUZZ_COUNT)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
-import os
-import platform
 import pstats
 import resource
 import subprocess
@@ -29,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import machine
 
 from gcs.config import load_config
 from gcs.model.planners import PlanningState, make_planner
@@ -106,19 +105,6 @@ def profile_top(steps: int, top: int) -> str:
     lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
     start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
     return "\n".join(lines[start - 1:start + top + 1]).replace(str(HERE.parent) + "/", "")
-
-
-def machine() -> str:
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, load average {load}"
 
 
 def main() -> None:
