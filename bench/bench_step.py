@@ -104,7 +104,7 @@ def profile_top(steps: int, top: int) -> str:
     pstats.Stats(prof, stream=text).sort_stats("tottime").print_stats(top)
     lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
     start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
-    return "\n".join(lines[start - 1:start + top + 1]).replace(str(HERE.parent) + "/", "")
+    return "\n".join(lines[start:start + top + 1]).replace(str(HERE.parent) + "/", "")
 
 
 def main() -> None:
@@ -126,7 +126,7 @@ def main() -> None:
 def planner_table(args: argparse.Namespace) -> None:
     rng = np.random.default_rng(1)
     fast, literal = make_planner("paper"), make_planner("paper-literal")
-    print("Per-step planning time, R = 1 run (median)\n")
+    print(f"Per-step planning time, R = 1 run (median; {machine()})\n")
     print("| (A, B, eps) | literal Algorithm 1 | fast | literal / fast |")
     print("|---|---|---|---|")
     for a, b, eps in CASES:
