@@ -64,7 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         d = a.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         config = d / "named.toml"
-        config.write_text(DEMO.read_text() + "\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n")
+        # under [gcs] itself: appended at the end it would land in the last table ([gcs.failsafe])
+        config.write_text(DEMO.read_text().replace(
+            "[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1))
         logs = d / "gcs"
         stderr = open(d / "gcs.stderr", "w")  # noqa: SIM115 - a file, not a pipe nobody drains during the run
         gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config",
