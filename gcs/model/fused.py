@@ -195,46 +195,64 @@ def _step(  # pragma: no cover - compiled
                 n_depths += 1
         observed_sum = 0.0
         psi_sum = 0.0
-        for j in range(b):
-            # -- observe and score (Eq. 9-11): the deepest MAV whose footprint holds the target
-            x, y = targets[r, j, 0], targets[r, j, 2]
-            lx, ly = leaf_index(x, n_leaf, length), leaf_index(y, n_leaf, width)
-            best = 0
-            viewers = 0
-            for q in range(n_depths):
-                d = depths[q]
-                shift = eps - d
-                k = ((1 << (2 * (d - 1))) - 1) // 3 + ((ly >> shift) << (d - 1)) + (lx >> shift)
-                m = occ[k]
-                if m > 0:
-                    best = d
-                    viewers += m
-            best_depth[r, j] = best
-            if best > 0:
-                observed_sum += 1.0
-                psi_sum += resolution[best]
-                depth_counts[r, best - 1] += 1
-            # -- detect (Eq. 6): a covered target is detected unless every viewer misses
-            hit = best > 0
-            if hit and p_detect.size > 0:
-                hit = miss[r, t, j] < p_detect[viewers]
-            # -- predict with Q-bar (F P F' + Q-bar on the shared 2x2 block), reflect the mean
-            if predict:
-                pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
-                cov[r, j, 0] = pp + (2.0 * tdt * pv + tdt * tdt * vv + tq)
-                cov[r, j, 1] = pv + tdt * vv
-                cov[r, j, 2] = vv + tq
-                mx = mean[r, j, 0] + tdt * mean[r, j, 1]
-                my = mean[r, j, 2] + tdt * mean[r, j, 3]
-                mean[r, j, 0], mean[r, j, 1] = reflect_scalar(mx, mean[r, j, 1], length)
-                mean[r, j, 2], mean[r, j, 3] = reflect_scalar(my, mean[r, j, 3], width)
-            # -- fuse the true detection (tracker._fuse, same expressions, same order)
+        # One loop over the detections: the B targets' true ones (with each target's observation,
+        # prediction, belief and motion around it), then, in MAV order, the false positives, whose
+        # targets' beliefs are then the updated filter means.  One fusion code for both.
+        x = y = zx = zy = 0.0
+        j = 0
+        for e in range(b + (a if fp_rate > 0.0 else 0)):
+            if e < b:
+                j = e
+                # -- observe and score (Eq. 9-11): the deepest MAV whose footprint holds the target
+                x, y = targets[r, j, 0], targets[r, j, 2]
+                lx, ly = leaf_index(x, n_leaf, length), leaf_index(y, n_leaf, width)
+                best = 0
+                viewers = 0
+                for q in range(n_depths):
+                    d = depths[q]
+                    shift = eps - d
+                    k = ((1 << (2 * (d - 1))) - 1) // 3 + ((ly >> shift) << (d - 1)) + (lx >> shift)
+                    m = occ[k]
+                    if m > 0:
+                        best = d
+                        viewers += m
+                best_depth[r, j] = best
+                if best > 0:
+                    observed_sum += 1.0
+                    psi_sum += resolution[best]
+                    depth_counts[r, best - 1] += 1
+                # -- detect (Eq. 6): a covered target is detected unless every viewer misses
+                hit = best > 0
+                if hit and p_detect.size > 0:
+                    hit = miss[r, t, j] < p_detect[viewers]
+                # -- predict with Q-bar (F P F' + Q-bar on the shared 2x2 block), reflect the mean
+                if predict:
+                    pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
+                    cov[r, j, 0] = pp + (2.0 * tdt * pv + tdt * tdt * vv + tq)
+                    cov[r, j, 1] = pv + tdt * vv
+                    cov[r, j, 2] = vv + tq
+                    mx = mean[r, j, 0] + tdt * mean[r, j, 1]
+                    my = mean[r, j, 2] + tdt * mean[r, j, 3]
+                    mean[r, j, 0], mean[r, j, 1] = reflect_scalar(mx, mean[r, j, 1], length)
+                    mean[r, j, 2], mean[r, j, 3] = reflect_scalar(my, mean[r, j, 3], width)
+                if hit:
+                    if noise_sd > 0.0:
+                        zx = x + noise_sd * noise[r, t, j, 0]
+                        zy = y + noise_sd * noise[r, t, j, 1]
+                    else:
+                        zx, zy = x, y
+            else:  # false positive of MAV e - b
+                i = e - b
+                hit = fp_occurs[r, t, i] < fp_rate
+                if hit:
+                    j = np.int64(fp_target[r, t, i] * b)
+                    if j > b - 1:
+                        j = b - 1
+                    box = bounds[nodes[r, i]]
+                    zx = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
+                    zy = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
+            # -- fuse the detection (tracker._fuse, same expressions, same order)
             if hit:
-                if noise_sd > 0.0:
-                    zx = x + noise_sd * noise[r, t, j, 0]
-                    zy = y + noise_sd * noise[r, t, j, 1]
-                else:
-                    zx, zy = x, y
                 if not seen[r, j]:
                     mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
                     cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
@@ -252,72 +270,46 @@ def _step(  # pragma: no cover - compiled
                 mean[r, j, 2] += kp * ey
                 mean[r, j, 3] += kv * ey
                 cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
-            # -- believe: the filter mean, or the first guess outside every footprint (else the last)
-            if seen[r, j]:
-                bx, by = mean[r, j, 0], mean[r, j, 2]
-            else:
-                for g in range(k_guess):
-                    bx = guesses[r, t, j, g, 0] * length
-                    by = guesses[r, t, j, g, 1] * width
-                    if g == k_guess - 1:
-                        break
-                    gx, gy = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
-                    inside = False
-                    for q in range(n_depths):
-                        d = depths[q]
-                        shift = eps - d
-                        k = ((1 << (2 * (d - 1))) - 1) // 3 + ((gy >> shift) << (d - 1)) + (gx >> shift)
-                        if occ[k] > 0:
-                            inside = True
+            if e < b:
+                # -- believe: the filter mean, or the first guess outside every footprint (else the last)
+                if seen[r, j]:
+                    bx, by = mean[r, j, 0], mean[r, j, 2]
+                else:
+                    for g in range(k_guess):
+                        bx = guesses[r, t, j, g, 0] * length
+                        by = guesses[r, t, j, g, 1] * width
+                        if g == k_guess - 1:
                             break
-                    if not inside:
-                        break
-            beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-            leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
-            # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
-            vx, vy = targets[r, j, 1], targets[r, j, 3]
-            px = x + world_sd * world[r, tw, j, 0]
-            nvx = vx + world_sd * world[r, tw, j, 1]
-            py = y + world_sd * world[r, tw, j, 2]
-            nvy = vy + world_sd * world[r, tw, j, 3]
-            px += dt * vx
-            py += dt * vy
-            targets[r, j, 0], targets[r, j, 1] = reflect_scalar(px, nvx, length)
-            targets[r, j, 2], targets[r, j, 3] = reflect_scalar(py, nvy, width)
+                        gx, gy = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
+                        inside = False
+                        for q in range(n_depths):
+                            d = depths[q]
+                            shift = eps - d
+                            k = ((1 << (2 * (d - 1))) - 1) // 3 + ((gy >> shift) << (d - 1)) + (gx >> shift)
+                            if occ[k] > 0:
+                                inside = True
+                                break
+                        if not inside:
+                            break
+                beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
+                leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
+                # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
+                vx, vy = targets[r, j, 1], targets[r, j, 3]
+                px = x + world_sd * world[r, tw, j, 0]
+                nvx = vx + world_sd * world[r, tw, j, 1]
+                py = y + world_sd * world[r, tw, j, 2]
+                nvy = vy + world_sd * world[r, tw, j, 3]
+                px += dt * vx
+                py += dt * vy
+                targets[r, j, 0], targets[r, j, 1] = reflect_scalar(px, nvx, length)
+                targets[r, j, 2], targets[r, j, 3] = reflect_scalar(py, nvy, width)
+            elif hit:
+                bx, by = mean[r, j, 0], mean[r, j, 2]
+                beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
+                leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
         upsilon[r] += observed_sum
         psi[r] += psi_sum
         cost[r] += mav_cost
-        # -- false positives, in MAV order after every true detection; their targets' beliefs are
-        #    then the updated filter means
-        if fp_rate > 0.0:
-            for i in range(a):
-                if fp_occurs[r, t, i] < fp_rate:
-                    j = np.int64(fp_target[r, t, i] * b)
-                    if j > b - 1:
-                        j = b - 1
-                    box = bounds[nodes[r, i]]
-                    zx = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
-                    zy = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
-                    if not seen[r, j]:
-                        mean[r, j, 0], mean[r, j, 1], mean[r, j, 2], mean[r, j, 3] = zx, 0.0, zy, 0.0
-                        cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = p0, 0.0, v0
-                        seen[r, j] = True
-                    pp, pv, vv = cov[r, j, 0], cov[r, j, 1], cov[r, j, 2]
-                    if not (pp == m_pp and pv == m_pv and vv == m_vv):
-                        s = pp + u
-                        m_pp, m_pv, m_vv = pp, pv, vv
-                        kp, kv = pp / s, pv / s
-                        n_pp, n_pv, n_vv = pp * u / s, pv * u / s, vv - pv * pv / s
-                    ex = zx - mean[r, j, 0]
-                    ey = zy - mean[r, j, 2]
-                    mean[r, j, 0] += kp * ex
-                    mean[r, j, 1] += kv * ex
-                    mean[r, j, 2] += kp * ey
-                    mean[r, j, 3] += kv * ey
-                    cov[r, j, 0], cov[r, j, 1], cov[r, j, 2] = n_pp, n_pv, n_vv
-                    bx, by = mean[r, j, 0], mean[r, j, 2]
-                    beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-                    leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
         for i in range(a):
             occ[nodes[r, i]] -= 1
             at_depth[node_depth[nodes[r, i]]] -= 1
