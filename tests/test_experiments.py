@@ -15,6 +15,7 @@ from matplotlib import image as mpimg
 
 from gcs.cli import main as gcs_main
 from gcs.experiments import claims as cl
+from gcs.experiments.csvout import OUTPUTS, PARAMETERS
 from gcs.experiments.grids import NAMES, GridPoint, build
 from gcs.experiments.outcomes import ExperimentOutcome, SettingOutcome
 from gcs.experiments.runner import Base
@@ -60,7 +61,8 @@ def check_csv(path: Path, settings: int, runs: int) -> list[dict[str, str]]:
     # the columns a reader relies on, spelled here independently of gcs/experiments/csvout.py on purpose
     required = ("experiment planner mavs targets alpha depth steps noise start seed run g upsilon psi cost a_metric "
                 "obs_d1 unobserved").split()
-    for col in required:
+    # and every parameter and outcome column the module declares
+    for col in (*required, *PARAMETERS, *OUTPUTS):
         assert col in header, col
     for row in rows:
         assert row.keys() == set(header) and None not in row

@@ -31,7 +31,8 @@ import numba
 import numpy as np
 
 from gcs.model.planners.base import PlanningState
-from gcs.model.planners.objective import claim, leaf_coords
+from gcs.model.fused import leaf_index, reflect_scalar
+from gcs.model.planners.objective import claim, gain_inputs
 from vehicles.core.world import reflect
 
 HORIZON = 3
@@ -43,15 +44,13 @@ def _receding_horizon(
     tx: np.ndarray,  # (H, R, B) leaf columns of the predicted positions at t+1..t+H
     ty: np.ndarray,
     nodes: np.ndarray,  # (R, A)
-    options: np.ndarray,  # (kappa, 14)
-    node_depth: np.ndarray,
-    node_ix: np.ndarray,
-    node_iy: np.ndarray,
+    tables: tuple,  # objective.tree_tables
     resolution: np.ndarray,
     eps: int,
     alpha: float,
     discount: float,
 ) -> np.ndarray:
+    options, node_depth = tables[0], tables[1]
     horizon, runs, b = tx.shape
     mavs = nodes.shape[1]
     kappa = options.shape[0]
@@ -140,18 +139,7 @@ def _receding_horizon(
                         top = f
                         choice = c
                 path[h] = choice
-                claim(
-                    choice,
-                    tx[h - 1, run],
-                    ty[h - 1, run],
-                    value[h - 1],
-                    node_depth,
-                    node_ix,
-                    node_iy,
-                    resolution,
-                    eps,
-                    alpha,
-                )
+                claim(choice, tx[h - 1, run], ty[h - 1, run], value[h - 1], tables, resolution, eps, alpha)
             out[run, i] = path[1]
             # ---- clean the node -> slot maps for the next MAV
             for h in range(horizon + 1):
@@ -175,6 +163,41 @@ def predict_positions(state: PlanningState, horizon: int, dt: float = 1.0) -> np
     return out
 
 
+@numba.njit(cache=True)
+def _predicted_leaves(pos, vel, seen, horizon, dt, length, width, n_leaf):  # pragma: no cover - compiled
+    """``leaf_coords`` of ``predict_positions``, in one compiled pass: (H, R, B) columns and rows.
+
+    The same expressions per target (``h * dt * v`` added to the position, ``world.reflect`` as
+    ``fused.reflect_scalar``, ``QuadTree.leaf_xy`` as ``fused.leaf_index``), so the same leaves;
+    numpy's version costs a dozen array operations per horizon step, more than the search itself at
+    the experiments' sizes.
+    """
+    runs, b = pos.shape[0], pos.shape[1]
+    tx = np.empty((horizon, runs, b), dtype=np.int64)
+    ty = np.empty((horizon, runs, b), dtype=np.int64)
+    for h in range(1, horizon + 1):
+        step = h * dt
+        for r in range(runs):
+            for j in range(b):
+                vx, vy = (vel[r, j, 0], vel[r, j, 1]) if seen[r, j] else (0.0, 0.0)
+                x, _ = reflect_scalar(pos[r, j, 0] + step * vx, vx, length)
+                y, _ = reflect_scalar(pos[r, j, 1] + step * vy, vy, width)
+                tx[h - 1, r, j] = leaf_index(x, n_leaf, length)
+                ty[h - 1, r, j] = leaf_index(y, n_leaf, width)
+    return tx, ty
+
+
+def predicted_leaves(state: PlanningState, horizon: int, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Leaf columns and rows of :func:`predict_positions`, each (H, R, B) int64 (compiled)."""
+    tree = state.tree
+    pos = state.beliefs
+    vel = np.zeros_like(pos) if state.velocities is None else state.velocities
+    seen = np.ones(pos.shape[:2], dtype=np.bool_) if state.seen is None else state.seen
+    return _predicted_leaves(
+        pos, vel, seen, horizon, float(dt), float(tree.length), float(tree.width), tree.leaves_per_side
+    )
+
+
 class LookaheadPlanner:
     """Sequential receding-horizon planner (see module docstring)."""
 
@@ -188,19 +211,6 @@ class LookaheadPlanner:
         self.horizon, self.discount, self.dt = horizon, discount, dt
 
     def plan(self, state: PlanningState) -> np.ndarray:
-        tree = state.tree
         dt = state.step_seconds if self.dt is None else self.dt
-        tx, ty = leaf_coords(tree, predict_positions(state, self.horizon, dt))
-        return _receding_horizon(
-            tx,
-            ty,
-            np.ascontiguousarray(state.nodes, dtype=np.int64),
-            tree.option_table,
-            tree.node_depth,
-            tree.node_ix,
-            tree.node_iy,
-            tree.resolution,
-            tree.eps,
-            float(state.alpha),
-            float(self.discount),
-        )
+        leaves = predicted_leaves(state, self.horizon, dt)
+        return _receding_horizon(*gain_inputs(state, leaves), float(self.discount))
