@@ -228,6 +228,14 @@ class GcsConfig(BaseModel):
     separation_m: float = Field(3.0, gt=0, description="no two vehicles closer than this")
     vertical_spacing_m: float = Field(4.0, gt=0, description="altitude between the layers of vehicles")
     spread_m: float = Field(4.0, ge=0, description="radius of the per-vehicle offsets around a node centre")
+    # issue 15: "layers" = one altitude layer per vehicle (fleets of a few); "cells" = a column of its
+    # own inside the node's cell for each vehicle there, a few transit layers shared (hundreds)
+    deconfliction: Literal["layers", "cells"] = Field(
+        "layers", description="how vehicles are kept apart: an altitude layer each, or columns in the cell")
+    transit_layers: int = Field(3, ge=1, le=32, description="cells: altitudes (vertical_spacing_m apart) above "
+                                "a level that horizontal legs share")
+    column_pitch_m: float | None = Field(None, gt=0, description="cells: distance between the columns of one "
+                                         "node; None = separation_m")
     ceiling_m: float = Field(120.0, gt=0, description="no command above this (relative to home)")
     min_altitude_m: float = Field(5.0, ge=0, description="no command below this while flying the plan")
     geofence_margin_m: float = Field(0.0, ge=0, description="fence = region grown by this margin")
@@ -313,6 +321,11 @@ def check_envelope(cfg: Config) -> None:
     from gcs.config import ConfigError
 
     g = cfg.gcs
+    if g.deconfliction == "cells":
+        problems = cells_problems(cfg) + _stream_problems(g)
+        if problems:
+            raise ConfigError("\n".join(problems))
+        return
     tree = cfg.tree_geometry()
     a = cfg.mission.mavs
     top = float(tree.altitude[0]) + (a - 1) * g.vertical_spacing_m
@@ -353,10 +366,65 @@ def check_envelope(cfg: Config) -> None:
         )
     if g.takeoff_altitude_m + stack > g.ceiling_m:
         problems.append(f"gcs.takeoff_altitude_m = {g.takeoff_altitude_m}: the take-off layers exceed the ceiling")
-    if g.setpoint_expiry_s * g.setpoint_hz < 2:
-        problems.append(
-            f"gcs.setpoint_expiry_s = {g.setpoint_expiry_s}: shorter than two setpoint periods at "
-            f"gcs.setpoint_hz = {g.setpoint_hz}, so a stream would expire between two renewals"
-        )
+    problems += _stream_problems(g)
     if problems:
         raise ConfigError("\n".join(problems))
+
+
+def _stream_problems(g: GcsConfig) -> list[str]:
+    if g.setpoint_expiry_s * g.setpoint_hz < 2:
+        return [f"gcs.setpoint_expiry_s = {g.setpoint_expiry_s}: shorter than two setpoint periods at "
+                f"gcs.setpoint_hz = {g.setpoint_hz}, so a stream would expire between two renewals"]
+    return []
+
+
+def column_pitch(g: GcsConfig) -> float:
+    """The distance between two columns of one node (cells)."""
+    return g.column_pitch_m if g.column_pitch_m is not None else g.separation_m
+
+
+def cells_problems(cfg: Config) -> list[str]:
+    """Why the cells (``gcs.deconfliction = "cells"``) cannot keep this fleet apart in this field.
+
+    Columns of one node are ``column_pitch_m`` apart, columns of two nodes at least the grid
+    clearance (:func:`gcs.mission.deconflict.grid_clearance`); transit layers sit above a level and
+    below the next one, the root's under the ceiling; the take-off altitude under the leaves.
+    """
+    import numpy as np
+
+    from gcs.mission.deconflict import cell_grid, grid_clearance
+
+    g = cfg.gcs
+    tree = cfg.tree_geometry()
+    a = cfg.mission.mavs
+    pitch = column_pitch(g)
+    sep = g.separation_m
+    levels = np.unique(tree.altitude)
+    transit = g.transit_layers * g.vertical_spacing_m
+    problems = []
+    if pitch < sep:
+        problems.append(f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m = {sep}")
+    if g.vertical_spacing_m < sep:
+        problems.append(f"gcs.vertical_spacing_m = {g.vertical_spacing_m}: transit layers closer than "
+                        f"gcs.separation_m = {sep}")
+    top = float(levels[-1]) + transit
+    if top > g.ceiling_m:
+        problems.append(f"gcs.ceiling_m = {g.ceiling_m}: the root's altitude {levels[-1]:.1f} m plus "
+                        f"{g.transit_layers} transit layers x gcs.vertical_spacing_m = {top:.1f} m is above the ceiling")
+    gap = float(np.diff(levels).min()) if len(levels) > 1 else math.inf
+    if transit + sep > gap:
+        problems.append(f"gcs.transit_layers = {g.transit_layers}: {transit:.1f} m of transit layers plus the "
+                        f"separation do not fit the {gap:.1f} m between two tree levels")
+    if float(tree.z0) < g.min_altitude_m:
+        problems.append(f"gcs.min_altitude_m = {g.min_altitude_m}: the leaves' altitude z0 = {tree.z0:.1f} m is "
+                        "below the minimum")
+    if g.takeoff_altitude_m + sep > float(tree.z0):
+        problems.append(f"gcs.takeoff_altitude_m = {g.takeoff_altitude_m}: not gcs.separation_m = {sep} under "
+                        f"the leaves' altitude z0 = {tree.z0:.1f} m")
+    leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
+    clearance = grid_clearance(leaf_side, cell_grid(a, pitch))
+    if clearance < sep:
+        problems.append(f"mission.mavs = {a}: {a} columns {pitch} m apart in a {leaf_side:.1f} m leaf cell leave "
+                        f"columns of two nodes {clearance:.1f} m apart, less than gcs.separation_m = {sep} (a "
+                        "larger leaf cell, a smaller gcs.column_pitch_m and gcs.separation_m, or fewer vehicles)")
+    return problems

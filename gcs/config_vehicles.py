@@ -98,6 +98,9 @@ class EmulatorConfig(Section):
     spawn_spacing: float = Field(
         5.0, ge=0.0, le=1000.0, description="vehicles stand in a row, this far apart (m)"
     )
+    spawn_row: int | None = Field(
+        None, ge=1, description="vehicles per row (rows spawn_spacing apart northwards); None = one row"
+    )
 
     @model_validator(mode="after")
     def _battery_order(self) -> EmulatorConfig:

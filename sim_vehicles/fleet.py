@@ -94,13 +94,18 @@ def ceiling_of(cfg: Config) -> float:
 
 
 def homes_of(cfg: Config, count: int) -> np.ndarray:
-    """(count, 3) take-off points: a row eastwards from the spawn point (default: region centre)."""
+    """(count, 3) take-off points: rows eastwards from the spawn point (default: region centre).
+
+    One row unless ``emulator.spawn_row`` says how many stand in a row: a fleet of hundreds then
+    fits the field as a block, every take-off column ``spawn_spacing`` from its neighbours."""
     emu = cfg.emulator
     x0 = emu.spawn_x if emu.spawn_x is not None else cfg.region.length / 2.0
     y0 = emu.spawn_y if emu.spawn_y is not None else cfg.region.width / 2.0
     homes = np.zeros((count, 3))
-    homes[:, 0] = x0 + emu.spawn_spacing * np.arange(count)
-    homes[:, 1] = y0
+    row = emu.spawn_row or max(count, 1)
+    i = np.arange(count)
+    homes[:, 0] = x0 + emu.spawn_spacing * (i % row)
+    homes[:, 1] = y0 + emu.spawn_spacing * (i // row)
     return homes
 
 

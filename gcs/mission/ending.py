@@ -41,7 +41,7 @@ def begin_descent(m: Mission) -> list[int]:
             p = m.commander.commanded(s)
         p = np.array(p, dtype=float)
         start.append(p.copy())
-        p[2] = min(p[2], m.g.takeoff_altitude_m + m.slot[s] * m.g.vertical_spacing_m)
+        p[2] = min(p[2], m.takeoff_altitude(s))
         target.append(p)
     for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
         if s not in flying:

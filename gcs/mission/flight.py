@@ -33,7 +33,7 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.mission.command import Commander
-from gcs.mission.deconflict import hover_points, slot_offsets
+from gcs.mission.deconflict import assign_columns, cell_grid, column_points, hover_points, slot_offsets, waved_transition
 from gcs.mission.ending import finish
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
@@ -92,6 +92,7 @@ class Mission(OperatorCommands, SafetyTick):
         fleet.detection_handlers.append(self.buffer.feed)
         self.vehicles: list[Vehicle] = []  # in slot order
         self.slot: dict[int, int] = {}
+        self.columns: dict[int, tuple[int, int]] = {}  # cells: sysid -> (node, column) of its last move
         self.nodes: dict[int, int] = {}  # sysid -> current (assigned) node
         self.in_plan: set[int] = set()
         self.out_of_plan: dict[int, str] = {}  # sysid -> why it left the plan
@@ -278,8 +279,7 @@ class Mission(OperatorCommands, SafetyTick):
         self.set_phase("arming")
         await asyncio.gather(*(v.arm() for v in self.vehicles))
         self.set_phase("taking off")
-        spacing = self.g.vertical_spacing_m
-        alts = {v.sysid: self.g.takeoff_altitude_m + self.slot[v.sysid] * spacing for v in self.vehicles}
+        alts = {v.sysid: self.takeoff_altitude(v.sysid) for v in self.vehicles}
         guard = TakeoffGuard({s: ClimbLimits(a, self.g.takeoff_margin_m, self.g.ceiling_m) for s, a in alts.items()})
         by_sysid = {v.sysid: v for v in self.vehicles}
         await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
@@ -389,8 +389,7 @@ class Mission(OperatorCommands, SafetyTick):
             self.set_phase(f"step {self.step + 1}/{self.cfg.mission.steps}: resumed")
 
     def _report(self, t: int, alpha: float, plan: list[int], current: np.ndarray, out) -> StepReport:
-        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
-        points = hover_points(self.tree, [int(k) for k in out.nodes], [self.slot[s] for s in plan], offsets)
+        points = self.hover(plan, [int(k) for k in out.nodes])
         tracker = self.planner.tracker
         return StepReport(
             step=t, alpha=alpha, planner=self.cfg.planner.name, sysids=list(plan), nodes=current.copy(),
@@ -400,8 +399,33 @@ class Mission(OperatorCommands, SafetyTick):
             believed_observed=out.believed_observed,
         )
 
-    def lattices(self, sysids: list[int]) -> list[np.ndarray]:
-        """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots)."""
+    def takeoff_altitude(self, sysid: int) -> float:
+        """Layers: slot i takes off i spacings higher; cells: all at one altitude, each in its spawn column."""
+        if self.g.deconfliction == "cells":
+            return self.g.takeoff_altitude_m
+        return self.g.takeoff_altitude_m + self.slot[sysid] * self.g.vertical_spacing_m
+
+    def hover(self, plan: list[int], nodes: list[int], commit: bool = False) -> np.ndarray:
+        """(n, 3) hover points of ``plan`` at ``nodes`` (see gcs/mission/deconflict.py); ``commit``
+        (cells): the columns are taken, so the next move knows who stays where."""
+        if self.g.deconfliction == "layers":
+            offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
+            return hover_points(self.tree, nodes, [self.slot[s] for s in plan], offsets)
+        from gcs.config_gcs import column_pitch
+
+        grid = cell_grid(len(self.vehicles), column_pitch(self.g))
+        old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
+        cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
+        if commit:
+            self.columns.update({s: (int(k), int(c)) for s, k, c in zip(plan, nodes, cols)})
+        return column_points(self.tree, np.asarray(nodes), cols, grid)
+
+    def lattices(self, sysids: list[int]) -> list[np.ndarray] | None:
+        """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots).
+
+        Cells: none (no regroup; the columns keep the vehicles apart)."""
+        if self.g.deconfliction == "cells":
+            return None
         levels = np.unique(self.tree.altitude)
         return [levels + self.slot[s] * self.g.vertical_spacing_m for s in sysids]
 
@@ -416,14 +440,21 @@ class Mission(OperatorCommands, SafetyTick):
         plan = sorted(s for s in self.in_plan if self.alive(s))
         if not plan:
             raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
-        offsets = slot_offsets(len(self.vehicles), self.g.spread_m, self.g.vertical_spacing_m)
-        target = hover_points(self.tree, [nodes[s] for s in plan], [self.slot[s] for s in plan], offsets)
+        target = self.hover(plan, [nodes[s] for s in plan], commit=True)
         start = []
         for s in plan:
             p = self.position(s)
             start.append(p if p is not None and np.all(np.isfinite(p)) else self.commander.commanded(s))
+        stages = None
+        if self.g.deconfliction == "cells":
+            stages, ordered = waved_transition(np.array(start, dtype=float), target, self.g.transit_layers,
+                                               self.g.vertical_spacing_m, self.g.separation_m)
+            self.record("waves", step=self.step, stages=len(stages), ordered=ordered)
+            if not ordered:
+                log.warning("cells: the column precedences of this move could not all be met; "
+                            "the safety layer holds whoever would come too close")
         self.move = Move(plan, np.array(start, dtype=float), target, self.g.arrive_tolerance_m,
-                         self.vclock.wall(self.g.step_timeout_s), self.clock(), self.lattices(plan))
+                         self.vclock.wall(self.g.step_timeout_s), self.clock(), self.lattices(plan), stages)
         self.move_done = False
 
     async def _move(self, nodes: dict[int, int]) -> None:

@@ -64,20 +64,30 @@ class Move:
     """Fly ``sysids`` from ``start`` (measured, (n, 3)) to ``target`` ((n, 3)) through the phases."""
 
     def __init__(self, sysids: list[int], start: np.ndarray, target: np.ndarray, tol: float,
-                 phase_timeout: float, now: float, lattices: list[np.ndarray] | None = None) -> None:
+                 phase_timeout: float, now: float, lattices: list[np.ndarray] | None = None,
+                 stages: list[tuple[str, np.ndarray]] | None = None) -> None:
+        """``stages`` (name, (n, 3)) replace the three phases after the regroup (the cells'
+        waves, :func:`gcs.mission.deconflict.waved_transition`); by default climb, across, descend."""
         self.sysids = list(sysids)
         self.tol, self.phase_timeout = tol, phase_timeout
         regroup = regroup_points(start, lattices, tol)
-        climb, across, descend = transition(regroup, np.asarray(target, dtype=float).reshape(-1, 3))
-        self.waypoints = np.stack([regroup, climb, across, descend])  # (4, n, 3)
+        if stages is None:
+            climb, across, descend = transition(regroup, np.asarray(target, dtype=float).reshape(-1, 3))
+            stages = [("climb", climb), ("across", across), ("descend", descend)]
+        self.labels = [Phase.REGROUP] + [Phase[name.upper()] for name, _ in stages]
+        self.waypoints = np.stack([regroup] + [np.asarray(p, dtype=float).reshape(-1, 3) for _, p in stages])
         self.index = {s: i for i, s in enumerate(self.sysids)}
         self.active: set[int] = set(self.sysids)
-        self.phase = Phase.REGROUP
+        self.stage = 0
         self.since = now
         self.dropped: list[tuple[int, str]] = []
 
+    @property
+    def phase(self) -> Phase:
+        return self.labels[self.stage] if self.stage < len(self.labels) else Phase.DONE
+
     def waypoint(self, sysid: int, phase: Phase | None = None) -> np.ndarray:
-        k = min(int(self.phase if phase is None else phase), int(Phase.DESCEND))
+        k = min(self.stage, len(self.labels) - 1) if phase is None else self.labels.index(phase)
         return self.waypoints[k, self.index[sysid]]
 
     def leave(self, sysid: int) -> None:
@@ -89,12 +99,21 @@ class Move:
             return False
         return bool(np.linalg.norm(np.asarray(position) - self.waypoint(sysid)) <= self.tol)
 
+    def _late(self, positions: dict[int, np.ndarray | None]) -> list[int]:
+        """The active vehicles not yet at their waypoint of this stage (one vectorised test for all)."""
+        ids = sorted(self.active)
+        p = np.array([positions.get(s) if positions.get(s) is not None else (np.nan,) * 3 for s in ids], dtype=float)
+        w = self.waypoints[self.stage, [self.index[s] for s in ids]]
+        with np.errstate(invalid="ignore"):
+            ok = np.linalg.norm(p.reshape(-1, 3) - w, axis=1) <= self.tol  # NaN: never arrived
+        return [s for s, k in zip(ids, ok) if not k]
+
     def tick(self, now: float, positions: dict[int, np.ndarray | None]) -> MoveTick:
         dropped: list[tuple[int, str]] = []
-        while self.phase < Phase.DONE and self.active:
-            late = [s for s in sorted(self.active) if not self.arrived(s, positions.get(s))]
+        while self.stage < len(self.labels) and self.active:
+            late = self._late(positions)
             if not late:
-                self.phase = Phase(self.phase + 1)
+                self.stage += 1
                 self.since = now
                 continue
             if now - self.since > self.phase_timeout:
@@ -105,5 +124,5 @@ class Move:
                 continue
             break
         self.dropped += dropped
-        done = self.phase >= Phase.DONE or not self.active
+        done = self.stage >= len(self.labels) or not self.active
         return MoveTick({s: self.waypoint(s).copy() for s in sorted(self.active)}, dropped, self.phase, done)
