@@ -1,20 +1,24 @@
-"""Bench: ``gcs serve`` flying 50 emulated vehicles at 10 Hz telemetry, real processes on loopback.
+"""Bench: ``gcs serve`` flying 50 to 500 emulated vehicles, real processes on loopback, in real time.
 
-Measures what a field operator needs to know before trusting one Python process with a fleet:
+What a field operator needs to know before trusting one Python process with a fleet, per fleet size:
 
-* tick latency -- from the last detection taken into a step to the setpoints of the new plan
-  leaving the socket (and, separately, from the end of the observation window, i.e. the pure
-  tracker + planner + deconfliction + encode + send cost), p50 and p99 over the steps;
-* messages per second the GCS handled (received and decoded, sent);
-* CPU of each process (GCS and emulator) while the plan is flown.
+* setpoints-out latency -- from the end of a step's observation window to the first setpoints of
+  the new plan leaving the socket (tracker + planner + deconfliction + encode + send), and from the
+  last detection taken into the step, p50 and p99 over the steps;
+* messages per second the GCS received (decoded) and sent;
+* CPU of each process (GCS and emulator, psutil, children included), in % of one core;
+* dropped frames: sent by the emulator but not decoded by the GCS (the kernel's UDP drops of the
+  GCS socket, ``/proc/net/udp``, are shown beside);
+* the emulator's real-time factor (simulated seconds per wall second; 1.0 = it keeps up).
 
-The field is the paper's 4 km x 4 km (depth 5, root at 2048 m) so that 50 vehicles fit the
-deconfliction envelope (50 altitude layers 2 m apart under the 128 m leaves); the ceiling is raised
-accordingly -- this is a load test, not a flight plan.  Steps use the ``period`` policy (plan every
-2 s) so the load does not depend on how far the vehicles fly.  The emulator runs at --speedup 1:
-real time, so 10 Hz telemetry is 10 Hz on the wall clock.
+The field is real: the demo's 360 m x 360 m square under a 120 m ceiling, with a 120 deg camera and
+a depth-3 tree (root at 104 m, 16 leaves of 90 m at 26 m).  It fits hundreds of vehicles with
+``gcs.deconfliction = "cells"`` (a column each in the node's cell, 1.8 m apart for a 1.2 m
+separation and 0.3 m arrival tolerance, six shared
+transit layers 2.5 m apart; gcs/mission/deconflict.py).  The vehicles spawn as a block, 25 to a row, 3 m
+apart.  Telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz per vehicle; ``period`` steps (4 s).
 
-    .venv/bin/python bench/bench_serve.py [--vehicles 50] [--steps 20] [--out results/bench_serve.json]
+    .venv/bin/python bench/bench_serve.py [--vehicles 50 100 200 500] [--steps 8] [--out results/bench_serve.json]
 """
 
 from __future__ import annotations
@@ -31,54 +35,104 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
-TICK = os.sysconf("SC_CLK_TCK")
 
 CONFIG = """
 [region]
-length = 4096.0
-width = 4096.0
+length = 360.0
+width = 360.0
 [camera]
-fov_deg = 90.0
+fov_deg = 120.0
 [tree]
-depth = 5
+depth = 3
 [targets]
 count = {targets}
-speed = 5.0
+speed = 3.0
 [sensor]
 noise = 1.0
 [mission]
 mavs = {vehicles}
 steps = {steps}
-step_seconds = 2.0
+step_seconds = 4.0
 [simulation]
 seed = 3
 [emulator]
 world_hz = 20.0
-telemetry_hz = 10.0
+telemetry_hz = 5.0
 detection_hz = 2.0
-spawn_spacing = 5.0
-ceiling = 2500.0
+spawn_x = 140.0
+spawn_y = 140.0
+spawn_spacing = 3.0
+spawn_row = 25
+max_speed_xy = 12.0
+max_speed_up = 8.0
+max_speed_down = 4.0
+ceiling = 120.0
+offboard_loss_timeout = 5.0
 [gcs]
+deconfliction = "cells"
+separation_m = 1.2
+vertical_spacing_m = 2.5
+transit_layers = 6
 step_policy = "period"
-period_s = 2.0
+period_s = 4.0
 settle_s = 0.5
-step_timeout_s = 5.0
-takeoff_altitude_m = 5.0
-vertical_spacing_m = 2.0
-separation_m = 1.5
-spread_m = 20.0
-ceiling_m = 2200.0
-link_timeout_s = 3.0
-wait_timeout_s = 90.0
-telemetry_hz = 10.0
+step_timeout_s = 60.0
+arrive_tolerance_m = 0.3
+takeoff_altitude_m = 10.0
+ceiling_m = 120.0
+min_altitude_m = 5.0
+link_timeout_s = 5.0
+wait_timeout_s = 300.0
+telemetry_hz = 5.0
+setpoint_hz = 5.0
+setpoint_expiry_s = 2.0
+[gcs.failsafe]
+on_gcs_loss = "land"
+gcs_loss_timeout_s = 30.0
+on_offboard_loss = "hold"
+offboard_loss_timeout_s = 5.0
+on_fence_breach = "hold"
+on_mismatch = "fix"
 """
 
 
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
+class Cpu:
+    """CPU seconds of a process and its children, read through psutil."""
+
+    def __init__(self, pid: int) -> None:
+        self.proc = psutil.Process(pid)
+        self.last = 0.0
+
+    def seconds(self) -> float:
+        total = 0.0
+        try:
+            procs = [self.proc, *self.proc.children(recursive=True)]
+        except psutil.NoSuchProcess:
+            return self.last
+        for p in procs:
+            try:
+                t = p.cpu_times()
+            except psutil.NoSuchProcess:
+                continue
+            total += t.user + t.system
+        self.last = total
+        return total
+
+
+def udp_drops(port: int) -> int | None:
+    """The kernel's receive drops of the UDP socket bound to ``port`` (last column of /proc/net/udp)."""
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        f = line.split()
+        if int(f[1].split(":")[1], 16) == port:
+            return int(f[-1])
+    return None
 
 
 def records(path: Path, kind: str) -> list[dict]:
@@ -95,90 +149,139 @@ def records(path: Path, kind: str) -> list[dict]:
     return out
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--vehicles", type=int, default=50)
-    ap.add_argument("--targets", type=int, default=20)
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
-    args = ap.parse_args()
+def pct(a: np.ndarray, q: float) -> float | None:
+    return 1e3 * float(np.percentile(a, q)) if a.size else None
 
-    work = Path(tempfile.mkdtemp(prefix="bench-serve-"))
+
+def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
+    """One fleet size: start both processes, measure from the first step to the last, land, collect."""
+    work = Path(tempfile.mkdtemp(prefix=f"bench-serve-{vehicles}-"))
     cfg = work / "bench.toml"
-    cfg.write_text(CONFIG.format(vehicles=args.vehicles, steps=args.steps, targets=args.targets))
+    cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps, targets=targets))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
-                            "--log-dir", str(work / "gcs"), "--status", "off"],
-                           stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"), text=True, env=env)  # noqa: SIM115
+    prof = ["-m", "cProfile", "-o", str(profile)] if profile else []
+    gcs_cmd = [sys.executable, *prof, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
+               "--log-dir", str(work / "gcs"), "--status", "off"]
+    gcs = subprocess.Popen(gcs_cmd, stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"),  # noqa: SIM115
+                           text=True, env=env)
     port = int(re.search(r"listening on udp [\d.]+:(\d+)", gcs.stdout.readline()).group(1))
-    emu = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(args.vehicles),
+    emu = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(vehicles),
                             "--config", str(cfg), "--speedup", "1", "--out", f"127.0.0.1:{port}",
                             "--stats", str(work / "emu-stats.json")],
                            stdout=open(work / "emu.out", "w"), stderr=subprocess.STDOUT, env=env)  # noqa: SIM115
     mission = work / "gcs" / "mission.jsonl"
-    t_start = cpu0 = None
+    cpu = (Cpu(gcs.pid), Cpu(emu.pid))
+    t_start = cpu0 = drops0 = None
+    drops1 = None
     try:
-        deadline = time.monotonic() + 60 + 5 * args.steps
+        deadline = time.monotonic() + 600 + 60 * steps
         while time.monotonic() < deadline and gcs.poll() is None:
-            if t_start is None and records(mission, "step"):
+            flown = len(records(mission, "step"))
+            if t_start is None and flown:
                 t_start = time.monotonic()
-                cpu0 = (cpu_seconds(gcs.pid), cpu_seconds(emu.pid))
-            if len(records(mission, "step")) >= args.steps:
+                cpu0 = tuple(c.seconds() for c in cpu)
+                drops0 = udp_drops(port)
+            if flown >= steps:
                 break
-            time.sleep(0.2)
+            time.sleep(0.5)
         t_end = time.monotonic()
-        cpu1 = (cpu_seconds(gcs.pid), cpu_seconds(emu.pid))
+        cpu1 = tuple(c.seconds() for c in cpu)
+        drops1 = udp_drops(port)
         gcs.send_signal(signal.SIGINT)  # steps done: land (the landing is not part of the measurement)
-        gcs.wait(120)
+        gcs.wait(300)
     finally:
         if gcs.poll() is None:
             gcs.kill()
         emu.send_signal(signal.SIGINT)
-        emu.wait(30)
+        try:
+            emu.wait(60)
+        except subprocess.TimeoutExpired:
+            emu.kill()
     if t_start is None:
-        print(f"no step was flown; see {work}", file=sys.stderr)
-        return 1
+        end = records(mission, "end")
+        why = end[-1].get("reason", "")[:500] if end else "no end record"
+        raise RuntimeError(f"{vehicles} vehicles: no step was flown ({why}); see {work}")
     wall = t_end - t_start
     summary = json.loads((work / "gcs" / "summary.json").read_text())
     lat = records(mission, "latency")
     det = np.array([r["detection_to_setpoints_s"] for r in lat if r["detection_to_setpoints_s"] is not None])
     close = np.array([r["close_to_setpoints_s"] for r in lat])
     plan = np.array([r["plan_s"] for r in lat])
-    steps = records(mission, "step")
-    elapsed = steps[-1]["t"] - steps[0]["t"] if len(steps) > 1 else wall
+    steps_done = records(mission, "step")
+    waves = records(mission, "waves")
     link = summary["link"]
-    total_wall = max(r["t"] for r in records(mission, "end")) if records(mission, "end") else wall
-    result = {
-        "vehicles": args.vehicles,
-        "targets": args.targets,
-        "telemetry_hz": 10,
-        "steps": len(steps),
-        "plan_wall_s": round(elapsed, 2),
-        "latency_detection_to_setpoints_ms": {"p50": 1e3 * float(np.percentile(det, 50)),
-                                              "p99": 1e3 * float(np.percentile(det, 99))} if det.size else None,
-        "latency_window_end_to_setpoints_ms": {"p50": 1e3 * float(np.percentile(close, 50)),
-                                               "p99": 1e3 * float(np.percentile(close, 99))},
-        "planner_step_ms": {"p50": 1e3 * float(np.percentile(plan, 50)), "p99": 1e3 * float(np.percentile(plan, 99))},
+    total_wall = max((r["t"] for r in records(mission, "end")), default=wall) or wall
+    emu_stats = json.loads((work / "emu-stats.json").read_text()) if (work / "emu-stats.json").exists() else {}
+    emu_tx = sum(v.get("tx_messages", 0) for v in emu_stats.get("vehicles", {}).values())
+    t = [r["t"] for r in steps_done]
+    vt = [r["vehicle_time"] for r in steps_done]
+    rtf = (vt[-1] - vt[0]) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else None
+    return {
+        "vehicles": vehicles,
+        "targets": targets,
+        "steps": len(steps_done),
+        "measured_wall_s": round(wall, 1),
+        "window_end_to_setpoints_ms": {"p50": pct(close, 50), "p99": pct(close, 99)},
+        "detection_to_setpoints_ms": {"p50": pct(det, 50), "p99": pct(det, 99)},
+        "planner_step_ms": {"p50": pct(plan, 50), "p99": pct(plan, 99)},
+        "waves_per_move": {"max": max((w["stages"] // 3 for w in waves), default=None),
+                           "unordered": sum(not w["ordered"] for w in waves)},
         "gcs_rx_msgs_per_s": link["rx_messages"] / total_wall,
         "gcs_tx_msgs_per_s": link["tx_messages"] / total_wall,
-        "gcs_dropped": link["dropped_bad"] + link["dropped_hijack"],
+        "dropped_frames": max(0, emu_tx - link["rx_messages"]) if emu_tx else None,
+        "dropped_bad": link["dropped_bad"] + link["dropped_hijack"],
+        "udp_kernel_drops": None if drops0 is None or drops1 is None else drops1 - drops0,
+        "emulator_sent": emu_tx,
         "cpu_gcs_percent": 100 * (cpu1[0] - cpu0[0]) / wall,
         "cpu_emulator_percent": 100 * (cpu1[1] - cpu0[1]) / wall,
+        "emulator_rtf": rtf,
+        "emulator_effective_speed": emu_stats.get("effective_speed"),
+        "emulator_slowest_speed": emu_stats.get("slowest_speed"),
+        "min_measured_separation_m": summary.get("min_measured_separation_m",
+                                                 (summary.get("safety") or {}).get("min_measured_separation_m")),
         "setpoints_expired": summary.get("setpoints_expired"),
         "lost": summary.get("lost"),
+        "exit": gcs.returncode,
         "work_dir": str(work),
     }
+
+
+def ms(d: dict) -> str:
+    return "-" if d["p50"] is None else f"{d['p50']:.1f} / {d['p99']:.1f} ms"
+
+
+def table(rows: list[dict]) -> str:
+    out = ["| vehicles | window end -> setpoints p50 / p99 | detection -> setpoints p50 / p99 | planner p50 / p99 "
+           "| GCS rx / tx msg/s | dropped (kernel) | CPU GCS | CPU emulator | emulator RTF | max waves |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        rtf = "-" if r["emulator_rtf"] is None else f"{r['emulator_rtf']:.2f}"
+        drop = "-" if r["dropped_frames"] is None else f"{r['dropped_frames']}"
+        out.append(f"| {r['vehicles']} | {ms(r['window_end_to_setpoints_ms'])} | {ms(r['detection_to_setpoints_ms'])} "
+                   f"| {ms(r['planner_step_ms'])} | {r['gcs_rx_msgs_per_s']:.0f} / {r['gcs_tx_msgs_per_s']:.0f} "
+                   f"| {drop} ({r['udp_kernel_drops']}) | {r['cpu_gcs_percent']:.0f} % | "
+                   f"{r['cpu_emulator_percent']:.0f} % | {rtf} | {r['waves_per_move']['max']} |")
+    return "\n".join(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vehicles", type=int, nargs="+", default=[50, 100, 200, 500])
+    ap.add_argument("--targets", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
+    args = ap.parse_args()
+    rows = []
+    for n in args.vehicles:
+        r = run(n, args.steps, args.targets, args.profile)
+        rows.append(r)
+        print(f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}", file=sys.stderr)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    d, c, p = result["latency_detection_to_setpoints_ms"], result["latency_window_end_to_setpoints_ms"], result["planner_step_ms"]
-    print("| vehicles | telemetry | steps | detection -> setpoints p50 / p99 | window end -> setpoints p50 / p99 "
-          "| planner p50 / p99 | GCS rx msg/s | GCS tx msg/s | CPU GCS | CPU emulator |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    dtxt = f"{d['p50']:.0f} / {d['p99']:.0f} ms" if d else "-"
-    print(f"| {args.vehicles} | 10 Hz | {len(steps)} | {dtxt} | {c['p50']:.1f} / {c['p99']:.1f} ms | "
-          f"{p['p50']:.1f} / {p['p99']:.1f} ms | {result['gcs_rx_msgs_per_s']:.0f} | {result['gcs_tx_msgs_per_s']:.0f} | "
-          f"{result['cpu_gcs_percent']:.0f} % | {result['cpu_emulator_percent']:.0f} % |")
-    print(f"(setpoints expired: {result['setpoints_expired']}, lost: {result['lost']}; raw: {args.out})")
+    args.out.write_text(json.dumps(rows, indent=2))
+    print("live: gcs serve + sim_vehicles spawn --speedup 1, telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz")
+    print(table(rows))
+    print(f"(raw, with setpoints expired, lost and work dirs: {args.out})")
     return 0
 
 

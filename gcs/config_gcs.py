@@ -235,7 +235,7 @@ class GcsConfig(BaseModel):
     transit_layers: int = Field(3, ge=1, le=32, description="cells: altitudes (vertical_spacing_m apart) above "
                                 "a level that horizontal legs share")
     column_pitch_m: float | None = Field(None, gt=0, description="cells: distance between the columns of one "
-                                         "node; None = separation_m")
+                                         "node; None = separation_m + 2 x arrive_tolerance_m")
     ceiling_m: float = Field(120.0, gt=0, description="no command above this (relative to home)")
     min_altitude_m: float = Field(5.0, ge=0, description="no command below this while flying the plan")
     geofence_margin_m: float = Field(0.0, ge=0, description="fence = region grown by this margin")
@@ -379,8 +379,9 @@ def _stream_problems(g: GcsConfig) -> list[str]:
 
 
 def column_pitch(g: GcsConfig) -> float:
-    """The distance between two columns of one node (cells)."""
-    return g.column_pitch_m if g.column_pitch_m is not None else g.separation_m
+    """The distance between two columns of one node (cells): by default two vehicles, each up to the
+    arrival tolerance off its point toward the other, are still ``separation_m`` apart."""
+    return g.column_pitch_m if g.column_pitch_m is not None else g.separation_m + 2 * g.arrive_tolerance_m
 
 
 def cells_problems(cfg: Config) -> list[str]:
@@ -402,11 +403,15 @@ def cells_problems(cfg: Config) -> list[str]:
     levels = np.unique(tree.altitude)
     transit = g.transit_layers * g.vertical_spacing_m
     problems = []
-    if pitch < sep:
-        problems.append(f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m = {sep}")
-    if g.vertical_spacing_m < sep:
+    # a stage starts when every vehicle is within arrive_tolerance_m of its point: two neighbours may
+    # each be that far off toward each other, and the safety layer would hold them for good
+    need = sep + 2 * g.arrive_tolerance_m
+    if pitch < need:
+        problems.append(f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m + 2 x "
+                        f"gcs.arrive_tolerance_m = {need:g}")
+    if g.vertical_spacing_m < need:
         problems.append(f"gcs.vertical_spacing_m = {g.vertical_spacing_m}: transit layers closer than "
-                        f"gcs.separation_m = {sep}")
+                        f"gcs.separation_m + 2 x gcs.arrive_tolerance_m = {need:g}")
     top = float(levels[-1]) + transit
     if top > g.ceiling_m:
         problems.append(f"gcs.ceiling_m = {g.ceiling_m}: the root's altitude {levels[-1]:.1f} m plus "

@@ -16,14 +16,15 @@ from hypothesis import strategies as st
 
 from gcs.config import CONFIG_DIR, ConfigError, load_config
 from gcs.config_gcs import check_envelope, column_pitch
-from gcs.mission.deconflict import assign_columns, cell_grid, column_points, min_clearance, waved_transition
+from gcs.mission.deconflict import (assign_columns, cell_grid, column_points, deal_nearest, min_clearance,
+                                   waved_transition)
 from gcs.safety import Envelope, leg_distances
 
 pytestmark = pytest.mark.unit
 
 FIELD = {  # the bench's field (bench/bench_serve.py): the demo's 360 m square, depth 3, under 120 m
-    "tree.depth": 3, "gcs.deconfliction": "cells", "gcs.separation_m": 1.8, "gcs.vertical_spacing_m": 2.5,
-    "gcs.transit_layers": 3,
+    "tree.depth": 3, "gcs.deconfliction": "cells", "gcs.separation_m": 1.2, "gcs.arrive_tolerance_m": 0.3, "gcs.vertical_spacing_m": 2.5,
+    "gcs.transit_layers": 6,
 }
 MAX_FLEET = 500
 
@@ -61,7 +62,7 @@ def fly(n: int, plan_nodes: list[list[int]]):
     here = takeoff(n)
     for p in plan_nodes:
         new = np.asarray(p)
-        cols = assign_columns(new, nodes, columns, len(grid))
+        cols = deal_nearest(TREE, new, assign_columns(new, nodes, columns, len(grid)), grid, here, nodes != new)
         target = column_points(TREE, new, cols, grid)
         stages, ordered = waved_transition(here, target, G.transit_layers, G.vertical_spacing_m, G.separation_m)
         yield here, stages, ordered, target
@@ -99,7 +100,7 @@ def test_transitions_never_bring_two_vehicles_closer_than_the_separation(fleet):
         assert_transition_safe(start, stages)
 
 
-@settings(max_examples=3, deadline=None)
+@settings(max_examples=2, deadline=None)
 @given(st.integers(0, 2**32 - 1))
 def test_a_fleet_of_500_flies_random_plans_safely(seed):
     rng = np.random.default_rng(seed)

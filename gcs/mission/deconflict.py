@@ -100,6 +100,10 @@ def clamp_to_envelope(points: np.ndarray, lo: tuple[float, float, float], hi: tu
 # The result is a list of lockstep stages for :class:`gcs.mission.moves.Move`; the safety layer
 # still checks every setpoint against the measured states.
 
+TOUCH = 1e-9
+"""Two things exactly ``separation`` apart (columns one pitch apart) are apart, whatever the rounding."""
+
+
 def cell_grid(count: int, pitch: float) -> np.ndarray:
     """(count, 2) offsets on a square grid ``pitch`` apart, nearest the centre first (deterministic)."""
     m = max(1, math.ceil(math.sqrt(count)))
@@ -151,6 +155,30 @@ def assign_columns(nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns:
     return out
 
 
+def deal_nearest(tree: QuadTree, nodes: np.ndarray, columns: np.ndarray, grid: np.ndarray,
+                       start: np.ndarray | None, movers: np.ndarray) -> np.ndarray:
+    """Re-deal the columns the ``movers`` got at each node so that each takes the one nearest its
+    ``start`` (by order of approach: the one coming from the farthest picks first): legs into one
+    cell then cross each other less, and fewer waves are needed.  Returns the new columns."""
+    cols = np.asarray(columns, dtype=np.int64).copy()
+    if start is None:
+        return cols
+    start = np.asarray(start, dtype=float)
+    for node in np.unique(nodes[movers]):
+        who = np.flatnonzero(movers & (nodes == node))
+        if len(who) < 2:
+            continue
+        pool = cols[who].tolist()
+        spots = tree.centre[int(node), :2] + grid[pool]
+        d = np.linalg.norm(start[who, None, :2] - spots[None, :, :], axis=-1)  # (who, pool)
+        free = np.ones(len(pool), dtype=bool)
+        for q in np.argsort(-d.min(axis=1), kind="stable"):
+            k = int(np.argmin(np.where(free, d[q], np.inf)))
+            cols[who[q]] = pool[k]
+            free[k] = False
+    return cols
+
+
 def column_points(tree: QuadTree, nodes: np.ndarray, columns: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """(n, 3) hover points: node centre (and altitude) plus the column's horizontal offset."""
     p = tree.centre[np.asarray(nodes, dtype=np.int64)].astype(float).copy()
@@ -177,7 +205,7 @@ def _close_pairs_2d(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarr
     pad = np.zeros((len(i), 1))
     d = segment_distance(np.hstack([a0[i], pad]), np.hstack([a1[i], pad]), np.hstack([b0[j], pad]),
                          np.hstack([b1[j], pad]))
-    keep = d < within
+    keep = d < within - TOUCH
     return i[keep], j[keep]
 
 
@@ -214,9 +242,10 @@ def waved_transition(start: np.ndarray, target: np.ndarray, layers: int, spacing
         adj_cross[b].append(a)
     # column precedences: k climbs out of / sits in the column j descends into -> wave(k) <= wave(j)
     pos = {int(v): q for q, v in enumerate(moving)}
-    d = np.linalg.norm(t[:, None, :2] - s[None, :, :2], axis=-1)  # (j target, k start)
-    np.fill_diagonal(d, np.inf)
-    jj, kk = np.nonzero(d < separation)
+    d = np.linalg.norm(t[moving, None, :2] - s[None, :, :2], axis=-1)  # (j target, k start), j moving
+    d[np.arange(len(moving)), moving] = np.inf
+    jj, kk = np.nonzero(d < separation - TOUCH)
+    jj = moving[jj]
     overlap = ((s[kk, 2] >= t[jj, 2] - separation) & (s[kk, 2] <= top[jj] + separation)) | \
               ((t[jj, 2] >= s[kk, 2] - separation) & (t[jj, 2] <= top[kk] + separation))
     ordered = True
@@ -237,7 +266,8 @@ def waved_transition(start: np.ndarray, target: np.ndarray, layers: int, spacing
             c += 1
         colour[q] = c
 
-    for q in range(m):
+    degree = np.array([len(adj_same[q]) + len(adj_cross[q]) for q in range(m)])
+    for q in np.argsort(-degree, kind="stable").tolist():  # Welsh-Powell: the most constrained first
         paint(q)
     for _ in range(4 * m + 4):
         late = [(k, j) for k, j in before if colour[k] // layers > colour[j] // layers]

@@ -33,7 +33,8 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.mission.command import Commander
-from gcs.mission.deconflict import assign_columns, cell_grid, column_points, hover_points, slot_offsets, waved_transition
+from gcs.mission.deconflict import (assign_columns, cell_grid, column_points, deal_nearest, hover_points, slot_offsets,
+                                   waved_transition)
 from gcs.mission.ending import finish
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
@@ -405,7 +406,8 @@ class Mission(OperatorCommands, SafetyTick):
             return self.g.takeoff_altitude_m
         return self.g.takeoff_altitude_m + self.slot[sysid] * self.g.vertical_spacing_m
 
-    def hover(self, plan: list[int], nodes: list[int], commit: bool = False) -> np.ndarray:
+    def hover(self, plan: list[int], nodes: list[int], commit: bool = False,
+              start: np.ndarray | None = None) -> np.ndarray:
         """(n, 3) hover points of ``plan`` at ``nodes`` (see gcs/mission/deconflict.py); ``commit``
         (cells): the columns are taken, so the next move knows who stays where."""
         if self.g.deconfliction == "layers":
@@ -416,6 +418,7 @@ class Mission(OperatorCommands, SafetyTick):
         grid = cell_grid(len(self.vehicles), column_pitch(self.g))
         old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
         cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
+        cols = deal_nearest(self.tree, np.asarray(nodes), cols, grid, start, old[:, 0] != np.asarray(nodes))
         if commit:
             self.columns.update({s: (int(k), int(c)) for s, k, c in zip(plan, nodes, cols)})
         return column_points(self.tree, np.asarray(nodes), cols, grid)
@@ -440,11 +443,11 @@ class Mission(OperatorCommands, SafetyTick):
         plan = sorted(s for s in self.in_plan if self.alive(s))
         if not plan:
             raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
-        target = self.hover(plan, [nodes[s] for s in plan], commit=True)
         start = []
         for s in plan:
             p = self.position(s)
             start.append(p if p is not None and np.all(np.isfinite(p)) else self.commander.commanded(s))
+        target = self.hover(plan, [nodes[s] for s in plan], commit=True, start=np.array(start, dtype=float))
         stages = None
         if self.g.deconfliction == "cells":
             stages, ordered = waved_transition(np.array(start, dtype=float), target, self.g.transit_layers,
