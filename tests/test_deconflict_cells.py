@@ -62,7 +62,8 @@ def fly(n: int, plan_nodes: list[list[int]]):
     here = takeoff(n)
     for p in plan_nodes:
         new = np.asarray(p)
-        cols = deal_nearest(TREE, new, assign_columns(new, nodes, columns, len(grid)), grid, here, nodes != new)
+        cols = assign_columns(new, nodes, columns, len(grid))
+        cols = deal_nearest(TREE, new, cols, grid, here, (nodes != new) & (cols != columns))
         target = column_points(TREE, new, cols, grid)
         stages, ordered = waved_transition(here, target, G.transit_layers, G.vertical_spacing_m, G.separation_m)
         yield here, stages, ordered, target
@@ -115,7 +116,7 @@ def test_stayers_keep_their_column_and_arrivals_avoid_the_columns_being_left():
     cols = assign_columns(np.array([5, 5, 7]), np.array([5, 7, 5]), np.array([0, 0, 1]), capacity=4)
     assert cols[0] == 0  # stayed at node 5
     assert cols[1] not in (0, 1)  # arrives at 5: column 0 is taken, column 1 is being left
-    assert cols[2] == 1  # arrives at 7: column 0 is being left there
+    assert cols[2] == 1  # arrives at 7 and keeps its index (free there)
 
 
 def test_the_bench_field_fits_500_vehicles_and_a_denser_fleet_is_refused_saying_why():

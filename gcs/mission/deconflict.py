@@ -127,8 +127,10 @@ def grid_clearance(leaf_side: float, grid: np.ndarray) -> float:
 
 def assign_columns(nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns: np.ndarray | None,
                    capacity: int) -> np.ndarray:
-    """(n,) column index of each vehicle at its new node (see the section doc): stayers keep theirs,
-    arrivals take the lowest column free both before and after the move (else the lowest free after)."""
+    """(n,) column index of each vehicle at its new node (see the section doc): stayers keep theirs;
+    an arrival keeps its index if free there (a group moving together then flies parallel legs, one
+    pitch apart: no conflicts among them), else takes the lowest column free both before and after
+    the move (else the lowest free after)."""
     nodes = np.asarray(nodes, dtype=np.int64)
     n = len(nodes)
     out = np.full(n, -1, dtype=np.int64)
@@ -143,6 +145,14 @@ def assign_columns(nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns:
                 if old_nodes[i] == nodes[i]:
                     out[i] = old_columns[i]
                     taken.setdefault(int(nodes[i]), set()).add(int(old_columns[i]))
+    arrivals = np.flatnonzero(out < 0)
+    if old_columns is not None:  # first: a vehicle keeps its column index if nobody stays in it there
+        stay = {(int(nodes[i]), int(out[i])) for i in np.flatnonzero(out >= 0)}
+        for i in arrivals:
+            c, node = int(old_columns[i]), int(nodes[i])
+            if 0 <= c < capacity and c not in taken.setdefault(node, set()) and (node, c) not in stay:
+                out[i] = c
+                taken[node].add(c)
     for i in np.flatnonzero(out < 0):
         node = int(nodes[i])
         used = taken.setdefault(node, set())

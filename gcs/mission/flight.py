@@ -418,7 +418,8 @@ class Mission(OperatorCommands, SafetyTick):
         grid = cell_grid(len(self.vehicles), column_pitch(self.g))
         old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
         cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
-        cols = deal_nearest(self.tree, np.asarray(nodes), cols, grid, start, old[:, 0] != np.asarray(nodes))
+        moved = (old[:, 0] != np.asarray(nodes)) & (cols != old[:, 1])  # arrivals that did not keep their index
+        cols = deal_nearest(self.tree, np.asarray(nodes), cols, grid, start, moved)
         if commit:
             self.columns.update({s: (int(k), int(c)) for s, k, c in zip(plan, nodes, cols)})
         return column_points(self.tree, np.asarray(nodes), cols, grid)
