@@ -52,6 +52,32 @@ def leg_distances(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return d
 
 
+def close_legs(starts: np.ndarray, ends: np.ndarray, within: float) -> np.ndarray:
+    """(n, n) bool: legs ``starts[i] -> ends[i]`` closer than ``within`` (False on the diagonal).
+
+    Exactly ``leg_distances(starts, ends) < within``, for hundreds of vehicles: two legs whose
+    bounding boxes are more than ``within`` apart on some axis are farther apart than that, so only
+    the pairs whose grown boxes overlap (a few per vehicle in a spread fleet) get the segment test.
+    """
+    s = np.asarray(starts, dtype=float).reshape(-1, 3)
+    e = np.asarray(ends, dtype=float).reshape(-1, 3)
+    n = len(s)
+    lo, hi = np.minimum(s, e), np.maximum(s, e)
+    out = np.zeros((n, n), dtype=bool)
+    if n < 2:
+        return out
+    grown_lo, grown_hi = lo - within, hi + within
+    boxes = np.ones((n, n), dtype=bool)
+    for ax in range(3):  # one axis at a time: (n, n) temporaries, not (n, n, 3)
+        boxes &= (grown_lo[:, None, ax] <= hi[None, :, ax]) & (grown_hi[:, None, ax] >= lo[None, :, ax])
+    ii, jj = np.nonzero(np.triu(boxes, 1))
+    if len(ii):
+        near = segment_distance(s[ii], e[ii], s[jj], e[jj]) < within
+        out[ii[near], jj[near]] = True
+        out[jj[near], ii[near]] = True
+    return out
+
+
 def obstacle_distances(starts: np.ndarray, ends: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     """(n, k) smallest distances between the legs and k obstacle segments (k, 2, 3)."""
     s = np.asarray(starts, dtype=float).reshape(-1, 3)

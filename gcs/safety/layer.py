@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.safety.envelope import Envelope, stack_clamp
-from gcs.safety.geometry import leg_distances, obstacle_distances
+from gcs.safety.geometry import close_legs, obstacle_distances
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,7 @@ def guard(measured: np.ndarray, proposed: np.ndarray, separation: float, env: En
     unresolved = False
     for _ in range(2 * n + 1):
         chosen = candidates[level, np.arange(n)]
-        pair = leg_distances(measured, chosen) < separation
+        pair = close_legs(measured, chosen, separation)
         od = obstacle_distances(measured, chosen, obst)
         near = np.any(od < separation, axis=1) if od.size else np.zeros(n, dtype=bool)
         count = pair.sum(axis=1) + near * n  # an obstacle cannot step down: it counts for all

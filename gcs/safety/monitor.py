@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.safety.geometry import leg_distances
+from scipy.spatial import cKDTree
 
 
 @dataclass
@@ -41,12 +41,20 @@ class SeparationMonitor:
                 self.time_below_s += dt
             self._below = set()
             return []
-        d = leg_distances(p, p)
-        self.min_separation = min(self.min_separation, float(d.min()))
-        now_below = {(ids[i], ids[j]) for i, j in zip(*np.nonzero(d < self.separation)) if i < j}
+        tree = cKDTree(p)  # hundreds of vehicles: nearest neighbours, not the (n, n) distance matrix
+        nearest, _ = tree.query(p, k=2)
+        self.min_separation = min(self.min_separation, float(nearest[:, 1].min()))
+        close = tree.query_pairs(self.separation, output_type="ndarray")
+        d = {(int(i), int(j)): float(np.linalg.norm(p[i] - p[j])) for i, j in close}
+        d = {k: v for k, v in d.items() if v < self.separation}  # query_pairs includes the radius itself
+        now_below = {(ids[i], ids[j]) for i, j in d}
         if self._below:  # the interval since the last tick was spent below
             self.time_below_s += dt
-        new = [(a, b, float(d[ids.index(a), ids.index(b)])) for a, b in sorted(now_below - self._below)]
+        at = {s: k for k, s in enumerate(ids)}
+        new = []
+        for a, b in sorted(now_below - self._below):
+            i, j = sorted((at[a], at[b]))
+            new.append((a, b, d[(i, j)]))
         self.events += len(new)
         self._below = now_below
         return new
