@@ -7,8 +7,8 @@ What a field operator needs to know before trusting one Python process with a fl
   last detection taken into the step, p50 and p99 over the steps;
 * messages per second the GCS received (decoded) and sent;
 * CPU of each process (GCS and emulator, psutil, children included), in % of one core;
-* dropped frames: sent by the emulator but not decoded by the GCS (the kernel's UDP drops of the
-  GCS socket, ``/proc/net/udp``, are shown beside);
+* dropped frames: the share of the vehicles' frames the GCS never saw (MAVLink sequence gaps),
+  and beside it the kernel's receive drops of the GCS socket (``/proc/net/udp``) while measured;
 * the emulator's real-time factor (simulated seconds per wall second; 1.0 = it keeps up).
 
 The field is real: the demo's 360 m x 360 m square under a 120 m ceiling, with a 120 deg camera and
@@ -18,7 +18,7 @@ separation and 0.3 m arrival tolerance, six shared
 transit layers 2.5 m apart; gcs/mission/deconflict.py).  The vehicles spawn as a block, 25 to a row, 3 m
 apart.  Telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz per vehicle; ``period`` steps (4 s).
 
-    .venv/bin/python bench/bench_serve.py [--vehicles 50 100 200 500] [--steps 8] [--out results/bench_serve.json]
+    .venv/bin/python bench/bench_serve.py [--vehicles 50 100 200 500] [--steps 5] [--out results/bench_serve.json]
 """
 
 from __future__ import annotations
@@ -135,18 +135,17 @@ def udp_drops(port: int) -> int | None:
     return None
 
 
+def _parse(line: str) -> dict | None:
+    try:
+        return json.loads(line)
+    except json.JSONDecodeError:
+        return None  # the line the GCS is writing right now
+
+
 def records(path: Path, kind: str) -> list[dict]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if r.get("kind") == kind:
-            out.append(r)
-    return out
+    """The ``kind`` records of a mission.jsonl (a partial last line is skipped)."""
+    rows = [_parse(line) for line in path.read_text().splitlines()] if path.exists() else []
+    return [r for r in rows if r is not None and r.get("kind") == kind]
 
 
 def pct(a: np.ndarray, q: float) -> float | None:
@@ -212,7 +211,6 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     link = summary["link"]
     total_wall = max((r["t"] for r in records(mission, "end")), default=wall) or wall
     emu_stats = json.loads((work / "emu-stats.json").read_text()) if (work / "emu-stats.json").exists() else {}
-    emu_tx = sum(v.get("tx_messages", 0) for v in emu_stats.get("vehicles", {}).values())
     t = [r["t"] for r in steps_done]
     vt = [r["vehicle_time"] for r in steps_done]
     rtf = (vt[-1] - vt[0]) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else None
@@ -228,10 +226,9 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
                            "unordered": sum(not w["ordered"] for w in waves)},
         "gcs_rx_msgs_per_s": link["rx_messages"] / total_wall,
         "gcs_tx_msgs_per_s": link["tx_messages"] / total_wall,
-        "dropped_frames": max(0, emu_tx - link["rx_messages"]) if emu_tx else None,
+        "frame_loss_percent": frame_loss(summary),
         "dropped_bad": link["dropped_bad"] + link["dropped_hijack"],
         "udp_kernel_drops": None if drops0 is None or drops1 is None else drops1 - drops0,
-        "emulator_sent": emu_tx,
         "cpu_gcs_percent": 100 * (cpu1[0] - cpu0[0]) / wall,
         "cpu_emulator_percent": 100 * (cpu1[1] - cpu0[1]) / wall,
         "emulator_rtf": rtf,
@@ -246,17 +243,24 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     }
 
 
+def frame_loss(summary: dict) -> float | None:
+    """Frames the GCS never saw, in %: the MAVLink sequence gaps of every vehicle's route (the link's
+    own estimate, vehicles/routes.py, over about its last 200 frames), averaged over the fleet."""
+    loss = [r["loss"] for routes in summary.get("routes", {}).values() for r in routes]
+    return 100 * float(np.mean(loss)) if loss else None
+
+
 def ms(d: dict) -> str:
     return "-" if d["p50"] is None else f"{d['p50']:.1f} / {d['p99']:.1f} ms"
 
 
 def table(rows: list[dict]) -> str:
     out = ["| vehicles | window end -> setpoints p50 / p99 | detection -> setpoints p50 / p99 | planner p50 / p99 "
-           "| GCS rx / tx msg/s | dropped (kernel) | CPU GCS | CPU emulator | emulator RTF | max waves |",
+           "| GCS rx / tx msg/s | frames lost (kernel drops) | CPU GCS | CPU emulator | emulator RTF | max waves |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rtf = "-" if r["emulator_rtf"] is None else f"{r['emulator_rtf']:.2f}"
-        drop = "-" if r["dropped_frames"] is None else f"{r['dropped_frames']}"
+        drop = "-" if r["frame_loss_percent"] is None else f"{r['frame_loss_percent']:.1f} %"
         out.append(f"| {r['vehicles']} | {ms(r['window_end_to_setpoints_ms'])} | {ms(r['detection_to_setpoints_ms'])} "
                    f"| {ms(r['planner_step_ms'])} | {r['gcs_rx_msgs_per_s']:.0f} / {r['gcs_tx_msgs_per_s']:.0f} "
                    f"| {drop} ({r['udp_kernel_drops']}) | {r['cpu_gcs_percent']:.0f} % | "
@@ -268,7 +272,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vehicles", type=int, nargs="+", default=[50, 100, 200, 500])
     ap.add_argument("--targets", type=int, default=20)
-    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
     args = ap.parse_args()
