@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -111,6 +112,23 @@ def frame_compid(frame: bytes) -> int:
     return frame[6] if frame[0] == 0xFD else frame[4]
 
 
+RECEIVE_BUFFER = 4 * 2**20
+"""Bytes of kernel buffer for the GCS's UDP socket.  The default (~208 kB) holds about 200 datagrams
+(the kernel counts ~1 kB per small datagram): 80 ms of a 50-vehicle fleet, so a busy 2-core machine
+that deschedules the GCS that long dropped a third of the frames (bench/bench_serve.py).  Linux
+caps it at net.core.rmem_max (4 MB here); less is taken silently."""
+
+
+def grow_receive_buffer(sock: Any) -> None:
+    """Ask for :data:`RECEIVE_BUFFER` on ``sock`` (best effort: the kernel may give less)."""
+    if sock is None:
+        return
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+    except OSError as exc:
+        log.warning("could not grow the UDP receive buffer: %s", exc)
+
+
 def open_dialect(dialect: ModuleType | None = None) -> ModuleType:
     """The dialect module: the project dialect when it can be built, else pymavlink's common v2.0."""
     if dialect is not None:
@@ -170,6 +188,7 @@ class MavLink:
         loop = asyncio.get_running_loop()
         proto = _Protocol(self, "")
         transport, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
+        grow_receive_buffer(transport.get_extra_info("socket"))
         bound = transport.get_extra_info("sockname")[:2]
         proto.name = f"udp {bound[0]}:{bound[1]}"
         self._wires[proto.name] = proto
