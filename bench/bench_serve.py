@@ -156,7 +156,8 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     """One fleet size: start both processes, measure from the first step to the last, land, collect."""
     work = Path(tempfile.mkdtemp(prefix=f"bench-serve-{vehicles}-"))
     cfg = work / "bench.toml"
-    cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps, targets=targets))
+    # one step more than measured: step k's latency is recorded as the move of step k + 1 begins
+    cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps + 1, targets=targets))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     prof = ["-m", "cProfile", "-o", str(profile)] if profile else []
     gcs_cmd = [sys.executable, *prof, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
@@ -175,12 +176,11 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     try:
         deadline = time.monotonic() + 600 + 60 * steps
         while time.monotonic() < deadline and gcs.poll() is None:
-            flown = len(records(mission, "step"))
-            if t_start is None and flown:
+            if t_start is None and records(mission, "step"):
                 t_start = time.monotonic()
                 cpu0 = tuple(c.seconds() for c in cpu)
                 drops0 = udp_drops(port)
-            if flown >= steps:
+            if len(records(mission, "latency")) >= steps:  # ``steps`` planning steps, their setpoints out
                 break
             time.sleep(0.5)
         t_end = time.monotonic()
@@ -202,11 +202,11 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
         raise RuntimeError(f"{vehicles} vehicles: no step was flown ({why}); see {work}")
     wall = t_end - t_start
     summary = json.loads((work / "gcs" / "summary.json").read_text())
-    lat = records(mission, "latency")
+    lat = records(mission, "latency")[:steps]
     det = np.array([r["detection_to_setpoints_s"] for r in lat if r["detection_to_setpoints_s"] is not None])
     close = np.array([r["close_to_setpoints_s"] for r in lat])
     plan = np.array([r["plan_s"] for r in lat])
-    steps_done = records(mission, "step")
+    steps_done = records(mission, "step")[:steps]
     waves = records(mission, "waves")
     link = summary["link"]
     total_wall = max((r["t"] for r in records(mission, "end")), default=wall) or wall
