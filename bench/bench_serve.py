@@ -11,6 +11,9 @@ What a field operator needs to know before trusting one Python process with a fl
   and beside it the kernel's receive drops of the GCS socket (``/proc/net/udp``) while measured;
 * the emulator's real-time factor (simulated seconds per wall second; 1.0 = it keeps up).
 
+A fleet above 254 is not flown: MAVLink names a vehicle by a one-byte system id, and the bench
+says so instead of starting an emulator that would refuse (``sim_vehicles spawn --count 500``).
+
 The field is real: the demo's 360 m x 360 m square under a 120 m ceiling, with a 120 deg camera and
 a depth-3 tree (root at 104 m, 16 leaves of 90 m at 26 m).  It fits hundreds of vehicles with
 ``gcs.deconfliction = "cells"`` (a column each in the node's cell, 1.8 m apart for a 1.2 m
@@ -38,6 +41,8 @@ import numpy as np
 import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
+MAX_SYSIDS = 254
+"""MAVLink's system id is one byte (1..255) and the GCS is 255: the largest fleet one network can name."""
 
 CONFIG = """
 [region]
@@ -276,8 +281,11 @@ def main() -> int:
     ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
     args = ap.parse_args()
-    rows = []
+    rows, refused = [], []
     for n in args.vehicles:
+        if n > MAX_SYSIDS:
+            refused.append(n)
+            continue
         r = run(n, args.steps, args.targets, args.profile)
         rows.append(r)
         print(f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}", file=sys.stderr)
@@ -285,6 +293,9 @@ def main() -> int:
     args.out.write_text(json.dumps(rows, indent=2))
     print("live: gcs serve + sim_vehicles spawn --speedup 1, telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz")
     print(table(rows))
+    for n in refused:
+        print(f"{n} vehicles: not flown -- one MAVLink network has system ids 1..255 (255 is the GCS), so one "
+              f"GCS link and one emulator address at most {MAX_SYSIDS} vehicles")
     print(f"(raw, with setpoints expired, lost and work dirs: {args.out})")
     return 0
 
