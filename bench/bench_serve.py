@@ -21,7 +21,7 @@ separation and 0.3 m arrival tolerance, six shared
 transit layers 2.5 m apart; gcs/mission/deconflict.py).  The vehicles spawn as a block, 25 to a row, 3 m
 apart.  Telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz per vehicle; ``period`` steps (4 s).
 
-    .venv/bin/python bench/bench_serve.py [--vehicles 50 100 200 500] [--steps 5] [--out results/bench_serve.json]
+    .venv/bin/python bench/bench_serve.py [--vehicles 50 100 200 250 500] [--steps 5] [--out results/bench_serve.json]
 """
 
 from __future__ import annotations
@@ -275,7 +275,7 @@ def table(rows: list[dict]) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--vehicles", type=int, nargs="+", default=[50, 100, 200, 500])
+    ap.add_argument("--vehicles", type=int, nargs="+", default=[50, 100, 200, 250, 500])
     ap.add_argument("--targets", type=int, default=20)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
