@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import Field
 
-from gcs.config_gcs import GcsConfig
+from gcs.config_gcs import GcsConfig, column_pitch
 from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError, ConfigSection, SharedConfig, load_sections
 
 # The offline default, the paper's Section V (its 4096 m field puts the root at 2048 m: it cannot be flown under
@@ -80,9 +80,15 @@ def check_envelope(cfg: Config) -> None:
     Every hover point is ``z_node + i * vertical_spacing`` (slot i), so the highest is the root's
     altitude plus (A - 1) spacings, the lowest the leaves' altitude.  Layers of two tree levels
     must not interleave (else two vehicles could fly level with each other), and the smallest
-    vertical gap between any two layers must keep the separation.  Raises ``ConfigError``.
+    vertical gap between any two layers must keep the separation.  With ``gcs.deconfliction = "cells"``
+    the cells' own rules apply instead (:func:`cells_problems`).  Raises ``ConfigError``.
     """
     gcs_cfg = cfg.gcs
+    if gcs_cfg.deconfliction == "cells":
+        problems = cells_problems(cfg) + _stream_problems(gcs_cfg)
+        if problems:
+            raise ConfigError("\n".join(problems))
+        return
     tree = cfg.tree_geometry()
     a = cfg.mission.mavs
     top = float(tree.altitude[0]) + (a - 1) * gcs_cfg.vertical_spacing_m
@@ -123,10 +129,65 @@ def check_envelope(cfg: Config) -> None:
         )
     if gcs_cfg.takeoff_altitude_m + stack > gcs_cfg.ceiling_m:
         problems.append(f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: the take-off layers exceed the ceiling")
-    if gcs_cfg.setpoint_expiry_s * gcs_cfg.setpoint_hz < 2:
-        problems.append(
-            f"gcs.setpoint_expiry_s = {gcs_cfg.setpoint_expiry_s}: shorter than two setpoint periods at "
-            f"gcs.setpoint_hz = {gcs_cfg.setpoint_hz}, so a stream would expire between two renewals"
-        )
+    problems += _stream_problems(gcs_cfg)
     if problems:
         raise ConfigError("\n".join(problems))
+
+
+def _stream_problems(gcs_cfg: GcsConfig) -> list[str]:
+    if gcs_cfg.setpoint_expiry_s * gcs_cfg.setpoint_hz < 2:
+        return [f"gcs.setpoint_expiry_s = {gcs_cfg.setpoint_expiry_s}: shorter than two setpoint periods at "
+                f"gcs.setpoint_hz = {gcs_cfg.setpoint_hz}, so a stream would expire between two renewals"]
+    return []
+
+
+def cells_problems(cfg: Config) -> list[str]:
+    """Why the cells (``gcs.deconfliction = "cells"``) cannot keep this fleet apart in this field.
+
+    Columns of one node are ``column_pitch_m`` apart, columns of two nodes at least the grid
+    clearance (:func:`gcs.mission.deconflict.grid_clearance`); transit layers sit above a level and
+    below the next one, the root's under the ceiling; the take-off altitude under the leaves.
+    """
+    import numpy as np
+
+    from gcs.mission.deconflict import cell_grid, grid_clearance
+
+    gcs_cfg = cfg.gcs
+    tree = cfg.tree_geometry()
+    a = cfg.mission.mavs
+    pitch = column_pitch(gcs_cfg)
+    sep = gcs_cfg.separation_m
+    levels = np.unique(tree.altitude)
+    transit = gcs_cfg.transit_layers * gcs_cfg.vertical_spacing_m
+    problems = []
+    # a stage starts when every vehicle is within arrive_tolerance_m of its point: two neighbours may
+    # each be that far off toward each other, and the safety layer would hold them for good
+    need = sep + 2 * gcs_cfg.arrive_tolerance_m
+    if pitch < need:
+        problems.append(f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m + 2 x "
+                        f"gcs.arrive_tolerance_m = {need:g}")
+    if gcs_cfg.vertical_spacing_m < need:
+        problems.append(f"gcs.vertical_spacing_m = {gcs_cfg.vertical_spacing_m}: transit layers closer than "
+                        f"gcs.separation_m + 2 x gcs.arrive_tolerance_m = {need:g}")
+    top = float(levels[-1]) + transit
+    if top > gcs_cfg.ceiling_m:
+        problems.append(f"gcs.ceiling_m = {gcs_cfg.ceiling_m}: the root's altitude {levels[-1]:.1f} m plus "
+                        f"{gcs_cfg.transit_layers} transit layers x gcs.vertical_spacing_m = {top:.1f} m is above the ceiling")
+    gap = float(np.diff(levels).min()) if len(levels) > 1 else math.inf
+    if transit + sep > gap:
+        problems.append(f"gcs.transit_layers = {gcs_cfg.transit_layers}: {transit:.1f} m of transit layers plus the "
+                        f"separation do not fit the {gap:.1f} m between two tree levels")
+    if float(tree.z0) < gcs_cfg.min_altitude_m:
+        problems.append(f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {tree.z0:.1f} m is "
+                        "below the minimum")
+    if gcs_cfg.takeoff_altitude_m + sep > float(tree.z0):
+        problems.append(f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: not gcs.separation_m = {sep} under "
+                        f"the leaves' altitude z0 = {tree.z0:.1f} m")
+    leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
+    clearance = grid_clearance(leaf_side, cell_grid(a, pitch))
+    if clearance < sep:
+        problems.append(f"mission.mavs = {a}: {a} columns {pitch} m apart in a {leaf_side:.1f} m leaf cell leave "
+                        f"columns of two nodes {clearance:.1f} m apart, less than gcs.separation_m = {sep} (a "
+                        "larger leaf cell, a smaller gcs.column_pitch_m and gcs.separation_m, or fewer vehicles)")
+    return problems
+

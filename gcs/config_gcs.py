@@ -218,6 +218,14 @@ class GcsConfig(BaseModel):
     separation_m: float = Field(3.0, gt=0, description="no two vehicles closer than this")
     vertical_spacing_m: float = Field(4.0, gt=0, description="altitude between the layers of vehicles")
     spread_m: float = Field(4.0, ge=0, description="radius of the per-vehicle offsets around a node centre")
+    # issue 15: "layers" = one altitude layer per vehicle (fleets of a few); "cells" = a column of its
+    # own inside the node's cell for each vehicle there, a few transit layers shared (hundreds)
+    deconfliction: Literal["layers", "cells"] = Field(
+        "layers", description="how vehicles are kept apart: an altitude layer each, or columns in the cell")
+    transit_layers: int = Field(3, ge=1, le=32, description="cells: altitudes (vertical_spacing_m apart) above "
+                                "a level that horizontal legs share")
+    column_pitch_m: float | None = Field(None, gt=0, description="cells: distance between the columns of one "
+                                         "node; None = separation_m + 2 x arrive_tolerance_m")
     ceiling_m: float = Field(120.0, gt=0, description="no command above this (relative to home)")
     min_altitude_m: float = Field(5.0, ge=0, description="no command below this while flying the plan")
     geofence_margin_m: float = Field(0.0, ge=0, description="fence = region grown by this margin")
@@ -285,3 +293,9 @@ class GcsConfig(BaseModel):
 
     def flavour_for(self, sysid: int) -> FlavourName:
         return self.flavours.get(str(sysid), self.flavour)
+
+
+def column_pitch(g: GcsConfig) -> float:
+    """The distance between two columns of one node (cells): by default two vehicles, each up to the
+    arrival tolerance off its point toward the other, are still ``separation_m`` apart."""
+    return g.column_pitch_m if g.column_pitch_m is not None else g.separation_m + 2 * g.arrive_tolerance_m
