@@ -61,7 +61,8 @@ def test_the_operators_view_without_its_extra_names_it(tmp_path):
 def test_every_optional_module_has_its_extra_and_the_tests_pull_them_all():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     extras = project["optional-dependencies"]
-    assert set(EXTRA_OF.values()) <= set(extras)
+    named = {e for v in EXTRA_OF.values() for e in ((v,) if isinstance(v, str) else v)}
+    assert named <= set(extras)
     assert project["name"] == PACKAGE
     assert f"{PACKAGE}[live,operators,experiments]" in extras["all"]
     assert f"{PACKAGE}[all]" in extras["test"]  # what `make test` and `make demo` install: everything

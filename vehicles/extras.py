@@ -11,7 +11,7 @@ extra to install (:func:`missing_extra`).
 from __future__ import annotations
 
 PACKAGE = "gcs-multiscale"
-EXTRA_OF = {
+EXTRA_OF: dict[str, str | tuple[str, ...]] = {  # a module that comes with several extras: each of them
     "pymavlink": "live",
     "mavsdk": "live",
     "serial_asyncio_fast": "live",
@@ -19,7 +19,7 @@ EXTRA_OF = {
     "aiomqtt": "operators",
     "aiohttp": "operators",
     "matplotlib": "experiments",
-    "scipy": "experiments",
+    "scipy": ("live", "experiments"),  # the live separation monitor's k-d tree; the experiments' statistics
     "dask": "experiments",
     "distributed": "experiments",
     "filterpy": "test",
@@ -29,8 +29,10 @@ EXTRA_OF = {
 def missing_extra(exc: ModuleNotFoundError) -> str | None:
     """The one-line reason for ``exc`` if the missing module comes with an extra, else None."""
     module = (exc.name or "").partition(".")[0]
-    extra = EXTRA_OF.get(module)
-    if extra is None:
+    extras = EXTRA_OF.get(module)
+    if extras is None:
         return None
-    return (f"this command needs {module}, which comes with the optional extra [{extra}]: "
-            f"pip install '{PACKAGE}[{extra}]' (every extra: pip install '{PACKAGE}[all]')")
+    extras = (extras,) if isinstance(extras, str) else extras
+    which = " or ".join(f"[{e}]" for e in extras)
+    return (f"this command needs {module}, which comes with the optional extra {which}: "
+            f"pip install '{PACKAGE}[{extras[0]}]' (every extra: pip install '{PACKAGE}[all]')")

@@ -68,8 +68,12 @@ class _Protocol(UdpEndpoint):
     """The link's UDP socket: each datagram to ``link._on_datagram``, tagged with the link's name."""
 
     def __init__(self, link: Receiver, name: str) -> None:
-        super().__init__(lambda data, addr: link._on_datagram(data, addr, name))
+        super().__init__(self._to_link)
         self.link, self.name = link, name
+
+    def _to_link(self, data: bytes, addr: Address) -> None:
+        # the name is read per datagram: the link names the socket only once it is bound (port 0 -> its port)
+        self.link._on_datagram(data, addr, self.name)
 
 
 class _SerialProtocol(asyncio.Protocol):

@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scipy.spatial import cKDTree
-
 
 @dataclass
 class SeparationMonitor:
@@ -41,6 +39,8 @@ class SeparationMonitor:
                 self.time_below_s += dt
             self._below = set()
             return []
+        from scipy.spatial import cKDTree  # the [live] extra's; imported here so the offline core never needs it
+
         tree = cKDTree(p)  # hundreds of vehicles: nearest neighbours, not the (n, n) distance matrix
         nearest, _ = tree.query(p, k=2)
         self.min_separation = min(self.min_separation, float(nearest[:, 1].min()))
