@@ -503,7 +503,7 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         streams = SetpointStreams(gcs_cfg.setpoint_hz, gcs_cfg.setpoint_expiry_s, vclock.wall)
         mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, mavsdk), streams, mlog, vclock)
         mission.secure_vehicle = onboard_securer(cfg, req, frame)
-        mission.resume = journal
+        mission.resume_journal = journal
         mission.routes_of = link.routes_of
         ops = await open_bridges(cfg, mission, announce)
         roster = mission.roster

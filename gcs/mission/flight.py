@@ -132,7 +132,7 @@ class Mission(OperatorCommands, SafetyTick):
         streams.on_expired = self._on_expired
         self.started = clock()
         # --resume (gcs/mission/resume.py): the journal to go on from, set by gcs serve before run()
-        self.resume: Journal | None = None
+        self.resume_journal: Journal | None = None
         self.resumed_from: ResumeState | None = None
         self.stay_out: set[int] = set()  # taken over by its autopilot or on the ground at the resume: never rejoins
         self.counters_before: dict[str, float | int | None] = {}  # the journal's running counters (earlier runs)
@@ -191,12 +191,12 @@ class Mission(OperatorCommands, SafetyTick):
     # ------------------------------------------------------------------ run
     async def run(self) -> Outcome:
         try:
-            if self.resume is None:
+            if self.resume_journal is None:
                 await self._wait_for_vehicles()
                 await self._preflight()
                 await self._take_off()
             else:  # no arming, no take-off: the fleet is in the air (gcs/mission/resume.py); sets self.step
-                await take_back(self, self.resume)
+                await take_back(self, self.resume_journal)
             if not self._end.is_set():
                 await self._fly_plan()
         except MissionAbort as exc:
@@ -589,7 +589,7 @@ class Mission(OperatorCommands, SafetyTick):
         mon = self.monitor.summary()
         total = self._counters()
         resumed = None if self.resumed_from is None else {
-            "runs": (self.resume.runs if self.resume is not None else 1) + 1,  # the journal's starts + this one
+            "runs": (self.resume_journal.runs if self.resume_journal is not None else 1) + 1,  # the journal's starts + this one
             "from_step": self.resumed_from.step + 1,
             "taken_back": sorted(set(self.slot) - self.stay_out), "stayed_out": sorted(self.stay_out),
             "earlier_runs": self.counters_before}
