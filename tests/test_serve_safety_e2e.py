@@ -225,22 +225,25 @@ def cross_min_separation(a: Path, b: Path, slack: float = 0.1) -> float:
 def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
     other = tmp_path / "other.toml"  # same world, vehicle 3 starts 10 m further east
     other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
-    # 12 steps: a move lasts about a second at x10 and the mission log is read from disk (flushed every 0.5 s),
-    # so the freeze must have moves left after it, whatever the machine's load makes of the timing.
-    with gcs_serve(tmp_path, "--steps", "12") as gcs:
+    # The first move (take-off layers to the first plan's nodes, seconds long) is frozen: once the planner
+    # keeps its nodes a step lasts 0.1 s at x10, so the mission is long and ended by SIGINT once the frozen
+    # vehicle has left the plan and the others flew on, whatever the machine's load did to the timing.
+    with gcs_serve(tmp_path, "--steps", "400") as gcs:
         out = f"127.0.0.1:{gcs.port}"
         with fleet("--count", "2", "--speedup", SPEEDUP, "--out", out, "--truth-log", str(tmp_path / "a.jsonl")):
             with fleet("--count", "1", "--sysid-start", "3", "--speedup", SPEEDUP, "--out", out,
                        "--truth-log", str(tmp_path / "b.jsonl"), config=other) as victim:
-                gcs.wait_for_record("step", 1, timeout=90)
-                moves = len(gcs.records("latency"))
-                wait_until(lambda: len(gcs.records("latency")) > moves, "the next move to start", 60)
+                gcs.wait_for_record("latency", 1, timeout=90)  # the first plan's setpoints are out: the move is on
                 os.kill(victim.proc.pid, signal.SIGSTOP)
                 try:
                     freeze_until = time.monotonic() + 5.0  # the fault: 5 s frozen (not a synchronisation)
                     wait_until(lambda: time.monotonic() >= freeze_until, "the 5 s freeze", 10)
                 finally:
                     os.kill(victim.proc.pid, signal.SIGCONT)
+                wait_until(lambda: any(r["sysid"] == 3 for r in gcs.records("left")), "sysid 3 to leave the plan", 60)
+                n = len(gcs.records("step"))
+                gcs.wait_for_record("step", n + 2, timeout=120)  # the others fly on
+                gcs.proc.send_signal(signal.SIGINT)
                 code = gcs.wait(timeout=180)
     left = [r for r in gcs.records("left") if r["sysid"] == 3]
     assert left, gcs.records("left")  # it left the plan while frozen
