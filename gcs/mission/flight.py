@@ -4,7 +4,8 @@ This module is the *sequencing*; the pieces it sequences live beside it: :mod:`.
 safety tick: facts, moves, the layer, the monitor), :mod:`.moves` (a move as a per-vehicle state
 machine), :mod:`.command` (every setpoint through the safety layer, :mod:`gcs.safety`),
 :mod:`.modes` (autopilot modes as facts), :mod:`.operators` (pause, resume, alpha, end),
-:mod:`.ending` (the safe ending) and :mod:`.outcome` (exit codes).  One coroutine, :meth:`Mission.run`, owns the sequence; the link,
+:mod:`.placement` (node indices to hover points), :mod:`.ending` (the safe ending) and
+:mod:`.outcome` (exit codes).  One coroutine, :meth:`Mission.run`, owns the sequence; the link,
 the setpoint streams, the watchdog and the status view are sibling tasks of the same TaskGroup
 (see ``gcs.serve``).  Every wait of the mission runs :meth:`Mission.tick` at a short period, and
 the tick is where the facts are read and the safety guarantees kept:
@@ -33,8 +34,7 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.mission.command import Commander
-from gcs.mission.deconflict import (assign_columns, cell_grid, column_points, deal_nearest, hover_points, slot_offsets,
-                                   waved_transition)
+from gcs.mission.deconflict import waved_transition
 from gcs.mission.ending import finish
 from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash, find_resumable
 from gcs.mission.moves import Move
@@ -53,7 +53,7 @@ from gcs.mission.outcome import (
     Outcome,
     StepReport,
 )
-from gcs.config_gcs import column_pitch
+from gcs.mission.placement import Placement
 from gcs.mission.planning import LivePlanner
 from gcs.mission.resume import take_back
 from gcs.mission.setpoints import SetpointStreams
@@ -80,8 +80,8 @@ __all__ = ["EXIT_ABORTED", "EXIT_FAILED", "EXIT_NOT_DOWN", "EXIT_NO_VEHICLES", "
 VehicleFactory = Callable[[VehicleState], Vehicle]
 
 
-class Mission(OperatorCommands, SafetyTick):
-    """One live mission; operators' commands and the safety tick are its two mixins."""
+class Mission(OperatorCommands, SafetyTick, Placement):
+    """One live mission; operators' commands, the safety tick and the placement are its three mixins."""
 
     def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
                  streams: SetpointStreams, mission_log: MissionLog | None, vclock: VehicleClock,
@@ -466,37 +466,6 @@ class Mission(OperatorCommands, SafetyTick):
             seen=out.seen, believed_g=out.believed_g, believed_g_mean=self.planner.believed_g_mean,
             believed_observed=out.believed_observed,
         )
-
-    def takeoff_altitude(self, sysid: int) -> float:
-        """Layers: slot i takes off i spacings higher; cells: all at one altitude, each in its spawn column."""
-        if self.gcs_cfg.deconfliction == "cells":
-            return self.gcs_cfg.takeoff_altitude_m
-        return self.gcs_cfg.takeoff_altitude_m + self.slot[sysid] * self.gcs_cfg.vertical_spacing_m
-
-    def hover(self, plan: list[int], nodes: list[int], commit: bool = False,
-              start: np.ndarray | None = None) -> np.ndarray:
-        """(n, 3) hover points of ``plan`` at ``nodes`` (see gcs/mission/deconflict.py); ``commit``
-        (cells): the columns are taken, so the next move knows who stays where."""
-        if self.gcs_cfg.deconfliction == "layers":
-            offsets = slot_offsets(len(self.vehicles), self.gcs_cfg.spread_m, self.gcs_cfg.vertical_spacing_m)
-            return hover_points(self.tree, nodes, [self.slot[s] for s in plan], offsets)
-        grid = cell_grid(len(self.vehicles), column_pitch(self.gcs_cfg))
-        old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
-        cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
-        moved = (old[:, 0] != np.asarray(nodes)) & (cols != old[:, 1])  # arrivals that did not keep their index
-        cols = deal_nearest(self.tree, np.asarray(nodes), cols, grid, start, moved)
-        if commit:
-            self.columns.update({s: (int(k), int(c)) for s, k, c in zip(plan, nodes, cols)})
-        return column_points(self.tree, np.asarray(nodes), cols, grid)
-
-    def lattices(self, sysids: list[int]) -> list[np.ndarray] | None:
-        """Each vehicle's own altitudes: its slot's layer at every tree level (distinct across slots).
-
-        Cells: none (no regroup; the columns keep the vehicles apart)."""
-        if self.gcs_cfg.deconfliction == "cells":
-            return None
-        levels = np.unique(self.tree.altitude)
-        return [levels + self.slot[s] * self.gcs_cfg.vertical_spacing_m for s in sysids]
 
     async def _stop_climb(self, veh: Vehicle) -> None:
         try:

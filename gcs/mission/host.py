@@ -1,7 +1,7 @@
 """The mission as its parts see it: what the safety tick, the operators' commands and the ending use.
 
-:class:`gcs.mission.flight.Mission` sequences the mission and hosts three parts kept in modules of
-their own (:mod:`.tick`, :mod:`.operators`, :mod:`.ending`).  The parts are typed against this
+:class:`gcs.mission.flight.Mission` sequences the mission and hosts four parts kept in modules of
+their own (:mod:`.tick`, :mod:`.operators`, :mod:`.placement`, :mod:`.ending`).  The parts are typed against this
 protocol, not against ``Mission``: the mission imports its parts, so a part naming the mission
 would make the two modules import each other.  The protocol is the whole contract -- a part may use
 what is listed here and nothing else of the mission.
@@ -22,6 +22,7 @@ from gcs.mission.setpoints import SetpointStreams
 from gcs.roster import Roster
 from gcs.safety import SeparationMonitor
 from vehicles.adapters.base import Vehicle
+from vehicles.core.quadtree import QuadTree
 from vehicles.state import VehicleClock
 
 
@@ -29,6 +30,8 @@ class MissionHost(Protocol):
     """The state and the calls of the live mission that its parts share."""
 
     gcs_cfg: GcsConfig  # the [gcs] section of the mission's config
+    tree: QuadTree
+    columns: dict[int, tuple[int, int]]  # cells: sysid -> (node, column) of its last move
     vehicles: list[Vehicle]  # in slot order
     slot: dict[int, int]
     nodes: dict[int, int]
@@ -61,7 +64,6 @@ class MissionHost(Protocol):
     def set_phase(self, phase: str) -> None: ...
     def request_end(self, reason: str) -> None: ...
     def alive(self, sysid: int) -> bool: ...
-    def takeoff_altitude(self, sysid: int) -> float: ...
     def position(self, sysid: int) -> np.ndarray | None: ...
     def summary(self) -> dict: ...
     def _spawn(self, coro: Coroutine[Any, Any, None]) -> None: ...
@@ -76,6 +78,12 @@ class MissionHost(Protocol):
     def leave(self, veh: Vehicle, why: str) -> None: ...
     def _stalled(self, s: int, why: str) -> None: ...
     async def _reenter_offboard(self, veh: Vehicle) -> None: ...
+
+    # the placement's (gcs.mission.placement.Placement)
+    def takeoff_altitude(self, sysid: int) -> float: ...
+    def hover(self, plan: list[int], nodes: list[int], commit: bool = False,
+              start: np.ndarray | None = None) -> np.ndarray: ...
+    def lattices(self, sysids: list[int]) -> list[np.ndarray] | None: ...
 
     # the operators' commands' (gcs.mission.operators.OperatorCommands)
     def _refuse_if_ending(self, verb: str) -> None: ...
