@@ -17,6 +17,7 @@ from types import ModuleType
 from typing import Any
 
 from gcs.config_gcs import GcsConfig
+from vehicles import deadlines
 from vehicles.core.config import ConfigError
 from vehicles.signing import (
     Signing,
@@ -137,7 +138,7 @@ async def provision(key: bytes, address: tuple[str, int], sysid: int, gcs_sysid:
             end = time.monotonic() + PROVISION_WAIT_S
             while (left := end - time.monotonic()) > 0:
                 try:
-                    data, _ = await asyncio.wait_for(proto.datagrams.get(), left)
+                    data, _ = await deadlines.wait_for(proto.datagrams.get(), left)
                 except TimeoutError:
                     break
                 for m in parser.parse_buffer(data) or []:

@@ -11,7 +11,9 @@ broker, an operator's command is answered.
 from __future__ import annotations
 
 import asyncio
+import gc
 import os
+import random
 import ssl
 import time
 import uuid
@@ -28,6 +30,10 @@ from gcs.bridges.mqtt import MqttBridge
 from gcs.config_gcs import BridgesConfig
 
 pytestmark = pytest.mark.e2e
+# The bridges' broker operations (TLS connect, subscribe) may take this long: the tests count connections
+# (exactly one), and the product's 5 s would reconnect -- correctly -- when a loaded machine stalls the test.
+OPERATION_S = 30.0
+CANCEL_SWEEP = 150  # cancels of a refused bridge at varied moments
 
 
 @pytest.fixture(scope="module")
@@ -120,6 +126,7 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
         calls.append(verb)
 
     bridge = MqttBridge("127.0.0.1", broker.port, prefix="gcs", handler=handler, username=creds.mqtt_username,
+                        timeout=OPERATION_S,
                         password=creds.mqtt_password, tls=creds.mqtt_tls)
     assert USERS["gcs"] not in repr(bridge)
     ca = trusting(broker.pki.ca_pem)
@@ -178,7 +185,8 @@ def test_the_bridge_with_a_client_certificate_and_a_refused_password(broker, tmp
     def bridge_for(cfg: BridgesConfig, environ: dict[str, str]) -> MqttBridge:
         c = load_credentials(cfg, environ=environ)
         return MqttBridge("127.0.0.1", int(cfg.mqtt.rsplit(":", 1)[1]), prefix="gcs", username=c.mqtt_username,
-                          password=c.mqtt_password, tls=c.mqtt_tls, backoff_initial=0.05, backoff_max=0.2)
+                          password=c.mqtt_password, tls=c.mqtt_tls, backoff_initial=0.05, backoff_max=0.2,
+                          timeout=OPERATION_S)
 
     async def scenario():
         ok = bridge_for(good, {})
@@ -196,3 +204,34 @@ def test_the_bridge_with_a_client_certificate_and_a_refused_password(broker, tmp
     assert refused.stats.connects == 0 and not refused.stats.connected
     assert "wrong-password" not in refused.stats.last_error
     assert os.environ.get("GCS_MQTT_PASSWORD") is None  # the test never touched the real environment
+
+
+def test_a_refused_bridge_ends_whenever_it_is_cancelled(broker):
+    """A cancel that lands as the broker's refusal arrives is not lost: the bridge ends, every time.
+
+    aiomqtt waits for the CONNACK with ``asyncio.wait_for``, which on Python 3.11 turns a cancel arriving
+    with the refusal into the refusal (cpython#86296): the reconnect loop went on for ever and the GCS's
+    shutdown with it (seen as a hung test).  A bridge retrying without pause is cancelled at many moments.
+    """
+    ca = trusting(broker.pki.ca_pem)
+
+    async def scenario() -> list[int]:
+        rng = random.Random(86296)
+        hung: list[int] = []
+        for attempt in range(CANCEL_SWEEP):
+            bridge = MqttBridge("127.0.0.1", broker.port, prefix="gcs", username="gcs", password="wrong-password",
+                                tls=ca, backoff_initial=0.0, backoff_max=0.0, timeout=OPERATION_S)
+            task = asyncio.create_task(bridge.run())
+            await until(lambda: "Not authorized" in bridge.stats.last_error, "the broker's first refusal")
+            for _ in range(rng.randrange(40)):  # a moment somewhere inside the next attempts
+                await asyncio.sleep(0)
+            task.cancel()
+            done, _ = await asyncio.wait([task], timeout=OPERATION_S)
+            if not done:
+                hung.append(attempt)
+                await cancelled(task)  # a second cancel lands in the backoff's sleep
+        await asyncio.get_running_loop().shutdown_default_executor()  # connects cut short by a cancel end...
+        gc.collect()  # ...and their clients' sockets close while their loop still runs
+        return hung
+
+    assert asyncio.run(scenario()) == []

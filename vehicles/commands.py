@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from vehicles import deadlines
 from vehicles.link import MavLink
 
 log = logging.getLogger("gcs.commands")
@@ -114,7 +115,7 @@ class Requester:
                        timeout: float | None = None) -> Any:
         fut = self.expect(sysid, mtype, match)
         try:
-            return await asyncio.wait_for(fut, timeout)
+            return await deadlines.wait_for(fut, timeout)
         finally:
             fut.cancel()
 
@@ -176,9 +177,9 @@ class Requester:
                 self.sent += 1
                 if attempt:
                     self.retried += 1
-                ack = await asyncio.wait_for(fut, interval)
+                ack = await deadlines.wait_for(fut, interval)
                 if ack.result == IN_PROGRESS:
-                    ack = await asyncio.wait_for(final, 10 * timeout)
+                    ack = await deadlines.wait_for(final, 10 * timeout)
             except TimeoutError:
                 log.debug("sysid %d: command %d attempt %d timed out", sysid, command, attempt)
                 continue
@@ -212,7 +213,7 @@ class Requester:
             for attempt in range(self.retries + 1):
                 await self.command_long(sysid, MAV_CMD_REQUEST_MESSAGE, (message_id, param2), timeout=timeout)
                 try:
-                    return await asyncio.wait_for(asyncio.shield(fut), wait)
+                    return await deadlines.wait_for(asyncio.shield(fut), wait)
                 except TimeoutError:
                     log.debug("sysid %d: %s not received after request %d", sysid, mtype, attempt)
             raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED,

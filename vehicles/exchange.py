@@ -8,9 +8,9 @@ vehicle that never answers differs (a missing parameter, a failed transfer), so 
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import Callable
 
+from vehicles import deadlines
 from vehicles.commands import Requester
 
 
@@ -25,7 +25,7 @@ async def ask(req: Requester, sysid: int, request: object, answer: str, match: C
         fut = req.expect(sysid, answer, match)  # type: ignore[arg-type]
         try:
             req.link.send(sysid, request)
-            return await asyncio.wait_for(fut, timeout_s)
+            return await deadlines.wait_for(fut, timeout_s)
         except TimeoutError:
             continue
         finally:

@@ -21,6 +21,7 @@ import asyncio
 import logging
 from dataclasses import dataclass
 
+from vehicles import deadlines
 from vehicles.commands import Requester
 from vehicles.exchange import ask
 
@@ -108,7 +109,7 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
         req.link.send(sysid, count)
         while True:
             try:
-                msg = await asyncio.wait_for(inbox.get(), timeout_s)
+                msg = await deadlines.wait_for(inbox.get(), timeout_s)
             except TimeoutError:
                 silent += 1
                 if silent > retries:

@@ -36,6 +36,7 @@ from pydantic import BaseModel
 from gcs.bridges.access import AccessPolicy
 from gcs.bridges.addresses import is_loopback
 from gcs.bridges.commands import CommandHandler, execute
+from vehicles import deadlines
 
 log = logging.getLogger("gcs.livemap")
 
@@ -211,17 +212,17 @@ class LiveMap:
             last_write = time.monotonic()
             while True:
                 try:
-                    event = await asyncio.wait_for(q.get(), timeout=GONE_POLL_S)
+                    event = await deadlines.wait_for(q.get(), GONE_POLL_S)
                 except TimeoutError:
                     if request.transport is None or request.transport.is_closing():
                         break  # the page went away: free its slot now, not at the next write
                     if time.monotonic() - last_write >= KEEPALIVE_S:
-                        await asyncio.wait_for(resp.write(b": keep-alive\n\n"), WRITE_TIMEOUT_S)
+                        await deadlines.wait_for(resp.write(b": keep-alive\n\n"), WRITE_TIMEOUT_S)
                         last_write = time.monotonic()
                     continue
                 if not event:
                     break
-                await asyncio.wait_for(resp.write(f"data: {event}\n\n".encode()), WRITE_TIMEOUT_S)
+                await deadlines.wait_for(resp.write(f"data: {event}\n\n".encode()), WRITE_TIMEOUT_S)
                 last_write = time.monotonic()
         except TimeoutError:
             self.stats.streams_stalled += 1

@@ -18,6 +18,7 @@ kept in :attr:`BridgeStats.last_error`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import secrets
@@ -32,6 +33,7 @@ from pydantic import BaseModel
 from gcs.bridges.addresses import parse_mqtt_url
 from gcs.bridges.commands import CommandHandler, CommandRefused, execute
 from gcs.bridges.messages import Status
+from vehicles.deadlines import keeping_cancels
 
 log = logging.getLogger("gcs.mqtt")
 client_log = logging.getLogger("gcs.mqtt.client")  # aiomqtt's and paho's lines, rate-limited like ours
@@ -73,6 +75,7 @@ class MqttBridge:
     backoff_initial: float = 0.2
     backoff_max: float = 5.0
     publish_timeout: float = 5.0
+    timeout: float = 5.0  # one broker operation (connect, subscribe); past it the connection is retried
     username: str | None = None
     password: str | None = field(default=None, repr=False)  # never in a repr, a log or a traceback
     tls: ssl.SSLContext | None = None  # mqtts://: verifies the broker, may carry our client certificate
@@ -121,17 +124,21 @@ class MqttBridge:
         )
         while True:
             try:
-                async with aiomqtt.Client(
-                    self.host, self.port, identifier=self.identifier, will=will, keepalive=10, timeout=5.0,
-                    username=self.username, password=self.password, tls_context=self.tls,
-                    max_queued_incoming_messages=INCOMING_LIMIT, logger=client_log,
-                ) as client:
-                    self.stats.connected = True
-                    self.stats.connects += 1
-                    backoff = self.backoff_initial
-                    log.info("MQTT connected to %s:%d%s%s", self.host, self.port, " (TLS)" if self.tls else "",
-                             f" as {self.username!r}" if self.username else "")
-                    await client.subscribe(self.topic("cmd/+"), qos=1)
+                async with contextlib.AsyncExitStack() as stack:
+                    # aiomqtt waits with asyncio.wait_for, which on 3.11 may turn our cancel into its result or
+                    # error (the CONNACK's refusal): the reconnect loop would then never end
+                    with keeping_cancels():
+                        client = await stack.enter_async_context(aiomqtt.Client(
+                            self.host, self.port, identifier=self.identifier, will=will, keepalive=10,
+                            timeout=self.timeout, username=self.username, password=self.password,
+                            tls_context=self.tls, max_queued_incoming_messages=INCOMING_LIMIT, logger=client_log,
+                        ))
+                        self.stats.connected = True
+                        self.stats.connects += 1
+                        backoff = self.backoff_initial
+                        log.info("MQTT connected to %s:%d%s%s", self.host, self.port, " (TLS)" if self.tls else "",
+                                 f" as {self.username!r}" if self.username else "")
+                        await client.subscribe(self.topic("cmd/+"), qos=1)
                     self._requeue_retained()
                     async with asyncio.TaskGroup() as tasks:
                         tasks.create_task(self._drain(client))
@@ -160,8 +167,9 @@ class MqttBridge:
                 await self._wake.wait()
                 continue
             item = self._outbox[0]
-            await client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain,
-                                 timeout=self.publish_timeout)
+            with keeping_cancels():  # a swallowed cancel here would keep the TaskGroup (and shutdown) waiting
+                await client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain,
+                                     timeout=self.publish_timeout)
             if self._outbox and self._outbox[0] is item:
                 self._outbox.popleft()
             self.stats.published += 1
