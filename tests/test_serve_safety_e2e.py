@@ -65,11 +65,12 @@ def _relay_config(tmp: Path, emulator_ceiling: float | None = None) -> Path:
     return p
 
 
-def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str) -> tuple[int, object, list[dict]]:
+def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str, steps: str = STEPS
+                       ) -> tuple[int, object, list[dict]]:
     """One mission through the relay; ``fault(gcs, relay)`` runs mid-mission."""
     relay = Relay()
     try:
-        with gcs_serve(tmp, "--steps", STEPS, *gcs_args, config=config) as gcs:
+        with gcs_serve(tmp, "--steps", steps, *gcs_args, config=config) as gcs:
             relay.start(gcs.port)
             with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{relay.port}",
                        "--truth-log", str(tmp / "truth.jsonl"), config=config):
@@ -90,10 +91,17 @@ def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str) -> tuple[
 def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_lands(tmp_path):
     def fault(gcs, relay: Relay) -> None:
         relay.drop_setpoints.add(2)  # its offboard-loss failsafe (COM_OF_LOSS_T) puts it in HOLD
-        wait_until(lambda: any(r["sysid"] == 2 for r in gcs.records("left")), "sysid 2 to leave the plan", 60)
+        left = wait_until(lambda: [r for r in gcs.records("left") if r["sysid"] == 2], "sysid 2 to leave the plan", 60)
         relay.drop_setpoints.discard(2)  # the GCS's stream is back: it must not take the vehicle back
+        n = len(gcs.records("step"))
+        gcs.wait_for_record("step", n + 2, timeout=90)  # the others plan on without it...
+        assert [r for r in gcs.records("left") if r["sysid"] == 2] == left  # (and it did not come back and leave)
+        gcs.proc.send_signal(signal.SIGINT)  # ...until the operator ends the mission: everyone lands
 
-    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
+    # Many steps, ended by SIGINT: with a fixed few, the mission could end (steps that keep their nodes
+    # last 0.1 s) before the failsafe's 30 vehicle seconds, and a vehicle that holds during the landing
+    # is not "left the plan by HOLD".
+    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path), steps="200")
     left = [r for r in gcs.records("left") if r["sysid"] == 2]
     assert left and "hold" in left[0]["reason"], left
     assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2]  # retake_control defaults to no
@@ -104,6 +112,40 @@ def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_l
     worst = min_separation(ticks)
     print(f"HOLD failsafe: min 3-D separation from ground truth {worst:.2f} m")
     assert worst >= SEP - TRUTH_ERROR_M
+    assert "Traceback" not in gcs.stderr
+
+
+def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(tmp_path):
+    """``retake_control = true``: the held vehicle rejoins at a step boundary and stays in the plan.
+
+    The GCS streams its hold point, asks for offboard again and gives the autopilot a grace to answer;
+    the mode check of the very tick that starts the stream must not drop it again (it once did: the
+    grace was set after that tick, so each rejoin was followed at once by "left: autopilot mode hold").
+    """
+    config = _relay_config(tmp_path)
+    config.write_text(config.read_text().replace("[gcs]\n", "[gcs]\nretake_control = true\n", 1))
+
+    def fault(gcs, relay: Relay) -> None:
+        relay.drop_setpoints.add(2)
+        wait_until(lambda: [r for r in gcs.records("left") if r["sysid"] == 2], "sysid 2 to leave the plan", 60)
+        relay.drop_setpoints.discard(2)
+        back = gcs.wait_for_record("rejoined", timeout=90)
+        n = len(gcs.records("step"))
+        gcs.wait_for_record("step", n + 2, timeout=90)  # two steps planned with it again
+        assert back[0]["sysid"] == 2
+        gcs.proc.send_signal(signal.SIGINT)
+
+    code, gcs, ticks = _fly_through_relay(tmp_path, fault, config, steps="200")
+    left = [r for r in gcs.records("left") if r["sysid"] == 2]
+    assert len(left) == 1 and "hold" in left[0]["reason"], left  # left once, by its failsafe; never again
+    back_at = gcs.records("rejoined")[0]["wall"]
+    later = [r for r in gcs.records("step") if r["wall"] > back_at]
+    assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]
+    modes = [v["mode"] for r in ticks if r["wall"] > back_at for v in r["vehicles"] if v["sysid"] == 2]
+    assert "OFFBOARD" in modes  # its autopilot followed us again
+    assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-2000:]
+    assert _all_down(ticks)
+    assert min_separation(ticks) >= SEP - TRUTH_ERROR_M
     assert "Traceback" not in gcs.stderr
 
 

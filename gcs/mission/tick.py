@@ -150,10 +150,12 @@ class SafetyTick:
             log.warning("sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why)
             self.record("rejoined", sysid=s)
             if not following:
-                self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
+                # The grace first: the tick below reads modes, and without it would see the HOLD we are about
+                # to take back as "left offboard without our command" and drop the vehicle at once.
                 gcs_cfg = self.gcs_cfg
                 budget_s = gcs_cfg.command_timeout_s * (gcs_cfg.command_retries + 1) + 1.0  # the command's own
                 self._retaking[s] = self.clock() + self.vclock.wall(budget_s)
+                self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
                 self._spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self: MissionHost, veh: Vehicle) -> None:
