@@ -34,10 +34,10 @@ system-deps:
 
 ## make test: the whole test suite, every layer (unit, integration, e2e, browser), four test files at a time:
 ## most end-to-end tests wait on simulated flights, not on the CPU, so four share the two cores (loadfile keeps
-## a module's fixtures in one worker)
+## a module's fixtures in one worker; the longest files first, in tests/conftest.py's order)
 TEST_WORKERS ?= 4
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15
 
 ## make test-fast: the unit layer only (pure code: no sockets, no processes), under a minute
 test-fast: $(STAMP)

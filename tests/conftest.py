@@ -1,9 +1,15 @@
-"""Every test belongs to a layer (unit, integration, e2e, browser): checked at collection.
+"""Collection: every test belongs to a layer (unit, integration, e2e, browser), and the longest files go first.
 
-Why: `make test-fast` selects the unit layer with ``-m unit``, and the README says what each layer
-proves; a module without its ``pytestmark`` would silently fall out of that picture, so collection
+Why the layers: `make test-fast` selects the unit layer with ``-m unit``, and the README says what each
+layer proves; a module without its ``pytestmark`` would silently fall out of that picture, so collection
 refuses it with the test's name.  (A test may add ``browser`` to its module's layer when it also
 drives Chromium.)
+
+Why the order: `make test` hands whole files to four workers (``--dist loadfile``) in collection order
+(``--no-loadscope-reorder``; xdist's own reorder puts the files with the most tests first, i.e. the
+quick unit files, and left the two-minute flights for the end, one worker finishing them alone).  The
+longest files first, then the rest as collected, is the classic longest-processing-time schedule: the
+suite ends when its total work is done, not when the last long file started late is.
 """
 
 from __future__ import annotations
@@ -11,6 +17,18 @@ from __future__ import annotations
 import pytest
 
 LAYERS = ("unit", "integration", "e2e", "browser")
+
+# Seconds a whole file took in one `make test` under load (2026-12-18); only their order matters, and a
+# file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
+LONGEST_FILES = {
+    "test_openworld_e2e.py": 250, "test_mission_safety_stateful.py": 245, "test_serve_safety_e2e.py": 230,
+    "test_openworld_realtime_e2e.py": 225, "test_safety_layer.py": 178, "test_resume_e2e.py": 171,
+    "test_serve_failures.py": 166, "test_faults_e2e.py": 161, "test_planners_extra.py": 137,
+    "test_operators_e2e.py": 120, "test_radio_links.py": 112, "test_headline.py": 105, "test_signing_e2e.py": 98,
+    "test_offline_reference.py": 93, "test_onboard_limits_e2e.py": 82, "test_experiments.py": 77,
+    "test_planner_paper.py": 75, "test_fuzz_e2e.py": 54, "test_serve_e2e.py": 53, "test_serve_demo.py": 52,
+    "test_records_kill.py": 51, "test_config_cli.py": 50, "test_operators_cli.py": 46,
+}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -22,6 +40,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                             " set pytestmark = pytest.mark.<layer> in the module)")
     if problems:
         raise pytest.UsageError("tests without a layer:\n" + "\n".join(problems))
+    items.sort(key=lambda item: -LONGEST_FILES.get(item.path.name, 0))  # stable: a file's own order is kept
 
 
 @pytest.fixture(autouse=True)

@@ -4,7 +4,8 @@ Real processes on loopback: ``gcs serve`` with its defaults (flavour ``auto``, t
 against ``sim_vehicles spawn --autopilot px4|ardupilot|generic``.  In each: exit 0, no spurious
 reboot, the clock estimate within 10 % of the true speed, every vehicle down and disarmed (ground
 truth).  Then the take-off guard against a generic autopilot that reads param 7 as relative while
-the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling.
+the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling.  The flights in real
+time (a generic autopilot, MAVSDK-server vehicles) are in test_openworld_realtime_e2e.py.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from openworld_harness import (
     assert_clean_flight,
     fly_emulated,
     fly_emulated_with_rogue,
-    fly_mavsdk,
     fly_with_monitor,
 )
 from serve_harness import DEMO
@@ -30,11 +30,6 @@ def test_demo_mission_at_speedup_5(tmp_path, autopilot):
     assert_clean_flight(f, 5.0)
     expected = {"px4": "flavour px4", "ardupilot": "flavour ardupilot", "generic": "flavour generic"}[autopilot]
     assert expected in f.gcs_log  # auto chose it, and said so (with why)
-
-
-def test_generic_autopilot_at_real_time(tmp_path):
-    f = fly_emulated(tmp_path, "generic", 1, 1, timeout=400)
-    assert_clean_flight(f, 1.0)
 
 
 def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
@@ -55,16 +50,6 @@ def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
         assert top[sysid] <= 10.0 + 4.0 * slot + 5.0 + 4.0, top
     assert f.code == 0, f.explain()
     assert f.all_down_and_disarmed()
-
-
-def test_three_mavsdk_server_vehicles(tmp_path):
-    f = fly_mavsdk(tmp_path, 2)
-    assert_clean_flight(f, 1.0)
-    log = f.gcs_log
-    assert "flavour generic" in log and "COMMAND_INT, relative frame" in log
-    assert "HOME_POSITION.altitude 0.0 m disagrees" in log  # MAVSDK's publish_home gap, caught by the GCS
-    refused = f.summary["vehicle_clock"]["refused"]  # SYSTEM_TIME's zero stamps never reached the clock
-    assert all(r["zero"] == 0 for r in refused.values()), refused
 
 
 def test_a_rogue_sysid_with_a_50x_clock_leaves_the_timeouts_alone(tmp_path):

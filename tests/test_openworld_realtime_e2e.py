@@ -1,0 +1,30 @@
+"""Issue 13 end to end, in real time: autopilots we did not write, at the speed of the real thing.
+
+Split from test_openworld_e2e.py because these two flights are the longest of that family (real time,
+about a minute and two each): in a file of their own they run beside the others, not after them.
+A generic autopilot at x1, and three vehicles built on MAVSDK's server plugins (TelemetryServer,
+ActionServer, ParamServer), which send what MAVSDK sends: zero SYSTEM_TIME stamps, COMMAND_INT
+take-off in a relative frame, a home at 0 m.
+"""
+
+from __future__ import annotations
+
+import pytest
+from openworld_harness import assert_clean_flight, fly_emulated, fly_mavsdk
+
+pytestmark = pytest.mark.e2e
+
+
+def test_generic_autopilot_at_real_time(tmp_path):
+    f = fly_emulated(tmp_path, "generic", 1, 1, timeout=400)
+    assert_clean_flight(f, 1.0)
+
+
+def test_three_mavsdk_server_vehicles(tmp_path):
+    f = fly_mavsdk(tmp_path, 2)
+    assert_clean_flight(f, 1.0)
+    log = f.gcs_log
+    assert "flavour generic" in log and "COMMAND_INT, relative frame" in log
+    assert "HOME_POSITION.altitude 0.0 m disagrees" in log  # MAVSDK's publish_home gap, caught by the GCS
+    refused = f.summary["vehicle_clock"]["refused"]  # SYSTEM_TIME's zero stamps never reached the clock
+    assert all(r["zero"] == 0 for r in refused.values()), refused
