@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Self
 
 from serve_harness import DEMO, Gcs, fleet, gcs_serve, read_truth
-from vehicles.clock import WINDOW_S
+from vehicles.clock import MIN_SPAN_S, WINDOW_S
 
 
 @dataclass
@@ -66,23 +66,34 @@ def fly_emulated(log_dir: Path, autopilot: str, speedup: float, steps: int, *gcs
     return Flight(gcs, code, log_dir, ticks)
 
 
-def emulator_speed(ticks: list[dict], wall_end: float, span_s: float = WINDOW_S) -> float:
-    """How fast the emulator's simulated time really ran over the ``span_s`` wall seconds before ``wall_end``.
+def emulator_speeds(ticks: list[dict], wall_end: float, span_s: float = WINDOW_S,
+                    piece_s: float = MIN_SPAN_S) -> tuple[float, float, float]:
+    """How fast the emulator's simulated time really ran over the ``span_s`` wall seconds before ``wall_end``:
+    (slowest, overall, fastest), the extremes over pieces of ``piece_s`` wall seconds.
 
     Its ``--speedup`` is an upper bound: on a busy machine simulated time dilates (sim_vehicles/pacing.py),
     so the vehicles' clock -- the thing the GCS estimates -- runs slower than asked, and the truth log's
-    (simulated t, wall) pairs say by how much.
+    (simulated t, wall) pairs say by how much.  When the load comes and goes, the speed varies inside the
+    window, and the GCS's estimate (a median of slopes over it, vehicles/clock.py) may be anywhere between
+    the slowest and the fastest piece -- not necessarily at the window's average.
     """
     window = [r for r in ticks if wall_end - span_s <= r["wall"] <= wall_end]
     assert len(window) >= 2 and window[-1]["wall"] > window[0]["wall"], f"no emulator ticks before {wall_end}"
-    return (window[-1]["t"] - window[0]["t"]) / (window[-1]["wall"] - window[0]["wall"])
+    overall = (window[-1]["t"] - window[0]["t"]) / (window[-1]["wall"] - window[0]["wall"])
+    pieces, start = [], window[0]
+    for r in window[1:]:
+        if r["wall"] - start["wall"] >= piece_s:
+            pieces.append((r["t"] - start["t"]) / (r["wall"] - start["wall"]))
+            start = r
+    return (min(pieces), overall, max(pieces)) if pieces else (overall, overall, overall)
 
 
 def assert_clean_flight(f: Flight, nominal_speed: float) -> None:
     """The issue's done-when for one flight: exit 0, no spurious reboot, clock within 10 %, all down.
 
     The clock is held against the speed the emulator really ran at over the estimator's window (at most
-    ``nominal_speed``; less when the machine made it dilate), at the mission's start and at its end.
+    ``nominal_speed``; less when the machine made it dilate), at the mission's start and at its end: within
+    10 % of the slowest and the fastest stretch of it (one speed, on an idle machine).
     """
     assert f.code == 0, f.explain()
     s = f.summary
@@ -92,9 +103,10 @@ def assert_clean_flight(f: Flight, nominal_speed: float) -> None:
     start = f.gcs.records("vehicles")[0]
     end_wall = (f.log_dir / "summary.json").stat().st_mtime
     for scale, wall in ((start["clock_scale"], start["wall"]), (s["vehicle_clock"]["scale"], end_wall)):
-        true_speed = emulator_speed(f.ticks, wall)
-        assert true_speed <= 1.02 * nominal_speed, (true_speed, nominal_speed)
-        assert abs(scale - true_speed) <= 0.1 * true_speed, (scale, true_speed, nominal_speed, s["vehicle_clock"])
+        slowest, overall, fastest = emulator_speeds(f.ticks, wall)
+        assert overall <= 1.02 * nominal_speed, (overall, nominal_speed)
+        assert 0.9 * slowest <= scale <= 1.1 * fastest, (scale, (slowest, overall, fastest), nominal_speed,
+                                                          s["vehicle_clock"])
     assert f.all_down_and_disarmed(), f.ticks[-1]["vehicles"]
 
 
