@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from vehicles.dialect import load
+from vehicles.link import RECEIVE_BUFFER
 
 ANNOUNCE = re.compile(r"sysid (\d+) on udp 127\.0\.0\.1:(\d+)")
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -103,6 +104,7 @@ class MavClient:
     def __init__(self, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, mavlink1: bool = False) -> None:
         self.d = load()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)  # a stalled test loses nothing
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
         self.mav = self.d.MAVLink(None, srcSystem=sysid, srcComponent=compid)
@@ -124,19 +126,34 @@ class MavClient:
 
     # ------------------------------------------------------------------ receiving
     def pump(self, duration: float) -> None:
-        """Receive for ``duration`` seconds (at least one poll)."""
+        """Receive everything queued, then for ``duration`` seconds more.
+
+        Everything queued first: a client that read one datagram per call fell behind a fleet's
+        telemetry, and once the socket's buffer was full the kernel dropped what came next -- a
+        COMMAND_ACK among them (a test waited 30 s for an answer that had been sent).
+        """
         end = time.monotonic() + duration
         while True:
+            self._drain()
             remaining = end - time.monotonic()
-            self.sock.settimeout(max(0.001, min(0.05, remaining)))
+            if remaining <= 0:
+                return
+            self.sock.settimeout(min(0.05, remaining))
             try:
                 data, addr = self.sock.recvfrom(65535)
             except TimeoutError:
-                data = b""
-            if data:
-                self._absorb(data, addr)
-            if remaining <= 0:
+                continue
+            self._absorb(data, addr)
+
+    def _drain(self, limit: int = 100_000) -> None:
+        """Absorb the datagrams already queued on the socket, without waiting."""
+        self.sock.settimeout(0.0)
+        for _ in range(limit):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
                 return
+            self._absorb(data, addr)
 
     def _absorb(self, data: bytes, addr: tuple[str, int]) -> None:
         self.parser.buf, self.parser.buf_index = bytearray(), 0
