@@ -48,6 +48,7 @@ from types import ModuleType
 from typing import Any, Protocol
 
 from vehicles.dedup import DuplicateFilter, frame_key
+from vehicles.fastdecode import FastDecoder
 from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.routes import Peer, Route
@@ -155,8 +156,11 @@ class MavLink:
         recorder: Recorder | None = None,
         clock: Callable[[], float] = time.monotonic,
         signing: Signing | None = None,
+        fast_decode: bool = True,
     ) -> None:
         self.dialect = dialect
+        # Whole known MAVLink 2 frames skip pymavlink's generic parser (vehicles/fastdecode.py); the rest takes it.
+        self._fast = FastDecoder(dialect) if fast_decode else None
         self.sysid, self.compid = sysid, compid
         self.link_timeout_s = link_timeout_s
         self.recorder = recorder
@@ -279,6 +283,12 @@ class MavLink:
         st.rx_bytes += len(data)
         link = link or (self._udp_names[0] if self._udp_names else "udp")
         parser = self._parser(addr, link)
+        msgs = self._fast.decode(data) if self._fast is not None else None
+        if msgs is not None:
+            now = self.clock()
+            for msg in msgs:
+                self._on_message(msg, addr, now, link)
+            return
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises on some malformed frames even when robust
