@@ -24,6 +24,7 @@ every timeout fired twenty times too early.  So the estimate is defensive:
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import statistics
@@ -77,13 +78,25 @@ class ClockSeries:
 
 
 def agreeing_group(rates: dict[int, float]) -> list[int]:
-    """The largest set of sysids whose rates lie within :data:`AGREE` of one of them (ties: nearest 1.0)."""
-    best: list[int] = []
+    """The largest set of sysids whose rates lie within :data:`AGREE` of one of them (ties: nearest 1.0).
+
+    Each candidate centre's group is counted by two bisections in the sorted rates (``r - centre``
+    is monotone in ``r``, so the rates that pass ``abs(r - centre) <= AGREE * centre`` are one run of
+    the sorted list): O(n log n) where comparing every pair cost 20 ms a round at 200 vehicles.
+    """
+    ordered = sorted(rates.values())
+    best_centre, best_count = None, 0
     for centre in sorted(rates.values(), key=lambda r: abs(math.log(r))):
-        group = [s for s, r in rates.items() if abs(r - centre) <= AGREE * centre]
-        if len(group) > len(best):
-            best = group
-    return sorted(best)
+        tol = AGREE * centre
+        lo = bisect.bisect_left(ordered, -tol, key=lambda r, c=centre: r - c)
+        hi = bisect.bisect_right(ordered, tol, key=lambda r, c=centre: r - c)
+        if hi - lo > best_count:
+            best_centre, best_count = centre, hi - lo
+            if best_count == len(ordered):
+                break  # everyone agrees: no later centre can have a strictly larger group
+    if best_centre is None:
+        return []
+    return sorted(s for s, r in rates.items() if abs(r - best_centre) <= AGREE * best_centre)
 
 
 class VehicleClock:
