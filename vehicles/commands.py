@@ -88,7 +88,9 @@ class Requester:
         self.link = link
         self.timeout_s, self.retries = timeout_s, retries
         self.resend_s = resend_s  # None: one send per timeout_s (the plain protocol)
-        self._waiters: list[_Waiter] = []
+        # by (sysid, message type): at 200 vehicles' start-up hundreds wait at once, and every message
+        # scanned them all
+        self._waiters: dict[tuple[int, str], list[_Waiter]] = {}
         self.sent = 0
         self.retried = 0
         link.add_handler(self.feed)
@@ -97,18 +99,28 @@ class Requester:
     def feed(self, msg: Any) -> None:
         if not self._waiters:
             return
-        mtype, sysid = msg.get_type(), msg.get_srcSystem()
-        for w in list(self._waiters):
-            if w.sysid == sysid and w.mtype == mtype and not w.future.done() and w.match(msg):
+        waiting = self._waiters.get((msg.get_srcSystem(), msg.get_type()))
+        if not waiting:
+            return
+        for w in list(waiting):
+            if not w.future.done() and w.match(msg):
                 w.future.set_result(msg)
 
     def expect(self, sysid: int, mtype: str, match: Matcher = lambda m: True) -> asyncio.Future:
         """A future for the next ``mtype`` from ``sysid`` that satisfies ``match``; register first, then send."""
         fut = asyncio.get_running_loop().create_future()
         w = _Waiter(sysid, mtype, match, fut)
-        self._waiters.append(w)
-        fut.add_done_callback(lambda _f: self._waiters.remove(w) if w in self._waiters else None)
+        key = (sysid, mtype)
+        self._waiters.setdefault(key, []).append(w)
+        fut.add_done_callback(lambda _f: self._forget(key, w))
         return fut
+
+    def _forget(self, key: tuple[int, str], w: _Waiter) -> None:
+        waiting = self._waiters.get(key)
+        if waiting is not None and w in waiting:
+            waiting.remove(w)
+            if not waiting:
+                del self._waiters[key]
 
     async def wait_for(self, sysid: int, mtype: str, match: Matcher = lambda m: True,
                        timeout: float | None = None) -> Any:

@@ -180,6 +180,7 @@ class MavLink:
         self._parsers: OrderedDict[tuple[str, Address], Any] = OrderedDict()
         self._stream_parsers: dict[str, Any] = {}
         self._handlers: list[Handler] = []
+        self._sysid_handlers: dict[int, list[Handler]] = {}
         self._wires: dict[str, Wire] = {}  # link name -> its way out, in the order opened
         self._udp_names: list[str] = []
         self.dedup = DuplicateFilter()
@@ -234,16 +235,25 @@ class MavLink:
         self._wires.clear()
         self._udp_names.clear()
 
-    def add_handler(self, handler: Handler, unsigned: bool = False) -> None:
-        """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones."""
+    def add_handler(self, handler: Handler, unsigned: bool = False, sysid: int | None = None) -> None:
+        """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones.
+
+        ``sysid``: only that system's messages, after the handlers of all (a mission transfer per
+        vehicle: 200 of them at start-up would otherwise each see every vehicle's messages).
+        """
+        if sysid is not None:
+            self._sysid_handlers.setdefault(sysid, []).append(handler)
+            return
         self._handlers.append(handler)
         if unsigned:
             self._unsigned_handlers.append(handler)
 
     def remove_handler(self, handler: Handler) -> None:
-        for table in (self._handlers, self._unsigned_handlers):
+        for table in (self._handlers, self._unsigned_handlers, *self._sysid_handlers.values()):
             if handler in table:
                 table.remove(handler)
+        for sysid in [s for s, table in self._sysid_handlers.items() if not table]:
+            del self._sysid_handlers[sysid]
 
     # -------------------------------------------------------------- receive
     def _new_parser(self) -> Any:
@@ -372,6 +382,9 @@ class MavLink:
             log.info("message %s not in the dialect; ignored from now on", mtype)
             return
         self._dispatch(self._handlers, msg, mtype, sysid)
+        own = self._sysid_handlers.get(sysid)
+        if own:
+            self._dispatch(own, msg, mtype, sysid)
 
     def _dispatch(self, handlers: list[Handler], msg: Any, mtype: str, sysid: int) -> None:
         st = self.stats

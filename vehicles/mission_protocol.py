@@ -103,7 +103,7 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
     last_sent: object = count
     asked = False
     silent = 0
-    req.link.add_handler(collect)
+    req.link.add_handler(collect, sysid=sysid)
     try:
         req.link.send(sysid, count)
         while True:
