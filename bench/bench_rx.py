@@ -6,8 +6,8 @@ socket under asyncio, the link (decode, signing verdict, dedup, address, tlog) a
 command waiter).  A separate process sends a fleet's telemetry mix (HEARTBEAT, GLOBAL_POSITION_INT,
 LOCAL_POSITION_NED, ATTITUDE, SYS_STATUS, EXTENDED_SYS_STATE, VFR_HUD, POSITION_TARGET_LOCAL_NED
 from the autopilot, TARGET_RELATIVE from the camera) from one socket per vehicle, paced so that
-the kernel drops little (what it drops is not counted); the receiver's own CPU time (``time.process_time``) from its first to its
-last message, divided by the messages, is the number.
+the kernel drops little (what it drops is not counted); the receiver's own CPU time (``time.process_time``) from its first message to
+the end of the backlog, divided by the messages, is the number.
 
 Each tree runs in its own process with ``PYTHONPATH`` set to it, alternately, ``--rounds`` times:
 
@@ -92,20 +92,20 @@ async def receive(vehicles: int, messages: int) -> dict:
     fleet.detection_handlers.append(lambda sysid, msg: None)
     marks: dict[str, float] = {}
 
-    def count(_msg: object) -> None:
-        if "cpu0" not in marks:
-            marks["cpu0"], marks["wall0"] = time.process_time(), time.perf_counter()
-        marks["cpu1"], marks["wall1"], marks["n"] = time.process_time(), time.perf_counter(), link.stats.rx_messages
+    def first(_msg: object) -> None:
+        marks["cpu0"], marks["wall0"] = time.process_time(), time.perf_counter()
+        link.remove_handler(first)
 
-    link.add_handler(count)
+    link.add_handler(first)
     _, port = await link.open("127.0.0.1", 0)
     sender = subprocess.Popen([sys.executable, __file__, "--send", str(port), "--vehicles", str(vehicles),
                                "--messages", str(messages)])
     while sender.poll() is None:
         await asyncio.sleep(0.1)
     last = -1
-    while link.stats.rx_messages != last:  # the backlog read to its end
+    while link.stats.rx_messages != last:  # the backlog read to its end (idle waiting costs ~no CPU)
         last = link.stats.rx_messages
+        marks["cpu1"], marks["wall1"], marks["n"] = time.process_time(), time.perf_counter(), last
         await asyncio.sleep(0.5)
     link.close()
     tlog.close()

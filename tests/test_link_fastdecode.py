@@ -23,7 +23,7 @@ from mav_fuzz import Fuzzer
 from vehicles.dialect import load
 from vehicles.fastdecode import FastDecoder
 from vehicles.link import MavLink
-from vehicles.signing import Signing
+from vehicles.signing import MSGID_SETUP_SIGNING, Signing, parse_frame, redact
 
 pytestmark = pytest.mark.unit
 
@@ -155,3 +155,20 @@ def test_twenty_thousand_hostile_datagrams_same_outcome_as_pymavlink(key: bytes 
     assert fast.unsigned == ref.unsigned
     assert fast.tlog == ref.tlog
     assert ref.link.stats.rx_messages > 500 and ref.link.stats.dropped_bad > 500
+
+
+def test_the_byte_level_signing_shortcuts_agree_with_parse_frame() -> None:
+    """``redact`` and the no-key verdict read the bytes directly; parse_frame is the reference."""
+    fz = Fuzzer(99)
+    setup = d.MAVLink_setup_signing_message(1, 1, bytes(32), 0)
+    samples = list(fz.datagrams(5000)) + [bytes(setup.pack(encoder(7, s))) for s in (False, True)]
+    samples += [x[:n] for x in samples[:300] for n in (0, 1, 5, 6, 11, 12, 13, 24, 25)]
+    nokey = Signing(None)
+    for frame in samples:
+        f = parse_frame(frame)
+        assert redact(frame) == (f is not None and f.msgid == MSGID_SETUP_SIGNING), frame.hex()
+        before = nokey.stats.unverified_signed
+        nokey.check(frame)
+        assert nokey.stats.unverified_signed - before == (1 if f is not None and f.signed else 0), frame.hex()
+    assert nokey.stats.unverified == len(samples)
+    assert any(redact(x) for x in samples)

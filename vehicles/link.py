@@ -64,6 +64,7 @@ MAX_PARSERS = 1024  # per-address decoders kept; a spray from many source ports 
 MAX_UNKNOWN_LOGGED = 64  # distinct unknown message ids named in the log; the rest only counted
 UNKNOWN_TLOG_PER_S = 50.0  # unknown frames written to the tlog per second at most
 ConflictHandler = Callable[[int, "Address", "Address", bool], None]
+_COUNTER = {v: v.value for v in Verdict}  # the LinkStats counter of each verdict (Enum.value is slow per frame)
 
 
 class Recorder(Protocol):
@@ -345,7 +346,8 @@ class MavLink:
                 route.heard(frame_seq(frame), frame_compid(frame), now)
             return
         verdict = self.signing.check(frame)
-        setattr(st, verdict.value, getattr(st, verdict.value) + 1)
+        name = _COUNTER[verdict]
+        setattr(st, name, getattr(st, name) + 1)
         if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
             st.unverified_signed += 1
             if st.unverified_signed == 1:

@@ -249,8 +249,14 @@ class Signing:
     # --------------------------------------------------------------- receive
     def check(self, frame: bytes) -> Verdict:
         """The verdict on one whole frame (its bytes as received); counts it and logs (rate-limited)."""
-        verdict, fields = self._decide(frame)
         st = self.stats
+        if self._key is None:  # the common case without a key, read straight off the bytes (no FrameFields)
+            st.unverified += 1
+            if (len(frame) >= HEADER_LEN_V2 + 2 + SIGNATURE_BLOCK_LEN and frame[0] == MAGIC_V2
+                    and frame[2] & IFLAG_SIGNED):
+                st.unverified_signed += 1  # exactly when parse_frame would say "signed"
+            return Verdict.UNVERIFIED
+        verdict, fields = self._decide(frame)
         setattr(st, verdict.value, getattr(st, verdict.value) + 1)
         if verdict is Verdict.UNVERIFIED and fields is not None and fields.signed:
             st.unverified_signed += 1
@@ -360,9 +366,16 @@ class Signing:
 
 
 def redact(frame: bytes) -> bool:
-    """Whether a frame must stay out of the tlog and every log: SETUP_SIGNING carries the key in clear."""
-    f = parse_frame(frame)
-    return f is not None and f.msgid == MSGID_SETUP_SIGNING
+    """Whether a frame must stay out of the tlog and every log: SETUP_SIGNING carries the key in clear.
+
+    Read off the bytes like :func:`parse_frame` (every frame we receive and send passes here): a
+    MAVLink 1 frame's one-byte id is never 256, and a frame parse_frame cannot read is not redacted.
+    """
+    if len(frame) < HEADER_LEN_V2 + 2 or frame[0] != MAGIC_V2:
+        return False
+    if frame[2] & IFLAG_SIGNED and len(frame) < HEADER_LEN_V2 + 2 + SIGNATURE_BLOCK_LEN:
+        return False
+    return (frame[7] | frame[8] << 8 | frame[9] << 16) == MSGID_SETUP_SIGNING
 
 
 def message_ids(dialect: Any, names: Iterable[str]) -> frozenset[int]:

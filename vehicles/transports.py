@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import socket
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -64,12 +66,74 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             self.transport.close()
 
 
+DRAIN_MAX = 256  # datagrams read per wakeup at most: a flood cannot keep the loop from its timers
+COALESCE_S = 0.002  # after a wakeup that emptied the socket, the next is at least this much later
+
+
 class _Protocol(UdpEndpoint):
-    """The link's UDP socket: each datagram to ``link._on_datagram``, tagged with the link's name."""
+    """The link's UDP socket: each datagram to ``link._on_datagram``, tagged with the link's name.
+
+    Why it drains and coalesces: asyncio reads one datagram per wakeup of the loop, and at 200
+    vehicles (10 000 datagrams/s) the wakeup itself -- epoll, the loop's turn, a syscall per
+    datagram -- cost as much as decoding.  So each wakeup reads every datagram already queued
+    (:data:`DRAIN_MAX` at most), and once the socket is empty reading pauses for
+    :data:`COALESCE_S`: a busy link is read in batches at most ~500 times a second, a datagram
+    waits 2 ms at most before it is read, and an idle link costs nothing.  The kernel buffer
+    (``vehicles.link.RECEIVE_BUFFER``) holds far more than 2 ms of any fleet.
+    """
 
     def __init__(self, link: Receiver, name: str) -> None:
         super().__init__(self._to_link)
         self.link, self.name = link, name
+        self._raw: socket.socket | None = None
+        self._paused = False
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
+        sock = transport.get_extra_info("socket")
+        if sock is not None:  # our own handle on the same socket (asyncio's wrapper does not read)
+            self._raw = socket.socket(fileno=os.dup(sock.fileno()))
+            self._raw.setblocking(False)
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.on_datagram(data, (addr[0], addr[1]))
+        raw = self._raw
+        if raw is None:
+            return
+        for _ in range(DRAIN_MAX):
+            try:
+                data, addr = raw.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                self.error_received(exc)
+                break
+            self.on_datagram(data, (addr[0], addr[1]))
+        else:
+            return  # still more queued: the loop comes back at once, after its other work
+        t = self.transport
+        if COALESCE_S > 0 and t is not None and not t.is_closing() and not self._paused:
+            self._paused = True
+            t.pause_reading()  # type: ignore[attr-defined]
+            asyncio.get_running_loop().call_later(COALESCE_S, self._resume)
+
+    def _resume(self) -> None:
+        self._paused = False
+        t = self.transport
+        if t is not None and not t.is_closing():
+            t.resume_reading()  # type: ignore[attr-defined]
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._close_raw()
+
+    def close(self) -> None:
+        super().close()
+        self._close_raw()
+
+    def _close_raw(self) -> None:
+        if self._raw is not None:
+            self._raw.close()
+            self._raw = None
 
     def _to_link(self, data: bytes, addr: Address) -> None:
         # the name is read per datagram: the link names the socket only once it is bound (port 0 -> its port)
