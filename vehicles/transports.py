@@ -66,7 +66,7 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             self.transport.close()
 
 
-DRAIN_MAX = 256  # datagrams read per wakeup at most: a flood cannot keep the loop from its timers
+DRAIN_MAX = 64  # datagrams read per wakeup at most (~2 ms): a flood cannot keep the loop from its timers
 COALESCE_S = 0.002  # after a wakeup that emptied the socket, the next is at least this much later
 
 
