@@ -48,6 +48,7 @@ from types import ModuleType
 from typing import Any, Protocol
 
 from vehicles.dedup import DuplicateFilter, frame_key
+from vehicles.fastdecode import FastDecoder
 from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.routes import Peer, Route
@@ -63,6 +64,7 @@ MAX_PARSERS = 1024  # per-address decoders kept; a spray from many source ports 
 MAX_UNKNOWN_LOGGED = 64  # distinct unknown message ids named in the log; the rest only counted
 UNKNOWN_TLOG_PER_S = 50.0  # unknown frames written to the tlog per second at most
 ConflictHandler = Callable[[int, "Address", "Address", bool], None]
+_COUNTER = {v: v.value for v in Verdict}  # the LinkStats counter of each verdict (Enum.value is slow per frame)
 
 
 class Recorder(Protocol):
@@ -155,8 +157,11 @@ class MavLink:
         recorder: Recorder | None = None,
         clock: Callable[[], float] = time.monotonic,
         signing: Signing | None = None,
+        fast_decode: bool = True,
     ) -> None:
         self.dialect = dialect
+        # Whole known MAVLink 2 frames skip pymavlink's generic parser (vehicles/fastdecode.py); the rest takes it.
+        self._fast = FastDecoder(dialect) if fast_decode else None
         self.sysid, self.compid = sysid, compid
         self.link_timeout_s = link_timeout_s
         self.recorder = recorder
@@ -176,6 +181,7 @@ class MavLink:
         self._parsers: OrderedDict[tuple[str, Address], Any] = OrderedDict()
         self._stream_parsers: dict[str, Any] = {}
         self._handlers: list[Handler] = []
+        self._sysid_handlers: dict[int, list[Handler]] = {}
         self._wires: dict[str, Wire] = {}  # link name -> its way out, in the order opened
         self._udp_names: list[str] = []
         self.dedup = DuplicateFilter()
@@ -230,16 +236,25 @@ class MavLink:
         self._wires.clear()
         self._udp_names.clear()
 
-    def add_handler(self, handler: Handler, unsigned: bool = False) -> None:
-        """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones."""
+    def add_handler(self, handler: Handler, unsigned: bool = False, sysid: int | None = None) -> None:
+        """``handler(msg)`` for every accepted message; ``unsigned=True``: also the allow-listed unsigned ones.
+
+        ``sysid``: only that system's messages, after the handlers of all (a mission transfer per
+        vehicle: 200 of them at start-up would otherwise each see every vehicle's messages).
+        """
+        if sysid is not None:
+            self._sysid_handlers.setdefault(sysid, []).append(handler)
+            return
         self._handlers.append(handler)
         if unsigned:
             self._unsigned_handlers.append(handler)
 
     def remove_handler(self, handler: Handler) -> None:
-        for table in (self._handlers, self._unsigned_handlers):
+        for table in (self._handlers, self._unsigned_handlers, *self._sysid_handlers.values()):
             if handler in table:
                 table.remove(handler)
+        for sysid in [s for s, table in self._sysid_handlers.items() if not table]:
+            del self._sysid_handlers[sysid]
 
     # -------------------------------------------------------------- receive
     def _new_parser(self) -> Any:
@@ -279,6 +294,12 @@ class MavLink:
         st.rx_bytes += len(data)
         link = link or (self._udp_names[0] if self._udp_names else "udp")
         parser = self._parser(addr, link)
+        msgs = self._fast.decode(data) if self._fast is not None else None
+        if msgs is not None:
+            now = self.clock()
+            for msg in msgs:
+                self._on_message(msg, addr, now, link)
+            return
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises on some malformed frames even when robust
@@ -325,7 +346,8 @@ class MavLink:
                 route.heard(frame_seq(frame), frame_compid(frame), now)
             return
         verdict = self.signing.check(frame)
-        setattr(st, verdict.value, getattr(st, verdict.value) + 1)
+        name = _COUNTER[verdict]
+        setattr(st, name, getattr(st, name) + 1)
         if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
             st.unverified_signed += 1
             if st.unverified_signed == 1:
@@ -362,6 +384,9 @@ class MavLink:
             log.info("message %s not in the dialect; ignored from now on", mtype)
             return
         self._dispatch(self._handlers, msg, mtype, sysid)
+        own = self._sysid_handlers.get(sysid)
+        if own:
+            self._dispatch(own, msg, mtype, sysid)
 
     def _dispatch(self, handlers: list[Handler], msg: Any, mtype: str, sysid: int) -> None:
         st = self.stats
