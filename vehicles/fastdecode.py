@@ -28,7 +28,7 @@ from typing import Any
 
 try:  # pymavlink uses it too when present; without it there is no fast path (pymavlink decides)
     from fastcrc.crc16 import mcrf4xx as _crc
-except ImportError:  # pragma: no cover - fastcrc is a dependency of the project
+except ImportError:  # pragma: no cover - fastcrc is in the [live] extra (and pymavlink uses it)
     _crc = None
 
 MAGIC_V2 = 0xFD
