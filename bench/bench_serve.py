@@ -30,10 +30,12 @@ import argparse
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -170,6 +172,10 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     gcs = subprocess.Popen(gcs_cmd, stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"),  # noqa: SIM115
                            text=True, env=env)
     port = int(re.search(r"listening on udp [\d.]+:(\d+)", gcs.stdout.readline()).group(1))
+    # the rest of its stdout to a file, read as it comes: a full pipe would block the GCS at its last words
+    drain = threading.Thread(target=shutil.copyfileobj, args=(gcs.stdout, open(work / "gcs.out", "w")),  # noqa: SIM115
+                             daemon=True)
+    drain.start()
     emu = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(vehicles),
                             "--config", str(cfg), "--speedup", "1", "--out", f"127.0.0.1:{port}",
                             "--stats", str(work / "emu-stats.json")],
