@@ -90,8 +90,19 @@ async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, 
                 log.warning("sysid %d: the fence on board differs (%s): uploading it again", sysid, "; ".join(on_board))
         for attempt in range(0 if report.fence.startswith("verified") else TRANSFER_ATTEMPTS):
             try:
-                await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+                try:
+                    await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+                    unconfirmed = None
+                except MissionError as exc:
+                    if not exc.unconfirmed:
+                        raise
+                    unconfirmed = exc  # the final ACK lost: the read-back below says whether it is on board
+                    log.info("sysid %d: %s; reading the fence back", sysid, exc)
                 diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
+                if diff and unconfirmed is not None and attempt + 1 < TRANSFER_ATTEMPTS:
+                    log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1,
+                                "; ".join(diff))
+                    continue
                 break
             except MissionError as exc:
                 diff = [str(exc)]

@@ -92,9 +92,9 @@ class FenceVehicle:
     ``drop`` decides, per received message, whether the vehicle pretends it never arrived.
     """
 
-    def __init__(self, sysid: int = 1, drop=lambda n, m: False) -> None:
+    def __init__(self, sysid: int = 1, drop=lambda n, m: False, lose_sent=lambda m: False) -> None:
         self.peer = Peer(sysid)
-        self.drop = drop
+        self.drop, self.lose_sent = drop, lose_sent
         self.counter = itertools.count()
         self.addr = None
         self.polygons: list = []
@@ -105,7 +105,7 @@ class FenceVehicle:
         self.polygons = polygons
 
     def _send(self, msg):
-        if self.addr is not None:
+        if self.addr is not None and not self.lose_sent(msg):
             self.peer.send(msg, self.addr)
 
     def _on(self, m, addr):
@@ -146,12 +146,13 @@ class FenceVehicle:
         self.peer.close()
 
 
-def over_udp(scenario, drop=lambda n, m: False):
-    """Run ``await scenario(req, veh)`` against a :class:`FenceVehicle` over loopback (dropping what ``drop`` says)."""
+def over_udp(scenario, drop=lambda n, m: False, lose_sent=lambda m: False):
+    """Run ``await scenario(req, veh)`` against a :class:`FenceVehicle` over loopback (dropping what ``drop``
+    says of what the vehicle receives, and what ``lose_sent`` says of what it sends)."""
     async def body():
         link = MavLink(dialect, sysid=255)
         await link.open("127.0.0.1", 0)
-        veh = await FenceVehicle(drop=drop).open(link)
+        veh = await FenceVehicle(drop=drop, lose_sent=lose_sent).open(link)
         try:
             await scenario(Requester(link, timeout_s=0.3, retries=5), veh)
         finally:
@@ -220,3 +221,36 @@ def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
         assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
 
     over_udp(scenario, drop=lambda n, m: m.get_type().startswith("MISSION") and n < 12)
+
+
+@pytest.mark.integration
+def test_a_lost_final_ack_is_settled_by_the_read_back():
+    """The vehicle commits the last item and its MISSION_ACK is lost: it never sends that ACK again (a
+    repeated last item is ignored once committed), so the upload cannot be confirmed by its own
+    protocol -- the read-back says the fence is on board.  (Under 20 % loss a lost final ACK once
+    failed all three attempts of a mission's fence transfer.)"""
+    from gcs.config_failsafe import FailsafeConfig
+    from gcs.onboard_limits import secure
+
+    async def scenario(req, veh):
+        fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
+        with pytest.raises(MissionError) as err:
+            await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.1, retries=2)
+        assert err.value.unconfirmed and "no MISSION_ACK for the last item" in str(err.value)
+        assert veh.store.fence_items == fence  # it was on board all along
+        report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0,
+                              255, timeout_s=0.1)
+        assert report.fence == "verified" and report.ok, report
+
+    over_udp(scenario, lose_sent=lambda m: m.get_type() == "MISSION_ACK")
+
+
+@pytest.mark.integration
+def test_silence_before_the_last_item_is_not_taken_for_a_lost_ack():
+    async def scenario(req, veh):
+        with pytest.raises(MissionError) as err:
+            await upload(req, 1, inclusion_fence(to_geodetic, 360.0, 360.0, 20.0), MISSION_TYPE_FENCE,
+                         timeout_s=0.1, retries=2)
+        assert not err.value.unconfirmed, err.value  # the vehicle gave the transfer up: an answer, not a lost ACK
+
+    over_udp(scenario, drop=lambda n, m: m.get_type() == "MISSION_ITEM_INT" and m.seq >= 2)

@@ -67,8 +67,13 @@ class MissionItem:
 class MissionError(Exception):
     """A transfer that did not complete: ``sysid``, ``mission_type`` and the vehicle's ``result``."""
 
-    def __init__(self, sysid: int, mission_type: int, result: int | None, detail: str) -> None:
+    def __init__(self, sysid: int, mission_type: int, result: int | None, detail: str,
+                 unconfirmed: bool = False) -> None:
         self.sysid, self.mission_type, self.result = sysid, mission_type, result
+        # every item was sent and asked for, only the final MISSION_ACK never came: the vehicle may well
+        # hold the whole transfer (PX4 and the emulator ignore a repeated last item once they have
+        # committed it, so a lost final ACK is never sent again); a read-back decides
+        self.unconfirmed = unconfirmed
         kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
         what = f" ({MISSION_RESULT_NAMES.get(result, result)})" if result is not None else ""
         super().__init__(f"sysid {sysid}: {kind} transfer failed{what}: {detail}")
@@ -113,7 +118,10 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
             except TimeoutError:
                 silent += 1
                 if silent > retries:
-                    raise MissionError(sysid, mission_type, None, f"no answer after {retries + 1} tries") from None
+                    last = asked and last_sent is not count and int(last_sent.seq) == len(items) - 1  # type: ignore[attr-defined]
+                    raise MissionError(sysid, mission_type, None,
+                                       f"no MISSION_ACK for the last item after {retries + 1} tries" if last
+                                       else f"no answer after {retries + 1} tries", unconfirmed=last) from None
                 req.link.send(sysid, last_sent)
                 continue
             silent = 0
