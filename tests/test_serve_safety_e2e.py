@@ -88,23 +88,34 @@ def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str, steps: st
 
 # ------------------------------------------------------------------------------ HOLD by failsafe
 
+def _held_after(gcs, since: float) -> list[dict]:
+    """Sysid 2's "left" records from ``since`` (wall time) on: what the fault did, not what came before it.
+
+    (On a loaded machine a vehicle may already have left and rejoined before the fault -- e.g. all
+    three "stalled" at the start after a stall of the GCS itself -- and that is not the failsafe.)"""
+    return [r for r in gcs.records("left") if r["sysid"] == 2 and r["wall"] >= since]
+
+
 def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_lands(tmp_path):
+    began: list[float] = []
+
     def fault(gcs, relay: Relay) -> None:
+        began.append(time.time())  # the records' wall clock
         relay.drop_setpoints.add(2)  # its offboard-loss failsafe (COM_OF_LOSS_T) puts it in HOLD
-        left = wait_until(lambda: [r for r in gcs.records("left") if r["sysid"] == 2], "sysid 2 to leave the plan", 60)
+        left = wait_until(lambda: _held_after(gcs, began[0]), "sysid 2 to leave the plan", 60)
         relay.drop_setpoints.discard(2)  # the GCS's stream is back: it must not take the vehicle back
         n = len(gcs.records("step"))
         gcs.wait_for_record("step", n + 2, timeout=90)  # the others plan on without it...
-        assert [r for r in gcs.records("left") if r["sysid"] == 2] == left  # (and it did not come back and leave)
+        assert _held_after(gcs, began[0]) == left  # (and it did not come back and leave)
         gcs.proc.send_signal(signal.SIGINT)  # ...until the operator ends the mission: everyone lands
 
     # Many steps, ended by SIGINT: with a fixed few, the mission could end (steps that keep their nodes
     # last 0.1 s) before the failsafe's 30 vehicle seconds, and a vehicle that holds during the landing
     # is not "left the plan by HOLD".
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path), steps="200")
-    left = [r for r in gcs.records("left") if r["sysid"] == 2]
+    left = _held_after(gcs, began[0])
     assert left and "hold" in left[0]["reason"], left
-    assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2]  # retake_control defaults to no
+    assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]]  # no retake
     after = [r for r in gcs.records("step") if r["wall"] > left[0]["wall"]]
     assert after and all(2 not in r["sysids"] for r in after)  # the others carried on without it
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-2000:]
@@ -125,20 +136,23 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     config = _relay_config(tmp_path)
     config.write_text(config.read_text().replace("[gcs]\n", "[gcs]\nretake_control = true\n", 1))
 
+    began: list[float] = []
+
     def fault(gcs, relay: Relay) -> None:
+        began.append(time.time())
         relay.drop_setpoints.add(2)
-        wait_until(lambda: [r for r in gcs.records("left") if r["sysid"] == 2], "sysid 2 to leave the plan", 60)
+        left = wait_until(lambda: _held_after(gcs, began[0]), "sysid 2 to leave the plan", 60)
         relay.drop_setpoints.discard(2)
-        back = gcs.wait_for_record("rejoined", timeout=90)
+        wait_until(lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]],
+                   "sysid 2 to rejoin the plan", 90)
         n = len(gcs.records("step"))
         gcs.wait_for_record("step", n + 2, timeout=90)  # two steps planned with it again
-        assert back[0]["sysid"] == 2
         gcs.proc.send_signal(signal.SIGINT)
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, config, steps="200")
-    left = [r for r in gcs.records("left") if r["sysid"] == 2]
+    left = _held_after(gcs, began[0])
     assert len(left) == 1 and "hold" in left[0]["reason"], left  # left once, by its failsafe; never again
-    back_at = gcs.records("rejoined")[0]["wall"]
+    back_at = [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]][0]["wall"]
     later = [r for r in gcs.records("step") if r["wall"] > back_at]
     assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]
     modes = [v["mode"] for r in ticks if r["wall"] > back_at for v in r["vehicles"] if v["sysid"] == 2]
