@@ -53,7 +53,7 @@ def test_keeping_cancels_reraises_a_swallowed_cancel_and_only_that():
             with deadlines.keeping_cancels():
                 asyncio.current_task().cancel()
                 try:
-                    await asyncio.sleep(1)
+                    await asyncio.sleep(1)  # not a wait: the await that the cancel interrupts
                 except asyncio.CancelledError:
                     pass  # a library that ate it
         except asyncio.CancelledError:
@@ -66,9 +66,9 @@ def test_keeping_cancels_reraises_a_swallowed_cancel_and_only_that():
         with pytest.raises(ExceptionGroup):
             async with asyncio.TaskGroup() as tg:  # 3.11: leaves the parent's cancelling() raised
                 tg.create_task(fails())
-                await asyncio.sleep(1)
+                await asyncio.sleep(1)  # not a wait: the TaskGroup's failing child cancels it
         with deadlines.keeping_cancels():
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # one turn of the loop inside the guard, nothing awaited
         return "nothing pending"
 
     assert asyncio.run(swallowing()) == "re-raised"

@@ -224,7 +224,7 @@ def test_a_refused_bridge_ends_whenever_it_is_cancelled(broker):
             task = asyncio.create_task(bridge.run())
             await until(lambda: "Not authorized" in bridge.stats.last_error, "the broker's first refusal")
             for _ in range(rng.randrange(40)):  # a moment somewhere inside the next attempts
-                await asyncio.sleep(0)
+                await asyncio.sleep(0)  # not a wait: one loop turn, to place the cancel at a varied moment
             task.cancel()
             done, _ = await asyncio.wait([task], timeout=OPERATION_S)
             if not done:
