@@ -182,21 +182,25 @@ class MissionUnderFaults(RuleBasedStateMachine):
         m = self.m
         m.move = None
         m._rejoin()
-        tree = m.tree
         plan = sorted(s for s in m.in_plan if m.alive(s))
         if not plan:
             return self._end()
         same = data.draw(st.booleans())
-        nodes = data.draw(st.lists(st.integers(0, tree.kappa - 1), min_size=len(plan), max_size=len(plan)))
+        nodes = data.draw(st.lists(st.integers(0, m.tree.kappa - 1), min_size=len(plan), max_size=len(plan)))
         if same:
             nodes = [nodes[0]] * len(plan)
+        self._step(plan, nodes, data.draw(st.integers(1, 40)))
+
+    def _step(self, plan: list[int], nodes: list[int], ticks: int) -> None:
+        """The vehicles ``plan`` begin their move to ``nodes`` and fly ``ticks`` ticks of it."""
+        m = self.m
         for s, k in zip(plan, nodes):
             m.nodes[s] = int(k)
         try:
             m.begin_move(m.nodes)
         except MissionAbort:
             return self._end()
-        self._ticks(data.draw(st.integers(1, 40)))
+        self._ticks(ticks)
 
     # ------------------------------------------------------------------------- faults
     @rule(i=st.integers(0, 3), ticks=st.integers(1, 400))
@@ -340,3 +344,23 @@ def test_bypassing_the_safety_layer_breaks_the_invariants():
     with pytest.raises(AssertionError):
         run_state_machine_as_test(Bypassed, settings=settings(SETTINGS, max_examples=300,
                                                               phases=[Phase.generate]))
+
+
+def test_a_landing_vehicle_that_then_goes_silent_still_blocks_its_column():
+    """The counterexample this machine found: a vehicle's LAND failsafe takes it out of the plan, then
+    its link is lost.  Silence does not end its descent: the column below it stays an obstacle for
+    the others' legs (it was only the leg to our last setpoint, and a planned vehicle flew under it)."""
+    machine = MissionUnderFaults()
+    machine.take_off(n=2, overshoot=0.0, spacing=4.0)
+    lander = machine._fake(1)
+    lander.mode = "land"
+    machine.lose_link(i=1, ticks=0)  # one tick heard (it leaves the plan: LAND), then silence
+    m = machine.m
+    assert lander.sysid not in m.in_plan and not m.alive(lander.sysid)
+    below = lander.pos - np.array([0.0, 0.0, lander.pos[2] / 2])
+    d = obstacle_distances(below[None], below[None], np.array(m._obstacles()))
+    assert d.min() < 1e-6, f"the column below the silent lander is not an obstacle: {m._obstacles()}"
+    # and the layer keeps the other vehicle's leg out of it when we ask it to fly there (every tick
+    # checks the true separation)
+    m.commander.want(machine._fake(0).sysid, below)
+    machine._ticks(200)

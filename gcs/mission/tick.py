@@ -94,9 +94,12 @@ class SafetyTick:
                 out.append(obstacle(self._mode(veh), p, self.gcs_cfg.ceiling_m))
                 continue
             # lost: still on its way to our last setpoint until its offboard-loss failsafe holds it
-            # there (PX4 COM_OF_LOSS_T -> HOLD); the column only once it says RTL/LAND again
+            # there (PX4 COM_OF_LOSS_T -> HOLD) -- or, if the last we heard was its own autopilot's
+            # mode (a LAND or RTL failsafe), still flying that: silence does not end a descent
             going = self._released_to.get(s)
             out.append(np.array([p, going if going is not None else p]))
+            if not veh.in_offboard():
+                out.append(obstacle(self._mode(veh), p, self.gcs_cfg.ceiling_m))
         return out
 
     def leave(self: MissionHost, veh: Vehicle, why: str) -> None:
