@@ -44,7 +44,9 @@ GAPS = {
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)  # config/demo.toml
 HZ = 20.0
-SPEED_XY, SPEED_UP, SPEED_DOWN, LAND_SPEED = 12.0, 3.0, 3.0, 1.5
+# the demo vehicle's limits (config/demo.toml [vehicle]: PX4's largest MPC_Z_VEL_MAX_UP/DN): a real-time test flight
+# spends its time climbing and descending
+SPEED_XY, SPEED_UP, SPEED_DOWN, LAND_SPEED = 12.0, 8.0, 4.0, 2.0
 OFFBOARD_LOSS_S = 3.0
 
 

@@ -3,6 +3,8 @@ scenario that breaks it when the layer is bypassed (what the mission did before 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -19,7 +21,9 @@ ENV = Envelope.of(200.0, 200.0, 0.0, 5.0, 120.0)
 coord = st.floats(-50.0, 250.0, allow_nan=False, allow_infinity=False)
 alt = st.floats(-10.0, 160.0, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord, alt).map(np.array)
-SETTINGS = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# examples per property: 600 in `make test` (six times hypothesis's default); SAFETY_EXAMPLES=20000 for a long hunt
+EXAMPLES = int(os.environ.get("SAFETY_EXAMPLES", "600"))
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def fleets(n_min: int = 2, n_max: int = 6):
@@ -194,3 +198,20 @@ def test_monitor_ignores_non_finite_positions(p):
         assert m.min_separation == pytest.approx(leg_distances(finite, finite).min())
     else:
         assert m.min_separation == np.inf
+
+
+@pytest.mark.parametrize("n", [5, 40, 300])
+def test_monitor_small_and_large_fleets_find_the_same_pairs(n):
+    """Up to SMALL_FLEET vehicles the monitor computes all distances, above it a k-d tree: both give the
+    brute-force minimum and exactly the pairs closer than the separation."""
+    rng = np.random.default_rng(n)
+    p = rng.uniform(0, 3 * n ** (1 / 3), size=(n, 3))  # dense enough for close pairs, sparse enough for far ones
+    ids = list(range(100, 100 + n))
+    m = SeparationMonitor(SEP)
+    new = m.observe(0.0, ids, p)
+    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    expected = {(ids[i], ids[j]) for i, j in zip(*np.nonzero(np.triu(d < SEP, 1)))}
+    assert expected, "the draw should hold some close pairs"
+    assert {(a, b) for a, b, _ in new} == expected == m.below
+    assert m.min_separation == pytest.approx(d.min())

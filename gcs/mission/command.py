@@ -88,15 +88,19 @@ class Commander:
             elif g.unresolved and self.unresolved == 1:
                 log.error("safety: cannot guarantee the separation even holding: %s", "; ".join(g.reasons))
         self._held = {s for s, h in zip(ids, held) if h}
-        for s, p, h in zip(ids, points, held):
+        # what changed since the last point sent, as np.allclose(last, p, atol=1e-3) would say, for the
+        # whole fleet at once (one allclose per vehicle was most of a 200-vehicle tick)
+        nowhere = np.full(3, np.nan)
+        lasts = np.array([self.sent.get(s, nowhere) for s in ids])
+        same = np.all(np.abs(lasts - points) <= 1e-3 + 1e-5 * np.abs(points), axis=1)  # NaN (never sent): False
+        for s, p, h, unchanged in zip(ids, points, held, same):
             if h:
                 self.hold_at[s] = p.copy()
             else:
                 self.hold_at.pop(s, None)
-            last = self.sent.get(s)
             stream = self.streams.streams.get(s)
             revive = stream is not None and not stream.active  # expired while we stalled: we still mean it
-            if revive or last is None or not np.allclose(last, p, atol=1e-3):
+            if revive or not unchanged:
                 self.sent[s] = p.copy()
                 self.streams.set(s, (float(p[0]), float(p[1]), float(p[2])))
         self.streams.renew(ids)

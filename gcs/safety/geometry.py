@@ -1,4 +1,4 @@
-"""Closest distances between straight-line legs, vectorised.
+"""Closest distances between straight-line legs, compiled (numba) pair by pair.
 
 Why segments and not points: a vehicle flies from where it *is* to where it is commanded, and we
 do not know how fast each one goes. Two legs whose closest points are ``separation_m`` apart are
@@ -8,48 +8,132 @@ the paths between them (the straight-line swap of ``tests/test_serve_safety.py``
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 EPS = 1e-12
 
 
-def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Smallest distance between segments p1-q1 and p2-q2 (arrays (..., 3), broadcast).
+@numba.njit(cache=True, inline="always")
+def _pair(p1x: float, p1y: float, p1z: float, q1x: float, q1y: float, q1z: float,
+          p2x: float, p2y: float, p2z: float, q2x: float, q2y: float, q2z: float) -> float:
+    """Smallest distance between segments p1-q1 and p2-q2, one pair, in scalars.
 
-    Ericson, *Real-Time Collision Detection*, 5.1.9, written with ``np.where`` so that degenerate
-    segments (a hovering vehicle is a point) need no special case.
+    Ericson, *Real-Time Collision Detection*, 5.1.9, with the degenerate cases (a hovering vehicle's
+    leg is a point) as branches.  Scalars, not (3,) arrays: the safety layer asks for a few pairs
+    at a time many times a tick, where numpy's per-call overhead was most of the cost.
     """
-    p1, q1, p2, q2 = (np.asarray(x, dtype=float) for x in (p1, q1, p2, q2))
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.sum(d1 * d1, axis=-1)
-    e = np.sum(d2 * d2, axis=-1)
-    f = np.sum(d2 * r, axis=-1)
-    c = np.sum(d1 * r, axis=-1)
-    b = np.sum(d1 * d2, axis=-1)
-    a_ok, e_ok = a > EPS, e > EPS
-    safe_a = np.where(a_ok, a, 1.0)
-    safe_e = np.where(e_ok, e, 1.0)
-    denom = a * e - b * b
-    s_general = np.where(denom > EPS * np.maximum(a * e, EPS), (b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0)
-    s = np.clip(s_general, 0.0, 1.0)
-    t = (b * s + f) / safe_e
-    s = np.where(t < 0.0, np.clip(-c / safe_a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / safe_a, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    # degenerate cases: first a point, second a point, or both
-    s = np.where(~a_ok, 0.0, np.where(~e_ok, np.clip(-c / safe_a, 0.0, 1.0), s))
-    t = np.where(~e_ok, 0.0, np.where(~a_ok, np.clip(f / safe_e, 0.0, 1.0), t))
-    c1 = p1 + d1 * s[..., None]
-    c2 = p2 + d2 * t[..., None]
-    return np.linalg.norm(c1 - c2, axis=-1)
+    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
+    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= EPS and e <= EPS:  # both points
+        s = 0.0
+        t = 0.0
+    elif a <= EPS:  # the first a point
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= EPS:  # the second a point
+            t = 0.0
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > EPS * max(a * e, EPS) else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    dx = (p1x + d1x * s) - (p2x + d2x * t)
+    dy = (p1y + d1y * s) - (p2y + d2y * t)
+    dz = (p1z + d1z * s) - (p2z + d2z * t)
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def _rows(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distances of the pairs of rows (m, 3) x 4."""
+    out = np.empty(len(p1))
+    for k in range(len(p1)):
+        out[k] = _pair(p1[k, 0], p1[k, 1], p1[k, 2], q1[k, 0], q1[k, 1], q1[k, 2],
+                       p2[k, 0], p2[k, 1], p2[k, 2], q2[k, 0], q2[k, 1], q2[k, 2])
+    return out
+
+
+@numba.njit(cache=True)
+def _all_pairs(s: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """(n, n) distances between the legs s[i] -> e[i]; inf on the diagonal."""
+    n = len(s)
+    out = np.empty((n, n))
+    for i in range(n):
+        out[i, i] = np.inf
+        for j in range(i + 1, n):
+            d = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
+                      s[j, 0], s[j, 1], s[j, 2], e[j, 0], e[j, 1], e[j, 2])
+            out[i, j] = d
+            out[j, i] = d
+    return out
+
+
+@numba.njit(cache=True)
+def _close_pairs(s: np.ndarray, e: np.ndarray, within: float) -> np.ndarray:
+    """(n, n) bool: legs closer than ``within``; a bounding-box test before each exact distance."""
+    n = len(s)
+    out = np.zeros((n, n), dtype=np.bool_)
+    lo = np.minimum(s, e)
+    hi = np.maximum(s, e)
+    for i in range(n):
+        for j in range(i + 1, n):
+            apart = False
+            for ax in range(3):
+                if lo[i, ax] - within > hi[j, ax] or hi[i, ax] + within < lo[j, ax]:
+                    apart = True
+                    break
+            if apart:
+                continue
+            d = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
+                      s[j, 0], s[j, 1], s[j, 2], e[j, 0], e[j, 1], e[j, 2])
+            if d < within:
+                out[i, j] = True
+                out[j, i] = True
+    return out
+
+
+@numba.njit(cache=True)
+def _to_obstacles(s: np.ndarray, e: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """(n, k) distances between the legs s[i] -> e[i] and the segments o[j] (k, 2, 3)."""
+    n, k = len(s), len(o)
+    out = np.empty((n, k))
+    for i in range(n):
+        for j in range(k):
+            out[i, j] = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
+                              o[j, 0, 0], o[j, 0, 1], o[j, 0, 2], o[j, 1, 0], o[j, 1, 1], o[j, 1, 2])
+    return out
+
+
+def _rows3(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 3))
+
+
+def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Smallest distance between segments p1-q1 and p2-q2 (arrays (..., 3), broadcast)."""
+    p1, q1, p2, q2 = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (p1, q1, p2, q2)))
+    shape = p1.shape[:-1]
+    return _rows(_rows3(p1), _rows3(q1), _rows3(p2), _rows3(q2)).reshape(shape)
 
 
 def leg_distances(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """(n, n) smallest distances between the legs ``starts[i] -> ends[i]``; inf on the diagonal."""
-    s = np.asarray(starts, dtype=float).reshape(-1, 3)
-    e = np.asarray(ends, dtype=float).reshape(-1, 3)
-    d = segment_distance(s[:, None, :], e[:, None, :], s[None, :, :], e[None, :, :])
-    np.fill_diagonal(d, np.inf)
-    return d
+    return _all_pairs(_rows3(starts), _rows3(ends))
 
 
 def close_legs(starts: np.ndarray, ends: np.ndarray, within: float) -> np.ndarray:
@@ -59,33 +143,13 @@ def close_legs(starts: np.ndarray, ends: np.ndarray, within: float) -> np.ndarra
     bounding boxes are more than ``within`` apart on some axis are farther apart than that, so only
     the pairs whose grown boxes overlap (a few per vehicle in a spread fleet) get the segment test.
     """
-    s = np.asarray(starts, dtype=float).reshape(-1, 3)
-    e = np.asarray(ends, dtype=float).reshape(-1, 3)
-    n = len(s)
-    lo, hi = np.minimum(s, e), np.maximum(s, e)
-    out = np.zeros((n, n), dtype=bool)
-    if n < 2:
-        return out
-    grown_lo, grown_hi = lo - within, hi + within
-    boxes = np.ones((n, n), dtype=bool)
-    for ax in range(3):  # one axis at a time: (n, n) temporaries, not (n, n, 3)
-        boxes &= (grown_lo[:, None, ax] <= hi[None, :, ax]) & (grown_hi[:, None, ax] >= lo[None, :, ax])
-    ii, jj = np.nonzero(np.triu(boxes, 1))
-    if len(ii):
-        near = segment_distance(s[ii], e[ii], s[jj], e[jj]) < within
-        out[ii[near], jj[near]] = True
-        out[jj[near], ii[near]] = True
-    return out
+    return _close_pairs(_rows3(starts), _rows3(ends), float(within))
 
 
 def obstacle_distances(starts: np.ndarray, ends: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     """(n, k) smallest distances between the legs and k obstacle segments (k, 2, 3)."""
-    s = np.asarray(starts, dtype=float).reshape(-1, 3)
-    e = np.asarray(ends, dtype=float).reshape(-1, 3)
-    o = np.asarray(obstacles, dtype=float).reshape(-1, 2, 3)
-    if len(o) == 0:
-        return np.full((len(s), 0), np.inf)
-    return segment_distance(s[:, None, :], e[:, None, :], o[None, :, 0, :], o[None, :, 1, :])
+    o = np.ascontiguousarray(np.asarray(obstacles, dtype=float).reshape(-1, 2, 3))
+    return _to_obstacles(_rows3(starts), _rows3(ends), o)
 
 
 def column(position: np.ndarray, bottom: float, top: float) -> np.ndarray:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+SMALL_FLEET = 32  # up to this many airborne vehicles, plain (n, n) distances
+
 
 @dataclass
 class SeparationMonitor:
@@ -39,12 +41,18 @@ class SeparationMonitor:
                 self.time_below_s += dt
             self._below = set()
             return []
-        from scipy.spatial import cKDTree  # the [live] extra's; imported here so the offline core never needs it
+        if len(p) <= SMALL_FLEET:  # a few vehicles: the (n, n) distances cost less than building a tree
+            dist = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1))
+            np.fill_diagonal(dist, np.inf)
+            self.min_separation = min(self.min_separation, float(dist.min()))
+            close = np.argwhere(np.triu(dist < self.separation, 1))
+        else:
+            from scipy.spatial import cKDTree  # the [live] extra's; imported here so the offline core never needs it
 
-        tree = cKDTree(p)  # hundreds of vehicles: nearest neighbours, not the (n, n) distance matrix
-        nearest, _ = tree.query(p, k=2)
-        self.min_separation = min(self.min_separation, float(nearest[:, 1].min()))
-        close = tree.query_pairs(self.separation, output_type="ndarray")
+            tree = cKDTree(p)  # hundreds of vehicles: nearest neighbours, not the (n, n) distance matrix
+            nearest, _ = tree.query(p, k=2)
+            self.min_separation = min(self.min_separation, float(nearest[:, 1].min()))
+            close = tree.query_pairs(self.separation, output_type="ndarray")
         d = {(int(i), int(j)): float(np.linalg.norm(p[i] - p[j])) for i, j in close}
         d = {k: v for k, v in d.items() if v < self.separation}  # query_pairs includes the radius itself
         now_below = {(ids[i], ids[j]) for i, j in d}
