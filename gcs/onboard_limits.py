@@ -31,6 +31,7 @@ log = logging.getLogger("gcs.onboard")
 
 TRANSFER_ATTEMPTS = 3  # whole fence transfers before a vehicle is refused (each already retries every message)
 MAV_MISSION_OPERATION_CANCELLED = 15
+MAV_PROTOCOL_CAPABILITY_MISSION_FENCE = 16384
 
 @dataclass
 class OnboardReport:
@@ -67,16 +68,32 @@ class OnboardReport:
         }
 
 
+def declares_no_fence(capabilities: int | None) -> bool:
+    """Whether a vehicle's AUTOPILOT_VERSION says it has no FENCE missions (None: it sent none, so unknown).
+
+    PX4 and ArduPilot set MAV_PROTOCOL_CAPABILITY_MISSION_FENCE; MAVSDK's server plugins do not (they
+    declare MAVLink 2 only, and never answer a fence MISSION_COUNT)."""
+    return capabilities is not None and not capabilities & MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+
+
 async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, to_geodetic: ToGeodetic,
                  length: float, width: float, margin: float, ceiling_m: float, gcs_sysid: int,
-                 timeout_s: float = 1.0, verify_first: bool = False) -> OnboardReport:
+                 timeout_s: float = 1.0, verify_first: bool = False,
+                 capabilities: int | None = None) -> OnboardReport:
     """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring.
 
     ``verify_first`` (a resumed mission, the vehicle in the air): the fence on board is read first and
-    uploaded again only if it differs; the parameters are only ever written where they differ."""
+    uploaded again only if it differs; the parameters are only ever written where they differ.
+    ``capabilities`` (AUTOPILOT_VERSION's, None if it sent none): under ``fence = "best_effort"`` a vehicle
+    that declares no FENCE missions is not asked for one (three transfers of silence cost 18 s); under
+    ``"required"`` it is asked all the same -- a declaration is not a proof, and a refusal must be seen."""
     report = OnboardReport(sysid, flavour)
     if cfg.fence == "off":
         report.fence = "off"
+    elif cfg.fence == "best_effort" and declares_no_fence(capabilities):
+        why = "its AUTOPILOT_VERSION declares no FENCE missions (no MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)"
+        report.fence = f"not carried (best effort): {why}"
+        log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, why)
     else:
         fence = inclusion_fence(to_geodetic, length, width, margin)
         if verify_first:

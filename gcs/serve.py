@@ -433,10 +433,11 @@ def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
     """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
     gcs_cfg = cfg.gcs
 
-    async def secure_one(sysid: int, flavour: str, verify_first: bool = False) -> OnboardReport:
+    async def secure_one(sysid: int, flavour: str, verify_first: bool = False,
+                         capabilities: int | None = None) -> OnboardReport:
         return await secure(req, sysid, flavour, gcs_cfg.failsafe, frame.to_geodetic, cfg.region.length,
                             cfg.region.width, gcs_cfg.geofence_margin_m, gcs_cfg.ceiling_m + gcs_cfg.failsafe.ceiling_margin_m, gcs_cfg.sysid,
-                            timeout_s=gcs_cfg.command_timeout_s, verify_first=verify_first)
+                            timeout_s=gcs_cfg.command_timeout_s, verify_first=verify_first, capabilities=capabilities)
 
     return secure_one
 

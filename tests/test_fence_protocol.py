@@ -254,3 +254,30 @@ def test_silence_before_the_last_item_is_not_taken_for_a_lost_ack():
         assert not err.value.unconfirmed, err.value  # the vehicle gave the transfer up: an answer, not a lost ACK
 
     over_udp(scenario, drop=lambda n, m: m.get_type() == "MISSION_ITEM_INT" and m.seq >= 2)
+
+
+@pytest.mark.integration
+def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_but_is_when_required():
+    """MAVSDK's server plugins declare MAVLink 2 only in AUTOPILOT_VERSION and never answer a fence
+    MISSION_COUNT: three transfers of silence cost a mission 18 s of pre-flight.  Under best effort such a
+    vehicle is not asked at all; under "required" a declaration is not a proof, so it is asked (and this one,
+    which does hold fences, is verified)."""
+    from gcs.config_failsafe import FailsafeConfig
+    from gcs.onboard_limits import declares_no_fence, secure
+
+    mavlink2_only = 8192
+    assert declares_no_fence(mavlink2_only) and not declares_no_fence(mavlink2_only | 16384)
+    assert not declares_no_fence(None)  # no AUTOPILOT_VERSION: unknown, so asked
+
+    async def scenario(req, veh):
+        asked = []
+        veh.peer.on_message = lambda m, addr: (asked.append(m.get_type()), FenceVehicle._on(veh, m, addr))
+        report = await secure(req, 1, "generic", FailsafeConfig(fence="best_effort"), to_geodetic, 360.0, 360.0,
+                              10.0, 120.0, 255, timeout_s=0.1, capabilities=mavlink2_only)
+        assert report.fence.startswith("not carried (best effort): its AUTOPILOT_VERSION declares no FENCE")
+        assert report.ok and not [t for t in asked if t.startswith("MISSION")] and veh.store.fence_items == []
+        report = await secure(req, 1, "generic", FailsafeConfig(fence="required"), to_geodetic, 360.0, 360.0,
+                              10.0, 120.0, 255, timeout_s=0.1, capabilities=mavlink2_only)
+        assert report.fence == "verified" and "MISSION_COUNT" in asked
+
+    over_udp(scenario)

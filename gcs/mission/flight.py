@@ -116,7 +116,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
         # Injected by gcs serve: (sysid, flavour) -> OnboardReport (fence uploaded, failsafes checked).
-        self.secure_vehicle: Callable[[int, str, bool], Coroutine[Any, Any, OnboardReport]] | None = None
+        # (sysid, flavour, verify_first, AUTOPILOT_VERSION.capabilities or None) -> what it carries on board
+        self.secure_vehicle: Callable[[int, str, bool, int | None], Coroutine[Any, Any, OnboardReport]] | None = None
         self.onboard: dict[int, OnboardReport] = {}
         # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
@@ -289,7 +290,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         if self.secure_vehicle is None:
             return
         self.set_phase("checking fence and failsafes" if verify_first else "uploading fence, checking failsafes")
-        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour, verify_first)
+        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour, verify_first,
+                                                             None if v.state.uid is None else v.state.capabilities)
                                          for v in (self.vehicles if vehicles is None else vehicles)))
         for r in reports:
             self.onboard[r.sysid] = r
