@@ -98,3 +98,22 @@ def test_broken_xml_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv(dialect.CACHE_ENV, str(tmp_path / "cache"))
     with pytest.raises(dialect.DialectError, match="mavgen"):
         dialect.module_path()
+
+
+def test_the_compiled_module_is_kept_in_the_cache_and_a_bad_copy_is_compiled_again(tmp_path):
+    """Every ``gcs``/``sim_vehicles`` start compiled the 1.7 MB generated module when bytecode writing is off
+    (PYTHONDONTWRITEBYTECODE, as on the CI machines): 0.35 s each.  The code object is kept beside it."""
+    path = dialect.module_path()
+    copy = tmp_path / path.name
+    copy.write_bytes(path.read_bytes())
+    code = dialect._code(copy)
+    (kept,) = tmp_path.glob(f"{path.stem}.*.code")
+    again = dialect._code(copy)
+    assert again.co_filename == code.co_filename == str(copy) and again.co_consts == code.co_consts
+    kept.write_bytes(kept.read_bytes()[:40])  # torn or from another build: not trusted
+    assert dialect._code(copy).co_consts == code.co_consts
+    copy.write_text(copy.read_text() + "\nEDITED = 1\n")  # the source changed: its old code is not used
+    ns: dict = {}
+    exec(dialect._code(copy), ns)  # noqa: S102
+    assert ns["EDITED"] == 1
+    assert not list(tmp_path.glob(".code-*")), "no temporary file left behind"

@@ -22,13 +22,14 @@ import contextlib
 import hashlib
 import importlib.util
 import io
+import marshal
 import os
 import shutil
 import sys
 import tempfile
 import threading
 from pathlib import Path
-from types import ModuleType
+from types import CodeType, ModuleType
 
 DIALECT_NAME = "gcs_multiscale"
 XML_PATH = Path(__file__).resolve().parent / f"{DIALECT_NAME}.xml"
@@ -129,6 +130,35 @@ def load() -> ModuleType:
                 raise DialectError(f"cannot import the generated dialect {path}")
             mod = importlib.util.module_from_spec(spec)
             sys.modules[MODULE_NAME] = mod
-            spec.loader.exec_module(mod)
+            exec(_code(path), mod.__dict__)  # noqa: S102 -- our own generated module, as exec_module would
             _module = mod
         return _module
+
+
+def _code(path: Path) -> CodeType:
+    """The generated module's code object, compiled once and kept beside it in the cache directory.
+
+    Why not leave it to importlib: with ``PYTHONDONTWRITEBYTECODE`` set (as on our CI machines) every
+    process compiled the 1.7 MB module again -- 0.35 s of each ``gcs``/``sim_vehicles`` start-up.  The
+    cache directory is ours (outside the source tree, keyed by what the code depends on), so the code
+    is kept there whatever that setting says, written atomically; unreadable or stale, it is compiled.
+    """
+    cached = path.with_name(f"{path.stem}.{sys.implementation.cache_tag}.code")
+    source = path.read_bytes()
+    stamp = importlib.util.MAGIC_NUMBER + hashlib.sha256(source).digest()
+    with contextlib.suppress(OSError, ValueError, EOFError, TypeError):
+        blob = cached.read_bytes()
+        if blob.startswith(stamp):
+            return marshal.loads(blob[len(stamp):])
+    code = compile(source, str(path), "exec")
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".code-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(stamp + marshal.dumps(code))
+        os.replace(tmp, cached)
+    except OSError:  # a read-only cache: compiled each time, as before
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+    return code
