@@ -33,6 +33,7 @@ from gcs.mission.setpoints import SetpointStreams
 from gcs.onboard_limits import OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
 from vehicles.adapters.base import Vehicle
+from vehicles.command_line import ignore_further_stops
 from vehicles.commands import Requester
 from vehicles.core.config import ConfigError
 from vehicles.frames import RegionFrame
@@ -484,6 +485,10 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         if not listening:
             raise ConfigError("no link: give --udp and/or --serial")
         log.info("listening on %s", ", ".join(listening))
+        loop = asyncio.get_running_loop()
+        early: list[str] = []  # a Ctrl-C between "listening" and the mission's own handlers is kept for it
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, early.append, sig.name)
         if announce is not None:
             announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
         dump = cfg.model_dump(mode="json")
@@ -518,10 +523,11 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         link.mission_sysids = set(roster.named) or None  # unnamed: bounded tlog budget, no HEARTBEAT from us
         vclock.follow(set(roster.named) or None)  # only the named vehicles' clocks set ours
         roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
-        loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, mission.request_end, sig.name)
         loop.add_signal_handler(signal.SIGUSR1, mission.request_end, "operator (SIGUSR1)")
+        for name in early[:2]:  # (a second one: stop waiting for the landing, as after the handlers)
+            mission.request_end(name)
         if ready is not None and not ready.done():
             ready.set_result(addr)
 
@@ -584,8 +590,9 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
     finally:
         with contextlib.suppress(Exception):
             loop = asyncio.get_running_loop()
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
-                loop.remove_signal_handler(sig)
+            loop.remove_signal_handler(signal.SIGUSR1)
+            # the mission is over (its ending already ran): a repeated Ctrl-C must not cut the logs' closing
+            ignore_further_stops(loop)
         mavsdk.close()
         if ops is not None:
             await ops.close()

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sim_vehicles.config import load_emulator_config
-from vehicles.command_line import run_command
+from vehicles.command_line import ignore_further_stops, run_command
 from vehicles.core.config import ConfigError
 from vehicles.hostport import Address, parse_host_port
 from vehicles.netem.impairment import Outage, parse_outage
@@ -140,7 +140,10 @@ async def _serve(fleet: EmulatedFleet) -> None:  # type: ignore[name-defined]  #
     def announce(line: str) -> None:
         print(line, flush=True)
 
-    await fleet.run(stop, announce)
+    try:
+        await fleet.run(stop, announce)
+    finally:
+        ignore_further_stops(loop)  # stopped: what is left is the loop closing and the process exiting
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -58,6 +58,43 @@ def test_spawn_outside_the_fence_is_refused(tmp_path):
     assert out.returncode == 2 and "outside the fence" in out.stderr
 
 
+def hammer(proc: subprocess.Popen, first: signal.Signals, then: signal.Signals, timeout: float = 60.0) -> int:
+    """``first``, then ``then`` every 5 ms until the process exits (an operator's repeated Ctrl-C, a
+    supervisor's SIGTERM after our SIGINT): the exit status."""
+    import time
+
+    proc.send_signal(first)
+    deadline = time.monotonic() + timeout
+    while proc.poll() is None:
+        assert time.monotonic() < deadline, f"still running {timeout:.0f} s after {first.name}"
+        try:
+            proc.send_signal(then)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(0.005)  # the pace of the repeated signals, and the wait for the exit
+        except subprocess.TimeoutExpired:
+            pass
+    return proc.wait()
+
+
+def test_signals_repeated_while_stopping_still_end_in_a_clean_exit(tmp_path):
+    """A clean stop must survive more stop signals while it closes down: the loop's handlers go with the
+    loop, and Python's default SIGINT handler used to turn the last moments into a KeyboardInterrupt (exit
+    -2, seen once under load as SIGTERM then the test's SIGINT)."""
+    client = MavClient()
+    truth = tmp_path / "truth.jsonl"
+    with spawn_fleet("--out", client.out, "--speedup", "20", "--truth-log", str(truth), tmp=tmp_path,
+                     count=2) as proc:
+        client.wait_heartbeats({1, 2})
+        code = hammer(proc.proc, signal.SIGTERM, signal.SIGINT)
+        err = proc.proc.stderr.read() if proc.proc.stderr else ""
+    client.close()
+    assert code == 0, err[-2000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert json.loads(truth.read_text().splitlines()[-1])["tick"] > 0  # the truth log was closed whole
+
+
 def test_sigterm_stops_cleanly_and_truth_log_is_complete(tmp_path):
     client = MavClient()
     truth = tmp_path / "truth.jsonl"

@@ -61,3 +61,28 @@ def test_no_vehicles_ends_with_a_reason_and_exit_4(tmp_path):
     assert out.returncode == 4
     assert "only 0 of 3 vehicles ready" in out.stdout and "Traceback" not in out.stderr
     assert (tmp_path / "logs" / "mission.jsonl").exists() and (tmp_path / "logs" / "summary.json").exists()
+
+
+def test_ctrl_c_held_down_while_waiting_ends_like_one_ctrl_c(tmp_path):
+    """An operator's repeated Ctrl-C (here every 5 ms until it exits) ends ``gcs serve`` exactly as one does:
+    exit 4 (no vehicles), its summary written, no traceback -- not killed by SIGINT (-2) nor "interrupted"
+    (130) because a signal landed after the loop's own handlers were gone (seen before the fix: -2 or 130,
+    three times in three)."""
+    import json
+    import signal
+
+    from test_emulator_cli import hammer
+
+    serve = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--config", str(DEMO),
+                              "--udp", "127.0.0.1:0", "--log-dir", str(tmp_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "listening on udp" in serve.stdout.readline()
+        code = hammer(serve, signal.SIGINT, signal.SIGINT)
+    finally:
+        if serve.poll() is None:
+            serve.kill()
+    err = serve.stderr.read()
+    assert code == 4, err[-2000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err and "interrupted" not in err
+    assert json.loads((tmp_path / "summary.json").read_text())["code"] == 4

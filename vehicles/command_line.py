@@ -8,7 +8,11 @@ a traceback: those are for the errors nobody expected.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import signal
 import sys
+import threading
 from collections.abc import Callable
 
 from vehicles.core.config import ConfigError
@@ -39,3 +43,21 @@ def run_command(prog: str, call: Callable[[], int]) -> int:
     except KeyboardInterrupt:  # before a command's own signal handlers are installed
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def ignore_further_stops(loop: asyncio.AbstractEventLoop | None = None) -> None:
+    """The process is stopping for good: from now on SIGINT and SIGTERM are ignored, not a KeyboardInterrupt.
+
+    Why: when a command drops its loop's signal handlers (or its loop closes), Python's default SIGINT
+    handler comes back.  A second Ctrl-C, or a supervisor's SIGTERM right after our SIGINT, in the last
+    moments of a clean exit then raised KeyboardInterrupt in the middle of closing the logs and sockets,
+    or turned exit 0 into death by SIGINT (-2; seen under load as a test sending SIGTERM then SIGINT).
+    The work these signals ask to stop is already stopping; only what remains is closing down.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return  # only the main thread may set handlers; a loop in another thread never had them
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if loop is not None:
+            with contextlib.suppress(Exception):
+                loop.remove_signal_handler(sig)
+        signal.signal(sig, signal.SIG_IGN)
