@@ -121,6 +121,8 @@ class EmulatedFleet:
         self.dialect = dialect_pkg.load()
         self.origin = Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)
         self.dt = 1.0 / emu.world_hz
+        self._geo_pos: np.ndarray | None = None  # the positions of the last WGS-84 conversion, and its answers
+        self._geo = np.zeros((0, 3))
         self.camera = CameraModel(
             fov_deg=cfg.camera.fov_deg,
             noise=cfg.sensor.noise,
@@ -298,11 +300,20 @@ class EmulatedFleet:
                 )
 
     def _geodetic(self, t: float) -> None:
-        """WGS-84 of every vehicle in one vectorised pymap3d call (per vehicle it dominated the CPU)."""
-        pos = np.array([v.ap.pos for v in self.vehicles])
-        lat, lon, alt = local_to_global(self.origin, pos[:, 0], pos[:, 1], pos[:, 2])
-        for i, v in enumerate(self.vehicles):
-            v.set_geodetic(t, float(lat[i]), float(lon[i]), float(alt[i]))
+        """WGS-84 of every vehicle in one vectorised pymap3d call (per vehicle it dominated the CPU), for
+        the vehicles that moved since the last tick only: one on the ground or holding still keeps its
+        exact last answer (the conversion was a fifth of a small fleet's CPU at --speedup 10)."""
+        pos = np.array([v.ap.pos for v in self.vehicles], dtype=float).reshape(-1, 3)
+        last = self._geo_pos
+        moved = np.ones(len(pos), dtype=bool) if last is None or last.shape != pos.shape else np.any(pos != last, axis=1)
+        if moved.any():
+            lat, lon, alt = local_to_global(self.origin, pos[moved, 0], pos[moved, 1], pos[moved, 2])
+            if last is None or last.shape != pos.shape:
+                self._geo = np.zeros_like(pos)
+            self._geo[moved] = np.column_stack([lat, lon, alt])
+            self._geo_pos = pos
+        for v, (la, lo, al) in zip(self.vehicles, self._geo.tolist()):
+            v.set_geodetic(t, la, lo, al)
 
     def _camera_frame(self, t: float) -> list[list[int]]:
         seen = []

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from faults_harness import fly, impairment_args
@@ -24,8 +25,11 @@ STEPS = 6
 
 def test_demo_mission_through_20_percent_loss_scores_like_the_lossless_run(tmp_path):
     seed = 3
-    clean = fly(tmp_path / "lossless", seed, STEPS, None, speedup=SPEEDUP)
-    lossy = fly(tmp_path / "lossy", seed, STEPS, impairment_args(0.2), speedup=SPEEDUP)
+    # the twins fly side by side (their own processes and ports): half the wall time, and the same load on both
+    with ThreadPoolExecutor(2) as pool:
+        clean_run = pool.submit(fly, tmp_path / "lossless", seed, STEPS, None, speedup=SPEEDUP)
+        lossy_run = pool.submit(fly, tmp_path / "lossy", seed, STEPS, impairment_args(0.2), speedup=SPEEDUP)
+        clean, lossy = clean_run.result(), lossy_run.result()
     for run in (clean, lossy):
         assert run.code == 0, run.stdout + run.stderr[-3000:]
         assert len(run.kind("step")) == STEPS
