@@ -96,6 +96,7 @@ wait_timeout_s = 300.0
 telemetry_hz = 5.0
 setpoint_hz = 5.0
 setpoint_expiry_s = 2.0
+unread_streams = "{unread}"
 [gcs.failsafe]
 on_gcs_loss = "land"
 gcs_loss_timeout_s = 30.0
@@ -159,12 +160,12 @@ def pct(a: np.ndarray, q: float) -> float | None:
     return 1e3 * float(np.percentile(a, q)) if a.size else None
 
 
-def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
+def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: str = "leave") -> dict:
     """One fleet size: start both processes, measure from the first step to the last, land, collect."""
     work = Path(tempfile.mkdtemp(prefix=f"bench-serve-{vehicles}-"))
     cfg = work / "bench.toml"
     # one step more than measured: step k's latency is recorded as the move of step k + 1 begins
-    cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps + 1, targets=targets))
+    cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps + 1, targets=targets, unread=unread))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     prof = ["-m", "cProfile", "-o", str(profile)] if profile else []
     gcs_cmd = [sys.executable, *prof, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
@@ -227,6 +228,7 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None) -> dict:
     rtf = (vt[-1] - vt[0]) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else None
     return {
         "vehicles": vehicles,
+        "unread_streams": unread,
         "targets": targets,
         "steps": len(steps_done),
         "measured_wall_s": round(wall, 1),
@@ -266,13 +268,13 @@ def ms(d: dict) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| vehicles | window end -> setpoints p50 / p99 | detection -> setpoints p50 / p99 | planner p50 / p99 "
+    out = ["| vehicles | unread streams | window end -> setpoints p50 / p99 | detection -> setpoints p50 / p99 | planner p50 / p99 "
            "| GCS rx / tx msg/s | frames lost (kernel drops) | CPU GCS | CPU emulator | emulator RTF | max waves |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rtf = "-" if r["emulator_rtf"] is None else f"{r['emulator_rtf']:.2f}"
         drop = "-" if r["frame_loss_percent"] is None else f"{r['frame_loss_percent']:.1f} %"
-        out.append(f"| {r['vehicles']} | {ms(r['window_end_to_setpoints_ms'])} | {ms(r['detection_to_setpoints_ms'])} "
+        out.append(f"| {r['vehicles']} | {r.get('unread_streams', 'leave')} | {ms(r['window_end_to_setpoints_ms'])} | {ms(r['detection_to_setpoints_ms'])} "
                    f"| {ms(r['planner_step_ms'])} | {r['gcs_rx_msgs_per_s']:.0f} / {r['gcs_tx_msgs_per_s']:.0f} "
                    f"| {drop} ({r['udp_kernel_drops']}) | {r['cpu_gcs_percent']:.0f} % | "
                    f"{r['cpu_emulator_percent']:.0f} % | {rtf} | {r['waves_per_move']['max']} |")
@@ -285,6 +287,8 @@ def main() -> int:
     ap.add_argument("--targets", type=int, default=20)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
+    ap.add_argument("--unread-streams", nargs="+", choices=["leave", "off"], default=["leave"],
+                    help="gcs.unread_streams; both (leave off) fly each fleet size twice, one after the other")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
     args = ap.parse_args()
     rows, refused = [], []
@@ -292,9 +296,10 @@ def main() -> int:
         if n > MAX_SYSIDS:
             refused.append(n)
             continue
-        r = run(n, args.steps, args.targets, args.profile)
-        rows.append(r)
-        print(f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}", file=sys.stderr)
+        for unread in args.unread_streams:
+            r = run(n, args.steps, args.targets, args.profile, unread)
+            rows.append(r)
+            print(f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}", file=sys.stderr)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rows, indent=2))
     print("live: gcs serve + sim_vehicles spawn --speedup 1, telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz")

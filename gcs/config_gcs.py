@@ -186,6 +186,12 @@ class GcsConfig(BaseModel):
     compid: int = Field(190, ge=1, le=255, description="MAV_COMP_ID_MISSIONPLANNER")
     heartbeat_hz: float = Field(1.0, gt=0, le=50)
     telemetry_hz: float = Field(10.0, gt=0, le=100, description="rate requested for position streams")
+    # Large fleets and thin radios: a PX4 streams ATTITUDE, VFR_HUD, SYSTEM_TIME and its POSITION_TARGET
+    # echoes whoever listens -- about a quarter of a vehicle's messages, none read by the mission.  "off"
+    # asks each vehicle to stop them (SET_MESSAGE_INTERVAL -1, what PX4 and ArduPilot take); "leave" keeps
+    # what the autopilot sends, for a second ground station (QGroundControl) watching the same vehicles.
+    unread_streams: Literal["leave", "off"] = Field(
+        "leave", description="'off': ask the vehicles to stop the streams the mission never reads")
     link_timeout_s: float = Field(3.0, gt=0, le=600, description="silence after which a vehicle is lost")
     wait_timeout_s: float = Field(60.0, gt=0, description="wall seconds to wait for the configured vehicles")
     command_timeout_s: float = Field(1.0, gt=0, le=60, description="per attempt, vehicle seconds")

@@ -15,7 +15,7 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
+from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, UNREAD_STREAMS, PymavlinkVehicle
 from vehicles.commands import Requester
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
@@ -99,6 +99,7 @@ def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
             intervals = _commands(got, 511)
             assert {int(m.param1) for m in intervals} >= {33, 32, 245}
             assert not any(m.get_type() == "REQUEST_DATA_STREAM" for m in got)
+            assert not any(m.param2 < 0 for m in intervals)  # gcs.unread_streams = "leave": nothing stopped
             await veh.takeoff(15.0)
             t = _commands(got, 22)[0]
             assert abs(t.param7 - (ORIGIN.alt + 2.0 + 15.0)) < 1e-3 and math.isnan(t.param5)
@@ -116,6 +117,28 @@ def test_px4_flavour_amsl_takeoff_mode_encoding_and_local_setpoints():
             # home is the local origin here (HOME_POSITION x = y = z = 0), 2 m above the region's ground
             assert abs(sp.x - 20.0) < 0.01 and abs(sp.y - 10.0) < 0.01 and abs(sp.z - (-28.0)) < 0.01
             assert sp.coordinate_frame == 1 and sp.type_mask == 0b0000_1111_1111_1000
+
+    run(body())
+
+
+def test_unread_streams_off_asks_the_vehicle_to_stop_each_of_them():
+    async def body():
+        async with _vehicle(dialect.MAV_AUTOPILOT_PX4, refuse_interval=False) as (veh, got):
+            await veh.prepare(10.0, stop_unread=True)
+            intervals = _commands(got, 511)
+            stopped = {int(m.param1) for m in intervals if m.param2 == -1}
+            assert stopped == set(UNREAD_STREAMS) == {30, 74, 2, 85, 87}
+            assert {int(m.param1) for m in intervals if m.param2 > 0} >= {33, 32, 245}  # what it reads stays
+            assert not stopped & {33, 32, 245, 1, 24, 242, 0}
+
+    run(body())
+
+
+def test_unread_streams_are_not_stopped_through_the_data_stream_fallback():
+    async def body():
+        async with _vehicle(dialect.MAV_AUTOPILOT_ARDUPILOTMEGA, refuse_interval=True) as (veh, got):
+            await veh.prepare(10.0, stop_unread=True)  # SET_MESSAGE_INTERVAL refused: not asked five more times
+            assert not any(m.param2 == -1 for m in _commands(got, 511))
 
     run(body())
 

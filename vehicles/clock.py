@@ -46,6 +46,8 @@ AGREE = 0.10  # two rates agree when within 10 % of each other
 JUMP_SLACK_MS = 10_000.0  # forward jumps beyond MAX_SCALE x elapsed + this are outliers (a stalled sender or
 # receiver under load delivers a few seconds at once; an hour in a blink is not that)
 RECOMPUTE_S = 0.25  # the scale is recomputed at most this often (it is read in every wait loop)
+RATE_REFRESH_S = 1.0  # a vehicle's own rate (a median over WINDOW_S) is recomputed at most this often: at
+# 200 vehicles every recompute of all of them blocked the loop for 3.5 ms, four times a second
 
 
 @dataclass
@@ -56,6 +58,18 @@ class ClockSeries:
     zero: int = 0
     backwards: int = 0
     outliers: int = 0
+    _rate: float | None = None
+    _rate_at: float = -math.inf
+
+    def rate_at(self, now: float) -> float | None:
+        """:meth:`rate`, recomputed at most every :data:`RATE_REFRESH_S` once it exists.
+
+        One more second of staleness in a median over a 20 s window moves no estimate; until the
+        evidence suffices (None) it is recomputed every time, so a vehicle's first vote is not delayed.
+        """
+        if self._rate is None or now - self._rate_at >= RATE_REFRESH_S:
+            self._rate, self._rate_at = self.rate(), now
+        return self._rate
 
     @property
     def last(self) -> tuple[float, int] | None:
@@ -159,7 +173,7 @@ class VehicleClock:
             last = s.last
             if last is None or now - last[0] > STALE_S:
                 continue
-            r = s.rate()
+            r = s.rate_at(now)
             if r is not None:
                 out[sysid] = r
         return out

@@ -17,6 +17,7 @@ Over a few hundred metres the two tangent planes differ by far less than a centi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -33,8 +34,7 @@ class RegionFrame:
     origin: Origin
 
     def to_enu(self, lat: float, lon: float, alt_amsl: float) -> Point:
-        e, n, u = geodetic_to_enu(self.origin, lat, lon, alt_amsl)
-        return float(e), float(n), float(u)
+        return _enu(self.origin, lat, lon, alt_amsl)
 
     def to_geodetic(self, p: Point) -> Point:
         lat, lon, alt = enu_to_geodetic(self.origin, *p)
@@ -69,6 +69,16 @@ class RegionFrame:
         """Altitude of ``p`` above the vehicle's home (GLOBAL_RELATIVE_ALT frames)."""
         home_alt = v.home[2] if v.home is not None else self.origin.alt
         return self.origin.alt + p[2] - home_alt
+
+
+# The mission reads every vehicle's position on every tick (14 Hz at 200 vehicles) while its
+# GLOBAL_POSITION_INT changes at the telemetry rate (5-10 Hz), and home never: pymap3d's 13 us per
+# conversion was 5 % of a core at 200 vehicles.  The same (origin, lat, lon, alt) gives the same
+# answer, so repeats are served from here (exact; 2048 entries hold several ticks of a 254-vehicle fleet).
+@lru_cache(maxsize=2048)
+def _enu(origin: Origin, lat: float, lon: float, alt_amsl: float) -> Point:
+    e, n, u = geodetic_to_enu(origin, lat, lon, alt_amsl)
+    return float(e), float(n), float(u)
 
 
 def distances(points: np.ndarray) -> np.ndarray:

@@ -253,7 +253,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             self.vehicles.append(v)
             self.slot[sysid] = i
             self.streams.add(v)
-        await asyncio.gather(*(v.prepare(self.gcs_cfg.telemetry_hz) for v in self.vehicles))
+        stop_unread = self.gcs_cfg.unread_streams == "off"
+        await asyncio.gather(*(v.prepare(self.gcs_cfg.telemetry_hz, stop_unread) for v in self.vehicles))
         self.record("vehicles", sysids=chosen, slots=self.slot, uids={v.sysid: v.state.uid for v in self.vehicles},
                     adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale, **extra)
 

@@ -34,8 +34,9 @@ class Vehicle(ABC):
     def sysid(self) -> int:
         return self.state.sysid
 
-    async def prepare(self, telemetry_hz: float) -> None:
-        """Ask for the telemetry the mission needs (rates in vehicle Hz)."""
+    async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
+        """Ask for the telemetry the mission needs (rates in vehicle Hz), and with ``stop_unread`` for
+        an end to the streams it never reads (``gcs.unread_streams = "off"``), where the adapter can."""
 
     @abstractmethod
     async def arm(self) -> None: ...

@@ -143,7 +143,8 @@ class MavsdkVehicle(Vehicle):
         self._pending: asyncio.Future | None = None
         self.setpoints_sent = 0
 
-    async def prepare(self, telemetry_hz: float) -> None:
+    async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
+        # stop_unread: MAVSDK sets the rates of its own subscriptions; the GCS's link does not read them
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
 

@@ -53,6 +53,10 @@ STREAMS = {
     24: 0.2,  # GPS_RAW_INT
     242: 0.1,  # HOME_POSITION
 }
+# Streams an autopilot sends by default that the mission never reads: ATTITUDE, VFR_HUD, SYSTEM_TIME,
+# POSITION_TARGET_LOCAL_NED, POSITION_TARGET_GLOBAL_INT (stopped only with gcs.unread_streams = "off").
+UNREAD_STREAMS = (30, 74, 2, 85, 87)
+STOP_STREAM = -1  # SET_MESSAGE_INTERVAL's "disable this message"
 MAV_DATA_STREAM_ALL = 0
 AUTOPILOT_VERSION_ID = 148
 
@@ -132,7 +136,7 @@ class PymavlinkVehicle(Vehicle):
         self.setpoints_sent = 0
 
     # ------------------------------------------------------------ telemetry
-    async def prepare(self, telemetry_hz: float) -> None:
+    async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
         try:
             for msg_id, factor in STREAMS.items():
                 interval_us = 1e6 / (telemetry_hz * factor)
@@ -143,6 +147,9 @@ class PymavlinkVehicle(Vehicle):
             d = self.link.dialect
             self.link.send(self.sysid, d.MAVLink_request_data_stream_message(
                 self.sysid, 1, MAV_DATA_STREAM_ALL, round(telemetry_hz), 1))
+        else:
+            if stop_unread:
+                await self._stop_unread()
         try:
             await self.req.request_message(self.sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION")
         except CommandError as exc:
@@ -150,6 +157,18 @@ class PymavlinkVehicle(Vehicle):
         name, why = choose_flavour(self.state)
         self.flavour = FLAVOURS[name]
         log.warning("sysid %d: flavour %s (%s: %s)", self.sysid, name, self.state.flavour_setting, why)
+
+    async def _stop_unread(self) -> None:
+        """Ask the vehicle to stop what the mission never reads; a refusal only costs bandwidth."""
+        stopped = []
+        for msg_id in UNREAD_STREAMS:
+            try:
+                await self.req.command_long(self.sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, STOP_STREAM))
+            except CommandError as exc:
+                log.info("sysid %d: stream %d not stopped (%s)", self.sysid, msg_id, exc)
+            else:
+                stopped.append(msg_id)
+        log.info("sysid %d: unread streams stopped: %s", self.sysid, stopped)
 
     # ------------------------------------------------------------- commands
     async def arm(self) -> None:
