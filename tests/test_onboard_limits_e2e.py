@@ -135,7 +135,9 @@ def test_a_restarted_gcs_refuses_an_airborne_fleet_and_says_why(tmp_path):
     second.mkdir()
     with gcs_serve(first, "--steps", "20", "--udp", f"127.0.0.1:{port}") as gcs:
         with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{port}"):
-            gcs.wait_for_record("step", count=1, timeout=180)
+            # The journal's first state, not the step record: a kill between the two (load 7.9 once) leaves
+            # nothing to resume, and the GCS then rightly names no log dir.
+            gcs.wait_for_record("state", count=1, timeout=180)
             gcs.proc.send_signal(signal.SIGKILL)
             gcs.proc.wait(10)
             with gcs_serve(second, "--steps", "2", "--udp", f"127.0.0.1:{port}") as again:

@@ -39,6 +39,7 @@ from gcs.mission.ending import finish
 from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash, find_resumable
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
+from gcs.mission.offboard import enter_offboard
 from gcs.mission.operators import OperatorCommands
 from gcs.mission.outcome import (
     EXIT_ABORTED,
@@ -331,9 +332,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
             p[2] = alts[veh.sysid]  # a vehicle the guard stopped higher up comes down to its layer
             self.commander.want(veh.sysid, p)
-        await self._sleep_vehicle(3.0 / self.gcs_cfg.setpoint_hz)
         self.set_phase("entering offboard")
-        await self._renewing(asyncio.gather(*(v.set_mode("offboard") for v in self.vehicles)))
+        await self._renewing(asyncio.gather(*(self.enter_offboard(v) for v in self.vehicles)))
         await self.wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
                               5.0, "offboard")
         self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
@@ -547,6 +547,10 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             return task.result()
         finally:
             task.cancel()
+
+    async def enter_offboard(self, veh: Vehicle) -> None:
+        """OFFBOARD once the vehicle's stream is flowing, asked again after a denial (gcs/mission/offboard.py)."""
+        await enter_offboard(veh, self.gcs_cfg.setpoint_hz, self.vclock.wall, self.clock, self.poll_s)
 
     async def _sleep_vehicle(self, seconds: float) -> None:
         end = self.clock() + self.vclock.wall(seconds)

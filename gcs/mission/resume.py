@@ -53,6 +53,7 @@ class Mission(MissionHost, Protocol):
     async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None: ...
     async def _renewing(self, aw: Awaitable[Any]) -> Any: ...
     async def _sleep_vehicle(self, seconds: float) -> None: ...
+    async def enter_offboard(self, veh: Vehicle) -> None: ...
 
 log = logging.getLogger("gcs.mission")
 
@@ -143,9 +144,8 @@ async def take_back(m: Mission, journal: Journal) -> int:
             continue
         m.commander.want(s, p)
     back = [s for s in back if s not in out]
-    await m._sleep_vehicle(3.0 / m.gcs_cfg.setpoint_hz)
     by_sysid = {v.sysid: v for v in m.vehicles}
-    await m._renewing(asyncio.gather(*(by_sysid[s].set_mode("offboard") for s in back
+    await m._renewing(asyncio.gather(*(m.enter_offboard(by_sysid[s]) for s in back
                                        if not by_sysid[s].in_offboard())))
     await m.wait_until(lambda: all(by_sysid[s].in_offboard() for s in back if m.alive(s)), 5.0, "offboard")
     for s in back:

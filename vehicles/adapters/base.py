@@ -24,6 +24,7 @@ class Vehicle(ABC):
     """One vehicle as the mission sees it."""
 
     name = "abstract"
+    setpoints_sent = 0  # setpoints handed to the link so far (entering OFFBOARD waits for a few)
 
     def __init__(self, state: VehicleState, frame: RegionFrame, global_frame: bool = False) -> None:
         self.state = state
