@@ -23,7 +23,8 @@ from pathlib import Path
 from gcs.evaluate import evaluate, format_result, read_truth
 from gcs.mission.flight import Outcome
 from gcs.records import read_jsonl
-from gcs.serve import add_serve_arguments, format_outcome, load_serve_config, serve, setup_logging
+from gcs.serve import format_outcome, load_serve_config, serve, setup_logging
+from gcs.serve_args import add_serve_arguments
 from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError
 
 DEMO_CONFIG = LIVE_DEFAULT_CONFIG  # = config/demo.toml, shipped inside the package
