@@ -41,6 +41,10 @@ class FailsafeConfig(BaseModel):
         "refuse", description="a differing parameter: refuse to fly (with a table) or set it and read it back")
     fence: Literal["required", "best_effort", "off"] = Field(
         "required", description="upload the fence; a vehicle that refuses it does not fly unless best_effort")
+    firmware_limits: Literal["refuse", "accept"] = Field(
+        "refuse", description="where a vehicle's firmware cannot do what this policy asks (ArduCopter before "
+        "4.1: no FS_GCS_TIMEOUT, a fixed 5 s; no GUID_TIMEOUT, position targets held; 3.5: RTL, not land, on GCS "
+        "loss), fly with its built-in behaviour as the pre-flight table states it, or refuse")
 
     def policy(self) -> Policy:
         from vehicles.failsafe_params import Policy  # the MAVLink side, only when flying

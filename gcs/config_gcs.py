@@ -177,6 +177,27 @@ class NamedVehicle(BaseModel):
         return v
 
 
+class SpeedsConfig(BaseModel):
+    """``[gcs.speeds]``: the vehicles' guided speeds, and how long a leg may take at them.
+
+    Unset speeds are read from each vehicle (ArduCopter WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN,
+    WPNAV_ACCEL; PX4 MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/_DN, MPC_ACC_HOR_MAX); set ones are written to every
+    vehicle and read back.  A leg's deadline is ``deadline_factor`` x its time at those speeds +
+    ``deadline_slack_s`` (never less than ``[gcs] step_timeout_s``): a vehicle late past it is "stalled".
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    horizontal_mps: float | None = Field(None, gt=0, le=50, description="guided horizontal speed; None = read")
+    up_mps: float | None = Field(None, gt=0, le=20, description="guided climb rate; None = read")
+    down_mps: float | None = Field(None, gt=0, le=20, description="guided descent rate; None = read")
+    deadline_factor: float = Field(2.0, ge=1.0, le=20.0, description="a leg may take this many times its time")
+    deadline_slack_s: float = Field(10.0, ge=0.0, le=600.0, description="plus this (vehicle s): settling, wind")
+
+    def wanted(self) -> dict[str, float | None]:
+        return {"horizontal": self.horizontal_mps, "up": self.up_mps, "down": self.down_mps}
+
+
 class GcsConfig(BaseModel):
     """The live ground station (``gcs serve``); every key has a field-sensible default."""
 
@@ -204,11 +225,15 @@ class GcsConfig(BaseModel):
     # setpoint with probability 0.2^10 = 1e-7 (5 Hz: 0.2^5 = 3e-4, about once per vehicle in 10 minutes).
     setpoint_hz: float = Field(10.0, ge=4.0, le=100, description="stream rate per vehicle (>= 4 Hz)")
     setpoint_expiry_s: float = Field(1.0, gt=0, le=30, description="a setpoint not renewed in time stops")
-    frame: Literal["local", "global"] = "local"
+    frame: Literal["auto", "local", "global"] = Field(
+        "auto", description="setpoint frame: local NED through each vehicle's origin, or WGS-84 with altitude above "
+        "home; auto = global for ArduPilot (its LOCAL_NED origin is the EKF's, which HOME_POSITION does not say), "
+        "local for the others")
 
     step_policy: Literal["arrive", "period"] = "arrive"
     arrive_tolerance_m: float = Field(3.0, gt=0)
-    step_timeout_s: float = Field(60.0, gt=0, description="arrive policy: plan again after this at the latest")
+    step_timeout_s: float = Field(60.0, gt=0, description="a leg's deadline at least (vehicle s); longer legs get "
+                                  "theirs from the vehicle's speeds ([gcs.speeds])")
     period_s: float = Field(10.0, gt=0, description="period policy: plan every period_s")
     settle_s: float = Field(0.5, ge=0, description="dwell at the node before the step's observations count")
 
@@ -219,7 +244,10 @@ class GcsConfig(BaseModel):
     land_timeout_s: float = Field(120.0, gt=0)
 
     min_battery: float = Field(0.2, ge=0, le=1, description="pre-flight: minimum remaining charge")
-    min_gps_fix: int = Field(3, ge=0, le=8, description="pre-flight: minimum GPS_RAW_INT.fix_type")
+    min_gps_fix: int = Field(3, ge=0, le=8, description="arming waits for at least this GPS_RAW_INT.fix_type")
+    arm_timeout_s: float = Field(120.0, gt=0, le=3600, description="vehicle seconds the arming rounds may take "
+                                 "(an autopilot refuses until its GPS and EKF are ready: ArduCopter ~40 s after "
+                                 "boot); then the mission stops in pre-flight, naming what each autopilot said")
 
     separation_m: float = Field(3.0, gt=0, description="no two vehicles closer than this")
     vertical_spacing_m: float = Field(4.0, gt=0, description="altitude between the layers of vehicles")
@@ -259,6 +287,7 @@ class GcsConfig(BaseModel):
 
     bridges: BridgesConfig = BridgesConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
+    speeds: SpeedsConfig = SpeedsConfig()
 
     # issue 11: signing, and the vehicles of the mission by name (empty = any vehicle heard, lowest sysids)
     signing: SigningConfig = SigningConfig()

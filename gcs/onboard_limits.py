@@ -3,12 +3,15 @@
 Everything the GCS enforces while it runs (fence, ceiling, what to do when setpoints stop) is
 lost the moment the GCS dies.  So, in the pre-flight phase, for every vehicle of the mission:
 
-1. the fence -- the region grown by ``geofence_margin_m`` -- is uploaded as a FENCE mission, read
-   back and compared (:mod:`vehicles.fence`, :mod:`vehicles.mission_protocol`); the ceiling goes
-   with the failsafe parameters;
+1. the fence -- the region grown by ``geofence_margin_m`` -- is uploaded as a FENCE mission (or, to an
+   ArduPilot without fence missions, by its legacy FENCE_POINT protocol), read back and compared
+   (:mod:`vehicles.fence`, :mod:`vehicles.mission_protocol`, :mod:`vehicles.fence_legacy`); the ceiling
+   goes with the failsafe parameters;
 2. the failsafe parameters of its flavour are read and compared with ``[gcs.failsafe]``
-   (:mod:`vehicles.failsafe_params`); with ``on_mismatch = "fix"`` the differing ones are set and
-   read back, with ``"refuse"`` the vehicle does not fly and the table says why.
+   (:mod:`vehicles.failsafe_params`, by firmware version); with ``on_mismatch = "fix"`` the differing
+   ones are set and read back, with ``"refuse"`` the vehicle does not fly and the table says why.  Where
+   the firmware cannot do what the policy asks (no such parameter, no such action), the table states
+   what it does instead and ``firmware_limits`` decides.
 
 A vehicle that refuses the fence, returns another one, or keeps a differing parameter does not
 fly: the mission stops in pre-flight (exit 5) with one line per problem.  ``fence = "best_effort"``
@@ -22,10 +25,12 @@ import logging
 from dataclasses import dataclass, field
 
 from gcs.config_failsafe import FailsafeConfig
+from vehicles import fence_legacy
 from vehicles.commands import Requester
-from vehicles.failsafe_params import Check, check, expected_params, format_table
+from vehicles.failsafe_params import Check, Version, check, expected_params, format_table, sw_version
 from vehicles.fence import ToGeodetic, differences, inclusion_fence
-from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, download, upload
+from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, MissionItem, download, upload
+from vehicles.state import VehicleState
 
 log = logging.getLogger("gcs.onboard")
 
@@ -40,6 +45,7 @@ class OnboardReport:
     sysid: int
     flavour: str
     fence: str = "not uploaded"  # "verified", "not carried (best effort): why", "off", or "refused"
+    fence_protocol: str = "mission (MISSION_TYPE_FENCE)"
     failsafe: str = "checked"  # "checked" (see checks), or "unknown" for a flavour without a parameter table
     checks: list[Check] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
@@ -61,8 +67,10 @@ class OnboardReport:
 
     def as_record(self) -> dict[str, object]:
         return {
-            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence, "failsafe": self.failsafe,
-            "params": {c.expected.name: {"wanted": c.expected.value, "vehicle": c.actual, "fixed": c.fixed}
+            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence, "fence_protocol": self.fence_protocol,
+            "failsafe": self.failsafe,
+            "params": {c.expected.name: {"wanted": c.expected.value, "vehicle": c.actual, "fixed": c.fixed,
+                                         **({"firmware_limit": c.expected.limit} if c.expected.limit else {})}
                        for c in self.checks},
             "problems": self.problems,
         }
@@ -71,90 +79,165 @@ class OnboardReport:
 def declares_no_fence(capabilities: int | None) -> bool:
     """Whether a vehicle's AUTOPILOT_VERSION says it has no FENCE missions (None: it sent none, so unknown).
 
-    PX4 and ArduPilot set MAV_PROTOCOL_CAPABILITY_MISSION_FENCE; MAVSDK's server plugins do not (they
-    declare MAVLink 2 only, and never answer a fence MISSION_COUNT)."""
+    PX4 and ArduPilot 4.0+ set MAV_PROTOCOL_CAPABILITY_MISSION_FENCE; MAVSDK's server plugins do not (they
+    declare MAVLink 2 only, and never answer a fence MISSION_COUNT), nor does ArduCopter 3.5."""
     return capabilities is not None and not capabilities & MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
 
 
-async def secure(req: Requester, sysid: int, flavour: str, cfg: FailsafeConfig, to_geodetic: ToGeodetic,
-                 length: float, width: float, margin: float, ceiling_m: float, gcs_sysid: int,
-                 timeout_s: float = 1.0, verify_first: bool = False,
-                 capabilities: int | None = None) -> OnboardReport:
+@dataclass(frozen=True)
+class OnboardPolicy:
+    """What every vehicle must carry, built once from the config: the fence, the failsafe policy, the ceiling."""
+
+    failsafe: FailsafeConfig
+    to_geodetic: ToGeodetic
+    length: float
+    width: float
+    margin: float
+    ceiling_m: float  # the vehicles' own ceiling: [gcs] ceiling_m + [gcs.failsafe] ceiling_margin_m
+    gcs_sysid: int
+    timeout_s: float = 1.0
+
+    def fence(self) -> list[MissionItem]:
+        return inclusion_fence(self.to_geodetic, self.length, self.width, self.margin)
+
+    def inside(self) -> tuple[float, float]:
+        """A point inside the fence (its centre): the legacy protocol's return point."""
+        lat, lon, _ = self.to_geodetic((self.length / 2, self.width / 2, 0.0))
+        return lat, lon
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """What the GCS knows of one vehicle's autopilot when it secures it."""
+
+    sysid: int
+    flavour: str
+    capabilities: int | None = None  # AUTOPILOT_VERSION.capabilities, None if it sent none
+    version: Version | None = None
+
+    @classmethod
+    def of(cls, state: VehicleState) -> Firmware:
+        known = state.uid is not None
+        return cls(state.sysid, state.flavour, state.capabilities if known else None,
+                   sw_version(state.flight_sw_version) if known else None)
+
+    @property
+    def legacy_fence(self) -> bool:
+        """ArduPilot without declared fence missions (3.5, or unknown): FENCE_POINT, never a fence
+        MISSION_COUNT, which 3.5 takes for a mission upload and truncates the mission with."""
+        return self.flavour == "ardupilot" and (self.capabilities is None or declares_no_fence(self.capabilities))
+
+
+async def secure(req: Requester, fw: Firmware, policy: OnboardPolicy, verify_first: bool = False) -> OnboardReport:
     """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring.
 
     ``verify_first`` (a resumed mission, the vehicle in the air): the fence on board is read first and
     uploaded again only if it differs; the parameters are only ever written where they differ.
-    ``capabilities`` (AUTOPILOT_VERSION's, None if it sent none): under ``fence = "best_effort"`` a vehicle
-    that declares no FENCE missions is not asked for one (three transfers of silence cost 18 s); under
-    ``"required"`` it is asked all the same -- a declaration is not a proof, and a refusal must be seen."""
-    report = OnboardReport(sysid, flavour)
+    Under ``fence = "best_effort"`` a vehicle that declares no FENCE missions (and has no legacy fence) is
+    not asked for one (three transfers of silence cost 18 s); under ``"required"`` it is asked all the
+    same -- a declaration is not a proof, and a refusal must be seen."""
+    report = OnboardReport(fw.sysid, fw.flavour)
+    await secure_fence(req, fw, policy, report, verify_first)
+    await check_failsafes(req, fw, policy, report)
+    return report
+
+
+async def secure_fence(req: Requester, fw: Firmware, policy: OnboardPolicy, report: OnboardReport,
+                       verify_first: bool) -> None:
+    cfg, sysid = policy.failsafe, fw.sysid
     if cfg.fence == "off":
         report.fence = "off"
-    elif cfg.fence == "best_effort" and declares_no_fence(capabilities):
+        return
+    if cfg.fence == "best_effort" and declares_no_fence(fw.capabilities) and not fw.legacy_fence:
         why = "its AUTOPILOT_VERSION declares no FENCE missions (no MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)"
         report.fence = f"not carried (best effort): {why}"
         log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, why)
+        return
+    fence, timeout_s = policy.fence(), policy.timeout_s
+    if fw.legacy_fence:
+        report.fence_protocol = "legacy (FENCE_POINT)"
+
+        async def put() -> None:
+            await fence_legacy.upload(req, sysid, fence, policy.inside(), timeout_s=timeout_s)
+
+        async def get() -> list[MissionItem]:
+            return await fence_legacy.download(req, sysid, timeout_s=timeout_s)
+        compare = fence_legacy.items_of(fence_legacy.points_of(fence, policy.inside()))
     else:
-        fence = inclusion_fence(to_geodetic, length, width, margin)
-        if verify_first:
+        async def put() -> None:
+            await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+
+        async def get() -> list[MissionItem]:
+            return await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+        compare = fence
+    diff: list[str] = []
+    if verify_first:
+        try:
+            diff = differences(compare, await get())
+        except MissionError as exc:
+            diff = [str(exc)]
+        if not diff:
+            report.fence = "verified (already on board)"
+            return
+        log.warning("sysid %d: the fence on board differs (%s): uploading it again", sysid, "; ".join(diff))
+    for attempt in range(TRANSFER_ATTEMPTS):
+        try:
             try:
-                on_board = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
+                await put()
+                unconfirmed = None
             except MissionError as exc:
-                on_board = [str(exc)]
-            if not on_board:
-                report.fence = "verified (already on board)"
-            else:
-                log.warning("sysid %d: the fence on board differs (%s): uploading it again", sysid, "; ".join(on_board))
-        for attempt in range(0 if report.fence.startswith("verified") else TRANSFER_ATTEMPTS):
-            try:
-                try:
-                    await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
-                    unconfirmed = None
-                except MissionError as exc:
-                    if not exc.unconfirmed:
-                        raise
-                    unconfirmed = exc  # the final ACK lost: the read-back below says whether it is on board
-                    log.info("sysid %d: %s; reading the fence back", sysid, exc)
-                diff = differences(fence, await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s))
-                if diff and unconfirmed is not None and attempt + 1 < TRANSFER_ATTEMPTS:
-                    log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1,
-                                "; ".join(diff))
-                    continue
+                if not exc.unconfirmed:
+                    raise
+                unconfirmed = exc  # the final ACK lost: the read-back below says whether it is on board
+                log.info("sysid %d: %s; reading the fence back", sysid, exc)
+            diff = differences(compare, await get())
+            if diff and unconfirmed is not None and attempt + 1 < TRANSFER_ATTEMPTS:
+                log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1,
+                            "; ".join(diff))
+                continue
+            break
+        except MissionError as exc:
+            diff = [str(exc)]
+            # Silence, or the vehicle gave the transfer up (a lossy link): the whole transfer again. A
+            # refusal (INVALID, NO_SPACE, UNSUPPORTED, ...) is an answer, and final.
+            if exc.result not in (None, MAV_MISSION_OPERATION_CANCELLED) or attempt + 1 == TRANSFER_ATTEMPTS:
                 break
-            except MissionError as exc:
-                diff = [str(exc)]
-                # Silence, or the vehicle gave the transfer up (a lossy link): the whole transfer again. A
-                # refusal (INVALID, NO_SPACE, UNSUPPORTED, ...) is an answer, and final.
-                if exc.result not in (None, MAV_MISSION_OPERATION_CANCELLED) or attempt + 1 == TRANSFER_ATTEMPTS:
-                    break
-                log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1, exc)
-        if report.fence.startswith("verified"):
-            pass
-        elif not diff:
-            report.fence = "verified"
-        elif cfg.fence == "best_effort":
-            report.fence = "not carried (best effort): " + "; ".join(diff)
-            log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, "; ".join(diff))
-        else:
-            report.fence = "refused"
-            report.problems.append(f"sysid {sysid}: fence not carried: {'; '.join(diff)}")
+            log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1, exc)
+    if not diff:
+        report.fence = "verified"
+    elif cfg.fence == "best_effort":
+        report.fence = "not carried (best effort): " + "; ".join(diff)
+        log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, "; ".join(diff))
+    else:
+        report.fence = "refused"
+        report.problems.append(f"sysid {sysid}: fence not carried: {'; '.join(diff)} (to fly on the GCS's own "
+                               "fence alone: [gcs.failsafe] fence = \"best_effort\")")
+
+
+async def check_failsafes(req: Requester, fw: Firmware, policy: OnboardPolicy, report: OnboardReport) -> None:
+    cfg, sysid, flavour = policy.failsafe, fw.sysid, fw.flavour
     if flavour not in ("px4", "ardupilot"):
         # A stack we know no parameter names of (MAVSDK's server plugins, a home-made autopilot): what it
         # does without us is unknown, and said so in the log and the report rather than guessed.
         log.warning("sysid %d: flavour %s: its failsafe parameters are unknown to the GCS, not checked",
                     sysid, flavour)
         report.failsafe = "unknown"
-        return report
-    expected = expected_params(flavour, cfg.policy(), ceiling_m, gcs_sysid)  # type: ignore[arg-type]
+        return
+    expected = expected_params(flavour, cfg.policy(), policy.ceiling_m, policy.gcs_sysid, fw.version)  # type: ignore[arg-type]
     report.checks = await check(req, sysid, expected, flavour, fix=cfg.on_mismatch == "fix",  # type: ignore[arg-type]
-                                timeout_s=timeout_s)
+                                timeout_s=policy.timeout_s, accept_limits=cfg.firmware_limits == "accept")
     table = format_table(sysid, report.checks)
-    if any(not c.ok for c in report.checks):
-        hint = ("set them on the vehicle, or let the GCS do it: [gcs.failsafe] on_mismatch = \"fix\""
-                if cfg.on_mismatch == "refuse" else "the vehicle kept its values or has no such parameter")
-        report.problems.append(f"{table}\n  ({hint})")
-    elif any(c.fixed for c in report.checks):
+    failing = [c for c in report.checks if not c.ok]
+    if failing:
+        hints = []
+        if any(not c.as_policy for c in failing):
+            hints.append("set them on the vehicle, or let the GCS do it: [gcs.failsafe] on_mismatch = \"fix\""
+                         if cfg.on_mismatch == "refuse" else "the vehicle kept its values or has no such parameter")
+        if any(c.as_policy and c.expected.limit for c in failing):
+            hints.append("to fly with what this firmware does instead: [gcs.failsafe] firmware_limits = "
+                         "\"accept\", or choose the policy it has (on_gcs_loss, on_fence_breach, ...)")
+        report.problems.append(f"{table}\n  ({'; '.join(hints)})")
+    elif any(c.fixed or c.expected.limit for c in report.checks):
         log.warning("%s", table)
     else:
         log.info("%s", table)
-    return report

@@ -90,6 +90,11 @@ class Roster:
             return f"blocked: {self.blocked[sysid]}"
         return None
 
+    def may_command(self, sysid: int) -> bool:
+        """Whether the GCS may send ``sysid`` anything at all (a request for telemetry included): not a stray
+        of a named roster, not blocked."""
+        return sysid not in self.blocked and (self.open or sysid in self.named)
+
     def waiting_for_uid(self, fleet: Fleet) -> list[int]:
         """Named sysids with a required uid, heard, whose uid we do not know yet."""
         return [s for s, uid in self.named.items() if uid is not None and s in fleet.vehicles

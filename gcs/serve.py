@@ -30,9 +30,9 @@ from gcs.config import Config, check_envelope, load_live_config
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.journal import Journal, JournalError, config_differences, config_hash, load_journal
 from gcs.mission.setpoints import SetpointStreams
-from gcs.onboard_limits import OnboardReport, secure
+from gcs.onboard_limits import Firmware, OnboardPolicy, OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
-from gcs.serve_args import SERVE_OVERRIDES, add_serve_arguments, parse_serial, parse_udp
+from gcs.serve_args import SERVE_OVERRIDES, add_serve_arguments, parse_serial, parse_tcp, parse_udp
 from vehicles.adapters.base import Vehicle
 from vehicles.command_line import ignore_further_stops
 from vehicles.commands import Requester
@@ -40,7 +40,8 @@ from vehicles.core.config import ConfigError
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 from vehicles.link import MavLink, open_dialect
-from vehicles.state import Fleet, VehicleClock, VehicleState
+from vehicles.state import Event, Fleet, VehicleClock, VehicleState
+from vehicles.telemetry_rates import TelemetryRequests
 
 if TYPE_CHECKING:  # imported when configured: a GCS without bridges does not load aiohttp or aiomqtt
     from gcs.bridges.credentials import Credentials
@@ -142,7 +143,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         cfg = load_serve_config(args)
         log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / time.strftime("serve-%Y%m%d-%H%M%S")
     serial = [parse_serial(v) for v in args.serial or []]
-    udp = [parse_udp(v) for v in args.udp or ([] if serial else ["127.0.0.1:14550"])]
+    tcp = [parse_tcp(v) for v in args.tcp or []]
+    udp = [parse_udp(v) for v in args.udp or ([] if serial or tcp else ["127.0.0.1:14550"])]
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -151,7 +153,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     host, port = udp[0] if udp else (None, 0)
     outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True),
-                                extra_udp=udp[1:], serial=serial, journal=journal))
+                                extra_udp=udp[1:], serial=serial, tcp=tcp, journal=journal))
     print(format_outcome(outcome))
     return outcome.code
 
@@ -320,9 +322,8 @@ class SharedMavsdkHub:
 def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, mavsdk: SharedMavsdkHub):
     from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
 
-    global_frame = cfg.gcs.frame == "global"
-
     def factory(state: VehicleState) -> Vehicle:
+        global_frame = cfg.gcs.frame == "global" or (cfg.gcs.frame == "auto" and state.flavour == "ardupilot")
         if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
             from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
 
@@ -333,26 +334,38 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
 
 
 def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
-    """(sysid, flavour) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it will carry."""
-    gcs_cfg = cfg.gcs
+    """(vehicle state, verify_first) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it carries."""
+    g = cfg.gcs
+    policy = OnboardPolicy(g.failsafe, frame.to_geodetic, cfg.region.length, cfg.region.width, g.geofence_margin_m,
+                           g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid, timeout_s=g.command_timeout_s)
 
-    async def secure_one(sysid: int, flavour: str, verify_first: bool = False,
-                         capabilities: int | None = None) -> OnboardReport:
-        return await secure(req, sysid, flavour, gcs_cfg.failsafe, frame.to_geodetic, cfg.region.length,
-                            cfg.region.width, gcs_cfg.geofence_margin_m, gcs_cfg.ceiling_m + gcs_cfg.failsafe.ceiling_margin_m, gcs_cfg.sysid,
-                            timeout_s=gcs_cfg.command_timeout_s, verify_first=verify_first, capabilities=capabilities)
+    async def secure_one(state: VehicleState, verify_first: bool = False) -> OnboardReport:
+        return await secure(req, Firmware.of(state), policy, verify_first)
 
     return secure_one
+
+
+def warm_up(cfg: Config) -> None:
+    """The compiled kernels (planner, tracker, safety geometry) loaded before any link opens: compiled inside
+    the running loop they held it for seconds, starving the heartbeats (a 5 s GCS failsafe fired)."""
+    from gcs.mission.planning import LivePlanner
+    from gcs.safety.geometry import warm_up as warm_up_safety
+
+    began = time.perf_counter()
+    LivePlanner(cfg).warm_up()
+    warm_up_safety()
+    log.info("compiled kernels ready in %.2f s", time.perf_counter() - began)
 
 
 async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status: bool = False,
                 ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None,
                 extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = (),
-                journal: Journal | None = None) -> Outcome:
+                tcp: Sequence[tuple[str, int]] = (), journal: Journal | None = None) -> Outcome:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
     :class:`Outcome` (never raises on a bad packet).  With ``journal`` (``--resume``) the mission takes its
     airborne fleet back and both logs are appended to (a torn last record cut off first)."""
     gcs_cfg = cfg.gcs
+    warm_up(cfg)
     dialect = open_dialect()
     resuming = journal is not None
     tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
@@ -384,8 +397,10 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             except (OSError, ValueError) as exc:  # pyserial's SerialException is an OSError
                 raise ConfigError(f"--serial {device}:{baud}: cannot open: {exc}") from None
             listening.append(f"serial {device} at {baud} baud")
+        for h, p in tcp:
+            listening.append(link.open_tcp(h, p))
         if not listening:
-            raise ConfigError("no link: give --udp and/or --serial")
+            raise ConfigError("no link: give --udp, --serial and/or --tcp")
         log.info("listening on %s", ", ".join(listening))
         loop = asyncio.get_running_loop()
         early: list[str] = []  # a Ctrl-C between "listening" and the mission's own handlers is kept for it
@@ -414,11 +429,15 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         mission.resume_journal = journal
         mission.routes_of = link.routes_of
         ops = await open_bridges(cfg, mission, announce)
+        telemetry = TelemetryRequests(req, fleet.alive, gcs_cfg.telemetry_hz,
+                                      wanted=lambda sysids: [s for s in sysids if roster.may_command(s)])
         roster = mission.roster
         def on_event(e: Any, v: VehicleState) -> None:
             if roster.open or v.sysid in roster.named:  # strays' events are counted (fleet.events), not logged
                 mlog.record("link", event=e.value, sysid=v.sysid)
             roster.on_fleet_event(e, v)
+            if e is Event.REBOOTED:
+                telemetry.renew(v.sysid)  # a rebooted autopilot forgot the rates it was asked for
 
         fleet.on_event = on_event
         link.on_conflict = roster.on_link_conflict
@@ -464,8 +483,8 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
                 tg.create_task(streams.run(), name="setpoints"),
                 tg.create_task(watchdog(), name="watchdog"),
                 tg.create_task(flusher(), name="flusher"),
-                tg.create_task(roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION")),
-                               name="identify"),
+                tg.create_task(roster.identify(fleet, req.autopilot_version), name="identify"),
+                tg.create_task(telemetry.run(), name="telemetry"),
             ]
             if status:
                 from gcs.status_view import run_status_view

@@ -45,6 +45,14 @@ def parse_udp(value: str) -> Address:
         raise ConfigError(str(exc)) from None
 
 
+def parse_tcp(value: str) -> Address:
+    """``--tcp HOST:PORT`` -> (host, port): a TCP server to connect to (an ArduPilot SITL's 5760, a router)."""
+    try:
+        return parse_host_port("--tcp", value)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def parse_serial(value: str) -> tuple[str, int]:
     """``DEVICE[:BAUD]`` -> (device, baud); BAUD defaults to 57600 (a SiK radio's serial rate)."""
     device, sep, baud = value.rpartition(":")
@@ -60,7 +68,11 @@ def parse_serial(value: str) -> tuple[str, int]:
 
 def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--udp", action="append", metavar="[HOST:]PORT",
-                   help="listen on this UDP address (repeatable; default 127.0.0.1:14550 unless --serial is given)")
+                   help="listen on this UDP address (repeatable; default 127.0.0.1:14550 unless --serial or --tcp "
+                   "is given)")
+    p.add_argument("--tcp", action="append", metavar="HOST:PORT",
+                   help="connect to this TCP server, as QGroundControl does to an ArduPilot SITL's port 5760 or a "
+                        "companion's MAVLink router (repeatable; connects again after a drop)")
     p.add_argument("--serial", action="append", metavar="DEVICE[:BAUD]",
                    help="a serial telemetry radio, e.g. /dev/ttyUSB0:57600 (repeatable; BAUD defaults to 57600); "
                         "a vehicle heard on several links is one vehicle")
@@ -70,7 +82,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-dir", help="where mission.tlog, mission.jsonl and summary.json go (default logs/serve-TIME)")
     p.add_argument("--seed", type=int, help="seed of the tracker's guesses and the start nodes (simulation.seed)")
     p.add_argument("--adapter", choices=["pymavlink", "mavsdk"], help="adapter of every vehicle (gcs.adapter)")
-    p.add_argument("--frame", choices=["local", "global"], help="setpoint frame (gcs.frame)")
+    p.add_argument("--frame", choices=["auto", "local", "global"], help="setpoint frame (gcs.frame; default auto: "
+                   "global for ArduPilot, local for the others)")
     p.add_argument("--step-policy", choices=["arrive", "period"], help="gcs.step_policy")
     p.add_argument("--mavsdk-url", help="MAVSDK connection (gcs.mavsdk_url)")
     p.add_argument("--flavour", choices=["auto", "px4", "ardupilot", "generic"],

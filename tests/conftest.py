@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import pytest
 
-LAYERS = ("unit", "integration", "e2e", "browser")
+LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 
 # Seconds a whole file took in one `make test` under load (2026-12-18); only their order matters, and a
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.

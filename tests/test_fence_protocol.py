@@ -211,12 +211,12 @@ def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
 @pytest.mark.integration
 def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import secure
+    from gcs.onboard_limits import Firmware, OnboardPolicy, secure
 
     # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
     async def scenario(req, veh):
-        report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0,
-                              255, timeout_s=0.1)
+        report = await secure(req, Firmware(1, "generic"),
+                              OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
         assert report.fence == "verified" and report.ok, report
         assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
 
@@ -230,7 +230,7 @@ def test_a_lost_final_ack_is_settled_by_the_read_back():
     protocol -- the read-back says the fence is on board.  (Under 20 % loss a lost final ACK once
     failed all three attempts of a mission's fence transfer.)"""
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import secure
+    from gcs.onboard_limits import Firmware, OnboardPolicy, secure
 
     async def scenario(req, veh):
         fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
@@ -238,8 +238,8 @@ def test_a_lost_final_ack_is_settled_by_the_read_back():
             await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.1, retries=2)
         assert err.value.unconfirmed and "no MISSION_ACK for the last item" in str(err.value)
         assert veh.store.fence_items == fence  # it was on board all along
-        report = await secure(req, 1, "generic", FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0,
-                              255, timeout_s=0.1)
+        report = await secure(req, Firmware(1, "generic"),
+                              OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
         assert report.fence == "verified" and report.ok, report
 
     over_udp(scenario, lose_sent=lambda m: m.get_type() == "MISSION_ACK")
@@ -263,7 +263,7 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
     vehicle is not asked at all; under "required" a declaration is not a proof, so it is asked (and this one,
     which does hold fences, is verified)."""
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import declares_no_fence, secure
+    from gcs.onboard_limits import Firmware, OnboardPolicy, declares_no_fence, secure
 
     mavlink2_only = 8192
     assert declares_no_fence(mavlink2_only) and not declares_no_fence(mavlink2_only | 16384)
@@ -272,12 +272,12 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
     async def scenario(req, veh):
         asked = []
         veh.peer.on_message = lambda m, addr: (asked.append(m.get_type()), FenceVehicle._on(veh, m, addr))
-        report = await secure(req, 1, "generic", FailsafeConfig(fence="best_effort"), to_geodetic, 360.0, 360.0,
-                              10.0, 120.0, 255, timeout_s=0.1, capabilities=mavlink2_only)
+        report = await secure(req, Firmware(1, "generic", mavlink2_only), OnboardPolicy(
+            FailsafeConfig(fence="best_effort"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
         assert report.fence.startswith("not carried (best effort): its AUTOPILOT_VERSION declares no FENCE")
         assert report.ok and not [t for t in asked if t.startswith("MISSION")] and veh.store.fence_items == []
-        report = await secure(req, 1, "generic", FailsafeConfig(fence="required"), to_geodetic, 360.0, 360.0,
-                              10.0, 120.0, 255, timeout_s=0.1, capabilities=mavlink2_only)
+        report = await secure(req, Firmware(1, "generic", mavlink2_only), OnboardPolicy(
+            FailsafeConfig(fence="required"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
         assert report.fence == "verified" and "MISSION_COUNT" in asked
 
     over_udp(scenario)

@@ -203,7 +203,38 @@ def test_home_altitude_that_contradicts_global_position_is_corrected():
     w.fleet.feed(ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 0, 0, 0, 0, [1, 0, 0, 0],
                                                                 0, 0, 0)))
     v = w.fleet.vehicles[1]
+    assert v.home is None  # judged by the next position, not by one from before it
+    w.fly({ap: 1.0}, seconds=0.2)
     assert v.home is not None and abs(v.home[2] - 488.0) < 0.01 and v.home_alt_corrected == 1
+
+
+def test_home_is_judged_by_a_position_from_after_it_not_by_one_from_before_home_was_set():
+    """ArduCopter 3.5 reports relative_alt = alt until its home is set, then HOME_POSITION: the position before
+    it says home is at 0 m AMSL, the one after agrees with HOME_POSITION -- no correction, no error."""
+    w = World()
+    ap = Sender(1)
+    w.fleet.feed(ap.heartbeat(autopilot=3))
+    w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(5000, 473977420, 85455940, 488000, 488000,
+                                                                      0, 0, 0, 0)))
+    w.fleet.feed(ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 488000, 0, 0, 0, [1, 0, 0, 0],
+                                                                0, 0, 0)))
+    w.fleet.feed(ap.position(5100))
+    v = w.fleet.vehicles[1]
+    assert v.home == (47.397742, 8.545594, 488.0) and v.home_alt_corrected == 0
+
+
+def test_arducopters_zeros_before_its_ekf_origin_are_no_position():
+    """ArduCopter 4.0 sends GLOBAL_POSITION_INT with lat = lon = 0, then with its GPS's lat/lon but alt = 0 and
+    relative_alt = 0, until its EKF has an origin: neither is where the vehicle is."""
+    w = World()
+    ap = Sender(1)
+    w.fleet.feed(ap.heartbeat(autopilot=3))
+    w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(2586, 0, 0, 0, 0, 0, 0, 0, 0)))
+    w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(3086, 473993606, 85479825, 0, 0, 0, 0, 0, 0)))
+    v = w.fleet.vehicles[1]
+    assert v.lat is None and v.alt_amsl is None
+    w.fleet.feed(ap.position(3586))
+    assert v.lat == pytest.approx(47.397742) and v.alt_amsl == 488.0
 
 
 def test_a_rogue_heard_alone_first_sets_nothing_for_the_vehicles_the_mission_will_fly():

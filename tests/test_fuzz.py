@@ -3,7 +3,7 @@
 Structure-aware datagrams (``tests/mav_fuzz.py``: valid frames of every message with extreme
 fields, unknown ids, lies, truncation, garbage) plus the committed corpus
 (``tests/fuzz_corpus/``), driven by Hypothesis and by a fixed-seed volume run.  No sockets: the
-datagrams enter where the socket would hand them over (``MavLink._on_datagram``,
+datagrams enter where the socket would hand them over (``MavLink.on_datagram``,
 ``VehicleLink.datagram_received``), so each example is fast and every handler is reached.
 The e2e version (a GCS flying a mission under fire) is ``test_fuzz_e2e.py``; the long run is
 ``bench/bench_fuzz.py``.
@@ -69,7 +69,7 @@ class Gcs:
             sysid = source_sysid(data)
             intruder = self.n % 10 == 0 and sysid in self.link.peers
             port = 30000 + self.n % 3000 if intruder else 20000 + sysid
-            self.link._on_datagram(data, ("127.0.0.1", port))
+            self.link.on_datagram(data, ("127.0.0.1", port))
             if self.n % 97 == 0:
                 self.fleet.watchdog()
 

@@ -15,7 +15,8 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, UNREAD_STREAMS, PymavlinkVehicle
+from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
+from vehicles.telemetry_rates import UNREAD_STREAMS
 from vehicles.commands import Requester
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin

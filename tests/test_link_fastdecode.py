@@ -148,7 +148,7 @@ def test_twenty_thousand_hostile_datagrams_same_outcome_as_pymavlink(key: bytes 
         addr = ("127.0.0.1", 14550 + rng.randrange(3))
         for s in sides:
             s.t += 0.01
-            s.link._on_datagram(data, addr, "udp test")
+            s.link.on_datagram(data, addr, "udp test")
     fast, ref = sides
     assert fast.counters() == ref.counters()
     assert fast.got == ref.got

@@ -13,7 +13,11 @@ The rules (skybrush's ``send_command_long``, MAVLink's command protocol):
   earlier send is as good as any (it is matched by command, not by send);
 * MAV_RESULT_IN_PROGRESS keeps the waiter alive for the final answer;
 * the outcome is a value or one of a few typed errors -- timeout, denied, unsupported, failed --
-  so a caller can react to each (a denied arm is not a lost link).
+  so a caller can react to each (a denied arm is not a lost link);
+* no NaN leaves here unless the vehicle's flavour documents NaN as "unchanged" for that parameter
+  (``nan_ok``, from the adapter's flavour table): ArduCopter 4.0 aborts on a NaN in param 5 or 6 of *any* COMMAND_LONG (it converts
+  them to integers to log the command), and a flight board would fly it.  A non-finite parameter is
+  refused before sending (:class:`UnsafeParameter`), which is a bug of ours, never of the vehicle.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS, CANCEL
 RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
                 5: "IN_PROGRESS", 6: "CANCELLED"}
 MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520  # what ArduPilot before 4.0 answers instead of 512
+AUTOPILOT_VERSION_ID = 148
+NO_NAN: frozenset[tuple[int, int]] = frozenset()  # (command, param 1..7) pairs where NaN may be sent: none
 
 
 class CommandError(Exception):
@@ -62,6 +69,18 @@ class CommandUnsupported(CommandError):
 
 class CommandFailed(CommandError):
     """FAILED or CANCELLED."""
+
+
+class UnsafeParameter(CommandError):
+    """A parameter that is NaN or infinite where the vehicle would not read it as "unchanged": never sent."""
+
+
+def check_params(sysid: int, command: int, params: tuple[float, ...], allowed: frozenset[tuple[int, int]]) -> None:
+    """Raise :class:`UnsafeParameter` for a non-finite parameter the vehicle's flavour does not document."""
+    for i, value in enumerate(params, start=1):
+        if not math.isfinite(value) and not (math.isnan(value) and (command, i) in allowed):
+            raise UnsafeParameter(sysid, command, None, f"param {i} = {value} would reach the vehicle's arithmetic "
+                                  "(its flavour documents no NaN there); not sent")
 
 
 def send_schedule(timeout_s: float, retries: int, resend_s: float | None) -> tuple[float, int]:
@@ -140,9 +159,11 @@ class Requester:
         compid: int = 1,
         timeout: float | None = None,
         retries: int | None = None,
+        nan_ok: frozenset[tuple[int, int]] = NO_NAN,
     ) -> Any:
         """COMMAND_LONG with retries; returns the accepting COMMAND_ACK or raises a :class:`CommandError`."""
         p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        check_params(sysid, command, p, nan_ok)
         d = self.link.dialect
 
         def build(confirmation: int) -> Any:
@@ -162,15 +183,23 @@ class Requester:
         compid: int = 1,
         timeout: float | None = None,
         retries: int | None = None,
+        nan_ok: frozenset[tuple[int, int]] = NO_NAN,
     ) -> Any:
         """COMMAND_INT (positions as integers, no float precision loss); no confirmation field, so
         retries are plain re-sends."""
+        check_params(sysid, command, (*map(float, params), 0.0, 0.0, float(z)), nan_ok)
         d = self.link.dialect
 
         def build(_confirmation: int) -> Any:
             return d.MAVLink_command_int_message(sysid, compid, frame, command, 0, 0, *params, x, y, z)
 
         return await self._command(sysid, command, build, timeout, retries)
+
+    async def acknowledged(self, sysid: int, message: Any, ack_command: int, timeout: float | None = None,
+                           retries: int | None = None) -> Any:
+        """Send a message that the vehicle answers with a COMMAND_ACK for ``ack_command`` (ArduPilot's SET_MODE:
+        command = 11, its message id), with the command's retries and typed errors."""
+        return await self._command(sysid, ack_command, lambda _confirmation: message, timeout, retries)
 
     async def _command(self, sysid: int, command: int, build: Callable[[int], Any],
                        timeout: float | None, retries: int | None) -> Any:
@@ -232,3 +261,19 @@ class Requester:
                                  f"{mtype} never came ({self.retries + 1} requests)")
         finally:
             fut.cancel()
+
+    async def autopilot_version(self, sysid: int, timeout: float | None = None) -> Any:
+        """AUTOPILOT_VERSION: by REQUEST_MESSAGE, or where that is unsupported (ArduPilot before 4.0) by
+        MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (param 1 = 1), which every ArduPilot answers."""
+        try:
+            return await self.request_message(sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION", timeout=timeout)
+        except CommandUnsupported:
+            fut = self.expect(sysid, "AUTOPILOT_VERSION")
+            try:
+                await self.command_long(sysid, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), timeout=timeout)
+                return await deadlines.wait_for(asyncio.shield(fut), self.timeout_s if timeout is None else timeout)
+            except TimeoutError:
+                raise CommandTimeout(sysid, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, ACCEPTED,
+                                     "AUTOPILOT_VERSION never came") from None
+            finally:
+                fut.cancel()

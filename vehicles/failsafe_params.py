@@ -36,10 +36,25 @@ _BYTEWISE_FORMAT = {UINT8: "<B3x", INT8: "<b3x", UINT16: "<H2x", INT16: "<h2x", 
 PX4_NAV_DLL_ACT = {"hold": 1, "rtl": 2, "land": 3}
 PX4_COM_OBL_RC_ACT = {"rtl": 3, "land": 4, "hold": 5}
 PX4_GF_ACTION = {"hold": 2, "rtl": 3, "land": 5}
-# ArduCopter: FS_GCS_ENABLE 1 RTL, 5 land, 7 brake-or-land; FENCE_ACTION 1 RTL-or-land, 2 land, 4 brake-or-land.
-ARDU_FS_GCS_ENABLE = {"rtl": 1, "land": 5, "hold": 7}
+# ArduCopter (4.0 and later): FS_GCS_ENABLE 1 RTL, 5 land; FENCE_ACTION 1 RTL-or-land, 2 land, 4 brake-or-land.
+ARDU_FS_GCS_ENABLE = {"rtl": 1, "land": 5, "hold": 7}  # 7: brake, or land
 ARDU_FENCE_ACTION = {"rtl": 1, "land": 2, "hold": 4}
 ARDU_FENCE_TYPE_ALT_MAX_POLYGON = 1 | 4
+# Firmware limits, version by version (the source and the SITL of each: docs/open-world.md):
+# * FS_GCS_TIMEOUT and GUID_TIMEOUT exist from ArduCopter 4.1 on (ardupilot PR #15785); before, the GCS
+#   failsafe fires after a fixed 5 s and a GUIDED *position* target never expires (the vehicle holds there);
+# * FS_GCS_ENABLE has no "land" before 4.0 (3.5: 1 RTL -- landing at once within 5 m of home -- or 2), and no
+#   "brake or land" (7) before 4.1 (4.0 reads 7 as RTL); FENCE_ACTION has only 0 (report) and 1 (RTL or
+#   land) before 4.0.
+ARDU_FIXED_GCS_TIMEOUT_S = 5.0
+Version = tuple[int, int, int]
+
+
+def sw_version(flight_sw_version: int) -> Version | None:
+    """AUTOPILOT_VERSION.flight_sw_version (0xMMmmpptt) -> (major, minor, patch); None when it sent none (0)."""
+    if not flight_sw_version:
+        return None
+    return (flight_sw_version >> 24 & 0xFF, flight_sw_version >> 16 & 0xFF, flight_sw_version >> 8 & 0xFF)
 
 
 @dataclass(frozen=True)
@@ -55,14 +70,20 @@ class Policy:
 
 @dataclass(frozen=True)
 class Expected:
-    """One parameter the policy needs: its name, value, MAV_PARAM_TYPE and tolerance."""
+    """One parameter the policy needs: its name, value, MAV_PARAM_TYPE and tolerance.
+
+    ``limit`` says what this firmware does instead where it cannot do what the policy asks -- it has no
+    such parameter (``present`` False: not even asked for), or no such value (``value`` is then its
+    nearest) -- and the policy's ``firmware_limits`` decides whether that may fly.
+    """
 
     name: str
     value: float
     kind: int
     why: str
     bits: bool = False  # a bitmask: the vehicle's value must have (at least) these bits set
-
+    limit: str | None = None
+    present: bool = True
 
     @property
     def is_int(self) -> bool:
@@ -83,14 +104,23 @@ class Check:
     expected: Expected
     actual: float | None  # None: the vehicle has no such parameter (or never answered)
     fixed: bool = False
+    limits_accepted: bool = False  # [gcs.failsafe] firmware_limits = "accept"
+
+    @property
+    def as_policy(self) -> bool:
+        """The vehicle's value is the one wanted (or, for a parameter its firmware lacks, nothing to read)."""
+        if not self.expected.present:
+            return True
+        return self.actual is not None and self.expected.matches(self.actual)
 
     @property
     def ok(self) -> bool:
-        return self.actual is not None and self.expected.matches(self.actual)
+        return self.as_policy and (self.expected.limit is None or self.limits_accepted)
 
 
-def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int) -> list[Expected]:
-    """The parameters (name, value) that make a vehicle of ``flavour`` follow ``policy``."""
+def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int,
+                    version: Version | None = None) -> list[Expected]:
+    """The parameters (name, value) that make a vehicle of ``flavour`` (firmware ``version``) follow ``policy``."""
     p = policy
     if flavour == "px4":
         return [
@@ -103,19 +133,45 @@ def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, 
             Expected("GF_MAX_VER_DIST", ceiling_m, REAL32, "ceiling above home"),
         ]
     if flavour == "ardupilot":
-        return [
-            Expected("FS_GCS_ENABLE", ARDU_FS_GCS_ENABLE[p.on_gcs_loss], INT8, f"GCS lost: {p.on_gcs_loss}"),
-            Expected("FS_GCS_TIMEOUT", p.gcs_loss_timeout_s, REAL32, "GCS heartbeat lost after"),
-            Expected("SYSID_MYGCS", float(gcs_sysid), INT16, "the only sysid whose heartbeat counts"),
-            Expected("FENCE_ENABLE", 1.0, INT8, "fence enforced on board"),
-            Expected("FENCE_TYPE", float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON), INT8, "ceiling and polygon (bits 1, 4)",
-                     bits=True),
-            Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
-            Expected("FENCE_ACTION", ARDU_FENCE_ACTION[p.on_fence_breach], INT8,
-                     f"fence breached: {p.on_fence_breach}"),
-            Expected("GUID_TIMEOUT", p.offboard_loss_timeout_s, REAL32, "guided targets lost after"),
-        ]
+        return _ardupilot(p, ceiling_m, gcs_sysid, version)
     raise ValueError(f"no failsafe parameters known for flavour {flavour!r}")
+
+
+def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None) -> list[Expected]:
+    name = "ArduCopter" + ("" if version is None else " %d.%d.%d" % version)
+    before = (lambda v: version is not None and version < v)
+    fs_gcs, fs_limit = ARDU_FS_GCS_ENABLE[p.on_gcs_loss], None
+    if before((4, 0, 0)) and p.on_gcs_loss != "rtl":
+        fs_gcs, fs_limit = 1, f"{name} has no {p.on_gcs_loss} on GCS loss: RTL (1), which lands at once within 5 m of home"
+    elif before((4, 1, 0)) and p.on_gcs_loss == "hold":
+        fs_gcs, fs_limit = 5, f"{name} cannot hold on GCS loss (7 is RTL there): land (5) instead"
+    fence, fence_limit = ARDU_FENCE_ACTION[p.on_fence_breach], None
+    if before((4, 0, 0)) and p.on_fence_breach != "rtl":
+        fence, fence_limit = 1, f"{name} has only RTL-or-land (1) on a fence breach"
+    out = [
+        Expected("FS_GCS_ENABLE", fs_gcs, INT8, f"GCS lost: {p.on_gcs_loss}", limit=fs_limit),
+        Expected("SYSID_MYGCS", float(gcs_sysid), INT16, "the only sysid whose heartbeat counts"),
+        Expected("FENCE_ENABLE", 1.0, INT8, "fence enforced on board"),
+        Expected("FENCE_TYPE", float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON), INT8, "ceiling and polygon (bits 1, 4)",
+                 bits=True),
+        Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
+        Expected("FENCE_ACTION", fence, INT8, f"fence breached: {p.on_fence_breach}", limit=fence_limit),
+    ]
+    if before((4, 1, 0)):
+        fixed = ARDU_FIXED_GCS_TIMEOUT_S
+        out.append(Expected("FS_GCS_TIMEOUT", fixed, REAL32, "GCS heartbeat lost after", present=False,
+                            limit=None if p.gcs_loss_timeout_s == fixed else
+                            f"{name} has no FS_GCS_TIMEOUT: its GCS failsafe fires after a fixed {fixed:g} s "
+                            f"(policy {p.gcs_loss_timeout_s:g} s)"))
+        held = p.on_offboard_loss == "hold"
+        out.append(Expected("GUID_TIMEOUT", p.offboard_loss_timeout_s, REAL32, "guided targets lost after",
+                            present=False, limit=None if held else
+                            f"{name} has no GUID_TIMEOUT: a vehicle whose position targets stop holds at the "
+                            f"last one (policy: {p.on_offboard_loss})"))
+    else:
+        out.append(Expected("FS_GCS_TIMEOUT", p.gcs_loss_timeout_s, REAL32, "GCS heartbeat lost after"))
+        out.append(Expected("GUID_TIMEOUT", p.offboard_loss_timeout_s, REAL32, "guided targets lost after"))
+    return out
 
 
 def decode(flavour: FailsafeFlavour, kind: int, raw: float) -> float:
@@ -175,34 +231,45 @@ async def _ask(req: Requester, sysid: int, msg: object, name: str, timeout_s: fl
 
 
 async def check(req: Requester, sysid: int, expected: list[Expected], flavour: FailsafeFlavour, fix: bool,
-                timeout_s: float = 1.0) -> list[Check]:
-    """Read every expected parameter; with ``fix``, set those that differ and read them back."""
+                timeout_s: float = 1.0, accept_limits: bool = False) -> list[Check]:
+    """Read every expected parameter the firmware has; with ``fix``, set those that differ and read them back."""
     out: list[Check] = []
     for exp in expected:
+        if not exp.present:  # this firmware has no such parameter: its built-in behaviour is in exp.limit
+            out.append(Check(exp, None, limits_accepted=accept_limits))
+            continue
         got = await read_param(req, sysid, exp.name, flavour, timeout_s=timeout_s)
         if got is None:
-            out.append(Check(exp, None))
+            out.append(Check(exp, None, limits_accepted=accept_limits))
             continue
         value, kind = got
         if exp.matches(value) or not fix:
-            out.append(Check(exp, value))
+            out.append(Check(exp, value, limits_accepted=accept_limits))
             continue
         after = await set_param(req, sysid, exp, flavour, kind=kind, timeout_s=timeout_s)
         log.info("sysid %d: %s %g -> %s (%s)", sysid, exp.name, value, "no answer" if after is None else f"{after:g}",
                  exp.why)
-        out.append(Check(exp, after, fixed=after is not None and exp.matches(after)))
+        out.append(Check(exp, after, fixed=after is not None and exp.matches(after), limits_accepted=accept_limits))
     return out
 
 
 def format_table(sysid: int, checks: list[Check]) -> str:
-    """A fixed-width table of what differs (and what was fixed), for the log and the refusal message."""
-    rows = [c for c in checks if not c.ok or c.fixed]
+    """A fixed-width table of what differs, what was fixed and what the firmware does instead, for the log
+    and the refusal message."""
+    rows = [c for c in checks if not c.ok or c.fixed or c.expected.limit is not None]
     if not rows:
         return f"sysid {sysid}: failsafe parameters as configured"
     head = f"sysid {sysid}: failsafe parameters\n  {'parameter':<16} {'wanted':>10} {'vehicle':>10}  status / meaning"
     lines = [head]
     for c in rows:
-        actual = "absent" if c.actual is None else f"{c.actual:g}"
-        status = "fixed" if c.fixed else ("MISSING" if c.actual is None else "DIFFERS")
-        lines.append(f"  {c.expected.name:<16} {c.expected.value:>10g} {actual:>10}  {status}: {c.expected.why}")
+        exp = c.expected
+        actual = "-" if not exp.present else "absent" if c.actual is None else f"{c.actual:g}"
+        if exp.limit is not None and c.as_policy:
+            status = "FIRMWARE LIMIT, " + ("accepted" if c.limits_accepted else "refused")
+            meaning = exp.limit
+        else:
+            status = "fixed" if c.fixed else ("MISSING" if c.actual is None else "DIFFERS")
+            meaning = exp.why
+        wanted = "(none)" if not exp.present else f"{exp.value:g}"
+        lines.append(f"  {exp.name:<16} {wanted:>10} {actual:>10}  {status}: {meaning}")
     return "\n".join(lines)

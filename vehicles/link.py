@@ -1,38 +1,12 @@
-"""One UDP socket, many vehicles: the GCS's MAVLink 2 link.
+"""The GCS's MAVLink 2 link: UDP sockets, serial lines and TCP clients, many vehicles, one endpoint.
 
-Why it looks like this:
-
-* ``mavutil``'s transports block and poll; inside an event loop we use an asyncio datagram
-  endpoint and pymavlink's *codec* only (``MAVLink`` objects, ``parse_buffer``).
-* ``mavutil``'s ``udpin`` sends every packet to every peer it has heard.  Here each vehicle's
-  address is learnt from its own packets, keyed by sysid, and its traffic goes to that address
-  only -- many vehicles share the port without crosstalk.
-* A second address speaking with a sysid we already know is *not* allowed to take the vehicle
-  over silently (skybrush's open TODO, QGroundControl #14812): its packets are dropped, counted and
-  warned about.  The owner changes only after the owner itself has been silent for the link
-  timeout (a vehicle that rebooted onto another port).
-* Bad input never raises into the loop: garbage, wrong-CRC and truncated frames are dropped and
-  counted; a handler that raises is logged and counted, and the next handler still runs.
-* Signing (``vehicles.signing``) is decided on the raw frame *before* anything else looks at it:
-  a rejected frame teaches no address, reaches no handler and is only counted.  With a key, the
-  few unsigned types on the allow-list (RADIO_STATUS) reach only handlers that asked for them
-  (``add_handler(h, unsigned=True)``), so a forged one cannot keep a lost vehicle "alive".
-  Everything we send is signed when we have a key; SETUP_SIGNING never goes to the tlog.
-* Memory and log volume are bounded whatever a peer sends: per-address decoders, sysid-conflict
-  warnings, unknown message ids logged (:data:`MAX_UNKNOWN_LOGGED`), unknown frames written to the
-  tlog (:data:`UNKNOWN_TLOG_PER_S`), and log lines per key and per second (``vehicles.lograte``);
-  each limit has a counter in :class:`LinkStats`.
-
-* Several links, one vehicle: besides UDP sockets the link can own serial lines (telemetry radios,
-  :meth:`MavLink.open_serial`).  A vehicle heard on several of them is one vehicle with several
-  *routes*; the second copy of a frame is dropped (:mod:`vehicles.dedup`), commands and setpoints go
-  over the best live route (fewest sequence gaps, then the freshest), our HEARTBEAT over every live
-  one, and a route that falls silent while another still carries the vehicle is a warning, not a
-  link loss.  A UDP route's address follows the conflict rule above, per link; a serial line is
-  point to point, so it has no address to hijack.
-
-The link knows nothing about vehicles beyond their sysid and routes; state, commands and the
-mission subscribe with :meth:`MavLink.add_handler`.
+pymavlink's codec only (``mavutil``'s transports block); each vehicle's address is learnt from its own
+packets and keyed by sysid, so many share a port without crosstalk, and a second address speaking for
+a known sysid is dropped and warned about, never a silent takeover.  Signing is decided on the raw
+frame before anything else sees it; bad input is dropped and counted, never raised; memory and log
+volume are bounded whatever a peer sends.  A vehicle heard on several links is one vehicle with
+several routes (duplicates dropped, commands over the best live route).  The reasons, rule by rule,
+are in docs/architecture.md ("The link").
 """
 
 from __future__ import annotations
@@ -53,7 +27,7 @@ from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.routes import Peer, Route
 from vehicles.signing import Signing, Verdict, redact
-from vehicles.transports import Wire, _Protocol, _SerialProtocol
+from vehicles.transports import LinkSocket, StreamProtocol, TcpClient, Wire
 
 log = logging.getLogger("gcs.link")
 
@@ -103,6 +77,8 @@ class LinkStats:
     duplicates_dropped: int = 0  # the second copy of a frame heard on another link (or twice)
     route_losses: int = 0  # a route fell silent while another still carried the vehicle
     tx_dropped_backlog: int = 0  # frames a serial line could not take in time (its buffer was full)
+    tx_dropped_disconnected: int = 0  # frames for a TCP link while it was not connected
+    tcp_reconnects: int = 0  # TCP links that dropped (each is connected again)
     per_sysid_rx: dict[int, int] = field(default_factory=dict)
 
 
@@ -187,12 +163,13 @@ class MavLink:
         self.dedup = DuplicateFilter()
         self._hijack_warned: dict[int, float] = {}
         self._unknown_logged: set[str] = set()
+        self.other_stations: dict[int, str] = {}  # compid -> link: stations that share our sysid
 
     # ------------------------------------------------------------ lifecycle
     async def open(self, host: str = "127.0.0.1", port: int = 14550) -> Address:
         """Listen on one more UDP socket (``gcs serve --udp``, repeatable); returns its address."""
         loop = asyncio.get_running_loop()
-        proto = _Protocol(self, "")
+        proto = LinkSocket(self, "")
         transport, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
         grow_receive_buffer(transport.get_extra_info("socket"))
         bound = transport.get_extra_info("sockname")[:2]
@@ -213,9 +190,21 @@ class MavLink:
         name = f"serial {device}"
         backlog = max(256, int(baud / 10 * max_backlog_s))
         _, proto = await serial_asyncio_fast.create_serial_connection(
-            loop, lambda: _SerialProtocol(self, name, backlog), device, baudrate=baud)
+            loop, lambda: StreamProtocol(self, name, backlog), device, baudrate=baud)
         self._wires[name] = proto
         return name
+
+    def open_tcp(self, host: str, port: int) -> str:
+        """A TCP client link (``gcs serve --tcp HOST:PORT``), connecting in the background and again after
+        every drop (:class:`vehicles.transports.TcpClient`); returns the link's name."""
+        client = TcpClient(self, host, port)
+        self._wires[client.name] = client
+        client.start()
+        return client.name
+
+    def stream_restarted(self, link: str) -> None:
+        """A stream link connected afresh: what the old connection left half-parsed is dropped."""
+        self._stream_parsers.pop(link, None)
 
     @property
     def local_address(self) -> Address:
@@ -272,7 +261,7 @@ class MavLink:
                 self._hijack_warned.clear()
         return p
 
-    def _on_stream(self, data: bytes, link: str) -> None:
+    def on_stream(self, data: bytes, link: str) -> None:
         """Bytes from a serial line: a stream, so a frame may span two reads (the parser keeps the rest)."""
         st = self.stats
         st.rx_bytes += len(data)
@@ -288,7 +277,7 @@ class MavLink:
         for msg in msgs:
             self._on_message(msg, None, now, link)
 
-    def _on_datagram(self, data: bytes, addr: Address, link: str = "") -> None:
+    def on_datagram(self, data: bytes, addr: Address, link: str = "") -> None:
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
@@ -328,6 +317,8 @@ class MavLink:
             sysid = frame[5] if frame[0] == 0xFD else frame[3]
         if sysid == self.sysid or sysid == 0:
             st.dropped_own += 1
+            if mtype == "HEARTBEAT" and sysid == self.sysid and frame_compid(frame) != self.compid:
+                self._same_sysid_station(frame_compid(frame), link)
             return
         key = frame_key(frame)
         first_link = self.dedup.seen(key, now) if key is not None else None
@@ -387,6 +378,19 @@ class MavLink:
         own = self._sysid_handlers.get(sysid)
         if own:
             self._dispatch(own, msg, mtype, sysid)
+
+    def _same_sysid_station(self, compid: int, link: str) -> None:
+        """Another station speaks as our sysid (MAVProxy and most GCSs default to 255): warned once per component.
+
+        The vehicles cannot tell its HEARTBEATs from ours, so their GCS failsafe (ArduPilot SYSID_MYGCS,
+        PX4's data-link loss) is kept alive by it: should this GCS die, they would not notice."""
+        if compid in self.other_stations:
+            return
+        self.other_stations[compid] = link
+        log.warning("another station speaks as sysid %d (component %d, on %s): a forwarder or second GCS; the "
+                    "vehicles' GCS failsafe counts its heartbeats as ours, so they would not notice this GCS dying "
+                    "-- give it another sysid, or set [gcs] sysid (and the vehicles' SYSID_MYGCS) apart",
+                    self.sysid, compid, link)
 
     def _dispatch(self, handlers: list[Handler], msg: Any, mtype: str, sysid: int) -> None:
         st = self.stats
@@ -501,11 +505,6 @@ class MavLink:
         self._write(frame, route.link, route.address)
         return True
 
-    def send_to(self, msg: Any, address: Address) -> None:
-        """To an address on the first UDP socket (a vehicle not heard yet, a test)."""
-        if self._udp_names:
-            self._write(self.encode(msg), self._udp_names[0], address)
-
     def broadcast(self, msg: Any) -> int:
         """One encoding of ``msg`` over every live route of every vehicle of the mission (our HEARTBEAT); recorded once."""
         if not self._wires or not self.peers:
@@ -519,11 +518,6 @@ class MavLink:
                 self._write(buf, route.link, route.address, record=first)
                 first = False
         return len(peers)
-
-    def _send_to(self, buf: bytes, address: Address, record: bool = True) -> None:
-        """Raw bytes to an address on the first UDP socket."""
-        if self._udp_names:
-            self._write(buf, self._udp_names[0], address, record)
 
     def _write(self, buf: bytes, link: str, address: Address | None, record: bool = True) -> None:
         wire = self._wires.get(link)

@@ -44,7 +44,8 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_AUTOPILOT_GENERIC = 0
 MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_UNINIT, MAV_STATE_BOOT = 0, 1
+MAV_STATE_UNINIT, MAV_STATE_BOOT, MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 0, 1, 3, 4
+AIRBORNE_ALT_M = 1.0  # armed and higher than this above home: airborne (when nothing better says)
 MAV_LANDED_STATE_NAMES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
 MAX_EVENTS = 10_000  # the newest events kept; events_total counts them all
 REBOOT_BACKSTEP_MS = 2000  # time_boot_ms going back further than this may be a reboot; less is reordering
@@ -100,6 +101,7 @@ class VehicleState:
     velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
     home: tuple[float, float, float] | None = None  # HOME_POSITION lat, lon (deg), alt (m AMSL)
     home_local_ned: tuple[float, float, float] | None = None
+    home_pending: tuple[float, float, float, tuple[float, float, float]] | None = None  # until the next position
     battery_remaining: float | None = None  # 0..1
     voltage: float | None = None
     gps_fix: int = 0
@@ -115,6 +117,7 @@ class VehicleState:
     _last_seq: int | None = None
     reboots: int = 0
     statustext: str = ""
+    prearm_text: str = ""  # the autopilot's last "PreArm: ..." / "Arm: ..." STATUSTEXT (why it will not arm)
     target_echo: Any = None  # last POSITION_TARGET_* the vehicle echoed
     autopilot_compid: int | None = None
     components: dict[int, Component] = field(default_factory=dict)  # every component heard, autopilot too
@@ -132,11 +135,34 @@ class VehicleState:
 
     @property
     def in_air(self) -> bool:
-        return self.landed_state in (2, 3, 4)
+        """EXTENDED_SYS_STATE's word where the vehicle sends it; otherwise the evidence (:meth:`airborne`)."""
+        if self.landed_state:
+            return self.landed_state in (2, 3, 4)
+        return self.airborne()
 
     @property
     def on_ground(self) -> bool:
-        return self.landed_state == 1
+        if self.landed_state:
+            return self.landed_state == 1
+        return not self.airborne()
+
+    def airborne(self) -> bool:
+        """Airborne from evidence, for an autopilot without EXTENDED_SYS_STATE (ArduCopter 3.5; 4.0 until asked).
+
+        Disarmed is on the ground.  Armed: ArduPilot's HEARTBEAT.system_status follows its land detector
+        (STANDBY landed, ACTIVE flying; CRITICAL in a failsafe, either); otherwise, and for any other
+        stack, more than :data:`AIRBORNE_ALT_M` above home."""
+        if not self.armed:
+            return False
+        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA and self.system_status in (MAV_STATE_STANDBY, MAV_STATE_ACTIVE):
+            return self.system_status == MAV_STATE_ACTIVE
+        return self.relative_alt is not None and self.relative_alt > AIRBORNE_ALT_M
+
+    @property
+    def landed_description(self) -> str:
+        if self.landed_state:
+            return f"landed_state {MAV_LANDED_STATE_NAMES.get(self.landed_state, self.landed_state)}"
+        return f"{'airborne' if self.airborne() else 'on the ground'} by evidence (no EXTENDED_SYS_STATE)"
 
     @property
     def link_quality(self) -> float:
@@ -314,8 +340,12 @@ class Fleet:
         v.base_mode, v.custom_mode, v.system_status = m.base_mode, m.custom_mode, m.system_status
 
     def _global_position(self, v: VehicleState, m: Any) -> None:
+        if (m.lat == 0 and m.lon == 0) or (m.alt == 0 and m.relative_alt == 0):
+            return  # ArduPilot before its EKF has an origin sends zeros: no position yet (not 0 N 0 E, not 0 m AMSL)
         v.lat, v.lon = m.lat / 1e7, m.lon / 1e7
         v.alt_amsl, v.relative_alt = m.alt / 1000.0, m.relative_alt / 1000.0
+        if v.home_pending is not None:
+            self._check_home(v)
 
     def _local_position(self, v: VehicleState, m: Any) -> None:
         v.local_ned = (m.x, m.y, m.z)
@@ -339,20 +369,26 @@ class Fleet:
         v.gps_fix, v.satellites = m.fix_type, m.satellites_visible
 
     def _home_position(self, v: VehicleState, m: Any) -> None:
-        alt = m.altitude / 1000.0
-        if v.alt_amsl is not None and v.relative_alt is not None:
-            # Cross-check with GLOBAL_POSITION_INT (alt - relative_alt is home's AMSL altitude): MAVSDK 4.1's
-            # TelemetryServer.publish_home sends the *relative* altitude (0) here, and a local origin
-            # 488 m too low turns every local setpoint into a climb.
-            measured = v.alt_amsl - v.relative_alt
-            if abs(alt - measured) > HOME_ALT_TOLERANCE_M:
-                if not v.home_alt_corrected:
-                    log.error("sysid %d: HOME_POSITION.altitude %.1f m disagrees with GLOBAL_POSITION_INT "
-                              "(alt - relative_alt = %.1f m); using the latter", v.sysid, alt, measured)
-                v.home_alt_corrected += 1
-                alt = measured
-        v.home = (m.latitude / 1e7, m.longitude / 1e7, alt)
-        v.home_local_ned = (m.x, m.y, m.z)
+        """Home is taken once the *next* GLOBAL_POSITION_INT has checked its altitude (:meth:`_check_home`):
+        a position from before home was set (ArduCopter 3.5 reports relative_alt = alt until then) is no
+        measurement to judge it by."""
+        v.home_pending = (m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, (m.x, m.y, m.z))
+
+    def _check_home(self, v: VehicleState) -> None:
+        lat, lon, alt, local = v.home_pending  # type: ignore[misc]
+        v.home_pending = None
+        # Cross-check with GLOBAL_POSITION_INT (alt - relative_alt is home's AMSL altitude): MAVSDK 4.1's
+        # TelemetryServer.publish_home sends the *relative* altitude (0) here, and a local origin 488 m too low
+        # turns every local setpoint into a climb.
+        measured = v.alt_amsl - v.relative_alt  # type: ignore[operator]
+        if abs(alt - measured) > HOME_ALT_TOLERANCE_M:
+            if not v.home_alt_corrected:
+                log.error("sysid %d: HOME_POSITION.altitude %.1f m disagrees with GLOBAL_POSITION_INT "
+                          "(alt - relative_alt = %.1f m); using the latter", v.sysid, alt, measured)
+            v.home_alt_corrected += 1
+            alt = measured
+        v.home = (lat, lon, alt)
+        v.home_local_ned = local
 
     def _autopilot_version(self, v: VehicleState, m: Any) -> None:
         uid = int(m.uid)
@@ -368,6 +404,8 @@ class Fleet:
         text = (m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")).rstrip("\x00")
         if compid is None:
             v.statustext = text
+            if text.startswith(("PreArm", "Arm:")):
+                v.prearm_text = text
             log.info("sysid %d says: %s", v.sysid, text)
         else:
             log.info("sysid %d component %d says: %s", v.sysid, compid, text)

@@ -1,8 +1,8 @@
-"""The link's ways out and in: a UDP socket and a serial line, behind one small interface.
+"""The link's ways out and in: UDP sockets, serial lines and TCP clients, behind one small interface.
 
-Each hands what it receives to the link (``_on_datagram`` for a datagram, ``_on_stream`` for bytes of
-a stream) and writes what the link gives it; the serial one drops a frame rather than let it wait
-longer than its backlog allows (a late setpoint is worse than a lost one).
+Each hands what it receives to the link (``on_datagram`` for a datagram, ``on_stream`` for bytes of
+a stream) and writes what the link gives it.  The streams (a serial line, a TCP client) drop a frame
+rather than let it wait longer than their backlog allows (a late setpoint is worse than a lost one).
 """
 
 from __future__ import annotations
@@ -24,9 +24,11 @@ class Receiver(Protocol):
 
     stats: Any
 
-    def _on_datagram(self, data: bytes, addr: Address, link: str = "") -> None: ...
+    def on_datagram(self, data: bytes, addr: Address, link: str = "") -> None: ...
 
-    def _on_stream(self, data: bytes, link: str) -> None: ...
+    def on_stream(self, data: bytes, link: str) -> None: ...
+
+    def stream_restarted(self, link: str) -> None: ...
 
 
 class Wire(Protocol):
@@ -70,8 +72,8 @@ DRAIN_MAX = 64  # datagrams read per wakeup at most (~2 ms): a flood cannot keep
 COALESCE_S = 0.002  # after a wakeup that emptied the socket, the next is at least this much later
 
 
-class _Protocol(UdpEndpoint):
-    """The link's UDP socket: each datagram to ``link._on_datagram``, tagged with the link's name.
+class LinkSocket(UdpEndpoint):
+    """The link's UDP socket: each datagram to ``link.on_datagram``, tagged with the link's name.
 
     Why it drains and coalesces: asyncio reads one datagram per wakeup of the loop, and at 200
     vehicles (10 000 datagrams/s) the wakeup itself -- epoll, the loop's turn, a syscall per
@@ -137,11 +139,15 @@ class _Protocol(UdpEndpoint):
 
     def _to_link(self, data: bytes, addr: Address) -> None:
         # the name is read per datagram: the link names the socket only once it is bound (port 0 -> its port)
-        self.link._on_datagram(data, addr, self.name)
+        self.link.on_datagram(data, addr, self.name)
 
 
-class _SerialProtocol(asyncio.Protocol):
-    """A serial line (pyserial-asyncio-fast): a byte stream, framed by the link's stream parser."""
+class StreamProtocol(asyncio.Protocol):
+    """A byte stream (a serial line, a TCP connection), framed by the link's stream parser.
+
+    Writes that would wait longer than ``max_backlog`` bytes allow are dropped and counted: a setpoint
+    that arrives a second late is worse than one that does not arrive.
+    """
 
     def __init__(self, link: Receiver, name: str, max_backlog: int) -> None:
         self.link, self.name, self.max_backlog = link, name, max_backlog
@@ -152,7 +158,7 @@ class _SerialProtocol(asyncio.Protocol):
         self.transport = transport  # type: ignore[assignment]
 
     def data_received(self, data: bytes) -> None:
-        self.link._on_stream(data, self.name)
+        self.link.on_stream(data, self.name)
 
     def connection_lost(self, exc: Exception | None) -> None:
         log.warning("%s closed%s", self.name, f": {exc}" if exc else "")
@@ -161,7 +167,7 @@ class _SerialProtocol(asyncio.Protocol):
             self.closed.set_result(None)
 
     def write(self, buf: bytes, address: Address | None) -> None:
-        """Queue ``buf``; a radio that cannot keep up drops what would wait longer than its backlog allows."""
+        """Queue ``buf``; a line that cannot keep up drops what would wait longer than its backlog allows."""
         t = self.transport
         if t is None or t.is_closing():
             return
@@ -173,3 +179,70 @@ class _SerialProtocol(asyncio.Protocol):
     def close(self) -> None:
         if self.transport is not None:
             self.transport.close()
+
+
+TCP_RETRY_S = (0.5, 1.0, 2.0, 5.0)  # waits between connection attempts: quick at first, then every 5 s
+TCP_BACKLOG = 64 * 1024  # bytes queued towards a TCP peer before frames are dropped (~0.5 s of a busy link)
+
+
+class TcpClient:
+    """A TCP client link (``gcs serve --tcp HOST:PORT``): connects, and connects again after every drop.
+
+    What QGroundControl and MAVProxy do with an ArduPilot SITL's port 5760 or a companion's router: the
+    peer is the server, we are the client.  Until connected (or while reconnecting) what is written is
+    dropped and counted (``tx_dropped_disconnected``); the vehicle's silence meanwhile is the watchdog's
+    to judge, exactly as for a radio that fades.  Each new connection gets a fresh stream parser, so a
+    frame torn by the drop cannot swallow the first frame of the next connection.
+    """
+
+    def __init__(self, link: Receiver, host: str, port: int, retry_s: tuple[float, ...] = TCP_RETRY_S) -> None:
+        self.link, self.host, self.port, self.retry_s = link, host, port, retry_s
+        self.name = f"tcp {host}:{port}"
+        self.connects = 0
+        self._proto: StreamProtocol | None = None
+        self._task: asyncio.Task | None = None
+        self.connected = asyncio.Event()
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=self.name)
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        failures = 0
+        while True:
+            try:
+                _, proto = await loop.create_connection(
+                    lambda: StreamProtocol(self.link, self.name, TCP_BACKLOG), self.host, self.port)
+            except OSError as exc:
+                if failures == 0:
+                    log.warning("%s: cannot connect (%s); trying again", self.name, exc.strerror or exc)
+                failures += 1
+                await asyncio.sleep(self.retry_s[min(failures - 1, len(self.retry_s) - 1)])
+                continue
+            sock = proto.transport.get_extra_info("socket") if proto.transport is not None else None
+            if sock is not None:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # a setpoint is not held for Nagle
+            self.link.stream_restarted(self.name)
+            self.connects += 1
+            log.warning("%s: connected%s", self.name, "" if self.connects == 1 else f" again ({self.connects})")
+            failures = 0
+            self._proto = proto
+            self.connected.set()
+            await proto.closed
+            self._proto = None
+            self.connected.clear()
+            self.link.stats.tcp_reconnects += 1
+            await asyncio.sleep(self.retry_s[0])
+
+    def write(self, buf: bytes, address: Address | None) -> None:
+        proto = self._proto
+        if proto is None:
+            self.link.stats.tx_dropped_disconnected += 1
+            return
+        proto.write(buf, address)
+
+    def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+        if self._proto is not None:
+            self._proto.close()

@@ -44,7 +44,7 @@ def begin_descent(m: MissionHost) -> list[int]:
         if s not in flying:
             m.commander.release(s)
     m.move = Move(flying, np.array(start), np.array(target), m.gcs_cfg.arrive_tolerance_m,
-                  m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock())
+                  m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock(), leg_timeout=m.leg_timeout)
     m.move_done = False
     return flying
 
@@ -56,7 +56,8 @@ async def descend(m: MissionHost) -> None:
     m.set_phase("descending")
     if not begin_descent(m):
         return
-    await m.wait_until(lambda: m.move_done, m.gcs_cfg.land_timeout_s, "descent", ignore_end=True)
+    await m.wait_until(lambda: m.move_done, None, "descent", deadline=float("inf"), ignore_end=True)  # the
+    # move's own deadlines (the vehicles' speeds) end it: one that does not arrive is dropped, then landed
     m.move = None
 
 
@@ -109,7 +110,7 @@ async def finish(m: MissionHost) -> Outcome:
             problems.append(f"sysid {v.sysid} lost (state unknown)")
         elif not down(v):
             problems.append(f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
-                            f"landed_state {v.state.landed_state})")
+                            f"{v.state.landed_description})")
     m.phase = "done"
     if m.aborted and problems:
         code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"

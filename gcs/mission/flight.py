@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from gcs.config import Config
+from gcs.mission.arming import Arming
 from gcs.mission.command import Commander
 from gcs.mission.deconflict import waved_transition
 from gcs.mission.ending import finish
@@ -48,7 +49,6 @@ from gcs.mission.outcome import (
     EXIT_NOT_DOWN,
     EXIT_OK,
     EXIT_PREFLIGHT,
-    PREARM_CHECK,
     MissionAbort,
     OperatorRefused,
     Outcome,
@@ -66,9 +66,10 @@ from gcs.roster import Roster
 from gcs.safety import Envelope, SeparationMonitor
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
-from vehicles.commands import CommandError
+from vehicles.commands import CommandError, CommandFailed
 from vehicles.core.randomness import run_streams
 from vehicles.frames import RegionFrame
+from vehicles.speeds import Speeds
 from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
@@ -97,6 +98,7 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         fleet.detection_handlers.append(self.buffer.feed)
         self.vehicles: list[Vehicle] = []  # in slot order
         self.slot: dict[int, int] = {}
+        self.speeds: dict[int, Speeds] = {}  # sysid -> its guided speeds (read at adoption)
         self.columns: dict[int, tuple[int, int]] = {}  # cells: sysid -> (node, column) of its last move
         self.nodes: dict[int, int] = {}  # sysid -> current (assigned) node
         self.in_plan: set[int] = set()
@@ -116,9 +118,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         self.paused = False
         self.on_phase: Callable[[Mission], None] = lambda m: None
         self.on_step: Callable[[Mission, StepReport], None] = lambda m, r: None
-        # Injected by gcs serve: (sysid, flavour) -> OnboardReport (fence uploaded, failsafes checked).
-        # (sysid, flavour, verify_first, AUTOPILOT_VERSION.capabilities or None) -> what it carries on board
-        self.secure_vehicle: Callable[[int, str, bool, int | None], Coroutine[Any, Any, OnboardReport]] | None = None
+        # Injected by gcs serve: (vehicle state, verify_first) -> what it carries on board (fence, failsafes).
+        self.secure_vehicle: Callable[[VehicleState, bool], Coroutine[Any, Any, OnboardReport]] | None = None
         self.onboard: dict[int, OnboardReport] = {}
         # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
@@ -256,22 +257,27 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             self.streams.add(v)
         stop_unread = self.gcs_cfg.unread_streams == "off"
         await asyncio.gather(*(v.prepare(self.gcs_cfg.telemetry_hz, stop_unread) for v in self.vehicles))
+        wanted = self.gcs_cfg.speeds.wanted()
+        found = await asyncio.gather(*(v.guided_speeds(wanted) for v in self.vehicles))
+        self.speeds.update({v.sysid: sp for v, sp in zip(self.vehicles, found)})
         self.record("vehicles", sysids=chosen, slots=self.slot, uids={v.sysid: v.state.uid for v in self.vehicles},
-                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale, **extra)
+                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale,
+                    speeds={v.sysid: self.speeds[v.sysid].as_record() for v in self.vehicles}, **extra)
+
+    def leg_timeout(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float:
+        """Wall seconds a leg from ``a`` to ``b`` may take: its time at the vehicle's speeds, with the margin."""
+        sp, cfg = self.speeds.get(sysid, Speeds()), self.gcs_cfg.speeds
+        return self.vclock.wall(cfg.deadline_factor * sp.leg_s(a, b) + cfg.deadline_slack_s)
 
     async def _preflight(self) -> None:
         self.set_phase("pre-flight checks")
         problems = []
         for veh in self.vehicles:
             s = veh.state
-            if s.gps_fix < self.gcs_cfg.min_gps_fix:
-                problems.append(f"sysid {s.sysid}: GPS fix {s.gps_fix} < {self.gcs_cfg.min_gps_fix}")
             if s.battery_remaining is not None and s.battery_remaining < self.gcs_cfg.min_battery:
                 problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.gcs_cfg.min_battery:.0%}")
             if s.armed or s.in_air:
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
-            if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
-                problems.append(f"sysid {s.sysid}: not armable (pre-arm checks fail; {s.statustext or 'no reason given'})")
         flying = {v.sysid for v in self.vehicles if v.state.armed or v.state.in_air}
         if flying:
             # Most likely a GCS restarted mid-mission: say so, how to take them back, and what they do without us.
@@ -286,14 +292,25 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         await self._secure_onboard()
         self.planner.warm_up()
 
+    async def _launch(self, veh: Vehicle, altitude_m: float, arming: Arming) -> None:
+        """NAV_TAKEOFF; one that fails because the vehicle disarmed itself meanwhile (DISARM_DELAY) is armed again."""
+        try:
+            await veh.takeoff(altitude_m)
+        except CommandFailed:
+            if veh.state.armed:
+                raise
+            log.warning("sysid %d disarmed itself before its take-off: arming it again", veh.sysid)
+            await Arming([veh], 0, self.gcs_cfg.arm_timeout_s, arming.sleep, arming.wait, arming.elapsed,
+                         self.record).arm_all()
+            await veh.takeoff(altitude_m)
+
     async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
         """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
         ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
         if self.secure_vehicle is None:
             return
         self.set_phase("checking fence and failsafes" if verify_first else "uploading fence, checking failsafes")
-        reports = await asyncio.gather(*(self.secure_vehicle(v.state.sysid, v.state.flavour, verify_first,
-                                                             None if v.state.uid is None else v.state.capabilities)
+        reports = await asyncio.gather(*(self.secure_vehicle(v.state, verify_first)
                                          for v in (self.vehicles if vehicles is None else vehicles)))
         for r in reports:
             self.onboard[r.sysid] = r
@@ -304,12 +321,16 @@ class Mission(OperatorCommands, SafetyTick, Placement):
 
     async def _take_off(self) -> None:
         self.set_phase("arming")
-        await asyncio.gather(*(v.arm() for v in self.vehicles))
+        began = self.clock()
+        arming = Arming(self.vehicles, self.gcs_cfg.min_gps_fix, self.gcs_cfg.arm_timeout_s, self._sleep_vehicle,
+                        lambda cond, s: self.wait_until(cond, s, "armed"),
+                        lambda: (self.clock() - began) * self.vclock.scale, self.record)
+        await arming.arm_all()
         self.set_phase("taking off")
         alts = {v.sysid: self.takeoff_altitude(v.sysid) for v in self.vehicles}
         guard = TakeoffGuard({s: ClimbLimits(a, self.gcs_cfg.takeoff_margin_m, self.gcs_cfg.ceiling_m) for s, a in alts.items()})
         by_sysid = {v.sysid: v for v in self.vehicles}
-        await asyncio.gather(*(v.takeoff(alts[v.sysid]) for v in self.vehicles))
+        await asyncio.gather(*(self._launch(v, alts[v.sysid], arming) for v in self.vehicles))
 
         def up(sysid: int) -> bool:
             v = self.fleet.vehicles[sysid]
@@ -495,7 +516,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 log.warning("cells: the column precedences of this move could not all be met; "
                             "the safety layer holds whoever would come too close")
         self.move = Move(plan, np.array(start, dtype=float), target, self.gcs_cfg.arrive_tolerance_m,
-                         self.vclock.wall(self.gcs_cfg.step_timeout_s), self.clock(), self.lattices(plan), stages)
+                         self.vclock.wall(self.gcs_cfg.step_timeout_s), self.clock(), self.lattices(plan), stages,
+                         self.leg_timeout)
         self.move_done = False
 
     async def _move(self, nodes: dict[int, int]) -> None:

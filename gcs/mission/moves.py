@@ -5,9 +5,10 @@ went out back to back and became the straight-line move the phases exist to avoi
 
 * a phase advances only when every vehicle still in the move has arrived at its waypoint of that
   phase (vehicles with nothing to do in a phase are there already);
-* a vehicle that does not arrive within ``phase_timeout`` leaves the move (``dropped`` says which
-  and why) -- the mission takes it out of the plan and holds it in its own column -- and the
-  others go on;
+* a vehicle that does not arrive within its leg's deadline -- the time the leg takes at the vehicle's
+  own speeds, times a margin (:mod:`vehicles.speeds`), and never less than ``phase_timeout`` -- leaves
+  the move (``dropped`` says which and why); the mission takes it out of the plan and holds it in its
+  own column, and the others go on;
 * the move always starts from the *measured* positions, and its first phase, the **regroup**,
   puts every vehicle vertically, in its own column, onto the nearest altitude of its own lattice
   (its slot's layer at some tree level).  Distinct slots have distinct lattices (checked at load),
@@ -21,12 +22,16 @@ disposes of them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
 
 from gcs.mission.deconflict import transition
+
+
+LegTimeout = Callable[[int, np.ndarray, np.ndarray], float]  # (sysid, from, to) -> seconds the leg may take
 
 
 class Phase(IntEnum):
@@ -65,9 +70,12 @@ class Move:
 
     def __init__(self, sysids: list[int], start: np.ndarray, target: np.ndarray, tol: float,
                  phase_timeout: float, now: float, lattices: list[np.ndarray] | None = None,
-                 stages: list[tuple[str, np.ndarray]] | None = None) -> None:
+                 stages: list[tuple[str, np.ndarray]] | None = None, leg_timeout: LegTimeout | None = None) -> None:
         """``stages`` (name, (n, 3)) replace the three phases after the regroup (the cells'
-        waves, :func:`gcs.mission.deconflict.waved_transition`); by default climb, across, descend."""
+        waves, :func:`gcs.mission.deconflict.waved_transition`); by default climb, across, descend.
+
+        ``phase_timeout`` is every leg's deadline at least; ``leg_timeout(sysid, a, b)``, if given, a
+        longer one from the vehicle's own speeds, so a vehicle flying at its speed is never dropped."""
         self.sysids = list(sysids)
         self.tol, self.phase_timeout = tol, phase_timeout
         regroup = regroup_points(start, lattices, tol)
@@ -77,6 +85,12 @@ class Move:
         self.labels = [Phase.REGROUP] + [Phase[name.upper()] for name, _ in stages]
         self.waypoints = np.stack([regroup] + [np.asarray(p, dtype=float).reshape(-1, 3) for _, p in stages])
         self.index = {s: i for i, s in enumerate(self.sysids)}
+        legs = np.concatenate([np.asarray(start, dtype=float).reshape(1, -1, 3), self.waypoints])
+        self.deadlines = np.full(self.waypoints.shape[:2], float(phase_timeout))  # (stage, vehicle), seconds
+        if leg_timeout is not None:
+            for k in range(len(self.labels)):
+                for i, s in enumerate(self.sysids):
+                    self.deadlines[k, i] = max(phase_timeout, leg_timeout(s, legs[k, i], legs[k + 1, i]))
         self.active: set[int] = set(self.sysids)
         self.stage = 0
         self.since = now
@@ -116,11 +130,12 @@ class Move:
                 self.stage += 1
                 self.since = now
                 continue
-            if now - self.since > self.phase_timeout:
-                for s in late:
+            overdue = [s for s in late if now - self.since > self.deadlines[self.stage, self.index[s]]]
+            if overdue:
+                for s in overdue:
                     self.active.discard(s)
-                    dropped.append((s, f"not at its {self.phase.name.lower()} waypoint after {self.phase_timeout:g} s"))
-                self.since = now if self.active else self.since
+                    dropped.append((s, f"not at its {self.phase.name.lower()} waypoint after "
+                                       f"{self.deadlines[self.stage, self.index[s]]:.0f} s"))
                 continue
             break
         self.dropped += dropped

@@ -157,3 +157,15 @@ def column(position: np.ndarray, bottom: float, top: float) -> np.ndarray:
     we no longer command may fly in (its autopilot descends, climbs to RTL altitude, or holds)."""
     p = np.asarray(position, dtype=float)
     return np.array([[p[0], p[1], min(bottom, p[2])], [p[0], p[1], max(top, p[2])]])
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel here before anything flies: the first safety tick
+    would otherwise stall the event loop for seconds -- and the heartbeats with it, long enough for
+    ArduCopter 4.0's fixed 5 s GCS failsafe at ``--speedup 5``."""
+    p = np.zeros((2, 3))
+    q = np.ones((2, 3))
+    segment_distance(p[0], q[0], p[1], q[1])
+    leg_distances(p, q)
+    close_legs(p, q, 1.0)
+    obstacle_distances(p, q, np.zeros((1, 2, 3)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 from vehicles.frames import Point, RegionFrame
+from vehicles.speeds import Speeds
 from vehicles.state import VehicleState
 
 MODES = ("offboard", "hold", "land", "rtl")
@@ -38,6 +39,14 @@ class Vehicle(ABC):
     async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
         """Ask for the telemetry the mission needs (rates in vehicle Hz), and with ``stop_unread`` for
         an end to the streams it never reads (``gcs.unread_streams = "off"``), where the adapter can."""
+
+    async def guided_speeds(self, wanted: dict[str, float | None]) -> Speeds:
+        """The speeds it flies position targets at (``wanted`` ones set first); unknown: the slowest defaults."""
+        return Speeds()
+
+    async def prepare_takeoff(self) -> None:
+        """Whatever the autopilot needs before it is armed for a take-off (ArduCopter: GUIDED, whose arming
+        checks are the ones that need the GPS); nothing by default."""
 
     @abstractmethod
     async def arm(self) -> None: ...

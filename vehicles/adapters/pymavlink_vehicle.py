@@ -26,9 +26,12 @@ from typing import Any
 
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
+from vehicles.telemetry_rates import request_streams
+from vehicles.telemetry_rates import stop_unread as stop_unread_streams
 from vehicles.frames import Point, RegionFrame
 from vehicles.link import MavLink
-from vehicles.state import VehicleState, choose_flavour
+from vehicles.speeds import Speeds, vehicle_speeds
+from vehicles.state import MAV_PROTOCOL_CAPABILITY_COMMAND_INT, VehicleState, choose_flavour
 
 log = logging.getLogger("gcs.adapter")
 
@@ -44,21 +47,15 @@ MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 INT32_MAX = 2**31 - 1  # COMMAND_INT x/y "not given"
 POSITION_ONLY = 0b0000_1111_1111_1000  # ignore velocity, acceleration, yaw and yaw rate (type_mask)
 
-# Messages the mission reads, and the rate factor relative to telemetry_hz.
-STREAMS = {
-    33: 1.0,  # GLOBAL_POSITION_INT
-    32: 1.0,  # LOCAL_POSITION_NED
-    245: 0.2,  # EXTENDED_SYS_STATE
-    1: 0.2,  # SYS_STATUS
-    24: 0.2,  # GPS_RAW_INT
-    242: 0.1,  # HOME_POSITION
-}
-# Streams an autopilot sends by default that the mission never reads: ATTITUDE, VFR_HUD, SYSTEM_TIME,
-# POSITION_TARGET_LOCAL_NED, POSITION_TARGET_GLOBAL_INT (stopped only with gcs.unread_streams = "off").
-UNREAD_STREAMS = (30, 74, 2, 85, 87)
-STOP_STREAM = -1  # SET_MESSAGE_INTERVAL's "disable this message"
-MAV_DATA_STREAM_ALL = 0
-AUTOPILOT_VERSION_ID = 148
+
+
+# Where MAVLink documents NaN as "unchanged / use the current value" and PX4 reads it so (a 0 there would be
+# a yaw to north, or the position 0 N 0 E): NAV_TAKEOFF and NAV_LAND params 4 (yaw), 5, 6 (latitude,
+# longitude) and NAV_LAND 7 (ground altitude).  ArduCopter documents none: 4.0 aborts on a NaN in param 5 or
+# 6 of any COMMAND_LONG, so it gets zeros (it reads neither).
+PX4_NAN_PARAMS = frozenset({(MAV_CMD_NAV_TAKEOFF, 4), (MAV_CMD_NAV_TAKEOFF, 5), (MAV_CMD_NAV_TAKEOFF, 6),
+                            (MAV_CMD_NAV_LAND, 4), (MAV_CMD_NAV_LAND, 5), (MAV_CMD_NAV_LAND, 6), (MAV_CMD_NAV_LAND, 7)})
+MAVLINK_MSG_ID_SET_MODE = 11  # ArduPilot answers SET_MODE with a COMMAND_ACK for this "command"
 
 
 @dataclass(frozen=True)
@@ -69,6 +66,11 @@ class AutopilotFlavour:
     takeoff_needs_guided: bool
     takeoff_amsl: bool
     takeoff_command_int: bool = False  # COMMAND_INT with an explicit relative frame first
+    nan_params: frozenset[tuple[int, int]] = frozenset()  # (command, param 1..7) where NaN means unchanged
+
+    def unset(self, command: int, param: int) -> float:
+        """The value of a parameter the GCS leaves to the vehicle: NaN where documented as such, else 0."""
+        return math.nan if (command, param) in self.nan_params else 0.0
 
     def mode_params(self, mode: str) -> tuple[float, float, float]:
         """DO_SET_MODE params 1-3 for ``mode``."""
@@ -104,6 +106,7 @@ PX4 = AutopilotFlavour(
     offboard_needs_stream=True,
     takeoff_needs_guided=False,
     takeoff_amsl=True,
+    nan_params=PX4_NAN_PARAMS,
 )
 ARDUCOPTER = AutopilotFlavour(
     "ardupilot",
@@ -119,6 +122,7 @@ GENERIC = AutopilotFlavour(
     takeoff_needs_guided=False,
     takeoff_amsl=False,
     takeoff_command_int=True,
+    nan_params=PX4_NAN_PARAMS,
 )
 FLAVOURS = {"px4": PX4, "ardupilot": ARDUCOPTER, "generic": GENERIC}
 
@@ -134,41 +138,21 @@ class PymavlinkVehicle(Vehicle):
         self.link, self.req = link, requester
         self.flavour = FLAVOURS[state.flavour]
         self.setpoints_sent = 0
+        self.setpoints_refused = 0  # non-finite setpoints never sent
+        self.mode_by_message = False  # DO_SET_MODE unsupported here (ArduCopter 3.5): the SET_MODE message instead
 
     # ------------------------------------------------------------ telemetry
     async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
+        how = await request_streams(self.req, self.sysid, telemetry_hz)
+        if stop_unread and how == "interval":
+            log.info("sysid %d: unread streams stopped: %s", self.sysid, await stop_unread_streams(self.req, self.sysid))
         try:
-            for msg_id, factor in STREAMS.items():
-                interval_us = 1e6 / (telemetry_hz * factor)
-                await self.req.command_long(self.sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us))
-        except (CommandUnsupported, CommandTimeout) as exc:
-            log.info("sysid %d: SET_MESSAGE_INTERVAL failed (%s); falling back to REQUEST_DATA_STREAM",
-                     self.sysid, exc)
-            d = self.link.dialect
-            self.link.send(self.sysid, d.MAVLink_request_data_stream_message(
-                self.sysid, 1, MAV_DATA_STREAM_ALL, round(telemetry_hz), 1))
-        else:
-            if stop_unread:
-                await self._stop_unread()
-        try:
-            await self.req.request_message(self.sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION")
+            await self.req.autopilot_version(self.sysid)
         except CommandError as exc:
             log.info("sysid %d: no AUTOPILOT_VERSION (%s)", self.sysid, exc)
         name, why = choose_flavour(self.state)
         self.flavour = FLAVOURS[name]
         log.warning("sysid %d: flavour %s (%s: %s)", self.sysid, name, self.state.flavour_setting, why)
-
-    async def _stop_unread(self) -> None:
-        """Ask the vehicle to stop what the mission never reads; a refusal only costs bandwidth."""
-        stopped = []
-        for msg_id in UNREAD_STREAMS:
-            try:
-                await self.req.command_long(self.sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, STOP_STREAM))
-            except CommandError as exc:
-                log.info("sysid %d: stream %d not stopped (%s)", self.sysid, msg_id, exc)
-            else:
-                stopped.append(msg_id)
-        log.info("sysid %d: unread streams stopped: %s", self.sysid, stopped)
 
     # ------------------------------------------------------------- commands
     async def arm(self) -> None:
@@ -177,34 +161,60 @@ class PymavlinkVehicle(Vehicle):
     async def disarm(self) -> None:
         await self.req.command_long(self.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (0,))
 
+    async def guided_speeds(self, wanted: dict[str, float | None]) -> Speeds:
+        return await vehicle_speeds(self.req, self.sysid, self.flavour.name, wanted, self.req.timeout_s)
+
+    async def prepare_takeoff(self) -> None:
+        if self.flavour.takeoff_needs_guided and not self.in_offboard():
+            await self.set_mode("offboard")
+
     async def set_mode(self, mode: str) -> None:
         if mode not in self.flavour.modes:
             raise AdapterError(f"sysid {self.sysid}: {self.flavour.name} has no mode {mode!r}")
-        await self.req.command_long(self.sysid, MAV_CMD_DO_SET_MODE, self.flavour.mode_params(mode))
+        if not self.mode_by_message:
+            try:
+                await self.req.command_long(self.sysid, MAV_CMD_DO_SET_MODE, self.flavour.mode_params(mode))
+                return
+            except CommandUnsupported:
+                if self.flavour.name != "ardupilot":
+                    raise
+                log.info("sysid %d: DO_SET_MODE unsupported; the SET_MODE message instead", self.sysid)
+        d = self.link.dialect
+        msg = d.MAVLink_set_mode_message(self.sysid, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.flavour.modes[mode])
+        await self.req.acknowledged(self.sysid, msg, MAVLINK_MSG_ID_SET_MODE)
+        self.mode_by_message = True
+
+    def _command_int_declared(self) -> bool:
+        """Whether the vehicle may take COMMAND_INT: unknown (no AUTOPILOT_VERSION) counts as yes, to be tried."""
+        s = self.state
+        return s.uid is None or bool(s.capabilities & MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
 
     async def takeoff(self, altitude_m: float) -> None:
         """Climb to ``altitude_m`` above home, said the way this flavour cannot misread (see the module)."""
-        nan = math.nan
-        if self.flavour.takeoff_needs_guided:
+        f = self.flavour
+        if f.takeoff_needs_guided and not self.in_offboard():
             await self.set_mode("offboard")
-        if self.flavour.takeoff_command_int:
+        if f.takeoff_command_int and self._command_int_declared():
             try:
                 await self.req.command_int(self.sysid, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                           (nan, 0, 0, nan), INT32_MAX, INT32_MAX, float(altitude_m))
+                                           (0.0, 0.0, 0.0, f.unset(MAV_CMD_NAV_TAKEOFF, 4)), INT32_MAX, INT32_MAX,
+                                           float(altitude_m), nan_ok=f.nan_params)
                 log.info("sysid %d: take-off to %.1f m above home (COMMAND_INT, relative frame)", self.sysid,
                          altitude_m)
                 return
-            except CommandUnsupported:
-                log.warning("sysid %d: COMMAND_INT take-off unsupported; COMMAND_LONG with %.1f m above home",
-                            self.sysid, altitude_m)
-        if self.flavour.takeoff_amsl:
+            except (CommandUnsupported, CommandTimeout) as exc:  # unanswered in one encoding: the other one
+                log.warning("sysid %d: COMMAND_INT take-off %s; COMMAND_LONG with %.1f m above home", self.sysid,
+                            "unsupported" if isinstance(exc, CommandUnsupported) else "unanswered", altitude_m)
+        if f.takeoff_amsl:
             home_alt = self.state.home[2] if self.state.home else self.frame.origin.alt
             alt = home_alt + altitude_m
         else:
             alt = altitude_m
         log.info("sysid %d: take-off, NAV_TAKEOFF param7 = %.1f m (%s)", self.sysid, alt,
-                 "AMSL" if self.flavour.takeoff_amsl else "above home")
-        await self.req.command_long(self.sysid, MAV_CMD_NAV_TAKEOFF, (nan, 0, 0, nan, nan, nan, alt))
+                 "AMSL" if f.takeoff_amsl else "above home")
+        cmd = MAV_CMD_NAV_TAKEOFF
+        await self.req.command_long(self.sysid, cmd, (0, 0, 0, f.unset(cmd, 4), f.unset(cmd, 5), f.unset(cmd, 6), alt),
+                                    nan_ok=f.nan_params)
 
     async def stop_climb(self) -> None:
         """The take-off guard tripped: stop where it is (PX4 HOLD, ArduCopter BRAKE) before the mission
@@ -212,9 +222,10 @@ class PymavlinkVehicle(Vehicle):
         await self.set_mode("brake" if "brake" in self.flavour.modes else "hold")
 
     async def land(self) -> None:
-        nan = math.nan
+        f, cmd = self.flavour, MAV_CMD_NAV_LAND
         try:
-            await self.req.command_long(self.sysid, MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+            await self.req.command_long(self.sysid, cmd, (0, 0, 0, *(f.unset(cmd, i) for i in (4, 5, 6, 7))),
+                                        nan_ok=f.nan_params)
         except (CommandUnsupported, CommandTimeout) as exc:
             # MAVSDK 4.1's ActionServer neither answers nor reports NAV_LAND; its LAND mode works.
             log.warning("sysid %d: NAV_LAND failed (%s); switching to the land mode instead", self.sysid, exc)
@@ -251,6 +262,9 @@ class PymavlinkVehicle(Vehicle):
             boot, self.sysid, 1, MAV_FRAME_LOCAL_NED, POSITION_ONLY, *ned, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def goto(self, p: Point) -> bool:
+        if not all(math.isfinite(c) for c in p):  # never a NaN into the vehicle's arithmetic (ArduCopter aborts)
+            self.setpoints_refused += 1
+            return False
         msg = self.setpoint_message(p)
         if msg is None:
             return False

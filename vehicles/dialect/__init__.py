@@ -1,8 +1,9 @@
-"""The project's MAVLink dialect: common.xml plus upstream's TARGET_RELATIVE (id 511).
+"""The project's MAVLink dialect: ardupilotmega.xml (common.xml and ArduPilot's own messages, e.g. the
+legacy fence's FENCE_POINT) plus upstream's TARGET_RELATIVE (id 511).
 
 Why a dialect of our own: pymavlink 2.4.x bundles no message for "target id, position and
 uncertainty measured by my own sensor"; upstream MAVLink has one, TARGET_RELATIVE, in
-development.xml only.  ``gcs_multiscale.xml`` (beside this file) includes common.xml and defines
+development.xml only.  ``gcs_multiscale.xml`` (beside this file) includes ardupilotmega.xml and defines
 that message with upstream's exact fields, types and order, so it stays wire-compatible.
 
 Why generated on first use: generated code is never committed.  :func:`load` runs pymavlink's
@@ -33,7 +34,8 @@ from types import CodeType, ModuleType
 
 DIALECT_NAME = "gcs_multiscale"
 XML_PATH = Path(__file__).resolve().parent / f"{DIALECT_NAME}.xml"
-INCLUDES = ("minimal.xml", "standard.xml", "common.xml")  # what common.xml pulls in, innermost first
+INCLUDES = ("minimal.xml", "standard.xml", "common.xml", "uAvionix.xml", "icarous.xml", "loweheiser.xml",
+            "cubepilot.xml", "csAirLink.xml", "ardupilotmega.xml")  # what ardupilotmega.xml pulls in, innermost first
 MODULE_NAME = f"vehicles.dialect._generated_{DIALECT_NAME}"
 CACHE_ENV = "GCS_MULTISCALE_CACHE"
 

@@ -1,13 +1,14 @@
 <?xml version="1.0"?>
 <!--
-  The project dialect: MAVLink common.xml plus the one message the project needs that pymavlink 2.4.x
+  The project dialect: ArduPilot's ardupilotmega.xml (MAVLink common.xml plus what ArduPilot speaks beyond it:
+  FENCE_POINT, its legacy fence, EKF_STATUS_REPORT, ...) plus the one message the project needs that pymavlink 2.4.x
   does not ship, upstream MAVLink's TARGET_RELATIVE (id 511, development.xml) and its TARGET_OBS_FRAME enum.
   Field names, types and order are exactly upstream's, so the wire format (length 71, CRC extra 28) is the
   same and the dialect can be dropped for upstream's once pymavlink bundles it.
   Generated into a cache directory by vehicles.dialect.load(); the generated code is never committed.
 -->
 <mavlink>
-  <include>common.xml</include>
+  <include>ardupilotmega.xml</include>
   <dialect>0</dialect>
   <enums>
     <enum name="TARGET_OBS_FRAME">
