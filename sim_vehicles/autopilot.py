@@ -8,7 +8,8 @@ the fence -- are plain method calls that a test can drive step by step.  The MAV
 (:mod:`sim_vehicles.vehicle`) translates messages into these calls and the results back.
 
 The few rules in which autopilot stacks differ (GUIDED before take-off, which setpoints time out,
-which failsafe parameters) are asked of ``flavour`` (:mod:`sim_vehicles.flavours`; PX4 by default).
+which failsafe parameters, ArduPilot's wait for the GPS and its auto-disarm) are asked of ``flavour``
+(:mod:`sim_vehicles.flavours`; PX4 by default).
 
 Positions are local ENU (m) around the fleet's origin; home is where the vehicle booted.
 Events a ground station should hear about are queued in ``events`` as (severity, text) for
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import px4
-from sim_vehicles.flavours import PX4, EmulatedFlavour, default_value
+from sim_vehicles.flavours import AC_LAND_DISARM_S, AC_PREARM_REPORT_S, PX4, EmulatedFlavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
 from vehicles.fence import Polygon
@@ -102,9 +103,15 @@ class Autopilot:
     datalink_lost: bool = False
     battery_warned: int = 0  # 0 none, 1 low, 2 critical
     fence_polygons: tuple[Polygon, ...] = ()  # uploaded FENCE, local (north, east) vertices
+    prearm_seconds: float = 0.0  # ArduPilot: until then the EKF does not use the GPS (origin at a third)
+    now: float = 0.0  # the simulated time of the last tick
+    prearm_reports: int = 0  # unprompted PreArm reports so far
+    gps_said: int = 0  # 1 once the EKF origin was announced, 2 once "using GPS" was
 
     def __post_init__(self) -> None:
         self.state = KinState.at(*self.home)
+        if not self.flavour.waits_for_gps:
+            self.prearm_seconds = 0.0
 
     # ------------------------------------------------------------------ derived state
     @property
@@ -131,17 +138,27 @@ class Autopilot:
         return self.datalink_lost or self.battery_warned > 0
 
     @property
+    def origin_set(self) -> bool:
+        """The EKF has an origin, and the vehicle a home: positions and HOME_POSITION can be reported."""
+        return self.now >= self.prearm_seconds / 3.0
+
+    @property
+    def gps_ready(self) -> bool:
+        """The EKF uses the GPS (ArduPilot arms in GUIDED only then); always, for the other flavours."""
+        return self.now >= self.prearm_seconds
+
+    @property
     def prearm_ok(self) -> bool:
-        return self.soc > self.params["BAT_LOW_THR"]
+        return self.gps_ready and self.soc > self.params["BAT_LOW_THR"]
 
     def limits(self) -> Limits:
-        p = self.params
+        p, f = self.params, self.flavour
         return Limits(
-            speed_xy=p["MPC_XY_VEL_MAX"],
-            speed_up=p["MPC_Z_VEL_MAX_UP"],
-            speed_down=p["MPC_Z_VEL_MAX_DN"],
-            accel_xy=p["MPC_ACC_HOR_MAX"],
-            accel_z=p["MPC_ACC_UP_MAX"],
+            speed_xy=f.setting(p, "speed_xy"),
+            speed_up=f.setting(p, "speed_up"),
+            speed_down=f.setting(p, "speed_down"),
+            accel_xy=f.setting(p, "accel_xy"),
+            accel_z=f.setting(p, "accel_z"),
             yaw_rate=math.radians(p["MPC_YAWRAUTO_MAX"]),
         )
 
@@ -175,9 +192,10 @@ class Autopilot:
 
         As PX4's failsafe state machine: while the condition lasts, its action keeps the vehicle; a
         MAVLink mode change (from whoever is still talking without a heartbeat) is denied, so the
-        configured landing cannot be undone until a GCS is heard again.
+        configured landing cannot be undone until a GCS is heard again.  ArduCopter has no such latch:
+        its GCS failsafe switches the mode once, and any mode change after that is taken.
         """
-        if not (self.datalink_lost and self.armed and self.in_air):
+        if not (self.flavour.failsafe_latches and self.datalink_lost and self.armed and self.in_air):
             return None
         return {1: Mode.HOLD, 2: Mode.RTL, 3: Mode.LAND}.get(int(self.params["NAV_DLL_ACT"]))
 
@@ -203,14 +221,18 @@ class Autopilot:
         return ACCEPTED
 
     def arm(self, force: bool = False) -> int:
+        refused = self.flavour.refusal
         if self.armed:
             return ACCEPTED
+        if not self.gps_ready:  # ArduCopter: GUIDED needs a position, forced or not
+            self.say(CRITICAL, "PreArm: Need 3D Fix")
+            return refused
         if not force and not self.prearm_ok:
             self.say(CRITICAL, "Arming denied: battery low")
-            return DENIED
+            return refused
         if not force and self.in_air:
             self.say(CRITICAL, "Arming denied: vehicle in air")
-            return DENIED
+            return refused
         self.armed = True
         self.landed_since = None
         self.say(INFO, "Armed by external command")
@@ -235,7 +257,7 @@ class Autopilot:
         """Climb straight up to ``altitude`` m above home (None: MIS_TAKEOFF_ALT), then HOLD."""
         if not self.armed:
             self.say(CRITICAL, "Takeoff denied: disarmed")
-            return DENIED
+            return self.flavour.refusal
         if self.flavour.takeoff_needs_guided and self.mode is not Mode.OFFBOARD:
             self.say(CRITICAL, "Takeoff denied: not in GUIDED")
             return DENIED
@@ -304,6 +326,8 @@ class Autopilot:
     # ------------------------------------------------------------------ time
     def tick(self, now: float, dt: float) -> None:
         """Advance ``dt`` simulated seconds ending at ``now``: failsafes, then motion, then battery."""
+        self.now = now
+        self._readiness(now)
         self._failsafes(now)
         if self.armed:
             goal = self._goal(now)
@@ -340,13 +364,26 @@ class Autopilot:
         return Goal(pos_xy=self.hold_at[:2], pos_z=float(self.hold_at[2]) if self.in_air else float(pos[2]))
 
     def _descent_speed(self) -> float:
-        """As PX4: descend at MPC_Z_VEL_MAX_DN, slowing to MPC_LAND_SPEED below LAND_SLOW_ALT."""
-        p = self.params
-        return (
-            p["MPC_LAND_SPEED"]
-            if self.state.pos[2] < LAND_SLOW_ALT
-            else max(p["MPC_Z_VEL_MAX_DN"], p["MPC_LAND_SPEED"])
-        )
+        """Descend at MPC_Z_VEL_MAX_DN (WPNAV_SPEED_DN), slowing to MPC_LAND_SPEED (LAND_SPEED) below
+        LAND_SLOW_ALT."""
+        p, f = self.params, self.flavour
+        land = f.setting(p, "land_speed")
+        return land if self.state.pos[2] < LAND_SLOW_ALT else max(f.setting(p, "speed_down"), land)
+
+    def _readiness(self, now: float) -> None:
+        """ArduPilot's EKF: the origin (and home) at a third of ``prearm_seconds``, the GPS used at its end,
+        and until then the PreArm failure repeated every AC_PREARM_REPORT_S while disarmed (AP_Arming)."""
+        if not self.flavour.waits_for_gps:
+            return
+        if self.gps_said < 1 and self.origin_set:
+            self.gps_said = 1
+            self.say(INFO, "EKF3 IMU0 origin set")
+        if self.gps_said < 2 and self.gps_ready:
+            self.gps_said = 2
+            self.say(INFO, "EKF3 IMU0 is using GPS")
+        elif not self.gps_ready and not self.armed and now >= AC_PREARM_REPORT_S * (self.prearm_reports + 1):
+            self.prearm_reports += 1
+            self.say(CRITICAL, "PreArm: Need 3D Fix")
 
     def _progress(self, now: float) -> None:
         """Mode transitions that come from reaching something: takeoff height, home, the ground."""
@@ -364,7 +401,9 @@ class Autopilot:
             elif self.rtl_phase == "return" and np.hypot(*(pos[:2] - self.home[:2])) < 1.0:
                 self.rtl_phase = "descend"
                 self.say(INFO, "RTL: landing at home")
-        if self.armed and not self.in_air and self.mode in (Mode.LAND, Mode.RTL, Mode.HOLD):
+        if self.flavour.auto_disarm:
+            self._auto_disarm(now)
+        elif self.armed and not self.in_air and self.mode in (Mode.LAND, Mode.RTL, Mode.HOLD):
             if self.landed_since is None:
                 self.landed_since = now
                 if self.mode in (Mode.LAND, Mode.RTL):
@@ -374,6 +413,20 @@ class Autopilot:
                 self._enter(Mode.HOLD)
         else:
             self.landed_since = None
+
+    def _auto_disarm(self, now: float) -> None:
+        """ArduCopter: LAND (and RTL's landing) disarm at touchdown; on the ground in any other mode, after
+        DISARM_DELAY (0: never) -- a vehicle armed and not taken off disarms itself.  The mode stays."""
+        if not self.armed or self.in_air:
+            self.landed_since = None
+            return
+        if self.landed_since is None:
+            self.landed_since = now
+            return
+        landing = self.mode in (Mode.LAND, Mode.RTL)
+        delay = AC_LAND_DISARM_S if landing else float(self.params["DISARM_DELAY"])
+        if (landing or delay > 0) and now - self.landed_since >= delay - 1e-9:
+            self._disarm("Disarming motors")
 
     def _failsafes(self, now: float) -> None:
         p = self.params
@@ -428,5 +481,5 @@ def default_params(emu: Any, ceiling: float, sysid: int, flavour: EmulatedFlavou
         elif spec.name == "MAV_SYS_ID":
             values[spec.name] = float(sysid)
         else:
-            values[spec.name] = float(getattr(emu, spec.field))
+            values[spec.name] = float(getattr(emu, spec.field)) * spec.scale
     return values

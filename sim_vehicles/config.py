@@ -39,16 +39,36 @@ class EmulatorConfig(ConfigSection):
         1.0, gt=0.0, le=50.0, description="camera frames (TARGET_RELATIVE) per second"
     )
 
-    max_speed_xy: float = Field(12.0, gt=0.0, le=100.0, description="MPC_XY_VEL_MAX (m/s)")
-    max_speed_up: float = Field(3.0, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_UP (m/s)")
-    max_speed_down: float = Field(1.5, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_DN (m/s)")
-    max_accel_xy: float = Field(5.0, gt=0.0, le=50.0, description="MPC_ACC_HOR_MAX (m/s^2)")
-    max_accel_z: float = Field(4.0, gt=0.0, le=50.0, description="MPC_ACC_UP_MAX (m/s^2)")
+    max_speed_xy: float = Field(
+        12.0, gt=0.0, le=100.0, description="MPC_XY_VEL_MAX (m/s); ardupilot WPNAV_SPEED (cm/s)"
+    )
+    max_speed_up: float = Field(
+        3.0, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_UP (m/s); ardupilot WPNAV_SPEED_UP (cm/s)"
+    )
+    max_speed_down: float = Field(
+        1.5, gt=0.0, le=50.0, description="MPC_Z_VEL_MAX_DN (m/s); ardupilot WPNAV_SPEED_DN (cm/s)"
+    )
+    max_accel_xy: float = Field(
+        5.0, gt=0.0, le=50.0, description="MPC_ACC_HOR_MAX (m/s^2); ardupilot WPNAV_ACCEL (cm/s^2)"
+    )
+    max_accel_z: float = Field(
+        4.0, gt=0.0, le=50.0, description="MPC_ACC_UP_MAX (m/s^2); ardupilot WPNAV_ACCEL_Z (cm/s^2)"
+    )
     max_yaw_rate_deg: float = Field(45.0, gt=0.0, le=720.0, description="MPC_YAWRAUTO_MAX (deg/s)")
-    land_speed: float = Field(0.7, gt=0.0, le=20.0, description="MPC_LAND_SPEED (m/s)")
+    land_speed: float = Field(
+        0.7, gt=0.0, le=20.0, description="MPC_LAND_SPEED (m/s); ardupilot LAND_SPEED (cm/s)"
+    )
     takeoff_altitude: float = Field(2.5, gt=0.0, le=10_000.0, description="MIS_TAKEOFF_ALT (m above home)")
     rtl_return_altitude: float = Field(60.0, ge=0.0, le=10_000.0, description="RTL_RETURN_ALT (m above home)")
-    disarm_after_land: float = Field(2.0, ge=0.0, le=600.0, description="COM_DISARM_LAND (s)")
+    disarm_after_land: float = Field(
+        2.0, ge=0.0, le=600.0,
+        description="COM_DISARM_LAND (s); ardupilot disarms at touchdown, or after DISARM_DELAY",
+    )
+    prearm_seconds: float = Field(
+        0.0, ge=0.0, le=3600.0,
+        description="ardupilot: s after boot until the EKF uses the GPS (no arming before; its origin and "
+        "home at a third of it); 0 = ready at once",
+    )
 
     fence_margin: float = Field(
         50.0, ge=0.0, description="setpoints further than this outside the region are refused (m)"

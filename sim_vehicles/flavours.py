@@ -12,7 +12,14 @@ shared; what differs between stacks is how they say things and a few rules, and 
   vehicle stays in GUIDED when it gets there; GUIDED accepts setpoints without a stream and
   GUID_TIMEOUT only stops *velocity* targets (ardupilot #17955: a position target is flown to the
   end); the GCS failsafe is FS_GCS_ENABLE after FS_GCS_TIMEOUT, counting only heartbeats from
-  SYSID_MYGCS (ardupilot #1515).
+  SYSID_MYGCS (ardupilot #1515).  As measured on ArduCopter SITL 4.0.7 and 3.5.7: nothing streams
+  but HEARTBEAT until a ground station asks (REQUEST_DATA_STREAM groups, SET_MESSAGE_INTERVAL);
+  a NaN in param 5 or 6 of any COMMAND_LONG, or in a used field of a GUIDED target, aborts the
+  autopilot (4.0's SITL traps FE_INVALID); a refused mode is UNSUPPORTED and SET_MODE is answered
+  for "command" 11; no arming before the EKF uses the GPS ("PreArm: Need 3D Fix", repeated every
+  30 s); armed on the ground it disarms after DISARM_DELAY, and LAND disarms at touchdown;
+  system_status follows the land detector; speeds are WPNAV_* in cm/s; the local NED frame is the
+  EKF origin (home), so HOME_POSITION's x, y, z are 0.
 * **generic** -- what a vehicle built on MAVSDK's server plugins looks like: HEARTBEAT.autopilot
   GENERIC, PX4's mode encoding, SYSTEM_TIME with ``time_boot_ms = 0``, NAV_TAKEOFF param 7 read as
   *relative* by COMMAND_LONG (COMMAND_INT's frame is honoured), and no take-off ceiling check of
@@ -45,6 +52,27 @@ FENCE_ACTION_TO_GF = {0: 1, 1: 3, 2: 5, 3: 3, 4: 2, 5: 3}
 GF_TO_FENCE_ACTION = {1: 0, 2: 4, 3: 1, 5: 2}
 FENCE_TYPE_ALT_MAX = 1
 
+# Where each stack keeps the speeds the emulator flies by: setting -> (parameter, the parameter's unit in SI)
+PX4_SETTINGS = (("speed_xy", "MPC_XY_VEL_MAX", 1.0), ("speed_up", "MPC_Z_VEL_MAX_UP", 1.0),
+                ("speed_down", "MPC_Z_VEL_MAX_DN", 1.0), ("accel_xy", "MPC_ACC_HOR_MAX", 1.0),
+                ("accel_z", "MPC_ACC_UP_MAX", 1.0), ("land_speed", "MPC_LAND_SPEED", 1.0))
+AC_SETTINGS = (("speed_xy", "WPNAV_SPEED", 0.01), ("speed_up", "WPNAV_SPEED_UP", 0.01),
+               ("speed_down", "WPNAV_SPEED_DN", 0.01), ("accel_xy", "WPNAV_ACCEL", 0.01),
+               ("accel_z", "WPNAV_ACCEL_Z", 0.01), ("land_speed", "LAND_SPEED", 0.01))
+CM = 100.0  # ArduCopter's speeds are cm/s, the config's m/s
+
+# ArduCopter's stream groups (REQUEST_DATA_STREAM.req_stream_id -> the messages it sets the rate of), of the
+# messages the emulator builds: EXTENDED_STATUS, POSITION, EXTRA1, EXTRA2, EXTRA3; 0 asks for all of them.
+# EXTENDED_SYS_STATE (245) and HOME_POSITION (242) are in none: only SET_MESSAGE_INTERVAL or a request.
+AC_STREAM_GROUPS = ((2, (1, 24, 87)), (6, (33, 32)), (10, (30,)), (11, (74,)), (12, (147, 2)))
+# COMMAND_LONG parameters a NaN in which aborts ArduCopter 4.0's SITL: 5 and 6 of every command (converted to
+# int for the log after it ran), and those a command reads (NAV_TAKEOFF's 3 and 7: is_zero, the compare).
+AC_NAN_FATAL_ANY = (5, 6)
+AC_NAN_FATAL = {22: (3, 7)}
+AC_LAND_DISARM_S = 0.4  # LAND: touchdown to "Disarming motors", measured on 4.0.7
+AC_PREARM_REPORT_S = 30.0  # AP_Arming_Copter::update(): unprompted PreArm failures this often
+MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 2, 3, 4
+
 _ARDUPILOT_ONLY = (
     ParamSpec("FS_GCS_ENABLE", INT32, 0, 7, None, allowed=tuple(FS_GCS_ACTION)),
     ParamSpec("FS_GCS_TIMEOUT", REAL32, 2.0, 120.0, "datalink_loss_timeout"),
@@ -54,9 +82,18 @@ _ARDUPILOT_ONLY = (
     ParamSpec("FENCE_TYPE", INT32, 0, 15, None, default=7.0),
     ParamSpec("FENCE_ALT_MAX", REAL32, 10.0, 1000.0, None),  # filled from the resolved ceiling
     ParamSpec("FENCE_ACTION", INT32, 0, 5, None, allowed=tuple(FENCE_ACTION_TO_GF)),
+    # the config's m/s (and m/s^2) in cm/s, within the config's own ranges
+    ParamSpec("WPNAV_SPEED", REAL32, 1.0, 100.0 * CM, "max_speed_xy", scale=CM),
+    ParamSpec("WPNAV_SPEED_UP", REAL32, 1.0, 50.0 * CM, "max_speed_up", scale=CM),
+    ParamSpec("WPNAV_SPEED_DN", REAL32, 1.0, 50.0 * CM, "max_speed_down", scale=CM),
+    ParamSpec("WPNAV_ACCEL", REAL32, 1.0, 50.0 * CM, "max_accel_xy", scale=CM),
+    ParamSpec("WPNAV_ACCEL_Z", REAL32, 1.0, 50.0 * CM, "max_accel_z", scale=CM),
+    ParamSpec("LAND_SPEED", REAL32, 1.0, 20.0 * CM, "land_speed", scale=CM),
+    ParamSpec("DISARM_DELAY", INT32, 0, 127, None, default=10.0),  # s armed on the ground; 0 = never
 )
+# PX4's names that ArduCopter does not have (its own take their place above)
 _PX4_ONLY = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "GF_MAX_VER_DIST", "GF_ACTION",
-             "GF_MAX_HOR_DIST"}
+             "GF_MAX_HOR_DIST", "COM_DISARM_LAND", *(name for _, name, _ in PX4_SETTINGS)}
 
 
 @dataclass(frozen=True)
@@ -74,10 +111,39 @@ class EmulatedFlavour:
     system_time_boot_zero: bool
     bytewise_params: bool = True  # PARAM_VALUE integers bytewise in the float (PX4); ArduPilot casts them
     sw_version: int = (1 << 24) | (15 << 16) | 255  # AUTOPILOT_VERSION.flight_sw_version (PX4 v1.15.0 official)
+    settings: tuple[tuple[str, str, float], ...] = PX4_SETTINGS
+    # ArduPilot's rules (all off for PX4 and the generic stack)
+    stream_groups: tuple[tuple[int, tuple[int, ...]], ...] = ()  # non-empty: streams only what was asked for
+    nan_aborts: bool = False  # a NaN where 4.0's SITL traps it: the autopilot process dies
+    set_mode_acked: bool = False  # SET_MODE answered by COMMAND_ACK(command = 11)
+    refused_mode: int = MAV_RESULT_DENIED  # the result of a mode change the autopilot refuses
+    refusal: int = MAV_RESULT_DENIED  # the result of a refused arm, or a take-off refused while disarmed
+    waits_for_gps: bool = False  # emulator.prearm_seconds applies: no arming, position nor home before
+    auto_disarm: bool = False  # DISARM_DELAY on the ground in any mode; LAND disarms at touchdown
+    status_from_land_detector: bool = False  # HEARTBEAT.system_status STANDBY landed, ACTIVE flying
+    local_origin_at_home: bool = False  # LOCAL_NED is the EKF origin (home), not the fleet's origin
+    failsafe_latches: bool = True  # PX4: the data-link failsafe's mode holds until a GCS is heard again
 
     @property
     def param_index(self) -> dict[str, int]:
         return {p.name: i for i, p in enumerate(self.params)}
+
+    @property
+    def streams_on_request(self) -> bool:
+        return bool(self.stream_groups)
+
+    def setting(self, p: dict[str, float], name: str) -> float:
+        """A kinematic setting (``speed_xy``, ``land_speed``, ...) in SI units, from its parameter."""
+        for key, param, unit in self.settings:
+            if key == name:
+                return p[param] * unit
+        raise KeyError(name)
+
+    def nan_fatal(self, command: int) -> tuple[int, ...]:
+        """The COMMAND_LONG parameters (1-7) a NaN in which kills this autopilot."""
+        if not self.nan_aborts:
+            return ()
+        return AC_NAN_FATAL_ANY + AC_NAN_FATAL.get(command, ())
 
     # ------------------------------------------------------------ modes on the wire
     def custom_mode(self, mode: Mode) -> int:
@@ -151,6 +217,9 @@ ARDUPILOT = EmulatedFlavour(
     offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
     bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
+    settings=AC_SETTINGS, stream_groups=AC_STREAM_GROUPS, nan_aborts=False, set_mode_acked=True,
+    refused_mode=MAV_RESULT_UNSUPPORTED, refusal=MAV_RESULT_FAILED, waits_for_gps=True, auto_disarm=True,
+    status_from_land_detector=True, local_origin_at_home=True, failsafe_latches=False,
 )
 GENERIC = EmulatedFlavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
                   takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
@@ -162,7 +231,7 @@ def default_value(flavour: EmulatedFlavour, spec: ParamSpec, emu: Any) -> float 
     """Values of the flavour's own parameters that do not come straight from an EmulatorConfig field."""
     if spec.name == "FS_GCS_ENABLE":
         return float(NAV_DLL_TO_FS_GCS.get(int(emu.datalink_loss_action), 1))
-    if spec.name == "SYSID_MYGCS":
+    if spec.name in ("SYSID_MYGCS", "DISARM_DELAY"):
         return spec.default
     if spec.name == "FS_GCS_TIMEOUT":
         return max(spec.low, float(emu.datalink_loss_timeout))

@@ -138,7 +138,8 @@ class EmulatedFleet:
         )
         homes = homes_of(cfg, spec.count)
         self.epoch0 = time.time()
-        rates = telemetry.default_rates(emu)
+        flavour = FLAVOURS[spec.autopilot]
+        rates = telemetry.default_rates(emu, flavour.streams_on_request)
         self.vehicles: list[EmulatedVehicle] = []
         for i in range(spec.count):
             sysid = spec.sysid_start + i
@@ -150,11 +151,12 @@ class EmulatedFleet:
             ap = Autopilot(
                 sysid=sysid,
                 home=homes[i],
-                params=default_params(emu, fence.ceiling, sysid, FLAVOURS[spec.autopilot]),
+                params=default_params(emu, fence.ceiling, sysid, flavour),
                 fence=fence,
                 battery_flight_time=emu.battery_flight_time,
                 soc=emu.battery_initial,
-                flavour=FLAVOURS[spec.autopilot],
+                flavour=flavour,
+                prearm_seconds=emu.prearm_seconds,
             )
             uid = int.from_bytes(
                 hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"

@@ -86,6 +86,7 @@ class ParamSpec:
     field: str | None  # EmulatorConfig attribute, or None for a fixed value
     default: float = 0.0
     allowed: tuple[int, ...] | None = None  # for enumerations
+    scale: float = 1.0  # the parameter is the config field times this (ArduPilot's cm/s from m/s)
 
 
 PARAMS: tuple[ParamSpec, ...] = (

@@ -1,7 +1,9 @@
 """What a PX4 multirotor streams, built from the autopilot's state at one simulated instant.
 
 One builder per message, all with the signature ``build(v, now) -> message`` so that streaming
-(at a rate SET_MESSAGE_INTERVAL can change) and REQUEST_MESSAGE (once, on demand) share them.
+(at a rate SET_MESSAGE_INTERVAL can change) and REQUEST_MESSAGE (once, on demand) share them; a
+builder answers None when the vehicle has nothing to say yet (ArduPilot before its EKF has an
+origin: no local position, no home), and zeros where ArduPilot sends zeros then (GLOBAL_POSITION_INT).
 Units are MAVLink's: degE7, mm, cm/s, centidegrees, NED; times are simulated (``now`` seconds
 since the fleet booted; UNIX times are the fleet's boot epoch plus ``now``).
 """
@@ -31,6 +33,8 @@ class Telemetered(Protocol):
     origin: Origin
     uid: int
     home_geodetic: tuple[float, ...]
+    local_origin: Any  # (3,) ENU of the local NED frame's origin in the fleet's frame (ArduPilot: home)
+    local_origin_geodetic: tuple[float, ...]  # the same, WGS-84 (GPS_GLOBAL_ORIGIN)
 
     def geodetic(self, now: float) -> tuple[float, float, float]: ...
 
@@ -68,12 +72,14 @@ def _us(now: float) -> int:
 
 
 def heartbeat(v: Telemetered, now: float) -> Any:
-    ap = v.ap
-    if not ap.armed:
+    ap, f = v.ap, v.ap.flavour
+    if f.status_from_land_detector:  # ArduCopter: a failsafe, else the land detector, armed or not
+        flying = MAV_STATE_ACTIVE if ap.in_air else MAV_STATE_STANDBY
+        status = MAV_STATE_CRITICAL if ap.in_failsafe else flying
+    elif not ap.armed:
         status = MAV_STATE_STANDBY
     else:
         status = MAV_STATE_CRITICAL if ap.in_failsafe else MAV_STATE_ACTIVE
-    f = ap.flavour
     return v.mav.heartbeat_encode(
         MAV_TYPE_QUADROTOR, f.autopilot, f.base_mode(ap.mode, ap.armed), f.custom_mode(ap.mode), status, 3
     )
@@ -133,13 +139,17 @@ def battery_status(v: Telemetered, now: float) -> Any:
 
 
 def gps_raw_int(v: Telemetered, now: float) -> Any:
+    """A 3D fix; ArduPilot before its EKF uses the GPS: no fix before the origin, a 2D one after."""
+    ap = v.ap
+    if not ap.origin_set:
+        return v.mav.gps_raw_int_encode(_us(now), 1, 0, 0, 0, 65535, 65535, 0, 0, 0)
     lat, lon, alt = v.geodetic(now)
-    vel = v.ap.state.vel
+    vel = ap.state.vel
     speed = math.hypot(vel[0], vel[1])
     cog = (math.degrees(math.atan2(vel[0], vel[1])) % 360.0) if speed > 0.2 else 0.0
     return v.mav.gps_raw_int_encode(
         _us(now),
-        3,
+        3 if ap.gps_ready else 2,
         to_degE7(lat),
         to_degE7(lon),
         int(alt * 1000),
@@ -152,8 +162,11 @@ def gps_raw_int(v: Telemetered, now: float) -> Any:
 
 
 def global_position_int(v: Telemetered, now: float) -> Any:
-    lat, lon, alt = v.geodetic(now)
     st = v.ap.state
+    if not v.ap.origin_set:  # ArduPilot without an EKF origin: no position, all zeros
+        hdg = int(_heading_deg(st.yaw) * 100) % 36000
+        return v.mav.global_position_int_encode(_ms(now), 0, 0, 0, 0, 0, 0, 0, hdg)
+    lat, lon, alt = v.geodetic(now)
     hdg = _heading_deg(st.yaw)
     rel = alt - v.home_geodetic[2]
     return v.mav.global_position_int_encode(
@@ -169,8 +182,10 @@ def global_position_int(v: Telemetered, now: float) -> Any:
     )
 
 
-def local_position_ned(v: Telemetered, now: float) -> Any:
-    p, vel = v.ap.state.pos, v.ap.state.vel
+def local_position_ned(v: Telemetered, now: float) -> Any | None:
+    if not v.ap.origin_set:
+        return None
+    p, vel = v.ap.state.pos - v.local_origin, v.ap.state.vel
     return v.mav.local_position_ned_encode(
         _ms(now), float(p[1]), float(p[0]), float(-p[2]), float(vel[1]), float(vel[0]), float(-vel[2])
     )
@@ -195,20 +210,24 @@ def extended_sys_state(v: Telemetered, now: float) -> Any:
     return v.mav.extended_sys_state_encode(0, v.ap.landed_state)
 
 
-def home_position(v: Telemetered, now: float) -> Any:
+def home_position(v: Telemetered, now: float) -> Any | None:
+    """Home, geodetic and in the local frame (ArduPilot's is its EKF origin, home: x, y, z are 0); None
+    while unset."""
+    if not v.ap.origin_set:
+        return None
     lat, lon, alt = v.home_geodetic
-    h = v.ap.home
+    h = v.ap.home - v.local_origin
     return v.mav.home_position_encode(
-        to_degE7(lat), to_degE7(lon), int(round(alt * 1000)), float(h[1]), float(h[0]), float(-h[2]),
+        to_degE7(lat), to_degE7(lon), int(round(alt * 1000)), float(h[1]), float(h[0]), 0.0 - float(h[2]),
         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, _us(now),
     )  # fmt: skip
 
 
-def gps_global_origin(v: Telemetered, now: float) -> Any:
-    o = v.origin
-    return v.mav.gps_global_origin_encode(
-        to_degE7(o.lat), to_degE7(o.lon), int(round(o.alt * 1000)), _us(now)
-    )
+def gps_global_origin(v: Telemetered, now: float) -> Any | None:
+    if not v.ap.origin_set:
+        return None
+    lat, lon, alt = v.local_origin_geodetic
+    return v.mav.gps_global_origin_encode(to_degE7(lat), to_degE7(lon), int(round(alt * 1000)), _us(now))
 
 
 def system_time(v: Telemetered, now: float) -> Any:
@@ -261,8 +280,10 @@ BUILDERS: dict[int, Builder] = {
 POSITION_TARGET_IDS = (85, 87)  # POSITION_TARGET_LOCAL_NED, POSITION_TARGET_GLOBAL_INT
 
 
-def default_rates(emu: Any) -> dict[int, float]:
-    """Message id -> default rate (Hz) of the streams every vehicle starts with."""
+def default_rates(emu: Any, streams_on_request: bool = False) -> dict[int, float]:
+    """Message id -> default rate (Hz) of the streams a vehicle starts with (ArduPilot: HEARTBEAT only)."""
+    if streams_on_request:
+        return {0: emu.heartbeat_hz}
     return {
         0: emu.heartbeat_hz,
         1: emu.status_hz,

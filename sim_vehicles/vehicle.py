@@ -6,7 +6,10 @@ for this vehicle (target_system / target_component of another vehicle: MAVSDK an
 every vehicle's commands to every address on a shared port), answers every command with a
 COMMAND_ACK, serves PX4's parameter protocol and the mission protocol for an on-board fence
 (:mod:`sim_vehicles.mission_store`; plain missions are refused), turns setpoints into goals,
-and runs the telemetry streams on simulated time.
+and runs the telemetry streams on simulated time (:mod:`sim_vehicles.streams`).
+
+An ArduPilot that meets a NaN where 4.0's SITL traps it dies here: it logs the floating point
+exception and never sends or answers again, as the crashed autopilot process would.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import px4, telemetry
+from sim_vehicles.streams import Schedule
 from sim_vehicles.autopilot import (
     ACCEPTED,
     DENIED,
@@ -48,6 +52,7 @@ RELATIVE_FRAMES = {FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT}
 GLOBAL_FRAMES = {FRAME_GLOBAL, FRAME_GLOBAL_INT} | RELATIVE_FRAMES
 # POSITION_TARGET_TYPEMASK
 IGN_X, IGN_Y, IGN_Z, IGN_VX, IGN_VY, IGN_VZ, IGN_YAW, IGN_YAW_RATE = 1, 2, 4, 8, 16, 32, 1024, 2048
+IGN_ACC = 64 | 128 | 256
 TARGET_OBS_FRAME_LOCAL_NED = 0
 LANDING_TARGET_TYPE_VISION_OTHER = 3
 
@@ -55,6 +60,7 @@ LANDING_TARGET_TYPE_VISION_OTHER = 3
 CMD_RTL, CMD_LAND, CMD_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_REPOSITION = 20, 21, 22, 176, 192
 CMD_ARM_DISARM, CMD_GET_HOME, CMD_GET_INTERVAL, CMD_SET_INTERVAL = 400, 410, 510, 511
 CMD_REQUEST_MESSAGE, CMD_REQUEST_CAPABILITIES = 512, 520
+MSG_SET_MODE = 11  # ArduPilot's COMMAND_ACK.command for the SET_MODE message
 # fields a SET_POSITION_TARGET_* shares with its POSITION_TARGET_* echo
 _ECHO_COMMON = ("coordinate_frame", "type_mask", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
 ECHO_LOCAL = ("x", "y", "z", *_ECHO_COMMON)
@@ -104,12 +110,15 @@ class EmulatedVehicle:
         self.mav = self.link.mav
         self.now = 0.0
         self.home_geodetic = tuple(float(v) for v in local_to_global(origin, *ap.home))
+        # ArduPilot's local NED frame is its EKF origin, where it booted: home; PX4's here, the fleet's origin
+        home_local = ap.flavour.local_origin_at_home
+        self.local_origin = ap.home.copy() if home_local else np.zeros(3)
+        fleet_origin = (origin.lat, origin.lon, origin.alt)
+        self.local_origin_geodetic = self.home_geodetic if home_local else fleet_origin
         self._geo_cache: tuple[float, tuple[float, float, float]] | None = None
-        self.default_rates = dict(rates)
-        self.intervals: dict[int, float | None] = {}
-        self.next_due: dict[int, float] = {}
-        for msgid, hz in rates.items():
-            self.set_rate(msgid, hz)
+        self.streams = Schedule(rates, ap.flavour.stream_groups)
+        self.home_sent = False  # ArduPilot sends HOME_POSITION once when home is set
+        self.crashed = False  # the autopilot died (ArduPilot on a NaN): silent for good
         self.handlers: dict[str, Callable[[Any], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
@@ -117,6 +126,7 @@ class EmulatedVehicle:
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_setpoint_global,
             "SET_MODE": self._on_set_mode,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
@@ -142,12 +152,14 @@ class EmulatedVehicle:
     def unix_usec(self, now: float) -> int:
         return int((self.epoch0 + now) * 1e6)
 
-    def set_rate(self, msgid: int, hz: float | None) -> None:
-        self.intervals[msgid] = None if hz is None or hz <= 0 else 1.0 / hz
-        self.next_due[msgid] = self.now
-
     def send(self, msg: Any) -> None:
-        self.link.send(msg)
+        if not self.crashed:
+            self.link.send(msg)
+
+    def abort(self, why: str) -> None:
+        """The autopilot process dies of a floating point exception: nothing is sent or answered any more."""
+        log.error("sysid %d: Floating point exception - aborting (%s)", self.sysid, why)
+        self.crashed = True
 
     def statustext(self, severity: int, text: str) -> None:
         self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
@@ -159,11 +171,17 @@ class EmulatedVehicle:
         self.publish(now)
 
     def advance(self, now: float, dt: float) -> None:
-        """The autopilot moves to ``now``; its events go out."""
+        """The autopilot moves to ``now``; its events go out (and ArduPilot's home, once it has one)."""
+        if self.crashed:
+            return
         self.now = now
         self.ap.tick(now, dt)
         self.missions.tick(now)
         self._flush_events()
+        if self.ap.flavour.streams_on_request and not self.home_sent and self.ap.origin_set:
+            self.home_sent = True
+            for builder in (telemetry.home_position, telemetry.gps_global_origin):
+                self.send(builder(self, now))
 
     def set_geodetic(self, now: float, lat: float, lon: float, alt: float) -> None:
         """Hand in this tick's WGS-84 position (the fleet converts all vehicles in one pymap3d call)."""
@@ -171,11 +189,9 @@ class EmulatedVehicle:
 
     def publish(self, now: float) -> None:
         """Send every stream that is due at ``now``."""
-        for msgid, interval in self.intervals.items():
-            if interval is None or now + 1e-9 < self.next_due[msgid]:
-                continue
-            due = self.next_due[msgid] + interval
-            self.next_due[msgid] = due if due > now else now + interval
+        if self.crashed:
+            return
+        for msgid in self.streams.due(now):
             self._send_stream(msgid, now)
 
     def _send_stream(self, msgid: int, now: float) -> None:
@@ -186,8 +202,9 @@ class EmulatedVehicle:
                     self.send(telemetry.position_target(self, now))
             return
         builder = telemetry.BUILDERS.get(msgid)
-        if builder is not None:
-            self.send(builder(self, now))
+        msg = None if builder is None else builder(self, now)
+        if msg is not None:
+            self.send(msg)
 
     def _flush_events(self) -> None:
         events, self.ap.events = self.ap.events, []
@@ -197,14 +214,15 @@ class EmulatedVehicle:
     def send_detections(self, detections: list[Detection], now: float) -> None:
         """One camera frame: a TARGET_RELATIVE per detection, in the fleet's local NED frame."""
         usec = self.unix_usec(now)
+        east0, north0 = float(self.local_origin[0]), float(self.local_origin[1])
         for det in detections:
             self.send(
                 self.mav.target_relative_encode(
                     usec,
                     det.target,
                     TARGET_OBS_FRAME_LOCAL_NED,
-                    det.y,  # north
-                    det.x,  # east
+                    det.y - north0,  # north
+                    det.x - east0,  # east
                     0.0,  # down: targets move on the ground (local z = 0)
                     [det.std, det.std, 0.0],
                     math.nan,  # orientation is not measured
@@ -225,7 +243,7 @@ class EmulatedVehicle:
         return True
 
     def handle(self, msg: Any, addr: Address) -> None:
-        if not self._for_me(msg):
+        if self.crashed or not self._for_me(msg):
             return
         handler = self.handlers.get(msg.get_type())
         if handler is None:
@@ -247,12 +265,32 @@ class EmulatedVehicle:
             self.send(self.mav.timesync_encode(int(self.now * 1e9), msg.ts1))
 
     def _on_set_mode(self, msg: Any) -> None:
-        mode = self.ap.flavour.decode(msg.custom_mode, packed=True)
-        if mode is not None:
-            self.ap.set_mode(mode, self.now)
+        """SET_MODE; ArduPilot answers it with a COMMAND_ACK for "command" 11: FAILED without the custom-mode
+        flag, UNSUPPORTED for a mode it does not have or refuses."""
+        f = self.ap.flavour
+        if f.set_mode_acked and not msg.base_mode & px4.FLAG_CUSTOM_MODE_ENABLED:
+            self._ack(MSG_SET_MODE, FAILED, self._src)
+            return
+        mode = f.decode(msg.custom_mode, packed=True)
+        result = f.refused_mode if mode is None else self._mode_result(self.ap.set_mode(mode, self.now))
+        if f.set_mode_acked:
+            self._ack(MSG_SET_MODE, result, self._src)
+
+    def _mode_result(self, result: int) -> int:
+        """A refused mode change as the flavour reports it (ArduPilot: UNSUPPORTED)."""
+        return self.ap.flavour.refused_mode if result == DENIED else result
+
+    def _on_request_data_stream(self, msg: Any) -> None:
+        """REQUEST_DATA_STREAM: ArduPilot's stream groups (no answer); PX4 has none and ignores it."""
+        start = bool(msg.start_stop)
+        self.streams.request_group(msg.req_stream_id, float(msg.req_message_rate), start, self.now)
 
     def _on_command_long(self, msg: Any) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        for n in self.ap.flavour.nan_fatal(msg.command):
+            if math.isnan(p[n - 1]):
+                self.abort(f"NaN in COMMAND_LONG {msg.command} param {n}")
+                return
         self._command(Command(msg.command, p, False, self._src, amsl_alt=False))
 
     def _on_command_int(self, msg: Any) -> None:
@@ -294,34 +332,30 @@ class EmulatedVehicle:
             if mode is None:
                 ap.say(WARNING, f"Mode {_int(p[1])}.{_int(p[2])} not available")
                 return UNSUPPORTED
-            return ap.set_mode(mode, self.now)
+            return self._mode_result(ap.set_mode(mode, self.now))
         if c == CMD_DO_REPOSITION:
             return self._reposition(cmd)
         if c == CMD_SET_INTERVAL:
             msgid, interval_us = _int(p[0]), p[1] if math.isfinite(p[1]) else 0.0
             if msgid not in telemetry.BUILDERS and msgid not in telemetry.POSITION_TARGET_IDS:
                 return UNSUPPORTED
-            if interval_us < 0:
-                self.set_rate(msgid, None)
-            elif interval_us == 0:
-                self.set_rate(msgid, self.default_rates.get(msgid))
-            else:
-                self.set_rate(msgid, 1e6 / interval_us)
+            self.streams.set_interval_us(msgid, interval_us, self.now)
             return ACCEPTED
         if c == CMD_GET_INTERVAL:
             msgid = _int(p[0])
-            interval = self.intervals.get(msgid)
-            us = -1 if interval is None else int(interval * 1e6)
             self._ack(c, ACCEPTED, cmd.src)
-            self.send(self.mav.message_interval_encode(msgid, us if msgid in self.intervals else 0))
+            self.send(self.mav.message_interval_encode(msgid, self.streams.interval_us(msgid)))
             return None
         if c in (CMD_REQUEST_MESSAGE, CMD_GET_HOME, CMD_REQUEST_CAPABILITIES):
             msgid = {CMD_GET_HOME: 242, CMD_REQUEST_CAPABILITIES: 148}.get(c, _int(p[0]))
             builder = telemetry.BUILDERS.get(msgid)
             if builder is None:
                 return UNSUPPORTED
+            msg = builder(self, self.now)
+            if msg is None:  # nothing to say yet (ArduPilot's home before its EKF origin)
+                return FAILED
             self._ack(c, ACCEPTED, cmd.src)
-            self.send(builder(self, self.now))
+            self.send(msg)
             return None
         return UNSUPPORTED
 
@@ -351,14 +385,17 @@ class EmulatedVehicle:
         if msg.coordinate_frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
             self.ap.say(WARNING, f"Setpoint frame {msg.coordinate_frame} unsupported")
             return
+        if self._killed_by_nan(msg, ("x", "y", "z")):
+            return
         tm = msg.type_mask
         yaw_now = self.ap.state.yaw
         pos_xy = pos_z = vel_xy = None
+        o = self.local_origin
         if msg.coordinate_frame == FRAME_LOCAL_NED:
             if not tm & (IGN_X | IGN_Y) and _finite(msg.x, msg.y):
-                pos_xy = np.array([msg.y, msg.x])
+                pos_xy = np.array([msg.y + o[0], msg.x + o[1]])
             if not tm & IGN_Z and _finite(msg.z):
-                pos_z = -float(msg.z)
+                pos_z = -float(msg.z) + float(o[2])
         if not tm & (IGN_VX | IGN_VY) and _finite(msg.vx, msg.vy):
             if msg.coordinate_frame == FRAME_BODY_NED:  # forward/right of the nose -> east/north
                 c, s = math.cos(yaw_now), math.sin(yaw_now)
@@ -371,6 +408,8 @@ class EmulatedVehicle:
     def _on_setpoint_global(self, msg: Any) -> None:
         if msg.coordinate_frame not in GLOBAL_FRAMES:
             self.ap.say(WARNING, f"Setpoint frame {msg.coordinate_frame} unsupported")
+            return
+        if self._killed_by_nan(msg, ("alt",)):
             return
         tm = msg.type_mask
         pos_xy = pos_z = vel_xy = None
@@ -387,6 +426,26 @@ class EmulatedVehicle:
             vel_xy = np.array([msg.vy, msg.vx])
         echo = {name: getattr(msg, name) for name in ECHO_GLOBAL}
         self._offer(self._goal(msg, pos_xy, pos_z, vel_xy), "global", echo)
+
+    def _killed_by_nan(self, msg: Any, position: tuple[str, ...]) -> bool:
+        """Whether a NaN in a field this GUIDED target uses killed the autopilot (ArduPilot 4.0; see abort).
+
+        ArduPilot reads a target only in GUIDED, drops one that uses acceleration unread, and ignores a group
+        of fields (position, velocity, yaw, yaw rate) when any of its type_mask bits is set."""
+        ap = self.ap
+        if not ap.flavour.nan_aborts or ap.mode not in (px4.Mode.OFFBOARD, px4.Mode.TAKEOFF):
+            return False
+        tm = msg.type_mask
+        if not tm & IGN_ACC:
+            return False
+        groups = ((IGN_X | IGN_Y | IGN_Z, position), (IGN_VX | IGN_VY | IGN_VZ, ("vx", "vy", "vz")),
+                  (IGN_YAW, ("yaw",)), (IGN_YAW_RATE, ("yaw_rate",)))
+        for bits, names in groups:
+            for name in names if not tm & bits else ():
+                if math.isnan(getattr(msg, name)):
+                    self.abort(f"NaN in {msg.get_type()} {name}")
+                    return True
+        return False
 
     @staticmethod
     def _goal(msg: Any, pos_xy: np.ndarray | None, pos_z: float | None, vel_xy: np.ndarray | None) -> Goal:

@@ -38,6 +38,7 @@ class ParamVehicle:
         self.flavour, self.values, self.refuse = flavour, dict(values), set(refuse)
         self.peer = Peer(sysid)
         self.sets: list[str] = []
+        self.reads: list[tuple[str]] = []  # every name asked for
 
     def _value_msg(self, name):
         value, kind = self.values[name]
@@ -50,6 +51,7 @@ class ParamVehicle:
             return
         name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
         name = name.split("\x00")[0]
+        self.reads.append((name,))
         if name not in self.values:
             return  # both autopilots stay silent for an unknown parameter
         if t == "PARAM_SET":
@@ -160,3 +162,44 @@ def test_a_bitmask_needs_its_bits_not_its_exact_value():
     fence_type = next(e for e in expected_params("ardupilot", POLICY, 120.0, 255) if e.name == "FENCE_TYPE")
     assert fence_type.matches(5.0) and fence_type.matches(7.0) and fence_type.matches(13.0)
     assert not fence_type.matches(4.0) and not fence_type.matches(3.0)
+
+
+@pytest.mark.unit
+def test_arducopter_before_4_1_has_no_timeouts_to_set_and_the_table_says_what_it_does_instead():
+    """4.0.7 and 3.5.7 have no FS_GCS_TIMEOUT nor GUID_TIMEOUT (not even asked for: eight tries of silence each),
+    and 3.5 no land on GCS loss and only RTL-or-land on a breach: the firmware's own behaviour is stated, and
+    firmware_limits decides -- never an opaque MISSING that no setting can pass."""
+    v40 = {e.name: e for e in expected_params("ardupilot", POLICY, 120.0, 255, (4, 0, 7))}
+    assert not v40["FS_GCS_TIMEOUT"].present and "fixed 5 s" in v40["FS_GCS_TIMEOUT"].limit
+    assert not v40["GUID_TIMEOUT"].present and v40["GUID_TIMEOUT"].limit is None  # hold: what 4.0 does anyway
+    assert v40["FS_GCS_ENABLE"].value == 5 and v40["FS_GCS_ENABLE"].limit is None  # land exists in 4.0
+    v35 = {e.name: e for e in expected_params("ardupilot", POLICY, 120.0, 255, (3, 5, 7))}
+    assert v35["FS_GCS_ENABLE"].value == 1 and "RTL" in v35["FS_GCS_ENABLE"].limit
+    assert v35["FENCE_ACTION"].value == 1 and v35["FENCE_ACTION"].limit
+    v45 = {e.name: e for e in expected_params("ardupilot", POLICY, 120.0, 255, (4, 5, 7))}
+    assert v45["FS_GCS_TIMEOUT"].present and v45["FS_GCS_TIMEOUT"].limit is None
+    assert v45["GUID_TIMEOUT"].present and v45["GUID_TIMEOUT"].value == POLICY.offboard_loss_timeout_s
+    land_after = Policy(on_offboard_loss="land")
+    v40_land = {e.name: e for e in expected_params("ardupilot", land_after, 120.0, 255, (4, 0, 7))}
+    assert "holds at the last one" in v40_land["GUID_TIMEOUT"].limit
+
+
+@pytest.mark.integration
+def test_a_firmware_limit_is_refused_by_default_and_flown_when_accepted():
+    async def body():
+        link, req = await _link()
+        values = {"FS_GCS_ENABLE": (0.0, 2), "SYSID_MYGCS": (255.0, 4), "FENCE_ENABLE": (0.0, 2),
+                  "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32), "FENCE_ACTION": (1.0, 2)}
+        veh = await ParamVehicle("ardupilot", values).open(link)
+        with closing_all(veh.peer, link):
+            exp = expected_params("ardupilot", POLICY, 120.0, 255, (4, 0, 7))
+            refused = await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2)
+            bad = [c.expected.name for c in refused if not c.ok]
+            assert bad == ["FS_GCS_TIMEOUT"], bad  # the rest fixed; GUID_TIMEOUT's built-in hold is the policy
+            assert "FIRMWARE LIMIT, refused" in format_table(1, refused)
+            assert not any(s[0] in ("FS_GCS_TIMEOUT", "GUID_TIMEOUT") for s in veh.reads)  # never asked for
+            accepted = await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2, accept_limits=True)
+            assert all(c.ok for c in accepted)
+            assert "FIRMWARE LIMIT, accepted: ArduCopter 4.0.7 has no FS_GCS_TIMEOUT" in format_table(1, accepted)
+
+    run(body())

@@ -281,3 +281,19 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
         assert report.fence == "verified" and "MISSION_COUNT" in asked
 
     over_udp(scenario)
+
+
+@pytest.mark.unit
+def test_the_legacy_fence_is_return_point_vertices_and_the_first_vertex_again():
+    """ArduCopter before 4.0 (AC_PolyFence_loader): point 0 inside the polygon, 1..N the vertices, N + 1 = 1;
+    what is compared after a read-back is what a float32 holds (FENCE_POINT carries floats)."""
+    from vehicles.fence_legacy import as_float32, items_of, points_of
+
+    fence = inclusion_fence(to_geodetic, 360.0, 360.0, 10.0)
+    centre = to_geodetic((180.0, 180.0, 0.0))[:2]
+    points = points_of(fence, centre)
+    assert len(points) == len(fence) + 2 and points[0] == centre and points[1] == points[-1]
+    back = items_of([(as_float32(a), as_float32(b)) for a, b in points])  # what the vehicle sends back
+    assert differences(items_of(points), back) == []
+    # float32 keeps a vertex within ~0.5 m (50 degE7) of the one uploaded
+    assert all(abs(a.x - b.x) < 50 and abs(a.y - b.y) < 50 for a, b in zip(fence, back, strict=True))

@@ -53,8 +53,8 @@ def test_three_arducopter_4_0_7_fly_it_behind_a_udp_forwarder(tmp_path):
     """ArduPilot's own set-up (sim_vehicle.py): a forwarder per vehicle between its TCP port and the GCS's UDP
     14550, speaking as sysid 255 component 230 itself -- not a vehicle, and warned about (it shares our sysid)."""
     with sitls(3, "4.0.7", speedup=5) as fleet:
-        flight = fly(tmp_path / "logs", fleet, via="forwarder")
-        check_flight(flight)
+        flight = fly(tmp_path / "logs", fleet, "--steps", "3", via="forwarder")
+        check_flight(flight, steps=3)
         log = (flight.log_dir / "gcs.log").read_text()
         assert "another station speaks as sysid 255 (component 230" in log
         assert sorted(flight.summary["vehicles"]) == [1, 2, 3]

@@ -371,8 +371,10 @@ class Fleet:
     def _home_position(self, v: VehicleState, m: Any) -> None:
         """Home is taken once the *next* GLOBAL_POSITION_INT has checked its altitude (:meth:`_check_home`):
         a position from before home was set (ArduCopter 3.5 reports relative_alt = alt until then) is no
-        measurement to judge it by."""
+        measurement to judge it by.  With no position at all yet, it is taken for now, and judged by the first."""
         v.home_pending = (m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, (m.x, m.y, m.z))
+        if v.alt_amsl is None:  # no position yet: taken for now, judged by the first one
+            v.home, v.home_local_ned = v.home_pending[:3], v.home_pending[3]
 
     def _check_home(self, v: VehicleState) -> None:
         lat, lon, alt, local = v.home_pending  # type: ignore[misc]
