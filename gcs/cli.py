@@ -34,6 +34,10 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=int, help="Monte Carlo runs (simulation.runs)")
     p.add_argument("--seed", type=int, help="base seed (simulation.seed)")
     p.add_argument("--workers", type=int, help="worker processes (simulation.workers)")
+    p.add_argument("--step-seconds", type=float, help="length of one step, the targets' motion per step "
+                   "(mission.step_seconds)")
+    p.add_argument("--vehicle-model", choices=["instant", "transit"], help="instant: every step step_seconds "
+                   "(the paper); transit: as long as the move takes at [vehicle_model]'s speeds (vehicle_model.kind)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.set_defaults(handler=cmd_simulate)
 
@@ -50,6 +54,8 @@ SIMULATE_OVERRIDES = {
     "runs": "simulation.runs",
     "seed": "simulation.seed",
     "workers": "simulation.workers",
+    "step_seconds": "mission.step_seconds",
+    "vehicle_model": "vehicle_model.kind",
 }
 
 
@@ -95,6 +101,7 @@ def format_summary(s: dict) -> str:
         f"  Upsilon  = {s['upsilon']:.1f} +- {s['upsilon_std']:.1f}   (A-metric {s['a_metric']:.4f})",
         f"  Psi      = {s['psi']:.1f} +- {s['psi_std']:.1f}",
         f"  cost e   = {s['cost']:.1f} +- {s['cost_std']:.1f}",
+        f"  a step lasts {s['mean_step_s']:.1f} s on average ({p['vehicle_model']})",
         "  observed target-steps by depth: "
         + ", ".join(f"d={d + 1}: {100 * x:.1f}%" for d, x in enumerate(s["depth_share"])),
     ]

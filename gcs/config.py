@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field
 
 from gcs.config_gcs import GcsConfig, column_pitch
+if TYPE_CHECKING:
+    from gcs.model.transit import TransitModel
 from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError, ConfigSection, SharedConfig, load_sections
 
 # The offline default, the paper's Section V (its 4096 m field puts the root at 2048 m: it cannot be flown under
@@ -37,12 +39,40 @@ class PlannerConfig(ConfigSection):
     alpha: float = Field(0.5, ge=0, le=1)
 
 
+class VehicleModelConfig(ConfigSection):
+    """``[vehicle_model]``: how long an offline step lasts (``gcs simulate``, ``gcs experiments``).
+
+    ``instant`` is the paper's: every step ``mission.step_seconds``, the MAVs at their new nodes at once.
+    ``transit``: a step lasts the lockstep move a real fleet flies (:mod:`gcs.model.transit`) at these
+    speeds, plus ``settle_s`` and ``overhead_s`` -- ArduCopter's defaults below; the overhead is what a
+    SITL flight measured beyond the phases (docs/open-world.md).
+    """
+
+    kind: Literal["instant", "transit"] = "instant"
+    horizontal_mps: float = Field(5.0, gt=0, le=50, description="guided speed across (ArduCopter WPNAV_SPEED)")
+    up_mps: float = Field(2.5, gt=0, le=20, description="climb rate (WPNAV_SPEED_UP)")
+    down_mps: float = Field(1.5, gt=0, le=20, description="descent rate (WPNAV_SPEED_DN)")
+    accel_mps2: float = Field(1.0, gt=0, le=20, description="acceleration (WPNAV_ACCEL)")
+    settle_s: float = Field(1.0, ge=0, le=600, description="dwell at the nodes before observing ([gcs] settle_s)")
+    overhead_s: float = Field(0.0, ge=0, le=600, description="per step beyond the phases: the approach to the "
+                              "waypoint, command latency")
+
+    def transit(self, layer_m: float) -> TransitModel | None:
+        from gcs.model.transit import TransitModel
+
+        if self.kind == "instant":
+            return None
+        return TransitModel(self.horizontal_mps, self.up_mps, self.down_mps, self.accel_mps2, self.settle_s,
+                            self.overhead_s, layer_m)
+
+
 class Config(SharedConfig):
     """The ground station's view of a mission file; every section has the paper's Section V defaults."""
 
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig()
     gcs: GcsConfig = GcsConfig()
+    vehicle_model: VehicleModelConfig = VehicleModelConfig()
 
 
 def load_config(

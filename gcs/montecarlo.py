@@ -82,6 +82,7 @@ class Summary:
             "cost": float(np.mean(r.cost)),
             "cost_std": std(r.cost),
             "depth_share": [float(x) for x in share],
+            "mean_step_s": float(np.mean(r.mean_step_s)),
             "parameters": {
                 "mavs": s.mavs,
                 "targets": b,
@@ -99,5 +100,6 @@ class Summary:
                 "target_process_noise": s.targets.process_noise,
                 "tracker_process_noise": s.tracker.process_noise,
                 "step_seconds": s.dt,
+                "vehicle_model": "instant" if s.transit is None else "transit",
             },
         }

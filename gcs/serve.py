@@ -505,6 +505,11 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         if forwarder is not None:
             outcome.summary["forward"] = forwarder.report()
         outcome.summary["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
+        outcome.summary["detection_sources"] = {  # per vehicle and component: detections, and the links it spoke on
+            str(v.sysid): {str(c): {"detections": n, "links": [r["link"] for r in link.routes_of(v.sysid)
+                                                               if c in r["components"]]}
+                           for c, n in sorted(v.detection_sources.items())}
+            for v in fleet.vehicles.values() if v.detection_sources}
         (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
                                                           **outcome.summary}, indent=2, default=str))
         return outcome

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.model.fused import StepConstants, step_runs
+from gcs.model.fused import StepConstants, move_runs, step_runs
 from gcs.model.metrics import MetricsAccumulator
 from gcs.model.planners import make_planner
 from gcs.model.spec import GUESSES, MissionSpec, plan_step, start_nodes
@@ -49,6 +49,7 @@ class BatchResult:
     cost: np.ndarray
     depth_counts: np.ndarray  # (R, eps)
     g_trace: np.ndarray  # (R, steps) or (R, 0)
+    mean_step_s: np.ndarray  # (R,) the mean length of a step (mission.step_seconds, or the transit model's)
 
     @staticmethod
     def concat(parts: Sequence[BatchResult]) -> BatchResult:
@@ -184,6 +185,8 @@ def run_batch(
     best_depth = np.zeros((r, b), dtype=np.int64)
     buffers = BlockDraws.allocate(r, spec, min(BLOCK, spec.steps))
     world = WorldNoise.allocate(r, spec)
+    elapsed: np.ndarray | None = None  # (R,) seconds since the last observation, under a transit model
+    step_seconds_sum = np.zeros(r)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
         if t_block != buffers.steps:  # a shorter last block
@@ -195,13 +198,18 @@ def run_batch(
             step_runs(
                 constants, targets, nodes, tracker.mean, tracker.cov, tracker.seen, block_start + t > 0,
                 draws, t, metrics.upsilon, metrics.psi, metrics.cost, metrics.depth_counts, best_depth,
-                beliefs, leaves,
+                beliefs, leaves, elapsed=elapsed, move=spec.transit is None,
             )
             metrics.count_step(best_depth)
-            nodes = plan_step(
+            planned = plan_step(
                 planner, tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, draws["planner"][t],
                 spec.dt, belief_leaves=(leaves[0], leaves[1]),
             )
+            if spec.transit is not None:  # the time this move takes passes before the next observation
+                elapsed = spec.transit.step_seconds(tree, nodes, planned)
+                move_runs(constants, targets, draws, t, elapsed, spec.targets.process_noise)
+                step_seconds_sum += elapsed
+            nodes = planned
         if progress is not None:
             progress(t_block * r)
     return BatchResult(
@@ -212,4 +220,5 @@ def run_batch(
         cost=metrics.cost,
         depth_counts=metrics.depth_counts,
         g_trace=metrics.g_trace(),
+        mean_step_s=step_seconds_sum / spec.steps if spec.transit is not None else np.full(r, spec.dt),
     )

@@ -217,6 +217,7 @@ def fake(
         cost=np.asarray(cost if cost is not None else [0.0] * n, float),
         depth_counts=counts,
         g_trace=trace if trace is not None else np.zeros((n, 0)),
+        mean_step_s=np.ones(n),
     )
     return SettingOutcome(point, spec, result)
 

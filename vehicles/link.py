@@ -482,7 +482,7 @@ class MavLink:
         if peer is None or not self._wires:
             self.stats.tx_no_address += 1
             return False
-        route = peer.best(self.clock(), self.route_timeout_s)
+        route = peer.best(self.clock(), self.route_timeout_s, getattr(msg, "target_component", 0))
         self._write(self.encode(msg), route.link, route.address)
         return True
 
@@ -569,7 +569,8 @@ class MavLink:
         now = self.clock()
         best = peer.best(now, self.route_timeout_s)
         return [{"link": r.link, "live": now - r.last_heard <= self.route_timeout_s, "best": r is best,
-                 "loss": round(r.loss, 3), "last_heard_s": round(now - r.last_heard, 3)} for r in peer.routes.values()]
+                 "loss": round(r.loss, 3), "last_heard_s": round(now - r.last_heard, 3),
+                 "components": sorted(r.components)} for r in peer.routes.values()]
 
     # ------------------------------------------------------------- heartbeat
     def heartbeat_message(self) -> Any:

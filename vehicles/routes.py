@@ -23,9 +23,11 @@ class Route:
     lost: float = 0.0  # sequence gaps, exponentially forgotten (per about 200 frames)
     last_seq: dict[int, int] = field(default_factory=dict)  # compid -> last sequence number
     silent: bool = False  # reported silent (and not heard since)
+    components: dict[int, float] = field(default_factory=dict)  # compid -> when it was last heard here
 
     def heard(self, seq: int, compid: int, now: float) -> None:
         self.last_heard = now
+        self.components[compid] = now
         last = self.last_seq.get(compid)
         gap = 0 if last is None else (seq - last - 1) % 256
         self.last_seq[compid] = seq
@@ -59,11 +61,20 @@ class Peer:
     def last_heard(self) -> float:
         return max(r.last_heard for r in self.routes.values())
 
-    def best(self, now: float, timeout_s: float) -> Route:
-        """The live route with the fewest recent losses (then the freshest); the freshest if none is live."""
-        live = [r for r in self.routes.values() if now - r.last_heard <= timeout_s]
+    def best(self, now: float, timeout_s: float, compid: int = 0) -> Route:
+        """The live route with the fewest recent losses (then the freshest); the freshest if none is live.
+
+        With ``compid`` (a message's target component) only routes on which that component is heard count,
+        when there are any: a vehicle whose camera speaks over another link than its autopilot (a companion
+        computer's UDP beside the autopilot's TCP) gets its commands where its autopilot listens."""
+        routes = list(self.routes.values())
+        if compid:
+            carrying = [r for r in routes if compid in r.components]
+            if carrying:
+                routes = carrying
+        live = [r for r in routes if now - r.last_heard <= timeout_s]
         if not live:
-            return max(self.routes.values(), key=lambda r: r.last_heard)
+            return max(routes, key=lambda r: r.components.get(compid, r.last_heard) if compid else r.last_heard)
         return min(live, key=lambda r: (round(r.loss, 2), -r.last_heard))
 
     def live(self, now: float, timeout_s: float) -> list[Route]:

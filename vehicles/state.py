@@ -122,6 +122,7 @@ class VehicleState:
     autopilot_compid: int | None = None
     components: dict[int, Component] = field(default_factory=dict)  # every component heard, autopilot too
     ignored_from_components: int = 0  # telemetry from non-autopilot components, not used
+    detection_sources: dict[int, int] = field(default_factory=dict)  # compid -> TARGET_RELATIVE received
     capabilities: int = 0  # AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits)
     flight_sw_version: int = 0
     flavour_setting: str = "auto"  # [gcs] flavour(s) for this sysid
@@ -241,6 +242,7 @@ class Fleet:
         if compid != v.autopilot_compid:
             # A camera, gimbal or companion computer: tracked in v.components, never the vehicle's state.
             if mtype == "TARGET_RELATIVE":
+                self._detection_source(v, compid)
                 for h in self.detection_handlers:
                     h(sysid, msg)
             elif mtype == "STATUSTEXT":
@@ -267,8 +269,18 @@ class Fleet:
         if handler is not None:
             handler(v, msg)
         elif mtype == "TARGET_RELATIVE":
+            self._detection_source(v, compid)
             for h in self.detection_handlers:
                 h(sysid, msg)
+
+    def _detection_source(self, v: VehicleState, compid: int) -> None:
+        """Count where a vehicle's detections come from (its autopilot, or a camera or companion computer)."""
+        if compid not in v.detection_sources:
+            comp = v.components.get(compid)
+            log.info("sysid %d: detections from component %d (%s)", v.sysid, compid,
+                     "its autopilot" if compid == v.autopilot_compid else
+                     f"MAV_TYPE {comp.type if comp is not None else 'unknown'}, not the autopilot")
+        v.detection_sources[compid] = v.detection_sources.get(compid, 0) + 1
 
     def _component(self, v: VehicleState, msg: Any, compid: int, now: float) -> Component:
         """Count the packet against its own component (MAVLink sequence numbers are per component)."""

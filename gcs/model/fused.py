@@ -101,6 +101,8 @@ def step_runs(
     best_depth: np.ndarray,
     beliefs: np.ndarray,
     leaves: np.ndarray,
+    elapsed: np.ndarray | None = None,
+    move: bool = True,
 ) -> None:
     """Step ``t`` of a randomness block for every run, in place (see the module docstring).
 
@@ -112,17 +114,36 @@ def step_runs(
     ``mean``/``cov``/``seen``; writes the believed positions (R, B, 2), their leaf columns and rows
     ``leaves`` (2, R, B) and the targets' best depths (R, B); finally moves ``targets`` to the next
     step.
+
+    ``elapsed`` (R,), the seconds since each run's previous observation (a real-vehicle step model,
+    :mod:`gcs.model.transit`), makes the prediction span that time, with Q-bar scaled by it as the live
+    mission scales it; ``move=False`` leaves the targets where they are, for :func:`move_runs` to move
+    them once the plan says how long the next step takes.
     """
     fp = "fp_occurs" in draws
+    runs = targets.shape[0]
+    if elapsed is None:
+        tdt, tq = np.full(runs, c.track_dt), np.full(runs, c.track_q)
+    else:
+        tdt, tq = elapsed, c.track_q * elapsed / c.track_dt
     _step(
         c.eps, c.length, c.width, c.bounds, c.node_depth, c.resolution,
         c.noise_sd, draws.get("noise", _NONE4), c.p_detect, draws.get("miss", _NONE3),
         c.fp_rate if fp else 0.0, draws["fp_occurs"] if fp else _NONE3,
         draws["fp_target"] if fp else _NONE3, draws["fp_where"] if fp else _NONE4,
-        mean, cov, seen, predict, c.track_dt, c.track_q, c.track_u, c.track_p0, c.track_v0,
-        draws["guesses"], c.world_sd, c.dt, draws["world"], t, int(draws.get("world_step", 0)) + t,
-        targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
+        mean, cov, seen, predict, tdt, tq, c.track_u, c.track_p0, c.track_v0,
+        draws["guesses"], np.full(runs, c.world_sd), np.full(runs, c.dt), move, draws["world"], t,
+        int(draws.get("world_step", 0)) + t, targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs,
+        leaves,
     )
+
+
+def move_runs(c: StepConstants, targets: np.ndarray, draws: dict[str, np.ndarray], t: int, dt: np.ndarray,
+              world_q: float) -> None:
+    """Move every run's targets by its own ``dt`` (R,) seconds (Eq. 2, noise ~ N(0, q dt)), with step ``t``'s
+    normals: the move :func:`step_runs` makes itself when every step lasts ``c.dt``."""
+    _move(c.length, c.width, np.sqrt(world_q * dt), dt, draws["world"], int(draws.get("world_step", 0)) + t,
+          targets)
 
 
 @numba.njit(cache=True, inline="always")
@@ -153,13 +174,34 @@ def reflect_scalar(p, v, size):  # pragma: no cover - compiled
     return p, v
 
 
+@numba.njit(cache=True, inline="always")
+def move_target(targets, world, r, tw, j, world_sd, dt, length, width):  # pragma: no cover - compiled
+    """Target j of run r: Phi x + sqrt(q dt) noise, reflected at the border (``world.step_states``)."""
+    x, vx, y, vy = targets[r, j, 0], targets[r, j, 1], targets[r, j, 2], targets[r, j, 3]
+    px = x + world_sd * world[r, tw, j, 0]
+    nvx = vx + world_sd * world[r, tw, j, 1]
+    py = y + world_sd * world[r, tw, j, 2]
+    nvy = vy + world_sd * world[r, tw, j, 3]
+    px += dt * vx
+    py += dt * vy
+    targets[r, j, 0], targets[r, j, 1] = reflect_scalar(px, nvx, length)
+    targets[r, j, 2], targets[r, j, 3] = reflect_scalar(py, nvy, width)
+
+
+@numba.njit(cache=True)
+def _move(length, width, world_sd_r, dt_r, world, tw, targets):  # pragma: no cover - compiled
+    for r in range(targets.shape[0]):
+        for j in range(targets.shape[1]):
+            move_target(targets, world, r, tw, j, world_sd_r[r], dt_r[r], length, width)
+
+
 @numba.njit(cache=True)
 def _step(  # pragma: no cover - compiled
     eps, length, width, bounds, node_depth, resolution,
     noise_sd, noise, p_detect, miss,
     fp_rate, fp_occurs, fp_target, fp_where,
-    mean, cov, seen, predict, tdt, tq, u, p0, v0,
-    guesses, world_sd, dt, world, t, tw,
+    mean, cov, seen, predict, tdt_r, tq_r, u, p0, v0,
+    guesses, world_sd_r, dt_r, move, world, t, tw,
     targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
 ):
     """Per run: one loop over the targets (observe, score, detect, predict, fuse, believe, move),
@@ -182,6 +224,7 @@ def _step(  # pragma: no cover - compiled
     m_pp = m_pv = m_vv = np.nan  # NaN equals nothing: the first measurement computes the gain
     kp = kv = n_pp = n_pv = n_vv = 0.0
     for r in range(runs):
+        tdt, tq, world_sd, dt = tdt_r[r], tq_r[r], world_sd_r[r], dt_r[r]
         mav_cost = 0.0
         for i in range(a):
             occ[nodes[r, i]] += 1
@@ -293,16 +336,8 @@ def _step(  # pragma: no cover - compiled
                             break
                 beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
                 leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
-                # -- move the true target (Eq. 2): Phi x + sqrt(q dt) noise, reflected
-                vx, vy = targets[r, j, 1], targets[r, j, 3]
-                px = x + world_sd * world[r, tw, j, 0]
-                nvx = vx + world_sd * world[r, tw, j, 1]
-                py = y + world_sd * world[r, tw, j, 2]
-                nvy = vy + world_sd * world[r, tw, j, 3]
-                px += dt * vx
-                py += dt * vy
-                targets[r, j, 0], targets[r, j, 1] = reflect_scalar(px, nvx, length)
-                targets[r, j, 2], targets[r, j, 3] = reflect_scalar(py, nvy, width)
+                if move:  # -- move the true target (Eq. 2)
+                    move_target(targets, world, r, tw, j, world_sd, dt, length, width)
             elif hit:
                 bx, by = mean[r, j, 0], mean[r, j, 2]
                 beliefs[r, j, 0], beliefs[r, j, 1] = bx, by

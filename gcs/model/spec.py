@@ -15,6 +15,7 @@ import numpy as np
 from gcs.config import Config
 from gcs.model.planners import Planner, PlanningState
 from gcs.model.tracker import TrackerModel
+from gcs.model.transit import TransitModel
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.sensor import SensorModel
 from vehicles.core.world import TargetModel
@@ -48,6 +49,7 @@ class MissionSpec:
     start: str
     dt: float
     seed: int
+    transit: TransitModel | None = None  # a real-vehicle step ([vehicle_model] kind = "transit"); None: dt each
 
     @staticmethod
     def from_config(cfg: Config) -> MissionSpec:
@@ -63,6 +65,7 @@ class MissionSpec:
             start=cfg.mission.start,
             dt=cfg.mission.step_seconds,
             seed=cfg.simulation.seed,
+            transit=cfg.vehicle_model.transit(cfg.gcs.vertical_spacing_m),
         )
 
 

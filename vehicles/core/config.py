@@ -37,7 +37,7 @@ LIVE_DEFAULT_CONFIG = Path(__file__).resolve().parent / "live.toml"
 # list against the two programs' root models.
 FILE_SECTIONS = frozenset({
     "region", "camera", "tree", "targets", "sensor", "mission", "simulation", "origin",  # shared (here)
-    "tracker", "planner", "gcs",  # the ground station's (gcs.config)
+    "tracker", "planner", "gcs", "vehicle_model",  # the ground station's (gcs.config)
     "emulator",  # the emulator's (sim_vehicles.config)
 })
 
