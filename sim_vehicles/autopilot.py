@@ -134,7 +134,7 @@ class Autopilot:
 
     @property
     def in_failsafe(self) -> bool:
-        """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL while armed)."""
+        """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL: PX4 while armed, ArduPilot always)."""
         return self.datalink_lost or self.battery_warned > 0
 
     @property

@@ -217,7 +217,7 @@ ARDUPILOT = EmulatedFlavour(
     offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
     bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
-    settings=AC_SETTINGS, stream_groups=AC_STREAM_GROUPS, nan_aborts=False, set_mode_acked=True,
+    settings=AC_SETTINGS, stream_groups=AC_STREAM_GROUPS, nan_aborts=True, set_mode_acked=True,
     refused_mode=MAV_RESULT_UNSUPPORTED, refusal=MAV_RESULT_FAILED, waits_for_gps=True, auto_disarm=True,
     status_from_land_detector=True, local_origin_at_home=True, failsafe_latches=False,
 )

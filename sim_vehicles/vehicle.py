@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import px4, telemetry
-from sim_vehicles.streams import Schedule
 from sim_vehicles.autopilot import (
     ACCEPTED,
     DENIED,
@@ -39,6 +38,7 @@ from sim_vehicles.camera import Detection
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.link import VehicleLink
 from sim_vehicles.mission_store import MissionStore
+from sim_vehicles.streams import Schedule
 from vehicles.fence import Polygon
 from vehicles.geodesy import Origin, global_to_local, local_to_global
 from vehicles.hostport import Address
@@ -212,7 +212,7 @@ class EmulatedVehicle:
             self.statustext(severity, text)
 
     def send_detections(self, detections: list[Detection], now: float) -> None:
-        """One camera frame: a TARGET_RELATIVE per detection, in the fleet's local NED frame."""
+        """One camera frame: a TARGET_RELATIVE per detection, in the vehicle's local NED frame."""
         usec = self.unix_usec(now)
         east0, north0 = float(self.local_origin[0]), float(self.local_origin[1])
         for det in detections:

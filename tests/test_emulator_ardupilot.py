@@ -24,11 +24,12 @@ NAN = math.nan
 SPEEDUP = 5.0
 TAKEOFF, LAND, RTL, DO_SET_MODE = 22, 21, 20, 176
 ARM_DISARM, GET_HOME, GET_INTERVAL, SET_INTERVAL, REQUEST_MESSAGE = 400, 410, 510, 511, 512
-GUIDED, LOITER, RTL_MODE = 4, 5, 6
+GUIDED, LOITER, RTL_MODE, LAND_MODE = 4, 5, 6, 9
 ACCEPTED, UNSUPPORTED, FAILED = 0, 3, 4
 STANDBY, ACTIVE, CRITICAL = 3, 4, 5
 POSITION, EXTENDED_STATUS, EXTRA1, EXTRA3, ALL = 6, 2, 10, 12, 0
 ARMED = 128
+ON_GROUND, IN_AIR = 1, 2  # MAV_LANDED_STATE
 POSITION_ONLY = 0x0FF8  # type_mask: velocity, acceleration, yaw and yaw rate ignored
 FRAME_LOCAL_NED, FRAME_GLOBAL_RELATIVE_ALT_INT = 1, 6
 BOOT_ONLY = {"HEARTBEAT", "STATUSTEXT"}
@@ -52,10 +53,6 @@ def ask(client: MavClient, sysid: int, stream: int, hz: int, start: int = 1) -> 
     assert client.command(sysid, GET_INTERVAL, 0) == ACCEPTED
 
 
-def types_after(client: MavClient, sysid: int, mark: int) -> set[str]:
-    return {m.get_type() for n, m in client.inbox if n > mark and m.get_srcSystem() == sysid}
-
-
 def quiet(client: MavClient, sysid: int, seconds: float, what: str, bad) -> None:
     """A quiet window: no message of ``sysid`` received after now satisfies ``bad``."""
     mark = client.mark()
@@ -71,7 +68,8 @@ def set_mode_message(client: MavClient, sysid: int, base: int, custom: int) -> i
     """The SET_MODE message; ArduPilot's answer is a COMMAND_ACK for command 11."""
     mark = client.mark()
     client.send(sysid, client.mav.set_mode_encode(sysid, base, custom))
-    return int(client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == 11, after=mark, timeout=10).result)
+    ack = client.wait("COMMAND_ACK", sysid, pred=lambda m: m.command == 11, after=mark, timeout=10)
+    return int(ack.result)
 
 
 def param(client: MavClient, sysid: int, name: str, value: float | None = None) -> float:
@@ -81,7 +79,8 @@ def param(client: MavClient, sysid: int, name: str, value: float | None = None) 
         client.send(sysid, client.mav.param_request_read_encode(sysid, 1, name.encode(), -1))
     else:
         client.send(sysid, client.mav.param_set_encode(sysid, 1, name.encode(), value, 9))
-    return client.wait("PARAM_VALUE", sysid, pred=lambda m: m.param_id == name, after=mark, timeout=10).param_value
+    return client.wait("PARAM_VALUE", sysid, pred=lambda m: m.param_id == name, after=mark,
+                       timeout=10).param_value
 
 
 def boot_s(client: MavClient, sysid: int, after: int = 0) -> float:
@@ -90,10 +89,18 @@ def boot_s(client: MavClient, sysid: int, after: int = 0) -> float:
 
 
 def heartbeat(client: MavClient, sysid: int, pred, what: str, timeout: float = 30.0):
+    """The next HEARTBEAT of ``sysid`` that satisfies ``pred``; the failure names ``what`` and the last one."""
     try:
         return client.wait("HEARTBEAT", sysid, pred=pred, after=client.mark(), timeout=timeout)
     except TimeoutError as exc:
-        raise AssertionError(f"sysid {sysid}: no HEARTBEAT with {what}: last {client.last('HEARTBEAT', sysid)}") from exc
+        last = client.last("HEARTBEAT", sysid)
+        raise AssertionError(f"sysid {sysid}: no HEARTBEAT with {what} within {timeout} s: last {last}") from exc
+
+
+def positions(client: MavClient, sysid: int, after: int) -> list:
+    """The GLOBAL_POSITION_INTs of ``sysid`` received after inbox entry ``after``."""
+    return [m for n, m in client.inbox if n > after and m.get_type() == "GLOBAL_POSITION_INT"
+            and m.get_srcSystem() == sysid]
 
 
 def guided_and_armed(client: MavClient, sysid: int) -> None:
@@ -103,17 +110,30 @@ def guided_and_armed(client: MavClient, sysid: int) -> None:
 
 
 def take_off(client: MavClient, sysid: int, altitude: float) -> None:
-    """NAV_TAKEOFF reads only param 7 (m above home): NaN in the others it ignores (5 and 6 it must not see)."""
+    """NAV_TAKEOFF reads only param 7 (m above home): NaN in the others it ignores (5 and 6 it must not see).
+
+    Done when EXTENDED_SYS_STATE says IN_AIR: a target sent while it still says TAKEOFF is not flown."""
+    assert client.command(sysid, SET_INTERVAL, 245, 50_000) == ACCEPTED
+    mark = client.mark()
     assert client.command(sysid, TAKEOFF, NAN, NAN, 0, NAN, 0, 0, altitude) == ACCEPTED
-    client.wait("GLOBAL_POSITION_INT", sysid, pred=lambda m: m.relative_alt > (altitude - 0.3) * 1000, timeout=60)
+    client.wait("EXTENDED_SYS_STATE", sysid, pred=lambda m: m.landed_state == IN_AIR, after=mark, timeout=60)
+
+
+def command_at(client: MavClient, sysid: int, command: int, *params: float) -> tuple[int, int]:
+    """COMMAND_LONG; its result and where its COMMAND_ACK is in the inbox."""
+    client.command(sysid, command, *params)
+    n, ack = next((n, m) for n, m in reversed(client.inbox)
+                  if m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == sysid and m.command == command)
+    return int(ack.result), n
 
 
 # ------------------------------------------------------------------ 1. streams on request
 def test_nothing_streams_but_heartbeat_until_a_ground_station_asks(ardupilot):
     client, s = ardupilot, 1
     quiet(client, s, 1.5, "telemetry nobody asked for", lambda m: m.get_type() not in BOOT_ONLY)
-    groups = {POSITION: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"}, EXTENDED_STATUS: {"SYS_STATUS", "GPS_RAW_INT"},
-              EXTRA3: {"BATTERY_STATUS", "SYSTEM_TIME"}, EXTRA1: {"ATTITUDE"}}
+    groups = {POSITION: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"},
+              EXTENDED_STATUS: {"SYS_STATUS", "GPS_RAW_INT"}, EXTRA3: {"BATTERY_STATUS", "SYSTEM_TIME"},
+              EXTRA1: {"ATTITUDE"}}
     asked: set[str] = set()
     for stream, types in groups.items():
         mark = client.mark()
@@ -127,21 +147,23 @@ def test_nothing_streams_but_heartbeat_until_a_ground_station_asks(ardupilot):
     mark = client.mark()
     ask(client, s, ALL, 10)
     client.wait("VFR_HUD", s, after=mark, timeout=10)
-    quiet(client, s, 1.0, "a message of no stream group", lambda m: m.get_type() in ("EXTENDED_SYS_STATE", "HOME_POSITION"))
+    quiet(client, s, 1.0, "a message of no stream group",
+          lambda m: m.get_type() in ("EXTENDED_SYS_STATE", "HOME_POSITION"))
     assert client.command(s, SET_INTERVAL, 245, 100_000) == ACCEPTED  # EXTENDED_SYS_STATE at 10 Hz, by itself
-    assert client.wait("EXTENDED_SYS_STATE", s, after=client.mark(), timeout=10).landed_state == 1  # ON_GROUND
+    assert client.wait("EXTENDED_SYS_STATE", s, after=client.mark(), timeout=10).landed_state == ON_GROUND
     # rate 0 stops one group; start_stop 0 all of them; what SET_MESSAGE_INTERVAL asked for goes on
     ask(client, s, POSITION, 0)
     quiet(client, s, 1.0, "positions after their group stopped", lambda m: m.get_type() == "GLOBAL_POSITION_INT")
     client.wait("SYS_STATUS", s, after=client.mark(), timeout=10)
     ask(client, s, ALL, 10, start=0)
-    quiet(client, s, 1.0, "a group's message after all stopped", lambda m: m.get_type() in ("SYS_STATUS", "ATTITUDE"))
+    quiet(client, s, 1.0, "a group's message after all stopped",
+          lambda m: m.get_type() in ("SYS_STATUS", "ATTITUDE"))
     client.wait("EXTENDED_SYS_STATE", s, after=client.mark(), timeout=10)
 
 
 def test_home_position_once_when_set_on_request_and_at_the_local_origin(ardupilot):
     client, s = ardupilot, 2
-    assert client.seen.get((s, "HOME_POSITION")) == 1  # sent once, when home was set at boot, and never streamed
+    assert client.seen.get((s, "HOME_POSITION")) == 1  # sent once, when home was set at boot; never streamed
     ask(client, s, POSITION, 10)
     here = client.wait("GLOBAL_POSITION_INT", s, after=client.mark(), timeout=10)
     local = client.wait("LOCAL_POSITION_NED", s, after=client.mark(), timeout=10)
@@ -173,9 +195,8 @@ def test_no_arming_position_or_home_before_the_ekf_uses_the_gps(tmp_path):
     client, s, prearm, speedup = MavClient(), 1, 90.0, 10.0
     cfg = emulator_config(tmp_path, {**AGILE, "prearm_seconds": prearm})
 
-    def at(n: int) -> float:  # the vehicle's clock when inbox entry n came (the next position's)
-        return next(m.time_boot_ms for k, m in client.inbox
-                    if k > n and m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == s) / 1000.0
+    def at(n: int) -> float:  # the vehicle's clock when inbox entry n came: the next position's
+        return boot_s(client, s, n)
 
     try:
         with flying(tmp_path, client, cfg, speedup, 1, "--autopilot", "ardupilot"):
@@ -188,9 +209,10 @@ def test_no_arming_position_or_home_before_the_ekf_uses_the_gps(tmp_path):
             assert client.command(s, DO_SET_MODE, 1, GUIDED) == ACCEPTED  # any mode, disarmed
             mark = client.mark()
             assert client.command(s, ARM_DISARM, 1) == FAILED
-            text = client.wait("STATUSTEXT", s, pred=lambda m: m.text.startswith("PreArm"), after=mark, timeout=10)
+            text = client.wait("STATUSTEXT", s, pred=lambda m: m.text.startswith("PreArm"), after=mark,
+                               timeout=10)
             assert (text.severity, text.text) == (2, "PreArm: Need 3D Fix")
-            # the EKF origin at a third: home set, HOME_POSITION sent once by itself, positions real from then on
+            # the EKF origin at a third: home is set, HOME_POSITION sent once by itself, positions real
             home = client.wait("HOME_POSITION", s, timeout=60)
             n = next(k for k, m in reversed(client.inbox) if m is home)
             assert at(n) == pytest.approx(prearm / 3, abs=0.2)
@@ -217,8 +239,10 @@ def test_armed_on_the_ground_it_disarms_itself_after_disarm_delay(ardupilot):
     assert param(client, s, "DISARM_DELAY") == 10.0
     for delay in (10.0, 4.0):
         assert param(client, s, "DISARM_DELAY", delay) == delay
-        guided_and_armed(client, s)
-        armed_at = boot_s(client, s, client.mark())
+        assert client.command(s, DO_SET_MODE, 1, GUIDED) == ACCEPTED
+        result, n = command_at(client, s, ARM_DISARM, 1)
+        assert result == ACCEPTED
+        armed_at = boot_s(client, s, n)
         said = client.wait("STATUSTEXT", s, pred=lambda m: m.text == "Disarming motors", after=client.mark(),
                            timeout=60)
         n = next(n for n, m in reversed(client.inbox) if m is said)
@@ -226,8 +250,8 @@ def test_armed_on_the_ground_it_disarms_itself_after_disarm_delay(ardupilot):
         heartbeat(client, s, lambda m: not m.base_mode & ARMED, "disarmed")
     assert param(client, s, "DISARM_DELAY", 0.0) == 0.0  # 0: never
     guided_and_armed(client, s)
-    quiet(client, s, 12.0 / SPEEDUP, "an auto-disarm with DISARM_DELAY 0", lambda m: m.get_type() == "STATUSTEXT"
-          and m.text == "Disarming motors")
+    quiet(client, s, 12.0 / SPEEDUP, "an auto-disarm with DISARM_DELAY 0",
+          lambda m: m.get_type() == "STATUSTEXT" and m.text == "Disarming motors")
     assert client.command(s, ARM_DISARM, 0) == ACCEPTED
 
 
@@ -248,8 +272,9 @@ def test_system_status_follows_the_land_detector_and_a_failsafe(ardupilot):
 # ------------------------------------------------------------------ 7. speeds
 def test_wpnav_speeds_are_the_configs_in_cm_per_s_and_param_set_changes_them(ardupilot):
     client, s = ardupilot, 6
-    expected = {"WPNAV_SPEED": 1500.0, "WPNAV_SPEED_UP": 1000.0, "WPNAV_SPEED_DN": 1000.0, "WPNAV_ACCEL": 800.0,
-                "WPNAV_ACCEL_Z": 800.0, "LAND_SPEED": 70.0}  # AGILE's m/s x 100; land_speed's default 0.7 m/s
+    expected = {"WPNAV_SPEED": 1500.0, "WPNAV_SPEED_UP": 1000.0, "WPNAV_SPEED_DN": 1000.0,
+                "WPNAV_ACCEL": 800.0, "WPNAV_ACCEL_Z": 800.0,
+                "LAND_SPEED": 70.0}  # AGILE's m/s x 100; land_speed's default 0.7 m/s
     assert {name: param(client, s, name) for name in expected} == expected
     mark = client.mark()
     client.send(s, client.mav.param_request_read_encode(s, 1, b"MPC_XY_VEL_MAX", -1))
@@ -261,25 +286,24 @@ def test_wpnav_speeds_are_the_configs_in_cm_per_s_and_param_set_changes_them(ard
     guided_and_armed(client, s)
     mark = client.mark()
     take_off(client, s, 15.0)
-    climb = [-m.vz for n, m in client.inbox if n > mark and m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == s]
+    climb = [-m.vz for m in positions(client, s, mark)]
     assert max(climb) == pytest.approx(200, abs=5)  # cm/s: WPNAV_SPEED_UP
     # a position target 60 m north, sent once (ArduPilot flies it without a stream), at WPNAV_SPEED
     start = client.latest("GLOBAL_POSITION_INT", s)
     mark = client.mark()
     client.send(s, client.mav.set_position_target_global_int_encode(
-        0, s, 1, FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY, start.lat + 5400, start.lon, 15.0, 0, 0, 0, 0, 0, 0, 0, 0))
-    client.wait("GLOBAL_POSITION_INT", s, pred=lambda m: m.lat > start.lat + 5350 and abs(m.vx) < 20, after=mark,
-                timeout=60)
-    across = [math.hypot(m.vx, m.vy) for n, m in client.inbox
-              if n > mark and m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == s]
+        0, s, 1, FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY, start.lat + 5400, start.lon, 15.0,
+        0, 0, 0, 0, 0, 0, 0, 0))
+    client.wait("GLOBAL_POSITION_INT", s, pred=lambda m: m.lat > start.lat + 5350 and abs(m.vx) < 20,
+                after=mark, timeout=60)
+    across = [math.hypot(m.vx, m.vy) for m in positions(client, s, mark)]
     assert max(across) == pytest.approx(300, abs=8)  # cm/s: WPNAV_SPEED
     # 8. NAV_LAND reads no parameter (NaN in all it ignores): down where it is, WPNAV_SPEED_DN then LAND_SPEED
     here = client.latest("GLOBAL_POSITION_INT", s)
     mark = client.mark()
     assert client.command(s, LAND, NAN, NAN, NAN, NAN, 0, 0, NAN) == ACCEPTED
     touch = client.wait("GLOBAL_POSITION_INT", s, pred=lambda m: m.relative_alt <= 50, after=mark, timeout=60)
-    down = [(m.relative_alt, m.vz) for n, m in client.inbox
-            if n > mark and m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == s]
+    down = [(m.relative_alt, m.vz) for m in positions(client, s, mark)]
     assert max(vz for alt, vz in down if alt > 11_000) == pytest.approx(300, abs=8)
     assert max(vz for alt, vz in down if 1000 < alt < 9000) == pytest.approx(150, abs=8)
     assert abs(touch.lat - here.lat) < 50 and abs(touch.lon - here.lon) < 50  # 0.5 m: where it was
@@ -288,7 +312,7 @@ def test_wpnav_speeds_are_the_configs_in_cm_per_s_and_param_set_changes_them(ard
     n = next(n for n, m in reversed(client.inbox) if m is said)
     assert boot_s(client, s, n) - touch.time_boot_ms / 1000.0 == pytest.approx(0.4, abs=0.15)
     hb = heartbeat(client, s, lambda m: not m.base_mode & ARMED, "disarmed")
-    assert hb.system_status == STANDBY and hb.custom_mode == 9  # still LAND
+    assert hb.system_status == STANDBY and hb.custom_mode == LAND_MODE  # it stays in LAND
 
 
 # ------------------------------------------------------------------ 2. NaN
@@ -333,7 +357,7 @@ def test_a_nan_where_arducopter_4_traps_it_kills_that_vehicle_for_good(tmp_path)
             assert client.wait("HEARTBEAT", alive, after=mark, timeout=10)  # the fleet itself lives on
     finally:
         client.close()
-    errors = sorted(line for line in proc.stderr.splitlines() if "Floating point exception - aborting" in line)
+    errors = sorted(line for line in proc.stderr.splitlines() if "Floating point exception" in line)
     assert errors == [f"sim_vehicles.vehicle: sysid {s}: Floating point exception - aborting (NaN in {why})"
                       for s, why in ((1, "COMMAND_LONG 20 param 6"), (2, "SET_POSITION_TARGET_LOCAL_NED x"),
                                      (3, "SET_POSITION_TARGET_GLOBAL_INT alt"), (4, "COMMAND_LONG 22 param 7"))]
