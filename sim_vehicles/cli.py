@@ -6,6 +6,9 @@
 ``sim_vehicles proxy --listen HOST:PORT --to HOST:PORT [--loss P] ...``: the link impairment proxy
 (``vehicles.netem``), placed between the vehicles and the GCS.
 
+``sim_vehicles camera --tcp HOST:PORT ... | --udp [HOST:]PORT --out HOST:PORT [--truth-log PATH]``: virtual
+targets for real vehicles (``sim_vehicles.companion``): their cameras' detections to the GCS.
+
 A configuration problem is one line on stderr and exit status 2, before any socket is opened.
 SIGINT and SIGTERM stop the fleet cleanly: sockets closed, truth log flushed, link counters
 logged (and written to ``--stats``), exit status 0.
@@ -20,6 +23,7 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from sim_vehicles.config import load_emulator_config
 from vehicles.command_line import ignore_further_stops, run_command
@@ -87,6 +91,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="kill -USR1 makes every radio fade for this long, from then (default 5)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
+    cam = sub.add_parser("camera", help="the emulator's world and one downward camera per vehicle, beside real "
+                         "autopilots: their telemetry in, their detections (TARGET_RELATIVE) out to the GCS")
+    cam.add_argument("--tcp", action="append", metavar="HOST:PORT", default=[],
+                     help="an autopilot's spare MAVLink port to hear it on, e.g. SITL SERIAL1 (5762 + 10 N); repeatable")
+    cam.add_argument("--udp", action="append", metavar="[HOST:]PORT", default=[],
+                     help="listen here for the vehicles' telemetry a forwarder mirrors (gcs serve --forward); repeatable")
+    cam.add_argument("--out", metavar="HOST:PORT", default="127.0.0.1:14550",
+                     help="where the detections go: the GCS's UDP port (default 127.0.0.1:14550)")
+    cam.add_argument("--sysids", metavar="S[,S...]", help="the vehicles served (default 1..mission.mavs); others "
+                     "are dropped and counted")
+    cam.add_argument("--targets", type=int, help="B, number of moving targets (targets.count)")
+    cam.add_argument("--seed", type=int, help="seed of the targets and the sensors (simulation.seed)")
+    cam.add_argument("--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)")
+    cam.add_argument("--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)")
+    cam.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key: sign the detections, "
+                     "refuse unsigned telemetry")
+    cam.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    cam.set_defaults(handler=cmd_camera)
     from vehicles.netem.cli import add_proxy_arguments, cmd_proxy
 
     proxy = sub.add_parser("proxy", help="a UDP proxy that impairs the link: loss, bursts, reordering, delay, outages")
@@ -128,6 +150,64 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     fleet = EmulatedFleet(cfg, spec, cfg.simulation.seed)
     asyncio.run(_serve(fleet))
     return 0
+
+
+def parse_sysids(text: str | None, mavs: int) -> list[int]:
+    """``--sysids 1,2,3`` (default 1..mission.mavs) -> the sysids a camera serves."""
+    if text is None:
+        return list(range(1, mavs + 1))
+    try:
+        out = sorted({int(x) for x in text.split(",") if x.strip()})
+    except ValueError:
+        raise ConfigError(f"--sysids = {text!r}: expected system ids like 1,2,3") from None
+    if not out or not all(1 <= s <= 254 for s in out):
+        raise ConfigError(f"--sysids = {text!r}: system ids must be in 1..254")
+    return out
+
+
+def cmd_camera(args: argparse.Namespace) -> int:
+    from sim_vehicles.companion import CompanionCamera
+    from vehicles.hostport import parse_host_port
+
+    logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
+    cfg = load_emulator_config(
+        args.config,
+        {"targets.count": args.targets, "simulation.seed": args.seed},
+        {"targets.count": "--targets", "simulation.seed": "--seed"},
+    )
+    if not args.tcp and not args.udp:
+        raise ConfigError("sim_vehicles camera: no telemetry to see the vehicles by: give --tcp (an autopilot's "
+                          "spare port) and/or --udp (where a forwarder mirrors them)")
+    try:
+        tcp = [parse_host_port("--tcp", t) for t in args.tcp]
+        udp = [parse_host_port("--udp", u, allow_zero=True, default_host="127.0.0.1") for u in args.udp]
+        out = parse_host_port("--out", args.out)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.truth_log is not None and not args.truth_log.parent.is_dir():
+        raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")
+    if args.signing_key is not None:
+        from vehicles.signing import SigningError, load_key
+
+        try:
+            load_key(args.signing_key)
+        except SigningError as exc:
+            raise ConfigError(str(exc)) from None
+    camera = CompanionCamera(cfg, cfg.simulation.seed, parse_sysids(args.sysids, cfg.mission.mavs), out, tcp, udp,
+                             args.truth_log, args.signing_key)
+    asyncio.run(_run_camera(camera))
+    return 0
+
+
+async def _run_camera(camera: Any) -> None:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await camera.run(stop, lambda line: print(line, flush=True))
+    finally:
+        ignore_further_stops(loop)
 
 
 async def _serve(fleet: EmulatedFleet) -> None:  # type: ignore[name-defined]  # noqa: F821

@@ -420,6 +420,7 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             self.record(
                 "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, alpha=alpha, sysids=plan, nodes=current,
                 next_nodes=out.nodes, points={s: self.commander.commanded(s) for s in plan}, detections=detections,
+                detections_by_vehicle=dict(self.buffer.window_by_vehicle),
                 tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
                 believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
             )

@@ -34,6 +34,7 @@ class DetectionBuffer:
     accepting: set[int] = field(default_factory=set)  # sysids whose detections count now
     latest: dict[int, tuple[float, float]] = field(default_factory=dict)
     by_vehicle: dict[int, int] = field(default_factory=dict)
+    window_by_vehicle: dict[int, int] = field(default_factory=dict)  # this step's window only
     received: int = 0
     used: int = 0
     unusable_frame: int = 0
@@ -44,6 +45,7 @@ class DetectionBuffer:
         self.latest = {}
         self.last_at = None
         self.accepting = set(sysids)
+        self.window_by_vehicle = {}
 
     def close(self) -> dict[int, tuple[float, float]]:
         self.accepting = set()
@@ -65,6 +67,7 @@ class DetectionBuffer:
         self.latest[int(msg.id)] = xy
         self.last_at = time.monotonic()
         self.by_vehicle[sysid] = self.by_vehicle.get(sysid, 0) + 1
+        self.window_by_vehicle[sysid] = self.window_by_vehicle.get(sysid, 0) + 1
         self.used += 1
 
     def to_region(self, v: VehicleState, msg: Any) -> tuple[float, float] | None:
