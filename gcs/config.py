@@ -54,8 +54,9 @@ class VehicleModelConfig(ConfigSection):
     down_mps: float = Field(1.5, gt=0, le=20, description="descent rate (WPNAV_SPEED_DN)")
     accel_mps2: float = Field(1.0, gt=0, le=20, description="acceleration (WPNAV_ACCEL)")
     settle_s: float = Field(1.0, ge=0, le=600, description="dwell at the nodes before observing ([gcs] settle_s)")
-    overhead_s: float = Field(0.0, ge=0, le=600, description="per step beyond the phases: the approach to the "
-                              "waypoint, command latency")
+    overhead_s: float = Field(0.0, ge=0, le=600, description="per step beyond the phases: command latency")
+    approach_s: float = Field(0.0, ge=0, le=600, description="per phase that moves anyone: the last metres to "
+                              "the waypoint (ArduCopter SITL 4.0.7: about 15 s, docs/open-world.md)")
 
     def transit(self, layer_m: float) -> TransitModel | None:
         from gcs.model.transit import TransitModel
@@ -63,7 +64,7 @@ class VehicleModelConfig(ConfigSection):
         if self.kind == "instant":
             return None
         return TransitModel(self.horizontal_mps, self.up_mps, self.down_mps, self.accel_mps2, self.settle_s,
-                            self.overhead_s, layer_m)
+                            self.overhead_s, layer_m, self.approach_s)
 
 
 class Config(SharedConfig):

@@ -181,3 +181,32 @@ def fly(log_dir: Path, sitls: list[Sitl], *args: str, via: str = "tcp", timeout:
         finally:
             stop_process(fwd, 5)
     return SitlFlight(code, log_dir, gcs, sitls)
+
+
+SEPARATION_M = 3.0  # the embedded default's [gcs] separation_m
+STEPS = 8  # the embedded default's [mission] steps
+
+
+def check_flight(flight: SitlFlight, steps: int = STEPS, legacy_fence: bool = False) -> None:
+    """The sitl layer's bar for a whole flight (see test_sitl_tcp_e2e.py): exit 0, the steps flown, nobody
+    stalled or taken over, the fence verified on board, every vehicle armed, up and down and disarmed (its own
+    reports), no SITL died, separation kept, the clock estimate within 10 % of the SITL's speed, no NaN sent."""
+    assert flight.code == 0, flight.explain()
+    for s in flight.sitls:
+        assert s.alive, s.crashed()
+        assert "Floating point exception" not in s.text()
+    summary = flight.summary
+    assert summary["steps"] == steps, summary
+    assert summary["left_plan"] == {}, summary["left_plan"]
+    assert not [r for r in flight.records("left") if "stalled" in r["reason"]]
+    for onboard in summary["onboard"].values():
+        assert onboard["fence"] == "verified", onboard
+        assert onboard["fence_protocol"].startswith("legacy" if legacy_fence else "mission"), onboard
+    view = flight.tlog()
+    for s in flight.sitls:
+        assert view.armed_then_disarmed(s.sysid), f"sysid {s.sysid}: {view.armed[s.sysid][-3:]}"
+        assert view.flew(s.sysid, 10.0), f"sysid {s.sysid} never climbed above 10 m"
+        speed = view.speed(s.sysid)
+        assert abs(summary["vehicle_clock"]["scale"] - speed) <= 0.1 * speed, (summary["vehicle_clock"], speed)
+    assert view.min_separation() >= SEPARATION_M, view.min_separation()
+    assert view.non_finite_sent() == []

@@ -3,9 +3,11 @@
 Three ArduCopter 4.0.7 SITL; the companion camera on each one's SERIAL1 (asking for positions there as a
 companion computer would) sends each vehicle's detections from MAV_COMP_ID_CAMERA to the GCS's UDP port,
 while the GCS flies them over TCP with the embedded default.  The mission must exit 0 with detections in
-every step from every vehicle whose footprint held a target (ground truth); ``gcs evaluate`` on the
-camera's truth log must give g within 0.1 of the mission's believed g and within 0.1 of ``gcs simulate``
-with the SITL's speeds (the transit step model) and the same seed.
+every step from every vehicle whose footprint held a target (ground truth), and meet the layer's bar
+(sitl_flight.check_flight; this is its flight at --speedup 3); ``gcs evaluate`` on the camera's truth
+log must give g within 0.1 of the mission's believed g and within 0.1 of ``gcs simulate`` with the
+SITL's speeds and measured approach time (the transit step model of the embedded default) and the same
+seed.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import pytest
 
 from procs import read_until, stop_process
 from serve_harness import ENV
-from sitl_flight import SitlFlight, gcs_process
+from sitl_flight import SitlFlight, check_flight, gcs_process
 from sitl_harness import sitls
 
 pytestmark = pytest.mark.sitl
@@ -41,7 +43,7 @@ def gcs_json(*args: str) -> dict:
 
 def test_three_sitl_with_the_companion_camera_plan_on_detections_and_score_from_truth(tmp_path):
     logs, truth, port = tmp_path / "logs", tmp_path / "truth.jsonl", free_udp_port()
-    with sitls(3, "4.0.7", speedup=5) as fleet:
+    with sitls(3, "4.0.7", speedup=3) as fleet:  # (the flight at 3x of the layer: the clock checked there)
         links = [a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.port}")] + ["--udp", f"127.0.0.1:{port}"]
         with gcs_process(logs, links) as gcs:
             cmd = [sys.executable, "-m", "sim_vehicles.cli", "camera", "--out", f"127.0.0.1:{port}",
@@ -54,13 +56,12 @@ def test_three_sitl_with_the_companion_camera_plan_on_detections_and_score_from_
             finally:
                 stop_process(camera, 15, signal.SIGINT)
             flight = SitlFlight(code, logs, gcs, fleet)
-            assert code == 0, flight.explain()
+            check_flight(flight)
             rest = camera.stdout.read()
             assert camera.returncode == 0, "".join(lines) + rest
             assert "camera: stopped" in rest  # Ctrl-C: counters said, truth log closed
     summary = flight.summary
     steps = flight.records("step")
-    assert summary["steps"] == 8 and summary["left_plan"] == {}
     sources = summary["detection_sources"]
     assert set(sources) == {"1", "2", "3"} and all(set(c) == {"100"} for c in sources.values()), sources
     assert all(any(link.startswith("udp") for link in c["100"]["links"]) for c in sources.values()), sources
@@ -79,7 +80,7 @@ def test_three_sitl_with_the_companion_camera_plan_on_detections_and_score_from_
     evaluated = gcs_json("evaluate", "--truth", str(truth), "--mission", str(logs / "mission.jsonl"))
     g_truth, g_believed = evaluated["steps"]["g"], summary["believed_g"]
     assert abs(g_truth - g_believed) <= 0.1, (g_truth, g_believed)
-    twin = gcs_json("simulate", "--config", str(_default_config()), "--runs", "20", "--vehicle-model", "transit")
+    twin = gcs_json("simulate", "--runs", "20", "--vehicle-model", "transit", "--config", str(_default_config()))
     assert abs(twin["g"] - g_truth) <= 0.1, (twin["g"], g_truth)
 
 

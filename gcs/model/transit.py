@@ -4,7 +4,9 @@ The paper's step is one second and its MAVs arrive at once.  A real fleet flies 
 live mission's lockstep phases (:mod:`gcs.mission.moves`): everyone climbs to the higher of its two
 altitudes, crosses at its guided speed, descends, settles, and only then observes -- about a minute
 per step for ArduCopter at 5 m/s across, 2.5 up and 1.5 down over the demo field, while the targets
-walk on.  :meth:`TransitModel.step_seconds` is that time per run, from the nodes before and after
+walk on.  ArduCopter also takes its time over the last metres of every leg (its position controller
+closing to within the arrival tolerance): ``approach_s`` per phase that moves anyone, measured on
+SITL flights.  :meth:`TransitModel.step_seconds` is that time per run, from the nodes before and after
 (each vehicle at its slot's altitude above its node), so ``gcs simulate`` with ``[vehicle_model]
 kind = "transit"`` predicts what a real fleet scores, not an idealised one.  Pure numpy.
 """
@@ -36,8 +38,9 @@ class TransitModel:
     down: float = 1.5
     accel: float = 1.0
     settle_s: float = 1.0  # the dwell before a step's observations count ([gcs] settle_s)
-    overhead_s: float = 0.0  # the rest: approach to the waypoint, mode and setpoint latency (measured)
+    overhead_s: float = 0.0  # per step: command and setpoint latency (measured)
     layer_m: float = 0.0  # slot i flies i x this above its node ([gcs] vertical_spacing_m)
+    approach_s: float = 0.0  # per phase that moves anyone: closing the last metres to the waypoint (measured)
 
     def positions(self, tree: QuadTree, nodes: np.ndarray) -> np.ndarray:
         """(R, A, 3) hover points: node centres, slot i ``i * layer_m`` higher."""
@@ -50,8 +53,8 @@ class TransitModel:
         lockstep phases, each as long as its slowest vehicle, then the fixed part."""
         a, b = self.positions(tree, before), self.positions(tree, after)
         high = np.maximum(a[..., 2], b[..., 2])
-        climb = leg_seconds(high - a[..., 2], self.up, self.accel).max(axis=-1)
-        across = leg_seconds(np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]), self.horizontal,
-                             self.accel).max(axis=-1)
-        descend = leg_seconds(high - b[..., 2], self.down, self.accel).max(axis=-1)
-        return climb + across + descend + self.settle_s + self.overhead_s
+        phases = (leg_seconds(high - a[..., 2], self.up, self.accel).max(axis=-1),
+                  leg_seconds(np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]), self.horizontal,
+                              self.accel).max(axis=-1),
+                  leg_seconds(high - b[..., 2], self.down, self.accel).max(axis=-1))
+        return sum(p + np.where(p > 0, self.approach_s, 0.0) for p in phases) + self.settle_s + self.overhead_s
