@@ -59,5 +59,12 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_experiments.py --only all
 	$(BIN)/python bench/bench_fuzz.py --count $(FUZZ_COUNT)
 
+## make docs: the user guide as a site, built in strict mode into build/site (any warning fails it). The CLI,
+## config, MQTT-message and exit-code references are generated at every build from the code (docs/gen_reference.py);
+## nothing generated is committed. Browse it with: $(BIN)/python -m mkdocs serve
+.PHONY: docs
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/python -m mkdocs build --strict -d build/site
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
