@@ -32,6 +32,13 @@ class FailsafeConfig(BaseModel):
     offboard_loss_timeout_s: float = Field(1.0, gt=0.0, le=600.0,
                                            description="PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT (vehicle s)")
     on_fence_breach: Action = Field("hold", description="PX4 GF_ACTION / ArduPilot FENCE_ACTION")
+    on_low_battery: Action = Field("land", description="the autopilot's own backstop below the GCS's planned "
+                                   "returns: PX4 COM_LOW_BAT_ACT / ArduPilot BATT_FS_LOW_ACT (3.5: FS_BATT_ENABLE); "
+                                   "hold = warn only")
+    low_battery: float = Field(0.15, gt=0, lt=1, description="PX4 BAT_LOW_THR / ArduPilot BATT_LOW_MAH as a "
+                               "fraction of BATT_CAPACITY; keep it under [gcs] battery_reserve")
+    critical_battery: float = Field(0.07, gt=0, lt=1, description="PX4 BAT_CRIT_THR / ArduPilot BATT_CRT_MAH "
+                                    "(fraction): the autopilot lands")
     ceiling_margin_m: float = Field(
         0.0, ge=0.0, le=1000.0,
         description="the vehicles' own ceiling (GF_MAX_VER_DIST / FENCE_ALT_MAX) is [gcs] ceiling_m plus this: a "
@@ -51,4 +58,5 @@ class FailsafeConfig(BaseModel):
 
         return Policy(on_gcs_loss=self.on_gcs_loss, gcs_loss_timeout_s=self.gcs_loss_timeout_s,
                       on_offboard_loss=self.on_offboard_loss, offboard_loss_timeout_s=self.offboard_loss_timeout_s,
-                      on_fence_breach=self.on_fence_breach)
+                      on_fence_breach=self.on_fence_breach, on_low_battery=self.on_low_battery,
+                      low_battery=self.low_battery, critical_battery=self.critical_battery)

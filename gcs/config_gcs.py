@@ -244,6 +244,20 @@ class GcsConfig(BaseModel):
     land_timeout_s: float = Field(120.0, gt=0)
 
     min_battery: float = Field(0.2, ge=0, le=1, description="pre-flight: minimum remaining charge")
+    battery_reserve: float = Field(0.25, ge=0, lt=1, description="a vehicle goes home when its battery, less the "
+                                   "energy to get there, falls to this (fraction)")
+    battery_unknown: Literal["refuse", "estimate"] = Field(
+        "estimate", description="a battery reported as nothing, -1, NaN, one that jumps up in flight or that its "
+        "voltage contradicts: estimate it from flight time and battery_endurance_s, or refuse (not flown; brought "
+        "home at once in flight)")
+    battery_endurance_s: float = Field(900.0, gt=0, le=36_000, description="hover endurance on a full battery "
+                                       "(vehicle s), for the estimate until the drain is learnt from the reports")
+    battery_full: float = Field(0.95, gt=0, le=1, description="a landed vehicle whose battery reads this again "
+                                "(swapped) is a spare")
+    battery_swap_wait_s: float = Field(120.0, ge=0, le=36_000, description="with nobody left in the plan, how long "
+                                       "(vehicle s) the mission waits for a landed vehicle's swap before it ends")
+    return_altitude_m: float | None = Field(None, gt=0, description="the altitude returns cross the field at; "
+                                            "None = below the lowest hover layer by separation_m + 1 m")
     min_gps_fix: int = Field(3, ge=0, le=8, description="arming waits for at least this GPS_RAW_INT.fix_type")
     arm_timeout_s: float = Field(120.0, gt=0, le=3600, description="vehicle seconds the arming rounds may take "
                                  "(an autopilot refuses until its GPS and EKF are ready: ArduCopter ~40 s after "

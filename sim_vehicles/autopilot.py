@@ -3,7 +3,7 @@
 Why apart from the link: everything here is decided on simulated time handed in by the caller
 (``tick(now, dt)``, ``setpoint(..., now)``), with no sockets and no clock of its own, so the rules
 a ground station depends on -- OFFBOARD only while setpoints stream, HOLD when they stop, the
-NAV_DLL_ACT action when the GCS heartbeat stops, RTL on low battery, refusal of setpoints outside
+NAV_DLL_ACT action when the GCS heartbeat stops, the low-battery failsafe, refusal of setpoints outside
 the fence -- are plain method calls that a test can drive step by step.  The MAVLink layer
 (:mod:`sim_vehicles.vehicle`) translates messages into these calls and the results back.
 
@@ -14,6 +14,12 @@ which failsafe parameters, ArduPilot's wait for the GPS and its auto-disarm) are
 Positions are local ENU (m) around the fleet's origin; home is where the vehicle booted.
 Events a ground station should hear about are queued in ``events`` as (severity, text) for
 STATUSTEXT.
+
+The battery (:mod:`sim_vehicles.battery`) drains by flight phase each tick; its failsafe is the flavour's
+(:mod:`sim_vehicles.battery_failsafe`); what the vehicle reports of it goes through its gauge
+(:mod:`sim_vehicles.battery_gauge`).  A realistic battery that empties in the air stops the motors: the
+vehicle falls, and is wrecked.  A ground crew fits a full pack to a vehicle that has stood landed and
+disarmed for ``battery_swap_s`` (0: never).
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from sim_vehicles import battery_failsafe as bfs
 from sim_vehicles import px4
+from sim_vehicles.battery import Battery, Pack, phase_of
+from sim_vehicles.battery_gauge import Gauge
 from sim_vehicles.flavours import AC_LAND_DISARM_S, AC_PREARM_REPORT_S, PX4, EmulatedFlavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
@@ -87,9 +96,12 @@ class Autopilot:
     home: np.ndarray  # (3,) ENU
     params: dict[str, float]
     fence: Fence
-    battery_flight_time: float
-    soc: float = 1.0  # state of charge, 0..1
+    battery_flight_time: float  # the flat battery's, when ``battery`` is not given
+    soc: float = 1.0  # the true state of charge, 0..1 (the battery's remaining, kept in step with it)
     flavour: EmulatedFlavour = PX4
+    battery: Battery = None  # type: ignore[assignment]  # None: a flat battery of battery_flight_time at soc
+    gauge: Gauge = field(default_factory=Gauge)
+    battery_swap_s: float = 0.0  # a ground crew's swap after this long landed and disarmed; 0 = never
     state: KinState = field(init=False)
     mode: Mode = Mode.HOLD
     armed: bool = False
@@ -101,7 +113,9 @@ class Autopilot:
     landed_since: float | None = None
     last_gcs_heartbeat: float | None = None
     datalink_lost: bool = False
-    battery_warned: int = 0  # 0 none, 1 low, 2 critical
+    bms: bfs.BatteryWatch = field(default_factory=bfs.BatteryWatch)  # the low-battery failsafe's state
+    disarmed_at: float | None = None  # when it last disarmed (the ground crew's clock)
+    wrecked: bool = False  # fell out of the sky: it never arms again
     fence_polygons: tuple[Polygon, ...] = ()  # uploaded FENCE, local (north, east) vertices
     prearm_seconds: float = 0.0  # ArduPilot: until then the EKF does not use the GPS (origin at a third)
     now: float = 0.0  # the simulated time of the last tick
@@ -110,6 +124,9 @@ class Autopilot:
 
     def __post_init__(self) -> None:
         self.state = KinState.at(*self.home)
+        if self.battery is None:
+            self.battery = Battery.charged(Pack(hover_s=self.battery_flight_time, flat=True), self.soc)
+        self.soc = self.battery.remaining
         if not self.flavour.waits_for_gps:
             self.prearm_seconds = 0.0
 
@@ -135,7 +152,7 @@ class Autopilot:
     @property
     def in_failsafe(self) -> bool:
         """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL: PX4 while armed, ArduPilot always)."""
-        return self.datalink_lost or self.battery_warned > 0
+        return self.datalink_lost or self.bms.level > bfs.NONE
 
     @property
     def origin_set(self) -> bool:
@@ -149,7 +166,19 @@ class Autopilot:
 
     @property
     def prearm_ok(self) -> bool:
-        return self.gps_ready and self.soc > self.params["BAT_LOW_THR"]
+        return self.gps_ready and not self.wrecked and self.battery_refusal() is None
+
+    @property
+    def battery_rules(self) -> str:
+        """Whose low-battery failsafe applies: ArduCopter's own; PX4's own with the realistic battery, else the
+        flat battery's simple rule (:mod:`sim_vehicles.battery_failsafe`)."""
+        if self.flavour.name == "ardupilot":
+            return "ardupilot"
+        return "flat" if self.battery.pack.flat else "px4"
+
+    def battery_refusal(self) -> str | None:
+        """Why the battery forbids arming, as the flavour says it; None if it does not."""
+        return bfs.prearm_refusal(self.battery_rules, self.params, self.battery, self.bms)
 
     def limits(self) -> Limits:
         p, f = self.params, self.flavour
@@ -227,14 +256,19 @@ class Autopilot:
         if not self.gps_ready:  # ArduCopter: GUIDED needs a position, forced or not
             self.say(CRITICAL, "PreArm: Need 3D Fix")
             return refused
-        if not force and not self.prearm_ok:
-            self.say(CRITICAL, "Arming denied: battery low")
+        if self.wrecked:
+            self.say(CRITICAL, "Arming denied: vehicle crashed")
+            return refused
+        battery = self.battery_refusal()
+        if not force and battery is not None:
+            self.say(CRITICAL, battery)
             return refused
         if not force and self.in_air:
             self.say(CRITICAL, "Arming denied: vehicle in air")
             return refused
         self.armed = True
         self.landed_since = None
+        self.disarmed_at = None
         self.say(INFO, "Armed by external command")
         return ACCEPTED
 
@@ -249,9 +283,16 @@ class Autopilot:
 
     def _disarm(self, why: str) -> None:
         self.armed = False
+        self.disarmed_at = self.now
         if self.in_air:  # forced disarm in flight: the motors stop and it falls
             self.state = KinState.at(self.state.pos[0], self.state.pos[1], 0.0, self.state.yaw)
         self.say(INFO, why)
+
+    def _fall(self, why: str) -> None:
+        """The motors stop in the air: it drops to the ground, disarmed, and is wrecked."""
+        self.say(ERROR, why)
+        self.wrecked = True
+        self._disarm("Disarmed: motors stopped in flight")
 
     def takeoff(self, altitude: float | None, now: float) -> int:
         """Climb straight up to ``altitude`` m above home (None: MIS_TAKEOFF_ALT), then HOLD."""
@@ -339,9 +380,27 @@ class Autopilot:
                     self.state = KinState(before, np.zeros(3), self.state.yaw, np.zeros(3))
                     self._fence_refusal(f"Geofence: {why}", now)
             self._progress(now)
-            self.soc = max(0.0, self.soc - dt / self.battery_flight_time)
         elif self.in_air:  # disarmed in flight cannot happen except by force, which drops it
             self.state = KinState.at(self.state.pos[0], self.state.pos[1], 0.0, self.state.yaw)
+        self._battery(now, dt)
+
+    def _battery(self, now: float, dt: float) -> None:
+        """The pack drains by this tick's phase; empty in the air it stops the motors; the ground crew swaps it."""
+        battery = self.battery
+        battery.step(dt, phase_of(self.armed, self.in_air, self.state.vel))
+        self.soc = battery.remaining
+        self.gauge.observe(battery, self.in_air)
+        if battery.empty and self.armed and self.in_air and not battery.pack.flat:
+            self._fall("Battery empty: motors stopped, falling")
+        crew = self.battery_swap_s
+        if (crew > 0.0 and not self.armed and not self.in_air and not self.wrecked and self.disarmed_at is not None
+                and now - self.disarmed_at >= crew - 1e-9):
+            self.disarmed_at = None
+            if battery.consumed_mah > 0.0:
+                battery.swap()
+                self.soc = battery.remaining
+                self.bms.reset()
+                self.say(INFO, "Battery swapped: full pack fitted")
 
     def _goal(self, now: float) -> Goal:
         p = self.params
@@ -459,14 +518,24 @@ class Autopilot:
                 self._enter(Mode.RTL, "Failsafe: data link lost, RTL")
             elif action == 3:
                 self._enter(Mode.LAND, "Failsafe: data link lost, landing")
-        if self.armed and self.in_air:
-            if self.soc < p["BAT_CRIT_THR"] and self.battery_warned < 2:
-                self.battery_warned = 2
-                self._enter(Mode.LAND, "Failsafe: battery critical, landing")
-            elif self.soc < p["BAT_LOW_THR"] and self.battery_warned < 1:
-                self.battery_warned = 1
-                if self.mode is not Mode.LAND:
-                    self._enter(Mode.RTL, "Failsafe: battery low, RTL")
+        if self.armed:
+            verdict = bfs.check(self.battery_rules, p, self.battery, self.bms, now, self.in_air,
+                                self.mode is Mode.LAND)
+            if verdict is not None:
+                self._battery_failsafe(verdict)
+
+    def _battery_failsafe(self, verdict: bfs.Verdict) -> None:
+        for severity, text in verdict.texts:
+            self.say(severity, text)
+        if verdict.action == bfs.DISARM:
+            if self.in_air:
+                self._fall("Battery failsafe: terminate, motors stopped")
+            else:
+                self._disarm("Battery failsafe: disarming")
+        elif verdict.action == bfs.LAND and self.mode is not Mode.LAND:
+            self._enter(Mode.LAND, verdict.why)
+        elif verdict.action == bfs.RTL and self.mode is not Mode.RTL:
+            self._enter(Mode.RTL, verdict.why)
 
 
 def default_params(emu: Any, ceiling: float, sysid: int, flavour: EmulatedFlavour = PX4) -> dict[str, float]:

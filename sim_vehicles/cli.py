@@ -1,7 +1,8 @@
 """``sim_vehicles``: the command line of the vehicle emulator.
 
 ``sim_vehicles spawn --count N [--out HOST:PORT ...] [--sysid-start S] [--targets B] [--seed S]
-[--config PATH] [--speedup K] [--autopilot px4|ardupilot|generic] [--truth-log PATH] [--stats PATH]``
+[--config PATH] [--speedup K] [--autopilot px4|ardupilot|generic] [--truth-log PATH] [--stats PATH]
+[--battery-minutes M] [--battery-swap-seconds S] [--battery-fault SYSID:KIND ...]``
 
 ``sim_vehicles proxy --listen HOST:PORT --to HOST:PORT [--loss P] ...``: the link impairment proxy
 (``vehicles.netem``), placed between the vehicles and the GCS.
@@ -50,6 +51,30 @@ def parse_serial_outage(text: str) -> Outage:
                           "DURATION > 0") from None
 
 
+def parse_battery_fault(text: str) -> tuple[int, str]:
+    """``--battery-fault SYSID:KIND`` -> (sysid, kind); the kind is checked against the fleet's list later."""
+    sysid, sep, kind = text.partition(":")
+    try:
+        number = int(sysid)
+    except ValueError:
+        number = -1
+    if not sep or number < 1 or not kind:
+        raise ConfigError(f"--battery-fault = {text!r}: expected SYSID:KIND, e.g. 2:stuck")
+    return number, kind
+
+
+def parse_battery_charge(text: str) -> tuple[int, float]:
+    """``--battery-charge SYSID:FRACTION`` -> (sysid, charge at boot in (0, 1])."""
+    sysid, sep, value = text.partition(":")
+    try:
+        number, charge = int(sysid), float(value)
+    except ValueError:
+        number, charge = -1, -1.0
+    if not sep or number < 1 or not 0.0 < charge <= 1.0:
+        raise ConfigError(f"--battery-charge = {text!r}: expected SYSID:FRACTION with FRACTION in (0, 1], e.g. 2:0.6")
+    return number, charge
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sim_vehicles", description="Emulated PX4 multirotors over MAVLink 2"
@@ -89,6 +114,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--serial-only", action="store_true", help="the radio is the only link (no UDP output)")
     p.add_argument("--serial-fade-on-signal", type=float, default=5.0, metavar="SECONDS",
                    help="kill -USR1 makes every radio fade for this long, from then (default 5)")
+    p.add_argument("--battery-minutes", type=float, metavar="M",
+                   help="the realistic battery: M simulated minutes of hover from full (emulator.battery_minutes); "
+                   "default: the flat battery of emulator.battery_flight_time")
+    p.add_argument("--battery-swap-seconds", type=float, metavar="S",
+                   help="a ground crew fits a full pack to a vehicle landed and disarmed for S simulated seconds "
+                   "(emulator.battery_swap_seconds; default 0 = never)")
+    p.add_argument("--battery-fault", action="append", metavar="SYSID:KIND", default=[],
+                   help="what vehicle SYSID reports of its battery: none, minus-one, jump, contradict or stuck "
+                   "(sim_vehicles.battery_gauge; repeatable)")
+    p.add_argument("--battery-charge", action="append", metavar="SYSID:FRACTION", default=[],
+                   help="vehicle SYSID boots with this charge instead of emulator.battery_initial (repeatable)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
     cam = sub.add_parser("camera", help="the emulator's world and one downward camera per vehicle, beside real "
@@ -123,8 +159,10 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
     cfg = load_emulator_config(
         args.config,
-        {"targets.count": args.targets, "simulation.seed": args.seed},
-        {"targets.count": "--targets", "simulation.seed": "--seed"},
+        {"targets.count": args.targets, "simulation.seed": args.seed,
+         "emulator.battery_minutes": args.battery_minutes, "emulator.battery_swap_seconds": args.battery_swap_seconds},
+        {"targets.count": "--targets", "simulation.seed": "--seed",
+         "emulator.battery_minutes": "--battery-minutes", "emulator.battery_swap_seconds": "--battery-swap-seconds"},
     )
     outs = tuple(parse_address(a) for a in (args.out or ["127.0.0.1:14550"]))
     spec = FleetSpec(
@@ -142,6 +180,8 @@ def cmd_spawn(args: argparse.Namespace) -> int:
         signing_key=args.signing_key,
         trust_setup_signing=args.trust_setup_signing,
         autopilot=args.autopilot,
+        battery_faults=tuple(parse_battery_fault(f) for f in args.battery_fault),
+        battery_charges=tuple(parse_battery_charge(c) for c in args.battery_charge),
     )
     if not 300 <= args.serial_baud <= 4_000_000:
         raise ConfigError(f"--serial-baud = {args.serial_baud}: must be in 300..4000000")

@@ -92,10 +92,76 @@ class EmulatorConfig(ConfigSection):
         2, description="NAV_DLL_ACT: 0 off, 1 HOLD, 2 RTL (then land), 3 LAND"
     )
 
-    battery_flight_time: float = Field(1800.0, gt=0.0, description="seconds of flight on a full battery")
+    # The battery (sim_vehicles.battery).  Without battery_minutes it is the flat one: battery_flight_time of
+    # armed time empties it at one rate, and PX4 returns below BAT_LOW_THR and lands below BAT_CRIT_THR.  With
+    # battery_minutes it is realistic, and PX4's own failsafe applies (COM_LOW_BAT_ACT); ArduCopter's own
+    # applies with either (sim_vehicles.battery_failsafe).
+    battery_minutes: float | None = Field(
+        None, gt=0.0, le=1000.0,
+        description="hover endurance from full, simulated minutes (spawn --battery-minutes): the realistic "
+        "battery (draw by flight phase, LiPo voltage, PX4's own failsafe, a fall when empty); "
+        "None = the flat battery of battery_flight_time",
+    )
+    battery_flight_time: float = Field(
+        1800.0, gt=0.0, description="flat battery: seconds of armed time on a full battery"
+    )
     battery_initial: float = Field(1.0, gt=0.0, le=1.0, description="state of charge at boot (0-1]")
-    battery_low: float = Field(0.15, ge=0.0, lt=1.0, description="BAT_LOW_THR: below it, RTL")
-    battery_critical: float = Field(0.07, ge=0.0, lt=1.0, description="BAT_CRIT_THR: below it, LAND")
+    battery_capacity_mah: float = Field(
+        5000.0, gt=0.0, le=1_000_000.0, description="pack capacity, mAh: PX4 BAT1_CAPACITY, ardupilot BATT_CAPACITY"
+    )
+    battery_cells: int = Field(
+        4, ge=1, le=14, description="LiPo cells in series (4.20 V full, 3.30 V empty each): PX4 BAT1_N_CELLS"
+    )
+    battery_climb_factor: float = Field(
+        1.35, ge=1.0, le=5.0, description="realistic battery: current while climbing, times the hover current"
+    )
+    battery_cruise_factor: float = Field(
+        1.1, ge=0.5, le=5.0,
+        description="realistic battery: current while flying across (above 1 m/s), times the hover current",
+    )
+    battery_idle_amps: float = Field(
+        0.5, ge=0.0, le=50.0, description="realistic battery: current disarmed (avionics), A"
+    )
+    battery_hover_sag: float = Field(
+        0.06, ge=0.0, le=1.0,
+        description="voltage sag under load, V a cell at the hover current (in proportion to the current)",
+    )
+    battery_swap_seconds: float = Field(
+        0.0, ge=0.0,
+        description="a ground crew fits a full pack to a vehicle landed and disarmed this long, simulated s "
+        "(spawn --battery-swap-seconds); 0 = never",
+    )
+    battery_low: float = Field(
+        0.15, ge=0.0, lt=1.0, description="BAT_LOW_THR: below it, RTL (flat); PX4's low warning (realistic)"
+    )
+    battery_critical: float = Field(
+        0.07, ge=0.0, lt=1.0,
+        description="BAT_CRIT_THR: below it, LAND (flat); PX4's critical level (realistic, COM_LOW_BAT_ACT)",
+    )
+    battery_emergency: float | None = Field(
+        None, ge=0.0, lt=1.0, description="BAT_EMERGEN_THR; None = 0.05, or BAT_CRIT_THR if lower"
+    )
+    battery_low_action: Literal[0, 2, 3] = Field(
+        0, description="COM_LOW_BAT_ACT (realistic battery): 0 warn, 2 land at critical, 3 RTL at critical and land "
+        "at emergency",
+    )
+    battery_low_volt: float | None = Field(
+        None, ge=0.0, le=100.0,
+        description="ardupilot BATT_LOW_VOLT, V; None = 3.5 V a cell (ArduCopter's 10.5 V on 3S)",
+    )
+    battery_critical_volt: float = Field(0.0, ge=0.0, le=100.0, description="ardupilot BATT_CRT_VOLT, V; 0 off")
+    battery_low_mah: float = Field(0.0, ge=0.0, description="ardupilot BATT_LOW_MAH: remaining mAh; 0 off")
+    battery_critical_mah: float = Field(0.0, ge=0.0, description="ardupilot BATT_CRT_MAH: remaining mAh; 0 off")
+    battery_fs_low_action: Literal[0, 1, 2, 3, 4, 5] = Field(
+        0, description="ardupilot BATT_FS_LOW_ACT: 0 none, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or "
+        "land, 5 terminate",
+    )
+    battery_fs_critical_action: Literal[0, 1, 2, 3, 4, 5] = Field(
+        0, description="ardupilot BATT_FS_CRT_ACT, as battery_fs_low_action"
+    )
+    battery_low_timer: int = Field(
+        10, ge=0, le=120, description="ardupilot BATT_LOW_TIMER: s a low voltage must last; 0 = at once"
+    )
 
     spawn_x: float | None = Field(
         None, description="east of the origin of the first vehicle (m); None = centre"

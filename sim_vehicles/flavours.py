@@ -6,7 +6,9 @@ shared; what differs between stacks is how they say things and a few rules, and 
 
 * **px4** -- HEARTBEAT.autopilot PX4, custom_mode packs (main, sub); OFFBOARD only while setpoints
   stream and HOLD when they stop (COM_OF_LOSS_T); NAV_TAKEOFF param 7 is AMSL; the data-link
-  failsafe is NAV_DLL_ACT after COM_DL_LOSS_T.
+  failsafe is NAV_DLL_ACT after COM_DL_LOSS_T; the battery failsafe's parameters are v1.14's
+  (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR, COM_LOW_BAT_ACT), its rule v1.14's with the realistic
+  battery and the flat battery's simple one without (:mod:`sim_vehicles.battery_failsafe`).
 * **ardupilot** -- HEARTBEAT.autopilot ARDUPILOTMEGA, ArduCopter's mode numbers (GUIDED 4, LOITER 5,
   RTL 6, LAND 9, BRAKE 17); take-off only when armed *in GUIDED*, param 7 above home, and the
   vehicle stays in GUIDED when it gets there; GUIDED accepts setpoints without a stream and
@@ -19,7 +21,8 @@ shared; what differs between stacks is how they say things and a few rules, and 
   for "command" 11; no arming before the EKF uses the GPS ("PreArm: Need 3D Fix", repeated every
   30 s); armed on the ground it disarms after DISARM_DELAY, and LAND disarms at touchdown;
   system_status follows the land detector; speeds are WPNAV_* in cm/s; the local NED frame is the
-  EKF origin (home), so HOME_POSITION's x, y, z are 0.
+  EKF origin (home), so HOME_POSITION's x, y, z are 0.  Its battery failsafe is ArduCopter 4's
+  (BATT_LOW_VOLT, BATT_LOW_MAH, BATT_FS_LOW_ACT, ...), with either battery; BATTERY_STATUS.time_remaining is 0.
 * **generic** -- what a vehicle built on MAVSDK's server plugins looks like: HEARTBEAT.autopilot
   GENERIC, PX4's mode encoding, SYSTEM_TIME with ``time_boot_ms = 0``, NAV_TAKEOFF param 7 read as
   *relative* by COMMAND_LONG (COMMAND_INT's frame is honoured), and no take-off ceiling check of
@@ -91,9 +94,26 @@ _ARDUPILOT_ONLY = (
     ParamSpec("LAND_SPEED", REAL32, 1.0, 20.0 * CM, "land_speed", scale=CM),
     ParamSpec("DISARM_DELAY", INT32, 0, 127, None, default=10.0),  # s armed on the ground; 0 = never
 )
+# ArduCopter 4's battery monitor and failsafe (AP_BattMonitor_Params).  Its
+# default BATT_LOW_VOLT is 10.5 V for a 3S pack, 3.5 V a cell: here 3.5 V times emulator.battery_cells
+# unless emulator.battery_low_volt says otherwise; the other defaults are ArduCopter's (0: off, none).
+AC_BATTERY_PARAMS = (
+    ParamSpec("BATT_CAPACITY", INT32, 0, 1_000_000, "battery_capacity_mah"),
+    ParamSpec("BATT_LOW_VOLT", REAL32, 0.0, 100.0, None),
+    ParamSpec("BATT_CRT_VOLT", REAL32, 0.0, 100.0, "battery_critical_volt"),
+    ParamSpec("BATT_LOW_MAH", REAL32, 0.0, 1_000_000.0, "battery_low_mah"),
+    ParamSpec("BATT_CRT_MAH", REAL32, 0.0, 1_000_000.0, "battery_critical_mah"),
+    ParamSpec("BATT_FS_LOW_ACT", INT32, 0, 5, "battery_fs_low_action", allowed=(0, 1, 2, 3, 4, 5)),
+    ParamSpec("BATT_FS_CRT_ACT", INT32, 0, 5, "battery_fs_critical_action", allowed=(0, 1, 2, 3, 4, 5)),
+    ParamSpec("BATT_LOW_TIMER", INT32, 0, 120, "battery_low_timer"),
+)
+AC_CELL_LOW_VOLT = 3.5  # V a cell: ArduCopter's BATT_LOW_VOLT default (10.5 V) over its 3S
+PX4_DEFAULT_EMERGENCY = 0.05  # BAT_EMERGEN_THR's default
+
 # PX4's names that ArduCopter does not have (its own take their place above)
 _PX4_ONLY = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "GF_MAX_VER_DIST", "GF_ACTION",
-             "GF_MAX_HOR_DIST", "COM_DISARM_LAND", *(name for _, name, _ in PX4_SETTINGS)}
+             "GF_MAX_HOR_DIST", "COM_DISARM_LAND", *(name for _, name, _ in PX4_SETTINGS),
+             "BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR", "COM_LOW_BAT_ACT", "BAT1_CAPACITY", "BAT1_N_CELLS"}
 
 
 @dataclass(frozen=True)
@@ -123,6 +143,7 @@ class EmulatedFlavour:
     status_from_land_detector: bool = False  # HEARTBEAT.system_status STANDBY landed, ACTIVE flying
     local_origin_at_home: bool = False  # LOCAL_NED is the EKF origin (home), not the fleet's origin
     failsafe_latches: bool = True  # PX4: the data-link failsafe's mode holds until a GCS is heard again
+    reports_time_remaining: bool = True  # BATTERY_STATUS.time_remaining filled (ArduPilot 4.0 sends 0)
 
     @property
     def param_index(self) -> dict[str, int]:
@@ -212,14 +233,14 @@ PX4 = EmulatedFlavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relativ
               system_time_boot_zero=False)
 ARDUPILOT = EmulatedFlavour(
     "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA,
-    tuple(p for p in px4.PARAMS if p.name not in _PX4_ONLY) + _ARDUPILOT_ONLY,
+    tuple(p for p in px4.PARAMS if p.name not in _PX4_ONLY) + _ARDUPILOT_ONLY + AC_BATTERY_PARAMS,
     takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
     offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
     bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
     settings=AC_SETTINGS, stream_groups=AC_STREAM_GROUPS, nan_aborts=True, set_mode_acked=True,
     refused_mode=MAV_RESULT_UNSUPPORTED, refusal=MAV_RESULT_FAILED, waits_for_gps=True, auto_disarm=True,
-    status_from_land_detector=True, local_origin_at_home=True, failsafe_latches=False,
+    status_from_land_detector=True, local_origin_at_home=True, failsafe_latches=False, reports_time_remaining=False,
 )
 GENERIC = EmulatedFlavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
                   takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
@@ -239,4 +260,10 @@ def default_value(flavour: EmulatedFlavour, spec: ParamSpec, emu: Any) -> float 
         return spec.default
     if spec.name == "FENCE_ACTION":
         return float(GF_TO_FENCE_ACTION.get(int(emu.fence_action), 1))
+    if spec.name == "BATT_LOW_VOLT":
+        volts = emu.battery_low_volt
+        return float(AC_CELL_LOW_VOLT * emu.battery_cells if volts is None else volts)
+    if spec.name == "BAT_EMERGEN_THR":
+        own = emu.battery_emergency
+        return float(min(PX4_DEFAULT_EMERGENCY, emu.battery_critical) if own is None else own)
     return None

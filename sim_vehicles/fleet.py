@@ -28,6 +28,8 @@ import numpy as np
 
 from sim_vehicles import telemetry
 from sim_vehicles.autopilot import Autopilot, Fence, default_params
+from sim_vehicles.battery import battery_of
+from sim_vehicles.battery_gauge import FAULTS, Gauge
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.flavours import FLAVOURS
@@ -67,6 +69,8 @@ class FleetSpec:
     signing_key: Path | None = None  # --signing-key: sign and check from boot
     trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
     autopilot: str = "px4"  # sim_vehicles.flavours: px4, ardupilot, generic
+    battery_faults: tuple[tuple[int, str], ...] = ()  # --battery-fault SYSID:KIND (sim_vehicles.battery_gauge)
+    battery_charges: tuple[tuple[int, float], ...] = ()  # --battery-charge SYSID:FRACTION (charge at boot)
 
     def check(self, cfg: EmulatorFileConfig) -> None:
         """Refuse what cannot work, before any socket is opened (ConfigError: exit 2)."""
@@ -81,6 +85,15 @@ class FleetSpec:
             raise ConfigError(f"--speedup = {self.speedup}: must be in (0, 1000]")
         if self.autopilot not in FLAVOURS:
             raise ConfigError(f"--autopilot = {self.autopilot!r}: one of {', '.join(FLAVOURS)}")
+        last = self.sysid_start + self.count - 1
+        for sysid, kind in self.battery_faults:
+            if not self.sysid_start <= sysid <= last:
+                raise ConfigError(f"--battery-fault {sysid}:{kind}: no vehicle {sysid} (sysids "
+                                  f"{self.sysid_start}..{last})")
+            if kind not in FAULTS:
+                raise ConfigError(f"--battery-fault {sysid}:{kind}: KIND is one of {', '.join(FAULTS)}")
+        if len({sysid for sysid, _ in self.battery_faults}) < len(self.battery_faults):
+            raise ConfigError("--battery-fault: one fault per vehicle")
         if cfg.targets.count > MAX_TARGET_ID:
             raise ConfigError(
                 f"targets.count = {cfg.targets.count}: "
@@ -139,6 +152,8 @@ class EmulatedFleet:
         homes = homes_of(cfg, spec.count)
         self.epoch0 = time.time()
         flavour = FLAVOURS[spec.autopilot]
+        faults = dict(spec.battery_faults)
+        charges = dict(spec.battery_charges)
         rates = telemetry.default_rates(emu, flavour.streams_on_request)
         self.vehicles: list[EmulatedVehicle] = []
         for i in range(spec.count):
@@ -154,8 +169,11 @@ class EmulatedFleet:
                 params=default_params(emu, fence.ceiling, sysid, flavour),
                 fence=fence,
                 battery_flight_time=emu.battery_flight_time,
-                soc=emu.battery_initial,
+                soc=charges.get(sysid, emu.battery_initial),
                 flavour=flavour,
+                battery=battery_of(emu, charges.get(sysid)),
+                gauge=Gauge(faults.get(sysid)),
+                battery_swap_s=emu.battery_swap_seconds,
                 prearm_seconds=emu.prearm_seconds,
             )
             uid = int.from_bytes(
@@ -336,6 +354,7 @@ class EmulatedFleet:
                 "footprint": [round(c, 3) for c in footprint(fov, x, y, z)],
                 "armed": v.ap.armed,
                 "mode": v.ap.mode.name,
+                "battery": round(v.ap.battery.remaining, 5),  # the true remaining fraction, whatever is reported
             }
             if seen is not None:
                 row["detected"] = seen[i]

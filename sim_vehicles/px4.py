@@ -109,10 +109,17 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("GF_ACTION", INT32, 1, 5, "fence_action", allowed=(1, 2, 3, 5)),
     ParamSpec("BAT_LOW_THR", REAL32, 0.0, 0.99, "battery_low"),
     ParamSpec("BAT_CRIT_THR", REAL32, 0.0, 0.99, "battery_critical"),
+    # PX4 v1.14's battery failsafe (used as such with the realistic battery, sim_vehicles.battery_failsafe)
+    # and what its pack is
+    ParamSpec("BAT_EMERGEN_THR", REAL32, 0.0, 0.99, None),  # emulator.battery_emergency
+    ParamSpec("COM_LOW_BAT_ACT", INT32, 0, 3, "battery_low_action", allowed=(0, 2, 3)),
+    ParamSpec("BAT1_CAPACITY", REAL32, -1.0, 100_000.0, "battery_capacity_mah"),
+    ParamSpec("BAT1_N_CELLS", INT32, 1, 14, "battery_cells"),
     ParamSpec("MAV_SYS_ID", INT32, 1, 255, None),  # read back only: the fleet assigns sysids
 )
 PARAM_INDEX = {p.name: i for i, p in enumerate(PARAMS)}
-READ_ONLY = {"MAV_SYS_ID"}
+# The pack is the emulator's: its size is read back, not set (a GCS that wants another pack configures one).
+READ_ONLY = {"MAV_SYS_ID", "BAT1_CAPACITY", "BAT1_N_CELLS", "BATT_CAPACITY"}
 
 
 def encode_value(kind: int, value: float) -> float:

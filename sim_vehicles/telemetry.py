@@ -14,7 +14,9 @@ import math
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from sim_vehicles import battery_failsafe as bfs
 from sim_vehicles.autopilot import Autopilot
+from sim_vehicles.battery_gauge import Reading
 from sim_vehicles.kinematics import attitude
 from sim_vehicles.link import VehicleLink
 from vehicles.geodesy import Origin, to_degE7
@@ -57,10 +59,8 @@ CAPABILITIES = (
     2 | 4 | 8 | 16 | 128 | 256 | 8192 | 16384
 )  # PARAM_FLOAT, MISSION_INT, COMMAND_INT, BYTEWISE, SET_POS_*, MAVLINK2, MISSION_FENCE (as PX4 and ArduPilot)
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL
-CELLS = 4
-CELL_FULL, CELL_EMPTY = 4.2, 3.5  # V
-HOVER_CURRENT = 18.0  # A
-CAPACITY_MAH = 5000
+BATTERY_SENSOR = 0x2000000  # MAV_SYS_STATUS_SENSOR_BATTERY: absent when the vehicle has no battery monitor
+UINT16_MAX, INT16_MAX = 65535, 32767
 
 
 def _ms(now: float) -> int:
@@ -85,24 +85,32 @@ def heartbeat(v: Telemetered, now: float) -> Any:
     )
 
 
-def _voltage(v: Telemetered) -> float:
-    return CELLS * (CELL_EMPTY + (CELL_FULL - CELL_EMPTY) * v.ap.soc)
+def _battery_fields(r: Reading | None) -> tuple[int, int, int]:
+    """(voltage mV, current cA, remaining %) as SYS_STATUS and BATTERY_STATUS carry them; unknown: 65535, -1, -1."""
+    if r is None:
+        return UINT16_MAX, -1, -1
+    mv = UINT16_MAX if r.volts is None else min(UINT16_MAX - 1, int(round(r.volts * 1000)))
+    ca = -1 if r.amps is None else min(INT16_MAX, int(round(r.amps * 100)))
+    pct = -1 if r.remaining is None else int(round(r.remaining * 100))
+    return mv, ca, pct
 
 
 def sys_status(v: Telemetered, now: float) -> Any:
     ap = v.ap
-    health = SENSORS | (PREARM_CHECK if ap.prearm_ok else 0)
-    current = int(HOVER_CURRENT * 100) if ap.armed else 50
+    reading = ap.gauge.reading(ap.battery)
+    sensors = SENSORS if reading is not None else SENSORS & ~BATTERY_SENSOR
+    health = sensors | (PREARM_CHECK if ap.prearm_ok else 0)
+    mv, ca, pct = _battery_fields(reading)
     drop = v.link.counters.dropped
     total = max(v.link.counters.rx_datagrams, 1)
     return v.mav.sys_status_encode(
-        SENSORS | PREARM_CHECK,
-        SENSORS | PREARM_CHECK,
+        sensors | PREARM_CHECK,
+        sensors | PREARM_CHECK,
         health,
         150,
-        int(_voltage(v) * 1000),
-        current,
-        int(round(ap.soc * 100)),
+        mv,
+        ca,
+        pct,
         min(10000, int(10000 * drop / total)),
         min(65535, drop),
         0,
@@ -112,29 +120,27 @@ def sys_status(v: Telemetered, now: float) -> Any:
     )
 
 
-def battery_status(v: Telemetered, now: float) -> Any:
+def battery_status(v: Telemetered, now: float) -> Any | None:
+    """Battery 0, its pack voltage in the first cell (the rest unknown, as both stacks send a pack without cell
+    monitoring); None when the vehicle has no battery monitor."""
     ap = v.ap
-    cell = int(_voltage(v) / CELLS * 1000)
-    used = int((1.0 - ap.soc) * CAPACITY_MAH)
-    remaining_s = int(ap.soc * ap.battery_flight_time)
-    if ap.soc < ap.params["BAT_CRIT_THR"]:
-        charge = 3  # MAV_BATTERY_CHARGE_STATE_CRITICAL
-    elif ap.soc < ap.params["BAT_LOW_THR"]:
-        charge = 2  # LOW
-    else:
-        charge = 1  # OK
+    reading = ap.gauge.reading(ap.battery)
+    if reading is None:
+        return None
+    mv, ca, pct = _battery_fields(reading)
+    time_s = reading.time_s if ap.flavour.reports_time_remaining and reading.time_s is not None else 0.0
     return v.mav.battery_status_encode(
         0,
         1,  # MAV_BATTERY_FUNCTION_ALL
         1,  # MAV_BATTERY_TYPE_LIPO
-        32767,  # temperature unknown
-        [cell] * CELLS + [65535] * (10 - CELLS),
-        int(HOVER_CURRENT * 100) if ap.armed else 50,
-        used,
-        -1,
-        int(round(ap.soc * 100)),
-        remaining_s,
-        charge,
+        INT16_MAX,  # temperature unknown
+        [mv] + [UINT16_MAX] * 9,
+        ca,
+        -1 if reading.consumed_mah is None else int(round(reading.consumed_mah)),
+        -1 if reading.energy_wh is None else int(round(reading.energy_wh * 36.0)),  # hJ
+        pct,
+        min(2**31 - 1, int(time_s)),
+        bfs.charge_state(ap.battery_rules, ap.params, ap.battery, ap.bms),
     )
 
 

@@ -79,9 +79,15 @@ POLICY = Policy(on_gcs_loss="land", gcs_loss_timeout_s=10.0, on_offboard_loss="h
                 on_fence_breach="hold")
 
 
+# ArduCopter 4.x's battery parameters as SITL boots (BATT_CAPACITY 3300 mAh, failsafes off)
+ARDU_BATTERY = {"BATT_CAPACITY": (3300.0, REAL32), "BATT_FS_LOW_ACT": (0.0, 2), "BATT_LOW_MAH": (0.0, REAL32),
+                "BATT_FS_CRT_ACT": (0.0, 2), "BATT_CRT_MAH": (0.0, REAL32)}
+
+
 def px4_values(**over):
     base = {"COM_OF_LOSS_T": (1.0, REAL32), "COM_OBL_RC_ACT": (5.0, INT32), "COM_DL_LOSS_T": (10.0, INT32),
-            "NAV_DLL_ACT": (3.0, INT32), "GF_ACTION": (2.0, INT32), "GF_MAX_VER_DIST": (120.0, REAL32)}
+            "NAV_DLL_ACT": (3.0, INT32), "GF_ACTION": (2.0, INT32), "GF_MAX_VER_DIST": (120.0, REAL32),
+            "BAT_LOW_THR": (0.15, REAL32), "BAT_CRIT_THR": (0.07, REAL32), "COM_LOW_BAT_ACT": (2.0, INT32)}
     base.update({k: (v, base[k][1]) for k, v in over.items()})
     return base
 
@@ -98,7 +104,7 @@ def test_bytewise_and_cast_encodings_round_trip():
 def test_the_policy_in_each_flavours_words():
     px4 = {e.name: e.value for e in expected_params("px4", POLICY, 120.0, 255)}
     assert px4 == {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "COM_DL_LOSS_T": 10, "NAV_DLL_ACT": 3, "GF_ACTION": 2,
-                   "GF_MAX_VER_DIST": 120.0}
+                   "GF_MAX_VER_DIST": 120.0, "BAT_LOW_THR": 0.15, "BAT_CRIT_THR": 0.07, "COM_LOW_BAT_ACT": 2}
     ardu = {e.name: e.value for e in expected_params("ardupilot", POLICY, 120.0, 250)}
     assert ardu["SYSID_MYGCS"] == 250 and ardu["FS_GCS_ENABLE"] == 5 and ardu["FENCE_ALT_MAX"] == 120.0
     assert ardu["FENCE_ENABLE"] == 1 and ardu["FENCE_TYPE"] == 5 and ardu["GUID_TIMEOUT"] == 1.0
@@ -142,7 +148,7 @@ def test_a_refused_set_and_a_missing_parameter_stay_reported():
         link, req = await _link()
         values = {"FS_GCS_ENABLE": (0.0, 2), "FS_GCS_TIMEOUT": (5.0, REAL32), "SYSID_MYGCS": (255.0, 4),
                   "FENCE_ENABLE": (0.0, 2), "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32),
-                  "FENCE_ACTION": (1.0, 2)}  # no GUID_TIMEOUT
+                  "FENCE_ACTION": (1.0, 2), **ARDU_BATTERY}  # no GUID_TIMEOUT
         veh = await ParamVehicle("ardupilot", values, refuse={"SYSID_MYGCS"}).open(link)
         with closing_all(veh.peer, link):
             exp = expected_params("ardupilot", POLICY, 120.0, 250)
@@ -189,7 +195,7 @@ def test_a_firmware_limit_is_refused_by_default_and_flown_when_accepted():
     async def body():
         link, req = await _link()
         values = {"FS_GCS_ENABLE": (0.0, 2), "SYSID_MYGCS": (255.0, 4), "FENCE_ENABLE": (0.0, 2),
-                  "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32), "FENCE_ACTION": (1.0, 2)}
+                  "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (100.0, REAL32), "FENCE_ACTION": (1.0, 2), **ARDU_BATTERY}
         veh = await ParamVehicle("ardupilot", values).open(link)
         with closing_all(veh.peer, link):
             exp = expected_params("ardupilot", POLICY, 120.0, 255, (4, 0, 7))
@@ -201,5 +207,25 @@ def test_a_firmware_limit_is_refused_by_default_and_flown_when_accepted():
             accepted = await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2, accept_limits=True)
             assert all(c.ok for c in accepted)
             assert "FIRMWARE LIMIT, accepted: ArduCopter 4.0.7 has no FS_GCS_TIMEOUT" in format_table(1, accepted)
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_the_low_battery_backstop_is_a_fraction_of_the_vehicles_own_capacity():
+    """ArduCopter's low-battery failsafe counts remaining mAh: the policy's 15 % and 7 % become 495 and 231 mAh of
+    SITL's 3300 mAh pack, set and read back -- under the GCS's own planned returns (battery_reserve)."""
+    async def body():
+        link, req = await _link()
+        values = {"FS_GCS_ENABLE": (5.0, 2), "SYSID_MYGCS": (255.0, 4), "FENCE_ENABLE": (1.0, 2),
+                  "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (120.0, REAL32), "FENCE_ACTION": (4.0, 2), **ARDU_BATTERY}
+        veh = await ParamVehicle("ardupilot", values).open(link)
+        with closing_all(veh.peer, link):
+            exp = expected_params("ardupilot", POLICY, 120.0, 255, (4, 0, 7))
+            checks = {c.expected.name: c for c in await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2,
+                                                               accept_limits=True)}
+            assert checks["BATT_LOW_MAH"].actual == 495.0 and checks["BATT_CRT_MAH"].actual == 231.0
+            assert checks["BATT_FS_LOW_ACT"].actual == 1.0 and checks["BATT_FS_CRT_ACT"].actual == 1.0  # land
+            assert all(c.ok for c in checks.values())
 
     run(body())

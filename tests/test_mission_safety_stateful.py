@@ -142,7 +142,7 @@ class MissionUnderFaults(RuleBasedStateMachine):
         self.m = m = Mission(cfg, fleet, FakeFrame(self.fakes), lambda st_: self.fakes[st_.sysid], streams, None,
                              vclock, clock=lambda: self.t)
         m.commander.bypass = self.bypass
-        m._spawn = lambda coro: coro.close()  # side jobs (mode changes) are what the fakes' rules do
+        m.spawn = lambda coro: coro.close()  # side jobs (mode changes) are what the fakes' rules do
         for i, (s, v) in enumerate(sorted(self.fakes.items())):
             m.vehicles.append(v)
             m.slot[s] = i

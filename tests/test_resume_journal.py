@@ -157,14 +157,15 @@ def test_an_ended_mission_is_said_so_but_a_refused_resume_does_not_end_it(tmp_pa
     assert load_journal(tmp_path).ended["code"] == 0
 
 
-def test_a_state_must_name_the_same_vehicles_in_its_slots_and_nodes():
+def test_a_state_names_nodes_only_of_its_vehicles():
     cfg = load_config(LIVE_DEFAULT_CONFIG)
     snap = LivePlanner(cfg).snapshot()
     base = dict(config_hash="x", step=0, steps=8, sysids=[1, 2], uids={}, nodes={1: 0, 2: 0}, out_of_plan={},
                 vehicle_time=None, counters={}, **snap)
     ResumeState.model_validate(base)
+    ResumeState.model_validate({**base, "nodes": {1: 0}})  # sysid 2 a spare on the ground: no node yet
     with pytest.raises(ValueError, match="nodes name sysids"):
-        ResumeState.model_validate({**base, "nodes": {1: 0}})
+        ResumeState.model_validate({**base, "nodes": {1: 0, 3: 0}})
     with pytest.raises(ValueError, match="repeat a sysid"):
         ResumeState.model_validate({**base, "sysids": [1, 1], "nodes": {1: 0}})
 

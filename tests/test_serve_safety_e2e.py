@@ -88,6 +88,11 @@ def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str, steps: st
 
 # ------------------------------------------------------------------------------ HOLD by failsafe
 
+def _hold_after(gcs, since: float) -> list[dict]:
+    """Those of :func:`_held_after` that its failsafe's HOLD made (not a stall of its move before it)."""
+    return [r for r in _held_after(gcs, since) if "hold" in r["reason"]]
+
+
 def _held_after(gcs, since: float) -> list[dict]:
     """Sysid 2's "left" records from ``since`` (wall time) on: what the fault did, not what came before it.
 
@@ -102,19 +107,19 @@ def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_l
     def fault(gcs, relay: Relay) -> None:
         began.append(time.time())  # the records' wall clock
         relay.drop_setpoints.add(2)  # its offboard-loss failsafe (COM_OF_LOSS_T) puts it in HOLD
-        left = wait_until(lambda: _held_after(gcs, began[0]), "sysid 2 to leave the plan", 60)
+        left = wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
         relay.drop_setpoints.discard(2)  # the GCS's stream is back: it must not take the vehicle back
         n = len(gcs.records("step"))
         gcs.wait_for_record("step", n + 2, timeout=90)  # the others plan on without it...
-        assert _held_after(gcs, began[0]) == left  # (and it did not come back and leave)
+        assert _hold_after(gcs, began[0]) == left  # (and it did not come back and leave)
         gcs.proc.send_signal(signal.SIGINT)  # ...until the operator ends the mission: everyone lands
 
     # Many steps, ended by SIGINT: with a fixed few, the mission could end (steps that keep their nodes
     # last 0.1 s) before the failsafe's 30 vehicle seconds, and a vehicle that holds during the landing
     # is not "left the plan by HOLD".
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path), steps="200")
-    left = _held_after(gcs, began[0])
-    assert left and "hold" in left[0]["reason"], left
+    left = _hold_after(gcs, began[0])
+    assert left, _held_after(gcs, began[0])
     assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]]  # no retake
     after = [r for r in gcs.records("step") if r["wall"] > left[0]["wall"]]
     assert after and all(2 not in r["sysids"] for r in after)  # the others carried on without it
@@ -141,7 +146,7 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     def fault(gcs, relay: Relay) -> None:
         began.append(time.time())
         relay.drop_setpoints.add(2)
-        left = wait_until(lambda: _held_after(gcs, began[0]), "sysid 2 to leave the plan", 60)
+        left = wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
         relay.drop_setpoints.discard(2)
         wait_until(lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]],
                    "sysid 2 to rejoin the plan", 90)
@@ -151,8 +156,12 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, config, steps="200")
     left = _held_after(gcs, began[0])
-    assert len(left) == 1 and "hold" in left[0]["reason"], left  # left once, by its failsafe; never again
-    back_at = [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]][0]["wall"]
+    held = [r for r in left if "hold" in r["reason"]]
+    # left once by its failsafe (before it, on a loaded machine, its move may have dropped it as stalled:
+    # without setpoints it did not fly on) -- and never again once taken back
+    assert len(held) == 1 and all(r["reason"].startswith("stalled") for r in left if r is not held[0]), left
+    back_at = [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > held[0]["wall"]][0]["wall"]
+    assert not [r for r in left if r["wall"] > back_at], left
     later = [r for r in gcs.records("step") if r["wall"] > back_at]
     assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]
     modes = [v["mode"] for r in ticks if r["wall"] > back_at for v in r["vehicles"] if v["sysid"] == 2]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from vehicles.commands import Requester
@@ -66,6 +66,15 @@ class Policy:
     on_offboard_loss: Action = "hold"
     offboard_loss_timeout_s: float = 1.0
     on_fence_breach: Action = "hold"
+    on_low_battery: Action = "land"  # the autopilot's own backstop below the GCS's planned returns
+    low_battery: float = 0.15
+    critical_battery: float = 0.07
+
+
+# PX4 COM_LOW_BAT_ACT (v1.14): 0 warning, 2 land at critical, 3 return at critical (land at emergency).
+PX4_COM_LOW_BAT_ACT = {"hold": 0, "land": 2, "rtl": 3}
+# ArduCopter BATT_FS_LOW_ACT / 3.5 FS_BATT_ENABLE: 0 none, 1 land, 2 RTL.
+ARDU_BATT_FS = {"hold": 0, "land": 1, "rtl": 2}
 
 
 @dataclass(frozen=True)
@@ -84,6 +93,7 @@ class Expected:
     bits: bool = False  # a bitmask: the vehicle's value must have (at least) these bits set
     limit: str | None = None
     present: bool = True
+    of_capacity: bool = False  # ``value`` is a fraction of the vehicle's BATT_CAPACITY (mAh): resolved on reading
 
     @property
     def is_int(self) -> bool:
@@ -131,6 +141,10 @@ def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, 
             Expected("NAV_DLL_ACT", PX4_NAV_DLL_ACT[p.on_gcs_loss], INT32, f"GCS lost: {p.on_gcs_loss}"),
             Expected("GF_ACTION", PX4_GF_ACTION[p.on_fence_breach], INT32, f"fence breached: {p.on_fence_breach}"),
             Expected("GF_MAX_VER_DIST", ceiling_m, REAL32, "ceiling above home"),
+            Expected("BAT_LOW_THR", p.low_battery, REAL32, "low battery (the GCS's returns come before)"),
+            Expected("BAT_CRIT_THR", p.critical_battery, REAL32, "critical battery"),
+            Expected("COM_LOW_BAT_ACT", PX4_COM_LOW_BAT_ACT[p.on_low_battery], INT32,
+                     f"battery low: {p.on_low_battery} (a backstop)"),
         ]
     if flavour == "ardupilot":
         return _ardupilot(p, ceiling_m, gcs_sysid, version)
@@ -157,6 +171,17 @@ def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | N
         Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
         Expected("FENCE_ACTION", fence, INT8, f"fence breached: {p.on_fence_breach}", limit=fence_limit),
     ]
+    if before((4, 0, 0)):
+        out += [Expected("FS_BATT_ENABLE", ARDU_BATT_FS[p.on_low_battery], INT8,
+                         f"battery low: {p.on_low_battery} (a backstop)"),
+                Expected("FS_BATT_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True)]
+    else:
+        out += [Expected("BATT_FS_LOW_ACT", ARDU_BATT_FS[p.on_low_battery], INT8,
+                         f"battery low: {p.on_low_battery} (a backstop)"),
+                Expected("BATT_LOW_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
+                Expected("BATT_FS_CRT_ACT", ARDU_BATT_FS["land"], INT8, "battery critical: land"),
+                Expected("BATT_CRT_MAH", p.critical_battery, REAL32, "critical battery: remaining mAh",
+                         of_capacity=True)]
     if before((4, 1, 0)):
         fixed = ARDU_FIXED_GCS_TIMEOUT_S
         out.append(Expected("FS_GCS_TIMEOUT", fixed, REAL32, "GCS heartbeat lost after", present=False,
@@ -234,7 +259,18 @@ async def check(req: Requester, sysid: int, expected: list[Expected], flavour: F
                 timeout_s: float = 1.0, accept_limits: bool = False) -> list[Check]:
     """Read every expected parameter the firmware has; with ``fix``, set those that differ and read them back."""
     out: list[Check] = []
+    capacity = None
+    if any(e.of_capacity for e in expected):
+        got = await read_param(req, sysid, "BATT_CAPACITY", flavour, timeout_s=timeout_s)
+        capacity = got[0] if got is not None and got[0] > 0 else None
     for exp in expected:
+        if exp.of_capacity:
+            if capacity is None:  # no capacity to take a fraction of: nothing to check it against
+                out.append(Check(replace(exp, value=exp.value, present=False,
+                                         limit="no BATT_CAPACITY: the low-battery mAh cannot be derived"), None,
+                                 limits_accepted=accept_limits))
+                continue
+            exp = replace(exp, value=round(exp.value * capacity), why=f"{exp.why} ({exp.value:.0%} of {capacity:g})")
         if not exp.present:  # this firmware has no such parameter: its built-in behaviour is in exp.limit
             out.append(Check(exp, None, limits_accepted=accept_limits))
             continue

@@ -23,9 +23,9 @@ log = logging.getLogger("gcs.speeds")
 # flavour -> field -> (parameter, its unit in m/s or m/s^2)
 PARAMS: dict[str, dict[str, tuple[str, float]]] = {
     "ardupilot": {"horizontal": ("WPNAV_SPEED", 0.01), "up": ("WPNAV_SPEED_UP", 0.01),
-                  "down": ("WPNAV_SPEED_DN", 0.01), "accel": ("WPNAV_ACCEL", 0.01)},
+                  "down": ("WPNAV_SPEED_DN", 0.01), "accel": ("WPNAV_ACCEL", 0.01), "land": ("LAND_SPEED", 0.01)},
     "px4": {"horizontal": ("MPC_XY_VEL_MAX", 1.0), "up": ("MPC_Z_VEL_MAX_UP", 1.0),
-            "down": ("MPC_Z_VEL_MAX_DN", 1.0), "accel": ("MPC_ACC_HOR_MAX", 1.0)},
+            "down": ("MPC_Z_VEL_MAX_DN", 1.0), "accel": ("MPC_ACC_HOR_MAX", 1.0), "land": ("MPC_LAND_SPEED", 1.0)},
 }
 
 
@@ -37,6 +37,7 @@ class Speeds:
     up: float = 2.5
     down: float = 1.5
     accel: float = 1.0
+    land: float = 0.5  # the last metres of a LAND (ArduCopter LAND_SPEED, PX4 MPC_LAND_SPEED)
     source: str = "default"
 
     def leg_s(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -51,7 +52,7 @@ class Speeds:
 
     def as_record(self) -> dict[str, float | str]:
         return {"horizontal_mps": self.horizontal, "up_mps": self.up, "down_mps": self.down,
-                "accel_mps2": self.accel, "source": self.source}
+                "accel_mps2": self.accel, "land_mps": self.land, "source": self.source}
 
 
 def _usable(value: float | None) -> bool:
@@ -68,7 +69,7 @@ async def vehicle_speeds(req: Requester, sysid: int, flavour: str, wanted: dict[
         return out
     found: dict[str, float] = {}
     for field, (name, unit) in table.items():
-        want = wanted.get(field)
+        want = wanted.get(field) if field in wanted else None
         if want is not None:
             got = await set_param(req, sysid, Expected(name, want / unit, REAL32, f"guided {field} speed"), flavour,
                                   timeout_s=timeout_s, retries=3)

@@ -27,8 +27,9 @@ log = logging.getLogger("gcs.mission")
 
 def begin_descent(m: MissionHost) -> list[int]:
     """Start the descent of every vehicle we command that follows us; returns their sysids."""
+    homeward = m.relief.homeward()  # on their way home for their batteries: the relief lands them
     flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
-              and v.in_offboard()]
+              and v.in_offboard() and v.sysid not in homeward]
     if not flying:
         return []
     start, target = [], []
@@ -41,7 +42,7 @@ def begin_descent(m: MissionHost) -> list[int]:
         p[2] = min(p[2], m.takeoff_altitude(s))
         target.append(p)
     for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
-        if s not in flying:
+        if s not in flying and s not in homeward:
             m.commander.release(s)
     m.move = Move(flying, np.array(start), np.array(target), m.gcs_cfg.arrive_tolerance_m,
                   m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock(), leg_timeout=m.leg_timeout)
@@ -64,6 +65,7 @@ async def descend(m: MissionHost) -> None:
 async def finish(m: MissionHost) -> Outcome:
     """Descend, land (or return), disarm, and say whether every vehicle is down."""
     m.ending = True
+    m.relief.stop()
     if m.end_action == "land":
         try:
             await descend(m)
@@ -71,6 +73,10 @@ async def finish(m: MissionHost) -> Outcome:
             log.exception("descent failed; landing from where they are")
             m.failure = m.failure or "descent failed"
     m.move = None
+    if any(m.relief.state.get(s) in ("queued", "homing") for s in m.relief.homeward()):
+        m.set_phase("returns finishing")  # battery returns on their way go on to their pads (their safe path)
+        await m.wait_until(lambda: not any(m.relief.state.get(s) in ("queued", "homing") for s in m.relief.homeward()),
+                           m.gcs_cfg.land_timeout_s, "returns home", ignore_end=True)
     m.set_phase("landing" if m.end_action == "land" else "returning")
     m.commander.release_all()
     m.streams.stop_all()

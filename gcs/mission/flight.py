@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 
 from gcs.config import Config
-from gcs.mission.arming import Arming
+from gcs.mission.accounts import MissionAccounts
 from gcs.mission.command import Commander
 from gcs.mission.deconflict import waved_transition
 from gcs.mission.ending import finish
-from gcs.mission.journal import STATE_KIND, Journal, ResumeState, config_hash, find_resumable
+from gcs.mission.journal import Journal, ResumeState, config_hash, find_resumable
 from gcs.mission.moves import Move
 from gcs.mission.observe import DetectionBuffer
 from gcs.mission.offboard import enter_offboard
@@ -56,17 +56,19 @@ from gcs.mission.outcome import (
 )
 from gcs.mission.placement import Placement
 from gcs.mission.planning import LivePlanner
+from gcs.mission.relief import Relief, return_altitude
 from gcs.mission.resume import take_back
 from gcs.mission.setpoints import SetpointStreams
+from gcs.mission.takeoff import take_off
 from gcs.mission.tick import SafetyTick
+from gcs.model.planners.entry import entry_node
 from gcs.model.spec import MissionSpec, start_nodes
 from gcs.onboard_limits import OnboardReport
 from gcs.records import MissionLog
 from gcs.roster import Roster
 from gcs.safety import Envelope, SeparationMonitor
 from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
-from vehicles.commands import CommandError, CommandFailed
+from vehicles.commands import CommandError
 from vehicles.core.randomness import run_streams
 from vehicles.frames import RegionFrame
 from vehicles.speeds import Speeds
@@ -74,15 +76,13 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
-CLIMB_DONE_MPS = 0.5  # vertical speed below which a vehicle at its take-off altitude has stopped climbing
-
 __all__ = ["EXIT_ABORTED", "EXIT_FAILED", "EXIT_NOT_DOWN", "EXIT_NO_VEHICLES", "EXIT_OK", "EXIT_PREFLIGHT",
            "Mission", "MissionAbort", "OperatorRefused", "Outcome", "StepReport"]
 
 VehicleFactory = Callable[[VehicleState], Vehicle]
 
 
-class Mission(OperatorCommands, SafetyTick, Placement):
+class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts):
     """One live mission; operators' commands, the safety tick and the placement are its three mixins."""
 
     def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
@@ -92,6 +92,7 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         self.fleet, self.frame, self.factory = fleet, frame, factory
         self.streams, self.log, self.vclock, self.clock = streams, mission_log, vclock, clock
         self.tree = cfg.tree_geometry()
+        self.mavs = cfg.mission.mavs
         self.planner = LivePlanner(cfg)
         self.roster = Roster.from_config(cfg.gcs)  # which heard sysids may be flown (gcs.vehicles, conflicts)
         self.buffer = DetectionBuffer(frame, fleet.vehicles.get)
@@ -129,6 +130,10 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         self.commander = Commander(streams, self.gcs_cfg.separation_m, self.envelope, self.monitor, self.record)
         self.move: Move | None = None
         self.move_done = False
+        self.relief = Relief(self, self.gcs_cfg, cfg.mission.mavs, frame, return_altitude(cfg),
+                             lambda s: self.speeds.get(s, Speeds()), lambda: self.vclock.scale, clock)
+        self.beliefs: np.ndarray | None = None  # the last step's believed targets (B, 2): where a spare enters
+        self._journalled: tuple[int, float] | None = None  # (step, vehicle time) of the last resume state
         self._last_positions: dict[int, np.ndarray] = {}
         self._released_to: dict[int, np.ndarray] = {}
         self._retaking: dict[int, float] = {}  # sysid -> until when a retake (offboard again) may take
@@ -183,9 +188,9 @@ class Mission(OperatorCommands, SafetyTick, Placement):
 
     def _on_expired(self, veh: Vehicle) -> None:
         self.record("setpoint_expired", sysid=veh.sysid)
-        self._spawn(veh.setpoints_stopped())
+        self.spawn(veh.setpoints_stopped())
 
-    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+    def spawn(self, coro: Coroutine[Any, Any, None]) -> None:
         """A short side job (a mode change, a stop) that must not hold up the mission's own loop."""
         task = asyncio.ensure_future(coro)
         self._background.add(task)
@@ -221,7 +226,7 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         except Exception as exc:  # the last resort: every vehicle to LAND, non-zero exit
             log.exception("the ending failed: LAND every vehicle")
             for v in self.vehicles:
-                self._spawn(v.land())
+                self.spawn(v.land())
             await asyncio.sleep(0.5)
             return Outcome(EXIT_FAILED, f"ending failed: {type(exc).__name__}: {exc}", self.summary())
 
@@ -243,24 +248,32 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 raise MissionAbort(EXIT_NO_VEHICLES, f"only {len(ready)} of {want} vehicles ready (heartbeat, "
                                    f"position and home) after {self.gcs_cfg.wait_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
-        chosen = ready[:want]
+        chosen, spares = ready[:want], ready[want:]
         self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
-        log.info("flying sysids %s (vehicle clock x%.2f)", chosen, self.vclock.scale)
-        await self.adopt(chosen)
+        log.info("flying sysids %s (vehicle clock x%.2f)%s", chosen, self.vclock.scale,
+                 f"; spares {spares} (armed only to relieve one whose battery is spent)" if spares else "")
+        await self.adopt(chosen, spares=spares)
 
-    async def adopt(self, chosen: list[int], **extra: object) -> None:
-        """Fly ``chosen`` in this order (slot i = chosen[i]): adapters, streams, telemetry rates, the record."""
-        for i, sysid in enumerate(chosen):
+    async def adopt(self, chosen: list[int], spares: list[int] = (), **extra: object) -> None:
+        """Fly ``chosen`` in this order (slot i = chosen[i]), keep ``spares`` on the ground for the relief (no
+        slot until one launches): adapters, streams, telemetry rates, speeds, the record."""
+        for i, sysid in enumerate([*chosen, *spares]):
             v = self.factory(self.fleet.vehicles[sysid])
             self.vehicles.append(v)
-            self.slot[sysid] = i
+            if i < len(chosen):
+                self.slot[sysid] = i
             self.streams.add(v)
+        self.relief.enrol(list(chosen), list(spares))
+        if spares:
+            for line in self.relief.check_pads(self.tree):
+                self.record("pad_warning", text=line)
         stop_unread = self.gcs_cfg.unread_streams == "off"
         await asyncio.gather(*(v.prepare(self.gcs_cfg.telemetry_hz, stop_unread) for v in self.vehicles))
         wanted = self.gcs_cfg.speeds.wanted()
         found = await asyncio.gather(*(v.guided_speeds(wanted) for v in self.vehicles))
         self.speeds.update({v.sysid: sp for v, sp in zip(self.vehicles, found)})
-        self.record("vehicles", sysids=chosen, slots=self.slot, uids={v.sysid: v.state.uid for v in self.vehicles},
+        self.record("vehicles", sysids=chosen, spares=list(spares), slots=self.slot,
+                    uids={v.sysid: v.state.uid for v in self.vehicles},
                     adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale,
                     speeds={v.sysid: self.speeds[v.sysid].as_record() for v in self.vehicles}, **extra)
 
@@ -292,18 +305,6 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         await self._secure_onboard()
         self.planner.warm_up()
 
-    async def _launch(self, veh: Vehicle, altitude_m: float, arming: Arming) -> None:
-        """NAV_TAKEOFF; one that fails because the vehicle disarmed itself meanwhile (DISARM_DELAY) is armed again."""
-        try:
-            await veh.takeoff(altitude_m)
-        except CommandFailed:
-            if veh.state.armed:
-                raise
-            log.warning("sysid %d disarmed itself before its take-off: arming it again", veh.sysid)
-            await Arming([veh], 0, self.gcs_cfg.arm_timeout_s, arming.sleep, arming.wait, arming.elapsed,
-                         self.record).arm_all()
-            await veh.takeoff(altitude_m)
-
     async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
         """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
         ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
@@ -320,45 +321,8 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             raise MissionAbort(EXIT_PREFLIGHT, "\n".join(problems))
 
     async def _take_off(self) -> None:
-        self.set_phase("arming")
-        began = self.clock()
-        arming = Arming(self.vehicles, self.gcs_cfg.min_gps_fix, self.gcs_cfg.arm_timeout_s, self._sleep_vehicle,
-                        lambda cond, s: self.wait_until(cond, s, "armed"),
-                        lambda: (self.clock() - began) * self.vclock.scale, self.record)
-        await arming.arm_all()
-        self.set_phase("taking off")
-        alts = {v.sysid: self.takeoff_altitude(v.sysid) for v in self.vehicles}
-        guard = TakeoffGuard({s: ClimbLimits(a, self.gcs_cfg.takeoff_margin_m, self.gcs_cfg.ceiling_m) for s, a in alts.items()})
-        by_sysid = {v.sysid: v for v in self.vehicles}
-        await asyncio.gather(*(self._launch(v, alts[v.sysid], arming) for v in self.vehicles))
-
-        def up(sysid: int) -> bool:
-            v = self.fleet.vehicles[sysid]
-            # ... and no longer climbing: one passing its altitude on the way up (param 7 misread) is not "up"
-            return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, self.gcs_cfg.arrive_tolerance_m)
-                    and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS)
-
-        def climbed() -> bool:
-            for s in guard.check(self.fleet.vehicles):  # past its limit: stop it now, the stream brings it down
-                self.record("takeoff_guard", sysid=s, why=guard.tripped[s])
-                self._spawn(self._stop_climb(by_sysid[s]))
-            return all(up(v.sysid) or v.sysid in guard.tripped for v in self.vehicles if self.alive(v.sysid))
-
-        await self.wait_until(climbed, self.gcs_cfg.step_timeout_s, "take-off")
-        # Hold at their layers (through the safety layer: an overshoot above the ceiling is brought
-        # down as a whole stack), start the streams, then switch to offboard (PX4: only with a stream).
-        for veh in self.vehicles:
-            p = self.position(veh.sysid)
-            if p is None:
-                raise MissionAbort(EXIT_NOT_DOWN, f"sysid {veh.sysid}: no position after take-off")
-            p[2] = alts[veh.sysid]  # a vehicle the guard stopped higher up comes down to its layer
-            self.commander.want(veh.sysid, p)
-        self.set_phase("entering offboard")
-        await self._renewing(asyncio.gather(*(self.enter_offboard(v) for v in self.vehicles)))
-        await self.wait_until(lambda: all(v.in_offboard() for v in self.vehicles if self.alive(v.sysid)),
-                              5.0, "offboard")
-        self.in_plan = {v.sysid for v in self.vehicles if self.alive(v.sysid)}
-        self.flying = True
+        """Arm in rounds, take off, climb (guarded), hold at the layers, offboard (gcs/mission/takeoff.py)."""
+        await take_off(self, [v for v in self.vehicles if v.sysid in self.slot])
 
     # ----------------------------------------------------------------- plan
     async def _fly_plan(self) -> None:
@@ -370,10 +334,13 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             spec = MissionSpec.from_config(self.cfg)
             start = start_nodes(spec, run_streams(self.cfg.simulation.seed, 0).start)
             for veh in self.vehicles:
-                self.nodes[veh.sysid] = int(start[self.slot[veh.sysid]])
+                if veh.sysid in self.slot:  # (spares have none until they take off)
+                    self.nodes[veh.sysid] = int(start[self.slot[veh.sysid]])
             self.set_phase("flying to start nodes")
         else:
             self.set_phase(f"resumed: regrouping to the nodes of step {first + 1}")
+            self._join_spares()  # a relief that was climbing when the GCS stopped joins first
+            await self._wait_for_a_plan()  # (all on their way home: wait for a spare rather than end)
         if first < self.cfg.mission.steps:  # (killed after its last step was journalled: straight to the ending)
             await self._move(self.nodes)
         last_instant = None
@@ -386,26 +353,24 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 if self._end.is_set():
                     break
             self._rejoin()
+            self._join_spares()
             step_start = self.clock()
             if t > first:
                 self.phase = f"step {t + 1}/{self.cfg.mission.steps}: moving"
+                await self._wait_for_a_plan()
                 await self._move(self.nodes)
             self.phase = f"step {t + 1}/{self.cfg.mission.steps}: observing"
-            plan = sorted(s for s in self.in_plan if self.alive(s))
-            if not plan:
-                raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
+            plan = await self._wait_for_a_plan()
             self.buffer.open(set(plan))
             if self.gcs_cfg.step_policy == "period":
                 remaining = self.gcs_cfg.period_s - (self.clock() - step_start) * self.vclock.scale
-                await self._sleep_vehicle(max(remaining, self.gcs_cfg.settle_s))
+                await self.sleep_vehicle(max(remaining, self.gcs_cfg.settle_s))
             else:
-                await self._sleep_vehicle(self.gcs_cfg.settle_s)
+                await self.sleep_vehicle(self.gcs_cfg.settle_s)
             detections = self.buffer.close()
             if self._end.is_set():
                 break  # the end cut this observation short: it is not a step of the mission
-            plan = sorted(s for s in self.in_plan if self.alive(s))
-            if not plan:
-                raise MissionAbort(EXIT_NOT_DOWN, "no vehicle left in the plan")
+            plan = await self._wait_for_a_plan()
             vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
             now = self.clock()
             dt = 0.0 if last_instant is None else (now - last_instant) * self.vclock.scale
@@ -423,8 +388,10 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 detections_by_vehicle=dict(self.buffer.window_by_vehicle),
                 tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
                 believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
+                batteries={v.sysid: self.relief.vehicle_report(v.sysid)["battery"] for v in self.vehicles},
             )
             self.believed_g = out.believed_g
+            self.beliefs = np.asarray(out.beliefs, dtype=float)
             for s, k in zip(plan, out.nodes):
                 self.nodes[s] = int(k)
             self._journal(t, vehicle_time)
@@ -432,39 +399,28 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         if self.end_reason is None:
             self.end_reason = f"{self.cfg.mission.steps} steps done"
 
-    def _resumed_dt(self, vehicle_time: float) -> float:
-        """The first resumed step predicts over the vehicles' own time since the journalled step (the crash
-        included); a clock that went back (a reboot) or is unknown falls back to one nominal step."""
-        was = self.resumed_from.vehicle_time if self.resumed_from is not None else None
-        if was is not None and vehicle_time > was:
-            return round(vehicle_time - was, 3)
-        log.warning("resumed: vehicle time %.1f s not after the journal's %s: predicting one nominal step",
-                    vehicle_time, was)
-        return self.cfg.mission.step_seconds
+    def _join_spares(self) -> list[int]:
+        """Spares up and following us join the plan at the node the planner ranks first for each."""
+        def choose(beliefs: np.ndarray | None, occupied: list[int]) -> int:
+            return entry_node(self.tree, np.zeros((0, 2)) if beliefs is None else beliefs, self.planner.alpha,
+                              occupied)
 
-    def _journal(self, t: int, vehicle_time: float) -> None:
-        """The resume state after step ``t`` (gcs/mission/journal.py): written after its step record."""
-        snap = self.planner.snapshot()
-        self.record(STATE_KIND, config_hash=self.config_hash, step=t, steps=self.cfg.mission.steps,
-                    sysids=[v.sysid for v in self.vehicles], uids={v.sysid: v.state.uid for v in self.vehicles},
-                    nodes=dict(self.nodes), out_of_plan=dict(self.out_of_plan), vehicle_time=vehicle_time,
-                    counters=self._counters(), **snap)
+        return self.relief.join_ready(self.beliefs, choose)
 
-    def _counters(self) -> dict[str, float | int | None]:
-        """The summary's running counters over every run of the mission (earlier runs: from the journal)."""
-        before = self.counters_before
-        mon = self.monitor.summary()
-        now: dict[str, float | int | None] = {
-            "detections": self.buffer.used,
-            "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
-            "fence_clamps": self.commander.clamps, "safety_holds": self.commander.holds,
-            "safety_unresolved_ticks": self.commander.unresolved,
-            "time_below_separation_s": mon["time_below_separation_s"], "separation_events": mon["separation_events"],
-        }
-        out = {k: (v or 0) + (before.get(k) or 0) for k, v in now.items()}
-        seps = [x for x in (mon["min_measured_separation_m"], before.get("min_measured_separation_m")) if x is not None]
-        out["min_measured_separation_m"] = min(seps) if seps else None
-        return out
+    async def _wait_for_a_plan(self) -> list[int]:
+        """The vehicles in the plan now; with none, wait while the relief may still bring one (a spare on its
+        way up), else the mission ends -- every vehicle down -- saying why."""
+        while True:
+            plan = sorted(s for s in self.in_plan if self.alive(s))
+            if plan:
+                return plan
+            if not self.relief.waiting() or self._end.is_set() or self.aborted:
+                why = " (every battery spent, no spare left)" if self.relief.returns else ""
+                raise MissionAbort(EXIT_NOT_DOWN, f"no vehicle left in the plan{why}")
+            if self._join_spares():
+                continue
+            self.tick()
+            await asyncio.sleep(self.poll_s)
 
     async def _hold(self) -> None:
         """Paused: no planning, every vehicle keeps its current setpoint, streamed and renewed.
@@ -491,12 +447,6 @@ class Mission(OperatorCommands, SafetyTick, Placement):
             seen=out.seen, believed_g=out.believed_g, believed_g_mean=self.planner.believed_g_mean,
             believed_observed=out.believed_observed,
         )
-
-    async def _stop_climb(self, veh: Vehicle) -> None:
-        try:
-            await veh.stop_climb()
-        except (CommandError, AdapterError) as exc:
-            log.error("sysid %d: could not stop the climb: %s", veh.sysid, exc)
 
     def begin_move(self, nodes: dict[int, int]) -> None:
         """Start the move of the vehicles in the plan to their slots at ``nodes`` (ticks fly it)."""
@@ -559,7 +509,7 @@ class Mission(OperatorCommands, SafetyTick, Placement):
                 return False
             await asyncio.sleep(self.poll_s)
 
-    async def _renewing(self, aw: Awaitable[Any]) -> Any:
+    async def renewing(self, aw: Awaitable[Any]) -> Any:
         """Await commands (re-sent for seconds on a lossy link) while the streams keep their expiry."""
         task = asyncio.ensure_future(aw)
         try:
@@ -575,45 +525,10 @@ class Mission(OperatorCommands, SafetyTick, Placement):
         """OFFBOARD once the vehicle's stream is flowing, asked again after a denial (gcs/mission/offboard.py)."""
         await enter_offboard(veh, self.gcs_cfg.setpoint_hz, self.vclock.wall, self.clock, self.poll_s)
 
-    async def _sleep_vehicle(self, seconds: float) -> None:
+    async def sleep_vehicle(self, seconds: float) -> None:
         end = self.clock() + self.vclock.wall(seconds)
         while self.clock() < end and not self._end.is_set():
             self.tick()
             await asyncio.sleep(min(self.poll_s, max(0.0, end - self.clock())))
         self.tick()
 
-    def summary(self) -> dict:
-        """The mission's summary; after ``--resume`` it covers every run: ``steps``, ``believed_g`` and the
-        counters add the journal's (earlier runs, up to their last journalled step) to this run's."""
-        mon = self.monitor.summary()
-        total = self._counters()
-        resumed = None if self.resumed_from is None else {
-            "runs": (self.resume_journal.runs if self.resume_journal is not None else 1) + 1,  # the journal's starts + this one
-            "from_step": self.resumed_from.step + 1,
-            "taken_back": sorted(set(self.slot) - self.stay_out), "stayed_out": sorted(self.stay_out),
-            "earlier_runs": self.counters_before}
-        out = {
-            "steps": self.planner.steps,
-            "believed_g": self.planner.believed_g_mean,
-            "vehicles": [v.sysid for v in self.vehicles],
-            "lost": sorted(v.sysid for v in self.vehicles if not self.alive(v.sysid)),
-            "left_plan": {str(s): why for s, why in sorted(self.out_of_plan.items())},
-            "detections": self.buffer.used,
-            "setpoints_expired": sum(s.expired_count for s in self.streams.streams.values()),
-            "fence_clamps": self.commander.clamps,
-            "onboard": {str(k): r.as_record() for k, r in self.onboard.items()},
-            "safety_holds": self.commander.holds,
-            "safety_unresolved_ticks": self.commander.unresolved,
-            "min_clearance_m": mon["min_measured_separation_m"],
-            **mon,
-            "inbound_dropped": dict(self.fleet.inbound.dropped),
-            "failure": self.failure,
-            "end_reason": self.end_reason,
-            "resumed": resumed,
-        }
-        if resumed is not None:
-            out.update({k: total[k] for k in ("detections", "setpoints_expired", "fence_clamps", "safety_holds",
-                                              "safety_unresolved_ticks", "time_below_separation_s",
-                                              "separation_events", "min_measured_separation_m")})
-            out["min_clearance_m"] = total["min_measured_separation_m"]
-        return out

@@ -9,7 +9,7 @@ what is listed here and nothing else of the mission.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, Protocol
 
 import numpy as np
@@ -18,6 +18,7 @@ from gcs.config_gcs import GcsConfig
 from gcs.mission.command import Commander
 from gcs.mission.moves import Move
 from gcs.mission.planning import LivePlanner
+from gcs.mission.relief import Relief
 from gcs.mission.setpoints import SetpointStreams
 from gcs.roster import Roster
 from gcs.safety import SeparationMonitor
@@ -30,6 +31,7 @@ class MissionHost(Protocol):
     """The state and the calls of the live mission that its parts share."""
 
     gcs_cfg: GcsConfig  # the [gcs] section of the mission's config
+    mavs: int  # A: slots of the plan (spares take a slot over when they relieve its holder)
     tree: QuadTree
     columns: dict[int, tuple[int, int]]  # cells: sysid -> (node, column) of its last move
     vehicles: list[Vehicle]  # in slot order
@@ -55,6 +57,7 @@ class MissionHost(Protocol):
     clock: Callable[[], float]
     move: Move | None
     move_done: bool
+    relief: Relief
     _last_positions: dict[int, np.ndarray]
     _released_to: dict[int, np.ndarray]
     _retaking: dict[int, float]
@@ -67,7 +70,10 @@ class MissionHost(Protocol):
     def position(self, sysid: int) -> np.ndarray | None: ...
     def summary(self) -> dict: ...
     def leg_timeout(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float: ...
-    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None: ...
+    def spawn(self, coro: Coroutine[Any, Any, None]) -> None: ...
+    async def sleep_vehicle(self, seconds: float) -> None: ...
+    async def renewing(self, aw: Awaitable[Any]) -> Any: ...
+    async def enter_offboard(self, veh: Vehicle) -> None: ...
     async def wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
                          deadline: float | None = None, ignore_end: bool = False) -> bool: ...
 

@@ -107,20 +107,22 @@ class ResumeState(BaseModel):
     planner_steps: int = Field(ge=0)
     believed_sum: float
     counters: dict[str, float | int | None]
+    relief: dict[int, str] = Field(default_factory=dict)  # sysid -> plan, homing, landing, landed, spare, ...
+    slot_of: dict[int, int] = Field(default_factory=dict)  # who holds which slot now (spares that joined)
 
     @model_validator(mode="after")
     def _consistent(self) -> ResumeState:
         if len(set(self.sysids)) != len(self.sysids):
             raise ValueError(f"sysids {self.sysids} repeat a sysid")
-        if set(self.nodes) != set(self.sysids):
-            raise ValueError(f"nodes name sysids {sorted(self.nodes)}, the slots {self.sysids}")
+        if not set(self.nodes) <= set(self.sysids):
+            raise ValueError(f"nodes name sysids {sorted(self.nodes)}, not all of the mission's {self.sysids}")
         if set(self.rng) != {"tracker", "planner"}:
             raise ValueError(f"rng must hold the 'tracker' and 'planner' streams, not {sorted(self.rng)}")
         return self
 
     @property
     def slots(self) -> dict[int, int]:
-        return {s: i for i, s in enumerate(self.sysids)}
+        return dict(self.slot_of) if self.slot_of else {s: i for i, s in enumerate(self.sysids)}
 
     def record(self) -> dict[str, Any]:
         """The fields of the journal's ``state`` record (``MissionLog.record(STATE_KIND, **this)``)."""

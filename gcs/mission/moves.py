@@ -30,7 +30,6 @@ import numpy as np
 
 from gcs.mission.deconflict import transition
 
-
 LegTimeout = Callable[[int, np.ndarray, np.ndarray], float]  # (sysid, from, to) -> seconds the leg may take
 
 

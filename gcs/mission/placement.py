@@ -15,8 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 from gcs.config_gcs import column_pitch
-from gcs.mission.deconflict import (assign_columns, cell_grid, column_points, deal_nearest, hover_points,
-                                    slot_offsets)
+from gcs.mission.deconflict import (
+    assign_columns,
+    cell_grid,
+    column_points,
+    deal_nearest,
+    hover_points,
+    slot_offsets,
+)
 from gcs.mission.host import MissionHost
 
 
@@ -32,9 +38,9 @@ class Placement:
         """(n, 3) hover points of ``plan`` at ``nodes`` (see gcs/mission/deconflict.py); ``commit``
         (cells): the columns are taken, so the next move knows who stays where."""
         if self.gcs_cfg.deconfliction == "layers":
-            offsets = slot_offsets(len(self.vehicles), self.gcs_cfg.spread_m, self.gcs_cfg.vertical_spacing_m)
+            offsets = slot_offsets(self.mavs, self.gcs_cfg.spread_m, self.gcs_cfg.vertical_spacing_m)
             return hover_points(self.tree, nodes, [self.slot[s] for s in plan], offsets)
-        grid = cell_grid(len(self.vehicles), column_pitch(self.gcs_cfg))
+        grid = cell_grid(self.mavs, column_pitch(self.gcs_cfg))
         old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
         cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
         moved = (old[:, 0] != np.asarray(nodes)) & (cols != old[:, 1])  # arrivals that did not keep their index

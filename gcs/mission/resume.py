@@ -49,10 +49,10 @@ class Mission(MissionHost, Protocol):
     stay_out: set[int]
     counters_before: dict[str, float | int | None]
 
-    async def adopt(self, chosen: list[int], **extra: object) -> None: ...
+    async def adopt(self, chosen: list[int], spares: list[int] = (), **extra: object) -> None: ...
     async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None: ...
-    async def _renewing(self, aw: Awaitable[Any]) -> Any: ...
-    async def _sleep_vehicle(self, seconds: float) -> None: ...
+    async def renewing(self, aw: Awaitable[Any]) -> Any: ...
+    async def sleep_vehicle(self, seconds: float) -> None: ...
     async def enter_offboard(self, veh: Vehicle) -> None: ...
 
 log = logging.getLogger("gcs.mission")
@@ -86,7 +86,7 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
                 f"sysid {s} (slot {journal.state.slots[s]}) " + (f"blocked: {m.roster.blocked[s]}" if s in m.roster.blocked
                                                                  else "not heard (heartbeat, position and home)")
                 + f" after {m.gcs_cfg.wait_timeout_s:.0f} s" for s in missing)
-                + f" -- an unheard vehicle may be anywhere in the air, so no vehicle was taken back; "
+                + " -- an unheard vehicle may be anywhere in the air, so no vehicle was taken back; "
                 + _failsafe_note(m))
         await asyncio.sleep(0.05)
     problems = []
@@ -97,7 +97,10 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     if problems:
         raise MissionAbort(EXIT_PREFLIGHT, "resume refused: " + "; ".join(problems) + "; " + _failsafe_note(m))
     m.vclock.follow(set(want))
-    await m.adopt(want, resumed=True)  # in the journal's slot order
+    slots = journal.state.slots
+    holders = sorted((s for s in want if s in slots), key=lambda s: slots[s])
+    await m.adopt(holders, spares=[s for s in want if s not in slots], resumed=True)  # in the journal's slot order
+    m.slot.update(slots)  # exactly the journal's (a leaver on its way home and its relief share a slot)
 
 
 def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
@@ -116,6 +119,38 @@ def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
         else:
             out[s] = f"autopilot mode {mode or 'unknown'}: the autopilot took over, it stays out"
     return back, out
+
+
+def restore_relief(m: Mission, journal: dict[int, str], out: dict[int, str]) -> None:
+    """Who was where in a relief when the GCS stopped: a vehicle on its way home goes on home; one that was
+    climbing to relieve (or waiting to join) joins at the next step; one landed, or a spare, on the ground is
+    a spare or waits for its swap again -- never re-armed as if it were in the plan."""
+    by_sysid = {v.sysid: v for v in m.vehicles}
+    for s, was in journal.items():
+        veh = by_sysid.get(s)
+        if veh is None:
+            continue
+        if was in ("queued", "homing") and s in m.in_plan:
+            m.relief.state[s] = "plan"
+            m.relief.send_home(veh, "it was on its way home when the GCS stopped")
+        elif (was in ("launching", "ready") or s not in m.nodes) and s in m.in_plan:
+            m.in_plan.discard(s)  # up to relieve (launched after the last state, maybe): it joins at the next step
+            m.relief.state[s] = "ready"
+            if s not in m.slot:
+                slot = m.relief.free_slot()
+                if slot is None:
+                    m.relief.state[s] = "plan"
+                    m.relief.send_home(veh, "a spare in the air with no slot free when the GCS resumed")
+                else:
+                    m.slot[s] = slot
+        elif was in ("landed", "spare", "landing") and s in out and not veh.state.armed:
+            m.relief.state[s] = "landed" if was != "spare" else "spare"
+            m.stay_out.discard(s)
+            m.out_of_plan.pop(s, None)
+        elif was in ("landing", "landed") and s in out:
+            m.relief.state[s] = "landing"  # still coming down: disarmed on its pad, then a swap
+        # a vehicle of the plan that is out now (landed by its pilot, taken by its autopilot) stays out: it is
+        # no relief's to fly again
 
 
 async def take_back(m: Mission, journal: Journal) -> int:
@@ -145,7 +180,7 @@ async def take_back(m: Mission, journal: Journal) -> int:
         m.commander.want(s, p)
     back = [s for s in back if s not in out]
     by_sysid = {v.sysid: v for v in m.vehicles}
-    await m._renewing(asyncio.gather(*(m.enter_offboard(by_sysid[s]) for s in back
+    await m.renewing(asyncio.gather(*(m.enter_offboard(by_sysid[s]) for s in back
                                        if not by_sysid[s].in_offboard())))
     await m.wait_until(lambda: all(by_sysid[s].in_offboard() for s in back if m.alive(s)), 5.0, "offboard")
     for s in back:
@@ -156,12 +191,13 @@ async def take_back(m: Mission, journal: Journal) -> int:
     for s, why in out.items():
         m.out_of_plan[s] = why
         m.stay_out.add(s)
+    restore_relief(m, state.relief, out)
     m.flying = True
     m.record("resumed", step=m.step, from_step=state.step, taken_back=sorted(m.in_plan),
              stay_out={s: why for s, why in out.items()}, runs=journal.runs + 1, config_hash=journal.config_hash)
     log.warning("resumed at step %d of %d with sysids %s%s", m.step + 1, m.cfg.mission.steps, sorted(m.in_plan),
                 f"; out: {out}" if out else "")
-    if not m.in_plan:  # we did command them: the safe ending lands them (exit 3 or 6 if not all come down)
+    if not m.in_plan and not m.relief.waiting():  # we did command them: the safe ending lands them (exit 3 or 6 if not all come down)
         raise MissionAbort(EXIT_NOT_DOWN, "resume: no vehicle entered offboard: "
                            + "; ".join(f"sysid {s}: {why}" for s, why in out.items()))
     return m.step

@@ -47,6 +47,8 @@ class SafetyTick:
                 s = veh.sysid
                 if s not in self.in_plan and not (self.flying and s in self.commander.wanted):
                     continue  # (a stalled vehicle we hold is checked too: its autopilot may take it)
+                if self.relief.state.get(s) == "launching":
+                    continue  # a spare on its way up is in its take-off mode until it enters offboard
                 if not self.alive(s):
                     self.leave(veh, "link lost")
                 elif s in self._retaking and not veh.in_offboard() and self.clock() < self._retaking[s]:
@@ -63,6 +65,10 @@ class SafetyTick:
             for s, why in mt.dropped:
                 self._stalled(s, why)
             self.move_done = mt.done
+        if self.flying and not self.ending:
+            self.relief.tick(positions)  # batteries, returns home, spares up
+        elif self.ending:
+            self.relief.ending_tick(positions)  # returns on their way go on home
         self.commander.tick(positions, self._obstacles())
         airborne = [v.sysid for v in self.vehicles if self.alive(v.sysid) and positions.get(v.sysid) is not None
                     and v.state.in_air and positions[v.sysid][2] > 0.5]
@@ -113,7 +119,7 @@ class SafetyTick:
         self.commander.release(s)
         if self.move is not None:
             self.move.leave(s)
-        self._spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
+        self.spawn(veh.setpoints_stopped())  # MAVSDK would go on re-sending the last one
         log.warning("sysid %d left the plan (%s); re-planning with %d vehicles", s, why, len(self.in_plan))
         self.record("left", sysid=s, reason=why, remaining=sorted(self.in_plan))
 
@@ -138,6 +144,8 @@ class SafetyTick:
             s = veh.sysid
             if s in self.in_plan or s not in self.out_of_plan or s in self.stay_out:
                 continue
+            if self.relief.state.get(s, "plan") != "plan":
+                continue  # on its way home (or down) for its battery: not back into the plan
             if not (self.alive(s) and veh.state.in_air and veh.state.armed):
                 continue
             following = veh.in_offboard()
@@ -159,7 +167,7 @@ class SafetyTick:
                 budget_s = gcs_cfg.command_timeout_s * (gcs_cfg.command_retries + 1) + 1.0  # the command's own
                 self._retaking[s] = self.clock() + self.vclock.wall(budget_s)
                 self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
-                self._spawn(self._reenter_offboard(veh))
+                self.spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self: MissionHost, veh: Vehicle) -> None:
         try:
