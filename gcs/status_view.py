@@ -33,8 +33,8 @@ def render(mission: Mission, link: MavLink) -> Group:
         style="bold",
     )
     table = Table(expand=False)
-    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "link", "quality", "routes",
-                "fence", "failsafe"):
+    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "home in", "link", "quality",
+                "routes", "fence", "failsafe"):
         table.add_column(col, justify="right")
     for veh in mission.vehicles:
         s = veh.state
@@ -44,11 +44,26 @@ def render(mission: Mission, link: MavLink) -> Group:
             str(s.sysid), veh.name, mode, "yes" if s.armed else "no",
             *(f"{c:.1f}" for c in (p if p is not None else (float("nan"),) * 3)),
             str(mission.nodes.get(s.sysid, "-")),
-            "-" if s.battery_remaining is None else f"{s.battery_remaining:.0%}",
+            *battery_text(mission.relief.vehicle_report(s.sysid), s.battery_remaining),
             s.link.value, f"{s.link_quality:.0%}",
             routes_text(link.routes_of(s.sysid)), *onboard_text(mission.onboard.get(s.sysid)),
         )
     return Group(head, table)
+
+
+def battery_text(relief: dict, reported: float | None) -> tuple[str, str]:
+    """``62%`` (``~62%`` when the GCS estimates it) and ``4m10s``: when the GCS will send it home, or its relief
+    state (``homing``, ``spare``, ...) when it is not in the plan."""
+    b, source = relief["battery"], relief["battery_source"]
+    if b is None:
+        b, source = reported, "reported"
+    charge = "-" if b is None else f"{'~' if source == 'estimate' else ''}{b:.0%}"
+    back, state = relief["return_in_s"], relief["relief"]
+    if state not in (None, "plan"):
+        return charge, state
+    if back is None or back == float("inf"):
+        return charge, "-"
+    return charge, f"{int(back // 60)}m{int(back % 60):02d}s"
 
 
 def routes_text(routes: list[dict]) -> str:

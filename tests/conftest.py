@@ -14,11 +14,21 @@ suite ends when its total work is done, not when the last long file started late
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
+
+# Every property test's outcome is fixed: the examples are derived from the test itself (derandomize),
+# not drawn afresh each run, and no example database carries one run's finds into the next.  A search
+# for new counterexamples is a choice: HYPOTHESIS_PROFILE=explore draws at random (and prints the seed).
+settings.register_profile("fixed", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fixed"))
 
 LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 
-# Seconds a whole file took in one `make test` under load (2026-12-18); only their order matters, and a
+# Seconds a whole file took in one `make test` under load; only their order matters, and a
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
 LONGEST_FILES = {
     "test_sitl_camera_e2e.py": 290, "test_sitl_faults_e2e.py": 170, "test_sitl_tcp_e2e.py": 150,

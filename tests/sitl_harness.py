@@ -197,7 +197,11 @@ def sitl(version: str = "4.0.7", sysid: int = 1, speedup: float = 1.0, home: str
     shim = loopback_shim()
     with free_instance() as n:
         workdir = Path(tempfile.mkdtemp(prefix=f"sitl-{version}-{sysid}-"))
-        lines = {"SYSID_THISMAV": sysid, "SERIAL0_PROTOCOL": 2, "SERIAL1_PROTOCOL": 2, **(params or {})}
+        # A pack that outlasts the flight: ArduCopter's SITL drains its simulated battery (3300 mAh, about a
+        # quarter hour of hover), and the GCS rightly brings a vehicle home before it runs low -- a test of the
+        # flight, not of the battery, gets a big one (the battery test sets its own BATT_CAPACITY).
+        lines = {"SYSID_THISMAV": sysid, "SERIAL0_PROTOCOL": 2, "SERIAL1_PROTOCOL": 2, "BATT_CAPACITY": 100_000,
+                 **(params or {})}
         defaults = defaults_file(parm, workdir, lines)
         exe = binary
         if not os.access(binary, os.X_OK):  # a read-only folder that lost the run bit: run a copy

@@ -162,6 +162,10 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     assert all(s.fence == "verified" and s.failsafe in ("ok", "fixed") for s in flying), flying[:1]
     assert all(len(s.routes) == 1 and s.routes[0].link.startswith("udp") and s.routes[0].best for s in flying)
     assert all(s.link_quality is not None and 0.0 <= s.link_quality <= 1.0 for s in flying)
+    # each battery as the GCS believes it, and when it would send the vehicle home for it
+    in_plan = [s for s in flying if s.relief == "plan"]
+    assert in_plan and all(s.battery_source == "reported" and 0.0 < s.battery <= 1.0 for s in in_plan), in_plan[:1]
+    assert all(s.return_in_s is not None and s.return_in_s > 0 for s in in_plan), in_plan[:1]
     metrics = probe.models("metrics", Metrics)
     steps = [m.step for m in metrics]
     assert steps == sorted(steps) and len(steps) == len(commanded["gcs"].records("step"))

@@ -154,11 +154,17 @@ class MissionFeed:
         node = m.nodes.get(v.sysid)
         report = m.onboard.get(v.sysid)
         fence, failsafe = report.states() if report is not None else (None, None)
+        relief = m.relief.vehicle_report(v.sysid)
+        battery = relief["battery"] if relief["battery"] is not None else v.battery_remaining
+        back = relief["return_in_s"]
         return VehicleReport(
             time=time.time(), sysid=v.sysid, mode=mode_name(v), armed=v.armed, landed=v.on_ground,
             x=None if p is None else float(p[0]), y=None if p is None else float(p[1]),
             z=None if p is None else float(p[2]), lat=v.lat, lon=v.lon, node=node,
-            depth=None if node is None else int(self.tree.node_depth[node]), battery=v.battery_remaining,
+            depth=None if node is None else int(self.tree.node_depth[node]),
+            battery=None if battery is None or not math.isfinite(battery) else float(battery),
+            battery_source=relief["battery_source"], relief=relief["relief"],
+            return_in_s=None if back is None or not math.isfinite(back) else round(float(back), 1),
             link="lost" if v.link is LinkState.LOST else "ok",
             last_heard=round(max(0.0, self.clock() - v.last_heard), 3) if v.last_heard else None,
             link_quality=round(v.link_quality, 3),

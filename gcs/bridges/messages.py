@@ -56,7 +56,14 @@ class VehicleReport(Message):
     lon: float | None = None
     node: int | None = Field(None, description="quad-tree node the vehicle is assigned to")
     depth: int | None = None
-    battery: float | None = Field(None, description="remaining charge, 0..1")
+    battery: float | None = Field(None, description="remaining charge, 0..1, as the GCS believes it (the "
+                                  "vehicle's report, or the GCS's estimate when the report is not trusted)")
+    battery_source: Literal["reported", "estimate", "unknown"] | None = Field(
+        None, description="where `battery` comes from: the vehicle's report, the GCS's estimate, or neither")
+    return_in_s: float | None = Field(None, ge=0, description="vehicle seconds until the GCS sends it home for its "
+                                      "battery (None: not in the plan, or no drain known)")
+    relief: str | None = Field(None, description="its part in the relief: plan, queued, homing, landing, landed, "
+                               "spare, launching, ready")
     link: Literal["ok", "lost"] = "ok"
     last_heard: float | None = Field(None, description="seconds since the last packet")
     link_quality: float | None = Field(None, description="share of the autopilot's frames received (sequence gaps)")

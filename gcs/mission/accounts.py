@@ -8,18 +8,16 @@ flies.  After a resume the counters add the journal's earlier runs to this one's
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
 
 from gcs.mission.journal import STATE_KIND
-
-if TYPE_CHECKING:
-    from gcs.mission.flight import Mission
 
 log = logging.getLogger("gcs.mission")
 
 
 class MissionAccounts:
-    def _resumed_dt(self: Mission, vehicle_time: float) -> float:
+    """Mixed into the Mission (whose attributes it reads); no state of its own."""
+
+    def _resumed_dt(self, vehicle_time: float) -> float:
         """The first resumed step predicts over the vehicles' own time since the journalled step (the crash
         included); a clock that went back (a reboot) or is unknown falls back to one nominal step."""
         was = self.resumed_from.vehicle_time if self.resumed_from is not None else None
@@ -29,12 +27,12 @@ class MissionAccounts:
                     vehicle_time, was)
         return self.cfg.mission.step_seconds
 
-    def journal_now(self: Mission) -> None:
+    def journal_now(self) -> None:
         """The resume state again, the relief having changed who is where (a launch, a return, a join)."""
         if self._journalled is not None:
             self._journal(*self._journalled)
 
-    def _journal(self: Mission, t: int, vehicle_time: float) -> None:
+    def _journal(self, t: int, vehicle_time: float) -> None:
         """The resume state after step ``t`` (gcs/mission/journal.py): written after its step record."""
         self._journalled = (t, vehicle_time)
         snap = self.planner.snapshot()
@@ -43,7 +41,7 @@ class MissionAccounts:
                     nodes=dict(self.nodes), out_of_plan=dict(self.out_of_plan), vehicle_time=vehicle_time,
                     counters=self._counters(), relief=dict(self.relief.state), slot_of=dict(self.slot), **snap)
 
-    def _counters(self: Mission) -> dict[str, float | int | None]:
+    def _counters(self) -> dict[str, float | int | None]:
         """The summary's running counters over every run of the mission (earlier runs: from the journal)."""
         before = self.counters_before
         mon = self.monitor.summary()
@@ -59,7 +57,7 @@ class MissionAccounts:
         out["min_measured_separation_m"] = min(seps) if seps else None
         return out
 
-    def summary(self: Mission) -> dict:
+    def summary(self) -> dict:
         """The mission's summary; after ``--resume`` it covers every run: ``steps``, ``believed_g`` and the
         counters add the journal's (earlier runs, up to their last journalled step) to this run's."""
         mon = self.monitor.summary()

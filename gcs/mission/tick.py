@@ -14,6 +14,7 @@ At a step boundary, :meth:`_rejoin` brings back the vehicles that may come back.
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -163,9 +164,9 @@ class SafetyTick:
             if not following:
                 # The grace first: the tick below reads modes, and without it would see the HOLD we are about
                 # to take back as "left offboard without our command" and drop the vehicle at once.
-                gcs_cfg = self.gcs_cfg
-                budget_s = gcs_cfg.command_timeout_s * (gcs_cfg.command_retries + 1) + 1.0  # the command's own
-                self._retaking[s] = self.clock() + self.vclock.wall(budget_s)
+                # It lasts while the command is under way (its retries are wall seconds, however fast the
+                # vehicles' clock runs), then for two of its heartbeats, which show the mode it took.
+                self._retaking[s] = math.inf
                 self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
                 self.spawn(self._reenter_offboard(veh))
 
@@ -174,4 +175,7 @@ class SafetyTick:
             await veh.set_mode("offboard")
         except (CommandError, AdapterError) as exc:
             log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
+        finally:
+            if veh.sysid in self._retaking:
+                self._retaking[veh.sysid] = self.clock() + self.vclock.wall(2.0) + 0.2
 

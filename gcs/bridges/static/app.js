@@ -95,6 +95,14 @@ function drawVehicles() {
 
 function fmt(x, digits = 0) { return x === null || x === undefined ? "–" : Number(x).toFixed(digits); }
 
+// When the GCS sends it home for its battery (vehicle time), or its relief state when it is not in the plan.
+function homeIn(v) {
+  if (v.relief && v.relief !== "plan") return v.relief;
+  if (v.return_in_s === null || v.return_in_s === undefined) return "–";
+  const s = Math.round(v.return_in_s);
+  return `${Math.floor(s / 60)}m${String(s % 60).padStart(2, "0")}s`;
+}
+
 function renderTable() {
   const body = document.querySelector("#vehicles tbody");
   body.innerHTML = "";
@@ -103,10 +111,11 @@ function renderTable() {
     row.dataset.sysid = v.sysid;
     const cells = [v.sysid, v.mode, v.armed ? "yes" : "no", `${fmt(v.x)}, ${fmt(v.y)}, ${fmt(v.z)}`,
       v.node === null || v.node === undefined ? "–" : `${v.node} (${v.depth})`,
-      v.battery === null || v.battery === undefined ? "–" : `${Math.round(100 * v.battery)}%`, v.link,
+      v.battery === null || v.battery === undefined ? "–" : `${v.battery_source === "estimate" ? "~" : ""}${Math.round(100 * v.battery)}%`,
+      homeIn(v), v.link,
       (v.routes || []).map((r) => `${r.link.split(" ")[0]}${r.live ? "" : "!"} ${Math.round(100 * r.loss)}%${r.best ? " *" : ""}`).join("  ") || "–",
       v.fence || "–", v.failsafe || "–"];
-    cells.forEach((c, i) => { const td = document.createElement("td"); td.textContent = c; if (i === 6 && c === "lost") td.className = "lost"; row.appendChild(td); });
+    cells.forEach((c, i) => { const td = document.createElement("td"); td.textContent = c; if (i === 7 && c === "lost") td.className = "lost"; row.appendChild(td); });
     body.appendChild(row);
   }
   const st = state.status, m = state.metrics;
