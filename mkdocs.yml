@@ -97,6 +97,7 @@ nav:
       - Frames and time: guide/frames.md
       - Safety in flight: guide/safety.md
       - Failsafes and fences: guide/failsafes.md
+      - Missions longer than a battery: guide/relief.md
       - Real autopilots: open-world.md
   - Operators:
       - MQTT bridge and topics: operators/mqtt.md
