@@ -1,4 +1,4 @@
-"""Wall time of ``gcs experiments``: each experiment alone, then ``all`` (the 60-second target of issue 15).
+"""Wall time of ``gcs experiments``: each experiment alone, then ``all`` (the 60-second target).
 
 Every measurement is a fresh ``gcs experiments`` process, exactly as a user runs it (interpreter
 start, numba's cached kernels, the process pool, writing the files), into a scratch directory.

@@ -10,7 +10,7 @@ counted per test.  Nothing is retried: each run is one plain pytest run, and a t
 once is listed with its count.  The exit status is 1 when any run had a failure, 0 otherwise.
 
 Prints one line per run (passed, failed, wall time, the 1-minute load average at its end), then a
-Markdown table of the failures per test, ready to paste into the README.
+Markdown table of the failures per test, ready to paste into docs/dev/testing.md.
 """
 
 from __future__ import annotations

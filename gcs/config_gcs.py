@@ -127,7 +127,7 @@ class BridgesConfig(BaseModel):
         return self
 
 
-# ---- signing and the named vehicles of a mission (issue 11; vehicles/signing.py, gcs/roster.py) ----
+# ---- signing and the named vehicles of a mission (vehicles/signing.py, gcs/roster.py) ----
 class SigningConfig(BaseModel):
     """``[gcs.signing]``: MAVLink 2 signing; off unless a key file is given (``gcs serve --signing-key``).
 
@@ -217,7 +217,7 @@ class GcsConfig(BaseModel):
     wait_timeout_s: float = Field(60.0, gt=0, description="wall seconds to wait for the configured vehicles")
     command_timeout_s: float = Field(1.0, gt=0, le=60, description="per attempt, vehicle seconds")
     command_retries: int = Field(3, ge=0, le=20)
-    # Loss tolerance (issue 14): re-send an unanswered command this often within its budget of
+    # Loss tolerance: re-send an unanswered command this often within its budget of
     # command_timeout_s x (command_retries + 1); >= command_timeout_s: once per command_timeout_s.
     command_resend_s: float | None = Field(0.25, gt=0, le=60, description="re-send interval of a command (wall s)")
 
@@ -266,7 +266,7 @@ class GcsConfig(BaseModel):
     separation_m: float = Field(3.0, gt=0, description="no two vehicles closer than this")
     vertical_spacing_m: float = Field(4.0, gt=0, description="altitude between the layers of vehicles")
     spread_m: float = Field(4.0, ge=0, description="radius of the per-vehicle offsets around a node centre")
-    # issue 15: "layers" = one altitude layer per vehicle (fleets of a few); "cells" = a column of its
+    # "layers" = one altitude layer per vehicle (fleets of a few); "cells" = a column of its
     # own inside the node's cell for each vehicle there, a few transit layers shared (hundreds)
     deconfliction: Literal["layers", "cells"] = Field(
         "layers", description="how vehicles are kept apart: an altitude layer each, or columns in the cell")
@@ -278,7 +278,7 @@ class GcsConfig(BaseModel):
     min_altitude_m: float = Field(5.0, ge=0, description="no command below this while flying the plan")
     geofence_margin_m: float = Field(0.0, ge=0, description="fence = region grown by this margin")
 
-    # safety layer (issue 10): who flies a vehicle its autopilot took back
+    # safety layer: who flies a vehicle its autopilot took back
     retake_control: bool = Field(
         False, description="take back (offboard again) a vehicle whose autopilot left offboard/guided by itself"
     )
@@ -303,7 +303,7 @@ class GcsConfig(BaseModel):
     failsafe: FailsafeConfig = FailsafeConfig()
     speeds: SpeedsConfig = SpeedsConfig()
 
-    # issue 11: signing, and the vehicles of the mission by name (empty = any vehicle heard, lowest sysids)
+    # signing, and the vehicles of the mission by name (empty = any vehicle heard, lowest sysids)
     signing: SigningConfig = SigningConfig()
     vehicles: list[NamedVehicle] = Field(default_factory=list, description="the mission's vehicles; others "
                                          "are watched and reported, never commanded")

@@ -1,7 +1,7 @@
 """The autopilot dialects of behaviour the emulator speaks: PX4 (default), ArduCopter, and a generic stack.
 
 Why: a GCS tested only against the autopilot its authors emulate breaks on first contact with
-another one (issue 13).  The physics and the state machine (:mod:`sim_vehicles.autopilot`) are
+another one.  The physics and the state machine (:mod:`sim_vehicles.autopilot`) are
 shared; what differs between stacks is how they say things and a few rules, and that lives here:
 
 * **px4** -- HEARTBEAT.autopilot PX4, custom_mode packs (main, sub); OFFBOARD only while setpoints

@@ -1,6 +1,6 @@
 """Collection: every test belongs to a layer (unit, integration, e2e, browser), and the longest files go first.
 
-Why the layers: `make test-fast` selects the unit layer with ``-m unit``, and the README says what each
+Why the layers: `make test-fast` selects the unit layer with ``-m unit``, and docs/dev/testing.md says what each
 layer proves; a module without its ``pytestmark`` would silently fall out of that picture, so collection
 refuses it with the test's name.  (A test may add ``browser`` to its module's layer when it also
 drives Chromium.)

@@ -123,7 +123,7 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
     from serve_harness import ENV
 
     truth = log_dir / "truth.jsonl"
-    # MAVSDK's server plugins have no FENCE mission (gap 7 in the README): these vehicles fly on the GCS's
+    # MAVSDK's server plugins have no FENCE mission (docs/emulator/vehicle.md): these vehicles fly on the GCS's
     # own fence alone, which the operator must allow explicitly.
     config = log_dir / "mavsdk.toml"
     config.write_text(DEMO.read_text().replace("[gcs.failsafe]", '[gcs.failsafe]\nfence = "best_effort"', 1))

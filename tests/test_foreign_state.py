@@ -1,4 +1,4 @@
-"""What a vehicle we did not write may send, and what it must not change (issue 13), on a virtual clock.
+"""What a vehicle we did not write may send, and what it must not change, on a virtual clock.
 
 Messages are real MAVLink 2 packets packed by pymavlink's codec and decoded again; the Fleet is fed
 them directly with an injected clock, so the timing is exact and nothing sleeps.

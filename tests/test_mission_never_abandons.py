@@ -62,7 +62,7 @@ def test_an_unexpected_error_in_flight_lands_everyone_and_exits_non_zero():
 
         async def broken_plan() -> None:
             await m.sleep_vehicle(1.0)
-            raise IndexError("index 9 is out of bounds for axis 0 with size 8")  # np.take, issue 10
+            raise IndexError("index 9 is out of bounds for axis 0 with size 8")  # as np.take raises
 
         async def nothing() -> None:
             return None

@@ -213,7 +213,7 @@ class MissionUnderFaults(RuleBasedStateMachine):
     @rule(i=st.integers(0, 3), mode=st.sampled_from(["hold", "land", "rtl"]))
     def failsafe(self, i: int, mode: str) -> None:
         """Its own autopilot takes over.  Not generated: a LAND or RTL straight into a vehicle that
-        is already in its column -- no ground station can undo that (see the README's limits)."""
+        is already in its column -- no ground station can undo that (docs/concepts/safety.md)."""
         v = self._fake(i)
         if v.mode != "offboard" or not v.state.in_air:
             return
@@ -331,7 +331,7 @@ def _quiet_mission_log():
 
 
 def test_mission_logic_keeps_every_invariant_under_random_faults():
-    """``SAFETY_STATEFUL_EXAMPLES`` scenarios (200 by default; the README gives a run of thousands)."""
+    """``SAFETY_STATEFUL_EXAMPLES`` scenarios (200 by default; docs/concepts/safety.md gives a run of thousands)."""
     run_state_machine_as_test(MissionUnderFaults, settings=SETTINGS)
 
 

@@ -11,7 +11,7 @@ from vehicles.core.config import CONFIG_DIR
 
 pytestmark = pytest.mark.unit
 
-START = np.array([[0.0, 0, 120.0], [10.0, 0, 120.0]])  # both at one altitude (the clip of issue 10)
+START = np.array([[0.0, 0, 120.0], [10.0, 0, 120.0]])  # both at one altitude (the per-vehicle clip's case)
 TARGET = np.array([[50.0, 0, 26.0], [50.0, 10, 30.0]])
 LATTICES = [np.array([13.0, 26.0, 52.0, 104.0]), np.array([17.0, 30.0, 56.0, 108.0])]
 

@@ -1,7 +1,7 @@
-"""Offline results with fixed seeds are exactly the stored numbers (the README's tables depend on them).
+"""Offline results with fixed seeds are exactly the stored numbers (the guide's tables depend on them).
 
 ``tests/data/offline_reference.json`` was written from the simulator as it was *before* the speed
-work of issue 15 (commit 7d1fcc2), by running this module as a script with that commit's code on
+work (commit 7d1fcc2), by running this module as a script with that commit's code on
 the path::
 
     git archive 7d1fcc2 | tar -x -C /tmp/orig
@@ -14,7 +14,7 @@ span several randomness blocks, and the size the speed target is set at, (A, B, 
 Floats are stored as ``float.hex`` so that equality is exact, not "close".
 
 Regenerating the file is only right when a change of results is intended and said so in the
-README; a speed-up must never need it.
+guide; a speed-up must never need it.
 """
 
 from __future__ import annotations

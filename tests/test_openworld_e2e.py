@@ -1,4 +1,4 @@
-"""Issue 13 end to end: the demo mission against autopilots we did not write (emulated dialects of behaviour).
+"""End to end: the demo mission against autopilots we did not write (emulated dialects of behaviour).
 
 Real processes on loopback: ``gcs serve`` with its defaults (flavour ``auto``, the clock estimated)
 against ``sim_vehicles spawn --autopilot px4|ardupilot|generic``.  In each: exit 0, no spurious

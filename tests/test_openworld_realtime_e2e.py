@@ -1,4 +1,4 @@
-"""Issue 13 end to end, in real time: autopilots we did not write, at the speed of the real thing.
+"""End to end, in real time: autopilots we did not write, at the speed of the real thing.
 
 Split from test_openworld_e2e.py because these two flights are the longest of that family (real time,
 about a minute and two each): in a file of their own they run beside the others, not after them.

@@ -158,7 +158,7 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     assert {s.sysid for s in states} == {1, 2, 3}
     assert any(s.mode == "OFFBOARD" and s.armed and s.z > 50 for s in states)
     flying = [s for s in states if s.mode == "OFFBOARD"]
-    # what the vehicle carries and how it is reached, as checked before take-off (issue 12)
+    # what the vehicle carries and how it is reached, as checked before take-off
     assert all(s.fence == "verified" and s.failsafe in ("ok", "fixed") for s in flying), flying[:1]
     assert all(len(s.routes) == 1 and s.routes[0].link.startswith("udp") and s.routes[0].best for s in flying)
     assert all(s.link_quality is not None and 0.0 <= s.link_quality <= 1.0 for s in flying)

@@ -1,5 +1,5 @@
 """The safety layer on its own: hypothesis property tests of every guarantee, and for each a
-scenario that breaks it when the layer is bypassed (what the mission did before issue 10)."""
+scenario that breaks it when the layer is bypassed (a per-vehicle clip)."""
 
 from __future__ import annotations
 
@@ -131,7 +131,7 @@ def test_a_vehicle_already_holding_keeps_its_hold_point():
 # ------------------------------------------------- each invariant, broken when the layer is bypassed
 
 def test_bypassed_the_old_clip_merges_layers_and_the_layer_does_not():
-    """Issue 10's flight: an overshoot above the 120 m ceiling, each setpoint clipped on its own."""
+    """The flight that breaks a per-vehicle clip: an overshoot above the 120 m ceiling, each setpoint clipped on its own."""
     measured = np.array([[50.0, 50, 121.0], [56.0, 50, 125.0], [62.0, 50, 129.0]])
     targets = np.array([[62.0, 50, 121.0], [56.0, 60, 125.0], [50.0, 50, 129.0]])  # 0 and 2 swap, each level
     bypass = np.clip(targets, ENV.lo, ENV.hi)

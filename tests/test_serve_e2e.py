@@ -107,6 +107,6 @@ def test_g_from_ground_truth_is_reported_and_matches_gcs_simulate(mission):
     assert s["count"] == STEPS and 0.0 <= s["g"] <= 1.0 and s["upsilon"] <= 8 * STEPS
     believed = gcs.records("end")[-1]["summary"]["believed_g"]
     offline = run_json("simulate", "--config", str(DEMO), "--steps", str(STEPS), "--runs", "1", "--json")
-    # Same config, same seed, same targets' start: the tolerance is argued in the README (g from ground truth).
+    # Same config, same seed, same targets' start: the tolerance is argued in docs/guide/evaluate.md.
     assert abs(s["g"] - offline["g"]) <= 0.05, (s["g"], offline["g"])
     assert abs(s["g"] - believed) <= 0.05, (s["g"], believed)

@@ -1,4 +1,4 @@
-"""End to end, whatever goes wrong (issue 10's Done-when): real ``gcs serve``, real ``sim_vehicles
+"""End to end, whatever goes wrong: real ``gcs serve``, real ``sim_vehicles
 spawn`` processes on loopback, and faults injected from outside:
 
 * a vehicle frozen mid-move: its emulator process stopped with SIGSTOP for 5 s, then SIGCONT;

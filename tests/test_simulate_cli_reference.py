@@ -1,9 +1,10 @@
-"""The user's path, ``gcs simulate --json``, prints exactly the stored summaries (issue 15).
+"""The user's path, ``gcs simulate --json``, prints exactly the stored summaries.
 
 ``tests/data/simulate_cli_reference_*.json`` are the JSON lines the command printed with the code
 before the speed work (commit 7d1fcc2), for the two commands below; the summary must be equal
 field for field (JSON floats round-trip exactly).  One command uses two worker processes, so the
-chunking over processes is covered too.
+chunking over processes is covered too.  Keys added since (``parameters.vehicle_model``, ``mean_step_s``)
+are stored with their defaults' values: the default step model is the paper's, unchanged.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The tracker's Q-bar grows with the time a prediction spans (issue 15, item 4).
+"""The tracker's Q-bar grows with the time a prediction spans .
 
 Offline every prediction spans one step and must add Q-bar itself, so results do not move; a live
 step of k step-lengths must add k Q-bar, as the world's noise (q dt) does, so the filter's

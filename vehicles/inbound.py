@@ -1,7 +1,7 @@
 """Validation at the link boundary: every field the GCS reads from the network, before anyone reads it.
 
 Why here and not in each consumer: a NaN in TARGET_RELATIVE.x once reached the tracker and
-``np.take`` raised, cancelling the mission's TaskGroup (issue 10); a NaN in HOME_POSITION became
+``np.take`` raised, cancelling the mission's TaskGroup; a NaN in HOME_POSITION became
 NaN setpoints.  One table says, per message type, which fields the GCS uses and the range each
 must be in (finite, physically plausible, or a valid enum).  A frame that breaks a rule is dropped
 whole -- never half-applied -- and counted by (message type, field), so ``summary.json`` shows

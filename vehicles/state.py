@@ -194,7 +194,7 @@ class Fleet:
         self.vehicles: dict[int, VehicleState] = {}
         self.on_event = on_event or (lambda e, v: None)
         self.vehicle_clock = vehicle_clock or VehicleClock(clock)
-        self.events: deque[tuple[float, Event, int]] = deque(maxlen=MAX_EVENTS)  # bounded (issue 11)
+        self.events: deque[tuple[float, Event, int]] = deque(maxlen=MAX_EVENTS)  # bounded
         self.events_total = 0
         self.detection_handlers: list[Callable[[int, Any], None]] = []
         self.inbound = InboundCheck()  # every field we read is checked before it is used

@@ -79,7 +79,7 @@ def clamp_to_envelope(points: np.ndarray, lo: tuple[float, float, float], hi: tu
 
 
 # ------------------------------------------------------------------------------------------------
-# Cells: deconfliction that scales to hundreds of vehicles (issue 15, ``gcs.deconfliction = "cells"``)
+# Cells: deconfliction that scales to hundreds of vehicles (``gcs.deconfliction = "cells"``)
 #
 # One altitude layer per vehicle caps a fleet at (gap between two tree levels) / vertical_spacing
 # vehicles.  Cells spend the horizontal room instead:

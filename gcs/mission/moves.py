@@ -1,6 +1,6 @@
 """A move as a per-vehicle state machine: regroup, climb, across, descend -- each phase in lockstep.
 
-Why not one shared deadline (what issue 10 found): when one vehicle overran, the remaining phases
+Why not one shared deadline: when one vehicle overran, the remaining phases
 went out back to back and became the straight-line move the phases exist to avoid.  Here:
 
 * a phase advances only when every vehicle still in the move has arrived at its waypoint of that

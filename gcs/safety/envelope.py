@@ -1,6 +1,6 @@
 """The flight envelope: the fence box (region grown by the margin) and the ceiling.
 
-The clamp that broke the separation (issue 10): after a take-off overshoot, clipping each
+The clamp that breaks the separation: after a take-off overshoot, clipping each
 vehicle's setpoint to the ceiling on its own put three vehicles at exactly 120 m, and the next
 horizontal phase ran at one altitude.  :func:`stack_clamp` instead shifts the whole stack of
 layers down (or up) by one amount, so the vertical gaps between vehicles survive the clamp; only

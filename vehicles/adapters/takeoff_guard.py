@@ -3,7 +3,7 @@
 Why: NAV_TAKEOFF's param 7 is AMSL on PX4 and relative on ArduCopter (ardupilot PR #34259), and a
 stack we did not write may read it either way.  A GCS that sent PX4's 498 m AMSL to a vehicle that
 reads it as 498 m *above home* watched it climb for a minute, 60 m through the ceiling, before its
-take-off timeout fired (issue 13).  Choosing the flavour well makes that rarer; only watching the
+take-off timeout fired.  Choosing the flavour well makes that rarer; only watching the
 climb makes it harmless.  So every take-off has :class:`ClimbLimits` (its altitude plus a margin,
 and never above the ceiling), the mission asks :meth:`TakeoffGuard.check` on every poll while the
 vehicles climb, and a vehicle found above its limit is told to stop climbing at once
