@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -38,6 +39,14 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    "(mission.step_seconds)")
     p.add_argument("--vehicle-model", choices=["instant", "transit"], help="instant: every step step_seconds "
                    "(the paper); transit: as long as the move takes at [vehicle_model]'s speeds (vehicle_model.kind)")
+    p.add_argument("--battery-minutes", type=float, help="hover endurance on a full battery, minutes: vehicles go "
+                   "home by the live GCS's rule and spares relieve them (vehicle_model.endurance_s, in seconds)")
+    p.add_argument("--spares", type=int, help="vehicles ready on the ground besides the A of the plan "
+                   "(vehicle_model.spares)")
+    p.add_argument("--swap-seconds", type=float, help="on the ground from a landing to a full battery, then a spare "
+                   "again; inf = never (vehicle_model.swap_s)")
+    p.add_argument("--battery-reserve", type=float, help="fraction kept beyond 1.5 x the way home (vehicle_model."
+                   "reserve; default [gcs] battery_reserve)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.set_defaults(handler=cmd_simulate)
 
@@ -56,6 +65,9 @@ SIMULATE_OVERRIDES = {
     "workers": "simulation.workers",
     "step_seconds": "mission.step_seconds",
     "vehicle_model": "vehicle_model.kind",
+    "spares": "vehicle_model.spares",
+    "swap_seconds": "vehicle_model.swap_s",
+    "battery_reserve": "vehicle_model.reserve",
 }
 
 
@@ -64,11 +76,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from gcs.montecarlo import Summary, run_many
     from gcs.progress import progress_bar
 
-    cfg = load_config(
-        args.config,
-        {dotted: getattr(args, name) for name, dotted in SIMULATE_OVERRIDES.items()},
-        {dotted: f"--{name}" for name, dotted in SIMULATE_OVERRIDES.items()},
-    )
+    overrides = {dotted: getattr(args, name) for name, dotted in SIMULATE_OVERRIDES.items()}
+    flags = {dotted: f"--{name.replace('_', '-')}" for name, dotted in SIMULATE_OVERRIDES.items()}
+    minutes = getattr(args, "battery_minutes", None)
+    if minutes is not None:
+        if not (math.isfinite(minutes) and minutes > 0):
+            raise ConfigError(f"--battery-minutes = {minutes:g}: the hover endurance on a full battery must be a "
+                              "positive number of minutes")
+        overrides["vehicle_model.endurance_s"] = minutes * 60.0
+        flags["vehicle_model.endurance_s"] = "--battery-minutes"
+    cfg = load_config(args.config, overrides, flags)
     if cfg.planner.name not in PLANNERS:
         raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
     limit = getattr(PLANNERS[cfg.planner.name], "max_mavs", None)
@@ -105,6 +122,16 @@ def format_summary(s: dict) -> str:
         "  observed target-steps by depth: "
         + ", ".join(f"d={d + 1}: {100 * x:.1f}%" for d, x in enumerate(s["depth_share"])),
     ]
+    if "relief" in s:
+        rel = s["relief"]
+        swap = "never swapped" if rel["swap_s"] is None else f"swap {rel['swap_s']:g} s"
+        low = s["lowest_battery_landed"]
+        lines.append(
+            f"  relief: battery {rel['battery_endurance_s'] / 60:g} min, {rel['spares']} spare(s), {swap}, reserve "
+            f"{rel['battery_reserve']:.0%}: {s['battery_returns']:.1f} returns and {s['joins']:.1f} joins per run, "
+            f"{s['mean_airborne']:.2f} of {p['mavs']} MAVs up per step, {s['mean_airborne_time']:.2f} over time "
+            f"(fewest {s['min_airborne']})"
+            + ("" if low is None else f", lowest battery at a landing {low:.0%}"))
     return "\n".join(lines)
 
 

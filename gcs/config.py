@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
 from gcs.config_gcs import GcsConfig, column_pitch
 if TYPE_CHECKING:
@@ -46,6 +46,10 @@ class VehicleModelConfig(ConfigSection):
     ``transit``: a step lasts the lockstep move a real fleet flies (:mod:`gcs.model.transit`) at these
     speeds, plus ``settle_s`` and ``overhead_s`` -- ArduCopter's defaults below; the overhead is what a
     SITL flight measured beyond the phases (docs/open-world.md).
+
+    Batteries and relief (offline only; the live GCS reads its vehicles' batteries and ``[gcs]``): with
+    ``endurance_s`` set every vehicle hovers that long on a full battery, goes home by the live GCS's rule
+    (:mod:`gcs.model.endurance`) and a spare relieves it; unset, A stays constant, as in the paper.
     """
 
     kind: Literal["instant", "transit"] = "instant"
@@ -57,6 +61,39 @@ class VehicleModelConfig(ConfigSection):
     overhead_s: float = Field(0.0, ge=0, le=600, description="per step beyond the phases: command latency")
     approach_s: float = Field(0.0, ge=0, le=600, description="per phase that moves anyone: the last metres to "
                               "the waypoint (ArduCopter SITL 4.0.7: about 15 s, docs/open-world.md)")
+    endurance_s: float | None = Field(None, gt=0, le=36_000, description="offline batteries: hover endurance "
+                                      "(s) on a full battery, drained over simulated time; unset = no batteries, "
+                                      "A constant (gcs simulate --battery-minutes)")
+    spares: int = Field(0, ge=0, le=1000, description="offline relief: vehicles ready on the ground with full "
+                        "batteries besides the A of the plan (--spares)")
+    swap_s: float = Field(120.0, ge=0, description="offline relief: seconds on the ground from a landing to a full "
+                          "battery (the swap), then a spare; inf = never, a landed vehicle stays down "
+                          "(--swap-seconds)")
+    reserve: float | None = Field(None, ge=0, lt=1, description="offline relief: a vehicle goes home when its "
+                                  "battery, less 1.5 x the way home, falls to this fraction; unset = [gcs] "
+                                  "battery_reserve (--battery-reserve)")
+    land_mps: float = Field(0.5, gt=0, le=20, description="offline relief: landing speed, the last part of the way "
+                            "home (ArduCopter LAND_SPEED)")
+    pad_x: float | None = Field(None, description="offline relief: east of the origin of slot 0's home pad (m); "
+                                "unset = the region's centre (as the emulator's spawn_x)")
+    pad_y: float | None = Field(None, description="offline relief: north of the origin of the home pads (m); "
+                                "unset = the region's centre")
+    pad_spacing_m: float = Field(5.0, ge=0, le=1000, description="offline relief: slot i's pad lies i x this east "
+                                 "of slot 0's (as the emulator's spawn_spacing)")
+
+    @field_validator("swap_s")
+    @classmethod
+    def _swap(cls, v: float) -> float:
+        if math.isfinite(v) and v > 36_000:
+            raise ValueError("at most 36000 s, or inf (never swapped)")
+        return v
+
+    @model_validator(mode="after")
+    def _relief(self) -> VehicleModelConfig:
+        if self.spares and self.endurance_s is None:
+            raise ValueError(f"spares = {self.spares} needs endurance_s (--battery-minutes): spares relieve only "
+                             "vehicles whose batteries run down")
+        return self
 
     def transit(self, layer_m: float) -> TransitModel | None:
         from gcs.model.transit import TransitModel

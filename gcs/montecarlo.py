@@ -69,7 +69,7 @@ class Summary:
         def std(x: np.ndarray) -> float:
             return float(np.std(x, ddof=1)) if x.size > 1 else 0.0
 
-        return {
+        summary = {
             "planner": s.planner,
             "runs": int(r.g.size),
             "g": float(np.mean(r.g)),
@@ -103,3 +103,27 @@ class Summary:
                 "vehicle_model": "instant" if s.transit is None else "transit",
             },
         }
+        if s.relief is not None and r.relief is not None:
+            summary.update(relief_summary(s, r))
+        return summary
+
+
+def relief_summary(s: MissionSpec, r: BatchResult) -> dict:
+    """The relief's keys of the summary (only with batteries): per-run means, the fewest MAVs ever up."""
+    rel, spec = r.relief, s.relief
+    assert rel is not None and spec is not None
+    landed = rel.lowest_landing[~np.isnan(rel.lowest_landing)]
+    return {
+        "battery_returns": float(np.mean(rel.returns)),
+        "joins": float(np.mean(rel.joins)),
+        "mean_airborne": float(np.mean(rel.mean_airborne)),
+        "mean_airborne_time": float(np.mean(rel.mean_airborne_time)),
+        "min_airborne": int(np.min(rel.min_airborne)),
+        "lowest_battery_landed": float(landed.min()) if landed.size else None,
+        "relief": {
+            "battery_endurance_s": spec.endurance_s,
+            "spares": spec.spares,
+            "swap_s": spec.swap_s if math.isfinite(spec.swap_s) else None,
+            "battery_reserve": spec.reserve,
+        },
+    }

@@ -17,6 +17,10 @@ Steps 1, 2 and 4 of every run are one compiled pass (``gcs.model.fused``; the ta
 depend on the plan, so it is done in that pass, before the planner), bit for bit what the numpy
 modules ``sensor``, ``metrics``, ``tracker`` and ``world`` compute -- they stay the reference, and
 the live mission's path.
+
+With ``spec.relief`` (batteries, returns, spares: :mod:`gcs.model.endurance`) the slots whose vehicle is away
+neither observe nor plan; the relief draws nothing, so every run's random numbers are those of the constant-A
+run and the comparisons are paired.  Without it the loop is the one above, bit for bit.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs.model.endurance import Relief, ReliefResult
 from gcs.model.fused import StepConstants, move_runs, step_runs
 from gcs.model.metrics import MetricsAccumulator
-from gcs.model.planners import make_planner
-from gcs.model.spec import GUESSES, MissionSpec, plan_step, start_nodes
+from gcs.model.planners import Planner, make_planner
+from gcs.model.spec import GUESSES, MissionSpec, plan_masked, plan_step, start_nodes
 from gcs.model.tracker import BatchTracker
 from vehicles.core.randomness import fill_standard_normal, fill_uniform, run_streams
 from vehicles.core.sensor import draw_sensor
@@ -50,11 +55,13 @@ class BatchResult:
     depth_counts: np.ndarray  # (R, eps)
     g_trace: np.ndarray  # (R, steps) or (R, 0)
     mean_step_s: np.ndarray  # (R,) the mean length of a step (mission.step_seconds, or the transit model's)
+    relief: ReliefResult | None = None  # returns, joins, MAVs airborne (only with spec.relief)
 
     @staticmethod
     def concat(parts: Sequence[BatchResult]) -> BatchResult:
-        fields = BatchResult.__dataclass_fields__
-        return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+        fields = [f for f in BatchResult.__dataclass_fields__ if f != "relief"]
+        relief = None if parts[0].relief is None else ReliefResult.concat([p.relief for p in parts])
+        return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}, relief=relief)
 
 
 WORLD_AHEAD_BYTES = 16 * 2**20
@@ -187,6 +194,7 @@ def run_batch(
     world = WorldNoise.allocate(r, spec)
     elapsed: np.ndarray | None = None  # (R,) seconds since the last observation, under a transit model
     step_seconds_sum = np.zeros(r)
+    relief = None if spec.relief is None else Relief(spec.relief, tree, nodes)
     for block_start in range(0, spec.steps, BLOCK):
         t_block = min(BLOCK, spec.steps - block_start)
         if t_block != buffers.steps:  # a shorter last block
@@ -199,14 +207,21 @@ def run_batch(
                 constants, targets, nodes, tracker.mean, tracker.cov, tracker.seen, block_start + t > 0,
                 draws, t, metrics.upsilon, metrics.psi, metrics.cost, metrics.depth_counts, best_depth,
                 beliefs, leaves, elapsed=elapsed, move=spec.transit is None,
+                active=None if relief is None else relief.active,
             )
             metrics.count_step(best_depth)
-            planned = plan_step(
-                planner, tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, draws["planner"][t],
-                spec.dt, belief_leaves=(leaves[0], leaves[1]),
-            )
-            if spec.transit is not None:  # the time this move takes passes before the next observation
-                elapsed = spec.transit.step_seconds(tree, nodes, planned)
+            if relief is None:
+                planned = plan_step(
+                    planner, tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, draws["planner"][t],
+                    spec.dt, belief_leaves=(leaves[0], leaves[1]),
+                )
+                if spec.transit is not None:  # the time this move takes passes before the next observation
+                    elapsed = spec.transit.step_seconds(tree, nodes, planned)
+            else:
+                planned, step_s = relief_step(relief, spec, planner, nodes, beliefs, leaves, tracker,
+                                              draws["planner"][t])
+                elapsed = step_s if spec.transit is not None else None
+            if spec.transit is not None:
                 move_runs(constants, targets, draws, t, elapsed, spec.targets.process_noise)
                 step_seconds_sum += elapsed
             nodes = planned
@@ -221,4 +236,32 @@ def run_batch(
         depth_counts=metrics.depth_counts,
         g_trace=metrics.g_trace(),
         mean_step_s=step_seconds_sum / spec.steps if spec.transit is not None else np.full(r, spec.dt),
+        relief=None if relief is None else relief.result(),
     )
+
+
+def relief_step(relief: Relief, spec: MissionSpec, planner: Planner, nodes: np.ndarray, beliefs: np.ndarray,
+                leaves: np.ndarray, tracker: BatchTracker, random: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One planning step with batteries: plan the slots in the plan, let ready spares join, send home whoever
+    cannot afford the step (the others of its run replanned without it, until nobody else must go), and let
+    the step pass.  Returns the next nodes and the step's length (R,)."""
+    relief.observe()
+    belief_leaves = (leaves[0], leaves[1])
+    planned = plan_masked(planner, spec.tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, random,
+                          spec.dt, belief_leaves, relief.active)
+    joined = relief.join(planned, beliefs, spec.alpha)
+    while True:
+        step_s = relief.step_seconds(spec.transit, spec.dt, nodes, planned)
+        leave = relief.leavers(planned, step_s)
+        if not leave.any():
+            break
+        relief.depart(leave, nodes)
+        rows = np.flatnonzero(leave.any(axis=1))
+        again = plan_masked(planner, spec.tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, random,
+                            spec.dt, belief_leaves, relief.active & ~joined, rows)
+        redo = np.zeros(nodes.shape, dtype=bool)
+        redo[rows] = True
+        redo &= ~joined
+        planned[redo] = again[redo]
+    relief.advance(step_s)
+    return planned, step_s

@@ -1,4 +1,4 @@
-"""The shared world of the fleet: B moving targets, a simulated clock, a truth log.
+"""The shared world of the fleet: B moving targets and a truth log.
 
 The targets move exactly as in the offline simulator (``vehicles.core.world``: constant velocity,
 process noise scaled with dt, reflection at the border), drawn from the run-0 "world" stream of
@@ -10,27 +10,11 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
 from typing import IO, Any
 
 import numpy as np
 
 from vehicles.core.world import TargetModel, initial_states, step_states
-
-
-@dataclass
-class SimClock:
-    """Simulated seconds since boot = K x wall seconds since boot."""
-
-    speedup: float
-    wall0: float = field(default_factory=time.monotonic)
-
-    def now(self) -> float:
-        return (time.monotonic() - self.wall0) * self.speedup
-
-    def wall_delay(self, sim_t: float) -> float:
-        """Wall seconds until simulated time ``sim_t`` (negative when already past)."""
-        return self.wall0 + sim_t / self.speedup - time.monotonic()
 
 
 class TargetWorld:

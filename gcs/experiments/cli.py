@@ -2,7 +2,8 @@
 
 Per experiment NAME, DIR receives NAME.csv (one row per run), NAME.png (the figure) and NAME.md
 (mean ± std tables); fig9 also writes fig9_trace.csv (g_t per step).  ``all`` runs every experiment,
-simulating settings they share once, and writes report.md with the computed verdicts.
+simulating settings they share once, and writes report.md with the computed verdicts.  ``relief`` (beyond
+the paper, not part of ``all``): g against spares and battery endurance on the demo field.
 
 Bad arguments are refused before anything runs (exit 2, one line).
 """
@@ -13,7 +14,7 @@ import argparse
 import sys
 import time
 
-from gcs.experiments.grids import NAMES
+from gcs.experiments.grids import EXTRA_NAMES, NAMES
 from gcs.model.planners import PLANNERS
 from vehicles.core.config import ConfigError
 
@@ -24,14 +25,15 @@ def add_experiments(sub: argparse._SubParsersAction) -> None:
         help="reproduce the paper's Section V figures (CSV, PNG, Markdown) and check its claims",
         description="Reproduce Fig. 5, 7, 8, 9, 10 of the paper and compare planners; 'all' adds report.md.",
     )
-    p.add_argument("name", choices=[*NAMES, "all"], help="experiment to run")
+    p.add_argument("name", choices=[*NAMES, *EXTRA_NAMES, "all"], help="experiment to run (relief: g against "
+                   "spares and battery endurance, not part of all)")
     p.add_argument(
         "--runs", type=int, default=100, help="Monte Carlo runs per setting (default 100, as the paper)"
     )
     p.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
     p.add_argument("--out", default="results", help="output directory (default results/)")
     p.add_argument("--seed", type=int, help="base seed (default: the config's simulation.seed)")
-    p.add_argument("--steps", type=int, help="Gamma, steps per mission (default: the config's, 1000)")
+    p.add_argument("--steps", type=int, help="Gamma, steps per mission (default: the config's, 1000; relief: 300)")
     p.add_argument("--config", help="base TOML config (default config/paper.toml)")
     p.add_argument(
         "--planner",

@@ -38,6 +38,9 @@ PARAMETERS = (
     "step_seconds",
 )
 OUTPUTS = ("g", "upsilon", "psi", "cost", "a_metric", "psi_norm", "mean_depth")
+RELIEF_COLUMNS = ("vehicle_model", "mean_step_s", "battery_endurance_s", "spares", "swap_s", "battery_reserve",
+                  "battery_returns", "joins", "mean_airborne", "mean_airborne_time", "min_airborne",
+                  "lowest_battery_landed")
 
 
 def _fmt(value: object) -> str:
@@ -54,6 +57,8 @@ def extra_columns(ex: ExperimentOutcome) -> tuple[str, ...]:
         return ("g_fixed_z0", "psi_fixed_z0")
     if ex.name == "fig9":
         return (f"g_first{FIRST_STEPS}", "g_second_half")
+    if ex.name == "relief":
+        return RELIEF_COLUMNS
     return ()
 
 
@@ -104,6 +109,16 @@ def outcome_rows(ex: ExperimentOutcome, o: SettingOutcome) -> list[dict[str, obj
     if ex.name == "fig9":
         per_run[f"g_first{FIRST_STEPS}"] = o.g_first
         per_run["g_second_half"] = o.g_second_half
+    if ex.name == "relief":
+        fixed["vehicle_model"] = "instant" if s.transit is None else "transit"
+        per_run["mean_step_s"] = r.mean_step_s
+        if s.relief is not None and r.relief is not None:
+            fixed.update(battery_endurance_s=s.relief.endurance_s, spares=s.relief.spares, swap_s=s.relief.swap_s,
+                         battery_reserve=s.relief.reserve)
+            per_run.update(battery_returns=r.relief.returns, joins=r.relief.joins,
+                           mean_airborne=r.relief.mean_airborne, mean_airborne_time=r.relief.mean_airborne_time,
+                           min_airborne=r.relief.min_airborne,
+                           lowest_battery_landed=r.relief.lowest_landing)
     rows = []
     for i in range(r.runs.size):
         row = dict(fixed)

@@ -160,7 +160,37 @@ def planners(ex: ExperimentOutcome, path: Path) -> None:
     _save(fig, path)
 
 
-DRAW = {"fig5": fig5, "fig7": fig7, "fig8": fig8, "fig9": fig9, "fig10": fig10, "planners": planners}
+def relief(ex: ExperimentOutcome, path: Path) -> None:
+    """(a) g and (b) the MAVs up against the spares, a curve per endurance; the constant-A run dashed."""
+    fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.3))
+    ref = ex.find(endurance_s=None)
+    spares = [k for k in ex.values("spares") if k is not None]
+    mavs = ref.spec.mavs
+    for e in [e for e in ex.values("endurance_s") if e is not None]:
+        outs = [ex.find(endurance_s=e, spares=k) for k in spares]
+        for ax, values in ((axes[0], [o.result.g for o in outs]),
+                           (axes[1], [o.result.relief.mean_airborne for o in outs])):
+            stats = [_mean_sem(v) for v in values]
+            ax.errorbar(spares, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", ms=3,
+                        capsize=2, label=f"{e / 60:g} min")
+    m, sem = _mean_sem(ref.result.g)
+    axes[0].axhline(m, color="grey", ls="--", lw=0.8, label=f"A = {mavs} constant")
+    axes[0].axhspan(m - sem, m + sem, color="grey", alpha=0.15)
+    axes[1].axhline(mavs, color="grey", ls="--", lw=0.8, label=f"A = {mavs}")
+    axes[0].set_ylabel("g (Eq. 11)")
+    axes[1].set_ylabel("MAVs observing, mean over steps")
+    axes[0].set_title(f"(a) g, {ref.spec.steps} steps", fontsize=10)
+    axes[1].set_title("(b) MAVs in the plan", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("spares on the ground")
+        ax.set_xticks(spares)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, title="battery", title_fontsize=7)
+    _save(fig, path)
+
+
+DRAW = {"fig5": fig5, "fig7": fig7, "fig8": fig8, "fig9": fig9, "fig10": fig10, "planners": planners,
+        "relief": relief}
 
 
 def draw(ex: ExperimentOutcome, path: Path) -> None:

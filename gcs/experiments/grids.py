@@ -5,6 +5,10 @@ unless ``--config`` says otherwise); every other parameter keeps its configured 
 plain frozen dataclasses, so identical points requested by several experiments (fig5's two settings
 are also points of fig7, fig10's u = 0 is fig7's A = 3, B = 8, alpha = 0.5, ...) are recognised and
 simulated once when ``all`` runs them together.
+
+Beyond Section V, ``relief`` (not part of ``all``) flies the demo field with batteries (:mod:`gcs.model.endurance`):
+g and the MAVs airborne against the number of spares, for a few endurances, beside the constant-A run on the
+same seeds.
 """
 
 from __future__ import annotations
@@ -13,8 +17,10 @@ from dataclasses import dataclass, field, replace
 
 from gcs.model.planners import PLANNERS
 from gcs.model.planners.optimal import MAX_MAVS as OPTIMAL_MAX_MAVS
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 NAMES = ("fig5", "fig7", "fig8", "fig9", "fig10", "planners")
+EXTRA_NAMES = ("relief",)  # experiments beyond the paper, run by name only (not by ``all``)
 
 FIG7_MAVS = (1, 2, 3, 5, 8)
 FIG7_TARGETS = (4, 8, 16, 32, 64)
@@ -27,6 +33,9 @@ PLANNER_ALPHAS = (0.1, 0.5, 0.9)
 # Every planner of the comparison, the paper's first (the reference of the paired differences).
 # ``paper-literal`` is left out: it is the slow oracle of ``paper`` and makes the same moves.
 COMPARED = ("paper", "marginal", "optimal", "lookahead", "acmommt", "random", "static-root")
+RELIEF_SPARES = (0, 1, 2, 3)
+RELIEF_ENDURANCES_S = (600.0, 1200.0, 2400.0)  # 10, 20 and 40 minutes of hover
+RELIEF_STEPS = 300  # about 2.5 h of the demo field's transit steps: many batteries
 
 
 @dataclass(frozen=True)
@@ -40,6 +49,11 @@ class GridPoint:
     depth: int | None = None
     noise: float | None = None
     start: str | None = None
+    endurance_s: float | None = None  # relief: hover endurance (vehicle_model.endurance_s); None = no batteries
+    spares: int | None = None
+    vehicle_model: str | None = None  # "instant" or "transit"
+    steps: int | None = None  # Gamma of this point (--steps still wins)
+    base: str | None = None  # the config file this point starts from when --config is not given
 
     def overrides(self) -> dict[str, object]:
         """Dotted config overrides, for ``gcs.config.load_config``."""
@@ -51,6 +65,10 @@ class GridPoint:
             "tree.depth": self.depth,
             "sensor.noise": self.noise,
             "mission.start": self.start,
+            "vehicle_model.endurance_s": self.endurance_s,
+            "vehicle_model.spares": self.spares,
+            "vehicle_model.kind": self.vehicle_model,
+            "mission.steps": self.steps,
         }
         return {k: v for k, v in dotted.items() if v is not None}
 
@@ -116,7 +134,26 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
             pts,
             notes=(f"`optimal` searches all 14**A joint moves and is run for A <= {OPTIMAL_MAX_MAVS} only.",),
         )
-    raise ValueError(f"unknown experiment {name!r}; known: {', '.join(NAMES)} and all")
+    if name == "relief":
+        base = GridPoint(planner, vehicle_model="transit", steps=RELIEF_STEPS, base=str(LIVE_DEFAULT_CONFIG))
+        pts = (base,) + tuple(
+            replace(base, endurance_s=e, spares=k) for e in RELIEF_ENDURANCES_S for k in RELIEF_SPARES
+        )
+        return Experiment(
+            name,
+            "g against spares and battery endurance: missions longer than a battery",
+            pts,
+            notes=(
+                ("The demo field (the live default config) under the transit step model; each battery drains over "
+                 "simulated time, a vehicle goes home by the live GCS's rule (1.5 x the way home plus [gcs] "
+                 "battery_reserve), a spare takes its slot, a landed vehicle is a spare again after the swap "
+                 "(vehicle_model.swap_s)."),
+                ("The first row has no batteries (A constant): the reference of the paired differences, on the "
+                 "same seeds and tracks.  MAVs up: the mean over steps of the MAVs observing, and over simulated "
+                 "time (a step with fewer MAVs is often shorter, so the two differ)."),
+            ),
+        )
+    raise ValueError(f"unknown experiment {name!r}; known: {', '.join(NAMES + EXTRA_NAMES)} and all")
 
 
 def compared_planners(requested: list[str] | None) -> tuple[str, ...]:

@@ -45,7 +45,8 @@ class Base:
             overrides["mission.steps"] = self.steps
         if self.seed is not None:
             overrides["simulation.seed"] = self.seed
-        cfg = load_config(self.config, overrides, {"mission.steps": "--steps", "simulation.seed": "--seed"})
+        config = self.config if self.config is not None else point.base
+        cfg = load_config(config, overrides, {"mission.steps": "--steps", "simulation.seed": "--seed"})
         return MissionSpec.from_config(cfg)
 
 

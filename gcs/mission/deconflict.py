@@ -73,11 +73,6 @@ def min_clearance(points: np.ndarray) -> float:
     return float(d.min())
 
 
-def clamp_to_envelope(points: np.ndarray, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
-    """Keep every commanded point inside the geofence box; a last line of defence, logged by the caller."""
-    return np.clip(points, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
-
-
 # ------------------------------------------------------------------------------------------------
 # Cells: deconfliction that scales to hundreds of vehicles (``gcs.deconfliction = "cells"``)
 #

@@ -82,6 +82,7 @@ def detect_table(sensor: SensorModel, mavs: int) -> np.ndarray:
 
 _NONE3 = np.zeros((0, 0, 0))
 _NONE4 = np.zeros((0, 0, 0, 0))
+_EVERY_SLOT = np.ones((0, 0), dtype=np.bool_)  # no mask: every MAV is in the plan (the paper's constant A)
 
 
 def step_runs(
@@ -103,6 +104,7 @@ def step_runs(
     leaves: np.ndarray,
     elapsed: np.ndarray | None = None,
     move: bool = True,
+    active: np.ndarray | None = None,
 ) -> None:
     """Step ``t`` of a randomness block for every run, in place (see the module docstring).
 
@@ -119,6 +121,10 @@ def step_runs(
     :mod:`gcs.model.transit`), makes the prediction span that time, with Q-bar scaled by it as the live
     mission scales it; ``move=False`` leaves the targets where they are, for :func:`move_runs` to move
     them once the plan says how long the next step takes.
+
+    ``active`` (R, A) bool, when given, names the MAVs in the plan (:mod:`gcs.model.endurance`): a slot
+    whose vehicle is on its way home, or not yet relieved, neither observes, counts as a viewer, costs,
+    nor reports false positives (its random numbers are drawn all the same, so runs stay paired).
     """
     fp = "fp_occurs" in draws
     runs = targets.shape[0]
@@ -134,7 +140,7 @@ def step_runs(
         mean, cov, seen, predict, tdt, tq, c.track_u, c.track_p0, c.track_v0,
         draws["guesses"], np.full(runs, c.world_sd), np.full(runs, c.dt), move, draws["world"], t,
         int(draws.get("world_step", 0)) + t, targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs,
-        leaves,
+        leaves, _EVERY_SLOT if active is None else np.ascontiguousarray(active, dtype=np.bool_),
     )
 
 
@@ -202,7 +208,7 @@ def _step(  # pragma: no cover - compiled
     fp_rate, fp_occurs, fp_target, fp_where,
     mean, cov, seen, predict, tdt_r, tq_r, u, p0, v0,
     guesses, world_sd_r, dt_r, move, world, t, tw,
-    targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves,
+    targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves, active,
 ):
     """Per run: one loop over the targets (observe, score, detect, predict, fuse, believe, move),
     then the false positives, fused after every true detection as ``sensor.detect`` orders them.
@@ -212,8 +218,11 @@ def _step(  # pragma: no cover - compiled
     depend on the covariance alone, which targets observed at the same steps share exactly: the last
     one is kept (``m_*``) so a run of such targets pays the five divisions once -- equal inputs,
     equal bits.
+
+    ``active`` (R, A) masks the MAVs in the plan; an empty mask (0, 0) is every MAV.
     """
     runs, b = targets.shape[0], targets.shape[1]
+    masked = active.shape[0] > 0
     a = nodes.shape[1]
     kappa = node_depth.shape[0]
     n_leaf = 1 << (eps - 1)
@@ -227,6 +236,8 @@ def _step(  # pragma: no cover - compiled
         tdt, tq, world_sd, dt = tdt_r[r], tq_r[r], world_sd_r[r], dt_r[r]
         mav_cost = 0.0
         for i in range(a):
+            if masked and not active[r, i]:
+                continue
             occ[nodes[r, i]] += 1
             d = node_depth[nodes[r, i]]
             at_depth[d] += 1
@@ -286,7 +297,7 @@ def _step(  # pragma: no cover - compiled
                         zx, zy = x, y
             else:  # false positive of MAV e - b
                 i = e - b
-                hit = fp_occurs[r, t, i] < fp_rate
+                hit = fp_occurs[r, t, i] < fp_rate and not (masked and not active[r, i])
                 if hit:
                     j = np.int64(fp_target[r, t, i] * b)
                     if j > b - 1:
@@ -346,5 +357,7 @@ def _step(  # pragma: no cover - compiled
         psi[r] += psi_sum
         cost[r] += mav_cost
         for i in range(a):
+            if masked and not active[r, i]:
+                continue
             occ[nodes[r, i]] -= 1
             at_depth[node_depth[nodes[r, i]]] -= 1

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.config import Config
+from gcs.model.endurance import ReliefSpec, relief_spec
 from gcs.model.planners import Planner, PlanningState
 from gcs.model.tracker import TrackerModel
 from gcs.model.transit import TransitModel
@@ -50,6 +51,7 @@ class MissionSpec:
     dt: float
     seed: int
     transit: TransitModel | None = None  # a real-vehicle step ([vehicle_model] kind = "transit"); None: dt each
+    relief: ReliefSpec | None = None  # batteries and spares ([vehicle_model] endurance_s); None: A constant
 
     @staticmethod
     def from_config(cfg: Config) -> MissionSpec:
@@ -66,6 +68,7 @@ class MissionSpec:
             dt=cfg.mission.step_seconds,
             seed=cfg.simulation.seed,
             transit=cfg.vehicle_model.transit(cfg.gcs.vertical_spacing_m),
+            relief=relief_spec(cfg),
         )
 
 
@@ -107,3 +110,41 @@ def plan_step(
         belief_leaves=belief_leaves,
     )
     return planner.plan(state)
+
+
+def plan_masked(
+    planner: Planner,
+    tree: QuadTree,
+    alpha: float,
+    nodes: np.ndarray,
+    beliefs: np.ndarray,
+    mean: np.ndarray,
+    seen: np.ndarray,
+    random: np.ndarray,
+    step_seconds: float,
+    belief_leaves: tuple[np.ndarray, np.ndarray] | None,
+    active: np.ndarray,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`plan_step` over the MAVs of ``active`` (R, A) only, in ``rows`` (default all): the others keep
+    their nodes and are no one's "other MAV" -- the planner runs with whatever A is airborne, as live.
+
+    Runs are grouped by their mask, one planner call per group with the active columns (their random numbers
+    those of their slots), so a run's plan never depends on the other runs of its batch.
+    """
+    out = np.array(nodes, dtype=np.int64, copy=True)
+    rows = np.arange(nodes.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    if rows.size == 0:
+        return out
+    patterns, inverse = np.unique(active[rows], axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    for p, pattern in enumerate(patterns):
+        cols = np.flatnonzero(pattern)
+        if cols.size == 0:
+            continue
+        rr = rows[inverse == p]
+        sel = np.ix_(rr, cols)
+        leaves = None if belief_leaves is None else (belief_leaves[0][rr], belief_leaves[1][rr])
+        out[sel] = plan_step(planner, tree, alpha, nodes[sel], beliefs[rr], mean[rr], seen[rr], random[sel],
+                             step_seconds, belief_leaves=leaves)
+    return out

@@ -51,7 +51,11 @@ class TransitModel:
     def step_seconds(self, tree: QuadTree, before: np.ndarray, after: np.ndarray) -> np.ndarray:
         """(R,) seconds from the observation at ``before`` (R, A) to the one at ``after``: the three
         lockstep phases, each as long as its slowest vehicle, then the fixed part."""
-        a, b = self.positions(tree, before), self.positions(tree, after)
+        return self.between(self.positions(tree, before), self.positions(tree, after))
+
+    def between(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(R,) seconds of the lockstep move from points ``a`` to ``b`` (R, A, 3): what :meth:`step_seconds`
+        times, open to points that are not hover points (a spare climbing in from its pad, :mod:`endurance`)."""
         high = np.maximum(a[..., 2], b[..., 2])
         phases = (leg_seconds(high - a[..., 2], self.up, self.accel).max(axis=-1),
                   leg_seconds(np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]), self.horizontal,

@@ -152,10 +152,6 @@ class QuadTree:
         b = self.bounds
         return np.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, self.altitude], axis=1)
 
-    def hover_point(self, k: int) -> tuple[float, float, float]:
-        x, y, z = self.centre[k]
-        return float(x), float(y), float(z)
-
     # ------------------------------------------------------------- relations
     def parent(self, k: int) -> int | None:
         d, ix, iy = self.coords(k)
