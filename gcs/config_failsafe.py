@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 if TYPE_CHECKING:
     from vehicles.failsafe_params import Policy
@@ -39,6 +39,12 @@ class FailsafeConfig(BaseModel):
                                "fraction of BATT_CAPACITY; keep it under [gcs] battery_reserve")
     critical_battery: float = Field(0.07, gt=0, lt=1, description="PX4 BAT_CRIT_THR / ArduPilot BATT_CRT_MAH "
                                     "(fraction): the autopilot lands")
+    low_cell_volts: float = Field(3.5, ge=2.5, le=4.4, description="ArduPilot BATT_LOW_VOLT (3.5: FS_BATT_VOLTAGE) "
+                                  "a cell, times the cells counted from the voltage it reports on the ground; 3.5 V "
+                                  "(ArduCopter's 10.5 V on 3S) fires below battery_reserve even under a hover's sag "
+                                  "(a LiPo; Li-ion packs want less)")
+    critical_cell_volts: float = Field(3.4, ge=2.5, le=4.4, description="ArduPilot BATT_CRT_VOLT a cell (below "
+                                       "low_cell_volts)")
     ceiling_margin_m: float = Field(
         0.0, ge=0.0, le=1000.0,
         description="the vehicles' own ceiling (GF_MAX_VER_DIST / FENCE_ALT_MAX) is [gcs] ceiling_m plus this: a "
@@ -53,10 +59,18 @@ class FailsafeConfig(BaseModel):
         "4.1: no FS_GCS_TIMEOUT, a fixed 5 s; no GUID_TIMEOUT, position targets held; 3.5: RTL, not land, on GCS "
         "loss), fly with its built-in behaviour as the pre-flight table states it, or refuse")
 
+    @model_validator(mode="after")
+    def _ordered(self) -> FailsafeConfig:
+        if self.critical_cell_volts >= self.low_cell_volts:  # ArduPilot refuses to arm with them inverted
+            raise ValueError(f"critical_cell_volts ({self.critical_cell_volts}) must be below low_cell_volts "
+                             f"({self.low_cell_volts})")
+        return self
+
     def policy(self) -> Policy:
         from vehicles.failsafe_params import Policy  # the MAVLink side, only when flying
 
         return Policy(on_gcs_loss=self.on_gcs_loss, gcs_loss_timeout_s=self.gcs_loss_timeout_s,
                       on_offboard_loss=self.on_offboard_loss, offboard_loss_timeout_s=self.offboard_loss_timeout_s,
                       on_fence_breach=self.on_fence_breach, on_low_battery=self.on_low_battery,
-                      low_battery=self.low_battery, critical_battery=self.critical_battery)
+                      low_battery=self.low_battery, critical_battery=self.critical_battery,
+                      low_cell_volts=self.low_cell_volts, critical_cell_volts=self.critical_cell_volts)

@@ -30,10 +30,11 @@ from gcs.config import Config, check_envelope, load_live_config
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.journal import Journal, JournalError, config_differences, config_hash, load_journal
 from gcs.mission.setpoints import SetpointStreams
-from gcs.onboard_limits import Firmware, OnboardPolicy, OnboardReport, secure
 from gcs.records import MissionLog, TlogWriter
+from gcs.roster import Roster
 from gcs.serve_args import SERVE_OVERRIDES, add_serve_arguments, parse_serial, parse_tcp, parse_udp
-from vehicles.adapters.base import Vehicle
+from gcs.serve_links import SharedMavsdkHub, make_factory, onboard_securer, open_links, warm_up
+from gcs.serve_tasks import flusher, station_summary, supervised, watchdog
 from vehicles.command_line import ignore_further_stops
 from vehicles.commands import Requester
 from vehicles.core.config import ConfigError
@@ -278,85 +279,6 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     return ops
 
 
-async def supervised(name: str, job: Callable[[], Coroutine[Any, Any, None]], pause_s: float = 1.0) -> None:
-    """Run a side job until cancelled; if it fails, log and start it again (it must not end the mission)."""
-    while True:
-        try:
-            await job()
-            return
-        except asyncio.CancelledError:
-            raise
-        except Exception:
-            log.exception("%s failed; restarting it in %.0f s", name, pause_s)
-            await asyncio.sleep(pause_s)
-
-
-class SharedMavsdkHub:
-    """The GCS's one MAVSDK hub, made when the first MAVSDK vehicle asks for it (never, if none does).
-
-    Lazy because MAVSDK starts a server process and is an optional extra: a fleet of pymavlink
-    vehicles neither needs it installed nor pays for it.
-    """
-
-    def __init__(self, url: str, link: MavLink) -> None:
-        self.url, self.link = url, link
-        self.hub: Any = None  # vehicles.adapters.mavsdk_vehicle.MavsdkHub, once made
-
-    def get(self) -> Any:
-        if self.hub is None:
-            from vehicles.adapters.mavsdk_vehicle import MavsdkHub
-
-            self.hub = MavsdkHub(self.url, link=self.link)
-        return self.hub
-
-    def close(self) -> None:
-        hub = self.hub
-        if hub is None:
-            return
-        if hub.raw:
-            log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
-                     hub.raw_unroutable)
-        hub.close()
-
-
-def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, mavsdk: SharedMavsdkHub):
-    from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
-
-    def factory(state: VehicleState) -> Vehicle:
-        global_frame = cfg.gcs.frame == "global" or (cfg.gcs.frame == "auto" and state.flavour == "ardupilot")
-        if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
-            from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
-
-            return MavsdkVehicle(state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
-        return PymavlinkVehicle(state, frame, link, req, global_frame)
-
-    return factory
-
-
-def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
-    """(vehicle state, verify_first) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it carries."""
-    g = cfg.gcs
-    policy = OnboardPolicy(g.failsafe, frame.to_geodetic, cfg.region.length, cfg.region.width, g.geofence_margin_m,
-                           g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid, timeout_s=g.command_timeout_s)
-
-    async def secure_one(state: VehicleState, verify_first: bool = False) -> OnboardReport:
-        return await secure(req, Firmware.of(state), policy, verify_first)
-
-    return secure_one
-
-
-def warm_up(cfg: Config) -> None:
-    """The compiled kernels (planner, tracker, safety geometry) loaded before any link opens: compiled inside
-    the running loop they held it for seconds, starving the heartbeats (a 5 s GCS failsafe fired)."""
-    from gcs.mission.planning import LivePlanner
-    from gcs.safety.geometry import warm_up as warm_up_safety
-
-    began = time.perf_counter()
-    LivePlanner(cfg).warm_up()
-    warm_up_safety()
-    log.info("compiled kernels ready in %.2f s", time.perf_counter() - began)
-
-
 async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status: bool = False,
                 ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None,
                 extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = (),
@@ -364,74 +286,110 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
     :class:`Outcome` (never raises on a bad packet).  With ``journal`` (``--resume``) the mission takes its
     airborne fleet back and both logs are appended to (a torn last record cut off first)."""
-    gcs_cfg = cfg.gcs
     warm_up(cfg)
-    dialect = open_dialect()
-    resuming = journal is not None
-    tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
-    mlog = MissionLog(log_dir / "mission.jsonl", append=resuming)
-    if resuming and (tlog.repaired or mlog.repaired):
-        log.warning("resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
-                    tlog.repaired, mlog.repaired)
-    vclock = VehicleClock(fixed=gcs_cfg.vehicle_clock)
-    from gcs.keys import signing_from_config
-
-    link = MavLink(dialect, gcs_cfg.sysid, gcs_cfg.compid, gcs_cfg.link_timeout_s, recorder=tlog,
-                   signing=signing_from_config(gcs_cfg, dialect))
-    mavsdk = SharedMavsdkHub(gcs_cfg.mavsdk_url, link)
-    ops: Bridges | None = None
-    forwarder = None
+    st = Station(cfg, log_dir, journal)
     try:
-        listening: list[str] = []
-        addr: tuple[str, int] | None = None
-        for h, p in ([(host, port)] if host is not None else []) + list(extra_udp):
-            try:
-                a = await link.open(h, p)
-            except OSError as exc:
-                raise ConfigError(f"--udp {h}:{p}: cannot listen: {exc.strerror}") from None
-            addr = addr or a
-            listening.append(f"udp {a[0]}:{a[1]}")
-        for device, baud in serial:
-            try:
-                await link.open_serial(device, baud)
-            except (OSError, ValueError) as exc:  # pyserial's SerialException is an OSError
-                raise ConfigError(f"--serial {device}:{baud}: cannot open: {exc}") from None
-            listening.append(f"serial {device} at {baud} baud")
-        for h, p in tcp:
-            listening.append(link.open_tcp(h, p))
-        if not listening:
-            raise ConfigError("no link: give --udp, --serial and/or --tcp")
-        log.info("listening on %s", ", ".join(listening))
-        loop = asyncio.get_running_loop()
-        early: list[str] = []  # a Ctrl-C between "listening" and the mission's own handlers is kept for it
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, early.append, sig.name)
+        udp = ([(host, port)] if host is not None else []) + list(extra_udp)
+        listening, addr = await open_links(st.link, udp, serial, tcp)
+        early = st.catch_early_stops()
         if announce is not None:
             announce(f"gcs serve: listening on {', '.join(listening)}, logs in {log_dir}")
-        dump = cfg.model_dump(mode="json")
-        mlog.record("start", listen=list(addr) if addr else None, links=listening, config=dump,
-                    config_hash=config_hash(dump),
-                    resume=None if journal is None else {"from_step": journal.state.step + 1, "run": journal.runs + 1,
-                                                         "repaired_bytes": {"tlog": tlog.repaired,
-                                                                            "journal": mlog.repaired}})
-        fleet = Fleet(gcs_cfg.link_timeout_s, vehicle_clock=vclock, flavour_for=gcs_cfg.flavour_for)
+        st.record_start(listening, addr)
+        mission = await st.build_mission()
+        st.ops = await open_bridges(cfg, mission, announce)
+        st.hand_stops_to(mission, early)
+        if ready is not None and not ready.done():
+            ready.set_result(addr)
+        async with asyncio.TaskGroup() as tg:
+            helpers = [tg.create_task(job, name=name) for name, job in st.side_tasks(mission, status)]
+            task = tg.create_task(st.ops.around(mission.run()), name="mission")
+            task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
+        outcome = task.result()
+        outcome.summary.update(station_summary(st.link, mission.roster, st.vclock, st.fleet, st.forwarder))
+        (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
+                                                          **outcome.summary}, indent=2, default=str))
+        return outcome
+    finally:
+        await st.close()
+
+
+class Station:
+    """What one ``gcs serve`` owns from start to close: the logs, the link, the fleet's state, the clock and the
+    side tasks' inputs; :meth:`close` releases every one of them, whatever happened."""
+
+    def __init__(self, cfg: Config, log_dir: Path, journal: Journal | None) -> None:
+        from gcs.keys import signing_from_config
+
+        g = self.gcs_cfg = cfg.gcs
+        self.cfg, self.journal = cfg, journal
+        resuming = journal is not None
+        dialect = open_dialect()
+        self.tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
+        self.mlog = MissionLog(log_dir / "mission.jsonl", append=resuming)
+        if resuming and (self.tlog.repaired or self.mlog.repaired):
+            log.warning("resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
+                        self.tlog.repaired, self.mlog.repaired)
+        self.vclock = VehicleClock(fixed=g.vehicle_clock)
+        self.link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=self.tlog,
+                            signing=signing_from_config(g, dialect))
+        self.mavsdk = SharedMavsdkHub(g.mavsdk_url, self.link)
+        self.fleet = Fleet(g.link_timeout_s, vehicle_clock=self.vclock, flavour_for=g.flavour_for)
+        self.req = Requester(self.link, g.command_timeout_s, g.command_retries, g.command_resend_s)
+        self.ops: Bridges | None = None
+        self.forwarder: Any = None
+        self.telemetry: TelemetryRequests | None = None
+
+    def catch_early_stops(self) -> list[str]:
+        """A Ctrl-C between "listening" and the mission's own handlers is kept for the mission."""
+        early: list[str] = []
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, early.append, sig.name)
+        return early
+
+    def hand_stops_to(self, mission: Mission, early: list[str]) -> None:
+        """SIGINT/SIGTERM (and SIGUSR1) ask the mission to land everyone; one caught early is passed on."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, mission.request_end, sig.name)
+        loop.add_signal_handler(signal.SIGUSR1, mission.request_end, "operator (SIGUSR1)")
+        for name in early[:2]:  # (a second one: stop waiting for the landing, as after the handlers)
+            mission.request_end(name)
+
+    def record_start(self, listening: list[str], addr: tuple[str, int] | None) -> None:
+        dump, j = self.cfg.model_dump(mode="json"), self.journal
+        self.mlog.record("start", listen=list(addr) if addr else None, links=listening, config=dump,
+                         config_hash=config_hash(dump),
+                         resume=None if j is None else {"from_step": j.state.step + 1, "run": j.runs + 1,
+                                                        "repaired_bytes": {"tlog": self.tlog.repaired,
+                                                                           "journal": self.mlog.repaired}})
+
+    async def build_mission(self) -> Mission:
+        """The fleet fed by the link, the forwarder (if any), and the mission with its roster wired in."""
+        cfg, g, link, fleet = self.cfg, self.gcs_cfg, self.link, self.fleet
         link.add_handler(fleet.feed)
-        if gcs_cfg.forward:
+        if g.forward:
             from vehicles.forward import Forwarder, parse_forward
 
-            forwarder = Forwarder(link, [parse_forward(f) for f in gcs_cfg.forward])
-            await forwarder.open()
-        req = Requester(link, gcs_cfg.command_timeout_s, gcs_cfg.command_retries, gcs_cfg.command_resend_s)
+            self.forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
+            await self.forwarder.open()
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
-        streams = SetpointStreams(gcs_cfg.setpoint_hz, gcs_cfg.setpoint_expiry_s, vclock.wall)
-        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, req, frame, mavsdk), streams, mlog, vclock)
-        mission.secure_vehicle = onboard_securer(cfg, req, frame)
-        mission.resume_journal = journal
+        streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, self.vclock.wall)
+        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, self.req, frame, self.mavsdk), streams,
+                          self.mlog, self.vclock)
+        mission.secure_vehicle = onboard_securer(cfg, self.req, frame)
+        mission.resume_journal = self.journal
         mission.routes_of = link.routes_of
-        ops = await open_bridges(cfg, mission, announce)
-        telemetry = TelemetryRequests(req, fleet.alive, gcs_cfg.telemetry_hz,
-                                      wanted=lambda sysids: [s for s in sysids if roster.may_command(s)])
-        roster = mission.roster
+        self.wire_roster(mission.roster)
+        return mission
+
+    def wire_roster(self, roster: Roster) -> None:
+        """Who the station listens to, logs and asks telemetry of: the roster's named vehicles (any, if none)."""
+        mlog, link, fleet = self.mlog, self.link, self.fleet
+        telemetry = self.telemetry = TelemetryRequests(
+            self.req, fleet.alive, self.gcs_cfg.telemetry_hz,
+            wanted=lambda sysids: [s for s in sysids if roster.may_command(s)])
+
         def on_event(e: Any, v: VehicleState) -> None:
             if roster.open or v.sysid in roster.named:  # strays' events are counted (fleet.events), not logged
                 mlog.record("link", event=e.value, sysid=v.sysid)
@@ -442,91 +400,42 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
         fleet.on_event = on_event
         link.on_conflict = roster.on_link_conflict
         link.mission_sysids = set(roster.named) or None  # unnamed: bounded tlog budget, no HEARTBEAT from us
-        vclock.follow(set(roster.named) or None)  # only the named vehicles' clocks set ours
+        self.vclock.follow(set(roster.named) or None)  # only the named vehicles' clocks set ours
         roster.on_change = lambda what, sysid, why: mlog.record("roster", what=what, sysid=sysid, why=why)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, mission.request_end, sig.name)
-        loop.add_signal_handler(signal.SIGUSR1, mission.request_end, "operator (SIGUSR1)")
-        for name in early[:2]:  # (a second one: stop waiting for the landing, as after the handlers)
-            mission.request_end(name)
-        if ready is not None and not ready.done():
-            ready.set_result(addr)
 
-        async def watchdog() -> None:
-            """Silent vehicles are lost -- but not for a silence of our own making.  When this process
-            itself stalled (the machine was busy: the loop woke us late), the datagrams that queued in
-            the socket meanwhile are read first: the round is skipped once, then judged."""
-            period = min(0.25, gcs_cfg.link_timeout_s / 4)
-            due, skipped = loop.time(), False
-            while True:
-                late = loop.time() - due
-                if late > period and not skipped:
-                    skipped = True
-                    log.debug("watchdog woke %.2f s late: reading the backlog before judging links", late)
-                else:
-                    skipped = False
-                    fleet.watchdog()
-                    for sysid, name, silent in link.check_routes():  # one of several links: a warning, not a loss
-                        mlog.record("route", sysid=sysid, link=name, event="silent" if silent else "heard")
-                due = loop.time() + period
-                await asyncio.sleep(period)
+    def side_tasks(self, mission: Mission, status: bool) -> list[tuple[str, Coroutine[Any, Any, None]]]:
+        """One coroutine per concern beside the mission (cancelled when it returns)."""
+        g, link, vclock = self.gcs_cfg, self.link, self.vclock
+        assert self.telemetry is not None and self.ops is not None
+        jobs: list[tuple[str, Coroutine[Any, Any, None]]] = [
+            ("heartbeat", link.heartbeat_loop(lambda: vclock.wall(1.0 / g.heartbeat_hz))),
+            ("setpoints", mission.streams.run()),
+            ("watchdog", watchdog(self.fleet, link, self.mlog, g.link_timeout_s)),
+            ("flusher", flusher(self.tlog, self.mlog)),
+            ("identify", mission.roster.identify(self.fleet, self.req.autopilot_version)),
+            ("telemetry", self.telemetry.run()),
+        ]
+        if status:
+            from gcs.status_view import run_status_view
 
-        async def flusher() -> None:
-            while True:
-                await asyncio.sleep(0.5)
-                tlog.flush()
-                mlog.flush()
+            jobs.append(("status", run_status_view(mission, link)))
+        return jobs + [(name, supervised(name, job)) for name, job in self.ops.jobs]
 
-        async with asyncio.TaskGroup() as tg:
-            helpers = [
-                tg.create_task(link.heartbeat_loop(lambda: vclock.wall(1.0 / gcs_cfg.heartbeat_hz)), name="heartbeat"),
-                tg.create_task(streams.run(), name="setpoints"),
-                tg.create_task(watchdog(), name="watchdog"),
-                tg.create_task(flusher(), name="flusher"),
-                tg.create_task(roster.identify(fleet, req.autopilot_version), name="identify"),
-                tg.create_task(telemetry.run(), name="telemetry"),
-            ]
-            if status:
-                from gcs.status_view import run_status_view
-
-                helpers.append(tg.create_task(run_status_view(mission, link), name="status"))
-            helpers += [tg.create_task(supervised(name, job), name=name) for name, job in ops.jobs]
-            task = tg.create_task(ops.around(mission.run()), name="mission")
-            task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
-        outcome = task.result()
-        outcome.summary["link"] = {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"}
-        outcome.summary["routes"] = {str(s): link.routes_of(s) for s in sorted(link.peers)
-                                     if link.mission_sysids is None or s in link.mission_sysids}
-        outcome.summary["roster"] = roster.summary()
-        from vehicles.lograte import suppressed_total
-
-        outcome.summary["log_lines_suppressed"] = suppressed_total()
-        outcome.summary["vehicle_clock"] = vclock.report()
-        if forwarder is not None:
-            outcome.summary["forward"] = forwarder.report()
-        outcome.summary["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
-        outcome.summary["detection_sources"] = {  # per vehicle and component: detections, and the links it spoke on
-            str(v.sysid): {str(c): {"detections": n, "links": [r["link"] for r in link.routes_of(v.sysid)
-                                                               if c in r["components"]]}
-                           for c, n in sorted(v.detection_sources.items())}
-            for v in fleet.vehicles.values() if v.detection_sources}
-        (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
-                                                          **outcome.summary}, indent=2, default=str))
-        return outcome
-    finally:
+    async def close(self) -> None:
+        """Everything released, in order: signal handlers, the MAVSDK hub, the bridges, the forwarder, the link,
+        then the logs (a repeated Ctrl-C no longer cuts their closing)."""
         with contextlib.suppress(Exception):
             loop = asyncio.get_running_loop()
             loop.remove_signal_handler(signal.SIGUSR1)
-            # the mission is over (its ending already ran): a repeated Ctrl-C must not cut the logs' closing
-            ignore_further_stops(loop)
-        mavsdk.close()
-        if ops is not None:
-            await ops.close()
-        if forwarder is not None:
-            forwarder.close()
-        link.close()
-        tlog.close()
-        mlog.close()
+            ignore_further_stops(loop)  # the mission is over (its ending already ran)
+        self.mavsdk.close()
+        if self.ops is not None:
+            await self.ops.close()
+        if self.forwarder is not None:
+            self.forwarder.close()
+        self.link.close()
+        self.tlog.close()
+        self.mlog.close()
 
 
 __all__ = ["EXIT_OK", "add_serve", "cmd_serve", "serve"]

@@ -32,7 +32,8 @@ LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
 LONGEST_FILES = {
     "test_sitl_camera_e2e.py": 290, "test_sitl_faults_e2e.py": 170, "test_sitl_tcp_e2e.py": 150,
-    "test_sitl_forwarder_e2e.py": 80, "test_sitl_legacy_e2e.py": 45,
+    "test_sitl_forwarder_e2e.py": 80, "test_sitl_battery_e2e.py": 90, "test_sitl_legacy_e2e.py": 45,
+    "test_relief_e2e.py": 200,
     "test_openworld_e2e.py": 250, "test_mission_safety_stateful.py": 245, "test_serve_safety_e2e.py": 230,
     "test_openworld_realtime_e2e.py": 225, "test_safety_layer.py": 178, "test_resume_e2e.py": 171,
     "test_serve_failures.py": 166, "test_faults_e2e.py": 161, "test_planners_extra.py": 137,

@@ -34,8 +34,9 @@ def run(coro):
 class ParamVehicle:
     """A parameter server on a real socket: ``values`` name -> (value, MAV_PARAM_TYPE)."""
 
-    def __init__(self, flavour, values, refuse=(), sysid=1):
+    def __init__(self, flavour, values, refuse=(), sysid=1, volts=None):
         self.flavour, self.values, self.refuse = flavour, dict(values), set(refuse)
+        self.volts = volts  # with a battery voltage (V; 65.535 = none): a SYS_STATUS after every answer, a stream
         self.peer = Peer(sysid)
         self.sets: list[str] = []
         self.reads: list[tuple[str]] = []  # every name asked for
@@ -60,6 +61,9 @@ class ParamVehicle:
                 kind = self.values[name][1]
                 self.values[name] = (decode(self.flavour, kind, m.param_value), kind)
         self.peer.send(self._value_msg(name), addr)
+        if self.volts is not None:
+            self.peer.send(dialect.MAVLink_sys_status_message(0, 0, 0, 0, round(self.volts * 1000), -1, 50, 0, 0, 0,
+                                                              0, 0, 0), addr)
 
     async def open(self, link):
         await self.peer.open()
@@ -229,3 +233,41 @@ def test_the_low_battery_backstop_is_a_fraction_of_the_vehicles_own_capacity():
             assert all(c.ok for c in checks.values())
 
     run(body())
+
+
+@pytest.mark.integration
+def test_the_low_voltage_backstop_is_set_per_cell_of_the_pack_the_vehicle_reports():
+    """ArduCopter's BATT_LOW_VOLT default (10.5 V) is a 3S pack's 3.5 V a cell; once BATT_FS_LOW_ACT lands, it
+    would land a 2S at once and never a 6S.  So both voltages are set per cell, the cells counted from the voltage
+    the vehicle reports on the ground (SITL's 12.59 V: 3) at a full cell's 4.2 V -- never one more than it has, which
+    would land it at once -- and only where it reports one (none: nothing to act on, not even asked for); 3.5 has
+    the one threshold, FS_BATT_VOLTAGE."""
+    async def body(volts, version, extra):
+        link, req = await _link()
+        values = {"FS_GCS_ENABLE": (5.0, 2), "SYSID_MYGCS": (255.0, 4), "FENCE_ENABLE": (1.0, 2),
+                  "FENCE_TYPE": (7.0, 2), "FENCE_ALT_MAX": (120.0, REAL32), "FENCE_ACTION": (4.0, 2), **extra}
+        veh = await ParamVehicle("ardupilot", values, volts=volts).open(link)
+        with closing_all(veh.peer, link):
+            exp = expected_params("ardupilot", POLICY, 120.0, 255, version)
+            checks = {c.expected.name: c for c in await check(req, 1, exp, "ardupilot", fix=True, timeout_s=0.2,
+                                                               accept_limits=True)}
+            assert all(c.ok for c in checks.values()), format_table(1, list(checks.values()))
+            return checks, {r[0] for r in veh.reads}
+
+    volts_40 = {"BATT_LOW_VOLT": (10.5, REAL32), "BATT_CRT_VOLT": (0.0, REAL32), **ARDU_BATTERY}
+    for volts, low, critical in ((12.587, 10.5, 10.2), (8.3, 7.0, 6.8), (16.8, 14.0, 13.6), (24.9, 21.0, 20.4),
+                                  (21.75, 17.5, 17.0)):  # a full 5S LiHV: 5, never 6
+        checks, _ = run(body(volts, (4, 0, 7), volts_40))
+        assert checks["BATT_LOW_VOLT"].actual == pytest.approx(low), volts
+        assert checks["BATT_CRT_VOLT"].actual == pytest.approx(critical), volts
+        assert checks["BATT_LOW_VOLT"].fixed == (low != 10.5) and checks["BATT_CRT_VOLT"].fixed
+    resumed = {**volts_40, "BATT_LOW_VOLT": (14.0, REAL32), "BATT_CRT_VOLT": (13.6, REAL32)}
+    checks, _ = run(body(14.6, (4, 0, 7), resumed))  # a 4S at 3.65 V a cell (in the air, --resume): 3 or 4 cells
+    assert not checks["BATT_LOW_VOLT"].fixed and not checks["BATT_CRT_VOLT"].fixed  # the pre-flight's 4 kept
+    checks, asked = run(body(65.535, (4, 0, 7), volts_40))  # no battery monitor: UINT16_MAX
+    assert not checks["BATT_LOW_VOLT"].expected.present and not {"BATT_LOW_VOLT", "BATT_CRT_VOLT"} & asked
+    v35 = {"BATT_CAPACITY": (3300.0, 6), "FS_BATT_ENABLE": (0.0, 2), "FS_BATT_MAH": (0.0, REAL32),
+           "FS_BATT_VOLTAGE": (10.5, REAL32)}
+    checks, asked = run(body(16.8, (3, 5, 7), v35))
+    assert checks["FS_BATT_VOLTAGE"].actual == pytest.approx(14.0) and checks["FS_BATT_ENABLE"].actual == 1.0
+    assert not {"BATT_LOW_VOLT", "BATT_CRT_VOLT", "BATT_FS_LOW_ACT"} & asked

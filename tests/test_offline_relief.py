@@ -75,12 +75,28 @@ def test_vehicles_whose_packs_run_down_together_go_in_turn() -> None:
     deadline = np.array([[100.0, 100.0, 100.0], [100.0, 50.0, math.inf]])
     home = np.full((2, 3), 60.0)
     active = np.array([[True, True, True], [True, True, False]])
-    starts = latest_departures(deadline, home, active, layers=2)
-    # equal deadlines: the last may leave at its limit, each one before it a trip's share (60 / 2) earlier
-    assert sorted(starts[0]) == [40.0, 70.0, 100.0]
+    free = np.zeros((2, 2))
+    starts, leave = latest_departures(deadline, home, active, free)
+    # equal deadlines, two layers: two may leave at their limit (one each), the third a way home before
+    assert sorted(starts[0]) == [40.0, 100.0, 100.0] and not leave.any()
     # far apart: each at its own deadline; an absent slot is nobody's turn
     assert starts[1].tolist() == [100.0, 50.0, math.inf]
-    assert latest_departures(deadline, home, active, layers=1)[0].min() == 100.0 - 60.0 - 60.0
+    # one layer: each a way home before the next
+    starts, _ = latest_departures(deadline, home, active, np.zeros((2, 1)))
+    assert sorted(starts[0]) == [-20.0, 40.0, 100.0]
+
+
+def test_a_return_under_way_does_not_pull_the_others_after_it() -> None:
+    """One layer, taken for 60 s by a return; the next two may leave at 60 and 120: neither goes now."""
+    deadline, home, active = np.array([[120.0, 120.0]]), np.full((1, 2), 60.0), np.ones((1, 2), dtype=bool)
+    starts, leave = latest_departures(deadline, home, active, np.array([[60.0]]))
+    assert sorted(starts[0]) == [60.0, 120.0] and not leave.any()
+    # ... but when the layer is taken for longer than the first can wait, it goes now and waits out of the plan
+    starts, leave = latest_departures(deadline, home, active, np.array([[90.0]]))
+    assert leave[0].all()  # (the second cannot make it either: it queues behind the first)
+    # and one whose latest departure has come goes
+    _, leave = latest_departures(np.array([[0.0, 500.0]]), home, active, np.zeros((1, 1)))
+    assert leave[0].tolist() == [True, False]
 
 
 def test_a_battery_that_cannot_fly_out_and_back_is_refused_with_the_numbers() -> None:

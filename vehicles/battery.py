@@ -4,7 +4,10 @@ The planned returns (gcs/mission/relief.py) stake a vehicle on this number, so a
 blindly.  It is *not believed* when the vehicle reports no battery (SYS_STATUS/BATTERY_STATUS -1, or
 nothing at all), a value that is not a number or outside [0, 1], a value that jumps up in flight (a
 pack does not recharge in the air), or a percentage its voltage contradicts (the voltage per cell,
-read on a LiPo curve, says something else for long enough).  Then, under ``[gcs] battery_unknown =
+read on a LiPo curve, says far *less* for long enough: a wrong BATT_CAPACITY, a stuck gauge).  A
+percentage far below what the voltage says is believed: it is the cautious reading, and a voltage
+that does not fall with the charge is what ArduCopter 4.0's own SITL reports (its simulated pack is
+SIM_BATT_VOLTAGE less a load sag, whatever the mAh used).  Then, under ``[gcs] battery_unknown =
 "estimate"``, the GCS estimates from the last believed value and the drain it learnt (or, lacking one,
 the configured hover endurance) times the time since -- and says so once in the log and the journal;
 under ``"refuse"`` the vehicle does not fly, or is brought home at once.  Pure: telemetry and times in.
@@ -109,7 +112,7 @@ class BatteryTrack:
                 self.cells = max(1, round(voltage / 3.95))  # at rest on the ground, near full or partly used
             if self.cells:
                 implied = soc_of_voltage(voltage / self.cells)
-                if abs(implied - reported) > CONTRADICTION:
+                if reported - implied > CONTRADICTION:  # more than the voltage says: not staked on (see above)
                     self.contradicted_since = self.contradicted_since if self.contradicted_since is not None else now
                     if now - self.contradicted_since >= CONTRADICTION_S:
                         return (f"its voltage ({voltage:.2f} V, {self.cells} cells: {implied:.0%}) contradicts its "

@@ -20,6 +20,7 @@ import struct
 from dataclasses import dataclass, replace
 from typing import Literal
 
+from vehicles import deadlines
 from vehicles.commands import Requester
 from vehicles.exchange import ask
 
@@ -69,12 +70,27 @@ class Policy:
     on_low_battery: Action = "land"  # the autopilot's own backstop below the GCS's planned returns
     low_battery: float = 0.15
     critical_battery: float = 0.07
+    low_cell_volts: float = 3.5  # ArduCopter's own BATT_LOW_VOLT default (10.5 V) over its 3S, a cell
+    critical_cell_volts: float = 3.4
 
 
 # PX4 COM_LOW_BAT_ACT (v1.14): 0 warning, 2 land at critical, 3 return at critical (land at emergency).
 PX4_COM_LOW_BAT_ACT = {"hold": 0, "land": 2, "rtl": 3}
 # ArduCopter BATT_FS_LOW_ACT / 3.5 FS_BATT_ENABLE: 0 none, 1 land, 2 RTL.
 ARDU_BATT_FS = {"hold": 0, "land": 1, "rtl": 2}
+# Its voltage thresholds (BATT_LOW_VOLT 10.5 V, BATT_CRT_VOLT 0 = off; 3.5: FS_BATT_VOLTAGE 10.5 V) are one pack's,
+# a 3S: an action set for the mAh backstop arms them too, and 10.5 V lands a 2S at once and never a 6S.  So they are
+# set per cell, the cells counted from the voltage the vehicle reports on the ground (SYS_STATUS).  3.5 V a cell
+# at rest is ~5 % on a LiPo curve; compared raw (BATT_FS_VOLTSRC 0), under a hover's sag of ~0.1 V a cell, ~10 %
+# (and for BATT_LOW_TIMER's 10 s): below the GCS's reserve, a backstop for a current sensor that lies.
+# The cells are counted at a full cell's voltage, so never more than the pack has (a partly used 4S or larger may
+# count one fewer): a threshold too high would land the vehicle at once, one too low only leaves the mAh backstop.
+# One cell more passes where the voltage allows it (3.5 V a cell): a --resume in the air, its pack partly used,
+# keeps the thresholds its pre-flight set on the full pack.
+NO_VOLTAGE = (0, 65535)  # SYS_STATUS.voltage_battery: no battery monitor
+FULL_CELL_V = 4.2  # a LiPo cell full (LiHV: 4.35, still under half a cell more up to 13S)
+CELL_LOW_V = 3.5  # a LiPo cell near empty
+STATUS_WAIT = 3  # parameter timeouts a vehicle's next SYS_STATUS may take (its stream: 2 Hz and more once asked)
 
 
 @dataclass(frozen=True)
@@ -94,12 +110,16 @@ class Expected:
     limit: str | None = None
     present: bool = True
     of_capacity: bool = False  # ``value`` is a fraction of the vehicle's BATT_CAPACITY (mAh): resolved on reading
+    per_cell: bool = False  # ``value`` is volts a cell, times the cells of the vehicle's pack: resolved on reading
+    also: tuple[float, ...] = ()  # other values that pass as the policy (never set: ``value`` is)
 
     @property
     def is_int(self) -> bool:
         return self.kind not in (REAL32, REAL64)
 
     def matches(self, actual: float) -> bool:
+        if self.also and any(replace(self, value=v, also=()).matches(actual) for v in self.also):
+            return True
         if self.bits:
             return math.isfinite(actual) and (round(actual) & round(self.value)) == round(self.value)
         if self.is_int:
@@ -174,14 +194,17 @@ def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | N
     if before((4, 0, 0)):
         out += [Expected("FS_BATT_ENABLE", ARDU_BATT_FS[p.on_low_battery], INT8,
                          f"battery low: {p.on_low_battery} (a backstop)"),
-                Expected("FS_BATT_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True)]
+                Expected("FS_BATT_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
+                Expected("FS_BATT_VOLTAGE", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True)]
     else:
         out += [Expected("BATT_FS_LOW_ACT", ARDU_BATT_FS[p.on_low_battery], INT8,
                          f"battery low: {p.on_low_battery} (a backstop)"),
                 Expected("BATT_LOW_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
                 Expected("BATT_FS_CRT_ACT", ARDU_BATT_FS["land"], INT8, "battery critical: land"),
                 Expected("BATT_CRT_MAH", p.critical_battery, REAL32, "critical battery: remaining mAh",
-                         of_capacity=True)]
+                         of_capacity=True),
+                Expected("BATT_LOW_VOLT", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True),
+                Expected("BATT_CRT_VOLT", p.critical_cell_volts, REAL32, "critical battery: volts", per_cell=True)]
     if before((4, 1, 0)):
         fixed = ARDU_FIXED_GCS_TIMEOUT_S
         out.append(Expected("FS_GCS_TIMEOUT", fixed, REAL32, "GCS heartbeat lost after", present=False,
@@ -260,10 +283,25 @@ async def check(req: Requester, sysid: int, expected: list[Expected], flavour: F
     """Read every expected parameter the firmware has; with ``fix``, set those that differ and read them back."""
     out: list[Check] = []
     capacity = None
-    if any(e.of_capacity for e in expected):
-        got = await read_param(req, sysid, "BATT_CAPACITY", flavour, timeout_s=timeout_s)
-        capacity = got[0] if got is not None and got[0] > 0 else None
+    status = req.expect(sysid, "SYS_STATUS") if any(e.per_cell for e in expected) else None  # (before any ask)
+    try:
+        if any(e.of_capacity for e in expected):
+            got = await read_param(req, sysid, "BATT_CAPACITY", flavour, timeout_s=timeout_s)
+            capacity = got[0] if got is not None and got[0] > 0 else None
+        volts = None if status is None else await _pack_volts(status, STATUS_WAIT * timeout_s)
+    finally:
+        if status is not None:
+            status.cancel()
     for exp in expected:
+        if exp.per_cell:
+            if volts is None:  # no voltage measured: no voltage failsafe can fire, nothing to set
+                out.append(Check(replace(exp, present=False, why=f"{exp.why}: the vehicle reports no battery voltage"),
+                                 None, limits_accepted=accept_limits))
+                continue
+            cells = max(1, round(volts / FULL_CELL_V))
+            more = (round(exp.value * (cells + 1), 2),) if volts >= CELL_LOW_V * (cells + 1) else ()
+            exp = replace(exp, value=round(exp.value * cells, 2), also=more,
+                          why=f"{exp.why} ({exp.value:g} V a cell, {cells} cells at {volts:.2f} V)")
         if exp.of_capacity:
             if capacity is None:  # no capacity to take a fraction of: nothing to check it against
                 out.append(Check(replace(exp, value=exp.value, present=False,
@@ -287,6 +325,16 @@ async def check(req: Requester, sysid: int, expected: list[Expected], flavour: F
                  exp.why)
         out.append(Check(exp, after, fixed=after is not None and exp.matches(after), limits_accepted=accept_limits))
     return out
+
+
+async def _pack_volts(status: object, timeout_s: float) -> float | None:
+    """The vehicle's battery voltage in its next SYS_STATUS, None without one."""
+    try:
+        m = await deadlines.wait_for(status, timeout_s)  # type: ignore[arg-type]
+    except TimeoutError:
+        return None
+    volts = int(m.voltage_battery)
+    return None if volts in NO_VOLTAGE else volts / 1000.0
 
 
 def format_table(sysid: int, checks: list[Check]) -> str:

@@ -30,6 +30,7 @@ import numpy as np
 from gcs.config_gcs import GcsConfig
 from gcs.mission.command import Commander
 from gcs.mission.moves import Move
+from gcs.model.endurance import latest_departures
 from gcs.model.transit import leg_seconds
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, overshoot
@@ -111,10 +112,17 @@ class Relief:
 
     # ------------------------------------------------------------------ set-up
     def enrol(self, sysids_in_plan: list[int], spares: list[int]) -> None:
+        """The mission's vehicles and its spares; each battery looked at once on the ground (its cells are
+        counted from its resting voltage, which later readings in the air are checked against)."""
         for s in sysids_in_plan:
             self.state[s] = "plan"
         for s in spares:
             self.state[s] = "spare"
+        now = self.vehicle_now()
+        for veh in self.host.vehicles:
+            st = veh.state
+            if veh.sysid in self.state and not (st.armed and st.in_air):
+                self.view[veh.sysid] = self.batteries.update(veh.sysid, now, st.battery_remaining, st.voltage, False)
 
     def check_pads(self, tree: Any) -> list[str]:
         """Pads under a node's hover points: a return or a take-off there waits on whoever hovers above (its
@@ -221,33 +229,43 @@ class Relief:
                 self._swap(veh, view)
             elif state == "launching":
                 self._climb(veh, p)
-        wait_s = self._busy_s(positions)
-        for veh, start_s in self._departures(judged, positions).items():
-            self._judge(veh, self.view[veh.sysid], positions.get(veh.sysid), start_s, wait_s)
+        for veh, (start_s, leave) in self._departures(judged, positions).items():
+            self._judge(veh, self.view[veh.sysid], positions.get(veh.sysid), start_s, leave)
         if self.airborne_in_plan() < self.mavs:
             self._launch_spare(by_sysid)
 
     def _departures(self, judged: list[tuple[float, Vehicle]], positions: dict[int, np.ndarray | None]
-                    ) -> dict[Vehicle, float]:
-        """Each vehicle's latest departure home (vehicle s from now), the return layers shared.
+                    ) -> dict[Vehicle, tuple[float, bool]]:
+        """Each vehicle's latest departure home (vehicle s from now) and whether it must go now: the return layers
+        shared, the returns under way and waiting counted (:func:`gcs.model.endurance.latest_departures`, the
+        offline twin's rule too)."""
+        if not judged:
+            return {}
+        deadline = np.array([[d for d, _ in judged]])
+        home = np.array([[self._way_home_s(veh, positions.get(veh.sysid)) for _, veh in judged]])
+        starts, leave = latest_departures(deadline, home, np.ones_like(deadline, dtype=bool),
+                                          self._layers_free_s(positions)[None, :])
+        return {veh: (float(starts[0, i]), bool(leave[0, i])) for i, (_, veh) in enumerate(judged)}
 
-        Alone, a vehicle may leave as late as its own deadline (its battery beyond the way home and the
-        reserve, at its drain).  The return layers take one vehicle each for its trip, so the latest
-        schedule is built backwards from the last deadline: the one before must be gone a trip's share
-        earlier (its trip over the layers), and so on -- vehicles whose packs run down together go in
-        turn, early enough, instead of all at the limit with the last waiting for a layer it cannot afford.
-        """
-        layers = max(1, len(self.layers))
-        order = sorted(judged, key=lambda x: x[0])
-        starts: dict[Vehicle, float] = {}
-        latest = math.inf
-        for deadline, veh in reversed(order):
-            latest = min(deadline, latest)
-            starts[veh] = latest
-            p, home = positions.get(veh.sysid), self.home_of(veh)
-            if p is not None and home is not None and math.isfinite(latest):
-                latest -= return_seconds(self.speeds(veh.sysid), p, home, self.return_alt) / layers
-        return starts
+    def _way_home_s(self, veh: Vehicle, p: np.ndarray | None) -> float:
+        home = self.home_of(veh)
+        return 0.0 if p is None or home is None else return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
+
+    def _layers_free_s(self, positions: dict[int, np.ndarray | None]) -> np.ndarray:
+        """Per return layer, vehicle s until it is free: its returner's way home, then each waiting returner's."""
+        free = np.zeros(max(1, len(self.layers)))
+        for s, k in self.layer_of.items():
+            veh = self._vehicle(s)
+            if veh is not None:
+                free[k] = self._way_home_s(veh, positions.get(s))
+        for veh in self.host.vehicles:
+            if self.state.get(veh.sysid) == "queued":
+                k = int(np.argmin(free))
+                free[k] += self._way_home_s(veh, positions.get(veh.sysid))
+        return free
+
+    def _vehicle(self, sysid: int) -> Vehicle | None:
+        return next((v for v in self.host.vehicles if v.sysid == sysid), None)
 
     def _deadline(self, veh: Vehicle, view: BatteryView, p: np.ndarray | None) -> float:
         """Vehicle s until its battery covers no more than the way home and the reserve (no queue counted)."""
@@ -258,28 +276,19 @@ class Relief:
         slack = view.remaining - view.drain_per_s * home_s * RETURN_FACTOR - self.cfg.battery_reserve
         return slack / view.drain_per_s if view.drain_per_s > 0 else math.inf
 
-    def _busy_s(self, positions: dict[int, np.ndarray | None]) -> float:
-        """Vehicle s until the returns under way (or waiting) have cleared the return layers, shared out."""
-        total = 0.0
-        for veh in self.host.vehicles:
-            p, home = positions.get(veh.sysid), self.home_of(veh)
-            if self.state.get(veh.sysid) in ("queued", "homing") and p is not None and home is not None:
-                total += return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
-        return total / max(1, len(self.layers))
-
-    def _judge(self, veh: Vehicle, view: BatteryView, p: np.ndarray | None, start_s: float, wait_s: float) -> None:
-        """Home now if its latest departure (:meth:`_departures`) comes before the return layers clear."""
+    def _judge(self, veh: Vehicle, view: BatteryView, p: np.ndarray | None, start_s: float, leave: bool) -> None:
+        """Home now if its latest departure (:meth:`_departures`) has come, or its return layer would be late."""
         s = veh.sysid
         if p is None or self.home_of(veh) is None:
             return
         if view.remaining is None:
             self.send_home(veh, f"battery unknown ({view.why}; [gcs] battery_unknown = \"refuse\")")
             return
-        self.return_in_s[s] = max(0.0, start_s - wait_s) if math.isfinite(start_s) else math.inf
-        if start_s > wait_s:
+        self.return_in_s[s] = max(0.0, start_s) if math.isfinite(start_s) else math.inf
+        if not leave:
             return
-        home_s = return_seconds(self.speeds(s), p, self.home_of(veh), self.return_alt)
-        early_s = self._deadline(veh, view, p) - start_s + wait_s  # before its own limit: the layers are shared
+        home_s = self._way_home_s(veh, p)
+        early_s = self._deadline(veh, view, p) - max(0.0, start_s)  # before its own limit: the layers are shared
         why = (f"battery {view.remaining:.0%} ({view.source}): {view.drain_per_s * home_s * RETURN_FACTOR:.0%} to get "
                f"home + reserve {self.cfg.battery_reserve:.0%}"
                + (f"; {early_s:.0f} s before its own limit, the return layers shared" if early_s > 1.0 else ""))

@@ -145,25 +145,41 @@ def launch_seconds(spec: ReliefSpec, points: np.ndarray) -> np.ndarray:
                                                                              spec.accel))
 
 
-def latest_departures(deadline: np.ndarray, home: np.ndarray, active: np.ndarray, layers: int) -> np.ndarray:
-    """(R, A) the latest departure of each active slot, the return layers shared (live ``_departures``).
+LATE_TOLERANCE_S = 1.0  # a layer free this little after a vehicle's latest departure still counts as in time
 
-    Alone a vehicle may leave at its own ``deadline``; the layers take one vehicle each, so the schedule is
-    built backwards from the last deadline, the one before gone a trip's share (``home`` / layers) earlier.
-    Inactive slots get +inf.
+
+def latest_departures(deadline: np.ndarray, home: np.ndarray, active: np.ndarray, layer_free: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """((R, A) latest departure of each active slot, (R, A) whether it must leave now); the live rule too.
+
+    Alone a vehicle may leave at its own ``deadline`` (seconds from now).  The return layers take one vehicle
+    each for its way home (``home`` s), so the schedule is built backwards from the last deadline, each vehicle
+    on the layer whose next user leaves latest, and off it (its way home done) before that one leaves.  Then forwards from the layers as they are (``layer_free`` (R, L): seconds until each is free,
+    the returns under way and waiting counted), in order of departure, each on the layer free first: a
+    vehicle must leave now when its latest departure has come, or when the layer it needs will not be free
+    by then (it waits for it, already out of the plan).  So packs that run down together go in turn, each as
+    late as it can, and one return does not pull the others after it.  Inactive slots: +inf, never.
     """
-    d = np.where(active, deadline, np.inf)
-    order = np.argsort(d, axis=1, kind="stable")
-    rows = np.arange(d.shape[0])
-    latest = np.full(d.shape[0], np.inf)
+    r, a = deadline.shape
+    rows = np.arange(r)
+    due = active & np.isfinite(deadline)
+    d = np.where(due, deadline, np.inf)
+    avail = np.full(layer_free.shape, np.inf)
     starts = np.full(d.shape, np.inf)
-    for j in range(d.shape[1] - 1, -1, -1):
-        i = order[:, j]
-        act = active[rows, i]
-        lat = np.where(act, np.minimum(d[rows, i], latest), latest)
-        starts[rows, i] = np.where(act, lat, np.inf)
-        latest = np.where(act & np.isfinite(lat), lat - home[rows, i] / max(1, layers), lat)
-    return starts
+    for j in np.argsort(-d, axis=1, kind="stable").T:  # latest deadline first
+        k = np.argmax(avail, axis=1)
+        on = due[rows, j]
+        s = np.minimum(d[rows, j], avail[rows, k] - home[rows, j])  # gone from the layer before its next user
+        starts[rows, j] = np.where(on, s, np.inf)
+        avail[rows, k] = np.where(on, s, avail[rows, k])
+    free = np.maximum(layer_free, 0.0)
+    late = np.zeros(d.shape, dtype=bool)
+    for j in np.argsort(starts, axis=1, kind="stable").T:  # earliest departure first
+        k = np.argmin(free, axis=1)
+        f, s, on = free[rows, k], starts[rows, j], due[rows, j]
+        late[rows, j] = on & (s + LATE_TOLERANCE_S < f)
+        free[rows, k] = np.where(on, np.maximum(f, s) + home[rows, j], f)
+    return starts, due & ((starts <= 0.0) | late)
 
 
 @dataclass(frozen=True)
@@ -264,18 +280,13 @@ class Relief:
         home = return_seconds(self.spec, points, self.pads)
         return (charge - self.spec.reserve) / self.spec.drain - RETURN_FACTOR * home, home
 
-    def busy(self, at: np.ndarray) -> np.ndarray:
-        """(R,) seconds until the returns under way (or waiting) have cleared the layers, shared out (``_busy_s``)."""
-        going = self.release > at[:, None]
-        return np.where(going, self.landing - at[:, None], 0.0).sum(axis=1) / max(1, len(self.layers))
-
     def leavers(self, planned: np.ndarray, elapsed: np.ndarray) -> np.ndarray:
         """(R, A) the active slots that must leave now: at the step's end, at its next node, too late."""
         end = self.clock + elapsed
         charge = self.charge - elapsed[:, None] * self.spec.drain
         deadline, home = self._deadlines(hover_points(self.tree, planned, self.spec.layer_m), charge)
-        starts = latest_departures(deadline, home, self.active, len(self.layers))
-        return self.active & (starts <= self.busy(end)[:, None])
+        _, leave = latest_departures(deadline, home, self.active, self.layer_free - end[:, None])
+        return leave
 
     def depart(self, leave: np.ndarray, nodes: np.ndarray) -> None:
         """The ``leave`` slots go home now from where they are: a return layer (or a wait for one), across,
