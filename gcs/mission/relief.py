@@ -29,8 +29,9 @@ import numpy as np
 
 from gcs.config_gcs import GcsConfig
 from gcs.mission.command import Commander
+from gcs.mission.homing import ReturnFlights
 from gcs.mission.moves import Move
-from gcs.model.endurance import latest_departures
+from gcs.model.endurance import latest_departures, return_layer_spacing
 from gcs.model.transit import leg_seconds
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, overshoot
@@ -85,22 +86,26 @@ def return_seconds(speeds: Speeds, position: np.ndarray, home: np.ndarray, retur
             + float(leg_seconds(np.array(across), speeds.horizontal, speeds.accel)) + return_alt / speeds.land)
 
 
-class Relief:
+class Relief(ReturnFlights):
     """The batteries, the returns, the spares and the joins of one mission (see the module docstring)."""
 
     def __init__(self, host: ReliefHost, cfg: GcsConfig, mavs: int, frame: RegionFrame, return_alt: float,
                  speeds: Callable[[int], Speeds], scale: Callable[[], float], clock: Callable[[], float]) -> None:
         self.host, self.cfg, self.mavs, self.frame = host, cfg, mavs, frame
         self.return_alt, self.speeds, self.scale, self.clock = return_alt, speeds, scale, clock
-        # the return layers: return_alt and below it, separation_m apart, down to min_altitude_m -- one vehicle
-        # each, so returns at once never cross at one altitude; a returner with none free waits where it is
-        n = 1 + int(max(0.0, return_alt - cfg.min_altitude_m) // cfg.separation_m)
-        self.layers = [return_alt - k * cfg.separation_m for k in range(n)]
+        # the return layers: return_alt and below it, down to min_altitude_m -- one vehicle each, so returns at
+        # once never cross at one altitude; a returner with none free waits where it is
+        step = return_layer_spacing(cfg)
+        n = 1 + int(max(0.0, return_alt - cfg.min_altitude_m) // step)
+        self.layers = [return_alt - k * step for k in range(n)]
         self.layer_of: dict[int, int] = {}
         self._vehicle_s, self._wall = 0.0, clock()
         self.batteries = Batteries(cfg.battery_endurance_s, cfg.battery_unknown == "estimate")
         self.state: dict[int, str] = {}
         self.homing: dict[int, Move] = {}
+        self.paths: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}  # a returner's descent and crossing
+        self.retries: dict[int, int] = {}  # homing restarts after being held up on the way
+        self._waiting_for: dict[int, int] = {}  # a queued returner -> the return its way would cross
         self.launches: dict[int, Launch] = {}
         self.landed_at: dict[int, float] = {}
         self.homes: dict[int, np.ndarray] = {}
@@ -183,11 +188,10 @@ class Relief:
     def ending_tick(self, positions: dict[int, np.ndarray | None]) -> None:
         """While the mission ends: returns already on their way go on home and land (their path is safe);
         nothing is judged or launched any more."""
+        self._depart_queued(positions)
         for veh in self.host.vehicles:
             state = self.state.get(veh.sysid)
-            if state == "queued":
-                self._depart(veh)
-            elif state == "homing":
+            if state == "homing":
                 self._home(veh, positions.get(veh.sysid))
             elif state == "landing":
                 self._landing(veh)
@@ -219,8 +223,6 @@ class Relief:
             p = positions.get(s)
             if state == "plan" and airborne:
                 judged.append((self._deadline(veh, view, p), veh))
-            elif state == "queued":
-                self._depart(veh)
             elif state == "homing":
                 self._home(veh, p)
             elif state == "landing":
@@ -229,8 +231,9 @@ class Relief:
                 self._swap(veh, view)
             elif state == "launching":
                 self._climb(veh, p)
-        for veh, (start_s, leave) in self._departures(judged, positions).items():
+        for veh, (start_s, leave) in sorted(self._departures(judged, positions).items(), key=lambda kv: kv[1][0]):
             self._judge(veh, self.view[veh.sysid], positions.get(veh.sysid), start_s, leave)
+        self._depart_queued(positions)
         if self.airborne_in_plan() < self.mavs:
             self._launch_spare(by_sysid)
 
@@ -320,75 +323,7 @@ class Relief:
         h.record("battery_return", sysid=s, why=why, remaining=self.remaining(s),
                  source=None if view is None else view.source, position=[round(float(x), 2) for x in p],
                  remaining_in_plan=sorted(h.in_plan))
-        self._depart(veh)
         h.journal_now()
-
-    def _depart(self, veh: Vehicle) -> None:
-        """A queued returner with a free return layer starts home: down in its column, across, (then LAND)."""
-        s = veh.sysid
-        free = [k for k in range(len(self.layers)) if k not in self.layer_of.values()]
-        p, home = self.host.position(s), self.home_of(veh)
-        if not free or p is None or home is None:
-            return
-        k = self.layer_of[s] = free[0]
-        z = min(float(p[2]), self.layers[k])
-        down = np.array([p[0], p[1], z])
-        pad = np.array([home[0], home[1], z])
-        self.homing[s] = Move([s], p.reshape(1, 3), pad.reshape(1, 3), self.cfg.arrive_tolerance_m,
-                              self.cfg.step_timeout_s / max(self.scale(), 1e-3), self.clock(),
-                              stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
-                              leg_timeout=self._leg)
-        self.state[s] = "homing"
-        self.host.record("homing", sysid=s, layer_m=round(z, 2))
-
-    def _leg(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float:
-        return self.host.leg_timeout(sysid, a, b)
-
-    def _home(self, veh: Vehicle, p: np.ndarray | None) -> None:
-        s = veh.sysid
-        if not veh.in_offboard() or not self.host.alive(s):  # its autopilot took it (its own failsafe), or lost
-            del self.homing[s]
-            self.layer_of.pop(s, None)
-            self.state[s] = "landing"
-            self.host.commander.release(s)
-            self.host.record("homing_done", sysid=s, how="taken over by its autopilot, or its link lost")
-            return
-        mt = self.homing[s].tick(self.clock(), {s: p})
-        for sysid, point in mt.desired.items():
-            self.host.commander.want(sysid, point)
-        if mt.done or mt.dropped:
-            why = "at its pad" if mt.done and not mt.dropped else f"stalled on the way ({mt.dropped[0][1]})"
-            del self.homing[s]
-            self.layer_of.pop(s, None)  # landing in its pad's column: the layer is free for the next one
-            self.state[s] = "landing"
-            self.host.commander.release(s)
-            self.host.record("homing_done", sysid=s, how=why)
-            self.host.spawn(self._land(veh))
-
-    async def _land(self, veh: Vehicle) -> None:
-        try:
-            await veh.setpoints_stopped()
-            await veh.land()
-        except (CommandError, AdapterError) as exc:
-            log.error("sysid %d: LAND after its return failed: %s", veh.sysid, exc)
-
-    def _landing(self, veh: Vehicle) -> None:
-        st = veh.state
-        if st.on_ground and not st.armed:
-            self.state[veh.sysid] = "landed"
-            self.landed_at[veh.sysid] = self.vehicle_now()
-            self.host.record("landed_home", sysid=veh.sysid, remaining=self.remaining(veh.sysid))
-            self.host.journal_now()
-            log.warning("sysid %d down on its pad and disarmed", veh.sysid)
-        elif st.on_ground and st.armed and self.vehicle_now() - self.landed_at.setdefault(veh.sysid, self.vehicle_now()) > 5:
-            self.landed_at[veh.sysid] = self.vehicle_now()
-            self.host.spawn(self._disarm(veh))
-
-    async def _disarm(self, veh: Vehicle) -> None:
-        try:
-            await veh.disarm()
-        except (CommandError, AdapterError) as exc:
-            log.error("sysid %d: disarm on its pad failed: %s", veh.sysid, exc)
 
     def _swap(self, veh: Vehicle, view: BatteryView) -> None:
         if view.source == "reported" and view.remaining is not None and view.remaining >= self.cfg.battery_full:
@@ -454,13 +389,12 @@ class Relief:
 
     def _climb(self, veh: Vehicle, p: np.ndarray | None) -> None:
         s, launch = veh.sysid, self.launches[veh.sysid]
-        if launch.task is not None and launch.task.done():
-            if launch.task.exception() is not None:
-                log.error("%s", launch.task.exception())
-                self.state[s] = "spare"
-                self.host.slot.pop(s, None)
-                self.host.record("launch_failed", sysid=s, why=str(launch.task.exception()))
-                return
+        if launch.task is not None and launch.task.done() and launch.task.exception() is not None:
+            log.error("%s", launch.task.exception())
+            self.state[s] = "spare"
+            self.host.slot.pop(s, None)
+            self.host.record("launch_failed", sysid=s, why=str(launch.task.exception()))
+            return
         st = veh.state
         limits = ClimbLimits(launch.altitude, self.cfg.takeoff_margin_m, self.cfg.ceiling_m)
         tripped = overshoot(st, limits)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -86,7 +86,8 @@ def relief_spec(cfg: Config) -> ReliefSpec | None:
         return None
     return_alt = float(g.return_altitude_m) if g.return_altitude_m is not None else max(
         g.min_altitude_m, cfg.z0 - g.separation_m - 1.0)
-    n = 1 + int(max(0.0, return_alt - g.min_altitude_m) // g.separation_m)
+    step = return_layer_spacing(g)
+    n = 1 + int(max(0.0, return_alt - g.min_altitude_m) // step)
     x0 = vm.pad_x if vm.pad_x is not None else cfg.region.length / 2.0
     y0 = vm.pad_y if vm.pad_y is not None else cfg.region.width / 2.0
     a = cfg.mission.mavs
@@ -94,7 +95,7 @@ def relief_spec(cfg: Config) -> ReliefSpec | None:
         endurance_s=float(vm.endurance_s), spares=vm.spares, swap_s=float(vm.swap_s),
         reserve=float(g.battery_reserve if vm.reserve is None else vm.reserve),
         horizontal=vm.horizontal_mps, up=vm.up_mps, down=vm.down_mps, accel=vm.accel_mps2, land=vm.land_mps,
-        return_alt=return_alt, return_layers=tuple(return_alt - k * g.separation_m for k in range(n)),
+        return_alt=return_alt, return_layers=tuple(return_alt - k * step for k in range(n)),
         takeoff_alt=g.takeoff_altitude_m, layer_m=g.vertical_spacing_m,
         pads=tuple((x0 + vm.pad_spacing_m * i, y0) for i in range(a)),
     )
@@ -143,6 +144,13 @@ def launch_seconds(spec: ReliefSpec, points: np.ndarray) -> np.ndarray:
     return (spec.climb_seconds() + leg_seconds(np.maximum(rise, 0.0), spec.up, spec.accel)
             + leg_seconds(across, spec.horizontal, spec.accel) + leg_seconds(np.maximum(-rise, 0.0), spec.down,
                                                                              spec.accel))
+
+
+def return_layer_spacing(g: Any) -> float:
+    """Altitude between return layers: the hover layers' spacing, and a metre more than the separation at
+    least -- two returners crossing one above the other at exactly the safety layer's separation would each
+    hold for the other on the first metre of altitude error."""
+    return max(float(g.vertical_spacing_m), float(g.separation_m) + 1.0)
 
 
 LATE_TOLERANCE_S = 1.0  # a layer free this little after a vehicle's latest departure still counts as in time
