@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast flaky bench clean system-deps
+.PHONY: demo test test-fast lint flaky bench clean system-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -36,8 +36,13 @@ system-deps:
 ## most end-to-end tests wait on simulated flights, not on the CPU, so four share the two cores (loadfile keeps
 ## a module's fixtures in one worker; the longest files first, in tests/conftest.py's order)
 TEST_WORKERS ?= 4
-test: $(STAMP) system-deps
+test: $(STAMP) system-deps lint
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15
+
+## make lint: ruff's checks and its formatting (pyproject.toml [tool.ruff]); `ruff format .` fixes the latter
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 ## make test-fast: the unit layer only (pure code: no sockets, no processes), under a minute
 test-fast: $(STAMP)

@@ -79,9 +79,12 @@ def measure_dask(workers: int, runs: int, steps: int | None) -> Timing:
     from distributed import Client, LocalCluster
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)  # the cluster's processes are ours: count them
-    with LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         client.wait_for_workers(workers, timeout=120)
         t = measure("all", runs, steps, None, scheduler=cluster.scheduler_address)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers are reaped once the cluster closes
@@ -99,7 +102,9 @@ def main() -> int:
     p.add_argument(
         "--keep", metavar="DIR", help="write the outputs of 'all' to DIR instead of a scratch directory"
     )
-    p.add_argument("--dask", metavar="N,M", help="also time 'all' on Dask LocalClusters of these worker counts")
+    p.add_argument(
+        "--dask", metavar="N,M", help="also time 'all' on Dask LocalClusters of these worker counts"
+    )
     args = p.parse_args()
 
     names = (NAMES if args.only in ("each", "both") else ()) + (
@@ -108,11 +113,16 @@ def main() -> int:
     print(f"`gcs experiments NAME --runs {args.runs}`, each a fresh process ({machine()})\n", flush=True)
     print("| command | wall | CPU (all its processes) | load average before; after |")
     print("|---|---|---|---|")
-    where = f"{args.workers} local worker(s)" if args.workers else "local pool, one worker per CPU (the default)"
+    where = (
+        f"{args.workers} local worker(s)" if args.workers else "local pool, one worker per CPU (the default)"
+    )
     timings: dict[str, Timing] = {}
 
     def row(label: str, t: Timing, note: str = "") -> None:
-        print(f"| {label} | {t.wall:.1f} s{note} | {t.cpu:.1f} s | {t.load_before}; {t.load_after} |", flush=True)
+        print(
+            f"| {label} | {t.wall:.1f} s{note} | {t.cpu:.1f} s | {t.load_before}; {t.load_after} |",
+            flush=True,
+        )
 
     for name in names:
         timings[name] = measure(
@@ -123,8 +133,11 @@ def main() -> int:
     for n in [int(x) for x in args.dask.split(",")] if args.dask else []:
         dask[str(n)] = measure_dask(n, args.runs, args.steps)
         first = dask[next(iter(dask))].wall
-        row(f"`all`, Dask LocalCluster of {n} worker(s)", dask[str(n)],
-            f" (speed-up {first / dask[str(n)].wall:.2f}x)")
+        row(
+            f"`all`, Dask LocalCluster of {n} worker(s)",
+            dask[str(n)],
+            f" (speed-up {first / dask[str(n)].wall:.2f}x)",
+        )
     if "all" in timings:
         verdict = "within" if timings["all"].wall <= TARGET_SECONDS else "OVER"
         print(f"\n`all`: {timings['all'].wall:.1f} s wall, {verdict} the {TARGET_SECONDS:.0f} s target")

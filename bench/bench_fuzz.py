@@ -56,22 +56,50 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=1_000_000)
     p.add_argument("--rate", type=float, default=5000.0)
     p.add_argument("--out", type=Path)
-    p.add_argument("--keep", type=Path, help="keep the GCS's logs in this directory (default: a temporary one)")
+    p.add_argument(
+        "--keep", type=Path, help="keep the GCS's logs in this directory (default: a temporary one)"
+    )
     a = p.parse_args(argv)
-    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=os.pathsep.join(
-        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    env = dict(
+        os.environ,
+        PYTHONUNBUFFERED="1",
+        PYTHONPATH=os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]),
+    )
     with tempfile.TemporaryDirectory(prefix="bench_fuzz-") as tmp:
         d = a.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         config = d / "named.toml"
         # under [gcs] itself: appended at the end it would land in the last table ([gcs.failsafe])
-        config.write_text(DEMO.read_text().replace(
-            "[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1))
+        config.write_text(
+            DEMO.read_text().replace(
+                "[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1
+            )
+        )
         logs = d / "gcs"
         stderr = open(d / "gcs.stderr", "w")  # noqa: SIM115 - a file, not a pipe nobody drains during the run
-        gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config",
-                                str(config), "--log-dir", str(logs), "--status", "off", "--steps", "100000"],
-                               stdout=subprocess.PIPE, stderr=stderr, text=True, env=env, cwd=ROOT)
+        gcs = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "gcs.cli",
+                "serve",
+                "--udp",
+                "127.0.0.1:0",
+                "--config",
+                str(config),
+                "--log-dir",
+                str(logs),
+                "--status",
+                "off",
+                "--steps",
+                "100000",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            text=True,
+            env=env,
+            cwd=ROOT,
+        )
         port = 0
         while not port:
             line = gcs.stdout.readline()
@@ -79,10 +107,28 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"gcs serve did not start: {(d / 'gcs.stderr').read_text()[-2000:]}")
             if m := LISTEN.search(line):
                 port = int(m.group(2))
-        fleet = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--config", str(config),
-                                  "--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{port}",
-                                  "--log-level", "WARNING"],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=ROOT)
+        fleet = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sim_vehicles.cli",
+                "spawn",
+                "--config",
+                str(config),
+                "--count",
+                "3",
+                "--speedup",
+                "10",
+                "--out",
+                f"127.0.0.1:{port}",
+                "--log-level",
+                "WARNING",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            cwd=ROOT,
+        )
         try:
             jsonl = logs / "mission.jsonl"
             wait_for(lambda: jsonl.exists() and '"kind": "step"' in jsonl.read_text(), "the first step", 180)
@@ -90,15 +136,32 @@ def main(argv: list[str] | None = None) -> int:
             cpu0 = cpu_s(gcs.pid)
             fuzz_start = time.monotonic()
             report = d / "fuzz.json"
-            fuzzer = subprocess.Popen([sys.executable, str(ROOT / "tests" / "mav_fuzz.py"), "--to",
-                                       f"127.0.0.1:{port}", "--count", str(a.count), "--rate", str(a.rate),
-                                       "--seed", "7", "--report", str(report)],
-                                      stdout=subprocess.DEVNULL, env=env, cwd=ROOT)
+            fuzzer = subprocess.Popen(
+                [
+                    sys.executable,
+                    str(ROOT / "tests" / "mav_fuzz.py"),
+                    "--to",
+                    f"127.0.0.1:{port}",
+                    "--count",
+                    str(a.count),
+                    "--rate",
+                    str(a.rate),
+                    "--seed",
+                    "7",
+                    "--report",
+                    str(report),
+                ],
+                stdout=subprocess.DEVNULL,
+                env=env,
+                cwd=ROOT,
+            )
             samples = []
             while fuzzer.poll() is None:
                 if gcs.poll() is not None:
-                    raise SystemExit(f"bench_fuzz: gcs serve exited {gcs.returncode} under fuzz: "
-                                     f"{(d / 'gcs.stderr').read_text()[-2000:]}")
+                    raise SystemExit(
+                        f"bench_fuzz: gcs serve exited {gcs.returncode} under fuzz: "
+                        f"{(d / 'gcs.stderr').read_text()[-2000:]}"
+                    )
                 samples.append(rss_mb(gcs.pid))
                 time.sleep(1.0)
             steps_during = jsonl.read_text().count('"kind": "step"') - 1

@@ -57,8 +57,14 @@ print(json.dumps(out))
 
 def measure(tree: Path, sizes: list[int], repeats: int) -> dict[str, dict[str, float]]:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(sizes), str(repeats)], env=env, cwd=tree,
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(sizes), str(repeats)],
+        env=env,
+        cwd=tree,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

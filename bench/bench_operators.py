@@ -50,12 +50,20 @@ async def main(requests: int, streams: int, concurrency: int) -> None:
     server = asyncio.create_task(lm.run())
     port = await lm.ready()
     url = f"http://127.0.0.1:{port}"
-    kinds = [{}, {"Authorization": "Bearer wrong"}, {"Host": f"evil.example:{port}"},
-             {"Origin": "http://evil.example", "Authorization": f"Bearer {TOKEN}"}]
+    kinds = [
+        {},
+        {"Authorization": "Bearer wrong"},
+        {"Host": f"evil.example:{port}"},
+        {"Origin": "http://evil.example", "Authorization": f"Bearer {TOKEN}"},
+    ]
     async with aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=concurrency)) as http:
+
         async def one(i: int) -> int:
-            async with http.post(f"{url}/api/cmd/land", data=b"{}", headers={
-                    "Content-Type": "application/json", **kinds[i % len(kinds)]}) as r:
+            async with http.post(
+                f"{url}/api/cmd/land",
+                data=b"{}",
+                headers={"Content-Type": "application/json", **kinds[i % len(kinds)]},
+            ) as r:
                 await r.read()
                 return r.status
 
@@ -66,7 +74,9 @@ async def main(requests: int, streams: int, concurrency: int) -> None:
         codes: list[int] = []
         todo = iter(range(requests))
 
-        async def worker() -> None:  # a fixed number of clients: the memory measured is the server's steady state
+        async def worker() -> (
+            None
+        ):  # a fixed number of clients: the memory measured is the server's steady state
             for i in todo:
                 codes.append(await one(i))
 
@@ -87,11 +97,15 @@ async def main(requests: int, streams: int, concurrency: int) -> None:
     with contextlib.suppress(asyncio.CancelledError):
         await server
     suppressed = sum(limit.suppressed for limit in limits.values())
-    print(f"{requests} hostile POSTs in {elapsed:.2f} s = {requests / elapsed:.0f}/s, "
-          f"401: {codes.count(401)}, 403: {codes.count(403)}, other: {len(codes) - codes.count(401) - codes.count(403)}")
+    print(
+        f"{requests} hostile POSTs in {elapsed:.2f} s = {requests / elapsed:.0f}/s, "
+        f"401: {codes.count(401)}, 403: {codes.count(403)}, other: {len(codes) - codes.count(401) - codes.count(403)}"
+    )
     print(f"{streams} streams beyond the limit of 16: {refused} refused (503) in {stream_elapsed:.2f} s")
     print(f"log lines written {counter.lines}, suppressed {suppressed} (limit 10/s, burst 20 per logger)")
-    print(f"RSS {before:.1f} MiB before, {after_posts:.1f} after the POSTs, {after_streams:.1f} after the streams")
+    print(
+        f"RSS {before:.1f} MiB before, {after_posts:.1f} after the POSTs, {after_streams:.1f} after the streams"
+    )
     print(f"stats: {lm.stats}")
 
 

@@ -39,8 +39,13 @@ def spec_for(steps: int, spares: int | None, minutes: float, swap_s: float) -> M
     """The demo field under the transit model; ``spares`` None = no batteries (A constant)."""
     overrides: dict[str, object] = {"mission.steps": steps, "vehicle_model.kind": "transit"}
     if spares is not None:
-        overrides.update({"vehicle_model.endurance_s": minutes * 60.0, "vehicle_model.spares": spares,
-                          "vehicle_model.swap_s": swap_s})
+        overrides.update(
+            {
+                "vehicle_model.endurance_s": minutes * 60.0,
+                "vehicle_model.spares": spares,
+                "vehicle_model.swap_s": swap_s,
+            }
+        )
     return MissionSpec.from_config(load_live_config(None, overrides))
 
 
@@ -48,24 +53,51 @@ def row(label: str, r: BatchResult, ref: BatchResult, wall: float, mavs: int) ->
     """One line of the table (the constant-A run has no relief: its A is up at every step)."""
     rel = r.relief
     if rel is None:
-        return [label, mean_sem(r.g), "—", str(mavs), str(mavs), str(mavs), "0", "0", "—",
-                f"{np.mean(r.mean_step_s):.1f}", f"{wall:.1f}"]
+        return [
+            label,
+            mean_sem(r.g),
+            "—",
+            str(mavs),
+            str(mavs),
+            str(mavs),
+            "0",
+            "0",
+            "—",
+            f"{np.mean(r.mean_step_s):.1f}",
+            f"{wall:.1f}",
+        ]
     landed = rel.lowest_landing[~np.isnan(rel.lowest_landing)]
-    return [label, mean_sem(r.g), paired(r.g, ref.g).text(), mean_sem(rel.mean_airborne, 2),
-            mean_sem(rel.mean_airborne_time, 2), str(int(rel.min_airborne.min())), f"{rel.returns.mean():.1f}", f"{rel.joins.mean():.1f}",
-            f"{100 * landed.min():.0f} %" if landed.size else "—", f"{np.mean(r.mean_step_s):.1f}", f"{wall:.1f}"]
+    return [
+        label,
+        mean_sem(r.g),
+        paired(r.g, ref.g).text(),
+        mean_sem(rel.mean_airborne, 2),
+        mean_sem(rel.mean_airborne_time, 2),
+        str(int(rel.min_airborne.min())),
+        f"{rel.returns.mean():.1f}",
+        f"{rel.joins.mean():.1f}",
+        f"{100 * landed.min():.0f} %" if landed.size else "—",
+        f"{np.mean(r.mean_step_s):.1f}",
+        f"{wall:.1f}",
+    ]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=32)
     p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--battery-minutes", type=float, default=15.0, help="hover endurance (default 15, [gcs]'s 900 s)")
+    p.add_argument(
+        "--battery-minutes", type=float, default=15.0, help="hover endurance (default 15, [gcs]'s 900 s)"
+    )
     p.add_argument("--swap-seconds", type=float, default=120.0)
     p.add_argument("--workers", type=int, default=1)
     args = p.parse_args()
-    settings: list[tuple[str, int | None]] = [("A constant (no batteries)", None),
-                                              ("0 spares", 0), ("1 spare", 1), ("2 spares", 2)]
+    settings: list[tuple[str, int | None]] = [
+        ("A constant (no batteries)", None),
+        ("0 spares", 0),
+        ("1 spare", 1),
+        ("2 spares", 2),
+    ]
     results: list[tuple[str, BatchResult, float]] = []
     mavs = 0
     for label, spares in settings:
@@ -75,12 +107,24 @@ def main() -> None:
         result = run_many(spec, args.runs, workers=args.workers)
         results.append((label, result, time.perf_counter() - started))
     ref = results[0][1]
-    header = ["setting", "g (mean ± sem)", "g − g(A constant) [95% CI]", "MAVs up per step", "MAVs up over time",
-              "fewest up",
-              "returns/run", "joins/run", "lowest battery landed", "mean step (s)", "wall (s)"]
-    print(f"g over {args.steps} transit steps of the demo field (A = {mavs}), {args.runs} runs per setting on "
-          f"the same seeds, battery {args.battery_minutes:g} min, swap {args.swap_seconds:g} s "
-          f"({machine()})\n")
+    header = [
+        "setting",
+        "g (mean ± sem)",
+        "g − g(A constant) [95% CI]",
+        "MAVs up per step",
+        "MAVs up over time",
+        "fewest up",
+        "returns/run",
+        "joins/run",
+        "lowest battery landed",
+        "mean step (s)",
+        "wall (s)",
+    ]
+    print(
+        f"g over {args.steps} transit steps of the demo field (A = {mavs}), {args.runs} runs per setting on "
+        f"the same seeds, battery {args.battery_minutes:g} min, swap {args.swap_seconds:g} s "
+        f"({machine()})\n"
+    )
     print("| " + " | ".join(header) + " |")
     print("|" + "|".join("---" for _ in header) + "|")
     for label, result, wall in results:

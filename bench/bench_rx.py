@@ -6,8 +6,8 @@ socket under asyncio, the link (decode, signing verdict, dedup, address, tlog) a
 command waiter).  A separate process sends a fleet's telemetry mix (HEARTBEAT, GLOBAL_POSITION_INT,
 LOCAL_POSITION_NED, ATTITUDE, SYS_STATUS, EXTENDED_SYS_STATE, VFR_HUD, POSITION_TARGET_LOCAL_NED
 from the autopilot, TARGET_RELATIVE from the camera) from one socket per vehicle, paced so that
-the kernel drops little (what it drops is not counted); the receiver's own CPU time (``time.process_time``) from its first message to
-the end of the backlog, divided by the messages, is the number.
+the kernel drops little (what it drops is not counted); the receiver's own CPU time
+(``time.process_time``) from its first message to the end of the backlog, divided by the messages, is the number.
 
 Each tree runs in its own process with ``PYTHONPATH`` set to it, alternately, ``--rounds`` times:
 
@@ -42,18 +42,32 @@ def frames(vehicles: int, per_vehicle: int) -> list[tuple[int, bytes]]:
         k += 1
         for s in range(1, vehicles + 1):
             e, ms = enc[s], 1000 + 200 * k
-            msgs = [(e, d.MAVLink_heartbeat_message(2, 12, 217, 4, 4, 3)),
-                    (e, d.MAVLink_global_position_int_message(ms, 473977000 + s, 85456000 + k, 50000, 30000,
-                                                               10, -5, 0, 9000)),
-                    (e, d.MAVLink_local_position_ned_message(ms, 1.5 * s, 2.0 * k, -30.0, 0.1, 0.2, 0.0)),
-                    (e, d.MAVLink_attitude_message(ms, 0.01, 0.02, 1.5, 0.0, 0.0, 0.0)),
-                    (e, d.MAVLink_sys_status_message(0, 0, 0, 500, 12000, -1, 90, 0, 0, 0, 0, 0, 0)),
-                    (e, d.MAVLink_extended_sys_state_message(0, 2)),
-                    (e, d.MAVLink_vfr_hud_message(3.0, 3.0, 90, 50, 30.0, 0.0)),
-                    (e, d.MAVLink_position_target_local_ned_message(ms, 1, 3576, 1.0, 2.0, -30.0, 0, 0, 0,
-                                                                     0, 0, 0, 0, 0)),
-                    (cam[s], d.MAVLink_target_relative_message(ms * 1000, 3, 0, 1.0, 2.0, 30.0, [0.5, 0.5, 0.5],
-                                                               0.1, [1, 0, 0, 0], [1, 0, 0, 0], 0))]
+            msgs = [
+                (e, d.MAVLink_heartbeat_message(2, 12, 217, 4, 4, 3)),
+                (
+                    e,
+                    d.MAVLink_global_position_int_message(
+                        ms, 473977000 + s, 85456000 + k, 50000, 30000, 10, -5, 0, 9000
+                    ),
+                ),
+                (e, d.MAVLink_local_position_ned_message(ms, 1.5 * s, 2.0 * k, -30.0, 0.1, 0.2, 0.0)),
+                (e, d.MAVLink_attitude_message(ms, 0.01, 0.02, 1.5, 0.0, 0.0, 0.0)),
+                (e, d.MAVLink_sys_status_message(0, 0, 0, 500, 12000, -1, 90, 0, 0, 0, 0, 0, 0)),
+                (e, d.MAVLink_extended_sys_state_message(0, 2)),
+                (e, d.MAVLink_vfr_hud_message(3.0, 3.0, 90, 50, 30.0, 0.0)),
+                (
+                    e,
+                    d.MAVLink_position_target_local_ned_message(
+                        ms, 1, 3576, 1.0, 2.0, -30.0, 0, 0, 0, 0, 0, 0, 0, 0
+                    ),
+                ),
+                (
+                    cam[s],
+                    d.MAVLink_target_relative_message(
+                        ms * 1000, 3, 0, 1.0, 2.0, 30.0, [0.5, 0.5, 0.5], 0.1, [1, 0, 0, 0], [1, 0, 0, 0], 0
+                    ),
+                ),
+            ]
             for codec, m in msgs:
                 out.append((s, bytes(m.pack(codec))))
                 codec.seq = (codec.seq + 1) % 256
@@ -98,8 +112,18 @@ async def receive(vehicles: int, messages: int) -> dict:
 
     link.add_handler(first)
     _, port = await link.open("127.0.0.1", 0)
-    sender = subprocess.Popen([sys.executable, __file__, "--send", str(port), "--vehicles", str(vehicles),
-                               "--messages", str(messages)])
+    sender = subprocess.Popen(  # noqa: ASYNC220 - the sender is a separate process started once
+        [
+            sys.executable,
+            __file__,
+            "--send",
+            str(port),
+            "--vehicles",
+            str(vehicles),
+            "--messages",
+            str(messages),
+        ]
+    )
     while sender.poll() is None:
         await asyncio.sleep(0.1)
     last = -1
@@ -112,9 +136,13 @@ async def receive(vehicles: int, messages: int) -> dict:
     if "cpu0" not in marks or marks["n"] < 2:
         return {"messages": link.stats.rx_messages, "error": "nothing arrived"}
     got = marks["n"] - 1  # the CPU from the first message's end to the last one's end
-    return {"messages": link.stats.rx_messages, "sent": messages,
-            "us_per_message": 1e6 * (marks["cpu1"] - marks["cpu0"]) / got,
-            "wall_s": marks["wall1"] - marks["wall0"], "dropped_bad": link.stats.dropped_bad}
+    return {
+        "messages": link.stats.rx_messages,
+        "sent": messages,
+        "us_per_message": 1e6 * (marks["cpu1"] - marks["cpu0"]) / got,
+        "wall_s": marks["wall1"] - marks["wall0"],
+        "dropped_bad": link.stats.dropped_bad,
+    }
 
 
 def main() -> int:
@@ -136,9 +164,21 @@ def main() -> int:
     for _ in range(args.rounds):
         for tree in args.trees:
             env = dict(os.environ, PYTHONPATH=str(tree))
-            out = subprocess.run([sys.executable, __file__, "--receive", "--vehicles", str(args.vehicles),
-                                  "--messages", str(args.messages)], env=env, capture_output=True, text=True,
-                                 check=False)
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    __file__,
+                    "--receive",
+                    "--vehicles",
+                    str(args.vehicles),
+                    "--messages",
+                    str(args.messages),
+                ],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=False,
+            )
             try:
                 r = json.loads(out.stdout.strip().splitlines()[-1])
             except (IndexError, json.JSONDecodeError):
@@ -147,8 +187,10 @@ def main() -> int:
             print(f"{tree}: {r}", file=sys.stderr)
             if "us_per_message" in r:
                 results[str(tree)].append(r["us_per_message"])
-    print(f"receive path, {args.vehicles} vehicles, {args.messages} messages, CPU us per message "
-          f"(median of {args.rounds} rounds, alternating):")
+    print(
+        f"receive path, {args.vehicles} vehicles, {args.messages} messages, CPU us per message "
+        f"(median of {args.rounds} rounds, alternating):"
+    )
     base = None
     for tree, xs in results.items():
         if not xs:
@@ -156,7 +198,9 @@ def main() -> int:
             continue
         med = statistics.median(xs)
         base = base or med
-        print(f"  {tree}: {med:.1f} us  (rounds: {', '.join(f'{x:.1f}' for x in xs)})  x{base / med:.2f} vs first")
+        print(
+            f"  {tree}: {med:.1f} us  (rounds: {', '.join(f'{x:.1f}' for x in xs)})  x{base / med:.2f} vs first"
+        )
     return 0
 
 

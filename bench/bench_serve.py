@@ -168,19 +168,57 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: s
     cfg.write_text(CONFIG.format(vehicles=vehicles, steps=steps + 1, targets=targets, unread=unread))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     prof = ["-m", "cProfile", "-o", str(profile)] if profile else []
-    gcs_cmd = [sys.executable, *prof, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(cfg),
-               "--log-dir", str(work / "gcs"), "--status", "off"]
-    gcs = subprocess.Popen(gcs_cmd, stdout=subprocess.PIPE, stderr=open(work / "gcs.err", "w"),  # noqa: SIM115
-                           text=True, env=env)
+    gcs_cmd = [
+        sys.executable,
+        *prof,
+        "-m",
+        "gcs.cli",
+        "serve",
+        "--udp",
+        "127.0.0.1:0",
+        "--config",
+        str(cfg),
+        "--log-dir",
+        str(work / "gcs"),
+        "--status",
+        "off",
+    ]
+    gcs = subprocess.Popen(
+        gcs_cmd,
+        stdout=subprocess.PIPE,
+        stderr=open(work / "gcs.err", "w"),  # noqa: SIM115
+        text=True,
+        env=env,
+    )
     port = int(re.search(r"listening on udp [\d.]+:(\d+)", gcs.stdout.readline()).group(1))
     # the rest of its stdout to a file, read as it comes: a full pipe would block the GCS at its last words
-    drain = threading.Thread(target=shutil.copyfileobj, args=(gcs.stdout, open(work / "gcs.out", "w")),  # noqa: SIM115
-                             daemon=True)
+    drain = threading.Thread(
+        target=shutil.copyfileobj,
+        args=(gcs.stdout, open(work / "gcs.out", "w")),  # noqa: SIM115
+        daemon=True,
+    )
     drain.start()
-    emu = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--count", str(vehicles),
-                            "--config", str(cfg), "--speedup", "1", "--out", f"127.0.0.1:{port}",
-                            "--stats", str(work / "emu-stats.json")],
-                           stdout=open(work / "emu.out", "w"), stderr=subprocess.STDOUT, env=env)  # noqa: SIM115
+    emu = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sim_vehicles.cli",
+            "spawn",
+            "--count",
+            str(vehicles),
+            "--config",
+            str(cfg),
+            "--speedup",
+            "1",
+            "--out",
+            f"127.0.0.1:{port}",
+            "--stats",
+            str(work / "emu-stats.json"),
+        ],
+        stdout=open(work / "emu.out", "w"),  # noqa: SIM115 - closed with the process
+        stderr=subprocess.STDOUT,
+        env=env,
+    )
     mission = work / "gcs" / "mission.jsonl"
     cpu = (Cpu(gcs.pid), Cpu(emu.pid))
     t_start = cpu0 = drops0 = None
@@ -222,7 +260,9 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: s
     waves = records(mission, "waves")
     link = summary["link"]
     total_wall = max((r["t"] for r in records(mission, "end")), default=wall) or wall
-    emu_stats = json.loads((work / "emu-stats.json").read_text()) if (work / "emu-stats.json").exists() else {}
+    emu_stats = (
+        json.loads((work / "emu-stats.json").read_text()) if (work / "emu-stats.json").exists() else {}
+    )
     t = [r["t"] for r in steps_done]
     vt = [r["vehicle_time"] for r in steps_done]
     rtf = (vt[-1] - vt[0]) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else None
@@ -235,8 +275,10 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: s
         "window_end_to_setpoints_ms": {"p50": pct(close, 50), "p99": pct(close, 99)},
         "detection_to_setpoints_ms": {"p50": pct(det, 50), "p99": pct(det, 99)},
         "planner_step_ms": {"p50": pct(plan, 50), "p99": pct(plan, 99)},
-        "waves_per_move": {"max": max((w["stages"] // 3 for w in waves), default=None),
-                           "unordered": sum(not w["ordered"] for w in waves)},
+        "waves_per_move": {
+            "max": max((w["stages"] // 3 for w in waves), default=None),
+            "unordered": sum(not w["ordered"] for w in waves),
+        },
         "gcs_rx_msgs_per_s": link["rx_messages"] / total_wall,
         "gcs_tx_msgs_per_s": link["tx_messages"] / total_wall,
         "frame_loss_percent": frame_loss(summary),
@@ -247,8 +289,9 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: s
         "emulator_rtf": rtf,
         "emulator_effective_speed": emu_stats.get("effective_speed"),
         "emulator_slowest_speed": emu_stats.get("slowest_speed"),
-        "min_measured_separation_m": summary.get("min_measured_separation_m",
-                                                 (summary.get("safety") or {}).get("min_measured_separation_m")),
+        "min_measured_separation_m": summary.get(
+            "min_measured_separation_m", (summary.get("safety") or {}).get("min_measured_separation_m")
+        ),
         "setpoints_expired": summary.get("setpoints_expired"),
         "lost": summary.get("lost"),
         "exit": gcs.returncode,
@@ -268,16 +311,24 @@ def ms(d: dict) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| vehicles | unread streams | window end -> setpoints p50 / p99 | detection -> setpoints p50 / p99 | planner p50 / p99 "
-           "| GCS rx / tx msg/s | frames lost (kernel drops) | CPU GCS | CPU emulator | emulator RTF | max waves |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        (
+            "| vehicles | unread streams | window end -> setpoints p50 / p99 "
+            "| detection -> setpoints p50 / p99 | planner p50 / p99 "
+            "| GCS rx / tx msg/s | frames lost (kernel drops) | CPU GCS | CPU emulator | emulator RTF | max waves |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         rtf = "-" if r["emulator_rtf"] is None else f"{r['emulator_rtf']:.2f}"
         drop = "-" if r["frame_loss_percent"] is None else f"{r['frame_loss_percent']:.1f} %"
-        out.append(f"| {r['vehicles']} | {r.get('unread_streams', 'leave')} | {ms(r['window_end_to_setpoints_ms'])} | {ms(r['detection_to_setpoints_ms'])} "
-                   f"| {ms(r['planner_step_ms'])} | {r['gcs_rx_msgs_per_s']:.0f} / {r['gcs_tx_msgs_per_s']:.0f} "
-                   f"| {drop} ({r['udp_kernel_drops']}) | {r['cpu_gcs_percent']:.0f} % | "
-                   f"{r['cpu_emulator_percent']:.0f} % | {rtf} | {r['waves_per_move']['max']} |")
+        out.append(
+            f"| {r['vehicles']} | {r.get('unread_streams', 'leave')} | {ms(r['window_end_to_setpoints_ms'])} "
+            f"| {ms(r['detection_to_setpoints_ms'])} "
+            f"| {ms(r['planner_step_ms'])} | {r['gcs_rx_msgs_per_s']:.0f} / {r['gcs_tx_msgs_per_s']:.0f} "
+            f"| {drop} ({r['udp_kernel_drops']}) | {r['cpu_gcs_percent']:.0f} % | "
+            f"{r['cpu_emulator_percent']:.0f} % | {rtf} | {r['waves_per_move']['max']} |"
+        )
     return "\n".join(out)
 
 
@@ -287,8 +338,13 @@ def main() -> int:
     ap.add_argument("--targets", type=int, default=20)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--profile", type=Path, help="write the GCS's cProfile here (one fleet size)")
-    ap.add_argument("--unread-streams", nargs="+", choices=["leave", "off"], default=["leave"],
-                    help="gcs.unread_streams; both (leave off) fly each fleet size twice, one after the other")
+    ap.add_argument(
+        "--unread-streams",
+        nargs="+",
+        choices=["leave", "off"],
+        default=["leave"],
+        help="gcs.unread_streams; both (leave off) fly each fleet size twice, one after the other",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_serve.json")
     args = ap.parse_args()
     rows, refused = [], []
@@ -299,14 +355,19 @@ def main() -> int:
         for unread in args.unread_streams:
             r = run(n, args.steps, args.targets, args.profile, unread)
             rows.append(r)
-            print(f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}", file=sys.stderr)
+            print(
+                f"{n} vehicles: {json.dumps({k: v for k, v in r.items() if k != 'work_dir'})}",
+                file=sys.stderr,
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rows, indent=2))
     print("live: gcs serve + sim_vehicles spawn --speedup 1, telemetry 5 Hz, detections 2 Hz, setpoints 5 Hz")
     print(table(rows))
     for n in refused:
-        print(f"{n} vehicles: not flown -- one MAVLink network has system ids 1..255 (255 is the GCS), so one "
-              f"GCS link and one emulator address at most {MAX_SYSIDS} vehicles")
+        print(
+            f"{n} vehicles: not flown -- one MAVLink network has system ids 1..255 (255 is the GCS), so one "
+            f"GCS link and one emulator address at most {MAX_SYSIDS} vehicles"
+        )
     print(f"(raw, with setpoints expired, lost and work dirs: {args.out})")
     return 0
 

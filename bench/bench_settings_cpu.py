@@ -41,15 +41,19 @@ def main() -> None:
         cost[key] += (time.process_time() - started) * scale
         count[key] += 1
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"CPU of the simulations of `gcs experiments all --runs {args.runs}` (Gamma = 1000), "
-          f"one process: {sum(cost.values()):.1f} s (load average {load})\n")
+    print(
+        f"CPU of the simulations of `gcs experiments all --runs {args.runs}` (Gamma = 1000), "
+        f"one process: {sum(cost.values()):.1f} s (load average {load})\n"
+    )
     print("| planner, (A, B) | settings | CPU |")
     print("|---|---|---|")
     for (planner, a, b), seconds in cost.most_common(args.top):
         print(f"| {planner}, ({a}, {b}) | {count[planner, a, b]} | {seconds:.1f} s |")
     rest = sum(cost.values()) - sum(s for _, s in cost.most_common(args.top))
-    print(f"| everything else | {sum(count.values()) - sum(count[k] for k, _ in cost.most_common(args.top))} "
-          f"| {rest:.1f} s |")
+    print(
+        f"| everything else | {sum(count.values()) - sum(count[k] for k, _ in cost.most_common(args.top))} "
+        f"| {rest:.1f} s |"
+    )
 
 
 if __name__ == "__main__":

@@ -72,7 +72,18 @@ def step_commands(steps: int) -> dict[str, list[str]]:
     a, b, eps = STEP_SIZE
     size = ["--mavs", str(a), "--targets", str(b), "--depth", str(eps)]
     return {
-        "ours": [sys.executable, "-m", "gcs.cli", "simulate", "--json", *size, "--runs", "1", "--steps", str(steps)],
+        "ours": [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "simulate",
+            "--json",
+            *size,
+            "--runs",
+            "1",
+            "--steps",
+            str(steps),
+        ],
         "numpy": [sys.executable, str(HERE / "numpy_step.py"), *size, "--steps", str(steps)],
     }
 
@@ -105,7 +116,7 @@ def profile_top(steps: int, top: int) -> str:
     pstats.Stats(prof, stream=text).sort_stats("tottime").print_stats(top)
     lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
     start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
-    return "\n".join(lines[start:start + top + 1]).replace(str(HERE.parent) + "/", "")
+    return "\n".join(lines[start : start + top + 1]).replace(str(HERE.parent) + "/", "")
 
 
 def main() -> None:
@@ -115,7 +126,9 @@ def main() -> None:
     ap.add_argument("--skip-planner", action="store_true", help="only the whole-step table")
     ap.add_argument("--pairs", type=int, default=3, help="long/short pairs per implementation")
     ap.add_argument("--short", type=int, default=50, help="steps of the short run")
-    ap.add_argument("--long", type=int, default=10050, help="steps of our long run (start-up varies by 0.3 s)")
+    ap.add_argument(
+        "--long", type=int, default=10050, help="steps of our long run (start-up varies by 0.3 s)"
+    )
     ap.add_argument("--long-numpy", type=int, default=2050, help="steps of plain numpy's long run")
     ap.add_argument("--top", type=int, default=8, help="profile entries shown")
     args = ap.parse_args()
@@ -132,14 +145,17 @@ def planner_table(args: argparse.Namespace) -> None:
     print("|---|---|---|---|")
     for a, b, eps in CASES:
         state = planning_state(a, b, eps, rng)
-        t_fast = best_of(lambda: fast.plan(state), args.repeat)
+        t_fast = best_of(lambda: fast.plan(state), args.repeat)  # noqa: B023 - called in this iteration
         kappa = state.tree.kappa
         estimate = kappa * (b + 3 * a) * 3e-6  # rough seconds per literal step on this machine
         if estimate > args.literal_budget:
             lit = f"skipped (~{estimate:.0f} s a step)"
             ratio = "-"
         else:
-            t_lit = best_of(lambda: literal.plan(state), max(1, min(args.repeat, int(5 / max(estimate, 1e-3)))))
+            t_lit = best_of(
+                lambda: literal.plan(state),  # noqa: B023 - called in this iteration
+                max(1, min(args.repeat, int(5 / max(estimate, 1e-3)))),
+            )
             lit, ratio = f"{t_lit * 1e3:.1f} ms", f"{t_lit / t_fast:,.0f}x"
         print(f"| ({a}, {b}, {eps}) | {lit} | {t_fast * 1e6:.0f} us | {ratio} |")
 
@@ -148,17 +164,25 @@ def whole_step_table(args: argparse.Namespace) -> None:
     a, b, eps = STEP_SIZE
     long = {"ours": args.long, "numpy": args.long_numpy}
     print(f"\nWhole offline step at (A, B, eps) = ({a}, {b}, {eps}), one run, as `gcs simulate` gives it")
-    print(f"(run of {args.long} (ours) or {args.long_numpy} (numpy) steps minus a run of {args.short}, "
-          f"{args.pairs} pairs, in turn; {machine()})\n")
+    print(
+        f"(run of {args.long} (ours) or {args.long_numpy} (numpy) steps minus a run of {args.short}, "
+        f"{args.pairs} pairs, in turn; {machine()})\n"
+    )
     per = per_step_side_by_side(args.short, long, args.pairs)
     ours, ref = min(per["ours"]["wall"]), min(per["numpy"]["wall"])
     ours_cpu, ref_cpu = min(per["ours"]["cpu"]), min(per["numpy"]["cpu"])
-    print("| step | wall per step (min of pairs) | wall (median) | CPU per step (min) | ours / plain numpy (wall, CPU) |")
+    print(
+        "| step | wall per step (min of pairs) | wall (median) | CPU per step (min) | ours / plain numpy (wall, CPU) |"
+    )
     print("|---|---|---|---|---|")
-    print(f"| ours (`gcs simulate`) | {ours * 1e3:.3f} ms | {np.median(per['ours']['wall']) * 1e3:.3f} ms | "
-          f"{ours_cpu * 1e3:.3f} ms | {ours / ref:.2f}x, {ours_cpu / ref_cpu:.2f}x |")
-    print(f"| plain numpy (`bench/numpy_step.py`) | {ref * 1e3:.3f} ms | {np.median(per['numpy']['wall']) * 1e3:.3f} ms"
-          f" | {ref_cpu * 1e3:.3f} ms | 1 |")
+    print(
+        f"| ours (`gcs simulate`) | {ours * 1e3:.3f} ms | {np.median(per['ours']['wall']) * 1e3:.3f} ms | "
+        f"{ours_cpu * 1e3:.3f} ms | {ours / ref:.2f}x, {ours_cpu / ref_cpu:.2f}x |"
+    )
+    print(
+        f"| plain numpy (`bench/numpy_step.py`) | {ref * 1e3:.3f} ms | {np.median(per['numpy']['wall']) * 1e3:.3f} ms"
+        f" | {ref_cpu * 1e3:.3f} ms | 1 |"
+    )
     verdict = "within" if ours <= 0.25e-3 and ours / ref <= 0.2 else "OVER"
     print(f"\ntarget <= 0.25 ms and <= 0.2x plain numpy: {verdict}")
     print("\nProfile of our step (2050 steps, in-process), top entries by own time:\n")

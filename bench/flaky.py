@@ -90,8 +90,9 @@ def one_run(index: int, layer: str, hogs: int, extra: list[str], workdir: Path) 
     started = time.monotonic()
     try:
         with open(log, "w", encoding="utf-8") as fh:
-            result.exit_code = subprocess.call(pytest_command(layer, junit, extra), cwd=ROOT, stdout=fh,
-                                               stderr=subprocess.STDOUT)
+            result.exit_code = subprocess.call(
+                pytest_command(layer, junit, extra), cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT
+            )
     finally:
         result.wall_s = time.monotonic() - started
         result.load = os.getloadavg()[0]
@@ -113,7 +114,9 @@ def table(results: list[RunResult], layer: str, hogs: int) -> str:
         "|---|---|---|---|---|---|",
     ]
     for r in results:
-        lines.append(f"| {r.index} | {r.passed} | {len(r.failed)} | {r.skipped} | {r.wall_s:.0f} s | {r.load:.1f} |")
+        lines.append(
+            f"| {r.index} | {r.passed} | {len(r.failed)} | {r.skipped} | {r.wall_s:.0f} s | {r.load:.1f} |"
+        )
     counts = Counter(name for r in results for name in r.failed)
     lines.append("")
     if counts:
@@ -128,8 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="how many runs (default 5)")
     parser.add_argument("--layer", choices=(*LAYERS, "all"), default="all", help="which layer (default all)")
-    parser.add_argument("--hogs", type=int, default=os.cpu_count() or 1,
-                        help="busy processes beside each run (default: one per core)")
+    parser.add_argument(
+        "--hogs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="busy processes beside each run (default: one per core)",
+    )
     parser.add_argument("--keep", type=Path, help="keep each run's log and JUnit XML in this directory")
     parser.add_argument("pytest_args", nargs="*", help="more pytest arguments (after --)")
     args = parser.parse_args(argv)
@@ -144,9 +151,11 @@ def main(argv: list[str] | None = None) -> int:
         for i in range(1, args.runs + 1):
             r = one_run(i, args.layer, args.hogs, args.pytest_args, workdir)
             results.append(r)
-            print(f"run {i}/{args.runs}: {r.passed} passed, {len(r.failed)} failed, {r.skipped} skipped in "
-                  f"{r.wall_s:.0f} s (load {r.load:.1f})" + "".join(f"\n  FAILED {f}" for f in r.failed),
-                  flush=True)
+            print(
+                f"run {i}/{args.runs}: {r.passed} passed, {len(r.failed)} failed, {r.skipped} skipped in "
+                f"{r.wall_s:.0f} s (load {r.load:.1f})" + "".join(f"\n  FAILED {f}" for f in r.failed),
+                flush=True,
+            )
     print()
     print(table(results, args.layer, args.hogs))
     return 1 if any(r.failed for r in results) else 0

@@ -31,15 +31,19 @@ def row(log_dir: Path) -> str:
     links = ", ".join(start[0].get("links", [])) if start else ""
     onboard = summary.get("onboard", {})
     fences = sorted({v.get("fence_protocol", "?").split(" ")[0] for v in onboard.values()})
-    step_s = (f"{statistics.mean(dts):.0f} ({min(dts):.0f}-{max(dts):.0f})" if dts else "-")
-    return (f"| {log_dir.parent.name} | {summary.get('code')} | {len(summary.get('vehicles', []))} | "
-            f"{summary.get('steps')} | {preflight:.0f} | {step_s} | {summary.get('min_clearance_m')} | "
-            f"{scale:.3f} | {summary.get('believed_g', 0):.3f} | {', '.join(fences)} | {links} |")
+    step_s = f"{statistics.mean(dts):.0f} ({min(dts):.0f}-{max(dts):.0f})" if dts else "-"
+    return (
+        f"| {log_dir.parent.name} | {summary.get('code')} | {len(summary.get('vehicles', []))} | "
+        f"{summary.get('steps')} | {preflight:.0f} | {step_s} | {summary.get('min_clearance_m')} | "
+        f"{scale:.3f} | {summary.get('believed_g', 0):.3f} | {', '.join(fences)} | {links} |"
+    )
 
 
 def main(argv: list[str]) -> int:
-    print("| flight | exit | vehicles | steps | pre-flight (vehicle s) | step (vehicle s, mean (min-max)) | "
-          "min clearance (m) | clock | believed g | fence | links |")
+    print(
+        "| flight | exit | vehicles | steps | pre-flight (vehicle s) | step (vehicle s, mean (min-max)) | "
+        "min clearance (m) | clock | believed g | fence | links |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for arg in argv:
         print(row(Path(arg)))

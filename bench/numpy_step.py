@@ -106,7 +106,9 @@ def simulate(spec: MissionSpec, run: int = 0) -> float:
         if not seen.all() and guesses is not None:
             cand = guesses[t % 50] * np.array([tree.length, tree.width])
             for j in np.nonzero(~seen)[0]:
-                free = ~contains(tree.bounds[nodes], tree.length, tree.width, cand[j, :, 0], cand[j, :, 1]).any(0)
+                free = ~contains(
+                    tree.bounds[nodes], tree.length, tree.width, cand[j, :, 0], cand[j, :, 1]
+                ).any(0)
                 beliefs[j] = cand[j, int(np.argmax(free)) if free.any() else -1]
         nodes = plan(tree, nodes, beliefs, spec.alpha)
         targets = step_states(targets, world[t % 50], spec.targets, spec.dt)
@@ -121,8 +123,15 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=2050)
     ap.add_argument("--check", action="store_true", help="also run gcs.simulation and print both g")
     args = ap.parse_args()
-    cfg = load_config(None, {"mission.mavs": args.mavs, "targets.count": args.targets,
-                             "tree.depth": args.depth, "mission.steps": args.steps})
+    cfg = load_config(
+        None,
+        {
+            "mission.mavs": args.mavs,
+            "targets.count": args.targets,
+            "tree.depth": args.depth,
+            "mission.steps": args.steps,
+        },
+    )
     spec = MissionSpec.from_config(cfg)
     started = time.perf_counter()
     g = simulate(spec)

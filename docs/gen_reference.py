@@ -33,8 +33,10 @@ from pydantic_core import PydanticUndefined
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
-GENERATED = ('!!! info "Generated"\n'
-             "    This page is generated at every build from {what}; edit the code, not the page.\n")
+GENERATED = (
+    '!!! info "Generated"\n'
+    "    This page is generated at every build from {what}; edit the code, not the page.\n"
+)
 
 
 def cell(text: object) -> str:
@@ -85,16 +87,30 @@ def option_rows(parser: argparse.ArgumentParser, keys: dict[tuple[str, str], str
 def render_cli(parser: argparse.ArgumentParser, overview: str) -> str:
     """One page: the program's help, then per subcommand a table of its arguments and its verbatim help."""
     keys = {(prog, flag): key for prog, flag, key in overrides()}
-    out = [f"# `{parser.prog}` command line", "", GENERATED.format(what=f"`{parser.prog}`'s argparse parser"),
-           "", overview, "", "```text", parser.format_help().rstrip(), "```", ""]
+    out = [
+        f"# `{parser.prog}` command line",
+        "",
+        GENERATED.format(what=f"`{parser.prog}`'s argparse parser"),
+        "",
+        overview,
+        "",
+        "```text",
+        parser.format_help().rstrip(),
+        "```",
+        "",
+    ]
     for sub, summary in subcommands(parser):
         out += [f"## `{sub.prog}`", ""]
         if summary:
             out += [cell(summary[0].upper() + summary[1:]) + ".", ""]
         if sub.description and sub.description != summary:
             out += [cell(sub.description), ""]
-        out += ["| argument | value | default | config key | meaning |", "|---|---|---|---|---|",
-                *option_rows(sub, keys), ""]
+        out += [
+            "| argument | value | default | config key | meaning |",
+            "|---|---|---|---|---|",
+            *option_rows(sub, keys),
+            "",
+        ]
         out += [f'??? example "`{sub.prog} --help`"', "", "    ```text"]
         out += [f"    {line}".rstrip() for line in sub.format_help().rstrip().splitlines()]
         out += ["    ```", ""]
@@ -121,8 +137,15 @@ def type_name(ann: object) -> str:
     return getattr(ann, "__name__", str(ann))
 
 
-CONSTRAINTS = (("gt", ">"), ("ge", "≥"), ("lt", "<"), ("le", "≤"), ("multiple_of", "multiple of"),
-               ("min_length", "length ≥"), ("max_length", "length ≤"))
+CONSTRAINTS = (
+    ("gt", ">"),
+    ("ge", "≥"),
+    ("lt", "<"),
+    ("le", "≤"),
+    ("multiple_of", "multiple of"),
+    ("min_length", "length ≥"),
+    ("max_length", "length ≤"),
+)
 
 
 def constraints(field: FieldInfo) -> str:
@@ -185,8 +208,9 @@ def doc_of(model: type[BaseModel]) -> str:
     return "\n".join(line.strip() for line in doc.replace("``", "`").splitlines())
 
 
-def model_sections(model: type[BaseModel], prefix: str, flags: dict[str, list[str]],
-                   level: int = 2, title: str | None = None) -> Iterator[str]:
+def model_sections(
+    model: type[BaseModel], prefix: str, flags: dict[str, list[str]], level: int = 2, title: str | None = None
+) -> Iterator[str]:
     """A heading per (sub)section, a table of its plain keys, then its own subsections, depth first."""
     heading = title or f"`[{prefix.rstrip('.')}]`"
     yield f"{'#' * level} {heading}"
@@ -202,9 +226,11 @@ def model_sections(model: type[BaseModel], prefix: str, flags: dict[str, list[st
             continue
         key = prefix + name
         via = ", ".join(code(f) for f in flags.get(key, []))
-        rows.append(f'| <a id="{key_anchor(key)}"></a>{code(key)} | {cell(type_name(field.annotation))} | '
-                    f"{default_of(field)} | {cell(constraints(field))} | {cell(field.description or '')} | "
-                    f"{via} |")
+        rows.append(
+            f'| <a id="{key_anchor(key)}"></a>{code(key)} | {cell(type_name(field.annotation))} | '
+            f"{default_of(field)} | {cell(constraints(field))} | {cell(field.description or '')} | "
+            f"{via} |"
+        )
     if rows:
         yield "| key | type | default | constraints | description | flags |"
         yield "|---|---|---|---|---|---|"
@@ -228,9 +254,11 @@ def message_sections(module: types.ModuleType) -> Iterator[str]:
             yield "| field | type | default | constraints | description |"
             yield "|---|---|---|---|---|"
             for fname, field in obj.model_fields.items():
-                yield (f"| {code(fname)} | {cell(type_name(field.annotation))} | "
-                       f"{default_of(field, code('null'))} | {cell(constraints(field))} | "
-                       f"{cell(field.description or '')} |")
+                yield (
+                    f"| {code(fname)} | {cell(type_name(field.annotation))} | "
+                    f"{default_of(field, code('null'))} | {cell(constraints(field))} | "
+                    f"{cell(field.description or '')} |"
+                )
             yield ""
 
 
@@ -246,8 +274,11 @@ def overrides() -> list[tuple[str, str, str]]:
     from sim_vehicles.config import EmulatorFileConfig
 
     found = [("gcs simulate", f"--{d.replace('_', '-')}", k) for d, k in SIMULATE_OVERRIDES.items()]
-    found += [(prog, f"--{d.replace('_', '-')}", k) for prog in ("gcs serve", "gcs demo")
-              for d, k in SERVE_OVERRIDES.items()]
+    found += [
+        (prog, f"--{d.replace('_', '-')}", k)
+        for prog in ("gcs serve", "gcs demo")
+        for d, k in SERVE_OVERRIDES.items()
+    ]
     known = set(dotted_keys(Config)) | set(dotted_keys(EmulatorFileConfig))
     for parser in (build_parser(), emulator_parser()):
         for sub, _ in subcommands(parser):
@@ -273,15 +304,23 @@ def render_config() -> str:
     flags: dict[str, list[str]] = {}
     for prog, flag, key in overrides():
         flags.setdefault(key, []).append(f"{prog} {flag}")
-    out = [(REPO / "docs" / "reference" / "_config_intro.md").read_text().rstrip(), "",
-           GENERATED.format(what="the pydantic models `gcs.config.Config` and `sim_vehicles.config."
-                                 "EmulatorFileConfig`"), ""]
+    out = [
+        (REPO / "docs" / "reference" / "_config_intro.md").read_text().rstrip(),
+        "",
+        GENERATED.format(
+            what="the pydantic models `gcs.config.Config` and `sim_vehicles.config.EmulatorFileConfig`"
+        ),
+        "",
+    ]
     shared = SharedConfig.model_fields
     groups = (
         ("Shared sections: read by both programs", SharedConfig, list(shared)),
         ("The ground station's sections", Config, [n for n in Config.model_fields if n not in shared]),
-        ("The emulator's section", EmulatorFileConfig,
-         [n for n in EmulatorFileConfig.model_fields if n not in shared]),
+        (
+            "The emulator's section",
+            EmulatorFileConfig,
+            [n for n in EmulatorFileConfig.model_fields if n not in shared],
+        ),
     )
     for title, root, names in groups:
         out += [f"## {title}", ""]
@@ -294,11 +333,15 @@ def render_config() -> str:
 
 # ---------------------------------------------------------------------------------------- exit codes
 def exit_constants() -> dict[str, int]:
-    import gcs.mission.outcome as outcome
-    import vehicles.command_line as command_line
+    from gcs.mission import outcome
+    from vehicles import command_line
 
-    return {name: value for module in (outcome, command_line) for name, value in vars(module).items()
-            if name.startswith("EXIT_") and isinstance(value, int)}
+    return {
+        name: value
+        for module in (outcome, command_line)
+        for name, value in vars(module).items()
+        if name.startswith("EXIT_") and isinstance(value, int)
+    }
 
 
 def exit_sites(root: Path = REPO / "gcs") -> Iterator[tuple[str, str, str, str]]:
@@ -309,16 +352,22 @@ def exit_sites(root: Path = REPO / "gcs") -> Iterator[tuple[str, str, str, str]]
         funcs = [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
 
         def where(node: ast.AST) -> str:
-            inside = [f for f in funcs if f.lineno <= node.lineno <= (f.end_lineno or f.lineno)]
+            inside = [f for f in funcs if f.lineno <= node.lineno <= (f.end_lineno or f.lineno)]  # noqa: B023 - called in this iteration
             return max(inside, key=lambda f: f.lineno).name if inside else "(module)"
 
         for node in ast.walk(tree):
             pair = None
-            if isinstance(node, ast.Call) and len(node.args) >= 2 \
-                    and getattr(node.func, "id", None) in ("MissionAbort", "Outcome"):
+            if (
+                isinstance(node, ast.Call)
+                and len(node.args) >= 2
+                and getattr(node.func, "id", None) in ("MissionAbort", "Outcome")
+            ):
                 pair = node.args[0], node.args[1]
-            elif isinstance(node, ast.Assign) and isinstance(node.value, ast.Tuple) \
-                    and len(node.value.elts) == 2:
+            elif (
+                isinstance(node, ast.Assign)
+                and isinstance(node.value, ast.Tuple)
+                and len(node.value.elts) == 2
+            ):
                 pair = node.value.elts[0], node.value.elts[1]
             if pair and isinstance(pair[0], ast.Name) and pair[0].id.startswith("EXIT_"):
                 yield pair[0].id, str(path.relative_to(REPO)), where(node), ast.unparse(pair[1])
@@ -328,34 +377,50 @@ def render_exit_sites(page: str) -> str:
     from mkdocs.exceptions import PluginError
 
     codes = exit_constants()
-    listed = {int(n) for n in re.findall(r"^\| \*\*(\d+)\*\* \|", page, re.M)}
+    listed = {int(n) for n in re.findall(r"^\| \*\*(\d+)\*\* \|", page, re.MULTILINE)}
     missing = sorted(set(codes.values()) - listed)
     if missing:  # fails the build: a code the code defines and the page does not explain
-        raise PluginError(f"docs/reference/exit-codes.md: its table leaves out exit code(s) {missing} "
-                          f"({', '.join(k for k, v in codes.items() if v in missing)}): add a row for each")
+        raise PluginError(
+            f"docs/reference/exit-codes.md: its table leaves out exit code(s) {missing} "
+            f"({', '.join(k for k, v in codes.items() if v in missing)}): add a row for each"
+        )
     rows = sorted(exit_sites(), key=lambda s: (codes.get(s[0], 999), s[1], s[2]))
-    what = ("the code: every `MissionAbort(...)`, `Outcome(...)` and ending that names an `EXIT_` constant "
-            "in `gcs/`")
-    out = ["", "## Where each code is set", "", GENERATED.format(what=what), "",
-           "| code | constant | where | reason (as the code writes it) |", "|---|---|---|---|"]
+    what = (
+        "the code: every `MissionAbort(...)`, `Outcome(...)` and ending that names an `EXIT_` constant "
+        "in `gcs/`"
+    )
+    out = [
+        "",
+        "## Where each code is set",
+        "",
+        GENERATED.format(what=what),
+        "",
+        "| code | constant | where | reason (as the code writes it) |",
+        "|---|---|---|---|",
+    ]
     for const, path, func, reason in rows:
         short = reason if len(reason) <= 160 else reason[:157] + "..."
         value = codes.get(const, "?")
         out.append(f"| {value} | {code(const)} | {code(path)}: {code(func)} | {code(short)} |")
     by_value = sorted(codes.items(), key=lambda kv: kv[1])
-    out += ["", "Constants: " + ", ".join(f"{code(k)} = {v}" for k, v in by_value)
-            + " (`gcs/mission/outcome.py`, `vehicles/command_line.py`).", ""]
+    out += [
+        "",
+        "Constants: "
+        + ", ".join(f"{code(k)} = {v}" for k, v in by_value)
+        + " (`gcs/mission/outcome.py`, `vehicles/command_line.py`).",
+        "",
+    ]
     return "\n".join(out)
 
 
 # -------------------------------------------------------------------------------------------- build
 CLI_OVERVIEW = {
     "gcs": "The ground station: the offline simulator and experiments, the live `serve` and `demo`, "
-           "`evaluate` and `replay` of a recorded mission, and signing keys. A refused argument or config is "
-           "one line on stderr and exit status 2 before anything runs ([exit codes](../exit-codes.md)).",
+    "`evaluate` and `replay` of a recorded mission, and signing keys. A refused argument or config is "
+    "one line on stderr and exit status 2 before anything runs ([exit codes](../exit-codes.md)).",
     "sim_vehicles": "The emulator: a fleet of emulated autopilots (`spawn`), a camera beside real autopilots "
-                    "(`camera`) and a link-impairment proxy (`proxy`). A refused argument or config is one "
-                    "line on stderr and exit status 2 before any socket is opened.",
+    "(`camera`) and a link-impairment proxy (`proxy`). A refused argument or config is one "
+    "line on stderr and exit status 2 before any socket is opened.",
 }
 
 

@@ -20,7 +20,6 @@ from vehicles.command_line import run_command
 from vehicles.core.config import ConfigError
 
 
-
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run offline missions (no MAVLink) and Monte Carlo batches")
     p.add_argument("--config", help="TOML config file (default: config/paper.toml)")
@@ -35,18 +34,39 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=int, help="Monte Carlo runs (simulation.runs)")
     p.add_argument("--seed", type=int, help="base seed (simulation.seed)")
     p.add_argument("--workers", type=int, help="worker processes (simulation.workers)")
-    p.add_argument("--step-seconds", type=float, help="length of one step, the targets' motion per step "
-                   "(mission.step_seconds)")
-    p.add_argument("--vehicle-model", choices=["instant", "transit"], help="instant: every step step_seconds "
-                   "(the paper); transit: as long as the move takes at [vehicle_model]'s speeds (vehicle_model.kind)")
-    p.add_argument("--battery-minutes", type=float, help="hover endurance on a full battery, minutes: vehicles go "
-                   "home by the live GCS's rule and spares relieve them (vehicle_model.endurance_s, in seconds)")
-    p.add_argument("--spares", type=int, help="vehicles ready on the ground besides the A of the plan "
-                   "(vehicle_model.spares)")
-    p.add_argument("--swap-seconds", type=float, help="on the ground from a landing to a full battery, then a spare "
-                   "again; inf = never (vehicle_model.swap_s)")
-    p.add_argument("--battery-reserve", type=float, help="fraction kept beyond 1.5 x the way home (vehicle_model."
-                   "reserve; default [gcs] battery_reserve)")
+    p.add_argument(
+        "--step-seconds",
+        type=float,
+        help="length of one step, the targets' motion per step (mission.step_seconds)",
+    )
+    p.add_argument(
+        "--vehicle-model",
+        choices=["instant", "transit"],
+        help="instant: every step step_seconds "
+        "(the paper); transit: as long as the move takes at [vehicle_model]'s speeds (vehicle_model.kind)",
+    )
+    p.add_argument(
+        "--battery-minutes",
+        type=float,
+        help="hover endurance on a full battery, minutes: vehicles go "
+        "home by the live GCS's rule and spares relieve them (vehicle_model.endurance_s, in seconds)",
+    )
+    p.add_argument(
+        "--spares",
+        type=int,
+        help="vehicles ready on the ground besides the A of the plan (vehicle_model.spares)",
+    )
+    p.add_argument(
+        "--swap-seconds",
+        type=float,
+        help="on the ground from a landing to a full battery, then a spare "
+        "again; inf = never (vehicle_model.swap_s)",
+    )
+    p.add_argument(
+        "--battery-reserve",
+        type=float,
+        help="fraction kept beyond 1.5 x the way home (vehicle_model.reserve; default [gcs] battery_reserve)",
+    )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.set_defaults(handler=cmd_simulate)
 
@@ -81,13 +101,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     minutes = getattr(args, "battery_minutes", None)
     if minutes is not None:
         if not (math.isfinite(minutes) and minutes > 0):
-            raise ConfigError(f"--battery-minutes = {minutes:g}: the hover endurance on a full battery must be a "
-                              "positive number of minutes")
+            raise ConfigError(
+                f"--battery-minutes = {minutes:g}: the hover endurance on a full battery must be a "
+                "positive number of minutes"
+            )
         overrides["vehicle_model.endurance_s"] = minutes * 60.0
         flags["vehicle_model.endurance_s"] = "--battery-minutes"
     cfg = load_config(args.config, overrides, flags)
     if cfg.planner.name not in PLANNERS:
-        raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
+        raise ConfigError(
+            f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})"
+        )
     limit = getattr(PLANNERS[cfg.planner.name], "max_mavs", None)
     if limit is not None and cfg.mission.mavs > limit:
         raise ConfigError(
@@ -105,15 +129,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         print(format_summary(summary))
-        print(f"{runs} run(s) x {spec.steps} steps in {elapsed:.2f} s with {workers} worker(s)", file=sys.stderr)
+        print(
+            f"{runs} run(s) x {spec.steps} steps in {elapsed:.2f} s with {workers} worker(s)", file=sys.stderr
+        )
     return 0
 
 
 def format_summary(s: dict) -> str:
     p = s["parameters"]
     lines = [
-        f"planner {s['planner']}: A={p['mavs']} MAVs, B={p['targets']} targets, alpha={p['alpha']}, "
-        f"eps={p['depth']}, Gamma={p['steps']}, u={p['noise']}, start={p['start']}, seed={p['seed']}",
+        (
+            f"planner {s['planner']}: A={p['mavs']} MAVs, B={p['targets']} targets, alpha={p['alpha']}, "
+            f"eps={p['depth']}, Gamma={p['steps']}, u={p['noise']}, start={p['start']}, seed={p['seed']}"
+        ),
         f"  g        = {s['g']:.4f} +- {s['g_std']:.4f}   (Eq. 11, mean +- std over {s['runs']} run(s))",
         f"  Upsilon  = {s['upsilon']:.1f} +- {s['upsilon_std']:.1f}   (A-metric {s['a_metric']:.4f})",
         f"  Psi      = {s['psi']:.1f} +- {s['psi_std']:.1f}",
@@ -131,7 +159,8 @@ def format_summary(s: dict) -> str:
             f"{rel['battery_reserve']:.0%}: {s['battery_returns']:.1f} returns and {s['joins']:.1f} joins per run, "
             f"{s['mean_airborne']:.2f} of {p['mavs']} MAVs up per step, {s['mean_airborne_time']:.2f} over time "
             f"(fewest {s['min_airborne']})"
-            + ("" if low is None else f", lowest battery at a landing {low:.0%}"))
+            + ("" if low is None else f", lowest battery at a landing {low:.0%}")
+        )
     return "\n".join(lines)
 
 

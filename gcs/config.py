@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from gcs.config_gcs import GcsConfig, column_pitch
+
 if TYPE_CHECKING:
     from gcs.model.transit import TransitModel
 from vehicles.core.config import LIVE_DEFAULT_CONFIG, ConfigError, ConfigSection, SharedConfig, load_sections
@@ -53,33 +54,75 @@ class VehicleModelConfig(ConfigSection):
     """
 
     kind: Literal["instant", "transit"] = "instant"
-    horizontal_mps: float = Field(5.0, gt=0, le=50, description="guided speed across (ArduCopter WPNAV_SPEED)")
+    horizontal_mps: float = Field(
+        5.0, gt=0, le=50, description="guided speed across (ArduCopter WPNAV_SPEED)"
+    )
     up_mps: float = Field(2.5, gt=0, le=20, description="climb rate (WPNAV_SPEED_UP)")
     down_mps: float = Field(1.5, gt=0, le=20, description="descent rate (WPNAV_SPEED_DN)")
     accel_mps2: float = Field(1.0, gt=0, le=20, description="acceleration (WPNAV_ACCEL)")
-    settle_s: float = Field(1.0, ge=0, le=600, description="dwell at the nodes before observing ([gcs] settle_s)")
+    settle_s: float = Field(
+        1.0, ge=0, le=600, description="dwell at the nodes before observing ([gcs] settle_s)"
+    )
     overhead_s: float = Field(0.0, ge=0, le=600, description="per step beyond the phases: command latency")
-    approach_s: float = Field(0.0, ge=0, le=600, description="per phase that moves anyone: the last metres to "
-                              "the waypoint (ArduCopter SITL 4.0.7: about 15 s, docs/open-world.md)")
-    endurance_s: float | None = Field(None, gt=0, le=36_000, description="offline batteries: hover endurance "
-                                      "(s) on a full battery, drained over simulated time; unset = no batteries, "
-                                      "A constant (gcs simulate --battery-minutes)")
-    spares: int = Field(0, ge=0, le=1000, description="offline relief: vehicles ready on the ground with full "
-                        "batteries besides the A of the plan (--spares)")
-    swap_s: float = Field(120.0, ge=0, description="offline relief: seconds on the ground from a landing to a full "
-                          "battery (the swap), then a spare; inf = never, a landed vehicle stays down "
-                          "(--swap-seconds)")
-    reserve: float | None = Field(None, ge=0, lt=1, description="offline relief: a vehicle goes home when its "
-                                  "battery, less 1.5 x the way home, falls to this fraction; unset = [gcs] "
-                                  "battery_reserve (--battery-reserve)")
-    land_mps: float = Field(0.5, gt=0, le=20, description="offline relief: landing speed, the last part of the way "
-                            "home (ArduCopter LAND_SPEED)")
-    pad_x: float | None = Field(None, description="offline relief: east of the origin of slot 0's home pad (m); "
-                                "unset = the region's centre (as the emulator's spawn_x)")
-    pad_y: float | None = Field(None, description="offline relief: north of the origin of the home pads (m); "
-                                "unset = the region's centre")
-    pad_spacing_m: float = Field(5.0, ge=0, le=1000, description="offline relief: slot i's pad lies i x this east "
-                                 "of slot 0's (as the emulator's spawn_spacing)")
+    approach_s: float = Field(
+        0.0,
+        ge=0,
+        le=600,
+        description="per phase that moves anyone: the last metres to "
+        "the waypoint (ArduCopter SITL 4.0.7: about 15 s, docs/open-world.md)",
+    )
+    endurance_s: float | None = Field(
+        None,
+        gt=0,
+        le=36_000,
+        description="offline batteries: hover endurance "
+        "(s) on a full battery, drained over simulated time; unset = no batteries, "
+        "A constant (gcs simulate --battery-minutes)",
+    )
+    spares: int = Field(
+        0,
+        ge=0,
+        le=1000,
+        description="offline relief: vehicles ready on the ground with full "
+        "batteries besides the A of the plan (--spares)",
+    )
+    swap_s: float = Field(
+        120.0,
+        ge=0,
+        description="offline relief: seconds on the ground from a landing to a full "
+        "battery (the swap), then a spare; inf = never, a landed vehicle stays down "
+        "(--swap-seconds)",
+    )
+    reserve: float | None = Field(
+        None,
+        ge=0,
+        lt=1,
+        description="offline relief: a vehicle goes home when its "
+        "battery, less 1.5 x the way home, falls to this fraction; unset = [gcs] "
+        "battery_reserve (--battery-reserve)",
+    )
+    land_mps: float = Field(
+        0.5,
+        gt=0,
+        le=20,
+        description="offline relief: landing speed, the last part of the way home (ArduCopter LAND_SPEED)",
+    )
+    pad_x: float | None = Field(
+        None,
+        description="offline relief: east of the origin of slot 0's home pad (m); "
+        "unset = the region's centre (as the emulator's spawn_x)",
+    )
+    pad_y: float | None = Field(
+        None,
+        description="offline relief: north of the origin of the home pads (m); unset = the region's centre",
+    )
+    pad_spacing_m: float = Field(
+        5.0,
+        ge=0,
+        le=1000,
+        description="offline relief: slot i's pad lies i x this east "
+        "of slot 0's (as the emulator's spawn_spacing)",
+    )
 
     @field_validator("swap_s")
     @classmethod
@@ -91,8 +134,10 @@ class VehicleModelConfig(ConfigSection):
     @model_validator(mode="after")
     def _relief(self) -> VehicleModelConfig:
         if self.spares and self.endurance_s is None:
-            raise ValueError(f"spares = {self.spares} needs endurance_s (--battery-minutes): spares relieve only "
-                             "vehicles whose batteries run down")
+            raise ValueError(
+                f"spares = {self.spares} needs endurance_s (--battery-minutes): spares relieve only "
+                "vehicles whose batteries run down"
+            )
         return self
 
     def transit(self, layer_m: float) -> TransitModel | None:
@@ -100,8 +145,16 @@ class VehicleModelConfig(ConfigSection):
 
         if self.kind == "instant":
             return None
-        return TransitModel(self.horizontal_mps, self.up_mps, self.down_mps, self.accel_mps2, self.settle_s,
-                            self.overhead_s, layer_m, self.approach_s)
+        return TransitModel(
+            self.horizontal_mps,
+            self.up_mps,
+            self.down_mps,
+            self.accel_mps2,
+            self.settle_s,
+            self.overhead_s,
+            layer_m,
+            self.approach_s,
+        )
 
 
 class Config(SharedConfig):
@@ -169,7 +222,8 @@ def check_envelope(cfg: Config) -> None:
         )
     if bottom < gcs_cfg.min_altitude_m:
         problems.append(
-            f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m is below the minimum"
+            f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {bottom:.1f} m "
+            "is below the minimum"
         )
     stack = (a - 1) * gcs_cfg.vertical_spacing_m
     if a > 1 and stack >= bottom:
@@ -196,7 +250,9 @@ def check_envelope(cfg: Config) -> None:
             f"(leaf side {leaf_side:.1f} m)"
         )
     if gcs_cfg.takeoff_altitude_m + stack > gcs_cfg.ceiling_m:
-        problems.append(f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: the take-off layers exceed the ceiling")
+        problems.append(
+            f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: the take-off layers exceed the ceiling"
+        )
     problems += _stream_problems(gcs_cfg)
     if problems:
         raise ConfigError("\n".join(problems))
@@ -204,8 +260,12 @@ def check_envelope(cfg: Config) -> None:
 
 def _stream_problems(gcs_cfg: GcsConfig) -> list[str]:
     if gcs_cfg.setpoint_expiry_s * gcs_cfg.setpoint_hz < 2:
-        return [f"gcs.setpoint_expiry_s = {gcs_cfg.setpoint_expiry_s}: shorter than two setpoint periods at "
-                f"gcs.setpoint_hz = {gcs_cfg.setpoint_hz}, so a stream would expire between two renewals"]
+        return [
+            (
+                f"gcs.setpoint_expiry_s = {gcs_cfg.setpoint_expiry_s}: shorter than two setpoint periods at "
+                f"gcs.setpoint_hz = {gcs_cfg.setpoint_hz}, so a stream would expire between two renewals"
+            )
+        ]
     return []
 
 
@@ -232,30 +292,43 @@ def cells_problems(cfg: Config) -> list[str]:
     # each be that far off toward each other, and the safety layer would hold them for good
     need = sep + 2 * gcs_cfg.arrive_tolerance_m
     if pitch < need:
-        problems.append(f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m + 2 x "
-                        f"gcs.arrive_tolerance_m = {need:g}")
+        problems.append(
+            f"gcs.column_pitch_m = {pitch}: columns of one node closer than gcs.separation_m + 2 x "
+            f"gcs.arrive_tolerance_m = {need:g}"
+        )
     if gcs_cfg.vertical_spacing_m < need:
-        problems.append(f"gcs.vertical_spacing_m = {gcs_cfg.vertical_spacing_m}: transit layers closer than "
-                        f"gcs.separation_m + 2 x gcs.arrive_tolerance_m = {need:g}")
+        problems.append(
+            f"gcs.vertical_spacing_m = {gcs_cfg.vertical_spacing_m}: transit layers closer than "
+            f"gcs.separation_m + 2 x gcs.arrive_tolerance_m = {need:g}"
+        )
     top = float(levels[-1]) + transit
     if top > gcs_cfg.ceiling_m:
-        problems.append(f"gcs.ceiling_m = {gcs_cfg.ceiling_m}: the root's altitude {levels[-1]:.1f} m plus "
-                        f"{gcs_cfg.transit_layers} transit layers x gcs.vertical_spacing_m = {top:.1f} m is above the ceiling")
+        problems.append(
+            f"gcs.ceiling_m = {gcs_cfg.ceiling_m}: the root's altitude {levels[-1]:.1f} m plus "
+            f"{gcs_cfg.transit_layers} transit layers x gcs.vertical_spacing_m = {top:.1f} m is above the ceiling"
+        )
     gap = float(np.diff(levels).min()) if len(levels) > 1 else math.inf
     if transit + sep > gap:
-        problems.append(f"gcs.transit_layers = {gcs_cfg.transit_layers}: {transit:.1f} m of transit layers plus the "
-                        f"separation do not fit the {gap:.1f} m between two tree levels")
+        problems.append(
+            f"gcs.transit_layers = {gcs_cfg.transit_layers}: {transit:.1f} m of transit layers plus the "
+            f"separation do not fit the {gap:.1f} m between two tree levels"
+        )
     if float(tree.z0) < gcs_cfg.min_altitude_m:
-        problems.append(f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {tree.z0:.1f} m is "
-                        "below the minimum")
+        problems.append(
+            f"gcs.min_altitude_m = {gcs_cfg.min_altitude_m}: the leaves' altitude z0 = {tree.z0:.1f} m is "
+            "below the minimum"
+        )
     if gcs_cfg.takeoff_altitude_m + sep > float(tree.z0):
-        problems.append(f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: not gcs.separation_m = {sep} under "
-                        f"the leaves' altitude z0 = {tree.z0:.1f} m")
+        problems.append(
+            f"gcs.takeoff_altitude_m = {gcs_cfg.takeoff_altitude_m}: not gcs.separation_m = {sep} under "
+            f"the leaves' altitude z0 = {tree.z0:.1f} m"
+        )
     leaf_side = min(cfg.region.length, cfg.region.width) / tree.leaves_per_side
     clearance = grid_clearance(leaf_side, cell_grid(a, pitch))
     if clearance < sep:
-        problems.append(f"mission.mavs = {a}: {a} columns {pitch} m apart in a {leaf_side:.1f} m leaf cell leave "
-                        f"columns of two nodes {clearance:.1f} m apart, less than gcs.separation_m = {sep} (a "
-                        "larger leaf cell, a smaller gcs.column_pitch_m and gcs.separation_m, or fewer vehicles)")
+        problems.append(
+            f"mission.mavs = {a}: {a} columns {pitch} m apart in a {leaf_side:.1f} m leaf cell leave "
+            f"columns of two nodes {clearance:.1f} m apart, less than gcs.separation_m = {sep} (a "
+            "larger leaf cell, a smaller gcs.column_pitch_m and gcs.separation_m, or fewer vehicles)"
+        )
     return problems
-

@@ -57,12 +57,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     speedup = args.speedup if args.speedup is not None else DEMO_SPEEDUP
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     outcome, emu_rc = asyncio.run(_demo(cfg, args.config, speedup, log_dir, status))
-    report: dict = {"code": outcome.code, "reason": outcome.reason, "summary": outcome.summary,
-                    "emulator_exit": emu_rc, "log_dir": str(log_dir)}
+    report: dict = {
+        "code": outcome.code,
+        "reason": outcome.reason,
+        "summary": outcome.summary,
+        "emulator_exit": emu_rc,
+        "log_dir": str(log_dir),
+    }
     truth = log_dir / "truth.jsonl"
     if truth.exists():
-        steps = [r["vehicle_time"] for r in read_jsonl(log_dir / "mission.jsonl")
-                 if r.get("kind") == "step" and r.get("vehicle_time") is not None]
+        steps = [
+            r["vehicle_time"]
+            for r in read_jsonl(log_dir / "mission.jsonl")
+            if r.get("kind") == "step" and r.get("vehicle_time") is not None
+        ]
         report["ground_truth"] = evaluate(read_truth(truth), cfg, steps or None)
     if not args.no_simulate:
         report["simulate"] = offline_g(cfg)
@@ -88,7 +96,9 @@ def offline_g(cfg) -> dict:
     return Summary(spec, run_many(spec, 1)).as_dict()
 
 
-async def _demo(cfg, config_path: str, speedup: float, log_dir: Path, status: bool) -> tuple[Outcome, int | None]:
+async def _demo(
+    cfg, config_path: str, speedup: float, log_dir: Path, status: bool
+) -> tuple[Outcome, int | None]:
     loop = asyncio.get_running_loop()
     ready: asyncio.Future = loop.create_future()
     gcs_task = asyncio.create_task(serve(cfg, "127.0.0.1", 0, log_dir, status=status, ready=ready))
@@ -97,8 +107,19 @@ async def _demo(cfg, config_path: str, speedup: float, log_dir: Path, status: bo
         return gcs_task.result(), None
     host, port = ready.result()
     cmd = emulator_command() + [
-        "spawn", "--count", str(cfg.mission.mavs), "--config", config_path, "--speedup", str(speedup),
-        "--seed", str(cfg.simulation.seed), "--truth-log", str(log_dir / "truth.jsonl"), "--out", f"{host}:{port}",
+        "spawn",
+        "--count",
+        str(cfg.mission.mavs),
+        "--config",
+        config_path,
+        "--speedup",
+        str(speedup),
+        "--seed",
+        str(cfg.simulation.seed),
+        "--truth-log",
+        str(log_dir / "truth.jsonl"),
+        "--out",
+        f"{host}:{port}",
     ]
     if cfg.gcs.adapter == "mavsdk" or cfg.gcs.adapters:
         url = cfg.gcs.mavsdk_url
@@ -115,8 +136,9 @@ async def _demo(cfg, config_path: str, speedup: float, log_dir: Path, status: bo
 def _start(cmd: list[str], log_path: Path) -> subprocess.Popen:
     """The fleet in its own session, so a terminal's Ctrl-C reaches the GCS only (which lands first)."""
     with open(log_path, "w") as out:
-        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        return subprocess.Popen(
+            cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+        )
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int | None:

@@ -74,15 +74,22 @@ def vehicle_depth(z: np.ndarray, eps: int, z0: float) -> np.ndarray:
     return np.clip(eps - level, 1, eps).astype(np.int64)
 
 
-def instant_scores(truth: Truth, depth_all: np.ndarray, idx: np.ndarray, eps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def instant_scores(
+    truth: Truth, depth_all: np.ndarray, idx: np.ndarray, eps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per instant: observed targets, summed resolution, and movement cost (for tick indices ``idx``)."""
     x = truth.targets[idx][..., 0]  # (N, B)
     y = truth.targets[idx][..., 2]
     fp = truth.footprint[idx]  # (N, A, 4)
     flying = truth.flying[idx]  # (N, A)
     depth = depth_all[idx]  # (N, A)
-    inside = ((x[:, None, :] >= fp[..., 0:1]) & (x[:, None, :] <= fp[..., 2:3])
-              & (y[:, None, :] >= fp[..., 1:2]) & (y[:, None, :] <= fp[..., 3:4]) & flying[..., None])  # (N, A, B)
+    inside = (
+        (x[:, None, :] >= fp[..., 0:1])
+        & (x[:, None, :] <= fp[..., 2:3])
+        & (y[:, None, :] >= fp[..., 1:2])
+        & (y[:, None, :] <= fp[..., 3:4])
+        & flying[..., None]
+    )  # (N, A, B)
     best = np.where(inside, depth[..., None], 0).max(axis=1)  # (N, B)
     observed = (best > 0).sum(axis=1)
     resolution = np.where(best > 0, 1.0 / 2.0 ** (eps - np.maximum(best, 1)), 0.0).sum(axis=1)
@@ -138,12 +145,16 @@ def mission_inputs(path: Path) -> tuple[Config | None, list[float]]:
         if r.get("kind") == "start" and "config" in r:
             cfg = validate_sections(Config, r["config"])
             break
-    times = [r["vehicle_time"] for r in records if r.get("kind") == "step" and r.get("vehicle_time") is not None]
+    times = [
+        r["vehicle_time"] for r in records if r.get("kind") == "step" and r.get("vehicle_time") is not None
+    ]
     return cfg, times
 
 
 def add_evaluate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="Upsilon, Psi, g and e of a live mission from the emulator's ground truth")
+    p = sub.add_parser(
+        "evaluate", help="Upsilon, Psi, g and e of a live mission from the emulator's ground truth"
+    )
     p.add_argument("--truth", required=True, help="the emulator's --truth-log (JSON lines)")
     p.add_argument("--mission", help="the mission log of gcs serve (mission.jsonl): config and step instants")
     p.add_argument("--config", help="config (when no --mission is given; default config/paper.toml)")
@@ -167,17 +178,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def format_result(r: dict) -> str:
-    lines = [f"ground truth: B={r['targets']} targets, eps={r['depth']}, alpha={r['alpha']}, vehicles {r['vehicles']}"]
+    lines = [
+        f"ground truth: B={r['targets']} targets, eps={r['depth']}, alpha={r['alpha']}, vehicles {r['vehicles']}"
+    ]
     s = r.get("steps")
     if s:
-        lines.append(f"  at the {s['count']} observation instants: g = {s['g']:.4f}   Upsilon = {s['upsilon']:.0f}   "
-                     f"Psi = {s['psi']:.2f}   e = {s['cost']:.0f}   (A-metric {s['a_metric']:.4f})")
+        lines.append(
+            f"  at the {s['count']} observation instants: g = {s['g']:.4f}   Upsilon = {s['upsilon']:.0f}   "
+            f"Psi = {s['psi']:.2f}   e = {s['cost']:.0f}   (A-metric {s['a_metric']:.4f})"
+        )
     ta = r.get("time_average")
     if ta:
-        lines.append(f"  time average over {ta['window_s'][1] - ta['window_s'][0]:.0f} s of plan flight "
-                     f"(transits included): g = {ta['g']:.4f}   (A-metric {ta['a_metric']:.4f})")
+        lines.append(
+            f"  time average over {ta['window_s'][1] - ta['window_s'][0]:.0f} s of plan flight "
+            f"(transits included): g = {ta['g']:.4f}   (A-metric {ta['a_metric']:.4f})"
+        )
     if not s and not ta:
         lines.append("  no vehicle ever flew the plan (no OFFBOARD tick)")
     return "\n".join(lines)
-
-

@@ -59,20 +59,29 @@ def cmd_keygen(args: argparse.Namespace) -> int:
         generate_key(args.file)
     except SigningError as exc:
         raise ConfigError(str(exc)) from None
-    print(f"gcs keygen: wrote a new signing key to {args.file} (mode 0600); give it to the vehicles over a "
-          f"trusted link only (gcs provision-signing, or copy the file)")
+    print(
+        f"gcs keygen: wrote a new signing key to {args.file} (mode 0600); give it to the vehicles over a "
+        f"trusted link only (gcs provision-signing, or copy the file)"
+    )
     return 0
 
 
 # ------------------------------------------------------------------------ gcs provision-signing
 def add_provision(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("provision-signing", help="send SETUP_SIGNING (the key, in clear) to one vehicle over a "
-                       "link you mark trusted")
-    p.add_argument("--signing-key", type=Path, required=True, metavar="FILE", help="the key (gcs keygen FILE)")
+    p = sub.add_parser(
+        "provision-signing",
+        help="send SETUP_SIGNING (the key, in clear) to one vehicle over a link you mark trusted",
+    )
+    p.add_argument(
+        "--signing-key", type=Path, required=True, metavar="FILE", help="the key (gcs keygen FILE)"
+    )
     p.add_argument("--vehicle", required=True, metavar="HOST:PORT", help="the vehicle's MAVLink address")
     p.add_argument("--sysid", type=int, required=True, help="the vehicle's system id")
-    p.add_argument("--trusted-link", action="store_true",
-                   help="this link is a cable or a network only you can reach (required: the key crosses it in clear)")
+    p.add_argument(
+        "--trusted-link",
+        action="store_true",
+        help="this link is a cable or a network only you can reach (required: the key crosses it in clear)",
+    )
     p.set_defaults(handler=cmd_provision)
 
 
@@ -86,8 +95,10 @@ def _address(text: str) -> tuple[str, int]:
 def cmd_provision(args: argparse.Namespace) -> int:
     problems = []
     if not args.trusted_link:
-        problems.append(f"--vehicle {args.vehicle}: SETUP_SIGNING sends the key in clear; refusing to send it over "
-                        f"a network link unless you pass --trusted-link (a cable, or a network only you reach)")
+        problems.append(
+            f"--vehicle {args.vehicle}: SETUP_SIGNING sends the key in clear; refusing to send it over "
+            f"a network link unless you pass --trusted-link (a cable, or a network only you reach)"
+        )
     if not 1 <= args.sysid <= 254:
         problems.append(f"--sysid = {args.sysid}: must be in 1..254")
     try:
@@ -104,8 +115,11 @@ def cmd_provision(args: argparse.Namespace) -> int:
     if ok:
         print(f"gcs provision-signing: sysid {args.sysid} at {args.vehicle} now signs with the key")
         return 0
-    print(f"gcs provision-signing: no frame signed with the key came back from sysid {args.sysid} at "
-          f"{args.vehicle} (does it accept SETUP_SIGNING on this link?)", file=sys.stderr)
+    print(
+        f"gcs provision-signing: no frame signed with the key came back from sysid {args.sysid} at "
+        f"{args.vehicle} (does it accept SETUP_SIGNING on this link?)",
+        file=sys.stderr,
+    )
     return 1
 
 
@@ -128,8 +142,9 @@ async def provision(key: bytes, address: tuple[str, int], sysid: int, gcs_sysid:
     parser = d.MAVLink(None)
     parser.robust_parsing = True
     loop = asyncio.get_running_loop()
-    transport, proto = await loop.create_datagram_endpoint(_Collect, local_addr=("127.0.0.1", 0)
-                                                           if address[0].startswith("127.") else ("0.0.0.0", 0))
+    transport, proto = await loop.create_datagram_endpoint(
+        _Collect, local_addr=("127.0.0.1", 0) if address[0].startswith("127.") else ("0.0.0.0", 0)
+    )
     try:
         for _ in range(PROVISION_ATTEMPTS):
             frame = bytes(signing.setup_signing_message(d, sysid, 1).pack(mav))
@@ -142,8 +157,11 @@ async def provision(key: bytes, address: tuple[str, int], sysid: int, gcs_sysid:
                 except TimeoutError:
                     break
                 for m in parser.parse_buffer(data) or []:
-                    if m.get_type() != "BAD_DATA" and m.get_srcSystem() == sysid and \
-                            signing.check(bytes(m.get_msgbuf())) is Verdict.VERIFIED:
+                    if (
+                        m.get_type() != "BAD_DATA"
+                        and m.get_srcSystem() == sysid
+                        and signing.check(bytes(m.get_msgbuf())) is Verdict.VERIFIED
+                    ):
                         return True
         return False
     finally:

@@ -34,9 +34,12 @@ from vehicles.state import VehicleState
 
 log = logging.getLogger("gcs.onboard")
 
-TRANSFER_ATTEMPTS = 3  # whole fence transfers before a vehicle is refused (each already retries every message)
+TRANSFER_ATTEMPTS = (
+    3  # whole fence transfers before a vehicle is refused (each already retries every message)
+)
 MAV_MISSION_OPERATION_CANCELLED = 15
 MAV_PROTOCOL_CAPABILITY_MISSION_FENCE = 16384
+
 
 @dataclass
 class OnboardReport:
@@ -61,17 +64,31 @@ class OnboardReport:
         """
         failsafe = self.failsafe
         if failsafe == "checked":
-            failsafe = ("differs" if any(not c.ok for c in self.checks)
-                        else "fixed" if any(c.fixed for c in self.checks) else "ok")
+            failsafe = (
+                "differs"
+                if any(not c.ok for c in self.checks)
+                else "fixed"
+                if any(c.fixed for c in self.checks)
+                else "ok"
+            )
         return self.fence.split(" (")[0].split(":")[0], failsafe
 
     def as_record(self) -> dict[str, object]:
         return {
-            "sysid": self.sysid, "flavour": self.flavour, "fence": self.fence, "fence_protocol": self.fence_protocol,
+            "sysid": self.sysid,
+            "flavour": self.flavour,
+            "fence": self.fence,
+            "fence_protocol": self.fence_protocol,
             "failsafe": self.failsafe,
-            "params": {c.expected.name: {"wanted": c.expected.value, "vehicle": c.actual, "fixed": c.fixed,
-                                         **({"firmware_limit": c.expected.limit} if c.expected.limit else {})}
-                       for c in self.checks},
+            "params": {
+                c.expected.name: {
+                    "wanted": c.expected.value,
+                    "vehicle": c.actual,
+                    "fixed": c.fixed,
+                    **({"firmware_limit": c.expected.limit} if c.expected.limit else {}),
+                }
+                for c in self.checks
+            },
             "problems": self.problems,
         }
 
@@ -118,17 +135,25 @@ class Firmware:
     @classmethod
     def of(cls, state: VehicleState) -> Firmware:
         known = state.uid is not None
-        return cls(state.sysid, state.flavour, state.capabilities if known else None,
-                   sw_version(state.flight_sw_version) if known else None)
+        return cls(
+            state.sysid,
+            state.flavour,
+            state.capabilities if known else None,
+            sw_version(state.flight_sw_version) if known else None,
+        )
 
     @property
     def legacy_fence(self) -> bool:
         """ArduPilot without declared fence missions (3.5, or unknown): FENCE_POINT, never a fence
         MISSION_COUNT, which 3.5 takes for a mission upload and truncates the mission with."""
-        return self.flavour == "ardupilot" and (self.capabilities is None or declares_no_fence(self.capabilities))
+        return self.flavour == "ardupilot" and (
+            self.capabilities is None or declares_no_fence(self.capabilities)
+        )
 
 
-async def secure(req: Requester, fw: Firmware, policy: OnboardPolicy, verify_first: bool = False) -> OnboardReport:
+async def secure(
+    req: Requester, fw: Firmware, policy: OnboardPolicy, verify_first: bool = False
+) -> OnboardReport:
     """Upload and verify the fence, check (or fix) the failsafe parameters: see the module docstring.
 
     ``verify_first`` (a resumed mission, the vehicle in the air): the fence on board is read first and
@@ -142,8 +167,9 @@ async def secure(req: Requester, fw: Firmware, policy: OnboardPolicy, verify_fir
     return report
 
 
-async def secure_fence(req: Requester, fw: Firmware, policy: OnboardPolicy, report: OnboardReport,
-                       verify_first: bool) -> None:
+async def secure_fence(
+    req: Requester, fw: Firmware, policy: OnboardPolicy, report: OnboardReport, verify_first: bool
+) -> None:
     cfg, sysid = policy.failsafe, fw.sysid
     if cfg.fence == "off":
         report.fence = "off"
@@ -162,13 +188,16 @@ async def secure_fence(req: Requester, fw: Firmware, policy: OnboardPolicy, repo
 
         async def get() -> list[MissionItem]:
             return await fence_legacy.download(req, sysid, timeout_s=timeout_s)
+
         compare = fence_legacy.items_of(fence_legacy.points_of(fence, policy.inside()))
     else:
+
         async def put() -> None:
             await upload(req, sysid, fence, MISSION_TYPE_FENCE, timeout_s=timeout_s)
 
         async def get() -> list[MissionItem]:
             return await download(req, sysid, MISSION_TYPE_FENCE, timeout_s=timeout_s)
+
         compare = fence
     diff: list[str] = []
     if verify_first:
@@ -192,8 +221,12 @@ async def secure_fence(req: Requester, fw: Firmware, policy: OnboardPolicy, repo
                 log.info("sysid %d: %s; reading the fence back", sysid, exc)
             diff = differences(compare, await get())
             if diff and unconfirmed is not None and attempt + 1 < TRANSFER_ATTEMPTS:
-                log.warning("sysid %d: fence transfer attempt %d failed (%s); again", sysid, attempt + 1,
-                            "; ".join(diff))
+                log.warning(
+                    "sysid %d: fence transfer attempt %d failed (%s); again",
+                    sysid,
+                    attempt + 1,
+                    "; ".join(diff),
+                )
                 continue
             break
         except MissionError as exc:
@@ -210,8 +243,10 @@ async def secure_fence(req: Requester, fw: Firmware, policy: OnboardPolicy, repo
         log.warning("sysid %d: flies on the GCS's fence alone: %s", sysid, "; ".join(diff))
     else:
         report.fence = "refused"
-        report.problems.append(f"sysid {sysid}: fence not carried: {'; '.join(diff)} (to fly on the GCS's own "
-                               "fence alone: [gcs.failsafe] fence = \"best_effort\")")
+        report.problems.append(
+            f"sysid {sysid}: fence not carried: {'; '.join(diff)} (to fly on the GCS's own "
+            'fence alone: [gcs.failsafe] fence = "best_effort")'
+        )
 
 
 async def check_failsafes(req: Requester, fw: Firmware, policy: OnboardPolicy, report: OnboardReport) -> None:
@@ -219,23 +254,38 @@ async def check_failsafes(req: Requester, fw: Firmware, policy: OnboardPolicy, r
     if flavour not in ("px4", "ardupilot"):
         # A stack we know no parameter names of (MAVSDK's server plugins, a home-made autopilot): what it
         # does without us is unknown, and said so in the log and the report rather than guessed.
-        log.warning("sysid %d: flavour %s: its failsafe parameters are unknown to the GCS, not checked",
-                    sysid, flavour)
+        log.warning(
+            "sysid %d: flavour %s: its failsafe parameters are unknown to the GCS, not checked",
+            sysid,
+            flavour,
+        )
         report.failsafe = "unknown"
         return
     expected = expected_params(flavour, cfg.policy(), policy.ceiling_m, policy.gcs_sysid, fw.version)  # type: ignore[arg-type]
-    report.checks = await check(req, sysid, expected, flavour, fix=cfg.on_mismatch == "fix",  # type: ignore[arg-type]
-                                timeout_s=policy.timeout_s, accept_limits=cfg.firmware_limits == "accept")
+    report.checks = await check(
+        req,
+        sysid,
+        expected,
+        flavour,
+        fix=cfg.on_mismatch == "fix",  # type: ignore[arg-type]
+        timeout_s=policy.timeout_s,
+        accept_limits=cfg.firmware_limits == "accept",
+    )
     table = format_table(sysid, report.checks)
     failing = [c for c in report.checks if not c.ok]
     if failing:
         hints = []
         if any(not c.as_policy for c in failing):
-            hints.append("set them on the vehicle, or let the GCS do it: [gcs.failsafe] on_mismatch = \"fix\""
-                         if cfg.on_mismatch == "refuse" else "the vehicle kept its values or has no such parameter")
+            hints.append(
+                'set them on the vehicle, or let the GCS do it: [gcs.failsafe] on_mismatch = "fix"'
+                if cfg.on_mismatch == "refuse"
+                else "the vehicle kept its values or has no such parameter"
+            )
         if any(c.as_policy and c.expected.limit for c in failing):
-            hints.append("to fly with what this firmware does instead: [gcs.failsafe] firmware_limits = "
-                         "\"accept\", or choose the policy it has (on_gcs_loss, on_fence_breach, ...)")
+            hints.append(
+                "to fly with what this firmware does instead: [gcs.failsafe] firmware_limits = "
+                '"accept", or choose the policy it has (on_gcs_loss, on_fence_breach, ...)'
+            )
         report.problems.append(f"{table}\n  ({'; '.join(hints)})")
     elif any(c.fixed or c.expected.limit for c in report.checks):
         log.warning("%s", table)

@@ -61,7 +61,9 @@ def load_mission(path: Path) -> RecordedMission:
     try:
         cfg = validate_sections(Config, start["config"])
     except ValidationError as exc:
-        raise ConfigError(f"{path}: the config in its 'start' record is not valid: {exc.errors()[0]['msg']}") from None
+        raise ConfigError(
+            f"{path}: the config in its 'start' record is not valid: {exc.errors()[0]['msg']}"
+        ) from None
     steps = [r for r in records if r.get("kind") == "step"]
     if not steps:
         raise ConfigError(f"{path}: the mission has no planning steps to plot")
@@ -77,11 +79,15 @@ def load_mission(path: Path) -> RecordedMission:
         if np.isnan(t).any():  # an old log: the wall-clock offset of each step stands in
             t = np.array([r["t"] for r in steps], dtype=float)
         mission = RecordedMission(
-            cfg=cfg, steps=steps, sysids=sysids, time=t,
+            cfg=cfg,
+            steps=steps,
+            sysids=sysids,
+            time=t,
             alpha=np.array([r.get("alpha", cfg.planner.alpha) for r in steps], dtype=float),
             tracks=np.array([r["tracks"] for r in steps], dtype=float).reshape(len(steps), -1, 2),
             seen=np.array([r["seen"] for r in steps], dtype=bool).reshape(len(steps), -1),
-            positions=positions, believed_g=np.array([r["believed_g"] for r in steps], dtype=float),
+            positions=positions,
+            believed_g=np.array([r["believed_g"] for r in steps], dtype=float),
             end=next((r for r in reversed(records) if r.get("kind") == "end"), None),
         )
     except (KeyError, TypeError, ValueError) as exc:
@@ -134,7 +140,7 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
     b = m.tracks.shape[1]
     if truth is not None:  # the true paths over the planning steps, as the believed ones
         lo, hi = np.searchsorted(truth.t, [np.nanmin(m.time), np.nanmax(m.time)])
-        window = truth.targets[lo:max(hi, lo + 1)]
+        window = truth.targets[lo : max(hi, lo + 1)]
     for k in range(b):
         c = colours(k % 10)
         if truth is not None:
@@ -143,13 +149,23 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
             ax.plot(*xy[0], "o", mfc="none", mec="k", ms=8)
         seen = np.flatnonzero(m.seen[:, k])
         if seen.size:
-            xy = m.tracks[seen[0]:, k]
-            ax.plot(xy[:, 0], xy[:, 1], "--" if truth is not None else "-", color=c, lw=1.1, marker=".", ms=3,
-                    label="believed track" if k == 0 else None)
+            xy = m.tracks[seen[0] :, k]
+            ax.plot(
+                xy[:, 0],
+                xy[:, 1],
+                "--" if truth is not None else "-",
+                color=c,
+                lw=1.1,
+                marker=".",
+                ms=3,
+                label="believed track" if k == 0 else None,
+            )
             if truth is None:
                 ax.plot(*xy[0], "o", mfc="none", mec="k", ms=8)
-    ax.set_title(f"Paths of B = {b} targets over {len(m.steps)} steps" + (" (true and believed)" if truth else
-                                                                          " (believed)"))
+    ax.set_title(
+        f"Paths of B = {b} targets over {len(m.steps)} steps"
+        + (" (true and believed)" if truth else " (believed)")
+    )
     if b:
         ax.legend(loc="upper right", fontsize=8)
     save(fig, "targets.png")
@@ -161,8 +177,16 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
     for d in range(1, tree.eps + 1):
         z = 2.0 ** (tree.eps - d) * tree.z0  # Eq. 12: the hover altitude of level d
         ax_z.axhline(z, color="0.85", lw=0.8, zorder=0)
-        ax_z.text(0.0, z, f" d={d}", va="bottom", ha="left", fontsize=7, color="0.5",
-                  transform=ax_z.get_yaxis_transform())
+        ax_z.text(
+            0.0,
+            z,
+            f" d={d}",
+            va="bottom",
+            ha="left",
+            fontsize=7,
+            color="0.5",
+            transform=ax_z.get_yaxis_transform(),
+        )
     for i, s in enumerate(m.sysids):
         c = colours(i % 10)
         if truth is not None and s in truth.sysids:
@@ -174,7 +198,9 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
             ax_z.plot(m.time - t0, m.positions[:, i, 2], "o", color=c, ms=3)
         else:
             ax_xy.plot(m.positions[:, i, 0], m.positions[:, i, 1], "-", color=c, lw=1.0, marker="o", ms=3)
-            ax_z.plot(m.time - t0, m.positions[:, i, 2], "-o", color=c, lw=1.2, ms=3, label=f"U{i + 1} (sysid {s})")
+            ax_z.plot(
+                m.time - t0, m.positions[:, i, 2], "-o", color=c, lw=1.2, ms=3, label=f"U{i + 1} (sysid {s})"
+            )
         first = np.flatnonzero(~np.isnan(m.positions[:, i, 0]))
         if first.size:
             ax_xy.plot(*m.positions[first[0], i, :2], "o", mfc="none", mec="k", ms=8)
@@ -211,7 +237,9 @@ def draw(m: RecordedMission, out: Path, truth=None) -> list[Path]:
 
 
 def add_replay(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="figures of a recorded mission (target paths, MAV paths and altitudes, g_t)")
+    p = sub.add_parser(
+        "replay", help="figures of a recorded mission (target paths, MAV paths and altitudes, g_t)"
+    )
     p.add_argument("mission", help="the mission log of gcs serve (mission.jsonl)")
     p.add_argument("--out", required=True, help="directory for targets.png, mavs.png and g_t.png")
     p.add_argument("--truth", help="the emulator's --truth-log, for true paths and the true g_t")

@@ -97,8 +97,14 @@ class Roster:
 
     def waiting_for_uid(self, fleet: Fleet) -> list[int]:
         """Named sysids with a required uid, heard, whose uid we do not know yet."""
-        return [s for s, uid in self.named.items() if uid is not None and s in fleet.vehicles
-                and fleet.vehicles[s].uid is None and s not in self.blocked]
+        return [
+            s
+            for s, uid in self.named.items()
+            if uid is not None
+            and s in fleet.vehicles
+            and fleet.vehicles[s].uid is None
+            and s not in self.blocked
+        ]
 
     # ------------------------------------------------------------ conflicts
     def block(self, sysid: int, why: str) -> None:
@@ -107,7 +113,9 @@ class Roster:
         self.blocked[sysid] = why
         self.conflicts += 1
         self.watched.discard(sysid)
-        log.error("sysid %d BLOCKED: %s; the mission will not start flying it until an operator decides", sysid, why)
+        log.error(
+            "sysid %d BLOCKED: %s; the mission will not start flying it until an operator decides", sysid, why
+        )
         self.on_change("blocked", sysid, why)
 
     def resolve(self, sysid: int) -> bool:

@@ -4,9 +4,10 @@ One asyncio.TaskGroup, one task per concern: the mission, our HEARTBEAT, the set
 the link watchdog, the record flusher, (on a terminal) the status view and, when configured, the
 operators' bridges: the MQTT bridge, the live map and the feed that publishes to both
 (``gcs.bridges``; their secrets are read from files or the environment and checked with the rest of
-the config, so a bad one is refused before anything flies).  A bridge's trouble is logged and retried, never passed to the mission.  When the mission
-coroutine returns, the helpers are cancelled and the socket and files closed -- also on
-SIGINT/SIGTERM, which ask the mission to land everyone first (a second one stops waiting).
+the config, so a bad one is refused before anything flies).  A bridge's trouble is logged and
+retried, never passed to the mission.  When the mission coroutine returns, the helpers are
+cancelled and the socket and files closed -- also on SIGINT/SIGTERM, which ask the mission to
+land everyone first (a second one stops waiting).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ if TYPE_CHECKING:  # imported when configured: a GCS without bridges does not lo
 
 log = logging.getLogger("gcs.serve")
 
+
 def load_serve_config(args: argparse.Namespace) -> Config:
     cfg = load_live_config(
         args.config,
@@ -67,30 +69,38 @@ def resume_config(args: argparse.Namespace) -> tuple[Journal, Config, Path]:
 
     log_dir = Path(args.resume)
     if args.log_dir is not None and Path(args.log_dir).resolve() != log_dir.resolve():
-        raise ConfigError(f"--log-dir {args.log_dir} with --resume {args.resume}: a resumed mission appends to "
-                          "its own logs; give --resume alone")
+        raise ConfigError(
+            f"--log-dir {args.log_dir} with --resume {args.resume}: a resumed mission appends to "
+            "its own logs; give --resume alone"
+        )
     try:
         journal = load_journal(log_dir)
     except JournalError as exc:
         raise ConfigError(f"--resume {args.resume}: {exc}") from None
     if journal.ended is not None:
-        raise ConfigError(f"--resume {args.resume}: the mission already ended after step {journal.state.step + 1} "
-                          f"(exit {journal.ended.get('code')}: {journal.ended.get('reason')}): nothing to resume")
+        raise ConfigError(
+            f"--resume {args.resume}: the mission already ended after step {journal.state.step + 1} "
+            f"(exit {journal.ended.get('code')}: {journal.ended.get('reason')}): nothing to resume"
+        )
     if args.config is not None or any(getattr(args, name, None) is not None for name in SERVE_OVERRIDES):
         cfg = load_serve_config(args)
         now = cfg.model_dump(mode="json")
         if config_hash(now) != journal.config_hash:
-            raise ConfigError(f"--resume {args.resume}: this config (hash {config_hash(now)}) is not the one the "
-                              f"mission flew ({journal.config_hash}): "
-                              + "; ".join(config_differences(journal.config, now))
-                              + " -- give the first run's --config and flags, or none (the journal's config is used)")
+            raise ConfigError(
+                f"--resume {args.resume}: this config (hash {config_hash(now)}) is not the one the "
+                f"mission flew ({journal.config_hash}): "
+                + "; ".join(config_differences(journal.config, now))
+                + " -- give the first run's --config and flags, or none (the journal's config is used)"
+            )
         return journal, cfg, log_dir
     try:
         cfg = Config.model_validate(journal.config)
     except ValidationError as exc:
         e = exc.errors()[0]
-        raise ConfigError(f"--resume {args.resume}: the journal's config is not valid: "
-                          f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}") from None
+        raise ConfigError(
+            f"--resume {args.resume}: the journal's config is not valid: "
+            f"{'.'.join(str(x) for x in e['loc'])}: {e['msg']}"
+        ) from None
     return journal, check_serve_config(cfg), log_dir
 
 
@@ -99,7 +109,9 @@ def check_serve_config(cfg: Config) -> Config:
     from gcs.model.planners import PLANNERS
 
     if cfg.planner.name not in PLANNERS:
-        raise ConfigError(f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})")
+        raise ConfigError(
+            f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})"
+        )
     check_envelope(cfg)
     credentials(cfg)  # a missing, empty or world-readable secret is refused before anything runs
     from gcs.roster import check_roster
@@ -130,9 +142,13 @@ def credentials(cfg: Config) -> Credentials:
 def add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="fly the planner over MAVLink (the live ground station)")
     add_serve_arguments(p)
-    p.add_argument("--resume", metavar="LOGDIR", help="take back the airborne fleet of the mission logged in LOGDIR "
-                   "(a GCS that crashed): no take-off, the step and tracker from its journal, appending to its "
-                   "logs; its config is the journal's (a --config or config flag given must be the same)")
+    p.add_argument(
+        "--resume",
+        metavar="LOGDIR",
+        help="take back the airborne fleet of the mission logged in LOGDIR "
+        "(a GCS that crashed): no take-off, the step and tracker from its journal, appending to its "
+        "logs; its config is the journal's (a --config or config flag given must be the same)",
+    )
     p.set_defaults(handler=cmd_serve)
 
 
@@ -153,8 +169,20 @@ def cmd_serve(args: argparse.Namespace) -> int:
     setup_logging(log_dir)
     status = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     host, port = udp[0] if udp else (None, 0)
-    outcome = asyncio.run(serve(cfg, host, port, log_dir, status=status, announce=lambda m: print(m, flush=True),
-                                extra_udp=udp[1:], serial=serial, tcp=tcp, journal=journal))
+    outcome = asyncio.run(
+        serve(
+            cfg,
+            host,
+            port,
+            log_dir,
+            status=status,
+            announce=lambda m: print(m, flush=True),
+            extra_udp=udp[1:],
+            serial=serial,
+            tcp=tcp,
+            journal=journal,
+        )
+    )
     print(format_outcome(outcome))
     return outcome.code
 
@@ -170,8 +198,12 @@ def setup_logging(log_dir: Path) -> None:
     sh.setLevel(logging.WARNING)
     from vehicles.lograte import RateLimitFilter
 
-    fh.addFilter(RateLimitFilter(max_lines_per_s=20.0))  # whatever a peer sends, the log grows by a bounded number of lines a second
-    sh.addFilter(RateLimitFilter(period_s=60.0, burst=3, max_lines_per_s=5.0))  # the operator's terminal: fewer
+    fh.addFilter(
+        RateLimitFilter(max_lines_per_s=20.0)
+    )  # whatever a peer sends, the log grows by a bounded number of lines a second
+    sh.addFilter(
+        RateLimitFilter(period_s=60.0, burst=3, max_lines_per_s=5.0)
+    )  # the operator's terminal: fewer
     root.addHandler(fh)
     root.addHandler(sh)
 
@@ -247,8 +279,15 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     sinks: list = []
     if b.http is not None:
         host, port = parse_http_address(b.http)
-        ops.livemap = LiveMap(host, port, token=secrets.http_token, token_view=b.http_token_view,
-                              hosts=tuple(b.http_hosts), max_clients=b.http_max_clients, tls=secrets.http_tls)
+        ops.livemap = LiveMap(
+            host,
+            port,
+            token=secrets.http_token,
+            token_view=b.http_token_view,
+            hosts=tuple(b.http_hosts),
+            max_clients=b.http_max_clients,
+            tls=secrets.http_tls,
+        )
         try:
             bound = await ops.livemap.start()
         except OSError as exc:
@@ -256,13 +295,23 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
         sinks.append(ops.livemap)
         ops.jobs.append(("livemap", ops.livemap.run))
         if announce is not None:
-            guard = "token needed for commands" + (" and viewing" if b.http_token_view else "") \
-                if secrets.http_token else "commands from this machine's browser only"
+            guard = (
+                "token needed for commands" + (" and viewing" if b.http_token_view else "")
+                if secrets.http_token
+                else "commands from this machine's browser only"
+            )
             announce(f"gcs serve: live map on {ops.livemap.scheme}://{host}:{bound}/ ({guard})")
     if b.mqtt is not None:
         address = parse_mqtt_url(b.mqtt)
-        ops.mqtt = MqttBridge(address.host, address.port, prefix=b.mqtt_prefix, buffer=b.mqtt_buffer,
-                              username=secrets.mqtt_username, password=secrets.mqtt_password, tls=secrets.mqtt_tls)
+        ops.mqtt = MqttBridge(
+            address.host,
+            address.port,
+            prefix=b.mqtt_prefix,
+            buffer=b.mqtt_buffer,
+            username=secrets.mqtt_username,
+            password=secrets.mqtt_password,
+            tls=secrets.mqtt_tls,
+        )
         sinks.append(ops.mqtt)
         ops.jobs.append(("mqtt", ops.mqtt.run))
         if announce is not None:
@@ -279,10 +328,19 @@ async def open_bridges(cfg: Config, mission: Mission, announce: Callable[[str], 
     return ops
 
 
-async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status: bool = False,
-                ready: asyncio.Future | None = None, announce: Callable[[str], None] | None = None,
-                extra_udp: Sequence[tuple[str, int]] = (), serial: Sequence[tuple[str, int]] = (),
-                tcp: Sequence[tuple[str, int]] = (), journal: Journal | None = None) -> Outcome:
+async def serve(
+    cfg: Config,
+    host: str | None,
+    port: int,
+    log_dir: Path,
+    status: bool = False,
+    ready: asyncio.Future | None = None,
+    announce: Callable[[str], None] | None = None,
+    extra_udp: Sequence[tuple[str, int]] = (),
+    serial: Sequence[tuple[str, int]] = (),
+    tcp: Sequence[tuple[str, int]] = (),
+    journal: Journal | None = None,
+) -> Outcome:
     """Run one mission on ``host:port`` (None: no UDP), further UDP sockets and serial lines; returns its
     :class:`Outcome` (never raises on a bad packet).  With ``journal`` (``--resume``) the mission takes its
     airborne fleet back and both logs are appended to (a torn last record cut off first)."""
@@ -306,8 +364,11 @@ async def serve(cfg: Config, host: str | None, port: int, log_dir: Path, status:
             task.add_done_callback(lambda _t: [h.cancel() for h in helpers])
         outcome = task.result()
         outcome.summary.update(station_summary(st.link, mission.roster, st.vclock, st.fleet, st.forwarder))
-        (log_dir / "summary.json").write_text(json.dumps({"code": outcome.code, "reason": outcome.reason,
-                                                          **outcome.summary}, indent=2, default=str))
+        (log_dir / "summary.json").write_text(
+            json.dumps(
+                {"code": outcome.code, "reason": outcome.reason, **outcome.summary}, indent=2, default=str
+            )
+        )
         return outcome
     finally:
         await st.close()
@@ -327,11 +388,20 @@ class Station:
         self.tlog = TlogWriter(log_dir / "mission.tlog", append=resuming)
         self.mlog = MissionLog(log_dir / "mission.jsonl", append=resuming)
         if resuming and (self.tlog.repaired or self.mlog.repaired):
-            log.warning("resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
-                        self.tlog.repaired, self.mlog.repaired)
+            log.warning(
+                "resume: cut a torn last record off the logs (tlog %d bytes, journal %d bytes)",
+                self.tlog.repaired,
+                self.mlog.repaired,
+            )
         self.vclock = VehicleClock(fixed=g.vehicle_clock)
-        self.link = MavLink(dialect, g.sysid, g.compid, g.link_timeout_s, recorder=self.tlog,
-                            signing=signing_from_config(g, dialect))
+        self.link = MavLink(
+            dialect,
+            g.sysid,
+            g.compid,
+            g.link_timeout_s,
+            recorder=self.tlog,
+            signing=signing_from_config(g, dialect),
+        )
         self.mavsdk = SharedMavsdkHub(g.mavsdk_url, self.link)
         self.fleet = Fleet(g.link_timeout_s, vehicle_clock=self.vclock, flavour_for=g.flavour_for)
         self.req = Requester(self.link, g.command_timeout_s, g.command_retries, g.command_resend_s)
@@ -358,11 +428,20 @@ class Station:
 
     def record_start(self, listening: list[str], addr: tuple[str, int] | None) -> None:
         dump, j = self.cfg.model_dump(mode="json"), self.journal
-        self.mlog.record("start", listen=list(addr) if addr else None, links=listening, config=dump,
-                         config_hash=config_hash(dump),
-                         resume=None if j is None else {"from_step": j.state.step + 1, "run": j.runs + 1,
-                                                        "repaired_bytes": {"tlog": self.tlog.repaired,
-                                                                           "journal": self.mlog.repaired}})
+        self.mlog.record(
+            "start",
+            listen=list(addr) if addr else None,
+            links=listening,
+            config=dump,
+            config_hash=config_hash(dump),
+            resume=None
+            if j is None
+            else {
+                "from_step": j.state.step + 1,
+                "run": j.runs + 1,
+                "repaired_bytes": {"tlog": self.tlog.repaired, "journal": self.mlog.repaired},
+            },
+        )
 
     async def build_mission(self) -> Mission:
         """The fleet fed by the link, the forwarder (if any), and the mission with its roster wired in."""
@@ -375,8 +454,15 @@ class Station:
             await self.forwarder.open()
         frame = RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt))
         streams = SetpointStreams(g.setpoint_hz, g.setpoint_expiry_s, self.vclock.wall)
-        mission = Mission(cfg, fleet, frame, make_factory(cfg, link, self.req, frame, self.mavsdk), streams,
-                          self.mlog, self.vclock)
+        mission = Mission(
+            cfg,
+            fleet,
+            frame,
+            make_factory(cfg, link, self.req, frame, self.mavsdk),
+            streams,
+            self.mlog,
+            self.vclock,
+        )
         mission.secure_vehicle = onboard_securer(cfg, self.req, frame)
         mission.resume_journal = self.journal
         mission.routes_of = link.routes_of
@@ -387,11 +473,16 @@ class Station:
         """Who the station listens to, logs and asks telemetry of: the roster's named vehicles (any, if none)."""
         mlog, link, fleet = self.mlog, self.link, self.fleet
         telemetry = self.telemetry = TelemetryRequests(
-            self.req, fleet.alive, self.gcs_cfg.telemetry_hz,
-            wanted=lambda sysids: [s for s in sysids if roster.may_command(s)])
+            self.req,
+            fleet.alive,
+            self.gcs_cfg.telemetry_hz,
+            wanted=lambda sysids: [s for s in sysids if roster.may_command(s)],
+        )
 
         def on_event(e: Any, v: VehicleState) -> None:
-            if roster.open or v.sysid in roster.named:  # strays' events are counted (fleet.events), not logged
+            if (
+                roster.open or v.sysid in roster.named
+            ):  # strays' events are counted (fleet.events), not logged
                 mlog.record("link", event=e.value, sysid=v.sysid)
             roster.on_fleet_event(e, v)
             if e is Event.REBOOTED:

@@ -24,8 +24,12 @@ from vehicles.state import VehicleState
 log = logging.getLogger("gcs.serve")
 
 
-async def open_links(link: MavLink, udp: Sequence[tuple[str, int]], serial: Sequence[tuple[str, int]],
-                     tcp: Sequence[tuple[str, int]]) -> tuple[list[str], tuple[str, int] | None]:
+async def open_links(
+    link: MavLink,
+    udp: Sequence[tuple[str, int]],
+    serial: Sequence[tuple[str, int]],
+    tcp: Sequence[tuple[str, int]],
+) -> tuple[list[str], tuple[str, int] | None]:
     """Every link of the station; (what listens, for the log and the start record; the first UDP address)."""
     listening: list[str] = []
     addr: tuple[str, int] | None = None
@@ -73,8 +77,12 @@ class SharedMavsdkHub:
         if hub is None:
             return
         if hub.raw:
-            log.info("MAVSDK raw connection: %d frames in, %d out, %d unroutable", hub.raw_in, hub.raw_out,
-                     hub.raw_unroutable)
+            log.info(
+                "MAVSDK raw connection: %d frames in, %d out, %d unroutable",
+                hub.raw_in,
+                hub.raw_out,
+                hub.raw_unroutable,
+            )
         hub.close()
 
 
@@ -86,7 +94,9 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
         if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
             from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
 
-            return MavsdkVehicle(state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s)
+            return MavsdkVehicle(
+                state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s
+            )
         return PymavlinkVehicle(state, frame, link, req, global_frame)
 
     return factory
@@ -95,8 +105,16 @@ def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame,
 def onboard_securer(cfg: Config, req: Requester, frame: RegionFrame):
     """(vehicle state, verify_first) -> the vehicle's :class:`OnboardReport`: the fence and failsafes it carries."""
     g = cfg.gcs
-    policy = OnboardPolicy(g.failsafe, frame.to_geodetic, cfg.region.length, cfg.region.width, g.geofence_margin_m,
-                           g.ceiling_m + g.failsafe.ceiling_margin_m, g.sysid, timeout_s=g.command_timeout_s)
+    policy = OnboardPolicy(
+        g.failsafe,
+        frame.to_geodetic,
+        cfg.region.length,
+        cfg.region.width,
+        g.geofence_margin_m,
+        g.ceiling_m + g.failsafe.ceiling_margin_m,
+        g.sysid,
+        timeout_s=g.command_timeout_s,
+    )
 
     async def secure_one(state: VehicleState, verify_first: bool = False) -> OnboardReport:
         return await secure(req, Firmware.of(state), policy, verify_first)

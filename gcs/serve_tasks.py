@@ -62,14 +62,18 @@ async def flusher(tlog: TlogWriter, mlog: MissionLog, period_s: float = 0.5) -> 
         mlog.flush()
 
 
-def station_summary(link: MavLink, roster: Roster, vclock: VehicleClock, fleet: Fleet,
-                    forwarder: Any | None) -> dict[str, Any]:
+def station_summary(
+    link: MavLink, roster: Roster, vclock: VehicleClock, fleet: Fleet, forwarder: Any | None
+) -> dict[str, Any]:
     """The station's part of summary.json: the links, the routes, the roster, the clock, who rebooted and
     where each vehicle's detections came from (per component, and the links it spoke on)."""
     out: dict[str, Any] = {
         "link": {k: v for k, v in vars(link.stats).items() if k != "per_sysid_rx"},
-        "routes": {str(s): link.routes_of(s) for s in sorted(link.peers)
-                   if link.mission_sysids is None or s in link.mission_sysids},
+        "routes": {
+            str(s): link.routes_of(s)
+            for s in sorted(link.peers)
+            if link.mission_sysids is None or s in link.mission_sysids
+        },
         "roster": roster.summary(),
         "log_lines_suppressed": suppressed_total(),
         "vehicle_clock": vclock.report(),
@@ -78,8 +82,14 @@ def station_summary(link: MavLink, roster: Roster, vclock: VehicleClock, fleet: 
         out["forward"] = forwarder.report()
     out["reboots"] = {str(v.sysid): v.reboots for v in fleet.vehicles.values() if v.reboots}
     out["detection_sources"] = {
-        str(v.sysid): {str(c): {"detections": n, "links": [r["link"] for r in link.routes_of(v.sysid)
-                                                           if c in r["components"]]}
-                       for c, n in sorted(v.detection_sources.items())}
-        for v in fleet.vehicles.values() if v.detection_sources}
+        str(v.sysid): {
+            str(c): {
+                "detections": n,
+                "links": [r["link"] for r in link.routes_of(v.sysid) if c in r["components"]],
+            }
+            for c, n in sorted(v.detection_sources.items())
+        }
+        for v in fleet.vehicles.values()
+        if v.detection_sources
+    }
     return out

@@ -61,7 +61,9 @@ class BatchResult:
     def concat(parts: Sequence[BatchResult]) -> BatchResult:
         fields = [f for f in BatchResult.__dataclass_fields__ if f != "relief"]
         relief = None if parts[0].relief is None else ReliefResult.concat([p.relief for p in parts])
-        return BatchResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}, relief=relief)
+        return BatchResult(
+            **{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}, relief=relief
+        )
 
 
 WORLD_AHEAD_BYTES = 16 * 2**20
@@ -185,8 +187,16 @@ def run_batch(
     metrics = MetricsAccumulator(r, tree.eps, spec.alpha, spec.targets.count, keep_trace=keep_trace)
     tm = spec.tracker
     constants = StepConstants.build(
-        tree, spec.sensor, spec.mavs, spec.targets.process_noise, spec.dt,
-        tm.dt, tm.process_noise, tm.measurement_noise, tm.initial_position_var, tm.initial_velocity_var,
+        tree,
+        spec.sensor,
+        spec.mavs,
+        spec.targets.process_noise,
+        spec.dt,
+        tm.dt,
+        tm.process_noise,
+        tm.measurement_noise,
+        tm.initial_position_var,
+        tm.initial_velocity_var,
     )
     b = spec.targets.count
     best_depth = np.zeros((r, b), dtype=np.int64)
@@ -204,22 +214,46 @@ def run_batch(
             beliefs = np.empty((r, b, 2))
             leaves = np.empty((2, r, b), dtype=np.int64)
             step_runs(
-                constants, targets, nodes, tracker.mean, tracker.cov, tracker.seen, block_start + t > 0,
-                draws, t, metrics.upsilon, metrics.psi, metrics.cost, metrics.depth_counts, best_depth,
-                beliefs, leaves, elapsed=elapsed, move=spec.transit is None,
+                constants,
+                targets,
+                nodes,
+                tracker.mean,
+                tracker.cov,
+                tracker.seen,
+                block_start + t > 0,
+                draws,
+                t,
+                metrics.upsilon,
+                metrics.psi,
+                metrics.cost,
+                metrics.depth_counts,
+                best_depth,
+                beliefs,
+                leaves,
+                elapsed=elapsed,
+                move=spec.transit is None,
                 active=None if relief is None else relief.active,
             )
             metrics.count_step(best_depth)
             if relief is None:
                 planned = plan_step(
-                    planner, tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, draws["planner"][t],
-                    spec.dt, belief_leaves=(leaves[0], leaves[1]),
+                    planner,
+                    tree,
+                    spec.alpha,
+                    nodes,
+                    beliefs,
+                    tracker.mean,
+                    tracker.seen,
+                    draws["planner"][t],
+                    spec.dt,
+                    belief_leaves=(leaves[0], leaves[1]),
                 )
                 if spec.transit is not None:  # the time this move takes passes before the next observation
                     elapsed = spec.transit.step_seconds(tree, nodes, planned)
             else:
-                planned, step_s = relief_step(relief, spec, planner, nodes, beliefs, leaves, tracker,
-                                              draws["planner"][t])
+                planned, step_s = relief_step(
+                    relief, spec, planner, nodes, beliefs, leaves, tracker, draws["planner"][t]
+                )
                 elapsed = step_s if spec.transit is not None else None
             if spec.transit is not None:
                 move_runs(constants, targets, draws, t, elapsed, spec.targets.process_noise)
@@ -240,15 +274,34 @@ def run_batch(
     )
 
 
-def relief_step(relief: Relief, spec: MissionSpec, planner: Planner, nodes: np.ndarray, beliefs: np.ndarray,
-                leaves: np.ndarray, tracker: BatchTracker, random: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def relief_step(
+    relief: Relief,
+    spec: MissionSpec,
+    planner: Planner,
+    nodes: np.ndarray,
+    beliefs: np.ndarray,
+    leaves: np.ndarray,
+    tracker: BatchTracker,
+    random: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """One planning step with batteries: plan the slots in the plan, let ready spares join, send home whoever
     cannot afford the step (the others of its run replanned without it, until nobody else must go), and let
     the step pass.  Returns the next nodes and the step's length (R,)."""
     relief.observe()
     belief_leaves = (leaves[0], leaves[1])
-    planned = plan_masked(planner, spec.tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, random,
-                          spec.dt, belief_leaves, relief.active)
+    planned = plan_masked(
+        planner,
+        spec.tree,
+        spec.alpha,
+        nodes,
+        beliefs,
+        tracker.mean,
+        tracker.seen,
+        random,
+        spec.dt,
+        belief_leaves,
+        relief.active,
+    )
     joined = relief.join(planned, beliefs, spec.alpha)
     while True:
         step_s = relief.step_seconds(spec.transit, spec.dt, nodes, planned)
@@ -257,8 +310,20 @@ def relief_step(relief: Relief, spec: MissionSpec, planner: Planner, nodes: np.n
             break
         relief.depart(leave, nodes)
         rows = np.flatnonzero(leave.any(axis=1))
-        again = plan_masked(planner, spec.tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, random,
-                            spec.dt, belief_leaves, relief.active & ~joined, rows)
+        again = plan_masked(
+            planner,
+            spec.tree,
+            spec.alpha,
+            nodes,
+            beliefs,
+            tracker.mean,
+            tracker.seen,
+            random,
+            spec.dt,
+            belief_leaves,
+            relief.active & ~joined,
+            rows,
+        )
         redo = np.zeros(nodes.shape, dtype=bool)
         redo[rows] = True
         redo &= ~joined

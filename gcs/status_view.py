@@ -33,20 +33,40 @@ def render(mission: Mission, link: MavLink) -> Group:
         style="bold",
     )
     table = Table(expand=False)
-    for col in ("sysid", "adapter", "mode", "armed", "x", "y", "z", "node", "battery", "home in", "link", "quality",
-                "routes", "fence", "failsafe"):
+    for col in (
+        "sysid",
+        "adapter",
+        "mode",
+        "armed",
+        "x",
+        "y",
+        "z",
+        "node",
+        "battery",
+        "home in",
+        "link",
+        "quality",
+        "routes",
+        "fence",
+        "failsafe",
+    ):
         table.add_column(col, justify="right")
     for veh in mission.vehicles:
         s = veh.state
         p = mission.position(s.sysid)
         mode = veh.mode_name() if hasattr(veh, "mode_name") else ("offboard" if veh.in_offboard() else "-")
         table.add_row(
-            str(s.sysid), veh.name, mode, "yes" if s.armed else "no",
+            str(s.sysid),
+            veh.name,
+            mode,
+            "yes" if s.armed else "no",
             *(f"{c:.1f}" for c in (p if p is not None else (float("nan"),) * 3)),
             str(mission.nodes.get(s.sysid, "-")),
             *battery_text(mission.relief.vehicle_report(s.sysid), s.battery_remaining),
-            s.link.value, f"{s.link_quality:.0%}",
-            routes_text(link.routes_of(s.sysid)), *onboard_text(mission.onboard.get(s.sysid)),
+            s.link.value,
+            f"{s.link_quality:.0%}",
+            routes_text(link.routes_of(s.sysid)),
+            *onboard_text(mission.onboard.get(s.sysid)),
         )
     return Group(head, table)
 
@@ -68,8 +88,13 @@ def battery_text(relief: dict, reported: float | None) -> tuple[str, str]:
 
 def routes_text(routes: list[dict]) -> str:
     """``udp 12% * serial 0%``: each link's recent loss, ``*`` on the one in use, ``!`` on a silent one."""
-    return "  ".join(f"{r['link'].split()[0]}{'' if r['live'] else '!'} {r['loss']:.0%}{' *' if r['best'] else ''}"
-                     for r in routes) or "-"
+    return (
+        "  ".join(
+            f"{r['link'].split()[0]}{'' if r['live'] else '!'} {r['loss']:.0%}{' *' if r['best'] else ''}"
+            for r in routes
+        )
+        or "-"
+    )
 
 
 def onboard_text(report: OnboardReport | None) -> tuple[str, str]:
@@ -77,8 +102,9 @@ def onboard_text(report: OnboardReport | None) -> tuple[str, str]:
     return ("-", "-") if report is None else report.states()
 
 
-async def run_status_view(mission: Mission, link: MavLink, console: Console | None = None,
-                          hz: float = 4.0) -> None:
+async def run_status_view(
+    mission: Mission, link: MavLink, console: Console | None = None, hz: float = 4.0
+) -> None:
     console = console or Console(stderr=True)
     with Live(render(mission, link), console=console, refresh_per_second=hz, transient=False) as live:
         try:

@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from sim_vehicles import battery_failsafe as bfs
-from sim_vehicles import px4
 from sim_vehicles.battery import Battery, Pack, phase_of
 from sim_vehicles.battery_gauge import Gauge
 from sim_vehicles.flavours import AC_LAND_DISARM_S, AC_PREARM_REPORT_S, PX4, EmulatedFlavour, default_value
@@ -311,7 +310,7 @@ class Autopilot:
             return DENIED
         self.takeoff_z = z
         self.hold_at = np.array([self.state.pos[0], self.state.pos[1], z])
-        self._enter(Mode.TAKEOFF, "Takeoff to %.1f m" % z)
+        self._enter(Mode.TAKEOFF, f"Takeoff to {z:.1f} m")
         return ACCEPTED
 
     def land(self) -> int:
@@ -332,7 +331,9 @@ class Autopilot:
             self.say(INFO, "Data link regained")
 
     def setpoint_streaming(self, now: float) -> bool:
-        return self.setpoint is not None and now - self.setpoint.received <= self.flavour.offboard_timeout(self.params)
+        return self.setpoint is not None and now - self.setpoint.received <= self.flavour.offboard_timeout(
+            self.params
+        )
 
     def offer_setpoint(self, sp: Setpoint, target: np.ndarray | None) -> bool:
         """A SET_POSITION_TARGET_* arrived; ``target`` is its position goal (ENU) if it has one.
@@ -393,8 +394,14 @@ class Autopilot:
         if battery.empty and self.armed and self.in_air and not battery.pack.flat:
             self._fall("Battery empty: motors stopped, falling")
         crew = self.battery_swap_s
-        if (crew > 0.0 and not self.armed and not self.in_air and not self.wrecked and self.disarmed_at is not None
-                and now - self.disarmed_at >= crew - 1e-9):
+        if (
+            crew > 0.0
+            and not self.armed
+            and not self.in_air
+            and not self.wrecked
+            and self.disarmed_at is not None
+            and now - self.disarmed_at >= crew - 1e-9
+        ):
             self.disarmed_at = None
             if battery.consumed_mah > 0.0:
                 battery.swap()
@@ -519,8 +526,9 @@ class Autopilot:
             elif action == 3:
                 self._enter(Mode.LAND, "Failsafe: data link lost, landing")
         if self.armed:
-            verdict = bfs.check(self.battery_rules, p, self.battery, self.bms, now, self.in_air,
-                                self.mode is Mode.LAND)
+            verdict = bfs.check(
+                self.battery_rules, p, self.battery, self.bms, now, self.in_air, self.mode is Mode.LAND
+            )
             if verdict is not None:
                 self._battery_failsafe(verdict)
 

@@ -86,8 +86,13 @@ class Pack:
         hover = self.hover_amps
         if self.flat:
             return 0.0 if phase == IDLE else hover
-        factors = {GROUND: GROUND_FACTOR, HOVER: 1.0, CLIMB: self.climb_factor, CRUISE: self.cruise_factor,
-                   DESCEND: DESCEND_FACTOR}
+        factors = {
+            GROUND: GROUND_FACTOR,
+            HOVER: 1.0,
+            CLIMB: self.climb_factor,
+            CRUISE: self.cruise_factor,
+            DESCEND: DESCEND_FACTOR,
+        }
         return self.idle_amps if phase == IDLE else hover * factors[phase]
 
 
@@ -153,12 +158,22 @@ def pack_of(emu: Any) -> Pack:
     Without ``battery_minutes`` it is the flat pack of ``battery_flight_time``; with it, the realistic one.
     """
     if emu.battery_minutes is None:
-        return Pack(capacity_mah=emu.battery_capacity_mah, cells=emu.battery_cells,
-                    hover_s=emu.battery_flight_time, hover_sag=emu.battery_hover_sag, flat=True)
-    return Pack(capacity_mah=emu.battery_capacity_mah, cells=emu.battery_cells,
-                hover_s=emu.battery_minutes * 60.0,
-                climb_factor=emu.battery_climb_factor, cruise_factor=emu.battery_cruise_factor,
-                idle_amps=emu.battery_idle_amps, hover_sag=emu.battery_hover_sag)
+        return Pack(
+            capacity_mah=emu.battery_capacity_mah,
+            cells=emu.battery_cells,
+            hover_s=emu.battery_flight_time,
+            hover_sag=emu.battery_hover_sag,
+            flat=True,
+        )
+    return Pack(
+        capacity_mah=emu.battery_capacity_mah,
+        cells=emu.battery_cells,
+        hover_s=emu.battery_minutes * 60.0,
+        climb_factor=emu.battery_climb_factor,
+        cruise_factor=emu.battery_cruise_factor,
+        idle_amps=emu.battery_idle_amps,
+        hover_sag=emu.battery_hover_sag,
+    )
 
 
 def battery_of(emu: Any, charge: float | None = None) -> Battery:

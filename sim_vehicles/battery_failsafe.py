@@ -60,8 +60,15 @@ class Verdict:
     why: str = ""
 
 
-def check(rules: str, p: dict[str, float], battery: Battery, watch: BatteryWatch, now: float, in_air: bool,
-          mode_is_land: bool = False) -> Verdict | None:
+def check(
+    rules: str,
+    p: dict[str, float],
+    battery: Battery,
+    watch: BatteryWatch,
+    now: float,
+    in_air: bool,
+    mode_is_land: bool = False,
+) -> Verdict | None:
     """This tick's verdict of an armed vehicle under ``rules`` (flat, px4, ardupilot), or None."""
     if rules == "ardupilot":
         return _ardupilot(p, battery, watch, now, in_air)
@@ -70,8 +77,9 @@ def check(rules: str, p: dict[str, float], battery: Battery, watch: BatteryWatch
     return _flat(p, battery, watch, in_air, mode_is_land)
 
 
-def _flat(p: dict[str, float], battery: Battery, watch: BatteryWatch, in_air: bool,
-          landing: bool) -> Verdict | None:
+def _flat(
+    p: dict[str, float], battery: Battery, watch: BatteryWatch, in_air: bool, landing: bool
+) -> Verdict | None:
     if not in_air:
         return None
     soc = battery.remaining
@@ -124,8 +132,9 @@ def _px4(p: dict[str, float], battery: Battery, watch: BatteryWatch, in_air: boo
     return Verdict(texts, action, why) if texts or action else None
 
 
-def ardupilot_conditions(p: dict[str, float], battery: Battery,
-                         voltage: float) -> tuple[bool, bool, bool, bool]:
+def ardupilot_conditions(
+    p: dict[str, float], battery: Battery, voltage: float
+) -> tuple[bool, bool, bool, bool]:
     """(low voltage, low capacity, critical voltage, critical capacity) now, as ``check_failsafe_types``."""
     mah = battery.remaining_mah
     low_v = p["BATT_LOW_VOLT"] > 0.0 and voltage < p["BATT_LOW_VOLT"]
@@ -142,8 +151,9 @@ def _since(start: float | None, holds: bool, now: float) -> float | None:
     return now if start is None else start
 
 
-def _ardupilot(p: dict[str, float], battery: Battery, watch: BatteryWatch, now: float,
-               in_air: bool) -> Verdict | None:
+def _ardupilot(
+    p: dict[str, float], battery: Battery, watch: BatteryWatch, now: float, in_air: bool
+) -> Verdict | None:
     low_v, low_c, crit_v, crit_c = ardupilot_conditions(p, battery, battery.voltage)
     timer = max(0.0, p["BATT_LOW_TIMER"])
     watch.low_since = _since(watch.low_since, low_v, now)

@@ -61,8 +61,13 @@ class Gauge:
             if self.frozen is None:
                 self.frozen = battery.remaining
         self.airborne = in_air
-        if (self.fault == "jump" and in_air and not self.jumped and self.takeoff_remaining is not None
-                and battery.remaining <= self.takeoff_remaining - JUMP_AFTER):
+        if (
+            self.fault == "jump"
+            and in_air
+            and not self.jumped
+            and self.takeoff_remaining is not None
+            and battery.remaining <= self.takeoff_remaining - JUMP_AFTER
+        ):
             self.jumped = True
 
     def reading(self, battery: Battery) -> Reading | None:

@@ -33,7 +33,6 @@ from vehicles.hostport import Address, parse_host_port
 from vehicles.netem.impairment import Outage, parse_outage
 
 
-
 def parse_address(text: str) -> Address:
     """``--out HOST:PORT`` -> (host, port), with a one-line reason when it is not one."""
     try:
@@ -47,8 +46,9 @@ def parse_serial_outage(text: str) -> Outage:
     try:
         return parse_outage(text)
     except ValueError:
-        raise ConfigError(f"--serial-outage = {text!r}: expected START:DURATION in seconds, START >= 0 and "
-                          "DURATION > 0") from None
+        raise ConfigError(
+            f"--serial-outage = {text!r}: expected START:DURATION in seconds, START >= 0 and DURATION > 0"
+        ) from None
 
 
 def parse_battery_fault(text: str) -> tuple[int, str]:
@@ -71,7 +71,9 @@ def parse_battery_charge(text: str) -> tuple[int, float]:
     except ValueError:
         number, charge = -1, -1.0
     if not sep or number < 1 or not 0.0 < charge <= 1.0:
-        raise ConfigError(f"--battery-charge = {text!r}: expected SYSID:FRACTION with FRACTION in (0, 1], e.g. 2:0.6")
+        raise ConfigError(
+            f"--battery-charge = {text!r}: expected SYSID:FRACTION with FRACTION in (0, 1], e.g. 2:0.6"
+        )
     return number, charge
 
 
@@ -96,58 +98,130 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
     )
-    p.add_argument("--autopilot", choices=["px4", "ardupilot", "generic"], default="px4",
-                   help="which autopilot the vehicles behave like: PX4 (default), ArduCopter, or a generic "
-                   "MAVSDK-server-like stack (sim_vehicles.flavours)")
+    p.add_argument(
+        "--autopilot",
+        choices=["px4", "ardupilot", "generic"],
+        default="px4",
+        help="which autopilot the vehicles behave like: PX4 (default), ArduCopter, or a generic "
+        "MAVSDK-server-like stack (sim_vehicles.flavours)",
+    )
     p.add_argument("--stats", type=Path, help="write each vehicle's link counters as JSON on exit")
-    p.add_argument("--signing-key", type=Path, metavar="FILE",
-                   help="MAVLink 2 signing key (gcs keygen FILE): sign everything, refuse unsigned frames")
-    p.add_argument("--trust-setup-signing", action="store_true",
-                   help="accept SETUP_SIGNING (key provisioning) over these UDP links; off by default, as PX4 "
-                        "accepts it over USB only")
-    p.add_argument("--serial", action="store_true",
-                   help="every vehicle also gets a telemetry radio on a pseudo-terminal (path printed); "
-                        "open it with gcs serve --serial PATH:BAUD")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing key (gcs keygen FILE): sign everything, refuse unsigned frames",
+    )
+    p.add_argument(
+        "--trust-setup-signing",
+        action="store_true",
+        help="accept SETUP_SIGNING (key provisioning) over these UDP links; off by default, as PX4 "
+        "accepts it over USB only",
+    )
+    p.add_argument(
+        "--serial",
+        action="store_true",
+        help="every vehicle also gets a telemetry radio on a pseudo-terminal (path printed); "
+        "open it with gcs serve --serial PATH:BAUD",
+    )
     p.add_argument("--serial-baud", type=int, default=57600, help="the radios' air rate, 8N1 (default 57600)")
-    p.add_argument("--serial-outage", action="append", metavar="START:DURATION", default=[],
-                   help="a radio fade: nothing crosses from START for DURATION wall seconds (repeatable)")
+    p.add_argument(
+        "--serial-outage",
+        action="append",
+        metavar="START:DURATION",
+        default=[],
+        help="a radio fade: nothing crosses from START for DURATION wall seconds (repeatable)",
+    )
     p.add_argument("--serial-only", action="store_true", help="the radio is the only link (no UDP output)")
-    p.add_argument("--serial-fade-on-signal", type=float, default=5.0, metavar="SECONDS",
-                   help="kill -USR1 makes every radio fade for this long, from then (default 5)")
-    p.add_argument("--battery-minutes", type=float, metavar="M",
-                   help="the realistic battery: M simulated minutes of hover from full (emulator.battery_minutes); "
-                   "default: the flat battery of emulator.battery_flight_time")
-    p.add_argument("--battery-swap-seconds", type=float, metavar="S",
-                   help="a ground crew fits a full pack to a vehicle landed and disarmed for S simulated seconds "
-                   "(emulator.battery_swap_seconds; default 0 = never)")
-    p.add_argument("--battery-fault", action="append", metavar="SYSID:KIND", default=[],
-                   help="what vehicle SYSID reports of its battery: none, minus-one, jump, contradict or stuck "
-                   "(sim_vehicles.battery_gauge; repeatable)")
-    p.add_argument("--battery-charge", action="append", metavar="SYSID:FRACTION", default=[],
-                   help="vehicle SYSID boots with this charge instead of emulator.battery_initial (repeatable)")
+    p.add_argument(
+        "--serial-fade-on-signal",
+        type=float,
+        default=5.0,
+        metavar="SECONDS",
+        help="kill -USR1 makes every radio fade for this long, from then (default 5)",
+    )
+    p.add_argument(
+        "--battery-minutes",
+        type=float,
+        metavar="M",
+        help="the realistic battery: M simulated minutes of hover from full (emulator.battery_minutes); "
+        "default: the flat battery of emulator.battery_flight_time",
+    )
+    p.add_argument(
+        "--battery-swap-seconds",
+        type=float,
+        metavar="S",
+        help="a ground crew fits a full pack to a vehicle landed and disarmed for S simulated seconds "
+        "(emulator.battery_swap_seconds; default 0 = never)",
+    )
+    p.add_argument(
+        "--battery-fault",
+        action="append",
+        metavar="SYSID:KIND",
+        default=[],
+        help="what vehicle SYSID reports of its battery: none, minus-one, jump, contradict or stuck "
+        "(sim_vehicles.battery_gauge; repeatable)",
+    )
+    p.add_argument(
+        "--battery-charge",
+        action="append",
+        metavar="SYSID:FRACTION",
+        default=[],
+        help="vehicle SYSID boots with this charge instead of emulator.battery_initial (repeatable)",
+    )
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.set_defaults(handler=cmd_spawn)
-    cam = sub.add_parser("camera", help="the emulator's world and one downward camera per vehicle, beside real "
-                         "autopilots: their telemetry in, their detections (TARGET_RELATIVE) out to the GCS")
-    cam.add_argument("--tcp", action="append", metavar="HOST:PORT", default=[],
-                     help="an autopilot's spare MAVLink port to hear it on, e.g. SITL SERIAL1 (5762 + 10 N); repeatable")
-    cam.add_argument("--udp", action="append", metavar="[HOST:]PORT", default=[],
-                     help="listen here for the vehicles' telemetry a forwarder mirrors (gcs serve --forward); repeatable")
-    cam.add_argument("--out", metavar="HOST:PORT", default="127.0.0.1:14550",
-                     help="where the detections go: the GCS's UDP port (default 127.0.0.1:14550)")
-    cam.add_argument("--sysids", metavar="S[,S...]", help="the vehicles served (default 1..mission.mavs); others "
-                     "are dropped and counted")
+    cam = sub.add_parser(
+        "camera",
+        help="the emulator's world and one downward camera per vehicle, beside real "
+        "autopilots: their telemetry in, their detections (TARGET_RELATIVE) out to the GCS",
+    )
+    cam.add_argument(
+        "--tcp",
+        action="append",
+        metavar="HOST:PORT",
+        default=[],
+        help="an autopilot's spare MAVLink port to hear it on, e.g. SITL SERIAL1 (5762 + 10 N); repeatable",
+    )
+    cam.add_argument(
+        "--udp",
+        action="append",
+        metavar="[HOST:]PORT",
+        default=[],
+        help="listen here for the vehicles' telemetry a forwarder mirrors (gcs serve --forward); repeatable",
+    )
+    cam.add_argument(
+        "--out",
+        metavar="HOST:PORT",
+        default="127.0.0.1:14550",
+        help="where the detections go: the GCS's UDP port (default 127.0.0.1:14550)",
+    )
+    cam.add_argument(
+        "--sysids",
+        metavar="S[,S...]",
+        help="the vehicles served (default 1..mission.mavs); others are dropped and counted",
+    )
     cam.add_argument("--targets", type=int, help="B, number of moving targets (targets.count)")
     cam.add_argument("--seed", type=int, help="seed of the targets and the sensors (simulation.seed)")
-    cam.add_argument("--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)")
-    cam.add_argument("--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)")
-    cam.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key: sign the detections, "
-                     "refuse unsigned telemetry")
+    cam.add_argument(
+        "--config", help="TOML config file (default: the embedded demo field, = config/demo.toml)"
+    )
+    cam.add_argument(
+        "--truth-log", type=Path, help="write true targets and footprints per world tick (JSON lines)"
+    )
+    cam.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing key: sign the detections, refuse unsigned telemetry",
+    )
     cam.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     cam.set_defaults(handler=cmd_camera)
     from vehicles.netem.cli import add_proxy_arguments, cmd_proxy
 
-    proxy = sub.add_parser("proxy", help="a UDP proxy that impairs the link: loss, bursts, reordering, delay, outages")
+    proxy = sub.add_parser(
+        "proxy", help="a UDP proxy that impairs the link: loss, bursts, reordering, delay, outages"
+    )
     add_proxy_arguments(proxy)
     proxy.set_defaults(handler=cmd_proxy)
     return parser
@@ -159,10 +233,18 @@ def cmd_spawn(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
     cfg = load_emulator_config(
         args.config,
-        {"targets.count": args.targets, "simulation.seed": args.seed,
-         "emulator.battery_minutes": args.battery_minutes, "emulator.battery_swap_seconds": args.battery_swap_seconds},
-        {"targets.count": "--targets", "simulation.seed": "--seed",
-         "emulator.battery_minutes": "--battery-minutes", "emulator.battery_swap_seconds": "--battery-swap-seconds"},
+        {
+            "targets.count": args.targets,
+            "simulation.seed": args.seed,
+            "emulator.battery_minutes": args.battery_minutes,
+            "emulator.battery_swap_seconds": args.battery_swap_seconds,
+        },
+        {
+            "targets.count": "--targets",
+            "simulation.seed": "--seed",
+            "emulator.battery_minutes": "--battery-minutes",
+            "emulator.battery_swap_seconds": "--battery-swap-seconds",
+        },
     )
     outs = tuple(parse_address(a) for a in (args.out or ["127.0.0.1:14550"]))
     spec = FleetSpec(
@@ -216,8 +298,10 @@ def cmd_camera(args: argparse.Namespace) -> int:
         {"targets.count": "--targets", "simulation.seed": "--seed"},
     )
     if not args.tcp and not args.udp:
-        raise ConfigError("sim_vehicles camera: no telemetry to see the vehicles by: give --tcp (an autopilot's "
-                          "spare port) and/or --udp (where a forwarder mirrors them)")
+        raise ConfigError(
+            "sim_vehicles camera: no telemetry to see the vehicles by: give --tcp (an autopilot's "
+            "spare port) and/or --udp (where a forwarder mirrors them)"
+        )
     try:
         tcp = [parse_host_port("--tcp", t) for t in args.tcp]
         udp = [parse_host_port("--udp", u, allow_zero=True, default_host="127.0.0.1") for u in args.udp]
@@ -233,8 +317,16 @@ def cmd_camera(args: argparse.Namespace) -> int:
             load_key(args.signing_key)
         except SigningError as exc:
             raise ConfigError(str(exc)) from None
-    camera = CompanionCamera(cfg, cfg.simulation.seed, parse_sysids(args.sysids, cfg.mission.mavs), out, tcp, udp,
-                             args.truth_log, args.signing_key)
+    camera = CompanionCamera(
+        cfg,
+        cfg.simulation.seed,
+        parse_sysids(args.sysids, cfg.mission.mavs),
+        out,
+        tcp,
+        udp,
+        args.truth_log,
+        args.signing_key,
+    )
     asyncio.run(_run_camera(camera))
     return 0
 

@@ -36,12 +36,12 @@ from sim_vehicles.camera import CameraModel, Detection, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
+from vehicles.clock import VehicleClock
 from vehicles.commands import Requester
 from vehicles.geodesy import Origin
 from vehicles.hostport import Address
 from vehicles.link import MavLink
 from vehicles.signing import Signing
-from vehicles.clock import VehicleClock
 from vehicles.telemetry_rates import TelemetryRequests
 
 log = logging.getLogger("sim_vehicles.camera")
@@ -87,9 +87,17 @@ class CameraCounters:
 class CompanionCamera:
     """The world, one camera per served vehicle, and the links in and out (see the module docstring)."""
 
-    def __init__(self, cfg: EmulatorFileConfig, seed: int, sysids: list[int], out: Address,
-                 tcp: list[Address] = (), udp: list[Address] = (), truth_log: Path | None = None,
-                 signing_key: Path | None = None) -> None:
+    def __init__(
+        self,
+        cfg: EmulatorFileConfig,
+        seed: int,
+        sysids: list[int],
+        out: Address,
+        tcp: list[Address] = (),
+        udp: list[Address] = (),
+        truth_log: Path | None = None,
+        signing_key: Path | None = None,
+    ) -> None:
         from vehicles.core.randomness import run_streams
 
         self.cfg, self.seed, self.sysids, self.out = cfg, seed, list(sysids), out
@@ -97,8 +105,9 @@ class CompanionCamera:
         self.dialect = dialect_pkg.load()
         self.origin = Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)
         self.dt = 1.0 / cfg.emulator.world_hz
-        self.camera = CameraModel(cfg.camera.fov_deg, cfg.sensor.noise, cfg.sensor.miss_probability,
-                                  cfg.sensor.false_positive_rate)
+        self.camera = CameraModel(
+            cfg.camera.fov_deg, cfg.sensor.noise, cfg.sensor.miss_probability, cfg.sensor.false_positive_rate
+        )
         streams = run_streams(seed, 0)
         self.world = TargetWorld(cfg.target_model(), streams.world)
         rngs = streams.sensor.spawn(len(self.sysids))
@@ -107,16 +116,24 @@ class CompanionCamera:
         self.counters = CameraCounters()
         self.world_t = 0.0
         self.ticks = 0
-        self.history: deque[tuple[float, np.ndarray]] = deque(maxlen=max(2, int(HISTORY_S * cfg.emulator.world_hz)))
+        self.history: deque[tuple[float, np.ndarray]] = deque(
+            maxlen=max(2, int(HISTORY_S * cfg.emulator.world_hz))
+        )
         self.history.append((0.0, self.world.states.copy()))
         self.signing_key = signing_key
         self._signing = self._signings()
-        self.encoders = {s: self.dialect.MAVLink(None, srcSystem=s, srcComponent=MAV_COMP_ID_CAMERA)
-                         for s in self.sysids}
+        self.encoders = {
+            s: self.dialect.MAVLink(None, srcSystem=s, srcComponent=MAV_COMP_ID_CAMERA) for s in self.sysids
+        }
         for s, enc in self.encoders.items():
             self._signing[s].attach(enc)
-        self.link = MavLink(self.dialect, LISTEN_SYSID, MAV_COMP_ID_CAMERA, link_timeout_s=3.0,
-                            signing=self._signing.get("listen", Signing(None)))
+        self.link = MavLink(
+            self.dialect,
+            LISTEN_SYSID,
+            MAV_COMP_ID_CAMERA,
+            link_timeout_s=3.0,
+            signing=self._signing.get("listen", Signing(None)),
+        )
         self.link.add_handler(self._on_message)
         self.truth: TruthLog | None = None
         self._out: asyncio.DatagramTransport | None = None
@@ -129,8 +146,9 @@ class CompanionCamera:
         from vehicles.signing import load_key, state_path_for
 
         key = load_key(self.signing_key)
-        out: dict[Any, Signing] = {s: Signing(key, state_path=state_path_for(self.signing_key, 1000 + s))
-                                   for s in self.sysids}
+        out: dict[Any, Signing] = {
+            s: Signing(key, state_path=state_path_for(self.signing_key, 1000 + s)) for s in self.sysids
+        }
         out["listen"] = Signing(key, state_path=state_path_for(self.signing_key, LISTEN_SYSID))
         return out
 
@@ -146,7 +164,9 @@ class CompanionCamera:
                 self.counters.dropped_unknown_sysid += 1
             return
         if kind == "HEARTBEAT":
-            if msg.autopilot == MAV_AUTOPILOT_INVALID or (v.autopilot_compid not in (None, msg.get_srcComponent())):
+            if msg.autopilot == MAV_AUTOPILOT_INVALID or (
+                v.autopilot_compid not in (None, msg.get_srcComponent())
+            ):
                 return
             v.autopilot_compid = msg.get_srcComponent()
             v.armed = bool(msg.base_mode & 128)
@@ -216,8 +236,12 @@ class CompanionCamera:
     def heartbeat(self) -> None:
         d = self.dialect
         for s in self.sysids:
-            self._send(s, d.MAVLink_heartbeat_message(MAV_TYPE_CAMERA, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE,
-                                                      3))
+            self._send(
+                s,
+                d.MAVLink_heartbeat_message(
+                    MAV_TYPE_CAMERA, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3
+                ),
+            )
             self.counters.heartbeats_sent += 1
 
     def frame(self) -> list[list[int]]:
@@ -267,9 +291,13 @@ class CompanionCamera:
         for i, s in enumerate(self.sysids):
             v = self.seen[s]
             x, y, z = v.enu if v.enu is not None else (0.0, 0.0, 0.0)
-            row: dict[str, Any] = {"sysid": s, "pos": [round(x, 3), round(y, 3), round(z, 3)],
-                                   "footprint": [round(c, 3) for c in footprint(fov, x, y, z)],
-                                   "armed": v.armed, "mode": v.mode}
+            row: dict[str, Any] = {
+                "sysid": s,
+                "pos": [round(x, 3), round(y, 3), round(z, 3)],
+                "footprint": [round(c, 3) for c in footprint(fov, x, y, z)],
+                "armed": v.armed,
+                "mode": v.mode,
+            }
             if seen is not None:
                 row["detected"] = seen[i]
             out.append(row)
@@ -277,11 +305,19 @@ class CompanionCamera:
 
     def header(self) -> dict[str, Any]:
         cfg = self.cfg
-        return {"origin": cfg.origin.model_dump(), "region": cfg.region.model_dump(), "fov_deg": cfg.camera.fov_deg,
-                "world_hz": cfg.emulator.world_hz, "detection_hz": cfg.emulator.detection_hz, "speedup": None,
-                "seed": self.seed, "targets": int(self.world.states.shape[0]), "sysids": self.sysids,
-                "source": "sim_vehicles camera (the vehicles' own clock)",
-                "frame": "local ENU (x east, y north, z up) from the origin; target state (x, vx, y, vy)"}
+        return {
+            "origin": cfg.origin.model_dump(),
+            "region": cfg.region.model_dump(),
+            "fov_deg": cfg.camera.fov_deg,
+            "world_hz": cfg.emulator.world_hz,
+            "detection_hz": cfg.emulator.detection_hz,
+            "speedup": None,
+            "seed": self.seed,
+            "targets": int(self.world.states.shape[0]),
+            "sysids": self.sysids,
+            "source": "sim_vehicles camera (the vehicles' own clock)",
+            "frame": "local ENU (x east, y north, z up) from the origin; target state (x, vx, y, vy)",
+        }
 
     # ------------------------------------------------------------------ run
     async def run(self, stop: asyncio.Event, announce: Any = print) -> None:
@@ -292,13 +328,16 @@ class CompanionCamera:
             links.append(f"udp {a[0]}:{a[1]}")
         for host, port in self.tcp:
             links.append(self.link.open_tcp(host, port))
-        self._out, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol, local_addr=("127.0.0.1", 0),
-                                                           remote_addr=self.out)
+        self._out, _ = await loop.create_datagram_endpoint(
+            asyncio.DatagramProtocol, local_addr=("127.0.0.1", 0), remote_addr=self.out
+        )
         if self.truth_path is not None:
-            self.truth = TruthLog(open(self.truth_path, "w", encoding="utf-8"))
+            self.truth = TruthLog(open(self.truth_path, "w", encoding="utf-8"))  # noqa: ASYNC230, SIM115 - the truth log is open for the whole run, closed at its end
             self.truth.header(self.header())
-        announce(f"sim_vehicles camera: ready: sysids {self.sysids}, {self.world.states.shape[0]} target(s), "
-                 f"telemetry from {', '.join(links)}, detections to {self.out[0]}:{self.out[1]}")
+        announce(
+            f"sim_vehicles camera: ready: sysids {self.sysids}, {self.world.states.shape[0]} target(s), "
+            f"telemetry from {', '.join(links)}, detections to {self.out[0]}:{self.out[1]}"
+        )
         try:
             async with asyncio.TaskGroup() as tg:
                 jobs = [tg.create_task(self._world_loop()), tg.create_task(self._heartbeats())]
@@ -340,11 +379,19 @@ class CompanionCamera:
 
     def report(self) -> dict[str, Any]:
         c = self.counters
-        return {"ticks": self.ticks, "world_time": round(self.world_t, 3), "rate": round(self.rate(), 3),
-                "positions": c.positions, "frames": c.frames, "stale_frames": c.stale_frames,
-                "detections_sent": c.detections_sent, "per_sysid": {str(k): n for k, n in c.per_sysid.items()},
-                "dropped_unknown_sysid": c.dropped_unknown_sysid, "dropped_bad_position": c.dropped_bad_position,
-                "link": {k: v for k, v in vars(self.link.stats).items() if k != "per_sysid_rx"}}
+        return {
+            "ticks": self.ticks,
+            "world_time": round(self.world_t, 3),
+            "rate": round(self.rate(), 3),
+            "positions": c.positions,
+            "frames": c.frames,
+            "stale_frames": c.stale_frames,
+            "detections_sent": c.detections_sent,
+            "per_sysid": {str(k): n for k, n in c.per_sysid.items()},
+            "dropped_unknown_sysid": c.dropped_unknown_sysid,
+            "dropped_bad_position": c.dropped_bad_position,
+            "link": {k: v for k, v in vars(self.link.stats).items() if k != "per_sysid_rx"},
+        }
 
     def close(self) -> None:
         if self.truth is not None:
@@ -367,8 +414,11 @@ class _Asked:
 def mode_name(autopilot: int, custom_mode: int) -> str:
     """The truth log's mode word: OFFBOARD when the autopilot follows the GCS (ArduPilot GUIDED, PX4 offboard)."""
     if autopilot == 3:
-        return "OFFBOARD" if custom_mode == 4 else {9: "LAND", 6: "RTL", 5: "HOLD", 17: "HOLD"}.get(custom_mode,
-                                                                                                      "OTHER")
+        return (
+            "OFFBOARD"
+            if custom_mode == 4
+            else {9: "LAND", 6: "RTL", 5: "HOLD", 17: "HOLD"}.get(custom_mode, "OTHER")
+        )
     if (custom_mode >> 16) & 0xFF == 6:
         return "OFFBOARD"
     return "OTHER"
@@ -378,5 +428,15 @@ def offset_message(d: Any, det: Detection, v: Seen) -> Any:
     """TARGET_RELATIVE in LOCAL_OFFSET_NED: the target from the position the detection was made at."""
     e0, n0, _ = v.enu  # type: ignore[misc]
     return d.MAVLink_target_relative_message(
-        int(v.stamp_s * 1e6), det.target, TARGET_OBS_FRAME_LOCAL_OFFSET_NED, det.y - n0, det.x - e0, 0.0,
-        [det.std, det.std, 0.0], 0.0, [1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], LANDING_TARGET_TYPE_VISION_OTHER)
+        int(v.stamp_s * 1e6),
+        det.target,
+        TARGET_OBS_FRAME_LOCAL_OFFSET_NED,
+        det.y - n0,
+        det.x - e0,
+        0.0,
+        [det.std, det.std, 0.0],
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+        LANDING_TARGET_TYPE_VISION_OTHER,
+    )

@@ -61,11 +61,15 @@ class EmulatorConfig(ConfigSection):
     takeoff_altitude: float = Field(2.5, gt=0.0, le=10_000.0, description="MIS_TAKEOFF_ALT (m above home)")
     rtl_return_altitude: float = Field(60.0, ge=0.0, le=10_000.0, description="RTL_RETURN_ALT (m above home)")
     disarm_after_land: float = Field(
-        2.0, ge=0.0, le=600.0,
+        2.0,
+        ge=0.0,
+        le=600.0,
         description="COM_DISARM_LAND (s); ardupilot disarms at touchdown, or after DISARM_DELAY",
     )
     prearm_seconds: float = Field(
-        0.0, ge=0.0, le=3600.0,
+        0.0,
+        ge=0.0,
+        le=3600.0,
         description="ardupilot: s after boot until the EKF uses the GPS (no arming before; its origin and "
         "home at a third of it); 0 = ready at once",
     )
@@ -80,7 +84,8 @@ class EmulatorConfig(ConfigSection):
         None, gt=0.0, description="GF_MAX_VER_DIST (m above home); None = 1.25 x the quad-tree root altitude"
     )
     fence_action: Literal[1, 2, 3, 5] = Field(
-        2, description="GF_ACTION: 1 = warn and refuse, 2 = refuse and HOLD, 3 = refuse and RTL, 5 = refuse and LAND"
+        2,
+        description="GF_ACTION: 1 = warn and refuse, 2 = refuse and HOLD, 3 = refuse and RTL, 5 = refuse and LAND",
     )
 
     offboard_loss_timeout: float = Field(1.0, gt=0.0, le=600.0, description="COM_OF_LOSS_T (s)")
@@ -97,7 +102,9 @@ class EmulatorConfig(ConfigSection):
     # battery_minutes it is realistic, and PX4's own failsafe applies (COM_LOW_BAT_ACT); ArduCopter's own
     # applies with either (sim_vehicles.battery_failsafe).
     battery_minutes: float | None = Field(
-        None, gt=0.0, le=1000.0,
+        None,
+        gt=0.0,
+        le=1000.0,
         description="hover endurance from full, simulated minutes (spawn --battery-minutes): the realistic "
         "battery (draw by flight phase, LiPo voltage, PX4's own failsafe, a fall when empty); "
         "None = the flat battery of battery_flight_time",
@@ -107,7 +114,10 @@ class EmulatorConfig(ConfigSection):
     )
     battery_initial: float = Field(1.0, gt=0.0, le=1.0, description="state of charge at boot (0-1]")
     battery_capacity_mah: float = Field(
-        5000.0, gt=0.0, le=1_000_000.0, description="pack capacity, mAh: PX4 BAT1_CAPACITY, ardupilot BATT_CAPACITY"
+        5000.0,
+        gt=0.0,
+        le=1_000_000.0,
+        description="pack capacity, mAh: PX4 BAT1_CAPACITY, ardupilot BATT_CAPACITY",
     )
     battery_cells: int = Field(
         4, ge=1, le=14, description="LiPo cells in series (4.20 V full, 3.30 V empty each): PX4 BAT1_N_CELLS"
@@ -116,18 +126,23 @@ class EmulatorConfig(ConfigSection):
         1.35, ge=1.0, le=5.0, description="realistic battery: current while climbing, times the hover current"
     )
     battery_cruise_factor: float = Field(
-        1.1, ge=0.5, le=5.0,
+        1.1,
+        ge=0.5,
+        le=5.0,
         description="realistic battery: current while flying across (above 1 m/s), times the hover current",
     )
     battery_idle_amps: float = Field(
         0.5, ge=0.0, le=50.0, description="realistic battery: current disarmed (avionics), A"
     )
     battery_hover_sag: float = Field(
-        0.06, ge=0.0, le=1.0,
+        0.06,
+        ge=0.0,
+        le=1.0,
         description="voltage sag under load, V a cell at the hover current (in proportion to the current)",
     )
     battery_swap_seconds: float = Field(
-        0.0, ge=0.0,
+        0.0,
+        ge=0.0,
         description="a ground crew fits a full pack to a vehicle landed and disarmed this long, simulated s "
         "(spawn --battery-swap-seconds); 0 = never",
     )
@@ -135,25 +150,35 @@ class EmulatorConfig(ConfigSection):
         0.15, ge=0.0, lt=1.0, description="BAT_LOW_THR: below it, RTL (flat); PX4's low warning (realistic)"
     )
     battery_critical: float = Field(
-        0.07, ge=0.0, lt=1.0,
+        0.07,
+        ge=0.0,
+        lt=1.0,
         description="BAT_CRIT_THR: below it, LAND (flat); PX4's critical level (realistic, COM_LOW_BAT_ACT)",
     )
     battery_emergency: float | None = Field(
         None, ge=0.0, lt=1.0, description="BAT_EMERGEN_THR; None = 0.05, or BAT_CRIT_THR if lower"
     )
     battery_low_action: Literal[0, 2, 3] = Field(
-        0, description="COM_LOW_BAT_ACT (realistic battery): 0 warn, 2 land at critical, 3 RTL at critical and land "
+        0,
+        description="COM_LOW_BAT_ACT (realistic battery): 0 warn, 2 land at critical, 3 RTL at critical and land "
         "at emergency",
     )
     battery_low_volt: float | None = Field(
-        None, ge=0.0, le=100.0,
+        None,
+        ge=0.0,
+        le=100.0,
         description="ardupilot BATT_LOW_VOLT, V; None = 3.5 V a cell (ArduCopter's 10.5 V on 3S)",
     )
-    battery_critical_volt: float = Field(0.0, ge=0.0, le=100.0, description="ardupilot BATT_CRT_VOLT, V; 0 off")
+    battery_critical_volt: float = Field(
+        0.0, ge=0.0, le=100.0, description="ardupilot BATT_CRT_VOLT, V; 0 off"
+    )
     battery_low_mah: float = Field(0.0, ge=0.0, description="ardupilot BATT_LOW_MAH: remaining mAh; 0 off")
-    battery_critical_mah: float = Field(0.0, ge=0.0, description="ardupilot BATT_CRT_MAH: remaining mAh; 0 off")
+    battery_critical_mah: float = Field(
+        0.0, ge=0.0, description="ardupilot BATT_CRT_MAH: remaining mAh; 0 off"
+    )
     battery_fs_low_action: Literal[0, 1, 2, 3, 4, 5] = Field(
-        0, description="ardupilot BATT_FS_LOW_ACT: 0 none, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or "
+        0,
+        description="ardupilot BATT_FS_LOW_ACT: 0 none, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or "
         "land, 5 terminate",
     )
     battery_fs_critical_action: Literal[0, 1, 2, 3, 4, 5] = Field(

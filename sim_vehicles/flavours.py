@@ -41,10 +41,20 @@ MAV_AUTOPILOT_GENERIC, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4 = 0, 3, 12
 
 # ArduCopter flight modes (ArduCopter/mode.h)
 AC_STABILIZE, AC_AUTO, AC_GUIDED, AC_LOITER, AC_RTL, AC_LAND, AC_BRAKE = 0, 3, 4, 5, 6, 9, 17
-AC_MODES = {Mode.HOLD: AC_LOITER, Mode.TAKEOFF: AC_GUIDED, Mode.LAND: AC_LAND, Mode.RTL: AC_RTL,
-            Mode.OFFBOARD: AC_GUIDED}
-AC_DECODE = {AC_GUIDED: Mode.OFFBOARD, AC_LOITER: Mode.HOLD, AC_BRAKE: Mode.HOLD, AC_RTL: Mode.RTL,
-             AC_LAND: Mode.LAND}
+AC_MODES = {
+    Mode.HOLD: AC_LOITER,
+    Mode.TAKEOFF: AC_GUIDED,
+    Mode.LAND: AC_LAND,
+    Mode.RTL: AC_RTL,
+    Mode.OFFBOARD: AC_GUIDED,
+}
+AC_DECODE = {
+    AC_GUIDED: Mode.OFFBOARD,
+    AC_LOITER: Mode.HOLD,
+    AC_BRAKE: Mode.HOLD,
+    AC_RTL: Mode.RTL,
+    AC_LAND: Mode.LAND,
+}
 # FS_GCS_ENABLE -> the shared state machine's data-link action (0 none, 1 hold, 2 RTL, 3 land)
 FS_GCS_ACTION = {0: 0, 1: 2, 2: 2, 3: 2, 4: 3, 5: 3, 6: 2, 7: 1}
 NAV_DLL_TO_FS_GCS = {0: 0, 1: 7, 2: 1, 3: 5}
@@ -56,12 +66,22 @@ GF_TO_FENCE_ACTION = {1: 0, 2: 4, 3: 1, 5: 2}
 FENCE_TYPE_ALT_MAX = 1
 
 # Where each stack keeps the speeds the emulator flies by: setting -> (parameter, the parameter's unit in SI)
-PX4_SETTINGS = (("speed_xy", "MPC_XY_VEL_MAX", 1.0), ("speed_up", "MPC_Z_VEL_MAX_UP", 1.0),
-                ("speed_down", "MPC_Z_VEL_MAX_DN", 1.0), ("accel_xy", "MPC_ACC_HOR_MAX", 1.0),
-                ("accel_z", "MPC_ACC_UP_MAX", 1.0), ("land_speed", "MPC_LAND_SPEED", 1.0))
-AC_SETTINGS = (("speed_xy", "WPNAV_SPEED", 0.01), ("speed_up", "WPNAV_SPEED_UP", 0.01),
-               ("speed_down", "WPNAV_SPEED_DN", 0.01), ("accel_xy", "WPNAV_ACCEL", 0.01),
-               ("accel_z", "WPNAV_ACCEL_Z", 0.01), ("land_speed", "LAND_SPEED", 0.01))
+PX4_SETTINGS = (
+    ("speed_xy", "MPC_XY_VEL_MAX", 1.0),
+    ("speed_up", "MPC_Z_VEL_MAX_UP", 1.0),
+    ("speed_down", "MPC_Z_VEL_MAX_DN", 1.0),
+    ("accel_xy", "MPC_ACC_HOR_MAX", 1.0),
+    ("accel_z", "MPC_ACC_UP_MAX", 1.0),
+    ("land_speed", "MPC_LAND_SPEED", 1.0),
+)
+AC_SETTINGS = (
+    ("speed_xy", "WPNAV_SPEED", 0.01),
+    ("speed_up", "WPNAV_SPEED_UP", 0.01),
+    ("speed_down", "WPNAV_SPEED_DN", 0.01),
+    ("accel_xy", "WPNAV_ACCEL", 0.01),
+    ("accel_z", "WPNAV_ACCEL_Z", 0.01),
+    ("land_speed", "LAND_SPEED", 0.01),
+)
 CM = 100.0  # ArduCopter's speeds are cm/s, the config's m/s
 
 # ArduCopter's stream groups (REQUEST_DATA_STREAM.req_stream_id -> the messages it sets the rate of), of the
@@ -111,9 +131,23 @@ AC_CELL_LOW_VOLT = 3.5  # V a cell: ArduCopter's BATT_LOW_VOLT default (10.5 V) 
 PX4_DEFAULT_EMERGENCY = 0.05  # BAT_EMERGEN_THR's default
 
 # PX4's names that ArduCopter does not have (its own take their place above)
-_PX4_ONLY = {"COM_OF_LOSS_T", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "GF_MAX_VER_DIST", "GF_ACTION",
-             "GF_MAX_HOR_DIST", "COM_DISARM_LAND", *(name for _, name, _ in PX4_SETTINGS),
-             "BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR", "COM_LOW_BAT_ACT", "BAT1_CAPACITY", "BAT1_N_CELLS"}
+_PX4_ONLY = {
+    "COM_OF_LOSS_T",
+    "COM_DL_LOSS_T",
+    "NAV_DLL_ACT",
+    "COM_OBL_RC_ACT",
+    "GF_MAX_VER_DIST",
+    "GF_ACTION",
+    "GF_MAX_HOR_DIST",
+    "COM_DISARM_LAND",
+    *(name for _, name, _ in PX4_SETTINGS),
+    "BAT_LOW_THR",
+    "BAT_CRIT_THR",
+    "BAT_EMERGEN_THR",
+    "COM_LOW_BAT_ACT",
+    "BAT1_CAPACITY",
+    "BAT1_N_CELLS",
+}
 
 
 @dataclass(frozen=True)
@@ -130,7 +164,9 @@ class EmulatedFlavour:
     position_targets_expire: bool  # a position setpoint stream that stops ends OFFBOARD/GUIDED
     system_time_boot_zero: bool
     bytewise_params: bool = True  # PARAM_VALUE integers bytewise in the float (PX4); ArduPilot casts them
-    sw_version: int = (1 << 24) | (15 << 16) | 255  # AUTOPILOT_VERSION.flight_sw_version (PX4 v1.15.0 official)
+    sw_version: int = (
+        (1 << 24) | (15 << 16) | 255
+    )  # AUTOPILOT_VERSION.flight_sw_version (PX4 v1.15.0 official)
     settings: tuple[tuple[str, str, float], ...] = PX4_SETTINGS
     # ArduPilot's rules (all off for PX4 and the generic stack)
     stream_groups: tuple[tuple[int, tuple[int, ...]], ...] = ()  # non-empty: streams only what was asked for
@@ -228,23 +264,54 @@ class EmulatedFlavour:
         return self.name != "ardupilot" or sysid == int(p["SYSID_MYGCS"])
 
 
-PX4 = EmulatedFlavour("px4", MAV_AUTOPILOT_PX4, px4.PARAMS, takeoff_long_relative=False, takeoff_needs_guided=False,
-              takeoff_checks_ceiling=True, offboard_needs_stream=True, position_targets_expire=True,
-              system_time_boot_zero=False)
+PX4 = EmulatedFlavour(
+    "px4",
+    MAV_AUTOPILOT_PX4,
+    px4.PARAMS,
+    takeoff_long_relative=False,
+    takeoff_needs_guided=False,
+    takeoff_checks_ceiling=True,
+    offboard_needs_stream=True,
+    position_targets_expire=True,
+    system_time_boot_zero=False,
+)
 ARDUPILOT = EmulatedFlavour(
-    "ardupilot", MAV_AUTOPILOT_ARDUPILOTMEGA,
+    "ardupilot",
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
     tuple(p for p in px4.PARAMS if p.name not in _PX4_ONLY) + _ARDUPILOT_ONLY + AC_BATTERY_PARAMS,
-    takeoff_long_relative=True, takeoff_needs_guided=True, takeoff_checks_ceiling=True,
-    offboard_needs_stream=False, position_targets_expire=False, system_time_boot_zero=False,
+    takeoff_long_relative=True,
+    takeoff_needs_guided=True,
+    takeoff_checks_ceiling=True,
+    offboard_needs_stream=False,
+    position_targets_expire=False,
+    system_time_boot_zero=False,
     bytewise_params=False,
     sw_version=(4 << 24) | (5 << 16) | (7 << 8) | 255,  # ArduCopter V4.5.7
-    settings=AC_SETTINGS, stream_groups=AC_STREAM_GROUPS, nan_aborts=True, set_mode_acked=True,
-    refused_mode=MAV_RESULT_UNSUPPORTED, refusal=MAV_RESULT_FAILED, waits_for_gps=True, auto_disarm=True,
-    status_from_land_detector=True, local_origin_at_home=True, failsafe_latches=False, reports_time_remaining=False,
+    settings=AC_SETTINGS,
+    stream_groups=AC_STREAM_GROUPS,
+    nan_aborts=True,
+    set_mode_acked=True,
+    refused_mode=MAV_RESULT_UNSUPPORTED,
+    refusal=MAV_RESULT_FAILED,
+    waits_for_gps=True,
+    auto_disarm=True,
+    status_from_land_detector=True,
+    local_origin_at_home=True,
+    failsafe_latches=False,
+    reports_time_remaining=False,
 )
-GENERIC = EmulatedFlavour("generic", MAV_AUTOPILOT_GENERIC, px4.PARAMS, takeoff_long_relative=True,
-                  takeoff_needs_guided=False, takeoff_checks_ceiling=False, offboard_needs_stream=True,
-                  position_targets_expire=True, system_time_boot_zero=True, sw_version=0)  # MAVSDK sends 0
+GENERIC = EmulatedFlavour(
+    "generic",
+    MAV_AUTOPILOT_GENERIC,
+    px4.PARAMS,
+    takeoff_long_relative=True,
+    takeoff_needs_guided=False,
+    takeoff_checks_ceiling=False,
+    offboard_needs_stream=True,
+    position_targets_expire=True,
+    system_time_boot_zero=True,
+    sw_version=0,
+)  # MAVSDK sends 0
 FLAVOURS = {f.name: f for f in (PX4, ARDUPILOT, GENERIC)}
 
 

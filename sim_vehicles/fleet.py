@@ -69,7 +69,9 @@ class FleetSpec:
     signing_key: Path | None = None  # --signing-key: sign and check from boot
     trust_setup_signing: bool = False  # --trust-setup-signing: accept SETUP_SIGNING (provisioning)
     autopilot: str = "px4"  # sim_vehicles.flavours: px4, ardupilot, generic
-    battery_faults: tuple[tuple[int, str], ...] = ()  # --battery-fault SYSID:KIND (sim_vehicles.battery_gauge)
+    battery_faults: tuple[
+        tuple[int, str], ...
+    ] = ()  # --battery-fault SYSID:KIND (sim_vehicles.battery_gauge)
     battery_charges: tuple[tuple[int, float], ...] = ()  # --battery-charge SYSID:FRACTION (charge at boot)
 
     def check(self, cfg: EmulatorFileConfig) -> None:
@@ -88,8 +90,9 @@ class FleetSpec:
         last = self.sysid_start + self.count - 1
         for sysid, kind in self.battery_faults:
             if not self.sysid_start <= sysid <= last:
-                raise ConfigError(f"--battery-fault {sysid}:{kind}: no vehicle {sysid} (sysids "
-                                  f"{self.sysid_start}..{last})")
+                raise ConfigError(
+                    f"--battery-fault {sysid}:{kind}: no vehicle {sysid} (sysids {self.sysid_start}..{last})"
+                )
             if kind not in FAULTS:
                 raise ConfigError(f"--battery-fault {sysid}:{kind}: KIND is one of {', '.join(FAULTS)}")
         if len({sysid for sysid, _ in self.battery_faults}) < len(self.battery_faults):
@@ -134,7 +137,9 @@ class EmulatedFleet:
         self.dialect = dialect_pkg.load()
         self.origin = Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)
         self.dt = 1.0 / emu.world_hz
-        self._geo_pos: np.ndarray | None = None  # the positions of the last WGS-84 conversion, and its answers
+        self._geo_pos: np.ndarray | None = (
+            None  # the positions of the last WGS-84 conversion, and its answers
+        )
         self._geo = np.zeros((0, 3))
         self.camera = CameraModel(
             fov_deg=cfg.camera.fov_deg,
@@ -180,8 +185,15 @@ class EmulatedFleet:
                 hashlib.sha256(f"{os.getpid()}:{self.epoch0}:{sysid}".encode()).digest()[:8], "little"
             )
             self.vehicles.append(
-                EmulatedVehicle(self.dialect, ap, self.origin, [] if spec.serial_only else list(spec.outs), rates,
-                        self.epoch0, uid)
+                EmulatedVehicle(
+                    self.dialect,
+                    ap,
+                    self.origin,
+                    [] if spec.serial_only else list(spec.outs),
+                    rates,
+                    self.epoch0,
+                    uid,
+                )
             )
         configure_signing(self.vehicles, spec.signing_key, spec.trust_setup_signing)
         self.pacer = Pacer(spec.speedup, self.dt, time.monotonic())
@@ -203,23 +215,31 @@ class EmulatedFleet:
                 if self.spec.serial:
                     # The air rate counts simulated seconds, like every rate of the emulator: at --speedup K
                     # a 57600-baud radio carries K x 5760 bytes per wall second.
-                    radio = PtyRadio(self.spec.serial_baud * self.spec.speedup, v.link.stream_received,
-                                     outages=self.spec.serial_outages)
+                    radio = PtyRadio(
+                        self.spec.serial_baud * self.spec.speedup,
+                        v.link.stream_received,
+                        outages=self.spec.serial_outages,
+                    )
                     radio.open()
                     v.link.attach_radio(radio)
                     self.radios[v.sysid] = radio
             if self.spec.truth_log is not None:
-                self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))
+                self.truth = TruthLog(open(self.spec.truth_log, "w", encoding="utf-8"))  # noqa: ASYNC230, SIM115 - the truth log is open for the whole run, closed at its end
                 self.truth.header(self._header())
             outs = "" if self.spec.serial_only else ", ".join(f"{h}:{p}" for h, p in self.spec.outs)
             for v in self.vehicles:
-                announce(f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs or 'nowhere'}")
+                announce(
+                    f"sim_vehicles: sysid {v.sysid} on udp 127.0.0.1:{v.link.port} -> {outs or 'nowhere'}"
+                )
                 if v.sysid in self.radios:
-                    announce(f"sim_vehicles: sysid {v.sysid} on serial {self.radios[v.sysid].path} "
-                             f"at {self.spec.serial_baud} baud")
+                    announce(
+                        f"sim_vehicles: sysid {v.sysid} on serial {self.radios[v.sysid].path} "
+                        f"at {self.spec.serial_baud} baud"
+                    )
             announce(
                 f"sim_vehicles: ready: {len(self.vehicles)} vehicle(s), "
-                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}, autopilot {self.spec.autopilot}"
+                f"{self.world.states.shape[0]} target(s), speedup {self.spec.speedup:g}, "
+                f"autopilot {self.spec.autopilot}"
             )
             self.pacer = Pacer(self.spec.speedup, self.dt, time.monotonic())
             self.watch = SpeedWatch(self.spec.speedup, self.dt, self.pacer.wall0, window=SPEED_WINDOW_S)
@@ -271,8 +291,10 @@ class EmulatedFleet:
             "dilations": self.pacer.dilations,
             "dilated_wall_s": round(self.pacer.dilated_wall_s, 3),
             "vehicles": {str(v.sysid): v.link.counters.as_dict() for v in self.vehicles},
-            "radios": {str(sysid): {**r.stats.as_dict(), "baud": self.spec.serial_baud, "path": r.path}
-                       for sysid, r in getattr(self, "radios", {}).items()},
+            "radios": {
+                str(sysid): {**r.stats.as_dict(), "baud": self.spec.serial_baud, "path": r.path}
+                for sysid, r in getattr(self, "radios", {}).items()
+            },
         }
 
     def _report(self) -> None:
@@ -325,7 +347,11 @@ class EmulatedFleet:
         exact last answer (the conversion was a fifth of a small fleet's CPU at --speedup 10)."""
         pos = np.array([v.ap.pos for v in self.vehicles], dtype=float).reshape(-1, 3)
         last = self._geo_pos
-        moved = np.ones(len(pos), dtype=bool) if last is None or last.shape != pos.shape else np.any(pos != last, axis=1)
+        moved = (
+            np.ones(len(pos), dtype=bool)
+            if last is None or last.shape != pos.shape
+            else np.any(pos != last, axis=1)
+        )
         if moved.any():
             lat, lon, alt = local_to_global(self.origin, pos[moved, 0], pos[moved, 1], pos[moved, 2])
             if last is None or last.shape != pos.shape:
@@ -354,7 +380,9 @@ class EmulatedFleet:
                 "footprint": [round(c, 3) for c in footprint(fov, x, y, z)],
                 "armed": v.ap.armed,
                 "mode": v.ap.mode.name,
-                "battery": round(v.ap.battery.remaining, 5),  # the true remaining fraction, whatever is reported
+                "battery": round(
+                    v.ap.battery.remaining, 5
+                ),  # the true remaining fraction, whatever is reported
             }
             if seen is not None:
                 row["detected"] = seen[i]

@@ -93,7 +93,7 @@ def decode_datagram(parser: Any, data: bytes, counters: Counters, dialect: Modul
     out: list[Any] = []
     try:
         msgs = parser.parse_buffer(data) or []
-    except Exception:  # robust_parsing should prevent this; never let a peer crash us
+    except Exception:  # noqa: BLE001 - robust_parsing should prevent this; never let a peer crash us
         counters.dropped_malformed += 1
         return out
     for m in msgs:
@@ -166,7 +166,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         c.rx_bytes += len(data)
         try:
             msgs = self._stream_parser.parse_buffer(data) or []
-        except Exception:  # robust_parsing should prevent this; never let a peer crash us
+        except Exception:  # noqa: BLE001 - robust_parsing should prevent this; never let a peer crash us
             c.dropped_malformed += 1
             return
         good = []
@@ -229,8 +229,12 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.signing.attach(self.mav)
         c.setup_signing_accepted += 1
         self._learn(addr)  # the provisioner hears our first signed frames: its proof that the key took
-        log.warning("sysid %d: signing %s by SETUP_SIGNING from %s:%d", sysid,
-                    "provisioned" if self.signing.enabled else "turned off", *addr)
+        log.warning(
+            "sysid %d: signing %s by SETUP_SIGNING from %s:%d",
+            sysid,
+            "provisioned" if self.signing.enabled else "turned off",
+            *addr,
+        )
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable for an --out nobody listens on: normal until the GCS starts

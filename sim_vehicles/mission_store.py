@@ -101,9 +101,25 @@ class MissionStore:
             self._ack(peer, MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
         it = items[seq]
-        self.send(self.mav.mission_item_int_encode(
-            peer[0], peer[1], it.seq, it.frame, it.command, 0, it.autocontinue,
-            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype))
+        self.send(
+            self.mav.mission_item_int_encode(
+                peer[0],
+                peer[1],
+                it.seq,
+                it.frame,
+                it.command,
+                0,
+                it.autocontinue,
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+                it.x,
+                it.y,
+                it.z,
+                mtype,
+            )
+        )
 
     def on_clear_all(self, msg: Any, peer: tuple[int, int]) -> None:
         mtype = int(msg.mission_type)

@@ -56,7 +56,10 @@ class Pacer:
         late = now - self.due(tick)
         if late <= self.period:
             return 0.0
-        self.anchor_tick, self.anchor_wall = tick, now  # this tick counts as on time: the next is due a period on
+        self.anchor_tick, self.anchor_wall = (
+            tick,
+            now,
+        )  # this tick counts as on time: the next is due a period on
         self.dilations += 1
         self.dilated_wall_s += late
         return late

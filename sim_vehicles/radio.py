@@ -50,8 +50,14 @@ class RadioStats:
 class PtyRadio:
     """One vehicle's radio; see the module docstring.  :meth:`open` before use, :meth:`close` after."""
 
-    def __init__(self, baud: float, on_bytes: Callable[[bytes], None], buffer_bytes: int = 4096,
-                 outages: tuple[Outage, ...] = (), clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        baud: float,
+        on_bytes: Callable[[bytes], None],
+        buffer_bytes: int = 4096,
+        outages: tuple[Outage, ...] = (),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.rate = baud / 10.0  # bytes per second
         self.on_bytes = on_bytes
         self.buffer_bytes = buffer_bytes
@@ -96,8 +102,12 @@ class PtyRadio:
         self._master = self._slave = -1
 
     def fade(self, duration_s: float) -> None:
-        """A fade from now on for ``duration_s`` wall seconds (``kill -USR1`` of the fleet, for a test's "mid-mission")."""
-        self.outages = (*self.outages, Outage(start_s=max(0.0, self.clock() - self._t0), duration_s=duration_s))
+        """A fade from now on for ``duration_s`` wall seconds (``kill -USR1`` of the fleet: a test's
+        "mid-mission")."""
+        self.outages = (
+            *self.outages,
+            Outage(start_s=max(0.0, self.clock() - self._t0), duration_s=duration_s),
+        )
 
     def in_outage(self) -> bool:
         t = self.clock() - self._t0
@@ -123,7 +133,9 @@ class PtyRadio:
         now = self.clock()
         # Air time that passed while frames waited was spent sending them (even if our loop was late to
         # notice); air time with nothing queued is gone.
-        self._tx_tokens = min(self._queued + self.rate * 0.05, self._tx_tokens + (now - self._tx_at) * self.rate)
+        self._tx_tokens = min(
+            self._queued + self.rate * 0.05, self._tx_tokens + (now - self._tx_at) * self.rate
+        )
         self._tx_at = now
         while self._queue and self._tx_tokens >= len(self._queue[0]):
             frame = self._queue.popleft()

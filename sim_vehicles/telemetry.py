@@ -42,6 +42,7 @@ class Telemetered(Protocol):
 
     def unix_usec(self, now: float) -> int: ...
 
+
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
@@ -251,7 +252,17 @@ def vfr_hud(v: Telemetered, now: float) -> Any:
 
 def autopilot_version(v: Telemetered, now: float) -> Any:
     return v.mav.autopilot_version_encode(
-        CAPABILITIES, v.ap.flavour.sw_version, v.ap.flavour.sw_version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, v.uid
+        CAPABILITIES,
+        v.ap.flavour.sw_version,
+        v.ap.flavour.sw_version,
+        0,
+        0,
+        [0] * 8,
+        [0] * 8,
+        [0] * 8,
+        0x26AC,
+        0x11,
+        v.uid,
     )
 
 

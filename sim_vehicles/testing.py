@@ -104,7 +104,9 @@ class MavClient:
     def __init__(self, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, mavlink1: bool = False) -> None:
         self.d = load()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)  # a stalled test loses nothing
+        self.sock.setsockopt(
+            socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER
+        )  # a stalled test loses nothing
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
         self.mav = self.d.MAVLink(None, srcSystem=sysid, srcComponent=compid)
@@ -192,9 +194,12 @@ class MavClient:
                 if n <= max(start, checked):
                     continue
                 checked = n
-                if m.get_type() == mtype and (sysid is None or m.get_srcSystem() == sysid):
-                    if pred is None or pred(m):
-                        return m
+                if (
+                    m.get_type() == mtype
+                    and (sysid is None or m.get_srcSystem() == sysid)
+                    and (pred is None or pred(m))
+                ):
+                    return m
             if time.monotonic() > end:
                 what = "" if pred is None else " matching the condition"
                 raise TimeoutError(f"no {mtype}{what} from sysid {sysid} within {timeout} s")

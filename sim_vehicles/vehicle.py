@@ -197,9 +197,13 @@ class EmulatedVehicle:
     def _send_stream(self, msgid: int, now: float) -> None:
         if msgid in telemetry.POSITION_TARGET_IDS:
             sp = self.ap.setpoint
-            if self.ap.mode is px4.Mode.OFFBOARD and sp is not None and sp.echo:
-                if (msgid == 87) == (sp.kind == "global"):
-                    self.send(telemetry.position_target(self, now))
+            if (
+                self.ap.mode is px4.Mode.OFFBOARD
+                and sp is not None
+                and sp.echo
+                and (msgid == 87) == (sp.kind == "global")
+            ):
+                self.send(telemetry.position_target(self, now))
             return
         builder = telemetry.BUILDERS.get(msgid)
         msg = None if builder is None else builder(self, now)
@@ -297,8 +301,15 @@ class EmulatedVehicle:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
         if msg.command in (CMD_SET_INTERVAL, CMD_GET_INTERVAL, CMD_REQUEST_MESSAGE):
             p = p[:4] + (float(msg.x), float(msg.y), msg.z)  # these carry plain numbers in x/y
-        self._command(Command(msg.command, p, msg.frame in RELATIVE_FRAMES, self._src,
-                              amsl_alt=msg.frame not in RELATIVE_FRAMES))
+        self._command(
+            Command(
+                msg.command,
+                p,
+                msg.frame in RELATIVE_FRAMES,
+                self._src,
+                amsl_alt=msg.frame not in RELATIVE_FRAMES,
+            )
+        )
 
     def _command(self, cmd: Command) -> None:
         try:
@@ -438,8 +449,12 @@ class EmulatedVehicle:
         tm = msg.type_mask
         if not tm & IGN_ACC:
             return False
-        groups = ((IGN_X | IGN_Y | IGN_Z, position), (IGN_VX | IGN_VY | IGN_VZ, ("vx", "vy", "vz")),
-                  (IGN_YAW, ("yaw",)), (IGN_YAW_RATE, ("yaw_rate",)))
+        groups = (
+            (IGN_X | IGN_Y | IGN_Z, position),
+            (IGN_VX | IGN_VY | IGN_VZ, ("vx", "vy", "vz")),
+            (IGN_YAW, ("yaw",)),
+            (IGN_YAW_RATE, ("yaw_rate",)),
+        )
         for bits, names in groups:
             for name in names if not tm & bits else ():
                 if math.isnan(getattr(msg, name)):
@@ -523,6 +538,10 @@ class EmulatedVehicle:
         for poly in polygons:
             lat, lon = np.array(poly.vertices).T
             east, north, _ = global_to_local(self.origin, lat, lon, self.origin.alt)
-            local.append(Polygon(tuple(zip(np.atleast_1d(north).tolist(), np.atleast_1d(east).tolist(), strict=True))))
+            local.append(
+                Polygon(tuple(zip(np.atleast_1d(north).tolist(), np.atleast_1d(east).tolist(), strict=True)))
+            )
         self.ap.fence_polygons = tuple(local)
-        self.ap.say(6, f"Geofence: {len(local)} polygon(s) uploaded" if local else "Geofence: uploaded fence cleared")
+        self.ap.say(
+            6, f"Geofence: {len(local)} polygon(s) uploaded" if local else "Geofence: uploaded fence cleared"
+        )

@@ -45,8 +45,13 @@ class TruthLog:
 
     def tick(self, tick: int, t: float, targets: np.ndarray, vehicles: list[dict[str, Any]]) -> None:
         self._write(
-            {"tick": tick, "t": round(t, 6), "wall": round(time.time(), 3), "targets": np.round(targets, 4).tolist(),
-             "vehicles": vehicles}
+            {
+                "tick": tick,
+                "t": round(t, 6),
+                "wall": round(time.time(), 3),
+                "targets": np.round(targets, 4).tolist(),
+                "vehicles": vehicles,
+            }
         )
 
     def _write(self, obj: dict[str, Any]) -> None:

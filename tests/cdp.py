@@ -23,9 +23,18 @@ import aiohttp
 from procs import free_port, stop_process
 from waiting import until, wait_until
 
-FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--remote-debugging-address=127.0.0.1", "--window-size=1200,850"]
+FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--remote-debugging-address=127.0.0.1",
+    "--window-size=1200,850",
+]
 
 
 MISSING_BROWSER = (
@@ -48,8 +57,17 @@ class Browser:
         if exe is None:
             raise RuntimeError(MISSING_BROWSER)
         self.proc = subprocess.Popen(
-            [exe, *FLAGS, *extra_flags, f"--remote-debugging-port={self.port}", f"--user-data-dir={self.profile}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                exe,
+                *FLAGS,
+                *extra_flags,
+                f"--remote-debugging-port={self.port}",
+                f"--user-data-dir={self.profile}",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         self._ids = itertools.count(1)
         self._ws_url: str | None = None
         self._ws: aiohttp.ClientWebSocketResponse | None = None
@@ -60,8 +78,9 @@ class Browser:
         self._ws_url = self._page_ws_url(timeout)
 
     def _page_ws_url(self, timeout: float = 60.0) -> str:
-        return wait_until(self._page, f"chromium to open its debugging port {self.port} with a page", timeout,
-                          poll=0.1)
+        return wait_until(
+            self._page, f"chromium to open its debugging port {self.port} with a page", timeout, poll=0.1
+        )
 
     def _page(self) -> str | None:
         """The DevTools WebSocket URL of the first tab, or None while the browser does not answer yet."""
@@ -114,8 +133,9 @@ class Browser:
 
     async def wait_for(self, expression: str, timeout: float = 30.0):
         """Until the page's ``expression`` is truthy (a page error counts as not yet); its value."""
-        return await until(lambda: self._value_or_none(expression), f"the page to satisfy {expression!r}",
-                           timeout, poll=0.1)
+        return await until(
+            lambda: self._value_or_none(expression), f"the page to satisfy {expression!r}", timeout, poll=0.1
+        )
 
     async def _value_or_none(self, expression: str):
         try:

@@ -17,8 +17,9 @@ from vehicles.link import MavLink
 
 
 @contextlib.asynccontextmanager
-async def commanded_peer(answer: Callable[[object], list], sysid: int = 1,
-                         **requester: float) -> AsyncIterator[tuple[MavLink, Requester, Peer, list]]:
+async def commanded_peer(
+    answer: Callable[[object], list], sysid: int = 1, **requester: float
+) -> AsyncIterator[tuple[MavLink, Requester, Peer, list]]:
     """``(link, req, peer, seen)``: the peer answers each COMMAND_LONG/INT with ``answer(msg)``.
 
     ``answer`` returns what to send back, in order: an int is a COMMAND_ACK with that MAV_RESULT,

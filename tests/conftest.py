@@ -31,16 +31,36 @@ LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 # Seconds a whole file took in one `make test` under load; only their order matters, and a
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
 LONGEST_FILES = {
-    "test_sitl_camera_e2e.py": 290, "test_sitl_faults_e2e.py": 170, "test_sitl_tcp_e2e.py": 150,
-    "test_sitl_forwarder_e2e.py": 80, "test_sitl_battery_e2e.py": 90, "test_sitl_legacy_e2e.py": 45,
+    "test_sitl_camera_e2e.py": 290,
+    "test_sitl_faults_e2e.py": 170,
+    "test_sitl_tcp_e2e.py": 150,
+    "test_sitl_forwarder_e2e.py": 80,
+    "test_sitl_battery_e2e.py": 90,
+    "test_sitl_legacy_e2e.py": 45,
     "test_relief_e2e.py": 200,
-    "test_openworld_e2e.py": 250, "test_mission_safety_stateful.py": 245, "test_serve_safety_e2e.py": 230,
-    "test_openworld_realtime_e2e.py": 225, "test_safety_layer.py": 178, "test_resume_e2e.py": 171,
-    "test_serve_failures.py": 166, "test_faults_e2e.py": 161, "test_planners_extra.py": 137,
-    "test_operators_e2e.py": 120, "test_radio_links.py": 112, "test_headline.py": 105, "test_signing_e2e.py": 98,
-    "test_offline_reference.py": 93, "test_onboard_limits_e2e.py": 82, "test_experiments.py": 77,
-    "test_planner_paper.py": 75, "test_fuzz_e2e.py": 54, "test_serve_e2e.py": 53, "test_serve_demo.py": 52,
-    "test_records_kill.py": 51, "test_config_cli.py": 50, "test_operators_cli.py": 46,
+    "test_openworld_e2e.py": 250,
+    "test_mission_safety_stateful.py": 245,
+    "test_serve_safety_e2e.py": 230,
+    "test_openworld_realtime_e2e.py": 225,
+    "test_safety_layer.py": 178,
+    "test_resume_e2e.py": 171,
+    "test_serve_failures.py": 166,
+    "test_faults_e2e.py": 161,
+    "test_planners_extra.py": 137,
+    "test_operators_e2e.py": 120,
+    "test_radio_links.py": 112,
+    "test_headline.py": 105,
+    "test_signing_e2e.py": 98,
+    "test_offline_reference.py": 93,
+    "test_onboard_limits_e2e.py": 82,
+    "test_experiments.py": 77,
+    "test_planner_paper.py": 75,
+    "test_fuzz_e2e.py": 54,
+    "test_serve_e2e.py": 53,
+    "test_serve_demo.py": 52,
+    "test_records_kill.py": 51,
+    "test_config_cli.py": 50,
+    "test_operators_cli.py": 46,
 }
 
 
@@ -49,8 +69,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         found = sorted({m.name for m in item.iter_markers() if m.name in LAYERS})
         if not found:
-            problems.append(f"{item.nodeid}: no layer marker (one of {', '.join(LAYERS)};"
-                            " set pytestmark = pytest.mark.<layer> in the module)")
+            problems.append(
+                f"{item.nodeid}: no layer marker (one of {', '.join(LAYERS)};"
+                " set pytestmark = pytest.mark.<layer> in the module)"
+            )
     if problems:
         raise pytest.UsageError("tests without a layer:\n" + "\n".join(problems))
     items.sort(key=lambda item: -LONGEST_FILES.get(item.path.name, 0))  # stable: a file's own order is kept

@@ -14,12 +14,21 @@ from pathlib import Path
 from sim_vehicles.testing import MavClient, spawn_fleet, write_config
 
 # A quick airframe: fast climbs and turns so that a flight of a few simulated seconds gets somewhere.
-AGILE = {"telemetry_hz": 5.0, "max_speed_xy": 15.0, "max_speed_up": 10.0, "max_speed_down": 10.0,
-         "max_accel_xy": 8.0, "max_accel_z": 8.0}
+AGILE = {
+    "telemetry_hz": 5.0,
+    "max_speed_xy": 15.0,
+    "max_speed_up": 10.0,
+    "max_speed_down": 10.0,
+    "max_accel_xy": 8.0,
+    "max_accel_z": 8.0,
+}
 
 
-def emulator_config(tmp: Path, emulator: Mapping[str, float], targets: Mapping[str, float] | None = None) -> Path:
+def emulator_config(
+    tmp: Path, emulator: Mapping[str, float], targets: Mapping[str, float] | None = None
+) -> Path:
     """A fleet config in ``tmp``: the 400 m test region, a depth-3 tree, these targets and emulator settings."""
+
     def table(name: str, values: Mapping[str, float]) -> str:
         return f"[{name}]\n" + "".join(f"{k} = {v!r}\n" for k, v in values.items())
 
@@ -30,12 +39,14 @@ def emulator_config(tmp: Path, emulator: Mapping[str, float], targets: Mapping[s
 
 
 @contextlib.contextmanager
-def flying(tmp: Path, client: MavClient, cfg: Path, speedup: float, count: int, *args: str,
-           first_sysid: int = 1) -> Iterator[object]:
+def flying(
+    tmp: Path, client: MavClient, cfg: Path, speedup: float, count: int, *args: str, first_sysid: int = 1
+) -> Iterator[object]:
     """A ``sim_vehicles spawn`` of ``count`` vehicles on ``cfg`` sending to ``client``, once all are heard."""
     if first_sysid != 1:
         args = (*args, "--sysid-start", str(first_sysid))
-    with spawn_fleet("--out", client.out, "--config", str(cfg), "--speedup", str(speedup), *args,
-                     tmp=tmp, count=count) as proc:
+    with spawn_fleet(
+        "--out", client.out, "--config", str(cfg), "--speedup", str(speedup), *args, tmp=tmp, count=count
+    ) as proc:
         client.wait_heartbeats(set(range(first_sysid, first_sysid + count)))
         yield proc

@@ -49,8 +49,17 @@ class ProxyProc:
 
 @contextlib.contextmanager
 def proxy(to_port: int, *args: str) -> Iterator[ProxyProc]:
-    cmd = [sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
-           "--to", f"127.0.0.1:{to_port}", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_vehicles.cli",
+        "proxy",
+        "--listen",
+        "127.0.0.1:0",
+        "--to",
+        f"127.0.0.1:{to_port}",
+        *args,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     p = ProxyProc(proc)
     try:
@@ -60,11 +69,22 @@ def proxy(to_port: int, *args: str) -> Iterator[ProxyProc]:
         p.stop()
 
 
-def impairment_args(loss: float, reorder: float = 0.1, delay_ms: float = 50.0, jitter_ms: float = 25.0) -> list[str]:
+def impairment_args(
+    loss: float, reorder: float = 0.1, delay_ms: float = 50.0, jitter_ms: float = 25.0
+) -> list[str]:
     """The issue's link: ``loss`` random loss, 10 % reordering, 50 ms +- 25 ms, both directions."""
     if loss == 0 and reorder == 0 and delay_ms == 0:
         return []
-    return ["--loss", str(loss), "--reorder", str(reorder), "--delay-ms", str(delay_ms), "--jitter-ms", str(jitter_ms)]
+    return [
+        "--loss",
+        str(loss),
+        "--reorder",
+        str(reorder),
+        "--delay-ms",
+        str(delay_ms),
+        "--jitter-ms",
+        str(jitter_ms),
+    ]
 
 
 @dataclass
@@ -81,8 +101,14 @@ class Flown:
         return [r for r in self.records if r.get("kind") == kind]
 
     def evaluate(self) -> dict:
-        return run_json("evaluate", "--truth", str(self.log_dir / "truth.jsonl"), "--mission",
-                        str(self.log_dir / "mission.jsonl"), "--json")
+        return run_json(
+            "evaluate",
+            "--truth",
+            str(self.log_dir / "truth.jsonl"),
+            "--mission",
+            str(self.log_dir / "mission.jsonl"),
+            "--json",
+        )
 
     def truth(self):
         return read_truth(self.log_dir / "truth.jsonl")
@@ -91,8 +117,16 @@ class Flown:
         return min_separation(self.truth()[1])
 
 
-def fly(log_dir: Path, seed: int, steps: int, link: list[str] | None, speedup: float = 10.0,
-        config: Path = DEMO, timeout: float = 240.0, during=None) -> Flown:
+def fly(
+    log_dir: Path,
+    seed: int,
+    steps: int,
+    link: list[str] | None,
+    speedup: float = 10.0,
+    config: Path = DEMO,
+    timeout: float = 240.0,
+    during=None,
+) -> Flown:
     """One mission; ``link`` None = straight to the GCS, else the proxy's flags.  ``during(gcs, proxy)``
     runs once the fleet is up (e.g. to start an outage at a step)."""
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -105,12 +139,30 @@ def fly(log_dir: Path, seed: int, steps: int, link: list[str] | None, speedup: f
             if link is not None:
                 px = stack.enter_context(proxy(gcs.port, "--seed", str(seed), "--stats", str(stats), *link))
                 port = px.port
-            stack.enter_context(fleet("--count", "3", "--speedup", str(speedup), "--seed", str(seed),
-                                      "--out", f"127.0.0.1:{port}", "--truth-log", str(log_dir / "truth.jsonl"),
-                                      config=config))
+            stack.enter_context(
+                fleet(
+                    "--count",
+                    "3",
+                    "--speedup",
+                    str(speedup),
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    f"127.0.0.1:{port}",
+                    "--truth-log",
+                    str(log_dir / "truth.jsonl"),
+                    config=config,
+                )
+            )
             if during is not None:
                 during(gcs, px)
             code = gcs.wait(timeout=timeout)
-    return Flown(code, log_dir, gcs.stdout, gcs.stderr, gcs.records(),
-                 json.loads(stats.read_text()) if link is not None and stats.exists() else None,
-                 time.monotonic() - t0)
+    return Flown(
+        code,
+        log_dir,
+        gcs.stdout,
+        gcs.stderr,
+        gcs.records(),
+        json.loads(stats.read_text()) if link is not None and stats.exists() else None,
+        time.monotonic() - t0,
+    )

@@ -21,13 +21,38 @@ async def feed(lm: LiveMap) -> None:
     while True:
         for i in range(3):
             a = step * 0.08 + i * 2.0
-            lm.publish(f"vehicles/{i + 1}/state", VehicleReport(
-                time=time.time(), sysid=i + 1, mode="OFFBOARD", armed=True, landed=False,
-                x=200 + 120 * math.cos(a), y=200 + 120 * math.sin(a), z=40.0 / (i + 1),
-                node=[0, 2, 10][i], depth=i + 1, battery=0.8), retain=True)
-        lm.publish("targets", Tracks(time=time.time(), step=step, targets=[
-            Track(id=j, x=40 + 40 * j, y=100 + 20 * j + step % 50, seen=True, position_std=4.0) for j in range(8)]))
-        lm.publish("status", Status(time=time.time(), state="flying", step=step, steps=100, alpha=0.5, vehicles=3),
-                   retain=True)
+            lm.publish(
+                f"vehicles/{i + 1}/state",
+                VehicleReport(
+                    time=time.time(),
+                    sysid=i + 1,
+                    mode="OFFBOARD",
+                    armed=True,
+                    landed=False,
+                    x=200 + 120 * math.cos(a),
+                    y=200 + 120 * math.sin(a),
+                    z=40.0 / (i + 1),
+                    node=[0, 2, 10][i],
+                    depth=i + 1,
+                    battery=0.8,
+                ),
+                retain=True,
+            )
+        lm.publish(
+            "targets",
+            Tracks(
+                time=time.time(),
+                step=step,
+                targets=[
+                    Track(id=j, x=40 + 40 * j, y=100 + 20 * j + step % 50, seen=True, position_std=4.0)
+                    for j in range(8)
+                ],
+            ),
+        )
+        lm.publish(
+            "status",
+            Status(time=time.time(), state="flying", step=step, steps=100, alpha=0.5, vehicles=3),
+            retain=True,
+        )
         step += 1
         await asyncio.sleep(0.05)  # pacing: the fake mission publishes at 20 Hz

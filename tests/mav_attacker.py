@@ -33,8 +33,19 @@ d = load()
 def udp_ip_packet(src: tuple[str, int], dst: tuple[str, int], payload: bytes) -> bytes:
     """IPv4 + UDP with a forged source; the kernel fills in the IP checksum, length and id (IP_HDRINCL)."""
     udp = struct.pack("!HHHH", src[1], dst[1], 8 + len(payload), 0) + payload  # checksum 0: none (IPv4)
-    ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + len(udp), 0, 0, 64, socket.IPPROTO_UDP, 0,
-                     socket.inet_aton(src[0]), socket.inet_aton(dst[0]))
+    ip = struct.pack(
+        "!BBHHHBBH4s4s",
+        0x45,
+        0,
+        20 + len(udp),
+        0,
+        0,
+        64,
+        socket.IPPROTO_UDP,
+        0,
+        socket.inet_aton(src[0]),
+        socket.inet_aton(dst[0]),
+    )
     return ip + udp
 
 
@@ -83,7 +94,7 @@ def captured(tlog: Path, sysids: set[int], limit: int = 50) -> list[bytes]:
         if data[i] != 0xFD or i + 3 > len(data):
             break
         n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        frame = data[i:i + n]
+        frame = data[i : i + n]
         i += n
         if frame[5] in sysids and frame[2] & 1:
             out.append(bytes(frame))
@@ -109,8 +120,14 @@ def main(argv: list[str] | None = None) -> int:
         raw.setsockopt(socket.IPPROTO_IP, socket.IP_HDRINCL, 1)
     except PermissionError:
         raw = None
-    sent = {"unsigned": 0, "wrong_key": 0, "forged_source": 0, "replayed": 0, "to_vehicles": 0,
-            "raw_socket": raw is not None}
+    sent = {
+        "unsigned": 0,
+        "wrong_key": 0,
+        "forged_source": 0,
+        "replayed": 0,
+        "to_vehicles": 0,
+        "raw_socket": raw is not None,
+    }
     forgers = {s: (Forger(s, None), Forger(s, wrong)) for s in vehicles}
     gcs_forgers = (Forger(255, None, 190), Forger(255, wrong, 190))
     replay = captured(a.tlog, set(vehicles))

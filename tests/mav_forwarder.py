@@ -16,7 +16,7 @@ import os
 import signal
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common  # noqa: E402
+from pymavlink.dialects.v20 import common
 
 HEARTBEAT_SYSID, HEARTBEAT_COMPID = 255, 230
 
@@ -32,8 +32,9 @@ class Downstream(asyncio.DatagramProtocol):
 async def carry(host: str, port: int, to: tuple[str, int], ready: asyncio.Queue) -> None:
     reader, writer = await asyncio.open_connection(host, port)
     loop = asyncio.get_running_loop()
-    udp, _ = await loop.create_datagram_endpoint(lambda: Downstream(writer), local_addr=("127.0.0.1", 0),
-                                                 remote_addr=to)
+    udp, _ = await loop.create_datagram_endpoint(
+        lambda: Downstream(writer), local_addr=("127.0.0.1", 0), remote_addr=to
+    )
     me = common.MAVLink(None, srcSystem=HEARTBEAT_SYSID, srcComponent=HEARTBEAT_COMPID)
     await ready.put(port)
 

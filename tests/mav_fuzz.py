@@ -26,24 +26,55 @@ from vehicles.dialect import load
 CORPUS_DIR = Path(__file__).resolve().parent / "fuzz_corpus"
 
 F32_MAX = 3.4028234663852886e38
-FLOATS = [math.nan, math.inf, -math.inf, 0.0, -0.0, F32_MAX, -F32_MAX, 1e-45, 1e30, -1e30, 1.0, -1.0, 1e7, 90.0,
-          -180.0]
+FLOATS = [
+    math.nan,
+    math.inf,
+    -math.inf,
+    0.0,
+    -0.0,
+    F32_MAX,
+    -F32_MAX,
+    1e-45,
+    1e30,
+    -1e30,
+    1.0,
+    -1.0,
+    1e7,
+    90.0,
+    -180.0,
+]
 DOUBLES = FLOATS + [1e300, -1e300, 5e-324]
 INT_RANGES = {
-    "int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1),
-    "uint16_t": (0, 2**16 - 1), "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
 }
 TARGET_FIELDS = {"target_system", "target_component"}
-KINDS = (("valid", 60), ("several", 8), ("unknown_id", 8), ("mutated", 12), ("mavlink1", 4), ("signed_flag", 4),
-         ("garbage", 4))
+KINDS = (
+    ("valid", 60),
+    ("several", 8),
+    ("unknown_id", 8),
+    ("mutated", 12),
+    ("mavlink1", 4),
+    ("signed_flag", 4),
+    ("garbage", 4),
+)
 
 
 class Fuzzer:
     """Hostile datagrams as sysids ``sysids`` (default: any), toward systems ``targets``."""
 
-    def __init__(self, seed: int, sysids: Sequence[int] = tuple(range(1, 255)),
-                 targets: Sequence[int] = (0, 1, 2, 3, 255)) -> None:
+    def __init__(
+        self,
+        seed: int,
+        sysids: Sequence[int] = tuple(range(1, 255)),
+        targets: Sequence[int] = (0, 1, 2, 3, 255),
+    ) -> None:
         self.rng = random.Random(seed)
         self.d = load()
         self.sysids, self.targets = list(sysids), list(targets)
@@ -87,7 +118,9 @@ class Fuzzer:
     def _codec(self, sysid: int) -> Any:
         c = self.codecs.get(sysid)
         if c is None:
-            c = self.codecs[sysid] = self.d.MAVLink(None, srcSystem=sysid, srcComponent=self.rng.choice((1, 0, 190)))
+            c = self.codecs[sysid] = self.d.MAVLink(
+                None, srcSystem=sysid, srcComponent=self.rng.choice((1, 0, 190))
+            )
         return c
 
     def frame(self, msg: Any | None = None, mavlink1: bool = False) -> bytes:
@@ -112,8 +145,18 @@ class Fuzzer:
             if msgid not in self.known_ids:
                 break
         n = r.randrange(256)
-        header = struct.pack("<BBBBBBBHB", 0xFD, n, 0, 0, r.randrange(256), r.choice(self.sysids), 1,
-                             msgid & 0xFFFF, msgid >> 16)
+        header = struct.pack(
+            "<BBBBBBBHB",
+            0xFD,
+            n,
+            0,
+            0,
+            r.randrange(256),
+            r.choice(self.sysids),
+            1,
+            msgid & 0xFFFF,
+            msgid >> 16,
+        )
         return header + bytes(r.randrange(256) for _ in range(n)) + struct.pack("<H", r.randrange(2**16))
 
     def mutated(self) -> bytes:
@@ -201,9 +244,16 @@ def hypothesis_datagrams(max_size: int = 40):
 
 
 # ------------------------------------------------------------------ a sender process
-def send(to: tuple[str, int], count: int, seed: int, rate: float, ports: int = 8,
-         sysids: Sequence[int] = tuple(range(4, 255)), hijack_share: float = 0.05,
-         corpus: bool = True) -> dict[str, Any]:
+def send(
+    to: tuple[str, int],
+    count: int,
+    seed: int,
+    rate: float,
+    ports: int = 8,
+    sysids: Sequence[int] = tuple(range(4, 255)),
+    hijack_share: float = 0.05,
+    corpus: bool = True,
+) -> dict[str, Any]:
     """Send ``count`` datagrams to ``to`` at about ``rate`` per second from ``ports`` sockets.
 
     Each non-flown sysid always speaks from one of our ports (as a real stray vehicle would);
@@ -245,7 +295,12 @@ def send(to: tuple[str, int], count: int, seed: int, rate: float, ports: int = 8
     elapsed = time.monotonic() - start
     for s in socks:
         s.close()
-    return {"sent": sent, "send_errors": errors, "seconds": round(elapsed, 3), "rate": round(sent / elapsed, 1)}
+    return {
+        "sent": sent,
+        "send_errors": errors,
+        "seconds": round(elapsed, 3),
+        "rate": round(sent / elapsed, 1),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -262,7 +317,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--report", type=Path)
     a = p.parse_args(argv)
     host, port = a.to.rsplit(":", 1)
-    out = send((host, int(port)), a.count, a.seed, a.rate, hijack_share=a.hijack_share, corpus=not a.no_corpus)
+    out = send(
+        (host, int(port)), a.count, a.seed, a.rate, hijack_share=a.hijack_share, corpus=not a.no_corpus
+    )
     text = json.dumps(out)
     if a.report is not None:
         a.report.write_text(text)

@@ -40,7 +40,9 @@ class Peer:
 
     async def open(self) -> Peer:
         loop = asyncio.get_running_loop()
-        self.transport, _ = await loop.create_datagram_endpoint(lambda: _Proto(self), local_addr=("127.0.0.1", 0))
+        self.transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Proto(self), local_addr=("127.0.0.1", 0)
+        )
         return self
 
     @property

@@ -34,12 +34,12 @@ from vehicles.geodesy import Origin, local_to_global
 GAPS = {
     "offboard": "no server plugin receives SET_POSITION_TARGET_*: read with MavlinkDirectServer.subscribe_message",
     "takeoff_altitude": "ActionServer.subscribe_takeoff reports a bool, not the altitude: NAV_TAKEOFF is taken "
-                        "with MavlinkDirectServer.subscribe_command and acknowledged by hand",
+    "with MavlinkDirectServer.subscribe_command and acknowledged by hand",
     "land_detect": "nothing lands or disarms by itself: the vehicle reports landed state and disarms in code",
     "armed_echo": "ActionServer.set_armed_state is delivered again on subscribe_arm_disarm as a forced "
-                  "arm/disarm: the vehicle ignores arm events that change nothing",
+    "arm/disarm: the vehicle ignores arm events that change nothing",
     "internal_modes": "modes reached by the vehicle itself (HOLD after take-off) must be set with "
-                      "set_flight_mode_internal, else the HEARTBEAT keeps the last commanded mode",
+    "set_flight_mode_internal, else the HEARTBEAT keeps the last commanded mode",
 }
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)  # config/demo.toml
@@ -80,8 +80,11 @@ class Body:
         if self.mode == "LAND":
             target = (self.pos[0], self.pos[1], -1.0)
         elif self.mode == "RTL":
-            target = (self.home[0], self.home[1], self.pos[2]) if math.dist(self.pos[:2], self.home[:2]) > 1 else \
-                (self.home[0], self.home[1], -1.0)
+            target = (
+                (self.home[0], self.home[1], self.pos[2])
+                if math.dist(self.pos[:2], self.home[:2]) > 1
+                else (self.home[0], self.home[1], -1.0)
+            )
         else:
             target = self.goal or tuple(self.pos)
         d = [t - p for t, p in zip(target, self.pos)]
@@ -129,16 +132,27 @@ class ServerVehicle:
         await self.action.set_armable(True, True)
         await self.action.set_disarmable(True, True)
         await self.action.set_allow_takeoff(True)
-        await self.action.set_allowable_flight_modes(AllowableFlightModes(True, True, True, True, True, True, True))
+        await self.action.set_allowable_flight_modes(
+            AllowableFlightModes(True, True, True, True, True, True, True)
+        )
 
     def _ack(self, msg, result: int) -> None:
         from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
 
         fields = json.loads(msg.fields_json)
-        ack = {"command": fields["command"], "result": result, "progress": 0, "result_param2": 0,
-               "target_system": msg.system_id, "target_component": msg.component_id}
-        self.direct._plugin.send_message(MavlinkMessage("COMMAND_ACK", self.body.sysid, 1, msg.system_id,
-                                                        msg.component_id, json.dumps(ack)))
+        ack = {
+            "command": fields["command"],
+            "result": result,
+            "progress": 0,
+            "result_param2": 0,
+            "target_system": msg.system_id,
+            "target_component": msg.component_id,
+        }
+        self.direct._plugin.send_message(
+            MavlinkMessage(
+                "COMMAND_ACK", self.body.sysid, 1, msg.system_id, msg.component_id, json.dumps(ack)
+            )
+        )
 
     async def takeoffs(self) -> None:
         """NAV_TAKEOFF by hand: COMMAND_INT honours its frame; COMMAND_LONG's param 7 is read as relative."""
@@ -170,8 +184,12 @@ class ServerVehicle:
     async def modes(self) -> None:
         from mavsdk.plugins.action_server import FlightMode
 
-        names = {FlightMode.OFFBOARD: "OFFBOARD", FlightMode.HOLD: "HOLD", FlightMode.LAND: "LAND",
-                 FlightMode.RETURN_TO_LAUNCH: "RTL"}
+        names = {
+            FlightMode.OFFBOARD: "OFFBOARD",
+            FlightMode.HOLD: "HOLD",
+            FlightMode.LAND: "LAND",
+            FlightMode.RETURN_TO_LAUNCH: "RTL",
+        }
         async for _result, mode in self.action.subscribe_flight_mode_change():
             b = self.body
             name = names.get(mode)
@@ -196,8 +214,13 @@ class ServerVehicle:
     async def _report_mode(self) -> None:
         from mavsdk.plugins.action_server import FlightMode
 
-        modes = {"HOLD": FlightMode.HOLD, "TAKEOFF": FlightMode.TAKEOFF, "OFFBOARD": FlightMode.OFFBOARD,
-                 "LAND": FlightMode.LAND, "RTL": FlightMode.RETURN_TO_LAUNCH}
+        modes = {
+            "HOLD": FlightMode.HOLD,
+            "TAKEOFF": FlightMode.TAKEOFF,
+            "OFFBOARD": FlightMode.OFFBOARD,
+            "LAND": FlightMode.LAND,
+            "RTL": FlightMode.RETURN_TO_LAUNCH,
+        }
         await self.action.set_flight_mode_internal(modes[self.body.mode])
 
     def publish(self, now: float, slow: bool) -> None:
@@ -220,8 +243,11 @@ class ServerVehicle:
         rel = b.pos[2] - b.home[2]
         vel = VelocityNed(b.vel[1], b.vel[0], -b.vel[2])
         ts.publish_position(Position(lat, lon, alt, rel), vel, Heading(0.0))
-        ts.publish_position_velocity_ned(PositionVelocityNed(
-            PositionNed(b.pos[1] - b.home[1], b.pos[0] - b.home[0], -(b.pos[2] - b.home[2])), vel))
+        ts.publish_position_velocity_ned(
+            PositionVelocityNed(
+                PositionNed(b.pos[1] - b.home[1], b.pos[0] - b.home[0], -(b.pos[2] - b.home[2])), vel
+            )
+        )
         if slow:
             hlat, hlon, halt = (float(c) for c in local_to_global(ORIGIN, *b.home))
             ts.publish_home(Position(hlat, hlon, halt, 0.0))
@@ -230,8 +256,9 @@ class ServerVehicle:
             battery = Battery(16.0, 90.0)
             ts.publish_sys_status(battery, True, True, True, True, True)
             ts.publish_battery(battery)
-            ts.publish_raw_gps(RawGps(int(now * 1e6), lat, lon, alt, 0.8, 1.2, 0.0, 0.0),
-                               GpsInfo(12, FixType.FIX_3D))
+            ts.publish_raw_gps(
+                RawGps(int(now * 1e6), lat, lon, alt, 0.8, 1.2, 0.0, 0.0), GpsInfo(12, FixType.FIX_3D)
+            )
             ts.publish_unix_epoch_time(int(time.time() * 1e6))  # SYSTEM_TIME, time_boot_ms = 0
 
 
@@ -246,8 +273,18 @@ async def run(count: int, gcs: str, truth: Path | None, spacing: float) -> None:
         loop.add_signal_handler(sig, stop.set)
     out = truth.open("w") if truth else None
     if out:
-        out.write(json.dumps({"header": {"origin": vars(ORIGIN), "sysids": [b.sysid for b in bodies],
-                                         "source": "mavsdk-server test vehicles"}}) + "\n")
+        out.write(
+            json.dumps(
+                {
+                    "header": {
+                        "origin": vars(ORIGIN),
+                        "sysids": [b.sysid for b in bodies],
+                        "source": "mavsdk-server test vehicles",
+                    }
+                }
+            )
+            + "\n"
+        )
     print("mavsdk_server_vehicle: ready:", count, "vehicles ->", gcs, flush=True)
 
     async def physics() -> None:
@@ -266,9 +303,25 @@ async def run(count: int, gcs: str, truth: Path | None, spacing: float) -> None:
                 if tick % 2 == 0:
                     v.publish(now, slow=tick % 10 == 0)
             if out:
-                out.write(json.dumps({"tick": tick, "t": round(now - t0, 3), "wall": round(time.time(), 3), "vehicles": [
-                    {"sysid": b.sysid, "pos": [round(c, 3) for c in b.pos], "armed": b.armed, "mode": b.mode}
-                    for b in bodies]}) + "\n")
+                out.write(
+                    json.dumps(
+                        {
+                            "tick": tick,
+                            "t": round(now - t0, 3),
+                            "wall": round(time.time(), 3),
+                            "vehicles": [
+                                {
+                                    "sysid": b.sysid,
+                                    "pos": [round(c, 3) for c in b.pos],
+                                    "armed": b.armed,
+                                    "mode": b.mode,
+                                }
+                                for b in bodies
+                            ],
+                        }
+                    )
+                    + "\n"
+                )
                 if tick % 20 == 0:
                     out.flush()
             last_modes.clear()
@@ -277,8 +330,10 @@ async def run(count: int, gcs: str, truth: Path | None, spacing: float) -> None:
         async with asyncio.TaskGroup() as tg:
             jobs = [tg.create_task(physics())]
             for v in vehicles:
-                jobs += [tg.create_task(j) for j in (v.takeoffs(), v.arming(), v.modes(), v.landings(),
-                                                     v.setpoints())]
+                jobs += [
+                    tg.create_task(j)
+                    for j in (v.takeoffs(), v.arming(), v.modes(), v.landings(), v.setpoints())
+                ]
             await stop.wait()
             for j in jobs:
                 j.cancel()

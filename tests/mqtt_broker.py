@@ -15,7 +15,9 @@ __all__ = ["Broker", "free_port", "mosquitto_path"]
 
 
 def mosquitto_path() -> str | None:
-    return shutil.which("mosquitto") or ("/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None)
+    return shutil.which("mosquitto") or (
+        "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
+    )
 
 
 class Broker:
@@ -23,7 +25,9 @@ class Broker:
 
     def __init__(self, port: int | None = None, kind: str | None = None) -> None:
         self.port = port or free_port()
-        self.kind = kind or os.environ.get("GCS_TEST_BROKER") or ("mosquitto" if mosquitto_path() else "amqtt")
+        self.kind = (
+            kind or os.environ.get("GCS_TEST_BROKER") or ("mosquitto" if mosquitto_path() else "amqtt")
+        )
         self.dir = Path(tempfile.mkdtemp(prefix="mqtt-"))
         self.proc: subprocess.Popen | None = None
 

@@ -58,13 +58,17 @@ class Probe:
     async def _main(self) -> None:
         self._stop = asyncio.Event()
         topic = f"{self.prefix}/#"
-        async with aiomqtt.Client(self.host, self.port, identifier=f"probe-{uuid.uuid4().hex[:10]}") as client:
+        async with aiomqtt.Client(
+            self.host, self.port, identifier=f"probe-{uuid.uuid4().hex[:10]}"
+        ) as client:
             self._client = client
             await client.subscribe(topic, qos=1)
             self._ready.set()
             reader = asyncio.create_task(self._read(client, topic))
             stop = asyncio.create_task(self._stop.wait())
-            await asyncio.wait([reader, stop], return_when=asyncio.FIRST_COMPLETED)  # closed, or the broker went
+            await asyncio.wait(
+                [reader, stop], return_when=asyncio.FIRST_COMPLETED
+            )  # closed, or the broker went
             for task in (reader, stop):
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -106,8 +110,15 @@ class Probe:
         with self._lock:
             return len(self.messages)
 
-    def wait_for(self, suffix: str, model: type[BaseModel], cond: Callable[[object], bool] = lambda m: True,
-                 timeout: float = 30.0, since: int = 0, what: str = ""):
+    def wait_for(
+        self,
+        suffix: str,
+        model: type[BaseModel],
+        cond: Callable[[object], bool] = lambda m: True,
+        timeout: float = 30.0,
+        since: int = 0,
+        what: str = "",
+    ):
         """The first message on ``P/suffix`` from ``since`` on whose model satisfies ``cond``."""
         seen = since
 
@@ -129,12 +140,18 @@ class Probe:
     def publish(self, suffix: str, payload: str | bytes) -> None:
         assert self._client is not None
         future = asyncio.run_coroutine_threadsafe(
-            self._client.publish(f"{self.prefix}/{suffix}", payload, qos=1), self._loop)
+            self._client.publish(f"{self.prefix}/{suffix}", payload, qos=1), self._loop
+        )
         future.result(10)
 
     def command(self, verb: str, payload: str | bytes = "", timeout: float = 10.0) -> CommandResult:
         """Publish on ``P/cmd/<verb>`` and return the first answer on ``P/cmd/<verb>/result`` after it."""
         since = self.mark()
         self.publish(f"cmd/{verb}", payload)
-        return self.wait_for(f"cmd/{verb}/result", CommandResult, timeout=timeout, since=since,
-                             what=f"answering {verb} {payload!r}")
+        return self.wait_for(
+            f"cmd/{verb}/result",
+            CommandResult,
+            timeout=timeout,
+            since=since,
+            what=f"answering {verb} {payload!r}",
+        )

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Self
 
 from serve_harness import DEMO, Gcs, fleet, gcs_serve, read_truth
+
 from vehicles.clock import MIN_SPAN_S, WINDOW_S
 
 
@@ -54,20 +55,41 @@ class Flight:
         return all(v["pos"][2] == 0.0 and not v["armed"] for v in self.ticks[-1]["vehicles"])
 
 
-def fly_emulated(log_dir: Path, autopilot: str, speedup: float, steps: int, *gcs_args: str,
-                 timeout: float = 300.0, config: Path = DEMO) -> Flight:
+def fly_emulated(
+    log_dir: Path,
+    autopilot: str,
+    speedup: float,
+    steps: int,
+    *gcs_args: str,
+    timeout: float = 300.0,
+    config: Path = DEMO,
+) -> Flight:
     """The demo mission against ``sim_vehicles spawn --autopilot A --speedup K`` (3 vehicles)."""
     truth = log_dir / "truth.jsonl"
-    with gcs_serve(log_dir, "--steps", str(steps), *gcs_args, config=config) as gcs, \
-            fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
-                  "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth), config=config):
+    with (
+        gcs_serve(log_dir, "--steps", str(steps), *gcs_args, config=config) as gcs,
+        fleet(
+            "--count",
+            "3",
+            "--speedup",
+            str(speedup),
+            "--autopilot",
+            autopilot,
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+            config=config,
+        ),
+    ):
         code = gcs.wait(timeout=timeout)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks)
 
 
-def emulator_speeds(ticks: list[dict], wall_end: float, span_s: float = WINDOW_S,
-                    piece_s: float = MIN_SPAN_S) -> tuple[float, float, float]:
+def emulator_speeds(
+    ticks: list[dict], wall_end: float, span_s: float = WINDOW_S, piece_s: float = MIN_SPAN_S
+) -> tuple[float, float, float]:
     """How fast the emulator's simulated time really ran over the ``span_s`` wall seconds before ``wall_end``:
     (slowest, overall, fastest), the extremes over pieces of ``piece_s`` wall seconds.
 
@@ -105,8 +127,12 @@ def assert_clean_flight(f: Flight, nominal_speed: float) -> None:
     for scale, wall in ((start["clock_scale"], start["wall"]), (s["vehicle_clock"]["scale"], end_wall)):
         slowest, overall, fastest = emulator_speeds(f.ticks, wall)
         assert overall <= 1.02 * nominal_speed, (overall, nominal_speed)
-        assert 0.9 * slowest <= scale <= 1.1 * fastest, (scale, (slowest, overall, fastest), nominal_speed,
-                                                          s["vehicle_clock"])
+        assert 0.9 * slowest <= scale <= 1.1 * fastest, (
+            scale,
+            (slowest, overall, fastest),
+            nominal_speed,
+            s["vehicle_clock"],
+        )
     assert f.all_down_and_disarmed(), f.ticks[-1]["vehicles"]
 
 
@@ -128,8 +154,16 @@ def fly_mavsdk(log_dir: Path, steps: int, *gcs_args: str, timeout: float = 400.0
     config = log_dir / "mavsdk.toml"
     config.write_text(DEMO.read_text().replace("[gcs.failsafe]", '[gcs.failsafe]\nfence = "best_effort"', 1))
     with gcs_serve(log_dir, "--steps", str(steps), *gcs_args, config=config) as gcs:
-        cmd = [sys.executable, str(MAVSDK_VEHICLE), "--count", "3", "--gcs", f"127.0.0.1:{gcs.port}",
-               "--truth", str(truth)]
+        cmd = [
+            sys.executable,
+            str(MAVSDK_VEHICLE),
+            "--count",
+            "3",
+            "--gcs",
+            f"127.0.0.1:{gcs.port}",
+            "--truth",
+            str(truth),
+        ]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
         try:
             read_until(proc, "ready:", "the MAVSDK test vehicles to say they are ready", [], timeout=60)
@@ -192,7 +226,11 @@ class Rogue(_UdpThread):
         i = 0
         while not self.stop.wait(0.1):  # the rogue's own send period, not synchronisation
             boot = 1 + int((time.monotonic() - t0) * self.rate * 1000)
-            msgs = [self.d.MAVLink_global_position_int_message(boot, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0)]
+            msgs = [
+                self.d.MAVLink_global_position_int_message(
+                    boot, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0
+                )
+            ]
             if i % 10 == 0:
                 msgs.append(self.d.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))
             for m in msgs:
@@ -202,12 +240,23 @@ class Rogue(_UdpThread):
             i += 1
 
 
-def fly_emulated_with_rogue(log_dir: Path, autopilot: str, speedup: float, steps: int,
-                            timeout: float = 300.0) -> tuple[Flight, int]:
+def fly_emulated_with_rogue(
+    log_dir: Path, autopilot: str, speedup: float, steps: int, timeout: float = 300.0
+) -> tuple[Flight, int]:
     truth = log_dir / "truth.jsonl"
     with gcs_serve(log_dir, "--steps", str(steps)) as gcs, Rogue(gcs.port) as rogue:
-        with fleet("--count", "3", "--speedup", str(speedup), "--autopilot", autopilot,
-                   "--out", f"127.0.0.1:{gcs.port}", "--truth-log", str(truth)):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            str(speedup),
+            "--autopilot",
+            autopilot,
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+        ):
             code = gcs.wait(timeout=timeout)
         sent = rogue.sent
     _, ticks = read_truth(truth)
@@ -247,20 +296,41 @@ class Monitor(_UdpThread):
                 self.heard.setdefault(t, set()).add(m.get_srcSystem())
                 if t == "PARAM_VALUE":
                     self.param_values.append(m.param_id)
-            if gcs is not None and 1 in self.heard.get("HEARTBEAT", set()) and not self.param_values \
-                    and self.sent_commands < 200:
+            if (
+                gcs is not None
+                and 1 in self.heard.get("HEARTBEAT", set())
+                and not self.param_values
+                and self.sent_commands < 200
+            ):
                 self._send(d.MAVLink_param_request_read_message(1, 1, b"MPC_XY_VEL_MAX", -1), gcs)
                 self._send(d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), gcs)
-                self._send(d.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0), gcs)  # AUTO.LAND
-                self._send(d.MAVLink_command_long_message(2, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0), gcs)  # force disarm
+                self._send(
+                    d.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0), gcs
+                )  # AUTO.LAND
+                self._send(
+                    d.MAVLink_command_long_message(2, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0), gcs
+                )  # force disarm
                 self.sent_commands += 1
 
 
-def fly_with_monitor(log_dir: Path, speedup: float, steps: int, timeout: float = 300.0) -> tuple[Flight, Monitor]:
+def fly_with_monitor(
+    log_dir: Path, speedup: float, steps: int, timeout: float = 300.0
+) -> tuple[Flight, Monitor]:
     truth = log_dir / "truth.jsonl"
-    with Monitor() as mon, gcs_serve(log_dir, "--steps", str(steps), "--forward", f"udp:127.0.0.1:{mon.port}") as gcs:
-        with fleet("--count", "3", "--speedup", str(speedup), "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(truth)):
+    with (
+        Monitor() as mon,
+        gcs_serve(log_dir, "--steps", str(steps), "--forward", f"udp:127.0.0.1:{mon.port}") as gcs,
+    ):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            str(speedup),
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+        ):
             code = gcs.wait(timeout=timeout)
     _, ticks = read_truth(truth)
     return Flight(gcs, code, log_dir, ticks), mon

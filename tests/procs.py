@@ -35,11 +35,14 @@ def accepts(port: int, tls: ssl.SSLContext | None = None) -> bool:
 
 def wait_for_port(port: int, what: str, timeout: float = 30.0, tls: ssl.SSLContext | None = None) -> None:
     """Block until :func:`accepts` holds; AssertionError naming ``what`` (e.g. "the broker") otherwise."""
-    wait_until(lambda: accepts(port, tls), f"{what} to accept connections on 127.0.0.1:{port}", timeout, poll=0.05)
+    wait_until(
+        lambda: accepts(port, tls), f"{what} to accept connections on 127.0.0.1:{port}", timeout, poll=0.05
+    )
 
 
-def read_until(proc: subprocess.Popen, pattern: str | re.Pattern, what: str, lines: list[str],
-               timeout: float = 120.0) -> re.Match:
+def read_until(
+    proc: subprocess.Popen, pattern: str | re.Pattern, what: str, lines: list[str], timeout: float = 120.0
+) -> re.Match:
     """Read ``proc``'s stdout lines into ``lines`` until one matches ``pattern`` (e.g. its "ready:" line).
 
     AssertionError naming ``what`` if the process closes its output first or the deadline passes

@@ -12,8 +12,14 @@ from gcs.mission.planning import LivePlanner
 from gcs.records import MissionLog
 
 
-def write_journal(log_dir: Path, cfg: Config, sysids: list[int], steps: int, seed: int = 1,
-                  uids: dict[int, int | None] | None = None) -> LivePlanner:
+def write_journal(
+    log_dir: Path,
+    cfg: Config,
+    sysids: list[int],
+    steps: int,
+    seed: int = 1,
+    uids: dict[int, int | None] | None = None,
+) -> LivePlanner:
     """``log_dir/mission.jsonl``: a start record, then ``steps`` planned steps, each with its ``state``."""
     log_dir.mkdir(parents=True, exist_ok=True)
     dump = cfg.model_dump(mode="json")
@@ -24,12 +30,24 @@ def write_journal(log_dir: Path, cfg: Config, sysids: list[int], steps: int, see
     nodes = np.zeros(len(sysids), dtype=np.int64)
     for t in range(steps):
         ids = rng.choice(cfg.targets.count, size=3, replace=False)
-        detections = {int(i): (float(rng.uniform(0, cfg.region.length)), float(rng.uniform(0, cfg.region.width)))
-                      for i in ids}
+        detections = {
+            int(i): (float(rng.uniform(0, cfg.region.length)), float(rng.uniform(0, cfg.region.width)))
+            for i in ids
+        }
         nodes = planner.step(nodes, detections, 8.0).nodes
         log.record("step", step=t, sysids=sysids, nodes=nodes)
-        log.record(STATE_KIND, config_hash=config_hash(dump), step=t, steps=cfg.mission.steps, sysids=sysids,
-                   uids=uids or {s: None for s in sysids}, nodes={s: int(k) for s, k in zip(sysids, nodes)},
-                   out_of_plan={}, vehicle_time=10.0 * t, counters={"detections": 3 * (t + 1)}, **planner.snapshot())
+        log.record(
+            STATE_KIND,
+            config_hash=config_hash(dump),
+            step=t,
+            steps=cfg.mission.steps,
+            sysids=sysids,
+            uids=uids or {s: None for s in sysids},
+            nodes={s: int(k) for s, k in zip(sysids, nodes)},
+            out_of_plan={},
+            vehicle_time=10.0 * t,
+            counters={"detections": 3 * (t + 1)},
+            **planner.snapshot(),
+        )
     log.close()
     return planner

@@ -104,8 +104,12 @@ class Relay:
 
     # ------------------------------------------------------------------ what tests do
     def wait_for(self, sysid: int, timeout: float = 30.0) -> None:
-        wait_until(lambda: sysid in self.addr_of and sysid in self.position,
-                   f"the relay to hear a position from sysid {sysid}", timeout, poll=0.05)
+        wait_until(
+            lambda: sysid in self.addr_of and sysid in self.position,
+            f"the relay to hear a position from sysid {sysid}",
+            timeout,
+            poll=0.05,
+        )
 
     def to_vehicle(self, sysid: int, msg: Any, src: int = 255, compid: int = 190) -> None:
         """Send ``msg`` to vehicle ``sysid`` as a ground station would (from the relay's port)."""

@@ -40,17 +40,48 @@ def _key(name: str, cwd: Path) -> None:
 
 def _ca(name: str, cwd: Path) -> None:
     _key(f"{name}.key", cwd)
-    _openssl("req", "-x509", "-new", "-key", f"{name}.key", "-out", f"{name}.pem", "-days", "2", "-subj",
-             f"/CN=gcs test {name}", "-addext", "basicConstraints=critical,CA:TRUE",
-             "-addext", "keyUsage=critical,keyCertSign,cRLSign", cwd=cwd)
+    _openssl(
+        "req",
+        "-x509",
+        "-new",
+        "-key",
+        f"{name}.key",
+        "-out",
+        f"{name}.pem",
+        "-days",
+        "2",
+        "-subj",
+        f"/CN=gcs test {name}",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE",
+        "-addext",
+        "keyUsage=critical,keyCertSign,cRLSign",
+        cwd=cwd,
+    )
 
 
 def _signed(name: str, cn: str, ext: str, cwd: Path) -> None:
     _key(f"{name}.key", cwd)
     _openssl("req", "-new", "-key", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={cn}", cwd=cwd)
     (cwd / f"{name}.ext").write_text(ext)
-    _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-             "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext", cwd=cwd)
+    _openssl(
+        "x509",
+        "-req",
+        "-in",
+        f"{name}.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        f"{name}.pem",
+        "-days",
+        "2",
+        "-extfile",
+        f"{name}.ext",
+        cwd=cwd,
+    )
 
 
 @dataclass(frozen=True)
@@ -66,16 +97,24 @@ def make_pki(where: Path) -> Pki:
     where.mkdir(parents=True, exist_ok=True)
     _ca("ca", where)
     _ca("other_ca", where)
-    _signed("broker", "localhost", "subjectAltName=IP:127.0.0.1,DNS:localhost\nextendedKeyUsage=serverAuth\n",
-            where)
+    _signed(
+        "broker",
+        "localhost",
+        "subjectAltName=IP:127.0.0.1,DNS:localhost\nextendedKeyUsage=serverAuth\n",
+        where,
+    )
     _signed("client", "gcs", "extendedKeyUsage=clientAuth\n", where)
     return Pki(where)
 
 
 def wait_for_tls(port: int, ca: str, timeout: float = 30.0) -> None:
     """Until a TLS handshake with the broker succeeds (it listens and its certificate is ours)."""
-    wait_for_port(port, "mosquitto's TLS listener (a handshake with the test CA)", timeout,
-                  tls=ssl.create_default_context(cafile=ca))
+    wait_for_port(
+        port,
+        "mosquitto's TLS listener (a handshake with the test CA)",
+        timeout,
+        tls=ssl.create_default_context(cafile=ca),
+    )
 
 
 class SecureBroker:
@@ -96,14 +135,19 @@ class SecureBroker:
         conf = (EXAMPLE / "gcs.conf").read_text().replace("/etc/mosquitto/gcs/", f"{self.dir}/")
         assert "listener 8883\n" in conf
         conf = conf.replace("listener 8883\n", f"listener {self.port} 127.0.0.1\n")
-        conf += (f"\nlistener {self.cert_port} 127.0.0.1\ncafile {self.dir}/ca.pem\ncertfile {self.dir}/broker.pem\n"
-                 f"keyfile {self.dir}/broker.key\nrequire_certificate true\n"
-                 f"log_dest file {self.log}\nlog_type all\nuser {_user()}\n")
+        conf += (
+            f"\nlistener {self.cert_port} 127.0.0.1\ncafile {self.dir}/ca.pem\ncertfile {self.dir}/broker.pem\n"
+            f"keyfile {self.dir}/broker.key\nrequire_certificate true\n"
+            f"log_dest file {self.log}\nlog_type all\nuser {_user()}\n"
+        )
         (self.dir / "mosquitto.conf").write_text(conf)  # "user": as root, mosquitto would drop to "mosquitto"
 
     def start(self) -> SecureBroker:
-        self.proc = subprocess.Popen([mosquitto_path(), "-c", str(self.dir / "mosquitto.conf")],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen(
+            [mosquitto_path(), "-c", str(self.dir / "mosquitto.conf")],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         try:
             wait_for_tls(self.port, self.pki.ca_pem)
         except AssertionError:
@@ -141,15 +185,23 @@ def viewer_statuses(broker: SecureBroker, topic: str, until, timeout: float = 60
         ctx = ssl.create_default_context(cafile=broker.pki.ca_pem)
         try:
             async with asyncio.timeout(timeout):
-                async with aiomqtt.Client("127.0.0.1", broker.port, identifier=f"viewer-{uuid.uuid4().hex[:8]}",
-                                          username="viewer", password=USERS["viewer"], tls_context=ctx) as c:
+                async with aiomqtt.Client(
+                    "127.0.0.1",
+                    broker.port,
+                    identifier=f"viewer-{uuid.uuid4().hex[:8]}",
+                    username="viewer",
+                    password=USERS["viewer"],
+                    tls_context=ctx,
+                ) as c:
                     await c.subscribe(topic, qos=1)
                     async for m in c.messages:
                         got.append(json.loads(m.payload))
                         if until(got):
                             return got
         except TimeoutError:
-            raise AssertionError(f"viewer never saw what was awaited on {topic} in {timeout} s: {got}") from None
+            raise AssertionError(
+                f"viewer never saw what was awaited on {topic} in {timeout} s: {got}"
+            ) from None
         return got
 
     return asyncio.run(run())

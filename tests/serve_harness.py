@@ -24,8 +24,8 @@ from pathlib import Path
 from procs import read_until, stop_process
 from waiting import wait_until
 
-from vehicles.core.config import LIVE_DEFAULT_CONFIG
 from gcs.records import read_jsonl
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 # The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.
 # The emulator's time dilates when *it* stalls, but when only the GCS is descheduled the vehicles keep
@@ -46,9 +46,15 @@ TEST_TIMERS = {
 def _test_config() -> Path:
     text = LIVE_DEFAULT_CONFIG.read_text()
     for key, value in TEST_TIMERS.items():
-        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}  # tests: see serve_harness.TEST_TIMERS", text,
-                          flags=re.M)
-        assert n == 1, f"{key} is no longer set once in {LIVE_DEFAULT_CONFIG}: update serve_harness.TEST_TIMERS"
+        text, n = re.subn(
+            rf"^{key} = .*$",
+            f"{key} = {value}  # tests: see serve_harness.TEST_TIMERS",
+            text,
+            flags=re.MULTILINE,
+        )
+        assert n == 1, (
+            f"{key} is no longer set once in {LIVE_DEFAULT_CONFIG}: update serve_harness.TEST_TIMERS"
+        )
     directory = tempfile.mkdtemp(prefix="gcs-tests-")
     atexit.register(shutil.rmtree, directory, True)
     path = Path(directory) / "demo-tests.toml"
@@ -100,8 +106,21 @@ class Gcs:
 
 @contextlib.contextmanager
 def gcs_serve(log_dir: Path, *args: str, config: Path = DEMO) -> Iterator[Gcs]:
-    cmd = [sys.executable, "-m", "gcs.cli", "serve", "--udp", "127.0.0.1:0", "--config", str(config),
-           "--log-dir", str(log_dir), "--status", "off", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs.cli",
+        "serve",
+        "--udp",
+        "127.0.0.1:0",
+        "--config",
+        str(config),
+        "--log-dir",
+        str(log_dir),
+        "--status",
+        "off",
+        *args,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     gcs = Gcs(proc, 0, log_dir)
     try:
@@ -164,6 +183,12 @@ def min_separation(ticks: list[dict]) -> float:
 
 
 def run_json(*args: str) -> dict:
-    out = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=300,
-                         env=ENV, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=ENV,
+        check=True,
+    )
     return json.loads(out.stdout)

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from procs import read_until, stop_process
 from serve_harness import ENV, Gcs
 from sitl_harness import Sitl
@@ -40,7 +39,9 @@ GCS_SYSID = 255
 class TlogView:
     """The vehicles' reports and the GCS's commands in one tlog (wall times in seconds)."""
 
-    positions: dict[int, list[tuple[float, float, float, float]]] = field(default_factory=lambda: defaultdict(list))
+    positions: dict[int, list[tuple[float, float, float, float]]] = field(
+        default_factory=lambda: defaultdict(list)
+    )
     boot: dict[int, list[tuple[float, int]]] = field(default_factory=lambda: defaultdict(list))
     armed: dict[int, list[tuple[float, bool]]] = field(default_factory=lambda: defaultdict(list))
     modes: dict[int, list[tuple[float, int]]] = field(default_factory=lambda: defaultdict(list))
@@ -94,8 +95,12 @@ class TlogView:
         t0 = max(p[0, 0] for p in tracks.values())
         t1 = min(p[-1, 0] for p in tracks.values())
         grid = np.arange(t0, t1, dt)
-        at = np.stack([np.stack([np.interp(grid, p[:, 0], p[:, k]) for k in (1, 2, 3)], axis=1)
-                       for p in tracks.values()])  # (vehicles, time, 3)
+        at = np.stack(
+            [
+                np.stack([np.interp(grid, p[:, 0], p[:, k]) for k in (1, 2, 3)], axis=1)
+                for p in tracks.values()
+            ]
+        )  # (vehicles, time, 3)
         d = np.linalg.norm(at[:, None] - at[None], axis=-1)  # (v, v, time)
         up = at[:, :, 2] > airborne_m
         both = up[:, None] & up[None]
@@ -114,11 +119,17 @@ class TlogView:
             elif kind == "COMMAND_INT":
                 values = [m.param1, m.param2, m.param3, m.param4, m.z]
             elif kind.startswith("SET_POSITION_TARGET"):
-                values = [getattr(m, f) for f in ("x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw",
-                                                  "yaw_rate") if hasattr(m, f)]
+                values = [
+                    getattr(m, f)
+                    for f in ("x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
+                    if hasattr(m, f)
+                ]
             elif kind in ("PARAM_SET", "FENCE_POINT", "MISSION_ITEM_INT"):
-                values = [getattr(m, f) for f in ("param_value", "lat", "lng", "param1", "param2", "param3",
-                                                  "param4", "z") if hasattr(m, f)]
+                values = [
+                    getattr(m, f)
+                    for f in ("param_value", "lat", "lng", "param1", "param2", "param3", "param4", "z")
+                    if hasattr(m, f)
+                ]
             else:
                 continue
             if not all(math.isfinite(float(v)) for v in values):
@@ -145,13 +156,23 @@ class SitlFlight:
 
     def explain(self) -> str:
         dead = [s.crashed() for s in self.sitls if s.crashed()]
-        return (f"exit {self.code}\n{self.gcs.stdout[-2000:]}\n{self.gcs.stderr[-4000:]}\n"
-                + "\n".join(dead))
+        return f"exit {self.code}\n{self.gcs.stdout[-2000:]}\n{self.gcs.stderr[-4000:]}\n" + "\n".join(dead)
 
 
 @contextlib.contextmanager
 def gcs_process(log_dir: Path, links: list[str], *args: str) -> Gcs:
-    cmd = [sys.executable, "-m", "gcs.cli", "serve", *links, "--log-dir", str(log_dir), "--status", "off", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs.cli",
+        "serve",
+        *links,
+        "--log-dir",
+        str(log_dir),
+        "--status",
+        "off",
+        *args,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     gcs = Gcs(proc, 0, log_dir)
     try:
@@ -172,8 +193,13 @@ def fly(log_dir: Path, sitls: list[Sitl], *args: str, via: str = "tcp", timeout:
             code = gcs.wait(timeout)
         return SitlFlight(code, log_dir, gcs, sitls)
     with gcs_process(log_dir, ["--udp", "127.0.0.1:0"], *args) as gcs:
-        cmd = [sys.executable, str(FORWARDER), *(a for s in sitls for a in ("--tcp", f"127.0.0.1:{s.port}")),
-               "--to", f"127.0.0.1:{gcs.port}"]
+        cmd = [
+            sys.executable,
+            str(FORWARDER),
+            *(a for s in sitls for a in ("--tcp", f"127.0.0.1:{s.port}")),
+            "--to",
+            f"127.0.0.1:{gcs.port}",
+        ]
         fwd = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
         try:
             read_until(fwd, "forwarding", "the forwarder to connect to every SITL", [], timeout=60)
@@ -207,6 +233,9 @@ def check_flight(flight: SitlFlight, steps: int = STEPS, legacy_fence: bool = Fa
         assert view.armed_then_disarmed(s.sysid), f"sysid {s.sysid}: {view.armed[s.sysid][-3:]}"
         assert view.flew(s.sysid, 10.0), f"sysid {s.sysid} never climbed above 10 m"
         speed = view.speed(s.sysid)
-        assert abs(summary["vehicle_clock"]["scale"] - speed) <= 0.1 * speed, (summary["vehicle_clock"], speed)
+        assert abs(summary["vehicle_clock"]["scale"] - speed) <= 0.1 * speed, (
+            summary["vehicle_clock"],
+            speed,
+        )
     assert view.min_separation() >= SEPARATION_M, view.min_separation()
     assert view.non_finite_sent() == []

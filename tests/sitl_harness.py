@@ -33,7 +33,11 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SITL_ENV = "ARDUPILOT_SITL_DIR"
 VERSIONS = ("4.0.7", "3.5.7")
-HOME = (47.397742, 8.545594, 488.0)  # the embedded default field's south-west corner (vehicles/core/live.toml)
+HOME = (
+    47.397742,
+    8.545594,
+    488.0,
+)  # the embedded default field's south-west corner (vehicles/core/live.toml)
 FIELD_CENTRE = (47.3993608, 8.5479826)  # 180 m north and east of it: the middle of the 360 m field
 FIRST_INSTANCE, LAST_INSTANCE = 60, 199  # above what a developer's own SITLs use (0..), below port 7750
 MISSING = (
@@ -61,8 +65,10 @@ def build(version: str) -> tuple[Path, Path]:
     folder = root / f"arducopter-{version}"
     binary, parm = folder / "arducopter", folder / "copter.parm"
     if not binary.is_file() or not parm.is_file():
-        pytest.fail(f"ArduCopter {version} SITL not found in {root} (want {binary} and {parm}). {MISSING}",
-                    pytrace=False)
+        pytest.fail(
+            f"ArduCopter {version} SITL not found in {root} (want {binary} and {parm}). {MISSING}",
+            pytrace=False,
+        )
     return binary, parm
 
 
@@ -77,10 +83,17 @@ def loopback_shim() -> Path:
         atexit.register(shutil.rmtree, out.parent, True)
         cc = shutil.which("gcc") or shutil.which("cc")
         if cc is None:
-            pytest.fail("the sitl layer compiles tests/loopback_shim.c (keeps the SITL's sockets on 127.0.0.1) "
-                        "and found no C compiler: install gcc", pytrace=False)
-        subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(out), str(REPO / "tests" / "loopback_shim.c"),
-                        "-ldl"], check=True, capture_output=True, timeout=60)
+            pytest.fail(
+                "the sitl layer compiles tests/loopback_shim.c (keeps the SITL's sockets on 127.0.0.1) "
+                "and found no C compiler: install gcc",
+                pytrace=False,
+            )
+        subprocess.run(
+            [cc, "-shared", "-fPIC", "-O2", "-o", str(out), str(REPO / "tests" / "loopback_shim.c"), "-ldl"],
+            check=True,
+            capture_output=True,
+            timeout=60,
+        )
         _SHIM = out
     return _SHIM
 
@@ -88,9 +101,16 @@ def loopback_shim() -> Path:
 def ports(instance: int) -> dict[str, tuple[str, int]]:
     """Every port instance N opens (SITL_State.cpp / UARTDriver.cpp): SERIAL0..2 TCP, RC input and sim UDP."""
     base = 10 * instance
-    return {"serial0": ("tcp", 5760 + base), "serial1": ("tcp", 5762 + base), "serial2": ("tcp", 5763 + base),
-            "rc_in": ("udp", 5501 + base), "sim_in": ("udp", 5502 + base), "fg_view": ("udp", 5503 + base),
-            "sim_out": ("udp", 5504 + base), "irlock": ("udp", 9005 + base)}
+    return {
+        "serial0": ("tcp", 5760 + base),
+        "serial1": ("tcp", 5762 + base),
+        "serial2": ("tcp", 5763 + base),
+        "rc_in": ("udp", 5501 + base),
+        "sim_in": ("udp", 5502 + base),
+        "fg_view": ("udp", 5503 + base),
+        "sim_out": ("udp", 5504 + base),
+        "irlock": ("udp", 9005 + base),
+    }
 
 
 def _free(kind: str, port: int) -> bool:
@@ -190,8 +210,13 @@ def home_of(index: int, spacing_m: float = 5.0) -> str:
 
 
 @contextlib.contextmanager
-def sitl(version: str = "4.0.7", sysid: int = 1, speedup: float = 1.0, home: str | None = None,
-         params: dict[str, float] | None = None) -> Iterator[Sitl]:
+def sitl(
+    version: str = "4.0.7",
+    sysid: int = 1,
+    speedup: float = 1.0,
+    home: str | None = None,
+    params: dict[str, float] | None = None,
+) -> Iterator[Sitl]:
     """One SITL instance for the block (see the module docstring); stopped by PID at the end, whatever happened."""
     binary, parm = build(version)
     shim = loopback_shim()
@@ -200,8 +225,13 @@ def sitl(version: str = "4.0.7", sysid: int = 1, speedup: float = 1.0, home: str
         # A pack that outlasts the flight: ArduCopter's SITL drains its simulated battery (3300 mAh, about a
         # quarter hour of hover), and the GCS rightly brings a vehicle home before it runs low -- a test of the
         # flight, not of the battery, gets a big one (the battery test sets its own BATT_CAPACITY).
-        lines = {"SYSID_THISMAV": sysid, "SERIAL0_PROTOCOL": 2, "SERIAL1_PROTOCOL": 2, "BATT_CAPACITY": 100_000,
-                 **(params or {})}
+        lines = {
+            "SYSID_THISMAV": sysid,
+            "SERIAL0_PROTOCOL": 2,
+            "SERIAL1_PROTOCOL": 2,
+            "BATT_CAPACITY": 100_000,
+            **(params or {}),
+        }
         defaults = defaults_file(parm, workdir, lines)
         exe = binary
         if not os.access(binary, os.X_OK):  # a read-only folder that lost the run bit: run a copy
@@ -209,11 +239,30 @@ def sitl(version: str = "4.0.7", sysid: int = 1, speedup: float = 1.0, home: str
             shutil.copy(binary, exe)
             exe.chmod(0o755)
         output = workdir / "sitl.out"
-        cmd = [str(exe), "-S", "-I", str(n), "--model", "+", "--speedup", f"{speedup:g}", "--defaults",
-               str(defaults), "--home", home or home_of(sysid), "-w"]
+        cmd = [
+            str(exe),
+            "-S",
+            "-I",
+            str(n),
+            "--model",
+            "+",
+            "--speedup",
+            f"{speedup:g}",
+            "--defaults",
+            str(defaults),
+            "--home",
+            home or home_of(sysid),
+            "-w",
+        ]
         with output.open("wb") as out:
-            proc = subprocess.Popen(cmd, cwd=workdir, stdout=out, stderr=subprocess.STDOUT,
-                                    env=dict(os.environ, LD_PRELOAD=str(shim)), start_new_session=True)
+            proc = subprocess.Popen(
+                cmd,
+                cwd=workdir,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=dict(os.environ, LD_PRELOAD=str(shim)),
+                start_new_session=True,
+            )
         s = Sitl(version, sysid, n, workdir, proc, speedup, output, dict(lines))
         atexit.register(s.stop)
         try:
@@ -224,8 +273,9 @@ def sitl(version: str = "4.0.7", sysid: int = 1, speedup: float = 1.0, home: str
 
 
 @contextlib.contextmanager
-def sitls(count: int, version: str = "4.0.7", speedup: float = 1.0,
-          params: dict[str, float] | None = None) -> Iterator[list[Sitl]]:
+def sitls(
+    count: int, version: str = "4.0.7", speedup: float = 1.0, params: dict[str, float] | None = None
+) -> Iterator[list[Sitl]]:
     """``count`` instances, sysids 1..count, homes 5 m apart at the field's centre."""
     with contextlib.ExitStack() as stack:
         yield [stack.enter_context(sitl(version, i, speedup, params=params)) for i in range(1, count + 1)]

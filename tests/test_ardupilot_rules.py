@@ -33,8 +33,12 @@ def run(coro):
 
 
 @contextlib.asynccontextmanager
-async def vehicle(autopilot: int, unsupported: set[int] = frozenset(), ignore: set[str] = frozenset(),
-                  capabilities: int = 0xFBEF):
+async def vehicle(
+    autopilot: int,
+    unsupported: set[int] = frozenset(),
+    ignore: set[str] = frozenset(),
+    capabilities: int = 0xFBEF,
+):
     """``(veh, got)`` over loopback: the peer answers every COMMAND_LONG ACCEPTED except ``unsupported`` ones,
     SET_MODE with ArduPilot's COMMAND_ACK(11), 520 and 512 with AUTOPILOT_VERSION, and ignores ``ignore``."""
     link = MavLink(dialect, sysid=255)
@@ -54,17 +58,27 @@ async def vehicle(autopilot: int, unsupported: set[int] = frozenset(), ignore: s
             result = 3 if m.command in unsupported else 0
             peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)
             if result == 0 and (m.command == 520 or (m.command == 512 and int(m.param1) == 148)):
-                peer.send(dialect.MAVLink_autopilot_version_message(
-                    capabilities, 0x030507FF, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 42, [0] * 18), addr)
+                peer.send(
+                    dialect.MAVLink_autopilot_version_message(
+                        capabilities, 0x030507FF, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 42, [0] * 18
+                    ),
+                    addr,
+                )
         elif kind == "SET_MODE":
-            peer.send(dialect.MAVLink_command_ack_message(11, 0 if m.base_mode & 1 else 4, 0, 0, 255, 190), addr)
+            peer.send(
+                dialect.MAVLink_command_ack_message(11, 0 if m.base_mode & 1 else 4, 0, 0, 255, 190), addr
+            )
 
     peer.on_message = on_message
     to = link.local_address
     peer.send(dialect.MAVLink_heartbeat_message(2, autopilot, 1, 0, 3, 3), to)
     lat, lon = int(ORIGIN.lat * 1e7), int(ORIGIN.lon * 1e7)
-    peer.send(dialect.MAVLink_home_position_message(lat, lon, int(ORIGIN.alt * 1000), 0, 0, 0,
-                                                    [1, 0, 0, 0], 0, 0, 0), to)
+    peer.send(
+        dialect.MAVLink_home_position_message(
+            lat, lon, int(ORIGIN.alt * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0
+        ),
+        to,
+    )
     assert await settle(lambda: 1 in fleet.vehicles and fleet.vehicles[1].home is not None)
     with closing_all(peer, link):
         yield PymavlinkVehicle(fleet.vehicles[1], RegionFrame(ORIGIN), link, req), got
@@ -84,7 +98,9 @@ def test_a_nan_parameter_is_refused_before_sending_unless_the_flavour_documents_
         check_params(1, 22, (0, 0, 0, 0, math.nan, 0, 10), NO_NAN)
     with pytest.raises(UnsafeParameter, match="param 7 = inf"):
         check_params(1, 22, (0, 0, 0, 0, 0, 0, math.inf), GENERIC.nan_params)  # inf is never "unchanged"
-    check_params(1, 22, (0, 0, 0, math.nan, math.nan, math.nan, 10), GENERIC.nan_params)  # PX4's documented NaNs
+    check_params(
+        1, 22, (0, 0, 0, math.nan, math.nan, math.nan, 10), GENERIC.nan_params
+    )  # PX4's documented NaNs
     assert ARDUCOPTER.nan_params == frozenset() and ARDUCOPTER.unset(22, 5) == 0.0
 
 
@@ -133,7 +149,9 @@ def test_autopilot_version_by_520_where_request_message_is_unsupported():
 def test_a_take_off_unanswered_as_command_int_goes_again_as_command_long():
     async def body():
         async with vehicle(dialect.MAV_AUTOPILOT_GENERIC, ignore={"COMMAND_INT"}) as (veh, got):
-            assert veh.flavour is GENERIC and veh.state.uid is None  # capabilities unknown: COMMAND_INT is tried
+            assert (
+                veh.flavour is GENERIC and veh.state.uid is None
+            )  # capabilities unknown: COMMAND_INT is tried
             await veh.takeoff(10.0)
             assert of(got, "COMMAND_INT", 22) and of(got, "COMMAND_LONG", 22)
             assert of(got, "COMMAND_LONG", 22)[0].param7 == 10.0  # above home (the generic reading)

@@ -17,13 +17,13 @@ import sys
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as dialect
-
 from procs import read_until, stop_process
+from pymavlink.dialects.v20 import common as dialect
 from serve_harness import ENV
+from waiting import observe_quiet_for, wait_until
+
 from vehicles import dialect as project_dialect
 from vehicles.geodesy import Origin, local_to_global
-from waiting import observe_quiet_for, wait_until
 
 pytestmark = pytest.mark.e2e
 
@@ -50,11 +50,24 @@ class ScriptedVehicle:
 
     def beat(self, sysid: int = 1, lat: float | None = None) -> None:
         boot = int((time.monotonic() - self.boot0) * 1000) + 1000
-        self.send(sysid, dialect.MAVLink_heartbeat_message(2, 3, 128 | 1, 4, 4, 3))  # ArduCopter, armed, GUIDED
+        self.send(
+            sysid, dialect.MAVLink_heartbeat_message(2, 3, 128 | 1, 4, 4, 3)
+        )  # ArduCopter, armed, GUIDED
         la, lo, al = local_to_global(ORIGIN, 180.0, 180.0, 104.0)  # over the field's centre at the root
-        self.send(sysid, dialect.MAVLink_global_position_int_message(
-            boot, int((lat if lat is not None else float(la)) * 1e7), int(float(lo) * 1e7), int(float(al) * 1000),
-            104000, 0, 0, 0, 0))
+        self.send(
+            sysid,
+            dialect.MAVLink_global_position_int_message(
+                boot,
+                int((lat if lat is not None else float(la)) * 1e7),
+                int(float(lo) * 1e7),
+                int(float(al) * 1000),
+                104000,
+                0,
+                0,
+                0,
+                0,
+            ),
+        )
 
 
 def test_the_camera_sees_for_the_vehicles_it_serves_and_refuses_the_rest(tmp_path):
@@ -63,8 +76,20 @@ def test_the_camera_sees_for_the_vehicles_it_serves_and_refuses_the_rest(tmp_pat
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         listen = probe.getsockname()[1]
-    cmd = [sys.executable, "-m", "sim_vehicles.cli", "camera", "--udp", f"127.0.0.1:{listen}", "--sysids", "1",
-           "--out", f"127.0.0.1:{gcs.getsockname()[1]}", "--truth-log", str(truth)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_vehicles.cli",
+        "camera",
+        "--udp",
+        f"127.0.0.1:{listen}",
+        "--sysids",
+        "1",
+        "--out",
+        f"127.0.0.1:{gcs.getsockname()[1]}",
+        "--truth-log",
+        str(truth),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
     lines: list[str] = []
     got: list = []
@@ -89,7 +114,9 @@ def test_the_camera_sees_for_the_vehicles_it_serves_and_refuses_the_rest(tmp_pat
             pump()
             return [m for m in got if m.get_type() == "TARGET_RELATIVE"]
 
-        wait_until(lambda: len(detections()) >= 8, "eight detections from sysid 1's camera", timeout=60, poll=0.1)
+        wait_until(
+            lambda: len(detections()) >= 8, "eight detections from sysid 1's camera", timeout=60, poll=0.1
+        )
         dets = [m for m in got if m.get_type() == "TARGET_RELATIVE"]
         assert {(m.get_srcSystem(), m.get_srcComponent()) for m in dets} == {(1, 100)}
         assert all(m.frame == 2 for m in dets)  # LOCAL_OFFSET_NED: from the position the frame was taken at
@@ -100,8 +127,11 @@ def test_the_camera_sees_for_the_vehicles_it_serves_and_refuses_the_rest(tmp_pat
         # the vehicle falls silent: once its last position is older than STALE_S, no more detections
         observe_quiet_for(1.5, "the stale position to age past STALE_S", lambda: pump() and False)
         stale_from = len([m for m in got if m.get_type() == "TARGET_RELATIVE"])
-        observe_quiet_for(2.0, "a detection from a stale position",
-                          lambda: pump() or len([m for m in got if m.get_type() == "TARGET_RELATIVE"]) > stale_from)
+        observe_quiet_for(
+            2.0,
+            "a detection from a stale position",
+            lambda: pump() or len([m for m in got if m.get_type() == "TARGET_RELATIVE"]) > stale_from,
+        )
     finally:
         stop_process(proc, 15, signal.SIGINT)
         vehicle.sock.close()

@@ -31,7 +31,7 @@ def rig(answer):
 
 def test_accepted_immediately_returns_the_ack():
     async def body():
-        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (link, req, peer, seen):
+        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (_link, req, _peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED and ack.command == ARM
             assert [m.confirmation for m in seen] == [0]
@@ -42,7 +42,7 @@ def test_accepted_immediately_returns_the_ack():
 
 def test_unanswered_command_is_retried_with_confirmation_counting_up_then_times_out():
     async def body():
-        async with rig(lambda m: []) as (link, req, peer, seen):
+        async with rig(lambda m: []) as (_link, req, _peer, seen):
             with pytest.raises(CommandTimeout) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.sysid == 1 and info.value.command == ARM
@@ -57,7 +57,7 @@ def test_answer_to_a_retry_succeeds():
         def third_time(m):
             return [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 2 else []
 
-        async with rig(third_time) as (link, req, peer, seen):
+        async with rig(third_time) as (_link, req, _peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED
             assert [m.confirmation for m in seen] == [0, 1, 2]
@@ -66,14 +66,17 @@ def test_answer_to_a_retry_succeeds():
     run(body())
 
 
-@pytest.mark.parametrize("result,error", [
-    (dialect.MAV_RESULT_DENIED, CommandDenied),
-    (dialect.MAV_RESULT_UNSUPPORTED, CommandUnsupported),
-    (dialect.MAV_RESULT_FAILED, CommandFailed),
-])
+@pytest.mark.parametrize(
+    "result,error",
+    [
+        (dialect.MAV_RESULT_DENIED, CommandDenied),
+        (dialect.MAV_RESULT_UNSUPPORTED, CommandUnsupported),
+        (dialect.MAV_RESULT_FAILED, CommandFailed),
+    ],
+)
 def test_refusals_raise_typed_errors_without_retrying(result, error):
     async def body():
-        async with rig(lambda m: [result]) as (link, req, peer, seen):
+        async with rig(lambda m: [result]) as (_link, req, _peer, seen):
             with pytest.raises(error) as info:
                 await req.command_long(1, ARM, (1,))
             assert info.value.result == result
@@ -85,7 +88,7 @@ def test_refusals_raise_typed_errors_without_retrying(result, error):
 
 def test_temporarily_rejected_is_retried_then_denied():
     async def body():
-        async with rig(lambda m: [dialect.MAV_RESULT_TEMPORARILY_REJECTED]) as (link, req, peer, seen):
+        async with rig(lambda m: [dialect.MAV_RESULT_TEMPORARILY_REJECTED]) as (_link, req, _peer, seen):
             with pytest.raises(CommandDenied):
                 await req.command_long(1, ARM, (1,))
             assert len(seen) == 4
@@ -96,7 +99,7 @@ def test_temporarily_rejected_is_retried_then_denied():
 def test_in_progress_waits_for_the_final_answer():
     async def body():
         in_progress = [dialect.MAV_RESULT_IN_PROGRESS] * 2 + [dialect.MAV_RESULT_ACCEPTED]
-        async with rig(lambda m: in_progress) as (link, req, peer, seen):
+        async with rig(lambda m: in_progress) as (_link, req, _peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED
             assert len(seen) == 1
@@ -144,7 +147,7 @@ def test_request_message_registers_before_sending_and_returns_the_message():
 
 def test_command_int_is_answered():
     async def body():
-        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (link, req, peer, seen):
+        async with rig(lambda m: [dialect.MAV_RESULT_ACCEPTED]) as (_link, req, _peer, seen):
             ack = await req.command_int(1, 192, 6, (0, 0, 0, 0), x=473977420, y=85455940, z=50.0)
             assert ack.result == 0
             assert seen[0].get_type() == "COMMAND_INT" and seen[0].x == 473977420

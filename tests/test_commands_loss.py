@@ -33,7 +33,7 @@ def rig(answer, resend_s):
 
 def test_resends_within_the_budget_with_confirmation_counting_up():
     async def body():
-        async with rig(lambda m: [], resend_s=0.1) as (link, req, peer, seen):
+        async with rig(lambda m: [], resend_s=0.1) as (_link, req, _peer, seen):
             with pytest.raises(CommandTimeout, match="8 attempts of 0.10 s"):
                 await req.command_long(1, ARM, (1,))
             assert await settle(lambda: len(seen) == 8)
@@ -47,7 +47,7 @@ def test_the_fifth_send_answered_is_success():
         def fifth_time(m):
             return [dialect.MAV_RESULT_ACCEPTED] if m.confirmation == 4 else []
 
-        async with rig(fifth_time, resend_s=0.1) as (link, req, peer, seen):
+        async with rig(fifth_time, resend_s=0.1) as (_link, req, _peer, seen):
             ack = await req.command_long(1, ARM, (1,))
             assert ack.result == dialect.MAV_RESULT_ACCEPTED and req.retried == 4
             assert [m.confirmation for m in seen] == [0, 1, 2, 3, 4]
@@ -61,11 +61,17 @@ def test_every_command_answered_through_20_percent_loss_each_way():
 
     Without re-sends 4 attempts fail together 0.36^4 = 1.7 % of the time: 3.4 of 200 expected, none
     with probability 3 %; with re-sends every 0.25 s in the same 4 s, 0.36^16 = 8e-8 each."""
+
     async def body():
         link = MavLink(dialect, sysid=255)
         gcs_addr = await link.open("127.0.0.1", 0)
         imp = Impairment(loss=0.2, reorder=0.1, delay_s=0.05, jitter_s=0.025)
-        px = UdpProxy(("127.0.0.1", 0), gcs_addr, DirectionModel(imp, stream(5, UP)), DirectionModel(imp, stream(5, DOWN)))
+        px = UdpProxy(
+            ("127.0.0.1", 0),
+            gcs_addr,
+            DirectionModel(imp, stream(5, UP)),
+            DirectionModel(imp, stream(5, DOWN)),
+        )
         px_addr = await px.start()
         peers = [await Peer(sysid).open() for sysid in range(1, 11)]
 
@@ -73,6 +79,7 @@ def test_every_command_answered_through_20_percent_loss_each_way():
             def on_message(m, addr):
                 if m.get_type() == "COMMAND_LONG":
                     peer.send(dialect.MAVLink_command_ack_message(m.command, 0, 0, 0, 255, 190), addr)
+
             return on_message
 
         for peer in peers:
@@ -116,8 +123,9 @@ def test_a_requested_message_lost_after_its_ack_is_requested_again():
             requests.append(m)  # the first two answers "lost": only the ACK came back
             return [0, autopilot_version(0xABCDEF)] if len(requests) == 3 else [0]
 
-        async with commanded_peer(ack_and_the_third_time_the_message, timeout_s=0.2, retries=3,
-                                  resend_s=0.05) as (link, req, peer, seen):
+        async with commanded_peer(
+            ack_and_the_third_time_the_message, timeout_s=0.2, retries=3, resend_s=0.05
+        ) as (_link, req, _peer, _seen):
             msg = await req.request_message(1, 148, "AUTOPILOT_VERSION")
             assert msg.uid == 0xABCDEF and len(requests) == 3
 

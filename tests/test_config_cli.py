@@ -17,7 +17,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def gcs(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        check=False,
     )
 
 
@@ -89,8 +94,28 @@ def test_unknown_planner_and_bad_file_from_the_command_line(tmp_path):
 
 
 def test_simulate_json_is_one_object_identical_for_any_worker_count():
-    args = ["simulate", "--runs", "6", "--steps", "80", "--mavs", "2", "--targets", "5", "--alpha", "0.2",
-            "--depth", "4", "--noise", "5", "--start", "leaves", "--seed", "11", "--json"]
+    args = [
+        "simulate",
+        "--runs",
+        "6",
+        "--steps",
+        "80",
+        "--mavs",
+        "2",
+        "--targets",
+        "5",
+        "--alpha",
+        "0.2",
+        "--depth",
+        "4",
+        "--noise",
+        "5",
+        "--start",
+        "leaves",
+        "--seed",
+        "11",
+        "--json",
+    ]
     one = gcs(*args, "--workers", "1")
     two = gcs(*args, "--workers", "2")
     assert one.returncode == 0, one.stderr
@@ -99,8 +124,16 @@ def test_simulate_json_is_one_object_identical_for_any_worker_count():
     for key in ("g", "g_std", "upsilon", "psi", "cost", "depth_share", "runs", "planner", "parameters"):
         assert key in data
     p = data["parameters"]
-    assert (p["mavs"], p["targets"], p["alpha"], p["depth"], p["steps"], p["noise"], p["start"], p["seed"]) == (
-        2, 5, 0.2, 4, 80, 5.0, "leaves", 11)
+    assert (
+        p["mavs"],
+        p["targets"],
+        p["alpha"],
+        p["depth"],
+        p["steps"],
+        p["noise"],
+        p["start"],
+        p["seed"],
+    ) == (2, 5, 0.2, 4, 80, 5.0, "leaves", 11)
     assert data["runs"] == 6 and data["planner"] == "paper" and len(data["depth_share"]) == 4
     assert sum(data["depth_share"]) == pytest.approx(1.0) and 0 <= data["g"] <= 1
 

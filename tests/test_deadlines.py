@@ -13,6 +13,7 @@ pytestmark = pytest.mark.unit
 
 def test_a_cancel_arriving_with_the_result_is_not_lost():
     """The inner future is already done when the caller's cancel lands: the caller is cancelled."""
+
     async def waiter(fut: asyncio.Future) -> str:
         asyncio.current_task().cancel()  # the cancel is pending as the wait begins
         await deadlines.wait_for(fut, 10.0)
@@ -42,9 +43,19 @@ def test_result_timeout_and_shield_as_asyncio_wait_for():
         kept = loop.create_future()
         with pytest.raises(TimeoutError):
             await deadlines.wait_for(asyncio.shield(kept), 0.01)
-        return got, never.cancelled(), kept.cancelled(), await deadlines.wait_for(asyncio.sleep(0, True), None)
+        return (
+            got,
+            never.cancelled(),
+            kept.cancelled(),
+            await deadlines.wait_for(asyncio.sleep(0, True), None),
+        )
 
-    assert asyncio.run(main()) == ("ok", True, False, True)  # the timed-out future is cancelled, a shielded one not
+    assert asyncio.run(main()) == (
+        "ok",
+        True,
+        False,
+        True,
+    )  # the timed-out future is cancelled, a shielded one not
 
 
 def test_keeping_cancels_reraises_a_swallowed_cancel_and_only_that():
@@ -63,6 +74,7 @@ def test_keeping_cancels_reraises_a_swallowed_cancel_and_only_that():
     async def after_a_taskgroup() -> str:
         async def fails() -> None:
             raise ValueError
+
         with pytest.raises(ExceptionGroup):
             async with asyncio.TaskGroup() as tg:  # 3.11: leaves the parent's cancelling() raised
                 tg.create_task(fails())

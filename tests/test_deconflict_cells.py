@@ -16,15 +16,25 @@ from hypothesis import strategies as st
 
 from gcs.config import check_envelope, load_config
 from gcs.config_gcs import column_pitch
-from gcs.mission.deconflict import (assign_columns, cell_grid, column_points, deal_nearest, min_clearance,
-                                   waved_transition)
+from gcs.mission.deconflict import (
+    assign_columns,
+    cell_grid,
+    column_points,
+    deal_nearest,
+    min_clearance,
+    waved_transition,
+)
 from gcs.safety import Envelope, leg_distances
 from vehicles.core.config import CONFIG_DIR, ConfigError
 
 pytestmark = pytest.mark.unit
 
 FIELD = {  # the bench's field (bench/bench_serve.py): the demo's 360 m square, depth 3, under 120 m
-    "tree.depth": 3, "gcs.deconfliction": "cells", "gcs.separation_m": 1.2, "gcs.arrive_tolerance_m": 0.3, "gcs.vertical_spacing_m": 2.5,
+    "tree.depth": 3,
+    "gcs.deconfliction": "cells",
+    "gcs.separation_m": 1.2,
+    "gcs.arrive_tolerance_m": 0.3,
+    "gcs.vertical_spacing_m": 2.5,
     "gcs.transit_layers": 6,
 }
 MAX_FLEET = 500
@@ -44,15 +54,24 @@ SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[Heal
 def plans(n_max: int = 60, moves: int = 3):
     """(fleet size, [nodes per plan]): random nodes of the whole tree, with many vehicles at one node."""
     kappa = len(TREE.altitude)
-    return st.integers(2, n_max).flatmap(lambda n: st.tuples(st.just(n), st.lists(
-        st.lists(st.integers(0, kappa - 1) | st.sampled_from([0, kappa - 1]), min_size=n, max_size=n),
-        min_size=2, max_size=moves + 1)))
+    return st.integers(2, n_max).flatmap(
+        lambda n: st.tuples(
+            st.just(n),
+            st.lists(
+                st.lists(st.integers(0, kappa - 1) | st.sampled_from([0, kappa - 1]), min_size=n, max_size=n),
+                min_size=2,
+                max_size=moves + 1,
+            ),
+        )
+    )
 
 
 def takeoff(n: int) -> np.ndarray:
     """The take-off points: the bench's spawn block (rows of 25, 3 m apart) at the take-off altitude."""
     i = np.arange(n)
-    return np.stack([120.0 + 3.0 * (i % 25), 120.0 + 3.0 * (i // 25), np.full(n, G.takeoff_altitude_m)], axis=1)
+    return np.stack(
+        [120.0 + 3.0 * (i % 25), 120.0 + 3.0 * (i // 25), np.full(n, G.takeoff_altitude_m)], axis=1
+    )
 
 
 def fly(n: int, plan_nodes: list[list[int]]):
@@ -66,7 +85,9 @@ def fly(n: int, plan_nodes: list[list[int]]):
         cols = assign_columns(new, nodes, columns, len(grid))
         cols = deal_nearest(TREE, new, cols, grid, here, (nodes != new) & (cols != columns))
         target = column_points(TREE, new, cols, grid)
-        stages, ordered = waved_transition(here, target, G.transit_layers, G.vertical_spacing_m, G.separation_m)
+        stages, ordered = waved_transition(
+            here, target, G.transit_layers, G.vertical_spacing_m, G.separation_m
+        )
         yield here, stages, ordered, target
         nodes, columns, here = new, cols, target
 
@@ -75,8 +96,9 @@ def assert_transition_safe(start: np.ndarray, stages) -> None:
     prev = start
     for name, pts in stages:
         d = leg_distances(prev, pts)
-        assert d.min() >= G.separation_m - 1e-9, f"{name}: legs {np.unravel_index(d.argmin(), d.shape)} " \
-                                                  f"{d.min():.3f} m apart"
+        assert d.min() >= G.separation_m - 1e-9, (
+            f"{name}: legs {np.unravel_index(d.argmin(), d.shape)} {d.min():.3f} m apart"
+        )
         assert np.all(ENV.contains(pts)), f"{name}: a waypoint outside the envelope"
         prev = pts
     assert np.allclose(stages[-1][1], prev)

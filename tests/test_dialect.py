@@ -70,7 +70,7 @@ def test_generated_in_a_cache_outside_the_source_tree(tmp_path, monkeypatch):
     # a fresh cache: generated on first use by another process, then importable
     monkeypatch.setenv(dialect.CACHE_ENV, str(tmp_path / "cache"))
     out = subprocess.run(
-        [sys.executable, "-m", "vehicles.dialect"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "vehicles.dialect"], capture_output=True, text=True, timeout=120, check=False
     )
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())

@@ -36,10 +36,26 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "DISABLE_MKDOCS_2_WARNING": "true"}
     began = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
-                           str(ROOT / "mkdocs.yml"), "--site-dir", str(out)],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S,
-                          stdin=subprocess.DEVNULL)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mkdocs",
+            "build",
+            "--strict",
+            "--config-file",
+            str(ROOT / "mkdocs.yml"),
+            "--site-dir",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=BUILD_TIMEOUT_S,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
     assert done.returncode == 0, f"mkdocs build --strict failed:\n{done.stdout}\n{done.stderr}"
     print(f"site built in {time.monotonic() - began:.1f} s")
     return out
@@ -61,10 +77,10 @@ def section(markup: str, anchor: str, table: bool = False) -> str:
     the first table in it, so that a flag is found in the reference's table, not only in the ``--help``)."""
     m = re.search(rf'<h([1-6]) id="{re.escape(anchor)}"', markup)
     assert m, f"no heading #{anchor}"
-    end = re.search(rf"<h{m.group(1)}[ >]", markup[m.end():])
-    part = markup[m.start(): m.end() + end.start() if end else len(markup)]
+    end = re.search(rf"<h{m.group(1)}[ >]", markup[m.end() :])
+    part = markup[m.start() : m.end() + end.start() if end else len(markup)]
     if table:
-        t = re.search(r"<table.*?</table>", part, re.S)
+        t = re.search(r"<table.*?</table>", part, re.DOTALL)
         assert t, f"#{anchor}: no table"
         part = t.group(0)
     return text_of(part)
@@ -100,8 +116,12 @@ def test_the_site_builds_in_strict_mode_with_every_page(site: Path) -> None:
         home = rel.name == "index" and rel.parent == Path(".")
         built = site / ("index.html" if home else rel / "index.html")
         assert built.is_file(), f"docs/{src.relative_to(ROOT / 'docs')} was not built"
-    for generated in ("reference/cli/gcs", "reference/cli/sim_vehicles", "reference/config",
-                      "reference/messages"):
+    for generated in (
+        "reference/cli/gcs",
+        "reference/cli/sim_vehicles",
+        "reference/config",
+        "reference/messages",
+    ):
         assert "This page is generated at every build" in text_of(page(site, generated))
     assert not list(site.rglob("gen_reference.py")), "the generator is not part of the site"
 
@@ -132,9 +152,15 @@ def test_every_config_key_is_in_the_config_reference(site: Path) -> None:
 
     shown = text_of(page(site, "reference/config"))
     keys = sorted(set(dotted(Config)) | set(dotted(EmulatorFileConfig)))
-    assert {"gcs.failsafe.firmware_limits", "gcs.speeds.deadline_factor", "gcs.bridges.mqtt",
-            "gcs.signing.key_file", "gcs.vehicles[].sysid", "vehicle_model.kind",
-            "emulator.world_hz"} <= set(keys)
+    assert {
+        "gcs.failsafe.firmware_limits",
+        "gcs.speeds.deadline_factor",
+        "gcs.bridges.mqtt",
+        "gcs.signing.key_file",
+        "gcs.vehicles[].sysid",
+        "vehicle_model.kind",
+        "emulator.world_hz",
+    } <= set(keys)
     missing = [k for k in keys if not re.search(rf"(?<![\w.\[\]]){re.escape(k)}(?![\w.\[])", shown)]
     assert not missing, f"config keys missing from reference/config: {missing}"
     sections = {k.rsplit(".", 1)[0].replace("[]", "") for k in keys}
@@ -144,13 +170,13 @@ def test_every_config_key_is_in_the_config_reference(site: Path) -> None:
 
 
 def test_every_exit_code_and_message_field_is_in_the_reference(site: Path) -> None:
-    import gcs.mission.outcome as outcome
     from gcs.bridges import messages
+    from gcs.mission import outcome
 
     codes = {name: v for name, v in vars(outcome).items() if name.startswith("EXIT_") and isinstance(v, int)}
     shown = text_of(page(site, "reference/exit-codes"))
     for name, value in codes.items():
-        assert name in shown and re.search(rf"^\s*{value}\s*$", shown, re.M), f"{name} = {value}"
+        assert name in shown and re.search(rf"^\s*{value}\s*$", shown, re.MULTILINE), f"{name} = {value}"
     shown = page(site, "reference/messages")
     for name, model in vars(messages).items():
         if isinstance(model, type) and issubclass(model, BaseModel) and model.__module__ == messages.__name__:

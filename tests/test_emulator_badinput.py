@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import struct
 
 import pytest
@@ -49,11 +50,16 @@ def test_bad_input_is_dropped_and_counted(tmp_path):
         # vehicle 1 still flies, vehicle 2 kept streaming at its rate (10 Hz simulated) without a gap
         assert client.command(1, 400, 1) == 0
         client.latest("ATTITUDE", 2)
-        two = [m.time_boot_ms for n, m in client.inbox
-               if n > other_before and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 2]
+        two = [
+            m.time_boot_ms
+            for n, m in client.inbox
+            if n > other_before and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 2
+        ]
         span = (two[-1] - two[0]) / 1000.0
-        assert span > 0 and (len(two) - 1) / span > 0.8 * 10, f"vehicle 2 streamed at {(len(two) - 1) / span:.1f} Hz"
-        gaps = [b - a for a, b in zip(two, two[1:])]
+        assert span > 0 and (len(two) - 1) / span > 0.8 * 10, (
+            f"vehicle 2 streamed at {(len(two) - 1) / span:.1f} Hz"
+        )
+        gaps = [b - a for a, b in itertools.pairwise(two)]
         assert max(gaps) <= 300, f"vehicle 2's ATTITUDE stopped for {max(gaps)} simulated ms"
         assert proc.stop() == 0
     client.close()

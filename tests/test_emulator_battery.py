@@ -8,6 +8,7 @@ keep the flights short; times of vehicle events come from the truth log's simula
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import subprocess
@@ -19,12 +20,22 @@ from emulator_harness import AGILE, emulator_config, flying
 from waiting import observe_quiet_for, wait_until
 
 from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Fence, default_params
-from sim_vehicles.battery import (CELL_CURVE, CLIMB, CRUISE, GROUND, HOVER, IDLE, Battery, Pack, battery_of,
-                                  cell_voltage)
+from sim_vehicles.battery import (
+    CELL_CURVE,
+    CLIMB,
+    CRUISE,
+    GROUND,
+    HOVER,
+    IDLE,
+    Battery,
+    Pack,
+    battery_of,
+    cell_voltage,
+)
 from sim_vehicles.battery_gauge import JUMP_POINTS, Gauge
 from sim_vehicles.config import EmulatorConfig
-from sim_vehicles.fleet import FleetSpec
 from sim_vehicles.flavours import ARDUPILOT, PX4, EmulatedFlavour
+from sim_vehicles.fleet import FleetSpec
 from sim_vehicles.px4 import Mode
 from sim_vehicles.testing import LAND_MODE, RTL_MODE, MavClient, fleet_command, take_off
 from vehicles.core.config import ConfigError
@@ -40,12 +51,20 @@ UINT16_MAX = 65535
 # ------------------------------------------------------------------ helpers
 def make(flavour: EmulatedFlavour = PX4, **emu) -> Autopilot:
     """Vehicle 1 at (200, 200) with the realistic battery (two minutes unless ``battery_minutes`` says)."""
-    cfg = EmulatorConfig(max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0,
-                         **{"battery_minutes": 2.0, **emu})
+    cfg = EmulatorConfig(
+        max_speed_up=10.0, max_speed_down=10.0, land_speed=3.0, **{"battery_minutes": 2.0, **emu}
+    )
     fence = Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0)
-    return Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(cfg, 250.0, 1, flavour), fence,
-                     cfg.battery_flight_time, flavour=flavour, battery=battery_of(cfg),
-                     battery_swap_s=cfg.battery_swap_seconds)
+    return Autopilot(
+        1,
+        np.array([200.0, 200.0, 0.0]),
+        default_params(cfg, 250.0, 1, flavour),
+        fence,
+        cfg.battery_flight_time,
+        flavour=flavour,
+        battery=battery_of(cfg),
+        battery_swap_s=cfg.battery_swap_seconds,
+    )
 
 
 def run(ap: Autopilot, t: float, seconds: float, until=None) -> float:
@@ -99,7 +118,9 @@ def param(client: MavClient, sysid: int, name: str, value: float | None = None, 
         client.send(sysid, client.mav.param_request_read_encode(sysid, 1, name.encode(), -1))
     else:
         client.send(sysid, client.mav.param_set_encode(sysid, 1, name.encode(), value, kind))
-    return client.wait("PARAM_VALUE", sysid, pred=lambda m: m.param_id == name, after=mark, timeout=10).param_value
+    return client.wait(
+        "PARAM_VALUE", sysid, pred=lambda m: m.param_id == name, after=mark, timeout=10
+    ).param_value
 
 
 def px4_int(value: int) -> float:
@@ -108,7 +129,9 @@ def px4_int(value: int) -> float:
 
 
 def statustext(client: MavClient, sysid: int, prefix: str, after: int, timeout: float = 60.0):
-    return client.wait("STATUSTEXT", sysid, pred=lambda m: m.text.startswith(prefix), after=after, timeout=timeout)
+    return client.wait(
+        "STATUSTEXT", sysid, pred=lambda m: m.text.startswith(prefix), after=after, timeout=timeout
+    )
 
 
 # ------------------------------------------------------------------ 1. the model
@@ -132,7 +155,9 @@ def test_climbing_drains_faster_than_hovering_and_flying_across_a_little_more():
     pack = Pack()
     draw = {phase: pack.draw(phase) for phase in (IDLE, GROUND, HOVER, CRUISE, CLIMB)}
     assert draw[IDLE] < draw[GROUND] < draw[HOVER] < draw[CRUISE] < draw[CLIMB]
-    assert draw[CRUISE] / draw[HOVER] == pytest.approx(1.1) and draw[CLIMB] / draw[HOVER] == pytest.approx(1.35)
+    assert draw[CRUISE] / draw[HOVER] == pytest.approx(1.1) and draw[CLIMB] / draw[HOVER] == pytest.approx(
+        1.35
+    )
     ap = make()
     assert ap.arm() == ACCEPTED and ap.takeoff(100.0, 0.0) == ACCEPTED
     t = run(ap, 0.0, 3.0)  # climbing at 10 m/s
@@ -167,15 +192,23 @@ def test_lipo_voltage_curve_is_monotonic_with_a_cliff_below_ten_percent():
 
 @unit
 def test_the_default_flat_battery_drains_linearly_while_armed_and_px4_returns_at_bat_low_thr():
-    ap = Autopilot(1, np.array([200.0, 200.0, 0.0]), default_params(EmulatorConfig(), 250.0, 1),
-                   Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0), 100.0, soc=0.5)
+    ap = Autopilot(
+        1,
+        np.array([200.0, 200.0, 0.0]),
+        default_params(EmulatorConfig(), 250.0, 1),
+        Fence(-50.0, -50.0, 450.0, 450.0, ceiling=250.0),
+        100.0,
+        soc=0.5,
+    )
     assert ap.battery.pack.flat and ap.soc == 0.5 and ap.battery_rules == "flat"
     t = run(ap, 0.0, 10.0)
     assert ap.soc == 0.5  # disarmed: nothing drawn
     assert ap.arm() == ACCEPTED
     t = run(ap, t, 10.0)  # armed on the ground: the one rate, 1/battery_flight_time a second
     assert ap.soc == pytest.approx(0.4, abs=1e-6)
-    assert ap.params["COM_LOW_BAT_ACT"] == 0  # there to read and set, as on PX4, but the flat rule is simpler:
+    assert (
+        ap.params["COM_LOW_BAT_ACT"] == 0
+    )  # there to read and set, as on PX4, but the flat rule is simpler:
     assert ap.takeoff(20.0, t) == ACCEPTED
     run(ap, t, 30.0, until=lambda a: a.mode is Mode.RTL)
     assert ap.mode is Mode.RTL and ap.soc < 0.15 and "Failsafe: battery low, RTL" in texts(ap)
@@ -185,15 +218,19 @@ def test_the_default_flat_battery_drains_linearly_while_armed_and_px4_returns_at
 
 # ------------------------------------------------------------------ 2. each flavour's failsafe
 @unit
-@pytest.mark.parametrize("action, critical_mode, emergency_mode", [(0, None, None), (2, Mode.LAND, Mode.LAND),
-                                                                    (3, Mode.RTL, Mode.LAND)])
+@pytest.mark.parametrize(
+    "action, critical_mode, emergency_mode",
+    [(0, None, None), (2, Mode.LAND, Mode.LAND), (3, Mode.RTL, Mode.LAND)],
+)
 def test_px4_warns_at_each_threshold_and_acts_by_com_low_bat_act(action, critical_mode, emergency_mode):
     ap = make(battery_low=0.8, battery_critical=0.7, battery_emergency=0.67, battery_low_action=action)
     assert ap.params["COM_LOW_BAT_ACT"] == action and ap.params["BAT_EMERGEN_THR"] == 0.67
     t = hovering(ap, 50.0)  # high enough that a landing at critical is still in the air at emergency
-    for prefix, threshold, mode in (("Low battery level!", 0.8, Mode.HOLD),
-                                    ("Critical battery level!", 0.7, critical_mode or Mode.HOLD),
-                                    ("Emergency battery level!", 0.67, emergency_mode or Mode.HOLD)):
+    for prefix, threshold, mode in (
+        ("Low battery level!", 0.8, Mode.HOLD),
+        ("Critical battery level!", 0.7, critical_mode or Mode.HOLD),
+        ("Emergency battery level!", 0.67, emergency_mode or Mode.HOLD),
+    ):
         t, read, before = fired_at(ap, t, prefix)
         assert read < threshold <= before, f"{prefix} fired at {read:.4f}, threshold {threshold}"
         assert ap.mode is mode and ap.in_air, (prefix, ap.mode)
@@ -205,7 +242,12 @@ def test_px4_warns_at_each_threshold_and_acts_by_com_low_bat_act(action, critica
 def test_px4_defaults_are_px4s_and_arming_is_refused_below_bat_low_thr():
     ap = make(battery_initial=0.12)
     p = ap.params
-    assert (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"], p["COM_LOW_BAT_ACT"]) == (0.15, 0.07, 0.05, 0)
+    assert (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"], p["COM_LOW_BAT_ACT"]) == (
+        0.15,
+        0.07,
+        0.05,
+        0,
+    )
     assert p["BAT1_CAPACITY"] == 5000.0 and p["BAT1_N_CELLS"] == 4.0
     assert ap.arm() == DENIED and texts(ap)[-1] == "Arming denied: battery low"
 
@@ -272,7 +314,10 @@ def test_the_crew_swaps_only_after_landing_disarming_and_s_seconds():
     assert ap.battery.remaining <= used and "Battery swapped: full pack fitted" not in texts(ap)
     t = run(ap, t, 1.0, until=lambda a: a.battery.remaining == 1.0)
     assert ap.battery.remaining == 1.0 and ap.battery.consumed_mah == 0.0
-    assert t - disarmed == pytest.approx(20.0, abs=2 * DT) and texts(ap)[-1] == "Battery swapped: full pack fitted"
+    assert (
+        t - disarmed == pytest.approx(20.0, abs=2 * DT)
+        and texts(ap)[-1] == "Battery swapped: full pack fitted"
+    )
     assert ap.arm() == ACCEPTED  # armed on the ground it stays on its pack
     run(ap, t, 30.0)
     assert ap.battery.remaining < 1.0
@@ -310,7 +355,7 @@ def test_each_gauge_fault_reports_what_it_says_while_the_truth_drains():
         if fault == "minus-one":
             assert all(x is None for x in reported) and seen[-1][1].volts < 13.3
         elif fault == "jump":
-            ups = [b - a for a, b in zip(reported, reported[1:]) if b > a]
+            ups = [b - a for a, b in itertools.pairwise(reported) if b > a]
             assert len(ups) == 1 and ups[0] == pytest.approx(JUMP_POINTS, abs=0.01)
             assert reported[-1] == pytest.approx(JUMP_POINTS)  # then it drains on, 30 points high
         elif fault == "contradict":
@@ -338,8 +383,13 @@ def test_battery_fault_flags_are_checked_before_anything_opens():
 
 @e2e
 def test_spawn_refuses_a_fault_of_no_vehicle_with_exit_status_2():
-    done = subprocess.run([*fleet_command(), "spawn", "--count", "1", "--battery-fault", "4:none"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [*fleet_command(), "spawn", "--count", "1", "--battery-fault", "4:none"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert done.returncode == 2 and "--battery-fault 4:none" in done.stderr
 
 
@@ -361,26 +411,36 @@ def test_px4_reports_the_pack_in_both_messages_and_its_failsafe_returns_then_lan
         for name, value in (("BAT_EMERGEN_THR", 0.6), ("BAT_CRIT_THR", 0.65), ("BAT_LOW_THR", 0.75)):
             assert param(client, 1, name, value) == pytest.approx(value)
         mark = client.mark()
-        for prefix, mode in (("Low battery level!", None), ("Critical battery level!", RTL_MODE),
-                             ("Emergency battery level!", LAND_MODE)):
+        for prefix, mode in (
+            ("Low battery level!", None),
+            ("Critical battery level!", RTL_MODE),
+            ("Emergency battery level!", LAND_MODE),
+        ):
             statustext(client, 1, prefix, mark)
             if mode is not None:
-                client.wait("HEARTBEAT", 1, pred=lambda m, mode=mode: m.custom_mode == mode, after=mark, timeout=30)
+                client.wait(
+                    "HEARTBEAT", 1, pred=lambda m, mode=mode: m.custom_mode == mode, after=mark, timeout=30
+                )
         client.wait("HEARTBEAT", 1, pred=lambda m: not m.base_mode & 128, after=mark, timeout=120)
         reports = messages(client, "BATTERY_STATUS", 1, hover)
     client.close()
     # both messages say the same pack: voltage in mV (the pack in the first cell), current in cA, percent
     assert battery.voltages[0] == pytest.approx(status.voltage_battery, abs=30)
     assert list(battery.voltages[1:]) == [UINT16_MAX] * 9 and 14_000 < status.voltage_battery < 16_800
-    assert battery.current_battery == pytest.approx(status.current_battery, rel=0.05) and 14_000 < battery.current_battery
+    assert (
+        battery.current_battery == pytest.approx(status.current_battery, rel=0.05)
+        and 14_000 < battery.current_battery
+    )
     assert abs(battery.battery_remaining - status.battery_remaining) <= 1
     assert battery.current_consumed == pytest.approx(5000 * (100 - battery.battery_remaining) / 100, abs=60)
     assert battery.energy_consumed > 0 and battery.time_remaining > 0
     hovered = [m for m in reports if m.battery_remaining > 76 and m.current_battery == 15_000]  # 150 A: hover
-    assert len(hovered) > 20 and all(b.voltages[0] <= a.voltages[0] for a, b in zip(hovered, hovered[1:]))
+    assert len(hovered) > 20 and all(b.voltages[0] <= a.voltages[0] for a, b in itertools.pairwise(hovered))
     assert hovered[0].voltages[0] - hovered[-1].voltages[0] > 500  # falling as the pack empties
     assert {m.charge_state for m in reports} >= {1, 2, 3, 4}
-    rows = rows_of(read_truth(truth), 1)  # the true drain in the hover, and where the failsafe changed the mode
+    rows = rows_of(
+        read_truth(truth), 1
+    )  # the true drain in the hover, and where the failsafe changed the mode
     holding = [(t, v["battery"]) for t, v in rows if v["mode"] == "HOLD" and v["pos"][2] > 9.5 and v["armed"]]
     (t0, b0), (t1, b1) = holding[5], holding[-1]
     assert (b0 - b1) / (t1 - t0) == pytest.approx(1.0 / 120.0, rel=0.05)
@@ -416,7 +476,9 @@ def test_ardupilot_reports_on_request_and_its_failsafe_warns_and_returns(tmp_pat
     client.close()
     used = int(re.fullmatch(r"Battery 1 is low 1[456]\.\d\dV used (\d+) mAh", low.text).group(1))
     assert 1200 <= used <= 1300 and hb.system_status == 5  # MAV_STATE_CRITICAL
-    assert battery.time_remaining == 0 and battery.voltages[0] == pytest.approx(status.voltage_battery, abs=30)
+    assert battery.time_remaining == 0 and battery.voltages[0] == pytest.approx(
+        status.voltage_battery, abs=30
+    )
     assert battery.charge_state == 2  # LOW
 
 
@@ -439,10 +501,14 @@ def test_the_crew_swaps_a_landed_disarmed_vehicle_after_s_seconds(tmp_path):
         landed = client.mark()
         client.wait("HEARTBEAT", 1, pred=lambda m: not m.base_mode & 128, after=landed, timeout=60)
         statustext(client, 1, "Battery swapped", landed)
-        full = client.wait("SYS_STATUS", 1, pred=lambda m: m.battery_remaining == 100, after=landed, timeout=10)
+        full = client.wait(
+            "SYS_STATUS", 1, pred=lambda m: m.battery_remaining == 100, after=landed, timeout=10
+        )
         battery = client.latest("BATTERY_STATUS", 1)
     client.close()
-    assert full.voltage_battery > 16_700 and battery.current_consumed == 0 and battery.battery_remaining == 100
+    assert (
+        full.voltage_battery > 16_700 and battery.current_consumed == 0 and battery.battery_remaining == 100
+    )
     rows = rows_of(read_truth(truth), 1)
     armed_at = next(t for t, v in rows if v["armed"])
     assert all(v["battery"] < 0.9 for t, v in rows if t >= armed_at and v["armed"])
@@ -456,17 +522,28 @@ def test_lying_gauges_report_their_lie_while_the_truth_drains_and_an_empty_pack_
     truth = tmp_path / "truth.jsonl"
     client = MavClient()
     # a 1000 mAh pack: a one-minute hover is 60 A, within BATTERY_STATUS.current_battery's int16 of cA
-    cfg = emulator_config(tmp_path, {**AGILE, "status_hz": 2.0, "telemetry_hz": 2.0, "battery_capacity_mah": 1000.0})
-    faults = [arg for i, kind in enumerate(("none", "minus-one", "jump", "contradict", "stuck"), 1)
-              for arg in ("--battery-fault", f"{i}:{kind}")]
-    with flying(tmp_path, client, cfg, SPEEDUP, 6, "--battery-minutes", "1", "--truth-log", str(truth), *faults):
+    cfg = emulator_config(
+        tmp_path, {**AGILE, "status_hz": 2.0, "telemetry_hz": 2.0, "battery_capacity_mah": 1000.0}
+    )
+    faults = [
+        arg
+        for i, kind in enumerate(("none", "minus-one", "jump", "contradict", "stuck"), 1)
+        for arg in ("--battery-fault", f"{i}:{kind}")
+    ]
+    with flying(
+        tmp_path, client, cfg, SPEEDUP, 6, "--battery-minutes", "1", "--truth-log", str(truth), *faults
+    ):
         for sysid in range(1, 7):
             take_off(client, sysid, 10.0)
         for sysid in range(1, 7):
             fell = statustext(client, sysid, "Battery empty", 0, timeout=60)
             assert fell.severity == ERROR_SEVERITY
-        wait_until(lambda: client.pump(0.05) or all(
-            not client.last("HEARTBEAT", s).base_mode & 128 for s in range(1, 7)), "every vehicle disarmed")
+        wait_until(
+            lambda: (
+                client.pump(0.05) or all(not client.last("HEARTBEAT", s).base_mode & 128 for s in range(1, 7))
+            ),
+            "every vehicle disarmed",
+        )
         mark = client.mark()
         assert client.command(6, 400, 1, 21196) != ACCEPTED  # the wreck does not arm, not even forced
         assert any("crashed" in t for t in client.statustexts(6, mark))
@@ -475,23 +552,28 @@ def test_lying_gauges_report_their_lie_while_the_truth_drains_and_an_empty_pack_
     for sysid in range(1, 7):  # the truth: drained to nothing under every gauge, then on the ground
         rows = rows_of(ticks, sysid)
         charge = [v["battery"] for _, v in rows]
-        assert all(b <= a + 1e-9 for a, b in zip(charge, charge[1:])) and charge[-1] == 0.0
+        assert all(b <= a + 1e-9 for a, b in itertools.pairwise(charge)) and charge[-1] == 0.0
         empty = next(i for i, b in enumerate(charge) if b == 0.0)
         after = rows[min(empty + 1, len(rows) - 1)][1]
         assert after["pos"][2] == 0.0 and not after["armed"]
     status = {s: messages(client, "SYS_STATUS", s) for s in range(1, 7)}
     reports = {s: messages(client, "BATTERY_STATUS", s) for s in range(1, 7)}
     assert not reports[1] and status[1]  # no battery monitor: no BATTERY_STATUS, unknowns in SYS_STATUS
-    assert all((m.battery_remaining, m.voltage_battery, m.current_battery) == (-1, UINT16_MAX, -1) for m in status[1])
+    assert all(
+        (m.battery_remaining, m.voltage_battery, m.current_battery) == (-1, UINT16_MAX, -1) for m in status[1]
+    )
     assert all(not m.onboard_control_sensors_present & 0x2000000 for m in status[1])
     assert all(m.battery_remaining == -1 and 12_000 < m.voltage_battery < 16_800 for m in status[2])
     assert all(m.battery_remaining == -1 for m in reports[2])
-    jumps = [b.battery_remaining - a.battery_remaining for a, b in zip(reports[3], reports[3][1:])
-             if b.battery_remaining > a.battery_remaining]
+    jumps = [
+        b.battery_remaining - a.battery_remaining
+        for a, b in zip(reports[3], reports[3][1:])
+        if b.battery_remaining > a.battery_remaining
+    ]
     assert len(jumps) == 1 and 29 <= jumps[0] <= 31
     flying4 = [m for m in reports[4] if m.current_battery > 3000]
     assert min(m.battery_remaining for m in flying4) >= 74 and flying4[-1].voltages[0] < 13_400
     flying5 = [m for m in reports[5] if m.current_battery > 3000]
     assert len({m.battery_remaining for m in flying5[3:]}) == 1 and flying5[-1].voltages[0] < 13_400
     honest = [m.battery_remaining for m in reports[6] if m.current_battery > 3000]
-    assert honest[-1] <= 2 and all(b <= a for a, b in zip(honest, honest[1:]))  # the truth, draining
+    assert honest[-1] <= 2 and all(b <= a for a, b in itertools.pairwise(honest))  # the truth, draining

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.e2e
 
 def spawn(*args: str) -> subprocess.CompletedProcess[str]:
     cmd = [*fleet_command(), "spawn", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=90, check=False)
 
 
 @pytest.mark.parametrize(
@@ -84,8 +84,9 @@ def test_signals_repeated_while_stopping_still_end_in_a_clean_exit(tmp_path):
     -2, seen once under load as SIGTERM then the test's SIGINT)."""
     client = MavClient()
     truth = tmp_path / "truth.jsonl"
-    with spawn_fleet("--out", client.out, "--speedup", "20", "--truth-log", str(truth), tmp=tmp_path,
-                     count=2) as proc:
+    with spawn_fleet(
+        "--out", client.out, "--speedup", "20", "--truth-log", str(truth), tmp=tmp_path, count=2
+    ) as proc:
         client.wait_heartbeats({1, 2})
         code = hammer(proc.proc, signal.SIGTERM, signal.SIGINT)
         err = proc.proc.stderr.read() if proc.proc.stderr else ""

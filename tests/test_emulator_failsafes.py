@@ -7,16 +7,30 @@ import math
 import pytest
 from emulator_harness import AGILE, emulator_config, flying
 
-from sim_vehicles.testing import HOLD_MODE, OFFBOARD_MODE, RTL_MODE, MavClient
-from sim_vehicles.testing import local_setpoint, stream_until, take_off
+from sim_vehicles.testing import (
+    HOLD_MODE,
+    OFFBOARD_MODE,
+    RTL_MODE,
+    MavClient,
+    local_setpoint,
+    stream_until,
+    take_off,
+)
 
 pytestmark = pytest.mark.e2e
 
 # x5, not x10: the offboard-loss timeout is what these tests are about, and the client streams on the wall
 # clock, so its 5 simulated seconds must be 1 s of wall time -- 10x the stalls of a busy machine.
 SPEEDUP = 5.0
-EMULATOR = {**AGILE, "land_speed": 4.0, "offboard_loss_timeout": 5.0, "datalink_loss_timeout": 10,
-            "rtl_return_altitude": 0.0, "battery_flight_time": 300.0, "fence_margin": 20.0}
+EMULATOR = {
+    **AGILE,
+    "land_speed": 4.0,
+    "offboard_loss_timeout": 5.0,
+    "datalink_loss_timeout": 10,
+    "rtl_return_altitude": 0.0,
+    "battery_flight_time": 300.0,
+    "fence_margin": 20.0,
+}
 DO_SET_MODE = 176
 
 

@@ -46,17 +46,23 @@ def test_fence_is_uploaded_read_back_and_enforced_by_the_vehicle(tmp_path):
             fence = inclusion_fence(to_geodetic, 400.0, 400.0, 0.0)
             await upload(req, 1, fence, MISSION_TYPE_FENCE)
             assert differences(fence, await download(req, 1, MISSION_TYPE_FENCE)) == []
-            await until(lambda: any("polygon(s) uploaded" in t for t in texts), "the upload's STATUSTEXT", 30.0)
+            await until(
+                lambda: any("polygon(s) uploaded" in t for t in texts), "the upload's STATUSTEXT", 30.0
+            )
 
             def setpoint(north, east):
                 return d.MAVLink_set_position_target_local_ned_message(
-                    0, 1, 1, 1, IGNORE_ALL_BUT_POSITION, north, east, -20.0, 0, 0, 0, 0, 0, 0, 0, 0)
+                    0, 1, 1, 1, IGNORE_ALL_BUT_POSITION, north, east, -20.0, 0, 0, 0, 0, 0, 0, 0, 0
+                )
 
             link.send(1, setpoint(200.0, 100.0))  # inside both
             link.send(1, setpoint(200.0, -30.0))  # inside the 50 m rectangle, outside the uploaded fence
             # The configured rectangle (region + 50 m) allows (-30, 200): only the uploaded fence refuses it.
-            await until(lambda: any("Geofence: setpoint" in t for t in texts),
-                        "the vehicle's refusal of a setpoint outside the uploaded fence", 30.0)
+            await until(
+                lambda: any("Geofence: setpoint" in t for t in texts),
+                "the vehicle's refusal of a setpoint outside the uploaded fence",
+                30.0,
+            )
             refusals = [t for t in texts if "Geofence: setpoint" in t]
             assert len(refusals) == 1 and "(-30,200) outside fence" in refusals[0], refusals
         link.close()

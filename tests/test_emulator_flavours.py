@@ -7,7 +7,16 @@ import pytest
 from autopilot_harness import DT, make_autopilot, run
 
 from sim_vehicles.autopilot import ACCEPTED, DENIED, Autopilot, Setpoint
-from sim_vehicles.flavours import AC_GUIDED, AC_LAND, AC_LOITER, ARDUPILOT, FLAVOURS, GENERIC, PX4, EmulatedFlavour
+from sim_vehicles.flavours import (
+    AC_GUIDED,
+    AC_LAND,
+    AC_LOITER,
+    ARDUPILOT,
+    FLAVOURS,
+    GENERIC,
+    PX4,
+    EmulatedFlavour,
+)
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
 

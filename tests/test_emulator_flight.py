@@ -62,8 +62,9 @@ def fleet(tmp_path_factory):
 WAIT = 30.0  # wall seconds for anything that takes a few simulated seconds (x10 speedup: 10-100x margin)
 
 
-def stream_setpoints(client: MavClient, sysid: int, make, until, what: str, timeout: float = 60.0,
-                     period: float = 0.05):
+def stream_setpoints(
+    client: MavClient, sysid: int, make, until, what: str, timeout: float = 60.0, period: float = 0.05
+):
     """Send ``make()`` every ``period`` wall seconds until ``until()`` returns something truthy."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -111,8 +112,9 @@ def test_commands_for_another_system_are_ignored(fleet):
     # a barrier: vehicle 7 answers this one after it has handled (and dropped) the one before
     assert client.command(7, 31000, 1, 2, 3, timeout=WAIT) == UNSUPPORTED
     assert not [
-        m for n, m in client.inbox if n > mark and m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == 7
-        and m.command == ARM
+        m
+        for n, m in client.inbox
+        if n > mark and m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == 7 and m.command == ARM
     ], "vehicle 7 must not answer a command for vehicle 8"
     assert not client.latest("HEARTBEAT", 7).base_mode & 128, "still disarmed"
 

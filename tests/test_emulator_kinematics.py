@@ -43,7 +43,7 @@ def test_position_goal_reached_within_limits_no_overshoot(dt):
 
 
 def test_travel_time_matches_the_speed_limit():
-    end, trace = fly(KinState.at(0, 0, 10), Goal(pos_xy=np.array([1200.0, 0.0]), pos_z=10.0), 110.0)
+    _end, trace = fly(KinState.at(0, 0, 10), Goal(pos_xy=np.array([1200.0, 0.0]), pos_z=10.0), 110.0)
     t_arrive = next(i for i, s in enumerate(trace) if abs(s.pos[0] - 1200) < 0.5) * 0.05
     # 1200 m at 12 m/s is 100 s, plus the time lost accelerating and braking (v/a = 2.4 s)
     assert 100.0 < t_arrive < 104.0

@@ -39,6 +39,7 @@ async def fly(port: int, count: int) -> dict:
         await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         first = await sdk.first_autopilot(timeout_s=60.0)
         assert first is not None, "MAVSDK found no autopilot within 60 s"
+
         # a system appears with its first packet; it is known as a PX4 autopilot once its HEARTBEAT came
         async def every_vehicle_a_px4() -> dict | None:
             systems = await sdk.get_systems()
@@ -46,7 +47,9 @@ async def fly(port: int, count: int) -> dict:
             kinds = [Autopilot(await s.autopilot_type()) for s in systems]
             return by_id if len(by_id) >= count and all(k == Autopilot.PX4 for k in kinds) else None
 
-        by_id = await until(every_vehicle_a_px4, f"MAVSDK to know {count} vehicles as PX4 autopilots", 60, poll=0.1)
+        by_id = await until(
+            every_vehicle_a_px4, f"MAVSDK to know {count} vehicles as PX4 autopilots", 60, poll=0.1
+        )
         out["sysids"] = sorted(by_id)
         out["autopilot"] = {i: Autopilot(await s.autopilot_type()).name for i, s in by_id.items()}
         out["has_autopilot"] = [await s.has_autopilot() for s in by_id.values()]

@@ -21,8 +21,9 @@ def fleet(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("protocol")
     client = MavClient()
     # the paper's setup (the live default is the small demo field): its 2048 m root sets GF_MAX_VER_DIST
-    with spawn_fleet("--out", client.out, "--config", str(DEFAULT_CONFIG), "--speedup", "5", tmp=tmp,
-                     count=2) as proc:
+    with spawn_fleet(
+        "--out", client.out, "--config", str(DEFAULT_CONFIG), "--speedup", "5", tmp=tmp, count=2
+    ) as proc:
         client.wait_heartbeats({1, 2})
         yield proc, client
     client.close()
@@ -113,7 +114,11 @@ def test_request_message_autopilot_version_unique_uid(fleet):
 
 def _attitude_times(client: MavClient, after: int) -> list[int]:
     """time_boot_ms (simulated) of vehicle 1's ATTITUDE messages received after ``after``."""
-    return [m.time_boot_ms for n, m in client.inbox if n > after and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1]
+    return [
+        m.time_boot_ms
+        for n, m in client.inbox
+        if n > after and m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1
+    ]
 
 
 def _sim_rate(client: MavClient, seconds: float, what: str) -> float:

@@ -57,7 +57,9 @@ def test_a_stalled_emulator_dilates_time_and_keeps_offboard(tmp_path):
 
         def done():
             hb = client.last("HEARTBEAT", 1)
-            assert hb.custom_mode == OFFBOARD_MODE, f"left OFFBOARD after the stall: custom_mode {hb.custom_mode:#x}"
+            assert hb.custom_mode == OFFBOARD_MODE, (
+                f"left OFFBOARD after the stall: custom_mode {hb.custom_mode:#x}"
+            )
             return client.last("SYSTEM_TIME", 1).time_boot_ms > t_end
 
         stream_until(client, 1, make, done, timeout=60)
@@ -66,7 +68,9 @@ def test_a_stalled_emulator_dilates_time_and_keeps_offboard(tmp_path):
         code = proc.stop()
     client.close()
     assert code == 0
-    assert after - before < 0.5 * LOSS_S * 1000 + 1000, f"simulated time jumped by {after - before} ms over the stall"
+    assert after - before < 0.5 * LOSS_S * 1000 + 1000, (
+        f"simulated time jumped by {after - before} ms over the stall"
+    )
     stats = proc.stats()
     assert stats["dilations"] >= 1 and stats["dilated_wall_s"] >= 0.9 * STALL_S, stats
     assert stats["effective_speed"] < SPEEDUP and stats["speedup"] == SPEEDUP

@@ -59,8 +59,26 @@ def check_csv(path: Path, settings: int, runs: int) -> list[dict[str, str]]:
     assert len(rows) == settings * runs
     header = list(rows[0])
     # the columns a reader relies on, spelled here independently of gcs/experiments/csvout.py on purpose
-    required = ("experiment planner mavs targets alpha depth steps noise start seed run g upsilon psi cost a_metric "
-                "obs_d1 unobserved").split()
+    required = [
+        "experiment",
+        "planner",
+        "mavs",
+        "targets",
+        "alpha",
+        "depth",
+        "steps",
+        "noise",
+        "start",
+        "seed",
+        "run",
+        "g",
+        "upsilon",
+        "psi",
+        "cost",
+        "a_metric",
+        "obs_d1",
+        "unobserved",
+    ]
     # and every parameter and outcome column the module declares
     for col in (*required, *PARAMETERS, *OUTPUTS):
         assert col in header, col
@@ -141,7 +159,7 @@ def test_all_writes_every_file_and_a_computed_report(tmp_path: Path) -> None:
     }
     report = (tmp_path / "report.md").read_text()
     claims = re.findall(
-        r"^\| (\d+[a-z]) \| Fig\. .*\*\*(holds|partly|does not hold|not tested)\*\* \|$", report, re.M
+        r"^\| (\d+[a-z]) \| Fig\. .*\*\*(holds|partly|does not hold|not tested)\*\* \|$", report, re.MULTILINE
     )
     keys = [k for k, _ in claims]
     assert keys == [c.key for c in cl.all_claims({})]  # every claim, in order, with a verdict
@@ -163,7 +181,7 @@ def test_all_writes_every_file_and_a_computed_report(tmp_path: Path) -> None:
     ],
 )
 def test_bad_arguments_are_refused_in_one_line(argv: list[str], message: str, tmp_path: Path) -> None:
-    code, stdout, stderr = run_cli("experiments", *argv, "--out", str(tmp_path / "x"))
+    code, _stdout, stderr = run_cli("experiments", *argv, "--out", str(tmp_path / "x"))
     assert code == 2
     assert message in stderr and len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr
     assert not (tmp_path / "x" / "fig5.csv").exists()
@@ -266,5 +284,7 @@ def test_fig9_verdicts_are_computed_from_the_numbers() -> None:
 def test_claims_without_their_experiment_are_not_tested() -> None:
     verdicts = {c.verdict for c in cl.all_claims({})}
     assert verdicts == {"not tested"}
-    partly = cl.Claim("x", "Fig. 0", "q", "c", (cl.ClaimCheck("a", "1", True), cl.ClaimCheck("b", "0", False)))
+    partly = cl.Claim(
+        "x", "Fig. 0", "q", "c", (cl.ClaimCheck("a", "1", True), cl.ClaimCheck("b", "0", False))
+    )
     assert partly.verdict == "partly" and partly.passed == 1

@@ -59,9 +59,13 @@ def outage_config(tmp_path, outage_s: float):
     """
     sized = 2.4 * outage_s * SPEEDUP  # vehicle seconds
     text = DEMO.read_text()
-    for key, value in (("offboard_loss_timeout", f"{sized:.1f}"), ("datalink_loss_timeout", str(int(sized))),
-                       ("offboard_loss_timeout_s", f"{sized:.1f}"), ("gcs_loss_timeout_s", f"{int(sized)}.0"),
-                       ("link_timeout_s", f"{2.0 * outage_s:.1f}")):
+    for key, value in (
+        ("offboard_loss_timeout", f"{sized:.1f}"),
+        ("datalink_loss_timeout", str(int(sized))),
+        ("offboard_loss_timeout_s", f"{sized:.1f}"),
+        ("gcs_loss_timeout_s", f"{int(sized)}.0"),
+        ("link_timeout_s", f"{2.0 * outage_s:.1f}"),
+    ):
         text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.MULTILINE)
         assert n == 1, f"{key} not found once in {DEMO}"
     path = tmp_path / "outage.toml"
@@ -79,8 +83,15 @@ def test_five_second_total_outage_mid_mission_is_survived_without_a_landing(tmp_
         px.outage()
         marks["sent_at_step"] = marks["before"]
 
-    run = fly(tmp_path / "run", 5, STEPS, impairment_args(0.0, reorder=0.0, delay_ms=20, jitter_ms=10) +
-              ["--outage-on-signal", str(outage_s)], speedup=SPEEDUP, config=cfg_path, during=mid_mission)
+    run = fly(
+        tmp_path / "run",
+        5,
+        STEPS,
+        impairment_args(0.0, reorder=0.0, delay_ms=20, jitter_ms=10) + ["--outage-on-signal", str(outage_s)],
+        speedup=SPEEDUP,
+        config=cfg_path,
+        during=mid_mission,
+    )
     assert run.code == 0, run.stdout + run.stderr[-3000:]
     assert len(run.kind("step")) == STEPS  # carried on to the normal end
     up, down = run.proxy_stats["up"], run.proxy_stats["down"]
@@ -95,7 +106,9 @@ def test_five_second_total_outage_mid_mission_is_survived_without_a_landing(tmp_
     assert modes == {"OFFBOARD"}, modes  # no failsafe, no LAND, no RTL while the plan was flown
     cfg = load_config(cfg_path)
     lowest = min(v["pos"][2] for r in flight for v in r["vehicles"])
-    assert lowest > cfg.tree_geometry().z0 - cfg.gcs.arrive_tolerance_m - 1.0  # nobody sank towards the ground
+    assert (
+        lowest > cfg.tree_geometry().z0 - cfg.gcs.arrive_tolerance_m - 1.0
+    )  # nobody sank towards the ground
     gaps = [b["vehicle_time"] - a["vehicle_time"] for a, b in itertools.pairwise(steps)]
     assert max(gaps) >= outage_s * SPEEDUP  # one step spanned the outage (vehicle seconds)
     assert run.min_separation() >= cfg.gcs.separation_m

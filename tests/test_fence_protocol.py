@@ -149,6 +149,7 @@ class FenceVehicle:
 def over_udp(scenario, drop=lambda n, m: False, lose_sent=lambda m: False):
     """Run ``await scenario(req, veh)`` against a :class:`FenceVehicle` over loopback (dropping what ``drop``
     says of what the vehicle receives, and what ``lose_sent`` says of what it sends)."""
+
     async def body():
         link = MavLink(dialect, sysid=255)
         await link.open("127.0.0.1", 0)
@@ -201,8 +202,9 @@ def test_a_malformed_fence_is_refused_and_the_one_in_force_kept():
 def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
     async def scenario(req, veh):
         with pytest.raises(MissionError) as err:
-            await upload(req, 1, inclusion_fence(to_geodetic, 10, 10, 0), MISSION_TYPE_FENCE,
-                         timeout_s=0.1, retries=2)
+            await upload(
+                req, 1, inclusion_fence(to_geodetic, 10, 10, 0), MISSION_TYPE_FENCE, timeout_s=0.1, retries=2
+            )
         assert "no answer after 3 tries" in str(err.value)
 
     over_udp(scenario, drop=lambda n, m: m.get_type().startswith("MISSION"))
@@ -215,8 +217,11 @@ def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
 
     # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
     async def scenario(req, veh):
-        report = await secure(req, Firmware(1, "generic"),
-                              OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
+        report = await secure(
+            req,
+            Firmware(1, "generic"),
+            OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1),
+        )
         assert report.fence == "verified" and report.ok, report
         assert report.failsafe == "unknown"  # a generic stack: its parameters are not known to the GCS
 
@@ -238,8 +243,11 @@ def test_a_lost_final_ack_is_settled_by_the_read_back():
             await upload(req, 1, fence, MISSION_TYPE_FENCE, timeout_s=0.1, retries=2)
         assert err.value.unconfirmed and "no MISSION_ACK for the last item" in str(err.value)
         assert veh.store.fence_items == fence  # it was on board all along
-        report = await secure(req, Firmware(1, "generic"),
-                              OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
+        report = await secure(
+            req,
+            Firmware(1, "generic"),
+            OnboardPolicy(FailsafeConfig(), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1),
+        )
         assert report.fence == "verified" and report.ok, report
 
     over_udp(scenario, lose_sent=lambda m: m.get_type() == "MISSION_ACK")
@@ -249,9 +257,17 @@ def test_a_lost_final_ack_is_settled_by_the_read_back():
 def test_silence_before_the_last_item_is_not_taken_for_a_lost_ack():
     async def scenario(req, veh):
         with pytest.raises(MissionError) as err:
-            await upload(req, 1, inclusion_fence(to_geodetic, 360.0, 360.0, 20.0), MISSION_TYPE_FENCE,
-                         timeout_s=0.1, retries=2)
-        assert not err.value.unconfirmed, err.value  # the vehicle gave the transfer up: an answer, not a lost ACK
+            await upload(
+                req,
+                1,
+                inclusion_fence(to_geodetic, 360.0, 360.0, 20.0),
+                MISSION_TYPE_FENCE,
+                timeout_s=0.1,
+                retries=2,
+            )
+        assert not err.value.unconfirmed, (
+            err.value
+        )  # the vehicle gave the transfer up: an answer, not a lost ACK
 
     over_udp(scenario, drop=lambda n, m: m.get_type() == "MISSION_ITEM_INT" and m.seq >= 2)
 
@@ -272,12 +288,20 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
     async def scenario(req, veh):
         asked = []
         veh.peer.on_message = lambda m, addr: (asked.append(m.get_type()), FenceVehicle._on(veh, m, addr))
-        report = await secure(req, Firmware(1, "generic", mavlink2_only), OnboardPolicy(
-            FailsafeConfig(fence="best_effort"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
+        report = await secure(
+            req,
+            Firmware(1, "generic", mavlink2_only),
+            OnboardPolicy(
+                FailsafeConfig(fence="best_effort"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1
+            ),
+        )
         assert report.fence.startswith("not carried (best effort): its AUTOPILOT_VERSION declares no FENCE")
         assert report.ok and not [t for t in asked if t.startswith("MISSION")] and veh.store.fence_items == []
-        report = await secure(req, Firmware(1, "generic", mavlink2_only), OnboardPolicy(
-            FailsafeConfig(fence="required"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1))
+        report = await secure(
+            req,
+            Firmware(1, "generic", mavlink2_only),
+            OnboardPolicy(FailsafeConfig(fence="required"), to_geodetic, 360.0, 360.0, 10.0, 120.0, 255, 0.1),
+        )
         assert report.fence == "verified" and "MISSION_COUNT" in asked
 
     over_udp(scenario)

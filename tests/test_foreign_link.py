@@ -32,10 +32,16 @@ def test_zero_system_time_and_a_camera_heartbeat_change_nothing_over_udp():
         try:
             ap.send(dialect.MAVLink_heartbeat_message(2, 12, 1, 4 << 16 | 3 << 24, 3, 3), to)
             for i in range(20):
-                ap.send(dialect.MAVLink_global_position_int_message(60_000 + 100 * i, 473977420, 85455940,
-                                                                    488000, 0, 0, 0, 0, 0), to)
+                ap.send(
+                    dialect.MAVLink_global_position_int_message(
+                        60_000 + 100 * i, 473977420, 85455940, 488000, 0, 0, 0, 0, 0
+                    ),
+                    to,
+                )
                 ap.send(dialect.MAVLink_system_time_message(1_700_000_000_000_000, 0), to)  # MAVSDK's zero
-                cam.send(dialect.MAVLink_heartbeat_message(30, 8, 128, 6 << 16, 4, 3), to)  # "armed", OFFBOARD
+                cam.send(
+                    dialect.MAVLink_heartbeat_message(30, 8, 128, 6 << 16, 4, 3), to
+                )  # "armed", OFFBOARD
             assert await settle(lambda: 1 in fleet.vehicles and fleet.vehicles[1].messages >= 41, timeout=5.0)
             v = fleet.vehicles[1]
             assert not v.armed and v.custom_mode == 4 << 16 | 3 << 24 and v.system_status == 3

@@ -31,13 +31,24 @@ class Sender:
         (out,) = self.parser.parse_buffer(data)
         return out
 
-    def heartbeat(self, autopilot: int = 12, base_mode: int = 1, custom_mode: int = 0, status: int = 3,
-                  mav_type: int = 2) -> Any:
-        return self.wire(dialect.MAVLink_heartbeat_message(mav_type, autopilot, base_mode, custom_mode, status, 3))
+    def heartbeat(
+        self,
+        autopilot: int = 12,
+        base_mode: int = 1,
+        custom_mode: int = 0,
+        status: int = 3,
+        mav_type: int = 2,
+    ) -> Any:
+        return self.wire(
+            dialect.MAVLink_heartbeat_message(mav_type, autopilot, base_mode, custom_mode, status, 3)
+        )
 
     def position(self, boot_ms: int, rel_mm: int = 0) -> Any:
-        return self.wire(dialect.MAVLink_global_position_int_message(
-            boot_ms, 473977420, 85455940, 488000 + rel_mm, rel_mm, 0, 0, 0, 0))
+        return self.wire(
+            dialect.MAVLink_global_position_int_message(
+                boot_ms, 473977420, 85455940, 488000 + rel_mm, rel_mm, 0, 0, 0, 0
+            )
+        )
 
     def system_time(self, boot_ms: int) -> Any:
         return self.wire(dialect.MAVLink_system_time_message(1_700_000_000_000_000, boot_ms))
@@ -50,11 +61,21 @@ class World:
         self.now = 100.0
         self.events: list[tuple[Event, int]] = []
         self.clock = VehicleClock(clock=lambda: self.now)
-        self.fleet = Fleet(link_timeout_s=3.0, clock=lambda: self.now, vehicle_clock=self.clock,
-                           on_event=lambda e, v: self.events.append((e, v.sysid)))
+        self.fleet = Fleet(
+            link_timeout_s=3.0,
+            clock=lambda: self.now,
+            vehicle_clock=self.clock,
+            on_event=lambda e, v: self.events.append((e, v.sysid)),
+        )
 
-    def fly(self, senders: dict[Sender, float], seconds: float, hz: float = 10.0, boot0: int = 5_000,
-            extra: Any = None) -> None:
+    def fly(
+        self,
+        senders: dict[Sender, float],
+        seconds: float,
+        hz: float = 10.0,
+        boot0: int = 5_000,
+        extra: Any = None,
+    ) -> None:
         """Each sender streams HEARTBEAT (1 Hz vehicle) and GLOBAL_POSITION_INT at ``hz`` for ``seconds`` wall s,
         its clock running at the rate given; ``extra(sender, boot_ms)`` may add messages."""
         t0 = self.now
@@ -88,8 +109,11 @@ def test_zero_system_time_stamps_and_a_second_component_change_nothing():
     def noise(s: Sender, boot: int) -> list[Any]:
         # MAVSDK's TelemetryServer.publish_unix_epoch_time: SYSTEM_TIME with time_boot_ms = 0, and a
         # camera that heartbeats as armed in another mode and stamps its own (fast) position messages.
-        return [s.system_time(0), camera.heartbeat(autopilot=8, base_mode=128, custom_mode=6 << 16, mav_type=30),
-                camera.position(boot * 21)]
+        return [
+            s.system_time(0),
+            camera.heartbeat(autopilot=8, base_mode=128, custom_mode=6 << 16, mav_type=30),
+            camera.position(boot * 21),
+        ]
 
     w.fly({ap: 1.0}, seconds=4.0, extra=noise)
     v = w.fleet.vehicles[1]
@@ -189,8 +213,9 @@ def test_takeoff_guard_trips_once_past_the_altitude_plus_margin_or_the_ceiling()
     assert overshoot(s, lim) is None
     s.relative_alt = 15.2
     assert "past its take-off altitude" in overshoot(s, lim)
-    assert "above the ceiling" in overshoot(VehicleState(sysid=2, relative_alt=121.0),
-                                            ClimbLimits(118.0, 5.0, 120.0))
+    assert "above the ceiling" in overshoot(
+        VehicleState(sysid=2, relative_alt=121.0), ClimbLimits(118.0, 5.0, 120.0)
+    )
     guard = TakeoffGuard({1: lim})
     assert guard.check({1: s}) == [1] and guard.check({1: s}) == []  # reported once
 
@@ -200,8 +225,9 @@ def test_home_altitude_that_contradicts_global_position_is_corrected():
     ap = Sender(1)
     w.fly({ap: 1.0}, seconds=0.5)
     # MAVSDK 4.1 TelemetryServer.publish_home: HOME_POSITION.altitude carries the relative altitude (0 m)
-    w.fleet.feed(ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 0, 0, 0, 0, [1, 0, 0, 0],
-                                                                0, 0, 0)))
+    w.fleet.feed(
+        ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0))
+    )
     v = w.fleet.vehicles[1]
     assert v.home is None  # judged by the next position, not by one from before it
     w.fly({ap: 1.0}, seconds=0.2)
@@ -214,10 +240,16 @@ def test_home_is_judged_by_a_position_from_after_it_not_by_one_from_before_home_
     w = World()
     ap = Sender(1)
     w.fleet.feed(ap.heartbeat(autopilot=3))
-    w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(5000, 473977420, 85455940, 488000, 488000,
-                                                                      0, 0, 0, 0)))
-    w.fleet.feed(ap.wire(dialect.MAVLink_home_position_message(473977420, 85455940, 488000, 0, 0, 0, [1, 0, 0, 0],
-                                                                0, 0, 0)))
+    w.fleet.feed(
+        ap.wire(
+            dialect.MAVLink_global_position_int_message(5000, 473977420, 85455940, 488000, 488000, 0, 0, 0, 0)
+        )
+    )
+    w.fleet.feed(
+        ap.wire(
+            dialect.MAVLink_home_position_message(473977420, 85455940, 488000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+        )
+    )
     w.fleet.feed(ap.position(5100))
     v = w.fleet.vehicles[1]
     assert v.home == (47.397742, 8.545594, 488.0) and v.home_alt_corrected == 0
@@ -230,7 +262,9 @@ def test_arducopters_zeros_before_its_ekf_origin_are_no_position():
     ap = Sender(1)
     w.fleet.feed(ap.heartbeat(autopilot=3))
     w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(2586, 0, 0, 0, 0, 0, 0, 0, 0)))
-    w.fleet.feed(ap.wire(dialect.MAVLink_global_position_int_message(3086, 473993606, 85479825, 0, 0, 0, 0, 0, 0)))
+    w.fleet.feed(
+        ap.wire(dialect.MAVLink_global_position_int_message(3086, 473993606, 85479825, 0, 0, 0, 0, 0, 0))
+    )
     v = w.fleet.vehicles[1]
     assert v.lat is None and v.alt_amsl is None
     w.fleet.feed(ap.position(3586))

@@ -34,8 +34,9 @@ def numpy_step(tree, sensor, tmodel, world_model, dt, targets, nodes, tracker, m
     pos = targets[..., [0, 2]]
     cov = coverage(tree, occ, pos[..., 0], pos[..., 1])
     metrics.add(cov.best_depth, tree.node_depth[nodes])
-    sensor_draws = SensorDraws(**{k: draws[k][:, 0] for k in ("noise", "miss", "fp_occurs", "fp_target", "fp_where")
-                                  if k in draws})
+    sensor_draws = SensorDraws(
+        **{k: draws[k][:, 0] for k in ("noise", "miss", "fp_occurs", "fp_target", "fp_where") if k in draws}
+    )
     true, false = detect(tree, sensor, cov, pos, nodes, sensor_draws)
     if predict:
         tracker.predict()
@@ -65,14 +66,32 @@ def test_fused_step_equals_the_numpy_modules(seed, runs, b, a, eps, noise, miss,
     length, width, dt = 1000.0, 600.0, 1.5
     tree = QuadTree(eps=eps, length=length, width=width)
     sensor = SensorModel(noise=noise, miss_probability=miss, false_positive_rate=fp)
-    tmodel = TrackerModel(process_noise=2.0, measurement_noise=u, initial_position_var=50.0,
-                          initial_velocity_var=9.0, dt=dt)
+    tmodel = TrackerModel(
+        process_noise=2.0, measurement_noise=u, initial_position_var=50.0, initial_velocity_var=9.0, dt=dt
+    )
     world_model = TargetModel(count=b, length=length, width=width, process_noise=3.0)
-    constants = StepConstants.build(tree, sensor, a, world_model.process_noise, dt, dt, tmodel.process_noise,
-                                    u, tmodel.initial_position_var, tmodel.initial_velocity_var)
+    constants = StepConstants.build(
+        tree,
+        sensor,
+        a,
+        world_model.process_noise,
+        dt,
+        dt,
+        tmodel.process_noise,
+        u,
+        tmodel.initial_position_var,
+        tmodel.initial_velocity_var,
+    )
     # Targets anywhere in the region, fast enough to cross a wall in one step.
-    targets = np.stack([rng.uniform(0, length, (runs, b)), rng.normal(0, 60, (runs, b)),
-                        rng.uniform(0, width, (runs, b)), rng.normal(0, 60, (runs, b))], axis=-1)
+    targets = np.stack(
+        [
+            rng.uniform(0, length, (runs, b)),
+            rng.normal(0, 60, (runs, b)),
+            rng.uniform(0, width, (runs, b)),
+            rng.normal(0, 60, (runs, b)),
+        ],
+        axis=-1,
+    )
     ref_targets = targets.copy()
     ours_tracker = BatchTracker(tmodel, runs, b, length, width)
     ref_tracker = BatchTracker(tmodel, runs, b, length, width)
@@ -90,9 +109,24 @@ def test_fused_step_equals_the_numpy_modules(seed, runs, b, a, eps, noise, miss,
         )
         beliefs = np.empty((runs, b, 2))
         leaves = np.empty((2, runs, b), dtype=np.int64)
-        step_runs(constants, targets, nodes, ours_tracker.mean, ours_tracker.cov, ours_tracker.seen, t > 0,
-                  draws, 0, ours_metrics.upsilon, ours_metrics.psi, ours_metrics.cost, ours_metrics.depth_counts,
-                  best, beliefs, leaves)
+        step_runs(
+            constants,
+            targets,
+            nodes,
+            ours_tracker.mean,
+            ours_tracker.cov,
+            ours_tracker.seen,
+            t > 0,
+            draws,
+            0,
+            ours_metrics.upsilon,
+            ours_metrics.psi,
+            ours_metrics.cost,
+            ours_metrics.depth_counts,
+            best,
+            beliefs,
+            leaves,
+        )
         assert np.array_equal(best, ref_best)
         assert np.array_equal(beliefs, ref_beliefs)
         ix, iy = tree.leaf_xy(ref_beliefs[..., 0], ref_beliefs[..., 1])
@@ -110,8 +144,15 @@ def test_the_reference_sees_the_cases_the_kernel_must_match():
     rng = np.random.default_rng(1)
     tree = QuadTree(eps=3, length=1000.0, width=600.0)
     model = TargetModel(count=40, length=1000.0, width=600.0, process_noise=3.0)
-    targets = np.stack([rng.uniform(0, 1000, (1, 40)), rng.normal(0, 60, (1, 40)),
-                        rng.uniform(0, 600, (1, 40)), rng.normal(0, 60, (1, 40))], axis=-1)
+    targets = np.stack(
+        [
+            rng.uniform(0, 1000, (1, 40)),
+            rng.normal(0, 60, (1, 40)),
+            rng.uniform(0, 600, (1, 40)),
+            rng.normal(0, 60, (1, 40)),
+        ],
+        axis=-1,
+    )
     moved = step_states(targets, rng.standard_normal((1, 40, 4)), model, 1.5)
     flipped = np.sign(moved[..., 1]) != np.sign(targets[..., 1])
     assert flipped.any(), "no target crossed a wall"
@@ -122,8 +163,10 @@ def test_the_reference_sees_the_cases_the_kernel_must_match():
 
 @pytest.mark.parametrize("shape", [(7,), (3, 50, 4), (2, 5, 4, 2), (50, 1024, 4), (3, 50, 64, 4, 2)])
 def test_compiled_fills_draw_exactly_what_numpy_draws(shape):
-    for fill, draw in ((fill_standard_normal, lambda g: g.standard_normal(shape)),
-                       (fill_uniform, lambda g: g.uniform(size=shape))):
+    for fill, draw in (
+        (fill_standard_normal, lambda g: g.standard_normal(shape)),
+        (fill_uniform, lambda g: g.uniform(size=shape)),
+    ):
         ours, theirs = np.random.default_rng(42), np.random.default_rng(42)
         out = np.empty(shape)
         for _ in range(3):  # and the generator is left where numpy leaves it

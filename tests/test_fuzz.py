@@ -53,8 +53,9 @@ class Gcs:
         self.link.add_handler(self.fleet.feed)
         self.req = Requester(self.link)
         cfg = load_config(CONFIG_DIR / "demo.toml")
-        self.buffer = DetectionBuffer(RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)),
-                                      self.fleet.vehicles.get)
+        self.buffer = DetectionBuffer(
+            RegionFrame(Origin(cfg.origin.lat, cfg.origin.lon, cfg.origin.alt)), self.fleet.vehicles.get
+        )
         self.buffer.open(set(range(1, 255)))  # every sysid's detections are taken: the handler runs on all
         self.fleet.detection_handlers.append(self.buffer.feed)
         self.roster = Roster()
@@ -144,9 +145,13 @@ def test_fuzzed_detections_never_become_non_finite_positions():
     """What the tracker is fed: a NaN or infinite target position must not get through."""
     gcs = Gcs()
     fz = Fuzzer(seed=3, sysids=[1])
-    gcs.feed([fz.frame(d.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)),
-              fz.frame(d.MAVLink_local_position_ned_message(1, 0, 0, 0, 0, 0, 0)),
-              fz.frame(d.MAVLink_global_position_int_message(1, 473977420, 85455940, 488000, 0, 0, 0, 0, 0))])
+    gcs.feed(
+        [
+            fz.frame(d.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)),
+            fz.frame(d.MAVLink_local_position_ned_message(1, 0, 0, 0, 0, 0, 0)),
+            fz.frame(d.MAVLink_global_position_int_message(1, 473977420, 85455940, 488000, 0, 0, 0, 0, 0)),
+        ]
+    )
     for _ in range(2000):
         gcs.n = 0  # keep every frame on sysid 1's own port
         gcs.feed([fz.frame(fz.message(511))])  # TARGET_RELATIVE with extreme fields
@@ -154,16 +159,16 @@ def test_fuzzed_detections_never_become_non_finite_positions():
     # which keeps only finite positions: none got lost without being counted.
     at_boundary = sum(n for k, n in gcs.fleet.inbound.dropped.items() if k.startswith("TARGET_RELATIVE"))
     assert gcs.buffer.received > 100 and gcs.buffer.received + at_boundary > 1000, (gcs.buffer, at_boundary)
-    assert all(math.isfinite(x) and math.isfinite(y) for x, y in gcs.buffer.latest.values()), \
+    assert all(math.isfinite(x) and math.isfinite(y) for x, y in gcs.buffer.latest.values()), (
         "a non-finite detection was kept for the tracker"
+    )
 
 
 # ------------------------------------------------------------------ the emulator
 @pytest.fixture(scope="module")
 def sim_fleet():
     from sim_vehicles.config import load_emulator_config
-    from sim_vehicles.fleet import EmulatedFleet
-    from sim_vehicles.fleet import FleetSpec
+    from sim_vehicles.fleet import EmulatedFleet, FleetSpec
 
     cfg = load_emulator_config(CONFIG_DIR / "demo.toml")
     return EmulatedFleet(cfg, FleetSpec(count=3), seed=1)
@@ -191,8 +196,11 @@ def _sim_check(sim) -> None:
         assert np.all(np.isfinite(v.ap.pos)), f"sysid {v.sysid}: position became non-finite"
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                 HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(hypothesis_datagrams())
 def test_emulator_link_and_vehicle_survive_anything(sim_fleet, datagrams):
     _sim_feed(sim_fleet, datagrams)

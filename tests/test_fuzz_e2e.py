@@ -38,10 +38,30 @@ def rss_mb(pid: int) -> float:
 def fuzz(port: int, count: int, seed: int, report: Path, hijack_share: float) -> dict:
     """Run the fuzzer process; with no hijack share, without the corpus too (its frames are sysid 1's)."""
     extra = [] if hijack_share > 0 else ["--no-corpus"]
-    out = subprocess.run([sys.executable, str(HERE / "mav_fuzz.py"), "--to", f"127.0.0.1:{port}", "--count",
-                          str(count), "--seed", str(seed), "--rate", str(RATE), "--hijack-share", str(hijack_share),
-                          "--report", str(report), *extra], env=ENV, capture_output=True, text=True,
-                         timeout=60 + 4 * count / RATE, check=False)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(HERE / "mav_fuzz.py"),
+            "--to",
+            f"127.0.0.1:{port}",
+            "--count",
+            str(count),
+            "--seed",
+            str(seed),
+            "--rate",
+            str(RATE),
+            "--hijack-share",
+            str(hijack_share),
+            "--report",
+            str(report),
+            *extra,
+        ],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60 + 4 * count / RATE,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(report.read_text())
 
@@ -56,9 +76,15 @@ def fuzzed(tmp_path_factory):
     text = DEMO.read_text()
     # serve_harness.DEMO already has them (TEST_TIMERS: offboard loss 30 s, setpoint expiry 10 s, the failsafe
     # policy alike); check rather than assume.
-    for needed in ("offboard_loss_timeout = 30.0", "setpoint_expiry_s = 10.0", "offboard_loss_timeout_s = 30.0"):
+    for needed in (
+        "offboard_loss_timeout = 30.0",
+        "setpoint_expiry_s = 10.0",
+        "offboard_loss_timeout_s = 30.0",
+    ):
         assert needed in text, needed
-    config.write_text(text.replace("[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1))
+    config.write_text(
+        text.replace("[gcs]\n", "[gcs]\nvehicles = [{ sysid = 1 }, { sysid = 2 }, { sysid = 3 }]\n", 1)
+    )
     logs = root / "gcs"
     with gcs_serve(logs, "--steps", "500", config=config) as gcs:
         before = fuzz(gcs.port, BEFORE, 1, root / "before.json", hijack_share=0.0)
@@ -71,8 +97,16 @@ def fuzzed(tmp_path_factory):
             steps_during = len(gcs.records("step")) - steps_before
             os.kill(gcs.proc.pid, signal.SIGUSR1)  # the operator ends it: land everyone
             code = gcs.wait(timeout=180)
-    return {"code": code, "gcs": gcs, "summary": json.loads((logs / "summary.json").read_text()),
-            "before": before, "during": during, "rss": (rss0, rss1), "steps": steps_during, "logs": logs}
+    return {
+        "code": code,
+        "gcs": gcs,
+        "summary": json.loads((logs / "summary.json").read_text()),
+        "before": before,
+        "during": during,
+        "rss": (rss0, rss1),
+        "steps": steps_during,
+        "logs": logs,
+    }
 
 
 def test_the_fuzzed_mission_flies_its_named_vehicles_and_exits_0(fuzzed):
@@ -100,7 +134,9 @@ def test_every_kind_of_hostile_input_was_counted_and_no_handler_failed(fuzzed):
 
 def test_memory_and_log_stay_bounded(fuzzed):
     rss0, rss1 = fuzzed["rss"]
-    assert rss1 - rss0 < RSS_GROWTH_LIMIT_MB, f"GCS RSS grew {rss1 - rss0:.1f} MB under {DURING} fuzzed datagrams"
+    assert rss1 - rss0 < RSS_GROWTH_LIMIT_MB, (
+        f"GCS RSS grew {rss1 - rss0:.1f} MB under {DURING} fuzzed datagrams"
+    )
     log_bytes = (fuzzed["logs"] / "gcs.log").stat().st_size
     assert log_bytes < 2_000_000, f"gcs.log is {log_bytes} bytes"
     assert fuzzed["summary"]["log_lines_suppressed"] > 0

@@ -29,7 +29,9 @@ MISSION_DEADLINE_S = 600.0  # wall: the mission is ~80 s of simulated time; unde
 
 def console_script(name: str) -> str:
     path = BIN / name
-    assert path.exists(), f"the {name!r} console script is not installed beside {sys.executable} (make .venv/.installed)"
+    assert path.exists(), (
+        f"the {name!r} console script is not installed beside {sys.executable} (make .venv/.installed)"
+    )
     return str(path)
 
 
@@ -49,28 +51,44 @@ def read_until(proc: subprocess.Popen, needle: str, deadline_s: float, what: str
         lines.append(line)
         if needle in line:
             return lines
-    raise AssertionError(f"{what}: no line with {needle!r} within {deadline_s:.0f} s; got {''.join(lines)[-2000:]}")
+    raise AssertionError(
+        f"{what}: no line with {needle!r} within {deadline_s:.0f} s; got {''.join(lines)[-2000:]}"
+    )
 
 
 def test_the_two_headline_commands_fly_a_mission_and_exit_0(tmp_path):
     assert not tmp_path.resolve().is_relative_to(ROOT), "must run outside the checkout"
     port = free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    serve = subprocess.Popen([console_script("gcs"), "serve", "--udp", str(port)], cwd=tmp_path, env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    serve = subprocess.Popen(
+        [console_script("gcs"), "serve", "--udp", str(port)],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     fleet = None
     try:
         read_until(serve, f"listening on udp 127.0.0.1:{port}", 60, "gcs serve")
         # the serve waits for the vehicles: they come from a second terminal, a little later
-        fleet = subprocess.Popen([console_script("sim_vehicles"), "spawn", "--count", "3", "--out", f"127.0.0.1:{port}"],
-                                 cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        fleet = subprocess.Popen(
+            [console_script("sim_vehicles"), "spawn", "--count", "3", "--out", f"127.0.0.1:{port}"],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         read_until(fleet, "ready: 3 vehicle(s)", 60, "sim_vehicles spawn")
         try:
             out, err = serve.communicate(timeout=MISSION_DEADLINE_S)
         except subprocess.TimeoutExpired:
             serve.kill()
             out, err = serve.communicate()
-            raise AssertionError(f"gcs serve did not end its mission within {MISSION_DEADLINE_S:.0f} s: {err[-3000:]}")
+            raise AssertionError(
+                f"gcs serve did not end its mission within {MISSION_DEADLINE_S:.0f} s: {err[-3000:]}"
+            )
         assert serve.returncode == 0, f"gcs serve exited {serve.returncode}:\n{out}\n{err[-3000:]}"
         assert "exit 0: 8 steps done: all vehicles down and disarmed" in out, out
     finally:
@@ -79,7 +97,7 @@ def test_the_two_headline_commands_fly_a_mission_and_exit_0(tmp_path):
             serve.wait()
         if fleet is not None and fleet.poll() is None:
             fleet.send_signal(signal.SIGINT)
-    f_out, f_err = fleet.communicate(timeout=60)
+    _f_out, f_err = fleet.communicate(timeout=60)
     assert fleet.returncode == 0, f_err[-3000:]
     assert "Traceback" not in f_err
 

@@ -47,4 +47,6 @@ def test_the_frame_memo_gives_pymap3d_s_answer_every_time() -> None:
         want = tuple(float(c) for c in geodetic_to_enu(origin, lat, lon, alt))
         assert frame.to_enu(lat, lon, alt) == want
         assert frame.to_enu(lat, lon, alt) == want  # served from the memo: the same numbers
-        assert other.to_enu(lat, lon, alt) == tuple(float(c) for c in geodetic_to_enu(other.origin, lat, lon, alt))
+        assert other.to_enu(lat, lon, alt) == tuple(
+            float(c) for c in geodetic_to_enu(other.origin, lat, lon, alt)
+        )

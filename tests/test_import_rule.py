@@ -29,7 +29,17 @@ PACKAGES = ("gcs", "sim_vehicles", "vehicles")
 CORE = "vehicles.core"
 # What the pure core may not touch: the two programs, and time/sockets/the MAVLink codec (asyncio, socket,
 # pymavlink); in this project it imports only itself, numpy, numba and pydantic.
-CORE_NEVER = ("gcs", "sim_vehicles", "asyncio", "socket", "pymavlink", "mavsdk", "serial", "aiohttp", "aiomqtt")
+CORE_NEVER = (
+    "gcs",
+    "sim_vehicles",
+    "asyncio",
+    "socket",
+    "pymavlink",
+    "mavsdk",
+    "serial",
+    "aiohttp",
+    "aiomqtt",
+)
 
 
 def module_name(path: Path) -> str:
@@ -103,7 +113,12 @@ def offenders(source: str, forbidden: tuple[str, ...], third_party: bool = False
 
 
 def test_the_tree_is_read():
-    assert {"gcs.mission.flight", "sim_vehicles.fleet", "vehicles.core.quadtree", "vehicles.link"} <= modules().keys()
+    assert {
+        "gcs.mission.flight",
+        "sim_vehicles.fleet",
+        "vehicles.core.quadtree",
+        "vehicles.link",
+    } <= modules().keys()
     assert "vehicles.core.world" in graph()["sim_vehicles.world"]
 
 
@@ -122,8 +137,13 @@ def test_the_shared_layer_imports_neither_program():
 def test_the_core_is_pure():
     assert offenders(CORE, CORE_NEVER, third_party=True) == []
     # and inside the tree it stands on itself alone (not on the link layer beside it)
-    assert [f"{m} imports {t}" for m, ts in graph().items() if within(m, CORE)
-            for t in sorted(ts) if not within(t, CORE)] == []
+    assert [
+        f"{m} imports {t}"
+        for m, ts in graph().items()
+        if within(m, CORE)
+        for t in sorted(ts)
+        if not within(t, CORE)
+    ] == []
 
 
 def test_the_live_mission_never_imports_the_offline_simulator():
@@ -180,7 +200,9 @@ def test_cycles_are_found():
 def test_no_import_cycles():
     found = cycles(graph())
     ties = [f"{m} -> {t}" for c in found for m in c for t in sorted(graph()[m]) if t in c]
-    assert found == [], "modules importing each other (TYPE_CHECKING and local imports count):\n" + "\n".join(ties)
+    assert found == [], "modules importing each other (TYPE_CHECKING and local imports count):\n" + "\n".join(
+        ties
+    )
 
 
 def test_every_section_of_the_file_has_one_owner():
@@ -197,8 +219,11 @@ def test_each_program_passes_over_the_others_sections_and_refuses_unknown_ones()
 
     from vehicles.core.config import validate_sections
 
-    tables = {"region": {"length": 360.0, "width": 360.0}, "gcs": {"ceiling_m": 100.0},
-              "emulator": {"world_hz": 10.0}}
+    tables = {
+        "region": {"length": 360.0, "width": 360.0},
+        "gcs": {"ceiling_m": 100.0},
+        "emulator": {"world_hz": 10.0},
+    }
     assert validate_sections(Config, tables).gcs.ceiling_m == 100.0
     assert validate_sections(EmulatorFileConfig, tables).emulator.world_hz == 10.0
     with pytest.raises(ValidationError, match="bogus"):

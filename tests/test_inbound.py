@@ -34,8 +34,11 @@ def _gpi(lat=473977420, lon=85455940, alt=500000, rel=12000):
 
 
 def _target(x=1.0, y=2.0, ident=0):
-    return _msg(D.MAVLink_target_relative_message(0, ident, 2, x, y, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0],
-                                                  [1, 0, 0, 0], 0))
+    return _msg(
+        D.MAVLink_target_relative_message(
+            0, ident, 2, x, y, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0
+        )
+    )
 
 
 def test_good_frames_pass():

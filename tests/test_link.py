@@ -43,7 +43,9 @@ def test_learns_addresses_and_routes_each_vehicle_to_its_own():
             assert await settle(lambda: a.received and b.received)
             for sysid in (1, 2):  # a barrier: whatever was misrouted before it would have arrived by now
                 link.send(sysid, link.heartbeat_message())
-            await until(lambda: "HEARTBEAT" in a.types() and "HEARTBEAT" in b.types(), "the barrier heartbeats")
+            await until(
+                lambda: "HEARTBEAT" in a.types() and "HEARTBEAT" in b.types(), "the barrier heartbeats"
+            )
             assert [m.target_system for m in a.received if m.get_type() == "COMMAND_LONG"] == [1]
             assert [m.target_system for m in b.received if m.get_type() == "COMMAND_LONG"] == [2]
             assert a.received[0].get_srcSystem() == 250 and a.received[0].get_srcComponent() == 190
@@ -85,8 +87,10 @@ def test_owner_silent_past_timeout_may_move_to_a_new_address():
         with closing_all(old, new, link):
             old.heartbeat(link.local_address)
             assert await settle(lambda: 4 in link.peers)
-            await until(lambda: link.clock() - link.peers[4].last_heard > link.link_timeout_s,
-                        "the old address to be silent for longer than the link timeout")
+            await until(
+                lambda: link.clock() - link.peers[4].last_heard > link.link_timeout_s,
+                "the old address to be silent for longer than the link timeout",
+            )
             new.heartbeat(link.local_address)
             assert await settle(lambda: link.peers[4].address == new.address)
             assert link.stats.dropped_hijack == 0
@@ -150,7 +154,9 @@ def test_gcs_heartbeat_reaches_every_vehicle_as_mav_type_gcs():
             task = asyncio.create_task(link.heartbeat_loop(lambda: 0.05))
             assert await settle(lambda: all(len(p.received) >= 2 for p in peers))
             hb = peers[0].received[0]
-            assert hb.get_type() == "HEARTBEAT" and hb.type == dialect.MAV_TYPE_GCS and hb.get_srcSystem() == 250
+            assert (
+                hb.get_type() == "HEARTBEAT" and hb.type == dialect.MAV_TYPE_GCS and hb.get_srcSystem() == 250
+            )
         finally:
             if task:
                 task.cancel()
@@ -171,8 +177,12 @@ def test_tlog_holds_what_was_sent_and_received_and_pymavlink_reads_it(tmp_path):
         with closing_all(p, link, tlog):
             p.heartbeat(link.local_address)
             assert await settle(lambda: 9 in link.peers)
-            link.send(9, dialect.MAVLink_set_position_target_local_ned_message(
-                0, 9, 1, 1, 0xFF8, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+            link.send(
+                9,
+                dialect.MAVLink_set_position_target_local_ned_message(
+                    0, 9, 1, 1, 0xFF8, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0
+                ),
+            )
             assert await settle(lambda: p.received)
 
     run(body())

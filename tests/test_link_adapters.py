@@ -16,12 +16,12 @@ from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
-from vehicles.telemetry_rates import UNREAD_STREAMS
 from vehicles.commands import Requester
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 from vehicles.link import MavLink
 from vehicles.state import Fleet
+from vehicles.telemetry_rates import UNREAD_STREAMS
 
 pytestmark = pytest.mark.integration
 
@@ -51,15 +51,23 @@ async def _vehicle(autopilot: int, refuse_interval: bool):
                 result = dialect.MAV_RESULT_UNSUPPORTED
             peer.send(dialect.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190), addr)
             if m.command == 512:
-                peer.send(dialect.MAVLink_autopilot_version_message(
-                    0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 42, [0] * 18), addr)
+                peer.send(
+                    dialect.MAVLink_autopilot_version_message(
+                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 42, [0] * 18
+                    ),
+                    addr,
+                )
 
     peer.on_message = on_message
     to = link.local_address
     peer.send(dialect.MAVLink_heartbeat_message(2, autopilot, 1, 0, 3, 3), to)
     lat, lon = int(ORIGIN.lat * 1e7), int(ORIGIN.lon * 1e7)
-    peer.send(dialect.MAVLink_home_position_message(lat, lon, int((ORIGIN.alt + 2.0) * 1000), 0, 0, 0,
-                                                    [1, 0, 0, 0], 0, 0, 0), to)
+    peer.send(
+        dialect.MAVLink_home_position_message(
+            lat, lon, int((ORIGIN.alt + 2.0) * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0
+        ),
+        to,
+    )
     assert await settle(lambda: 1 in fleet.vehicles and fleet.vehicles[1].home is not None)
     with closing_all(peer, link):
         yield PymavlinkVehicle(fleet.vehicles[1], RegionFrame(ORIGIN), link, req), got
@@ -138,7 +146,9 @@ def test_unread_streams_off_asks_the_vehicle_to_stop_each_of_them():
 def test_unread_streams_are_not_stopped_through_the_data_stream_fallback():
     async def body():
         async with _vehicle(dialect.MAV_AUTOPILOT_ARDUPILOTMEGA, refuse_interval=True) as (veh, got):
-            await veh.prepare(10.0, stop_unread=True)  # SET_MESSAGE_INTERVAL refused: not asked five more times
+            await veh.prepare(
+                10.0, stop_unread=True
+            )  # SET_MESSAGE_INTERVAL refused: not asked five more times
             assert not any(m.param2 == -1 for m in _commands(got, 511))
 
     run(body())

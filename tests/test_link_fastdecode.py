@@ -33,8 +33,10 @@ KEY = bytes(range(1, 33))
 
 def rep(m: Any) -> str:
     """Everything a message object holds, comparable (NaN compares by its repr)."""
-    fields = {k: (vars(v) if k == "_header" else bytes(v) if isinstance(v, bytearray) else v)
-              for k, v in vars(m).items()}
+    fields = {
+        k: (vars(v) if k == "_header" else bytes(v) if isinstance(v, bytearray) else v)
+        for k, v in vars(m).items()
+    }
     return f"{type(m).__name__} {sorted(fields.items())!r}"
 
 
@@ -67,13 +69,16 @@ def test_every_message_of_the_dialect_decodes_as_pymavlink_does(signed: bool, ze
             if zeros:
                 for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
                     v = getattr(msg, name)
-                    setattr(msg, name, b"" if isinstance(v, (bytes, str)) else [0] * len(v) if isinstance(v, list)
-                            else 0)
+                    setattr(
+                        msg,
+                        name,
+                        b"" if isinstance(v, (bytes, str)) else [0] * len(v) if isinstance(v, list) else 0,
+                    )
                 if hasattr(msg, "_text_raw"):
                     msg._text_raw = b""
             try:
                 frame = bytes(msg.pack(encoder(random.randrange(1, 255), signed)))
-            except Exception:  # noqa: BLE001 - an extreme value the wire type cannot hold: draw again
+            except Exception:  # noqa: BLE001, S112 - an extreme value the wire type cannot hold: draw again
                 continue
             ours, theirs = fast.decode(frame), slow(frame)
             assert ours is not None, cls.msgname
@@ -102,8 +107,14 @@ class Side:
 
     def __init__(self, fast: bool, key: bytes | None) -> None:
         self.t = 1000.0
-        self.link = MavLink(d, sysid=255, compid=190, clock=lambda: self.t, signing=Signing(key, clock=lambda: 0.0)
-                            if key else Signing(None), fast_decode=fast)
+        self.link = MavLink(
+            d,
+            sysid=255,
+            compid=190,
+            clock=lambda: self.t,
+            signing=Signing(key, clock=lambda: 0.0) if key else Signing(None),
+            fast_decode=fast,
+        )
         self.link.recorder = self
         self.tlog: list[bytes] = []
         self.got: list[str] = []

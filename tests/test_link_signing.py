@@ -47,8 +47,14 @@ class SignedPeer(Peer):
 
 async def _setup(tmp_path=None, key=KEY):
     tlog = TlogWriter(tmp_path / "t.tlog") if tmp_path is not None else None
-    link = MavLink(dialect, sysid=255, compid=190, link_timeout_s=5.0, recorder=tlog,
-                   signing=Signing(key, allow_unsigned={sg.MSGID_RADIO_STATUS}))
+    link = MavLink(
+        dialect,
+        sysid=255,
+        compid=190,
+        link_timeout_s=5.0,
+        recorder=tlog,
+        signing=Signing(key, allow_unsigned={sg.MSGID_RADIO_STATUS}),
+    )
     await link.open("127.0.0.1", 0)
     fleet = Fleet()
     link.add_handler(fleet.feed)
@@ -75,11 +81,14 @@ def test_signed_vehicle_is_heard_and_intruders_are_counted_not_heard():
                 unsigned.send(position(0), link.local_address)
                 wrong.heartbeat(link.local_address)
                 wrong.send(position(0), link.local_address)
-            assert await settle(lambda: link.stats.rejected_unsigned == 20 and
-                                link.stats.rejected_bad_signature == 20, WAIT), vars(link.stats)
+            assert await settle(
+                lambda: link.stats.rejected_unsigned == 20 and link.stats.rejected_bad_signature == 20, WAIT
+            ), vars(link.stats)
             assert fleet.vehicles[1].lat == pytest.approx(47.3)  # the false positions never arrived
             assert fleet.vehicles[1].messages == 2
-            assert link.stats.dropped_hijack == 0 and roster.blocked == {}  # rejected before any address logic
+            assert (
+                link.stats.dropped_hijack == 0 and roster.blocked == {}
+            )  # rejected before any address logic
             assert link.peers[1].address == owner.address
             assert link.stats.verified == 2
         finally:
@@ -123,8 +132,9 @@ def test_trap_b_over_the_wire_allow_listed_type_needs_no_signature_but_a_bad_one
             assert await settle(lambda: 1 in fleet.vehicles, WAIT)
             unsigned.send(status, link.local_address)  # from another port: the exception, not a conflict
             wrong.send(status, link.local_address)
-            assert await settle(lambda: link.stats.unsigned_allowed == 1 and link.stats.rejected_bad_signature == 1,
-                                WAIT), vars(link.stats)
+            assert await settle(
+                lambda: link.stats.unsigned_allowed == 1 and link.stats.rejected_bad_signature == 1, WAIT
+            ), vars(link.stats)
             assert len(radio) == 1  # only the unsigned one, only to the handler that asked
             assert fleet.vehicles[1].messages == 1  # an allowed unsigned frame keeps no vehicle alive
             assert link.stats.dropped_hijack == 0 and roster.blocked == {}
@@ -213,26 +223,38 @@ def test_roster_asks_a_named_vehicle_for_its_uid_and_flies_only_the_right_one():
     async def body():
         link, fleet, _, _ = await _setup()
         req = Requester(link, timeout_s=2.0, retries=2)
-        roster = Roster.from_config(GcsConfig.model_validate({"vehicles": [{"sysid": 1, "uid": "0xabc"},
-                                                                           {"sysid": 2, "uid": "0xabc"}]}))
+        roster = Roster.from_config(
+            GcsConfig.model_validate(
+                {"vehicles": [{"sysid": 1, "uid": "0xabc"}, {"sysid": 2, "uid": "0xabc"}]}
+            )
+        )
         fleet.on_event = roster.on_fleet_event
         right, wrong = SignedPeer(1, KEY), SignedPeer(2, KEY)
         for peer, uid in ((right, 0xABC), (wrong, 0xDEF)):
+
             def answer(m, addr, peer=peer, uid=uid):
                 if m.get_type() == "COMMAND_LONG" and m.command == 512 and int(m.param1) == 148:
                     peer.send(dialect.MAVLink_command_ack_message(512, 0, 0, 0, 255, 190), addr)
-                    peer.send(dialect.MAVLink_autopilot_version_message(
-                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18), addr)
+                    peer.send(
+                        dialect.MAVLink_autopilot_version_message(
+                            0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+                        ),
+                        addr,
+                    )
+
             peer.on_message = answer
             await peer.open()
-        task = asyncio.create_task(roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION")))
+        task = asyncio.create_task(
+            roster.identify(fleet, lambda s: req.request_message(s, 148, "AUTOPILOT_VERSION"))
+        )
         try:
             right.heartbeat(link.local_address)
             wrong.heartbeat(link.local_address)
             assert await settle(lambda: 1 in fleet.vehicles and 2 in fleet.vehicles, WAIT)
             assert roster.eligible(fleet, [1, 2]) == []  # no uid known yet
-            assert await settle(lambda: fleet.vehicles[1].uid is not None and fleet.vehicles[2].uid is not None,
-                                WAIT), "AUTOPILOT_VERSION was not requested or not answered"
+            assert await settle(
+                lambda: fleet.vehicles[1].uid is not None and fleet.vehicles[2].uid is not None, WAIT
+            ), "AUTOPILOT_VERSION was not requested or not answered"
             assert roster.eligible(fleet, [1, 2]) == [1]
             assert "0xdef" in roster.blocked[2]
         finally:

@@ -88,8 +88,12 @@ def test_two_uids_under_one_sysid_are_warned_about(caplog):
         with closing_all(p, link):
             p.heartbeat(link.local_address)
             for uid in (0x1111, 0x2222):
-                p.send(dialect.MAVLink_autopilot_version_message(
-                    0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18), link.local_address)
+                p.send(
+                    dialect.MAVLink_autopilot_version_message(
+                        0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+                    ),
+                    link.local_address,
+                )
             assert await settle(lambda: (Event.UID_CONFLICT, 3) in events)
 
     with caplog.at_level(logging.ERROR, logger="gcs.state"):
@@ -123,11 +127,18 @@ def test_telemetry_fills_the_state():
         to = link.local_address
         with closing_all(p, link):
             p.send(dialect.MAVLink_heartbeat_message(2, 12, 128 | 1, (6 << 16), 4, 3), to)
-            p.send(dialect.MAVLink_global_position_int_message(1000, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0), to)
+            p.send(
+                dialect.MAVLink_global_position_int_message(
+                    1000, 473977420, 85455940, 538000, 50000, 0, 0, 0, 0
+                ),
+                to,
+            )
             p.send(dialect.MAVLink_extended_sys_state_message(0, 2), to)
             p.send(dialect.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 12), to)
             p.send(dialect.MAVLink_battery_status_message(0, 0, 0, 0, [0] * 10, 0, 0, 0, 77), to)
-            assert await settle(lambda: 5 in fleet.vehicles and fleet.vehicles[5].battery_remaining is not None)
+            assert await settle(
+                lambda: 5 in fleet.vehicles and fleet.vehicles[5].battery_remaining is not None
+            )
             v = fleet.vehicles[5]
             assert v.armed and v.in_air and v.gps_fix == 3 and v.satellites == 12
             assert abs(v.lat - 47.397742) < 1e-9 and v.relative_alt == 50.0 and v.battery_remaining == 0.77

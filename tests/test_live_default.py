@@ -25,7 +25,9 @@ def test_the_live_default_flies_under_the_ceiling():
 
 
 def test_it_is_package_data_and_config_demo_toml_is_the_same_file():
-    assert LIVE_DEFAULT_CONFIG.parent == ROOT / "vehicles" / "core", "beside the shared config schema, shipped with it"
+    assert LIVE_DEFAULT_CONFIG.parent == ROOT / "vehicles" / "core", (
+        "beside the shared config schema, shipped with it"
+    )
     demo = ROOT / "config" / "demo.toml"
     assert demo.read_bytes() == LIVE_DEFAULT_CONFIG.read_bytes(), (
         "config/demo.toml must be the embedded default vehicles/core/live.toml (it is a link to it): "

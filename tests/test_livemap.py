@@ -46,7 +46,8 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
                 before = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
                 await browser.wait_for(  # every vehicle has moved on the page
                     f"(b => Object.values(liveMapState.vehicles).every((v, i) => Math.hypot(v.x - b[i][0], "
-                    f"v.y - b[i][1]) > 5.0))({json.dumps(before)})")
+                    f"v.y - b[i][1]) > 5.0))({json.dumps(before)})"
+                )
                 after = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => [v.x, v.y])")
                 table = await browser.evaluate("document.querySelector('#vehicles tbody').innerText")
                 summary = await browser.evaluate("document.getElementById('summary').textContent")
@@ -62,7 +63,9 @@ def test_live_map_loads_and_shows_vehicles_moving(tmp_path):
     # the screenshot shows the footprints in their depth colours (blended on white) and the tracks in red
     for d, rgb in DEPTH_RGB.items():
         faded = tuple(int(c * 0.33 + 255 * 0.67) for c in rgb)
-        assert colour_pixels(png, rgb) + colour_pixels(png, faded, tol=30) > 200, f"depth {d} footprint not drawn"
+        assert colour_pixels(png, rgb) + colour_pixels(png, faded, tol=30) > 200, (
+            f"depth {d} footprint not drawn"
+        )
     assert colour_pixels(png, (0xD6, 0x27, 0x28)) > 50, "tracks not drawn"
 
 
@@ -92,19 +95,29 @@ def test_commands_from_the_page_are_validated_and_answered():
         try:
             async with Browser() as browser:
                 await browser.goto(f"http://127.0.0.1:{port}/")
-                await browser.wait_for("window.liveMapState !== undefined")  # app.js ran: the buttons have handlers
-                for verb, alpha in [("pause", None), ("set_alpha", "0.3"), ("set_alpha", "7"), ("resume", None)]:
+                await browser.wait_for(
+                    "window.liveMapState !== undefined"
+                )  # app.js ran: the buttons have handlers
+                for verb, alpha in [
+                    ("pause", None),
+                    ("set_alpha", "0.3"),
+                    ("set_alpha", "7"),
+                    ("resume", None),
+                ]:
                     if alpha is not None:
                         await browser.evaluate(f"document.getElementById('alpha').value = '{alpha}'")
                     await browser.evaluate(f"document.getElementById('cmd-{verb}').click()")
                     shown[(verb, alpha)] = await browser.wait_for(
                         f"(t => t.startsWith('{verb}: ') && t !== '{verb}: sent' && t)"
-                        f"(document.getElementById('cmd-result').textContent)")
+                        f"(document.getElementById('cmd-result').textContent)"
+                    )
             page = {"Origin": f"http://127.0.0.1:{port}"}  # as the page's fetch() sends it
             json_ = {"Content-Type": "application/json", **page}
             outside = [
                 await asyncio.to_thread(post, port, "land", b"{}", {"Content-Type": "text/plain", **page}),
-                await asyncio.to_thread(post, port, "land", b"{}", {**json_, "Origin": "http://evil.example"}),
+                await asyncio.to_thread(
+                    post, port, "land", b"{}", {**json_, "Origin": "http://evil.example"}
+                ),
                 await asyncio.to_thread(post, port, "land", b"[1]", json_),
                 await asyncio.to_thread(post, port, "rtl", b'{"request_id": "r"}', json_),
                 # no Origin and no token configured: not the page, so no command (tests/test_livemap_auth.py)

@@ -31,7 +31,13 @@ def test_host_names_split_with_ports_and_ipv6():
     assert split_host("x:http") == ("x", -1)
     policy = AccessPolicy.for_server("0.0.0.0", 8080, ["gcs.lan"])
     assert policy.origin_allowed("http://gcs.lan:8080") and policy.origin_allowed("http://127.0.0.1:8080")
-    for bad in ("http://gcs.lan:8081", "http://evil.example:8080", "null", "file://", "http://gcs.lan:8080/x"):
+    for bad in (
+        "http://gcs.lan:8081",
+        "http://evil.example:8080",
+        "null",
+        "file://",
+        "http://gcs.lan:8080/x",
+    ):
         assert not policy.origin_allowed(bad), bad
 
 
@@ -45,9 +51,14 @@ async def serving(lm: LiveMap, body):
         await cancelled(server)
 
 
-async def post(http: aiohttp.ClientSession, port: int, verb: str, headers: dict[str, str]) -> tuple[int, dict, dict]:
-    async with http.post(f"http://127.0.0.1:{port}/api/cmd/{verb}", data=b"{}",
-                         headers={"Content-Type": "application/json", **headers}) as r:
+async def post(
+    http: aiohttp.ClientSession, port: int, verb: str, headers: dict[str, str]
+) -> tuple[int, dict, dict]:
+    async with http.post(
+        f"http://127.0.0.1:{port}/api/cmd/{verb}",
+        data=b"{}",
+        headers={"Content-Type": "application/json", **headers},
+    ) as r:
         return r.status, await r.json(), dict(r.headers)
 
 
@@ -67,16 +78,24 @@ def test_commands_need_the_token_and_forged_host_or_origin_get_403():
             "no token, page origin": await post(http, port, "land", {"Origin": f"http://{here}"}),
             "wrong token": await post(http, port, "land", {"Authorization": "Bearer " + "x" * len(TOKEN)}),
             "token as basic": await post(http, port, "land", {"Authorization": f"Basic {TOKEN}"}),
-            "rebinding": await post(http, port, "land", {**ok, "Host": f"evil.example:{port}",
-                                                         "Origin": f"http://evil.example:{port}"}),
+            "rebinding": await post(
+                http,
+                port,
+                "land",
+                {**ok, "Host": f"evil.example:{port}", "Origin": f"http://evil.example:{port}"},
+            ),
             "foreign origin": await post(http, port, "land", {**ok, "Origin": "http://evil.example"}),
             "other local port": await post(http, port, "land", {**ok, "Origin": "http://127.0.0.1:1"}),
             "null origin": await post(http, port, "land", {**ok, "Origin": "null"}),
             "wrong port in host": await post(http, port, "land", {**ok, "Host": "127.0.0.1:1"}),
             "token, no origin": await post(http, port, "pause", ok),
             "token, page origin": await post(http, port, "resume", {**ok, "Origin": f"http://{here}"}),
-            "allowed name": await post(http, port, "set_alpha", {**ok, "Host": f"gcs.field.lan:{port}",
-                                                                 "Origin": f"http://gcs.field.lan:{port}"}),
+            "allowed name": await post(
+                http,
+                port,
+                "set_alpha",
+                {**ok, "Host": f"gcs.field.lan:{port}", "Origin": f"http://gcs.field.lan:{port}"},
+            ),
         }
         async with http.get(f"http://127.0.0.1:{port}/", headers={"Host": f"evil.example:{port}"}) as r:
             page_rebound = r.status
@@ -87,10 +106,18 @@ def test_commands_need_the_token_and_forged_host_or_origin_get_403():
     cases, page_rebound, snapshot = asyncio.run(serving(lm, body))
     status = {k: v[0] for k, v in cases.items()}
     assert status == {
-        "no token": 401, "no token, page origin": 401, "wrong token": 401, "token as basic": 401,
-        "rebinding": 403, "foreign origin": 403, "other local port": 403, "null origin": 403,
+        "no token": 401,
+        "no token, page origin": 401,
+        "wrong token": 401,
+        "token as basic": 401,
+        "rebinding": 403,
+        "foreign origin": 403,
+        "other local port": 403,
+        "null origin": 403,
         "wrong port in host": 403,
-        "token, no origin": 200, "token, page origin": 200, "allowed name": 400,  # 400: set_alpha without alpha
+        "token, no origin": 200,
+        "token, page origin": 200,
+        "allowed name": 400,  # 400: set_alpha without alpha
     }, status
     assert cases["no token"][2]["WWW-Authenticate"].startswith("Bearer")
     assert "evil.example" in cases["rebinding"][1]["error"]
@@ -132,8 +159,13 @@ def test_viewing_can_need_the_token_too():
         return out
 
     out = asyncio.run(serving(lm, body))
-    assert out == {"/": 200, "/app.js": 200, "/api/snapshot": 401, "/events": 401,
-                   "snapshot with token": (200, ["layout"])}, out
+    assert out == {
+        "/": 200,
+        "/app.js": 200,
+        "/api/snapshot": 401,
+        "/events": 401,
+        "snapshot with token": (200, ["layout"]),
+    }, out
 
 
 def test_event_streams_are_bounded_and_counted():
@@ -193,8 +225,13 @@ def test_the_map_over_https_with_the_token(tmp_path):
         out = {}
         async with http.get(base + "/", ssl=trust) as r:
             out["page"] = r.status
-        for name, origin in [("https origin", f"https://127.0.0.1:{port}"), ("http origin", f"http://127.0.0.1:{port}")]:
-            async with http.post(base + "/api/cmd/pause", data=b"{}", ssl=trust, headers={**ok, "Origin": origin}) as r:
+        for name, origin in [
+            ("https origin", f"https://127.0.0.1:{port}"),
+            ("http origin", f"http://127.0.0.1:{port}"),
+        ]:
+            async with http.post(
+                base + "/api/cmd/pause", data=b"{}", ssl=trust, headers={**ok, "Origin": origin}
+            ) as r:
                 out[name] = r.status
         try:
             async with http.get(f"http://127.0.0.1:{port}/", timeout=aiohttp.ClientTimeout(total=10)) as r:

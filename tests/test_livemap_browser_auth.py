@@ -30,6 +30,7 @@ ROWS = "document.querySelectorAll('#vehicles tbody tr').length"
 
 async def hostile_site(port: int) -> web.AppRunner:
     """Another web site (the attacker's), on another port of the rebound name."""
+
     async def page(request: web.Request) -> web.Response:
         return web.Response(text="<!doctype html><title>cats</title><p>cats</p>", content_type="text/html")
 
@@ -50,8 +51,10 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
     async def click(browser: Browser, verb: str) -> str:
         await browser.evaluate("document.getElementById('cmd-result').textContent = ''")
         await browser.evaluate(f"document.getElementById('cmd-{verb}').click()")
-        return await browser.wait_for(f"(t => t.startsWith('{verb}: ') && t !== '{verb}: sent' && t)"
-                                      f"(document.getElementById('cmd-result').textContent)")
+        return await browser.wait_for(
+            f"(t => t.startsWith('{verb}: ') && t !== '{verb}: sent' && t)"
+            f"(document.getElementById('cmd-result').textContent)"
+        )
 
     async def scenario():
         lm = LiveMap(port=0, handler=handler, token=TOKEN, token_view=True)
@@ -71,18 +74,23 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
 
                 await browser.evaluate("sessionStorage.clear()")  # a viewer without the token
                 await browser.goto(home)
-                await browser.wait_for("document.getElementById('access').textContent.includes('needs the token')",
-                                       timeout=30)
+                await browser.wait_for(
+                    "document.getElementById('access').textContent.includes('needs the token')", timeout=30
+                )
                 out["rows without token"] = await browser.evaluate(ROWS)
                 out["land without token"] = await click(browser, "land")
 
-                await browser.evaluate(f"(f => {{ f.value = '{TOKEN}'; f.dispatchEvent(new Event('change')); }})"
-                                       "(document.getElementById('token'))")
+                await browser.evaluate(
+                    f"(f => {{ f.value = '{TOKEN}'; f.dispatchEvent(new Event('change')); }})"
+                    "(document.getElementById('token'))"
+                )
                 await browser.wait_for(f"{ROWS} === 3", timeout=30)
                 out["rows after typing it"] = 3
 
                 await browser.goto(f"http://evil.example:{port}/")  # the map under the attacker's name
-                out["rebound page"] = await browser.wait_for("document.body && document.body.innerText", timeout=30)
+                out["rebound page"] = await browser.wait_for(
+                    "document.body && document.body.innerText", timeout=30
+                )
 
                 await browser.goto(f"http://evil.example:{evil_port}/")
                 await browser.wait_for("document.title === 'cats'", timeout=30)
@@ -92,8 +100,11 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
                     f"for (const [type, mode] of [['text/plain', 'no-cors'], ['application/json', 'cors']])"
                     f"  fetch('http://127.0.0.1:{port}/api/cmd/land', {{method: 'POST', mode, body: '{{}}',"
                     "        headers: {'Content-Type': type}})"
-                    "    .then(r => window.tries.push(type + ' ' + r.status), e => window.tries.push(type + ' ' + e));")
-                out["hostile posts"] = await browser.wait_for("window.tries.length === 2 && window.tries", timeout=30)
+                    "    .then(r => window.tries.push(type + ' ' + r.status), e => window.tries.push(type + ' ' + e));"
+                )
+                out["hostile posts"] = await browser.wait_for(
+                    "window.tries.length === 2 && window.tries", timeout=30
+                )
                 out["forbidden by hostile"] = lm.stats.forbidden - forbidden
         finally:
             await cancelled(feeder, server)
@@ -106,6 +117,8 @@ def test_the_map_opens_with_the_token_only_and_refuses_rebinding_and_other_sites
     assert out["rows without token"] == 0
     assert out["land without token"].startswith("land: not authorised"), out["land without token"]
     assert "is not a name of this ground station" in out["rebound page"], out["rebound page"]
-    assert out["forbidden by hostile"] >= 1, out  # the simple POST reached us and got 403; the JSON one's preflight too
+    assert out["forbidden by hostile"] >= 1, (
+        out
+    )  # the simple POST reached us and got 403; the JSON one's preflight too
     assert calls == ["pause"], calls  # only the authenticated page's command reached the mission
     assert stats.unauthorized >= 2  # the token-less stream and the token-less land

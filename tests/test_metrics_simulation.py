@@ -66,8 +66,15 @@ def test_scores_stay_in_range_and_the_paper_planner_beats_parking_at_the_root(mo
 
 
 def test_a_run_does_not_depend_on_its_batch_or_the_worker_count():
-    spec = spec_for(**{"mission.steps": 120, "sensor.noise": 10.0, "sensor.miss_probability": 0.2,
-                       "sensor.false_positive_rate": 0.1, "mission.start": "leaves"})
+    spec = spec_for(
+        **{
+            "mission.steps": 120,
+            "sensor.noise": 10.0,
+            "sensor.miss_probability": 0.2,
+            "sensor.false_positive_rate": 0.1,
+            "mission.start": "leaves",
+        }
+    )
     together = run_batch(spec, [0, 1, 2, 3])
     apart = [run_batch(spec, [i]) for i in (2, 0, 3, 1)]
     for res in apart:
@@ -92,11 +99,17 @@ def test_misses_and_false_positives_do_not_change_the_noise_numbers():
         spec = spec_for(**{"sensor.noise": 25.0, **{f"sensor.{k}": v for k, v in sensor.items()}})
         buffers = BlockDraws.allocate(2, spec, 20)
         world = WorldNoise.allocate(2, spec)
-        return draw_block([run_streams(3, i) for i in range(2)], spec, 20, np.array([True, True]), buffers, world, 0)
+        return draw_block(
+            [run_streams(3, i) for i in range(2)], spec, 20, np.array([True, True]), buffers, world, 0
+        )
 
     plain, missing, false = block(), block(miss_probability=0.3), block(false_positive_rate=0.2)
     assert "miss" not in plain and "miss" in missing and "fp_where" in false
     assert np.array_equal(plain["noise"], missing["noise"]) and np.array_equal(plain["noise"], false["noise"])
-    assert np.array_equal(plain["world"], false["world"]) and np.array_equal(plain["guesses"], missing["guesses"])
+    assert np.array_equal(plain["world"], false["world"]) and np.array_equal(
+        plain["guesses"], missing["guesses"]
+    )
     both = block(miss_probability=0.3, false_positive_rate=0.2)
-    assert np.array_equal(both["miss"], missing["miss"]) and np.array_equal(both["fp_target"], false["fp_target"])
+    assert np.array_equal(both["miss"], missing["miss"]) and np.array_equal(
+        both["fp_target"], false["fp_target"]
+    )

@@ -37,15 +37,18 @@ def test_an_unexpected_error_in_flight_lands_everyone_and_exits_non_zero():
         t = [0.0]
         fleet = Fleet(CFG.gcs.link_timeout_s, clock=lambda: t[0])
         vclock = VehicleClock(clock=lambda: t[0], fixed=1.0)
-        streams = SetpointStreams(CFG.gcs.setpoint_hz, CFG.gcs.setpoint_expiry_s, vclock.wall, clock=lambda: t[0])
+        streams = SetpointStreams(
+            CFG.gcs.setpoint_hz, CFG.gcs.setpoint_expiry_s, vclock.wall, clock=lambda: t[0]
+        )
         fakes = {}
         for i in range(3):
             state = VehicleState(sysid=i + 1, link=LinkState.OK, base_mode=128, landed_state=2)
             fleet.vehicles[i + 1] = state
             fakes[i + 1] = LandingFake(state, np.array([180.0 + 6 * i, 10.0, 30.0 + 4 * i]))
         records: list[tuple[str, dict]] = []
-        m = Mission(CFG, fleet, FakeFrame(fakes), lambda s: fakes[s.sysid], streams, None, vclock,
-                    clock=lambda: t[0])
+        m = Mission(
+            CFG, fleet, FakeFrame(fakes), lambda s: fakes[s.sysid], streams, None, vclock, clock=lambda: t[0]
+        )
         m.record = lambda kind, **f: records.append((kind, f))
 
         async def ready() -> None:

@@ -122,8 +122,9 @@ class FakeFrame:
 class MissionUnderFaults(RuleBasedStateMachine):
     bypass = False
 
-    @initialize(n=st.integers(2, 4), overshoot=st.sampled_from([0.0, 0.0, 25.0, 110.0]),
-                spacing=st.floats(1.0, 8.0))
+    @initialize(
+        n=st.integers(2, 4), overshoot=st.sampled_from([0.0, 0.0, 25.0, 110.0]), spacing=st.floats(1.0, 8.0)
+    )
     def take_off(self, n: int, overshoot: float, spacing: float) -> None:
         """The take-off is over: each vehicle in its spawn column (``spacing`` apart, closer than the
         separation too: only their take-off layers keep them apart), maybe overshot above the ceiling."""
@@ -131,7 +132,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
         cfg = CFG.model_copy(update={"mission": CFG.mission.model_copy(update={"mavs": n})})
         fleet = Fleet(CFG.gcs.link_timeout_s, clock=lambda: self.t)
         vclock = VehicleClock(clock=lambda: self.t, fixed=1.0)
-        streams = SetpointStreams(CFG.gcs.setpoint_hz, CFG.gcs.setpoint_expiry_s, vclock.wall, clock=lambda: self.t)
+        streams = SetpointStreams(
+            CFG.gcs.setpoint_hz, CFG.gcs.setpoint_expiry_s, vclock.wall, clock=lambda: self.t
+        )
         self.fakes: dict[int, FakeVehicle] = {}
         for i in range(n):
             s = i + 1
@@ -139,8 +142,16 @@ class MissionUnderFaults(RuleBasedStateMachine):
             fleet.vehicles[s] = state
             z = CFG.gcs.takeoff_altitude_m + i * CFG.gcs.vertical_spacing_m + overshoot  # the take-off, done
             self.fakes[s] = FakeVehicle(state, np.array([180.0 + spacing * i, 10.0, z]))
-        self.m = m = Mission(cfg, fleet, FakeFrame(self.fakes), lambda st_: self.fakes[st_.sysid], streams, None,
-                             vclock, clock=lambda: self.t)
+        self.m = m = Mission(
+            cfg,
+            fleet,
+            FakeFrame(self.fakes),
+            lambda st_: self.fakes[st_.sysid],
+            streams,
+            None,
+            vclock,
+            clock=lambda: self.t,
+        )
         m.commander.bypass = self.bypass
         m.spawn = lambda coro: coro.close()  # side jobs (mode changes) are what the fakes' rules do
         for i, (s, v) in enumerate(sorted(self.fakes.items())):
@@ -175,7 +186,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
     def fly(self, k: int) -> None:
         self._ticks(k)
 
-    @precondition(lambda self: not self.ended and not self.m.paused and (self.m.move is None or self.m.move_done))
+    @precondition(
+        lambda self: not self.ended and not self.m.paused and (self.m.move is None or self.m.move_done)
+    )
     @rule(data=st.data())
     def plan_step(self, data) -> None:
         """A planning step's outcome: any nodes the planner may choose (all on one node included)."""
@@ -219,7 +232,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
             return
         if mode != "hold":
             col = obstacle(mode, v.pos, CFG.gcs.ceiling_m)
-            others = np.array([u.pos for u in self.fakes.values() if u is not v and u.state.in_air]).reshape(-1, 3)
+            others = np.array([u.pos for u in self.fakes.values() if u is not v and u.state.in_air]).reshape(
+                -1, 3
+            )
             if len(others) and obstacle_distances(others, others, col[None]).min() < SEP + TOL:
                 return
         v.mode = mode
@@ -246,7 +261,10 @@ class MissionUnderFaults(RuleBasedStateMachine):
             return  # unseen, a lost vehicle is assumed to fly on to our last setpoint and hold there
         new = v.pos + np.array([0.0, 0.0, dz])
         others = [u.pos for u in self.fakes.values() if u is not v and u.state.in_air]
-        if others and leg_distances(np.array([v.pos] + others), np.array([new] + others))[0].min() < SEP + TOL:
+        if (
+            others
+            and leg_distances(np.array([v.pos] + others), np.array([new] + others))[0].min() < SEP + TOL
+        ):
             return
         v.pos = new
 
@@ -298,7 +316,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
         for s, p in self.m.commander.sent.items():
             assert np.all(np.isfinite(p)), f"sysid {s}: non-finite setpoint {p}"
             inside = env.contains(p[None]).all()
-            assert inside or s in self.m.commander.frozen, f"sysid {s}: setpoint {p} outside the fence/ceiling"
+            assert inside or s in self.m.commander.frozen, (
+                f"sysid {s}: setpoint {p} outside the fence/ceiling"
+            )
 
     def _check_truth(self) -> None:
         if self.landed:
@@ -316,8 +336,9 @@ class MissionUnderFaults(RuleBasedStateMachine):
             assert self.m.monitor.min_separation >= SEP - TOL or self.m.monitor.events > 0
 
 
-SETTINGS = settings(max_examples=EXAMPLES, stateful_step_count=20, deadline=None,
-                    suppress_health_check=list(HealthCheck))
+SETTINGS = settings(
+    max_examples=EXAMPLES, stateful_step_count=20, deadline=None, suppress_health_check=list(HealthCheck)
+)
 
 
 @pytest.fixture(autouse=True)
@@ -342,8 +363,9 @@ class Bypassed(MissionUnderFaults):
 def test_bypassing_the_safety_layer_breaks_the_invariants():
     """The same machine with the layer replaced by the old per-vehicle clip: hypothesis finds a failure."""
     with pytest.raises(AssertionError):
-        run_state_machine_as_test(Bypassed, settings=settings(SETTINGS, max_examples=300,
-                                                              phases=[Phase.generate]))
+        run_state_machine_as_test(
+            Bypassed, settings=settings(SETTINGS, max_examples=300, phases=[Phase.generate])
+        )
 
 
 def test_a_landing_vehicle_that_then_goes_silent_still_blocks_its_column():

@@ -28,11 +28,19 @@ def broker(request):
 
 
 def state(sysid: int, x: float) -> VehicleReport:
-    return VehicleReport(time=time.time(), sysid=sysid, mode="OFFBOARD", armed=True, landed=False, x=x, y=0.0, z=30.0)
+    return VehicleReport(
+        time=time.time(), sysid=sysid, mode="OFFBOARD", armed=True, landed=False, x=x, y=0.0, z=30.0
+    )
 
 
-async def collect(port: int, topic: str, count: int, timeout: float = 30.0, send=None,
-                  subscribed: asyncio.Event | None = None) -> list[aiomqtt.Message]:
+async def collect(
+    port: int,
+    topic: str,
+    count: int,
+    timeout: float = 30.0,
+    send=None,
+    subscribed: asyncio.Event | None = None,
+) -> list[aiomqtt.Message]:
     """Subscribe, optionally send (topic, payload) pairs, and gather ``count`` messages (or what came in time).
 
     ``subscribed`` is set once the broker has acknowledged the subscription, so a test publishes only then.
@@ -86,7 +94,9 @@ def test_state_and_metrics_arrive_and_validate(broker):
         waiter = asyncio.create_task(collect(broker.port, "t1/metrics", 3, subscribed=subscribed))
         await asyncio.wait_for(subscribed.wait(), 30)
         for step in range(3):
-            bridge.publish("metrics", Metrics(time=time.time(), step=step, g_t=0.5, g=0.4, observed=2, targets=8))
+            bridge.publish(
+                "metrics", Metrics(time=time.time(), step=step, g_t=0.5, g=0.4, observed=2, targets=8)
+            )
         return retained, await waiter
 
     retained, metrics = asyncio.run(with_bridge(bridge, body))
@@ -123,8 +133,14 @@ def test_commands_are_validated_executed_and_answered(broker):
     results = asyncio.run(with_bridge(bridge, body))
     parsed = [CommandResult.model_validate_json(m.payload) for m in results]
     assert [(r.verb, r.ok) for r in parsed] == [
-        ("set_alpha", True), ("pause", True), ("set_alpha", False), ("set_alpha", False),
-        ("explode", False), ("land", False), ("rtl", False)]
+        ("set_alpha", True),
+        ("pause", True),
+        ("set_alpha", False),
+        ("set_alpha", False),
+        ("explode", False),
+        ("land", False),
+        ("rtl", False),
+    ]
     assert parsed[0].request_id == "a"
     assert "alpha" in parsed[2].error and "less than or equal to 1" in parsed[2].error
     assert "malformed" in parsed[3].error and "unknown command" in parsed[4].error
@@ -142,7 +158,9 @@ def test_a_missing_broker_never_blocks_and_the_buffer_is_bounded():
     async def body():
         started = time.perf_counter()
         for i in range(500):
-            bridge.publish("metrics", Metrics(time=time.time(), step=i, g_t=0.0, g=0.0, observed=0, targets=1))
+            bridge.publish(
+                "metrics", Metrics(time=time.time(), step=i, g_t=0.0, g=0.0, observed=0, targets=1)
+            )
         elapsed = time.perf_counter() - started
         await until(lambda: bridge.stats.last_error, "the bridge trying (and failing) to connect")
         assert not bridge.stats.connected and bridge.stats.connects == 0
@@ -152,7 +170,9 @@ def test_a_missing_broker_never_blocks_and_the_buffer_is_bounded():
             got = asyncio.create_task(collect(port, "t3/metrics", 1, subscribed=subscribed))
             await asyncio.wait_for(subscribed.wait(), 30)
             assert await bridge.flush(30), "the bridge never delivered its buffer to the broker"
-            bridge.publish("metrics", Metrics(time=time.time(), step=999, g_t=0.0, g=0.0, observed=0, targets=1))
+            bridge.publish(
+                "metrics", Metrics(time=time.time(), step=999, g_t=0.0, g=0.0, observed=0, targets=1)
+            )
             messages = await got
             return elapsed, messages
         finally:
@@ -176,7 +196,9 @@ def test_broker_restart_mid_mission_resumes_and_restores_retained_state(broker):
         ticks = 0
         deadline = time.monotonic() + 30
         while bridge.stats.connects < 2 and time.monotonic() < deadline:
-            bridge.publish("metrics", Metrics(time=time.time(), step=ticks, g_t=0.1, g=0.1, observed=1, targets=1))
+            bridge.publish(
+                "metrics", Metrics(time=time.time(), step=ticks, g_t=0.1, g=0.1, observed=1, targets=1)
+            )
             ticks += 1
             await asyncio.sleep(0.05)  # the "mission" keeps ticking while the broker is away
         await bridge.flush(5)

@@ -25,7 +25,9 @@ def fates(decisions) -> list[str]:
 
 
 def test_same_seed_same_decisions_other_seed_other_decisions():
-    imp = Impairment(loss=0.2, reorder=0.1, duplicate=0.05, delay_s=0.05, jitter_s=0.025, burst=Burst(p=0.02, r=0.3))
+    imp = Impairment(
+        loss=0.2, reorder=0.1, duplicate=0.05, delay_s=0.05, jitter_s=0.025, burst=Burst(p=0.02, r=0.3)
+    )
     _, a = run(imp, seed=7)
     _, b = run(imp, seed=7)
     _, c = run(imp, seed=8)
@@ -81,6 +83,7 @@ def test_delay_and_jitter_bounds_and_order_kept():
     assert lag.min() >= 0.025 - 1e-9
     assert np.all(np.diff(deps) >= 0)  # jitter alone never reorders (a radio is a queue)
     assert lag.max() <= 0.075 + 1e-9  # each leaves behind the latest raw departure so far, itself <= +75 ms
+
 
 def test_reorder_share_and_real_overtaking():
     m, d = run(Impairment(reorder=0.1, reorder_gap_s=0.05))

@@ -62,8 +62,12 @@ async def rig(up: Impairment, down: Impairment, seed: int = 1, clients: int = 1)
     loop = asyncio.get_running_loop()
     server_t, echo = await loop.create_datagram_endpoint(Echo, local_addr=("127.0.0.1", 0))
     server = server_t.get_extra_info("sockname")[:2]
-    proxy = UdpProxy(("127.0.0.1", 0), server, DirectionModel(up, stream(seed, UP)),
-                     DirectionModel(down, stream(seed, DOWN)))
+    proxy = UdpProxy(
+        ("127.0.0.1", 0),
+        server,
+        DirectionModel(up, stream(seed, UP)),
+        DirectionModel(down, stream(seed, DOWN)),
+    )
     addr = await proxy.start()
     cs = []
     for _ in range(clients):
@@ -90,10 +94,14 @@ def test_loss_both_ways_counts_and_rates():
             n = 1500
             await pump(c, n, 0.0005)
             up, down = proxy.models[UP].stats, proxy.models[DOWN].stats
-            await until(lambda: echo.received == up.sent,
-                        "every datagram the proxy let up to reach the server", 10)
-            await until(lambda: down.received == echo.received and len(c.got) == down.sent,
-                        "the echoes the proxy let down to reach the client", 10)
+            await until(
+                lambda: echo.received == up.sent, "every datagram the proxy let up to reach the server", 10
+            )
+            await until(
+                lambda: down.received == echo.received and len(c.got) == down.sent,
+                "the echoes the proxy let down to reach the client",
+                10,
+            )
             assert up.received == n and 0.15 < up.lost / n < 0.25
             assert 0.15 < down.lost / down.received < 0.25
             assert len(c.got) == pytest.approx(n * 0.8 * 0.8, rel=0.1)
@@ -103,6 +111,7 @@ def test_loss_both_ways_counts_and_rates():
 
 def test_same_seed_same_datagrams_through_the_wire():
     """Two proxies with one seed drop the very same datagrams of the same sequence; another seed does not."""
+
     async def delivered(seed: int) -> set[int]:
         proxy, st, _, (c,) = await rig(Impairment(loss=0.3, burst=None), Impairment(), seed=seed)
         with closing_all(proxy, st):
@@ -121,14 +130,17 @@ def test_same_seed_same_datagrams_through_the_wire():
 
 def test_delay_jitter_and_reordering_are_measured_on_the_wire():
     async def body():
-        proxy, st, _, (c,) = await rig(Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1),
-                                          Impairment())
+        proxy, st, _, (c,) = await rig(
+            Impairment(delay_s=0.05, jitter_s=0.025, reorder=0.1, reorder_gap_s=0.1), Impairment()
+        )
         with closing_all(proxy, st):
             sent = await pump(c, 300, 0.005)
             await until(lambda: len(c.got) == 300, "all 300 echoes (no loss configured)", 20)
             rtt = sorted(t - sent[i] for i, t in c.got)
             assert rtt[0] >= 0.025  # nothing faster than delay - jitter
-            assert 0.04 < rtt[len(rtt) // 2] < 0.25  # the median near the 50 ms delay (plus scheduling under load)
+            assert (
+                0.04 < rtt[len(rtt) // 2] < 0.25
+            )  # the median near the 50 ms delay (plus scheduling under load)
             order = [i for i, _ in c.got]
             inversions = sum(1 for a, b in itertools.pairwise(order) if b < a)
             assert inversions >= 10  # 10 % held back 100 ms -> overtaken by ~20 later ones each
@@ -162,8 +174,9 @@ def test_a_spray_from_many_source_ports_does_not_grow_the_flows():
                 t, _c = await loop.create_datagram_endpoint(Client, remote_addr=proxy.address)
                 sockets.append(t)
                 t.sendto(b"\x00\x00\x00\x01spray")
-            await until(lambda: echo.received >= MAX_FLOWS,
-                        f"{MAX_FLOWS} sprayed datagrams at the server", 20)
+            await until(
+                lambda: echo.received >= MAX_FLOWS, f"{MAX_FLOWS} sprayed datagrams at the server", 20
+            )
             assert len(proxy.flows) <= MAX_FLOWS
         finally:
             for t in sockets:
@@ -186,10 +199,13 @@ def test_outage_started_at_run_time_stops_everything_then_lets_it_pass_again():
             proxy.start_outage(OUTAGE_S)
             t0 = time.monotonic()
             await pump(c, 10, 0.001)
-            assert time.monotonic() - t0 < OUTAGE_S, "the machine was too slow to send 10 datagrams inside the outage"
+            assert time.monotonic() - t0 < OUTAGE_S, (
+                "the machine was too slow to send 10 datagrams inside the outage"
+            )
             assert echo.received == 10 and proxy.models[UP].stats.outage == 10
-            await until(lambda: not proxy.models[UP].in_outage(proxy.now()),
-                        f"the end of the {OUTAGE_S} s outage", 30)
+            await until(
+                lambda: not proxy.models[UP].in_outage(proxy.now()), f"the end of the {OUTAGE_S} s outage", 30
+            )
             await pump(c, 10, 0.001)
             await until(lambda: len(c.got) == 20, "10 echoes after the outage", 10)
 
@@ -225,10 +241,30 @@ def test_cli_proxy_process_forwards_outage_on_sigusr1_and_reports_counters(tmp_p
     """Down-loss 0.5 (echoes), no up-loss: what reaches the server tells exactly what the proxy has handled."""
     server = BlockingEcho()
     stats = tmp_path / "stats.json"
-    proc = subprocess.Popen([sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
-                             "--to", f"127.0.0.1:{server.port}", "--down-loss", "0.5", "--seed", "3",
-                             "--outage-on-signal", "1", "--stats", str(stats)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sim_vehicles.cli",
+            "proxy",
+            "--listen",
+            "127.0.0.1:0",
+            "--to",
+            f"127.0.0.1:{server.port}",
+            "--down-loss",
+            "0.5",
+            "--seed",
+            "3",
+            "--outage-on-signal",
+            "1",
+            "--stats",
+            str(stats),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.settimeout(0.05)
     sent = 0
@@ -245,7 +281,9 @@ def test_cli_proxy_process_forwards_outage_on_sigusr1_and_reports_counters(tmp_p
         listen = ("127.0.0.1", int(m.group(1)))
         for i in range(200):
             send(b"a%d" % i)
-        server.receive_until(lambda: len(server.got) == 200, 20, "the 200 datagrams at the server (no up-loss)")
+        server.receive_until(
+            lambda: len(server.got) == 200, 20, "the 200 datagrams at the server (no up-loss)"
+        )
         echoes = set()
         end = time.monotonic() + 20
         while time.monotonic() < end and len(echoes) < 60:
@@ -286,10 +324,31 @@ def test_cli_proxy_process_forwards_outage_on_sigusr1_and_reports_counters(tmp_p
 
 
 def test_cli_refuses_bad_flags_one_line_each_exit_2():
-    r = subprocess.run([sys.executable, "-m", "sim_vehicles.cli", "proxy", "--listen", "127.0.0.1:0",
-                        "--to", "127.0.0.1:70000", "--loss", "1.5", "--down-burst", "0.1",
-                        "--delay-ms", "10", "--jitter-ms", "30"],
-                       capture_output=True, text=True, timeout=60, env=ENV, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim_vehicles.cli",
+            "proxy",
+            "--listen",
+            "127.0.0.1:0",
+            "--to",
+            "127.0.0.1:70000",
+            "--loss",
+            "1.5",
+            "--down-burst",
+            "0.1",
+            "--delay-ms",
+            "10",
+            "--jitter-ms",
+            "30",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=ENV,
+        check=False,
+    )
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert "Traceback" not in r.stderr

@@ -53,10 +53,19 @@ CASES: dict[str, tuple[dict[str, Any], list[int]]] = {
     ),
     "paper-dt": ({"mission.steps": 120, "mission.step_seconds": 2.5, "tracker.process_noise": 3.0}, [0, 1]),
     "paper-large": (
-        {"mission.steps": 120, "mission.mavs": 64, "targets.count": 1024, "tree.depth": 8, "simulation.seed": 5},
+        {
+            "mission.steps": 120,
+            "mission.mavs": 64,
+            "targets.count": 1024,
+            "tree.depth": 8,
+            "simulation.seed": 5,
+        },
         [0, 1],
     ),
-    "paper-literal": ({"mission.steps": 100, "planner.name": "paper-literal", "tree.depth": 4, "planner.alpha": 0.2}, [0, 1, 2]),
+    "paper-literal": (
+        {"mission.steps": 100, "planner.name": "paper-literal", "tree.depth": 4, "planner.alpha": 0.2},
+        [0, 1, 2],
+    ),
     "marginal": ({"mission.steps": 120, "planner.name": "marginal", "sensor.noise": 1.0}, [0, 1]),
     "optimal": ({"mission.steps": 80, "planner.name": "optimal", "mission.mavs": 2}, [0, 1]),
     "lookahead": ({"mission.steps": 80, "planner.name": "lookahead", "sensor.noise": 1.0}, [0, 1]),
@@ -64,12 +73,30 @@ CASES: dict[str, tuple[dict[str, Any], list[int]]] = {
     "random": ({"mission.steps": 120, "planner.name": "random"}, [0, 1]),
     "static-root": ({"mission.steps": 60, "planner.name": "static-root"}, [0]),
     # The planners experiment's largest team, for the planners that cost the most there.
-    "acmommt-team": ({"mission.steps": 120, "planner.name": "acmommt", "mission.mavs": 8, "targets.count": 64},
-                     [0, 1, 2]),
-    "lookahead-team": ({"mission.steps": 120, "planner.name": "lookahead", "mission.mavs": 8, "targets.count": 64,
-                        "planner.alpha": 0.9}, [0, 1, 2]),
-    "marginal-team": ({"mission.steps": 120, "planner.name": "marginal", "mission.mavs": 8, "targets.count": 64,
-                       "planner.alpha": 0.1}, [0, 1]),
+    "acmommt-team": (
+        {"mission.steps": 120, "planner.name": "acmommt", "mission.mavs": 8, "targets.count": 64},
+        [0, 1, 2],
+    ),
+    "lookahead-team": (
+        {
+            "mission.steps": 120,
+            "planner.name": "lookahead",
+            "mission.mavs": 8,
+            "targets.count": 64,
+            "planner.alpha": 0.9,
+        },
+        [0, 1, 2],
+    ),
+    "marginal-team": (
+        {
+            "mission.steps": 120,
+            "planner.name": "marginal",
+            "mission.mavs": 8,
+            "targets.count": 64,
+            "planner.alpha": 0.1,
+        },
+        [0, 1],
+    ),
 }
 
 
@@ -85,7 +112,9 @@ def simulate(name: str) -> dict[str, Any]:
         "psi": [float(x).hex() for x in res.psi],
         "cost": [float(x).hex() for x in res.cost],
         "depth_counts": res.depth_counts.tolist(),
-        "g_trace_sha256": hashlib.sha256(np.ascontiguousarray(res.g_trace, dtype="<f8").tobytes()).hexdigest(),
+        "g_trace_sha256": hashlib.sha256(
+            np.ascontiguousarray(res.g_trace, dtype="<f8").tobytes()
+        ).hexdigest(),
     }
 
 
@@ -102,7 +131,9 @@ def test_every_case_has_stored_numbers(reference: dict[str, Any]) -> None:
 def test_offline_results_are_the_stored_numbers(reference: dict[str, Any], name: str) -> None:
     got, want = simulate(name), reference[name]
     for key in want:
-        assert got[key] == want[key], f"{name}: {key} differs from the stored numbers (seeded results changed)"
+        assert got[key] == want[key], (
+            f"{name}: {key} differs from the stored numbers (seeded results changed)"
+        )
 
 
 def test_stored_numbers_are_not_trivial(reference: dict[str, Any]) -> None:

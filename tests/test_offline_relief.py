@@ -101,7 +101,9 @@ def test_a_return_under_way_does_not_pull_the_others_after_it() -> None:
 
 def test_a_battery_that_cannot_fly_out_and_back_is_refused_with_the_numbers() -> None:
     with pytest.raises(ConfigError, match=r"endurance_s = 600 .*--battery-minutes.*node 0.*to get home"):
-        MissionSpec.from_config(load_config(None, {"vehicle_model.endurance_s": 600.0}))  # the paper's 4 km field
+        MissionSpec.from_config(
+            load_config(None, {"vehicle_model.endurance_s": 600.0})
+        )  # the paper's 4 km field
     with pytest.raises(ConfigError, match="spares = 2 needs endurance_s"):
         load_live_config(None, {"vehicle_model.spares": 2})
 
@@ -137,31 +139,75 @@ def test_an_absent_mav_neither_observes_nor_changes_the_others_plans() -> None:
     cfg = load_live_config(None, {"mission.steps": 4, "sensor.miss_probability": 0.3})
     spec = MissionSpec.from_config(cfg)
     targets, _, tracker, draws = _one_step_state(spec, [0, 1, 2])
-    nodes = np.array([[1, 0, 7], [0, 2, 9], [0, 0, 3]])  # the root sees every target: an absent one there shows
-    c = StepConstants.build(spec.tree, spec.sensor, spec.mavs, spec.targets.process_noise, spec.dt, spec.tracker.dt,
-                            spec.tracker.process_noise, spec.tracker.measurement_noise,
-                            spec.tracker.initial_position_var, spec.tracker.initial_velocity_var)
+    nodes = np.array(
+        [[1, 0, 7], [0, 2, 9], [0, 0, 3]]
+    )  # the root sees every target: an absent one there shows
+    c = StepConstants.build(
+        spec.tree,
+        spec.sensor,
+        spec.mavs,
+        spec.targets.process_noise,
+        spec.dt,
+        spec.tracker.dt,
+        spec.tracker.process_noise,
+        spec.tracker.measurement_noise,
+        spec.tracker.initial_position_var,
+        spec.tracker.initial_velocity_var,
+    )
     active = np.array([[True, False, True], [True, True, True], [False, False, False]])
     outs = []
     for masked in (True, False):
-        t, tr = targets.copy(), BatchTracker(spec.tracker, 3, spec.targets.count, spec.tree.length, spec.tree.width)
+        t, tr = (
+            targets.copy(),
+            BatchTracker(spec.tracker, 3, spec.targets.count, spec.tree.length, spec.tree.width),
+        )
         sums = [np.zeros(3), np.zeros(3), np.zeros(3), np.zeros((3, spec.tree.eps), dtype=np.int64)]
         best, beliefs = np.zeros((3, spec.targets.count), np.int64), np.empty((3, spec.targets.count, 2))
         leaves = np.empty((2, 3, spec.targets.count), np.int64)
         if masked:
-            step_runs(c, t, nodes, tr.mean, tr.cov, tr.seen, False, draws, 0, *sums, best, beliefs, leaves,
-                      active=active)
+            step_runs(
+                c,
+                t,
+                nodes,
+                tr.mean,
+                tr.cov,
+                tr.seen,
+                False,
+                draws,
+                0,
+                *sums,
+                best,
+                beliefs,
+                leaves,
+                active=active,
+            )
         else:  # each run alone with only its present MAVs (a run of none observes nothing)
             for r in range(3):
-                keep = nodes[r:r + 1, active[r]]
-                sub = {k: (v[r:r + 1] if isinstance(v, np.ndarray) and v.ndim > 1 else v) for k, v in draws.items()}
+                keep = nodes[r : r + 1, active[r]]
+                sub = {
+                    k: (v[r : r + 1] if isinstance(v, np.ndarray) and v.ndim > 1 else v)
+                    for k, v in draws.items()
+                }
                 if keep.shape[1] == 0:
                     continue
-                parts = [x[r:r + 1] for x in sums]
-                step_runs(c, t[r:r + 1], keep, tr.mean[r:r + 1], tr.cov[r:r + 1], tr.seen[r:r + 1], False, sub, 0,
-                          *parts, best[r:r + 1], beliefs[r:r + 1], leaves[:, r:r + 1])
+                parts = [x[r : r + 1] for x in sums]
+                step_runs(
+                    c,
+                    t[r : r + 1],
+                    keep,
+                    tr.mean[r : r + 1],
+                    tr.cov[r : r + 1],
+                    tr.seen[r : r + 1],
+                    False,
+                    sub,
+                    0,
+                    *parts,
+                    best[r : r + 1],
+                    beliefs[r : r + 1],
+                    leaves[:, r : r + 1],
+                )
                 for x, part in zip(sums, parts):
-                    x[r:r + 1] = part
+                    x[r : r + 1] = part
         outs.append((sums, best, tr.mean.copy(), tr.seen.copy()))
     (s1, b1, m1, seen1), (s2, b2, m2, seen2) = outs
     for x, y in zip(s1, s2):
@@ -169,15 +215,37 @@ def test_an_absent_mav_neither_observes_nor_changes_the_others_plans() -> None:
     np.testing.assert_array_equal(b1[:2], b2[:2])
     np.testing.assert_array_equal(m1[seen1], m2[seen2])
     assert s1[0][2] == 0.0 and s1[2][2] == 0.0  # nobody up: nothing observed, nothing spent
-    assert s1[0][1] == spec.targets.count and s1[2][0] < s1[2][1]  # run 1 (the root up) sees all; run 0 costs less
+    assert (
+        s1[0][1] == spec.targets.count and s1[2][0] < s1[2][1]
+    )  # run 1 (the root up) sees all; run 0 costs less
 
     planner = make_planner(spec.planner)
     beliefs = np.random.default_rng(1).uniform(0, 360, (3, spec.targets.count, 2))
     random = np.random.default_rng(2).uniform(size=(3, spec.mavs))
-    planned = plan_masked(planner, spec.tree, spec.alpha, nodes, beliefs, tracker.mean, tracker.seen, random, spec.dt,
-                          None, active)
-    alone = plan_step(planner, spec.tree, spec.alpha, nodes[:1][:, [0, 2]], beliefs[:1], tracker.mean[:1],
-                      tracker.seen[:1], random[:1][:, [0, 2]], spec.dt)
+    planned = plan_masked(
+        planner,
+        spec.tree,
+        spec.alpha,
+        nodes,
+        beliefs,
+        tracker.mean,
+        tracker.seen,
+        random,
+        spec.dt,
+        None,
+        active,
+    )
+    alone = plan_step(
+        planner,
+        spec.tree,
+        spec.alpha,
+        nodes[:1][:, [0, 2]],
+        beliefs[:1],
+        tracker.mean[:1],
+        tracker.seen[:1],
+        random[:1][:, [0, 2]],
+        spec.dt,
+    )
     np.testing.assert_array_equal(planned[0, [0, 2]], alone[0])
     assert planned[0, 1] == nodes[0, 1] and (planned[2] == nodes[2]).all()  # the absent keep their nodes
 
@@ -193,8 +261,10 @@ def test_without_batteries_nothing_changes_and_a_relief_that_never_acts_changes_
     assert (never.relief.returns == 0).all() and (never.relief.mean_airborne == 3).all()
     transit = {"mission.steps": 60, "vehicle_model.kind": "transit"}
     a = run_batch(MissionSpec.from_config(load_live_config(None, transit)), [0, 1])
-    b = run_batch(MissionSpec.from_config(load_live_config(None, {**transit, "vehicle_model.endurance_s": 36_000.0})),
-                  [0, 1])
+    b = run_batch(
+        MissionSpec.from_config(load_live_config(None, {**transit, "vehicle_model.endurance_s": 36_000.0})),
+        [0, 1],
+    )
     np.testing.assert_array_equal(a.g, b.g)
     np.testing.assert_array_equal(a.mean_step_s, b.mean_step_s)  # the same moves, the same step lengths
 
@@ -221,12 +291,21 @@ def test_enough_spares_keep_a_near_its_full_size() -> None:
     assert (spares.mean_airborne_time >= 0.9 * 3).all() and (spares.mean_airborne_time <= 3 + 1e-9).all()
 
 
-@pytest.mark.parametrize("kind, minutes, spares", [("instant", 10, 0), ("instant", 20, 3), ("transit", 10, 1),
-                                                   ("transit", 15, 2)])
+@pytest.mark.parametrize(
+    "kind, minutes, spares", [("instant", 10, 0), ("instant", 20, 3), ("transit", 10, 1), ("transit", 15, 2)]
+)
 def test_no_return_lands_below_the_reserve(kind: str, minutes: int, spares: int) -> None:
-    spec = MissionSpec.from_config(load_live_config(None, {
-        "mission.steps": STEPS, "vehicle_model.kind": kind, "vehicle_model.endurance_s": 60.0 * minutes,
-        "vehicle_model.spares": spares}))
+    spec = MissionSpec.from_config(
+        load_live_config(
+            None,
+            {
+                "mission.steps": STEPS,
+                "vehicle_model.kind": kind,
+                "vehicle_model.endurance_s": 60.0 * minutes,
+                "vehicle_model.spares": spares,
+            },
+        )
+    )
     assert spec.relief is not None
     rel = run_batch(spec, RUNS).relief
     assert rel is not None and (rel.returns > 0).all()
@@ -235,9 +314,17 @@ def test_no_return_lands_below_the_reserve(kind: str, minutes: int, spares: int)
 
 
 def test_a_run_with_relief_does_not_depend_on_its_batch() -> None:
-    spec = MissionSpec.from_config(load_live_config(None, {
-        "mission.steps": 120, "vehicle_model.kind": "transit", "vehicle_model.endurance_s": 600.0,
-        "vehicle_model.spares": 1}))
+    spec = MissionSpec.from_config(
+        load_live_config(
+            None,
+            {
+                "mission.steps": 120,
+                "vehicle_model.kind": "transit",
+                "vehicle_model.endurance_s": 600.0,
+                "vehicle_model.spares": 1,
+            },
+        )
+    )
     together = run_batch(spec, [0, 1, 2, 3])
     alone = run_batch(spec, [2])
     assert together.g[2] == alone.g[0] and together.relief.returns[2] == alone.relief.returns[0]
@@ -253,28 +340,63 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 
 
 def test_gcs_simulate_takes_the_relief_flags_and_reports_the_relief() -> None:
-    code, out, _ = run_cli("simulate", "--json", "--config", DEMO, "--steps", "200", "--runs", "2",
-                           "--battery-minutes", "10", "--spares", "1", "--swap-seconds", "60",
-                           "--battery-reserve", "0.3")
+    code, out, _ = run_cli(
+        "simulate",
+        "--json",
+        "--config",
+        DEMO,
+        "--steps",
+        "200",
+        "--runs",
+        "2",
+        "--battery-minutes",
+        "10",
+        "--spares",
+        "1",
+        "--swap-seconds",
+        "60",
+        "--battery-reserve",
+        "0.3",
+    )
     assert code == 0
     s = json.loads(out)
     assert s["relief"] == {"battery_endurance_s": 600.0, "spares": 1, "swap_s": 60.0, "battery_reserve": 0.3}
     assert s["battery_returns"] > 0 and s["joins"] > 0
     assert 0 <= s["min_airborne"] <= s["mean_airborne"] < 3 and 0 < s["mean_airborne_time"] < 3
     assert s["lowest_battery_landed"] >= 0.25
-    code, out, _ = run_cli("simulate", "--config", DEMO, "--steps", "50", "--runs", "1",
-                           "--battery-minutes", "10", "--swap-seconds", "inf")
+    code, out, _ = run_cli(
+        "simulate",
+        "--config",
+        DEMO,
+        "--steps",
+        "50",
+        "--runs",
+        "1",
+        "--battery-minutes",
+        "10",
+        "--swap-seconds",
+        "inf",
+    )
     assert code == 0 and "relief: battery 10 min, 0 spare(s), never swapped" in out
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--battery-minutes", "0"], "--battery-minutes = 0: the hover endurance on a full battery must be a positive"),
-    (["--battery-minutes", "10", "--spares", "-1"], "--spares: vehicle_model.spares = -1"),
-    (["--battery-minutes", "10", "--swap-seconds", "-5"], "--swap-seconds: vehicle_model.swap_s = -5.0"),
-    (["--battery-minutes", "10", "--battery-reserve", "1.5"], "--battery-reserve: vehicle_model.reserve = 1.5"),
-    (["--spares", "2"], "spares = 2 needs endurance_s (--battery-minutes)"),
-    (["--battery-minutes", "1"], "a full battery less the reserve 25% lasts 45 s"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["--battery-minutes", "0"],
+            "--battery-minutes = 0: the hover endurance on a full battery must be a positive",
+        ),
+        (["--battery-minutes", "10", "--spares", "-1"], "--spares: vehicle_model.spares = -1"),
+        (["--battery-minutes", "10", "--swap-seconds", "-5"], "--swap-seconds: vehicle_model.swap_s = -5.0"),
+        (
+            ["--battery-minutes", "10", "--battery-reserve", "1.5"],
+            "--battery-reserve: vehicle_model.reserve = 1.5",
+        ),
+        (["--spares", "2"], "spares = 2 needs endurance_s (--battery-minutes)"),
+        (["--battery-minutes", "1"], "a full battery less the reserve 25% lasts 45 s"),
+    ],
+)
 def test_a_bad_relief_value_is_refused_in_one_line(argv: list[str], message: str) -> None:
     code, out, err = run_cli("simulate", "--config", DEMO, "--steps", "5", "--runs", "1", *argv)
     assert code == 2 and out == ""
@@ -282,8 +404,9 @@ def test_a_bad_relief_value_is_refused_in_one_line(argv: list[str], message: str
 
 
 def test_gcs_experiments_relief_writes_its_rows_figure_and_table(tmp_path: Path) -> None:
-    code, out, _ = run_cli("experiments", "relief", "--runs", "2", "--steps", "40", "--out", str(tmp_path),
-                           "--workers", "1")
+    code, out, _ = run_cli(
+        "experiments", "relief", "--runs", "2", "--steps", "40", "--out", str(tmp_path), "--workers", "1"
+    )
     assert code == 0
     assert {Path(p).name for p in out.splitlines()} == {"relief.csv", "relief.png", "relief.md"}
     with open(tmp_path / "relief.csv", newline="") as fh:

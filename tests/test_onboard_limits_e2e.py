@@ -28,6 +28,7 @@ OFFBOARD = 6 << 16  # PX4 custom_mode main mode 6
 
 def _wait_truth(path, cond, timeout, what):
     """Until the truth log's ticks satisfy ``cond``: the ticks (a line being written counts as not yet)."""
+
     def ticks_if():
         if not path.exists():
             return None
@@ -54,8 +55,19 @@ def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_pat
     rogue = MavClient(sysid=200)
     try:
         with gcs_serve(tmp_path, "--steps", "20", config=config) as gcs:
-            with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}", "--out", rogue.out,
-                       "--truth-log", str(truth), config=config):
+            with fleet(
+                "--count",
+                "3",
+                "--speedup",
+                SPEEDUP,
+                "--out",
+                f"127.0.0.1:{gcs.port}",
+                "--out",
+                rogue.out,
+                "--truth-log",
+                str(truth),
+                config=config,
+            ):
                 onboard = gcs.wait_for_record("onboard", count=3, timeout=120)
                 assert all(r["fence"] == "verified" and not r["problems"] for r in onboard), onboard
                 gcs.wait_for_record("step", count=2, timeout=180)
@@ -71,21 +83,32 @@ def test_killed_gcs_leaves_vehicles_that_hold_land_and_stay_in_the_fence(tmp_pat
                         rogue.send(sysid, local_setpoint(rogue, sysid, 180.0, -30.0, -50.0))
                         rogue.send(sysid, rogue.mav.set_mode_encode(sysid, 1, OFFBOARD))
                     rogue.pump(0.1)
-                ticks = _wait_truth(truth, lambda t: all(v["pos"][2] == 0.0 and not v["armed"]
-                                                         for v in t[-1]["vehicles"]), 120,
-                                    "every vehicle on the ground and disarmed")
+                ticks = _wait_truth(
+                    truth,
+                    lambda t: all(v["pos"][2] == 0.0 and not v["armed"] for v in t[-1]["vehicles"]),
+                    120,
+                    "every vehicle on the ground and disarmed",
+                )
     finally:
         rogue.close()
     m = cfg.gcs.geofence_margin_m
-    worst = max(max(-v["pos"][0] - m, v["pos"][0] - cfg.region.length - m, -v["pos"][1] - m,
-                    v["pos"][1] - cfg.region.width - m) for r in ticks for v in r["vehicles"])
+    worst = max(
+        max(
+            -v["pos"][0] - m,
+            v["pos"][0] - cfg.region.length - m,
+            -v["pos"][1] - m,
+            v["pos"][1] - cfg.region.width - m,
+        )
+        for r in ticks
+        for v in r["vehicles"]
+    )
     assert worst <= 0.5, f"a vehicle left the fence by {worst:.1f} m"
     for sysid in (1, 2, 3):
         modes = [next(v["mode"] for v in r["vehicles"] if v["sysid"] == sysid) for r in ticks]
-        after = modes[max(i for i, mode in enumerate(modes) if mode == "OFFBOARD"):]
+        after = modes[max(i for i, mode in enumerate(modes) if mode == "OFFBOARD") :]
         seen = [mode for i, mode in enumerate(after) if i == 0 or after[i - 1] != mode]
         assert "LAND" in seen and seen.index("LAND") > 0, f"sysid {sysid}: modes after the kill {seen}"
-        assert "HOLD" in seen[:seen.index("LAND")], f"sysid {sysid}: no hold before the landing: {seen}"
+        assert "HOLD" in seen[: seen.index("LAND")], f"sysid {sysid}: no hold before the landing: {seen}"
 
 
 def test_differing_failsafe_parameters_are_refused_with_a_table_and_nothing_flies(tmp_path):
@@ -95,8 +118,17 @@ def test_differing_failsafe_parameters_are_refused_with_a_table_and_nothing_flie
     config.write_text(text)
     truth = tmp_path / "truth.jsonl"
     with gcs_serve(tmp_path, "--steps", "2", config=config) as gcs:
-        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(truth), config=config):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            SPEEDUP,
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+            config=config,
+        ):
             code = gcs.wait(timeout=120)
     out = gcs.stdout + gcs.stderr
     assert code == 5, out[-3000:]
@@ -108,14 +140,26 @@ def test_differing_failsafe_parameters_are_refused_with_a_table_and_nothing_flie
 
 def test_an_ardupilot_that_would_ignore_our_heartbeat_is_reported(tmp_path):
     """ArduPilot's GCS failsafe counts only SYSID_MYGCS's heartbeats: a GCS of another sysid is refused, saying so."""
-    text = DEMO.read_text().replace('on_mismatch = "fix"', 'on_mismatch = "refuse"').replace(
-        "[gcs]\n", "[gcs]\nsysid = 250\n", 1)
+    text = (
+        DEMO.read_text()
+        .replace('on_mismatch = "fix"', 'on_mismatch = "refuse"')
+        .replace("[gcs]\n", "[gcs]\nsysid = 250\n", 1)
+    )
     assert "sysid = 250" in text
     config = tmp_path / "ardupilot.toml"
     config.write_text(text)
     with gcs_serve(tmp_path, "--steps", "2", config=config) as gcs:
-        with fleet("--count", "3", "--speedup", SPEEDUP, "--autopilot", "ardupilot",
-                   "--out", f"127.0.0.1:{gcs.port}", config=config):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            SPEEDUP,
+            "--autopilot",
+            "ardupilot",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            config=config,
+        ):
             code = gcs.wait(timeout=120)
     out = gcs.stdout + gcs.stderr
     assert code == 5, out[-3000:]

@@ -15,8 +15,9 @@ DEMO = CONFIG_DIR / "demo.toml"
 
 
 def _run(module: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=60,
-                          check=False)
+    return subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=60, check=False
+    )
 
 
 def _refused(out: subprocess.CompletedProcess, *needles: str) -> None:
@@ -34,9 +35,14 @@ def test_vehicle_clock_and_flavour_are_checked(tmp_path):
     _refused(_run(*serve, "--forward", "tcp:127.0.0.1:5760"), "--forward", "udp:HOST:PORT")
     cfg = tmp_path / "c.toml"
     cfg.write_text(DEMO.read_text().replace("[gcs]\n", '[gcs]\nflavours = { "x1" = "px4" }\n'))
-    _refused(_run("gcs.cli", "serve", "--status", "off", "--config", str(cfg), "--log-dir", str(tmp_path)),
-             "flavours", "x1")
+    _refused(
+        _run("gcs.cli", "serve", "--status", "off", "--config", str(cfg), "--log-dir", str(tmp_path)),
+        "flavours",
+        "x1",
+    )
 
 
 def test_emulator_autopilot_is_checked():
-    _refused(_run("sim_vehicles.cli", "spawn", "--config", str(DEMO), "--autopilot", "betaflight"), "--autopilot")
+    _refused(
+        _run("sim_vehicles.cli", "spawn", "--config", str(DEMO), "--autopilot", "betaflight"), "--autopilot"
+    )

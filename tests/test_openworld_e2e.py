@@ -28,7 +28,9 @@ pytestmark = pytest.mark.e2e
 def test_demo_mission_at_speedup_5(tmp_path, autopilot):
     f = fly_emulated(tmp_path, autopilot, 5, 3)
     assert_clean_flight(f, 5.0)
-    expected = {"px4": "flavour px4", "ardupilot": "flavour ardupilot", "generic": "flavour generic"}[autopilot]
+    expected = {"px4": "flavour px4", "ardupilot": "flavour ardupilot", "generic": "flavour generic"}[
+        autopilot
+    ]
     assert expected in f.gcs_log  # auto chose it, and said so (with why)
 
 
@@ -37,7 +39,9 @@ def test_guard_stops_a_generic_autopilot_reading_param7_as_relative(tmp_path):
     # Climbing at 3 m/s (PX4's default MPC_Z_VEL_MAX_UP; the demo's 8 m/s would add a vehicle second of
     # reaction at x5 under load to the 2 m allowed below).
     config = tmp_path / "climb3.toml"
-    config.write_text(re.sub(r"^max_speed_up = .*$", "max_speed_up = 3.0", DEMO.read_text(), count=1, flags=re.M))
+    config.write_text(
+        re.sub(r"^max_speed_up = .*$", "max_speed_up = 3.0", DEMO.read_text(), count=1, flags=re.MULTILINE)
+    )
     f = fly_emulated(tmp_path, "generic", 5, 1, "--flavour", "px4", config=config)
     guarded = f.gcs.records("takeoff_guard")
     assert {r["sysid"] for r in guarded} == {1, 2, 3}, f.explain()
@@ -65,7 +69,9 @@ def test_mavsdk_adapter_on_the_one_udp_port(tmp_path):
     f = fly_emulated(tmp_path, "px4", 10, 2, "--adapter", "mavsdk")
     assert_clean_flight(f, 10.0)
     assert f.gcs.records("vehicles")[0]["adapters"] == {"1": "mavsdk", "2": "mavsdk", "3": "mavsdk"}
-    assert "OFFBOARD" in {v["mode"] for r in f.ticks for v in r["vehicles"]}  # MAVSDK's Offboard flew the plan
+    assert "OFFBOARD" in {
+        v["mode"] for r in f.ticks for v in r["vehicles"]
+    }  # MAVSDK's Offboard flew the plan
     from pymavlink import mavutil
 
     conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))

@@ -29,7 +29,10 @@ def test_three_mavsdk_server_vehicles(tmp_path):
     # its AUTOPILOT_VERSION declares no COMMAND_INT (MAVSDK's server plugins answer none): honoured, the take-off
     # goes as COMMAND_LONG with the altitude above home at once (a COMMAND_INT would go unanswered)
     assert "flavour generic" in log and "COMMAND_INT no" in log
-    assert re.search(r"NAV_TAKEOFF param7 = [\d.]+ m \(above home\)", log) and "COMMAND_INT, relative frame" not in log
+    assert (
+        re.search(r"NAV_TAKEOFF param7 = [\d.]+ m \(above home\)", log)
+        and "COMMAND_INT, relative frame" not in log
+    )
     assert "HOME_POSITION.altitude 0.0 m disagrees" in log  # MAVSDK's publish_home gap, caught by the GCS
     refused = f.summary["vehicle_clock"]["refused"]  # SYSTEM_TIME's zero stamps never reached the clock
     assert all(r["zero"] == 0 for r in refused.values()), refused

@@ -18,9 +18,25 @@ DEMO = CONFIG_DIR / "demo.toml"
 
 
 def _serve(*args: str, config=DEMO, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--udp", "127.0.0.1:0",
-                           "--config", str(config), *args], capture_output=True, text=True, timeout=timeout,
-                          check=False)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "serve",
+            "--status",
+            "off",
+            "--udp",
+            "127.0.0.1:0",
+            "--config",
+            str(config),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 def _refused(out: subprocess.CompletedProcess, *needles: str) -> None:
@@ -34,10 +50,12 @@ def test_bad_bridge_options_name_the_flag_and_the_reason(tmp_path):
     log = ("--log-dir", str(tmp_path))
     _refused(_serve("--mqtt", "http://127.0.0.1:1883", *log), "--mqtt", "mqtt://HOST[:PORT]")
     _refused(_serve("--mqtt", "mqtt://127.0.0.1:99999", *log), "--mqtt", "1..65535")
-    _refused(_serve("--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-prefix", "fleet/#", *log), "--mqtt-prefix", "'#'")
+    _refused(
+        _serve("--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-prefix", "fleet/#", *log), "--mqtt-prefix", "'#'"
+    )
     _refused(_serve("--http", "localhost:http", *log), "--http", "[HOST:]PORT")
     bad = tmp_path / "bad.toml"
-    bad.write_text(DEMO.read_text() + "\n[gcs.bridges]\nmqtt = \"mqtt://127.0.0.1\"\ncolour = \"red\"\n")
+    bad.write_text(DEMO.read_text() + '\n[gcs.bridges]\nmqtt = "mqtt://127.0.0.1"\ncolour = "red"\n')
     _refused(_serve(*log, config=bad), "gcs.bridges.colour", "unknown key")
 
 

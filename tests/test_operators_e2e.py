@@ -74,11 +74,20 @@ async def look_at_the_map(browser: Browser, url: str, shot: Path) -> dict:
             moved = max(math.dist(a[1:], b[1:]) for a, b in zip(sorted(before), sorted(after)))
             return (after, moved) if moved > 5.0 else None
 
-        after, moved = await until(a_vehicle_moved, "a vehicle to move more than 5 m on the page", 90, poll=0.5)
+        after, moved = await until(
+            a_vehicle_moved, "a vehicle to move more than 5 m on the page", 90, poll=0.5
+        )
         depths = await browser.evaluate("Object.values(liveMapState.vehicles).map(v => v.depth)")
         summary = await browser.evaluate("document.getElementById('summary').textContent")
         png = (await browser.screenshot(shot)).read_bytes()
-    return {"before": before, "after": after, "moved": moved, "depths": depths, "summary": summary, "png": png}
+    return {
+        "before": before,
+        "after": after,
+        "moved": moved,
+        "depths": depths,
+        "summary": summary,
+        "png": png,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -90,16 +99,37 @@ def commanded(tmp_path_factory):
         broker = Broker().start()
         stack.callback(broker.stop)
         probe = stack.enter_context(Probe(broker.port, PREFIX))
-        gcs = stack.enter_context(gcs_serve(d, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}",
-                                            "--mqtt-prefix", PREFIX, "--http", "127.0.0.1:0"))
+        gcs = stack.enter_context(
+            gcs_serve(
+                d,
+                "--steps",
+                "200",
+                "--mqtt",
+                f"mqtt://127.0.0.1:{broker.port}",
+                "--mqtt-prefix",
+                PREFIX,
+                "--http",
+                "127.0.0.1:0",
+            )
+        )
         url = gcs_prints(gcs, MAP).group(1)
         # Chromium starts before anything flies: its start-up takes both cores for a moment (the harness's
         # config also keeps the emulator's failsafes out of the way: serve_harness.TEST_TIMERS).
         browser = Browser()
         stack.callback(browser.stop)
         browser.wait_ready()
-        stack.enter_context(fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                                  "--truth-log", str(d / "truth.jsonl")))
+        stack.enter_context(
+            fleet(
+                "--count",
+                "3",
+                "--speedup",
+                SPEEDUP,
+                "--out",
+                f"127.0.0.1:{gcs.port}",
+                "--truth-log",
+                str(d / "truth.jsonl"),
+            )
+        )
         probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=240, what="of step 1")
         obs["map"] = asyncio.run(look_at_the_map(browser, url, d / "map.png"))
 
@@ -107,17 +137,33 @@ def commanded(tmp_path_factory):
         mark = probe.mark()
         obs["alpha_result"] = probe.command("set_alpha", json.dumps({"alpha": 0.9, "request_id": "a1"}))
         obs["alpha_step"] = steps_recorded(gcs)
-        obs["plan_after_alpha"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["alpha_step"], since=mark,
-                                                 timeout=90, what="after set_alpha")
+        obs["plan_after_alpha"] = probe.wait_for(
+            "plan", Plan, lambda p: p.step > obs["alpha_step"], since=mark, timeout=90, what="after set_alpha"
+        )
 
         # malformed or impossible commands: an error each, nothing changes
-        obs["bad"] = [probe.command(v, p) for v, p in [
-            ("set_alpha", json.dumps({"alpha": 7})), ("set_alpha", "{not json"), ("set_alpha", "{}"),
-            ("explode", "{}"), ("land", json.dumps({"colour": "red"})), ("pause", "[1, 2]"), ("resume", "")]]
+        obs["bad"] = [
+            probe.command(v, p)
+            for v, p in [
+                ("set_alpha", json.dumps({"alpha": 7})),
+                ("set_alpha", "{not json"),
+                ("set_alpha", "{}"),
+                ("explode", "{}"),
+                ("land", json.dumps({"colour": "red"})),
+                ("pause", "[1, 2]"),
+                ("resume", ""),
+            ]
+        ]
         mark = probe.mark()
         obs["after_bad_step"] = steps_recorded(gcs)
-        obs["plan_after_bad"] = probe.wait_for("plan", Plan, lambda p: p.step > obs["after_bad_step"], since=mark,
-                                               timeout=90, what="after the bad commands")
+        obs["plan_after_bad"] = probe.wait_for(
+            "plan",
+            Plan,
+            lambda p: p.step > obs["after_bad_step"],
+            since=mark,
+            timeout=90,
+            what="after the bad commands",
+        )
 
         # pause: the steps stop, the vehicles hold in OFFBOARD without expiring streams
         obs["pause_result"] = probe.command("pause", json.dumps({"request_id": "p1"}))
@@ -137,14 +183,16 @@ def commanded(tmp_path_factory):
         # resume: the steps go on
         obs["resume_result"] = probe.command("resume")
         mark = probe.mark()
-        obs["resumed_metrics"] = probe.wait_for("metrics", Metrics, lambda m: m.step >= paused_at, since=mark,
-                                                timeout=90, what="after resume")
+        obs["resumed_metrics"] = probe.wait_for(
+            "metrics", Metrics, lambda m: m.step >= paused_at, since=mark, timeout=90, what="after resume"
+        )
 
         # land: ends the mission, everyone down, exit 0
         obs["land_result"] = probe.command("land", json.dumps({"request_id": "l1"}))
         obs["code"] = gcs.wait(timeout=300)
-        obs["final_status"] = probe.wait_for("status", Status, lambda s: s.state in ("done", "failed"),
-                                             timeout=60, what="final")
+        obs["final_status"] = probe.wait_for(
+            "status", Status, lambda s: s.state in ("done", "failed"), timeout=60, what="final"
+        )
         obs["gcs"] = gcs
         obs["probe"] = probe
     return obs
@@ -164,7 +212,9 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     assert all(s.link_quality is not None and 0.0 <= s.link_quality <= 1.0 for s in flying)
     # each battery as the GCS believes it, and when it would send the vehicle home for it
     in_plan = [s for s in flying if s.relief == "plan"]
-    assert in_plan and all(s.battery_source == "reported" and 0.0 < s.battery <= 1.0 for s in in_plan), in_plan[:1]
+    assert in_plan and all(s.battery_source == "reported" and 0.0 < s.battery <= 1.0 for s in in_plan), (
+        in_plan[:1]
+    )
     assert all(s.return_in_s is not None and s.return_in_s > 0 for s in in_plan), in_plan[:1]
     metrics = probe.models("metrics", Metrics)
     steps = [m.step for m in metrics]
@@ -189,8 +239,10 @@ def test_live_map_loads_and_shows_the_vehicles_moving(commanded):
     assert "flying" in seen["summary"] and "tracked" in seen["summary"]
     png = seen["png"]
     # the footprints in their depth colours (alpha-blended on white) and the tracks in red
-    present = {d: colour_pixels(png, rgb) + colour_pixels(png, tuple(int(c * 0.33 + 255 * 0.67) for c in rgb), 30)
-               for d, rgb in DEPTH_RGB.items()}
+    present = {
+        d: colour_pixels(png, rgb) + colour_pixels(png, tuple(int(c * 0.33 + 255 * 0.67) for c in rgb), 30)
+        for d, rgb in DEPTH_RGB.items()
+    }
     assert sum(present[d] > 500 for d in set(seen["depths"]) if d) >= 1, (seen["depths"], present)
     assert colour_pixels(png, (0xD6, 0x27, 0x28)) > 30, "tracks not drawn"
 
@@ -208,8 +260,14 @@ def test_set_alpha_is_answered_and_used_by_the_next_step(commanded):
 def test_malformed_commands_get_an_error_and_change_nothing(commanded):
     bad = commanded["bad"]
     assert [(r.verb, r.ok) for r in bad] == [
-        ("set_alpha", False), ("set_alpha", False), ("set_alpha", False), ("explode", False),
-        ("land", False), ("pause", False), ("resume", False)]
+        ("set_alpha", False),
+        ("set_alpha", False),
+        ("set_alpha", False),
+        ("explode", False),
+        ("land", False),
+        ("pause", False),
+        ("resume", False),
+    ]
     assert "less than or equal to 1" in bad[0].error and "malformed" in bad[1].error
     assert "alpha" in bad[2].error and "unknown command" in bad[3].error and "colour" in bad[4].error
     assert "JSON object" in bad[5].error and "not paused" in bad[6].error
@@ -248,13 +306,21 @@ def test_land_ends_the_mission_with_everyone_down_and_exit_0(commanded):
 
 
 def _replay(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "replay", *args], capture_output=True, text=True,
-                          timeout=300, env=ENV, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "replay", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=ENV,
+        check=False,
+    )
 
 
 def test_replay_draws_the_recorded_mission(commanded, tmp_path):
     d = commanded["dir"]
-    out = _replay(str(d / "mission.jsonl"), "--out", str(tmp_path / "figs"), "--truth", str(d / "truth.jsonl"))
+    out = _replay(
+        str(d / "mission.jsonl"), "--out", str(tmp_path / "figs"), "--truth", str(d / "truth.jsonl")
+    )
     assert out.returncode == 0, out.stderr
     for name in ("targets.png", "mavs.png", "g_t.png"):
         img = Image.open(tmp_path / "figs" / name)
@@ -272,8 +338,11 @@ def test_replay_draws_the_recorded_mission(commanded, tmp_path):
 
 def test_replay_refuses_bad_input_with_one_line_and_exit_2(commanded, tmp_path):
     d = commanded["dir"]
-    for args in ([str(tmp_path / "missing.jsonl")], [str(d / "truth.jsonl")],
-                 [str(d / "mission.jsonl"), "--truth", str(d / "mission.jsonl")]):
+    for args in (
+        [str(tmp_path / "missing.jsonl")],
+        [str(d / "truth.jsonl")],
+        [str(d / "mission.jsonl"), "--truth", str(d / "mission.jsonl")],
+    ):
         out = _replay(*args, "--out", str(tmp_path / "x"))
         assert out.returncode == 2, (args, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr, out.stderr
@@ -283,10 +352,25 @@ def test_broker_restart_mid_mission_loses_no_flight_control(tmp_path):
     broker = Broker().start()
     try:
         with (
-            gcs_serve(tmp_path, "--steps", "200", "--mqtt", f"mqtt://127.0.0.1:{broker.port}", "--mqtt-prefix",
-                      PREFIX) as gcs,
-            fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                  "--truth-log", str(tmp_path / "truth.jsonl")),
+            gcs_serve(
+                tmp_path,
+                "--steps",
+                "200",
+                "--mqtt",
+                f"mqtt://127.0.0.1:{broker.port}",
+                "--mqtt-prefix",
+                PREFIX,
+            ) as gcs,
+            fleet(
+                "--count",
+                "3",
+                "--speedup",
+                SPEEDUP,
+                "--out",
+                f"127.0.0.1:{gcs.port}",
+                "--truth-log",
+                str(tmp_path / "truth.jsonl"),
+            ),
         ):
             with Probe(broker.port, PREFIX) as probe:
                 probe.wait_for("metrics", Metrics, lambda m: m.step >= 1, timeout=240, what="of step 1")
@@ -298,9 +382,12 @@ def test_broker_restart_mid_mission_loses_no_flight_control(tmp_path):
             with Probe(broker.port, PREFIX) as probe:
                 # the bridge reconnects by itself and restores the retained state on the new broker
                 status = probe.wait_for("status", Status, timeout=90, what="after the restart")
-                state = probe.wait_for("vehicles/+/state", VehicleReport, timeout=60, what="after the restart")
-                fresh = probe.wait_for("metrics", Metrics, lambda m: m.step > during, timeout=90,
-                                       what="after the restart")
+                state = probe.wait_for(
+                    "vehicles/+/state", VehicleReport, timeout=60, what="after the restart"
+                )
+                fresh = probe.wait_for(
+                    "metrics", Metrics, lambda m: m.step > during, timeout=90, what="after the restart"
+                )
                 layout = probe.wait_for("layout", Layout, timeout=30, what="after the restart")
                 rtl = probe.command("rtl", json.dumps({"request_id": "r1"}))  # commands work again
                 code = gcs.wait(timeout=300)

@@ -74,31 +74,57 @@ def test_credentials_come_from_a_file_or_the_environment_never_both(tmp_path):
     pw.write_text("from-the-file\n")
     pw.chmod(0o600)
     url = "mqtts://127.0.0.1:8883"
-    assert load_credentials(BridgesConfig(mqtt=url, mqtt_username="gcs", mqtt_password_file=str(pw)),
-                            environ={}).mqtt_password == "from-the-file"
-    assert load_credentials(BridgesConfig(mqtt=url, mqtt_username="gcs"),
-                            environ={"GCS_MQTT_PASSWORD": "from-env"}).mqtt_password == "from-env"
+    assert (
+        load_credentials(
+            BridgesConfig(mqtt=url, mqtt_username="gcs", mqtt_password_file=str(pw)), environ={}
+        ).mqtt_password
+        == "from-the-file"
+    )
+    assert (
+        load_credentials(
+            BridgesConfig(mqtt=url, mqtt_username="gcs"), environ={"GCS_MQTT_PASSWORD": "from-env"}
+        ).mqtt_password
+        == "from-env"
+    )
     with pytest.raises(CredentialError, match="both set"):
-        load_credentials(BridgesConfig(mqtt=url, mqtt_username="gcs", mqtt_password_file=str(pw)),
-                         environ={"GCS_MQTT_PASSWORD": "x"})
+        load_credentials(
+            BridgesConfig(mqtt=url, mqtt_username="gcs", mqtt_password_file=str(pw)),
+            environ={"GCS_MQTT_PASSWORD": "x"},
+        )
     with pytest.raises(CredentialError, match="without mqtt_username"):
         load_credentials(BridgesConfig(mqtt=url, mqtt_password_file=str(pw)), environ={})
     # plain mqtt:// with a password: only to this machine
-    assert load_credentials(BridgesConfig(mqtt="mqtt://127.0.0.1", mqtt_username="gcs"),
-                            environ={"GCS_MQTT_PASSWORD": "p"}).mqtt_tls is None
+    assert (
+        load_credentials(
+            BridgesConfig(mqtt="mqtt://127.0.0.1", mqtt_username="gcs"), environ={"GCS_MQTT_PASSWORD": "p"}
+        ).mqtt_tls
+        is None
+    )
     with pytest.raises(CredentialError, match="travels in clear"):
-        load_credentials(BridgesConfig(mqtt="mqtt://10.0.0.2", mqtt_username="gcs"), environ={"GCS_MQTT_PASSWORD": "p"})
+        load_credentials(
+            BridgesConfig(mqtt="mqtt://10.0.0.2", mqtt_username="gcs"), environ={"GCS_MQTT_PASSWORD": "p"}
+        )
 
 
 def test_broker_urls_and_address_kinds():
     assert parse_mqtt_url("mqtts://broker.lan") == ("broker.lan", 8883, True)
     assert parse_mqtt_url("mqtts://broker.lan:9883").port == 9883
     assert parse_mqtt_url("mqtt://broker.lan").tls is False
-    for bad, why in [("mqtts://u:p@h", "no credentials"), ("mqtts://u@h", "no credentials"),
-                     ("ws://h", "mqtts://HOST"), ("mqtts://h/x", "no path"), ("mqtts://h:0x1", "1..65535")]:
+    for bad, why in [
+        ("mqtts://u:p@h", "no credentials"),
+        ("mqtts://u@h", "no credentials"),
+        ("ws://h", "mqtts://HOST"),
+        ("mqtts://h/x", "no path"),
+        ("mqtts://h:0x1", "1..65535"),
+    ]:
         with pytest.raises(ValueError, match=why):
             parse_mqtt_url(bad)
-    assert is_loopback("127.0.0.1") and is_loopback("127.3.2.1") and is_loopback("::1") and is_loopback("localhost")
+    assert (
+        is_loopback("127.0.0.1")
+        and is_loopback("127.3.2.1")
+        and is_loopback("::1")
+        and is_loopback("localhost")
+    )
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2") and not is_loopback("gcs.lan")
 
 
@@ -114,7 +140,9 @@ def test_config_refuses_setups_that_would_authenticate_nobody():
     assert "http_hosts" in problems(http="0.0.0.0:8080", http_token_file="t")
     assert "http_token_view needs" in problems(http="8080", http_token_view=True)
     assert "a host name or IP address" in problems(http="8080", http_hosts=["gcs.lan:8080"])
-    ok = BridgesConfig(http="0.0.0.0:8080", http_token_file="t", http_hosts=["gcs.lan", "192.168.1.2", "[fd00::1]"])
+    ok = BridgesConfig(
+        http="0.0.0.0:8080", http_token_file="t", http_hosts=["gcs.lan", "192.168.1.2", "[fd00::1]"]
+    )
     policy = AccessPolicy.for_server("0.0.0.0", 8080, ok.http_hosts, token="t" * 16)
     assert policy.check("GET", "/", {"Host": "GCS.lan:8080"}) is None
     assert policy.check("GET", "/", {"Host": "[fd00::1]:8080"}) is None

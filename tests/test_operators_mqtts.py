@@ -76,16 +76,23 @@ def test_the_broker_refuses_anonymous_wrong_password_plain_and_untrusted(broker)
     async def scenario() -> dict[str, str]:
         cases = {  # all at once: the refused ones end in a timeout, which need not add up
             "anonymous": connects(broker.port, tls_context=trusting(ca)),
-            "wrong password": connects(broker.port, tls_context=trusting(ca), username="viewer",
-                                       password="not-the-password"),
-            "other user's password": connects(broker.port, tls_context=trusting(ca), username="gcs",
-                                              password=USERS["viewer"]),
+            "wrong password": connects(
+                broker.port, tls_context=trusting(ca), username="viewer", password="not-the-password"
+            ),
+            "other user's password": connects(
+                broker.port, tls_context=trusting(ca), username="gcs", password=USERS["viewer"]
+            ),
             "plain tcp": connects(broker.port, **viewer),
-            "untrusted broker": connects(broker.port, tls_context=trusting(broker.pki.other_ca_pem), **viewer),
+            "untrusted broker": connects(
+                broker.port, tls_context=trusting(broker.pki.other_ca_pem), **viewer
+            ),
             "no client cert": connects(broker.cert_port, tls_context=trusting(ca), **viewer),
             "viewer": connects(broker.port, tls_context=trusting(ca), **viewer),
-            "viewer with cert": connects(broker.cert_port, tls_context=trusting(
-                ca, (broker.pki.client_pem, broker.pki.client_key)), **viewer),
+            "viewer with cert": connects(
+                broker.cert_port,
+                tls_context=trusting(ca, (broker.pki.client_pem, broker.pki.client_key)),
+                **viewer,
+            ),
         }
         return dict(zip(cases, await asyncio.gather(*cases.values())))
 
@@ -110,14 +117,21 @@ async def gather(port: int, topic: str, until, ctx: ssl.SSLContext, user: str, t
                     if until(got):
                         return got
         except TimeoutError:
-            raise AssertionError(f"{user} never got what was awaited on {topic}: {[str(m.topic) for m in got]}")
+            raise AssertionError(
+                f"{user} never got what was awaited on {topic}: {[str(m.topic) for m in got]}"
+            )
     return got
 
 
 def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
     """The GCS's credentials as an operator configures them; the ACL lets viewers read, never command."""
-    cfg = BridgesConfig(mqtt=f"mqtts://127.0.0.1:{broker.port}", mqtt_username="gcs", mqtt_prefix="gcs",
-                        mqtt_password_file=secret_file(tmp_path, "pw", USERS["gcs"]), mqtt_ca_file=broker.pki.ca_pem)
+    cfg = BridgesConfig(
+        mqtt=f"mqtts://127.0.0.1:{broker.port}",
+        mqtt_username="gcs",
+        mqtt_prefix="gcs",
+        mqtt_password_file=secret_file(tmp_path, "pw", USERS["gcs"]),
+        mqtt_ca_file=broker.pki.ca_pem,
+    )
     creds = load_credentials(cfg, environ={})
     assert USERS["gcs"] not in repr(creds)  # a debug print or traceback does not show it
     calls: list[str] = []
@@ -125,9 +139,16 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
     async def handler(verb: str, req: CommandRequest) -> None:
         calls.append(verb)
 
-    bridge = MqttBridge("127.0.0.1", broker.port, prefix="gcs", handler=handler, username=creds.mqtt_username,
-                        timeout=OPERATION_S,
-                        password=creds.mqtt_password, tls=creds.mqtt_tls)
+    bridge = MqttBridge(
+        "127.0.0.1",
+        broker.port,
+        prefix="gcs",
+        handler=handler,
+        username=creds.mqtt_username,
+        timeout=OPERATION_S,
+        password=creds.mqtt_password,
+        tls=creds.mqtt_tls,
+    )
     assert USERS["gcs"] not in repr(bridge)
     ca = trusting(broker.pki.ca_pem)
 
@@ -139,21 +160,36 @@ def test_the_bridge_over_tls_with_a_password_and_the_acl(broker, tmp_path):
         try:
             await until(lambda: bridge.stats.connected, "the bridge to connect over TLS with its password")
             bridge.publish("status", Status(time=time.time(), state="flying", step=7), qos=1, retain=True)
-            bridge.publish("vehicles/1/state", VehicleReport(time=time.time(), sysid=1, mode="OFFBOARD", armed=True,
-                                                            landed=False, x=1.0, y=2.0, z=30.0), retain=True)
+            bridge.publish(
+                "vehicles/1/state",
+                VehicleReport(
+                    time=time.time(), sysid=1, mode="OFFBOARD", armed=True, landed=False, x=1.0, y=2.0, z=30.0
+                ),
+                retain=True,
+            )
             assert await bridge.flush(20)
-            seen = await gather(broker.port, "gcs/#", lambda ms: {str(m.topic) for m in ms} >= {
-                "gcs/status", "gcs/vehicles/1/state"}, ca, "viewer")
+            seen = await gather(
+                broker.port,
+                "gcs/#",
+                lambda ms: {str(m.topic) for m in ms} >= {"gcs/status", "gcs/vehicles/1/state"},
+                ca,
+                "viewer",
+            )
             # the viewer tries to fly and to lie; the broker acknowledges and drops both (ACL)
             async with client(broker.port, tls_context=ca, username="viewer", password=USERS["viewer"]) as v:
                 await v.publish("gcs/cmd/land", b"{}", qos=1)
-                await v.publish("gcs/status", Status(time=time.time(), state="done").model_dump_json(), qos=1,
-                                retain=True)
+                await v.publish(
+                    "gcs/status", Status(time=time.time(), state="done").model_dump_json(), qos=1, retain=True
+                )
             # the operator's command, sent after the viewer's was acknowledged, is answered
-            async with client(broker.port, tls_context=ca, username="operator", password=USERS["operator"]) as o:
+            async with client(
+                broker.port, tls_context=ca, username="operator", password=USERS["operator"]
+            ) as o:
                 await o.subscribe("gcs/cmd/+/result", qos=1)
                 await o.publish("gcs/cmd/pause", b'{"request_id": "op-1"}', qos=1)
-                await o.publish("gcs/cmd/land/result", b'{"forged": true}', qos=1)  # not the operator's to write
+                await o.publish(
+                    "gcs/cmd/land/result", b'{"forged": true}', qos=1
+                )  # not the operator's to write
                 async with asyncio.timeout(20):
                     async for m in o.messages:
                         answer = CommandResult.model_validate_json(m.payload)
@@ -176,25 +212,41 @@ def test_the_bridge_with_a_client_certificate_and_a_refused_password(broker, tmp
     key = tmp_path / "client.key"
     key.write_bytes(Path(broker.pki.client_key).read_bytes())
     key.chmod(0o600)
-    good = BridgesConfig(mqtt=f"mqtts://127.0.0.1:{broker.cert_port}", mqtt_username="gcs",
-                         mqtt_password_file=secret_file(tmp_path, "pw", USERS["gcs"]), mqtt_ca_file=broker.pki.ca_pem,
-                         mqtt_cert_file=broker.pki.client_pem, mqtt_key_file=str(key))
-    bad = BridgesConfig(mqtt=f"mqtts://127.0.0.1:{broker.port}", mqtt_username="gcs",
-                        mqtt_ca_file=broker.pki.ca_pem)
+    good = BridgesConfig(
+        mqtt=f"mqtts://127.0.0.1:{broker.cert_port}",
+        mqtt_username="gcs",
+        mqtt_password_file=secret_file(tmp_path, "pw", USERS["gcs"]),
+        mqtt_ca_file=broker.pki.ca_pem,
+        mqtt_cert_file=broker.pki.client_pem,
+        mqtt_key_file=str(key),
+    )
+    bad = BridgesConfig(
+        mqtt=f"mqtts://127.0.0.1:{broker.port}", mqtt_username="gcs", mqtt_ca_file=broker.pki.ca_pem
+    )
 
     def bridge_for(cfg: BridgesConfig, environ: dict[str, str]) -> MqttBridge:
         c = load_credentials(cfg, environ=environ)
-        return MqttBridge("127.0.0.1", int(cfg.mqtt.rsplit(":", 1)[1]), prefix="gcs", username=c.mqtt_username,
-                          password=c.mqtt_password, tls=c.mqtt_tls, backoff_initial=0.05, backoff_max=0.2,
-                          timeout=OPERATION_S)
+        return MqttBridge(
+            "127.0.0.1",
+            int(cfg.mqtt.rsplit(":", 1)[1]),
+            prefix="gcs",
+            username=c.mqtt_username,
+            password=c.mqtt_password,
+            tls=c.mqtt_tls,
+            backoff_initial=0.05,
+            backoff_max=0.2,
+            timeout=OPERATION_S,
+        )
 
     async def scenario():
         ok = bridge_for(good, {})
         refused = bridge_for(bad, {"GCS_MQTT_PASSWORD": "wrong-password"})  # the environment's, but wrong
         tasks = [asyncio.create_task(b.run()) for b in (ok, refused)]
         try:
-            await until(lambda: ok.stats.connected and "Not authorized" in refused.stats.last_error,
-                        "the good bridge connected and the wrong password refused ('Not authorized')")
+            await until(
+                lambda: ok.stats.connected and "Not authorized" in refused.stats.last_error,
+                "the good bridge connected and the wrong password refused ('Not authorized')",
+            )
         finally:
             await cancelled(*tasks)
         return ok, refused
@@ -219,10 +271,19 @@ def test_a_refused_bridge_ends_whenever_it_is_cancelled(broker):
         rng = random.Random(86296)
         hung: list[int] = []
         for attempt in range(CANCEL_SWEEP):
-            bridge = MqttBridge("127.0.0.1", broker.port, prefix="gcs", username="gcs", password="wrong-password",
-                                tls=ca, backoff_initial=0.0, backoff_max=0.0, timeout=OPERATION_S)
+            bridge = MqttBridge(
+                "127.0.0.1",
+                broker.port,
+                prefix="gcs",
+                username="gcs",
+                password="wrong-password",
+                tls=ca,
+                backoff_initial=0.0,
+                backoff_max=0.0,
+                timeout=OPERATION_S,
+            )
             task = asyncio.create_task(bridge.run())
-            await until(lambda: "Not authorized" in bridge.stats.last_error, "the broker's first refusal")
+            await until(lambda: "Not authorized" in bridge.stats.last_error, "the broker's first refusal")  # noqa: B023 - awaited in this iteration
             for _ in range(rng.randrange(40)):  # a moment somewhere inside the next attempts
                 await asyncio.sleep(0)  # not a wait: one loop turn, to place the cancel at a varied moment
             task.cancel()

@@ -35,11 +35,29 @@ DEMO = CONFIG_DIR / "demo.toml"
 TOKEN = "f00dfeed" * 5
 
 
-def serve(*args: str, config: Path = DEMO, env: dict[str, str] | None = None,
-          timeout: float = 90) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--udp", "127.0.0.1:0",
-                           "--config", str(config), *args], capture_output=True, text=True, timeout=timeout,
-                          check=False, env={**os.environ, **(env or {})})
+def serve(
+    *args: str, config: Path = DEMO, env: dict[str, str] | None = None, timeout: float = 90
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "serve",
+            "--status",
+            "off",
+            "--udp",
+            "127.0.0.1:0",
+            "--config",
+            str(config),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def refused(out: subprocess.CompletedProcess, *needles: str) -> None:
@@ -64,8 +82,12 @@ def test_bad_operator_security_options_are_refused_before_anything_runs(tmp_path
     refused(out, "mqtt = mqtts://...@broker.example", "no credentials in the URL")
     assert "hunter2" not in out.stderr + out.stdout  # not even in the refusal
     open_pw = secret(tmp_path / "open-pw", "hunter2-hunter2", 0o644)
-    refused(serve("--mqtt", "mqtts://127.0.0.1", "--mqtt-username", "gcs", "--mqtt-password-file", open_pw, *log),
-            "mqtt_password_file", "readable by group or others", "chmod 600")
+    refused(
+        serve("--mqtt", "mqtts://127.0.0.1", "--mqtt-username", "gcs", "--mqtt-password-file", open_pw, *log),
+        "mqtt_password_file",
+        "readable by group or others",
+        "chmod 600",
+    )
 
     def refused_here(*args: str, needles: tuple[str, ...], env: dict[str, str] | None = None) -> None:
         monkeypatch.delenv("GCS_MQTT_PASSWORD", raising=False)
@@ -79,18 +101,37 @@ def test_bad_operator_security_options_are_refused_before_anything_runs(tmp_path
     pw = secret(tmp_path / "pw", "hunter2-hunter2")
     token = secret(tmp_path / "token", TOKEN)
     user = ("--mqtt", "mqtts://127.0.0.1", "--mqtt-username", "gcs")
-    refused_here(*user, "--mqtt-password-file", str(tmp_path / "nope"), needles=("mqtt_password_file", "cannot read"))
-    refused_here(*user, "--mqtt-password-file", secret(tmp_path / "empty", ""), needles=("mqtt_password_file", "empty"))
+    refused_here(
+        *user, "--mqtt-password-file", str(tmp_path / "nope"), needles=("mqtt_password_file", "cannot read")
+    )
+    refused_here(
+        *user, "--mqtt-password-file", secret(tmp_path / "empty", ""), needles=("mqtt_password_file", "empty")
+    )
     refused_here(*user, "--mqtt-password-file", pw, env={"GCS_MQTT_PASSWORD": "x"}, needles=("both set",))
     refused_here(*user, needles=("without a password",))
-    refused_here("--mqtt", "mqtt://127.0.0.1", "--mqtt-ca-file", pw, needles=("mqtt_ca_file needs an mqtts://",))
-    refused_here("--mqtt", "mqtts://127.0.0.1", "--mqtt-ca-file", pw, needles=("mqtt_ca_file", "not a readable PEM"))
-    refused_here("--mqtt", "mqtt://broker.example", "--mqtt-username", "gcs", env={"GCS_MQTT_PASSWORD": "hunter2"},
-                 needles=("travels in clear",))
+    refused_here(
+        "--mqtt", "mqtt://127.0.0.1", "--mqtt-ca-file", pw, needles=("mqtt_ca_file needs an mqtts://",)
+    )
+    refused_here(
+        "--mqtt", "mqtts://127.0.0.1", "--mqtt-ca-file", pw, needles=("mqtt_ca_file", "not a readable PEM")
+    )
+    refused_here(
+        "--mqtt",
+        "mqtt://broker.example",
+        "--mqtt-username",
+        "gcs",
+        env={"GCS_MQTT_PASSWORD": "hunter2"},
+        needles=("travels in clear",),
+    )
     refused_here("--http", "0.0.0.0:0", needles=("http_token_file",))
     refused_here("--http", "0.0.0.0:0", "--http-token-file", token, needles=("http_hosts", "DNS rebinding"))
-    refused_here("--http", "127.0.0.1:0", "--http-token-file", secret(tmp_path / "short", "abc"),
-                 needles=("at least 16",))
+    refused_here(
+        "--http",
+        "127.0.0.1:0",
+        "--http-token-file",
+        secret(tmp_path / "short", "abc"),
+        needles=("at least 16",),
+    )
     refused_here("--http", "127.0.0.1:0", "--http-host", "http://gcs.lan/", needles=("http_hosts",))
     assert not (tmp_path / "logs").exists()  # refused before even the log directory
 
@@ -110,8 +151,9 @@ def wait_line(proc: subprocess.Popen, pattern: str, timeout: float = 60.0) -> re
 
 
 def post(url: str, headers: dict[str, str]) -> int:
-    req = urllib.request.Request(url, data=b'{"alpha": 0.7}', headers={"Content-Type": "application/json",
-                                                                      **headers})
+    req = urllib.request.Request(
+        url, data=b'{"alpha": 0.7}', headers={"Content-Type": "application/json", **headers}
+    )
     try:
         with urllib.request.urlopen(req, timeout=10) as r:
             return r.status
@@ -121,7 +163,9 @@ def post(url: str, headers: dict[str, str]) -> int:
 
 @pytest.mark.browser
 def test_serve_with_tls_broker_password_and_token_leaks_no_secret(tmp_path):
-    cfg = tmp_path / "short.toml"  # no vehicles come: the mission waits 15 s then ends (exit 4), broker or not
+    cfg = (
+        tmp_path / "short.toml"
+    )  # no vehicles come: the mission waits 15 s then ends (exit 4), broker or not
     cfg.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nwait_timeout_s = 15.0\n"))
     token = secret(tmp_path / "token", TOKEN)
     logs = tmp_path / "logs"
@@ -131,26 +175,56 @@ def test_serve_with_tls_broker_password_and_token_leaks_no_secret(tmp_path):
     async def page(port: int) -> str:
         async with browser:
             await browser.goto(f"http://127.0.0.1:{port}/#token={TOKEN}")
-            return await browser.wait_for("(t => t.includes('alpha 0.7') && t)"
-                                          "(document.getElementById('summary').textContent)", timeout=30)
+            return await browser.wait_for(
+                "(t => t.includes('alpha 0.7') && t)(document.getElementById('summary').textContent)",
+                timeout=30,
+            )
 
     with SecureBroker() as broker:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--udp", "127.0.0.1:0", "--config",
-             str(cfg), "--log-dir", str(logs), "--mqtt", f"mqtts://127.0.0.1:{broker.port}",
-             "--mqtt-username", "gcs", "--mqtt-ca-file", broker.pki.ca_pem,
-             "--http", "127.0.0.1:0", "--http-token-file", token, "--http-token-view"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env={**os.environ, "GCS_MQTT_PASSWORD": USERS["gcs"]})
+            [
+                sys.executable,
+                "-m",
+                "gcs.cli",
+                "serve",
+                "--status",
+                "off",
+                "--udp",
+                "127.0.0.1:0",
+                "--config",
+                str(cfg),
+                "--log-dir",
+                str(logs),
+                "--mqtt",
+                f"mqtts://127.0.0.1:{broker.port}",
+                "--mqtt-username",
+                "gcs",
+                "--mqtt-ca-file",
+                broker.pki.ca_pem,
+                "--http",
+                "127.0.0.1:0",
+                "--http-token-file",
+                token,
+                "--http-token-view",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "GCS_MQTT_PASSWORD": USERS["gcs"]},
+        )
         try:
             port = int(wait_line(proc, r"live map on http://127\.0\.0\.1:(\d+)/").group(1))
             url = f"http://127.0.0.1:{port}/api/cmd/set_alpha"
-            codes = [post(url, {}), post(url, {"Authorization": "Bearer nope"}),
-                     post(url, {"Authorization": f"Bearer {TOKEN}", "Host": f"evil.example:{port}"}),
-                     post(url, {"Authorization": f"Bearer {TOKEN}"})]
+            codes = [
+                post(url, {}),
+                post(url, {"Authorization": "Bearer nope"}),
+                post(url, {"Authorization": f"Bearer {TOKEN}", "Host": f"evil.example:{port}"}),
+                post(url, {"Authorization": f"Bearer {TOKEN}"}),
+            ]
             shown = asyncio.run(page(port))  # the map of the running GCS, opened with the token
-            states = viewer_statuses(broker, "gcs/status", lambda s: s and s[-1]["state"] in ("done", "failed"),
-                                     timeout=90)
+            states = viewer_statuses(
+                broker, "gcs/status", lambda s: s and s[-1]["state"] in ("done", "failed"), timeout=90
+            )
             stdout, stderr = proc.communicate(timeout=60)
         finally:
             browser.stop()

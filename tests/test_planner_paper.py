@@ -95,7 +95,9 @@ def test_fast_planner_matches_literal_on_many_random_batched_states():
         a, b, runs = rng.integers(1, 9), rng.integers(0, 40), 4
         nodes = rng.integers(0, tree.kappa, size=(runs, a))
         # cluster targets so that ties and shared nodes happen
-        beliefs = rng.choice([0.0, 512.0, 1024.0, 4000.0], size=(runs, b, 2)) + rng.uniform(0, 3, (runs, b, 2))
+        beliefs = rng.choice([0.0, 512.0, 1024.0, 4000.0], size=(runs, b, 2)) + rng.uniform(
+            0, 3, (runs, b, 2)
+        )
         for alpha in (0.0, 0.5, 1.0):
             state = PlanningState(tree=tree, nodes=nodes, beliefs=beliefs, alpha=alpha)
             assert (FAST.plan(state) == literal.plan(state)).all()

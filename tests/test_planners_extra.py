@@ -187,7 +187,9 @@ def test_lookahead_compiled_prediction_gives_the_numpy_leaves() -> None:
         velocities = rng.normal(0.0, 2000.0, beliefs.shape)
         seen = rng.uniform(size=beliefs.shape[:2]) < 0.7
         for vel, mask in ((velocities, seen), (velocities, None), (None, seen)):
-            state = PlanningState(tree=tree, nodes=s.nodes, beliefs=beliefs, alpha=0.5, velocities=vel, seen=mask)
+            state = PlanningState(
+                tree=tree, nodes=s.nodes, beliefs=beliefs, alpha=0.5, velocities=vel, seen=mask
+            )
             want = leaf_coords(tree, predict_positions(state, horizon, dt))
             got = predicted_leaves(state, horizon, dt)
             np.testing.assert_array_equal(got[0], want[0])

@@ -78,7 +78,7 @@ def test_neighbour_relation_is_symmetric_and_same_level(tree: QuadTree):
         for nb in tree.neighbours(k):
             assert k in tree.neighbours(nb)
             assert tree.coords(nb)[0] == tree.coords(k)[0]
-            (d, ix, iy), (_, jx, jy) = tree.coords(k), tree.coords(nb)
+            (_d, ix, iy), (_, jx, jy) = tree.coords(k), tree.coords(nb)
             assert max(abs(ix - jx), abs(iy - jy)) == 1
 
 

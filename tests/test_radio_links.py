@@ -41,9 +41,22 @@ def test_udp_and_radio_per_vehicle_survive_a_radio_fade_without_a_link_loss(tmp_
     port = free_udp_port()
     truth = tmp_path / "truth.jsonl"
     # The radios fade for 6 wall seconds (30 vehicle seconds) once the mission has planned twice: mid-mission.
-    with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{port}", "--serial",
-               "--serial-fade-on-signal", "6", "--truth-log", str(truth)) as f:
-        with gcs_serve(tmp_path, "--steps", "10", "--udp", f"127.0.0.1:{port}", *serial_args(radio_paths(f))) as gcs:
+    with fleet(
+        "--count",
+        "3",
+        "--speedup",
+        SPEEDUP,
+        "--out",
+        f"127.0.0.1:{port}",
+        "--serial",
+        "--serial-fade-on-signal",
+        "6",
+        "--truth-log",
+        str(truth),
+    ) as f:
+        with gcs_serve(
+            tmp_path, "--steps", "10", "--udp", f"127.0.0.1:{port}", *serial_args(radio_paths(f))
+        ) as gcs:
             gcs.wait_for_record("step", count=2, timeout=240)
             f.proc.send_signal(signal.SIGUSR1)
             code = gcs.wait(timeout=300)
@@ -65,10 +78,20 @@ def test_udp_and_radio_per_vehicle_survive_losing_the_udp_link_without_a_link_lo
     gcs_port = free_udp_port()
     truth = tmp_path / "truth.jsonl"
     with proxy(gcs_port, "--outage-on-signal", "6") as net:  # the UDP link: the proxy cuts it on SIGUSR1
-        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{net.port}", "--serial",
-                   "--truth-log", str(truth)) as f:
-            with gcs_serve(tmp_path, "--steps", "8", "--udp", f"127.0.0.1:{gcs_port}",
-                           *serial_args(radio_paths(f))) as gcs:
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            SPEEDUP,
+            "--out",
+            f"127.0.0.1:{net.port}",
+            "--serial",
+            "--truth-log",
+            str(truth),
+        ) as f:
+            with gcs_serve(
+                tmp_path, "--steps", "8", "--udp", f"127.0.0.1:{gcs_port}", *serial_args(radio_paths(f))
+            ) as gcs:
                 gcs.wait_for_record("step", count=2, timeout=240)
                 net.outage()  # 6 wall seconds without UDP, three times the link timeout
                 code = gcs.wait(timeout=300)
@@ -80,9 +103,13 @@ def test_udp_and_radio_per_vehicle_survive_losing_the_udp_link_without_a_link_lo
         assert "silent" in events and events[-1] == "heard", (sysid, routes)
     _, ticks = read_truth(truth)
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])
-    for sysid in (1, 2, 3):  # the setpoints kept coming over the radio: offboard from the start to the landing
+    for sysid in (
+        1,
+        2,
+        3,
+    ):  # the setpoints kept coming over the radio: offboard from the start to the landing
         modes = [next(v["mode"] for v in r["vehicles"] if v["sysid"] == sysid) for r in ticks]
-        flown = modes[modes.index("OFFBOARD"):modes.index("LAND")]
+        flown = modes[modes.index("OFFBOARD") : modes.index("LAND")]
         assert set(flown) == {"OFFBOARD"}, (sysid, sorted(set(flown)))
 
 

@@ -45,8 +45,17 @@ def test_kill_9_mid_mission_loses_at_most_the_last_second_and_leaves_readable_re
                     seen_at.setdefault(line, now)
 
     with gcs_serve(tmp_path, "--steps", "100") as gcs:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(tmp_path / "truth.jsonl")):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(tmp_path / "truth.jsonl"),
+        ):
+
             def step_on_disk() -> bool:
                 if sum('"kind": "step"' in x for x in seen_at) >= kill_at_step:
                     return True
@@ -76,24 +85,58 @@ def test_kill_9_mid_mission_loses_at_most_the_last_second_and_leaves_readable_re
     whole = [x for x in lines if x.endswith("\n")]
     assert len(lines) - len(whole) <= 1  # at most a torn last line
     records = [json.loads(x) for x in whole]
-    watched = [(x, r) for x, r in zip(whole, records) if r["wall"] >= polls[0]]  # written once the test watched
+    watched = [
+        (x, r) for x, r in zip(whole, records) if r["wall"] >= polls[0]
+    ]  # written once the test watched
     late = [seen_at[x] - r["wall"] for x, r in watched if x in seen_at]
     assert len(watched) > 5 and len(late) == len(watched)
     assert max(late) < LOSS_BOUND_S, (max(late), seed)
-    print(f"kill -9 at step {kill_at_step} (seed {seed}): last tlog frame {killed - last:.3f} s before the kill, "
-          f"mission records on disk within {max(late):.3f} s of being written ({len(late)} watched)")
+    print(
+        f"kill -9 at step {kill_at_step} (seed {seed}): last tlog frame {killed - last:.3f} s before the kill, "
+        f"mission records on disk within {max(late):.3f} s of being written ({len(late)} watched)"
+    )
     steps = [r for r in records if r["kind"] == "step"]
     assert len(steps) >= kill_at_step and not [r for r in records if r["kind"] == "end"]
 
     # and the tools read what is left
     out = tmp_path / "figures"
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "replay", str(mission), "--truth",
-                        str(tmp_path / "truth.jsonl"), "--out", str(out)], capture_output=True, text=True,
-                       timeout=180, env=ENV, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "replay",
+            str(mission),
+            "--truth",
+            str(tmp_path / "truth.jsonl"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=ENV,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert sorted(p.name for p in out.iterdir()) == ["g_t.png", "mavs.png", "targets.png"]
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "evaluate", "--truth", str(tmp_path / "truth.jsonl"),
-                        "--mission", str(mission), "--json"], capture_output=True, text=True, timeout=120, env=ENV,
-                       check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "evaluate",
+            "--truth",
+            str(tmp_path / "truth.jsonl"),
+            "--mission",
+            str(mission),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(r.stdout)["steps"]["count"] == len(steps)

@@ -38,18 +38,30 @@ def write_mission(path, steps: int = 4) -> None:
     log.record("start", listen=["127.0.0.1", 1], config=cfg.model_dump(mode="json"))
     rng = np.random.default_rng(0)
     for t in range(steps):
-        log.record("step", step=t, vehicle_time=10.0 + 5 * t, alpha=0.5, sysids=[1, 2, 3], nodes=[0, 1, 2],
-                   next_nodes=[0, 1, 2], positions={s: rng.uniform(0, 100, 3) for s in (1, 2, 3)},
-                   tracks=rng.uniform(0, 360, (B, 2)), seen=[True] * B, believed_g=0.5)
+        log.record(
+            "step",
+            step=t,
+            vehicle_time=10.0 + 5 * t,
+            alpha=0.5,
+            sysids=[1, 2, 3],
+            nodes=[0, 1, 2],
+            next_nodes=[0, 1, 2],
+            positions={s: rng.uniform(0, 100, 3) for s in (1, 2, 3)},
+            tracks=rng.uniform(0, 360, (B, 2)),
+            seen=[True] * B,
+            believed_g=0.5,
+        )
     log.close()
 
 
 def frames() -> list[bytes]:
     """Real MAVLink frames of both versions, one signed, as the link records them."""
     mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
-    out = [bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)),
-           bytes(dialect.MAVLink_global_position_int_message(1, 2, 3, 4, 5, 6, 7, 8, 9).pack(mav)),
-           bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav, force_mavlink1=True))]
+    out = [
+        bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)),
+        bytes(dialect.MAVLink_global_position_int_message(1, 2, 3, 4, 5, 6, 7, 8, 9).pack(mav)),
+        bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav, force_mavlink1=True)),
+    ]
     signed = dialect.MAVLink(None, srcSystem=2, srcComponent=1)
     signed.signing.secret_key = bytes(range(32))
     signed.signing.link_id = 1

@@ -14,10 +14,10 @@ import json
 import signal
 
 import pytest
-
-from gcs.config import load_config
 from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
 from waiting import wait_until
+
+from gcs.config import load_config
 
 pytestmark = pytest.mark.e2e
 
@@ -36,15 +36,19 @@ def relief_config(tmp_path):
 
 def battery_floor(ticks: list[dict]) -> float:
     """The lowest true battery of any airborne vehicle over the whole truth log."""
-    return min((v["battery"] for r in ticks for v in r["vehicles"] if v["pos"][2] > 0.5 and "battery" in v),
-               default=1.0)
+    return min(
+        (v["battery"] for r in ticks for v in r["vehicles"] if v["pos"][2] > 0.5 and "battery" in v),
+        default=1.0,
+    )
 
 
 def check_truth(truth, relief: dict) -> None:
     cfg = load_config(DEMO)  # (the relief config differs only in where the pads are)
     _, ticks = read_truth(truth)
     floor = battery_floor(ticks)
-    assert floor >= cfg.gcs.battery_reserve - 0.05, f"an airborne vehicle's battery fell to {floor:.0%} ({relief})"
+    assert floor >= cfg.gcs.battery_reserve - 0.05, (
+        f"an airborne vehicle's battery fell to {floor:.0%} ({relief})"
+    )
     sep = min_separation(ticks)
     assert sep >= cfg.gcs.separation_m, f"separation {sep:.2f} m"
     last = ticks[-1]["vehicles"]
@@ -55,8 +59,18 @@ def test_a_mission_several_batteries_long_is_flown_with_relief_flights(tmp_path)
     truth, logs = tmp_path / "truth.jsonl", tmp_path / "logs"
     config = relief_config(tmp_path)
     with gcs_serve(logs, "--vehicles", "3", "--steps", "40", config=config) as gcs:
-        with fleet("--count", "5", "--speedup", SPEEDUP, *BATTERY, "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(truth), config=config):
+        with fleet(
+            "--count",
+            "5",
+            "--speedup",
+            SPEEDUP,
+            *BATTERY,
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+            config=config,
+        ):
             code = gcs.wait(timeout=600)
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-4000:]
     summary = json.loads((logs / "summary.json").read_text())
@@ -74,9 +88,23 @@ def test_without_spares_the_plan_shrinks_and_the_mission_ends_when_none_is_left(
     truth, logs = tmp_path / "truth.jsonl", tmp_path / "logs"
     config = relief_config(tmp_path)
     with gcs_serve(logs, "--vehicles", "3", "--steps", "200", config=config) as gcs:
-        with fleet("--count", "3", "--speedup", SPEEDUP, "--battery-minutes", "8", "--battery-charge", "2:0.85",
-                   "--battery-charge", "3:0.7", "--out",
-                   f"127.0.0.1:{gcs.port}", "--truth-log", str(truth), config=config):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            SPEEDUP,
+            "--battery-minutes",
+            "8",
+            "--battery-charge",
+            "2:0.85",
+            "--battery-charge",
+            "3:0.7",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(truth),
+            config=config,
+        ):
             code = gcs.wait(timeout=600)
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-4000:]
     assert "no vehicle left in the plan (every battery spent, no spare left)" in gcs.stdout
@@ -95,19 +123,46 @@ def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     config = relief_config(tmp_path)
-    with fleet("--count", "4", "--speedup", SPEEDUP, *BATTERY, "--out", f"127.0.0.1:{port}",
-               "--truth-log", str(truth), config=config):
-        with gcs_serve(logs, "--vehicles", "3", "--steps", "30", "--udp", f"127.0.0.1:{port}", config=config) as first:
+    with fleet(
+        "--count",
+        "4",
+        "--speedup",
+        SPEEDUP,
+        *BATTERY,
+        "--out",
+        f"127.0.0.1:{port}",
+        "--truth-log",
+        str(truth),
+        config=config,
+    ):
+        with gcs_serve(
+            logs, "--vehicles", "3", "--steps", "30", "--udp", f"127.0.0.1:{port}", config=config
+        ) as first:
+
             def relief_after_a_step() -> bool:  # a spare on its way up, after a step was journalled
                 states = first.records("state")
                 return bool(states) and any(r["t"] > states[0]["t"] for r in first.records("launch"))
 
-            wait_until(relief_after_a_step, "a relief launched after the first journalled step", timeout=300,
-                       poll=0.05)
+            wait_until(
+                relief_after_a_step,
+                "a relief launched after the first journalled step",
+                timeout=300,
+                poll=0.05,
+            )
             first.proc.send_signal(signal.SIGKILL)
             first.proc.wait(10)
-        with gcs_serve(logs, "--vehicles", "3", "--steps", "30", "--udp", f"127.0.0.1:{port}", "--resume",
-                       str(logs), config=config) as again:
+        with gcs_serve(
+            logs,
+            "--vehicles",
+            "3",
+            "--steps",
+            "30",
+            "--udp",
+            f"127.0.0.1:{port}",
+            "--resume",
+            str(logs),
+            config=config,
+        ) as again:
             code = again.wait(timeout=600)
     assert code == 0, again.stdout[-2000:] + again.stderr[-4000:]
     summary = json.loads((logs / "summary.json").read_text())

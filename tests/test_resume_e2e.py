@@ -82,8 +82,19 @@ def _kill_and_resume(tmp_path, while_away=None) -> dict:
     logs, truth = tmp_path / "logs", tmp_path / "truth.jsonl"
     pilot = MavClient(sysid=200)  # another station on the fleet's outputs: the one a pilot would use
     try:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{port}", "--out", pilot.out,
-                   "--truth-log", str(truth), config=config):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{port}",
+            "--out",
+            pilot.out,
+            "--truth-log",
+            str(truth),
+            config=config,
+        ):
             with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", config=config) as first:
                 first.wait_for_record("state", count=kill_after, timeout=180)
                 first.proc.send_signal(signal.SIGKILL)
@@ -92,14 +103,24 @@ def _kill_and_resume(tmp_path, while_away=None) -> dict:
 
             def holding() -> bool:  # what a crashed GCS leaves: vehicles in their offboard-loss failsafe
                 pilot.pump(0.1)
-                return all(getattr(pilot.last("HEARTBEAT", s), "custom_mode", None) == PX4_HOLD for s in (1, 2, 3))
+                return all(
+                    getattr(pilot.last("HEARTBEAT", s), "custom_mode", None) == PX4_HOLD for s in (1, 2, 3)
+                )
 
             wait_until(holding, "all three in HOLD after the kill (offboard-loss failsafe)", timeout=60)
             if while_away is not None:
                 while_away(pilot)
             journalled = [r["step"] for r in first.records("state")]
-            with gcs_serve(logs, "--steps", str(STEPS), "--udp", f"127.0.0.1:{port}", "--resume", str(logs),
-                           config=config) as again:
+            with gcs_serve(
+                logs,
+                "--steps",
+                str(STEPS),
+                "--udp",
+                f"127.0.0.1:{port}",
+                "--resume",
+                str(logs),
+                config=config,
+            ) as again:
                 code = again.wait(timeout=180)
             out = again.stdout + again.stderr
             assert code == 0, f"seed {seed}: exit {code}\n{out[-3000:]}"
@@ -114,7 +135,9 @@ def _kill_and_resume(tmp_path, while_away=None) -> dict:
     second_start = resumed[0]["wall"]
     # the tlog: the first run took off (the reader finds NAV_TAKEOFF), the second run never did
     tlog = logs / "mission.tlog"
-    assert {s for _, s, _ in _takeoffs(tlog, before=killed)} == {1, 2, 3}, f"seed {seed}: first run's take-offs"
+    assert {s for _, s, _ in _takeoffs(tlog, before=killed)} == {1, 2, 3}, (
+        f"seed {seed}: first run's take-offs"
+    )
     assert _takeoffs(tlog, after=killed) == [], f"seed {seed}: NAV_TAKEOFF after the kill"
     # the steps: on from the last journalled one; only a step in flight at the kill may appear twice
     steps = [r for r in records if r["kind"] == "step"]
@@ -122,9 +145,13 @@ def _kill_and_resume(tmp_path, while_away=None) -> dict:
     after = [r["step"] for r in steps if r["wall"] > second_start]
     assert resumed[0]["step"] == journalled[-1] + 1, (journalled, resumed)
     assert after == list(range(journalled[-1] + 1, STEPS)), f"seed {seed}: resumed steps {after}"
-    assert before == list(range(len(before))) and len(before) - 1 in (journalled[-1], journalled[-1] + 1), before
-    assert not any(r["kind"] == "phase" and r["phase"] in ("arming", "taking off") and r["wall"] > second_start
-                   for r in records)
+    assert before == list(range(len(before))) and len(before) - 1 in (journalled[-1], journalled[-1] + 1), (
+        before
+    )
+    assert not any(
+        r["kind"] == "phase" and r["phase"] in ("arming", "taking off") and r["wall"] > second_start
+        for r in records
+    )
     sep = min_separation(ticks)
     separation = load_config(config).gcs.separation_m
     assert sep >= separation, f"seed {seed}: separation {sep:.2f} m < {separation} m"
@@ -151,8 +178,14 @@ def test_a_vehicle_its_pilot_landed_while_the_gcs_was_away_stays_out_and_the_res
 
 
 def _serve(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args], capture_output=True,
-                          text=True, timeout=120, env=ENV)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        check=False,
+    )
 
 
 def test_resume_refuses_a_log_dir_it_cannot_go_on_from_exit_2_saying_why(tmp_path):
@@ -180,17 +213,30 @@ def test_resume_refuses_a_fleet_missing_a_vehicle_or_on_the_ground_and_commands_
     config = tmp_path / "short-wait.toml"
     config.write_text(text)
     cfg = load_config(config)
-    for count, code, says in ((2, 4, "sysid 3 (slot 2) not heard (heartbeat, position and home) after 5 s"),
-                              (3, 5, "sysid 1: on the ground and disarmed")):
+    for count, code, says in (
+        (2, 4, "sysid 3 (slot 2) not heard (heartbeat, position and home) after 5 s"),
+        (3, 5, "sysid 1: on the ground and disarmed"),
+    ):
         logs, truth, port = tmp_path / f"logs{count}", tmp_path / f"truth{count}.jsonl", _free_udp_port()
         write_journal(logs, cfg, [1, 2, 3], 2)
-        with fleet("--count", str(count), "--speedup", "10", "--out", f"127.0.0.1:{port}", "--truth-log", str(truth),
-                   config=config):
+        with fleet(
+            "--count",
+            str(count),
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{port}",
+            "--truth-log",
+            str(truth),
+            config=config,
+        ):
             with gcs_serve(logs, "--resume", str(logs), "--udp", f"127.0.0.1:{port}", config=config) as gcs:
                 assert gcs.wait(timeout=120) == code, (gcs.stdout + gcs.stderr)[-3000:]
         out = gcs.stdout + gcs.stderr
         assert "resume refused" in out and says in out, out[-3000:]
-        assert count == 3 or "no vehicle was taken back; they go on with the failsafe they carry" in out, out[-3000:]
+        assert count == 3 or "no vehicle was taken back; they go on with the failsafe they carry" in out, out[
+            -3000:
+        ]
         _, ticks = read_truth(truth)
         assert not any(v["armed"] for r in ticks for v in r["vehicles"]), f"{count} vehicles: one was armed"
         assert any(r["kind"] == "end" and r["code"] == code for r in gcs.records()), "no end record"

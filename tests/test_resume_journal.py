@@ -13,9 +13,9 @@ import json
 
 import numpy as np
 import pytest
+from resume_harness import write_journal
 
 from gcs.config import load_config
-from vehicles.core.config import LIVE_DEFAULT_CONFIG
 from gcs.mission.journal import (
     JournalError,
     ResumeState,
@@ -25,7 +25,7 @@ from gcs.mission.journal import (
 )
 from gcs.mission.planning import LivePlanner
 from gcs.records import MissionLog
-from resume_harness import write_journal
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 pytestmark = pytest.mark.unit
 
@@ -39,8 +39,9 @@ def _fly(planner: LivePlanner, cfg, steps: int, seed: int) -> list[np.ndarray]:
     out = []
     for _ in range(steps):
         ids = rng.choice(cfg.targets.count, size=3, replace=False)
-        nodes = planner.step(nodes, {int(i): (float(rng.uniform(0, 360)), float(rng.uniform(0, 360))) for i in ids},
-                             8.0).nodes
+        nodes = planner.step(
+            nodes, {int(i): (float(rng.uniform(0, 360)), float(rng.uniform(0, 360))) for i in ids}, 8.0
+        ).nodes
         out.append(nodes.copy())
     return out
 
@@ -57,8 +58,9 @@ def test_a_restored_planner_plans_exactly_as_the_one_that_was_journalled(tmp_pat
     assert j.state.step == 2 and j.state.sysids == SYSIDS and j.state.slots == {3: 0, 1: 1, 2: 2}
     assert j.state.uids == {3: 0xABC, 1: None, 2: 7} and j.runs == 1 and j.ended is None
     restored = LivePlanner(cfg)
-    restored.restore(j.state.tracker.model_dump(), j.state.rng, j.state.planner_steps, j.state.believed_sum,
-                     j.state.alpha)
+    restored.restore(
+        j.state.tracker.model_dump(), j.state.rng, j.state.planner_steps, j.state.believed_sum, j.state.alpha
+    )
     np.testing.assert_array_equal(restored.tracker.mean, original.tracker.mean)
     np.testing.assert_array_equal(restored.tracker.cov, original.tracker.cov)
     np.testing.assert_array_equal(restored.tracker.seen, original.tracker.seen)
@@ -84,7 +86,9 @@ def test_a_torn_last_line_loses_at_most_the_last_state(tmp_path):
     for cut in range(last_line, len(data)):  # every byte of the last (state) record
         path.write_bytes(data[:cut])
         state = load_journal(tmp_path).state
-        expected = whole.step - 1 if cut < len(data) - 1 else whole.step  # only the newline missing: still whole
+        expected = (
+            whole.step - 1 if cut < len(data) - 1 else whole.step
+        )  # only the newline missing: still whole
         assert state.step == expected, cut
     # and a writer that appends (the resumed run) cuts the torn line off first
     path.write_bytes(data[:-5])
@@ -116,11 +120,17 @@ def test_the_journals_config_survives_its_round_trip_through_the_schema():
     assert config_hash(Config.model_validate(dump).model_dump(mode="json")) == config_hash(dump)
 
 
-@pytest.mark.parametrize(("make", "says"), [
-    (lambda p: None, "no mission journal there"),
-    (lambda p: p.write_text('{"kind": "phase"}\n'), "no 'start' record"),
-    (lambda p: p.write_text(json.dumps({"kind": "start", "config": {}}) + "\n"), "no planning step was journalled"),
-])
+@pytest.mark.parametrize(
+    ("make", "says"),
+    [
+        (lambda p: None, "no mission journal there"),
+        (lambda p: p.write_text('{"kind": "phase"}\n'), "no 'start' record"),
+        (
+            lambda p: p.write_text(json.dumps({"kind": "start", "config": {}}) + "\n"),
+            "no planning step was journalled",
+        ),
+    ],
+)
 def test_a_log_dir_without_a_usable_journal_is_refused_saying_why(tmp_path, make, says):
     make(tmp_path / "mission.jsonl")
     with pytest.raises(JournalError, match=says):
@@ -147,7 +157,9 @@ def test_a_damaged_state_record_is_refused_naming_the_field(tmp_path):
 def test_an_ended_mission_is_said_so_but_a_refused_resume_does_not_end_it(tmp_path):
     cfg = load_config(LIVE_DEFAULT_CONFIG)
     _journal(tmp_path, cfg)
-    with open(tmp_path / "mission.jsonl", "a") as fh:  # a --resume that found a vehicle missing: try again later
+    with open(
+        tmp_path / "mission.jsonl", "a"
+    ) as fh:  # a --resume that found a vehicle missing: try again later
         fh.write(json.dumps({"kind": "start", "config": cfg.model_dump(mode="json")}) + "\n")
         fh.write(json.dumps({"kind": "end", "code": 4, "reason": "resume refused: sysid 3 not heard"}) + "\n")
     j = load_journal(tmp_path)
@@ -160,8 +172,18 @@ def test_an_ended_mission_is_said_so_but_a_refused_resume_does_not_end_it(tmp_pa
 def test_a_state_names_nodes_only_of_its_vehicles():
     cfg = load_config(LIVE_DEFAULT_CONFIG)
     snap = LivePlanner(cfg).snapshot()
-    base = dict(config_hash="x", step=0, steps=8, sysids=[1, 2], uids={}, nodes={1: 0, 2: 0}, out_of_plan={},
-                vehicle_time=None, counters={}, **snap)
+    base = dict(
+        config_hash="x",
+        step=0,
+        steps=8,
+        sysids=[1, 2],
+        uids={},
+        nodes={1: 0, 2: 0},
+        out_of_plan={},
+        vehicle_time=None,
+        counters={},
+        **snap,
+    )
     ResumeState.model_validate(base)
     ResumeState.model_validate({**base, "nodes": {1: 0}})  # sysid 2 a spare on the ground: no node yet
     with pytest.raises(ValueError, match="nodes name sysids"):
@@ -194,9 +216,15 @@ def test_who_is_taken_back_follows_what_each_autopilot_says_now():
     from gcs.mission.resume import sort_out
     from gcs.mission.tick import SafetyTick
 
-    vehicles = [_Vehicle(1, 2, True, "hold"), _Vehicle(2, 2, True, "offboard"), _Vehicle(3, 2, True, "rtl"),
-                _Vehicle(4, 4, True, "land"), _Vehicle(5, 1, False, "hold"), _Vehicle(6, 1, True, "hold"),
-                _Vehicle(7, 2, True, "brake")]
+    vehicles = [
+        _Vehicle(1, 2, True, "hold"),
+        _Vehicle(2, 2, True, "offboard"),
+        _Vehicle(3, 2, True, "rtl"),
+        _Vehicle(4, 4, True, "land"),
+        _Vehicle(5, 1, False, "hold"),
+        _Vehicle(6, 1, True, "hold"),
+        _Vehicle(7, 2, True, "brake"),
+    ]
     m = SimpleNamespace(vehicles=vehicles)
     m._mode = lambda v: SafetyTick._mode(m, v)
     back, out = sort_out(m)

@@ -66,16 +66,19 @@ def test_link_conflict_message_names_both_addresses():
     assert r.blocked[7] == "two addresses: 127.0.0.1:2000 also speaks from 127.0.0.1:1000"
 
 
-@pytest.mark.parametrize("gcs, fragment", [
-    ({"vehicles": [{"sysid": 1}, {"sysid": 1}]}, "sysid 1 named twice"),
-    ({"vehicles": [{"sysid": 0}]}, "sysid"),
-    ({"vehicles": [{"sysid": 1, "uid": "zz"}]}, "not an integer"),
-    ({"vehicles": [{"sysid": 1, "uid": 0}]}, "0 means"),
-    ({"vehicles": [{"sysid": 1, "name": "x"}]}, "name"),
-    ({"signing": {"key_file": "k", "allow_unsigned": ["HEARTBEAT"]}}, "HEARTBEAT"),
-    ({"signing": {"allow_unsigned": ["radio_status"]}}, "not a MAVLink message name"),
-    ({"signing": {"key_file": "k"}, "adapter": "mavsdk"}, "mavsdk"),
-])
+@pytest.mark.parametrize(
+    "gcs, fragment",
+    [
+        ({"vehicles": [{"sysid": 1}, {"sysid": 1}]}, "sysid 1 named twice"),
+        ({"vehicles": [{"sysid": 0}]}, "sysid"),
+        ({"vehicles": [{"sysid": 1, "uid": "zz"}]}, "not an integer"),
+        ({"vehicles": [{"sysid": 1, "uid": 0}]}, "0 means"),
+        ({"vehicles": [{"sysid": 1, "name": "x"}]}, "name"),
+        ({"signing": {"key_file": "k", "allow_unsigned": ["HEARTBEAT"]}}, "HEARTBEAT"),
+        ({"signing": {"allow_unsigned": ["radio_status"]}}, "not a MAVLink message name"),
+        ({"signing": {"key_file": "k"}, "adapter": "mavsdk"}, "mavsdk"),
+    ],
+)
 def test_bad_roster_and_signing_config_is_refused_with_the_reason(tmp_path, gcs, fragment):
     lines = ["[gcs]"]
     for k, v in gcs.items():

@@ -27,9 +27,15 @@ SETTINGS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=
 
 
 def fleets(n_min: int = 2, n_max: int = 6):
-    return st.integers(n_min, n_max).flatmap(
-        lambda n: st.tuples(st.lists(point, min_size=n, max_size=n), st.lists(point, min_size=n, max_size=n))
-    ).map(lambda t: (np.array(t[0]), np.array(t[1])))
+    return (
+        st.integers(n_min, n_max)
+        .flatmap(
+            lambda n: st.tuples(
+                st.lists(point, min_size=n, max_size=n), st.lists(point, min_size=n, max_size=n)
+            )
+        )
+        .map(lambda t: (np.array(t[0]), np.array(t[1])))
+    )
 
 
 def _sampled_min(p1, q1, p2, q2, k: int = 101) -> float:
@@ -53,7 +59,9 @@ def test_segment_distance_is_the_true_minimum(p1, q1, p2, q2):
 def test_segment_distance_degenerate_cases():
     o = np.zeros(3)
     assert segment_distance(o, o, np.array([3.0, 4, 0]), np.array([3.0, 4, 0])) == pytest.approx(5)
-    assert segment_distance(o, np.array([10.0, 0, 0]), np.array([5.0, 2, 0]), np.array([5.0, 2, 0])) == pytest.approx(2)
+    assert segment_distance(
+        o, np.array([10.0, 0, 0]), np.array([5.0, 2, 0]), np.array([5.0, 2, 0])
+    ) == pytest.approx(2)
     parallel = segment_distance(o, np.array([10.0, 0, 0]), np.array([0, 0, 4.0]), np.array([10.0, 0, 4]))
     assert parallel == pytest.approx(4)
 
@@ -97,7 +105,13 @@ def test_legs_keep_off_obstacle_columns(fleet, others):
 
 
 @SETTINGS
-@given(st.integers(2, 6), st.floats(60.0, 150.0), st.floats(3.0, 8.0), st.floats(0.0, 200.0), st.floats(0.0, 200.0))
+@given(
+    st.integers(2, 6),
+    st.floats(60.0, 150.0),
+    st.floats(3.0, 8.0),
+    st.floats(0.0, 200.0),
+    st.floats(0.0, 200.0),
+)
 def test_a_clamp_never_merges_layers(n, base, spacing, x, y):
     """Layers ``spacing`` apart stay ``spacing`` apart through the clamp (they move as one stack)."""
     proposed = np.array([[x, y, base + i * spacing] for i in range(n)])
@@ -108,8 +122,11 @@ def test_a_clamp_never_merges_layers(n, base, spacing, x, y):
 
 
 @SETTINGS
-@given(fleets(), st.lists(st.booleans(), min_size=6, max_size=6),
-       st.lists(st.sampled_from([np.nan, np.inf, -np.inf, 1.0]), min_size=3, max_size=3))
+@given(
+    fleets(),
+    st.lists(st.booleans(), min_size=6, max_size=6),
+    st.lists(st.sampled_from([np.nan, np.inf, -np.inf, 1.0]), min_size=3, max_size=3),
+)
 def test_non_finite_proposals_hold_and_never_reach_the_link(fleet, which, poison):
     measured, proposed = fleet
     bad = np.array(which[: len(proposed)])
@@ -130,8 +147,10 @@ def test_a_vehicle_already_holding_keeps_its_hold_point():
 
 # ------------------------------------------------- each invariant, broken when the layer is bypassed
 
+
 def test_bypassed_the_old_clip_merges_layers_and_the_layer_does_not():
-    """The flight that breaks a per-vehicle clip: an overshoot above the 120 m ceiling, each setpoint clipped on its own."""
+    """The flight that breaks a per-vehicle clip: an overshoot above the 120 m ceiling, each setpoint
+    clipped on its own."""
     measured = np.array([[50.0, 50, 121.0], [56.0, 50, 125.0], [62.0, 50, 129.0]])
     targets = np.array([[62.0, 50, 121.0], [56.0, 60, 125.0], [50.0, 50, 129.0]])  # 0 and 2 swap, each level
     bypass = np.clip(targets, ENV.lo, ENV.hi)
@@ -174,6 +193,7 @@ def test_bypassed_a_leg_through_a_failsafe_column_and_the_layer_holds():
 
 # ------------------------------------------------------------------------------- monitor
 
+
 def test_monitor_keeps_the_minimum_and_the_time_below():
     m = SeparationMonitor(SEP)
     far = np.array([[0.0, 0, 10], [10.0, 0, 10]])
@@ -205,7 +225,9 @@ def test_monitor_small_and_large_fleets_find_the_same_pairs(n):
     """Up to SMALL_FLEET vehicles the monitor computes all distances, above it a k-d tree: both give the
     brute-force minimum and exactly the pairs closer than the separation."""
     rng = np.random.default_rng(n)
-    p = rng.uniform(0, 3 * n ** (1 / 3), size=(n, 3))  # dense enough for close pairs, sparse enough for far ones
+    p = rng.uniform(
+        0, 3 * n ** (1 / 3), size=(n, 3)
+    )  # dense enough for close pairs, sparse enough for far ones
     ids = list(range(100, 100 + n))
     m = SeparationMonitor(SEP)
     new = m.observe(0.0, ids, p)

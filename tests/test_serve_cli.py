@@ -17,8 +17,13 @@ PAPER = CONFIG_DIR / "paper.toml"
 
 
 def _serve(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
-                          capture_output=True, text=True, timeout=timeout, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "serve", "--status", "off", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 def _one_line_exit_2(out: subprocess.CompletedProcess, *needles: str) -> None:
@@ -35,9 +40,13 @@ def test_envelope_violation_is_refused(tmp_path):
 
 
 def test_bad_udp_and_bad_values_name_the_flag(tmp_path):
-    _one_line_exit_2(_serve("--config", str(DEMO), "--udp", "127.0.0.1:x", "--log-dir", str(tmp_path)), "--udp")
+    _one_line_exit_2(
+        _serve("--config", str(DEMO), "--udp", "127.0.0.1:x", "--log-dir", str(tmp_path)), "--udp"
+    )
     _one_line_exit_2(_serve("--config", str(DEMO), "--udp", "70000", "--log-dir", str(tmp_path)), "--udp")
-    _one_line_exit_2(_serve("--config", str(DEMO), "--vehicles", "0", "--log-dir", str(tmp_path)), "--vehicles")
+    _one_line_exit_2(
+        _serve("--config", str(DEMO), "--vehicles", "0", "--log-dir", str(tmp_path)), "--vehicles"
+    )
 
 
 def test_unknown_planner_is_refused(tmp_path):
@@ -73,9 +82,25 @@ def test_ctrl_c_held_down_while_waiting_ends_like_one_ctrl_c(tmp_path):
 
     from test_emulator_cli import hammer
 
-    serve = subprocess.Popen([sys.executable, "-m", "gcs.cli", "serve", "--status", "off", "--config", str(DEMO),
-                              "--udp", "127.0.0.1:0", "--log-dir", str(tmp_path)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    serve = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "serve",
+            "--status",
+            "off",
+            "--config",
+            str(DEMO),
+            "--udp",
+            "127.0.0.1:0",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "listening on udp" in serve.stdout.readline()
         code = hammer(serve, signal.SIGINT, signal.SIGINT)

@@ -14,9 +14,26 @@ pytestmark = pytest.mark.e2e
 
 def test_demo_flies_and_reports_g_from_ground_truth_and_offline(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "demo", "--steps", "2", "--speedup", "10", "--status", "off", "--json",
-         "--log-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=300, check=False, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "demo",
+            "--steps",
+            "2",
+            "--speedup",
+            "10",
+            "--status",
+            "off",
+            "--json",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(out.stdout)  # exactly one JSON object on stdout

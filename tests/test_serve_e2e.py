@@ -28,8 +28,16 @@ SPEEDUP = "10"
 def mission(tmp_path_factory):
     d = tmp_path_factory.mktemp("mission")
     with gcs_serve(d, "--steps", str(STEPS)) as gcs:
-        with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(d / "truth.jsonl")):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            SPEEDUP,
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(d / "truth.jsonl"),
+        ):
             code = gcs.wait(timeout=300)
     return gcs, code, d
 
@@ -72,7 +80,7 @@ def test_no_two_vehicles_ever_closer_than_the_separation(mission):
 
 
 def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
-    gcs, _, d = mission
+    _gcs, _, d = mission
     conn = mavutil.mavlink_connection(str(d / "mission.tlog"))
     setpoints: dict[int, int] = {}
     stamps: dict[int, list[float]] = {}
@@ -97,12 +105,17 @@ def test_tlog_opens_with_pymavlink_and_holds_the_setpoints(mission):
     for sysid, t in stamps.items():
         wall, boot = np.array(boots[sysid]).T
         vehicle_t = np.interp(t, wall, boot)
-        assert float(np.median(np.diff(vehicle_t))) <= 0.25, (sysid, np.percentile(np.diff(vehicle_t), [50, 90]))
+        assert float(np.median(np.diff(vehicle_t))) <= 0.25, (
+            sysid,
+            np.percentile(np.diff(vehicle_t), [50, 90]),
+        )
 
 
 def test_g_from_ground_truth_is_reported_and_matches_gcs_simulate(mission):
     gcs, _, d = mission
-    live = run_json("evaluate", "--truth", str(d / "truth.jsonl"), "--mission", str(d / "mission.jsonl"), "--json")
+    live = run_json(
+        "evaluate", "--truth", str(d / "truth.jsonl"), "--mission", str(d / "mission.jsonl"), "--json"
+    )
     s = live["steps"]
     assert s["count"] == STEPS and 0.0 <= s["g"] <= 1.0 and s["upsilon"] <= 8 * STEPS
     believed = gcs.records("end")[-1]["summary"]["believed_g"]

@@ -33,7 +33,9 @@ def _attack(port: int) -> None:
         for i in range(20):
             s.sendto(bytes([0xFD, 9, 0, 0, i]) + b"\xff" * 7, ("127.0.0.1", port))  # torn MAVLink 2 frames
         for _ in range(5):
-            s.sendto(bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)), ("127.0.0.1", port))
+            s.sendto(
+                bytes(dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)), ("127.0.0.1", port)
+            )
             time.sleep(0.01)  # pacing of the attacker's heartbeats, not a synchronisation
 
 
@@ -45,8 +47,12 @@ def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tm
     timeout = load_config(DEMO).gcs.link_timeout_s
     with gcs_serve(tmp_path, "--steps", str(steps)) as gcs:
         out = f"127.0.0.1:{gcs.port}"
-        with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
-            with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as victim:
+        with fleet(
+            "--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")
+        ):
+            with fleet(
+                "--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other
+            ) as victim:
                 gcs.wait_for_record("step", 1, timeout=180)
                 killed_at = time.time()
                 victim.kill()
@@ -61,7 +67,9 @@ def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tm
     assert after and all(r["sysids"] == [1, 2] for r in after)  # re-planned without the lost vehicle
     left = gcs.records("left")
     assert left and left[0]["sysid"] == 3
-    assert code == 3 and "sysid 3 lost" in gcs.stdout  # not everyone is known to be down: non-zero, with the reason
+    assert (
+        code == 3 and "sysid 3 lost" in gcs.stdout
+    )  # not everyone is known to be down: non-zero, with the reason
     _, ticks = read_truth(tmp_path / "truth.jsonl")
     assert all(v["pos"][2] == 0.0 and not v["armed"] for v in ticks[-1]["vehicles"])  # 1 and 2 landed
 
@@ -69,8 +77,16 @@ def test_vehicle_killed_mid_mission_is_detected_in_time_and_the_rest_carry_on(tm
 def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
     """Also flies the other frame and the other step policy: global setpoints, a plan every period_s."""
     with gcs_serve(tmp_path, "--steps", "100", "--frame", "global", "--step-policy", "period") as gcs:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(tmp_path / "truth.jsonl")):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(tmp_path / "truth.jsonl"),
+        ):
             gcs.wait_for_record("step", 1, timeout=180)
             _attack(gcs.port)  # garbage and a second device claiming sysid 1, mid-mission
             gcs.wait_for_record("step", 2, timeout=180)
@@ -88,7 +104,9 @@ def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
     assert all(b - a >= period - 0.5 for a, b in itertools.pairwise(instants))  # one plan per period
     conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))
     kinds = set()
-    while (m := conn.recv_match(type=["SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED"])) is not None:
+    while (
+        m := conn.recv_match(type=["SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED"])
+    ) is not None:
         kinds.add((m.get_type(), m.coordinate_frame))
     assert kinds == {("SET_POSITION_TARGET_GLOBAL_INT", 6)}  # MAV_FRAME_GLOBAL_RELATIVE_ALT_INT only
     _, ticks = read_truth(tmp_path / "truth.jsonl")
@@ -99,10 +117,27 @@ def test_sigint_mid_mission_lands_everyone_and_exits_cleanly(tmp_path):
 def test_same_mission_through_the_mavsdk_adapter(tmp_path):
     mavsdk_port = free_udp_port()
     steps = 3
-    with gcs_serve(tmp_path, "--steps", str(steps), "--adapter", "mavsdk",
-                   "--mavsdk-url", f"udpin://127.0.0.1:{mavsdk_port}") as gcs:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
-                   "--out", f"127.0.0.1:{mavsdk_port}", "--truth-log", str(tmp_path / "truth.jsonl")):
+    with gcs_serve(
+        tmp_path,
+        "--steps",
+        str(steps),
+        "--adapter",
+        "mavsdk",
+        "--mavsdk-url",
+        f"udpin://127.0.0.1:{mavsdk_port}",
+    ) as gcs:
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--out",
+            f"127.0.0.1:{mavsdk_port}",
+            "--truth-log",
+            str(tmp_path / "truth.jsonl"),
+        ):
             code = gcs.wait(timeout=300)
     assert code == 0, gcs.stdout + gcs.stderr[-3000:]
     assert gcs.records("vehicles")[0]["adapters"] == {"1": "mavsdk", "2": "mavsdk", "3": "mavsdk"}
@@ -115,7 +150,9 @@ def test_same_mission_through_the_mavsdk_adapter(tmp_path):
     # Setpoints went through MAVSDK's own socket, not ours: our tlog has the vehicles' echoes only.
     conn = mavutil.mavlink_connection(str(tmp_path / "mission.tlog"))
     ours = echoes = 0
-    while (m := conn.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_LOCAL_NED"])) is not None:
+    while (
+        m := conn.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_LOCAL_NED"])
+    ) is not None:
         if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
             ours += 1
         else:
@@ -127,12 +164,18 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
     """Sysid 3's emulator process is frozen (SIGSTOP) past the link timeout, then resumed (SIGCONT)."""
     other = tmp_path / "other.toml"
     other.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nspawn_x = 195.0\n"))
-    retake = tmp_path / "retake.toml"  # its failsafe held it meanwhile: taking it back is the operator's choice
+    retake = (
+        tmp_path / "retake.toml"
+    )  # its failsafe held it meanwhile: taking it back is the operator's choice
     retake.write_text(DEMO.read_text().replace("[gcs]\n", "[gcs]\nretake_control = true\n"))
     with gcs_serve(tmp_path, "--steps", "200", config=retake) as gcs:
         out = f"127.0.0.1:{gcs.port}"
-        with fleet("--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")):
-            with fleet("--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other) as frozen:
+        with fleet(
+            "--count", "2", "--speedup", "10", "--out", out, "--truth-log", str(tmp_path / "truth.jsonl")
+        ):
+            with fleet(
+                "--count", "1", "--sysid-start", "3", "--speedup", "10", "--out", out, config=other
+            ) as frozen:
                 gcs.wait_for_record("step", 1, timeout=180)
                 frozen.proc.send_signal(signal.SIGSTOP)
                 gcs.wait_for_record("left", timeout=90)
@@ -150,8 +193,11 @@ def test_vehicle_silent_then_heard_again_rejoins_the_plan(tmp_path):
     left_at = gcs.records("left")[0]["wall"]
     back_at = gcs.records("rejoined")[0]["wall"]
     assert any(r["sysids"] == [1, 2] for r in steps if left_at < r["wall"] < back_at)
-    history = [(r["kind"], r.get("event") or r.get("reason"), r.get("sysid"), r.get("sysids"))
-               for r in gcs.records() if r["kind"] in ("link", "left", "rejoined", "step")]
+    history = [
+        (r["kind"], r.get("event") or r.get("reason"), r.get("sysid"), r.get("sysids"))
+        for r in gcs.records()
+        if r["kind"] in ("link", "left", "rejoined", "step")
+    ]
     assert steps[-1]["sysids"] == [1, 2, 3], history  # planned with it again
     assert code == 0, gcs.stdout + gcs.stderr[-2000:]  # and everyone, sysid 3 included, landed
 
@@ -160,8 +206,17 @@ def test_failed_preflight_flies_nothing_and_says_why(tmp_path):
     low = tmp_path / "low.toml"  # the emulator boots with 10 % charge; the GCS wants 20 %
     low.write_text(DEMO.read_text().replace("[emulator]\n", "[emulator]\nbattery_initial = 0.1\n"))
     with gcs_serve(tmp_path, config=low) as gcs:
-        with fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}",
-                   "--truth-log", str(tmp_path / "truth.jsonl"), config=low):
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(tmp_path / "truth.jsonl"),
+            config=low,
+        ):
             code = gcs.wait(timeout=180)
     assert code == 5, gcs.stdout
     assert "battery 10% < 20%" in gcs.stdout

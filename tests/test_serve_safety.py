@@ -27,14 +27,17 @@ def test_demo_config_passes_the_envelope_and_paper_config_does_not():
         check_envelope(load_config())  # the paper's 4 km field has its root at 2048 m
 
 
-@pytest.mark.parametrize("override,match", [
-    ({"gcs.ceiling_m": 100.0}, "ceiling"),
-    ({"gcs.min_altitude_m": 20.0}, "minimum"),
-    ({"gcs.vertical_spacing_m": 7.0}, "interleave"),
-    ({"gcs.separation_m": 5.0}, "separation"),
-    ({"gcs.spread_m": 1.0}, "spread"),
-    ({"gcs.setpoint_expiry_s": 0.3}, "expire"),
-])
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        ({"gcs.ceiling_m": 100.0}, "ceiling"),
+        ({"gcs.min_altitude_m": 20.0}, "minimum"),
+        ({"gcs.vertical_spacing_m": 7.0}, "interleave"),
+        ({"gcs.separation_m": 5.0}, "separation"),
+        ({"gcs.spread_m": 1.0}, "spread"),
+        ({"gcs.setpoint_expiry_s": 0.3}, "expire"),
+    ],
+)
 def test_unsafe_configs_are_refused_with_the_field_named(override, match):
     cfg = load_config(DEMO, override)
     with pytest.raises(ConfigError, match=match):

@@ -59,21 +59,33 @@ def _relay_config(tmp: Path, emulator_ceiling: float | None = None) -> Path:
         text = text.replace("ceiling = 120.0\n\n[gcs]", f"ceiling = {emulator_ceiling}\n\n[gcs]")
         assert f"ceiling = {emulator_ceiling}" in text
         # ... and the policy the GCS gives them before take-off keeps it (else it sets theirs to its own)
-        text = text.replace("[gcs.failsafe]", f"[gcs.failsafe]\nceiling_margin_m = {emulator_ceiling - 120.0}", 1)
+        text = text.replace(
+            "[gcs.failsafe]", f"[gcs.failsafe]\nceiling_margin_m = {emulator_ceiling - 120.0}", 1
+        )
     p = tmp / "demo.toml"
     p.write_text(text)
     return p
 
 
-def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str, steps: str = STEPS
-                       ) -> tuple[int, object, list[dict]]:
+def _fly_through_relay(
+    tmp: Path, fault, config: Path, *gcs_args: str, steps: str = STEPS
+) -> tuple[int, object, list[dict]]:
     """One mission through the relay; ``fault(gcs, relay)`` runs mid-mission."""
     relay = Relay()
     try:
         with gcs_serve(tmp, "--steps", steps, *gcs_args, config=config) as gcs:
             relay.start(gcs.port)
-            with fleet("--count", "3", "--speedup", SPEEDUP, "--out", f"127.0.0.1:{relay.port}",
-                       "--truth-log", str(tmp / "truth.jsonl"), config=config):
+            with fleet(
+                "--count",
+                "3",
+                "--speedup",
+                SPEEDUP,
+                "--out",
+                f"127.0.0.1:{relay.port}",
+                "--truth-log",
+                str(tmp / "truth.jsonl"),
+                config=config,
+            ):
                 gcs.wait_for_record("step", 1, timeout=90)
                 fault(gcs, relay)
                 code = gcs.wait(timeout=180)
@@ -83,10 +95,8 @@ def _fly_through_relay(tmp: Path, fault, config: Path, *gcs_args: str, steps: st
     return code, gcs, ticks
 
 
-
-
-
 # ------------------------------------------------------------------------------ HOLD by failsafe
+
 
 def _hold_after(gcs, since: float) -> list[dict]:
     """Those of :func:`_held_after` that its failsafe's HOLD made (not a stall of its move before it)."""
@@ -120,7 +130,9 @@ def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_l
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path), steps="200")
     left = _hold_after(gcs, began[0])
     assert left, _held_after(gcs, began[0])
-    assert not [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]]  # no retake
+    assert not [
+        r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]
+    ]  # no retake
     after = [r for r in gcs.records("step") if r["wall"] > left[0]["wall"]]
     assert after and all(2 not in r["sysids"] for r in after)  # the others carried on without it
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-2000:]
@@ -148,8 +160,11 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
         relay.drop_setpoints.add(2)
         left = wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
         relay.drop_setpoints.discard(2)
-        wait_until(lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]],
-                   "sysid 2 to rejoin the plan", 90)
+        wait_until(
+            lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]],
+            "sysid 2 to rejoin the plan",
+            90,
+        )
         n = len(gcs.records("step"))
         gcs.wait_for_record("step", n + 2, timeout=90)  # two steps planned with it again
         gcs.proc.send_signal(signal.SIGINT)
@@ -160,7 +175,9 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     # left once by its failsafe (before it, on a loaded machine, its move may have dropped it as stalled:
     # without setpoints it did not fly on) -- and never again once taken back
     assert len(held) == 1 and all(r["reason"].startswith("stalled") for r in left if r is not held[0]), left
-    back_at = [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > held[0]["wall"]][0]["wall"]
+    back_at = next(r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > held[0]["wall"])[
+        "wall"
+    ]
     assert not [r for r in left if r["wall"] > back_at], left
     later = [r for r in gcs.records("step") if r["wall"] > back_at]
     assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]
@@ -174,6 +191,7 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
 
 # ------------------------------------------------------------------------------ above the ceiling
 
+
 def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path):
     ceiling = CFG.gcs.ceiling_m
     d = open_dialect()
@@ -184,15 +202,20 @@ def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path
         g = relay.position[2]
 
         def above() -> bool:
-            relay.to_vehicle(2, d.MAVLink_set_position_target_global_int_message(
-                0, 2, 1, 6, 0x0FF8, g.lat, g.lon, ceiling + 20.0, 0, 0, 0, 0, 0, 0, 0, 0))
+            relay.to_vehicle(
+                2,
+                d.MAVLink_set_position_target_global_int_message(
+                    0, 2, 1, 6, 0x0FF8, g.lat, g.lon, ceiling + 20.0, 0, 0, 0, 0, 0, 0, 0, 0
+                ),
+            )
             return relay.position[2].relative_alt / 1000.0 > ceiling + 5.0
 
         wait_until(above, f"sysid 2 above {ceiling + 5} m", 60)
         relay.drop_setpoints.discard(2)
 
-    code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path, emulator_ceiling=200.0),
-                                          "--frame", "global")
+    code, gcs, ticks = _fly_through_relay(
+        tmp_path, fault, _relay_config(tmp_path, emulator_ceiling=200.0), "--frame", "global"
+    )
     peak = max(v["pos"][2] for r in ticks for v in r["vehicles"] if v["sysid"] == 2)
     assert peak > ceiling + 5.0  # it really was above the ceiling
     assert code in (0, 3, 6), gcs.stdout[-2000:]
@@ -215,18 +238,29 @@ def test_vehicle_pushed_above_the_ceiling_is_brought_back_in_its_column(tmp_path
 
 # ------------------------------------------------------------------------------ NaN from a vehicle
 
+
 def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and_counted(tmp_path):
     d = open_dialect()
 
     def fault(gcs, relay: Relay) -> None:
         relay.wait_for(1)
         for k in range(5):  # five distinct frames of each (an identical copy would be dropped as a duplicate)
-            relay.as_vehicle(1, d.MAVLink_target_relative_message(
-                k, 0, 2, float("nan"), 1.0, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0))
-            relay.as_vehicle(1, d.MAVLink_home_position_message(
-                473977420, 85455940, 488000, float("nan"), 0.0, float(k), [1, 0, 0, 0], 0.0, 0.0, 0.0))
-            relay.as_vehicle(1, d.MAVLink_global_position_int_message(k, 2_000_000_000, 85455940, 500000, 10000,
-                                                                      0, 0, 0, 0))
+            relay.as_vehicle(
+                1,
+                d.MAVLink_target_relative_message(
+                    k, 0, 2, float("nan"), 1.0, 0.0, [1.0, 1.0, 1.0], 0.0, [1, 0, 0, 0], [1, 0, 0, 0], 0
+                ),
+            )
+            relay.as_vehicle(
+                1,
+                d.MAVLink_home_position_message(
+                    473977420, 85455940, 488000, float("nan"), 0.0, float(k), [1, 0, 0, 0], 0.0, 0.0, 0.0
+                ),
+            )
+            relay.as_vehicle(
+                1,
+                d.MAVLink_global_position_int_message(k, 2_000_000_000, 85455940, 500000, 10000, 0, 0, 0, 0),
+            )
         wait_until(lambda: len(gcs.records("step")) >= 2, "a second step after the injection", 90)
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, _relay_config(tmp_path))
@@ -244,6 +278,7 @@ def test_nan_detection_and_telemetry_from_a_vehicles_own_address_are_dropped_and
 
 
 # ------------------------------------------------------------------------------ SIGSTOP mid-move
+
 
 def _series(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     """The wall time each truth tick was written, and each vehicle's positions at those ticks."""
@@ -295,17 +330,34 @@ def test_vehicle_frozen_mid_move_by_sigstop_for_5_s(tmp_path):
     # vehicle has left the plan and the others flew on, whatever the machine's load did to the timing.
     with gcs_serve(tmp_path, "--steps", "400") as gcs:
         out = f"127.0.0.1:{gcs.port}"
-        with fleet("--count", "2", "--speedup", SPEEDUP, "--out", out, "--truth-log", str(tmp_path / "a.jsonl")):
-            with fleet("--count", "1", "--sysid-start", "3", "--speedup", SPEEDUP, "--out", out,
-                       "--truth-log", str(tmp_path / "b.jsonl"), config=other) as victim:
-                gcs.wait_for_record("latency", 1, timeout=90)  # the first plan's setpoints are out: the move is on
+        with fleet(
+            "--count", "2", "--speedup", SPEEDUP, "--out", out, "--truth-log", str(tmp_path / "a.jsonl")
+        ):
+            with fleet(
+                "--count",
+                "1",
+                "--sysid-start",
+                "3",
+                "--speedup",
+                SPEEDUP,
+                "--out",
+                out,
+                "--truth-log",
+                str(tmp_path / "b.jsonl"),
+                config=other,
+            ) as victim:
+                gcs.wait_for_record(
+                    "latency", 1, timeout=90
+                )  # the first plan's setpoints are out: the move is on
                 os.kill(victim.proc.pid, signal.SIGSTOP)
                 try:
                     freeze_until = time.monotonic() + 5.0  # the fault: 5 s frozen (not a synchronisation)
                     wait_until(lambda: time.monotonic() >= freeze_until, "the 5 s freeze", 10)
                 finally:
                     os.kill(victim.proc.pid, signal.SIGCONT)
-                wait_until(lambda: any(r["sysid"] == 3 for r in gcs.records("left")), "sysid 3 to leave the plan", 60)
+                wait_until(
+                    lambda: any(r["sysid"] == 3 for r in gcs.records("left")), "sysid 3 to leave the plan", 60
+                )
                 n = len(gcs.records("step"))
                 gcs.wait_for_record("step", n + 2, timeout=120)  # the others fly on
                 gcs.proc.send_signal(signal.SIGINT)

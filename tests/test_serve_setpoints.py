@@ -36,8 +36,12 @@ async def _one_vehicle():
     to = link.local_address
     peer.heartbeat(to)
     lat, lon = int(ORIGIN.lat * 1e7), int(ORIGIN.lon * 1e7)
-    peer.send(dialect.MAVLink_home_position_message(lat, lon, int(ORIGIN.alt * 1000), 0, 0, 0, [1, 0, 0, 0],
-                                                    0, 0, 0), to)
+    peer.send(
+        dialect.MAVLink_home_position_message(
+            lat, lon, int(ORIGIN.alt * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0
+        ),
+        to,
+    )
     assert await settle(lambda: 1 in fleet.vehicles and fleet.vehicles[1].home is not None)
     veh = PymavlinkVehicle(fleet.vehicles[1], RegionFrame(ORIGIN), link, Requester(link))
     return link, peer, veh
@@ -76,20 +80,24 @@ def test_stream_runs_at_its_rate_while_renewed_and_stops_after_the_expiry():
                 streams.renew()
             renewed_at = time.monotonic()
             assert await settle(lambda: expired, timeout=30), "the stream never expired"  # ... then it stalls
-            (sysid, expired_at), = expired
+            ((sysid, expired_at),) = expired
             assert sysid == 1 and streams.streams[1].expired_count == 1
             assert expired_at - renewed_at >= EXPIRY_S, "expired before its expiry"
             await _barrier(link, peer)
             stopped = len(_setpoint_times(peer))
-            await quiet_for(QUIET_S, "a stale setpoint after the expiry", lambda: len(_setpoint_times(peer)) > stopped)
+            await quiet_for(
+                QUIET_S, "a stale setpoint after the expiry", lambda: len(_setpoint_times(peer)) > stopped
+            )
             await _barrier(link, peer)
             assert len(_setpoint_times(peer)) == stopped, "a stale setpoint after the expiry"
             during = [t for t in _setpoint_times(peer) if t <= renewed_at]
             assert len(during) >= 4 * (renewed_at - started) * 0.9, "the stream ran slower than 4 Hz"
-            sp = [m for _, m in peer.stamped if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"][0]
+            sp = next(m for _, m in peer.stamped if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
             assert (round(sp.x, 2), round(sp.y, 2), round(sp.z, 2)) == (20.0, 10.0, -30.0)
             streams.set(1, (0.0, 0.0, 5.0))  # a new decision starts the stream again
-            assert await settle(lambda: len(_setpoint_times(peer)) > stopped), "the new decision was not streamed"
+            assert await settle(lambda: len(_setpoint_times(peer)) > stopped), (
+                "the new decision was not streamed"
+            )
         finally:
             task.cancel()
             peer.close(), link.close()
@@ -99,6 +107,7 @@ def test_stream_runs_at_its_rate_while_renewed_and_stops_after_the_expiry():
 
 def test_rate_and_expiry_follow_the_vehicle_clock():
     """At --speedup 10 a 5 Hz stream is 50 Hz on the wall clock and a 20 s expiry is 2 s."""
+
     async def body():
         link, peer, veh = await _one_vehicle()
         peer.stamped = []

@@ -35,8 +35,13 @@ d = load()
 
 
 def keygen(path: Path) -> bytes:
-    subprocess.run([sys.executable, "-m", "gcs.cli", "keygen", str(path)], check=True, env=ENV,
-                   capture_output=True, timeout=60)
+    subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "keygen", str(path)],
+        check=True,
+        env=ENV,
+        capture_output=True,
+        timeout=60,
+    )
     return load_key(path)
 
 
@@ -53,7 +58,11 @@ def roomy_config(path: Path) -> Path:
     text = DEMO.read_text()
     # serve_harness.DEMO already has them (TEST_TIMERS: offboard loss 30 s, setpoint expiry 10 s, the failsafe
     # policy alike); check rather than assume.
-    for needed in ("offboard_loss_timeout = 30.0", "setpoint_expiry_s = 10.0", "offboard_loss_timeout_s = 30.0"):
+    for needed in (
+        "offboard_loss_timeout = 30.0",
+        "setpoint_expiry_s = 10.0",
+        "offboard_loss_timeout_s = 30.0",
+    ):
         assert needed in text, needed
     path.write_text(text)
     return path
@@ -66,24 +75,59 @@ def attacked(tmp_path_factory):
     key = keygen(key_path)
     logs = root / "gcs"
     config = roomy_config(root / "roomy.toml")
-    with gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path), config=config) as gcs, \
-            fleet("--count", "3", "--speedup", "10", "--out", f"127.0.0.1:{gcs.port}", "--signing-key",
-                  str(key_path), "--stats", str(root / "fleet.json"), "--truth-log", str(root / "truth.jsonl"),
-                  config=config) as f:
+    with (
+        gcs_serve(logs, "--steps", str(STEPS), "--signing-key", str(key_path), config=config) as gcs,
+        fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--signing-key",
+            str(key_path),
+            "--stats",
+            str(root / "fleet.json"),
+            "--truth-log",
+            str(root / "truth.jsonl"),
+            config=config,
+        ) as f,
+    ):
         ports = vehicle_ports(f.lines)
         assert sorted(ports) == [1, 2, 3], f.lines
         gcs.wait_for_record("step", timeout=120)  # flying the plan: now attack
         attack = subprocess.run(
-            [sys.executable, str(HERE / "mav_attacker.py"), "--gcs", f"127.0.0.1:{gcs.port}",
-             *[f"--vehicle={s}:{p}" for s, p in ports.items()], "--tlog", str(logs / "mission.tlog"),
-             "--seconds", "6", "--report", str(root / "attack.json")],
-            env=ENV, capture_output=True, text=True, timeout=120, check=False)
+            [
+                sys.executable,
+                str(HERE / "mav_attacker.py"),
+                "--gcs",
+                f"127.0.0.1:{gcs.port}",
+                *[f"--vehicle={s}:{p}" for s, p in ports.items()],
+                "--tlog",
+                str(logs / "mission.tlog"),
+                "--seconds",
+                "6",
+                "--report",
+                str(root / "attack.json"),
+            ],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
         assert attack.returncode == 0, attack.stderr
         code = gcs.wait(timeout=240)
     summary = json.loads((logs / "summary.json").read_text())
-    return {"code": code, "gcs": gcs, "summary": summary, "key": key, "root": root,
-            "attack": json.loads((root / "attack.json").read_text()),
-            "fleet": json.loads((root / "fleet.json").read_text())}
+    return {
+        "code": code,
+        "gcs": gcs,
+        "summary": summary,
+        "key": key,
+        "root": root,
+        "attack": json.loads((root / "attack.json").read_text()),
+        "fleet": json.loads((root / "fleet.json").read_text()),
+    }
 
 
 def test_the_attacked_mission_is_flown_to_the_end_and_exits_0(attacked):
@@ -97,7 +141,9 @@ def test_every_kind_of_attack_is_counted_in_summary_json(attacked):
     link, sent = attacked["summary"]["link"], attacked["attack"]
     assert link["signing_enabled"] is True
     assert sent["captured"] > 0 and sent["captured_gcs"] > 0 and sent["raw_socket"] is True  # all its parts
-    assert link["rejected_unsigned"] > 0 and link["rejected_bad_signature"] > 0 and link["rejected_replay"] > 0
+    assert (
+        link["rejected_unsigned"] > 0 and link["rejected_bad_signature"] > 0 and link["rejected_replay"] > 0
+    )
     # 4 of the 5 unsigned frames per round are refused (RADIO_STATUS is the allowed exception);
     # more were refused than came from the attacker's own port: the forged-source ones arrived too.
     from_own_port = sent["unsigned"] * 4 // 5
@@ -119,8 +165,8 @@ def test_the_vehicles_refused_every_forged_command(attacked):
     for slot in range(3):
         modes = [r["vehicles"][slot]["mode"] for r in ticks]
         first, last = modes.index("OFFBOARD"), len(modes) - 1 - modes[::-1].index("OFFBOARD")
-        assert set(modes[first:last + 1]) == {"OFFBOARD"}, f"slot {slot}: left OFFBOARD mid-mission"
-        armed = [r["vehicles"][slot]["armed"] for r in ticks[first:last + 1]]
+        assert set(modes[first : last + 1]) == {"OFFBOARD"}, f"slot {slot}: left OFFBOARD mid-mission"
+        armed = [r["vehicles"][slot]["armed"] for r in ticks[first : last + 1]]
         assert all(armed), f"slot {slot}: disarmed mid-mission"
 
 
@@ -132,7 +178,7 @@ def test_the_tlog_holds_only_verified_vehicle_frames_and_no_key(attacked):
     while i + 8 < len(data):
         i += 8
         size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        frame = data[i:i + size]
+        frame = data[i : i + size]
         i += size
         if frame[5] == 255:
             continue  # ours
@@ -183,18 +229,26 @@ async def _arm_attempts(port: int, key: bytes) -> dict:
         plain(arm)
         bad(arm)
         good(d.MAVLink_command_long_message(1, 1, 511, 0, 33, 1e6, 0, 0, 0, 0, 0))  # a barrier: its ACK
-        await until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 511 for m in rx.messages),
-                    "the ACK of the signed barrier command")
+        await until(
+            lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 511 for m in rx.messages),
+            "the ACK of the signed barrier command",
+        )
         refused_acks = [m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400]
         armed_before = any(m.get_type() == "HEARTBEAT" and m.base_mode & 128 for m in rx.messages)
         good(arm)
-        await until(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in rx.messages),
-                    "the ACK of the signed ARM")
+        await until(
+            lambda: any(m.get_type() == "COMMAND_ACK" and m.command == 400 for m in rx.messages),
+            "the ACK of the signed ARM",
+        )
         ack = next(m for m in rx.messages if m.get_type() == "COMMAND_ACK" and m.command == 400)
         checker = Signing(key)
         verdicts = {checker.check(bytes(m.get_msgbuf())) for m in rx.messages[-5:]}
-        return {"refused_acks": refused_acks, "armed_before": armed_before, "ack": ack.result,
-                "verdicts": verdicts}
+        return {
+            "refused_acks": refused_acks,
+            "armed_before": armed_before,
+            "ack": ack.result,
+            "verdicts": verdicts,
+        }
     finally:
         transport.close()
 
@@ -202,8 +256,16 @@ async def _arm_attempts(port: int, key: bytes) -> dict:
 def test_emulator_refuses_an_unsigned_arm_and_obeys_a_signed_one(tmp_path):
     key_path = tmp_path / "k.key"
     key = keygen(key_path)
-    with fleet("--count", "1", "--out", "127.0.0.1:9", "--signing-key", str(key_path),
-               "--stats", str(tmp_path / "stats.json")) as f:
+    with fleet(
+        "--count",
+        "1",
+        "--out",
+        "127.0.0.1:9",
+        "--signing-key",
+        str(key_path),
+        "--stats",
+        str(tmp_path / "stats.json"),
+    ) as f:
         port = vehicle_ports(f.lines)[1]
         got = asyncio.run(asyncio.wait_for(_arm_attempts(port, key), 90))
     assert got["refused_acks"] == [] and not got["armed_before"]  # silence: not even a DENIED
@@ -215,22 +277,56 @@ def test_emulator_refuses_an_unsigned_arm_and_obeys_a_signed_one(tmp_path):
 def test_setup_signing_provisions_only_over_a_link_marked_trusted(tmp_path):
     key_path = tmp_path / "k.key"
     key = keygen(key_path)
-    cli = [sys.executable, "-m", "gcs.cli", "provision-signing", "--signing-key", str(key_path), "--sysid", "1"]
+    cli = [
+        sys.executable,
+        "-m",
+        "gcs.cli",
+        "provision-signing",
+        "--signing-key",
+        str(key_path),
+        "--sysid",
+        "1",
+    ]
     with fleet("--count", "1", "--out", "127.0.0.1:9", "--stats", str(tmp_path / "plain.json")) as f:
         port = vehicle_ports(f.lines)[1]
-        refused = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}"], env=ENV, capture_output=True,
-                                 text=True, timeout=60, check=False)
+        refused = subprocess.run(
+            [*cli, "--vehicle", f"127.0.0.1:{port}"],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert refused.returncode == 2 and "--trusted-link" in refused.stderr
-        untrusted = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"], env=ENV,
-                                   capture_output=True, text=True, timeout=60, check=False)
+        untrusted = subprocess.run(
+            [*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert untrusted.returncode == 1  # the vehicle does not trust its UDP links: refused, key not taken
     plain = json.loads((tmp_path / "plain.json").read_text())["vehicles"]["1"]
     assert plain["rejected_setup_signing"] >= 1 and plain["setup_signing_accepted"] == 0
-    with fleet("--count", "1", "--out", "127.0.0.1:9", "--trust-setup-signing",
-               "--stats", str(tmp_path / "trusted.json")) as f:
+    with fleet(
+        "--count",
+        "1",
+        "--out",
+        "127.0.0.1:9",
+        "--trust-setup-signing",
+        "--stats",
+        str(tmp_path / "trusted.json"),
+    ) as f:
         port = vehicle_ports(f.lines)[1]
-        done = subprocess.run([*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"], env=ENV,
-                              capture_output=True, text=True, timeout=60, check=False)
+        done = subprocess.run(
+            [*cli, "--vehicle", f"127.0.0.1:{port}", "--trusted-link"],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert done.returncode == 0, done.stderr
         assert key.hex() not in done.stdout + done.stderr
         got = asyncio.run(asyncio.wait_for(_arm_attempts(port, key), 90))  # now signed: unsigned ARM refused
@@ -248,15 +344,52 @@ def test_unusable_keys_are_refused_before_anything_flies(tmp_path):
     short = tmp_path / "short.key"
     short.write_text("abcd")
     short.chmod(0o600)
-    for key, why in ((tmp_path / "missing.key", "cannot read"), (readable, "chmod 600"),
-                     (short, "expected 64 hex digits")):
+    for key, why in (
+        (tmp_path / "missing.key", "cannot read"),
+        (readable, "chmod 600"),
+        (short, "expected 64 hex digits"),
+    ):
         logs = tmp_path / f"logs-{key.stem}"
-        serve = subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "--config", str(DEMO), "--udp",
-                                "127.0.0.1:0", "--log-dir", str(logs), "--signing-key", str(key)],
-                               env=ENV, capture_output=True, text=True, timeout=60, check=False)
+        serve = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gcs.cli",
+                "serve",
+                "--config",
+                str(DEMO),
+                "--udp",
+                "127.0.0.1:0",
+                "--log-dir",
+                str(logs),
+                "--signing-key",
+                str(key),
+            ],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert serve.returncode == 2 and why in serve.stderr and len(serve.stderr.strip().splitlines()) == 1
         assert not logs.exists()
-        spawn = subprocess.run([sys.executable, "-m", "sim_vehicles.cli", "spawn", "--config", str(DEMO),
-                                "--count", "1", "--signing-key", str(key)],
-                               env=ENV, capture_output=True, text=True, timeout=60, check=False)
+        spawn = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "sim_vehicles.cli",
+                "spawn",
+                "--config",
+                str(DEMO),
+                "--count",
+                "1",
+                "--signing-key",
+                str(key),
+            ],
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert spawn.returncode == 2 and why in spawn.stderr, spawn.stderr

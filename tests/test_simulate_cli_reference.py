@@ -30,7 +30,10 @@ def test_gcs_simulate_prints_the_stored_summary(name: str) -> None:
     want = json.loads((DATA / f"simulate_cli_reference_{name}.json").read_text())
     done = subprocess.run(
         [sys.executable, "-m", "gcs.cli", "simulate", "--json", *COMMANDS[name]],
-        capture_output=True, text=True, timeout=240, check=False,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
     )
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()

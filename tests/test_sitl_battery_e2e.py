@@ -52,8 +52,11 @@ def _config(tmp_path: Path) -> Path:
     from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
     out = tmp_path / "battery.toml"
-    out.write_text(LIVE_DEFAULT_CONFIG.read_text().replace(
-        "[gcs]\n", f"[gcs]\nbattery_reserve = {RESERVE}\nbattery_swap_wait_s = 0.0\n", 1))
+    out.write_text(
+        LIVE_DEFAULT_CONFIG.read_text().replace(
+            "[gcs]\n", f"[gcs]\nbattery_reserve = {RESERVE}\nbattery_swap_wait_s = 0.0\n", 1
+        )
+    )
     return out
 
 
@@ -91,13 +94,24 @@ def _vehicle_side(tlog: Path) -> dict:
 def test_a_small_pack_is_brought_home_by_the_gcs_before_arducopter_s_own_failsafe(tmp_path, monkeypatch):
     started = time.monotonic()
     with sitl("4.0.7", 1, speedup=SPEEDUP, home=_home(), params={"BATT_CAPACITY": CAPACITY_MAH}) as vehicle:
-        flight = fly(tmp_path / "logs", [vehicle], "--vehicles", "1", "--steps", str(STEPS), "--config",
-                     str(_config(tmp_path)), timeout=300)
+        flight = fly(
+            tmp_path / "logs",
+            [vehicle],
+            "--vehicles",
+            "1",
+            "--steps",
+            str(STEPS),
+            "--config",
+            str(_config(tmp_path)),
+            timeout=300,
+        )
         assert vehicle.alive, vehicle.crashed()
         assert "Floating point exception" not in vehicle.text()
     wall = time.monotonic() - started
     assert flight.code == 0, flight.explain()
-    assert "no vehicle left in the plan (every battery spent, no spare left)" in flight.gcs.stdout, flight.explain()
+    assert "no vehicle left in the plan (every battery spent, no spare left)" in flight.gcs.stdout, (
+        flight.explain()
+    )
     end = flight.records("end")[-1]
     assert end["code"] == 0 and end["end_reason"].endswith("(every battery spent, no spare left)"), end
     steps = len(flight.records("step"))
@@ -108,7 +122,9 @@ def test_a_small_pack_is_brought_home_by_the_gcs_before_arducopter_s_own_failsaf
     assert params["BATT_FS_LOW_ACT"] == 1 and params["BATT_FS_CRT_ACT"] == 1, params  # land
     assert params["BATT_LOW_MAH"] == round(0.15 * CAPACITY_MAH) < RESERVE * CAPACITY_MAH, params
     assert params["BATT_CRT_MAH"] == round(0.07 * CAPACITY_MAH), params
-    assert params["BATT_LOW_VOLT"] == pytest.approx(3 * 3.5) and params["BATT_CRT_VOLT"] == pytest.approx(3 * 3.4)
+    assert params["BATT_LOW_VOLT"] == pytest.approx(3 * 3.5) and params["BATT_CRT_VOLT"] == pytest.approx(
+        3 * 3.4
+    )
 
     # the GCS's planned return, on ArduPilot's own percentage (believed: not an estimate)
     (ret,) = flight.records("battery_return")
@@ -138,6 +154,8 @@ def test_a_small_pack_is_brought_home_by_the_gcs_before_arducopter_s_own_failsaf
     land = [t for t, mode, _ in seen["modes"] if mode == 9]  # LAND: only the GCS's, once over its pad
     assert land and land[0] >= done["wall"], (land[:1], done)
 
-    print(f"\nreturn at {ret['t']:.0f} s (journal, wall) with {ret['remaining']:.0%} reported ({ret['why']}); "
-          f"landed with {landed['remaining']:.0%}; lowest airborne {lowest:.0%}; hover "
-          f"{min(v for _, _, v in seen['battery']):.2f} V; test wall time {wall:.0f} s")
+    print(
+        f"\nreturn at {ret['t']:.0f} s (journal, wall) with {ret['remaining']:.0%} reported ({ret['why']}); "
+        f"landed with {landed['remaining']:.0%}; lowest airborne {lowest:.0%}; hover "
+        f"{min(v for _, _, v in seen['battery']):.2f} V; test wall time {wall:.0f} s"
+    )

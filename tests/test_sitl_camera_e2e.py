@@ -20,7 +20,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from procs import read_until, stop_process
 from serve_harness import ENV
 from sitl_flight import SitlFlight, check_flight, gcs_process
@@ -36,8 +35,14 @@ def free_udp_port() -> int:
 
 
 def gcs_json(*args: str) -> dict:
-    out = subprocess.run([sys.executable, "-m", "gcs.cli", *args, "--json"], capture_output=True, text=True,
-                         timeout=300, env=ENV, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args, "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=ENV,
+        check=True,
+    )
     return json.loads(out.stdout)
 
 
@@ -46,9 +51,20 @@ def test_three_sitl_with_the_companion_camera_plan_on_detections_and_score_from_
     with sitls(3, "4.0.7", speedup=3) as fleet:  # (the flight at 3x of the layer: the clock checked there)
         links = [a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.port}")] + ["--udp", f"127.0.0.1:{port}"]
         with gcs_process(logs, links) as gcs:
-            cmd = [sys.executable, "-m", "sim_vehicles.cli", "camera", "--out", f"127.0.0.1:{port}",
-                   "--truth-log", str(truth), *(a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.serial1}"))]
-            camera = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
+            cmd = [
+                sys.executable,
+                "-m",
+                "sim_vehicles.cli",
+                "camera",
+                "--out",
+                f"127.0.0.1:{port}",
+                "--truth-log",
+                str(truth),
+                *(a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.serial1}")),
+            ]
+            camera = subprocess.Popen(
+                cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV
+            )
             lines: list[str] = []
             try:
                 read_until(camera, "camera: ready", "the camera to start", lines, timeout=60)
@@ -80,7 +96,9 @@ def test_three_sitl_with_the_companion_camera_plan_on_detections_and_score_from_
     evaluated = gcs_json("evaluate", "--truth", str(truth), "--mission", str(logs / "mission.jsonl"))
     g_truth, g_believed = evaluated["steps"]["g"], summary["believed_g"]
     assert abs(g_truth - g_believed) <= 0.1, (g_truth, g_believed)
-    twin = gcs_json("simulate", "--runs", "20", "--vehicle-model", "transit", "--config", str(_default_config()))
+    twin = gcs_json(
+        "simulate", "--runs", "20", "--vehicle-model", "transit", "--config", str(_default_config())
+    )
     assert abs(twin["g"] - g_truth) <= 0.1, (twin["g"], g_truth)
 
 

@@ -17,7 +17,6 @@ import socket
 import time
 
 import pytest
-
 from sitl_flight import FORWARDER, TlogView, gcs_process
 from sitl_harness import sitl, sitls
 from waiting import wait_until
@@ -38,8 +37,8 @@ class Watcher:
 
     def __init__(self, port: int) -> None:
         from pymavlink import mavutil
-
         from sitl_flight import ORIGIN
+
         from vehicles.frames import RegionFrame
 
         self.conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=254, source_component=1)
@@ -71,13 +70,20 @@ def test_kill_9_mid_mission_the_autopilots_land_inside_their_fence(tmp_path):
             gcs.proc.wait(10)
         watchers = [Watcher(s.port) for s in fleet]
         try:
-            wait_until(lambda: all(w.down() for w in watchers), "every vehicle down and disarmed by its own failsafe",
-                       timeout=240, poll=0.0)
+            wait_until(
+                lambda: all(w.down() for w in watchers),
+                "every vehicle down and disarmed by its own failsafe",
+                timeout=240,
+                poll=0.0,
+            )
             for s, w in zip(fleet, watchers, strict=True):
                 assert s.alive, s.crashed()
                 assert w.mode == 9, f"sysid {s.sysid}: mode {w.mode}, not LAND (FS_GCS_ENABLE 5)"
-                outside = [p for p in w.track if not (-MARGIN <= p[0] <= FIELD + MARGIN and
-                                                        -MARGIN <= p[1] <= FIELD + MARGIN)]
+                outside = [
+                    p
+                    for p in w.track
+                    if not (-MARGIN <= p[0] <= FIELD + MARGIN and -MARGIN <= p[1] <= FIELD + MARGIN)
+                ]
                 assert not outside, f"sysid {s.sysid} left its fence: {outside[:3]}"
         finally:
             for w in watchers:
@@ -93,8 +99,13 @@ def test_kill_9_behind_the_forwarder_then_resume_finishes_the_mission(tmp_path):
     logs, port, steps = tmp_path / "logs", free_udp_port(), "3"
     with sitls(2, "4.0.7", speedup=5) as fleet:
         with gcs_process(logs, ["--udp", f"127.0.0.1:{port}"], "--vehicles", "2", "--steps", steps) as first:
-            cmd = [sys.executable, str(FORWARDER), *(a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.port}")),
-                   "--to", f"127.0.0.1:{port}"]
+            cmd = [
+                sys.executable,
+                str(FORWARDER),
+                *(a for s in fleet for a in ("--tcp", f"127.0.0.1:{s.port}")),
+                "--to",
+                f"127.0.0.1:{port}",
+            ]
             fwd = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             try:
                 read_until(fwd, "forwarding", "the forwarder to connect", [], timeout=60)
@@ -110,7 +121,9 @@ def test_kill_9_behind_the_forwarder_then_resume_finishes_the_mission(tmp_path):
         for s in fleet:
             assert s.alive, s.crashed()
     view = TlogView.read(logs / "mission.tlog")
-    takeoffs = [(t, m.target_system) for t, m in view.sent if m.get_type() == "COMMAND_LONG" and m.command == 22]
+    takeoffs = [
+        (t, m.target_system) for t, m in view.sent if m.get_type() == "COMMAND_LONG" and m.command == 22
+    ]
     assert {s for _, s in takeoffs} == {1, 2} and all(t < killed for t, _ in takeoffs)  # no second take-off
     resumed = again.records("resumed")
     assert len(resumed) == 1 and resumed[0]["taken_back"] == [1, 2], resumed
@@ -130,8 +143,9 @@ def test_at_real_time_arming_waits_for_the_ekf_with_its_own_words_and_the_clock_
     config.write_text(LIVE_DEFAULT_CONFIG.read_text().replace("[gcs]\n", "[gcs]\narm_timeout_s = 12.0\n", 1))
     logs = tmp_path / "logs"
     with sitl("4.0.7", 1, speedup=1) as vehicle:
-        with gcs_process(logs, ["--tcp", f"127.0.0.1:{vehicle.port}"], "--vehicles", "1", "--config",
-                         str(config)) as gcs:
+        with gcs_process(
+            logs, ["--tcp", f"127.0.0.1:{vehicle.port}"], "--vehicles", "1", "--config", str(config)
+        ) as gcs:
             code = gcs.wait(180)
         assert vehicle.alive, vehicle.crashed()
     assert code == 5, f"exit {code}\n{gcs.stdout[-2000:]}\n{gcs.stderr[-3000:]}"
@@ -142,4 +156,7 @@ def test_at_real_time_arming_waits_for_the_ekf_with_its_own_words_and_the_clock_
     import json
 
     scale = json.loads((logs / "summary.json").read_text())["vehicle_clock"]["scale"]
-    assert abs(scale - view.speed(1)) <= 0.1 * view.speed(1) and abs(scale - 1.0) < 0.1, (scale, view.speed(1))
+    assert abs(scale - view.speed(1)) <= 0.1 * view.speed(1) and abs(scale - 1.0) < 0.1, (
+        scale,
+        view.speed(1),
+    )

@@ -7,7 +7,6 @@ about, since it shares the GCS's sysid (its heartbeats keep the vehicles' GCS fa
 from __future__ import annotations
 
 import pytest
-
 from sitl_flight import check_flight, fly
 from sitl_harness import sitls
 

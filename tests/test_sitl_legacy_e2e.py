@@ -6,7 +6,6 @@ its HEARTBEAT), no land on GCS loss -- and the embedded default flies it, statin
 from __future__ import annotations
 
 import pytest
-
 from sitl_flight import check_flight, fly
 from sitl_harness import sitl
 
@@ -19,4 +18,6 @@ def test_one_arducopter_3_5_7_flies_it_with_the_legacy_fence_and_set_mode(tmp_pa
         check_flight(flight, legacy_fence=True)
         log = (flight.log_dir / "gcs.log").read_text()
         assert "DO_SET_MODE unsupported; the SET_MODE message instead" in log
-        assert "FIRMWARE LIMIT, accepted" in log  # RTL on GCS loss, fixed 5 s: stated, accepted by the default
+        assert (
+            "FIRMWARE LIMIT, accepted" in log
+        )  # RTL on GCS loss, fixed 5 s: stated, accepted by the default

@@ -12,7 +12,6 @@ no move declared stalled at the vehicles' own speeds; the estimate of the vehicl
 from __future__ import annotations
 
 import pytest
-
 from sitl_flight import check_flight, fly
 from sitl_harness import sitls
 

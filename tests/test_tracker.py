@@ -18,7 +18,9 @@ def run_both(model: TrackerModel, steps: int, b: int, seed: int, p_obs: float):
     rng = np.random.default_rng(seed)
     batch = BatchTracker(model, 1, b, L, W)
     ref = FilterpyTracker(model, b, L, W)
-    truth = np.column_stack([rng.uniform(0, L, b), rng.normal(0, 5, b), rng.uniform(0, W, b), rng.normal(0, 5, b)])
+    truth = np.column_stack(
+        [rng.uniform(0, L, b), rng.normal(0, 5, b), rng.uniform(0, W, b), rng.normal(0, 5, b)]
+    )
     for t in range(steps):
         if t:
             batch.predict()
@@ -26,7 +28,9 @@ def run_both(model: TrackerModel, steps: int, b: int, seed: int, p_obs: float):
         truth[:, 0] = np.clip(truth[:, 0] + truth[:, 1], 0, L)
         truth[:, 2] = np.clip(truth[:, 2] + truth[:, 3], 0, W)
         seen_now = np.nonzero(rng.uniform(size=b) < p_obs)[0]
-        z = truth[seen_now][:, [0, 2]] + rng.normal(0, np.sqrt(model.measurement_noise) + 1e-9, (seen_now.size, 2))
+        z = truth[seen_now][:, [0, 2]] + rng.normal(
+            0, np.sqrt(model.measurement_noise) + 1e-9, (seen_now.size, 2)
+        )
         batch.update_all(Measurements(np.zeros(seen_now.size, np.int64), seen_now, z))
         for j, zj in zip(seen_now, z):
             ref.update(int(j), zj)
@@ -41,7 +45,9 @@ def run_both(model: TrackerModel, steps: int, b: int, seed: int, p_obs: float):
     seed=st.integers(0, 10_000),
 )
 def test_batch_tracker_equals_filterpy(q, u, p_obs, seed):
-    model = TrackerModel(process_noise=q, measurement_noise=u, initial_position_var=50.0, initial_velocity_var=25.0)
+    model = TrackerModel(
+        process_noise=q, measurement_noise=u, initial_position_var=50.0, initial_velocity_var=25.0
+    )
     batch, ref = run_both(model, steps=30, b=6, seed=seed, p_obs=p_obs)
     assert (batch.seen[0] == ref.seen).all()
     for j in np.nonzero(ref.seen)[0]:
@@ -68,7 +74,9 @@ def test_never_seen_targets_are_believed_in_the_unobserved_region():
     cand = np.random.default_rng(1).uniform(size=(2, 50, 8, 2))
     beliefs = t.beliefs(tree, occ, cand)
     assert not covered(tree, occ, beliefs[..., 0], beliefs[..., 1]).any()
-    assert ((beliefs[..., 0] >= 0) & (beliefs[..., 0] <= L) & (beliefs[..., 1] >= 0) & (beliefs[..., 1] <= W)).all()
+    assert (
+        (beliefs[..., 0] >= 0) & (beliefs[..., 0] <= L) & (beliefs[..., 1] >= 0) & (beliefs[..., 1] <= W)
+    ).all()
     # A fully observed region leaves no unobserved part: the guess is still a point of the region.
     occ_root = occupancy(tree, np.zeros((2, 1), np.int64))
     guess = t.beliefs(tree, occ_root, cand)

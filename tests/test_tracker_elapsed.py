@@ -17,8 +17,9 @@ from vehicles.core.sensor import Measurements
 pytestmark = pytest.mark.unit
 
 L, W = 1000.0, 800.0
-MODEL = TrackerModel(process_noise=1.5, measurement_noise=4.0, initial_position_var=50.0,
-                     initial_velocity_var=9.0, dt=2.0)
+MODEL = TrackerModel(
+    process_noise=1.5, measurement_noise=4.0, initial_position_var=50.0, initial_velocity_var=9.0, dt=2.0
+)
 
 
 def tracked(z: tuple[float, float] = (400.0, 300.0), v: tuple[float, float] = (3.0, -2.0)) -> BatchTracker:

@@ -32,7 +32,9 @@ def test_a_step_is_the_slowest_climb_the_slowest_crossing_and_the_slowest_descen
     assert model.step_seconds(tree, before, after) == pytest.approx([want])
     assert model.step_seconds(tree, after, after) == pytest.approx([3.0])  # nobody moves: settle + overhead
     back = model.step_seconds(tree, after, before)[0]
-    assert back == pytest.approx((descent / 2.5 + 2.5) + (across / 5 + 5) + 3.0)  # climbs faster than it sinks
+    assert back == pytest.approx(
+        (descent / 2.5 + 2.5) + (across / 5 + 5) + 3.0
+    )  # climbs faster than it sinks
 
 
 def test_offline_missions_under_the_transit_model_report_their_real_step_length():

@@ -19,8 +19,15 @@ pytestmark = pytest.mark.integration
 
 
 def test_a_pool_of_two_workers_gives_the_batch_s_runs():
-    spec = spec_for(**{"mission.steps": 120, "sensor.noise": 10.0, "sensor.miss_probability": 0.2,
-                       "sensor.false_positive_rate": 0.1, "mission.start": "leaves"})
+    spec = spec_for(
+        **{
+            "mission.steps": 120,
+            "sensor.noise": 10.0,
+            "sensor.miss_probability": 0.2,
+            "sensor.false_positive_rate": 0.1,
+            "mission.start": "leaves",
+        }
+    )
     together = run_batch(spec, [0, 1, 2, 3])
     pooled = run_many(spec, 4, workers=2)
     assert (pooled.g == together.g).all() and (pooled.psi == together.psi).all()

@@ -17,7 +17,9 @@ def test_initial_targets_move_at_the_configured_speed_inside_the_region():
     s = initial_states(model, np.random.default_rng(0))
     assert np.allclose(np.hypot(s[:, 1], s[:, 3]), 5.0)
     assert (s[:, 0] >= 0).all() and (s[:, 0] <= 4096).all() and (s[:, 2] <= 1000).all()
-    fixed = initial_states(TargetModel(count=3, length=10, width=10, heading_deg=90.0), np.random.default_rng(0))
+    fixed = initial_states(
+        TargetModel(count=3, length=10, width=10, heading_deg=90.0), np.random.default_rng(0)
+    )
     assert np.allclose(fixed[:, 1], 0.0, atol=1e-12) and np.allclose(fixed[:, 3], 5.0)
 
 
@@ -36,7 +38,12 @@ def test_targets_stay_in_the_region_and_follow_constant_velocity_without_noise()
     s = initial_states(model, np.random.default_rng(1))
     for _ in range(400):
         s = step_states(s, np.zeros_like(s), model)
-        assert (s[:, 0] >= 0).all() and (s[:, 0] <= 300).all() and (s[:, 2] >= 0).all() and (s[:, 2] <= 200).all()
+        assert (
+            (s[:, 0] >= 0).all()
+            and (s[:, 0] <= 300).all()
+            and (s[:, 2] >= 0).all()
+            and (s[:, 2] <= 200).all()
+        )
     assert np.allclose(np.hypot(s[:, 1], s[:, 3]), 7.0)
     one = np.array([[10.0, 2.0, 20.0, -1.0]])
     assert np.allclose(step_states(one, np.zeros((1, 4)), model, dt=2.0), [[14.0, 2.0, 18.0, -1.0]])
@@ -97,8 +104,11 @@ def test_false_positives_fall_in_the_footprint_of_their_mav():
     nodes = rng.integers(0, tree.kappa, size=(50, 3))
     pos = rng.uniform(0, 100, (50, 5, 2))
     cov = coverage(tree, occupancy(tree, nodes), pos[..., 0], pos[..., 1])
-    draws = SensorDraws(fp_occurs=rng.uniform(size=(50, 3)), fp_target=rng.uniform(size=(50, 3)),
-                        fp_where=rng.uniform(size=(50, 3, 2)))
+    draws = SensorDraws(
+        fp_occurs=rng.uniform(size=(50, 3)),
+        fp_target=rng.uniform(size=(50, 3)),
+        fp_where=rng.uniform(size=(50, 3, 2)),
+    )
     _, false = detect(tree, SensorModel(false_positive_rate=0.3), cov, pos, nodes, draws)
     assert 0.2 < false.run.size / 150 < 0.4
     assert ((false.target >= 0) & (false.target < 5)).all()

@@ -40,8 +40,13 @@ class Deadline:
             raise AssertionError(f"timed out after {self.timeout:.0f} s waiting for {self.what}{extra}")
 
 
-def wait_until(cond: Callable[[], T], what: str, timeout: float = DEADLINE_S, poll: float = 0.02,
-               detail: Callable[[], str] | None = None) -> T:
+def wait_until(
+    cond: Callable[[], T],
+    what: str,
+    timeout: float = DEADLINE_S,
+    poll: float = 0.02,
+    detail: Callable[[], str] | None = None,
+) -> T:
     """Block until ``cond()`` is truthy and return it; AssertionError naming ``what`` after ``timeout`` s.
 
     ``detail``, if given, is asked on failure for what was seen instead (e.g. a server's counters).
@@ -53,8 +58,13 @@ def wait_until(cond: Callable[[], T], what: str, timeout: float = DEADLINE_S, po
     return value
 
 
-async def until(cond: Callable[[], T | Awaitable[T]], what: str, timeout: float = DEADLINE_S,
-                poll: float = 0.01, detail: Callable[[], str] | None = None) -> T:
+async def until(
+    cond: Callable[[], T | Awaitable[T]],
+    what: str,
+    timeout: float = DEADLINE_S,
+    poll: float = 0.01,
+    detail: Callable[[], str] | None = None,
+) -> T:
     """The asyncio form of :func:`wait_until` (yields to the loop between polls).
 
     ``cond`` may be a coroutine function (e.g. a question to a browser or an SDK): its result is awaited.

@@ -65,7 +65,11 @@ class BatteryTrack:
 
     def drain(self) -> float:
         """Fraction per vehicle second: the slope of believed reports, or 1 / endurance."""
-        h = [(t, r) for t, r in self.history if t >= (self.history[-1][0] - RATE_WINDOW_S)] if self.history else []
+        h = (
+            [(t, r) for t, r in self.history if t >= (self.history[-1][0] - RATE_WINDOW_S)]
+            if self.history
+            else []
+        )
         if len(h) >= 2 and h[-1][0] - h[0][0] >= MIN_RATE_SPAN_S:
             t = np.array([x for x, _ in h])
             r = np.array([y for _, y in h])
@@ -74,7 +78,9 @@ class BatteryTrack:
                 return slope
         return 1.0 / self.endurance_s
 
-    def update(self, now: float, reported: float | None, voltage: float | None, airborne: bool) -> BatteryView:
+    def update(
+        self, now: float, reported: float | None, voltage: float | None, airborne: bool
+    ) -> BatteryView:
         """Fold in one look at the vehicle (``now`` in vehicle seconds); returns what the GCS believes."""
         why = self._judge(now, reported, voltage, airborne)
         if why is None:
@@ -85,12 +91,17 @@ class BatteryTrack:
         self.distrust = why
         if self.said != why:
             self.said = why
-            log.warning("battery not believed: %s%s", why,
-                        "; estimating from flight time" if self.allow_estimate else "")
+            log.warning(
+                "battery not believed: %s%s",
+                why,
+                "; estimating from flight time" if self.allow_estimate else "",
+            )
         if not self.allow_estimate:
             return BatteryView(None, "unknown", self.drain(), why)
         if not airborne and self.believed is None:
-            self.believed_at = now  # on the ground with nothing believable: taken to be full when it takes off
+            self.believed_at = (
+                now  # on the ground with nothing believable: taken to be full when it takes off
+            )
         start = self.believed if self.believed is not None else 1.0
         estimate = max(0.0, start - self.drain() * max(0.0, now - self.believed_at)) if airborne else start
         return BatteryView(estimate, "estimate", self.drain(), why)
@@ -112,11 +123,17 @@ class BatteryTrack:
                 self.cells = max(1, round(voltage / 3.95))  # at rest on the ground, near full or partly used
             if self.cells:
                 implied = soc_of_voltage(voltage / self.cells)
-                if reported - implied > CONTRADICTION:  # more than the voltage says: not staked on (see above)
-                    self.contradicted_since = self.contradicted_since if self.contradicted_since is not None else now
+                if (
+                    reported - implied > CONTRADICTION
+                ):  # more than the voltage says: not staked on (see above)
+                    self.contradicted_since = (
+                        self.contradicted_since if self.contradicted_since is not None else now
+                    )
                     if now - self.contradicted_since >= CONTRADICTION_S:
-                        return (f"its voltage ({voltage:.2f} V, {self.cells} cells: {implied:.0%}) contradicts its "
-                                f"percentage ({reported:.0%})")
+                        return (
+                            f"its voltage ({voltage:.2f} V, {self.cells} cells: {implied:.0%}) contradicts its "
+                            f"percentage ({reported:.0%})"
+                        )
                 else:
                     self.contradicted_since = None
         return None
@@ -132,13 +149,15 @@ class Batteries:
     views: dict[int, BatteryView] = field(default_factory=dict)
     lowest_airborne: float | None = None
 
-    def update(self, sysid: int, now: float, reported: float | None, voltage: float | None,
-               airborne: bool) -> BatteryView:
+    def update(
+        self, sysid: int, now: float, reported: float | None, voltage: float | None, airborne: bool
+    ) -> BatteryView:
         track = self.tracks.get(sysid)
         if track is None:
             track = self.tracks[sysid] = BatteryTrack(self.endurance_s, self.allow_estimate)
         view = self.views[sysid] = track.update(now, reported, voltage, airborne)
         if airborne and view.remaining is not None:
-            self.lowest_airborne = view.remaining if self.lowest_airborne is None else min(self.lowest_airborne,
-                                                                                              view.remaining)
+            self.lowest_airborne = (
+                view.remaining if self.lowest_airborne is None else min(self.lowest_airborne, view.remaining)
+            )
         return view

@@ -191,13 +191,20 @@ class VehicleClock:
             if len(group) < len(rates) and not self._disagreement_logged:
                 self._disagreement_logged = True
                 odd = {s: round(r, 2) for s, r in rates.items() if s not in group}
-                log.warning("vehicle clock x%.2f from sysids %s; ignoring disagreeing clocks %s",
-                            self._agreed, group, odd)
+                log.warning(
+                    "vehicle clock x%.2f from sysids %s; ignoring disagreeing clocks %s",
+                    self._agreed,
+                    group,
+                    odd,
+                )
         else:
             if self._known or (rates and not self._disagreement_logged):
                 self._disagreement_logged = True
-                log.warning("vehicle clock unknown: no majority of vehicles agree (%s); keeping x%.2f",
-                            {s: round(r, 2) for s, r in rates.items()}, self._agreed)
+                log.warning(
+                    "vehicle clock unknown: no majority of vehicles agree (%s); keeping x%.2f",
+                    {s: round(r, 2) for s, r in rates.items()},
+                    self._agreed,
+                )
             self._known = False
 
     @property
@@ -221,8 +228,13 @@ class VehicleClock:
     def report(self) -> dict:
         """What the estimate rests on, for the mission log."""
         return {
-            "scale": self.scale, "known": self.known, "fixed": self.fixed,
+            "scale": self.scale,
+            "known": self.known,
+            "fixed": self.fixed,
             "rates": {str(s): round(r, 4) for s, r in self.rates().items()},
-            "refused": {str(s): {"zero": c.zero, "backwards": c.backwards, "outliers": c.outliers}
-                        for s, c in self.series.items() if c.zero or c.backwards or c.outliers},
+            "refused": {
+                str(s): {"zero": c.zero, "backwards": c.backwards, "outliers": c.outliers}
+                for s, c in self.series.items()
+                if c.zero or c.backwards or c.outliers
+            },
         }

@@ -15,9 +15,10 @@ The rules (skybrush's ``send_command_long``, MAVLink's command protocol):
 * the outcome is a value or one of a few typed errors -- timeout, denied, unsupported, failed --
   so a caller can react to each (a denied arm is not a lost link);
 * no NaN leaves here unless the vehicle's flavour documents NaN as "unchanged" for that parameter
-  (``nan_ok``, from the adapter's flavour table): ArduCopter 4.0 aborts on a NaN in param 5 or 6 of *any* COMMAND_LONG (it converts
-  them to integers to log the command), and a flight board would fly it.  A non-finite parameter is
-  refused before sending (:class:`UnsafeParameter`), which is a bug of ours, never of the vehicle.
+  (``nan_ok``, from the adapter's flavour table): ArduCopter 4.0 aborts on a NaN in param 5 or 6 of
+  *any* COMMAND_LONG (it converts them to integers to log the command), and a flight board would fly it.
+  A non-finite parameter is refused before sending (:class:`UnsafeParameter`), which is a bug of ours,
+  never of the vehicle.
 """
 
 from __future__ import annotations
@@ -38,8 +39,15 @@ Matcher = Callable[[Any], bool]
 
 # MAV_RESULT values (common.xml); spelt out so this module does not depend on a dialect's names.
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS, CANCELLED = 0, 1, 2, 3, 4, 5, 6
-RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                5: "IN_PROGRESS", 6: "CANCELLED"}
+RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+}
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520  # what ArduPilot before 4.0 answers instead of 512
 AUTOPILOT_VERSION_ID = 148
@@ -75,12 +83,19 @@ class UnsafeParameter(CommandError):
     """A parameter that is NaN or infinite where the vehicle would not read it as "unchanged": never sent."""
 
 
-def check_params(sysid: int, command: int, params: tuple[float, ...], allowed: frozenset[tuple[int, int]]) -> None:
+def check_params(
+    sysid: int, command: int, params: tuple[float, ...], allowed: frozenset[tuple[int, int]]
+) -> None:
     """Raise :class:`UnsafeParameter` for a non-finite parameter the vehicle's flavour does not document."""
     for i, value in enumerate(params, start=1):
         if not math.isfinite(value) and not (math.isnan(value) and (command, i) in allowed):
-            raise UnsafeParameter(sysid, command, None, f"param {i} = {value} would reach the vehicle's arithmetic "
-                                  "(its flavour documents no NaN there); not sent")
+            raise UnsafeParameter(
+                sysid,
+                command,
+                None,
+                f"param {i} = {value} would reach the vehicle's arithmetic "
+                "(its flavour documents no NaN there); not sent",
+            )
 
 
 def send_schedule(timeout_s: float, retries: int, resend_s: float | None) -> tuple[float, int]:
@@ -103,8 +118,9 @@ class _Waiter:
 class Requester:
     """Matches replies to requests; register :meth:`feed` as a link handler."""
 
-    def __init__(self, link: MavLink, timeout_s: float = 1.0, retries: int = 3,
-                 resend_s: float | None = None) -> None:
+    def __init__(
+        self, link: MavLink, timeout_s: float = 1.0, retries: int = 3, resend_s: float | None = None
+    ) -> None:
         self.link = link
         self.timeout_s, self.retries = timeout_s, retries
         self.resend_s = resend_s  # None: one send per timeout_s (the plain protocol)
@@ -142,8 +158,9 @@ class Requester:
             if not waiting:
                 del self._waiters[key]
 
-    async def wait_for(self, sysid: int, mtype: str, match: Matcher = lambda m: True,
-                       timeout: float | None = None) -> Any:
+    async def wait_for(
+        self, sysid: int, mtype: str, match: Matcher = lambda m: True, timeout: float | None = None
+    ) -> Any:
         fut = self.expect(sysid, mtype, match)
         try:
             return await deadlines.wait_for(fut, timeout)
@@ -195,14 +212,26 @@ class Requester:
 
         return await self._command(sysid, command, build, timeout, retries)
 
-    async def acknowledged(self, sysid: int, message: Any, ack_command: int, timeout: float | None = None,
-                           retries: int | None = None) -> Any:
+    async def acknowledged(
+        self,
+        sysid: int,
+        message: Any,
+        ack_command: int,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> Any:
         """Send a message that the vehicle answers with a COMMAND_ACK for ``ack_command`` (ArduPilot's SET_MODE:
         command = 11, its message id), with the command's retries and typed errors."""
         return await self._command(sysid, ack_command, lambda _confirmation: message, timeout, retries)
 
-    async def _command(self, sysid: int, command: int, build: Callable[[int], Any],
-                       timeout: float | None, retries: int | None) -> Any:
+    async def _command(
+        self,
+        sysid: int,
+        command: int,
+        build: Callable[[int], Any],
+        timeout: float | None,
+        retries: int | None,
+    ) -> Any:
         timeout = self.timeout_s if timeout is None else timeout
         retries = self.retries if retries is None else retries
         interval, sends = send_schedule(timeout, retries, self.resend_s)
@@ -211,7 +240,9 @@ class Requester:
             # Both waiters exist before the send: the first answer, and the final one should the
             # first be IN_PROGRESS (several ACKs may arrive in one burst).
             fut = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command)
-            final = self.expect(sysid, "COMMAND_ACK", lambda m: m.command == command and m.result != IN_PROGRESS)
+            final = self.expect(
+                sysid, "COMMAND_ACK", lambda m: m.command == command and m.result != IN_PROGRESS
+            )
             try:
                 if not self.link.send(sysid, build(min(attempt, 255))):
                     raise CommandTimeout(sysid, command, None, "vehicle never heard, no address")
@@ -242,8 +273,9 @@ class Requester:
             raise CommandDenied(sysid, command, last, f"still rejected after {sends} attempts")
         raise CommandTimeout(sysid, command, None, f"{sends} attempts of {interval:.2f} s")
 
-    async def request_message(self, sysid: int, message_id: int, mtype: str, param2: float = 0.0,
-                              timeout: float | None = None) -> Any:
+    async def request_message(
+        self, sysid: int, message_id: int, mtype: str, param2: float = 0.0, timeout: float | None = None
+    ) -> Any:
         """MAV_CMD_REQUEST_MESSAGE and the message itself (waiter registered before the command).
 
         The message can be lost after its request was acknowledged: the request is repeated (up to
@@ -257,8 +289,9 @@ class Requester:
                     return await deadlines.wait_for(asyncio.shield(fut), wait)
                 except TimeoutError:
                     log.debug("sysid %d: %s not received after request %d", sysid, mtype, attempt)
-            raise CommandTimeout(sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED,
-                                 f"{mtype} never came ({self.retries + 1} requests)")
+            raise CommandTimeout(
+                sysid, MAV_CMD_REQUEST_MESSAGE, ACCEPTED, f"{mtype} never came ({self.retries + 1} requests)"
+            )
         finally:
             fut.cancel()
 
@@ -266,14 +299,19 @@ class Requester:
         """AUTOPILOT_VERSION: by REQUEST_MESSAGE, or where that is unsupported (ArduPilot before 4.0) by
         MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (param 1 = 1), which every ArduPilot answers."""
         try:
-            return await self.request_message(sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION", timeout=timeout)
+            return await self.request_message(
+                sysid, AUTOPILOT_VERSION_ID, "AUTOPILOT_VERSION", timeout=timeout
+            )
         except CommandUnsupported:
             fut = self.expect(sysid, "AUTOPILOT_VERSION")
             try:
                 await self.command_long(sysid, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), timeout=timeout)
-                return await deadlines.wait_for(asyncio.shield(fut), self.timeout_s if timeout is None else timeout)
+                return await deadlines.wait_for(
+                    asyncio.shield(fut), self.timeout_s if timeout is None else timeout
+                )
             except TimeoutError:
-                raise CommandTimeout(sysid, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, ACCEPTED,
-                                     "AUTOPILOT_VERSION never came") from None
+                raise CommandTimeout(
+                    sysid, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, ACCEPTED, "AUTOPILOT_VERSION never came"
+                ) from None
             finally:
                 fut.cancel()

@@ -50,4 +50,6 @@ def keeping_cancels() -> Iterator[None]:
         yield
     finally:
         if task is not None and task.cancelling() > before:
-            raise asyncio.CancelledError("a cancel that a library's asyncio.wait_for swallowed (cpython#86296)")
+            raise asyncio.CancelledError(
+                "a cancel that a library's asyncio.wait_for swallowed (cpython#86296)"
+            )

@@ -29,12 +29,12 @@ def frame_key(frame: bytes) -> FrameKey | None:
         # A signed frame's identity includes its signature: a copy with another signature is not the
         # same frame (it may be a forgery of an accepted one, and must meet the signature check).
         tail = 12 + n + (13 if frame[2] & 0x01 else 0)
-        return frame[5], frame[6], frame[4], msgid, bytes(frame[10 + n:tail])
+        return frame[5], frame[6], frame[4], msgid, bytes(frame[10 + n : tail])
     if len(frame) >= 8 and frame[0] == 0xFE:
         n = frame[1]
         if len(frame) < 8 + n:
             return None
-        return frame[3], frame[4], frame[2], frame[5], bytes(frame[6 + n:8 + n])
+        return frame[3], frame[4], frame[2], frame[5], bytes(frame[6 + n : 8 + n])
     return None
 
 
@@ -64,5 +64,7 @@ class DuplicateFilter:
                 self._recent.popitem(last=False)
         recent[key] = (now, link)
         recent.move_to_end(key)
-        while len(recent) > self.per_source or (recent and now - next(iter(recent.values()))[0] > self.window_s):
+        while len(recent) > self.per_source or (
+            recent and now - next(iter(recent.values()))[0] > self.window_s
+        ):
             recent.popitem(last=False)

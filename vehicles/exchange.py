@@ -14,8 +14,15 @@ from vehicles import deadlines
 from vehicles.commands import Requester
 
 
-async def ask(req: Requester, sysid: int, request: object, answer: str, match: Callable[[object], bool],
-              timeout_s: float, retries: int) -> object | None:
+async def ask(
+    req: Requester,
+    sysid: int,
+    request: object,
+    answer: str,
+    match: Callable[[object], bool],
+    timeout_s: float,
+    retries: int,
+) -> object | None:
     """Send ``request`` to ``sysid`` until an ``answer`` satisfying ``match`` comes (``retries`` more tries).
 
     The waiter is registered before each send, so an answer faster than the send's return is not missed.

@@ -34,5 +34,7 @@ def missing_extra(exc: ModuleNotFoundError) -> str | None:
         return None
     extras = (extras,) if isinstance(extras, str) else extras
     which = " or ".join(f"[{e}]" for e in extras)
-    return (f"this command needs {module}, which comes with the optional extra {which}: "
-            f"pip install '{PACKAGE}[{extras[0]}]' (every extra: pip install '{PACKAGE}[all]')")
+    return (
+        f"this command needs {module}, which comes with the optional extra {which}: "
+        f"pip install '{PACKAGE}[{extras[0]}]' (every extra: pip install '{PACKAGE}[all]')"
+    )

@@ -90,7 +90,9 @@ ARDU_BATT_FS = {"hold": 0, "land": 1, "rtl": 2}
 NO_VOLTAGE = (0, 65535)  # SYS_STATUS.voltage_battery: no battery monitor
 FULL_CELL_V = 4.2  # a LiPo cell full (LiHV: 4.35, still under half a cell more up to 13S)
 CELL_LOW_V = 3.5  # a LiPo cell near empty
-STATUS_WAIT = 3  # parameter timeouts a vehicle's next SYS_STATUS may take (its stream: 2 Hz and more once asked)
+STATUS_WAIT = (
+    3  # parameter timeouts a vehicle's next SYS_STATUS may take (its stream: 2 Hz and more once asked)
+)
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,12 @@ class Expected:
     bits: bool = False  # a bitmask: the vehicle's value must have (at least) these bits set
     limit: str | None = None
     present: bool = True
-    of_capacity: bool = False  # ``value`` is a fraction of the vehicle's BATT_CAPACITY (mAh): resolved on reading
-    per_cell: bool = False  # ``value`` is volts a cell, times the cells of the vehicle's pack: resolved on reading
+    of_capacity: bool = (
+        False  # ``value`` is a fraction of the vehicle's BATT_CAPACITY (mAh): resolved on reading
+    )
+    per_cell: bool = (
+        False  # ``value`` is volts a cell, times the cells of the vehicle's pack: resolved on reading
+    )
     also: tuple[float, ...] = ()  # other values that pass as the policy (never set: ``value`` is)
 
     @property
@@ -148,23 +154,34 @@ class Check:
         return self.as_policy and (self.expected.limit is None or self.limits_accepted)
 
 
-def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int,
-                    version: Version | None = None) -> list[Expected]:
+def expected_params(
+    flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None = None
+) -> list[Expected]:
     """The parameters (name, value) that make a vehicle of ``flavour`` (firmware ``version``) follow ``policy``."""
     p = policy
     if flavour == "px4":
         return [
             Expected("COM_OF_LOSS_T", p.offboard_loss_timeout_s, REAL32, "offboard setpoints lost after"),
-            Expected("COM_OBL_RC_ACT", PX4_COM_OBL_RC_ACT[p.on_offboard_loss], INT32,
-                     f"offboard lost: {p.on_offboard_loss}"),
+            Expected(
+                "COM_OBL_RC_ACT",
+                PX4_COM_OBL_RC_ACT[p.on_offboard_loss],
+                INT32,
+                f"offboard lost: {p.on_offboard_loss}",
+            ),
             Expected("COM_DL_LOSS_T", float(round(p.gcs_loss_timeout_s)), INT32, "GCS heartbeat lost after"),
             Expected("NAV_DLL_ACT", PX4_NAV_DLL_ACT[p.on_gcs_loss], INT32, f"GCS lost: {p.on_gcs_loss}"),
-            Expected("GF_ACTION", PX4_GF_ACTION[p.on_fence_breach], INT32, f"fence breached: {p.on_fence_breach}"),
+            Expected(
+                "GF_ACTION", PX4_GF_ACTION[p.on_fence_breach], INT32, f"fence breached: {p.on_fence_breach}"
+            ),
             Expected("GF_MAX_VER_DIST", ceiling_m, REAL32, "ceiling above home"),
             Expected("BAT_LOW_THR", p.low_battery, REAL32, "low battery (the GCS's returns come before)"),
             Expected("BAT_CRIT_THR", p.critical_battery, REAL32, "critical battery"),
-            Expected("COM_LOW_BAT_ACT", PX4_COM_LOW_BAT_ACT[p.on_low_battery], INT32,
-                     f"battery low: {p.on_low_battery} (a backstop)"),
+            Expected(
+                "COM_LOW_BAT_ACT",
+                PX4_COM_LOW_BAT_ACT[p.on_low_battery],
+                INT32,
+                f"battery low: {p.on_low_battery} (a backstop)",
+            ),
         ]
     if flavour == "ardupilot":
         return _ardupilot(p, ceiling_m, gcs_sysid, version)
@@ -172,11 +189,14 @@ def expected_params(flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, 
 
 
 def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None) -> list[Expected]:
-    name = "ArduCopter" + ("" if version is None else " %d.%d.%d" % version)
-    before = (lambda v: version is not None and version < v)
+    name = "ArduCopter" + ("" if version is None else " {}.{}.{}".format(*version))
+    before = lambda v: version is not None and version < v
     fs_gcs, fs_limit = ARDU_FS_GCS_ENABLE[p.on_gcs_loss], None
     if before((4, 0, 0)) and p.on_gcs_loss != "rtl":
-        fs_gcs, fs_limit = 1, f"{name} has no {p.on_gcs_loss} on GCS loss: RTL (1), which lands at once within 5 m of home"
+        fs_gcs, fs_limit = (
+            1,
+            f"{name} has no {p.on_gcs_loss} on GCS loss: RTL (1), which lands at once within 5 m of home",
+        )
     elif before((4, 1, 0)) and p.on_gcs_loss == "hold":
         fs_gcs, fs_limit = 5, f"{name} cannot hold on GCS loss (7 is RTL there): land (5) instead"
     fence, fence_limit = ARDU_FENCE_ACTION[p.on_fence_breach], None
@@ -186,36 +206,78 @@ def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | N
         Expected("FS_GCS_ENABLE", fs_gcs, INT8, f"GCS lost: {p.on_gcs_loss}", limit=fs_limit),
         Expected("SYSID_MYGCS", float(gcs_sysid), INT16, "the only sysid whose heartbeat counts"),
         Expected("FENCE_ENABLE", 1.0, INT8, "fence enforced on board"),
-        Expected("FENCE_TYPE", float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON), INT8, "ceiling and polygon (bits 1, 4)",
-                 bits=True),
+        Expected(
+            "FENCE_TYPE",
+            float(ARDU_FENCE_TYPE_ALT_MAX_POLYGON),
+            INT8,
+            "ceiling and polygon (bits 1, 4)",
+            bits=True,
+        ),
         Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
         Expected("FENCE_ACTION", fence, INT8, f"fence breached: {p.on_fence_breach}", limit=fence_limit),
     ]
     if before((4, 0, 0)):
-        out += [Expected("FS_BATT_ENABLE", ARDU_BATT_FS[p.on_low_battery], INT8,
-                         f"battery low: {p.on_low_battery} (a backstop)"),
-                Expected("FS_BATT_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
-                Expected("FS_BATT_VOLTAGE", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True)]
+        out += [
+            Expected(
+                "FS_BATT_ENABLE",
+                ARDU_BATT_FS[p.on_low_battery],
+                INT8,
+                f"battery low: {p.on_low_battery} (a backstop)",
+            ),
+            Expected("FS_BATT_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
+            Expected("FS_BATT_VOLTAGE", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True),
+        ]
     else:
-        out += [Expected("BATT_FS_LOW_ACT", ARDU_BATT_FS[p.on_low_battery], INT8,
-                         f"battery low: {p.on_low_battery} (a backstop)"),
-                Expected("BATT_LOW_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
-                Expected("BATT_FS_CRT_ACT", ARDU_BATT_FS["land"], INT8, "battery critical: land"),
-                Expected("BATT_CRT_MAH", p.critical_battery, REAL32, "critical battery: remaining mAh",
-                         of_capacity=True),
-                Expected("BATT_LOW_VOLT", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True),
-                Expected("BATT_CRT_VOLT", p.critical_cell_volts, REAL32, "critical battery: volts", per_cell=True)]
+        out += [
+            Expected(
+                "BATT_FS_LOW_ACT",
+                ARDU_BATT_FS[p.on_low_battery],
+                INT8,
+                f"battery low: {p.on_low_battery} (a backstop)",
+            ),
+            Expected("BATT_LOW_MAH", p.low_battery, REAL32, "low battery: remaining mAh", of_capacity=True),
+            Expected("BATT_FS_CRT_ACT", ARDU_BATT_FS["land"], INT8, "battery critical: land"),
+            Expected(
+                "BATT_CRT_MAH",
+                p.critical_battery,
+                REAL32,
+                "critical battery: remaining mAh",
+                of_capacity=True,
+            ),
+            Expected("BATT_LOW_VOLT", p.low_cell_volts, REAL32, "low battery: volts", per_cell=True),
+            Expected(
+                "BATT_CRT_VOLT", p.critical_cell_volts, REAL32, "critical battery: volts", per_cell=True
+            ),
+        ]
     if before((4, 1, 0)):
         fixed = ARDU_FIXED_GCS_TIMEOUT_S
-        out.append(Expected("FS_GCS_TIMEOUT", fixed, REAL32, "GCS heartbeat lost after", present=False,
-                            limit=None if p.gcs_loss_timeout_s == fixed else
-                            f"{name} has no FS_GCS_TIMEOUT: its GCS failsafe fires after a fixed {fixed:g} s "
-                            f"(policy {p.gcs_loss_timeout_s:g} s)"))
+        out.append(
+            Expected(
+                "FS_GCS_TIMEOUT",
+                fixed,
+                REAL32,
+                "GCS heartbeat lost after",
+                present=False,
+                limit=None
+                if p.gcs_loss_timeout_s == fixed
+                else f"{name} has no FS_GCS_TIMEOUT: its GCS failsafe fires after a fixed {fixed:g} s "
+                f"(policy {p.gcs_loss_timeout_s:g} s)",
+            )
+        )
         held = p.on_offboard_loss == "hold"
-        out.append(Expected("GUID_TIMEOUT", p.offboard_loss_timeout_s, REAL32, "guided targets lost after",
-                            present=False, limit=None if held else
-                            f"{name} has no GUID_TIMEOUT: a vehicle whose position targets stop holds at the "
-                            f"last one (policy: {p.on_offboard_loss})"))
+        out.append(
+            Expected(
+                "GUID_TIMEOUT",
+                p.offboard_loss_timeout_s,
+                REAL32,
+                "guided targets lost after",
+                present=False,
+                limit=None
+                if held
+                else f"{name} has no GUID_TIMEOUT: a vehicle whose position targets stop holds at the "
+                f"last one (policy: {p.on_offboard_loss})",
+            )
+        )
     else:
         out.append(Expected("FS_GCS_TIMEOUT", p.gcs_loss_timeout_s, REAL32, "GCS heartbeat lost after"))
         out.append(Expected("GUID_TIMEOUT", p.offboard_loss_timeout_s, REAL32, "guided targets lost after"))
@@ -249,8 +311,15 @@ def _param_name(raw: str | bytes) -> str:
 PARAM_RETRIES = 8
 
 
-async def read_param(req: Requester, sysid: int, name: str, flavour: FailsafeFlavour, compid: int = 1,
-                     timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> tuple[float, int] | None:
+async def read_param(
+    req: Requester,
+    sysid: int,
+    name: str,
+    flavour: FailsafeFlavour,
+    compid: int = 1,
+    timeout_s: float = 1.0,
+    retries: int = PARAM_RETRIES,
+) -> tuple[float, int] | None:
     """(value, MAV_PARAM_TYPE) of ``name`` on the vehicle, or None when it never answers (no such parameter)."""
     d = req.link.dialect
     msg = d.MAVLink_param_request_read_message(sysid, compid, name.encode(), -1)
@@ -261,29 +330,52 @@ async def read_param(req: Requester, sysid: int, name: str, flavour: FailsafeFla
     return decode(flavour, kind, float(answer.param_value)), kind
 
 
-async def set_param(req: Requester, sysid: int, exp: Expected, flavour: FailsafeFlavour, kind: int | None = None,
-                    compid: int = 1, timeout_s: float = 1.0, retries: int = PARAM_RETRIES) -> float | None:
+async def set_param(
+    req: Requester,
+    sysid: int,
+    exp: Expected,
+    flavour: FailsafeFlavour,
+    kind: int | None = None,
+    compid: int = 1,
+    timeout_s: float = 1.0,
+    retries: int = PARAM_RETRIES,
+) -> float | None:
     """PARAM_SET ``exp``; returns the value the vehicle answers with (its read-back), None if it never does."""
     d = req.link.dialect
     kind = exp.kind if kind is None else kind
-    msg = d.MAVLink_param_set_message(sysid, compid, exp.name.encode(), encode(flavour, kind, exp.value), kind)
+    msg = d.MAVLink_param_set_message(
+        sysid, compid, exp.name.encode(), encode(flavour, kind, exp.value), kind
+    )
     answer = await _ask(req, sysid, msg, exp.name, timeout_s, retries)
     if answer is None:
         return None
     return decode(flavour, int(answer.param_type), float(answer.param_value))
 
 
-async def _ask(req: Requester, sysid: int, msg: object, name: str, timeout_s: float, retries: int) -> object | None:
+async def _ask(
+    req: Requester, sysid: int, msg: object, name: str, timeout_s: float, retries: int
+) -> object | None:
     """The PARAM_VALUE of ``name`` in answer to ``msg`` (a read or a set), or None after silence."""
-    return await ask(req, sysid, msg, "PARAM_VALUE", lambda m: _param_name(m.param_id) == name, timeout_s, retries)
+    return await ask(
+        req, sysid, msg, "PARAM_VALUE", lambda m: _param_name(m.param_id) == name, timeout_s, retries
+    )
 
 
-async def check(req: Requester, sysid: int, expected: list[Expected], flavour: FailsafeFlavour, fix: bool,
-                timeout_s: float = 1.0, accept_limits: bool = False) -> list[Check]:
+async def check(
+    req: Requester,
+    sysid: int,
+    expected: list[Expected],
+    flavour: FailsafeFlavour,
+    fix: bool,
+    timeout_s: float = 1.0,
+    accept_limits: bool = False,
+) -> list[Check]:
     """Read every expected parameter the firmware has; with ``fix``, set those that differ and read them back."""
     out: list[Check] = []
     capacity = None
-    status = req.expect(sysid, "SYS_STATUS") if any(e.per_cell for e in expected) else None  # (before any ask)
+    status = (
+        req.expect(sysid, "SYS_STATUS") if any(e.per_cell for e in expected) else None
+    )  # (before any ask)
     try:
         if any(e.of_capacity for e in expected):
             got = await read_param(req, sysid, "BATT_CAPACITY", flavour, timeout_s=timeout_s)
@@ -295,20 +387,40 @@ async def check(req: Requester, sysid: int, expected: list[Expected], flavour: F
     for exp in expected:
         if exp.per_cell:
             if volts is None:  # no voltage measured: no voltage failsafe can fire, nothing to set
-                out.append(Check(replace(exp, present=False, why=f"{exp.why}: the vehicle reports no battery voltage"),
-                                 None, limits_accepted=accept_limits))
+                out.append(
+                    Check(
+                        replace(exp, present=False, why=f"{exp.why}: the vehicle reports no battery voltage"),
+                        None,
+                        limits_accepted=accept_limits,
+                    )
+                )
                 continue
             cells = max(1, round(volts / FULL_CELL_V))
             more = (round(exp.value * (cells + 1), 2),) if volts >= CELL_LOW_V * (cells + 1) else ()
-            exp = replace(exp, value=round(exp.value * cells, 2), also=more,
-                          why=f"{exp.why} ({exp.value:g} V a cell, {cells} cells at {volts:.2f} V)")
+            exp = replace(
+                exp,
+                value=round(exp.value * cells, 2),
+                also=more,
+                why=f"{exp.why} ({exp.value:g} V a cell, {cells} cells at {volts:.2f} V)",
+            )
         if exp.of_capacity:
             if capacity is None:  # no capacity to take a fraction of: nothing to check it against
-                out.append(Check(replace(exp, value=exp.value, present=False,
-                                         limit="no BATT_CAPACITY: the low-battery mAh cannot be derived"), None,
-                                 limits_accepted=accept_limits))
+                out.append(
+                    Check(
+                        replace(
+                            exp,
+                            value=exp.value,
+                            present=False,
+                            limit="no BATT_CAPACITY: the low-battery mAh cannot be derived",
+                        ),
+                        None,
+                        limits_accepted=accept_limits,
+                    )
+                )
                 continue
-            exp = replace(exp, value=round(exp.value * capacity), why=f"{exp.why} ({exp.value:.0%} of {capacity:g})")
+            exp = replace(
+                exp, value=round(exp.value * capacity), why=f"{exp.why} ({exp.value:.0%} of {capacity:g})"
+            )
         if not exp.present:  # this firmware has no such parameter: its built-in behaviour is in exp.limit
             out.append(Check(exp, None, limits_accepted=accept_limits))
             continue
@@ -321,9 +433,17 @@ async def check(req: Requester, sysid: int, expected: list[Expected], flavour: F
             out.append(Check(exp, value, limits_accepted=accept_limits))
             continue
         after = await set_param(req, sysid, exp, flavour, kind=kind, timeout_s=timeout_s)
-        log.info("sysid %d: %s %g -> %s (%s)", sysid, exp.name, value, "no answer" if after is None else f"{after:g}",
-                 exp.why)
-        out.append(Check(exp, after, fixed=after is not None and exp.matches(after), limits_accepted=accept_limits))
+        log.info(
+            "sysid %d: %s %g -> %s (%s)",
+            sysid,
+            exp.name,
+            value,
+            "no answer" if after is None else f"{after:g}",
+            exp.why,
+        )
+        out.append(
+            Check(exp, after, fixed=after is not None and exp.matches(after), limits_accepted=accept_limits)
+        )
     return out
 
 

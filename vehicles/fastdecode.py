@@ -21,7 +21,6 @@ paths on every message of the dialect and on fuzzed datagrams.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -40,7 +39,7 @@ SIGNATURE_LEN = 13
 class _Spec:
     """What decoding one message id needs, computed once."""
 
-    __slots__ = ("cls", "extra", "unpack", "size", "order", "strings")
+    __slots__ = ("cls", "extra", "order", "size", "strings", "unpack")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -58,7 +57,9 @@ class _Spec:
                 n, tip = lengths[o], sum(lengths[:o])
                 order.append(tip if n == 1 or isinstance(sample[tip], bytes) else slice(tip, tip + n))
         self.order = order
-        self.strings = tuple(i for i, o in enumerate(order) if isinstance(o, int) and isinstance(sample[o], bytes))
+        self.strings = tuple(
+            i for i, o in enumerate(order) if isinstance(o, int) and isinstance(sample[o], bytes)
+        )
 
     def fields(self, payload: bytes) -> list[Any]:
         t = self.unpack(payload)
@@ -98,11 +99,13 @@ class FastDecoder:
             if spec is None:
                 return None
             crc = data[body] | data[body + 1] << 8
-            if _crc(spec.extra, _crc(data[i + 1:body], 0xFFFF)) != crc:
+            if _crc(spec.extra, _crc(data[i + 1 : body], 0xFFFF)) != crc:
                 return None
-            payload = data[i + HEADER_V2:body]
+            payload = data[i + HEADER_V2 : body]
             if len(payload) != spec.size:
-                payload = (payload + bytes(spec.size - len(payload)))[:spec.size]  # MAVLink 2 trims trailing zeros
+                payload = (payload + bytes(spec.size - len(payload)))[
+                    : spec.size
+                ]  # MAVLink 2 trims trailing zeros
             try:
                 m = spec.cls(*spec.fields(payload))
             except Exception:  # noqa: BLE001 - pymavlink turns this into BAD_DATA; let it
@@ -110,7 +113,7 @@ class FastDecoder:
             msgbuf = bytearray(data[i:stop])
             m._signed = False
             m._msgbuf = msgbuf
-            m._payload = msgbuf[6:body - i]
+            m._payload = msgbuf[6 : body - i]
             m._crc = crc
             m._header = self.header(msgid, iflags, data[i + 3], mlen, data[i + 4], data[i + 5], data[i + 6])
             out.append(m)

@@ -51,8 +51,12 @@ class Polygon:
 
 def region_corners(length: float, width: float, margin: float) -> list[tuple[float, float]]:
     """The region frame's corners of the fence, counter-clockwise from the south-west one."""
-    return [(-margin, -margin), (length + margin, -margin), (length + margin, width + margin),
-            (-margin, width + margin)]
+    return [
+        (-margin, -margin),
+        (length + margin, -margin),
+        (length + margin, width + margin),
+        (-margin, width + margin),
+    ]
 
 
 def inclusion_fence(to_geodetic: ToGeodetic, length: float, width: float, margin: float) -> list[MissionItem]:
@@ -61,8 +65,16 @@ def inclusion_fence(to_geodetic: ToGeodetic, length: float, width: float, margin
     items = []
     for seq, (x, y) in enumerate(corners):
         lat, lon, _alt = to_geodetic((x, y, 0.0))
-        items.append(MissionItem(seq=seq, frame=MAV_FRAME_GLOBAL, command=MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                                 param1=float(len(corners)), x=int(to_degE7(lat)), y=int(to_degE7(lon))))
+        items.append(
+            MissionItem(
+                seq=seq,
+                frame=MAV_FRAME_GLOBAL,
+                command=MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                param1=float(len(corners)),
+                x=int(to_degE7(lat)),
+                y=int(to_degE7(lon)),
+            )
+        )
     return items
 
 
@@ -82,7 +94,7 @@ def polygons_of(items: Sequence[MissionItem]) -> tuple[list[Polygon], list[str]]
             i += 1
             continue
         n = int(it.param1)
-        group = items[i:i + n]
+        group = items[i : i + n]
         if n < 3 or len(group) < n or any(g.command != it.command or int(g.param1) != n for g in group):
             problems.append(f"item {it.seq}: polygon of {n} vertices is incomplete")
             i += max(1, len(group))

@@ -42,24 +42,46 @@ def points_of(items: Sequence[MissionItem], inside: tuple[float, float]) -> list
 def items_of(points: Sequence[tuple[float, float]]) -> list[MissionItem]:
     """The vertices of legacy points as the mission protocol's items (float32 precision), to compare."""
     vertices = points[1:-1]
-    return [MissionItem(seq=k, frame=MAV_FRAME_GLOBAL, command=5001, param1=float(len(vertices)),
-                        x=int(to_degE7(as_float32(lat))), y=int(to_degE7(as_float32(lon))))
-            for k, (lat, lon) in enumerate(vertices)]
+    return [
+        MissionItem(
+            seq=k,
+            frame=MAV_FRAME_GLOBAL,
+            command=5001,
+            param1=float(len(vertices)),
+            x=int(to_degE7(as_float32(lat))),
+            y=int(to_degE7(as_float32(lon))),
+        )
+        for k, (lat, lon) in enumerate(vertices)
+    ]
 
 
 async def _fetch(req: Requester, sysid: int, idx: int, timeout_s: float) -> tuple[float, float] | None:
     d = req.link.dialect
-    got = await ask(req, sysid, d.MAVLink_fence_fetch_point_message(sysid, 1, idx), "FENCE_POINT",
-                    lambda m: int(m.idx) == idx, timeout_s, RETRIES)
+    got = await ask(
+        req,
+        sysid,
+        d.MAVLink_fence_fetch_point_message(sysid, 1, idx),
+        "FENCE_POINT",
+        lambda m: int(m.idx) == idx,
+        timeout_s,
+        RETRIES,
+    )
     return None if got is None else (float(got.lat), float(got.lng))
 
 
-async def upload(req: Requester, sysid: int, items: Sequence[MissionItem], inside: tuple[float, float],
-                 timeout_s: float = 1.0) -> None:
+async def upload(
+    req: Requester,
+    sysid: int,
+    items: Sequence[MissionItem],
+    inside: tuple[float, float],
+    timeout_s: float = 1.0,
+) -> None:
     """FENCE_TOTAL, then every point, each fetched back until it reads as sent; MissionError otherwise."""
     points = points_of(items, inside)
     if len(points) > MAX_POINTS:
-        raise MissionError(sysid, FENCE, None, f"{len(points)} points: more than the {MAX_POINTS} a legacy fence holds")
+        raise MissionError(
+            sysid, FENCE, None, f"{len(points)} points: more than the {MAX_POINTS} a legacy fence holds"
+        )
     total = Expected("FENCE_TOTAL", float(len(points)), INT8, "legacy fence points")
     if await set_param(req, sysid, total, "ardupilot", timeout_s=timeout_s) != len(points):
         raise MissionError(sysid, FENCE, None, f"FENCE_TOTAL = {len(points)} not taken (legacy fence)")

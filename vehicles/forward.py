@@ -28,10 +28,19 @@ from vehicles.transports import UdpEndpoint
 log = logging.getLogger("gcs.forward")
 
 
-READ_ONLY_MESSAGES = frozenset({
-    "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_EXT_REQUEST_LIST", "PARAM_EXT_REQUEST_READ",
-    "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "TIMESYNC",
-})
+READ_ONLY_MESSAGES = frozenset(
+    {
+        "PARAM_REQUEST_LIST",
+        "PARAM_REQUEST_READ",
+        "PARAM_EXT_REQUEST_LIST",
+        "PARAM_EXT_REQUEST_READ",
+        "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST_INT",
+        "MISSION_REQUEST",
+        "MISSION_ACK",
+        "TIMESYNC",
+    }
+)
 # MAV_CMD_GET_HOME_POSITION, MAV_CMD_GET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
 # MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_PROTOCOL_VERSION
 READ_ONLY_COMMANDS = frozenset({410, 510, 512, 519, 520})
@@ -87,7 +96,9 @@ class Forwarder:
         loop = asyncio.get_running_loop()
         for addr in self.addresses:
             local = "127.0.0.1" if addr[0].startswith("127.") or addr[0] == "localhost" else "0.0.0.0"
-            _, proto = await loop.create_datagram_endpoint(lambda a=addr: _Monitor(self, a), local_addr=(local, 0))
+            _, proto = await loop.create_datagram_endpoint(
+                lambda a=addr: _Monitor(self, a), local_addr=(local, 0)
+            )
             self._monitors.append(proto)
             p = self.link.dialect.MAVLink(None)
             p.robust_parsing = True
@@ -119,8 +130,11 @@ class Forwarder:
             if not may_pass(msg):
                 kind = mtype if not mtype.startswith("COMMAND_") else f"{mtype}:{int(msg.command)}"
                 if kind not in self.stats.refused:
-                    log.warning("monitor %s:%d sent %s: not passed on (the GCS is the only one commanding)",
-                                *addr, kind)
+                    log.warning(
+                        "monitor %s:%d sent %s: not passed on (the GCS is the only one commanding)",
+                        *addr,
+                        kind,
+                    )
                 self.stats.refused[kind] = self.stats.refused.get(kind, 0) + 1
                 continue
             target = int(getattr(msg, "target_system", 0) or 0)
@@ -135,5 +149,10 @@ class Forwarder:
 
     def report(self) -> dict:
         s = self.stats
-        return {"to_monitors": s.to_monitors, "from_monitors": s.from_monitors, "passed": s.passed,
-                "refused": dict(s.refused), "bad": s.bad}
+        return {
+            "to_monitors": s.to_monitors,
+            "from_monitors": s.from_monitors,
+            "passed": s.passed,
+            "refused": dict(s.refused),
+            "bad": s.bad,
+        }

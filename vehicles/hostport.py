@@ -10,7 +10,9 @@ from __future__ import annotations
 Address = tuple[str, int]
 
 
-def parse_host_port(flag: str, text: str, *, allow_zero: bool = False, default_host: str | None = None) -> Address:
+def parse_host_port(
+    flag: str, text: str, *, allow_zero: bool = False, default_host: str | None = None
+) -> Address:
     """``HOST:PORT`` (or ``PORT`` alone when there is a ``default_host``) -> (host, port).
 
     ``allow_zero``: port 0, "any free port", for an address this program listens on.  Raises

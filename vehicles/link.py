@@ -38,7 +38,9 @@ MAX_PARSERS = 1024  # per-address decoders kept; a spray from many source ports 
 MAX_UNKNOWN_LOGGED = 64  # distinct unknown message ids named in the log; the rest only counted
 UNKNOWN_TLOG_PER_S = 50.0  # unknown frames written to the tlog per second at most
 ConflictHandler = Callable[[int, "Address", "Address", bool], None]
-_COUNTER = {v: v.value for v in Verdict}  # the LinkStats counter of each verdict (Enum.value is slow per frame)
+_COUNTER = {
+    v: v.value for v in Verdict
+}  # the LinkStats counter of each verdict (Enum.value is slow per frame)
 
 
 class Recorder(Protocol):
@@ -155,7 +157,8 @@ class MavLink:
         name = f"serial {device}"
         backlog = max(256, int(baud / 10 * max_backlog_s))
         _, proto = await serial_asyncio_fast.create_serial_connection(
-            loop, lambda: StreamProtocol(self, name, backlog), device, baudrate=baud)
+            loop, lambda: StreamProtocol(self, name, backlog), device, baudrate=baud
+        )
         self._wires[name] = proto
         return name
 
@@ -307,8 +310,11 @@ class MavLink:
         if verdict is Verdict.UNVERIFIED and frame[0] == 0xFD and frame[2] & 0x01:
             st.unverified_signed += 1
             if st.unverified_signed == 1:
-                log.warning("sysid %d sends signed frames but this GCS has no key: nothing is verified "
-                            "(gcs serve --signing-key)", sysid)
+                log.warning(
+                    "sysid %d sends signed frames but this GCS has no key: nothing is verified "
+                    "(gcs serve --signing-key)",
+                    sysid,
+                )
         if not verdict.accepted:
             return  # counted by kind; no address learnt, no handler, no tlog
         if verdict is Verdict.UNSIGNED_ALLOWED:
@@ -328,7 +334,9 @@ class MavLink:
         st.rx_messages += 1
         st.per_sysid_rx[sysid] = st.per_sysid_rx.get(sysid, 0) + 1
         unknown = mtype.startswith("UNKNOWN")
-        self._record(frame, unknown or (self.mission_sysids is not None and sysid not in self.mission_sysids), now)
+        self._record(
+            frame, unknown or (self.mission_sysids is not None and sysid not in self.mission_sysids), now
+        )
         if unknown:
             st.unknown_messages += 1
             if mtype in self._unknown_logged:
@@ -352,10 +360,14 @@ class MavLink:
         if compid in self.other_stations:
             return
         self.other_stations[compid] = link
-        log.warning("another station speaks as sysid %d (component %d, on %s): a forwarder or second GCS; the "
-                    "vehicles' GCS failsafe counts its heartbeats as ours, so they would not notice this GCS dying "
-                    "-- give it another sysid, or set [gcs] sysid (and the vehicles' SYSID_MYGCS) apart",
-                    self.sysid, compid, link)
+        log.warning(
+            "another station speaks as sysid %d (component %d, on %s): a forwarder or second GCS; the "
+            "vehicles' GCS failsafe counts its heartbeats as ours, so they would not notice this GCS dying "
+            "-- give it another sysid, or set [gcs] sysid (and the vehicles' SYSID_MYGCS) apart",
+            self.sysid,
+            compid,
+            link,
+        )
 
     def _dispatch(self, handlers: list[Handler], msg: Any, mtype: str, sysid: int) -> None:
         st = self.stats
@@ -377,8 +389,9 @@ class MavLink:
             self.stats.redacted += 1
             return
         if untrusted:
-            self._unknown_tokens = min(UNKNOWN_TLOG_PER_S,
-                                       self._unknown_tokens + (now - self._unknown_refill) * UNKNOWN_TLOG_PER_S)
+            self._unknown_tokens = min(
+                UNKNOWN_TLOG_PER_S, self._unknown_tokens + (now - self._unknown_refill) * UNKNOWN_TLOG_PER_S
+            )
             self._unknown_refill = now
             if self._unknown_tokens < 1.0:
                 self.stats.tlog_unknown_skipped += 1
@@ -392,7 +405,8 @@ class MavLink:
         return route if route is not None and route.address == addr else None
 
     def _accept_address(self, sysid: int, addr: Address | None, now: float, link: str = "") -> bool:
-        """Whether ``addr`` may speak for ``sysid`` on ``link``; only verified frames (or, without a key, any) get here."""
+        """Whether ``addr`` may speak for ``sysid`` on ``link``; only verified frames (or, without a key,
+        any) get here."""
         link = link or (self._udp_names[0] if self._udp_names else "udp")
         peer = self.peers.get(sysid)
         if peer is None:
@@ -408,8 +422,13 @@ class MavLink:
             route.last_heard = now
             return True
         if now - route.last_heard > self.link_timeout_s:
-            log.warning("sysid %d moved from %s:%d to %s:%d after %.1f s of silence", sysid, *route.address, *addr,
-                        now - route.last_heard)
+            log.warning(
+                "sysid %d moved from %s:%d to %s:%d after %.1f s of silence",
+                sysid,
+                *route.address,
+                *addr,
+                now - route.last_heard,
+            )
             old = route.address
             peer.routes[link] = Route(link, addr, now)
             self._notify_conflict(sysid, old, addr, True)
@@ -421,7 +440,9 @@ class MavLink:
             self.stats.hijack_warnings += 1
             log.warning(
                 "SYSID CONFLICT: sysid %d speaks from %s:%d while %s:%d owns it; packets from the newcomer dropped",
-                sysid, *addr, *route.address,
+                sysid,
+                *addr,
+                *route.address,
             )
             self._notify_conflict(sysid, route.address, addr, False)
         return False
@@ -471,7 +492,8 @@ class MavLink:
         return True
 
     def broadcast(self, msg: Any) -> int:
-        """One encoding of ``msg`` over every live route of every vehicle of the mission (our HEARTBEAT); recorded once."""
+        """One encoding of ``msg`` over every live route of every vehicle of the mission (our HEARTBEAT);
+        recorded once."""
         if not self._wires or not self.peers:
             return 0
         buf = self.encode(msg)
@@ -520,8 +542,13 @@ class MavLink:
                 changes.append((sysid, route.link, silent))
                 if silent and now - peer.last_heard <= self.route_timeout_s:
                     self.stats.route_losses += 1
-                    log.warning("sysid %d: %s silent for %.1f s; still heard on %s", sysid, route.link,
-                                now - route.last_heard, peer.best(now, self.route_timeout_s).link)
+                    log.warning(
+                        "sysid %d: %s silent for %.1f s; still heard on %s",
+                        sysid,
+                        route.link,
+                        now - route.last_heard,
+                        peer.best(now, self.route_timeout_s).link,
+                    )
                 elif not silent:
                     log.info("sysid %d: %s heard again", sysid, route.link)
         return changes
@@ -533,14 +560,24 @@ class MavLink:
             return []
         now = self.clock()
         best = peer.best(now, self.route_timeout_s)
-        return [{"link": r.link, "live": now - r.last_heard <= self.route_timeout_s, "best": r is best,
-                 "loss": round(r.loss, 3), "last_heard_s": round(now - r.last_heard, 3),
-                 "components": sorted(r.components)} for r in peer.routes.values()]
+        return [
+            {
+                "link": r.link,
+                "live": now - r.last_heard <= self.route_timeout_s,
+                "best": r is best,
+                "loss": round(r.loss, 3),
+                "last_heard_s": round(now - r.last_heard, 3),
+                "components": sorted(r.components),
+            }
+            for r in peer.routes.values()
+        ]
 
     # ------------------------------------------------------------- heartbeat
     def heartbeat_message(self) -> Any:
         d = self.dialect
-        return d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
+        return d.MAVLink_heartbeat_message(
+            d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3
+        )
 
     async def heartbeat_loop(self, period: Callable[[], float] = lambda: 1.0) -> None:
         """Our HEARTBEAT (MAV_TYPE_GCS) to every vehicle, forever; vehicles' data-link failsafe watches it.

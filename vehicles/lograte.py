@@ -17,8 +17,14 @@ from typing import ClassVar
 class LogLimiter:
     """At most one line per key per ``period_s``, at most ``max_lines_per_s`` lines in all."""
 
-    def __init__(self, period_s: float = 10.0, max_keys: int = 1024, max_lines_per_s: float = 20.0,
-                 clock: Callable[[], float] = time.monotonic, burst: int = 1) -> None:
+    def __init__(
+        self,
+        period_s: float = 10.0,
+        max_keys: int = 1024,
+        max_lines_per_s: float = 20.0,
+        clock: Callable[[], float] = time.monotonic,
+        burst: int = 1,
+    ) -> None:
         self.period_s, self.max_keys, self.clock, self.burst = period_s, max_keys, clock, burst
         self.rate = max_lines_per_s
         self.suppressed = 0

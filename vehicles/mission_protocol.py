@@ -31,10 +31,22 @@ MISSION_TYPE_MISSION, MISSION_TYPE_FENCE, MISSION_TYPE_RALLY = 0, 1, 2
 MISSION_TYPE_NAMES = {0: "mission", 1: "fence", 2: "rally"}
 MAV_MISSION_ACCEPTED = 0
 MISSION_RESULT_NAMES = {
-    0: "ACCEPTED", 1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE", 5: "INVALID",
-    6: "INVALID_PARAM1", 7: "INVALID_PARAM2", 8: "INVALID_PARAM3", 9: "INVALID_PARAM4",
-    10: "INVALID_PARAM5_X", 11: "INVALID_PARAM6_Y", 12: "INVALID_PARAM7", 13: "INVALID_SEQUENCE",
-    14: "DENIED", 15: "OPERATION_CANCELLED",
+    0: "ACCEPTED",
+    1: "ERROR",
+    2: "UNSUPPORTED_FRAME",
+    3: "UNSUPPORTED",
+    4: "NO_SPACE",
+    5: "INVALID",
+    6: "INVALID_PARAM1",
+    7: "INVALID_PARAM2",
+    8: "INVALID_PARAM3",
+    9: "INVALID_PARAM4",
+    10: "INVALID_PARAM5_X",
+    11: "INVALID_PARAM6_Y",
+    12: "INVALID_PARAM7",
+    13: "INVALID_SEQUENCE",
+    14: "DENIED",
+    15: "OPERATION_CANCELLED",
 }
 
 
@@ -57,18 +69,26 @@ class MissionItem:
     @classmethod
     def from_message(cls, m: object) -> MissionItem:
         return cls(
-            seq=int(m.seq), frame=int(m.frame), command=int(m.command),  # type: ignore[attr-defined]
-            param1=float(m.param1), param2=float(m.param2),  # type: ignore[attr-defined]
-            param3=float(m.param3), param4=float(m.param4),  # type: ignore[attr-defined]
-            x=int(m.x), y=int(m.y), z=float(m.z), autocontinue=int(m.autocontinue),  # type: ignore[attr-defined]
+            seq=int(m.seq),
+            frame=int(m.frame),
+            command=int(m.command),  # type: ignore[attr-defined]
+            param1=float(m.param1),
+            param2=float(m.param2),  # type: ignore[attr-defined]
+            param3=float(m.param3),
+            param4=float(m.param4),  # type: ignore[attr-defined]
+            x=int(m.x),
+            y=int(m.y),
+            z=float(m.z),
+            autocontinue=int(m.autocontinue),  # type: ignore[attr-defined]
         )
 
 
 class MissionError(Exception):
     """A transfer that did not complete: ``sysid``, ``mission_type`` and the vehicle's ``result``."""
 
-    def __init__(self, sysid: int, mission_type: int, result: int | None, detail: str,
-                 unconfirmed: bool = False) -> None:
+    def __init__(
+        self, sysid: int, mission_type: int, result: int | None, detail: str, unconfirmed: bool = False
+    ) -> None:
         self.sysid, self.mission_type, self.result = sysid, mission_type, result
         # every item was sent and asked for, only the final MISSION_ACK never came: the vehicle may well
         # hold the whole transfer (PX4 and the emulator ignore a repeated last item once they have
@@ -82,13 +102,33 @@ class MissionError(Exception):
 def _item_message(req: Requester, sysid: int, compid: int, item: MissionItem, mission_type: int) -> object:
     d = req.link.dialect
     return d.MAVLink_mission_item_int_message(
-        sysid, compid, item.seq, item.frame, item.command, 0, item.autocontinue,
-        item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z, mission_type,
+        sysid,
+        compid,
+        item.seq,
+        item.frame,
+        item.command,
+        0,
+        item.autocontinue,
+        item.param1,
+        item.param2,
+        item.param3,
+        item.param4,
+        item.x,
+        item.y,
+        item.z,
+        mission_type,
     )
 
 
-async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_type: int,
-                 compid: int = 1, timeout_s: float = 1.0, retries: int = 5) -> None:
+async def upload(
+    req: Requester,
+    sysid: int,
+    items: list[MissionItem],
+    mission_type: int,
+    compid: int = 1,
+    timeout_s: float = 1.0,
+    retries: int = 5,
+) -> None:
     """Write ``items`` (seq 0..n-1) to the vehicle; returns when it ACKs them, raises :class:`MissionError`.
 
     The vehicle's requests are queued by a link handler (never missed, even several in one datagram);
@@ -101,8 +141,12 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
     wanted = {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"}
 
     def collect(m: object) -> None:
-        if (m.get_srcSystem() == sysid and m.get_type() in wanted  # type: ignore[attr-defined]
-                and int(getattr(m, "mission_type", 0)) == mission_type and not inbox.full()):
+        if (
+            m.get_srcSystem() == sysid
+            and m.get_type() in wanted  # type: ignore[attr-defined]
+            and int(getattr(m, "mission_type", 0)) == mission_type
+            and not inbox.full()
+        ):
             inbox.put_nowait(m)
 
     count = d.MAVLink_mission_count_message(sysid, compid, len(items), mission_type)
@@ -119,22 +163,34 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
                 silent += 1
                 if silent > retries:
                     last = asked and last_sent is not count and int(last_sent.seq) == len(items) - 1  # type: ignore[attr-defined]
-                    raise MissionError(sysid, mission_type, None,
-                                       f"no MISSION_ACK for the last item after {retries + 1} tries" if last
-                                       else f"no answer after {retries + 1} tries", unconfirmed=last) from None
+                    raise MissionError(
+                        sysid,
+                        mission_type,
+                        None,
+                        f"no MISSION_ACK for the last item after {retries + 1} tries"
+                        if last
+                        else f"no answer after {retries + 1} tries",
+                        unconfirmed=last,
+                    ) from None
                 req.link.send(sysid, last_sent)
                 continue
             silent = 0
             if msg.get_type() == "MISSION_ACK":  # type: ignore[attr-defined]
                 if int(msg.type) != MAV_MISSION_ACCEPTED:  # type: ignore[attr-defined]
-                    raise MissionError(sysid, mission_type, int(msg.type),  # type: ignore[attr-defined]
-                                       "the vehicle refused the upload")
+                    raise MissionError(
+                        sysid,
+                        mission_type,
+                        int(msg.type),  # type: ignore[attr-defined]
+                        "the vehicle refused the upload",
+                    )
                 if asked or not items:
                     return
                 continue  # an ACK left over from an earlier transfer: the vehicle will ask for items
             seq = int(msg.seq)  # type: ignore[attr-defined]
             if not 0 <= seq < len(items):
-                raise MissionError(sysid, mission_type, None, f"the vehicle asked for item {seq} of {len(items)}")
+                raise MissionError(
+                    sysid, mission_type, None, f"the vehicle asked for item {seq} of {len(items)}"
+                )
             asked = True
             last_sent = _item_message(req, sysid, compid, items[seq], mission_type)
             req.link.send(sysid, last_sent)
@@ -142,28 +198,52 @@ async def upload(req: Requester, sysid: int, items: list[MissionItem], mission_t
         req.link.remove_handler(collect)
 
 
-async def download(req: Requester, sysid: int, mission_type: int, compid: int = 1,
-                   timeout_s: float = 1.0, retries: int = 5) -> list[MissionItem]:
+async def download(
+    req: Requester, sysid: int, mission_type: int, compid: int = 1, timeout_s: float = 1.0, retries: int = 5
+) -> list[MissionItem]:
     """Read the vehicle's items of ``mission_type``; raises :class:`MissionError`."""
     d = req.link.dialect
 
     def ours(m: object) -> bool:
         return int(getattr(m, "mission_type", 0)) == mission_type
 
-    count_msg = await _ask(req, sysid, d.MAVLink_mission_request_list_message(sysid, compid, mission_type),
-                           "MISSION_COUNT", ours, mission_type, timeout_s, retries)
+    count_msg = await _ask(
+        req,
+        sysid,
+        d.MAVLink_mission_request_list_message(sysid, compid, mission_type),
+        "MISSION_COUNT",
+        ours,
+        mission_type,
+        timeout_s,
+        retries,
+    )
     items: list[MissionItem] = []
     for seq in range(int(count_msg.count)):
-        m = await _ask(req, sysid, d.MAVLink_mission_request_int_message(sysid, compid, seq, mission_type),
-                       "MISSION_ITEM_INT", lambda m, s=seq: ours(m) and int(m.seq) == s, mission_type,
-                       timeout_s, retries)
+        m = await _ask(
+            req,
+            sysid,
+            d.MAVLink_mission_request_int_message(sysid, compid, seq, mission_type),
+            "MISSION_ITEM_INT",
+            lambda m, s=seq: ours(m) and int(m.seq) == s,
+            mission_type,
+            timeout_s,
+            retries,
+        )
         items.append(MissionItem.from_message(m))
     req.link.send(sysid, d.MAVLink_mission_ack_message(sysid, compid, MAV_MISSION_ACCEPTED, mission_type))
     return items
 
 
-async def _ask(req: Requester, sysid: int, request: object, answer: str, match: object, mission_type: int,
-               timeout_s: float, retries: int) -> object:
+async def _ask(
+    req: Requester,
+    sysid: int,
+    request: object,
+    answer: str,
+    match: object,
+    mission_type: int,
+    timeout_s: float,
+    retries: int,
+) -> object:
     got = await ask(req, sysid, request, answer, match, timeout_s, retries)  # type: ignore[arg-type]
     if got is None:
         raise MissionError(sysid, mission_type, None, f"no {answer} after {retries + 1} tries")

@@ -74,7 +74,9 @@ class Peer:
                 routes = carrying
         live = [r for r in routes if now - r.last_heard <= timeout_s]
         if not live:
-            return max(routes, key=lambda r: r.components.get(compid, r.last_heard) if compid else r.last_heard)
+            return max(
+                routes, key=lambda r: r.components.get(compid, r.last_heard) if compid else r.last_heard
+            )
         return min(live, key=lambda r: (round(r.loss, 2), -r.last_heard))
 
     def live(self, now: float, timeout_s: float) -> list[Route]:

@@ -158,8 +158,9 @@ def load_key(path: Path) -> bytes:
     except OSError as exc:
         raise SigningError(f"--signing-key {path}: cannot read: {exc.strerror}") from None
     if st.st_mode & 0o077:
-        raise SigningError(f"--signing-key {path}: mode {st.st_mode & 0o777:o} lets others read the key; "
-                           f"chmod 600 it")
+        raise SigningError(
+            f"--signing-key {path}: mode {st.st_mode & 0o777:o} lets others read the key; chmod 600 it"
+        )
     text = raw.strip()
     if len(text) == 2 * KEY_LEN:
         try:
@@ -169,7 +170,9 @@ def load_key(path: Path) -> bytes:
     elif len(raw) == KEY_LEN:
         key = raw
     else:
-        raise SigningError(f"--signing-key {path}: expected 64 hex digits or 32 bytes, found {len(raw)} bytes")
+        raise SigningError(
+            f"--signing-key {path}: expected 64 hex digits or 32 bytes, found {len(raw)} bytes"
+        )
     if key == bytes(KEY_LEN):
         raise SigningError(f"--signing-key {path}: the all-zero key means 'signing off' in SETUP_SIGNING")
     return key
@@ -252,8 +255,11 @@ class Signing:
         st = self.stats
         if self._key is None:  # the common case without a key, read straight off the bytes (no FrameFields)
             st.unverified += 1
-            if (len(frame) >= HEADER_LEN_V2 + 2 + SIGNATURE_BLOCK_LEN and frame[0] == MAGIC_V2
-                    and frame[2] & IFLAG_SIGNED):
+            if (
+                len(frame) >= HEADER_LEN_V2 + 2 + SIGNATURE_BLOCK_LEN
+                and frame[0] == MAGIC_V2
+                and frame[2] & IFLAG_SIGNED
+            ):
                 st.unverified_signed += 1  # exactly when parse_frame would say "signed"
             return Verdict.UNVERIFIED
         verdict, fields = self._decide(frame)
@@ -300,8 +306,15 @@ class Signing:
             self.stats.log_lines_suppressed += 1
             return
         level = logging.INFO if verdict is Verdict.UNSIGNED_ALLOWED else logging.WARNING
-        log.log(level, "signing: %s frame, message id %d from sysid %d (%d so far; repeats quiet for %.0f s)",
-                verdict.value, msgid, sysid, getattr(self.stats, verdict.value), LOG_PERIOD_S)
+        log.log(
+            level,
+            "signing: %s frame, message id %d from sysid %d (%d so far; repeats quiet for %.0f s)",
+            verdict.value,
+            msgid,
+            sysid,
+            getattr(self.stats, verdict.value),
+            LOG_PERIOD_S,
+        )
 
     # ----------------------------------------------------------------- state
     def _load_state(self) -> None:
@@ -312,11 +325,15 @@ class Signing:
         except FileNotFoundError:
             return
         except (OSError, ValueError) as exc:
-            raise SigningError(f"signing state {path}: unreadable ({exc}); move it away to start afresh "
-                               f"(replays of older traffic would then pass for a minute)") from None
+            raise SigningError(
+                f"signing state {path}: unreadable ({exc}); move it away to start afresh "
+                f"(replays of older traffic would then pass for a minute)"
+            ) from None
         try:
             stored = int(data["timestamp"])
-            streams = {tuple(int(x) for x in k.split(",")): int(v) for k, v in data.get("streams", {}).items()}
+            streams = {
+                tuple(int(x) for x in k.split(",")): int(v) for k, v in data.get("streams", {}).items()
+            }
         except (KeyError, TypeError, ValueError) as exc:
             raise SigningError(f"signing state {path}: malformed ({exc!r})") from None
         self.timestamp = max(self.timestamp, stored + 1)
@@ -333,8 +350,10 @@ class Signing:
         self._last_save = self.monotonic()
         if self.state_path is None or self._key is None:
             return
-        data = {"timestamp": self.timestamp,
-                "streams": {f"{s},{c},{k}": ts for (s, c, k), ts in self.streams.items()}}
+        data = {
+            "timestamp": self.timestamp,
+            "streams": {f"{s},{c},{k}": ts for (s, c, k), ts in self.streams.items()},
+        }
         tmp = self.state_path.with_name(self.state_path.name + ".tmp")
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -343,16 +362,20 @@ class Signing:
             os.replace(tmp, self.state_path)
             self._dirty = False
         except OSError as exc:
-            log.error("signing state %s: cannot save (%s); a restart may accept replays for a minute",
-                      self.state_path, exc.strerror)
+            log.error(
+                "signing state %s: cannot save (%s); a restart may accept replays for a minute",
+                self.state_path,
+                exc.strerror,
+            )
 
     # ------------------------------------------------------------ SETUP_SIGNING
     def setup_signing_message(self, dialect: Any, target_system: int, target_component: int = 1) -> Any:
         """SETUP_SIGNING carrying our key and timestamp (only for a link the operator marked trusted)."""
         if self._key is None:
             raise SigningError("SETUP_SIGNING needs a key")
-        return dialect.MAVLink_setup_signing_message(target_system, target_component, list(self._key),
-                                                     self.next_timestamp())
+        return dialect.MAVLink_setup_signing_message(
+            target_system, target_component, list(self._key), self.next_timestamp()
+        )
 
     def rekey(self, key: bytes | None, initial_timestamp: int = 0) -> None:
         """Take a key provisioned by SETUP_SIGNING (None or all zeros: signing off); replay state restarts."""

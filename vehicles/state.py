@@ -101,7 +101,9 @@ class VehicleState:
     velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
     home: tuple[float, float, float] | None = None  # HOME_POSITION lat, lon (deg), alt (m AMSL)
     home_local_ned: tuple[float, float, float] | None = None
-    home_pending: tuple[float, float, float, tuple[float, float, float]] | None = None  # until the next position
+    home_pending: tuple[float, float, float, tuple[float, float, float]] | None = (
+        None  # until the next position
+    )
     battery_remaining: float | None = None  # 0..1
     voltage: float | None = None
     gps_fix: int = 0
@@ -126,7 +128,9 @@ class VehicleState:
     capabilities: int = 0  # AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits)
     flight_sw_version: int = 0
     flavour_setting: str = "auto"  # [gcs] flavour(s) for this sysid
-    home_alt_corrected: int = 0  # HOME_POSITION altitudes replaced by GLOBAL_POSITION_INT's (see _home_position)
+    home_alt_corrected: int = (
+        0  # HOME_POSITION altitudes replaced by GLOBAL_POSITION_INT's (see _home_position)
+    )
     _backsteps: int = 0
     _backstep_evidence: bool = False
 
@@ -155,7 +159,10 @@ class VehicleState:
         stack, more than :data:`AIRBORNE_ALT_M` above home."""
         if not self.armed:
             return False
-        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA and self.system_status in (MAV_STATE_STANDBY, MAV_STATE_ACTIVE):
+        if self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA and self.system_status in (
+            MAV_STATE_STANDBY,
+            MAV_STATE_ACTIVE,
+        ):
             return self.system_status == MAV_STATE_ACTIVE
         return self.relative_alt is not None and self.relative_alt > AIRBORNE_ALT_M
 
@@ -237,8 +244,13 @@ class Fleet:
             comp.base_mode, comp.system_status = msg.base_mode, msg.system_status
             if v.autopilot_compid is None and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 v.autopilot_compid = compid
-                log.info("sysid %d: autopilot is component %d (autopilot %d, type %d)", sysid, compid,
-                         msg.autopilot, msg.type)
+                log.info(
+                    "sysid %d: autopilot is component %d (autopilot %d, type %d)",
+                    sysid,
+                    compid,
+                    msg.autopilot,
+                    msg.type,
+                )
         if compid != v.autopilot_compid:
             # A camera, gimbal or companion computer: tracked in v.components, never the vehicle's state.
             if mtype == "TARGET_RELATIVE":
@@ -277,9 +289,14 @@ class Fleet:
         """Count where a vehicle's detections come from (its autopilot, or a camera or companion computer)."""
         if compid not in v.detection_sources:
             comp = v.components.get(compid)
-            log.info("sysid %d: detections from component %d (%s)", v.sysid, compid,
-                     "its autopilot" if compid == v.autopilot_compid else
-                     f"MAV_TYPE {comp.type if comp is not None else 'unknown'}, not the autopilot")
+            log.info(
+                "sysid %d: detections from component %d (%s)",
+                v.sysid,
+                compid,
+                "its autopilot"
+                if compid == v.autopilot_compid
+                else f"MAV_TYPE {comp.type if comp is not None else 'unknown'}, not the autopilot",
+            )
         v.detection_sources[compid] = v.detection_sources.get(compid, 0) + 1
 
     def _component(self, v: VehicleState, msg: Any, compid: int, now: float) -> Component:
@@ -309,13 +326,23 @@ class Fleet:
             if v._backstep_evidence or v.system_status in (MAV_STATE_UNINIT, MAV_STATE_BOOT):
                 v.reboots += 1
                 v.home = v.home_local_ned = None
-                log.warning("sysid %d: rebooted (time_boot_ms %d -> %d after %s)", v.sysid, v.time_boot_ms, boot,
-                            "a silence" if v._backstep_evidence else f"system_status {v.system_status}")
+                log.warning(
+                    "sysid %d: rebooted (time_boot_ms %d -> %d after %s)",
+                    v.sysid,
+                    v.time_boot_ms,
+                    boot,
+                    "a silence" if v._backstep_evidence else f"system_status {v.system_status}",
+                )
                 self._emit(Event.REBOOTED, v)
             elif v._backsteps >= BACKSTEP_PERSIST:
-                log.warning("sysid %d: time_boot_ms moved back to %d for %d messages with no other sign of a "
-                            "reboot (no silence, status %d): new time base, not a reboot", v.sysid, boot,
-                            v._backsteps, v.system_status)
+                log.warning(
+                    "sysid %d: time_boot_ms moved back to %d for %d messages with no other sign of a "
+                    "reboot (no silence, status %d): new time base, not a reboot",
+                    v.sysid,
+                    boot,
+                    v._backsteps,
+                    v.system_status,
+                )
             else:
                 return  # one odd stamp (or a few) is not a reboot: wait for more evidence
             v._backsteps = 0
@@ -367,7 +394,10 @@ class Fleet:
         v.landed_state = m.landed_state
 
     def _sys_status(self, v: VehicleState, m: Any) -> None:
-        v.sensors_health, v.sensors_enabled = m.onboard_control_sensors_health, m.onboard_control_sensors_enabled
+        v.sensors_health, v.sensors_enabled = (
+            m.onboard_control_sensors_health,
+            m.onboard_control_sensors_enabled,
+        )
         if m.battery_remaining >= 0:
             v.battery_remaining = m.battery_remaining / 100.0
         if m.voltage_battery not in (0, 65535):
@@ -397,8 +427,13 @@ class Fleet:
         measured = v.alt_amsl - v.relative_alt  # type: ignore[operator]
         if abs(alt - measured) > HOME_ALT_TOLERANCE_M:
             if not v.home_alt_corrected:
-                log.error("sysid %d: HOME_POSITION.altitude %.1f m disagrees with GLOBAL_POSITION_INT "
-                          "(alt - relative_alt = %.1f m); using the latter", v.sysid, alt, measured)
+                log.error(
+                    "sysid %d: HOME_POSITION.altitude %.1f m disagrees with GLOBAL_POSITION_INT "
+                    "(alt - relative_alt = %.1f m); using the latter",
+                    v.sysid,
+                    alt,
+                    measured,
+                )
             v.home_alt_corrected += 1
             alt = measured
         v.home = (lat, lon, alt)
@@ -407,8 +442,13 @@ class Fleet:
     def _autopilot_version(self, v: VehicleState, m: Any) -> None:
         uid = int(m.uid)
         if v.uid is not None and uid != v.uid and v.reboots == 0:
-            log.error("SYSID CONFLICT: sysid %d reports two AUTOPILOT_VERSION uids (%x, %x): two devices "
-                      "share this sysid", v.sysid, v.uid, uid)
+            log.error(
+                "SYSID CONFLICT: sysid %d reports two AUTOPILOT_VERSION uids (%x, %x): two devices "
+                "share this sysid",
+                v.sysid,
+                v.uid,
+                uid,
+            )
             self._emit(Event.UID_CONFLICT, v)
         v.uid = uid
         v.capabilities = int(m.capabilities)
@@ -451,8 +491,10 @@ def choose_flavour(v: VehicleState) -> tuple[str, str]:
     why = f"HEARTBEAT.autopilot = {name}"
     if v.uid is not None:
         sw = v.flight_sw_version
-        why += (f", AUTOPILOT_VERSION sw {sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}, COMMAND_INT "
-                f"{'yes' if v.capabilities & MAV_PROTOCOL_CAPABILITY_COMMAND_INT else 'no'}")
+        why += (
+            f", AUTOPILOT_VERSION sw {sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}, COMMAND_INT "
+            f"{'yes' if v.capabilities & MAV_PROTOCOL_CAPABILITY_COMMAND_INT else 'no'}"
+        )
     else:
         why += ", no AUTOPILOT_VERSION"
     if v.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:

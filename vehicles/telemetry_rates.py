@@ -56,15 +56,22 @@ async def request_streams(req: Requester, sysid: int, telemetry_hz: float) -> st
     """Ask ``sysid`` for the GCS's streams; returns how ("interval" or "data stream")."""
     try:
         for msg_id, factor in STREAMS.items():
-            await req.command_long(sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / (telemetry_hz * factor)))
+            await req.command_long(
+                sysid, MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / (telemetry_hz * factor))
+            )
         return "interval"
     except (CommandUnsupported, CommandTimeout) as exc:
-        log.info("sysid %d: SET_MESSAGE_INTERVAL failed (%s); REQUEST_DATA_STREAM per stream group instead", sysid,
-                 exc)
+        log.info(
+            "sysid %d: SET_MESSAGE_INTERVAL failed (%s); REQUEST_DATA_STREAM per stream group instead",
+            sysid,
+            exc,
+        )
     d = req.link.dialect
     for stream, factor in DATA_STREAMS.items():
-        req.link.send(sysid, d.MAVLink_request_data_stream_message(sysid, 1, stream,
-                                                                   max(1, round(telemetry_hz * factor)), 1))
+        req.link.send(
+            sysid,
+            d.MAVLink_request_data_stream_message(sysid, 1, stream, max(1, round(telemetry_hz * factor)), 1),
+        )
     return "data stream"
 
 
@@ -101,9 +108,14 @@ class TelemetryRequests:
     asked for anything); :meth:`renew` (a reboot) forgets what was asked of one vehicle.
     """
 
-    def __init__(self, req: Requester, vehicles: Callable[[], Iterable[Any]], telemetry_hz: float,
-                 wanted: Callable[[list[int]], list[int]] = lambda sysids: sysids,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        req: Requester,
+        vehicles: Callable[[], Iterable[Any]],
+        telemetry_hz: float,
+        wanted: Callable[[list[int]], list[int]] = lambda sysids: sysids,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.req, self.vehicles, self.telemetry_hz, self.wanted = req, vehicles, telemetry_hz, wanted
         self.clock = clock
         self.asked: dict[int, float] = {}  # sysid -> when its streams were last asked for

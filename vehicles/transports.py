@@ -195,7 +195,9 @@ class TcpClient:
     frame torn by the drop cannot swallow the first frame of the next connection.
     """
 
-    def __init__(self, link: Receiver, host: str, port: int, retry_s: tuple[float, ...] = TCP_RETRY_S) -> None:
+    def __init__(
+        self, link: Receiver, host: str, port: int, retry_s: tuple[float, ...] = TCP_RETRY_S
+    ) -> None:
         self.link, self.host, self.port, self.retry_s = link, host, port, retry_s
         self.name = f"tcp {host}:{port}"
         self.connects = 0
@@ -212,7 +214,8 @@ class TcpClient:
         while True:
             try:
                 _, proto = await loop.create_connection(
-                    lambda: StreamProtocol(self.link, self.name, TCP_BACKLOG), self.host, self.port)
+                    lambda: StreamProtocol(self.link, self.name, TCP_BACKLOG), self.host, self.port
+                )
             except OSError as exc:
                 if failures == 0:
                     log.warning("%s: cannot connect (%s); trying again", self.name, exc.strerror or exc)
@@ -224,7 +227,9 @@ class TcpClient:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # a setpoint is not held for Nagle
             self.link.stream_restarted(self.name)
             self.connects += 1
-            log.warning("%s: connected%s", self.name, "" if self.connects == 1 else f" again ({self.connects})")
+            log.warning(
+                "%s: connected%s", self.name, "" if self.connects == 1 else f" again ({self.connects})"
+            )
             failures = 0
             self._proto = proto
             self.connected.set()

@@ -60,12 +60,21 @@ class AccessPolicy:
     scheme: str = "http"  # "https" when the map is served over TLS: an http:// origin is then another one
 
     @classmethod
-    def for_server(cls, bind_host: str, port: int, hosts: Iterable[str] = (), token: str | None = None,
-                   token_view: bool = False, scheme: str = "http") -> AccessPolicy:
+    def for_server(
+        cls,
+        bind_host: str,
+        port: int,
+        hosts: Iterable[str] = (),
+        token: str | None = None,
+        token_view: bool = False,
+        scheme: str = "http",
+    ) -> AccessPolicy:
         """The names a server bound to ``bind_host:port`` answers to."""
         names = {*LOOPBACK_NAMES, *(h.lower() for h in hosts)}
         if bind_host not in ("", "0.0.0.0", "::"):
-            names.add(f"[{bind_host}]" if ":" in bind_host and not bind_host.startswith("[") else bind_host.lower())
+            names.add(
+                f"[{bind_host}]" if ":" in bind_host and not bind_host.startswith("[") else bind_host.lower()
+            )
         return cls(frozenset(names), port, token, token_view, scheme)
 
     def _our_host(self, value: str, default_port: int) -> bool:
@@ -91,11 +100,16 @@ class AccessPolicy:
             if not self._bearer_ok(headers.get("Authorization", "")):
                 return Refusal(401, "a bearer token is needed (Authorization: Bearer <token>)")
         elif command and method == "POST" and origin is None:
-            return Refusal(401, "a command without an Origin (not from the map page) needs a bearer token: "
-                                "start gcs serve with --http-token-file")
+            return Refusal(
+                401,
+                "a command without an Origin (not from the map page) needs a bearer token: "
+                "start gcs serve with --http-token-file",
+            )
         return None
 
     def _bearer_ok(self, header: str) -> bool:
         scheme, _, credential = header.partition(" ")
         assert self.token is not None
-        return scheme.lower() == "bearer" and hmac.compare_digest(credential.strip().encode(), self.token.encode())
+        return scheme.lower() == "bearer" and hmac.compare_digest(
+            credential.strip().encode(), self.token.encode()
+        )

@@ -41,8 +41,10 @@ def parse_mqtt_url(url: str) -> BrokerAddress:
     except ValueError:
         raise ValueError(f"{url!r}: port must be a number in 1..65535") from None
     if parts.username is not None or parts.password is not None:
-        raise ValueError(f"mqtt = {parts.scheme}://...@{parts.hostname}: no credentials in the URL (they would show in "
-                         "ps and logs): use mqtt_username and mqtt_password_file or $GCS_MQTT_PASSWORD")
+        raise ValueError(
+            f"mqtt = {parts.scheme}://...@{parts.hostname}: no credentials in the URL (they would show in "
+            "ps and logs): use mqtt_username and mqtt_password_file or $GCS_MQTT_PASSWORD"
+        )
     if parts.path not in ("", "/") or parts.query or parts.fragment:
         raise ValueError(f"{url!r}: expected {parts.scheme}://HOST[:PORT] (no path or query)")
     return BrokerAddress(parts.hostname, port, parts.scheme == "mqtts")
@@ -73,6 +75,8 @@ _LEVEL = re.compile(r"^[^+#/\x00]+$")
 def check_prefix(prefix: str) -> str:
     """A topic prefix is one or more non-empty levels without MQTT wildcards (``+``, ``#``) or ``$``."""
     if not prefix or prefix.startswith("$") or not all(_LEVEL.match(level) for level in prefix.split("/")):
-        raise ValueError(f"{prefix!r}: a topic prefix is levels separated by '/', none empty, "
-                         "no '+' or '#', not starting with '$'")
+        raise ValueError(
+            f"{prefix!r}: a topic prefix is levels separated by '/', none empty, "
+            "no '+' or '#', not starting with '$'"
+        )
     return prefix

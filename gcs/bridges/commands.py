@@ -31,7 +31,9 @@ class CommandRefused(Exception):
 CommandHandler = Callable[[str, CommandRequest], Awaitable[None]]
 
 
-async def execute(verb: str, payload: object, handler: CommandHandler | None, source: str = "") -> CommandResult:
+async def execute(
+    verb: str, payload: object, handler: CommandHandler | None, source: str = ""
+) -> CommandResult:
     """Validate ``payload`` for ``verb``, run ``handler``; the answer for the operator, never an exception."""
     request_id = None
     verb = verb if len(verb) <= 64 else verb[:64] + "..."  # it is echoed in the log and the answer
@@ -48,7 +50,9 @@ async def execute(verb: str, payload: object, handler: CommandHandler | None, so
         if not isinstance(data, dict):
             raise ValueError("payload must be a JSON object")  # noqa: TRY004 - reported as malformed
         rid = data.get("request_id")
-        request_id = rid if isinstance(rid, str) and len(rid) <= MAX_REQUEST_ID else None  # echoed: keep it small
+        request_id = (
+            rid if isinstance(rid, str) and len(rid) <= MAX_REQUEST_ID else None
+        )  # echoed: keep it small
         if verb not in VERBS:
             raise ValueError(f"unknown command {verb!r} (known: {', '.join(VERBS)})")
         request = CommandRequest.model_validate(data)

@@ -58,8 +58,9 @@ def read_secret(path: str, key: str) -> str:
     if not stat.S_ISREG(mode):
         raise CredentialError(f"{key} = {path}: not a regular file")
     if mode & 0o077:
-        raise CredentialError(f"{key} = {path}: readable by group or others (mode {stat.S_IMODE(mode):03o}); "
-                              f"chmod 600 {path}")
+        raise CredentialError(
+            f"{key} = {path}: readable by group or others (mode {stat.S_IMODE(mode):03o}); chmod 600 {path}"
+        )
     secret = text.strip().splitlines()[0].strip() if text.strip() else ""
     if not secret:
         raise CredentialError(f"{key} = {path}: empty")
@@ -75,7 +76,9 @@ def tls_context(ca_file: str | None, cert_file: str | None, key_file: str | None
     try:
         ctx = ssl.create_default_context(ssl.Purpose.SERVER_AUTH, cafile=ca_file)
     except (OSError, ssl.SSLError) as exc:
-        raise CredentialError(f"mqtt_ca_file = {ca_file}: not a readable PEM CA file ({_reason(exc)})") from None
+        raise CredentialError(
+            f"mqtt_ca_file = {ca_file}: not a readable PEM CA file ({_reason(exc)})"
+        ) from None
     ctx.minimum_version = ssl.TLSVersion.TLSv1_2
     if cert_file is not None:
         _load_own(ctx, cert_file, key_file, "mqtt", "the client certificate and key")
@@ -97,7 +100,9 @@ def _load_own(ctx: ssl.SSLContext, cert_file: str, key_file: str | None, prefix:
     try:
         ctx.load_cert_chain(cert_file, key_file)
     except (OSError, ssl.SSLError) as exc:
-        raise CredentialError(f"{prefix}_cert_file = {cert_file}: cannot load {what} ({_reason(exc)})") from None
+        raise CredentialError(
+            f"{prefix}_cert_file = {cert_file}: cannot load {what} ({_reason(exc)})"
+        ) from None
 
 
 def _private(path: str, key: str) -> None:
@@ -106,8 +111,9 @@ def _private(path: str, key: str) -> None:
     except OSError as exc:
         raise CredentialError(f"{key} = {path}: cannot read: {exc.strerror or exc}") from None
     if mode & 0o077:
-        raise CredentialError(f"{key} = {path}: readable by group or others (mode {stat.S_IMODE(mode):03o}); "
-                              f"chmod 600 {path}")
+        raise CredentialError(
+            f"{key} = {path}: readable by group or others (mode {stat.S_IMODE(mode):03o}); chmod 600 {path}"
+        )
 
 
 def _reason(exc: BaseException) -> str:
@@ -138,20 +144,30 @@ def load_credentials(b: BridgesConfig, environ: Mapping[str, str] | None = None)
             password = env[PASSWORD_ENV]
         if b.mqtt_username is None and (b.mqtt_password_file is not None):
             problems.append("mqtt_password_file without mqtt_username: the broker needs both")
-        if b.mqtt_username is not None and password is None and b.mqtt_password_file is None \
-                and b.mqtt_cert_file is None:
-            problems.append(f"mqtt_username = {b.mqtt_username!r} without a password: set mqtt_password_file "
-                            f"(--mqtt-password-file) or ${PASSWORD_ENV}")
+        if (
+            b.mqtt_username is not None
+            and password is None
+            and b.mqtt_password_file is None
+            and b.mqtt_cert_file is None
+        ):
+            problems.append(
+                f"mqtt_username = {b.mqtt_username!r} without a password: set mqtt_password_file "
+                f"(--mqtt-password-file) or ${PASSWORD_ENV}"
+            )
         if address.tls:
             tls = attempt(tls_context, b.mqtt_ca_file, b.mqtt_cert_file, b.mqtt_key_file)
         elif password is not None and not is_loopback(address.host):
-            problems.append(f"mqtt = {b.mqtt}: a password over plain mqtt:// to another machine travels in clear; "
-                            "use mqtts://")
+            problems.append(
+                f"mqtt = {b.mqtt}: a password over plain mqtt:// to another machine travels in clear; "
+                "use mqtts://"
+            )
     if b.http is not None and b.http_token_file is not None:
         token = attempt(read_secret, b.http_token_file, "http_token_file")
         if token is not None and len(token) < MIN_TOKEN_CHARS:
-            problems.append(f"http_token_file = {b.http_token_file}: token of {len(token)} characters, at least "
-                            f"{MIN_TOKEN_CHARS} needed (e.g. openssl rand -hex 32)")
+            problems.append(
+                f"http_token_file = {b.http_token_file}: token of {len(token)} characters, at least "
+                f"{MIN_TOKEN_CHARS} needed (e.g. openssl rand -hex 32)"
+            )
     if b.http is not None and b.http_cert_file is not None:
         http_tls = attempt(server_tls_context, b.http_cert_file, b.http_key_file)
     if problems:

@@ -82,8 +82,14 @@ def mode_name(state: Telemetry) -> str:
 class MissionFeed:
     """Publishes one mission to every sink and runs the operators' commands on it."""
 
-    def __init__(self, cfg: Config, mission: Mission, sinks: list[Sink],
-                 dropped: Callable[[], int] = lambda: 0, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        mission: Mission,
+        sinks: list[Sink],
+        dropped: Callable[[], int] = lambda: 0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.cfg, self.mission, self.sinks = cfg, mission, sinks
         self.bridges = cfg.gcs.bridges
         self.dropped = dropped  # messages the MQTT bridge dropped so far (reported in metrics)
@@ -107,16 +113,31 @@ class MissionFeed:
 
     def publish_layout(self) -> None:
         o = self.cfg.origin
-        self._publish("layout", Layout(
-            time=time.time(), length=self.tree.length, width=self.tree.width, eps=self.tree.eps,
-            z0=float(self.tree.z0), planner=self.cfg.planner.name, origin_lat=o.lat, origin_lon=o.lon,
-        ), qos=1, retain=True)
+        self._publish(
+            "layout",
+            Layout(
+                time=time.time(),
+                length=self.tree.length,
+                width=self.tree.width,
+                eps=self.tree.eps,
+                z0=float(self.tree.z0),
+                planner=self.cfg.planner.name,
+                origin_lat=o.lat,
+                origin_lon=o.lon,
+            ),
+            qos=1,
+            retain=True,
+        )
 
     def status(self, state: MissionState | None = None, message: str | None = None) -> Status:
         m = self.mission
         return Status(
-            time=time.time(), state=state or mission_state(m.phase), step=m.planner.steps,
-            steps=self.cfg.mission.steps, alpha=m.planner.alpha, vehicles=len(m.in_plan) or len(m.vehicles),
+            time=time.time(),
+            state=state or mission_state(m.phase),
+            step=m.planner.steps,
+            steps=self.cfg.mission.steps,
+            alpha=m.planner.alpha,
+            vehicles=len(m.in_plan) or len(m.vehicles),
             message=m.phase if message is None else message,
         )
 
@@ -126,27 +147,55 @@ class MissionFeed:
 
     def publish_end(self, outcome: Outcome) -> None:
         """The last word: done (exit 0) or failed, with the reason; retained, so late viewers see it."""
-        self.final = self.status("done" if outcome.code == 0 else "failed", f"exit {outcome.code}: {outcome.reason}")
+        self.final = self.status(
+            "done" if outcome.code == 0 else "failed", f"exit {outcome.code}: {outcome.reason}"
+        )
         self._publish("status", self.final, qos=1, retain=True)
         self.publish_vehicles()
 
     def publish_step(self, r: StepReport) -> None:
         now = time.time()
         tracks = [
-            Track(id=i, x=float(b[0]), y=float(b[1]), vx=float(v[0]), vy=float(v[1]), seen=bool(seen),
-                  position_std=math.sqrt(max(float(var), 0.0)) if seen else None)
+            Track(
+                id=i,
+                x=float(b[0]),
+                y=float(b[1]),
+                vx=float(v[0]),
+                vy=float(v[1]),
+                seen=bool(seen),
+                position_std=math.sqrt(max(float(var), 0.0)) if seen else None,
+            )
             for i, (b, v, var, seen) in enumerate(zip(r.beliefs, r.velocities, r.position_var, r.seen))
         ]
         self._publish("targets", Tracks(time=now, step=r.step, targets=tracks))
         depth = self.tree.node_depth
-        self._publish("plan", Plan(time=now, step=r.step, alpha=r.alpha, planner=r.planner, assignments=[
-            Assignment(sysid=s, node=int(k), depth=int(depth[k]), x=float(p[0]), y=float(p[1]), z=float(p[2]))
-            for s, k, p in zip(r.sysids, r.next_nodes, r.next_points)
-        ]))
-        self._publish("metrics", Metrics(
-            time=now, step=r.step, g_t=r.believed_g, g=r.believed_g_mean, observed=r.believed_observed,
-            targets=len(tracks), mqtt_dropped=self.dropped(),
-        ))
+        self._publish(
+            "plan",
+            Plan(
+                time=now,
+                step=r.step,
+                alpha=r.alpha,
+                planner=r.planner,
+                assignments=[
+                    Assignment(
+                        sysid=s, node=int(k), depth=int(depth[k]), x=float(p[0]), y=float(p[1]), z=float(p[2])
+                    )
+                    for s, k, p in zip(r.sysids, r.next_nodes, r.next_points)
+                ],
+            ),
+        )
+        self._publish(
+            "metrics",
+            Metrics(
+                time=now,
+                step=r.step,
+                g_t=r.believed_g,
+                g=r.believed_g_mean,
+                observed=r.believed_observed,
+                targets=len(tracks),
+                mqtt_dropped=self.dropped(),
+            ),
+        )
 
     def vehicle_state(self, v: Telemetry) -> VehicleReport:
         m = self.mission
@@ -158,19 +207,31 @@ class MissionFeed:
         battery = relief["battery"] if relief["battery"] is not None else v.battery_remaining
         back = relief["return_in_s"]
         return VehicleReport(
-            time=time.time(), sysid=v.sysid, mode=mode_name(v), armed=v.armed, landed=v.on_ground,
-            x=None if p is None else float(p[0]), y=None if p is None else float(p[1]),
-            z=None if p is None else float(p[2]), lat=v.lat, lon=v.lon, node=node,
+            time=time.time(),
+            sysid=v.sysid,
+            mode=mode_name(v),
+            armed=v.armed,
+            landed=v.on_ground,
+            x=None if p is None else float(p[0]),
+            y=None if p is None else float(p[1]),
+            z=None if p is None else float(p[2]),
+            lat=v.lat,
+            lon=v.lon,
+            node=node,
             depth=None if node is None else int(self.tree.node_depth[node]),
             battery=None if battery is None or not math.isfinite(battery) else float(battery),
-            battery_source=relief["battery_source"], relief=relief["relief"],
+            battery_source=relief["battery_source"],
+            relief=relief["relief"],
             return_in_s=None if back is None or not math.isfinite(back) else round(float(back), 1),
             link="lost" if v.link is LinkState.LOST else "ok",
             last_heard=round(max(0.0, self.clock() - v.last_heard), 3) if v.last_heard else None,
             link_quality=round(v.link_quality, 3),
-            routes=[RouteReport(link=r["link"], live=r["live"], best=r["best"], loss=r["loss"])
-                    for r in self.mission.routes_of(v.sysid)],
-            fence=fence, failsafe=failsafe,
+            routes=[
+                RouteReport(link=r["link"], live=r["live"], best=r["best"], loss=r["loss"])
+                for r in self.mission.routes_of(v.sysid)
+            ],
+            fence=fence,
+            failsafe=failsafe,
         )
 
     def publish_vehicles(self) -> None:

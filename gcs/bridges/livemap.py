@@ -40,8 +40,11 @@ from vehicles import deadlines
 
 log = logging.getLogger("gcs.livemap")
 
-ASSETS = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascript"),
-          "/style.css": ("style.css", "text/css")}
+ASSETS = {
+    "/": ("index.html", "text/html"),
+    "/app.js": ("app.js", "text/javascript"),
+    "/style.css": ("style.css", "text/css"),
+}
 
 
 WRITE_TIMEOUT_S = 10.0  # a page that takes longer than this to take one event is dropped (its slot freed)
@@ -130,14 +133,21 @@ class LiveMap:
             raise
         sockets = site._server.sockets if site._server else []
         self._bound_port = sockets[0].getsockname()[1] if sockets else self.port
-        self._policy = AccessPolicy.for_server(self.host, self._bound_port, self.hosts, self.token, self.token_view,
-                                               self.scheme)
+        self._policy = AccessPolicy.for_server(
+            self.host, self._bound_port, self.hosts, self.token, self.token_view, self.scheme
+        )
         if self.tls is None and self.token is not None and not is_loopback(self.host):
-            log.warning("live map on %s over plain HTTP: the token travels in clear on the network "
-                        "(set http_cert_file)", self.url)
+            log.warning(
+                "live map on %s over plain HTTP: the token travels in clear on the network "
+                "(set http_cert_file)",
+                self.url,
+            )
         self._ready.set()
-        log.info("live map on %s (commands %s)", self.url,
-                 "need the bearer token" if self.token else "from the map page on this machine only")
+        log.info(
+            "live map on %s (commands %s)",
+            self.url,
+            "need the bearer token" if self.token else "from the map page on this machine only",
+        )
         return self._bound_port
 
     @web.middleware
@@ -151,10 +161,18 @@ class LiveMap:
             self.stats.unauthorized += 1
         else:
             self.stats.forbidden += 1
-        log.warning("HTTP %s %s from %s refused (%d): %s", request.method, request.path, request.remote,
-                    refusal.status, refusal.reason)
+        log.warning(
+            "HTTP %s %s from %s refused (%d): %s",
+            request.method,
+            request.path,
+            request.remote,
+            refusal.status,
+            refusal.reason,
+        )
         headers = {"WWW-Authenticate": 'Bearer realm="gcs"'} if refusal.status == 401 else {}
-        return web.json_response({"ok": False, "error": refusal.reason}, status=refusal.status, headers=headers)
+        return web.json_response(
+            {"ok": False, "error": refusal.reason}, status=refusal.status, headers=headers
+        )
 
     async def run(self) -> None:
         """Serve until cancelled (starting first if :meth:`start` was not called), then close every stream."""
@@ -185,7 +203,9 @@ class LiveMap:
     async def _command(self, request: web.Request) -> web.Response:
         verb = request.match_info["verb"]
         if request.content_type != "application/json":
-            return web.json_response({"ok": False, "error": "Content-Type must be application/json"}, status=415)
+            return web.json_response(
+                {"ok": False, "error": "Content-Type must be application/json"}, status=415
+            )
         result = await execute(verb, await request.read(), self.handler, source="HTTP")
         return web.json_response(json.loads(result.model_dump_json()), status=200 if result.ok else 400)
 
@@ -195,10 +215,16 @@ class LiveMap:
     async def _events(self, request: web.Request) -> web.StreamResponse:
         if len(self._clients) >= self.max_clients:
             self.stats.streams_refused += 1
-            log.warning("HTTP event stream from %s refused: %d open (http_max_clients)", request.remote,
-                        len(self._clients))
-            return web.json_response({"ok": False, "error": f"{len(self._clients)} viewers already (the limit)"},
-                                     status=503, headers={"Retry-After": "5"})
+            log.warning(
+                "HTTP event stream from %s refused: %d open (http_max_clients)",
+                request.remote,
+                len(self._clients),
+            )
+            return web.json_response(
+                {"ok": False, "error": f"{len(self._clients)} viewers already (the limit)"},
+                status=503,
+                headers={"Retry-After": "5"},
+            )
         q: asyncio.Queue[str] = asyncio.Queue(self.queue_size)
         for event in list(self._latest.values()):
             if not q.full():

@@ -14,7 +14,15 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-BRIDGE_LOGGERS = ("gcs.commands", "gcs.livemap", "gcs.mqtt", "gcs.mqtt.client", "gcs.feed", "aiohttp.server", "aiohttp.web")
+BRIDGE_LOGGERS = (
+    "gcs.commands",
+    "gcs.livemap",
+    "gcs.mqtt",
+    "gcs.mqtt.client",
+    "gcs.feed",
+    "aiohttp.server",
+    "aiohttp.web",
+)
 
 
 @dataclass(eq=False)
@@ -42,7 +50,9 @@ class RateLimit(logging.Filter):
             return False
         self._tokens -= 1.0
         if self._held:
-            record.msg = f"{record.getMessage()} ({self._held} earlier lines suppressed by the log rate limit)"
+            record.msg = (
+                f"{record.getMessage()} ({self._held} earlier lines suppressed by the log rate limit)"
+            )
             record.args = None
             self._held = 0
         return True

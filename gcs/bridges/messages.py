@@ -23,8 +23,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 SCHEMA_VERSION = 1
 
-MissionState = Literal["starting", "waiting", "preflight", "takeoff", "flying", "paused", "landing", "done",
-                       "failed", "offline"]
+MissionState = Literal[
+    "starting", "waiting", "preflight", "takeoff", "flying", "paused", "landing", "done", "failed", "offline"
+]
 VERBS = ("pause", "resume", "land", "rtl", "set_alpha", "unblock")
 
 
@@ -56,20 +57,34 @@ class VehicleReport(Message):
     lon: float | None = None
     node: int | None = Field(None, description="quad-tree node the vehicle is assigned to")
     depth: int | None = None
-    battery: float | None = Field(None, description="remaining charge, 0..1, as the GCS believes it (the "
-                                  "vehicle's report, or the GCS's estimate when the report is not trusted)")
+    battery: float | None = Field(
+        None,
+        description="remaining charge, 0..1, as the GCS believes it (the "
+        "vehicle's report, or the GCS's estimate when the report is not trusted)",
+    )
     battery_source: Literal["reported", "estimate", "unknown"] | None = Field(
-        None, description="where `battery` comes from: the vehicle's report, the GCS's estimate, or neither")
-    return_in_s: float | None = Field(None, ge=0, description="vehicle seconds until the GCS sends it home for its "
-                                      "battery (None: not in the plan, or no drain known)")
-    relief: str | None = Field(None, description="its part in the relief: plan, queued, homing, landing, landed, "
-                               "spare, launching, ready")
+        None, description="where `battery` comes from: the vehicle's report, the GCS's estimate, or neither"
+    )
+    return_in_s: float | None = Field(
+        None,
+        ge=0,
+        description="vehicle seconds until the GCS sends it home for its "
+        "battery (None: not in the plan, or no drain known)",
+    )
+    relief: str | None = Field(
+        None,
+        description="its part in the relief: plan, queued, homing, landing, landed, spare, launching, ready",
+    )
     link: Literal["ok", "lost"] = "ok"
     last_heard: float | None = Field(None, description="seconds since the last packet")
-    link_quality: float | None = Field(None, description="share of the autopilot's frames received (sequence gaps)")
+    link_quality: float | None = Field(
+        None, description="share of the autopilot's frames received (sequence gaps)"
+    )
     routes: list[RouteReport] = Field(default_factory=list, description="every link the vehicle is heard on")
     fence: str | None = Field(None, description="on-board fence: verified, not carried (best effort), off")
-    failsafe: str | None = Field(None, description="failsafe parameters before take-off: ok, fixed, differs, unknown")
+    failsafe: str | None = Field(
+        None, description="failsafe parameters before take-off: ok, fixed, differs, unknown"
+    )
 
 
 class Track(BaseModel):
@@ -79,7 +94,9 @@ class Track(BaseModel):
     y: float
     vx: float = 0.0
     vy: float = 0.0
-    position_std: float | None = Field(None, description="sqrt of the position variance (m); None if never seen")
+    position_std: float | None = Field(
+        None, description="sqrt of the position variance (m); None if never seen"
+    )
     seen: bool
 
 

@@ -120,7 +120,10 @@ class MqttBridge:
         """Connect, publish, answer commands; reconnect with backoff; until cancelled."""
         backoff = self.backoff_initial
         will = aiomqtt.Will(
-            self.topic("status"), Status(time=time.time(), state="offline").model_dump_json(), qos=1, retain=True
+            self.topic("status"),
+            Status(time=time.time(), state="offline").model_dump_json(),
+            qos=1,
+            retain=True,
         )
         while True:
             try:
@@ -128,16 +131,31 @@ class MqttBridge:
                     # aiomqtt waits with asyncio.wait_for, which on 3.11 may turn our cancel into its result or
                     # error (the CONNACK's refusal): the reconnect loop would then never end
                     with keeping_cancels():
-                        client = await stack.enter_async_context(aiomqtt.Client(
-                            self.host, self.port, identifier=self.identifier, will=will, keepalive=10,
-                            timeout=self.timeout, username=self.username, password=self.password,
-                            tls_context=self.tls, max_queued_incoming_messages=INCOMING_LIMIT, logger=client_log,
-                        ))
+                        client = await stack.enter_async_context(
+                            aiomqtt.Client(
+                                self.host,
+                                self.port,
+                                identifier=self.identifier,
+                                will=will,
+                                keepalive=10,
+                                timeout=self.timeout,
+                                username=self.username,
+                                password=self.password,
+                                tls_context=self.tls,
+                                max_queued_incoming_messages=INCOMING_LIMIT,
+                                logger=client_log,
+                            )
+                        )
                         self.stats.connected = True
                         self.stats.connects += 1
                         backoff = self.backoff_initial
-                        log.info("MQTT connected to %s:%d%s%s", self.host, self.port, " (TLS)" if self.tls else "",
-                                 f" as {self.username!r}" if self.username else "")
+                        log.info(
+                            "MQTT connected to %s:%d%s%s",
+                            self.host,
+                            self.port,
+                            " (TLS)" if self.tls else "",
+                            f" as {self.username!r}" if self.username else "",
+                        )
                         await client.subscribe(self.topic("cmd/+"), qos=1)
                     self._requeue_retained()
                     async with asyncio.TaskGroup() as tasks:
@@ -146,10 +164,20 @@ class MqttBridge:
             except* aiomqtt.MqttError as group:
                 self.stats.connected = False
                 self.stats.last_error = str(group.exceptions[0])
-                hint = " -- check mqtt_username, the password and the broker's ACL" \
-                    if "authori" in self.stats.last_error.lower() or "password" in self.stats.last_error.lower() else ""
-                log.warning("MQTT %s:%d unavailable (%s%s); retrying in %.1f s", self.host, self.port,
-                            self.stats.last_error, hint, backoff)
+                hint = (
+                    " -- check mqtt_username, the password and the broker's ACL"
+                    if "authori" in self.stats.last_error.lower()
+                    or "password" in self.stats.last_error.lower()
+                    else ""
+                )
+                log.warning(
+                    "MQTT %s:%d unavailable (%s%s); retrying in %.1f s",
+                    self.host,
+                    self.port,
+                    self.stats.last_error,
+                    hint,
+                    backoff,
+                )
             await asyncio.sleep(backoff)
             backoff = min(backoff * 2.0, self.backoff_max)
 
@@ -168,8 +196,9 @@ class MqttBridge:
                 continue
             item = self._outbox[0]
             with keeping_cancels():  # a swallowed cancel here would keep the TaskGroup (and shutdown) waiting
-                await client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain,
-                                     timeout=self.publish_timeout)
+                await client.publish(
+                    item.topic, item.payload, qos=item.qos, retain=item.retain, timeout=self.publish_timeout
+                )
             if self._outbox and self._outbox[0] is item:
                 self._outbox.popleft()
             self.stats.published += 1

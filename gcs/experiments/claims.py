@@ -22,6 +22,7 @@ Conventions used by the criteria (all stated again in ``report.md``):
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -192,14 +193,16 @@ def _spread(ex: ExperimentOutcome, targets: int, alpha: float) -> float:
 _SYMBOL = {"mavs": "A", "alpha": "α"}
 
 
-def _rises(ex: ExperimentOutcome, fixed: str, fixed_values: tuple, varied: str, values: tuple) -> list[ClaimCheck]:
+def _rises(
+    ex: ExperimentOutcome, fixed: str, fixed_values: tuple, varied: str, values: tuple
+) -> list[ClaimCheck]:
     """Fig. 7 grid: for every ``fixed`` value and every B, g rises from each ``varied`` value to the
     next (paired over runs)."""
     f_sym, v_sym = _SYMBOL[fixed], _SYMBOL[varied]
     out = []
     for f in fixed_values:
         for b in FIG7_TARGETS:
-            for v0, v1 in zip(values, values[1:]):
+            for v0, v1 in itertools.pairwise(values):
                 d = paired(
                     ex.find(**{fixed: f, "targets": b, varied: v1}).result.g,
                     ex.find(**{fixed: f, "targets": b, varied: v0}).result.g,
@@ -257,7 +260,7 @@ def fig7_claims(data: Data) -> list[Claim]:
                 f"{ratio[a1]:.5f} vs {ratio[a0]:.5f}",
                 ratio[a1] < ratio[a0],
             )
-            for a0, a1 in zip(FIG7_ALPHAS, FIG7_ALPHAS[1:])
+            for a0, a1 in itertools.pairwise(FIG7_ALPHAS)
         ]
 
     def alpha_order(ex: ExperimentOutcome) -> list[ClaimCheck]:
@@ -378,9 +381,13 @@ def fig8_claims(data: Data) -> list[Claim]:
             lo, hi = ex.find(alpha=al, depth=e_lo), ex.find(alpha=al, depth=e_hi)
             du = paired(hi.a_metric, lo.a_metric)
             dp = paired(hi.psi_reference(ex.max_depth) / hi.norm, lo.psi_reference(ex.max_depth) / lo.norm)
-            out.append(ClaimCheck(f"α = {al}: Υ/(BΓ) at ε = {e_hi} − at ε = {e_lo}", du.text(), du.above_zero))
             out.append(
-                ClaimCheck(f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero)
+                ClaimCheck(f"α = {al}: Υ/(BΓ) at ε = {e_hi} − at ε = {e_lo}", du.text(), du.above_zero)
+            )
+            out.append(
+                ClaimCheck(
+                    f"α = {al}: Ψ/(BΓ) (fixed z0) at ε = {e_hi} − at ε = {e_lo}", dp.text(), dp.above_zero
+                )
             )
         return out
 

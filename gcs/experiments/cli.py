@@ -25,15 +25,20 @@ def add_experiments(sub: argparse._SubParsersAction) -> None:
         help="reproduce the paper's Section V figures (CSV, PNG, Markdown) and check its claims",
         description="Reproduce Fig. 5, 7, 8, 9, 10 of the paper and compare planners; 'all' adds report.md.",
     )
-    p.add_argument("name", choices=[*NAMES, *EXTRA_NAMES, "all"], help="experiment to run (relief: g against "
-                   "spares and battery endurance, not part of all)")
+    p.add_argument(
+        "name",
+        choices=[*NAMES, *EXTRA_NAMES, "all"],
+        help="experiment to run (relief: g against spares and battery endurance, not part of all)",
+    )
     p.add_argument(
         "--runs", type=int, default=100, help="Monte Carlo runs per setting (default 100, as the paper)"
     )
     p.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
     p.add_argument("--out", default="results", help="output directory (default results/)")
     p.add_argument("--seed", type=int, help="base seed (default: the config's simulation.seed)")
-    p.add_argument("--steps", type=int, help="Gamma, steps per mission (default: the config's, 1000; relief: 300)")
+    p.add_argument(
+        "--steps", type=int, help="Gamma, steps per mission (default: the config's, 1000; relief: 300)"
+    )
     p.add_argument("--config", help="base TOML config (default config/paper.toml)")
     p.add_argument(
         "--planner",

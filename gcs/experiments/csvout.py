@@ -38,9 +38,20 @@ PARAMETERS = (
     "step_seconds",
 )
 OUTPUTS = ("g", "upsilon", "psi", "cost", "a_metric", "psi_norm", "mean_depth")
-RELIEF_COLUMNS = ("vehicle_model", "mean_step_s", "battery_endurance_s", "spares", "swap_s", "battery_reserve",
-                  "battery_returns", "joins", "mean_airborne", "mean_airborne_time", "min_airborne",
-                  "lowest_battery_landed")
+RELIEF_COLUMNS = (
+    "vehicle_model",
+    "mean_step_s",
+    "battery_endurance_s",
+    "spares",
+    "swap_s",
+    "battery_reserve",
+    "battery_returns",
+    "joins",
+    "mean_airborne",
+    "mean_airborne_time",
+    "min_airborne",
+    "lowest_battery_landed",
+)
 
 
 def _fmt(value: object) -> str:
@@ -113,12 +124,20 @@ def outcome_rows(ex: ExperimentOutcome, o: SettingOutcome) -> list[dict[str, obj
         fixed["vehicle_model"] = "instant" if s.transit is None else "transit"
         per_run["mean_step_s"] = r.mean_step_s
         if s.relief is not None and r.relief is not None:
-            fixed.update(battery_endurance_s=s.relief.endurance_s, spares=s.relief.spares, swap_s=s.relief.swap_s,
-                         battery_reserve=s.relief.reserve)
-            per_run.update(battery_returns=r.relief.returns, joins=r.relief.joins,
-                           mean_airborne=r.relief.mean_airborne, mean_airborne_time=r.relief.mean_airborne_time,
-                           min_airborne=r.relief.min_airborne,
-                           lowest_battery_landed=r.relief.lowest_landing)
+            fixed.update(
+                battery_endurance_s=s.relief.endurance_s,
+                spares=s.relief.spares,
+                swap_s=s.relief.swap_s,
+                battery_reserve=s.relief.reserve,
+            )
+            per_run.update(
+                battery_returns=r.relief.returns,
+                joins=r.relief.joins,
+                mean_airborne=r.relief.mean_airborne,
+                mean_airborne_time=r.relief.mean_airborne_time,
+                min_airborne=r.relief.min_airborne,
+                lowest_battery_landed=r.relief.lowest_landing,
+            )
     rows = []
     for i in range(r.runs.size):
         row = dict(fixed)

@@ -7,11 +7,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from gcs.experiments.grids import FIG7_ALPHAS, FIG8_ALPHAS  # noqa: E402
-from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome  # noqa: E402
+from gcs.experiments.grids import FIG7_ALPHAS, FIG8_ALPHAS
+from gcs.experiments.outcomes import FIRST_STEPS, ExperimentOutcome
 
 DPI = 80
 
@@ -168,11 +168,20 @@ def relief(ex: ExperimentOutcome, path: Path) -> None:
     mavs = ref.spec.mavs
     for e in [e for e in ex.values("endurance_s") if e is not None]:
         outs = [ex.find(endurance_s=e, spares=k) for k in spares]
-        for ax, values in ((axes[0], [o.result.g for o in outs]),
-                           (axes[1], [o.result.relief.mean_airborne for o in outs])):
+        for ax, values in (
+            (axes[0], [o.result.g for o in outs]),
+            (axes[1], [o.result.relief.mean_airborne for o in outs]),
+        ):
             stats = [_mean_sem(v) for v in values]
-            ax.errorbar(spares, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", ms=3,
-                        capsize=2, label=f"{e / 60:g} min")
+            ax.errorbar(
+                spares,
+                [m for m, _ in stats],
+                yerr=[s for _, s in stats],
+                marker="o",
+                ms=3,
+                capsize=2,
+                label=f"{e / 60:g} min",
+            )
     m, sem = _mean_sem(ref.result.g)
     axes[0].axhline(m, color="grey", ls="--", lw=0.8, label=f"A = {mavs} constant")
     axes[0].axhspan(m - sem, m + sem, color="grey", alpha=0.15)
@@ -189,8 +198,15 @@ def relief(ex: ExperimentOutcome, path: Path) -> None:
     _save(fig, path)
 
 
-DRAW = {"fig5": fig5, "fig7": fig7, "fig8": fig8, "fig9": fig9, "fig10": fig10, "planners": planners,
-        "relief": relief}
+DRAW = {
+    "fig5": fig5,
+    "fig7": fig7,
+    "fig8": fig8,
+    "fig9": fig9,
+    "fig10": fig10,
+    "planners": planners,
+    "relief": relief,
+}
 
 
 def draw(ex: ExperimentOutcome, path: Path) -> None:

@@ -49,7 +49,9 @@ class GridPoint:
     depth: int | None = None
     noise: float | None = None
     start: str | None = None
-    endurance_s: float | None = None  # relief: hover endurance (vehicle_model.endurance_s); None = no batteries
+    endurance_s: float | None = (
+        None  # relief: hover endurance (vehicle_model.endurance_s); None = no batteries
+    )
     spares: int | None = None
     vehicle_model: str | None = None  # "instant" or "transit"
     steps: int | None = None  # Gamma of this point (--steps still wins)
@@ -97,19 +99,25 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
         return Experiment(name, "g against the number of targets B, for A MAVs and alpha", pts)
     if name == "fig8":
         pts = tuple(
-            GridPoint(planner, mavs=3, targets=8, alpha=al, depth=e) for al in FIG8_ALPHAS for e in FIG8_DEPTHS
+            GridPoint(planner, mavs=3, targets=8, alpha=al, depth=e)
+            for al in FIG8_ALPHAS
+            for e in FIG8_DEPTHS
         )
         return Experiment(
             name,
             "g against the size of the quad-tree eps (A = 3, B = 8)",
             pts,
             notes=(
-                "Panel (a) scores each tree with its own Eq. 13, r = 2**(d - eps): the leaves of every tree "
-                "have resolution 1, so a one-node tree observes everything at full resolution.",
-                f"Panel (b) holds z0 fixed across tree sizes: altitudes are those of the deepest tree "
-                f"(eps = {max(FIG8_DEPTHS)}) and r = 2**(d - {max(FIG8_DEPTHS)}), "
-                "rescaled from the per-depth "
-                "observation counts of the same runs (the planner still uses its own tree's r).",
+                (
+                    "Panel (a) scores each tree with its own Eq. 13, r = 2**(d - eps): the leaves of every tree "
+                    "have resolution 1, so a one-node tree observes everything at full resolution."
+                ),
+                (
+                    f"Panel (b) holds z0 fixed across tree sizes: altitudes are those of the deepest tree "
+                    f"(eps = {max(FIG8_DEPTHS)}) and r = 2**(d - {max(FIG8_DEPTHS)}), "
+                    "rescaled from the per-depth "
+                    "observation counts of the same runs (the planner still uses its own tree's r)."
+                ),
             ),
         )
     if name == "fig9":
@@ -144,13 +152,17 @@ def build(name: str, planner: str = "paper", compared: tuple[str, ...] = COMPARE
             "g against spares and battery endurance: missions longer than a battery",
             pts,
             notes=(
-                ("The demo field (the live default config) under the transit step model; each battery drains over "
-                 "simulated time, a vehicle goes home by the live GCS's rule (1.5 x the way home plus [gcs] "
-                 "battery_reserve), a spare takes its slot, a landed vehicle is a spare again after the swap "
-                 "(vehicle_model.swap_s)."),
-                ("The first row has no batteries (A constant): the reference of the paired differences, on the "
-                 "same seeds and tracks.  MAVs up: the mean over steps of the MAVs observing, and over simulated "
-                 "time (a step with fewer MAVs is often shorter, so the two differ)."),
+                (
+                    "The demo field (the live default config) under the transit step model; each battery drains over "
+                    "simulated time, a vehicle goes home by the live GCS's rule (1.5 x the way home plus [gcs] "
+                    "battery_reserve), a spare takes its slot, a landed vehicle is a spare again after the swap "
+                    "(vehicle_model.swap_s)."
+                ),
+                (
+                    "The first row has no batteries (A constant): the reference of the paired differences, on the "
+                    "same seeds and tracks.  MAVs up: the mean over steps of the MAVs observing, and over simulated "
+                    "time (a step with fewer MAVs is often shorter, so the two differ)."
+                ),
             ),
         )
     raise ValueError(f"unknown experiment {name!r}; known: {', '.join(NAMES + EXTRA_NAMES)} and all")

@@ -168,24 +168,64 @@ def planner_summary(ex: ExperimentOutcome) -> str:
 def relief(ex: ExperimentOutcome) -> str:
     """Per endurance and spares: g against the constant-A run (paired), the MAVs up, returns and joins."""
     ref = ex.find(endurance_s=None)
-    rows = [["—", "—", pm(ref.result.g), "—", f"{ref.spec.mavs}", f"{ref.spec.mavs}", ref.spec.mavs, "0", "0", "—"]]
+    rows = [
+        [
+            "—",
+            "—",
+            pm(ref.result.g),
+            "—",
+            f"{ref.spec.mavs}",
+            f"{ref.spec.mavs}",
+            ref.spec.mavs,
+            "0",
+            "0",
+            "—",
+        ]
+    ]
     for o in [o for o in ex.outcomes if o.point.endurance_s is not None]:
         rel = o.result.relief
         landed = rel.lowest_landing[~np.isnan(rel.lowest_landing)]
-        rows.append([
-            f"{o.point.endurance_s / 60:g}", o.point.spares, pm(o.result.g), paired(o.result.g, ref.result.g).text(),
-            pm(rel.mean_airborne, 2), pm(rel.mean_airborne_time, 2), int(rel.min_airborne.min()),
-            f"{rel.returns.mean():.1f}",
-            f"{rel.joins.mean():.1f}", f"{100 * landed.min():.0f} %" if landed.size else "—",
-        ])
-    header = ["battery (min)", "spares", "g", "g − g(A constant) [95% CI]", "MAVs up (mean over steps)",
-              "MAVs up (over time)", "fewest up", "returns per run", "joins per run", "lowest battery landed"]
-    return (f"A = {ref.spec.mavs} slots, the first row without batteries.  Paired differences over the same runs "
-            "(same seeds: the same tracks and noise).\n\n" + table(header, rows))
+        rows.append(
+            [
+                f"{o.point.endurance_s / 60:g}",
+                o.point.spares,
+                pm(o.result.g),
+                paired(o.result.g, ref.result.g).text(),
+                pm(rel.mean_airborne, 2),
+                pm(rel.mean_airborne_time, 2),
+                int(rel.min_airborne.min()),
+                f"{rel.returns.mean():.1f}",
+                f"{rel.joins.mean():.1f}",
+                f"{100 * landed.min():.0f} %" if landed.size else "—",
+            ]
+        )
+    header = [
+        "battery (min)",
+        "spares",
+        "g",
+        "g − g(A constant) [95% CI]",
+        "MAVs up (mean over steps)",
+        "MAVs up (over time)",
+        "fewest up",
+        "returns per run",
+        "joins per run",
+        "lowest battery landed",
+    ]
+    return (
+        f"A = {ref.spec.mavs} slots, the first row without batteries.  Paired differences over the same runs "
+        "(same seeds: the same tracks and noise).\n\n" + table(header, rows)
+    )
 
 
-BODY = {"fig5": fig5, "fig7": fig7, "fig8": fig8, "fig9": fig9, "fig10": fig10, "planners": planners,
-        "relief": relief}
+BODY = {
+    "fig5": fig5,
+    "fig7": fig7,
+    "fig8": fig8,
+    "fig9": fig9,
+    "fig10": fig10,
+    "planners": planners,
+    "relief": relief,
+}
 
 
 def write_markdown(ex: ExperimentOutcome, path: Path) -> None:
@@ -196,8 +236,10 @@ def write_markdown(ex: ExperimentOutcome, path: Path) -> None:
         lines += [
             "## Summary against the paper's planner",
             "",
-            "A setting counts as better (worse) when the 95% CI of the paired difference in g lies above "
-            "(below) 0.",
+            (
+                "A setting counts as better (worse) when the 95% CI of the paired difference in g lies above "
+                "(below) 0."
+            ),
             "",
             planner_summary(ex),
             "",

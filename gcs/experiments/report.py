@@ -62,29 +62,43 @@ def write_report(
     lines = [
         "# Section V of Khan, Rinner, Cavallaro, checked against our runs",
         "",
-        f"Made by `{command}` in {elapsed:.0f} s: {first.result.g.size} runs per setting, "
-        f"Γ = {first.spec.steps} "
-        f"steps, seed {first.spec.seed}.  Every number below is computed from the runs in the CSV files "
-        "beside "
-        "this report; every verdict is computed from those numbers by the criteria stated here.",
+        (
+            f"Made by `{command}` in {elapsed:.0f} s: {first.result.g.size} runs per setting, "
+            f"Γ = {first.spec.steps} "
+            f"steps, seed {first.spec.seed}.  Every number below is computed from the runs in the CSV files "
+            "beside "
+            "this report; every verdict is computed from those numbers by the criteria stated here."
+        ),
         "",
         "## How a claim is judged",
         "",
-        "- *x is larger than y*: the 95% confidence interval (Student's t) of the mean paired difference "
-        "over "
-        "the same runs (same seeds, hence the same target tracks and sensor noise) lies above 0.",
-        "- *x does not differ from y*: equivalence, the 95% CI of the paired difference lies inside "
-        f"±{cl.MARGIN} "
-        "(1% of the range of g).",
-        "- *g increases / decreases with B*: the sign of the least-squares slope of the mean g against "
-        "log2 B "
-        "(a slope within ±1e-9, a constant curve up to rounding, is no trend).",
-        '- Comparisons along a plotted curve ("always increases") use the sign of the mean paired difference '
-        "between neighbouring grid points, as one reads the paper's curves.",
-        "- Verdict: **holds** when every check passes, **partly** when some do, **does not hold** when "
-        "none does.",
-        "- Eq. 15 is printed with products over MAVs; we use the maximum, its only reading consistent with "
-        "Eq. 5 and 9 (see `gcs/model/metrics.py`).",
+        (
+            "- *x is larger than y*: the 95% confidence interval (Student's t) of the mean paired difference "
+            "over "
+            "the same runs (same seeds, hence the same target tracks and sensor noise) lies above 0."
+        ),
+        (
+            "- *x does not differ from y*: equivalence, the 95% CI of the paired difference lies inside "
+            f"±{cl.MARGIN} "
+            "(1% of the range of g)."
+        ),
+        (
+            "- *g increases / decreases with B*: the sign of the least-squares slope of the mean g against "
+            "log2 B "
+            "(a slope within ±1e-9, a constant curve up to rounding, is no trend)."
+        ),
+        (
+            '- Comparisons along a plotted curve ("always increases") use the sign of the mean paired difference '
+            "between neighbouring grid points, as one reads the paper's curves."
+        ),
+        (
+            "- Verdict: **holds** when every check passes, **partly** when some do, **does not hold** when "
+            "none does."
+        ),
+        (
+            "- Eq. 15 is printed with products over MAVs; we use the maximum, its only reading consistent with "
+            "Eq. 5 and 9 (see `gcs/model/metrics.py`)."
+        ),
         "",
         f"Tally: {counts['holds']} hold, {counts['partly']} partly, {counts['does not hold']} do not hold"
         + (f", {counts['not tested']} not tested" if counts["not tested"] else "")
@@ -103,9 +117,11 @@ def write_report(
         lines += [
             "## Beyond the paper: planners on the paper's own score",
             "",
-            "Every planner on the same seeds and tracks (see `planners.md` for every setting).  "
-            "A setting counts "
-            "as better (worse) when the 95% CI of the paired difference in g lies above (below) 0.",
+            (
+                "Every planner on the same seeds and tracks (see `planners.md` for every setting).  "
+                "A setting counts "
+                "as better (worse) when the 95% CI of the paired difference in g lies above (below) 0."
+            ),
             "",
             planner_summary(data["planners"]),
             "",

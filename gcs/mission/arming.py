@@ -46,9 +46,16 @@ def not_ready(s: VehicleState, min_gps_fix: int) -> str | None:
 class Arming:
     """One fleet's arming rounds (see the module docstring); ``sleep(s)`` waits vehicle seconds, ticking."""
 
-    def __init__(self, vehicles: list[Vehicle], min_gps_fix: int, timeout_s: float,
-                 sleep: Callable[[float], Awaitable[None]], wait: Callable[[Callable[[], bool], float], Awaitable[bool]],
-                 elapsed: Callable[[], float], record: Callable[..., None]) -> None:
+    def __init__(
+        self,
+        vehicles: list[Vehicle],
+        min_gps_fix: int,
+        timeout_s: float,
+        sleep: Callable[[float], Awaitable[None]],
+        wait: Callable[[Callable[[], bool], float], Awaitable[bool]],
+        elapsed: Callable[[], float],
+        record: Callable[..., None],
+    ) -> None:
         self.vehicles, self.min_gps_fix, self.timeout_s = vehicles, min_gps_fix, timeout_s
         self.sleep, self.wait, self.elapsed, self.record = sleep, wait, elapsed, record
         self.why: dict[int, str] = {}  # sysid -> why it is not armed yet
@@ -106,5 +113,7 @@ class Arming:
                 await v.disarm()
             except (CommandError, AdapterError) as exc:
                 log.error("sysid %d: disarm after the arming deadline failed: %s", v.sysid, exc)
-        lines = [f"sysid {s}: not armed after {self.timeout_s:g} s: {why}" for s, why in sorted(self.why.items())]
+        lines = [
+            f"sysid {s}: not armed after {self.timeout_s:g} s: {why}" for s, why in sorted(self.why.items())
+        ]
         raise MissionAbort(EXIT_PREFLIGHT, "; ".join(lines) + " (wait longer: [gcs] arm_timeout_s)")

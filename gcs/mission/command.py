@@ -22,8 +22,15 @@ log = logging.getLogger("gcs.mission.command")
 
 
 class Commander:
-    def __init__(self, streams: SetpointStreams, separation: float, env: Envelope, monitor: SeparationMonitor,
-                 record: Callable[..., None] = lambda kind, **f: None, bypass: bool = False) -> None:
+    def __init__(
+        self,
+        streams: SetpointStreams,
+        separation: float,
+        env: Envelope,
+        monitor: SeparationMonitor,
+        record: Callable[..., None] = lambda kind, **f: None,
+        bypass: bool = False,
+    ) -> None:
         self.streams, self.separation, self.env, self.monitor = streams, separation, env, monitor
         self.record = record
         self.bypass = bypass  # tests only: what the mission did before the layer (proves the layer matters)
@@ -73,9 +80,16 @@ class Commander:
         else:
             braked = {s for pair in self.monitor.below for s in pair}
             hold_at = np.array([self.hold_at.get(s, np.full(3, np.nan)) for s in ids])
-            g = guard(measured, proposed, self.separation, self.env, hold_at=hold_at,
-                      force_hold=np.array([s in braked for s in ids]),
-                      obstacles=np.array(obstacles).reshape(-1, 2, 3) if obstacles else None, names=ids)
+            g = guard(
+                measured,
+                proposed,
+                self.separation,
+                self.env,
+                hold_at=hold_at,
+                force_hold=np.array([s in braked for s in ids]),
+                obstacles=np.array(obstacles).reshape(-1, 2, 3) if obstacles else None,
+                names=ids,
+            )
             points, held = g.points, g.held
             self.frozen = {s for s, f in zip(ids, g.frozen) if f}
             self.clamps += int(g.clamped)
@@ -92,7 +106,9 @@ class Commander:
         # whole fleet at once (one allclose per vehicle was most of a 200-vehicle tick)
         nowhere = np.full(3, np.nan)
         lasts = np.array([self.sent.get(s, nowhere) for s in ids])
-        same = np.all(np.abs(lasts - points) <= 1e-3 + 1e-5 * np.abs(points), axis=1)  # NaN (never sent): False
+        same = np.all(
+            np.abs(lasts - points) <= 1e-3 + 1e-5 * np.abs(points), axis=1
+        )  # NaN (never sent): False
         for s, p, h, unchanged in zip(ids, points, held, same):
             if h:
                 self.hold_at[s] = p.copy()

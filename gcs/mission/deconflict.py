@@ -120,8 +120,9 @@ def grid_clearance(leaf_side: float, grid: np.ndarray) -> float:
     return min(leaf_side - 2 * h, math.sqrt(2.0) * (leaf_side / 2 - 2 * h))
 
 
-def assign_columns(nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns: np.ndarray | None,
-                   capacity: int) -> np.ndarray:
+def assign_columns(
+    nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns: np.ndarray | None, capacity: int
+) -> np.ndarray:
     """(n,) column index of each vehicle at its new node (see the section doc): stayers keep theirs;
     an arrival keeps its index if free there (a group moving together then flies parallel legs, one
     pitch apart: no conflicts among them), else takes the lowest column free both before and after
@@ -160,8 +161,14 @@ def assign_columns(nodes: np.ndarray, old_nodes: np.ndarray | None, old_columns:
     return out
 
 
-def deal_nearest(tree: QuadTree, nodes: np.ndarray, columns: np.ndarray, grid: np.ndarray,
-                       start: np.ndarray | None, movers: np.ndarray) -> np.ndarray:
+def deal_nearest(
+    tree: QuadTree,
+    nodes: np.ndarray,
+    columns: np.ndarray,
+    grid: np.ndarray,
+    start: np.ndarray | None,
+    movers: np.ndarray,
+) -> np.ndarray:
     """Re-deal the columns the ``movers`` got at each node so that each takes the one nearest its
     ``start`` (by order of approach: the one coming from the farthest picks first): legs into one
     cell then cross each other less, and fewer waves are needed.  Returns the new columns."""
@@ -191,8 +198,9 @@ def column_points(tree: QuadTree, nodes: np.ndarray, columns: np.ndarray, grid: 
     return p
 
 
-def _close_pairs_2d(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, within: float,
-                    same: bool) -> tuple[np.ndarray, np.ndarray]:
+def _close_pairs_2d(
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, within: float, same: bool
+) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i, j) whose 2-D segments a0[i]-a1[i] and b0[j]-b1[j] come closer than ``within``.
 
     Bounding boxes first (cheap, O(n^2) booleans), exact distances only for the pairs they let through.
@@ -208,14 +216,16 @@ def _close_pairs_2d(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarr
     from gcs.safety.geometry import segment_distance
 
     pad = np.zeros((len(i), 1))
-    d = segment_distance(np.hstack([a0[i], pad]), np.hstack([a1[i], pad]), np.hstack([b0[j], pad]),
-                         np.hstack([b1[j], pad]))
+    d = segment_distance(
+        np.hstack([a0[i], pad]), np.hstack([a1[i], pad]), np.hstack([b0[j], pad]), np.hstack([b1[j], pad])
+    )
     keep = d < within - TOUCH
     return i[keep], j[keep]
 
 
-def waved_transition(start: np.ndarray, target: np.ndarray, layers: int, spacing: float,
-                     separation: float) -> tuple[list[tuple[str, np.ndarray]], bool]:
+def waved_transition(
+    start: np.ndarray, target: np.ndarray, layers: int, spacing: float, separation: float
+) -> tuple[list[tuple[str, np.ndarray]], bool]:
     """Lockstep stages from ``start`` to ``target`` (n, 3): per wave a climb, an across and a descend.
 
     Returns ``(stages, ordered)``: each stage is (name, (n, 3) waypoints), the last equals
@@ -251,8 +261,9 @@ def waved_transition(start: np.ndarray, target: np.ndarray, layers: int, spacing
     d[np.arange(len(moving)), moving] = np.inf
     jj, kk = np.nonzero(d < separation - TOUCH)
     jj = moving[jj]
-    overlap = ((s[kk, 2] >= t[jj, 2] - separation) & (s[kk, 2] <= top[jj] + separation)) | \
-              ((t[jj, 2] >= s[kk, 2] - separation) & (t[jj, 2] <= top[kk] + separation))
+    overlap = ((s[kk, 2] >= t[jj, 2] - separation) & (s[kk, 2] <= top[jj] + separation)) | (
+        (t[jj, 2] >= s[kk, 2] - separation) & (t[jj, 2] <= top[kk] + separation)
+    )
     ordered = True
     before: list[tuple[int, int]] = []  # (k, j) in moving indices
     for a, b in zip(jj[overlap].tolist(), kk[overlap].tolist()):

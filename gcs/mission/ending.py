@@ -28,8 +28,11 @@ log = logging.getLogger("gcs.mission")
 def begin_descent(m: MissionHost) -> list[int]:
     """Start the descent of every vehicle we command that follows us; returns their sysids."""
     homeward = m.relief.homeward()  # on their way home for their batteries: the relief lands them
-    flying = [v.sysid for v in m.vehicles if v.sysid in m.commander.wanted and m.alive(v.sysid)
-              and v.in_offboard() and v.sysid not in homeward]
+    flying = [
+        v.sysid
+        for v in m.vehicles
+        if v.sysid in m.commander.wanted and m.alive(v.sysid) and v.in_offboard() and v.sysid not in homeward
+    ]
     if not flying:
         return []
     start, target = [], []
@@ -44,8 +47,15 @@ def begin_descent(m: MissionHost) -> list[int]:
     for s in list(m.commander.wanted):  # vehicles we hold but that do not follow us any more
         if s not in flying and s not in homeward:
             m.commander.release(s)
-    m.move = Move(flying, np.array(start), np.array(target), m.gcs_cfg.arrive_tolerance_m,
-                  m.vclock.wall(m.gcs_cfg.step_timeout_s), m.clock(), leg_timeout=m.leg_timeout)
+    m.move = Move(
+        flying,
+        np.array(start),
+        np.array(target),
+        m.gcs_cfg.arrive_tolerance_m,
+        m.vclock.wall(m.gcs_cfg.step_timeout_s),
+        m.clock(),
+        leg_timeout=m.leg_timeout,
+    )
     m.move_done = False
     return flying
 
@@ -75,8 +85,12 @@ async def finish(m: MissionHost) -> Outcome:
     m.move = None
     if any(m.relief.state.get(s) in ("queued", "homing") for s in m.relief.homeward()):
         m.set_phase("returns finishing")  # battery returns on their way go on to their pads (their safe path)
-        await m.wait_until(lambda: not any(m.relief.state.get(s) in ("queued", "homing") for s in m.relief.homeward()),
-                           m.gcs_cfg.land_timeout_s, "returns home", ignore_end=True)
+        await m.wait_until(
+            lambda: not any(m.relief.state.get(s) in ("queued", "homing") for s in m.relief.homeward()),
+            m.gcs_cfg.land_timeout_s,
+            "returns home",
+            ignore_end=True,
+        )
     m.set_phase("landing" if m.end_action == "land" else "returning")
     m.commander.release_all()
     m.streams.stop_all()
@@ -94,29 +108,35 @@ async def finish(m: MissionHost) -> Outcome:
         except Exception:  # one vehicle's trouble must not stop the others' landing
             log.exception("sysid %d: landing command failed", v.sysid)
 
-
     await asyncio.gather(*(bring_down(v) for v in flying))
 
     def down(v: Vehicle) -> bool:
         return v.state.on_ground and not v.state.armed
 
-    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), m.gcs_cfg.land_timeout_s,
-                       "landing", ignore_end=True)
+    await m.wait_until(
+        lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)),
+        m.gcs_cfg.land_timeout_s,
+        "landing",
+        ignore_end=True,
+    )
     for v in m.vehicles:  # landed but still armed: disarm explicitly
         if m.alive(v.sysid) and v.state.on_ground and v.state.armed:
             try:
                 await v.disarm()
             except (CommandError, AdapterError) as exc:
                 log.error("sysid %d: disarm failed: %s", v.sysid, exc)
-    await m.wait_until(lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), 5.0, "disarm",
-                       ignore_end=True)
+    await m.wait_until(
+        lambda: all(down(v) for v in m.vehicles if m.alive(v.sysid)), 5.0, "disarm", ignore_end=True
+    )
     problems = []
     for v in m.vehicles:
         if not m.alive(v.sysid):
             problems.append(f"sysid {v.sysid} lost (state unknown)")
         elif not down(v):
-            problems.append(f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
-                            f"{v.state.landed_description})")
+            problems.append(
+                f"sysid {v.sysid} not down and disarmed ({'armed' if v.state.armed else 'disarmed'}, "
+                f"{v.state.landed_description})"
+            )
     m.phase = "done"
     if m.aborted and problems:
         code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"

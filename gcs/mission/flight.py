@@ -76,8 +76,19 @@ from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 log = logging.getLogger("gcs.mission")
 
-__all__ = ["EXIT_ABORTED", "EXIT_FAILED", "EXIT_NOT_DOWN", "EXIT_NO_VEHICLES", "EXIT_OK", "EXIT_PREFLIGHT",
-           "Mission", "MissionAbort", "OperatorRefused", "Outcome", "StepReport"]
+__all__ = [
+    "EXIT_ABORTED",
+    "EXIT_FAILED",
+    "EXIT_NOT_DOWN",
+    "EXIT_NO_VEHICLES",
+    "EXIT_OK",
+    "EXIT_PREFLIGHT",
+    "Mission",
+    "MissionAbort",
+    "OperatorRefused",
+    "Outcome",
+    "StepReport",
+]
 
 VehicleFactory = Callable[[VehicleState], Vehicle]
 
@@ -85,9 +96,17 @@ VehicleFactory = Callable[[VehicleState], Vehicle]
 class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionPacing):
     """One live mission; operators' commands, the safety tick and the placement are its three mixins."""
 
-    def __init__(self, cfg: Config, fleet: Fleet, frame: RegionFrame, factory: VehicleFactory,
-                 streams: SetpointStreams, mission_log: MissionLog | None, vclock: VehicleClock,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        fleet: Fleet,
+        frame: RegionFrame,
+        factory: VehicleFactory,
+        streams: SetpointStreams,
+        mission_log: MissionLog | None,
+        vclock: VehicleClock,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.cfg, self.gcs_cfg = cfg, cfg.gcs  # the [gcs] section: how this GCS flies
         self.fleet, self.frame, self.factory = fleet, frame, factory
         self.streams, self.log, self.vclock, self.clock = streams, mission_log, vclock, clock
@@ -125,14 +144,28 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
         m = self.gcs_cfg.geofence_margin_m
-        self.envelope = Envelope.of(self.tree.length, self.tree.width, m, self.gcs_cfg.min_altitude_m, self.gcs_cfg.ceiling_m)
+        self.envelope = Envelope.of(
+            self.tree.length, self.tree.width, m, self.gcs_cfg.min_altitude_m, self.gcs_cfg.ceiling_m
+        )
         self.monitor = SeparationMonitor(self.gcs_cfg.separation_m)
-        self.commander = Commander(streams, self.gcs_cfg.separation_m, self.envelope, self.monitor, self.record)
+        self.commander = Commander(
+            streams, self.gcs_cfg.separation_m, self.envelope, self.monitor, self.record
+        )
         self.move: Move | None = None
         self.move_done = False
-        self.relief = Relief(self, self.gcs_cfg, cfg.mission.mavs, frame, return_altitude(cfg),
-                             lambda s: self.speeds.get(s, Speeds()), lambda: self.vclock.scale, clock)
-        self.beliefs: np.ndarray | None = None  # the last step's believed targets (B, 2): where a spare enters
+        self.relief = Relief(
+            self,
+            self.gcs_cfg,
+            cfg.mission.mavs,
+            frame,
+            return_altitude(cfg),
+            lambda s: self.speeds.get(s, Speeds()),
+            lambda: self.vclock.scale,
+            clock,
+        )
+        self.beliefs: np.ndarray | None = (
+            None  # the last step's believed targets (B, 2): where a spare enters
+        )
         self._journalled: tuple[int, float] | None = None  # (step, vehicle time) of the last resume state
         self._last_positions: dict[int, np.ndarray] = {}
         self._released_to: dict[int, np.ndarray] = {}
@@ -142,8 +175,12 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         # --resume (gcs/mission/resume.py): the journal to go on from, set by gcs serve before run()
         self.resume_journal: Journal | None = None
         self.resumed_from: ResumeState | None = None
-        self.stay_out: set[int] = set()  # taken over by its autopilot or on the ground at the resume: never rejoins
-        self.counters_before: dict[str, float | int | None] = {}  # the journal's running counters (earlier runs)
+        self.stay_out: set[int] = (
+            set()
+        )  # taken over by its autopilot or on the ground at the resume: never rejoins
+        self.counters_before: dict[
+            str, float | int | None
+        ] = {}  # the journal's running counters (earlier runs)
         self.config_hash = config_hash(cfg.model_dump(mode="json"))
 
     # -------------------------------------------------------------- control
@@ -236,8 +273,10 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         want = self.cfg.mission.mavs
         deadline = self.clock() + self.gcs_cfg.wait_timeout_s
         while True:
-            ready = self.roster.eligible(self.fleet, sorted(
-                v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None))
+            ready = self.roster.eligible(
+                self.fleet,
+                sorted(v.sysid for v in self.fleet.alive() if v.lat is not None and v.home is not None),
+            )
             if len(ready) >= want:
                 self.vclock.follow(ready[:want])  # the clock of exactly the vehicles about to fly
                 if self.vclock.known:
@@ -245,13 +284,20 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             if self._end.is_set():
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
-                raise MissionAbort(EXIT_NO_VEHICLES, f"only {len(ready)} of {want} vehicles ready (heartbeat, "
-                                   f"position and home) after {self.gcs_cfg.wait_timeout_s:.0f} s")
+                raise MissionAbort(
+                    EXIT_NO_VEHICLES,
+                    f"only {len(ready)} of {want} vehicles ready (heartbeat, "
+                    f"position and home) after {self.gcs_cfg.wait_timeout_s:.0f} s",
+                )
             await asyncio.sleep(0.05)
         chosen, spares = ready[:want], ready[want:]
         self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
-        log.info("flying sysids %s (vehicle clock x%.2f)%s", chosen, self.vclock.scale,
-                 f"; spares {spares} (armed only to relieve one whose battery is spent)" if spares else "")
+        log.info(
+            "flying sysids %s (vehicle clock x%.2f)%s",
+            chosen,
+            self.vclock.scale,
+            f"; spares {spares} (armed only to relieve one whose battery is spent)" if spares else "",
+        )
         await self.adopt(chosen, spares=spares)
 
     async def adopt(self, chosen: list[int], spares: list[int] = (), **extra: object) -> None:
@@ -272,10 +318,17 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         wanted = self.gcs_cfg.speeds.wanted()
         found = await asyncio.gather(*(v.guided_speeds(wanted) for v in self.vehicles))
         self.speeds.update({v.sysid: sp for v, sp in zip(self.vehicles, found)})
-        self.record("vehicles", sysids=chosen, spares=list(spares), slots=self.slot,
-                    uids={v.sysid: v.state.uid for v in self.vehicles},
-                    adapters={v.sysid: v.name for v in self.vehicles}, clock_scale=self.vclock.scale,
-                    speeds={v.sysid: self.speeds[v.sysid].as_record() for v in self.vehicles}, **extra)
+        self.record(
+            "vehicles",
+            sysids=chosen,
+            spares=list(spares),
+            slots=self.slot,
+            uids={v.sysid: v.state.uid for v in self.vehicles},
+            adapters={v.sysid: v.name for v in self.vehicles},
+            clock_scale=self.vclock.scale,
+            speeds={v.sysid: self.speeds[v.sysid].as_record() for v in self.vehicles},
+            **extra,
+        )
 
     def leg_timeout(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float:
         """Wall seconds a leg from ``a`` to ``b`` may take: its time at the vehicle's speeds, with the margin."""
@@ -288,31 +341,43 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         for veh in self.vehicles:
             s = veh.state
             if s.battery_remaining is not None and s.battery_remaining < self.gcs_cfg.min_battery:
-                problems.append(f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.gcs_cfg.min_battery:.0%}")
+                problems.append(
+                    f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.gcs_cfg.min_battery:.0%}"
+                )
             if s.armed or s.in_air:
                 problems.append(f"sysid {s.sysid}: already armed or in the air")
         flying = {v.sysid for v in self.vehicles if v.state.armed or v.state.in_air}
         if flying:
             # Most likely a GCS restarted mid-mission: say so, how to take them back, and what they do without us.
             found = find_resumable(self.log.path.parent, flying) if self.log is not None else None
-            problems.append("vehicles already flying are not taken over by a new mission: if they fly a mission "
-                            "of this GCS that stopped (a crash, kill -9), take them back with `gcs serve --resume "
-                            f"{found if found is not None else '<the log dir of that mission>'}` before their "
-                            "datalink-loss timeout; until then they follow the failsafe policy they were given before "
-                            f"take-off (hold, then {self.gcs_cfg.failsafe.on_gcs_loss} after gcs_loss_timeout_s)")
+            problems.append(
+                "vehicles already flying are not taken over by a new mission: if they fly a mission "
+                "of this GCS that stopped (a crash, kill -9), take them back with `gcs serve --resume "
+                f"{found if found is not None else '<the log dir of that mission>'}` before their "
+                "datalink-loss timeout; until then they follow the failsafe policy they were given before "
+                f"take-off (hold, then {self.gcs_cfg.failsafe.on_gcs_loss} after gcs_loss_timeout_s)"
+            )
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
         await self._secure_onboard()
         self.planner.warm_up()
 
-    async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
+    async def _secure_onboard(
+        self, vehicles: list[Vehicle] | None = None, verify_first: bool = False
+    ) -> None:
         """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
         ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
         if self.secure_vehicle is None:
             return
-        self.set_phase("checking fence and failsafes" if verify_first else "uploading fence, checking failsafes")
-        reports = await asyncio.gather(*(self.secure_vehicle(v.state, verify_first)
-                                         for v in (self.vehicles if vehicles is None else vehicles)))
+        self.set_phase(
+            "checking fence and failsafes" if verify_first else "uploading fence, checking failsafes"
+        )
+        reports = await asyncio.gather(
+            *(
+                self.secure_vehicle(v.state, verify_first)
+                for v in (self.vehicles if vehicles is None else vehicles)
+            )
+        )
         for r in reports:
             self.onboard[r.sysid] = r
             self.record("onboard", **r.as_record())
@@ -341,7 +406,9 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             self.set_phase(f"resumed: regrouping to the nodes of step {first + 1}")
             self._join_spares()  # a relief that was climbing when the GCS stopped joins first
             await self._wait_for_a_plan()  # (all on their way home: wait for a spare rather than end)
-        if first < self.cfg.mission.steps:  # (killed after its last step was journalled: straight to the ending)
+        if (
+            first < self.cfg.mission.steps
+        ):  # (killed after its last step was journalled: straight to the ending)
             await self._move(self.nodes)
         last_instant = None
         for t in range(first, self.cfg.mission.steps):
@@ -383,11 +450,22 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             out = self.planner.step(current, detections, dt)
             self._latency_mark = (t, last_detection, now, self.clock())
             self.record(
-                "step", step=t, dt=round(dt, 3), vehicle_time=vehicle_time, alpha=alpha, sysids=plan, nodes=current,
-                next_nodes=out.nodes, points={s: self.commander.commanded(s) for s in plan}, detections=detections,
+                "step",
+                step=t,
+                dt=round(dt, 3),
+                vehicle_time=vehicle_time,
+                alpha=alpha,
+                sysids=plan,
+                nodes=current,
+                next_nodes=out.nodes,
+                points={s: self.commander.commanded(s) for s in plan},
+                detections=detections,
                 detections_by_vehicle=dict(self.buffer.window_by_vehicle),
-                tracks=out.beliefs, seen=out.seen, believed_g=out.believed_g,
-                believed_observed=out.believed_observed, positions={s: self.position(s) for s in plan},
+                tracks=out.beliefs,
+                seen=out.seen,
+                believed_g=out.believed_g,
+                believed_observed=out.believed_observed,
+                positions={s: self.position(s) for s in plan},
                 batteries={v.sysid: self.relief.vehicle_report(v.sysid)["battery"] for v in self.vehicles},
             )
             self.believed_g = out.believed_g
@@ -401,9 +479,11 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
 
     def _join_spares(self) -> list[int]:
         """Spares up and following us join the plan at the node the planner ranks first for each."""
+
         def choose(beliefs: np.ndarray | None, occupied: list[int]) -> int:
-            return entry_node(self.tree, np.zeros((0, 2)) if beliefs is None else beliefs, self.planner.alpha,
-                              occupied)
+            return entry_node(
+                self.tree, np.zeros((0, 2)) if beliefs is None else beliefs, self.planner.alpha, occupied
+            )
 
         return self.relief.join_ready(self.beliefs, choose)
 
@@ -441,14 +521,22 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         points = self.hover(plan, [int(k) for k in out.nodes])
         tracker = self.planner.tracker
         return StepReport(
-            step=t, alpha=alpha, planner=self.cfg.planner.name, sysids=list(plan), nodes=current.copy(),
-            next_nodes=np.asarray(out.nodes).copy(), next_points=np.asarray(points, dtype=float).reshape(-1, 3),
-            beliefs=out.beliefs, velocities=tracker.mean[0][:, [1, 3]].copy(), position_var=tracker.cov[0][:, 0].copy(),
-            seen=out.seen, believed_g=out.believed_g, believed_g_mean=self.planner.believed_g_mean,
+            step=t,
+            alpha=alpha,
+            planner=self.cfg.planner.name,
+            sysids=list(plan),
+            nodes=current.copy(),
+            next_nodes=np.asarray(out.nodes).copy(),
+            next_points=np.asarray(points, dtype=float).reshape(-1, 3),
+            beliefs=out.beliefs,
+            velocities=tracker.mean[0][:, [1, 3]].copy(),
+            position_var=tracker.cov[0][:, 0].copy(),
+            seen=out.seen,
+            believed_g=out.believed_g,
+            believed_g_mean=self.planner.believed_g_mean,
             believed_observed=out.believed_observed,
         )
 
     async def enter_offboard(self, veh: Vehicle) -> None:
         """OFFBOARD once the vehicle's stream is flowing, asked again after a denial (gcs/mission/offboard.py)."""
         await enter_offboard(veh, self.gcs_cfg.setpoint_hz, self.vclock.wall, self.clock, self.poll_s)
-

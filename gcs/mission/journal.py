@@ -33,7 +33,10 @@ from gcs.records import read_jsonl
 
 JOURNAL = "mission.jsonl"
 STATE_KIND = "state"
-REFUSED = (4, 5)  # the exit codes of a run that commanded nothing (gcs.mission.outcome: no vehicles, pre-flight)
+REFUSED = (
+    4,
+    5,
+)  # the exit codes of a run that commanded nothing (gcs.mission.outcome: no vehicles, pre-flight)
 HASH_EXCLUDED = (("gcs", "bridges"),)  # the operators' view may change across a restart: not the mission
 
 
@@ -115,7 +118,9 @@ class ResumeState(BaseModel):
         if len(set(self.sysids)) != len(self.sysids):
             raise ValueError(f"sysids {self.sysids} repeat a sysid")
         if not set(self.nodes) <= set(self.sysids):
-            raise ValueError(f"nodes name sysids {sorted(self.nodes)}, not all of the mission's {self.sysids}")
+            raise ValueError(
+                f"nodes name sysids {sorted(self.nodes)}, not all of the mission's {self.sysids}"
+            )
         if set(self.rng) != {"tracker", "planner"}:
             raise ValueError(f"rng must hold the 'tracker' and 'planner' streams, not {sorted(self.rng)}")
         return self
@@ -139,7 +144,9 @@ class Journal(BaseModel):
     state: ResumeState
     runs: int  # how many ``start`` records (runs of gcs serve) the journal holds
     resumed: int  # how many of them resumed
-    ended: dict[str, Any] | None  # the ``end`` record after the last state, if the mission ended (not a refusal)
+    ended: (
+        dict[str, Any] | None
+    )  # the ``end`` record after the last state, if the mission ended (not a refusal)
 
 
 class JournalError(Exception):
@@ -150,7 +157,9 @@ def load_journal(log_dir: Path) -> Journal:
     """The resume state of ``log_dir/mission.jsonl`` (a torn last line skipped), or :class:`JournalError`."""
     path = Path(log_dir) / JOURNAL
     if not path.is_file():
-        raise JournalError(f"{path}: no mission journal there (is {log_dir} the --log-dir of a gcs serve mission?)")
+        raise JournalError(
+            f"{path}: no mission journal there (is {log_dir} the --log-dir of a gcs serve mission?)"
+        )
     try:
         records = [r for r in read_jsonl(path) if isinstance(r, dict)]
     except (OSError, UnicodeDecodeError) as exc:
@@ -158,10 +167,14 @@ def load_journal(log_dir: Path) -> Journal:
     starts = [r for r in records if r.get("kind") == "start" and isinstance(r.get("config"), dict)]
     if not starts:
         raise JournalError(f"{path}: not a gcs serve mission journal (no 'start' record with the config)")
-    last_state = next((i for i in range(len(records) - 1, -1, -1) if records[i].get("kind") == STATE_KIND), None)
+    last_state = next(
+        (i for i in range(len(records) - 1, -1, -1) if records[i].get("kind") == STATE_KIND), None
+    )
     if last_state is None:
-        raise JournalError(f"{path}: no planning step was journalled (the mission stopped before its first step, "
-                           "or was flown by a gcs serve without resume states): nothing to resume")
+        raise JournalError(
+            f"{path}: no planning step was journalled (the mission stopped before its first step, "
+            "or was flown by a gcs serve without resume states): nothing to resume"
+        )
     fields = {k: v for k, v in records[last_state].items() if k not in ("kind", "wall", "t")}
     try:
         state = ResumeState.model_validate(fields)
@@ -172,12 +185,23 @@ def load_journal(log_dir: Path) -> Journal:
     config = starts[0]["config"]
     h = config_hash(config)
     if h != state.config_hash:
-        raise JournalError(f"{path}: the last 'state' record belongs to config {state.config_hash}, the journal's "
-                           f"first 'start' record to {h}: two missions in one journal")
+        raise JournalError(
+            f"{path}: the last 'state' record belongs to config {state.config_hash}, the journal's "
+            f"first 'start' record to {h}: two missions in one journal"
+        )
     # A run that refused (exit 4: a vehicle not heard, 5: a check failed) commanded nothing: the mission goes on.
-    ended = next((r for r in records[last_state:] if r.get("kind") == "end" and r.get("code") not in REFUSED), None)
-    return Journal(path=path, config=config, config_hash=h, state=state, runs=len(starts),
-                   resumed=sum(1 for r in records if r.get("kind") == "resumed"), ended=ended)
+    ended = next(
+        (r for r in records[last_state:] if r.get("kind") == "end" and r.get("code") not in REFUSED), None
+    )
+    return Journal(
+        path=path,
+        config=config,
+        config_hash=h,
+        state=state,
+        runs=len(starts),
+        resumed=sum(1 for r in records if r.get("kind") == "resumed"),
+        ended=ended,
+    )
 
 
 def find_resumable(near: Path, sysids: set[int]) -> Path | None:
@@ -185,7 +209,9 @@ def find_resumable(near: Path, sysids: set[int]) -> Path | None:
     resumed and flew one of ``sysids``: what a GCS restarted without ``--resume`` tells its operator."""
     best: tuple[float, Path] | None = None
     try:
-        candidates = [d for d in Path(near).parent.iterdir() if d.is_dir() and d.resolve() != Path(near).resolve()]
+        candidates = [
+            d for d in Path(near).parent.iterdir() if d.is_dir() and d.resolve() != Path(near).resolve()
+        ]
     except OSError:
         return None
     for d in candidates:

@@ -67,9 +67,18 @@ def regroup_points(start: np.ndarray, lattices: list[np.ndarray] | None, tol: fl
 class Move:
     """Fly ``sysids`` from ``start`` (measured, (n, 3)) to ``target`` ((n, 3)) through the phases."""
 
-    def __init__(self, sysids: list[int], start: np.ndarray, target: np.ndarray, tol: float,
-                 phase_timeout: float, now: float, lattices: list[np.ndarray] | None = None,
-                 stages: list[tuple[str, np.ndarray]] | None = None, leg_timeout: LegTimeout | None = None) -> None:
+    def __init__(
+        self,
+        sysids: list[int],
+        start: np.ndarray,
+        target: np.ndarray,
+        tol: float,
+        phase_timeout: float,
+        now: float,
+        lattices: list[np.ndarray] | None = None,
+        stages: list[tuple[str, np.ndarray]] | None = None,
+        leg_timeout: LegTimeout | None = None,
+    ) -> None:
         """``stages`` (name, (n, 3)) replace the three phases after the regroup (the cells'
         waves, :func:`gcs.mission.deconflict.waved_transition`); by default climb, across, descend.
 
@@ -115,7 +124,9 @@ class Move:
     def _late(self, positions: dict[int, np.ndarray | None]) -> list[int]:
         """The active vehicles not yet at their waypoint of this stage (one vectorised test for all)."""
         ids = sorted(self.active)
-        p = np.array([positions.get(s) if positions.get(s) is not None else (np.nan,) * 3 for s in ids], dtype=float)
+        p = np.array(
+            [positions.get(s) if positions.get(s) is not None else (np.nan,) * 3 for s in ids], dtype=float
+        )
         w = self.waypoints[self.stage, [self.index[s] for s in ids]]
         with np.errstate(invalid="ignore"):
             ok = np.linalg.norm(p.reshape(-1, 3) - w, axis=1) <= self.tol  # NaN: never arrived
@@ -133,8 +144,15 @@ class Move:
             if overdue:
                 for s in overdue:
                     self.active.discard(s)
-                    dropped.append((s, f"not at its {self.phase.name.lower()} waypoint after "
-                                       f"{self.deadlines[self.stage, self.index[s]]:.0f} s"))
+                    dropped.append(
+                        (
+                            s,
+                            (
+                                f"not at its {self.phase.name.lower()} waypoint after "
+                                f"{self.deadlines[self.stage, self.index[s]]:.0f} s"
+                            ),
+                        )
+                    )
                 continue
             break
         self.dropped += dropped

@@ -61,7 +61,9 @@ class DetectionBuffer:
         if v is None:
             return
         xy = self.to_region(v, msg)
-        if xy is None or not (math.isfinite(xy[0]) and math.isfinite(xy[1])):  # NaN/inf never reach the tracker
+        if xy is None or not (
+            math.isfinite(xy[0]) and math.isfinite(xy[1])
+        ):  # NaN/inf never reach the tracker
             self.unusable_frame += 1
             return
         self.latest[int(msg.id)] = xy

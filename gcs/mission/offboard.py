@@ -29,8 +29,9 @@ LEAD_SETPOINTS = 5
 ATTEMPTS = 3
 
 
-async def setpoints_out(veh: Vehicle, count: int, deadline: float, clock: Callable[[], float],
-                        poll_s: float) -> bool:
+async def setpoints_out(
+    veh: Vehicle, count: int, deadline: float, clock: Callable[[], float], poll_s: float
+) -> bool:
     """Wait until ``count`` more setpoints have left for ``veh`` (True) or ``deadline`` passes (False)."""
     target = veh.setpoints_sent + count
     while veh.setpoints_sent < target:
@@ -40,8 +41,13 @@ async def setpoints_out(veh: Vehicle, count: int, deadline: float, clock: Callab
     return True
 
 
-async def enter_offboard(veh: Vehicle, setpoint_hz: float, wall: Callable[[float], float],
-                         clock: Callable[[], float], poll_s: float) -> None:
+async def enter_offboard(
+    veh: Vehicle,
+    setpoint_hz: float,
+    wall: Callable[[float], float],
+    clock: Callable[[], float],
+    poll_s: float,
+) -> None:
     """Switch ``veh`` to OFFBOARD once its stream is flowing; ``wall`` turns vehicle into wall seconds.
 
     Its setpoint stream must already be wanted (the caller's tick keeps renewing it meanwhile).
@@ -50,13 +56,20 @@ async def enter_offboard(veh: Vehicle, setpoint_hz: float, wall: Callable[[float
     for attempt in range(1, ATTEMPTS + 1):
         deadline = clock() + wall(4.0 * LEAD_SETPOINTS / setpoint_hz)
         if not await setpoints_out(veh, LEAD_SETPOINTS, deadline, clock, poll_s):
-            log.warning("sysid %d: fewer than %d setpoints sent before asking for offboard", veh.sysid,
-                        LEAD_SETPOINTS)
+            log.warning(
+                "sysid %d: fewer than %d setpoints sent before asking for offboard", veh.sysid, LEAD_SETPOINTS
+            )
         try:
             await veh.set_mode("offboard")
             return
         except CommandDenied as exc:
             if attempt == ATTEMPTS:
                 raise
-            log.warning("sysid %d: offboard denied (%s), attempt %d of %d: asking again after %d more setpoints",
-                        veh.sysid, exc, attempt, ATTEMPTS, LEAD_SETPOINTS)
+            log.warning(
+                "sysid %d: offboard denied (%s), attempt %d of %d: asking again after %d more setpoints",
+                veh.sysid,
+                exc,
+                attempt,
+                ATTEMPTS,
+                LEAD_SETPOINTS,
+            )

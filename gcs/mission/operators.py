@@ -55,7 +55,9 @@ class OperatorCommands:
         already flying does not add it.
         """
         if not self.roster.resolve(sysid):
-            why = "not blocked" if sysid not in self.roster.watched else "watched, not named in [gcs] vehicles"
+            why = (
+                "not blocked" if sysid not in self.roster.watched else "watched, not named in [gcs] vehicles"
+            )
             raise OperatorRefused(f"unblock: sysid {sysid} is {why}")
         log.warning("operator: unblock sysid %d", sysid)
         self.record("operator", verb="unblock", sysid=sysid, step=self.step)
@@ -63,4 +65,3 @@ class OperatorCommands:
     def _refuse_if_ending(self: MissionHost, verb: str) -> None:
         if self.end_reason is not None or self.phase == "done":
             raise OperatorRefused(f"{verb}: the mission is already ending ({self.end_reason or 'done'})")
-

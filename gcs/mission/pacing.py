@@ -36,15 +36,30 @@ class MissionPacing:
         target = self.hover(plan, [nodes[s] for s in plan], commit=True, start=np.array(start, dtype=float))
         stages = None
         if self.gcs_cfg.deconfliction == "cells":
-            stages, ordered = waved_transition(np.array(start, dtype=float), target, self.gcs_cfg.transit_layers,
-                                               self.gcs_cfg.vertical_spacing_m, self.gcs_cfg.separation_m)
+            stages, ordered = waved_transition(
+                np.array(start, dtype=float),
+                target,
+                self.gcs_cfg.transit_layers,
+                self.gcs_cfg.vertical_spacing_m,
+                self.gcs_cfg.separation_m,
+            )
             self.record("waves", step=self.step, stages=len(stages), ordered=ordered)
             if not ordered:
-                log.warning("cells: the column precedences of this move could not all be met; "
-                            "the safety layer holds whoever would come too close")
-        self.move = Move(plan, np.array(start, dtype=float), target, self.gcs_cfg.arrive_tolerance_m,
-                         self.vclock.wall(self.gcs_cfg.step_timeout_s), self.clock(), self.lattices(plan), stages,
-                         self.leg_timeout)
+                log.warning(
+                    "cells: the column precedences of this move could not all be met; "
+                    "the safety layer holds whoever would come too close"
+                )
+        self.move = Move(
+            plan,
+            np.array(start, dtype=float),
+            target,
+            self.gcs_cfg.arrive_tolerance_m,
+            self.vclock.wall(self.gcs_cfg.step_timeout_s),
+            self.clock(),
+            self.lattices(plan),
+            stages,
+            self.leg_timeout,
+        )
         self.move_done = False
 
     async def _move(self, nodes: dict[int, int]) -> None:
@@ -61,12 +76,23 @@ class MissionPacing:
         step, last_detection, closed, planned = self._latency_mark
         self._latency_mark = None
         out = self.clock()
-        self.record("latency", step=step, plan_s=planned - closed, close_to_setpoints_s=out - closed,
-                    detection_to_setpoints_s=None if last_detection is None else out - last_detection,
-                    vehicles=len(self.in_plan))
+        self.record(
+            "latency",
+            step=step,
+            plan_s=planned - closed,
+            close_to_setpoints_s=out - closed,
+            detection_to_setpoints_s=None if last_detection is None else out - last_detection,
+            vehicles=len(self.in_plan),
+        )
 
-    async def wait_until(self, cond: Callable[[], bool], timeout_vehicle_s: float | None, what: str,
-                         deadline: float | None = None, ignore_end: bool = False) -> bool:
+    async def wait_until(
+        self,
+        cond: Callable[[], bool],
+        timeout_vehicle_s: float | None,
+        what: str,
+        deadline: float | None = None,
+        ignore_end: bool = False,
+    ) -> bool:
         """Tick until ``cond`` holds, the end is asked (unless ``ignore_end``) or the deadline passes."""
         if deadline is None:
             deadline = self.clock() + self.vclock.wall(timeout_vehicle_s or 0.0)

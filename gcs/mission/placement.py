@@ -33,8 +33,13 @@ class Placement:
             return self.gcs_cfg.takeoff_altitude_m
         return self.gcs_cfg.takeoff_altitude_m + self.slot[sysid] * self.gcs_cfg.vertical_spacing_m
 
-    def hover(self: MissionHost, plan: list[int], nodes: list[int], commit: bool = False,
-              start: np.ndarray | None = None) -> np.ndarray:
+    def hover(
+        self: MissionHost,
+        plan: list[int],
+        nodes: list[int],
+        commit: bool = False,
+        start: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(n, 3) hover points of ``plan`` at ``nodes`` (see gcs/mission/deconflict.py); ``commit``
         (cells): the columns are taken, so the next move knows who stays where."""
         if self.gcs_cfg.deconfliction == "layers":
@@ -43,7 +48,9 @@ class Placement:
         grid = cell_grid(self.mavs, column_pitch(self.gcs_cfg))
         old = np.array([self.columns.get(s, (-1, -1)) for s in plan], dtype=np.int64).reshape(-1, 2)
         cols = assign_columns(np.asarray(nodes), old[:, 0], old[:, 1], len(grid))
-        moved = (old[:, 0] != np.asarray(nodes)) & (cols != old[:, 1])  # arrivals that did not keep their index
+        moved = (old[:, 0] != np.asarray(nodes)) & (
+            cols != old[:, 1]
+        )  # arrivals that did not keep their index
         cols = deal_nearest(self.tree, np.asarray(nodes), cols, grid, start, moved)
         if commit:
             self.columns.update({s: (int(k), int(c)) for s, k, c in zip(plan, nodes, cols)})

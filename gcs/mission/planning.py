@@ -71,7 +71,9 @@ class LivePlanner:
         tree = self.tree
         nodes = np.asarray(nodes, dtype=np.int64).reshape(1, -1)
         if self.steps > 0 and dt > 0:
-            self.tracker.predict(elapsed=float(dt))  # Q-bar scaled by the step's length (it lasts 2-30 s live)
+            self.tracker.predict(
+                elapsed=float(dt)
+            )  # Q-bar scaled by the step's length (it lasts 2-30 s live)
         ids = np.array(sorted(t for t in detections if 0 <= t < self.targets), dtype=np.int64)
         z = np.array([detections[int(t)] for t in ids], dtype=float).reshape(-1, 2)
         self.tracker.update_all(Measurements(np.zeros(ids.size, dtype=np.int64), ids, z))
@@ -85,8 +87,21 @@ class LivePlanner:
         cov = coverage(tree, occ, beliefs[..., 0], beliefs[..., 1])
         believed_g = float(instantaneous_g(cov.best_depth, tree.eps, self.alpha)[0])
         random = self.streams.planner.uniform(size=(1, nodes.shape[1]))
-        new = plan_step(self.planner, tree, self.alpha, nodes, beliefs, self.tracker.mean, self.tracker.seen,
-                        random, self.model.dt) if nodes.shape[1] else nodes
+        new = (
+            plan_step(
+                self.planner,
+                tree,
+                self.alpha,
+                nodes,
+                beliefs,
+                self.tracker.mean,
+                self.tracker.seen,
+                random,
+                self.model.dt,
+            )
+            if nodes.shape[1]
+            else nodes
+        )
         self.steps += 1
         self.believed_sum += believed_g
         return StepOutcome(
@@ -102,14 +117,24 @@ class LivePlanner:
         """Everything a restarted mission needs to go on planning exactly as this one would (plain values)."""
         t = self.tracker
         return {
-            "tracker": {"mean": t.mean[0].tolist(), "cov": t.cov[0].tolist(), "seen": t.seen[0].tolist(),
-                        "last_seen": self.last_seen.tolist()},
-            "rng": {"tracker": self.streams.tracker.bit_generator.state,
-                    "planner": self.streams.planner.bit_generator.state},
-            "planner_steps": self.steps, "believed_sum": self.believed_sum, "alpha": self.alpha,
+            "tracker": {
+                "mean": t.mean[0].tolist(),
+                "cov": t.cov[0].tolist(),
+                "seen": t.seen[0].tolist(),
+                "last_seen": self.last_seen.tolist(),
+            },
+            "rng": {
+                "tracker": self.streams.tracker.bit_generator.state,
+                "planner": self.streams.planner.bit_generator.state,
+            },
+            "planner_steps": self.steps,
+            "believed_sum": self.believed_sum,
+            "alpha": self.alpha,
         }
 
-    def restore(self, tracker: dict, rng: dict, planner_steps: int, believed_sum: float, alpha: float) -> None:
+    def restore(
+        self, tracker: dict, rng: dict, planner_steps: int, believed_sum: float, alpha: float
+    ) -> None:
         """Take back a :meth:`snapshot` (as the journal holds it); shapes are checked, nothing half-restored."""
         mean = np.asarray(tracker["mean"], dtype=float)
         cov = np.asarray(tracker["cov"], dtype=float)
@@ -117,8 +142,10 @@ class LivePlanner:
         last = np.asarray(tracker["last_seen"], dtype=np.int64)
         b = self.targets
         if mean.shape != (b, 4) or cov.shape != (b, 3) or seen.shape != (b,) or last.shape != (b,):
-            raise ValueError(f"tracker state of shapes {mean.shape}, {cov.shape}, {seen.shape}, {last.shape}: "
-                             f"this mission has {b} targets")
+            raise ValueError(
+                f"tracker state of shapes {mean.shape}, {cov.shape}, {seen.shape}, {last.shape}: "
+                f"this mission has {b} targets"
+            )
         t_state, p_state = dict(rng["tracker"]), dict(rng["planner"])
         self.streams.tracker.bit_generator.state = t_state  # raises on a state of another generator
         self.streams.planner.bit_generator.state = p_state

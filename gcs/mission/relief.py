@@ -81,15 +81,27 @@ def return_seconds(speeds: Speeds, position: np.ndarray, home: np.ndarray, retur
     """Vehicle seconds home: down in its column to ``return_alt``, across at it, then the landing."""
     down = max(0.0, float(position[2]) - return_alt)
     across = math.hypot(float(home[0] - position[0]), float(home[1] - position[1]))
-    return (float(leg_seconds(np.array(down), speeds.down, speeds.accel))
-            + float(leg_seconds(np.array(across), speeds.horizontal, speeds.accel)) + return_alt / speeds.land)
+    return (
+        float(leg_seconds(np.array(down), speeds.down, speeds.accel))
+        + float(leg_seconds(np.array(across), speeds.horizontal, speeds.accel))
+        + return_alt / speeds.land
+    )
 
 
 class Relief:
     """The batteries, the returns, the spares and the joins of one mission (see the module docstring)."""
 
-    def __init__(self, host: ReliefHost, cfg: GcsConfig, mavs: int, frame: RegionFrame, return_alt: float,
-                 speeds: Callable[[int], Speeds], scale: Callable[[], float], clock: Callable[[], float]) -> None:
+    def __init__(
+        self,
+        host: ReliefHost,
+        cfg: GcsConfig,
+        mavs: int,
+        frame: RegionFrame,
+        return_alt: float,
+        speeds: Callable[[int], Speeds],
+        scale: Callable[[], float],
+        clock: Callable[[], float],
+    ) -> None:
         self.host, self.cfg, self.mavs, self.frame = host, cfg, mavs, frame
         self.return_alt, self.speeds, self.scale, self.clock = return_alt, speeds, scale, clock
         # the return layers: return_alt and below it, separation_m apart, down to min_altitude_m -- one vehicle
@@ -122,7 +134,9 @@ class Relief:
         for veh in self.host.vehicles:
             st = veh.state
             if veh.sysid in self.state and not (st.armed and st.in_air):
-                self.view[veh.sysid] = self.batteries.update(veh.sysid, now, st.battery_remaining, st.voltage, False)
+                self.view[veh.sysid] = self.batteries.update(
+                    veh.sysid, now, st.battery_remaining, st.voltage, False
+                )
 
     def check_pads(self, tree: Any) -> list[str]:
         """Pads under a node's hover points: a return or a take-off there waits on whoever hovers above (its
@@ -136,10 +150,12 @@ class Relief:
             d = np.hypot(tree.centre[:, 0] - pad[0], tree.centre[:, 1] - pad[1])
             k = int(np.argmin(d))
             if d[k] < clear:
-                out.append(f"sysid {veh.sysid}'s pad ({pad[0]:.0f}, {pad[1]:.0f}) lies {d[k]:.1f} m from node {k}'s "
-                           f"centre, under its hover points: its returns and take-offs wait on the vehicles above "
-                           f"(pads {clear:.0f} m or more from every node centre; the emulator's [emulator] spawn_x, "
-                           "spawn_y)")
+                out.append(
+                    f"sysid {veh.sysid}'s pad ({pad[0]:.0f}, {pad[1]:.0f}) lies {d[k]:.1f} m from node {k}'s "
+                    f"centre, under its hover points: its returns and take-offs wait on the vehicles above "
+                    f"(pads {clear:.0f} m or more from every node centre; the emulator's [emulator] spawn_x, "
+                    "spawn_y)"
+                )
         for line in out:
             log.warning("%s", line)
         return out
@@ -170,8 +186,10 @@ class Relief:
         now = self.vehicle_now()
         if any(st in ("queued", "homing", "landing") for st in self.state.values()):
             return True
-        return any(st == "landed" and now - self.landed_at.setdefault(s, now) < self.cfg.battery_swap_wait_s
-                   for s, st in self.state.items())
+        return any(
+            st == "landed" and now - self.landed_at.setdefault(s, now) < self.cfg.battery_swap_wait_s
+            for s, st in self.state.items()
+        )
 
     def vehicle_now(self) -> float:
         """Vehicle seconds since the relief began: wall time at the vehicles' clock rate, step by step."""
@@ -234,8 +252,9 @@ class Relief:
         if self.airborne_in_plan() < self.mavs:
             self._launch_spare(by_sysid)
 
-    def _departures(self, judged: list[tuple[float, Vehicle]], positions: dict[int, np.ndarray | None]
-                    ) -> dict[Vehicle, tuple[float, bool]]:
+    def _departures(
+        self, judged: list[tuple[float, Vehicle]], positions: dict[int, np.ndarray | None]
+    ) -> dict[Vehicle, tuple[float, bool]]:
         """Each vehicle's latest departure home (vehicle s from now) and whether it must go now: the return layers
         shared, the returns under way and waiting counted (:func:`gcs.model.endurance.latest_departures`, the
         offline twin's rule too)."""
@@ -243,13 +262,18 @@ class Relief:
             return {}
         deadline = np.array([[d for d, _ in judged]])
         home = np.array([[self._way_home_s(veh, positions.get(veh.sysid)) for _, veh in judged]])
-        starts, leave = latest_departures(deadline, home, np.ones_like(deadline, dtype=bool),
-                                          self._layers_free_s(positions)[None, :])
+        starts, leave = latest_departures(
+            deadline, home, np.ones_like(deadline, dtype=bool), self._layers_free_s(positions)[None, :]
+        )
         return {veh: (float(starts[0, i]), bool(leave[0, i])) for i, (_, veh) in enumerate(judged)}
 
     def _way_home_s(self, veh: Vehicle, p: np.ndarray | None) -> float:
         home = self.home_of(veh)
-        return 0.0 if p is None or home is None else return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
+        return (
+            0.0
+            if p is None or home is None
+            else return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
+        )
 
     def _layers_free_s(self, positions: dict[int, np.ndarray | None]) -> np.ndarray:
         """Per return layer, vehicle s until it is free: its returner's way home, then each waiting returner's."""
@@ -276,22 +300,28 @@ class Relief:
         slack = view.remaining - view.drain_per_s * home_s * RETURN_FACTOR - self.cfg.battery_reserve
         return slack / view.drain_per_s if view.drain_per_s > 0 else math.inf
 
-    def _judge(self, veh: Vehicle, view: BatteryView, p: np.ndarray | None, start_s: float, leave: bool) -> None:
+    def _judge(
+        self, veh: Vehicle, view: BatteryView, p: np.ndarray | None, start_s: float, leave: bool
+    ) -> None:
         """Home now if its latest departure (:meth:`_departures`) has come, or its return layer would be late."""
         s = veh.sysid
         if p is None or self.home_of(veh) is None:
             return
         if view.remaining is None:
-            self.send_home(veh, f"battery unknown ({view.why}; [gcs] battery_unknown = \"refuse\")")
+            self.send_home(veh, f'battery unknown ({view.why}; [gcs] battery_unknown = "refuse")')
             return
         self.return_in_s[s] = max(0.0, start_s) if math.isfinite(start_s) else math.inf
         if not leave:
             return
         home_s = self._way_home_s(veh, p)
-        early_s = self._deadline(veh, view, p) - max(0.0, start_s)  # before its own limit: the layers are shared
-        why = (f"battery {view.remaining:.0%} ({view.source}): {view.drain_per_s * home_s * RETURN_FACTOR:.0%} to get "
-               f"home + reserve {self.cfg.battery_reserve:.0%}"
-               + (f"; {early_s:.0f} s before its own limit, the return layers shared" if early_s > 1.0 else ""))
+        early_s = self._deadline(veh, view, p) - max(
+            0.0, start_s
+        )  # before its own limit: the layers are shared
+        why = (
+            f"battery {view.remaining:.0%} ({view.source}): {view.drain_per_s * home_s * RETURN_FACTOR:.0%} to get "
+            f"home + reserve {self.cfg.battery_reserve:.0%}"
+            + (f"; {early_s:.0f} s before its own limit, the return layers shared" if early_s > 1.0 else "")
+        )
         if veh.in_offboard():
             self.send_home(veh, why)
         else:  # its autopilot flies it (it left the plan to HOLD, say): it lands where it is, in its column
@@ -317,9 +347,15 @@ class Relief:
         self.returns += 1
         log.warning("sysid %d goes home: %s", s, why)
         view = self.view.get(s)
-        h.record("battery_return", sysid=s, why=why, remaining=self.remaining(s),
-                 source=None if view is None else view.source, position=[round(float(x), 2) for x in p],
-                 remaining_in_plan=sorted(h.in_plan))
+        h.record(
+            "battery_return",
+            sysid=s,
+            why=why,
+            remaining=self.remaining(s),
+            source=None if view is None else view.source,
+            position=[round(float(x), 2) for x in p],
+            remaining_in_plan=sorted(h.in_plan),
+        )
         self._depart(veh)
         h.journal_now()
 
@@ -334,10 +370,16 @@ class Relief:
         z = min(float(p[2]), self.layers[k])
         down = np.array([p[0], p[1], z])
         pad = np.array([home[0], home[1], z])
-        self.homing[s] = Move([s], p.reshape(1, 3), pad.reshape(1, 3), self.cfg.arrive_tolerance_m,
-                              self.cfg.step_timeout_s / max(self.scale(), 1e-3), self.clock(),
-                              stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
-                              leg_timeout=self._leg)
+        self.homing[s] = Move(
+            [s],
+            p.reshape(1, 3),
+            pad.reshape(1, 3),
+            self.cfg.arrive_tolerance_m,
+            self.cfg.step_timeout_s / max(self.scale(), 1e-3),
+            self.clock(),
+            stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
+            leg_timeout=self._leg,
+        )
         self.state[s] = "homing"
         self.host.record("homing", sysid=s, layer_m=round(z, 2))
 
@@ -346,7 +388,9 @@ class Relief:
 
     def _home(self, veh: Vehicle, p: np.ndarray | None) -> None:
         s = veh.sysid
-        if not veh.in_offboard() or not self.host.alive(s):  # its autopilot took it (its own failsafe), or lost
+        if not veh.in_offboard() or not self.host.alive(
+            s
+        ):  # its autopilot took it (its own failsafe), or lost
             del self.homing[s]
             self.layer_of.pop(s, None)
             self.state[s] = "landing"
@@ -380,7 +424,11 @@ class Relief:
             self.host.record("landed_home", sysid=veh.sysid, remaining=self.remaining(veh.sysid))
             self.host.journal_now()
             log.warning("sysid %d down on its pad and disarmed", veh.sysid)
-        elif st.on_ground and st.armed and self.vehicle_now() - self.landed_at.setdefault(veh.sysid, self.vehicle_now()) > 5:
+        elif (
+            st.on_ground
+            and st.armed
+            and self.vehicle_now() - self.landed_at.setdefault(veh.sysid, self.vehicle_now()) > 5
+        ):
             self.landed_at[veh.sysid] = self.vehicle_now()
             self.host.spawn(self._disarm(veh))
 
@@ -391,7 +439,11 @@ class Relief:
             log.error("sysid %d: disarm on its pad failed: %s", veh.sysid, exc)
 
     def _swap(self, veh: Vehicle, view: BatteryView) -> None:
-        if view.source == "reported" and view.remaining is not None and view.remaining >= self.cfg.battery_full:
+        if (
+            view.source == "reported"
+            and view.remaining is not None
+            and view.remaining >= self.cfg.battery_full
+        ):
             self.swapped(veh.sysid, f"its battery reads {view.remaining:.0%} again")
 
     def swapped(self, sysid: int, why: str) -> None:
@@ -454,21 +506,25 @@ class Relief:
 
     def _climb(self, veh: Vehicle, p: np.ndarray | None) -> None:
         s, launch = veh.sysid, self.launches[veh.sysid]
-        if launch.task is not None and launch.task.done():
-            if launch.task.exception() is not None:
-                log.error("%s", launch.task.exception())
-                self.state[s] = "spare"
-                self.host.slot.pop(s, None)
-                self.host.record("launch_failed", sysid=s, why=str(launch.task.exception()))
-                return
+        if launch.task is not None and launch.task.done() and launch.task.exception() is not None:
+            log.error("%s", launch.task.exception())
+            self.state[s] = "spare"
+            self.host.slot.pop(s, None)
+            self.host.record("launch_failed", sysid=s, why=str(launch.task.exception()))
+            return
         st = veh.state
         limits = ClimbLimits(launch.altitude, self.cfg.takeoff_margin_m, self.cfg.ceiling_m)
         tripped = overshoot(st, limits)
-        up = (st.relative_alt is not None and abs(st.relative_alt - launch.altitude) < max(1.0, self.cfg.arrive_tolerance_m)
-              and abs(st.velocity_ned[2]) < CLIMB_DONE_MPS)
+        up = (
+            st.relative_alt is not None
+            and abs(st.relative_alt - launch.altitude) < max(1.0, self.cfg.arrive_tolerance_m)
+            and abs(st.velocity_ned[2]) < CLIMB_DONE_MPS
+        )
         if p is None or not (up or tripped) or launch.task is None or not launch.task.done():
             return
-        if launch.offboard is None:  # hold at its layer, its own stream first, then offboard (PX4 needs the stream)
+        if (
+            launch.offboard is None
+        ):  # hold at its layer, its own stream first, then offboard (PX4 needs the stream)
             self.host.commander.want(s, np.array([p[0], p[1], launch.altitude]))
             launch.offboard = asyncio.ensure_future(self.host.enter_offboard(veh))
             return
@@ -483,7 +539,9 @@ class Relief:
                 self.state[s] = "ready"
                 self.host.record("ready", sysid=s, slot=launch.slot)
 
-    def join_ready(self, beliefs: np.ndarray | None, choose: Callable[[np.ndarray | None, list[int]], int]) -> list[int]:
+    def join_ready(
+        self, beliefs: np.ndarray | None, choose: Callable[[np.ndarray | None, list[int]], int]
+    ) -> list[int]:
         """At a step boundary: every spare up and following us joins the plan at the node ``choose`` gives it."""
         joined = []
         h = self.host
@@ -505,17 +563,24 @@ class Relief:
 
     # ------------------------------------------------------------------ the record
     def summary(self) -> dict[str, Any]:
-        return {"battery_returns": self.returns, "joins": self.joins, "swaps": self.swaps,
-                "lowest_battery_airborne": self.batteries.lowest_airborne,
-                "vehicle_time_flown_s": round(self.flown_s, 1),
-                "states": {str(s): st for s, st in sorted(self.state.items())}}
+        return {
+            "battery_returns": self.returns,
+            "joins": self.joins,
+            "swaps": self.swaps,
+            "lowest_battery_airborne": self.batteries.lowest_airborne,
+            "vehicle_time_flown_s": round(self.flown_s, 1),
+            "states": {str(s): st for s, st in sorted(self.state.items())},
+        }
 
     def vehicle_report(self, sysid: int) -> dict[str, Any]:
         """For the status view, MQTT and the map: the battery as believed, and when it must go home."""
         view = self.view.get(sysid)
-        return {"battery": None if view is None else view.remaining,
-                "battery_source": None if view is None else view.source,
-                "return_in_s": self.return_in_s.get(sysid), "relief": self.state.get(sysid)}
+        return {
+            "battery": None if view is None else view.remaining,
+            "battery_source": None if view is None else view.source,
+            "return_in_s": self.return_in_s.get(sysid),
+            "relief": self.state.get(sysid),
+        }
 
 
 def return_altitude(cfg: Any) -> float:

@@ -50,16 +50,20 @@ class Mission(MissionHost, Protocol):
     counters_before: dict[str, float | int | None]
 
     async def adopt(self, chosen: list[int], spares: list[int] = (), **extra: object) -> None: ...
-    async def _secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None: ...
+    async def _secure_onboard(
+        self, vehicles: list[Vehicle] | None = None, verify_first: bool = False
+    ) -> None: ...
     async def renewing(self, aw: Awaitable[Any]) -> Any: ...
     async def sleep_vehicle(self, seconds: float) -> None: ...
     async def enter_offboard(self, veh: Vehicle) -> None: ...
 
+
 log = logging.getLogger("gcs.mission")
 
 TAKE_BACK_MODES = ("offboard", "hold", "brake")  # following us, or holding where it is: safe to take back
-LEFT_TO_FAILSAFE = ("they go on with the failsafe they carry: hold, then {action} after gcs_loss_timeout_s "
-                    "without a GCS")
+LEFT_TO_FAILSAFE = (
+    "they go on with the failsafe they carry: hold, then {action} after gcs_loss_timeout_s without a GCS"
+)
 
 
 def _failsafe_note(m: Mission) -> str:
@@ -72,8 +76,14 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     want = journal.state.sysids
     deadline = m.clock() + m.gcs_cfg.wait_timeout_s
     while True:
-        ready = m.roster.eligible(m.fleet, [s for s in want if m.alive(s) and m.fleet.vehicles[s].lat is not None
-                                            and m.fleet.vehicles[s].home is not None])  # conflicts, uids
+        ready = m.roster.eligible(
+            m.fleet,
+            [
+                s
+                for s in want
+                if m.alive(s) and m.fleet.vehicles[s].lat is not None and m.fleet.vehicles[s].home is not None
+            ],
+        )  # conflicts, uids
         if len(ready) == len(want):
             m.vclock.follow(set(want))
             if m.vclock.known:
@@ -82,24 +92,40 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
             raise MissionAbort(EXIT_NO_VEHICLES, f"resume: ended while waiting for vehicles ({m.end_reason})")
         if m.clock() > deadline:
             missing = [s for s in want if s not in ready]
-            raise MissionAbort(EXIT_NO_VEHICLES, "resume refused: " + "; ".join(
-                f"sysid {s} (slot {journal.state.slots[s]}) " + (f"blocked: {m.roster.blocked[s]}" if s in m.roster.blocked
-                                                                 else "not heard (heartbeat, position and home)")
-                + f" after {m.gcs_cfg.wait_timeout_s:.0f} s" for s in missing)
+            raise MissionAbort(
+                EXIT_NO_VEHICLES,
+                "resume refused: "
+                + "; ".join(
+                    f"sysid {s} (slot {journal.state.slots[s]}) "
+                    + (
+                        f"blocked: {m.roster.blocked[s]}"
+                        if s in m.roster.blocked
+                        else "not heard (heartbeat, position and home)"
+                    )
+                    + f" after {m.gcs_cfg.wait_timeout_s:.0f} s"
+                    for s in missing
+                )
                 + " -- an unheard vehicle may be anywhere in the air, so no vehicle was taken back; "
-                + _failsafe_note(m))
+                + _failsafe_note(m),
+            )
         await asyncio.sleep(0.05)
     problems = []
     for s in want:
         was, now = journal.state.uids.get(s), m.fleet.vehicles[s].uid
         if was is not None and now is not None and was != now:
-            problems.append(f"sysid {s}: uid {now:#x} is not the journal's {was:#x} (another device under this sysid)")
+            problems.append(
+                f"sysid {s}: uid {now:#x} is not the journal's {was:#x} (another device under this sysid)"
+            )
     if problems:
-        raise MissionAbort(EXIT_PREFLIGHT, "resume refused: " + "; ".join(problems) + "; " + _failsafe_note(m))
+        raise MissionAbort(
+            EXIT_PREFLIGHT, "resume refused: " + "; ".join(problems) + "; " + _failsafe_note(m)
+        )
     m.vclock.follow(set(want))
     slots = journal.state.slots
     holders = sorted((s for s in want if s in slots), key=lambda s: slots[s])
-    await m.adopt(holders, spares=[s for s in want if s not in slots], resumed=True)  # in the journal's slot order
+    await m.adopt(
+        holders, spares=[s for s in want if s not in slots], resumed=True
+    )  # in the journal's slot order
     m.slot.update(slots)  # exactly the journal's (a leaver on its way home and its relief share a slot)
 
 
@@ -110,8 +136,11 @@ def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
         s, st = veh.sysid, veh.state
         mode = m._mode(veh)
         if st.on_ground or not st.in_air:
-            out[s] = ("on the ground and disarmed (it landed while the GCS was away): not re-armed" if not st.armed
-                      else "on the ground, armed: not taken off again (disarmed at the end)")
+            out[s] = (
+                "on the ground and disarmed (it landed while the GCS was away): not re-armed"
+                if not st.armed
+                else "on the ground, armed: not taken off again (disarmed at the end)"
+            )
         elif not st.armed:
             out[s] = "in the air but reports disarmed: not taken back"
         elif veh.in_offboard() or mode in TAKE_BACK_MODES:
@@ -134,7 +163,9 @@ def restore_relief(m: Mission, journal: dict[int, str], out: dict[int, str]) -> 
             m.relief.state[s] = "plan"
             m.relief.send_home(veh, "it was on its way home when the GCS stopped")
         elif (was in ("launching", "ready") or s not in m.nodes) and s in m.in_plan:
-            m.in_plan.discard(s)  # up to relieve (launched after the last state, maybe): it joins at the next step
+            m.in_plan.discard(
+                s
+            )  # up to relieve (launched after the last state, maybe): it joins at the next step
             m.relief.state[s] = "ready"
             if s not in m.slot:
                 slot = m.relief.free_slot()
@@ -162,17 +193,24 @@ async def take_back(m: Mission, journal: Journal) -> int:
     for s, why in out.items():
         log.warning("sysid %d stays out of the resumed mission: %s", s, why)
     if not back:
-        raise MissionAbort(EXIT_PREFLIGHT, "resume refused: no vehicle of the mission can be taken back: "
-                           + "; ".join(f"sysid {s}: {why}" for s, why in out.items()))
+        raise MissionAbort(
+            EXIT_PREFLIGHT,
+            "resume refused: no vehicle of the mission can be taken back: "
+            + "; ".join(f"sysid {s}: {why}" for s, why in out.items()),
+        )
     await m._secure_onboard([v for v in m.vehicles if v.sysid in back], verify_first=True)
-    m.planner.restore(state.tracker.model_dump(), state.rng, state.planner_steps, state.believed_sum, state.alpha)
+    m.planner.restore(
+        state.tracker.model_dump(), state.rng, state.planner_steps, state.believed_sum, state.alpha
+    )
     m.planner.warm_up()
     m.nodes = {int(s): int(k) for s, k in state.nodes.items()}
     m.step = state.step + 1
     m.counters_before = dict(state.counters)
     m.resumed_from = state
     m.set_phase("resuming: entering offboard")
-    for s in back:  # hold where each one is (through the safety layer), then offboard (PX4: only with a stream)
+    for (
+        s
+    ) in back:  # hold where each one is (through the safety layer), then offboard (PX4: only with a stream)
         p = m.position(s)
         if p is None:
             out[s] = "no position: not taken back"
@@ -180,8 +218,9 @@ async def take_back(m: Mission, journal: Journal) -> int:
         m.commander.want(s, p)
     back = [s for s in back if s not in out]
     by_sysid = {v.sysid: v for v in m.vehicles}
-    await m.renewing(asyncio.gather(*(m.enter_offboard(by_sysid[s]) for s in back
-                                       if not by_sysid[s].in_offboard())))
+    await m.renewing(
+        asyncio.gather(*(m.enter_offboard(by_sysid[s]) for s in back if not by_sysid[s].in_offboard()))
+    )
     await m.wait_until(lambda: all(by_sysid[s].in_offboard() for s in back if m.alive(s)), 5.0, "offboard")
     for s in back:
         if not (m.alive(s) and by_sysid[s].in_offboard()):
@@ -193,11 +232,28 @@ async def take_back(m: Mission, journal: Journal) -> int:
         m.stay_out.add(s)
     restore_relief(m, state.relief, out)
     m.flying = True
-    m.record("resumed", step=m.step, from_step=state.step, taken_back=sorted(m.in_plan),
-             stay_out={s: why for s, why in out.items()}, runs=journal.runs + 1, config_hash=journal.config_hash)
-    log.warning("resumed at step %d of %d with sysids %s%s", m.step + 1, m.cfg.mission.steps, sorted(m.in_plan),
-                f"; out: {out}" if out else "")
-    if not m.in_plan and not m.relief.waiting():  # we did command them: the safe ending lands them (exit 3 or 6 if not all come down)
-        raise MissionAbort(EXIT_NOT_DOWN, "resume: no vehicle entered offboard: "
-                           + "; ".join(f"sysid {s}: {why}" for s, why in out.items()))
+    m.record(
+        "resumed",
+        step=m.step,
+        from_step=state.step,
+        taken_back=sorted(m.in_plan),
+        stay_out={s: why for s, why in out.items()},
+        runs=journal.runs + 1,
+        config_hash=journal.config_hash,
+    )
+    log.warning(
+        "resumed at step %d of %d with sysids %s%s",
+        m.step + 1,
+        m.cfg.mission.steps,
+        sorted(m.in_plan),
+        f"; out: {out}" if out else "",
+    )
+    if (
+        not m.in_plan and not m.relief.waiting()
+    ):  # we did command them: the safe ending lands them (exit 3 or 6 if not all come down)
+        raise MissionAbort(
+            EXIT_NOT_DOWN,
+            "resume: no vehicle entered offboard: "
+            + "; ".join(f"sysid {s}: {why}" for s, why in out.items()),
+        )
     return m.step

@@ -35,8 +35,13 @@ class Stream:
 class SetpointStreams:
     """The per-vehicle streams; :meth:`run` is the task that sends them."""
 
-    def __init__(self, rate_hz: float, expiry_s: float, wall: Callable[[float], float],
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        expiry_s: float,
+        wall: Callable[[float], float],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.rate_hz, self.expiry_s = rate_hz, expiry_s
         self.wall = wall  # vehicle seconds -> wall seconds
         self.clock = clock
@@ -85,7 +90,9 @@ class SetpointStreams:
                 if now > s.expires:
                     s.active = False
                     s.expired_count += 1
-                    log.warning("sysid %d: setpoint expired (mission stalled?); stream stopped", s.vehicle.sysid)
+                    log.warning(
+                        "sysid %d: setpoint expired (mission stalled?); stream stopped", s.vehicle.sysid
+                    )
                     self.on_expired(s.vehicle)
                     continue
                 self._send(s)

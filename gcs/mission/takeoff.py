@@ -29,9 +29,15 @@ async def take_off(m: MissionHost, vehicles: list[Vehicle]) -> None:
     cfg = m.gcs_cfg
     m.set_phase("arming")
     began = m.clock()
-    arming = Arming(vehicles, cfg.min_gps_fix, cfg.arm_timeout_s, m.sleep_vehicle,
-                    lambda cond, s: m.wait_until(cond, s, "armed"), lambda: (m.clock() - began) * m.vclock.scale,
-                    m.record)
+    arming = Arming(
+        vehicles,
+        cfg.min_gps_fix,
+        cfg.arm_timeout_s,
+        m.sleep_vehicle,
+        lambda cond, s: m.wait_until(cond, s, "armed"),
+        lambda: (m.clock() - began) * m.vclock.scale,
+        m.record,
+    )
     await arming.arm_all()
     m.set_phase("taking off")
     alts = {v.sysid: m.takeoff_altitude(v.sysid) for v in vehicles}
@@ -42,8 +48,11 @@ async def take_off(m: MissionHost, vehicles: list[Vehicle]) -> None:
     def up(sysid: int) -> bool:
         v = by_sysid[sysid].state
         # ... and no longer climbing: one passing its altitude on the way up (param 7 misread) is not "up"
-        return (v.relative_alt is not None and abs(v.relative_alt - alts[sysid]) < max(1.0, cfg.arrive_tolerance_m)
-                and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS)
+        return (
+            v.relative_alt is not None
+            and abs(v.relative_alt - alts[sysid]) < max(1.0, cfg.arrive_tolerance_m)
+            and abs(v.velocity_ned[2]) < CLIMB_DONE_MPS
+        )
 
     def climbed() -> bool:
         states = {s: v.state for s, v in by_sysid.items()}
@@ -76,7 +85,9 @@ async def launch(m: MissionHost, veh: Vehicle, altitude_m: float, arming: Arming
         if veh.state.armed:
             raise
         log.warning("sysid %d disarmed itself before its take-off: arming it again", veh.sysid)
-        await Arming([veh], 0, m.gcs_cfg.arm_timeout_s, arming.sleep, arming.wait, arming.elapsed, m.record).arm_all()
+        await Arming(
+            [veh], 0, m.gcs_cfg.arm_timeout_s, arming.sleep, arming.wait, arming.elapsed, m.record
+        ).arm_all()
         await veh.takeoff(altitude_m)
 
 

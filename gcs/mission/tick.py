@@ -71,12 +71,23 @@ class SafetyTick:
         elif self.ending:
             self.relief.ending_tick(positions)  # returns on their way go on home
         self.commander.tick(positions, self._obstacles())
-        airborne = [v.sysid for v in self.vehicles if self.alive(v.sysid) and positions.get(v.sysid) is not None
-                    and v.state.in_air and positions[v.sysid][2] > 0.5]
+        airborne = [
+            v.sysid
+            for v in self.vehicles
+            if self.alive(v.sysid)
+            and positions.get(v.sysid) is not None
+            and v.state.in_air
+            and positions[v.sysid][2] > 0.5
+        ]
         pts = np.array([positions[s] for s in airborne]).reshape(-1, 3)
         for a, b, d in self.monitor.observe(self.clock(), airborne, pts):
-            log.error("separation: sysids %d and %d measured %.2f m apart (< %.1f m): braking both", a, b, d,
-                      self.gcs_cfg.separation_m)
+            log.error(
+                "separation: sysids %d and %d measured %.2f m apart (< %.1f m): braking both",
+                a,
+                b,
+                d,
+                self.gcs_cfg.separation_m,
+            )
             self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
 
     def _mode(self: MissionHost, veh: Vehicle) -> str | None:
@@ -133,7 +144,6 @@ class SafetyTick:
         log.warning("sysid %d left the plan (stalled: %s): holds in its column", s, why)
         self.record("left", sysid=s, reason=f"stalled: {why}", remaining=sorted(self.in_plan))
 
-
     def _rejoin(self: MissionHost) -> None:
         """At a step boundary: vehicles out of the plan that may come back do (the next move regroups them).
 
@@ -159,7 +169,9 @@ class SafetyTick:
             why = self.out_of_plan.pop(s)
             if s not in self.commander.wanted:
                 self.commander.want(s, p)
-            log.warning("sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why)
+            log.warning(
+                "sysid %d rejoins the plan at node %d (it had left: %s)", s, self.nodes.get(s, 0), why
+            )
             self.record("rejoined", sysid=s)
             if not following:
                 # The grace first: the tick below reads modes, and without it would see the HOLD we are about
@@ -178,4 +190,3 @@ class SafetyTick:
         finally:
             if veh.sysid in self._retaking:
                 self._retaking[veh.sysid] = self.clock() + self.vclock.wall(2.0) + 0.2
-

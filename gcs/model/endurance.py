@@ -84,18 +84,29 @@ def relief_spec(cfg: Config) -> ReliefSpec | None:
     vm, g = cfg.vehicle_model, cfg.gcs
     if vm.endurance_s is None:
         return None
-    return_alt = float(g.return_altitude_m) if g.return_altitude_m is not None else max(
-        g.min_altitude_m, cfg.z0 - g.separation_m - 1.0)
+    return_alt = (
+        float(g.return_altitude_m)
+        if g.return_altitude_m is not None
+        else max(g.min_altitude_m, cfg.z0 - g.separation_m - 1.0)
+    )
     n = 1 + int(max(0.0, return_alt - g.min_altitude_m) // g.separation_m)
     x0 = vm.pad_x if vm.pad_x is not None else cfg.region.length / 2.0
     y0 = vm.pad_y if vm.pad_y is not None else cfg.region.width / 2.0
     a = cfg.mission.mavs
     spec = ReliefSpec(
-        endurance_s=float(vm.endurance_s), spares=vm.spares, swap_s=float(vm.swap_s),
+        endurance_s=float(vm.endurance_s),
+        spares=vm.spares,
+        swap_s=float(vm.swap_s),
         reserve=float(g.battery_reserve if vm.reserve is None else vm.reserve),
-        horizontal=vm.horizontal_mps, up=vm.up_mps, down=vm.down_mps, accel=vm.accel_mps2, land=vm.land_mps,
-        return_alt=return_alt, return_layers=tuple(return_alt - k * g.separation_m for k in range(n)),
-        takeoff_alt=g.takeoff_altitude_m, layer_m=g.vertical_spacing_m,
+        horizontal=vm.horizontal_mps,
+        up=vm.up_mps,
+        down=vm.down_mps,
+        accel=vm.accel_mps2,
+        land=vm.land_mps,
+        return_alt=return_alt,
+        return_layers=tuple(return_alt - k * g.separation_m for k in range(n)),
+        takeoff_alt=g.takeoff_altitude_m,
+        layer_m=g.vertical_spacing_m,
         pads=tuple((x0 + vm.pad_spacing_m * i, y0) for i in range(a)),
     )
     check_feasible(spec, cfg.tree_geometry(), a)
@@ -116,7 +127,8 @@ def check_feasible(spec: ReliefSpec, tree: QuadTree, mavs: int) -> None:
             f"vehicle_model.endurance_s = {spec.endurance_s:g} (--battery-minutes): a full battery less the reserve "
             f"{spec.reserve:.0%} lasts {usable:.0f} s, but slot {i} at node {k} ({points[k, i, 2]:.0f} m up) needs "
             f"{need[k, i] - RETURN_FACTOR * home[k, i]:.0f} s to get there and {RETURN_FACTOR} x {home[k, i]:.0f} s "
-            "to get home: a longer endurance, a smaller field, or faster vehicles ([vehicle_model] speeds)")
+            "to get home: a longer endurance, a smaller field, or faster vehicles ([vehicle_model] speeds)"
+        )
 
 
 def hover_points(tree: QuadTree, nodes: np.ndarray, layer_m: float) -> np.ndarray:
@@ -131,8 +143,11 @@ def return_seconds(spec: ReliefSpec, points: np.ndarray, pads: np.ndarray) -> np
     ``gcs.mission.relief.return_seconds``, element by element -- down to the return altitude, across, land."""
     down = np.maximum(0.0, points[..., 2] - spec.return_alt)
     across = np.hypot(pads[..., 0] - points[..., 0], pads[..., 1] - points[..., 1])
-    return (leg_seconds(down, spec.down, spec.accel) + leg_seconds(across, spec.horizontal, spec.accel)
-            + spec.return_alt / spec.land)
+    return (
+        leg_seconds(down, spec.down, spec.accel)
+        + leg_seconds(across, spec.horizontal, spec.accel)
+        + spec.return_alt / spec.land
+    )
 
 
 def launch_seconds(spec: ReliefSpec, points: np.ndarray) -> np.ndarray:
@@ -140,27 +155,32 @@ def launch_seconds(spec: ReliefSpec, points: np.ndarray) -> np.ndarray:
     start = spec.launch_points()
     rise = points[..., 2] - start[:, 2]
     across = np.hypot(points[..., 0] - start[:, 0], points[..., 1] - start[:, 1])
-    return (spec.climb_seconds() + leg_seconds(np.maximum(rise, 0.0), spec.up, spec.accel)
-            + leg_seconds(across, spec.horizontal, spec.accel) + leg_seconds(np.maximum(-rise, 0.0), spec.down,
-                                                                             spec.accel))
+    return (
+        spec.climb_seconds()
+        + leg_seconds(np.maximum(rise, 0.0), spec.up, spec.accel)
+        + leg_seconds(across, spec.horizontal, spec.accel)
+        + leg_seconds(np.maximum(-rise, 0.0), spec.down, spec.accel)
+    )
 
 
 LATE_TOLERANCE_S = 1.0  # a layer free this little after a vehicle's latest departure still counts as in time
 
 
-def latest_departures(deadline: np.ndarray, home: np.ndarray, active: np.ndarray, layer_free: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def latest_departures(
+    deadline: np.ndarray, home: np.ndarray, active: np.ndarray, layer_free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """((R, A) latest departure of each active slot, (R, A) whether it must leave now); the live rule too.
 
     Alone a vehicle may leave at its own ``deadline`` (seconds from now).  The return layers take one vehicle
     each for its way home (``home`` s), so the schedule is built backwards from the last deadline, each vehicle
-    on the layer whose next user leaves latest, and off it (its way home done) before that one leaves.  Then forwards from the layers as they are (``layer_free`` (R, L): seconds until each is free,
-    the returns under way and waiting counted), in order of departure, each on the layer free first: a
+    on the layer whose next user leaves latest, and off it (its way home done) before that one leaves.
+    Then forwards from the layers as they are (``layer_free`` (R, L): seconds until each is free, the
+    returns under way and waiting counted), in order of departure, each on the layer free first: a
     vehicle must leave now when its latest departure has come, or when the layer it needs will not be free
     by then (it waits for it, already out of the plan).  So packs that run down together go in turn, each as
     late as it can, and one return does not pull the others after it.  Inactive slots: +inf, never.
     """
-    r, a = deadline.shape
+    r, _a = deadline.shape
     rows = np.arange(r)
     due = active & np.isfinite(deadline)
     d = np.where(due, deadline, np.inf)
@@ -189,7 +209,9 @@ class ReliefResult:
     returns: np.ndarray  # (R,) int
     joins: np.ndarray  # (R,) int
     mean_airborne: np.ndarray  # (R,) mean over the steps of the MAVs observing
-    mean_airborne_time: np.ndarray  # (R,) mean over simulated time of the MAVs in the plan (short steps weigh less)
+    mean_airborne_time: (
+        np.ndarray
+    )  # (R,) mean over simulated time of the MAVs in the plan (short steps weigh less)
     min_airborne: np.ndarray  # (R,) int
     lowest_landing: np.ndarray  # (R,) lowest battery a returner landed with (NaN: none landed)
     lowest_in_plan: np.ndarray  # (R,) lowest battery of a vehicle in the plan, at a step's end
@@ -217,14 +239,16 @@ class Relief:
         self.layers = np.array(spec.return_layers)
         self.clock = np.zeros(r)  # simulated seconds since the first observation
         self.active = np.ones((r, a), dtype=bool)
-        self.joined = np.zeros((r, a), dtype=bool)  # joined at this step boundary (its move starts at its pad)
+        self.joined = np.zeros(
+            (r, a), dtype=bool
+        )  # joined at this step boundary (its move starts at its pad)
         self.charge = 1.0 - launch_seconds(spec, hover_points(tree, nodes, spec.layer_m)) * spec.drain
         self.launch_at = np.full((r, a), np.inf)  # an empty slot's spare: its take-off ...
         self.ready_at = np.full((r, a), np.inf)  # ... and when it is up at its layer
         self.free_at = np.full((r, a), -np.inf)  # an empty slot is free for a spare from then (leaver low)
         v = a + spec.spares
         self.avail = np.full((r, v), np.inf)  # per vehicle on the ground: when it has a full battery
-        self.avail[:, :spec.spares] = 0.0
+        self.avail[:, : spec.spares] = 0.0
         self.release = np.full((r, v), -np.inf)  # per return: when its layer is free again ...
         self.landing = np.full((r, v), -np.inf)  # ... and when it is down
         self.layer_free = np.full((r, len(self.layers)), -np.inf)
@@ -263,8 +287,9 @@ class Relief:
         p = hover_points(self.tree, nodes, self.spec.layer_m)
         return np.where(self.joined[..., None], self.launch_at_pad, p)
 
-    def step_seconds(self, transit: TransitModel | None, dt: float, nodes: np.ndarray,
-                     planned: np.ndarray) -> np.ndarray:
+    def step_seconds(
+        self, transit: TransitModel | None, dt: float, nodes: np.ndarray, planned: np.ndarray
+    ) -> np.ndarray:
         """(R,) the step's length: ``dt``, or the lockstep move of the slots in the plan (a joiner from its pad).
 
         A step with nobody in the plan lasts ``dt`` (mission.step_seconds) under either model: nobody moves or
@@ -334,13 +359,19 @@ class Relief:
         self.charge = np.where(self.active, self.charge - elapsed[:, None] * self.spec.drain, self.charge)
         self.airborne_s += self.active.sum(axis=1) * elapsed
         self.clock = self.clock + elapsed
-        self.lowest_in_plan = np.minimum(self.lowest_in_plan, np.where(self.active, self.charge, np.inf).min(axis=1))
+        self.lowest_in_plan = np.minimum(
+            self.lowest_in_plan, np.where(self.active, self.charge, np.inf).min(axis=1)
+        )
 
     def result(self) -> ReliefResult:
         return ReliefResult(
-            returns=self.returns.copy(), joins=self.joins.copy(),
-            mean_airborne=self.airborne_sum / max(1, self.steps), min_airborne=self.min_airborne.copy(),
-            mean_airborne_time=np.divide(self.airborne_s, self.clock, out=np.zeros_like(self.clock),
-                                         where=self.clock > 0),
-            lowest_landing=self.lowest_landing.copy(), lowest_in_plan=self.lowest_in_plan.copy(),
+            returns=self.returns.copy(),
+            joins=self.joins.copy(),
+            mean_airborne=self.airborne_sum / max(1, self.steps),
+            min_airborne=self.min_airborne.copy(),
+            mean_airborne_time=np.divide(
+                self.airborne_s, self.clock, out=np.zeros_like(self.clock), where=self.clock > 0
+            ),
+            lowest_landing=self.lowest_landing.copy(),
+            lowest_in_plan=self.lowest_in_plan.copy(),
         )

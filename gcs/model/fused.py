@@ -54,22 +54,39 @@ class StepConstants:
     track_v0: float
 
     @staticmethod
-    def build(tree: QuadTree, sensor: SensorModel, mavs: int, world_q: float, dt: float,
-              track_dt: float, track_q: float, u: float, p0: float, v0: float) -> StepConstants:
+    def build(
+        tree: QuadTree,
+        sensor: SensorModel,
+        mavs: int,
+        world_q: float,
+        dt: float,
+        track_dt: float,
+        track_q: float,
+        u: float,
+        p0: float,
+        v0: float,
+    ) -> StepConstants:
         eps = tree.eps
         best = np.arange(eps + 1, dtype=np.int64)
         # resolution_of_depth's expression, evaluated once per depth.
         resolution = np.where(best > 0, 1.0 / 2.0 ** (eps - np.maximum(best, 1)), 0.0)
         return StepConstants(
-            eps=eps, length=float(tree.length), width=float(tree.width),
-            bounds=np.ascontiguousarray(tree.bounds), node_depth=np.ascontiguousarray(tree.node_depth),
+            eps=eps,
+            length=float(tree.length),
+            width=float(tree.width),
+            bounds=np.ascontiguousarray(tree.bounds),
+            node_depth=np.ascontiguousarray(tree.node_depth),
             resolution=resolution,
             noise_sd=float(np.sqrt(sensor.noise)) if sensor.noise > 0.0 else 0.0,
             p_detect=detect_table(sensor, mavs),
             fp_rate=float(sensor.false_positive_rate),
-            world_sd=float(np.sqrt(world_q * dt)), dt=float(dt),
-            track_dt=float(track_dt), track_q=float(track_q), track_u=float(u),
-            track_p0=float(p0), track_v0=float(v0),
+            world_sd=float(np.sqrt(world_q * dt)),
+            dt=float(dt),
+            track_dt=float(track_dt),
+            track_q=float(track_q),
+            track_u=float(u),
+            track_p0=float(p0),
+            track_v0=float(v0),
         )
 
 
@@ -133,23 +150,68 @@ def step_runs(
     else:
         tdt, tq = elapsed, c.track_q * elapsed / c.track_dt
     _step(
-        c.eps, c.length, c.width, c.bounds, c.node_depth, c.resolution,
-        c.noise_sd, draws.get("noise", _NONE4), c.p_detect, draws.get("miss", _NONE3),
-        c.fp_rate if fp else 0.0, draws["fp_occurs"] if fp else _NONE3,
-        draws["fp_target"] if fp else _NONE3, draws["fp_where"] if fp else _NONE4,
-        mean, cov, seen, predict, tdt, tq, c.track_u, c.track_p0, c.track_v0,
-        draws["guesses"], np.full(runs, c.world_sd), np.full(runs, c.dt), move, draws["world"], t,
-        int(draws.get("world_step", 0)) + t, targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs,
-        leaves, _EVERY_SLOT if active is None else np.ascontiguousarray(active, dtype=np.bool_),
+        c.eps,
+        c.length,
+        c.width,
+        c.bounds,
+        c.node_depth,
+        c.resolution,
+        c.noise_sd,
+        draws.get("noise", _NONE4),
+        c.p_detect,
+        draws.get("miss", _NONE3),
+        c.fp_rate if fp else 0.0,
+        draws["fp_occurs"] if fp else _NONE3,
+        draws["fp_target"] if fp else _NONE3,
+        draws["fp_where"] if fp else _NONE4,
+        mean,
+        cov,
+        seen,
+        predict,
+        tdt,
+        tq,
+        c.track_u,
+        c.track_p0,
+        c.track_v0,
+        draws["guesses"],
+        np.full(runs, c.world_sd),
+        np.full(runs, c.dt),
+        move,
+        draws["world"],
+        t,
+        int(draws.get("world_step", 0)) + t,
+        targets,
+        nodes,
+        upsilon,
+        psi,
+        cost,
+        depth_counts,
+        best_depth,
+        beliefs,
+        leaves,
+        _EVERY_SLOT if active is None else np.ascontiguousarray(active, dtype=np.bool_),
     )
 
 
-def move_runs(c: StepConstants, targets: np.ndarray, draws: dict[str, np.ndarray], t: int, dt: np.ndarray,
-              world_q: float) -> None:
+def move_runs(
+    c: StepConstants,
+    targets: np.ndarray,
+    draws: dict[str, np.ndarray],
+    t: int,
+    dt: np.ndarray,
+    world_q: float,
+) -> None:
     """Move every run's targets by its own ``dt`` (R,) seconds (Eq. 2, noise ~ N(0, q dt)), with step ``t``'s
     normals: the move :func:`step_runs` makes itself when every step lasts ``c.dt``."""
-    _move(c.length, c.width, np.sqrt(world_q * dt), dt, draws["world"], int(draws.get("world_step", 0)) + t,
-          targets)
+    _move(
+        c.length,
+        c.width,
+        np.sqrt(world_q * dt),
+        dt,
+        draws["world"],
+        int(draws.get("world_step", 0)) + t,
+        targets,
+    )
 
 
 @numba.njit(cache=True, inline="always")
@@ -203,12 +265,46 @@ def _move(length, width, world_sd_r, dt_r, world, tw, targets):  # pragma: no co
 
 @numba.njit(cache=True)
 def _step(  # pragma: no cover - compiled
-    eps, length, width, bounds, node_depth, resolution,
-    noise_sd, noise, p_detect, miss,
-    fp_rate, fp_occurs, fp_target, fp_where,
-    mean, cov, seen, predict, tdt_r, tq_r, u, p0, v0,
-    guesses, world_sd_r, dt_r, move, world, t, tw,
-    targets, nodes, upsilon, psi, cost, depth_counts, best_depth, beliefs, leaves, active,
+    eps,
+    length,
+    width,
+    bounds,
+    node_depth,
+    resolution,
+    noise_sd,
+    noise,
+    p_detect,
+    miss,
+    fp_rate,
+    fp_occurs,
+    fp_target,
+    fp_where,
+    mean,
+    cov,
+    seen,
+    predict,
+    tdt_r,
+    tq_r,
+    u,
+    p0,
+    v0,
+    guesses,
+    world_sd_r,
+    dt_r,
+    move,
+    world,
+    t,
+    tw,
+    targets,
+    nodes,
+    upsilon,
+    psi,
+    cost,
+    depth_counts,
+    best_depth,
+    beliefs,
+    leaves,
+    active,
 ):
     """Per run: one loop over the targets (observe, score, detect, predict, fuse, believe, move),
     then the false positives, fused after every true detection as ``sensor.detect`` orders them.
@@ -300,8 +396,7 @@ def _step(  # pragma: no cover - compiled
                 hit = fp_occurs[r, t, i] < fp_rate and not (masked and not active[r, i])
                 if hit:
                     j = np.int64(fp_target[r, t, i] * b)
-                    if j > b - 1:
-                        j = b - 1
+                    j = min(j, b - 1)
                     box = bounds[nodes[r, i]]
                     zx = box[0] + fp_where[r, t, i, 0] * (box[2] - box[0])
                     zy = box[1] + fp_where[r, t, i, 1] * (box[3] - box[1])
@@ -346,13 +441,19 @@ def _step(  # pragma: no cover - compiled
                         if not inside:
                             break
                 beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-                leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
+                leaves[0, r, j], leaves[1, r, j] = (
+                    leaf_index(bx, n_leaf, length),
+                    leaf_index(by, n_leaf, width),
+                )
                 if move:  # -- move the true target (Eq. 2)
                     move_target(targets, world, r, tw, j, world_sd, dt, length, width)
             elif hit:
                 bx, by = mean[r, j, 0], mean[r, j, 2]
                 beliefs[r, j, 0], beliefs[r, j, 1] = bx, by
-                leaves[0, r, j], leaves[1, r, j] = leaf_index(bx, n_leaf, length), leaf_index(by, n_leaf, width)
+                leaves[0, r, j], leaves[1, r, j] = (
+                    leaf_index(bx, n_leaf, length),
+                    leaf_index(by, n_leaf, width),
+                )
         upsilon[r] += observed_sum
         psi[r] += psi_sum
         cost[r] += mav_cost

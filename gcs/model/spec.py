@@ -50,7 +50,9 @@ class MissionSpec:
     start: str
     dt: float
     seed: int
-    transit: TransitModel | None = None  # a real-vehicle step ([vehicle_model] kind = "transit"); None: dt each
+    transit: TransitModel | None = (
+        None  # a real-vehicle step ([vehicle_model] kind = "transit"); None: dt each
+    )
     relief: ReliefSpec | None = None  # batteries and spares ([vehicle_model] endurance_s); None: A constant
 
     @staticmethod
@@ -145,6 +147,16 @@ def plan_masked(
         rr = rows[inverse == p]
         sel = np.ix_(rr, cols)
         leaves = None if belief_leaves is None else (belief_leaves[0][rr], belief_leaves[1][rr])
-        out[sel] = plan_step(planner, tree, alpha, nodes[sel], beliefs[rr], mean[rr], seen[rr], random[sel],
-                             step_seconds, belief_leaves=leaves)
+        out[sel] = plan_step(
+            planner,
+            tree,
+            alpha,
+            nodes[sel],
+            beliefs[rr],
+            mean[rr],
+            seen[rr],
+            random[sel],
+            step_seconds,
+            belief_leaves=leaves,
+        )
     return out

@@ -98,9 +98,17 @@ class BatchTracker:
         if meas.run.size == 0:
             return
         m = self.model
-        _fuse(self.mean, self.cov, self.seen, meas.run.astype(np.int64), meas.target.astype(np.int64),
-              np.ascontiguousarray(meas.z, dtype=np.float64), float(m.measurement_noise),
-              float(m.initial_position_var), float(m.initial_velocity_var))
+        _fuse(
+            self.mean,
+            self.cov,
+            self.seen,
+            meas.run.astype(np.int64),
+            meas.target.astype(np.int64),
+            np.ascontiguousarray(meas.z, dtype=np.float64),
+            float(m.measurement_noise),
+            float(m.initial_position_var),
+            float(m.initial_velocity_var),
+        )
 
     def update_all(self, *batches: Measurements) -> None:
         """Fuse several measurement sets, in order (true detections, then false positives)."""

@@ -57,8 +57,13 @@ class TransitModel:
         """(R,) seconds of the lockstep move from points ``a`` to ``b`` (R, A, 3): what :meth:`step_seconds`
         times, open to points that are not hover points (a spare climbing in from its pad, :mod:`endurance`)."""
         high = np.maximum(a[..., 2], b[..., 2])
-        phases = (leg_seconds(high - a[..., 2], self.up, self.accel).max(axis=-1),
-                  leg_seconds(np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]), self.horizontal,
-                              self.accel).max(axis=-1),
-                  leg_seconds(high - b[..., 2], self.down, self.accel).max(axis=-1))
-        return sum(p + np.where(p > 0, self.approach_s, 0.0) for p in phases) + self.settle_s + self.overhead_s
+        phases = (
+            leg_seconds(high - a[..., 2], self.up, self.accel).max(axis=-1),
+            leg_seconds(
+                np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]), self.horizontal, self.accel
+            ).max(axis=-1),
+            leg_seconds(high - b[..., 2], self.down, self.accel).max(axis=-1),
+        )
+        return (
+            sum(p + np.where(p > 0, self.approach_s, 0.0) for p in phases) + self.settle_s + self.overhead_s
+        )

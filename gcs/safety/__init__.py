@@ -15,4 +15,12 @@ from gcs.safety.geometry import leg_distances, segment_distance
 from gcs.safety.layer import Guarded, guard
 from gcs.safety.monitor import SeparationMonitor
 
-__all__ = ["Envelope", "Guarded", "SeparationMonitor", "guard", "leg_distances", "segment_distance", "stack_clamp"]
+__all__ = [
+    "Envelope",
+    "Guarded",
+    "SeparationMonitor",
+    "guard",
+    "leg_distances",
+    "segment_distance",
+    "stack_clamp",
+]

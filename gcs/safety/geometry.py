@@ -17,8 +17,20 @@ EPS = 1e-12
 
 
 @numba.njit(cache=True, inline="always")
-def _pair(p1x: float, p1y: float, p1z: float, q1x: float, q1y: float, q1z: float,
-          p2x: float, p2y: float, p2z: float, q2x: float, q2y: float, q2z: float) -> float:
+def _pair(
+    p1x: float,
+    p1y: float,
+    p1z: float,
+    q1x: float,
+    q1y: float,
+    q1z: float,
+    p2x: float,
+    p2y: float,
+    p2z: float,
+    q2x: float,
+    q2y: float,
+    q2z: float,
+) -> float:
     """Smallest distance between segments p1-q1 and p2-q2, one pair, in scalars.
 
     Ericson, *Real-Time Collision Detection*, 5.1.9, with the degenerate cases (a hovering vehicle's
@@ -64,8 +76,20 @@ def _rows(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.
     """Distances of the pairs of rows (m, 3) x 4."""
     out = np.empty(len(p1))
     for k in range(len(p1)):
-        out[k] = _pair(p1[k, 0], p1[k, 1], p1[k, 2], q1[k, 0], q1[k, 1], q1[k, 2],
-                       p2[k, 0], p2[k, 1], p2[k, 2], q2[k, 0], q2[k, 1], q2[k, 2])
+        out[k] = _pair(
+            p1[k, 0],
+            p1[k, 1],
+            p1[k, 2],
+            q1[k, 0],
+            q1[k, 1],
+            q1[k, 2],
+            p2[k, 0],
+            p2[k, 1],
+            p2[k, 2],
+            q2[k, 0],
+            q2[k, 1],
+            q2[k, 2],
+        )
     return out
 
 
@@ -77,8 +101,20 @@ def _all_pairs(s: np.ndarray, e: np.ndarray) -> np.ndarray:
     for i in range(n):
         out[i, i] = np.inf
         for j in range(i + 1, n):
-            d = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
-                      s[j, 0], s[j, 1], s[j, 2], e[j, 0], e[j, 1], e[j, 2])
+            d = _pair(
+                s[i, 0],
+                s[i, 1],
+                s[i, 2],
+                e[i, 0],
+                e[i, 1],
+                e[i, 2],
+                s[j, 0],
+                s[j, 1],
+                s[j, 2],
+                e[j, 0],
+                e[j, 1],
+                e[j, 2],
+            )
             out[i, j] = d
             out[j, i] = d
     return out
@@ -100,8 +136,20 @@ def _close_pairs(s: np.ndarray, e: np.ndarray, within: float) -> np.ndarray:
                     break
             if apart:
                 continue
-            d = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
-                      s[j, 0], s[j, 1], s[j, 2], e[j, 0], e[j, 1], e[j, 2])
+            d = _pair(
+                s[i, 0],
+                s[i, 1],
+                s[i, 2],
+                e[i, 0],
+                e[i, 1],
+                e[i, 2],
+                s[j, 0],
+                s[j, 1],
+                s[j, 2],
+                e[j, 0],
+                e[j, 1],
+                e[j, 2],
+            )
             if d < within:
                 out[i, j] = True
                 out[j, i] = True
@@ -115,8 +163,20 @@ def _to_obstacles(s: np.ndarray, e: np.ndarray, o: np.ndarray) -> np.ndarray:
     out = np.empty((n, k))
     for i in range(n):
         for j in range(k):
-            out[i, j] = _pair(s[i, 0], s[i, 1], s[i, 2], e[i, 0], e[i, 1], e[i, 2],
-                              o[j, 0, 0], o[j, 0, 1], o[j, 0, 2], o[j, 1, 0], o[j, 1, 1], o[j, 1, 2])
+            out[i, j] = _pair(
+                s[i, 0],
+                s[i, 1],
+                s[i, 2],
+                e[i, 0],
+                e[i, 1],
+                e[i, 2],
+                o[j, 0, 0],
+                o[j, 0, 1],
+                o[j, 0, 2],
+                o[j, 1, 0],
+                o[j, 1, 1],
+                o[j, 1, 2],
+            )
     return out
 
 

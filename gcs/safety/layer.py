@@ -56,9 +56,16 @@ def _finite_rows(a: np.ndarray) -> np.ndarray:
 GO, HOLD, FREEZE = 0, 1, 2
 
 
-def guard(measured: np.ndarray, proposed: np.ndarray, separation: float, env: Envelope,
-          hold_at: np.ndarray | None = None, force_hold: np.ndarray | None = None,
-          obstacles: np.ndarray | None = None, names: list[int] | None = None) -> Guarded:
+def guard(
+    measured: np.ndarray,
+    proposed: np.ndarray,
+    separation: float,
+    env: Envelope,
+    hold_at: np.ndarray | None = None,
+    force_hold: np.ndarray | None = None,
+    obstacles: np.ndarray | None = None,
+    names: list[int] | None = None,
+) -> Guarded:
     """Filter proposed setpoints (n, 3) of vehicles at ``measured`` (n, 3); see the module doc.
 
     ``hold_at`` (n, 3, NaN rows = none): the point a vehicle already holds at (kept as it is: a
@@ -78,8 +85,10 @@ def guard(measured: np.ndarray, proposed: np.ndarray, separation: float, env: En
         level[forced] = HOLD
         reasons += [f"sysid {names[i]}: braked (monitor)" for i in np.flatnonzero(forced)]
     bad_prop = ~_finite_rows(proposed)
-    reasons += [f"sysid {names[i]}: proposed setpoint {proposed[i].tolist()} is not finite"
-                for i in np.flatnonzero(bad_prop)]
+    reasons += [
+        f"sysid {names[i]}: proposed setpoint {proposed[i].tolist()} is not finite"
+        for i in np.flatnonzero(bad_prop)
+    ]
     level[bad_prop] = np.maximum(level[bad_prop], HOLD)
     bad_meas = ~_finite_rows(measured)
     reasons += [f"sysid {names[i]}: no finite measured position" for i in np.flatnonzero(bad_meas)]
@@ -122,8 +131,16 @@ def guard(measured: np.ndarray, proposed: np.ndarray, separation: float, env: En
         others = [names[j] for j in np.flatnonzero(pair[i])]
         what = f"sysid(s) {others}" if others else "an obstacle column"
         level[i] += 1
-        reasons.append(f"sysid {names[i]}: leg within {separation} m of {what}: "
-                       f"{'holds' if level[i] == HOLD else 'freezes where it is'}")
+        reasons.append(
+            f"sysid {names[i]}: leg within {separation} m of {what}: "
+            f"{'holds' if level[i] == HOLD else 'freezes where it is'}"
+        )
     chosen = candidates[level, np.arange(n)]
-    return Guarded(points=chosen, held=level > GO, reasons=reasons, clamped=clamped, unresolved=unresolved,
-                   frozen=level == FREEZE)
+    return Guarded(
+        points=chosen,
+        held=level > GO,
+        reasons=reasons,
+        clamped=clamped,
+        unresolved=unresolved,
+        frozen=level == FREEZE,
+    )

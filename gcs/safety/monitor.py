@@ -47,7 +47,9 @@ class SeparationMonitor:
             self.min_separation = min(self.min_separation, float(dist.min()))
             close = np.argwhere(np.triu(dist < self.separation, 1))
         else:
-            from scipy.spatial import cKDTree  # the [live] extra's; imported here so the offline core never needs it
+            from scipy.spatial import (
+                cKDTree,  # the [live] extra's; imported here so the offline core never needs it
+            )
 
             tree = cKDTree(p)  # hundreds of vehicles: nearest neighbours, not the (n, n) distance matrix
             nearest, _ = tree.query(p, k=2)
@@ -74,7 +76,9 @@ class SeparationMonitor:
 
     def summary(self) -> dict:
         return {
-            "min_measured_separation_m": None if self.min_separation == math.inf else round(self.min_separation, 3),
+            "min_measured_separation_m": None
+            if self.min_separation == math.inf
+            else round(self.min_separation, 3),
             "time_below_separation_s": round(self.time_below_s, 3),
             "separation_events": self.events,
         }

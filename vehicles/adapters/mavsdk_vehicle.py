@@ -113,7 +113,9 @@ class MavsdkHub:
                 if await s.get_system_id() == sysid and await s.has_autopilot():
                     return s
             if time.monotonic() > deadline:
-                raise AdapterError(f"sysid {sysid}: MAVSDK did not discover it on {self.url} within {timeout:.0f} s")
+                raise AdapterError(
+                    f"sysid {sysid}: MAVSDK did not discover it on {self.url} within {timeout:.0f} s"
+                )
             await asyncio.sleep(0.1)
 
     def close(self) -> None:
@@ -131,8 +133,14 @@ class MavsdkVehicle(Vehicle):
 
     name = "mavsdk"
 
-    def __init__(self, state: VehicleState, frame: RegionFrame, hub: MavsdkHub, global_frame: bool = False,
-                 discover_timeout: float = 10.0) -> None:
+    def __init__(
+        self,
+        state: VehicleState,
+        frame: RegionFrame,
+        hub: MavsdkHub,
+        global_frame: bool = False,
+        discover_timeout: float = 10.0,
+    ) -> None:
         super().__init__(state, frame, global_frame)
         self.hub = hub
         self.discover_timeout = discover_timeout

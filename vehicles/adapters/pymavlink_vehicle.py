@@ -26,12 +26,12 @@ from typing import Any
 
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
-from vehicles.telemetry_rates import request_streams
-from vehicles.telemetry_rates import stop_unread as stop_unread_streams
 from vehicles.frames import Point, RegionFrame
 from vehicles.link import MavLink
 from vehicles.speeds import Speeds, vehicle_speeds
 from vehicles.state import MAV_PROTOCOL_CAPABILITY_COMMAND_INT, VehicleState, choose_flavour
+from vehicles.telemetry_rates import request_streams
+from vehicles.telemetry_rates import stop_unread as stop_unread_streams
 
 log = logging.getLogger("gcs.adapter")
 
@@ -48,13 +48,21 @@ INT32_MAX = 2**31 - 1  # COMMAND_INT x/y "not given"
 POSITION_ONLY = 0b0000_1111_1111_1000  # ignore velocity, acceleration, yaw and yaw rate (type_mask)
 
 
-
 # Where MAVLink documents NaN as "unchanged / use the current value" and PX4 reads it so (a 0 there would be
 # a yaw to north, or the position 0 N 0 E): NAV_TAKEOFF and NAV_LAND params 4 (yaw), 5, 6 (latitude,
 # longitude) and NAV_LAND 7 (ground altitude).  ArduCopter documents none: 4.0 aborts on a NaN in param 5 or
 # 6 of any COMMAND_LONG, so it gets zeros (it reads neither).
-PX4_NAN_PARAMS = frozenset({(MAV_CMD_NAV_TAKEOFF, 4), (MAV_CMD_NAV_TAKEOFF, 5), (MAV_CMD_NAV_TAKEOFF, 6),
-                            (MAV_CMD_NAV_LAND, 4), (MAV_CMD_NAV_LAND, 5), (MAV_CMD_NAV_LAND, 6), (MAV_CMD_NAV_LAND, 7)})
+PX4_NAN_PARAMS = frozenset(
+    {
+        (MAV_CMD_NAV_TAKEOFF, 4),
+        (MAV_CMD_NAV_TAKEOFF, 5),
+        (MAV_CMD_NAV_TAKEOFF, 6),
+        (MAV_CMD_NAV_LAND, 4),
+        (MAV_CMD_NAV_LAND, 5),
+        (MAV_CMD_NAV_LAND, 6),
+        (MAV_CMD_NAV_LAND, 7),
+    }
+)
 MAVLINK_MSG_ID_SET_MODE = 11  # ArduPilot answers SET_MODE with a COMMAND_ACK for this "command"
 
 
@@ -132,20 +140,32 @@ class PymavlinkVehicle(Vehicle):
 
     name = "pymavlink"
 
-    def __init__(self, state: VehicleState, frame: RegionFrame, link: MavLink, requester: Requester,
-                 global_frame: bool = False) -> None:
+    def __init__(
+        self,
+        state: VehicleState,
+        frame: RegionFrame,
+        link: MavLink,
+        requester: Requester,
+        global_frame: bool = False,
+    ) -> None:
         super().__init__(state, frame, global_frame)
         self.link, self.req = link, requester
         self.flavour = FLAVOURS[state.flavour]
         self.setpoints_sent = 0
         self.setpoints_refused = 0  # non-finite setpoints never sent
-        self.mode_by_message = False  # DO_SET_MODE unsupported here (ArduCopter 3.5): the SET_MODE message instead
+        self.mode_by_message = (
+            False  # DO_SET_MODE unsupported here (ArduCopter 3.5): the SET_MODE message instead
+        )
 
     # ------------------------------------------------------------ telemetry
     async def prepare(self, telemetry_hz: float, stop_unread: bool = False) -> None:
         how = await request_streams(self.req, self.sysid, telemetry_hz)
         if stop_unread and how == "interval":
-            log.info("sysid %d: unread streams stopped: %s", self.sysid, await stop_unread_streams(self.req, self.sysid))
+            log.info(
+                "sysid %d: unread streams stopped: %s",
+                self.sysid,
+                await stop_unread_streams(self.req, self.sysid),
+            )
         try:
             await self.req.autopilot_version(self.sysid)
         except CommandError as exc:
@@ -180,7 +200,9 @@ class PymavlinkVehicle(Vehicle):
                     raise
                 log.info("sysid %d: DO_SET_MODE unsupported; the SET_MODE message instead", self.sysid)
         d = self.link.dialect
-        msg = d.MAVLink_set_mode_message(self.sysid, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.flavour.modes[mode])
+        msg = d.MAVLink_set_mode_message(
+            self.sysid, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.flavour.modes[mode]
+        )
         await self.req.acknowledged(self.sysid, msg, MAVLINK_MSG_ID_SET_MODE)
         self.mode_by_message = True
 
@@ -196,25 +218,47 @@ class PymavlinkVehicle(Vehicle):
             await self.set_mode("offboard")
         if f.takeoff_command_int and self._command_int_declared():
             try:
-                await self.req.command_int(self.sysid, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                           (0.0, 0.0, 0.0, f.unset(MAV_CMD_NAV_TAKEOFF, 4)), INT32_MAX, INT32_MAX,
-                                           float(altitude_m), nan_ok=f.nan_params)
-                log.info("sysid %d: take-off to %.1f m above home (COMMAND_INT, relative frame)", self.sysid,
-                         altitude_m)
+                await self.req.command_int(
+                    self.sysid,
+                    MAV_CMD_NAV_TAKEOFF,
+                    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    (0.0, 0.0, 0.0, f.unset(MAV_CMD_NAV_TAKEOFF, 4)),
+                    INT32_MAX,
+                    INT32_MAX,
+                    float(altitude_m),
+                    nan_ok=f.nan_params,
+                )
+                log.info(
+                    "sysid %d: take-off to %.1f m above home (COMMAND_INT, relative frame)",
+                    self.sysid,
+                    altitude_m,
+                )
                 return
             except (CommandUnsupported, CommandTimeout) as exc:  # unanswered in one encoding: the other one
-                log.warning("sysid %d: COMMAND_INT take-off %s; COMMAND_LONG with %.1f m above home", self.sysid,
-                            "unsupported" if isinstance(exc, CommandUnsupported) else "unanswered", altitude_m)
+                log.warning(
+                    "sysid %d: COMMAND_INT take-off %s; COMMAND_LONG with %.1f m above home",
+                    self.sysid,
+                    "unsupported" if isinstance(exc, CommandUnsupported) else "unanswered",
+                    altitude_m,
+                )
         if f.takeoff_amsl:
             home_alt = self.state.home[2] if self.state.home else self.frame.origin.alt
             alt = home_alt + altitude_m
         else:
             alt = altitude_m
-        log.info("sysid %d: take-off, NAV_TAKEOFF param7 = %.1f m (%s)", self.sysid, alt,
-                 "AMSL" if f.takeoff_amsl else "above home")
+        log.info(
+            "sysid %d: take-off, NAV_TAKEOFF param7 = %.1f m (%s)",
+            self.sysid,
+            alt,
+            "AMSL" if f.takeoff_amsl else "above home",
+        )
         cmd = MAV_CMD_NAV_TAKEOFF
-        await self.req.command_long(self.sysid, cmd, (0, 0, 0, f.unset(cmd, 4), f.unset(cmd, 5), f.unset(cmd, 6), alt),
-                                    nan_ok=f.nan_params)
+        await self.req.command_long(
+            self.sysid,
+            cmd,
+            (0, 0, 0, f.unset(cmd, 4), f.unset(cmd, 5), f.unset(cmd, 6), alt),
+            nan_ok=f.nan_params,
+        )
 
     async def stop_climb(self) -> None:
         """The take-off guard tripped: stop where it is (PX4 HOLD, ArduCopter BRAKE) before the mission
@@ -224,8 +268,9 @@ class PymavlinkVehicle(Vehicle):
     async def land(self) -> None:
         f, cmd = self.flavour, MAV_CMD_NAV_LAND
         try:
-            await self.req.command_long(self.sysid, cmd, (0, 0, 0, *(f.unset(cmd, i) for i in (4, 5, 6, 7))),
-                                        nan_ok=f.nan_params)
+            await self.req.command_long(
+                self.sysid, cmd, (0, 0, 0, *(f.unset(cmd, i) for i in (4, 5, 6, 7))), nan_ok=f.nan_params
+            )
         except (CommandUnsupported, CommandTimeout) as exc:
             # MAVSDK 4.1's ActionServer neither answers nor reports NAV_LAND; its LAND mode works.
             log.warning("sysid %d: NAV_LAND failed (%s); switching to the land mode instead", self.sysid, exc)
@@ -235,8 +280,11 @@ class PymavlinkVehicle(Vehicle):
         try:
             await self.req.command_long(self.sysid, MAV_CMD_NAV_RETURN_TO_LAUNCH)
         except (CommandUnsupported, CommandTimeout) as exc:
-            log.warning("sysid %d: NAV_RETURN_TO_LAUNCH failed (%s); switching to the RTL mode instead",
-                        self.sysid, exc)
+            log.warning(
+                "sysid %d: NAV_RETURN_TO_LAUNCH failed (%s); switching to the RTL mode instead",
+                self.sysid,
+                exc,
+            )
             await self.set_mode("rtl")
 
     def in_offboard(self) -> bool:
@@ -253,16 +301,34 @@ class PymavlinkVehicle(Vehicle):
             lat, lon, _ = self.frame.to_geodetic(p)
             rel = self.frame.relative_altitude(self.state, p)
             return d.MAVLink_set_position_target_global_int_message(
-                boot, self.sysid, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY,
-                round(lat * 1e7), round(lon * 1e7), rel, 0, 0, 0, 0, 0, 0, 0, 0)
+                boot,
+                self.sysid,
+                1,
+                MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                POSITION_ONLY,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                rel,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
         ned = self.frame.to_local_ned(self.state, p)
         if ned is None:
             return None
         return d.MAVLink_set_position_target_local_ned_message(
-            boot, self.sysid, 1, MAV_FRAME_LOCAL_NED, POSITION_ONLY, *ned, 0, 0, 0, 0, 0, 0, 0, 0)
+            boot, self.sysid, 1, MAV_FRAME_LOCAL_NED, POSITION_ONLY, *ned, 0, 0, 0, 0, 0, 0, 0, 0
+        )
 
     def goto(self, p: Point) -> bool:
-        if not all(math.isfinite(c) for c in p):  # never a NaN into the vehicle's arithmetic (ArduCopter aborts)
+        if not all(
+            math.isfinite(c) for c in p
+        ):  # never a NaN into the vehicle's arithmetic (ArduCopter aborts)
             self.setpoints_refused += 1
             return False
         msg = self.setpoint_message(p)

@@ -41,8 +41,10 @@ def overshoot(state: VehicleState, limits: ClimbLimits) -> str | None:
         return None
     if alt > limits.ceiling_m:
         return f"at {alt:.1f} m above home, above the ceiling {limits.ceiling_m:.0f} m"
-    return (f"at {alt:.1f} m above home, past its take-off altitude {limits.target_m:.1f} m + "
-            f"margin {limits.margin_m:.1f} m (did it read the take-off altitude in another frame?)")
+    return (
+        f"at {alt:.1f} m above home, past its take-off altitude {limits.target_m:.1f} m + "
+        f"margin {limits.margin_m:.1f} m (did it read the take-off altitude in another frame?)"
+    )
 
 
 @dataclass
@@ -61,7 +63,10 @@ class TakeoffGuard:
             why = overshoot(states[sysid], lim)
             if why is not None:
                 self.tripped[sysid] = why
-                log.error("sysid %d: take-off guard: %s; stopping the climb and bringing it to its layer",
-                          sysid, why)
+                log.error(
+                    "sysid %d: take-off guard: %s; stopping the climb and bringing it to its layer",
+                    sysid,
+                    why,
+                )
                 new.append(sysid)
         return new

@@ -35,11 +35,23 @@ LIVE_DEFAULT_CONFIG = Path(__file__).resolve().parent / "live.toml"
 # strictly and passes over the other program's (the GCS does not check [emulator], the emulator does not
 # check [gcs]); any other top-level key is still refused as unknown.  tests/test_import_rule.py checks this
 # list against the two programs' root models.
-FILE_SECTIONS = frozenset({
-    "region", "camera", "tree", "targets", "sensor", "mission", "simulation", "origin",  # shared (here)
-    "tracker", "planner", "gcs", "vehicle_model",  # the ground station's (gcs.config)
-    "emulator",  # the emulator's (sim_vehicles.config)
-})
+FILE_SECTIONS = frozenset(
+    {
+        "region",
+        "camera",
+        "tree",
+        "targets",
+        "sensor",
+        "mission",
+        "simulation",
+        "origin",  # shared (here)
+        "tracker",
+        "planner",
+        "gcs",
+        "vehicle_model",  # the ground station's (gcs.config)
+        "emulator",  # the emulator's (sim_vehicles.config)
+    }
+)
 
 
 class ConfigError(ValueError):
@@ -81,7 +93,9 @@ class TargetsConfig(ConfigSection):
 
     count: int = Field(8, ge=1, le=100_000)
     speed: float = Field(5.0, ge=0)
-    heading_deg: float | None = Field(None, description="initial heading (deg, anti-clockwise from east); None = random")
+    heading_deg: float | None = Field(
+        None, description="initial heading (deg, anti-clockwise from east); None = random"
+    )
     process_noise: float = Field(0.1, ge=0)
     border: Literal["reflect"] = "reflect"
 
@@ -100,8 +114,10 @@ class SensorConfig(ConfigSection):
         # With u = 0 every detection claims an exact position; a false one of a target measured in the
         # same step would have to be fused with zero innovation variance (S = 0): undefined, not a result.
         if self.false_positive_rate > 0 and self.noise == 0:
-            raise ValueError(f"false_positive_rate = {self.false_positive_rate} needs noise > 0 (noise = 0 makes "
-                             "every detection exact, so a false one cannot be weighed against a true one)")
+            raise ValueError(
+                f"false_positive_rate = {self.false_positive_rate} needs noise > 0 (noise = 0 makes "
+                "every detection exact, so a false one cannot be weighed against a true one)"
+            )
         return self
 
 
@@ -162,14 +178,21 @@ class SharedConfig(ConfigSection):
     def target_model(self) -> TargetModel:
         """The targets' motion (Eq. 2): the same for the offline world, the emulator's and the tracker's."""
         t = self.targets
-        return TargetModel(count=t.count, length=self.region.length, width=self.region.width, speed=t.speed,
-                           heading_deg=t.heading_deg, process_noise=t.process_noise)
+        return TargetModel(
+            count=t.count,
+            length=self.region.length,
+            width=self.region.width,
+            speed=t.speed,
+            heading_deg=t.heading_deg,
+            process_noise=t.process_noise,
+        )
 
     def sensor_model(self) -> SensorModel:
         """The detections' noise, misses and false positives (Eq. 6)."""
         s = self.sensor
-        return SensorModel(noise=s.noise, miss_probability=s.miss_probability,
-                           false_positive_rate=s.false_positive_rate)
+        return SensorModel(
+            noise=s.noise, miss_probability=s.miss_probability, false_positive_rate=s.false_positive_rate
+        )
 
 
 # ---------------------------------------------------------------------------------- loading

@@ -45,7 +45,14 @@ MAX_OPTIONS = 14
 
 # (dx, dy) of the same-level neighbours, anti-clockwise from East.
 NEIGHBOUR_OFFSETS: tuple[tuple[int, int], ...] = (
-    (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1),
+    (1, 0),
+    (1, 1),
+    (0, 1),
+    (-1, 1),
+    (-1, 0),
+    (-1, -1),
+    (0, -1),
+    (1, -1),
 )
 NEIGHBOUR_NAMES = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 # Children (paper's k1..k4: NW, NE, SE, SW) as (dx, dy) inside the parent's 2x2 block.

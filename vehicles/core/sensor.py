@@ -99,7 +99,7 @@ class Measurements:
     z: np.ndarray  # (M, 2)
 
     @staticmethod
-    def empty() -> "Measurements":
+    def empty() -> Measurements:
         return Measurements(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
 
 
@@ -114,7 +114,7 @@ class SensorDraws:
     fp_where: np.ndarray | None = None  # (R, A, 2) uniform } -> point of the footprint
 
     @staticmethod
-    def at(block: dict[str, np.ndarray], t: int) -> "SensorDraws":
+    def at(block: dict[str, np.ndarray], t: int) -> SensorDraws:
         """Step ``t`` of a block drawn by :func:`draw_sensor` and stacked over runs (T, R, ...)."""
         return SensorDraws(**{k: block[k][t] for k in SENSOR_DRAWS if k in block})
 
@@ -166,7 +166,7 @@ def detect(
     the first and may repeat targets in the second; the tracker fuses them in that order.
     """
     if model.miss_probability > 0.0:
-        p_detect = 1.0 - model.miss_probability ** cov.viewers
+        p_detect = 1.0 - model.miss_probability**cov.viewers
         hit = cov.observed & (draws.miss < p_detect)
     else:
         hit = cov.observed
@@ -182,5 +182,7 @@ def detect(
     ft = np.minimum((draws.fp_target[fr, fa] * b).astype(np.int64), b - 1)
     box = tree.bounds[nodes[fr, fa]]
     w = draws.fp_where[fr, fa]
-    fz = np.stack([box[:, 0] + w[:, 0] * (box[:, 2] - box[:, 0]), box[:, 1] + w[:, 1] * (box[:, 3] - box[:, 1])], 1)
+    fz = np.stack(
+        [box[:, 0] + w[:, 0] * (box[:, 2] - box[:, 0]), box[:, 1] + w[:, 1] * (box[:, 3] - box[:, 1])], 1
+    )
     return true, Measurements(fr, ft, fz)

@@ -34,8 +34,17 @@ from types import CodeType, ModuleType
 
 DIALECT_NAME = "gcs_multiscale"
 XML_PATH = Path(__file__).resolve().parent / f"{DIALECT_NAME}.xml"
-INCLUDES = ("minimal.xml", "standard.xml", "common.xml", "uAvionix.xml", "icarous.xml", "loweheiser.xml",
-            "cubepilot.xml", "csAirLink.xml", "ardupilotmega.xml")  # what ardupilotmega.xml pulls in, innermost first
+INCLUDES = (
+    "minimal.xml",
+    "standard.xml",
+    "common.xml",
+    "uAvionix.xml",
+    "icarous.xml",
+    "loweheiser.xml",
+    "cubepilot.xml",
+    "csAirLink.xml",
+    "ardupilotmega.xml",
+)  # what ardupilotmega.xml pulls in, innermost first
 MODULE_NAME = f"vehicles.dialect._generated_{DIALECT_NAME}"
 CACHE_ENV = "GCS_MULTISCALE_CACHE"
 
@@ -55,7 +64,7 @@ def _pymavlink_defs() -> tuple[Path, str]:
         from importlib.metadata import version
 
         ver = version("pymavlink")
-    except Exception:  # pragma: no cover - metadata missing in odd installs
+    except Exception:  # noqa: BLE001 - pragma: no cover - metadata missing in odd installs
         ver = getattr(pymavlink, "__version__", "unknown")
     return Path(v20.__file__).resolve().parent, ver
 
@@ -96,7 +105,7 @@ def _generate(target: Path) -> None:
         try:
             with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
                 ok = mavgen.mavgen(opts, [str(tmp / XML_PATH.name)])
-        except (Exception, SystemExit) as exc:  # mavgen exits on schema errors; say why instead
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - mavgen exits on schema errors; say why instead
             raise DialectError(f"mavgen failed on {XML_PATH}: {exc}\n{chatter.getvalue().strip()}") from None
         if not ok or not (tmp / f"{DIALECT_NAME}.py").exists():
             raise DialectError(f"mavgen failed on {XML_PATH}:\n{chatter.getvalue().strip()}")
@@ -151,7 +160,7 @@ def _code(path: Path) -> CodeType:
     with contextlib.suppress(OSError, ValueError, EOFError, TypeError):
         blob = cached.read_bytes()
         if blob.startswith(stamp):
-            return marshal.loads(blob[len(stamp):])
+            return marshal.loads(blob[len(stamp) :])
     code = compile(source, str(path), "exec")
     tmp = None
     try:

@@ -57,11 +57,18 @@ HELP = {
 
 
 def add_proxy_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--listen", required=True, metavar="HOST:PORT", help="where clients (vehicles) send; port 0 = any")
+    p.add_argument(
+        "--listen", required=True, metavar="HOST:PORT", help="where clients (vehicles) send; port 0 = any"
+    )
     p.add_argument("--to", required=True, metavar="HOST:PORT", help="the server (GCS) the datagrams go to")
     p.add_argument("--seed", type=int, default=0, help="seed of the impairment (same seed, same decisions)")
-    p.add_argument("--outage-on-signal", type=float, default=5.0, metavar="SECONDS",
-                   help="length of the outage SIGUSR1 starts (default 5)")
+    p.add_argument(
+        "--outage-on-signal",
+        type=float,
+        default=5.0,
+        metavar="SECONDS",
+        help="length of the outage SIGUSR1 starts (default 5)",
+    )
     p.add_argument("--stats", type=Path, help="write the counters of both directions as JSON on exit")
     for name, text in HELP.items():
         kw: dict[str, Any] = {"action": "append"} if name == "outage" else {}
@@ -78,7 +85,10 @@ def impairments(args: argparse.Namespace) -> tuple[dict[str, Impairment], list[s
         fields: dict[str, Any] = {}
         for name, (key, convert) in KNOBS.items():
             attr = name.replace("-", "_")
-            for flag, value in ((f"--{name}", getattr(args, attr)), (f"--{d}-{name}", getattr(args, f"{d}_{attr}"))):
+            for flag, value in (
+                (f"--{name}", getattr(args, attr)),
+                (f"--{d}-{name}", getattr(args, f"{d}_{attr}")),
+            ):
                 if value is None:
                     continue
                 converted = []
@@ -133,7 +143,10 @@ def cmd_proxy(args: argparse.Namespace) -> int:
     try:
         return asyncio.run(_run(UdpProxy(listen, to, up, down, on_event=_say), args))
     except OSError as exc:
-        print(f"sim_vehicles proxy: --listen {args.listen}: cannot listen: {exc.strerror or exc}", file=sys.stderr)
+        print(
+            f"sim_vehicles proxy: --listen {args.listen}: cannot listen: {exc.strerror or exc}",
+            file=sys.stderr,
+        )
         return EXIT_CONFIG
 
 

@@ -54,8 +54,12 @@ class Impairment(BaseModel):
 
     loss: float = Field(0.0, ge=0.0, le=1.0, description="independent loss per datagram")
     burst: Burst | None = Field(None, description="Gilbert-Elliott burst loss on top of `loss`")
-    reorder: float = Field(0.0, ge=0.0, le=1.0, description="share of datagrams held back so later ones overtake")
-    reorder_gap_s: float = Field(0.1, gt=0.0, le=60.0, description="how long a reordered datagram is held back")
+    reorder: float = Field(
+        0.0, ge=0.0, le=1.0, description="share of datagrams held back so later ones overtake"
+    )
+    reorder_gap_s: float = Field(
+        0.1, gt=0.0, le=60.0, description="how long a reordered datagram is held back"
+    )
     duplicate: float = Field(0.0, ge=0.0, le=1.0, description="share of datagrams delivered twice")
     delay_s: float = Field(0.0, ge=0.0, le=60.0, description="mean one-way delay")
     jitter_s: float = Field(0.0, ge=0.0, le=60.0, description="delay spread: uniform in delay +- jitter")
@@ -64,8 +68,10 @@ class Impairment(BaseModel):
     @model_validator(mode="after")
     def _jitter_within_delay(self) -> Impairment:
         if self.jitter_s > self.delay_s:
-            raise ValueError(f"jitter {self.jitter_s * 1e3:g} ms is larger than the delay {self.delay_s * 1e3:g} ms "
-                             "(a datagram cannot leave before it arrived)")
+            raise ValueError(
+                f"jitter {self.jitter_s * 1e3:g} ms is larger than the delay {self.delay_s * 1e3:g} ms "
+                "(a datagram cannot leave before it arrived)"
+            )
         return self
 
     @property

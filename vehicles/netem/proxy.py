@@ -49,7 +49,9 @@ class _Upstream(asyncio.DatagramProtocol):
         self.proxy._from_server(data, self.client)
 
     def error_received(self, exc: Exception) -> None:
-        log.debug("upstream of %s: %s", self.client, exc)  # server not (yet) listening: like a radio, say nothing
+        log.debug(
+            "upstream of %s: %s", self.client, exc
+        )  # server not (yet) listening: like a radio, say nothing
 
 
 @dataclass
@@ -62,8 +64,14 @@ class Flow:
 
 
 class UdpProxy:
-    def __init__(self, listen: Address, to: Address, up: DirectionModel, down: DirectionModel,
-                 on_event: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        listen: Address,
+        to: Address,
+        up: DirectionModel,
+        down: DirectionModel,
+        on_event: Callable[[str], None] | None = None,
+    ) -> None:
         self.listen, self.to = listen, to
         self.models = {UP: up, DOWN: down}
         self.on_event = on_event or (lambda line: None)
@@ -82,7 +90,9 @@ class UdpProxy:
         """Bind the listen socket; the impairment clock starts now.  Returns the bound address."""
         self._loop = asyncio.get_running_loop()
         self._t0 = self._loop.time()
-        transport, _ = await self._loop.create_datagram_endpoint(lambda: _Listen(self), local_addr=self.listen)
+        transport, _ = await self._loop.create_datagram_endpoint(
+            lambda: _Listen(self), local_addr=self.listen
+        )
         self._transport = transport  # type: ignore[assignment]
         return self.address
 
@@ -186,7 +196,8 @@ class UdpProxy:
         async def connect() -> None:
             try:
                 transport, _ = await self._loop.create_datagram_endpoint(  # type: ignore[union-attr]
-                    lambda: _Upstream(self, client), remote_addr=self.to)
+                    lambda: _Upstream(self, client), remote_addr=self.to
+                )
             except OSError as exc:
                 log.warning("cannot open an upstream socket for %s:%d: %s", *client, exc)
                 self.flows.pop(client, None)

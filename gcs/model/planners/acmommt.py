@@ -159,7 +159,9 @@ def _forces(
                 continue
             # m_j: teammates (not U_i) whose footprint holds target j
             for j in range(b):
-                watched[j] = holders[j] - _holds(here, tx[run, j], ty[run, j], eps, node_depth, node_ix, node_iy)
+                watched[j] = holders[j] - _holds(
+                    here, tx[run, j], ty[run, j], eps, node_depth, node_ix, node_iy
+                )
             if d < target_depth:  # descend into the child with the most weighted tracked targets
                 shift = eps - (d + 1)
                 best_c, best_n = options[here, 0], -1.0
@@ -209,7 +211,9 @@ def _forces(
                 if node_depth[k] != d:
                     continue  # children and parent: a fixed-depth robot does not change altitude
                 cand[n_cand] = k
-                cand_col[n_cand] = _column(k, slot, used, count, dist, pull, bx[run], by[run], centre, do2, do3)
+                cand_col[n_cand] = _column(
+                    k, slot, used, count, dist, pull, bx[run], by[run], centre, do2, do3
+                )
                 cand_x[n_cand], cand_y[n_cand] = centre[k, 0], centre[k, 1]
                 score[n_cand] = 0.0
                 n_cand += 1

@@ -64,7 +64,9 @@ def fill_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, de
             for cy in range(n):
                 for cx in range(n):
                     c = child_first + (2 * cy) * (2 * n) + 2 * cx
-                    counts[first + cy * n + cx] = (counts[c] + counts[c + 1]) + (counts[c + 2 * n] + counts[c + 2 * n + 1])
+                    counts[first + cy * n + cx] = (counts[c] + counts[c + 1]) + (
+                        counts[c + 2 * n] + counts[c + 2 * n + 1]
+                    )
         else:
             shift = eps - d
             n = 1 << (d - 1)
@@ -82,7 +84,7 @@ def clear_counts(counts: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: int, d
         n = 1 << (d - 1)
         first = (n * n - 1) // 3
         if n * n <= b:
-            counts[first:first + n * n] = 0.0
+            counts[first : first + n * n] = 0.0
         else:
             shift = eps - d
             for j in range(b):

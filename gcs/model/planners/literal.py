@@ -35,7 +35,9 @@ def move_mavs(tree: QuadTree, nodes: list[int], beliefs: np.ndarray, alpha: floa
                 m[nodes[j]] += 1
         v = [float(node_values(float(n[k]), r[k], float(m[k]), alpha)) for k in range(tree.kappa)]  # 21-23
         s = nodes[i]  # line 24
-        temp = tree.children(s) + [s] + tree.neighbours(s) + ([] if tree.parent(s) is None else [tree.parent(s)])
+        temp = (
+            tree.children(s) + [s] + tree.neighbours(s) + ([] if tree.parent(s) is None else [tree.parent(s)])
+        )
         best = temp[0]
         for k in temp:  # line 27: first maximum in priority order
             if v[k] > v[best]:
@@ -50,5 +52,7 @@ class LiteralPaperPlanner:
     def plan(self, state: PlanningState) -> np.ndarray:
         out = np.empty_like(state.nodes)
         for run in range(state.nodes.shape[0]):
-            out[run] = move_mavs(state.tree, [int(k) for k in state.nodes[run]], state.beliefs[run], state.alpha)
+            out[run] = move_mavs(
+                state.tree, [int(k) for k in state.nodes[run]], state.beliefs[run], state.alpha
+            )
         return out

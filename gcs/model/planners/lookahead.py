@@ -30,8 +30,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from gcs.model.planners.base import PlanningState
 from gcs.model.fused import leaf_index, reflect_scalar
+from gcs.model.planners.base import PlanningState
 from gcs.model.planners.objective import claim, gain_inputs
 from vehicles.core.world import reflect
 
@@ -121,8 +121,7 @@ def _receding_horizon(
                             if c < 0:
                                 break
                             f = best[h + 1, slot[h + 1, c]]
-                            if f > future:
-                                future = f
+                            future = max(future, f)
                         v += discount * future
                     best[h, s] = v
             # ---- forward pass: follow the first maximum in priority order, commit the path

@@ -81,6 +81,12 @@ class PaperPlanner:
         tree = state.tree
         ix, iy = belief_leaves(state)
         return _assign_sequentially(
-            ix, iy, tree.eps, tree.resolution, tree.option_table, tree.node_depth,
-            np.ascontiguousarray(state.nodes, dtype=np.int64), float(state.alpha),
+            ix,
+            iy,
+            tree.eps,
+            tree.resolution,
+            tree.option_table,
+            tree.node_depth,
+            np.ascontiguousarray(state.nodes, dtype=np.int64),
+            float(state.alpha),
         )
