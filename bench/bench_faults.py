@@ -23,7 +23,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))  # the fault tests' harness: the table flies what the tests fly
+sys.path.insert(
+    0, str(ROOT / "tests" / "support")
+)  # the fault tests' harness: the table flies what the tests fly
 
 from faults_harness import Flown, fly, impairment_args
 from serve_harness import DEMO

@@ -1,7 +1,7 @@
 """Bench: 10^6 structure-aware hostile datagrams at a ``gcs serve`` flying a mission (real processes, loopback).
 
-The long run of ``tests/test_fuzz_e2e.py``: the demo mission with its three vehicles named in
-``[gcs] vehicles``, the emulator at --speedup 10, and ``tests/mav_fuzz.py`` sending ``--count``
+The long run of ``tests/e2e/test_fuzz_e2e.py``: the demo mission with its three vehicles named in
+``[gcs] vehicles``, the emulator at --speedup 10, and ``tests/support/mav_fuzz.py`` sending ``--count``
 datagrams (valid frames of every message with extreme fields, unknown ids, lies, truncation,
 garbage, the committed corpus; 5 % under the flown vehicles' sysids from other ports) at
 ``--rate`` per second.  While it runs, the GCS's RSS is sampled every second; when the fuzzer is
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             fuzzer = subprocess.Popen(
                 [
                     sys.executable,
-                    str(ROOT / "tests" / "mav_fuzz.py"),
+                    str(ROOT / "tests" / "support" / "mav_fuzz.py"),
                     "--to",
                     f"127.0.0.1:{port}",
                     "--count",

@@ -9,7 +9,7 @@
   ends a mission with an exit code; the build fails if the page's table leaves out a code the code defines.
 
 Nothing here is committed output: the pages exist only inside the build.  The functions take the objects
-they describe, so ``tests/test_docs_site.py`` checks the built pages against the same parsers and models.
+they describe, so ``tests/integration/test_docs_site.py`` checks the built pages against the same parsers and models.
 """
 
 from __future__ import annotations

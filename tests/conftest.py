@@ -15,9 +15,15 @@ suite ends when its total work is done, not when the last long file started late
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import settings
+
+# The layers are folders (tests/unit, integration, e2e, browser, sitl); what they share -- harnesses, peers,
+# brokers, the SITL's harness, data -- is in tests/support, imported by its module name from any of them.
+sys.path.insert(0, str(Path(__file__).resolve().parent / "support"))
 
 # Every property test's outcome is fixed: the examples are derived from the test itself (derandomize),
 # not drawn afresh each run, and no example database carries one run's finds into the next.  A search

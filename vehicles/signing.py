@@ -1,7 +1,7 @@
 """MAVLink 2 message signing, checked by us on the raw frame (both the GCS and the emulator use it).
 
 Why our own check and not pymavlink's: pymavlink 2.4.50's ``MAVLink.check_signature`` has three
-traps, each closed here (and each proved closed in ``tests/test_signing.py``):
+traps, each closed here (and each proved closed in ``tests/unit/test_signing.py``):
 
 (a) it stores the frame's timestamp as the stream's replay state *before* comparing the MAC, so
     one forged frame with a far-future timestamp makes every genuine frame after it a "replay";

@@ -37,7 +37,9 @@ from vehicles.core.quadtree import QuadTree
 if TYPE_CHECKING:
     from gcs.config import Config
 
-RETURN_FACTOR = 1.5  # = gcs.mission.relief.RETURN_FACTOR (tests/test_offline_relief.py checks they agree)
+RETURN_FACTOR = (
+    1.5  # = gcs.mission.relief.RETURN_FACTOR (tests/unit/test_offline_relief.py checks they agree)
+)
 
 
 @dataclass(frozen=True)

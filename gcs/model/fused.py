@@ -16,8 +16,8 @@ modules use (they stay the reference and the live path), so results are bit-iden
 * the instantaneous g (a mean of non-dyadic values) is not computed here: the kernel hands back
   each target's best depth and numpy averages it, as before.
 
-``tests/test_offline_reference.py`` holds the stored numbers from before this module existed;
-``tests/test_fused_step.py`` compares this kernel with the numpy modules step by step.
+``tests/unit/test_offline_reference.py`` holds the stored numbers from before this module existed;
+``tests/unit/test_fused_step.py`` compares this kernel with the numpy modules step by step.
 """
 
 from __future__ import annotations

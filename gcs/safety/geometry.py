@@ -3,7 +3,7 @@
 Why segments and not points: a vehicle flies from where it *is* to where it is commanded, and we
 do not know how fast each one goes. Two legs whose closest points are ``separation_m`` apart are
 safe whatever the speeds and whatever the timing; two points that are far apart say nothing about
-the paths between them (the straight-line swap of ``tests/test_serve_safety.py``).
+the paths between them (the straight-line swap of ``tests/unit/test_serve_safety.py``).
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ LIVE_DEFAULT_CONFIG = Path(__file__).resolve().parent / "live.toml"
 
 # Every top-level table a mission file may hold.  A program reading the file validates its own sections
 # strictly and passes over the other program's (the GCS does not check [emulator], the emulator does not
-# check [gcs]); any other top-level key is still refused as unknown.  tests/test_import_rule.py checks this
+# check [gcs]); any other top-level key is still refused as unknown.  tests/unit/test_import_rule.py checks this
 # list against the two programs' root models.
 FILE_SECTIONS = frozenset(
     {

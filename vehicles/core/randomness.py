@@ -45,7 +45,7 @@ def fill_standard_normal(rng: np.random.Generator, out: np.ndarray) -> None:
 
     Large blocks go through :func:`_normal_compiled`: numba compiles NumPy's own ziggurat against
     the generator's bit generator, so the values and the state the generator is left in are those
-    of ``rng.standard_normal`` (tested in ``tests/test_fused_step.py``), about 3x faster.
+    of ``rng.standard_normal`` (tested in ``tests/unit/test_fused_step.py``), about 3x faster.
     """
     if out.size >= COMPILED_FILL_FROM:
         _normal_compiled(rng, out.reshape(-1))
