@@ -63,10 +63,16 @@ class ReturnFlights:
         self._waiting_for.pop(s, None)
         self.layer_of[s] = k
         self.paths[s] = [(p.copy(), down), (down, pad)]
-        self.homing[s] = Move([s], p.reshape(1, 3), pad.reshape(1, 3), self.cfg.arrive_tolerance_m,
-                              self.cfg.step_timeout_s / max(self.scale(), 1e-3), self.clock(),
-                              stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
-                              leg_timeout=self._leg)
+        self.homing[s] = Move(
+            [s],
+            p.reshape(1, 3),
+            pad.reshape(1, 3),
+            self.cfg.arrive_tolerance_m,
+            self.cfg.step_timeout_s / max(self.scale(), 1e-3),
+            self.clock(),
+            stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
+            leg_timeout=self._leg,
+        )
         self.state[s] = "homing"
         self.host.record("homing", sysid=s, layer_m=round(z, 2))
 
@@ -81,7 +87,9 @@ class ReturnFlights:
             q = self.host.position(other)
             if q is None or self.state.get(other) != "homing":
                 continue
-            rest = [(q, path[1][1])] if self.homing[other].phase is Phase.ACROSS else [(q, path[0][1]), path[1]]
+            rest = (
+                [(q, path[1][1])] if self.homing[other].phase is Phase.ACROSS else [(q, path[0][1]), path[1]]
+            )
             for a, b in legs:
                 for c, d in rest:
                     if float(segment_distance(a, b, c, d)) < near:
@@ -90,7 +98,9 @@ class ReturnFlights:
 
     def _home(self, veh: Vehicle, p: np.ndarray | None) -> None:
         s = veh.sysid
-        if not veh.in_offboard() or not self.host.alive(s):  # its autopilot took it (its own failsafe), or lost
+        if not veh.in_offboard() or not self.host.alive(
+            s
+        ):  # its autopilot took it (its own failsafe), or lost
             del self.homing[s]
             self.layer_of.pop(s, None)
             self.paths.pop(s, None)
@@ -110,8 +120,13 @@ class ReturnFlights:
             self.paths.pop(s, None)
             self.state[s] = "queued"
             self.host.commander.want(s, p if p is not None else self.host.commander.commanded(s))
-            log.warning("sysid %d: held up on its way home (%s): starting home again (%d of %d)", s,
-                        mt.dropped[0][1], self.retries[s], HOMING_RETRIES)
+            log.warning(
+                "sysid %d: held up on its way home (%s): starting home again (%d of %d)",
+                s,
+                mt.dropped[0][1],
+                self.retries[s],
+                HOMING_RETRIES,
+            )
             self.host.record("homing_retry", sysid=s, why=mt.dropped[0][1], attempt=self.retries[s])
             return
         if mt.done or mt.dropped:
@@ -141,9 +156,17 @@ class ReturnFlights:
             self.host.journal_now()
             p, pad = self.host.position(veh.sysid), self.home_of(veh)
             off = None if p is None or pad is None else math.hypot(p[0] - pad[0], p[1] - pad[1])
-            where = "on its pad" if off is None or off < self.cfg.arrive_tolerance_m else f"{off:.0f} m from its pad"
+            where = (
+                "on its pad"
+                if off is None or off < self.cfg.arrive_tolerance_m
+                else f"{off:.0f} m from its pad"
+            )
             log.warning("sysid %d down %s and disarmed", veh.sysid, where)
-        elif st.on_ground and st.armed and self.vehicle_now() - self.landed_at.setdefault(veh.sysid, self.vehicle_now()) > 5:
+        elif (
+            st.on_ground
+            and st.armed
+            and self.vehicle_now() - self.landed_at.setdefault(veh.sysid, self.vehicle_now()) > 5
+        ):
             self.landed_at[veh.sysid] = self.vehicle_now()
             self.host.spawn(self._disarm(veh))
 
