@@ -175,7 +175,3 @@ def compared_planners(requested: list[str] | None) -> tuple[str, ...]:
     if unknown:
         raise ValueError(f"unknown planner {unknown[0]!r}; known: {', '.join(sorted(PLANNERS))}")
     return ("paper",) + tuple(dict.fromkeys(p for p in chosen if p != "paper"))
-
-
-def with_planner(point: GridPoint, planner: str) -> GridPoint:
-    return replace(point, planner=planner)

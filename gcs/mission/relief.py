@@ -31,7 +31,7 @@ from gcs.config_gcs import GcsConfig
 from gcs.mission.command import Commander
 from gcs.mission.homing import ReturnFlights
 from gcs.mission.moves import Move
-from gcs.model.endurance import latest_departures, return_layer_spacing
+from gcs.model.endurance import latest_departures, return_layers
 from gcs.model.transit import leg_seconds
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.adapters.takeoff_guard import ClimbLimits, overshoot
@@ -105,11 +105,10 @@ class Relief(ReturnFlights):
     ) -> None:
         self.host, self.cfg, self.mavs, self.frame = host, cfg, mavs, frame
         self.return_alt, self.speeds, self.scale, self.clock = return_alt, speeds, scale, clock
-        # the return layers: return_alt and below it, down to min_altitude_m -- one vehicle each, so returns at
-        # once never cross at one altitude; a returner with none free waits where it is
-        step = return_layer_spacing(cfg)
-        n = 1 + int(max(0.0, return_alt - cfg.min_altitude_m) // step)
-        self.layers = [return_alt - k * step for k in range(n)]
+        # one return at a time, at the return altitude: every way home ends among the pads, which lie close
+        # together (a few metres apart), so two returns at once would meet there whatever their layers; a
+        # returner waits where it is for the one before it (the departures are scheduled for exactly that)
+        self.layers = list(return_layers(return_alt))
         self.layer_of: dict[int, int] = {}
         self._vehicle_s, self._wall = 0.0, clock()
         self.batteries = Batteries(cfg.battery_endurance_s, cfg.battery_unknown == "estimate")

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -89,8 +89,6 @@ def relief_spec(cfg: Config) -> ReliefSpec | None:
         if g.return_altitude_m is not None
         else max(g.min_altitude_m, cfg.z0 - g.separation_m - 1.0)
     )
-    step = return_layer_spacing(g)
-    n = 1 + int(max(0.0, return_alt - g.min_altitude_m) // step)
     x0 = vm.pad_x if vm.pad_x is not None else cfg.region.length / 2.0
     y0 = vm.pad_y if vm.pad_y is not None else cfg.region.width / 2.0
     a = cfg.mission.mavs
@@ -105,7 +103,7 @@ def relief_spec(cfg: Config) -> ReliefSpec | None:
         accel=vm.accel_mps2,
         land=vm.land_mps,
         return_alt=return_alt,
-        return_layers=tuple(return_alt - k * step for k in range(n)),
+        return_layers=return_layers(return_alt),
         takeoff_alt=g.takeoff_altitude_m,
         layer_m=g.vertical_spacing_m,
         pads=tuple((x0 + vm.pad_spacing_m * i, y0) for i in range(a)),
@@ -164,11 +162,11 @@ def launch_seconds(spec: ReliefSpec, points: np.ndarray) -> np.ndarray:
     )
 
 
-def return_layer_spacing(g: Any) -> float:
-    """Altitude between return layers: the hover layers' spacing, and a metre more than the separation at
-    least -- two returners crossing one above the other at exactly the safety layer's separation would each
-    hold for the other on the first metre of altitude error."""
-    return max(float(g.vertical_spacing_m), float(g.separation_m) + 1.0)
+def return_layers(return_alt: float) -> tuple[float, ...]:
+    """The altitudes returns cross at, one vehicle each: one, the return altitude.  Every way home ends among
+    the pads, a few metres apart, so two returns at once would meet there whatever their altitudes (live, the
+    second would hold for the first): one at a time is what the departures are scheduled for."""
+    return (float(return_alt),)
 
 
 LATE_TOLERANCE_S = 1.0  # a layer free this little after a vehicle's latest departure still counts as in time
