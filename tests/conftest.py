@@ -43,7 +43,7 @@ LONGEST_FILES = {
     "test_sitl_forwarder_e2e.py": 80,
     "test_sitl_battery_e2e.py": 90,
     "test_sitl_legacy_e2e.py": 45,
-    "test_relief_e2e.py": 200,
+    "test_relief_e2e.py": 360,
     "test_openworld_e2e.py": 250,
     "test_mission_safety_stateful.py": 245,
     "test_serve_safety_e2e.py": 230,

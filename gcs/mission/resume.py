@@ -150,7 +150,9 @@ def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
     return back, out
 
 
-def restore_relief(m: Mission, journal: dict[int, str], out: dict[int, str]) -> None:
+def restore_relief(
+    m: Mission, journal: dict[int, str], out: dict[int, str], swap: set[int] = frozenset()
+) -> None:
     """Who was where in a relief when the GCS stopped: a vehicle on its way home goes on home; one that was
     climbing to relieve (or waiting to join) joins at the next step; one landed, or a spare, on the ground is
     a spare or waits for its swap again -- never re-armed as if it were in the plan."""
@@ -180,8 +182,35 @@ def restore_relief(m: Mission, journal: dict[int, str], out: dict[int, str]) -> 
             m.out_of_plan.pop(s, None)
         elif was in ("landing", "landed") and s in out:
             m.relief.state[s] = "landing"  # still coming down: disarmed on its pad, then a swap
+        elif s in swap:
+            # its autopilot landed it while the GCS was away: it flies again only as a spare, once its pack
+            # reads full (a swap)
+            m.relief.state[s] = "landed"
+            m.in_plan.discard(s)
+            m.stay_out.discard(s)
+            m.out_of_plan.pop(s, None)
+            log.warning(
+                "sysid %d landed on a low battery while the GCS was away: a spare again after a swap", s
+            )
         # a vehicle of the plan that is out now (landed by its pilot, taken by its autopilot) stays out: it is
         # no relief's to fly again
+
+
+def awaiting_a_swap(m: Mission, journal: dict[int, str], out: dict[int, str]) -> set[int]:
+    """Vehicles the relief had in the air that are now down and disarmed, in a mission whose relief was at
+    work (a return, a swap or a spare in the journal): their autopilot landed them while the GCS was away
+    (its low-battery backstop, mostly).  They are the relief's again -- spares once their pack reads full (a
+    swap) -- where, in a mission without a relief, a vehicle landed while the GCS was away stays out."""
+    if all(st == "plan" for st in journal.values()):
+        return set()
+    return {
+        veh.sysid
+        for veh in m.vehicles
+        if veh.sysid in out
+        and journal.get(veh.sysid) in ("plan", "queued", "homing", "launching", "ready")
+        and not veh.state.armed
+        and (veh.state.on_ground or not veh.state.in_air)
+    }
 
 
 async def take_back(m: Mission, journal: Journal) -> int:
@@ -192,7 +221,8 @@ async def take_back(m: Mission, journal: Journal) -> int:
     back, out = sort_out(m)
     for s, why in out.items():
         log.warning("sysid %d stays out of the resumed mission: %s", s, why)
-    if not back:
+    swap = awaiting_a_swap(m, state.relief, out)
+    if not back and not swap:
         raise MissionAbort(
             EXIT_PREFLIGHT,
             "resume refused: no vehicle of the mission can be taken back: "
@@ -230,7 +260,7 @@ async def take_back(m: Mission, journal: Journal) -> int:
     for s, why in out.items():
         m.out_of_plan[s] = why
         m.stay_out.add(s)
-    restore_relief(m, state.relief, out)
+    restore_relief(m, state.relief, out, swap)
     m.flying = True
     m.record(
         "resumed",
