@@ -44,9 +44,9 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-## make test-fast: the unit layer only (pure code: no sockets, no processes), under a minute
+## make test-fast: the unit layer only (pure code: no sockets, no processes), on both cores: about a minute (63 s here)
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m unit
+	$(BIN)/python -m pytest -q -m unit -n 2 --dist loadfile --no-loadscope-reorder
 
 ## make flaky: each layer (or LAYER=...) RUNS times with as many CPU hogs as cores beside it
 RUNS  ?= 5
