@@ -54,14 +54,16 @@ LAYER ?= all
 flaky: $(STAMP) system-deps
 	$(BIN)/python bench/flaky.py --runs $(RUNS) --layer $(LAYER)
 
-## make bench: speed measurements (not part of the test suite): the planner and whole offline step tables (ours
-## beside a plain-numpy step), the live table, the timing of `gcs experiments all --runs 100`, and FUZZ_COUNT
+## make bench: measurements (not part of the test suite): the planner and whole offline step tables (ours
+## beside a plain-numpy step), the live table, the timing of `gcs experiments all --runs 100`, g with 0, 1, 2
+## spares beside the constant-A run (bench_relief.py), and FUZZ_COUNT
 ## hostile datagrams (10^5 by default, about 20 s at 5000/s; docs/security.md quotes FUZZ_COUNT=1000000)
 FUZZ_COUNT ?= 100000
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py
 	$(BIN)/python bench/bench_serve.py
 	$(BIN)/python bench/bench_experiments.py --only all
+	$(BIN)/python bench/bench_relief.py
 	$(BIN)/python bench/bench_fuzz.py --count $(FUZZ_COUNT)
 
 ## make docs: the user guide as a site, built in strict mode into build/site (any warning fails it). The CLI,
