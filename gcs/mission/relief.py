@@ -21,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections import deque
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -43,7 +42,6 @@ from vehicles.speeds import Speeds
 
 log = logging.getLogger("gcs.relief")
 
-GAP_WINDOW = 2000  # relief ticks (about two minutes of wall time) whose longest gap is kept as a margin
 RETURN_FACTOR = 1.5  # the way home costs this much more than hovering as long (approach, holds, headwind)
 CLIMB_DONE_MPS = 0.5
 AIRBORNE_M = 1.0
@@ -124,8 +122,7 @@ class Relief(ReturnFlights):
         self.homes: dict[int, np.ndarray] = {}
         self.returns = self.joins = self.swaps = 0
         self.flown_s = 0.0
-        self._last: float | None = None  # vehicle time of the last tick (None: none yet)
-        self._gaps: deque[float] = deque(maxlen=GAP_WINDOW)
+        self._last = 0.0
         self.view: dict[int, BatteryView] = {}
         self.return_in_s: dict[int, float] = {}  # sysid -> vehicle seconds until it must go home
 
@@ -230,10 +227,7 @@ class Relief(ReturnFlights):
     # ------------------------------------------------------------------ every tick
     def tick(self, positions: dict[int, np.ndarray | None]) -> None:
         now = self.vehicle_now()
-        dt = 0.0 if self._last is None else max(0.0, now - self._last)
-        if self._last is not None:
-            self._gaps.append(dt)  # how late the GCS itself comes round (a loaded machine stalls it)
-        self._last = now
+        dt, self._last = max(0.0, now - self._last), now
         by_sysid = {v.sysid: v for v in self.host.vehicles}
         judged: list[tuple[float, Vehicle]] = []
         for s, veh in by_sysid.items():
@@ -308,12 +302,7 @@ class Relief(ReturnFlights):
             return -math.inf
         home_s = return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
         slack = view.remaining - view.drain_per_s * home_s * RETURN_FACTOR - self.cfg.battery_reserve
-        if view.drain_per_s <= 0:
-            return math.inf
-        # less the longest recent wait between two of our own ticks, twice: a GCS that a loaded machine holds
-        # up for a second decides that much later, and at a fast vehicle clock a second is much of a pack
-        late_s = 2.0 * max(self._gaps, default=0.0)
-        return slack / view.drain_per_s - late_s
+        return slack / view.drain_per_s if view.drain_per_s > 0 else math.inf
 
     def _judge(
         self, veh: Vehicle, view: BatteryView, p: np.ndarray | None, start_s: float, leave: bool
