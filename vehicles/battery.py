@@ -62,9 +62,12 @@ class BatteryTrack:
     last_report: float | None = None
     history: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=2000))
     said: str | None = None  # the last reason logged
+    learnt: float | None = None  # the last drain learnt from reports (kept across a swap, and a resume)
 
     def drain(self) -> float:
-        """Fraction per vehicle second: the slope of believed reports, or 1 / endurance."""
+        """Fraction per vehicle second: the slope of believed reports; until there are enough of them, the
+        drain learnt before (this airframe's last pack, or the GCS's run before a resume), else 1 / endurance
+        -- a resumed GCS that forgot it would take a low pack for a full one's rate at the worst moment."""
         h = (
             [(t, r) for t, r in self.history if t >= (self.history[-1][0] - RATE_WINDOW_S)]
             if self.history
@@ -75,8 +78,9 @@ class BatteryTrack:
             r = np.array([y for _, y in h])
             slope = -float(np.polyfit(t - t[0], r, 1)[0])
             if slope > 0:
+                self.learnt = slope
                 return slope
-        return 1.0 / self.endurance_s
+        return self.learnt if self.learnt is not None else 1.0 / self.endurance_s
 
     def update(
         self, now: float, reported: float | None, voltage: float | None, airborne: bool
@@ -149,12 +153,26 @@ class Batteries:
     views: dict[int, BatteryView] = field(default_factory=dict)
     lowest_airborne: float | None = None
 
-    def update(
-        self, sysid: int, now: float, reported: float | None, voltage: float | None, airborne: bool
-    ) -> BatteryView:
+    def learnt(self) -> dict[int, float]:
+        """Every drain learnt so far (fraction per vehicle second), for the resume state."""
+        return {s: t.learnt for s, t in self.tracks.items() if t.learnt is not None}
+
+    def seed(self, drains: dict[int, float]) -> None:
+        """Drains learnt by the GCS's run before a resume: used until this run has learnt its own."""
+        for sysid, rate in drains.items():
+            if math.isfinite(rate) and rate > 0:
+                self._track(sysid).learnt = rate
+
+    def _track(self, sysid: int) -> BatteryTrack:
         track = self.tracks.get(sysid)
         if track is None:
             track = self.tracks[sysid] = BatteryTrack(self.endurance_s, self.allow_estimate)
+        return track
+
+    def update(
+        self, sysid: int, now: float, reported: float | None, voltage: float | None, airborne: bool
+    ) -> BatteryView:
+        track = self._track(sysid)
         view = self.views[sysid] = track.update(now, reported, voltage, airborne)
         if airborne and view.remaining is not None:
             self.lowest_airborne = (

@@ -52,6 +52,7 @@ class MissionAccounts:
             counters=self._counters(),
             relief=dict(self.relief.state),
             slot_of=dict(self.slot),
+            drain_per_s=self.relief.batteries.learnt(),
             **snap,
         )
 

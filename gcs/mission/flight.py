@@ -338,11 +338,17 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
     async def _preflight(self) -> None:
         self.set_phase("pre-flight checks")
         problems = []
+        g = self.gcs_cfg
+        floor = max(
+            g.min_battery, g.battery_reserve
+        )  # under the reserve, the relief would send it home at once
         for veh in self.vehicles:
             s = veh.state
-            if s.battery_remaining is not None and s.battery_remaining < self.gcs_cfg.min_battery:
+            if s.battery_remaining is not None and s.battery_remaining < floor:
                 problems.append(
-                    f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {self.gcs_cfg.min_battery:.0%}"
+                    f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {floor:.0%} (the larger of [gcs] "
+                    f"min_battery = {g.min_battery:g} and battery_reserve = {g.battery_reserve:g}: under the "
+                    "reserve it would be sent home as soon as it took off)"
                 )
             if s.armed or s.in_air:
                 problems.append(f"sysid {s.sysid}: already armed or in the air")

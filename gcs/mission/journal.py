@@ -112,6 +112,7 @@ class ResumeState(BaseModel):
     counters: dict[str, float | int | None]
     relief: dict[int, str] = Field(default_factory=dict)  # sysid -> plan, homing, landing, landed, spare, ...
     slot_of: dict[int, int] = Field(default_factory=dict)  # who holds which slot now (spares that joined)
+    drain_per_s: dict[int, float] = Field(default_factory=dict)  # sysid -> battery drain learnt (fraction/s)
 
     @model_validator(mode="after")
     def _consistent(self) -> ResumeState:

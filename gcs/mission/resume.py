@@ -260,6 +260,7 @@ async def take_back(m: Mission, journal: Journal) -> int:
     for s, why in out.items():
         m.out_of_plan[s] = why
         m.stay_out.add(s)
+    m.relief.batteries.seed(state.drain_per_s)
     restore_relief(m, state.relief, out, swap)
     m.flying = True
     m.record(

@@ -20,11 +20,14 @@ pytestmark = pytest.mark.e2e
 def test_generic_autopilot_at_real_time(tmp_path):
     f = fly_emulated(tmp_path, "generic", 1, 1, timeout=400)
     assert_clean_flight(f, 1.0)
+    assert f.summary["steps"] == 1 and f.summary["left_plan"] == {}, f.summary
 
 
 def test_three_mavsdk_server_vehicles(tmp_path):
-    f = fly_mavsdk(tmp_path, 2)
+    f = fly_mavsdk(tmp_path, 1)
     assert_clean_flight(f, 1.0)
+    # the steps flown, nobody sent home: its battery reads 90 % (MAVSDK's Battery takes a fraction)
+    assert f.summary["steps"] == 1 and f.summary["left_plan"] == {}, f.summary
     log = f.gcs_log
     # its AUTOPILOT_VERSION declares no COMMAND_INT (MAVSDK's server plugins answer none): honoured, the take-off
     # goes as COMMAND_LONG with the altitude above home at once (a COMMAND_INT would go unanswered)

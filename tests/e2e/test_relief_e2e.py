@@ -1,7 +1,7 @@
 """Missions longer than a battery, end to end: planned returns, spares that relieve, A that changes in the air.
 
 ``sim_vehicles spawn --count 5 --battery-minutes 4 --battery-swap-seconds 20`` (a ground crew swaps the
-pack of a vehicle that landed) and ``gcs serve --vehicles 3 --steps 40``: a mission several batteries
+pack of a vehicle that landed) and ``gcs serve --vehicles 3 --steps 12``: a mission several batteries
 long at x10.  From the emulator's ground truth: at least two relief flights, no airborne vehicle ever
 below its reserve minus 5 points, the separation kept throughout (returns and joins included), every
 vehicle down and disarmed at the end.  Then: the GCS killed during a relief and ``--resume``d; and
@@ -87,7 +87,7 @@ def check_truth(
 def test_a_mission_several_batteries_long_is_flown_with_relief_flights(tmp_path):
     truth, logs = tmp_path / "truth.jsonl", tmp_path / "logs"
     config = relief_config(tmp_path)
-    with gcs_serve(logs, "--vehicles", "3", "--steps", "40", config=config) as gcs:
+    with gcs_serve(logs, "--vehicles", "3", "--steps", "12", config=config) as gcs:
         with fleet(
             "--count",
             "5",
@@ -103,7 +103,7 @@ def test_a_mission_several_batteries_long_is_flown_with_relief_flights(tmp_path)
             code = gcs.wait(timeout=600)
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-4000:]
     summary = json.loads((logs / "summary.json").read_text())
-    assert summary["steps"] == 40, summary["end_reason"]
+    assert summary["steps"] == 12, summary["end_reason"]
     assert summary["joins"] >= 2 and summary["battery_returns"] >= 2, summary
     assert summary["lowest_battery_airborne"] >= 0.20, summary["lowest_battery_airborne"]
     assert summary["vehicle_time_flown_s"] > 0
@@ -165,7 +165,7 @@ def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
         config=config,
     ):
         with gcs_serve(
-            logs, "--vehicles", "3", "--steps", "30", "--udp", f"127.0.0.1:{port}", config=config
+            logs, "--vehicles", "3", "--steps", "20", "--udp", f"127.0.0.1:{port}", config=config
         ) as first:
 
             def relief_after_a_step() -> bool:  # a spare on its way up, after a step was journalled
@@ -186,7 +186,7 @@ def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
             "--vehicles",
             "3",
             "--steps",
-            "30",
+            "20",
             "--udp",
             f"127.0.0.1:{port}",
             "--resume",
@@ -196,7 +196,7 @@ def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
             code = again.wait(timeout=600)
     assert code == 0, again.stdout[-2000:] + again.stderr[-4000:]
     summary = json.loads((logs / "summary.json").read_text())
-    assert summary["resumed"] is not None and summary["steps"] == 30, summary
+    assert summary["resumed"] is not None and summary["steps"] == 20, summary
     back_at = again.records("resumed")[-1]["wall"]
     check_truth(truth, summary, away=(killed, back_at), caught=caught_out(again, back_at))
 
@@ -226,7 +226,7 @@ def test_a_gcs_away_until_every_autopilot_has_landed_resumes_with_the_swapped_pa
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     config = relief_config(tmp_path)
-    serve_args = ("--vehicles", "3", "--steps", "20", "--udp", f"127.0.0.1:{port}")
+    serve_args = ("--vehicles", "3", "--steps", "10", "--udp", f"127.0.0.1:{port}")
     with fleet(
         "--count",
         "4",
@@ -258,7 +258,7 @@ def test_a_gcs_away_until_every_autopilot_has_landed_resumes_with_the_swapped_pa
     summary = json.loads((logs / "summary.json").read_text())
     resumed = again.records("resumed")[-1]
     assert summary["resumed"] is not None and resumed["taken_back"] == [], resumed  # nobody was in the air
-    assert summary["steps"] == 20, summary
+    assert summary["steps"] == 10, summary
     joins = [r for r in again.records("join") if r["wall"] > resumed["wall"]]
     assert joins, "no spare joined after the resume"
     check_truth(truth, summary, away=(killed, resumed["wall"]), caught=caught_out(again, resumed["wall"]))

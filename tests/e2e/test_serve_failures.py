@@ -219,6 +219,6 @@ def test_failed_preflight_flies_nothing_and_says_why(tmp_path):
         ):
             code = gcs.wait(timeout=180)
     assert code == 5, gcs.stdout
-    assert "battery 10% < 20%" in gcs.stdout
+    assert "battery 10% < 25% (the larger of [gcs] min_battery = 0.2 and battery_reserve = 0.25" in gcs.stdout
     _, ticks = read_truth(tmp_path / "truth.jsonl")
     assert not any(v["armed"] for r in ticks for v in r["vehicles"])

@@ -253,7 +253,7 @@ class ServerVehicle:
             ts.publish_home(Position(hlat, hlon, halt, 0.0))
             landed = LandedState.IN_AIR if b.in_air else LandedState.ON_GROUND
             ts.publish_extended_sys_state(VtolState.UNDEFINED, landed)
-            battery = Battery(16.0, 90.0)
+            battery = Battery(16.0, 0.9)  # a fraction, whatever the name says: MAVSDK sends it times 100
             ts.publish_sys_status(battery, True, True, True, True, True)
             ts.publish_battery(battery)
             ts.publish_raw_gps(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from vehicles.battery import CONTRADICTION_S, BatteryTrack
+from vehicles.battery import CONTRADICTION_S, Batteries, BatteryTrack
 
 pytestmark = pytest.mark.unit
 
@@ -31,3 +31,20 @@ def test_a_percentage_its_voltage_says_is_far_too_high_is_not_staked_on():
     views = [track.update(1.0 + k, 0.8, 14.0, airborne=True) for k in range(int(CONTRADICTION_S) + 2)]
     assert views[0].source == "reported"  # for a moment: a sag in a climb is no lie
     assert views[-1].source == "estimate" and "contradicts" in views[-1].why
+
+
+def test_a_drain_learnt_before_is_used_until_the_reports_teach_it_again():
+    """A resumed GCS (or a vehicle on a swapped pack) has no reports yet: the drain it learnt before stands,
+    not the configured endurance's much slower one, until enough new reports say otherwise."""
+    first = Batteries(endurance_s=900.0, allow_estimate=True)
+    for k in range(40):  # 40 s at 0.4 %/s: a 4-minute pack
+        first.update(1, float(k), 1.0 - 0.004 * k, None, airborne=True)
+    assert first.learnt()[1] == pytest.approx(0.004, rel=0.05)
+    again = Batteries(endurance_s=900.0, allow_estimate=True)
+    again.seed(first.learnt() | {2: float("nan"), 3: -1.0})  # nonsense is not seeded
+    assert again.update(1, 100.0, 0.5, None, airborne=True).drain_per_s == pytest.approx(0.004, rel=0.05)
+    assert again.update(2, 100.0, 0.5, None, airborne=True).drain_per_s == pytest.approx(1 / 900)
+    assert again.update(3, 100.0, 0.5, None, airborne=True).drain_per_s == pytest.approx(1 / 900)
+    for k in range(1, 30):  # the new reports, at half the rate, take over once there are enough
+        view = again.update(1, 100.0 + k, 0.5 - 0.002 * k, None, airborne=True)
+    assert view.drain_per_s == pytest.approx(0.002, rel=0.05)
