@@ -129,7 +129,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         self.aborted = False
         self.ending = False
         self.flying = False  # offboard entered: from now on a mode we did not ask for is a fact
-        self._end = asyncio.Event()
+        self.end_event = asyncio.Event()
         self.believed_g = 0.0
         self.failure: str | None = None
         self._latency_mark: tuple[int, float | None, float, float] | None = None
@@ -167,9 +167,9 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             None  # the last step's believed targets (B, 2): where a spare enters
         )
         self._journalled: tuple[int, float] | None = None  # (step, vehicle time) of the last resume state
-        self._last_positions: dict[int, np.ndarray] = {}
-        self._released_to: dict[int, np.ndarray] = {}
-        self._retaking: dict[int, float] = {}  # sysid -> until when a retake (offboard again) may take
+        self.last_positions: dict[int, np.ndarray] = {}
+        self.released_to: dict[int, np.ndarray] = {}
+        self.retaking: dict[int, float] = {}  # sysid -> until when a retake (offboard again) may take
         streams.on_expired = self._on_expired
         self.started = clock()
         # --resume (gcs/mission/resume.py): the journal to go on from, set by gcs serve before run()
@@ -188,7 +188,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         if self.end_reason is None:
             log.warning("mission end requested: %s", reason)
             self.end_reason = reason
-            self._end.set()
+            self.end_event.set()
         else:
             log.error("second end request (%s): stop waiting for the landing", reason)
             self.aborted = True
@@ -242,7 +242,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
                 await self._take_off()
             else:  # no arming, no take-off: the fleet is in the air (gcs/mission/resume.py); sets self.step
                 await take_back(self, self.resume_journal)
-            if not self._end.is_set():
+            if not self.end_event.is_set():
                 await self._fly_plan()
         except MissionAbort as exc:
             if exc.code in (EXIT_NO_VEHICLES, EXIT_PREFLIGHT):
@@ -281,7 +281,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
                 self.vclock.follow(ready[:want])  # the clock of exactly the vehicles about to fly
                 if self.vclock.known:
                     break
-            if self._end.is_set():
+            if self.end_event.is_set():
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
                 raise MissionAbort(
@@ -365,10 +365,10 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             )
         if problems:
             raise MissionAbort(EXIT_PREFLIGHT, "; ".join(problems))
-        await self._secure_onboard()
+        await self.secure_onboard()
         self.planner.warm_up()
 
-    async def _secure_onboard(
+    async def secure_onboard(
         self, vehicles: list[Vehicle] | None = None, verify_first: bool = False
     ) -> None:
         """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
@@ -418,12 +418,12 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             await self._move(self.nodes)
         last_instant = None
         for t in range(first, self.cfg.mission.steps):
-            if self._end.is_set():
+            if self.end_event.is_set():
                 break
             self.step = t
             if self.paused:
                 await self._hold()
-                if self._end.is_set():
+                if self.end_event.is_set():
                     break
             self._rejoin()
             self._join_spares()
@@ -441,7 +441,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             else:
                 await self.sleep_vehicle(self.gcs_cfg.settle_s)
             detections = self.buffer.close()
-            if self._end.is_set():
+            if self.end_event.is_set():
                 break  # the end cut this observation short: it is not a step of the mission
             plan = await self._wait_for_a_plan()
             vehicle_time = max((self.fleet.vehicles[s].time_boot_ms for s in plan), default=0) / 1000.0
@@ -500,7 +500,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             plan = sorted(s for s in self.in_plan if self.alive(s))
             if plan:
                 return plan
-            if not self.relief.waiting() or self._end.is_set() or self.aborted:
+            if not self.relief.waiting() or self.end_event.is_set() or self.aborted:
                 why = " (every battery spent, no spare left)" if self.relief.returns else ""
                 raise MissionAbort(EXIT_NOT_DOWN, f"no vehicle left in the plan{why}")
             if self._join_spares():
@@ -515,12 +515,12 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         expire -- an expired stream would hand the vehicles to the autopilot's failsafe).
         """
         self.set_phase("paused")
-        while self.paused and not self._end.is_set() and not self.aborted:
+        while self.paused and not self.end_event.is_set() and not self.aborted:
             self._rejoin()
             self.tick()
             await asyncio.sleep(self.poll_s)
         self.tick()
-        if not self._end.is_set():
+        if not self.end_event.is_set():
             self.set_phase(f"step {self.step + 1}/{self.cfg.mission.steps}: resumed")
 
     def _report(self, t: int, alpha: float, plan: list[int], current: np.ndarray, out) -> StepReport:

@@ -100,7 +100,7 @@ class MissionPacing:
             self.tick()
             if cond():
                 return True
-            if self._end.is_set() and not ignore_end:
+            if self.end_event.is_set() and not ignore_end:
                 return False
             if self.aborted:
                 return False
@@ -124,7 +124,7 @@ class MissionPacing:
 
     async def sleep_vehicle(self, seconds: float) -> None:
         end = self.clock() + self.vclock.wall(seconds)
-        while self.clock() < end and not self._end.is_set():
+        while self.clock() < end and not self.end_event.is_set():
             self.tick()
             await asyncio.sleep(min(self.poll_s, max(0.0, end - self.clock())))
         self.tick()

@@ -38,19 +38,19 @@ from vehicles.adapters.base import Vehicle
 from vehicles.state import Fleet
 
 
-class Mission(MissionHost, Protocol):
+class Resumable(MissionHost, Protocol):
     """What taking a fleet back uses of :class:`gcs.mission.flight.Mission` besides its parts' contract
     (a protocol, so that the mission, which calls :func:`take_back`, and this module do not import each other)."""
 
     cfg: Config
     fleet: Fleet
-    _end: asyncio.Event
+    end_event: asyncio.Event
     resumed_from: ResumeState | None
     stay_out: set[int]
     counters_before: dict[str, float | int | None]
 
     async def adopt(self, chosen: list[int], spares: list[int] = (), **extra: object) -> None: ...
-    async def _secure_onboard(
+    async def secure_onboard(
         self, vehicles: list[Vehicle] | None = None, verify_first: bool = False
     ) -> None: ...
     async def renewing(self, aw: Awaitable[Any]) -> Any: ...
@@ -66,11 +66,11 @@ LEFT_TO_FAILSAFE = (
 )
 
 
-def _failsafe_note(m: Mission) -> str:
+def _failsafe_note(m: Resumable) -> str:
     return LEFT_TO_FAILSAFE.format(action=m.gcs_cfg.failsafe.on_gcs_loss)
 
 
-async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
+async def wait_for_journal_vehicles(m: Resumable, journal: Journal) -> None:
     """Wait for the journal's sysids (and only those), then adopt them in their slots."""
     m.set_phase("resuming: waiting for the mission's vehicles")
     want = journal.state.sysids
@@ -88,7 +88,7 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
             m.vclock.follow(set(want))
             if m.vclock.known:
                 break
-        if m._end.is_set():
+        if m.end_event.is_set():
             raise MissionAbort(EXIT_NO_VEHICLES, f"resume: ended while waiting for vehicles ({m.end_reason})")
         if m.clock() > deadline:
             missing = [s for s in want if s not in ready]
@@ -129,12 +129,12 @@ async def wait_for_journal_vehicles(m: Mission, journal: Journal) -> None:
     m.slot.update(slots)  # exactly the journal's (a leaver on its way home and its relief share a slot)
 
 
-def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
+def sort_out(m: Resumable) -> tuple[list[int], dict[int, str]]:
     """(sysids to take back, {sysid: why it stays out}) from what each autopilot says now."""
     back, out = [], {}
     for veh in m.vehicles:
         s, st = veh.sysid, veh.state
-        mode = m._mode(veh)
+        mode = m.flight_mode(veh)
         if st.on_ground or not st.in_air:
             out[s] = (
                 "on the ground and disarmed (it landed while the GCS was away): not re-armed"
@@ -151,7 +151,7 @@ def sort_out(m: Mission) -> tuple[list[int], dict[int, str]]:
 
 
 def restore_relief(
-    m: Mission, journal: dict[int, str], out: dict[int, str], swap: set[int] = frozenset()
+    m: Resumable, journal: dict[int, str], out: dict[int, str], swap: set[int] = frozenset()
 ) -> None:
     """Who was where in a relief when the GCS stopped: a vehicle on its way home goes on home; one that was
     climbing to relieve (or waiting to join) joins at the next step; one landed, or a spare, on the ground is
@@ -196,7 +196,7 @@ def restore_relief(
         # no relief's to fly again
 
 
-def awaiting_a_swap(m: Mission, journal: dict[int, str], out: dict[int, str]) -> set[int]:
+def awaiting_a_swap(m: Resumable, journal: dict[int, str], out: dict[int, str]) -> set[int]:
     """Vehicles the relief had in the air that are now down and disarmed, in a mission whose relief was at
     work (a return, a swap or a spare in the journal): their autopilot landed them while the GCS was away
     (its low-battery backstop, mostly).  They are the relief's again -- spares once their pack reads full (a
@@ -213,7 +213,7 @@ def awaiting_a_swap(m: Mission, journal: dict[int, str], out: dict[int, str]) ->
     }
 
 
-async def take_back(m: Mission, journal: Journal) -> int:
+async def take_back(m: Resumable, journal: Journal) -> int:
     """Everything between the restart and the plan; returns the first step to fly."""
     state = journal.state
     await wait_for_journal_vehicles(m, journal)
@@ -228,7 +228,7 @@ async def take_back(m: Mission, journal: Journal) -> int:
             "resume refused: no vehicle of the mission can be taken back: "
             + "; ".join(f"sysid {s}: {why}" for s, why in out.items()),
         )
-    await m._secure_onboard([v for v in m.vehicles if v.sysid in back], verify_first=True)
+    await m.secure_onboard([v for v in m.vehicles if v.sysid in back], verify_first=True)
     m.planner.restore(
         state.tracker.model_dump(), state.rng, state.planner_steps, state.believed_sum, state.alpha
     )

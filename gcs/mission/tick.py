@@ -40,9 +40,9 @@ class SafetyTick:
         positions = {v.sysid: self.position(v.sysid) for v in self.vehicles}
         for s, p in positions.items():
             if p is not None and np.all(np.isfinite(p)) and self.alive(s):
-                self._last_positions[s] = p
+                self.last_positions[s] = p
             else:  # unknown now: the last position we knew is the best guess for the safety checks
-                positions[s] = self._last_positions.get(s)
+                positions[s] = self.last_positions.get(s)
         if not self.ending:
             for veh in self.vehicles:
                 s = veh.sysid
@@ -52,11 +52,11 @@ class SafetyTick:
                     continue  # a spare on its way up is in its take-off mode until it enters offboard
                 if not self.alive(s):
                     self.leave(veh, "link lost")
-                elif s in self._retaking and not veh.in_offboard() and self.clock() < self._retaking[s]:
+                elif s in self.retaking and not veh.in_offboard() and self.clock() < self.retaking[s]:
                     continue  # we asked for offboard again: give the autopilot time to answer
                 else:
-                    self._retaking.pop(s, None)
-                    why = leave_reason(veh.in_offboard(), self._mode(veh))
+                    self.retaking.pop(s, None)
+                    why = leave_reason(veh.in_offboard(), self.flight_mode(veh))
                     if why is not None:
                         self.leave(veh, why)
         if self.move is not None:
@@ -90,7 +90,7 @@ class SafetyTick:
             )
             self.record("separation", sysids=[a, b], distance_m=round(d, 3), step=self.step)
 
-    def _mode(self: MissionHost, veh: Vehicle) -> str | None:
+    def flight_mode(self: MissionHost, veh: Vehicle) -> str | None:
         name = getattr(veh, "mode_name", None)
         try:
             return name() if callable(name) else None
@@ -105,19 +105,19 @@ class SafetyTick:
             s = veh.sysid
             if s in self.commander.wanted:
                 continue
-            p = self._last_positions.get(s)
+            p = self.last_positions.get(s)
             if p is None or not veh.state.in_air and self.alive(s):
                 continue
             if self.alive(s):
-                out.append(obstacle(self._mode(veh), p, self.gcs_cfg.ceiling_m))
+                out.append(obstacle(self.flight_mode(veh), p, self.gcs_cfg.ceiling_m))
                 continue
             # lost: still on its way to our last setpoint until its offboard-loss failsafe holds it
             # there (PX4 COM_OF_LOSS_T -> HOLD) -- or, if the last we heard was its own autopilot's
             # mode (a LAND or RTL failsafe), still flying that: silence does not end a descent
-            going = self._released_to.get(s)
+            going = self.released_to.get(s)
             out.append(np.array([p, going if going is not None else p]))
             if not veh.in_offboard():
-                out.append(obstacle(self._mode(veh), p, self.gcs_cfg.ceiling_m))
+                out.append(obstacle(self.flight_mode(veh), p, self.gcs_cfg.ceiling_m))
         return out
 
     def leave(self: MissionHost, veh: Vehicle, why: str) -> None:
@@ -127,7 +127,7 @@ class SafetyTick:
         self.out_of_plan[s] = why
         last = self.commander.commanded(s)
         if last is not None:
-            self._released_to[s] = last  # where it was going: a lost vehicle may still fly there
+            self.released_to[s] = last  # where it was going: a lost vehicle may still fly there
         self.commander.release(s)
         if self.move is not None:
             self.move.leave(s)
@@ -178,7 +178,7 @@ class SafetyTick:
                 # to take back as "left offboard without our command" and drop the vehicle at once.
                 # It lasts while the command is under way (its retries are wall seconds, however fast the
                 # vehicles' clock runs), then for two of its heartbeats, which show the mode it took.
-                self._retaking[s] = math.inf
+                self.retaking[s] = math.inf
                 self.tick()  # the hold point streams first (PX4 enters offboard only with a stream)
                 self.spawn(self._reenter_offboard(veh))
 
@@ -188,5 +188,5 @@ class SafetyTick:
         except (CommandError, AdapterError) as exc:
             log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
         finally:
-            if veh.sysid in self._retaking:
-                self._retaking[veh.sysid] = self.clock() + self.vclock.wall(2.0) + 0.2
+            if veh.sysid in self.retaking:
+                self.retaking[veh.sysid] = self.clock() + self.vclock.wall(2.0) + 0.2

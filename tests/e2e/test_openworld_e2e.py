@@ -5,7 +5,7 @@ against ``sim_vehicles spawn --autopilot px4|ardupilot|generic``.  In each: exit
 reboot, the clock estimate within 10 % of the true speed, every vehicle down and disarmed (ground
 truth).  Then the take-off guard against a generic autopilot that reads param 7 as relative while
 the GCS is told it is PX4 -- the climb the issue saw go 60 m through the ceiling.  The flights in real
-time (a generic autopilot, MAVSDK-server vehicles) are in test_openworld_realtime_e2e.py.
+time (MAVSDK-server vehicles) are in test_openworld_realtime_e2e.py.
 """
 
 from __future__ import annotations

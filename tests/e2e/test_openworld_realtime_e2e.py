@@ -1,10 +1,11 @@
 """End to end, in real time: autopilots we did not write, at the speed of the real thing.
 
-Split from test_openworld_e2e.py because these two flights are the longest of that family (real time,
-about a minute and two each): in a file of their own they run beside the others, not after them.
-A generic autopilot at x1, and three vehicles built on MAVSDK's server plugins (TelemetryServer,
-ActionServer, ParamServer), which send what MAVSDK sends: zero SYSTEM_TIME stamps, COMMAND_INT
-take-off in a relative frame, a home at 0 m.
+Split from test_openworld_e2e.py because this flight is the longest of that family (real time, about a
+minute and a half): in a file of its own it runs beside the others, not after them.  Three vehicles built
+on MAVSDK's server plugins (TelemetryServer, ActionServer, ParamServer), which send what MAVSDK sends:
+zero SYSTEM_TIME stamps, COMMAND_INT take-off in a relative frame, a home at 0 m.  (The generic flavour
+also flies at x5 in test_openworld_e2e.py; the vehicle clock at x1 is checked here and on ArduPilot's
+own SITL in tests/sitl/test_sitl_faults_e2e.py.)
 """
 
 from __future__ import annotations
@@ -12,15 +13,9 @@ from __future__ import annotations
 import re
 
 import pytest
-from openworld_harness import assert_clean_flight, fly_emulated, fly_mavsdk
+from openworld_harness import assert_clean_flight, fly_mavsdk
 
 pytestmark = pytest.mark.e2e
-
-
-def test_generic_autopilot_at_real_time(tmp_path):
-    f = fly_emulated(tmp_path, "generic", 1, 1, timeout=400)
-    assert_clean_flight(f, 1.0)
-    assert f.summary["steps"] == 1 and f.summary["left_plan"] == {}, f.summary
 
 
 def test_three_mavsdk_server_vehicles(tmp_path):

@@ -214,7 +214,8 @@ STEPS = 8  # the embedded default's [mission] steps
 
 
 def check_flight(flight: SitlFlight, steps: int = STEPS, legacy_fence: bool = False) -> None:
-    """The sitl layer's bar for a whole flight (see test_sitl_tcp_e2e.py): exit 0, the steps flown, nobody
+    """The sitl layer's bar for a whole flight (the camera flight, test_sitl_camera_e2e.py, is its flight of the
+    embedded default over TCP): exit 0, the steps flown, nobody
     stalled or taken over, the fence verified on board, every vehicle armed, up and down and disarmed (its own
     reports), no SITL died, separation kept, the clock estimate within 10 % of the SITL's speed, no NaN sent."""
     assert flight.code == 0, flight.explain()

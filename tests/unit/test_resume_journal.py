@@ -226,7 +226,7 @@ def test_who_is_taken_back_follows_what_each_autopilot_says_now():
         _Vehicle(7, 2, True, "brake"),
     ]
     m = SimpleNamespace(vehicles=vehicles)
-    m._mode = lambda v: SafetyTick._mode(m, v)
+    m.flight_mode = lambda v: SafetyTick.flight_mode(m, v)
     back, out = sort_out(m)
     assert back == [1, 2, 7]  # holding (its offboard-loss failsafe) or still following: taken back
     assert "rtl: the autopilot took over" in out[3] and "land: the autopilot took over" in out[4]
