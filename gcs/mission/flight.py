@@ -368,9 +368,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         await self.secure_onboard()
         self.planner.warm_up()
 
-    async def secure_onboard(
-        self, vehicles: list[Vehicle] | None = None, verify_first: bool = False
-    ) -> None:
+    async def secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
         """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
         ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
         if self.secure_vehicle is None:
