@@ -32,10 +32,10 @@ system-deps:
 	  echo "system-deps: could not install$$missing (see above); the tests that need them will say so"; \
 	else echo "system-deps: mosquitto, chromium and openssl present"; fi
 
-## make test: the whole test suite, every layer (unit, integration, e2e, browser, sitl), five test files at a time:
-## most end-to-end tests wait on simulated flights, not on the CPU, so five share the two cores (loadfile keeps
+## make test: the whole test suite, every layer (unit, integration, e2e, browser, sitl), four test files at a time:
+## most end-to-end tests wait on simulated flights, not on the CPU, so four share the two cores (loadfile keeps
 ## a module's fixtures in one worker; the longest files first, in tests/conftest.py's order)
-TEST_WORKERS ?= 5
+TEST_WORKERS ?= 4
 test: $(STAMP) system-deps lint
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15
 

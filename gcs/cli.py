@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
-from gcs.model.planners import PLANNERS
+from gcs.model.planners import PLANNERS, planner_problem
 from vehicles.command_line import run_command
 from vehicles.core.config import ConfigError
 
@@ -108,15 +108,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         overrides["vehicle_model.endurance_s"] = minutes * 60.0
         flags["vehicle_model.endurance_s"] = "--battery-minutes"
     cfg = load_config(args.config, overrides, flags)
-    if cfg.planner.name not in PLANNERS:
-        raise ConfigError(
-            f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})"
-        )
-    limit = getattr(PLANNERS[cfg.planner.name], "max_mavs", None)
-    if limit is not None and cfg.mission.mavs > limit:
-        raise ConfigError(
-            f"mission.mavs = {cfg.mission.mavs}: planner {cfg.planner.name!r} handles at most {limit} MAVs"
-        )
+    problem = planner_problem(cfg.planner.name, cfg.mission.mavs)
+    if problem is not None:
+        raise ConfigError(f"{problem} (--planner, --mavs)")
     spec = MissionSpec.from_config(cfg)
     runs, workers = cfg.simulation.runs, cfg.simulation.workers
     started = time.perf_counter()

@@ -72,23 +72,28 @@ class Roster:
                 self._watch(sysid, why)
         return out
 
-    def _why_not(self, sysid: int, v: VehicleState | None) -> str | None:
+    def why_not(self, sysid: int, v: VehicleState | None) -> str | None:
+        """Why ``sysid`` may not fly (None: it may), without watching or blocking it."""
         if sysid in self.blocked:
             return f"blocked: {self.blocked[sysid]}"
         if self.open:
             return None
         if sysid not in self.named:
             return "not in gcs.vehicles"
-        want = self.named[sysid]
+        want, have = self.named[sysid], None if v is None else v.uid
         if want is None:
             return None
-        have = None if v is None else v.uid
         if have is None:
-            return "uid not reported yet"  # not watched for good: identify() asks again
-        if have != want:
-            self.block(sysid, f"uid {have:#x} is not the configured {want:#x}")
+            return "uid not reported yet"
+        return None if have == want else f"uid {have:#x} is not the configured {want:#x}"
+
+    def _why_not(self, sysid: int, v: VehicleState | None) -> str | None:
+        """:meth:`why_not`, and another device under a named sysid is blocked for good."""
+        why = self.why_not(sysid, v)
+        if why is not None and why.startswith("uid ") and "is not the configured" in why:
+            self.block(sysid, why)
             return f"blocked: {self.blocked[sysid]}"
-        return None
+        return why
 
     def may_command(self, sysid: int) -> bool:
         """Whether the GCS may send ``sysid`` anything at all (a request for telemetry included): not a stray

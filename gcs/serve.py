@@ -104,15 +104,27 @@ def resume_config(args: argparse.Namespace) -> tuple[Journal, Config, Path]:
     return journal, check_serve_config(cfg), log_dir
 
 
+def _check_adapters(cfg: Config) -> None:
+    """The MAVSDK adapter without its package is refused now, not once the vehicles are waited for."""
+    import importlib.util
+
+    from vehicles.extras import missing_extra
+
+    wanted = cfg.gcs.adapter == "mavsdk" or "mavsdk" in cfg.gcs.adapters.values()
+    if wanted and importlib.util.find_spec("mavsdk") is None:
+        reason = missing_extra(ModuleNotFoundError(name="mavsdk"))
+        raise ConfigError(f"{reason}; or fly with the pymavlink adapter ([gcs] adapter, adapters; --adapter)")
+
+
 def check_serve_config(cfg: Config) -> Config:
     """What ``gcs serve`` refuses beyond the schema: planner, envelope, secrets, roster, signing key."""
-    from gcs.model.planners import PLANNERS
+    from gcs.model.planners import planner_problem
 
-    if cfg.planner.name not in PLANNERS:
-        raise ConfigError(
-            f"planner.name = {cfg.planner.name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})"
-        )
+    problem = planner_problem(cfg.planner.name, cfg.mission.mavs)
+    if problem is not None:  # (refused here, not at the first step with the fleet in the air)
+        raise ConfigError(f"{problem} ([planner] name; --vehicles, [mission] mavs)")
     check_envelope(cfg)
+    _check_adapters(cfg)
     credentials(cfg)  # a missing, empty or world-readable secret is refused before anything runs
     from gcs.roster import check_roster
 

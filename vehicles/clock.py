@@ -201,7 +201,8 @@ class VehicleClock:
             if self._known or (rates and not self._disagreement_logged):
                 self._disagreement_logged = True
                 log.warning(
-                    "vehicle clock unknown: no majority of vehicles agree (%s); keeping x%.2f",
+                    "vehicle clock unknown: no majority of vehicles agree (%s); keeping x%.2f (to fix it: "
+                    "[gcs] vehicle_clock, --vehicle-clock)",
                     {s: round(r, 2) for s, r in rates.items()},
                     self._agreed,
                 )

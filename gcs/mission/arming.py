@@ -37,7 +37,7 @@ ARMED_CONFIRM_S = 3.0  # vehicle seconds for the HEARTBEAT to report an accepted
 def not_ready(s: VehicleState, min_gps_fix: int) -> str | None:
     """Why ``s`` is not worth asking to arm yet (None: ask)."""
     if s.gps_fix < min_gps_fix:
-        return f"GPS fix {s.gps_fix} < {min_gps_fix}"
+        return f"GPS fix {s.gps_fix} < {min_gps_fix} ([gcs] min_gps_fix)"
     if s.sensors_enabled & PREARM_CHECK and not s.sensors_health & PREARM_CHECK:
         return "its pre-arm checks fail (SYS_STATUS)"
     return None

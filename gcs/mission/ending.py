@@ -141,7 +141,7 @@ async def finish(m: MissionHost) -> Outcome:
     if m.aborted and problems:
         code, reason = EXIT_ABORTED, f"aborted: {'; '.join(problems)}"
     elif problems:
-        code, reason = EXIT_NOT_DOWN, "; ".join(problems)
+        code, reason = EXIT_NOT_DOWN, "; ".join(problems) + " (the landing waits [gcs] land_timeout_s)"
     elif m.failure is not None:
         code, reason = EXIT_FAILED, f"mission failed ({m.failure}), every vehicle down and disarmed"
     else:

@@ -250,6 +250,8 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
                 return Outcome(exc.code, exc.reason, self.summary())
             self.end_reason = self.end_reason or exc.reason
         except (CommandError, AdapterError) as exc:
+            if isinstance(exc, CommandError) and "no answer" in str(exc):
+                exc = CommandError(f"{exc} ([gcs] command_timeout_s, command_retries)")
             log.error("mission failed: %s", exc)
             self.failure = str(exc)
             self.end_reason = self.end_reason or f"failed: {exc}"
@@ -284,11 +286,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             if self.end_event.is_set():
                 raise MissionAbort(EXIT_NO_VEHICLES, f"ended while waiting for vehicles ({self.end_reason})")
             if self.clock() > deadline:
-                raise MissionAbort(
-                    EXIT_NO_VEHICLES,
-                    f"only {len(ready)} of {want} vehicles ready (heartbeat, "
-                    f"position and home) after {self.gcs_cfg.wait_timeout_s:.0f} s",
-                )
+                raise MissionAbort(EXIT_NO_VEHICLES, self._not_ready(ready, want))
             await asyncio.sleep(0.05)
         chosen, spares = ready[:want], ready[want:]
         self.vclock.follow(set(chosen))  # from now on no other sender's time_boot_ms sets the clock
@@ -330,6 +328,31 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
             **extra,
         )
 
+    def _not_ready(self, ready: list[int], want: int) -> str:
+        """Why the fleet was not ready in time, vehicle by vehicle, and the settings that change it."""
+        heard = {v.sysid: v for v in self.fleet.alive()}
+        notes = []
+        for sysid, v in sorted(heard.items()):
+            lacks = [what for what, have in (("position", v.lat), ("home", v.home)) if have is None]
+            why = self.roster.why_not(sysid, v)
+            if lacks:
+                notes.append(f"sysid {sysid}: no {' or '.join(lacks)} yet")
+            elif why is not None:
+                notes.append(f"sysid {sysid}: {why} ([gcs] vehicles)")
+        if len(ready) >= want and not self.vclock.known:
+            notes.append("the vehicles' clock is not known ([gcs] vehicle_clock, --vehicle-clock)")
+        heard_of = (
+            f"heard: {sorted(heard)}"
+            if heard
+            else "no vehicle heard (check the link: --udp, --tcp, --serial)"
+        )
+        return (
+            f"only {len(ready)} of {want} vehicles ready (heartbeat, position and home) after "
+            f"{self.gcs_cfg.wait_timeout_s:.0f} s; {heard_of}"
+            + "".join(f"; {n}" for n in notes)
+            + " (wait longer: [gcs] wait_timeout_s; fly fewer: --vehicles, [mission] mavs)"
+        )
+
     def leg_timeout(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float:
         """Wall seconds a leg from ``a`` to ``b`` may take: its time at the vehicle's speeds, with the margin."""
         sp, cfg = self.speeds.get(sysid, Speeds()), self.gcs_cfg.speeds
@@ -344,7 +367,15 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         )  # under the reserve, the relief would send it home at once
         for veh in self.vehicles:
             s = veh.state
-            if s.battery_remaining is not None and s.battery_remaining < floor:
+            if g.battery_unknown == "refuse" and not (
+                s.battery_remaining is not None and 0.0 <= s.battery_remaining <= 1.0
+            ):
+                problems.append(
+                    f"sysid {s.sysid}: no believable battery report ({s.battery_remaining!r}) and "
+                    '[gcs] battery_unknown = "refuse" ("estimate" flies it on its flight time and '
+                    "[gcs] battery_endurance_s)"
+                )
+            elif s.battery_remaining is not None and s.battery_remaining < floor:
                 problems.append(
                     f"sysid {s.sysid}: battery {s.battery_remaining:.0%} < {floor:.0%} (the larger of [gcs] "
                     f"min_battery = {g.min_battery:g} and battery_reserve = {g.battery_reserve:g}: under the "

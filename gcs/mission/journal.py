@@ -33,6 +33,10 @@ from gcs.records import read_jsonl
 
 JOURNAL = "mission.jsonl"
 STATE_KIND = "state"
+AIRBORNE = (
+    "; a fleet still in the air flies on the failsafe it carries: land it from its RC or another GCS, then"
+    " start a new mission"
+)
 REFUSED = (
     4,
     5,
@@ -174,7 +178,7 @@ def load_journal(log_dir: Path) -> Journal:
     if last_state is None:
         raise JournalError(
             f"{path}: no planning step was journalled (the mission stopped before its first step, "
-            "or was flown by a gcs serve without resume states): nothing to resume"
+            "or was flown by a gcs serve without resume states): nothing to resume" + AIRBORNE
         )
     fields = {k: v for k, v in records[last_state].items() if k not in ("kind", "wall", "t")}
     try:
@@ -182,13 +186,17 @@ def load_journal(log_dir: Path) -> Journal:
     except ValidationError as exc:
         e = exc.errors()[0]
         where = ".".join(str(x) for x in e["loc"]) or "record"
-        raise JournalError(f"{path}: the last 'state' record is damaged: {where}: {e['msg']}") from None
+        raise JournalError(
+            f"{path}: the last 'state' record is damaged: {where}: {e['msg']} (a copy of the log directory with "
+            "the damaged line removed resumes from the state before it)" + AIRBORNE
+        ) from None
     config = starts[0]["config"]
     h = config_hash(config)
     if h != state.config_hash:
         raise JournalError(
             f"{path}: the last 'state' record belongs to config {state.config_hash}, the journal's "
-            f"first 'start' record to {h}: two missions in one journal"
+            f"first 'start' record to {h}: two missions in one journal (resume from the log directory of the "
+            "mission that flew: each gcs serve writes its own, --log-dir)"
         )
     # A run that refused (exit 4: a vehicle not heard, 5: a check failed) commanded nothing: the mission goes on.
     ended = next(

@@ -21,7 +21,10 @@ def leave_reason(following: bool, mode: str | None) -> str | None:
     """Why a vehicle in the plan must leave it now (None: it still follows our setpoints)."""
     if following:
         return None
-    return f"autopilot mode {mode or 'unknown'} (left offboard/guided without our command)"
+    return (
+        f"autopilot mode {mode or 'unknown'} (left offboard/guided without our command; taken back when it"
+        " holds again only with [gcs] retake_control = true)"
+    )
 
 
 def obstacle(mode: str | None, position: np.ndarray, ceiling: float) -> np.ndarray:

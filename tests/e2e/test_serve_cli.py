@@ -55,6 +55,13 @@ def test_unknown_planner_is_refused(tmp_path):
     _one_line_exit_2(_serve("--config", str(cfg), "--log-dir", str(tmp_path / "l")), "planner.name", "nope")
 
 
+def test_a_planner_that_cannot_plan_for_the_fleet_is_refused_before_take_off(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(DEMO.read_text().replace('name = "paper"', 'name = "optimal"'))
+    out = _serve("--config", str(cfg), "--vehicles", "5", "--log-dir", str(tmp_path / "l"))
+    _one_line_exit_2(out, "mission.mavs = 5", "at most 4", "--vehicles")
+
+
 def test_port_in_use_is_refused(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -69,6 +76,7 @@ def test_no_vehicles_ends_with_a_reason_and_exit_4(tmp_path):
     out = _serve("--config", str(cfg), "--udp", "127.0.0.1:0", "--log-dir", str(tmp_path / "logs"))
     assert out.returncode == 4
     assert "only 0 of 3 vehicles ready" in out.stdout and "Traceback" not in out.stderr
+    assert "no vehicle heard" in out.stdout and "[gcs] wait_timeout_s" in out.stdout, out.stdout
     assert (tmp_path / "logs" / "mission.jsonl").exists() and (tmp_path / "logs" / "summary.json").exists()
 
 

@@ -222,3 +222,28 @@ def test_failed_preflight_flies_nothing_and_says_why(tmp_path):
     assert "battery 10% < 25% (the larger of [gcs] min_battery = 0.2 and battery_reserve = 0.25" in gcs.stdout
     _, ticks = read_truth(tmp_path / "truth.jsonl")
     assert not any(v["armed"] for r in ticks for v in r["vehicles"])
+
+
+def test_a_vehicle_without_a_believable_battery_is_refused_under_battery_unknown_refuse(tmp_path):
+    strict = tmp_path / "strict.toml"  # sysid 2 has no battery monitor; the GCS will not estimate one
+    strict.write_text(DEMO.read_text().replace("[gcs]\n", '[gcs]\nbattery_unknown = "refuse"\n', 1))
+    with gcs_serve(tmp_path, config=strict) as gcs:
+        with fleet(
+            "--count",
+            "3",
+            "--speedup",
+            "10",
+            "--battery-fault",
+            "2:none",
+            "--out",
+            f"127.0.0.1:{gcs.port}",
+            "--truth-log",
+            str(tmp_path / "truth.jsonl"),
+            config=strict,
+        ):
+            code = gcs.wait(timeout=180)
+    assert code == 5, gcs.stdout
+    assert 'sysid 2: no believable battery report (None) and [gcs] battery_unknown = "refuse"' in gcs.stdout
+    assert "sysid 1: no believable" not in gcs.stdout and "sysid 3: no believable" not in gcs.stdout
+    _, ticks = read_truth(tmp_path / "truth.jsonl")
+    assert not any(v["armed"] for r in ticks for v in r["vehicles"])

@@ -19,8 +19,8 @@ estimated), the vehicle down on its pad and disarmed, exit 0 with "no vehicle le
 spent, no spare left)", no STATUSTEXT of the autopilot's low-battery failsafe, the lowest charge it reported
 airborne no lower than ``battery_reserve`` - 0.05, and the backstop read back on board below the reserve.
 
-Timing (wall, at x5, measured): boot, EKF and arming ~9 s, the climb to the root ~22 s, ~25 s there (~120 steps),
-the return ~28 s: ~85 s in all (225 s of the vehicle's flight before the return, 131 s home).
+Timing (wall, at x5, measured): boot, EKF and arming ~9 s, the climb to the root ~22 s, ~10 s there (~55 steps),
+the return ~27 s: ~70 s in all.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from vehicles.frames import RegionFrame
 pytestmark = pytest.mark.sitl
 
 RESERVE = 0.25  # [gcs] battery_reserve (the default)
-CAPACITY_MAH = 3000  # ~9 min of hover at SITL's ~20 A (its own default is 3300): the mission outlasts it
+CAPACITY_MAH = 2500  # ~7.5 min of hover at SITL's ~20 A (its own default is 3300): the mission outlasts it
 SPEEDUP = 5
 STEPS = 300  # ~1 s each at the root (one vehicle, no targets seen): longer than the pack
 PAD = (100.0, 100.0)  # the home pad in the region frame: 113 m from the root's column at the field's centre

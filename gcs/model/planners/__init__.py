@@ -32,4 +32,14 @@ def make_planner(name: str) -> Planner:
         raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}") from None
 
 
-__all__ = ["PLANNERS", "Planner", "PlanningState", "make_planner", "node_values"]
+def planner_problem(name: str, mavs: int) -> str | None:
+    """Why planner ``name`` cannot plan for ``mavs`` MAVs (None: it can), checked before anything runs."""
+    if name not in PLANNERS:
+        return f"planner.name = {name!r}: unknown planner (known: {', '.join(sorted(PLANNERS))})"
+    limit = getattr(PLANNERS[name], "max_mavs", None)
+    if limit is not None and mavs > limit:
+        return f"mission.mavs = {mavs}: planner {name!r} handles at most {limit} MAVs"
+    return None
+
+
+__all__ = ["PLANNERS", "Planner", "PlanningState", "make_planner", "node_values", "planner_problem"]
