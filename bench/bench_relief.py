@@ -1,4 +1,4 @@
-"""g over a mission longer than a battery: 0, 1, 2 spares against the constant-A run, side by side (issue 24).
+"""g over a mission longer than a battery: 0, 1, 2 spares against the constant-A run, side by side.
 
     .venv/bin/python bench/bench_relief.py [--runs 32] [--steps 1000] [--battery-minutes 15] [--swap-seconds 120]
 
@@ -26,7 +26,7 @@ from gcs.config import load_live_config
 from gcs.experiments.stats import paired
 from gcs.model.spec import MissionSpec
 from gcs.montecarlo import run_many
-from gcs.simulation import BatchResult
+from gcs.offline_mission import BatchResult
 
 
 def mean_sem(x: np.ndarray, digits: int = 4) -> str:

@@ -19,7 +19,7 @@ import time
 
 from gcs.experiments import grids
 from gcs.experiments.runner import Base, plan_tasks
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 
 def main() -> None:

@@ -32,7 +32,7 @@ from machine import machine
 from gcs.config import load_config
 from gcs.model.planners import PlanningState, make_planner
 from gcs.model.spec import MissionSpec
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 from vehicles.core.quadtree import QuadTree
 
 CASES = [(3, 8, 5), (3, 8, 7), (16, 256, 7), (64, 1024, 8)]

@@ -4,7 +4,7 @@ What "plain numpy" means here: the paper's loop written the obvious vectorised w
 would write it first -- an (A, B) footprint test per step, a textbook Kalman filter with 4x4
 covariances batched over targets (``einsum``, ``np.linalg.inv``), n_k for every node with
 ``np.add.at``, and Algorithm 1's sequential assignment as a Python loop over the MAVs with numpy
-over each MAV's options.  Same random streams and draws as ``gcs.simulation`` (so the two
+over each MAV's options.  Same random streams and draws as ``gcs.offline_mission`` (so the two
 simulate the same missions), same scores.  It is not our implementation and is not tested for
 equality with it (floating-point order differs); ``--check`` prints both g side by side.
 
@@ -24,7 +24,7 @@ from gcs.config import load_config
 from gcs.model.spec import GUESSES, MissionSpec, start_nodes
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.randomness import run_streams
-from vehicles.core.world import initial_states, step_states
+from vehicles.core.targets import initial_states, step_states
 
 
 def contains(bounds: np.ndarray, length: float, width: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -69,7 +69,7 @@ def simulate(spec: MissionSpec, run: int = 0) -> float:
     seen = np.zeros(b, dtype=bool)
     upsilon = psi = 0.0
     for t in range(spec.steps):
-        if t % 50 == 0:  # the same block draws as gcs.simulation
+        if t % 50 == 0:  # the same block draws as gcs.offline_mission
             steps = min(50, spec.steps - t)
             world = s.world.standard_normal((steps, b, 4))
             guesses = s.tracker.uniform(size=(steps, b, GUESSES, 2)) if not seen.all() else None
@@ -121,7 +121,7 @@ def main() -> int:
     ap.add_argument("--targets", type=int, default=1024)
     ap.add_argument("--depth", type=int, default=8)
     ap.add_argument("--steps", type=int, default=2050)
-    ap.add_argument("--check", action="store_true", help="also run gcs.simulation and print both g")
+    ap.add_argument("--check", action="store_true", help="also run gcs.offline_mission and print both g")
     args = ap.parse_args()
     cfg = load_config(
         None,
@@ -137,7 +137,7 @@ def main() -> int:
     g = simulate(spec)
     out = {"g": g, "seconds": time.perf_counter() - started}
     if args.check:
-        from gcs.simulation import run_batch
+        from gcs.offline_mission import run_batch
 
         out["g_ours"] = float(run_batch(spec, [0]).g[0])
     json.dump(out, sys.stdout)

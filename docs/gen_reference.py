@@ -334,11 +334,11 @@ def render_config() -> str:
 # ---------------------------------------------------------------------------------------- exit codes
 def exit_constants() -> dict[str, int]:
     from gcs.mission import outcome
-    from vehicles import command_line
+    from vehicles import exit_status
 
     return {
         name: value
-        for module in (outcome, command_line)
+        for module in (outcome, exit_status)
         for name, value in vars(module).items()
         if name.startswith("EXIT_") and isinstance(value, int)
     }
@@ -407,7 +407,7 @@ def render_exit_sites(page: str) -> str:
         "",
         "Constants: "
         + ", ".join(f"{code(k)} = {v}" for k, v in by_value)
-        + " (`gcs/mission/outcome.py`, `vehicles/command_line.py`).",
+        + " (`gcs/mission/outcome.py`, `vehicles/exit_status.py`).",
         "",
     ]
     return "\n".join(out)

@@ -16,8 +16,8 @@ from collections.abc import Sequence
 from gcs.config import load_config
 from gcs.experiments.cli import add_experiments
 from gcs.model.planners import PLANNERS, planner_problem
-from vehicles.command_line import run_command
 from vehicles.core.config import ConfigError
+from vehicles.exit_status import run_command
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.model.spec import MissionSpec
-from gcs.simulation import BatchResult, run_batch
+from gcs.offline_mission import BatchResult, run_batch
 
 MAX_LOCKSTEP = 64  # runs stepped together in one process (per-step overhead is shared by them)
 

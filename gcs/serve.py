@@ -36,9 +36,9 @@ from gcs.roster import Roster
 from gcs.serve_args import SERVE_OVERRIDES, add_serve_arguments, parse_serial, parse_tcp, parse_udp
 from gcs.serve_links import SharedMavsdkHub, make_factory, onboard_securer, open_links, warm_up
 from gcs.serve_tasks import flusher, station_summary, supervised, watchdog
-from vehicles.command_line import ignore_further_stops
 from vehicles.commands import Requester
 from vehicles.core.config import ConfigError
+from vehicles.exit_status import ignore_further_stops
 from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 from vehicles.link import MavLink, open_dialect

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicles.core.world import X, Y
+from vehicles.core.targets import X, Y
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from sim_vehicles.config import load_emulator_config
-from vehicles.command_line import ignore_further_stops, run_command
 from vehicles.core.config import ConfigError
+from vehicles.exit_status import ignore_further_stops, run_command
 from vehicles.hostport import Address, parse_host_port
 from vehicles.netem.impairment import Outage, parse_outage
 

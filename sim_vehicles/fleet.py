@@ -33,10 +33,10 @@ from sim_vehicles.battery_gauge import FAULTS, Gauge
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.flavours import FLAVOURS
-from sim_vehicles.link import configure_signing
 from sim_vehicles.pacing import Pacer, SpeedWatch
 from sim_vehicles.radio import PtyRadio
 from sim_vehicles.vehicle import EmulatedVehicle
+from sim_vehicles.vehicle_udp import configure_signing
 from sim_vehicles.world import TargetWorld, TruthLog
 from vehicles import dialect as dialect_pkg
 from vehicles.core.config import ConfigError

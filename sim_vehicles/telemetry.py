@@ -18,7 +18,7 @@ from sim_vehicles import battery_failsafe as bfs
 from sim_vehicles.autopilot import Autopilot
 from sim_vehicles.battery_gauge import Reading
 from sim_vehicles.kinematics import attitude
-from sim_vehicles.link import VehicleLink
+from sim_vehicles.vehicle_udp import VehicleLink
 from vehicles.geodesy import Origin, to_degE7
 
 

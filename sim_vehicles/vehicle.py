@@ -36,9 +36,9 @@ from sim_vehicles.autopilot import (
 )
 from sim_vehicles.camera import Detection
 from sim_vehicles.kinematics import Goal
-from sim_vehicles.link import VehicleLink
 from sim_vehicles.mission_store import MissionStore
 from sim_vehicles.streams import Schedule
+from sim_vehicles.vehicle_udp import VehicleLink
 from vehicles.fence import Polygon
 from vehicles.geodesy import Origin, global_to_local, local_to_global
 from vehicles.hostport import Address

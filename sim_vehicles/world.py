@@ -1,6 +1,6 @@
 """The shared world of the fleet: B moving targets and a truth log.
 
-The targets move exactly as in the offline simulator (``vehicles.core.world``: constant velocity,
+The targets move exactly as in the offline simulator (``vehicles.core.targets``: constant velocity,
 process noise scaled with dt, reflection at the border), drawn from the run-0 "world" stream of
 ``--seed``, so a seed names one set of tracks.  The clock maps the wall clock to simulated time
 at ``--speedup`` K; everything the fleet reports is simulated time.
@@ -14,7 +14,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from vehicles.core.world import TargetModel, initial_states, step_states
+from vehicles.core.targets import TargetModel, initial_states, step_states
 
 
 class TargetWorld:

@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING, Protocol
 
 from pydantic import BaseModel
 
-from gcs.bridges.commands import CommandRefused
 from gcs.bridges.messages import (
     Assignment,
     CommandRequest,
@@ -39,6 +38,7 @@ from gcs.bridges.messages import (
     Tracks,
     VehicleReport,
 )
+from gcs.bridges.operator_commands import CommandRefused
 from gcs.mission.flight import Mission, OperatorRefused, Outcome, StepReport
 from vehicles.adapters.pymavlink_vehicle import FLAVOURS
 from vehicles.state import LinkState

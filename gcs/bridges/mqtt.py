@@ -31,8 +31,8 @@ import aiomqtt
 from pydantic import BaseModel
 
 from gcs.bridges.addresses import parse_mqtt_url
-from gcs.bridges.commands import CommandHandler, CommandRefused, execute
 from gcs.bridges.messages import Status
+from gcs.bridges.operator_commands import CommandHandler, CommandRefused, execute
 from vehicles.deadlines import keeping_cancels
 
 log = logging.getLogger("gcs.mqtt")

@@ -16,7 +16,7 @@ import numpy as np
 
 from gcs.experiments.grids import Experiment, GridPoint
 from gcs.model.spec import MissionSpec
-from gcs.simulation import BatchResult
+from gcs.offline_mission import BatchResult
 
 FIRST_STEPS = 50  # fig9: "notice first 50 time steps"
 

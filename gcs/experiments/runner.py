@@ -1,7 +1,7 @@
 """Run the missions of one or more experiments: locally (process pool) or on a Dask cluster.
 
 The unit of work is a *task*: one mission setting (a ``MissionSpec``) and a contiguous chunk of its
-run indices, simulated in lockstep by ``gcs.simulation.run_batch``.  Because run i under seed s
+run indices, simulated in lockstep by ``gcs.offline_mission.run_batch``.  Because run i under seed s
 draws only from its own streams, a setting's results do not depend on how its runs are chunked, on
 the number of workers or on the executor: local and Dask runs give the same numbers, bit for bit.
 
@@ -22,7 +22,7 @@ from pathlib import Path
 from gcs.config import load_config
 from gcs.experiments.grids import GridPoint
 from gcs.model.spec import MissionSpec
-from gcs.simulation import BatchResult, run_batch
+from gcs.offline_mission import BatchResult, run_batch
 from vehicles.core.config import ConfigError
 
 # Relative cost of one run-step of a planner, against the paper's (for scheduling only).

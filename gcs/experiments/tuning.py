@@ -21,7 +21,7 @@ from gcs.experiments.grids import GridPoint
 from gcs.experiments.runner import Base
 from gcs.model.planners import PLANNERS
 from gcs.model.planners.lookahead import LookaheadPlanner
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 HORIZONS = (1, 2, 3, 4)
 DISCOUNTS = (0.5, 0.8, 1.0)

@@ -34,7 +34,6 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.mission.accounts import MissionAccounts
-from gcs.mission.command import Commander
 from gcs.mission.ending import finish
 from gcs.mission.journal import Journal, ResumeState, config_hash, find_resumable
 from gcs.mission.moves import Move
@@ -58,6 +57,7 @@ from gcs.mission.placement import Placement
 from gcs.mission.planning import LivePlanner
 from gcs.mission.relief import Relief, return_altitude
 from gcs.mission.resume import take_back
+from gcs.mission.safe_setpoints import Commander
 from gcs.mission.setpoints import SetpointStreams
 from gcs.mission.takeoff import take_off
 from gcs.mission.tick import SafetyTick

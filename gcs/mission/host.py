@@ -15,10 +15,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.config_gcs import GcsConfig
-from gcs.mission.command import Commander
 from gcs.mission.moves import Move
 from gcs.mission.planning import LivePlanner
 from gcs.mission.relief import Relief
+from gcs.mission.safe_setpoints import Commander
 from gcs.mission.setpoints import SetpointStreams
 from gcs.roster import Roster
 from gcs.safety import SeparationMonitor

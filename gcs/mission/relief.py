@@ -28,9 +28,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.config_gcs import GcsConfig
-from gcs.mission.command import Commander
 from gcs.mission.homing import ReturnFlights
 from gcs.mission.moves import Move
+from gcs.mission.safe_setpoints import Commander
 from gcs.model.endurance import latest_departures, return_layers
 from gcs.model.transit import leg_seconds
 from vehicles.adapters.base import AdapterError, Vehicle

@@ -229,7 +229,7 @@ class ReliefResult:
 
 
 class Relief:
-    """The batteries, returns and spares of R runs of A slots, stepped by :func:`gcs.simulation.run_batch`.
+    """The batteries, returns and spares of R runs of A slots, stepped by :func:`gcs.offline_mission.run_batch`.
 
     Per step: :meth:`observe` (count who is up), the planner over the active slots, :meth:`join` (ready spares
     take their entry nodes), then until nobody else must go :meth:`step_seconds` and :meth:`leavers` /

@@ -1,6 +1,6 @@
 """One mission's models resolved from the config, and the planning step the offline and live missions share.
 
-The offline simulator (:mod:`gcs.simulation`, R runs in lockstep) and the live mission
+The offline simulator (:mod:`gcs.offline_mission`, R runs in lockstep) and the live mission
 (:mod:`gcs.mission.planning`, R = 1) fly the same paper: the same start nodes, the same tracker
 model, the same number of guesses for a never-seen target and the same call of the planner.  They
 live here, below both, so the live mission never imports the offline simulator.
@@ -19,7 +19,7 @@ from gcs.model.tracker import TrackerModel
 from gcs.model.transit import TransitModel
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.sensor import SensorModel
-from vehicles.core.world import TargetModel
+from vehicles.core.targets import TargetModel
 
 GUESSES = 4  # candidate points per step for a never-seen target's believed position
 

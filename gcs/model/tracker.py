@@ -29,7 +29,7 @@ import numpy as np
 
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.sensor import Measurements, covered
-from vehicles.core.world import reflect, reflect_states
+from vehicles.core.targets import reflect, reflect_states
 
 if TYPE_CHECKING:  # the reference tracker only: filterpy is a test dependency, not one of the core
     from filterpy.kalman import KalmanFilter

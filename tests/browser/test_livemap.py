@@ -17,9 +17,9 @@ from livemap_harness import feed
 from PIL import Image
 from waiting import cancelled
 
-from gcs.bridges.commands import CommandRefused
 from gcs.bridges.livemap import LiveMap
 from gcs.bridges.messages import CommandRequest, Layout
+from gcs.bridges.operator_commands import CommandRefused
 
 pytestmark = pytest.mark.browser
 

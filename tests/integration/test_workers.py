@@ -12,7 +12,7 @@ import pytest
 from offline_cli import RUNS, STEPS, run_cli, spec_for, tiny
 
 from gcs.montecarlo import run_many
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 pytestmark = pytest.mark.integration
 

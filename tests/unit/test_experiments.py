@@ -18,7 +18,7 @@ from gcs.experiments.grids import NAMES, GridPoint, build
 from gcs.experiments.outcomes import ExperimentOutcome, SettingOutcome
 from gcs.experiments.runner import Base
 from gcs.experiments.stats import paired, slope
-from gcs.simulation import BatchResult, run_batch
+from gcs.offline_mission import BatchResult, run_batch
 
 pytestmark = pytest.mark.unit
 

@@ -1,6 +1,6 @@
 """The fused offline step is the numpy modules' step, bit for bit, and its helpers are what they replace.
 
-``gcs.model.fused.step_runs`` replaces, in ``gcs.simulation``, a sequence of numpy calls (coverage,
+``gcs.model.fused.step_runs`` replaces, in ``gcs.offline_mission``, a sequence of numpy calls (coverage,
 metrics, detection, tracker predict/update, beliefs with guesses, target motion).  Here both are run
 on the same random states -- several runs side by side, targets near and beyond the border (so
 both reflections happen), never-seen targets (so guesses are drawn), every sensor option -- and
@@ -21,7 +21,7 @@ from gcs.model.tracker import BatchTracker, TrackerModel
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.randomness import fill_standard_normal, fill_uniform
 from vehicles.core.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
-from vehicles.core.world import TargetModel, step_states
+from vehicles.core.targets import TargetModel, step_states
 
 pytestmark = pytest.mark.unit
 
@@ -29,7 +29,7 @@ GUESSES = 4
 
 
 def numpy_step(tree, sensor, tmodel, world_model, dt, targets, nodes, tracker, metrics, draws, predict):
-    """The step as gcs.simulation did it before the fused kernel (the reference)."""
+    """The step as gcs.offline_mission did it before the fused kernel (the reference)."""
     occ = occupancy(tree, nodes)
     pos = targets[..., [0, 2]]
     cov = coverage(tree, occ, pos[..., 0], pos[..., 1])

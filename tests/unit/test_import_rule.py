@@ -119,7 +119,7 @@ def test_the_tree_is_read():
         "vehicles.core.quadtree",
         "vehicles.link",
     } <= modules().keys()
-    assert "vehicles.core.world" in graph()["sim_vehicles.world"]
+    assert "vehicles.core.targets" in graph()["sim_vehicles.world"]
 
 
 def test_the_ground_station_never_imports_the_emulator():
@@ -147,7 +147,7 @@ def test_the_core_is_pure():
 
 
 def test_the_live_mission_never_imports_the_offline_simulator():
-    assert offenders("gcs.mission", ("gcs.simulation", "gcs.montecarlo", "gcs.experiments")) == []
+    assert offenders("gcs.mission", ("gcs.offline_mission", "gcs.montecarlo", "gcs.experiments")) == []
 
 
 def cycles(edges: dict[str, set[str]]) -> list[list[str]]:

@@ -9,7 +9,7 @@ from gcs.config import load_config
 from gcs.model import planners
 from gcs.model.metrics import MetricsAccumulator, g_score, instantaneous_g
 from gcs.model.spec import MissionSpec
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 pytestmark = pytest.mark.unit
 
@@ -92,7 +92,7 @@ def test_seeds_matter():
 
 def test_misses_and_false_positives_do_not_change_the_noise_numbers():
     """Paired comparisons over the sensor's parameters: each draws from its own stream."""
-    from gcs.simulation import BlockDraws, WorldNoise, draw_block
+    from gcs.offline_mission import BlockDraws, WorldNoise, draw_block
     from vehicles.core.randomness import run_streams
 
     def block(**sensor):

@@ -30,7 +30,7 @@ import pytest
 
 from gcs.config import load_config
 from gcs.model.spec import MissionSpec
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 pytestmark = pytest.mark.unit
 
@@ -158,13 +158,15 @@ if __name__ == "__main__":
 @pytest.mark.parametrize("blocks_ahead", [1, 2, 3])
 def test_drawing_the_targets_normals_ahead_changes_no_number(monkeypatch, blocks_ahead):
     """The world's normals come in spans of whole blocks; any span length gives the same missions."""
-    from gcs import simulation
+    from gcs import offline_mission
 
     spec = MissionSpec.from_config(load_config(None, {"mission.steps": 230, "sensor.noise": 1.0}))
     whole = run_batch(spec, [0, 1, 2], keep_trace=True)
-    per_block = 3 * simulation.BLOCK * spec.targets.count * 4 * 8
-    monkeypatch.setattr(simulation, "WORLD_AHEAD_BYTES", blocks_ahead * per_block)
-    assert simulation.WorldNoise.allocate(3, spec).normals.shape[1] == blocks_ahead * simulation.BLOCK
+    per_block = 3 * offline_mission.BLOCK * spec.targets.count * 4 * 8
+    monkeypatch.setattr(offline_mission, "WORLD_AHEAD_BYTES", blocks_ahead * per_block)
+    assert (
+        offline_mission.WorldNoise.allocate(3, spec).normals.shape[1] == blocks_ahead * offline_mission.BLOCK
+    )
     spans = run_batch(spec, [0, 1, 2], keep_trace=True)
     for name in ("g", "upsilon", "psi", "cost", "depth_counts", "g_trace"):
         assert np.array_equal(getattr(whole, name), getattr(spans, name)), name

@@ -1,4 +1,4 @@
-"""The offline twin of the live relief (issue 24 item 6): batteries, returns and spares in ``gcs simulate``.
+"""The offline twin of the live relief: batteries, returns and spares in ``gcs simulate``.
 
 The pure model (gcs/model/endurance.py) against the live GCS's formulas; the masked kernel and planner
 against the same step with the absent MAV left out; whole missions on the demo field (seeded): a relief that
@@ -27,10 +27,10 @@ from gcs.model.planners.entry import entry_node
 from gcs.model.spec import MissionSpec, plan_masked, plan_step, start_nodes
 from gcs.model.tracker import BatchTracker
 from gcs.montecarlo import Summary
-from gcs.simulation import BlockDraws, WorldNoise, draw_block, run_batch
+from gcs.offline_mission import BlockDraws, WorldNoise, draw_block, run_batch
 from vehicles.core.config import ConfigError
 from vehicles.core.randomness import run_streams
-from vehicles.core.world import initial_states
+from vehicles.core.targets import initial_states
 
 pytestmark = pytest.mark.unit
 

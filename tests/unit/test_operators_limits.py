@@ -154,7 +154,7 @@ def test_oversized_commands_are_refused_and_not_echoed():
     import asyncio
     import json as json_
 
-    from gcs.bridges.commands import execute
+    from gcs.bridges.operator_commands import execute
 
     calls: list[str] = []
 

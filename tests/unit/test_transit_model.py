@@ -10,7 +10,7 @@ import pytest
 from gcs.config import load_live_config
 from gcs.model.spec import MissionSpec
 from gcs.model.transit import TransitModel, leg_seconds
-from gcs.simulation import run_batch
+from gcs.offline_mission import run_batch
 
 pytestmark = pytest.mark.unit
 

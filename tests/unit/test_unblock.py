@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from gcs.bridges.commands import execute
+from gcs.bridges.operator_commands import execute
 from gcs.config import load_live_config
 from gcs.roster import Roster
 

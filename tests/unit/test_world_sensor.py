@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from vehicles.core.quadtree import QuadTree
 from vehicles.core.sensor import SensorDraws, SensorModel, coverage, detect, draw_sensor, occupancy
-from vehicles.core.world import TargetModel, initial_states, reflect, step_states
+from vehicles.core.targets import TargetModel, initial_states, reflect, step_states
 
 pytestmark = pytest.mark.unit
 

@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from vehicles.core.quadtree import MAX_DEPTH, QuadTree
 from vehicles.core.sensor import SensorModel
-from vehicles.core.world import TargetModel
+from vehicles.core.targets import TargetModel
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 # The live default ships inside the package (package data beside this module), so both live commands find

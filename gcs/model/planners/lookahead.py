@@ -33,7 +33,7 @@ import numpy as np
 from gcs.model.fused import leaf_index, reflect_scalar
 from gcs.model.planners.base import PlanningState
 from gcs.model.planners.objective import claim, gain_inputs
-from vehicles.core.world import reflect
+from vehicles.core.targets import reflect
 
 HORIZON = 3
 DISCOUNT = 0.8

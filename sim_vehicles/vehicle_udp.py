@@ -34,7 +34,7 @@ from vehicles.hostport import Address
 from vehicles.lograte import LogLimiter
 from vehicles.signing import KEY_LEN, Signing, SigningError, Verdict, load_key, state_path_for
 
-log = logging.getLogger("sim_vehicles.link")
+log = logging.getLogger("sim_vehicles.vehicle_udp")
 
 MAX_PEERS = 16
 RADIO: Address = ("radio", 0)  # where frames from the serial radio come from (not a UDP peer)

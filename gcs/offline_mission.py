@@ -38,7 +38,7 @@ from gcs.model.spec import GUESSES, MissionSpec, plan_masked, plan_step, start_n
 from gcs.model.tracker import BatchTracker
 from vehicles.core.randomness import fill_standard_normal, fill_uniform, run_streams
 from vehicles.core.sensor import draw_sensor
-from vehicles.core.world import initial_states
+from vehicles.core.targets import initial_states
 
 BLOCK = 50  # steps of randomness drawn at once per run
 

@@ -18,7 +18,7 @@ import numpy as np
 from gcs.mission.setpoints import SetpointStreams
 from gcs.safety import Envelope, SeparationMonitor, guard
 
-log = logging.getLogger("gcs.mission.command")
+log = logging.getLogger("gcs.mission.safe_setpoints")
 
 
 class Commander:
