@@ -1,5 +1,6 @@
 """The way home, flown by the GCS: a returner waits for a return layer, descends in its own column, crosses at
-its layer to its pad, lands and is disarmed there.
+the return altitude to its pad, lands and is disarmed there -- or, when another vehicle hovers under it in its
+column, crosses at its own layer first and descends over its pad.
 
 A mixin of :class:`gcs.mission.relief.Relief` (whose state it reads and writes).  Returners depart the most
 urgent first (the schedule of :func:`gcs.model.endurance.latest_departures` counts on that order), one per
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.mission.moves import Move, Phase
+from gcs.mission.moves import Move
 from gcs.safety.geometry import segment_distance
 from vehicles.adapters.base import AdapterError, Vehicle
 from vehicles.commands import CommandError
@@ -52,9 +53,13 @@ class ReturnFlights:
             return
         k = free[0]
         z = min(float(p[2]), self.layers[k])
-        down = np.array([p[0], p[1], z])
         pad = np.array([home[0], home[1], z])
-        crossing = self._crosses_a_return([(p, down), (down, pad)])
+        below = self._below(s, p, z)
+        if below is None:  # down in its column, then across under every layer of the plan
+            turn, stages = np.array([p[0], p[1], z]), ("descend", "across")
+        else:  # someone hovers under it: across at its own layer first, then down over its pad
+            turn, stages = np.array([home[0], home[1], p[2]]), ("across", "descend")
+        crossing = self._crosses_a_return([(p, turn), (turn, pad)])
         if crossing is not None:  # its way would cross another's, at its altitude: it waits for that one
             if self._waiting_for.get(s) != crossing:
                 self._waiting_for[s] = crossing
@@ -62,7 +67,7 @@ class ReturnFlights:
             return
         self._waiting_for.pop(s, None)
         self.layer_of[s] = k
-        self.paths[s] = [(p.copy(), down), (down, pad)]
+        self.paths[s] = [(p.copy(), turn), (turn, pad)]
         self.homing[s] = Move(
             [s],
             p.reshape(1, 3),
@@ -70,11 +75,23 @@ class ReturnFlights:
             self.cfg.arrive_tolerance_m,
             self.cfg.step_timeout_s / max(self.scale(), 1e-3),
             self.clock(),
-            stages=[("descend", down.reshape(1, 3)), ("across", pad.reshape(1, 3))],
+            stages=[(stages[0], turn.reshape(1, 3)), (stages[1], pad.reshape(1, 3))],
             leg_timeout=self._leg,
         )
         self.state[s] = "homing"
-        self.host.record("homing", sysid=s, layer_m=round(z, 2))
+        self.host.record("homing", sysid=s, layer_m=round(z, 2), first=stages[0], below=below)
+
+    def _below(self, sysid: int, p: np.ndarray, z: float) -> int | None:
+        """An airborne vehicle in ``sysid``'s column between it and the return altitude ``z``, else None: its
+        descent would wait on that one (which may itself wait to go home) until its pack ran out."""
+        near = self.cfg.separation_m + self.cfg.arrive_tolerance_m
+        for veh in self.host.vehicles:
+            q = self.host.position(veh.sysid)
+            if veh.sysid == sysid or q is None or not veh.state.in_air:
+                continue
+            if math.hypot(q[0] - p[0], q[1] - p[1]) < near and z - near < q[2] < p[2]:
+                return veh.sysid
+        return None
 
     def _leg(self, sysid: int, a: np.ndarray, b: np.ndarray) -> float:
         return self.host.leg_timeout(sysid, a, b)
@@ -87,9 +104,8 @@ class ReturnFlights:
             q = self.host.position(other)
             if q is None or self.state.get(other) != "homing":
                 continue
-            rest = (
-                [(q, path[1][1])] if self.homing[other].phase is Phase.ACROSS else [(q, path[0][1]), path[1]]
-            )
+            on_second = self.homing[other].stage >= 2  # (stage 0 is the move's regroup, where it already is)
+            rest = [(q, path[1][1])] if on_second else [(q, path[0][1]), path[1]]
             for a, b in legs:
                 for c, d in rest:
                     if float(segment_distance(a, b, c, d)) < near:

@@ -1,7 +1,7 @@
 """Missions longer than a battery, end to end: planned returns, spares that relieve, A that changes in the air.
 
 ``sim_vehicles spawn --count 5 --battery-minutes 4 --battery-swap-seconds 20`` (a ground crew swaps the
-pack of a vehicle that landed) and ``gcs serve --vehicles 3 --steps 12``: a mission several batteries
+pack of a vehicle that landed) and ``gcs serve --vehicles 3 --steps 20``: a mission several batteries
 long at x10.  From the emulator's ground truth: at least two relief flights, no airborne vehicle ever
 below its reserve minus 5 points, the separation kept throughout (returns and joins included), every
 vehicle down and disarmed at the end.  Then: the GCS killed during a relief and ``--resume``d; and
@@ -87,7 +87,7 @@ def check_truth(
 def test_a_mission_several_batteries_long_is_flown_with_relief_flights(tmp_path):
     truth, logs = tmp_path / "truth.jsonl", tmp_path / "logs"
     config = relief_config(tmp_path)
-    with gcs_serve(logs, "--vehicles", "3", "--steps", "12", config=config) as gcs:
+    with gcs_serve(logs, "--vehicles", "3", "--steps", "20", config=config) as gcs:
         with fleet(
             "--count",
             "5",
@@ -103,7 +103,7 @@ def test_a_mission_several_batteries_long_is_flown_with_relief_flights(tmp_path)
             code = gcs.wait(timeout=600)
     assert code == 0, gcs.stdout[-2000:] + gcs.stderr[-4000:]
     summary = json.loads((logs / "summary.json").read_text())
-    assert summary["steps"] == 12, summary["end_reason"]
+    assert summary["steps"] == 20, summary["end_reason"]
     assert summary["joins"] >= 2 and summary["battery_returns"] >= 2, summary
     assert summary["lowest_battery_airborne"] >= 0.20, summary["lowest_battery_airborne"]
     assert summary["vehicle_time_flown_s"] > 0
