@@ -23,6 +23,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -274,11 +275,20 @@ def sitl(
             )
         s = Sitl(version, sysid, n, workdir, proc, speedup, output, dict(lines))
         atexit.register(s.stop)
+        kept = False
         try:
             yield s
+        except BaseException:  # a failed flight keeps the autopilot's own record: its dataflash logs in logs/
+            kept = True
+            raise
         finally:
             s.stop()
-            shutil.rmtree(workdir, ignore_errors=True)
+            if kept:
+                print(
+                    f"sitl {version} sysid {sysid}: kept {workdir} (dataflash logs in logs/)", file=sys.stderr
+                )
+            else:
+                shutil.rmtree(workdir, ignore_errors=True)
 
 
 @contextlib.contextmanager
