@@ -66,7 +66,7 @@ def row(seed: int, link: str, run: Flown, reference: float | None) -> dict:
 
 
 def burst_loss(text: str) -> float:
-    from vehicles.netem.impairment import parse_burst
+    from sim_vehicles.netem.impairment import parse_burst
 
     return parse_burst(text).mean_loss
 

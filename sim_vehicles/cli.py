@@ -5,7 +5,7 @@
 [--battery-minutes M] [--battery-swap-seconds S] [--battery-fault SYSID:KIND ...]``
 
 ``sim_vehicles proxy --listen HOST:PORT --to HOST:PORT [--loss P] ...``: the link impairment proxy
-(``vehicles.netem``), placed between the vehicles and the GCS.
+(``sim_vehicles.netem``), placed between the vehicles and the GCS.
 
 ``sim_vehicles camera --tcp HOST:PORT ... | --udp [HOST:]PORT --out HOST:PORT [--truth-log PATH]``: virtual
 targets for real vehicles (``sim_vehicles.companion``): their cameras' detections to the GCS.
@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Any
 
 from sim_vehicles.config import load_emulator_config
+from sim_vehicles.netem.impairment import Outage, parse_outage
 from vehicles.core.config import ConfigError
 from vehicles.exit_status import ignore_further_stops, run_command
 from vehicles.hostport import Address, parse_host_port
-from vehicles.netem.impairment import Outage, parse_outage
 
 
 def parse_address(text: str) -> Address:
@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cam.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     cam.set_defaults(handler=cmd_camera)
-    from vehicles.netem.cli import add_proxy_arguments, cmd_proxy
+    from sim_vehicles.netem.cli import add_proxy_arguments, cmd_proxy
 
     proxy = sub.add_parser(
         "proxy", help="a UDP proxy that impairs the link: loss, bursts, reordering, delay, outages"

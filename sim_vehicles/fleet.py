@@ -33,6 +33,7 @@ from sim_vehicles.battery_gauge import FAULTS, Gauge
 from sim_vehicles.camera import CameraModel, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.flavours import FLAVOURS
+from sim_vehicles.netem.impairment import Outage
 from sim_vehicles.pacing import Pacer, SpeedWatch
 from sim_vehicles.radio import PtyRadio
 from sim_vehicles.vehicle import EmulatedVehicle
@@ -43,7 +44,6 @@ from vehicles.core.config import ConfigError
 from vehicles.core.randomness import run_streams
 from vehicles.geodesy import Origin, local_to_global
 from vehicles.hostport import Address
-from vehicles.netem.impairment import Outage
 
 log = logging.getLogger("sim_vehicles.fleet")
 

@@ -30,7 +30,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
-from vehicles.netem.impairment import Outage  # one fade schedule for the proxy and the radio
+from sim_vehicles.netem.impairment import Outage  # one fade schedule for the proxy and the radio
 
 
 @dataclass

@@ -9,11 +9,11 @@ from command_harness import autopilot_version, commanded_peer
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
+from sim_vehicles.netem.impairment import Impairment
+from sim_vehicles.netem.model import DOWN, UP, DirectionModel, stream
+from sim_vehicles.netem.proxy import UdpProxy
 from vehicles.commands import CommandTimeout, Requester, send_schedule
 from vehicles.link import MavLink
-from vehicles.netem.impairment import Impairment
-from vehicles.netem.model import DOWN, UP, DirectionModel, stream
-from vehicles.netem.proxy import UdpProxy
 
 pytestmark = pytest.mark.integration
 

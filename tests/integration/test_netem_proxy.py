@@ -22,9 +22,9 @@ import pytest
 from mav_peer import closing_all
 from waiting import Deadline, until
 
-from vehicles.netem.impairment import Impairment
-from vehicles.netem.model import DOWN, UP, DirectionModel, stream
-from vehicles.netem.proxy import UdpProxy
+from sim_vehicles.netem.impairment import Impairment
+from sim_vehicles.netem.model import DOWN, UP, DirectionModel, stream
+from sim_vehicles.netem.proxy import UdpProxy
 
 pytestmark = pytest.mark.integration
 
@@ -164,7 +164,7 @@ def test_each_client_gets_its_own_upstream_address_and_its_own_replies():
 
 def test_a_spray_from_many_source_ports_does_not_grow_the_flows():
     async def body():
-        from vehicles.netem.proxy import MAX_FLOWS
+        from sim_vehicles.netem.proxy import MAX_FLOWS
 
         proxy, st, echo, _ = await rig(Impairment(), Impairment(), clients=0)
         loop = asyncio.get_running_loop()

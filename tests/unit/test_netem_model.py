@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from vehicles.netem.impairment import Burst, Impairment, Outage, parse_burst, parse_outage
-from vehicles.netem.model import DOWN, UP, DirectionModel, Fate, stream
+from sim_vehicles.netem.impairment import Burst, Impairment, Outage, parse_burst, parse_outage
+from sim_vehicles.netem.model import DOWN, UP, DirectionModel, Fate, stream
 
 pytestmark = pytest.mark.unit
 

@@ -1,4 +1,4 @@
-"""``sim_vehicles proxy``: the impairment proxy as a process (also ``python -m vehicles.netem.cli``).
+"""``sim_vehicles proxy``: the impairment proxy as a process (also ``python -m sim_vehicles.netem.cli``).
 
 ``sim_vehicles proxy --listen 127.0.0.1:P --to 127.0.0.1:Q [--loss 0.2] [--burst P:R[:LG:LB]]
 [--reorder 0.1] [--reorder-gap-ms 100] [--duplicate 0.01] [--delay-ms 50 --jitter-ms 25]
@@ -26,10 +26,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from sim_vehicles.netem.impairment import Impairment, parse_burst, parse_outage
+from sim_vehicles.netem.model import DOWN, UP, DirectionModel, stream
+from sim_vehicles.netem.proxy import UdpProxy
 from vehicles.hostport import Address, parse_host_port
-from vehicles.netem.impairment import Impairment, parse_burst, parse_outage
-from vehicles.netem.model import DOWN, UP, DirectionModel, stream
-from vehicles.netem.proxy import UdpProxy
 
 EXIT_CONFIG = 2
 

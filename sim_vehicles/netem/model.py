@@ -22,7 +22,7 @@ from enum import Enum
 
 import numpy as np
 
-from vehicles.netem.impairment import Impairment, Outage
+from sim_vehicles.netem.impairment import Impairment, Outage
 
 DRAWS = 6  # loss, burst transition, burst loss, delay, reorder, duplicate
 UP, DOWN = "up", "down"  # client -> server (vehicle -> GCS), server -> client

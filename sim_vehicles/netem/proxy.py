@@ -22,8 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim_vehicles.netem.model import DOWN, UP, DirectionModel
 from vehicles.hostport import Address
-from vehicles.netem.model import DOWN, UP, DirectionModel
 
 log = logging.getLogger("netem.proxy")
 
