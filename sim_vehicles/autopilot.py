@@ -283,7 +283,8 @@ class Autopilot:
     def _disarm(self, why: str) -> None:
         self.armed = False
         self.disarmed_at = self.now
-        if self.in_air:  # forced disarm in flight: the motors stop and it falls
+        # its motors stop: it falls (a forced disarm in flight) or settles (standing under GROUND_Z)
+        if self.state.pos[2] > 0.0:
             self.state = KinState.at(self.state.pos[0], self.state.pos[1], 0.0, self.state.yaw)
         self.say(INFO, why)
 

@@ -165,3 +165,16 @@ def test_arming_rules():
     assert ap.arm() == ACCEPTED  # already armed
     assert ap.disarm(force=True) == ACCEPTED and ap.pos[2] == 0.0
     assert t > 0
+
+
+def test_a_vehicle_disarmed_standing_within_the_ground_band_settles_on_the_ground():
+    """Landed is below GROUND_Z (5 cm), not at 0: once its motors stop, a vehicle disarmed at 4 cm stands on the
+    ground -- the truth log says z = 0, as every test that checks "down and disarmed" expects."""
+    from sim_vehicles.autopilot import GROUND_Z
+    from sim_vehicles.kinematics import KinState
+
+    ap = make()
+    ap.armed = True
+    ap.state = KinState.at(1.0, 2.0, 0.04, 0.0)
+    assert 0.0 < ap.pos[2] < GROUND_Z and not ap.in_air
+    assert ap.disarm() == ACCEPTED and ap.pos[2] == 0.0 and (ap.pos[0], ap.pos[1]) == (1.0, 2.0)
