@@ -22,6 +22,7 @@ alone, logged as a warning; ``"off"`` skips the upload.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 from gcs.config_failsafe import FailsafeConfig
@@ -116,6 +117,11 @@ class OnboardPolicy:
 
     def fence(self) -> list[MissionItem]:
         return inclusion_fence(self.to_geodetic, self.length, self.width, self.margin)
+
+    @property
+    def circle_m(self) -> float:
+        """A circle fence this wide around any home inside the fence holds the whole fence (its diagonal)."""
+        return float(math.ceil(math.hypot(self.length + 2 * self.margin, self.width + 2 * self.margin)))
 
     def inside(self) -> tuple[float, float]:
         """A point inside the fence (its centre): the legacy protocol's return point."""
@@ -261,7 +267,14 @@ async def check_failsafes(req: Requester, fw: Firmware, policy: OnboardPolicy, r
         )
         report.failsafe = "unknown"
         return
-    expected = expected_params(flavour, cfg.policy(), policy.ceiling_m, policy.gcs_sysid, fw.version)  # type: ignore[arg-type]
+    expected = expected_params(
+        flavour,  # type: ignore[arg-type]
+        cfg.policy(),
+        policy.ceiling_m,
+        policy.gcs_sysid,
+        fw.version,
+        circle_m=policy.circle_m,
+    )
     report.checks = await check(
         req,
         sysid,

@@ -104,6 +104,7 @@ _ARDUPILOT_ONLY = (
     ParamSpec("FENCE_ENABLE", INT32, 0, 1, None, default=0.0, allowed=(0, 1)),
     ParamSpec("FENCE_TYPE", INT32, 0, 15, None, default=7.0),
     ParamSpec("FENCE_ALT_MAX", REAL32, 10.0, 1000.0, None),  # filled from the resolved ceiling
+    ParamSpec("FENCE_RADIUS", REAL32, 30.0, 10000.0, None, default=150.0),  # 4.0.7's SITL: 150 m
     ParamSpec("FENCE_ACTION", INT32, 0, 5, None, allowed=tuple(FENCE_ACTION_TO_GF)),
     # the config's m/s (and m/s^2) in cm/s, within the config's own ranges
     ParamSpec("WPNAV_SPEED", REAL32, 1.0, 100.0 * CM, "max_speed_xy", scale=CM),
@@ -323,7 +324,7 @@ def default_value(flavour: EmulatedFlavour, spec: ParamSpec, emu: Any) -> float 
         return spec.default
     if spec.name == "FS_GCS_TIMEOUT":
         return max(spec.low, float(emu.datalink_loss_timeout))
-    if spec.name in ("FENCE_ENABLE", "FENCE_TYPE"):
+    if spec.name in ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_RADIUS"):
         return spec.default
     if spec.name == "FENCE_ACTION":
         return float(GF_TO_FENCE_ACTION.get(int(emu.fence_action), 1))

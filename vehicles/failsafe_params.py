@@ -109,6 +109,7 @@ class Expected:
     kind: int
     why: str
     bits: bool = False  # a bitmask: the vehicle's value must have (at least) these bits set
+    at_least: bool = False  # a bound: the vehicle's value may be larger (a wider circle fence, say)
     limit: str | None = None
     present: bool = True
     of_capacity: bool = (
@@ -128,6 +129,8 @@ class Expected:
             return True
         if self.bits:
             return math.isfinite(actual) and (round(actual) & round(self.value)) == round(self.value)
+        if self.at_least:
+            return math.isfinite(actual) and actual >= self.value - 1e-3 * max(1.0, abs(self.value))
         if self.is_int:
             return math.isfinite(actual) and round(actual) == round(self.value)
         return math.isfinite(actual) and abs(actual - self.value) <= 1e-3 * max(1.0, abs(self.value))
@@ -155,9 +158,15 @@ class Check:
 
 
 def expected_params(
-    flavour: FailsafeFlavour, policy: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None = None
+    flavour: FailsafeFlavour,
+    policy: Policy,
+    ceiling_m: float,
+    gcs_sysid: int,
+    version: Version | None = None,
+    circle_m: float | None = None,
 ) -> list[Expected]:
-    """The parameters (name, value) that make a vehicle of ``flavour`` (firmware ``version``) follow ``policy``."""
+    """The parameters (name, value) that make a vehicle of ``flavour`` (firmware ``version``) follow ``policy``;
+    ``circle_m``: the radius an ArduPilot circle fence needs to clear the whole field from any home in it."""
     p = policy
     if flavour == "px4":
         return [
@@ -184,11 +193,13 @@ def expected_params(
             ),
         ]
     if flavour == "ardupilot":
-        return _ardupilot(p, ceiling_m, gcs_sysid, version)
+        return _ardupilot(p, ceiling_m, gcs_sysid, version, circle_m)
     raise ValueError(f"no failsafe parameters known for flavour {flavour!r}")
 
 
-def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None) -> list[Expected]:
+def _ardupilot(
+    p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | None, circle_m: float | None = None
+) -> list[Expected]:
     name = "ArduCopter" + ("" if version is None else " {}.{}.{}".format(*version))
     before = lambda v: version is not None and version < v
     fs_gcs, fs_limit = ARDU_FS_GCS_ENABLE[p.on_gcs_loss], None
@@ -216,6 +227,13 @@ def _ardupilot(p: Policy, ceiling_m: float, gcs_sysid: int, version: Version | N
         Expected("FENCE_ALT_MAX", ceiling_m, REAL32, "ceiling above home"),
         Expected("FENCE_ACTION", fence, INT8, f"fence breached: {p.on_fence_breach}", limit=fence_limit),
     ]
+    if circle_m is not None:
+        # FENCE_TYPE's circle (bit 2, on by default) stays on, but wide enough: ArduCopter refuses a guided
+        # destination outside it without a word (ERR NAVIGATION DEST_OUTSIDE_FENCE in its dataflash log only),
+        # and 4.0.7's 150 m default cuts a 360 m field -- measured on its SITL
+        out.append(
+            Expected("FENCE_RADIUS", circle_m, REAL32, "circle fence: around the whole field", at_least=True)
+        )
     if before((4, 0, 0)):
         out += [
             Expected(

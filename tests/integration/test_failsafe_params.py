@@ -150,6 +150,22 @@ def test_the_policy_in_each_flavours_words():
     ardu = {e.name: e.value for e in expected_params("ardupilot", POLICY, 120.0, 250)}
     assert ardu["SYSID_MYGCS"] == 250 and ardu["FS_GCS_ENABLE"] == 5 and ardu["FENCE_ALT_MAX"] == 120.0
     assert ardu["FENCE_ENABLE"] == 1 and ardu["FENCE_TYPE"] == 5 and ardu["GUID_TIMEOUT"] == 1.0
+    assert "FENCE_RADIUS" not in ardu  # without the field's size, no circle is asked for
+
+
+@pytest.mark.integration
+def test_the_circle_fence_must_clear_the_whole_field():
+    """ArduCopter refuses a guided destination outside its circle fence without a word (its dataflash log
+    only: ERR NAVIGATION DEST_OUTSIDE_FENCE), and 4.0.7's 150 m default cuts a 360 m field: FENCE_RADIUS must
+    be at least the field's diagonal -- a wider circle passes as it is."""
+    (radius,) = [
+        e
+        for e in expected_params("ardupilot", POLICY, 120.0, 250, (4, 0, 7), circle_m=515.0)
+        if e.name == "FENCE_RADIUS"
+    ]
+    assert radius.value == 515.0 and radius.at_least
+    assert not radius.matches(150.0) and radius.matches(515.0) and radius.matches(1000.0)
+    assert not radius.matches(float("nan"))
 
 
 @pytest.mark.integration
