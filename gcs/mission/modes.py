@@ -17,14 +17,13 @@ from gcs.safety.geometry import column
 RTL_HEADROOM = 1.25
 
 
-def leave_reason(following: bool, mode: str | None) -> str | None:
-    """Why a vehicle in the plan must leave it now (None: it still follows our setpoints)."""
+def leave_reason(following: bool, mode: str | None, retake: bool = False) -> str | None:
+    """Why a vehicle in the plan must leave it now (None: it still follows our setpoints); without ``retake``
+    the reason names the setting that would take it back."""
     if following:
         return None
-    return (
-        f"autopilot mode {mode or 'unknown'} (left offboard/guided without our command; taken back when it"
-        " holds again only with [gcs] retake_control = true)"
-    )
+    hint = "" if retake else "; taken back when it holds again only with [gcs] retake_control = true"
+    return f"autopilot mode {mode or 'unknown'} (left offboard/guided without our command{hint})"
 
 
 def obstacle(mode: str | None, position: np.ndarray, ceiling: float) -> np.ndarray:

@@ -56,7 +56,7 @@ class SafetyTick:
                     continue  # we asked for offboard again: give the autopilot time to answer
                 else:
                     self.retaking.pop(s, None)
-                    why = leave_reason(veh.in_offboard(), self.flight_mode(veh))
+                    why = leave_reason(veh.in_offboard(), self.flight_mode(veh), self.gcs_cfg.retake_control)
                     if why is not None:
                         self.leave(veh, why)
         if self.move is not None:
@@ -188,5 +188,6 @@ class SafetyTick:
         except (CommandError, AdapterError) as exc:
             log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
         finally:
-            if veh.sysid in self.retaking:
-                self.retaking[veh.sysid] = self.clock() + self.vclock.wall(2.0) + 0.2
+            if veh.sysid in self.retaking:  # two of its heartbeats, and at least a wall second: a loaded
+                # machine delays the heartbeat that shows the new mode by more than a fast clock's 2 s
+                self.retaking[veh.sysid] = self.clock() + max(self.vclock.wall(2.0), 1.0) + 0.2
