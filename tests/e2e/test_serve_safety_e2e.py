@@ -154,14 +154,16 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     config.write_text(config.read_text().replace("[gcs]\n", "[gcs]\nretake_control = true\n", 1))
 
     began: list[float] = []
+    lifted: list[float] = []
 
     def fault(gcs, relay: Relay) -> None:
         began.append(time.time())
         relay.drop_setpoints.add(2)
-        left = wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
+        wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
         relay.drop_setpoints.discard(2)
+        lifted.append(time.time())
         wait_until(
-            lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > left[0]["wall"]],
+            lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > lifted[0]],
             "sysid 2 to rejoin the plan",
             90,
         )
@@ -172,12 +174,13 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, config, steps="200")
     left = _held_after(gcs, began[0])
     held = [r for r in left if "hold" in r["reason"]]
-    # left once by its failsafe (before it, on a loaded machine, its move may have dropped it as stalled:
-    # without setpoints it did not fly on) -- and never again once taken back
-    assert len(held) == 1 and all(r["reason"].startswith("stalled") for r in left if r is not held[0]), left
-    back_at = next(r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > held[0]["wall"])[
-        "wall"
-    ]
+    # left by its failsafe while its setpoints were cut (before it, on a loaded machine, its move may have
+    # dropped it as stalled: without setpoints it did not fly on; and a retake tried while they were still
+    # cut is denied by its autopilot -- "no setpoint stream" -- and it holds again) -- and never again once
+    # taken back after the fault
+    assert held and held[0]["wall"] <= lifted[0], (left, lifted)
+    assert all("hold" in r["reason"] or r["reason"].startswith("stalled") for r in left), left
+    back_at = next(r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > lifted[0])["wall"]
     assert not [r for r in left if r["wall"] > back_at], left
     later = [r for r in gcs.records("step") if r["wall"] > back_at]
     assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]
