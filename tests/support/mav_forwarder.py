@@ -43,7 +43,7 @@ async def carry(host: str, port: int, to: tuple[str, int], ready: asyncio.Queue)
             frame = bytes(common.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(me))
             writer.write(frame)
             udp.sendto(frame)
-            await asyncio.sleep(1.0)
+            await asyncio.sleep(1.0)  # pacing: its own HEARTBEAT at 1 Hz, as MAVProxy sends it
 
     beat = asyncio.create_task(heartbeat())
     try:
