@@ -111,6 +111,15 @@ def _held_after(gcs, since: float) -> list[dict]:
     return [r for r in gcs.records("left") if r["sysid"] == 2 and r["wall"] >= since]
 
 
+def _back_in_plan(gcs, since: float) -> float | None:
+    """The wall time sysid 2 last rejoined the plan since ``since``, if no "left" came after it."""
+    rejoins = [r["wall"] for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] >= since]
+    lefts = [r["wall"] for r in _held_after(gcs, since)]
+    if rejoins and (not lefts or rejoins[-1] > lefts[-1]):
+        return rejoins[-1]
+    return None
+
+
 def test_vehicle_switched_to_hold_by_its_failsafe_leaves_the_plan_and_everyone_lands(tmp_path):
     began: list[float] = []
 
@@ -155,6 +164,13 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
 
     began: list[float] = []
     lifted: list[float] = []
+    back: list[float] = []
+
+    def settled_back(gcs) -> float | None:
+        """When sysid 2 last rejoined, if it is in the plan now and two steps since the lift had it."""
+        since = max(_back_in_plan(gcs, began[0]) or float("inf"), lifted[0])
+        with_it = [r for r in gcs.records("step") if r["wall"] > since and 2 in r["sysids"]]
+        return _back_in_plan(gcs, began[0]) if len(with_it) >= 2 else None
 
     def fault(gcs, relay: Relay) -> None:
         began.append(time.time())
@@ -162,13 +178,9 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
         wait_until(lambda: _hold_after(gcs, began[0]), "sysid 2 to leave the plan by HOLD", 60)
         relay.drop_setpoints.discard(2)
         lifted.append(time.time())
-        wait_until(
-            lambda: [r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > lifted[0]],
-            "sysid 2 to rejoin the plan",
-            90,
-        )
-        n = len(gcs.records("step"))
-        gcs.wait_for_record("step", n + 2, timeout=90)  # two steps planned with it again
+        # (its retake may come before the lift -- the GCS retries at once -- or after it: either way it must
+        # end in the plan, flying steps with the others)
+        back.append(wait_until(lambda: settled_back(gcs), "sysid 2 back in the plan for two steps", 90))
         gcs.proc.send_signal(signal.SIGINT)
 
     code, gcs, ticks = _fly_through_relay(tmp_path, fault, config, steps="200")
@@ -180,7 +192,7 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
     # taken back after the fault
     assert held and held[0]["wall"] <= lifted[0], (left, lifted)
     assert all("hold" in r["reason"] or r["reason"].startswith("stalled") for r in left), left
-    back_at = next(r for r in gcs.records("rejoined") if r["sysid"] == 2 and r["wall"] > lifted[0])["wall"]
+    back_at = back[0]
     assert not [r for r in left if r["wall"] > back_at], left
     later = [r for r in gcs.records("step") if r["wall"] > back_at]
     assert later and all(2 in r["sysids"] for r in later), [r["sysids"] for r in later]

@@ -24,7 +24,6 @@ from pathlib import Path
 from procs import read_until, stop_process
 from waiting import wait_until
 
-from gcs.records import read_jsonl
 from vehicles.core.config import LIVE_DEFAULT_CONFIG
 
 # The demo field with the timers that must not fire in these tests sized for a busy machine at --speedup 10.
@@ -43,8 +42,18 @@ TEST_TIMERS = {
 }
 
 
+# ... and the streams the mission never reads (ATTITUDE, VFR_HUD, SYSTEM_TIME, POSITION_TARGET_*) stopped, as
+# `unread_streams = "off"` asks every vehicle before take-off: at --speedup 10 they were half of what the GCS
+# decoded and the emulator encoded -- a fifth of each flight's CPU on the two shared cores of a test run.
+TEST_GCS_SETTINGS = {"unread_streams": '"off"'}
+
+
 def _test_config() -> Path:
     text = LIVE_DEFAULT_CONFIG.read_text()
+    assert text.count("\n[gcs]\n") == 1, f"{LIVE_DEFAULT_CONFIG} has no [gcs] section: update serve_harness"
+    for key, value in TEST_GCS_SETTINGS.items():
+        assert f"\n{key} = " not in text, f"{key} is now set in {LIVE_DEFAULT_CONFIG}: move it to TEST_TIMERS"
+        text = text.replace("\n[gcs]\n", f"\n[gcs]\n{key} = {value}  # tests: see serve_harness\n", 1)
     for key, value in TEST_TIMERS.items():
         text, n = re.subn(
             rf"^{key} = .*$",
@@ -67,6 +76,33 @@ LISTEN = re.compile(r"listening on udp ([\d.]+):(\d+)")
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
+class RecordTail:
+    """A JSON-lines log read as it grows: each call parses only the complete lines added since the last one.
+
+    (The waits poll a mission's log every few tens of milliseconds; parsing it whole each time cost the test
+    process more CPU than the flight it watched.)  A file that shrank was replaced: it is read again."""
+
+    def __init__(self) -> None:
+        self.records: list[dict] = []
+        self._offset = 0
+
+    def read(self, path: Path) -> list[dict]:
+        if not path.exists():
+            return []
+        with open(path, "rb") as fh:
+            if fh.seek(0, os.SEEK_END) < self._offset:
+                self.records, self._offset = [], 0
+            fh.seek(self._offset)
+            chunk = fh.read()
+        complete = chunk.rfind(b"\n") + 1  # a line being written is not a record yet
+        for line in chunk[:complete].splitlines():
+            with contextlib.suppress(json.JSONDecodeError, UnicodeDecodeError):
+                if line.strip():
+                    self.records.append(json.loads(line))
+        self._offset += complete
+        return self.records
+
+
 @dataclass
 class Gcs:
     proc: subprocess.Popen
@@ -74,6 +110,7 @@ class Gcs:
     log_dir: Path
     stdout: str = ""
     stderr: str = ""
+    _log: RecordTail = field(default_factory=lambda: RecordTail(), repr=False)
 
     def wait(self, timeout: float) -> int:
         try:
@@ -88,8 +125,7 @@ class Gcs:
 
     def records(self, kind: str | None = None) -> list[dict]:
         """The mission log's records (of ``kind``) so far; a line being written is not one yet."""
-        path = self.log_dir / "mission.jsonl"
-        recs = read_jsonl(path) if path.exists() else []
+        recs = self._log.read(self.log_dir / "mission.jsonl")
         return [r for r in recs if kind is None or r.get("kind") == kind]
 
     def wait_for_record(self, kind: str, count: int = 1, timeout: float = 180.0) -> list[dict]:
