@@ -37,7 +37,8 @@ LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 # Seconds a whole file took in one `make test` under load; only their order matters, and a
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
 LONGEST_FILES = {
-    "test_relief_e2e.py": 186,
+    "test_relief_e2e.py": 135,
+    "test_relief_resume_e2e.py": 145,
     "test_openworld_e2e.py": 155,
     "test_sitl_faults_e2e.py": 150,
     "test_sitl_camera_e2e.py": 145,

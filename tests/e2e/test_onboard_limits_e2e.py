@@ -14,7 +14,7 @@ import signal
 import time
 
 import pytest
-from serve_harness import DEMO, fleet, gcs_serve, read_truth
+from serve_harness import DEMO, TruthTail, fleet, gcs_serve, read_truth
 from waiting import wait_until
 
 from gcs.config import load_config
@@ -29,13 +29,10 @@ OFFBOARD = 6 << 16  # PX4 custom_mode main mode 6
 def _wait_truth(path, cond, timeout, what):
     """Until the truth log's ticks satisfy ``cond``: the ticks (a line being written counts as not yet)."""
 
+    world = TruthTail(path)
+
     def ticks_if():
-        if not path.exists():
-            return None
-        try:
-            _, ticks = read_truth(path)
-        except ValueError:  # a line being written
-            return None
+        ticks = world.ticks()
         return ticks if ticks and cond(ticks) else None
 
     return wait_until(ticks_if, what, timeout, poll=0.2)

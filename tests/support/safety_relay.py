@@ -38,7 +38,7 @@ class Relay:
         self.up: dict[tuple[str, int], socket.socket] = {}  # vehicle address -> our socket towards the GCS
         self.addr_of: dict[int, tuple[str, int]] = {}  # sysid -> vehicle address
         self.drop_setpoints: set[int] = set()
-        self.position: dict[int, Any] = {}  # sysid -> last GLOBAL_POSITION_INT seen
+        self._last_position: dict[int, bytes] = {}  # sysid -> the last GLOBAL_POSITION_INT frame, undecoded
         self.dropped = 0
         self._parser = dialect.MAVLink(None)
         self._parser.robust_parsing = True
@@ -47,6 +47,19 @@ class Relay:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
+
+    @property
+    def position(self) -> dict[int, Any]:
+        """Sysid -> the last GLOBAL_POSITION_INT heard from it, decoded now: decoding every one as it passed
+        cost the test process more CPU than relaying them."""
+        with self._lock:
+            frames = dict(self._last_position)
+        out = {}
+        for sysid, data in frames.items():
+            for m in self._parser.parse_buffer(data) or []:
+                if m.get_type() == "GLOBAL_POSITION_INT":
+                    out[sysid] = m
+        return out
 
     @property
     def port(self) -> int:
@@ -86,10 +99,10 @@ class Relay:
             sysid, msgid = _sysid_msgid(data)
             if sysid is not None:
                 self.addr_of.setdefault(sysid, addr)
-            if msgid == 33:  # GLOBAL_POSITION_INT: remember where each vehicle is
-                for m in self._parser.parse_buffer(data) or []:
-                    if m.get_type() == "GLOBAL_POSITION_INT":
-                        self.position[m.get_srcSystem()] = m
+            if (
+                msgid == 33 and sysid is not None
+            ):  # GLOBAL_POSITION_INT: where each vehicle is (decoded if asked)
+                self._last_position[sysid] = data
         up.sendto(data, self.gcs)
 
     def _from_gcs(self, data: bytes, vehicle: tuple[str, int]) -> None:

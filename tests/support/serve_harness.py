@@ -103,6 +103,27 @@ class RecordTail:
         return self.records
 
 
+class TruthTail:
+    """The emulator's truth log read as it grows (its ticks so far), for the waits that watch the world."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._log = RecordTail()
+        self._ticks: list[dict] = []
+        self._seen = 0
+
+    def ticks(self) -> list[dict]:
+        recs = self._log.read(self.path)
+        self._ticks += [r for r in recs[self._seen :] if "tick" in r]
+        self._seen = len(recs)
+        return self._ticks
+
+    def all_down(self) -> bool:
+        """Every vehicle on the ground and disarmed in the latest tick."""
+        ticks = self.ticks()
+        return bool(ticks) and all(not v["armed"] and v["pos"][2] < 0.6 for v in ticks[-1]["vehicles"])
+
+
 @dataclass
 class Gcs:
     proc: subprocess.Popen
