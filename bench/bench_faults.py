@@ -35,7 +35,7 @@ def resent(run: Flown) -> int:
     """Commands re-sent by the GCS (COMMAND_LONG with confirmation > 0 in its tlog)."""
     from pymavlink import mavutil
 
-    from vehicles.dialect import load
+    from vehicles.mavlink.dialect import load
 
     load()
     conn = mavutil.mavlink_connection(str(run.log_dir / "mission.tlog"))

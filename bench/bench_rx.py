@@ -31,7 +31,7 @@ from pathlib import Path
 
 def frames(vehicles: int, per_vehicle: int) -> list[tuple[int, bytes]]:
     """(sysid, frame) in the order a fleet sends them: every vehicle's round of telemetry, round after round."""
-    from vehicles.dialect import load
+    from vehicles.mavlink.dialect import load
 
     d = load()
     enc = {s: d.MAVLink(None, srcSystem=s, srcComponent=1) for s in range(1, vehicles + 1)}
@@ -88,13 +88,13 @@ def send(port: int, vehicles: int, messages: int) -> None:
 
 async def receive(vehicles: int, messages: int) -> dict:
     """The receiver: the link and handlers as ``gcs serve`` wires them; CPU seconds per message."""
+    from gcs.fleet.state import Fleet
     from gcs.records import TlogWriter
     from vehicles.clock import VehicleClock
-    from vehicles.commands import Requester
-    from vehicles.dialect import load
-    from vehicles.link import MavLink
-    from vehicles.signing import Signing
-    from vehicles.state import Fleet
+    from vehicles.mavlink.dialect import load
+    from vehicles.mavlink.link import MavLink
+    from vehicles.mavlink.signing import Signing
+    from vehicles.protocols.commands import Requester
 
     d = load()
     work = Path(tempfile.mkdtemp(prefix="bench-rx-"))

@@ -301,7 +301,7 @@ def run(vehicles: int, steps: int, targets: int, profile: Path | None, unread: s
 
 def frame_loss(summary: dict) -> float | None:
     """Frames the GCS never saw, in %: the MAVLink sequence gaps of every vehicle's route (the link's
-    own estimate, vehicles/routes.py, over about its last 200 frames), averaged over the fleet."""
+    own estimate, vehicles/mavlink/routes.py, over about its last 200 frames), averaged over the fleet."""
     loss = [r["loss"] for routes in summary.get("routes", {}).values() for r in routes]
     return 100 * float(np.mean(loss)) if loss else None
 

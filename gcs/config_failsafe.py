@@ -1,6 +1,6 @@
 """``[gcs.failsafe]``: what every vehicle must do on its own when the GCS is gone (checked before take-off).
 
-Kept apart from :mod:`gcs.onboard_limits`, which does the checking over MAVLink, so loading a config
+Kept apart from :mod:`gcs.onboard.limits`, which does the checking over MAVLink, so loading a config
 needs nothing but pydantic.
 """
 
@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 if TYPE_CHECKING:
-    from vehicles.failsafe_params import Policy
+    from gcs.onboard.failsafe_params import Policy
 
 Action = Literal["hold", "land", "rtl"]
 
@@ -96,7 +96,7 @@ class FailsafeConfig(BaseModel):
         return self
 
     def policy(self) -> Policy:
-        from vehicles.failsafe_params import Policy  # the MAVLink side, only when flying
+        from gcs.onboard.failsafe_params import Policy  # the MAVLink side, only when flying
 
         return Policy(
             on_gcs_loss=self.on_gcs_loss,

@@ -147,7 +147,7 @@ class BridgesConfig(BaseModel):
         return self
 
 
-# ---- signing and the named vehicles of a mission (vehicles/signing.py, gcs/roster.py) ----
+# ---- signing and the named vehicles of a mission (vehicles/mavlink/signing.py, gcs/roster.py) ----
 class SigningConfig(BaseModel):
     """``[gcs.signing]``: MAVLink 2 signing; off unless a key file is given (``gcs serve --signing-key``).
 
@@ -430,7 +430,7 @@ class GcsConfig(BaseModel):
     @field_validator("forward")
     @classmethod
     def _forward(cls, v: list[str]) -> list[str]:
-        from vehicles.forward import parse_forward
+        from gcs.forward import parse_forward
 
         for item in v:
             parse_forward(item)

@@ -17,9 +17,8 @@ from types import ModuleType
 from typing import Any
 
 from gcs.config_gcs import GcsConfig
-from vehicles import deadlines
 from vehicles.core.config import ConfigError
-from vehicles.signing import (
+from vehicles.mavlink.signing import (
     Signing,
     SigningError,
     Verdict,
@@ -28,6 +27,7 @@ from vehicles.signing import (
     message_ids,
     state_path_for,
 )
+from vehicles.protocols import deadlines
 
 PROVISION_ATTEMPTS = 5
 PROVISION_WAIT_S = 1.0  # per attempt: the vehicle answers with its next (now signed) frame
@@ -134,7 +134,7 @@ class _Collect(asyncio.DatagramProtocol):
 
 async def provision(key: bytes, address: tuple[str, int], sysid: int, gcs_sysid: int = 255) -> bool:
     """Send SETUP_SIGNING to ``address`` until a frame of ``sysid`` verified with ``key`` comes back."""
-    from vehicles.link import open_dialect
+    from vehicles.mavlink.link import open_dialect
 
     d = open_dialect()
     signing = Signing(key)

@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from vehicles.state import Event, Fleet, VehicleState
+from gcs.fleet.state import Event, Fleet, VehicleState
 
 if TYPE_CHECKING:
     from gcs.config import Config

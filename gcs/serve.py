@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING, Any
 
 from gcs.bridges.addresses import parse_http_address, parse_mqtt_url
 from gcs.config import Config, check_envelope, load_live_config
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import Event, Fleet, VehicleClock, VehicleState
 from gcs.mission.flight import EXIT_OK, Mission, Outcome
 from gcs.mission.journal import Journal, JournalError, config_differences, config_hash, load_journal
 from gcs.mission.setpoints import SetpointStreams
@@ -36,14 +38,12 @@ from gcs.roster import Roster
 from gcs.serve_args import SERVE_OVERRIDES, add_serve_arguments, parse_serial, parse_tcp, parse_udp
 from gcs.serve_links import SharedMavsdkHub, make_factory, onboard_securer, open_links, warm_up
 from gcs.serve_tasks import flusher, station_summary, supervised, watchdog
-from vehicles.commands import Requester
 from vehicles.core.config import ConfigError
 from vehicles.exit_status import ignore_further_stops
-from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
-from vehicles.link import MavLink, open_dialect
-from vehicles.state import Event, Fleet, VehicleClock, VehicleState
-from vehicles.telemetry_rates import TelemetryRequests
+from vehicles.mavlink.link import MavLink, open_dialect
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.telemetry_rates import TelemetryRequests
 
 if TYPE_CHECKING:  # imported when configured: a GCS without bridges does not load aiohttp or aiomqtt
     from gcs.bridges.credentials import Credentials
@@ -130,7 +130,7 @@ def check_serve_config(cfg: Config) -> Config:
 
     problems = check_roster(cfg)
     if cfg.gcs.signing.key_file is not None:  # a key that cannot be used is refused before the log dir exists
-        from vehicles.signing import SigningError, load_key
+        from vehicles.mavlink.signing import SigningError, load_key
 
         try:
             load_key(Path(cfg.gcs.signing.key_file))
@@ -208,7 +208,7 @@ def setup_logging(log_dir: Path) -> None:
     sh = logging.StreamHandler(sys.stderr)
     sh.setFormatter(fmt)
     sh.setLevel(logging.WARNING)
-    from vehicles.lograte import RateLimitFilter
+    from vehicles.mavlink.lograte import RateLimitFilter
 
     fh.addFilter(
         RateLimitFilter(max_lines_per_s=20.0)
@@ -460,7 +460,7 @@ class Station:
         cfg, g, link, fleet = self.cfg, self.gcs_cfg, self.link, self.fleet
         link.add_handler(fleet.feed)
         if g.forward:
-            from vehicles.forward import Forwarder, parse_forward
+            from gcs.forward import Forwarder, parse_forward
 
             self.forwarder = Forwarder(link, [parse_forward(f) for f in g.forward])
             await self.forwarder.open()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 
 from vehicles.core.config import ConfigError
-from vehicles.hostport import Address, parse_host_port
+from vehicles.mavlink.hostport import Address, parse_host_port
 
 SERVE_OVERRIDES = {
     "vehicles": "mission.mavs",

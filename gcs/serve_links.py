@@ -13,13 +13,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from gcs.config import Config
-from gcs.onboard_limits import Firmware, OnboardPolicy, OnboardReport, secure
-from vehicles.adapters.base import Vehicle
-from vehicles.commands import Requester
+from gcs.fleet.adapters.base import Vehicle
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import VehicleState
+from gcs.onboard.limits import Firmware, OnboardPolicy, OnboardReport, secure
 from vehicles.core.config import ConfigError
-from vehicles.frames import RegionFrame
-from vehicles.link import MavLink
-from vehicles.state import VehicleState
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
 
 log = logging.getLogger("gcs.serve")
 
@@ -63,11 +63,11 @@ class SharedMavsdkHub:
 
     def __init__(self, url: str, link: MavLink) -> None:
         self.url, self.link = url, link
-        self.hub: Any = None  # vehicles.adapters.mavsdk_vehicle.MavsdkHub, once made
+        self.hub: Any = None  # gcs.fleet.adapters.mavsdk_vehicle.MavsdkHub, once made
 
     def get(self) -> Any:
         if self.hub is None:
-            from vehicles.adapters.mavsdk_vehicle import MavsdkHub
+            from gcs.fleet.adapters.mavsdk_vehicle import MavsdkHub
 
             self.hub = MavsdkHub(self.url, link=self.link)
         return self.hub
@@ -87,12 +87,12 @@ class SharedMavsdkHub:
 
 
 def make_factory(cfg: Config, link: MavLink, req: Requester, frame: RegionFrame, mavsdk: SharedMavsdkHub):
-    from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
+    from gcs.fleet.adapters.pymavlink_vehicle import PymavlinkVehicle
 
     def factory(state: VehicleState) -> Vehicle:
         global_frame = cfg.gcs.frame == "global" or (cfg.gcs.frame == "auto" and state.flavour == "ardupilot")
         if cfg.gcs.adapter_for(state.sysid) == "mavsdk":
-            from vehicles.adapters.mavsdk_vehicle import MavsdkVehicle
+            from gcs.fleet.adapters.mavsdk_vehicle import MavsdkVehicle
 
             return MavsdkVehicle(
                 state, frame, mavsdk.get(), global_frame, discover_timeout=cfg.gcs.wait_timeout_s

@@ -11,11 +11,11 @@ import logging
 from collections.abc import Callable, Coroutine
 from typing import Any
 
+from gcs.fleet.state import Fleet, VehicleClock
 from gcs.records import MissionLog, TlogWriter
 from gcs.roster import Roster
-from vehicles.link import MavLink
-from vehicles.lograte import suppressed_total
-from vehicles.state import Fleet, VehicleClock
+from vehicles.mavlink.link import MavLink
+from vehicles.mavlink.lograte import suppressed_total
 
 log = logging.getLogger("gcs.serve")
 

@@ -19,8 +19,8 @@ from rich.text import Text
 
 if TYPE_CHECKING:
     from gcs.mission.flight import Mission
-    from gcs.onboard_limits import OnboardReport
-    from vehicles.link import MavLink
+    from gcs.onboard.limits import OnboardReport
+    from vehicles.mavlink.link import MavLink
 
 
 def render(mission: Mission, link: MavLink) -> Group:

@@ -36,7 +36,7 @@ from sim_vehicles.battery_gauge import Gauge
 from sim_vehicles.flavours import AC_LAND_DISARM_S, AC_PREARM_REPORT_S, PX4, EmulatedFlavour, default_value
 from sim_vehicles.kinematics import Goal, KinState, Limits, step
 from sim_vehicles.px4 import Mode
-from vehicles.fence import Polygon
+from vehicles.protocols.fence import Polygon
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4

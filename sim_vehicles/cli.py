@@ -30,7 +30,7 @@ from sim_vehicles.config import load_emulator_config
 from sim_vehicles.netem.impairment import Outage, parse_outage
 from vehicles.core.config import ConfigError
 from vehicles.exit_status import ignore_further_stops, run_command
-from vehicles.hostport import Address, parse_host_port
+from vehicles.mavlink.hostport import Address, parse_host_port
 
 
 def parse_address(text: str) -> Address:
@@ -289,7 +289,7 @@ def parse_sysids(text: str | None, mavs: int) -> list[int]:
 
 def cmd_camera(args: argparse.Namespace) -> int:
     from sim_vehicles.companion import CompanionCamera
-    from vehicles.hostport import parse_host_port
+    from vehicles.mavlink.hostport import parse_host_port
 
     logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s", stream=sys.stderr)
     cfg = load_emulator_config(
@@ -311,7 +311,7 @@ def cmd_camera(args: argparse.Namespace) -> int:
     if args.truth_log is not None and not args.truth_log.parent.is_dir():
         raise ConfigError(f"--truth-log = {str(args.truth_log)!r}: no such directory")
     if args.signing_key is not None:
-        from vehicles.signing import SigningError, load_key
+        from vehicles.mavlink.signing import SigningError, load_key
 
         try:
             load_key(args.signing_key)

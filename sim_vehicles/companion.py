@@ -35,14 +35,14 @@ import numpy as np
 from sim_vehicles.camera import CameraModel, Detection, detect, footprint
 from sim_vehicles.config import EmulatorFileConfig
 from sim_vehicles.world import TargetWorld, TruthLog
-from vehicles import dialect as dialect_pkg
 from vehicles.clock import VehicleClock
-from vehicles.commands import Requester
 from vehicles.geodesy import Origin
-from vehicles.hostport import Address
-from vehicles.link import MavLink
-from vehicles.signing import Signing
-from vehicles.telemetry_rates import TelemetryRequests
+from vehicles.mavlink import dialect as dialect_pkg
+from vehicles.mavlink.hostport import Address
+from vehicles.mavlink.link import MavLink
+from vehicles.mavlink.signing import Signing
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.telemetry_rates import TelemetryRequests
 
 log = logging.getLogger("sim_vehicles.camera")
 
@@ -143,7 +143,7 @@ class CompanionCamera:
     def _signings(self) -> dict[Any, Signing]:
         if self.signing_key is None:
             return {s: Signing(None) for s in [*self.sysids, "listen"]}
-        from vehicles.signing import load_key, state_path_for
+        from vehicles.mavlink.signing import load_key, state_path_for
 
         key = load_key(self.signing_key)
         out: dict[Any, Signing] = {
@@ -404,7 +404,7 @@ class CompanionCamera:
 
 @dataclass
 class _Asked:
-    """A vehicle as :class:`vehicles.telemetry_rates.TelemetryRequests` reads it: no position yet asks again."""
+    """A vehicle as ``telemetry_rates.TelemetryRequests`` reads it: no position yet asks again."""
 
     sysid: int
     lat: float | None

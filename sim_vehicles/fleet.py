@@ -39,11 +39,11 @@ from sim_vehicles.radio import PtyRadio
 from sim_vehicles.vehicle import EmulatedVehicle
 from sim_vehicles.vehicle_udp import configure_signing
 from sim_vehicles.world import TargetWorld, TruthLog
-from vehicles import dialect as dialect_pkg
 from vehicles.core.config import ConfigError
 from vehicles.core.randomness import run_streams
 from vehicles.geodesy import Origin, local_to_global
-from vehicles.hostport import Address
+from vehicles.mavlink import dialect as dialect_pkg
+from vehicles.mavlink.hostport import Address
 
 log = logging.getLogger("sim_vehicles.fleet")
 

@@ -21,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from vehicles.fence import Polygon, polygons_of
-from vehicles.mission_protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem
+from vehicles.protocols.fence import Polygon, polygons_of
+from vehicles.protocols.mission_protocol import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem
 
 MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR, MAV_MISSION_UNSUPPORTED = 0, 1, 3
 MAV_MISSION_NO_SPACE, MAV_MISSION_INVALID, MAV_MISSION_INVALID_SEQUENCE = 4, 5, 13

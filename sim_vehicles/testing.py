@@ -20,8 +20,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from vehicles.dialect import load
-from vehicles.link import RECEIVE_BUFFER
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.link import RECEIVE_BUFFER
 
 ANNOUNCE = re.compile(r"sysid (\d+) on udp 127\.0\.0\.1:(\d+)")
 GCS_SYSID, GCS_COMPID = 255, 190

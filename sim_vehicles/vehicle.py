@@ -39,9 +39,9 @@ from sim_vehicles.kinematics import Goal
 from sim_vehicles.mission_store import MissionStore
 from sim_vehicles.streams import Schedule
 from sim_vehicles.vehicle_udp import VehicleLink
-from vehicles.fence import Polygon
 from vehicles.geodesy import Origin, global_to_local, local_to_global
-from vehicles.hostport import Address
+from vehicles.mavlink.hostport import Address
+from vehicles.protocols.fence import Polygon
 
 log = logging.getLogger("sim_vehicles.vehicle")
 

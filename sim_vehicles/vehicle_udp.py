@@ -10,7 +10,7 @@ Addressing, as SITL does: the vehicle sends to every configured ``--out`` addres
 peer it has received a valid frame from (bounded, oldest forgotten first), so a ground station
 that connects to the vehicle's own port is answered there.
 
-Signing (``vehicles.signing``, the same check as the GCS's): once the vehicle has a key -- from
+Signing (``vehicles.mavlink.signing``, the same check as the GCS's): once the vehicle has a key -- from
 ``--signing-key`` or provisioned by SETUP_SIGNING -- it signs everything it sends and refuses
 every unsigned, badly signed or replayed frame before the autopilot sees it (an unsigned ARM is
 counted in ``rejected_unsigned`` and does nothing); only verified frames teach it a peer.
@@ -30,9 +30,9 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from vehicles.hostport import Address
-from vehicles.lograte import LogLimiter
-from vehicles.signing import KEY_LEN, Signing, SigningError, Verdict, load_key, state_path_for
+from vehicles.mavlink.hostport import Address
+from vehicles.mavlink.lograte import LogLimiter
+from vehicles.mavlink.signing import KEY_LEN, Signing, SigningError, Verdict, load_key, state_path_for
 
 log = logging.getLogger("sim_vehicles.vehicle_udp")
 

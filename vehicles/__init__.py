@@ -1,3 +1,5 @@
-"""What both programs share: the MAVLink link layer and its protocols (commands, fence, mission, parameters,
-signing), the vehicles' state and clock as the GCS sees them, the adapters, frames and geodesy, and the
-pure core in ``vehicles.core`` (quad-tree, targets, sensor, the shared config).  Imports neither program."""
+"""What both programs share, and only that: the MAVLink link layer (``vehicles.mavlink``), MAVLink's
+microservices (``vehicles.protocols``: commands, mission, fence, telemetry rates), the vehicle clock
+estimated from their streams, geodesy, how a command line ends and names a missing extra, and the pure core
+in ``vehicles.core`` (quad-tree, targets, sensor, the shared config).  Imports neither program; what only the
+GCS uses lives in ``gcs`` (``gcs.fleet``, ``gcs.onboard``), what only the emulator uses in ``sim_vehicles``."""

@@ -6,7 +6,7 @@ An emulator at ``--speedup 5`` runs at 5; a real autopilot at 1.  A wrong scale 
 fault: at 21x (what a MAVSDK-server vehicle's zero ``SYSTEM_TIME.time_boot_ms`` once produced)
 every timeout fired twenty times too early.  So the estimate is defensive:
 
-* it hears only what :class:`vehicles.state.Fleet` hands it: the ``time_boot_ms`` of one message
+* it hears only what :class:`gcs.fleet.state.Fleet` hands it: the ``time_boot_ms`` of one message
   family (``GLOBAL_POSITION_INT``, which every stack streams and the mission asks for) from the
   autopilot component of each system -- not SYSTEM_TIME, not a camera, not a companion computer;
 * zero stamps and stamps that do not go forward are ignored (counted); a forward jump faster than

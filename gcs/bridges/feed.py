@@ -39,13 +39,13 @@ from gcs.bridges.messages import (
     VehicleReport,
 )
 from gcs.bridges.operator_commands import CommandRefused
+from gcs.fleet.adapters.pymavlink_vehicle import FLAVOURS
+from gcs.fleet.state import LinkState
 from gcs.mission.flight import Mission, OperatorRefused, Outcome, StepReport
-from vehicles.adapters.pymavlink_vehicle import FLAVOURS
-from vehicles.state import LinkState
 
 if TYPE_CHECKING:
     from gcs.config import Config
-    from vehicles.state import VehicleReport as Telemetry
+    from gcs.fleet.state import VehicleReport as Telemetry
 
 log = logging.getLogger("gcs.feed")
 

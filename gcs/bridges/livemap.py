@@ -36,7 +36,7 @@ from pydantic import BaseModel
 from gcs.bridges.access import AccessPolicy
 from gcs.bridges.addresses import is_loopback
 from gcs.bridges.operator_commands import CommandHandler, execute
-from vehicles import deadlines
+from vehicles.protocols import deadlines
 
 log = logging.getLogger("gcs.livemap")
 

@@ -33,7 +33,7 @@ from pydantic import BaseModel
 from gcs.bridges.addresses import parse_mqtt_url
 from gcs.bridges.messages import Status
 from gcs.bridges.operator_commands import CommandHandler, CommandRefused, execute
-from vehicles.deadlines import keeping_cancels
+from vehicles.protocols.deadlines import keeping_cancels
 
 log = logging.getLogger("gcs.mqtt")
 client_log = logging.getLogger("gcs.mqtt.client")  # aiomqtt's and paho's lines, rate-limited like ours

@@ -23,10 +23,10 @@ import asyncio
 import logging
 from collections.abc import Awaitable, Callable
 
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.state import VehicleState
 from gcs.mission.outcome import EXIT_PREFLIGHT, PREARM_CHECK, MissionAbort
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandDenied, CommandError, CommandFailed, CommandTimeout
-from vehicles.state import VehicleState
+from vehicles.protocols.commands import CommandDenied, CommandError, CommandFailed, CommandTimeout
 
 log = logging.getLogger("gcs.mission")
 

@@ -16,11 +16,11 @@ import logging
 
 import numpy as np
 
+from gcs.fleet.adapters.base import AdapterError, Vehicle
 from gcs.mission.host import MissionHost
 from gcs.mission.moves import Move
 from gcs.mission.outcome import EXIT_ABORTED, EXIT_FAILED, EXIT_NOT_DOWN, EXIT_OK, Outcome
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandError
+from vehicles.protocols.commands import CommandError
 
 log = logging.getLogger("gcs.mission")
 

@@ -33,6 +33,10 @@ from typing import Any
 import numpy as np
 
 from gcs.config import Config
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.speeds import Speeds
+from gcs.fleet.state import Fleet, LinkState, VehicleClock, VehicleState
 from gcs.mission.accounts import MissionAccounts
 from gcs.mission.ending import finish
 from gcs.mission.journal import Journal, ResumeState, config_hash, find_resumable
@@ -63,16 +67,12 @@ from gcs.mission.takeoff import take_off
 from gcs.mission.tick import SafetyTick
 from gcs.model.planners.entry import entry_node
 from gcs.model.spec import MissionSpec, start_nodes
-from gcs.onboard_limits import OnboardReport
+from gcs.onboard.limits import OnboardReport
 from gcs.records import MissionLog
 from gcs.roster import Roster
 from gcs.safety import Envelope, SeparationMonitor
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandError
 from vehicles.core.randomness import run_streams
-from vehicles.frames import RegionFrame
-from vehicles.speeds import Speeds
-from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
+from vehicles.protocols.commands import CommandError
 
 log = logging.getLogger("gcs.mission")
 
@@ -141,7 +141,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         # Injected by gcs serve: (vehicle state, verify_first) -> what it carries on board (fence, failsafes).
         self.secure_vehicle: Callable[[VehicleState, bool], Coroutine[Any, Any, OnboardReport]] | None = None
         self.onboard: dict[int, OnboardReport] = {}
-        # Injected by gcs serve: sysid -> its routes (links) as the link sees them (vehicles.link.MavLink.routes_of).
+        # Injected by gcs serve: sysid -> its routes (links) as the link sees them (MavLink.routes_of).
         self.routes_of: Callable[[int], list[dict[str, Any]]] = lambda sysid: []
         m = self.gcs_cfg.geofence_margin_m
         self.envelope = Envelope.of(
@@ -400,7 +400,7 @@ class Mission(OperatorCommands, SafetyTick, Placement, MissionAccounts, MissionP
         self.planner.warm_up()
 
     async def secure_onboard(self, vehicles: list[Vehicle] | None = None, verify_first: bool = False) -> None:
-        """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard_limits.py);
+        """Every vehicle carries the fence and the failsafe policy before it flies (gcs/onboard/limits.py);
         ``verify_first`` (a resumed mission): the fence is read back first and uploaded only if it differs."""
         if self.secure_vehicle is None:
             return

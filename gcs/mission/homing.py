@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from gcs.fleet.adapters.base import AdapterError, Vehicle
 from gcs.mission.moves import Move
 from gcs.safety.geometry import segment_distance
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandError
+from vehicles.protocols.commands import CommandError
 
 log = logging.getLogger("gcs.relief")
 

@@ -15,6 +15,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.config_gcs import GcsConfig
+from gcs.fleet.adapters.base import Vehicle
+from gcs.fleet.state import VehicleClock
 from gcs.mission.moves import Move
 from gcs.mission.planning import LivePlanner
 from gcs.mission.relief import Relief
@@ -22,9 +24,7 @@ from gcs.mission.safe_setpoints import Commander
 from gcs.mission.setpoints import SetpointStreams
 from gcs.roster import Roster
 from gcs.safety import SeparationMonitor
-from vehicles.adapters.base import Vehicle
 from vehicles.core.quadtree import QuadTree
-from vehicles.state import VehicleClock
 
 
 class MissionHost(Protocol):

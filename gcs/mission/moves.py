@@ -6,7 +6,7 @@ went out back to back and became the straight-line move the phases exist to avoi
 * a phase advances only when every vehicle still in the move has arrived at its waypoint of that
   phase (vehicles with nothing to do in a phase are there already);
 * a vehicle that does not arrive within its leg's deadline -- the time the leg takes at the vehicle's
-  own speeds, times a margin (:mod:`vehicles.speeds`), and never less than ``phase_timeout`` -- leaves
+  own speeds, times a margin (:mod:`gcs.fleet.speeds`), and never less than ``phase_timeout`` -- leaves
   the move (``dropped`` says which and why); the mission takes it out of the plan and holds it in its
   own column, and the others go on;
 * the move always starts from the *measured* positions, and its first phase, the **regroup**,

@@ -21,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from vehicles.frames import RegionFrame
-from vehicles.state import VehicleState
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import VehicleState
 
 FRAME_LOCAL_NED, FRAME_BODY_FRD, FRAME_LOCAL_OFFSET_NED, FRAME_OTHER = 0, 1, 2, 3
 

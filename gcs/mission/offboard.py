@@ -20,8 +20,8 @@ import asyncio
 import logging
 from collections.abc import Callable
 
-from vehicles.adapters.base import Vehicle
-from vehicles.commands import CommandDenied
+from gcs.fleet.adapters.base import Vehicle
+from vehicles.protocols.commands import CommandDenied
 
 log = logging.getLogger("gcs.mission")
 

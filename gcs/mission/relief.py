@@ -1,6 +1,6 @@
 """Missions longer than a battery: planned returns, spares that relieve, a plan whose A changes in the air.
 
-Per vehicle, every tick (:meth:`Relief.tick`), the battery the GCS believes (:mod:`vehicles.battery`)
+Per vehicle, every tick (:meth:`Relief.tick`), the battery the GCS believes (:mod:`gcs.fleet.battery`)
 against the energy to get home from where it is: descending in its own column to the *return
 altitude* (below every hover layer of the plan, so nothing of the plan is in its way), crossing to its
 home pad there, landing -- at its own speeds -- plus ``[gcs] battery_reserve``.  When the two meet the
@@ -28,17 +28,17 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.config_gcs import GcsConfig
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.adapters.takeoff_guard import ClimbLimits, overshoot
+from gcs.fleet.battery import Batteries, BatteryView
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.speeds import Speeds
 from gcs.mission.homing import ReturnFlights
 from gcs.mission.moves import Move
 from gcs.mission.safe_setpoints import Commander
 from gcs.model.endurance import latest_departures, return_layers
 from gcs.model.transit import leg_seconds
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.adapters.takeoff_guard import ClimbLimits, overshoot
-from vehicles.battery import Batteries, BatteryView
-from vehicles.commands import CommandError
-from vehicles.frames import RegionFrame
-from vehicles.speeds import Speeds
+from vehicles.protocols.commands import CommandError
 
 log = logging.getLogger("gcs.relief")
 

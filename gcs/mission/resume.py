@@ -14,7 +14,7 @@ Instead of wait -> pre-flight -> arm -> take-off, a resumed mission:
      rest fly (the ending disarms one still armed); none to take back refuses the resume (exit 5);
    * a uid (AUTOPILOT_VERSION) other than the journal's: another device under that sysid, refused (exit 5);
 3. re-checks the fence and failsafe parameters of the vehicles taken back (read first, written only
-   if they differ: :func:`gcs.onboard_limits.secure` with ``verify_first``); a problem refuses (exit 5);
+   if they differ: :func:`gcs.onboard.limits.secure` with ``verify_first``); a problem refuses (exit 5);
 4. restores the planner (tracker, random streams, running metrics, alpha) and the step, streams each
    vehicle taken back its *current* position through the safety layer, asks for OFFBOARD, and hands
    over to the plan, whose first move starts with the deconflicted regroup of :mod:`.moves` from where
@@ -31,11 +31,11 @@ from collections.abc import Awaitable
 from typing import Any, Protocol
 
 from gcs.config import Config
+from gcs.fleet.adapters.base import Vehicle
+from gcs.fleet.state import Fleet
 from gcs.mission.host import MissionHost
 from gcs.mission.journal import Journal, ResumeState
 from gcs.mission.outcome import EXIT_NO_VEHICLES, EXIT_NOT_DOWN, EXIT_PREFLIGHT, MissionAbort
-from vehicles.adapters.base import Vehicle
-from vehicles.state import Fleet
 
 
 class Resumable(MissionHost, Protocol):

@@ -16,8 +16,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from vehicles.adapters.base import Vehicle
-from vehicles.frames import Point
+from gcs.fleet.adapters.base import Vehicle
+from gcs.fleet.frames import Point
 
 log = logging.getLogger("gcs.setpoints")
 

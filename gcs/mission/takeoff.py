@@ -3,7 +3,7 @@
 Functions of the mission (typed against :class:`gcs.mission.host.MissionHost`), sequenced by
 :meth:`gcs.mission.flight.Mission.run`: :class:`gcs.mission.arming.Arming` until all are armed at once,
 NAV_TAKEOFF straight after (a vehicle that disarmed itself meanwhile is armed again), the climb watched
-by the take-off guard (:mod:`vehicles.adapters.takeoff_guard`: one past its altitude is stopped and
+by the take-off guard (:mod:`gcs.fleet.adapters.takeoff_guard`: one past its altitude is stopped and
 brought down to its layer), every vehicle held at its layer through the safety layer, and OFFBOARD /
 GUIDED asked once its setpoints flow.
 """
@@ -13,12 +13,12 @@ from __future__ import annotations
 import asyncio
 import logging
 
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
 from gcs.mission.arming import Arming
 from gcs.mission.host import MissionHost
 from gcs.mission.outcome import EXIT_NOT_DOWN, MissionAbort
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard
-from vehicles.commands import CommandError, CommandFailed
+from vehicles.protocols.commands import CommandError, CommandFailed
 
 log = logging.getLogger("gcs.mission")
 

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
+from gcs.fleet.adapters.base import AdapterError, Vehicle
 from gcs.mission.host import MissionHost
 from gcs.mission.modes import leave_reason, obstacle
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandError
+from vehicles.protocols.commands import CommandError
 
 log = logging.getLogger("gcs.mission")
 

@@ -29,7 +29,7 @@ from pydantic import ValidationError
 from sim_vehicles.netem.impairment import Impairment, parse_burst, parse_outage
 from sim_vehicles.netem.model import DOWN, UP, DirectionModel, stream
 from sim_vehicles.netem.proxy import UdpProxy
-from vehicles.hostport import Address, parse_host_port
+from vehicles.mavlink.hostport import Address, parse_host_port
 
 EXIT_CONFIG = 2
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim_vehicles.netem.model import DOWN, UP, DirectionModel
-from vehicles.hostport import Address
+from vehicles.mavlink.hostport import Address
 
 log = logging.getLogger("netem.proxy")
 

@@ -22,8 +22,8 @@ from pymavlink.dialects.v20 import common as dialect
 from serve_harness import ENV
 from waiting import observe_quiet_for, wait_until
 
-from vehicles import dialect as project_dialect
 from vehicles.geodesy import Origin, local_to_global
+from vehicles.mavlink import dialect as project_dialect
 
 pytestmark = pytest.mark.e2e
 

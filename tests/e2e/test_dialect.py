@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from vehicles import dialect
+from vehicles.mavlink import dialect
 
 pytestmark = pytest.mark.e2e
 
@@ -70,13 +70,17 @@ def test_generated_in_a_cache_outside_the_source_tree(tmp_path, monkeypatch):
     # a fresh cache: generated on first use by another process, then importable
     monkeypatch.setenv(dialect.CACHE_ENV, str(tmp_path / "cache"))
     out = subprocess.run(
-        [sys.executable, "-m", "vehicles.dialect"], capture_output=True, text=True, timeout=120, check=False
+        [sys.executable, "-m", "vehicles.mavlink.dialect"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())
     assert path.is_file() and tmp_path in path.parents
     assert "MAVLink_target_relative_message" in path.read_text()
-    assert not list(repo.glob("vehicles/dialect/gcs_multiscale*.py")), (
+    assert not list(repo.glob("vehicles/mavlink/dialect/gcs_multiscale*.py")), (
         "nothing generated into the source tree"
     )
 

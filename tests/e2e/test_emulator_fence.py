@@ -13,12 +13,12 @@ from emulator_harness import emulator_config
 from waiting import until
 
 from sim_vehicles.testing import spawn_fleet
-from vehicles.commands import Requester
-from vehicles.dialect import load
-from vehicles.fence import differences, inclusion_fence
 from vehicles.geodesy import Origin, local_to_global
-from vehicles.link import MavLink
-from vehicles.mission_protocol import MISSION_TYPE_FENCE, download, upload
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.fence import differences, inclusion_fence
+from vehicles.protocols.mission_protocol import MISSION_TYPE_FENCE, download, upload
 
 pytestmark = pytest.mark.e2e
 

@@ -34,7 +34,7 @@ from serve_harness import DEMO, fleet, gcs_serve, min_separation, read_truth
 from waiting import wait_until
 
 from gcs.config import load_config
-from vehicles.link import open_dialect
+from vehicles.mavlink.link import open_dialect
 
 pytestmark = pytest.mark.e2e
 

@@ -23,8 +23,8 @@ import pytest
 from serve_harness import DEMO, ENV, fleet, gcs_serve, read_truth
 from waiting import until
 
-from vehicles.dialect import load
-from vehicles.signing import Signing, Verdict, load_key
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.signing import Signing, Verdict, load_key
 
 pytestmark = pytest.mark.e2e
 

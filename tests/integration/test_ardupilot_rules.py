@@ -17,12 +17,12 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, GENERIC, PymavlinkVehicle
-from vehicles.commands import NO_NAN, Requester, UnsafeParameter, check_params
-from vehicles.frames import RegionFrame
+from gcs.fleet.adapters.pymavlink_vehicle import ARDUCOPTER, GENERIC, PymavlinkVehicle
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import Fleet
 from vehicles.geodesy import Origin
-from vehicles.link import MavLink
-from vehicles.state import Fleet
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import NO_NAN, Requester, UnsafeParameter, check_params
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 COMMAND_INT_CAPABILITY = 8

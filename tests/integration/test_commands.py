@@ -10,7 +10,7 @@ from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 from waiting import quiet_for
 
-from vehicles.commands import CommandDenied, CommandFailed, CommandTimeout, CommandUnsupported
+from vehicles.protocols.commands import CommandDenied, CommandFailed, CommandTimeout, CommandUnsupported
 
 pytestmark = pytest.mark.integration
 

@@ -12,8 +12,8 @@ from pymavlink.dialects.v20 import common as dialect
 from sim_vehicles.netem.impairment import Impairment
 from sim_vehicles.netem.model import DOWN, UP, DirectionModel, stream
 from sim_vehicles.netem.proxy import UdpProxy
-from vehicles.commands import CommandTimeout, Requester, send_schedule
-from vehicles.link import MavLink
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import CommandTimeout, Requester, send_schedule
 
 pytestmark = pytest.mark.integration
 

@@ -13,8 +13,7 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.commands import Requester
-from vehicles.failsafe_params import (
+from gcs.onboard.failsafe_params import (
     INT32,
     REAL32,
     Policy,
@@ -24,7 +23,8 @@ from vehicles.failsafe_params import (
     expected_params,
     format_table,
 )
-from vehicles.link import MavLink
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
 
 
 def run(coro):

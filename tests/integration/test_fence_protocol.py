@@ -15,17 +15,23 @@ from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
 from sim_vehicles.mission_store import MissionStore
-from vehicles.commands import Requester
-from vehicles.fence import (
+from vehicles.geodesy import Origin, local_to_global
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.fence import (
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     Polygon,
     differences,
     inclusion_fence,
     polygons_of,
 )
-from vehicles.geodesy import Origin, local_to_global
-from vehicles.link import MavLink
-from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, MissionItem, download, upload
+from vehicles.protocols.mission_protocol import (
+    MISSION_TYPE_FENCE,
+    MissionError,
+    MissionItem,
+    download,
+    upload,
+)
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 
@@ -213,7 +219,7 @@ def test_a_vehicle_that_never_answers_gives_a_typed_error_not_a_hang():
 @pytest.mark.integration
 def test_a_transfer_lost_whole_is_tried_again_before_the_vehicle_is_refused():
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import Firmware, OnboardPolicy, secure
+    from gcs.onboard.limits import Firmware, OnboardPolicy, secure
 
     # The first dozen mission messages never arrive: the first transfer dies of silence, the next works.
     async def scenario(req, veh):
@@ -235,7 +241,7 @@ def test_a_lost_final_ack_is_settled_by_the_read_back():
     protocol -- the read-back says the fence is on board.  (Under 20 % loss a lost final ACK once
     failed all three attempts of a mission's fence transfer.)"""
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import Firmware, OnboardPolicy, secure
+    from gcs.onboard.limits import Firmware, OnboardPolicy, secure
 
     async def scenario(req, veh):
         fence = inclusion_fence(to_geodetic, 360.0, 360.0, 20.0)
@@ -279,7 +285,7 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
     vehicle is not asked at all; under "required" a declaration is not a proof, so it is asked (and this one,
     which does hold fences, is verified)."""
     from gcs.config_failsafe import FailsafeConfig
-    from gcs.onboard_limits import Firmware, OnboardPolicy, declares_no_fence, secure
+    from gcs.onboard.limits import Firmware, OnboardPolicy, declares_no_fence, secure
 
     mavlink2_only = 8192
     assert declares_no_fence(mavlink2_only) and not declares_no_fence(mavlink2_only | 16384)
@@ -311,7 +317,7 @@ def test_a_vehicle_declaring_no_fence_missions_is_not_asked_under_best_effort_bu
 def test_the_legacy_fence_is_return_point_vertices_and_the_first_vertex_again():
     """ArduCopter before 4.0 (AC_PolyFence_loader): point 0 inside the polygon, 1..N the vertices, N + 1 = 1;
     what is compared after a read-back is what a float32 holds (FENCE_POINT carries floats)."""
-    from vehicles.fence_legacy import as_float32, items_of, points_of
+    from gcs.onboard.fence_legacy import as_float32, items_of, points_of
 
     fence = inclusion_fence(to_geodetic, 360.0, 360.0, 10.0)
     centre = to_geodetic((180.0, 180.0, 0.0))[:2]

@@ -12,8 +12,8 @@ import pytest
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.link import MavLink
-from vehicles.state import Event, Fleet
+from gcs.fleet.state import Event, Fleet
+from vehicles.mavlink.link import MavLink
 
 pytestmark = pytest.mark.integration
 

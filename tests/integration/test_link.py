@@ -12,9 +12,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as dialect
 from waiting import quiet_for, until
 
+from gcs.fleet.state import Fleet
 from gcs.records import TlogWriter
-from vehicles.link import MavLink
-from vehicles.state import Fleet
+from vehicles.mavlink.link import MavLink
 
 pytestmark = pytest.mark.integration
 

@@ -15,13 +15,13 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
-from vehicles.commands import Requester
-from vehicles.frames import RegionFrame
+from gcs.fleet.adapters.pymavlink_vehicle import ARDUCOPTER, PX4, PymavlinkVehicle
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import Fleet
 from vehicles.geodesy import Origin
-from vehicles.link import MavLink
-from vehicles.state import Fleet
-from vehicles.telemetry_rates import UNREAD_STREAMS
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.telemetry_rates import UNREAD_STREAMS
 
 pytestmark = pytest.mark.integration
 

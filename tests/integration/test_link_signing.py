@@ -12,12 +12,12 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
+from gcs.fleet.state import Fleet
 from gcs.records import TlogWriter
 from gcs.roster import Roster
-from vehicles import signing as sg
-from vehicles.link import MavLink
-from vehicles.signing import Signing, Verdict
-from vehicles.state import Fleet
+from vehicles.mavlink import signing as sg
+from vehicles.mavlink.link import MavLink
+from vehicles.mavlink.signing import Signing, Verdict
 
 pytestmark = pytest.mark.integration
 
@@ -218,7 +218,7 @@ def test_two_addresses_verified_for_one_sysid_block_it_in_the_roster():
 def test_roster_asks_a_named_vehicle_for_its_uid_and_flies_only_the_right_one():
     """``[gcs] vehicles`` with a uid: identify() requests AUTOPILOT_VERSION; a wrong uid blocks the sysid."""
     from gcs.config_gcs import GcsConfig
-    from vehicles.commands import Requester
+    from vehicles.protocols.commands import Requester
 
     async def body():
         link, fleet, _, _ = await _setup()

@@ -10,8 +10,8 @@ import pytest
 from mav_peer import Peer, closing_all, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.link import MavLink
-from vehicles.state import Event, Fleet, LinkState, VehicleClock
+from gcs.fleet.state import Event, Fleet, LinkState, VehicleClock
+from vehicles.mavlink.link import MavLink
 
 pytestmark = pytest.mark.integration
 

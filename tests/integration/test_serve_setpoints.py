@@ -10,13 +10,13 @@ from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 from waiting import quiet_for
 
+from gcs.fleet.adapters.pymavlink_vehicle import PymavlinkVehicle
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import Fleet
 from gcs.mission.setpoints import SetpointStreams
-from vehicles.adapters.pymavlink_vehicle import PymavlinkVehicle
-from vehicles.commands import Requester
-from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
-from vehicles.link import MavLink
-from vehicles.state import Fleet
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
 
 pytestmark = pytest.mark.integration
 

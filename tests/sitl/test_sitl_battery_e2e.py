@@ -34,7 +34,7 @@ import pytest
 from sitl_flight import ORIGIN, fly
 from sitl_harness import sitl
 
-from vehicles.frames import RegionFrame
+from gcs.fleet.frames import RegionFrame
 
 pytestmark = pytest.mark.sitl
 

@@ -39,7 +39,7 @@ class Watcher:
         from pymavlink import mavutil
         from sitl_flight import ORIGIN
 
-        from vehicles.frames import RegionFrame
+        from gcs.fleet.frames import RegionFrame
 
         self.conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=254, source_component=1)
         self.frame = RegionFrame(ORIGIN)

@@ -12,8 +12,8 @@ from collections.abc import AsyncIterator, Callable
 from mav_peer import Peer, settle
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.commands import Requester
-from vehicles.link import MavLink
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import Requester
 
 
 @contextlib.asynccontextmanager

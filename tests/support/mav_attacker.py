@@ -24,8 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-from vehicles.dialect import load
-from vehicles.signing import Signing
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.signing import Signing
 
 d = load()
 

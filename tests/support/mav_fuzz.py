@@ -21,7 +21,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from vehicles.dialect import load
+from vehicles.mavlink.dialect import load
 
 CORPUS_DIR = Path(__file__).resolve().parent / "fuzz_corpus"
 

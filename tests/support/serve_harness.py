@@ -36,7 +36,7 @@ TEST_TIMERS = {
     "datalink_loss_timeout": "300",  # 30 s of wall time at x10
     "setpoint_expiry_s": "10.0",  # 1 s of wall time at x10
     # ... and the failsafe policy the GCS checks (and fixes) before take-off must say the same, or it would set
-    # the vehicles' timers back to the demo's ([gcs.failsafe], gcs/onboard_limits.py)
+    # the vehicles' timers back to the demo's ([gcs.failsafe], gcs/onboard/limits.py)
     "offboard_loss_timeout_s": "30.0",
     "gcs_loss_timeout_s": "300.0",
 }

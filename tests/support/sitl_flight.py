@@ -25,8 +25,8 @@ from procs import read_until, stop_process
 from serve_harness import ENV, Gcs
 from sitl_harness import Sitl
 
+from gcs.fleet.frames import RegionFrame
 from gcs.records import read_jsonl
-from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)  # the embedded default's [origin]

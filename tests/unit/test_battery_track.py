@@ -1,4 +1,4 @@
-"""The GCS's belief in a battery report against its voltage (vehicles/battery.py), with ArduPilot's own numbers.
+"""The GCS's belief in a battery report against its voltage (gcs/fleet/battery.py), with ArduPilot's own numbers.
 
 A percentage far *above* what the voltage says is not staked on (a wrong BATT_CAPACITY, a stuck gauge); one
 far *below* it is the cautious reading and is believed -- which is what ArduCopter 4.0.7's SITL reports: its
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from vehicles.battery import CONTRADICTION_S, Batteries, BatteryTrack
+from gcs.fleet.battery import CONTRADICTION_S, Batteries, BatteryTrack
 
 pytestmark = pytest.mark.unit
 

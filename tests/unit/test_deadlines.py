@@ -1,4 +1,4 @@
-"""vehicles.deadlines: a wait with a deadline that never loses the caller's cancel (cpython#86296)."""
+"""vehicles.protocols.deadlines: a wait with a deadline that never loses the caller's cancel (cpython#86296)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from vehicles import deadlines
+from vehicles.protocols import deadlines
 
 pytestmark = pytest.mark.unit
 

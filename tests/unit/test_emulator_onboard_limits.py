@@ -10,7 +10,7 @@ from autopilot_harness import make_autopilot, run
 from sim_vehicles.autopilot import ACCEPTED, Autopilot, Setpoint
 from sim_vehicles.kinematics import Goal
 from sim_vehicles.px4 import Mode
-from vehicles.fence import Polygon
+from vehicles.protocols.fence import Polygon
 
 pytestmark = pytest.mark.unit
 

@@ -11,9 +11,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles.adapters.takeoff_guard import ClimbLimits, TakeoffGuard, overshoot
+from gcs.fleet.adapters.takeoff_guard import ClimbLimits, TakeoffGuard, overshoot
+from gcs.fleet.state import Event, Fleet, VehicleState, choose_flavour
 from vehicles.clock import VehicleClock, agreeing_group
-from vehicles.state import Event, Fleet, VehicleState, choose_flavour
 
 pytestmark = pytest.mark.unit
 

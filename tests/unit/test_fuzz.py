@@ -23,19 +23,19 @@ from hypothesis import HealthCheck, given, settings
 from mav_fuzz import Fuzzer, hypothesis_datagrams, load_corpus, source_sysid
 
 from gcs.config import load_config
+from gcs.fleet import state as state_mod
+from gcs.fleet.frames import RegionFrame
+from gcs.fleet.state import Fleet, VehicleClock
 from gcs.mission.observe import DetectionBuffer
 from gcs.roster import Roster
-from vehicles import link as link_mod
-from vehicles import state as state_mod
-from vehicles.commands import Requester
 from vehicles.core.config import CONFIG_DIR
-from vehicles.dialect import load
-from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin
-from vehicles.link import MavLink
-from vehicles.lograte import RateLimitFilter
-from vehicles.signing import Signing
-from vehicles.state import Fleet, VehicleClock
+from vehicles.mavlink import link as link_mod
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.link import MavLink
+from vehicles.mavlink.lograte import RateLimitFilter
+from vehicles.mavlink.signing import Signing
+from vehicles.protocols.commands import Requester
 
 pytestmark = pytest.mark.unit
 
@@ -155,7 +155,7 @@ def test_fuzzed_detections_never_become_non_finite_positions():
     for _ in range(2000):
         gcs.n = 0  # keep every frame on sysid 1's own port
         gcs.feed([fz.frame(fz.message(511))])  # TARGET_RELATIVE with extreme fields
-    # Every fuzzed detection either stopped at the link boundary (vehicles/inbound.py) or reached the buffer,
+    # Every fuzzed detection either stopped at the link boundary (gcs/fleet/inbound.py) or reached the buffer,
     # which keeps only finite positions: none got lost without being counted.
     at_boundary = sum(n for k, n in gcs.fleet.inbound.dropped.items() if k.startswith("TARGET_RELATIVE"))
     assert gcs.buffer.received > 100 and gcs.buffer.received + at_boundary > 1000, (gcs.buffer, at_boundary)

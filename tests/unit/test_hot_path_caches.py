@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 
+from gcs.fleet.frames import RegionFrame
 from vehicles.clock import RATE_REFRESH_S, ClockSeries
-from vehicles.frames import RegionFrame
 from vehicles.geodesy import Origin, geodetic_to_enu
 
 pytestmark = pytest.mark.unit

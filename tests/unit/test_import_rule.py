@@ -117,7 +117,7 @@ def test_the_tree_is_read():
         "gcs.mission.flight",
         "sim_vehicles.fleet",
         "vehicles.core.quadtree",
-        "vehicles.link",
+        "vehicles.mavlink.link",
     } <= modules().keys()
     assert "vehicles.core.targets" in graph()["sim_vehicles.world"]
 
@@ -228,3 +228,32 @@ def test_each_program_passes_over_the_others_sections_and_refuses_unknown_ones()
     assert validate_sections(EmulatorFileConfig, tables).emulator.world_hz == 10.0
     with pytest.raises(ValidationError, match="bogus"):
         validate_sections(EmulatorFileConfig, {**tables, "bogus": {}})
+
+
+def reached_from(package: str) -> set[str]:
+    """Every module of the tree that ``package``'s modules import, directly or through others."""
+    seen: set[str] = set()
+    todo = [m for m in modules() if within(m, package)]
+    while todo:
+        for target in graph()[todo.pop()]:
+            if target not in seen:
+                seen.add(target)
+                todo.append(target)
+    return seen
+
+
+def test_the_shared_layer_holds_only_what_both_programs_use():
+    """A module of ``vehicles/`` that only one program reaches belongs to that program (``gcs.fleet``,
+    ``gcs.onboard`` hold the GCS's own); the core is the exception the rule allows for the model both
+    programs stand on, whether or not each uses every part of it."""
+    both = reached_from("gcs") & reached_from("sim_vehicles")
+    lonely = [
+        m
+        for m, path in modules().items()
+        if within(m, "vehicles")
+        and not within(m, CORE)
+        and m not in both
+        and path.name != "__init__.py"  # a package is its modules
+        and not m.endswith(".__main__")  # a build step run as a script: `python -m vehicles.mavlink.dialect`
+    ]
+    assert lonely == [], "used by one program only (move it there): " + ", ".join(sorted(lonely))

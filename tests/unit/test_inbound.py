@@ -1,4 +1,4 @@
-"""Validation at the link boundary (vehicles/inbound.py): every field the GCS reads, before anyone reads it."""
+"""Validation at the link boundary (gcs/fleet/inbound.py): every field the GCS reads, before anyone reads it."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vehicles.inbound import RULES, InboundCheck, problem
-from vehicles.link import open_dialect
-from vehicles.state import Fleet
+from gcs.fleet.inbound import RULES, InboundCheck, problem
+from gcs.fleet.state import Fleet
+from vehicles.mavlink.link import open_dialect
 
 pytestmark = pytest.mark.unit
 

@@ -1,4 +1,4 @@
-"""The fast decoder (vehicles/fastdecode.py) against pymavlink: same messages, same rejects, same counters.
+"""The fast decoder (vehicles/mavlink/fastdecode.py) against pymavlink: same messages, same rejects, same counters.
 
 Every received frame passes through it, so it is checked two ways:
 
@@ -20,10 +20,10 @@ from typing import Any
 import pytest
 from mav_fuzz import Fuzzer
 
-from vehicles.dialect import load
-from vehicles.fastdecode import FastDecoder
-from vehicles.link import MavLink
-from vehicles.signing import MSGID_SETUP_SIGNING, Signing, parse_frame, redact
+from vehicles.mavlink.dialect import load
+from vehicles.mavlink.fastdecode import FastDecoder
+from vehicles.mavlink.link import MavLink
+from vehicles.mavlink.signing import MSGID_SETUP_SIGNING, Signing, parse_frame, redact
 
 pytestmark = pytest.mark.unit
 

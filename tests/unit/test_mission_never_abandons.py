@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from test_mission_safety_stateful import CFG, DT, FakeFrame, FakeVehicle
 
+from gcs.fleet.state import Fleet, LinkState, VehicleClock, VehicleState
 from gcs.mission.flight import Mission
 from gcs.mission.outcome import EXIT_FAILED
 from gcs.mission.setpoints import SetpointStreams
-from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 pytestmark = pytest.mark.unit
 

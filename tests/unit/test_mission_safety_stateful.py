@@ -34,15 +34,15 @@ from hypothesis.stateful import (
 )
 
 from gcs.config import load_config
+from gcs.fleet.adapters.base import Vehicle
+from gcs.fleet.state import Fleet, LinkState, VehicleClock, VehicleState
 from gcs.mission.ending import begin_descent
 from gcs.mission.flight import Mission
 from gcs.mission.modes import obstacle
 from gcs.mission.outcome import MissionAbort
 from gcs.mission.setpoints import SetpointStreams
 from gcs.safety.geometry import leg_distances, obstacle_distances
-from vehicles.adapters.base import Vehicle
 from vehicles.core.config import CONFIG_DIR
-from vehicles.state import Fleet, LinkState, VehicleClock, VehicleState
 
 pytestmark = pytest.mark.unit
 

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from gcs.mission.offboard import ATTEMPTS, LEAD_SETPOINTS, enter_offboard
-from vehicles.commands import CommandDenied
+from vehicles.protocols.commands import CommandDenied
 
 pytestmark = pytest.mark.unit
 

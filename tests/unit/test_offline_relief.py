@@ -53,8 +53,8 @@ def constant() -> object:
 
 # ------------------------------------------------------------------ the live formulas
 def test_the_way_home_and_its_factor_are_the_live_gcs_s() -> None:
+    from gcs.fleet.speeds import Speeds
     from gcs.mission import relief as live
-    from vehicles.speeds import Speeds
 
     cfg = load_live_config(None, {"vehicle_model.endurance_s": 900.0})
     spec = relief_spec(cfg)

@@ -196,7 +196,7 @@ class _Vehicle:
     """The two things :func:`sort_out` asks a vehicle: its state (a real VehicleState) and whether it follows us."""
 
     def __init__(self, sysid: int, landed_state: int, armed: bool, mode: str) -> None:
-        from vehicles.state import MAV_MODE_FLAG_SAFETY_ARMED, VehicleState
+        from gcs.fleet.state import MAV_MODE_FLAG_SAFETY_ARMED, VehicleState
 
         self.sysid, self.mode = sysid, mode
         self.state = VehicleState(sysid)

@@ -6,9 +6,9 @@ import pytest
 
 from gcs.config import load_config
 from gcs.config_gcs import GcsConfig
+from gcs.fleet.state import Event, Fleet, VehicleState
 from gcs.roster import Roster, check_roster
 from vehicles.core.config import ConfigError
-from vehicles.state import Event, Fleet, VehicleState
 
 pytestmark = pytest.mark.unit
 

@@ -1,4 +1,4 @@
-"""Our MAVLink 2 signing check (vehicles.signing), frame by frame: pymavlink 2.4.50's three traps closed.
+"""Our MAVLink 2 signing check (vehicles.mavlink.signing), frame by frame: pymavlink 2.4.50's three traps closed.
 
 The frames are real MAVLink 2 frames packed by pymavlink's codec with a key (the sender's side,
 which pymavlink gets right); the checks are ours.  No sockets: the link tests carry the same
@@ -13,8 +13,8 @@ import stat
 import pytest
 from pymavlink.dialects.v20 import common as dialect
 
-from vehicles import signing as sg
-from vehicles.signing import Signing, SigningError, Verdict
+from vehicles.mavlink import signing as sg
+from vehicles.mavlink.signing import Signing, SigningError, Verdict
 
 pytestmark = pytest.mark.unit
 
@@ -224,7 +224,7 @@ def test_log_lines_are_rate_limited(caplog):
     t = [0.0]
     rx = Signing(KEY, monotonic=lambda: t[0])
     unsigned = packer(None)(heartbeat())
-    with caplog.at_level("WARNING", logger="vehicles.signing"):
+    with caplog.at_level("WARNING", logger="vehicles.mavlink.signing"):
         for _ in range(1000):
             rx.check(unsigned)
     assert rx.stats.rejected_unsigned == 1000

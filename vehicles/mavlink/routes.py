@@ -1,6 +1,6 @@
 """A vehicle as the link knows it: one route per link it is heard on, and which route to use.
 
-Pure bookkeeping (times in, choices out): the link (:mod:`vehicles.link`) feeds it every accepted
+Pure bookkeeping (times in, choices out): the link (:mod:`vehicles.mavlink.link`) feeds it every accepted
 frame's sequence number; it estimates each route's recent loss from the gaps and picks the best live
 route for commands and setpoints.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from vehicles.hostport import Address
+from vehicles.mavlink.hostport import Address
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """One request, one awaited answer, sent again on silence: MAVLink's parameter and mission exchanges.
 
-Why its own module: the parameter check (:mod:`vehicles.failsafe_params`) and the mission protocol
-(:mod:`vehicles.mission_protocol`) both ask a vehicle something and wait for one matching message,
+Why its own module: the parameter check (:mod:`gcs.onboard.failsafe_params`) and the mission protocol
+(:mod:`vehicles.protocols.mission_protocol`) both ask a vehicle something and wait for one matching message,
 where silence (a lost request or a lost answer) is answered by asking again; what each makes of a
 vehicle that never answers differs (a missing parameter, a failed transfer), so silence is ``None`` here.
 """
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from vehicles import deadlines
-from vehicles.commands import Requester
+from vehicles.protocols import deadlines
+from vehicles.protocols.commands import Requester
 
 
 async def ask(

@@ -24,9 +24,9 @@ import logging
 import time
 from typing import Any
 
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.frames import Point, RegionFrame
-from vehicles.state import VehicleState
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.frames import Point, RegionFrame
+from gcs.fleet.state import VehicleState
 
 log = logging.getLogger("gcs.mavsdk")
 
@@ -42,7 +42,7 @@ class MavsdkHub:
     def __init__(self, url: str, sysid: int = 245, link: Any = None) -> None:
         self.url = url
         self.sysid = sysid
-        self.link = link  # vehicles.link.MavLink, needed for the raw connection
+        self.link = link  # vehicles.mavlink.link.MavLink, needed for the raw connection
         self._mavsdk: Any = None
         self._raw: Any = None  # the non-asyncio Mavsdk object behind the wrapper (raw byte calls)
         self._parser: Any = None

@@ -15,13 +15,13 @@ import logging
 import struct
 from collections.abc import Sequence
 
-from vehicles.commands import Requester
-from vehicles.exchange import ask
-from vehicles.failsafe_params import INT8, Expected, read_param, set_param
-from vehicles.fence import MAV_FRAME_GLOBAL
+from gcs.onboard.failsafe_params import INT8, Expected, read_param, set_param
 from vehicles.geodesy import from_degE7, to_degE7
-from vehicles.mission_protocol import MISSION_TYPE_FENCE as FENCE
-from vehicles.mission_protocol import MissionError, MissionItem
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.exchange import ask
+from vehicles.protocols.fence import MAV_FRAME_GLOBAL
+from vehicles.protocols.mission_protocol import MISSION_TYPE_FENCE as FENCE
+from vehicles.protocols.mission_protocol import MissionError, MissionItem
 
 log = logging.getLogger("gcs.fence")
 

@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
+from gcs.fleet.inbound import InboundCheck
 from vehicles.clock import CLOCK_MESSAGE, VehicleClock
-from vehicles.inbound import InboundCheck
 
 log = logging.getLogger("gcs.state")
 
@@ -231,7 +231,7 @@ class Fleet:
         if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
             return  # another ground station, not a vehicle
         if not self.inbound.accept(msg):
-            return  # dropped and counted (vehicles/inbound.py)
+            return  # dropped and counted (gcs/fleet/inbound.py)
         v = self.vehicles.get(sysid)
         if v is None:
             if mtype != "HEARTBEAT" or msg.autopilot == MAV_AUTOPILOT_INVALID:

@@ -10,7 +10,7 @@ themselves; the same code serves plain missions and rally points.  The protocol
 * download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT
   for each item, then our MISSION_ACK.
 
-Every wait is registered before the send that provokes the answer (:class:`vehicles.commands.Requester`),
+Every wait is registered before the send that provokes the answer (:class:`vehicles.protocols.commands.Requester`),
 every request is retried, and failures are typed (:class:`MissionError` with the vehicle's
 MAV_MISSION_RESULT when it gave one).
 """
@@ -21,9 +21,9 @@ import asyncio
 import logging
 from dataclasses import dataclass
 
-from vehicles import deadlines
-from vehicles.commands import Requester
-from vehicles.exchange import ask
+from vehicles.protocols import deadlines
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.exchange import ask
 
 log = logging.getLogger("gcs.mission_protocol")
 

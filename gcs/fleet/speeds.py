@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from vehicles.commands import Requester
-from vehicles.failsafe_params import REAL32, Expected, read_param, set_param
+from gcs.onboard.failsafe_params import REAL32, Expected, read_param, set_param
+from vehicles.protocols.commands import Requester
 
 log = logging.getLogger("gcs.speeds")
 

@@ -1,7 +1,7 @@
 """The Vehicle interface the mission flies, whatever speaks to the autopilot underneath.
 
 Small on purpose: arm, take off, set a mode, go to a position (one setpoint; the mission's stream
-repeats it), land, return, and the telemetry in :class:`~vehicles.state.VehicleState`.  Positions
+repeats it), land, return, and the telemetry in :class:`~gcs.fleet.state.VehicleState`.  Positions
 are given in the region frame; the adapter converts to whatever its autopilot wants.  Each adapter
 is handed what it needs (the link or a MAVSDK system) and opens no socket itself.
 """
@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from vehicles.frames import Point, RegionFrame
-from vehicles.speeds import Speeds
-from vehicles.state import VehicleState
+from gcs.fleet.frames import Point, RegionFrame
+from gcs.fleet.speeds import Speeds
+from gcs.fleet.state import VehicleState
 
 MODES = ("offboard", "hold", "land", "rtl")
 

@@ -14,13 +14,13 @@ import socket
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from vehicles.hostport import Address
+from vehicles.mavlink.hostport import Address
 
 log = logging.getLogger("gcs.link")
 
 
 class Receiver(Protocol):
-    """What a transport hands its input to (:class:`vehicles.link.MavLink`)."""
+    """What a transport hands its input to (:class:`vehicles.mavlink.link.MavLink`)."""
 
     stats: Any
 
@@ -81,7 +81,7 @@ class LinkSocket(UdpEndpoint):
     (:data:`DRAIN_MAX` at most), and once the socket is empty reading pauses for
     :data:`COALESCE_S`: a busy link is read in batches at most ~500 times a second, a datagram
     waits 2 ms at most before it is read, and an idle link costs nothing.  The kernel buffer
-    (``vehicles.link.RECEIVE_BUFFER``) holds far more than 2 ms of any fleet.
+    (``vehicles.mavlink.link.RECEIVE_BUFFER``) holds far more than 2 ms of any fleet.
     """
 
     def __init__(self, link: Receiver, name: str) -> None:

@@ -12,7 +12,7 @@ PX4 and ArduPilot agree on the messages but not on the rules, so the differences
   COMMAND_INT with an explicit MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, and if it refuses COMMAND_INT,
   COMMAND_LONG with the altitude above home -- misread as AMSL that is below the ground and the
   vehicle does not climb, the safe way to be wrong.  Every take-off is watched by the guard
-  (:mod:`vehicles.adapters.takeoff_guard`) whatever the flavour;
+  (:mod:`gcs.fleet.adapters.takeoff_guard`) whatever the flavour;
 * telemetry rates: both take SET_MESSAGE_INTERVAL; older ArduPilot only REQUEST_DATA_STREAM, so
   that is the fallback when the command is unsupported or unanswered (MAVSDK #2823).
 """
@@ -24,14 +24,14 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from vehicles.adapters.base import AdapterError, Vehicle
-from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
-from vehicles.frames import Point, RegionFrame
-from vehicles.link import MavLink
-from vehicles.speeds import Speeds, vehicle_speeds
-from vehicles.state import MAV_PROTOCOL_CAPABILITY_COMMAND_INT, VehicleState, choose_flavour
-from vehicles.telemetry_rates import request_streams
-from vehicles.telemetry_rates import stop_unread as stop_unread_streams
+from gcs.fleet.adapters.base import AdapterError, Vehicle
+from gcs.fleet.frames import Point, RegionFrame
+from gcs.fleet.speeds import Speeds, vehicle_speeds
+from gcs.fleet.state import MAV_PROTOCOL_CAPABILITY_COMMAND_INT, VehicleState, choose_flavour
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
+from vehicles.protocols.telemetry_rates import request_streams
+from vehicles.protocols.telemetry_rates import stop_unread as stop_unread_streams
 
 log = logging.getLogger("gcs.adapter")
 

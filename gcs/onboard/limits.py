@@ -5,10 +5,10 @@ lost the moment the GCS dies.  So, in the pre-flight phase, for every vehicle of
 
 1. the fence -- the region grown by ``geofence_margin_m`` -- is uploaded as a FENCE mission (or, to an
    ArduPilot without fence missions, by its legacy FENCE_POINT protocol), read back and compared
-   (:mod:`vehicles.fence`, :mod:`vehicles.mission_protocol`, :mod:`vehicles.fence_legacy`); the ceiling
-   goes with the failsafe parameters;
+   (:mod:`vehicles.protocols.fence`, :mod:`vehicles.protocols.mission_protocol`,
+   :mod:`gcs.onboard.fence_legacy`); the ceiling goes with the failsafe parameters;
 2. the failsafe parameters of its flavour are read and compared with ``[gcs.failsafe]``
-   (:mod:`vehicles.failsafe_params`, by firmware version); with ``on_mismatch = "fix"`` the differing
+   (:mod:`gcs.onboard.failsafe_params`, by firmware version); with ``on_mismatch = "fix"`` the differing
    ones are set and read back, with ``"refuse"`` the vehicle does not fly and the table says why.  Where
    the firmware cannot do what the policy asks (no such parameter, no such action), the table states
    what it does instead and ``firmware_limits`` decides.
@@ -26,12 +26,18 @@ import math
 from dataclasses import dataclass, field
 
 from gcs.config_failsafe import FailsafeConfig
-from vehicles import fence_legacy
-from vehicles.commands import Requester
-from vehicles.failsafe_params import Check, Version, check, expected_params, format_table, sw_version
-from vehicles.fence import ToGeodetic, differences, inclusion_fence
-from vehicles.mission_protocol import MISSION_TYPE_FENCE, MissionError, MissionItem, download, upload
-from vehicles.state import VehicleState
+from gcs.fleet.state import VehicleState
+from gcs.onboard import fence_legacy
+from gcs.onboard.failsafe_params import Check, Version, check, expected_params, format_table, sw_version
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.fence import ToGeodetic, differences, inclusion_fence
+from vehicles.protocols.mission_protocol import (
+    MISSION_TYPE_FENCE,
+    MissionError,
+    MissionItem,
+    download,
+    upload,
+)
 
 log = logging.getLogger("gcs.onboard")
 

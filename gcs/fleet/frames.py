@@ -21,8 +21,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from gcs.fleet.state import VehicleState
 from vehicles.geodesy import Origin, enu_to_geodetic, geodetic_to_enu
-from vehicles.state import VehicleState
 
 Point = tuple[float, float, float]
 

@@ -11,7 +11,7 @@ wait for positions and home depends on it) and again after a reboot:
 * HOME_POSITION is in no ArduPilot stream: asked for (REQUEST_MESSAGE, else MAV_CMD_GET_HOME_POSITION,
   which fails until home is set) until it comes;
 * EXTENDED_SYS_STATE is in no ArduPilot stream group either: asked for by interval where that exists
-  (4.0 sends it then; 3.5 has none, and the GCS reads "landed" from other evidence, ``vehicles.state``).
+  (4.0 sends it then; 3.5 has none, and the GCS reads "landed" from other evidence, ``gcs.fleet.state``).
 
 A request that is not answered is asked again later; nothing here ever stops the mission.
 """
@@ -24,8 +24,8 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from vehicles import deadlines
-from vehicles.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
+from vehicles.protocols import deadlines
+from vehicles.protocols.commands import CommandError, CommandTimeout, CommandUnsupported, Requester
 
 log = logging.getLogger("gcs.telemetry")
 

@@ -22,8 +22,8 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-from vehicles.hostport import Address, parse_host_port
-from vehicles.transports import UdpEndpoint
+from vehicles.mavlink.hostport import Address, parse_host_port
+from vehicles.mavlink.transports import UdpEndpoint
 
 log = logging.getLogger("gcs.forward")
 
@@ -83,7 +83,7 @@ class _Monitor(UdpEndpoint):
 
 
 class Forwarder:
-    """Mirrors a :class:`vehicles.link.MavLink`'s vehicles to monitors; register :meth:`feed` as a handler."""
+    """Mirrors a :class:`vehicles.mavlink.link.MavLink`'s vehicles to monitors; register :meth:`feed` as a handler."""
 
     def __init__(self, link: Any, monitors: list[Address]) -> None:
         self.link = link

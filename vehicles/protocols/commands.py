@@ -30,8 +30,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from vehicles import deadlines
-from vehicles.link import MavLink
+from vehicles.mavlink.link import MavLink
+from vehicles.protocols import deadlines
 
 log = logging.getLogger("gcs.commands")
 

@@ -11,7 +11,7 @@ own ``mavgen`` once into a cache directory outside the source tree (keyed by a h
 the pymavlink version, so an edit or an upgrade regenerates) and imports the result.  Generation is
 atomic (a temporary directory renamed into place), so several processes starting together --
 an emulator and a GCS in the same test -- never see a half-written module.
-``python -m vehicles.dialect`` runs the same step ahead of time and prints the module's path.
+``python -m vehicles.mavlink.dialect`` runs the same step ahead of time and prints the module's path.
 
 Both the emulator and the GCS use the module returned by :func:`load`: a MAVLink 2 codec
 (``module.MAVLink``) that also parses MAVLink 1 frames.
@@ -45,7 +45,7 @@ INCLUDES = (
     "csAirLink.xml",
     "ardupilotmega.xml",
 )  # what ardupilotmega.xml pulls in, innermost first
-MODULE_NAME = f"vehicles.dialect._generated_{DIALECT_NAME}"
+MODULE_NAME = f"vehicles.mavlink.dialect._generated_{DIALECT_NAME}"
 CACHE_ENV = "GCS_MULTISCALE_CACHE"
 
 _lock = threading.Lock()

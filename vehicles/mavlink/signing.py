@@ -41,9 +41,9 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from vehicles.lograte import LogLimiter
+from vehicles.mavlink.lograte import LogLimiter
 
-log = logging.getLogger("vehicles.signing")
+log = logging.getLogger("vehicles.mavlink.signing")
 
 KEY_LEN = 32
 SIGNATURE_BLOCK_LEN = 13  # link id (1) + timestamp (6) + signature (6)

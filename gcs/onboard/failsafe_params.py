@@ -20,9 +20,9 @@ import struct
 from dataclasses import dataclass, replace
 from typing import Literal
 
-from vehicles import deadlines
-from vehicles.commands import Requester
-from vehicles.exchange import ask
+from vehicles.protocols import deadlines
+from vehicles.protocols.commands import Requester
+from vehicles.protocols.exchange import ask
 
 log = logging.getLogger("gcs.failsafe")
 

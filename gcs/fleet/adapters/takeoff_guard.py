@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-from vehicles.state import VehicleState
+from gcs.fleet.state import VehicleState
 
 log = logging.getLogger("gcs.takeoff_guard")
 

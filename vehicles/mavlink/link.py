@@ -20,14 +20,14 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any, Protocol
 
-from vehicles.dedup import DuplicateFilter, frame_key
-from vehicles.fastdecode import FastDecoder
-from vehicles.hostport import Address
-from vehicles.link_stats import LinkStats
-from vehicles.lograte import LogLimiter
-from vehicles.routes import Peer, Route
-from vehicles.signing import Signing, Verdict, redact
-from vehicles.transports import LinkSocket, StreamProtocol, TcpClient, Wire
+from vehicles.mavlink.dedup import DuplicateFilter, frame_key
+from vehicles.mavlink.fastdecode import FastDecoder
+from vehicles.mavlink.hostport import Address
+from vehicles.mavlink.link_stats import LinkStats
+from vehicles.mavlink.lograte import LogLimiter
+from vehicles.mavlink.routes import Peer, Route
+from vehicles.mavlink.signing import Signing, Verdict, redact
+from vehicles.mavlink.transports import LinkSocket, StreamProtocol, TcpClient, Wire
 
 log = logging.getLogger("gcs.link")
 
@@ -79,7 +79,7 @@ def open_dialect(dialect: ModuleType | None = None) -> ModuleType:
     if dialect is not None:
         return dialect
     try:
-        from vehicles.dialect import load  # type: ignore[attr-defined]
+        from vehicles.mavlink.dialect import load  # type: ignore[attr-defined]
 
         return load()
     except ImportError:
@@ -103,7 +103,7 @@ class MavLink:
         fast_decode: bool = True,
     ) -> None:
         self.dialect = dialect
-        # Whole known MAVLink 2 frames skip pymavlink's generic parser (vehicles/fastdecode.py); the rest takes it.
+        # Whole known MAVLink 2 frames skip pymavlink's generic parser (fastdecode.py); the rest takes it.
         self._fast = FastDecoder(dialect) if fast_decode else None
         self.sysid, self.compid = sysid, compid
         self.link_timeout_s = link_timeout_s
@@ -164,7 +164,7 @@ class MavLink:
 
     def open_tcp(self, host: str, port: int) -> str:
         """A TCP client link (``gcs serve --tcp HOST:PORT``), connecting in the background and again after
-        every drop (:class:`vehicles.transports.TcpClient`); returns the link's name."""
+        every drop (:class:`vehicles.mavlink.transports.TcpClient`); returns the link's name."""
         client = TcpClient(self, host, port)
         self._wires[client.name] = client
         client.start()

@@ -14,7 +14,7 @@ private attributes pymavlink's ``decode`` sets).  Anything else -- a MAVLink 1 f
 message id, a bad CRC, a bad prefix, unknown incompat flags, a truncated frame, trailing bytes --
 makes :meth:`FastDecoder.decode` return None for the *whole* datagram, and the caller hands it to
 pymavlink exactly as before, so every reject keeps its present counters.  The receive parser
-holds no signing key (``vehicles.signing`` checks signatures on the raw frame), so a decoded
+holds no signing key (``vehicles.mavlink.signing`` checks signatures on the raw frame), so a decoded
 message is never ``_signed``, as with pymavlink.  ``tests/unit/test_link_fastdecode.py`` compares both
 paths on every message of the dialect and on fuzzed datagrams.
 """

@@ -8,7 +8,7 @@ stores and enforces it), so both sides agree on the encoding:
   inclusion group 0), positions in degE7 in MAV_FRAME_GLOBAL, counter-clockwise from the south-west
   corner;
 * the ceiling is not a mission item: it goes through the autopilot's parameters (PX4
-  ``GF_MAX_VER_DIST``, ArduPilot ``FENCE_ALT_MAX``), see :mod:`vehicles.failsafe_params`.
+  ``GF_MAX_VER_DIST``, ArduPilot ``FENCE_ALT_MAX``), see :mod:`gcs.onboard.failsafe_params`.
 
 Pure functions only: no I/O here.
 """
@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from vehicles.geodesy import from_degE7, to_degE7
-from vehicles.mission_protocol import MissionItem
+from vehicles.protocols.mission_protocol import MissionItem
 
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002

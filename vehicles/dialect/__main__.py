@@ -1,7 +1,0 @@
-"""``python -m vehicles.dialect``: generate the project dialect now (a build step) and print its path."""
-
-from vehicles.dialect import load, module_path
-
-if __name__ == "__main__":
-    load()
-    print(module_path())
