@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-LAYERS = ("unit", "integration", "e2e", "browser")
+LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 HOG = "while True: pass"
 
 

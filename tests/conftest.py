@@ -34,6 +34,35 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fixed"))
 
 LAYERS = ("unit", "integration", "e2e", "browser", "sitl")
 
+# The suite starts some hundreds of Python processes (every `gcs` and `sim_vehicles` a test runs); where the
+# environment says PYTHONDONTWRITEBYTECODE, each of them compiled the project's modules from source again
+# (a fifth of a second apiece).  The suite lets them keep their bytecode, in the __pycache__ folders that
+# numba's cache shares and git ignores.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
+
+# The compiled kernels (planners, tracker, the safety geometry, the offline step) are compiled once, here,
+# before the workers start: on a fresh clone their numba cache is empty, and every process that reached one
+# before the first had written it compiled it again (five CPU seconds apiece, a dozen processes at once).
+WARM_UP = """
+import contextlib, io
+import numpy as np
+from gcs.cli import main
+from gcs.config import load_config
+from gcs.model.planners import PLANNERS
+from gcs.serve_links import warm_up
+from vehicles.core.config import LIVE_DEFAULT_CONFIG
+from vehicles.core.randomness import COMPILED_FILL_FROM, fill_standard_normal, fill_uniform
+
+warm_up(load_config(LIVE_DEFAULT_CONFIG))  # what `gcs serve` compiles before its links open
+rng = np.random.default_rng(0)  # the core's compiled fills of large arrays (the emulator's, big simulations)
+fill_uniform(rng, np.empty(COMPILED_FILL_FROM))
+fill_standard_normal(rng, np.empty(COMPILED_FILL_FROM))
+for name in sorted(PLANNERS):  # and every planner's offline step
+    with contextlib.redirect_stdout(io.StringIO()):
+        main(["simulate", "--planner", name, "--runs", "1", "--steps", "2", "--mavs", "3", "--workers", "1", "--json"])
+"""
+
 # Seconds a whole file took in one `make test` under load; only their order matters, and a
 # file missing here only starts later.  Re-measure with `--durations=0` when a long file is added.
 LONGEST_FILES = {
@@ -71,6 +100,19 @@ LONGEST_FILES = {
     "test_serve_demo.py": 15,
     "test_emulator_failsafes.py": 14,
 }
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In the controller only (xdist's workers inherit its cache): the kernels compiled before any test."""
+    import subprocess
+
+    if hasattr(config, "workerinput"):
+        return
+    done = subprocess.run(
+        [sys.executable, "-c", WARM_UP], check=False, capture_output=True, text=True, timeout=600
+    )
+    if done.returncode != 0:  # the tests that reach the kernels will say what is wrong, each in its place
+        print(f"compiling the kernels ahead failed:\n{done.stderr[-2000:]}", file=sys.stderr)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
