@@ -42,18 +42,18 @@ TEST_TIMERS = {
 }
 
 
-# ... and the streams the mission never reads (ATTITUDE, VFR_HUD, SYSTEM_TIME, POSITION_TARGET_*) stopped, as
-# `unread_streams = "off"` asks every vehicle before take-off: at --speedup 10 they were half of what the GCS
-# decoded and the emulator encoded -- a fifth of each flight's CPU on the two shared cores of a test run.
-TEST_GCS_SETTINGS = {"unread_streams": '"off"'}
+# ... and less telemetry than a ground station in the field would ask for, at no cost to what is tested: the
+# streams the mission never reads (ATTITUDE, VFR_HUD, SYSTEM_TIME, POSITION_TARGET_*) stopped, as
+# `unread_streams = "off"` asks every vehicle before take-off, and positions at 5 Hz instead of 10 (the
+# emulator's own rate too: the GCS asks for its rate, the emulator starts at its own).  At --speedup 10 these
+# streams were most of what the GCS decoded and the emulator encoded, and most of each flight's CPU on the
+# two shared cores of a test run.  (The emulator's stream rates have tests of their own.)
+TEST_TIMERS["telemetry_hz"] = "5.0"  # [emulator]
+TEST_GCS_SETTINGS = {"unread_streams": '"off"', "telemetry_hz": "5.0"}
 
 
 def _test_config() -> Path:
     text = LIVE_DEFAULT_CONFIG.read_text()
-    assert text.count("\n[gcs]\n") == 1, f"{LIVE_DEFAULT_CONFIG} has no [gcs] section: update serve_harness"
-    for key, value in TEST_GCS_SETTINGS.items():
-        assert f"\n{key} = " not in text, f"{key} is now set in {LIVE_DEFAULT_CONFIG}: move it to TEST_TIMERS"
-        text = text.replace("\n[gcs]\n", f"\n[gcs]\n{key} = {value}  # tests: see serve_harness\n", 1)
     for key, value in TEST_TIMERS.items():
         text, n = re.subn(
             rf"^{key} = .*$",
@@ -64,6 +64,15 @@ def _test_config() -> Path:
         assert n == 1, (
             f"{key} is no longer set once in {LIVE_DEFAULT_CONFIG}: update serve_harness.TEST_TIMERS"
         )
+    head, found, rest = text.partition("\n[gcs]\n")
+    assert found, f"{LIVE_DEFAULT_CONFIG} has no [gcs] section: update serve_harness"
+    section = rest.split("\n[", 1)[0]
+    for key, value in TEST_GCS_SETTINGS.items():
+        assert not re.search(rf"^{key} = ", section, flags=re.MULTILINE), (
+            f"[gcs] {key} is now set in {LIVE_DEFAULT_CONFIG}: update serve_harness.TEST_GCS_SETTINGS"
+        )
+        rest = f"{key} = {value}  # tests: see serve_harness\n" + rest
+    text = head + found + rest
     directory = tempfile.mkdtemp(prefix="gcs-tests-")
     atexit.register(shutil.rmtree, directory, True)
     path = Path(directory) / "demo-tests.toml"
