@@ -316,7 +316,10 @@ class Relief:
         end = self.clock + elapsed
         charge = self.charge - elapsed[:, None] * self.spec.drain
         deadline, home = self._deadlines(hover_points(self.tree, planned, self.spec.layer_m), charge)
-        _, leave = latest_departures(deadline, home, self.active, self.layer_free - end[:, None])
+        # (each return counted on its layer at RETURN_FACTOR x its way home, as the live GCS counts it)
+        _, leave = latest_departures(
+            deadline, RETURN_FACTOR * home, self.active, self.layer_free - end[:, None]
+        )
         return leave
 
     def depart(self, leave: np.ndarray, nodes: np.ndarray) -> None:

@@ -18,6 +18,15 @@ from waiting import wait_until
 pytestmark = pytest.mark.e2e
 
 
+def killed_when(gcs, cond, what: str) -> float:
+    """``kill -9`` of the GCS as soon as ``cond()`` holds; the wall time of the kill."""
+    wait_until(cond, what, timeout=300, poll=0.05)
+    gcs.proc.send_signal(signal.SIGKILL)
+    killed = time.time()
+    gcs.proc.wait(10)
+    return killed
+
+
 def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
     truth, logs = tmp_path / "truth.jsonl", tmp_path / "logs"
     with relief_fleet(tmp_path, 4) as (_, port, config):
@@ -28,15 +37,9 @@ def test_a_gcs_killed_during_a_relief_flight_is_resumed_and_finishes(tmp_path):
                 states = first.records("state")
                 return bool(states) and any(r["t"] > states[0]["t"] for r in first.records("launch"))
 
-            wait_until(
-                relief_after_a_step,
-                "a relief launched after the first journalled step",
-                timeout=300,
-                poll=0.05,
+            killed = killed_when(
+                first, relief_after_a_step, "a relief launched after the first journalled step"
             )
-            first.proc.send_signal(signal.SIGKILL)
-            killed = time.time()
-            first.proc.wait(10)
         with gcs_serve(logs, *serve_args, "--resume", str(logs), config=config) as again:
             code = again.wait(timeout=600)
     assert code == 0, again.stdout[-2000:] + again.stderr[-4000:]
@@ -55,15 +58,11 @@ def test_a_gcs_away_until_every_autopilot_has_landed_resumes_with_the_swapped_pa
     with relief_fleet(tmp_path, 4) as (_, port, config):
         serve_args = ("--vehicles", "3", "--steps", "10", "--udp", f"127.0.0.1:{port}")
         with gcs_serve(logs, *serve_args, config=config) as first:
-            wait_until(
+            killed = killed_when(
+                first,
                 lambda: bool(first.records("battery_return")) and bool(first.records("state")),
                 "a return after the first journalled step",
-                timeout=300,
-                poll=0.05,
             )
-            first.proc.send_signal(signal.SIGKILL)
-            killed = time.time()
-            first.proc.wait(10)
         world = TruthTail(truth)
         wait_until(
             world.all_down, "every vehicle down and disarmed by its own autopilot", timeout=300, poll=0.2
