@@ -215,7 +215,10 @@ def test_messages_arrive_and_validate_against_the_models(commanded):
     assert in_plan and all(s.battery_source == "reported" and 0.0 < s.battery <= 1.0 for s in in_plan), (
         in_plan[:1]
     )
-    assert all(s.return_in_s is not None and s.return_in_s > 0 for s in in_plan), in_plan[:1]
+    # (none before the relief's first judgement of a vehicle, nor while its drain reads as nothing: an unknown
+    # time home is published as unknown -- under two CPU hogs the first reports came before it)
+    timed = [s for s in in_plan if s.return_in_s is not None]
+    assert timed and all(s.return_in_s > 0 for s in timed), [s.return_in_s for s in in_plan]
     metrics = probe.models("metrics", Metrics)
     steps = [m.step for m in metrics]
     assert steps == sorted(steps) and len(steps) == len(commanded["gcs"].records("step"))
