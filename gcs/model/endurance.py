@@ -316,10 +316,9 @@ class Relief:
         end = self.clock + elapsed
         charge = self.charge - elapsed[:, None] * self.spec.drain
         deadline, home = self._deadlines(hover_points(self.tree, planned, self.spec.layer_m), charge)
-        # (each return counted on its layer at RETURN_FACTOR x its way home, as the live GCS counts it)
-        _, leave = latest_departures(
-            deadline, RETURN_FACTOR * home, self.active, self.layer_free - end[:, None]
-        )
+        # (each trip counted at its way home exactly: here a return takes just that; the live GCS, whose returns
+        # take longer than their kinematics, counts RETURN_FACTOR x, so this twin is its optimistic bound)
+        _, leave = latest_departures(deadline, home, self.active, self.layer_free - end[:, None])
         return leave
 
     def depart(self, leave: np.ndarray, nodes: np.ndarray) -> None:
