@@ -265,11 +265,7 @@ class Relief(ReturnFlights):
         if not judged:
             return {}
         deadline = np.array([[d for d, _ in judged]])
-        # a return holds its layer longer than the way home's kinematics (approach, settling, a loaded machine):
-        # the schedule counts it at the margin the battery rule gives the way home
-        home = RETURN_FACTOR * np.array(
-            [[self._way_home_s(veh, positions.get(veh.sysid)) for _, veh in judged]]
-        )
+        home = np.array([[self._layer_s(veh, positions.get(veh.sysid)) for _, veh in judged]])
         starts, leave = latest_departures(
             deadline, home, np.ones_like(deadline, dtype=bool), self._layers_free_s(positions)[None, :]
         )
@@ -283,18 +279,22 @@ class Relief(ReturnFlights):
             else return_seconds(self.speeds(veh.sysid), p, home, self.return_alt)
         )
 
+    def _layer_s(self, veh: Vehicle, p: np.ndarray | None) -> float:
+        """Vehicle s a return holds its layer: longer than the way home's kinematics (approach, settling, a loaded
+        machine), so counted at the margin the battery rule gives the way home."""
+        return RETURN_FACTOR * self._way_home_s(veh, p)
+
     def _layers_free_s(self, positions: dict[int, np.ndarray | None]) -> np.ndarray:
-        """Per return layer, vehicle s until it is free: its returner's way home, then each waiting returner's
-        (each at RETURN_FACTOR, as the schedule counts them)."""
+        """Per return layer, vehicle s until it is free: its returner's trip, then each waiting returner's."""
         free = np.zeros(max(1, len(self.layers)))
         for s, k in self.layer_of.items():
             veh = self._vehicle(s)
             if veh is not None:
-                free[k] = RETURN_FACTOR * self._way_home_s(veh, positions.get(s))
+                free[k] = self._layer_s(veh, positions.get(s))
         for veh in self.host.vehicles:
             if self.state.get(veh.sysid) == "queued":
                 k = int(np.argmin(free))
-                free[k] += RETURN_FACTOR * self._way_home_s(veh, positions.get(veh.sysid))
+                free[k] += self._layer_s(veh, positions.get(veh.sysid))
         return free
 
     def _vehicle(self, sysid: int) -> Vehicle | None:

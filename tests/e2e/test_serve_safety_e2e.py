@@ -168,9 +168,12 @@ def test_vehicle_held_by_its_failsafe_is_taken_back_when_the_operator_allows_it(
 
     def settled_back(gcs) -> float | None:
         """When sysid 2 last rejoined, if it is in the plan now and two steps since the lift had it."""
-        since = max(_back_in_plan(gcs, began[0]) or float("inf"), lifted[0])
+        rejoined = _back_in_plan(gcs, began[0])
+        if rejoined is None:
+            return None
+        since = max(rejoined, lifted[0])
         with_it = [r for r in gcs.records("step") if r["wall"] > since and 2 in r["sysids"]]
-        return _back_in_plan(gcs, began[0]) if len(with_it) >= 2 else None
+        return rejoined if len(with_it) >= 2 else None
 
     def fault(gcs, relay: Relay) -> None:
         began.append(time.time())

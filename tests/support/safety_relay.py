@@ -99,9 +99,8 @@ class Relay:
             sysid, msgid = _sysid_msgid(data)
             if sysid is not None:
                 self.addr_of.setdefault(sysid, addr)
-            if (
-                msgid == 33 and sysid is not None
-            ):  # GLOBAL_POSITION_INT: where each vehicle is (decoded if asked)
+            # GLOBAL_POSITION_INT: where each vehicle is, kept undecoded until a test asks
+            if msgid == 33 and sysid is not None:
                 self._last_position[sysid] = data
         up.sendto(data, self.gcs)
 

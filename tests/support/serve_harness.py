@@ -39,6 +39,7 @@ TEST_TIMERS = {
     # the vehicles' timers back to the demo's ([gcs.failsafe], gcs/onboard/limits.py)
     "offboard_loss_timeout_s": "30.0",
     "gcs_loss_timeout_s": "300.0",
+    "telemetry_hz": "5.0",  # [emulator]: see TEST_GCS_SETTINGS
 }
 
 
@@ -48,7 +49,6 @@ TEST_TIMERS = {
 # emulator's own rate too: the GCS asks for its rate, the emulator starts at its own).  At --speedup 10 these
 # streams were most of what the GCS decoded and the emulator encoded, and most of each flight's CPU on the
 # two shared cores of a test run.  (The emulator's stream rates have tests of their own.)
-TEST_TIMERS["telemetry_hz"] = "5.0"  # [emulator]
 TEST_GCS_SETTINGS = {"unread_streams": '"off"', "telemetry_hz": "5.0"}
 
 
