@@ -183,11 +183,16 @@ class SafetyTick:
                 self.spawn(self._reenter_offboard(veh))
 
     async def _reenter_offboard(self: MissionHost, veh: Vehicle) -> None:
+        # two of its heartbeats, and at least a wall second: a loaded machine delays the heartbeat that shows
+        # the new mode by more than a fast clock's 2 s
+        grace = max(self.vclock.wall(2.0), 1.0) + 0.2
         try:
             await veh.set_mode("offboard")
         except (CommandError, AdapterError) as exc:
             log.warning("sysid %d: could not re-enter offboard: %s", veh.sysid, exc)
+            grace = (
+                0.0  # refused: the next tick reads its mode and it leaves the plan again, not planned with
+            )
         finally:
-            if veh.sysid in self.retaking:  # two of its heartbeats, and at least a wall second: a loaded
-                # machine delays the heartbeat that shows the new mode by more than a fast clock's 2 s
-                self.retaking[veh.sysid] = self.clock() + max(self.vclock.wall(2.0), 1.0) + 0.2
+            if veh.sysid in self.retaking:
+                self.retaking[veh.sysid] = self.clock() + grace
